@@ -1,0 +1,67 @@
+"""vomkit: volume rendering with Vicinity Occlusion Maps.
+
+    >>> import vomkit
+    >>> vol = vomkit.sample()                      # the built-in CT phantom
+    >>> frame = vomkit.render(vol, size=(256, 256))
+    >>> frame.image.shape
+    (256, 256, 3)
+    >>> img = vomkit.shade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
+"""
+
+from __future__ import annotations
+
+from .camera import Camera
+from .errors import LoadError, ParameterError, VomkitError
+from .params import HaloParams, RaycastParams, ShadingParams, VicinityParams
+from .raycast import RayBuffers, raycast
+from .render import Frame, render, shade
+from .scene import Scene, load_scene, save_scene
+from .transfer import TransferFunction, preset, preset_names
+from .volume import Structure, Volume, volume_from_array
+
+__version__ = "0.1.0"
+
+
+def load(path, *, labels=None) -> Volume:
+    """Read a scan (NIfTI, NRRD / detached .nhdr, .npy) into a :class:`Volume`.
+
+    ``labels``: optional path of a label volume on the same grid.
+    """
+    from . import io
+
+    return io.load(path, labels=labels)
+
+
+def sample(size: int = 160, *, seed: int = 0) -> Volume:
+    """The built-in default scan: a procedural CT head phantom (HU) with labels."""
+    from .phantom import make_phantom
+
+    return make_phantom(size, seed=seed)
+
+
+__all__ = [
+    "Camera",
+    "Frame",
+    "HaloParams",
+    "LoadError",
+    "ParameterError",
+    "RayBuffers",
+    "RaycastParams",
+    "Scene",
+    "ShadingParams",
+    "Structure",
+    "TransferFunction",
+    "VicinityParams",
+    "Volume",
+    "VomkitError",
+    "load",
+    "load_scene",
+    "preset",
+    "preset_names",
+    "raycast",
+    "render",
+    "sample",
+    "save_scene",
+    "shade",
+    "volume_from_array",
+]

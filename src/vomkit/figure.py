@@ -1,0 +1,55 @@
+"""The paper's Figure 1: ray casting | + vicinity shading | + vicinity shading and halos."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .render import Frame, shade
+
+PANEL_TITLES = ("(a) Ray casting", "(b) Vicinity shading", "(c) Vicinity shading and halos")
+
+
+def figure_panels(frame: Frame) -> list[np.ndarray]:
+    """The three images of Figure 1 from one frame's buffers (rays are cast once)."""
+    off_v = replace(frame.vicinity, enabled=False)
+    off_h = replace(frame.halo, enabled=False)
+    on_v = replace(frame.vicinity, enabled=True)
+    on_h = replace(frame.halo, enabled=True)
+    return [
+        shade(frame, vicinity=off_v, halo=off_h),
+        shade(frame, vicinity=on_v, halo=off_h),
+        shade(frame, vicinity=on_v, halo=on_h),
+    ]
+
+
+def compose_figure(
+    panels: list[np.ndarray],
+    titles: tuple[str, ...] = PANEL_TITLES,
+    *,
+    caption: str | None = None,
+    gap: int = 8,
+) -> np.ndarray:
+    """Panels side by side on white with a title above each: (H, W, 3) uint8."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    h, w = panels[0].shape[:2]
+    font_px = max(12, min(28, w // 18))
+    font = ImageFont.load_default(size=font_px)
+    title_h = int(font_px * 1.8)
+    cap_h = int(font_px * 1.6) if caption else 0
+    total_w = len(panels) * w + (len(panels) + 1) * gap
+    total_h = title_h + h + gap + cap_h
+    canvas = Image.new("RGB", (total_w, total_h), (255, 255, 255))
+    draw = ImageDraw.Draw(canvas)
+    for i, (panel, title) in enumerate(zip(panels, titles, strict=False)):
+        x = gap + i * (w + gap)
+        arr = (np.clip(panel, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        canvas.paste(Image.fromarray(arr), (x, title_h))
+        tw = draw.textlength(title, font=font)
+        draw.text((x + (w - tw) / 2, (title_h - font_px) / 2), title, fill=(0, 0, 0), font=font)
+    if caption:
+        small = ImageFont.load_default(size=max(10, int(font_px * 0.7)))
+        draw.text((gap, title_h + h + gap / 2), caption, fill=(90, 90, 90), font=small)
+    return np.asarray(canvas)

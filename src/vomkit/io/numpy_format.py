@@ -1,0 +1,41 @@
+"""NumPy ``.npy`` arrays, indexed ``(z, y, x)``; pickled (object) arrays are refused."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LoadError
+from ..volume import Volume
+from ._common import check_memory, check_voxel_type, make_volume, reader_errors
+
+
+def read_npy(path: Path, *, spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> Volume:
+    """Read a ``.npy`` array indexed ``(z, y, x)``; ``spacing`` is the (x, y, z) voxel size in mm.
+
+    A ``.npy`` file has no geometry: the affine is ``diag(spacing)``, origin at voxel 0.
+    """
+    sx, sy, sz = (float(v) for v in spacing)
+    if not (np.isfinite([sx, sy, sz]).all() and min(sx, sy, sz) > 0):
+        raise LoadError(path, f"voxel spacing must be positive, got {tuple(spacing)}")
+
+    with reader_errors(path, "NumPy .npy"), open(path, "rb") as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:  # version 3 only adds unicode field names, i.e. record arrays
+            raise LoadError(path, f"unsupported .npy format version {version[0]}.{version[1]}")
+    if dtype.hasobject:
+        raise LoadError(path, "the array holds Python objects (pickled data), which are not loaded")
+    check_voxel_type(path, dtype)
+    if len(shape) != 3:
+        raise LoadError(path, f"expected a 3-D volume indexed (z, y, x), got shape {shape}")
+    check_memory(path, shape, dtype.itemsize)
+
+    with reader_errors(path, "NumPy .npy"):
+        data = np.load(path, allow_pickle=False)
+    return make_volume(path, data, np.diag([sx, sy, sz, 1.0]))

@@ -1,0 +1,239 @@
+"""Parameters of each stage: frozen, keyword-only, validated dataclasses that serialize to JSON.
+
+Units and typical ranges are in each docstring. Change one with ``dataclasses.replace``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError
+
+Color = tuple[float, float, float]
+HALO_MODES = ("additive", "blend")
+
+
+def _color(value: Any, what: str) -> Color:
+    try:
+        c = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what} must be three numbers R,G,B in [0, 1], got {value!r}") from None
+    if len(c) != 3 or not all(np.isfinite(c)) or min(c) < 0 or max(c) > 1:
+        raise ParameterError(f"{what} must be three numbers R,G,B in [0, 1], got {value!r}")
+    return c  # type: ignore[return-value]
+
+
+def _number(obj: Any, name: str, lo: float, hi: float, *, lo_open: bool = False) -> None:
+    v = getattr(obj, name)
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ParameterError(f"{name} must be a number, got {v!r}")
+    v = float(v)
+    ok = (v > lo if lo_open else v >= lo) and v <= hi
+    if not (np.isfinite(v) and ok):
+        left = "(" if lo_open else "["
+        raise ParameterError(f"{name} must be in {left}{lo}, {hi}], got {v}")
+    object.__setattr__(obj, name, v)
+
+
+def _size(obj: Any, name: str, lo: int = 1, hi: int = 256) -> None:
+    v = getattr(obj, name)
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
+        isinstance(v, float) and v.is_integer()
+    ):
+        raise ParameterError(f"{name} must be a whole number of pixels, got {v!r}")
+    v = int(v)
+    if not lo <= v <= hi:
+        raise ParameterError(f"{name} must be in [{lo}, {hi}] pixels, got {v}")
+    object.__setattr__(obj, name, v)
+
+
+def _structures(value: Any, what: str) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    try:
+        ids = tuple(sorted({int(v) for v in value}))
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what} must be a list of integer label ids, got {value!r}") from None
+    if any(i <= 0 for i in ids):
+        raise ParameterError(f"{what}: label ids must be positive (0 is background)")
+    if not ids:
+        raise ParameterError(f"{what}: the list of structures is empty")
+    return ids
+
+
+class _Serializable:
+    def to_dict(self) -> dict:
+        return asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, d: dict, *, source: str = "scene"):
+        if not isinstance(d, dict):
+            raise ParameterError(f"{source}: {cls.__name__} must be a JSON object")
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(d) - names
+        if unknown:
+            raise ParameterError(f"{source}: unknown {cls.__name__} keys {sorted(unknown)}")
+        try:
+            return cls(**d)
+        except TypeError as e:
+            raise ParameterError(f"{source}: {cls.__name__}: {e}") from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class RaycastParams(_Serializable):
+    """Ray casting.
+
+    Attributes:
+        sample_distance: step along the ray, in voxels of the finest axis, (0, 4];
+            default 0.5, the paper's 1/3 for quality.
+        opacity_threshold: accumulated opacity at which the depth and id are taken, (0, 1];
+            default 0.95 (the paper's "opacity gets to one").
+        termination: accumulated opacity at which a ray stops (early ray termination),
+            at least ``opacity_threshold``; default 0.99.
+        id_search: voxels (of the finest axis) to look further along the ray for a label when
+            the depth sample itself is unlabeled, [0, 8]. The depth sample sits on the
+            rendered surface, where a nearest-neighbour label lookup falls outside a mask that
+            ends at that same surface about half the time; 0 gives SPEC's exact definition
+            (the id at the depth sample only), the default 2 makes selections solid.
+    """
+
+    sample_distance: float = 0.5
+    opacity_threshold: float = 0.95
+    termination: float = 0.99
+    id_search: float = 2.0
+
+    def __post_init__(self) -> None:
+        _number(self, "sample_distance", 0.0, 4.0, lo_open=True)
+        _number(self, "opacity_threshold", 0.0, 1.0, lo_open=True)
+        _number(self, "termination", 0.0, 1.0, lo_open=True)
+        _number(self, "id_search", 0.0, 8.0)
+        if self.termination < self.opacity_threshold:
+            object.__setattr__(self, "termination", self.opacity_threshold)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ShadingParams(_Serializable):
+    """Phong shading from the volume gradient, light following the camera by default.
+
+    Attributes:
+        enabled: shade at all (off: the transfer function's color as is).
+        ambient, diffuse, specular: Phong coefficients in [0, 2] (defaults 0.1, 0.9, 0.2,
+            3D Slicer's CT-Bone values).
+        shininess: specular exponent in [1, 256] (default 10).
+        light_azimuth, light_elevation: light direction relative to the camera, degrees
+            (0, 0: a headlight).
+    """
+
+    enabled: bool = True
+    ambient: float = 0.1
+    diffuse: float = 0.9
+    specular: float = 0.2
+    shininess: float = 10.0
+    light_azimuth: float = 0.0
+    light_elevation: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "enabled", bool(self.enabled))
+        for name in ("ambient", "diffuse", "specular"):
+            _number(self, name, 0.0, 2.0)
+        _number(self, "shininess", 1.0, 256.0)
+        _number(self, "light_azimuth", -360.0, 360.0)
+        _number(self, "light_elevation", -90.0, 90.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class VicinityParams(_Serializable):
+    """Vicinity shading (paper eq. 5-7), on foreground pixels.
+
+    ``dark_v = factor * max(avg - d, 0) ** power``; ``F = RC - dark_v * color``.
+
+    Attributes:
+        enabled: apply vicinity shading.
+        size_px: window half-size s in pixels, [1, 256]: the window is (2s+1)^2 (paper 5..12).
+        factor: vicinityFactor, [0, 100]; nearness differences are in units of the volume's
+            depth extent, so useful values are a few units (default 4).
+        power: exponent on the depth difference, (0, 8] (1 = the paper's linear form).
+        color: vicinity color R,G,B in [0, 1]; white darkens, another color tints.
+        structures: label ids the shading is restricted to (None: every foreground pixel).
+    """
+
+    enabled: bool = True
+    size_px: int = 10
+    factor: float = 4.0
+    power: float = 1.0
+    color: Color = (1.0, 1.0, 1.0)
+    structures: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "enabled", bool(self.enabled))
+        _size(self, "size_px")
+        _number(self, "factor", 0.0, 100.0)
+        _number(self, "power", 0.0, 8.0, lo_open=True)
+        object.__setattr__(self, "color", _color(self.color, "vicinity color"))
+        object.__setattr__(
+            self, "structures", _structures(self.structures, "vicinity structures")
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class HaloParams(_Serializable):
+    """Halos (paper eq. 9-10), on background pixels.
+
+    ``dark_h = (avg - d) * weight * N / resolution``; additive: ``F = RC + dark_h * color``;
+    blend: ``F = (1 - a) RC + a color`` with ``a = clamp(dark_h, 0, 1)``.
+
+    Attributes:
+        enabled: draw halos.
+        size_px: window half-size s in pixels, [1, 256] (paper 5..12).
+        weight: halo_w, [0, 100] (default 3).
+        color: halo color R,G,B in [0, 1] (default black, a shadow-like halo).
+        mode: ``"blend"`` (default; shows dark halos over any background) or ``"additive"``
+            (the paper's eq. 9).
+        structures: label ids that get halos (None: all foreground).
+        structure_colors: per-structure halo colors, ``{id: (r, g, b)}``; a background pixel
+            takes the nearness-weighted mix of the colors of the structures in its window;
+            structures without an entry use ``color``.
+    """
+
+    enabled: bool = True
+    size_px: int = 12
+    weight: float = 3.0
+    color: Color = (0.0, 0.0, 0.0)
+    mode: str = "blend"
+    structures: tuple[int, ...] | None = None
+    structure_colors: dict[int, Color] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "enabled", bool(self.enabled))
+        _size(self, "size_px")
+        _number(self, "weight", 0.0, 100.0)
+        object.__setattr__(self, "color", _color(self.color, "halo color"))
+        if self.mode not in HALO_MODES:
+            raise ParameterError(
+                f"halo mode must be one of {', '.join(HALO_MODES)}, got {self.mode!r}"
+            )
+        object.__setattr__(self, "structures", _structures(self.structures, "halo structures"))
+        if not isinstance(self.structure_colors, dict):
+            raise ParameterError("halo structure_colors must map label ids to R,G,B colors")
+        colors: dict[int, Color] = {}
+        for k, v in self.structure_colors.items():
+            try:
+                sid = int(k)
+            except (TypeError, ValueError):
+                raise ParameterError(f"halo structure_colors: bad label id {k!r}") from None
+            if sid <= 0:
+                raise ParameterError("halo structure_colors: label ids must be positive")
+            colors[sid] = _color(v, f"halo color of structure {sid}")
+        object.__setattr__(self, "structure_colors", colors)
+
+    def __hash__(self) -> int:  # dict field: hash by value for caching
+        return hash((self.enabled, self.size_px, self.weight, self.color, self.mode,
+                     self.structures, tuple(sorted(self.structure_colors.items()))))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["structure_colors"] = {str(k): list(v) for k, v in self.structure_colors.items()}
+        return d

@@ -1,0 +1,133 @@
+"""A slow, obvious numpy ray caster: the test oracle for every backend.
+
+It follows the same recipe as the numba kernel step by step (same samples, same trilinear
+interpolation, same lookup, gradient, Phong terms and compositing) but vectorised over rays
+instead of looping, so that disagreement means a bug in one of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..params import RaycastParams, ShadingParams
+from ..transfer import LookupTable
+from .buffers import RayBuffers
+from .numba_backend import id_search_steps
+from .setup import RaySetup
+
+
+def trilinear(data: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Trilinear samples of (z, y, x) ``data`` at voxel points ``p`` (..., 3) in (x, y, z)."""
+    nz, ny, nx = data.shape
+    hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
+    q = np.clip(p, 0.0, hi)
+    base = np.minimum(np.floor(q).astype(np.int64), (hi - 1).astype(np.int64))
+    f = q - base
+    i, j, k = base[..., 0], base[..., 1], base[..., 2]
+    fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
+    d = data.astype(np.float64, copy=False)
+
+    def at(dk, dj, di):
+        return d[k + dk, j + dj, i + di]
+
+    c00 = at(0, 0, 0) * (1 - fx) + at(0, 0, 1) * fx
+    c01 = at(0, 1, 0) * (1 - fx) + at(0, 1, 1) * fx
+    c10 = at(1, 0, 0) * (1 - fx) + at(1, 0, 1) * fx
+    c11 = at(1, 1, 0) * (1 - fx) + at(1, 1, 1) * fx
+    return (c00 * (1 - fy) + c01 * fy) * (1 - fz) + (c10 * (1 - fy) + c11 * fy) * fz
+
+
+def nearest(labels: np.ndarray, p: np.ndarray) -> np.ndarray:
+    nz, ny, nx = labels.shape
+    idx = np.floor(p + 0.5).astype(np.int64)
+    i = np.clip(idx[..., 0], 0, nx - 1)
+    j = np.clip(idx[..., 1], 0, ny - 1)
+    k = np.clip(idx[..., 2], 0, nz - 1)
+    return labels[k, j, i]
+
+
+def raycast_reference(
+    data: np.ndarray,
+    labels: np.ndarray | None,
+    lut: LookupTable,
+    rays: RaySetup,
+    params: RaycastParams,
+    shading: ShadingParams,
+) -> RayBuffers:
+    height, width = rays.t_enter.shape
+    n = height * width
+    o = rays.origin.reshape(n, 3)
+    d = rays.direction.reshape(n, 3)
+    v = -rays.view_dir.reshape(n, 3)
+    t0 = rays.t_enter.ravel()
+    t1 = rays.t_exit.ravel()
+    z0 = rays.z0.ravel()
+    dz = rays.dz.ravel()
+    light = rays.light
+    half = light + v
+    norm = np.linalg.norm(half, axis=1, keepdims=True)
+    half = np.where(norm > 0, half / np.where(norm > 0, norm, 1.0), half)
+
+    acc = np.zeros((n, 4))
+    hit = np.zeros(n, dtype=bool)
+    hit_z = np.ones(n)
+    hit_id = np.zeros(n, dtype=np.int64)
+    alive = t1 >= t0
+    span = np.where(alive, t1 - t0, 0.0)
+    n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
+    table = lut.table.astype(np.float64)
+    nlut = table.shape[0]
+    for s in range(int(n_steps.max(initial=0))):
+        act = np.flatnonzero(alive & (s < n_steps))
+        if act.size == 0:
+            break
+        t = t0[act] + s * rays.step_mm
+        p = o[act] + t[:, None] * d[act]
+        val = trilinear(data, p)
+        u = np.clip((val - lut.lo) * lut.inv_step, 0.0, nlut - 1.0)
+        li = np.minimum(u.astype(np.int64), nlut - 2)
+        f = (u - li)[:, None]
+        rgba = table[li] * (1 - f) + table[li + 1] * f
+        a = rgba[:, 3]
+        keep = a > 0
+        act, t, p, rgba, a = act[keep], t[keep], p[keep], rgba[keep], a[keep]
+        c = rgba[:, :3]
+        if shading.enabled and act.size:
+            g = np.empty((act.size, 3))
+            for axis in range(3):
+                e = np.zeros(3)
+                e[axis] = 1.0
+                g[:, axis] = 0.5 * (trilinear(data, p + e) - trilinear(data, p - e))
+            gw = g @ rays.gradient_to_world.T
+            gl = np.linalg.norm(gw, axis=1)
+            ok = gl > 1e-12
+            safe = np.where(ok, gl, 1.0)
+            ndl = np.abs(gw @ light) / safe
+            ndh = np.abs(np.einsum("ij,ij->i", gw, half[act])) / safe
+            diff = np.where(ok, shading.ambient + shading.diffuse * ndl, shading.ambient + shading.diffuse)
+            spec = np.where(ok, shading.specular * ndh**shading.shininess, 0.0)
+            c = c * diff[:, None] + spec[:, None]
+        w = (1.0 - acc[act, 3]) * a
+        acc[act, :3] += w[:, None] * c
+        acc[act, 3] += w
+        new_hit = ~hit[act] & (acc[act, 3] >= params.opacity_threshold)
+        idx = act[new_hit]
+        hit[idx] = True
+        hit_z[idx] = np.clip(z0[idx] + t[new_hit] * dz[idx], 0.0, 1.0)
+        if labels is not None:
+            found = nearest(labels, p[new_hit])
+            for m in range(1, id_search_steps(params) + 1):
+                miss = found == 0
+                if not miss.any():
+                    break
+                tm = t[new_hit][miss] + m * rays.step_mm
+                found[miss] = nearest(labels, o[idx[miss]] + tm[:, None] * d[idx[miss]])
+            hit_id[idx] = found
+        alive[act[acc[act, 3] >= params.termination]] = False
+
+    color = np.minimum(acc, 1.0).reshape(height, width, 4).astype(np.float32)
+    return RayBuffers(
+        color=color,
+        depth=hit_z.reshape(height, width).astype(np.float32),
+        ids=hit_id.reshape(height, width).astype(np.int32),
+    )

@@ -1,0 +1,95 @@
+"""Ray set-up shared by every backend: rays in voxel space, box clipping, depth mapping.
+
+Rays are generated in world millimetres by the camera and carried into voxel-index space by
+the inverse of the volume's affine, so anisotropic or oblique grids look right. A ray is
+parametrised by ``t``, the distance travelled in world mm; its voxel position is
+``origin + t * direction`` (``direction`` in voxels per mm). The normalized depth of a sample
+is affine in ``t``: ``z = z0 + t * dz``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera, generate_rays, view_frame
+from ..params import RaycastParams, ShadingParams
+from ..volume import Volume
+
+
+@dataclass(frozen=True, eq=False)
+class RaySetup:
+    origin: np.ndarray  # (H, W, 3) float64 voxel coordinates (x, y, z index order) at t = 0
+    direction: np.ndarray  # (H, W, 3) float64 voxels per mm
+    view_dir: np.ndarray  # (H, W, 3) float64 unit world direction of each ray
+    t_enter: np.ndarray  # (H, W) float64 mm; t_enter > t_exit where the ray misses the box
+    t_exit: np.ndarray  # (H, W) float64 mm
+    z0: np.ndarray  # (H, W) float64
+    dz: np.ndarray  # (H, W) float64 per mm
+    step_mm: float
+    gradient_to_world: np.ndarray  # (3, 3): world gradient = G @ voxel-index gradient
+    light: np.ndarray  # (3,) unit world vector towards the light
+
+
+def _light_direction(frame, shading: ShadingParams) -> np.ndarray:
+    to_cam = -frame.forward
+    az, el = np.radians(shading.light_azimuth), np.radians(shading.light_elevation)
+    v = np.cos(el) * (np.cos(az) * to_cam + np.sin(az) * frame.right) + np.sin(el) * frame.up
+    return v / np.linalg.norm(v)
+
+
+def setup_rays(
+    volume: Volume,
+    camera: Camera,
+    width: int,
+    height: int,
+    params: RaycastParams,
+    shading: ShadingParams,
+) -> RaySetup:
+    corners = volume.bounds_world()
+    frame = view_frame(camera, corners)
+    origins, dirs = generate_rays(frame, width, height)
+
+    affine = volume.affine
+    inv = np.linalg.inv(affine)
+    o_vox = origins @ inv[:3, :3].T + inv[:3, 3]
+    d_vox = dirs @ inv[:3, :3].T
+
+    # Slab intersection with the box of voxel centres [0, n-1] per axis (x, y, z order).
+    nz, ny, nx = volume.shape
+    hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_d = 1.0 / d_vox
+        ta = (0.0 - o_vox) * inv_d
+        tb = (hi - o_vox) * inv_d
+    tmin = np.minimum(ta, tb)
+    tmax = np.maximum(ta, tb)
+    # A direction component of 0 inside the slab puts no bound; outside it, no hit.
+    parallel = d_vox == 0
+    inside = (o_vox >= 0) & (o_vox <= hi)
+    tmin = np.where(parallel, np.where(inside, -np.inf, np.inf), tmin)
+    tmax = np.where(parallel, np.where(inside, np.inf, -np.inf), tmax)
+    t_enter = np.maximum(tmin.max(axis=-1), 0.0)
+    t_exit = tmax.min(axis=-1)
+
+    # Normalized depth along the view direction, 0..1 over the bounding box.
+    proj = corners @ frame.forward
+    zmin, zmax = float(proj.min()), float(proj.max())
+    extent = max(zmax - zmin, 1e-9)
+    z0 = (origins @ frame.forward - zmin) / extent
+    dz = (dirs @ frame.forward) / extent
+
+    step_mm = params.sample_distance * min(volume.spacing)
+    return RaySetup(
+        origin=np.ascontiguousarray(o_vox),
+        direction=np.ascontiguousarray(d_vox),
+        view_dir=np.ascontiguousarray(dirs),
+        t_enter=np.ascontiguousarray(t_enter),
+        t_exit=np.ascontiguousarray(t_exit),
+        z0=np.ascontiguousarray(z0),
+        dz=np.ascontiguousarray(dz),
+        step_mm=float(step_mm),
+        gradient_to_world=np.ascontiguousarray(inv[:3, :3].T),
+        light=_light_direction(frame, shading),
+    )

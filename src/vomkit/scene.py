@@ -1,0 +1,153 @@
+"""A Scene: every parameter of a rendering, saved as JSON so it re-renders exactly.
+
+The same JSON is written by ``vomkit render --save-scene`` and the viewer, and read by
+``vomkit render --scene``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from .camera import Camera
+from .errors import ParameterError, VomkitError
+from .params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams, _color
+from .transfer import TransferFunction, resolve_transfer_function
+
+SCENE_VERSION = 1
+
+
+def parse_size(text: str | tuple | list) -> tuple[int, int]:
+    """``"512x384"`` (width x height) or a pair -> (width, height)."""
+    try:
+        if isinstance(text, str):
+            w, h = text.lower().split("x")
+        else:
+            w, h = text
+        size = (int(w), int(h))
+    except (ValueError, TypeError):
+        raise ParameterError(f"size must be WIDTHxHEIGHT, e.g. 512x512, got {text!r}") from None
+    if not (1 <= size[0] <= 8192 and 1 <= size[1] <= 8192):
+        raise ParameterError(f"size must be between 1x1 and 8192x8192, got {text!r}")
+    return size
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scene:
+    """Everything but the data: what to render and how.
+
+    Attributes:
+        volume, labels: paths of the scan and its label map (None: the built-in phantom /
+            no labels); informative, a path given on the command line wins.
+        transfer_function: a preset name, ``"auto"``, or a TransferFunction.
+        shift: window/level shift in data units added to the transfer function's own.
+        size: (width, height) in pixels.
+        background: R,G,B in [0, 1].
+    """
+
+    volume: str | None = None
+    labels: str | None = None
+    transfer_function: str | TransferFunction = "auto"
+    shift: float = 0.0
+    size: tuple[int, int] = (512, 512)
+    camera: Camera = field(default_factory=Camera)
+    raycast: RaycastParams = field(default_factory=RaycastParams)
+    shading: ShadingParams = field(default_factory=ShadingParams)
+    vicinity: VicinityParams = field(default_factory=VicinityParams)
+    halo: HaloParams = field(default_factory=HaloParams)
+    background: Color = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "size", parse_size(self.size))
+        object.__setattr__(self, "background", _color(self.background, "background"))
+        try:
+            object.__setattr__(self, "shift", float(self.shift))
+        except (TypeError, ValueError):
+            raise ParameterError(f"shift must be a number, got {self.shift!r}") from None
+
+    def resolve_tf(self, data) -> TransferFunction:
+        tf = resolve_transfer_function(self.transfer_function, data)
+        return tf.with_shift(tf.shift + self.shift) if self.shift else tf
+
+    def to_dict(self) -> dict[str, Any]:
+        tf = self.transfer_function
+        return {
+            "vomkit_scene": SCENE_VERSION,
+            "volume": self.volume,
+            "labels": self.labels,
+            "transfer_function": tf.to_dict() if isinstance(tf, TransferFunction) else tf,
+            "shift": self.shift,
+            "size": list(self.size),
+            "camera": self.camera.to_dict(),
+            "raycast": self.raycast.to_dict(),
+            "shading": self.shading.to_dict(),
+            "vicinity": self.vicinity.to_dict(),
+            "halo": self.halo.to_dict(),
+            "background": list(self.background),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, source: str = "scene") -> Scene:
+        if not isinstance(d, dict):
+            raise VomkitError(f"{source}: a scene must be a JSON object")
+        d = dict(d)
+        version = d.pop("vomkit_scene", SCENE_VERSION)
+        if version != SCENE_VERSION:
+            raise VomkitError(f"{source}: unsupported scene version {version!r}")
+        known = {
+            "volume", "labels", "transfer_function", "shift", "size", "camera", "raycast",
+            "shading", "vicinity", "halo", "background",
+        }  # fmt: skip
+        unknown = set(d) - known
+        if unknown:
+            raise VomkitError(f"{source}: unknown scene keys {sorted(unknown)}")
+        kw: dict[str, Any] = {}
+        try:
+            for key in ("volume", "labels", "shift", "size", "background"):
+                if key in d:
+                    kw[key] = d[key]
+            if "transfer_function" in d:
+                tf = d["transfer_function"]
+                kw["transfer_function"] = (
+                    TransferFunction.from_dict(tf, source=source) if isinstance(tf, dict) else str(tf)
+                )
+            if "camera" in d:
+                cam = dict(d["camera"])
+                if "pan" in cam:
+                    cam["pan"] = tuple(cam["pan"])
+                kw["camera"] = Camera(**cam)
+            for key, klass in (
+                ("raycast", RaycastParams),
+                ("shading", ShadingParams),
+                ("vicinity", VicinityParams),
+                ("halo", HaloParams),
+            ):
+                if key in d:
+                    kw[key] = klass.from_dict(d[key], source=source)
+            return cls(**kw)
+        except (ParameterError, TypeError) as e:
+            raise VomkitError(f"{source}: {e}") from None
+
+    def replace(self, **changes: Any) -> Scene:
+        return replace(self, **changes)
+
+
+def load_scene(path: str | Path) -> Scene:
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise VomkitError(f"{p}: no such scene file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise VomkitError(f"{p}: cannot read ({e.__class__.__name__})") from None
+    except json.JSONDecodeError as e:
+        raise VomkitError(f"{p}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    return Scene.from_dict(d, source=str(p))
+
+
+def save_scene(scene: Scene, path: str | Path) -> None:
+    from .outputs import write_text_atomic
+
+    write_text_atomic(Path(path), json.dumps(scene.to_dict(), indent=1) + "\n")

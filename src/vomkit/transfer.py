@@ -1,0 +1,205 @@
+"""Transfer functions: data value -> color and opacity, piecewise linear, in data units.
+
+A transfer function is defined in the units of the data (Hounsfield units for CT). Opacity is
+given per *unit distance* of one voxel (of the finest axis) and corrected for the actual sample
+distance when the lookup table is built: ``alpha' = 1 - (1 - alpha) ** sample_distance``.
+A window/level ``shift`` (data units) moves every point at once, as the level slider of a
+viewer does.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError, VomkitError
+
+Point4 = tuple[float, float, float, float]
+Point2 = tuple[float, float]
+
+
+def _as_points(points, width: int, what: str) -> tuple:
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what}: expected a list of {width}-number points") from None
+    if arr.ndim != 2 or arr.shape[1] != width or arr.shape[0] < 1:
+        raise ParameterError(f"{what}: expected a list of {width}-number points, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ParameterError(f"{what}: points must be finite numbers")
+    if np.any(np.diff(arr[:, 0]) < 0):
+        raise ParameterError(f"{what}: point values must be in increasing order")
+    if np.any(arr[:, 1:] < 0) or np.any(arr[:, 1:] > 1):
+        raise ParameterError(f"{what}: colors and opacities must lie in [0, 1]")
+    return tuple(tuple(float(v) for v in row) for row in arr)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TransferFunction:
+    """Piecewise-linear color and opacity over data values.
+
+    Attributes:
+        color_points: ``(value, r, g, b)`` rows, values increasing, colors in [0, 1].
+        opacity_points: ``(value, alpha)`` rows, values increasing, alpha in [0, 1] per voxel
+            of travel (corrected for the sample distance when sampled).
+        shift: window/level shift in data units, added to every point's value (default 0).
+        name: a label for the viewer and messages.
+        description: free text.
+    """
+
+    color_points: tuple[Point4, ...]
+    opacity_points: tuple[Point2, ...]
+    shift: float = 0.0
+    name: str = "custom"
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "color_points", _as_points(self.color_points, 4, "color_points"))
+        object.__setattr__(
+            self, "opacity_points", _as_points(self.opacity_points, 2, "opacity_points")
+        )
+        if not np.isfinite(self.shift):
+            raise ParameterError("shift must be a finite number")
+        object.__setattr__(self, "shift", float(self.shift))
+
+    def evaluate(self, values: np.ndarray) -> np.ndarray:
+        """RGBA (..., 4) float64 at data ``values`` (opacity per unit distance, uncorrected)."""
+        v = np.asarray(values, dtype=np.float64)
+        c = np.asarray(self.color_points)
+        o = np.asarray(self.opacity_points)
+        out = np.empty(v.shape + (4,))
+        for ch in range(3):
+            out[..., ch] = np.interp(v, c[:, 0] + self.shift, c[:, ch + 1])
+        out[..., 3] = np.interp(v, o[:, 0] + self.shift, o[:, 1])
+        return out
+
+    def lookup_table(
+        self, lo: float, hi: float, sample_distance: float, size: int | None = None
+    ) -> LookupTable:
+        """Tabulate over data range [lo, hi] with opacity corrected for ``sample_distance``.
+
+        ``sample_distance`` is in voxels (of the finest axis), the unit of the opacities.
+        Integer data with a range below 65536 get one entry per integer value (exact).
+        """
+        if not sample_distance > 0:
+            raise ParameterError("sample_distance must be positive")
+        lo, hi = float(lo), float(hi)
+        if hi <= lo:
+            hi = lo + 1.0
+        if size is None:
+            span = hi - lo
+            size = int(span) + 1 if span == int(span) and span < 65536 else 4096
+        size = max(int(size), 2)
+        values = np.linspace(lo, hi, size)
+        rgba = self.evaluate(values)
+        rgba[:, 3] = 1.0 - (1.0 - np.clip(rgba[:, 3], 0.0, 1.0)) ** sample_distance
+        step = (hi - lo) / (size - 1)
+        return LookupTable(table=rgba.astype(np.float32), lo=lo, inv_step=1.0 / step)
+
+    def with_shift(self, shift: float) -> TransferFunction:
+        return replace(self, shift=shift)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["color_points"] = [list(p) for p in self.color_points]
+        d["opacity_points"] = [list(p) for p in self.opacity_points]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, *, source: str = "transfer function") -> TransferFunction:
+        if not isinstance(d, dict):
+            raise VomkitError(f"{source}: expected a JSON object")
+        unknown = set(d) - {"color_points", "opacity_points", "shift", "name", "description"}
+        if unknown:
+            raise VomkitError(f"{source}: unknown keys {sorted(unknown)}")
+        missing = {"color_points", "opacity_points"} - set(d)
+        if missing:
+            raise VomkitError(f"{source}: missing keys {sorted(missing)}")
+        try:
+            return cls(**d)
+        except (ParameterError, TypeError) as e:
+            raise VomkitError(f"{source}: {e}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class LookupTable:
+    """RGBA table over data values: entry ``i`` holds value ``lo + i / inv_step``."""
+
+    table: np.ndarray = field(repr=False)
+    lo: float
+    inv_step: float
+
+
+def preset_names() -> list[str]:
+    files = resources.files("vomkit.presets").iterdir()
+    return sorted(p.name[:-5] for p in files if p.name.endswith(".json"))
+
+
+def preset(name: str) -> TransferFunction:
+    """One of the built-in presets (``preset_names()``)."""
+    names = preset_names()
+    if name not in names:
+        raise VomkitError(f"unknown preset {name!r}; choose one of {', '.join(names + ['auto'])}")
+    text = resources.files("vomkit.presets").joinpath(f"{name}.json").read_text()
+    return TransferFunction.from_dict(json.loads(text), source=f"preset {name}")
+
+
+def auto_transfer_function(data: np.ndarray) -> TransferFunction:
+    """A generic preset for data of unknown units: a grey-to-warm ramp over the upper values.
+
+    Opacity rises from 0 at the 60th percentile of the non-background values to 0.8 at the
+    99th; meant as a starting point for MRI and non-HU scans, adjustable with ``shift``.
+    """
+    sample = data[:: max(1, data.shape[0] // 64), :: max(1, data.shape[1] // 64)].ravel()
+    lo, hi = float(sample.min()), float(sample.max())
+    fg = sample[sample > lo + 0.05 * (hi - lo)]
+    if fg.size < 16:
+        fg = sample
+    p60, p99 = (float(v) for v in np.percentile(fg, [60, 99]))
+    if p99 <= p60:
+        p60, p99 = lo, max(hi, lo + 1.0)
+    mid = 0.5 * (p60 + p99)
+    return TransferFunction(
+        name="auto",
+        description="ramp over the 60th..99th percentile of the foreground values",
+        opacity_points=((p60, 0.0), (mid, 0.35), (p99, 0.8)),
+        color_points=((p60, 0.55, 0.35, 0.25), (mid, 0.85, 0.7, 0.55), (p99, 1.0, 0.98, 0.92)),
+    )
+
+
+def looks_like_hu(data: np.ndarray) -> bool:
+    """True when the value range is that of CT in Hounsfield units (air near -1000)."""
+    return bool(data.min() <= -500 and data.max() >= 100)
+
+
+def resolve_transfer_function(name_or_tf, data: np.ndarray) -> TransferFunction:
+    """A TransferFunction from a preset name, ``"auto"`` (by the data's range) or itself."""
+    if isinstance(name_or_tf, TransferFunction):
+        return name_or_tf
+    if name_or_tf is None or name_or_tf == "auto":
+        return preset("ct-bone") if looks_like_hu(data) else auto_transfer_function(data)
+    return preset(str(name_or_tf))
+
+
+def load_transfer_function(path: str | Path) -> TransferFunction:
+    """Read a transfer function JSON written by :func:`save_transfer_function`."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise VomkitError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise VomkitError(f"{p}: cannot read ({e.__class__.__name__})") from None
+    except json.JSONDecodeError as e:
+        raise VomkitError(f"{p}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    return TransferFunction.from_dict(d, source=str(p))
+
+
+def save_transfer_function(tf: TransferFunction, path: str | Path) -> None:
+    from .outputs import write_text_atomic
+
+    write_text_atomic(Path(path), json.dumps(tf.to_dict(), indent=1) + "\n")

@@ -1,0 +1,515 @@
+"""io/: NIfTI, NRRD and .npy files -> Volume (z, y, x) with a RAS+ affine, and label maps."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import nibabel as nib
+import nrrd
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+import vomkit.io as vio
+from vomkit.errors import LoadError
+from vomkit.io import Reader, load, load_labels
+from vomkit.io.numpy_format import read_npy
+from vomkit.volume import Structure, Volume
+
+# A small array indexed (x, y, z) the way nibabel and pynrrd hold it, every value distinct.
+SHAPE_XYZ = (4, 5, 6)
+ARRAY_XYZ = np.arange(np.prod(SHAPE_XYZ), dtype=np.int16).reshape(SHAPE_XYZ)
+# Anisotropic (1 x 1 x 2 mm) with x flipped and an origin.
+AFFINE = np.array(
+    [
+        [-1.0, 0.0, 0.0, 10.0],
+        [0.0, 1.0, 0.0, -20.0],
+        [0.0, 0.0, 2.0, 30.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+)
+
+
+def save_nifti(path: Path, array_xyz: np.ndarray, affine: np.ndarray = AFFINE) -> Path:
+    nib.save(nib.Nifti1Image(array_xyz, affine), path)
+    return path
+
+
+def assert_same_grid_data(volume: Volume, array_xyz: np.ndarray) -> None:
+    """``volume.data`` is ``array_xyz`` indexed (z, y, x), C-contiguous, same dtype."""
+    assert volume.shape == array_xyz.shape[::-1]
+    assert volume.data.flags.c_contiguous
+    assert volume.data.dtype == array_xyz.dtype.newbyteorder("=")
+    assert_array_equal(volume.data, array_xyz.T)
+    i, j, k = 3, 1, 4
+    assert volume.data[k, j, i] == array_xyz[i, j, k]
+
+
+# --- NIfTI -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("suffix", [".nii", ".nii.gz"])
+def test_nifti_round_trip_keeps_data_axes_and_affine(tmp_path, suffix):
+    path = save_nifti(tmp_path / f"ct{suffix}", ARRAY_XYZ)
+    volume = load(path)
+    assert_same_grid_data(volume, ARRAY_XYZ)
+    assert_allclose(volume.affine, AFFINE)
+    assert volume.spacing == pytest.approx((1.0, 1.0, 2.0))
+    assert volume.source == str(path)
+    assert volume.labels is None
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "int16", "uint16", "int32", "float32", "float64"])
+def test_nifti_keeps_the_file_dtype(tmp_path, dtype):
+    array = ARRAY_XYZ.astype(dtype)
+    volume = load(save_nifti(tmp_path / "v.nii.gz", array))
+    assert_same_grid_data(volume, array)
+
+
+def test_nifti_trailing_singleton_dimension_is_squeezed(tmp_path):
+    volume = load(save_nifti(tmp_path / "v.nii.gz", ARRAY_XYZ[..., None]))
+    assert_same_grid_data(volume, ARRAY_XYZ)
+
+
+def test_nifti_big_endian_becomes_native(tmp_path):
+    header = nib.Nifti1Header(endianness=">")
+    header.set_data_dtype(np.uint16)  # a fresh header says float32
+    path = tmp_path / "be.nii"
+    nib.save(nib.Nifti1Image(ARRAY_XYZ.astype(np.uint16), AFFINE, header=header), path)
+    assert nib.load(path).header.endianness == ">"
+    volume = load(path)
+    assert volume.data.dtype == np.dtype("uint16")
+    assert volume.data.dtype.isnative
+    assert_array_equal(volume.data, ARRAY_XYZ.T)
+
+
+# --- NRRD --------------------------------------------------------------------------------
+
+LPS_HEADER = {
+    "space": "left-posterior-superior",
+    # One row per array axis (x, y, z index): the world step along it, in LPS mm.
+    "space directions": np.array([[0.0, 1.5, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, -3.0]]),
+    "space origin": np.array([5.0, -7.0, 11.0]),
+}
+
+
+def expected_ras(header: dict, ijk: tuple[int, int, int]) -> np.ndarray:
+    """World RAS position of voxel (i, j, k) from an LPS NRRD header, computed by hand."""
+    lps = header["space origin"] + np.asarray(ijk, float) @ header["space directions"]
+    return lps * np.array([-1.0, -1.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    ("name", "detached", "encoding"),
+    [
+        ("v.nrrd", False, "gzip"),
+        ("v.nrrd", False, "raw"),
+        ("v.nhdr", True, "raw"),
+        ("v.nhdr", True, "gzip"),
+    ],
+)
+def test_nrrd_round_trip_with_lps_space_gives_ras_affine(tmp_path, name, detached, encoding):
+    path = tmp_path / name
+    header = {**LPS_HEADER, "encoding": encoding}
+    nrrd.write(str(path), ARRAY_XYZ, header, detached_header=detached)
+    if detached:
+        assert "data file" in path.read_text(errors="replace")
+    volume = load(path)
+    assert_same_grid_data(volume, ARRAY_XYZ)
+    for ijk in [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (3, 4, 5)]:
+        assert_allclose(volume.affine @ [*ijk, 1.0], [*expected_ras(LPS_HEADER, ijk), 1.0])
+    assert volume.spacing == pytest.approx((1.5, 2.0, 3.0))
+
+
+def test_nrrd_ras_space_is_kept_as_is(tmp_path):
+    path = tmp_path / "ras.nrrd"
+    directions = np.diag([0.5, 0.75, 2.0])
+    header = {"space": "right-anterior-superior", "space directions": directions}
+    header["space origin"] = np.array([1.0, 2.0, 3.0])
+    nrrd.write(str(path), ARRAY_XYZ, header)
+    affine = load(path).affine
+    assert_allclose(affine[:3, :3], directions)
+    assert_allclose(affine[:3, 3], [1.0, 2.0, 3.0])
+
+
+def test_nrrd_without_space_uses_spacings(tmp_path):
+    with_spacings, bare = tmp_path / "s.nrrd", tmp_path / "bare.nrrd"
+    nrrd.write(str(with_spacings), ARRAY_XYZ, {"spacings": [0.5, 1.0, 2.5]})
+    nrrd.write(str(bare), ARRAY_XYZ)
+    assert_allclose(load(with_spacings).affine, np.diag([0.5, 1.0, 2.5, 1.0]))
+    assert_allclose(load(bare).affine, np.eye(4))
+
+
+def test_nrrd_big_endian_becomes_native(tmp_path):
+    path = tmp_path / "be.nhdr"
+    nrrd.write(str(path), ARRAY_XYZ.astype(">u2"), {"encoding": "raw"}, detached_header=True)
+    assert "endian: big" in path.read_text()
+    volume = load(path)
+    assert volume.data.dtype == np.dtype("uint16")
+    assert volume.data.dtype.isnative
+    assert_array_equal(volume.data, ARRAY_XYZ.T)
+
+
+def test_nrrd_singleton_non_spatial_axis_is_dropped(tmp_path):
+    path = tmp_path / "v.nrrd"
+    directions = np.vstack([np.full(3, np.nan), np.diag([1.0, 2.0, 3.0])])
+    header = {"space": "RAS", "space directions": directions, "kinds": ["vector"] + 3 * ["domain"]}
+    nrrd.write(str(path), ARRAY_XYZ[None], header)
+    volume = load(path)
+    assert_same_grid_data(volume, ARRAY_XYZ)
+    assert volume.spacing == pytest.approx((1.0, 2.0, 3.0))
+
+
+# --- .npy --------------------------------------------------------------------------------
+
+
+def test_npy_is_read_as_zyx_with_1mm_spacing(tmp_path):
+    array_zyx = ARRAY_XYZ.T.copy()
+    path = tmp_path / "v.npy"
+    np.save(path, array_zyx)
+    volume = load(path)
+    assert_array_equal(volume.data, array_zyx)
+    assert volume.data.dtype == array_zyx.dtype
+    assert volume.shape == (6, 5, 4)
+    assert_allclose(volume.affine, np.eye(4))
+
+
+def test_npy_spacing_and_fortran_order(tmp_path):
+    array_zyx = np.asfortranarray(ARRAY_XYZ.T.astype(np.float32))
+    path = tmp_path / "f.npy"
+    np.save(path, array_zyx)
+    volume = read_npy(path, spacing=(0.5, 0.5, 2.0))
+    assert volume.data.flags.c_contiguous
+    assert_array_equal(volume.data, array_zyx)
+    assert_allclose(volume.affine, np.diag([0.5, 0.5, 2.0, 1.0]))
+
+
+def test_npy_object_array_is_refused(tmp_path):
+    path = tmp_path / "objects.npy"
+    np.save(path, np.empty((2, 2, 2), dtype=object), allow_pickle=True)
+    with pytest.raises(LoadError, match="Python objects") as info:
+        load(path)
+    assert str(path) in str(info.value)
+
+
+# --- the registry ------------------------------------------------------------------------
+
+
+def test_a_new_format_slots_in_with_one_registry_entry(tmp_path, monkeypatch):
+    def read_raw_cube(path: Path) -> Volume:
+        data = np.fromfile(path, dtype=np.uint8).reshape(2, 2, 2)
+        return Volume(data=data, source=str(path))
+
+    raw = Reader("raw cube", (".cube",), read_raw_cube)
+    monkeypatch.setattr(vio, "READERS", [*vio.READERS, raw])
+    path = tmp_path / "v.cube"
+    path.write_bytes(bytes(range(8)))
+    assert_array_equal(load(path).data.ravel(), np.arange(8))
+    with pytest.raises(LoadError, match=r"raw cube \(\.cube\)"):
+        load(tmp_path)
+
+
+def test_file_is_left_untouched(tmp_path):
+    paths = [save_nifti(tmp_path / "v.nii", ARRAY_XYZ), tmp_path / "v.npy"]
+    np.save(paths[1], ARRAY_XYZ.T)
+    paths.append(tmp_path / "v.nrrd")
+    nrrd.write(str(paths[2]), ARRAY_XYZ, {"encoding": "raw"})
+    before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in paths}
+    volumes = [load(p) for p in paths]
+    for volume in volumes:
+        if volume.data.flags.writeable:
+            volume.data.fill(0)  # the data must be a copy, not a view of the file
+    assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in paths} == before
+
+
+# --- labels ------------------------------------------------------------------------------
+
+
+def make_image(tmp_path: Path) -> Volume:
+    return load(save_nifti(tmp_path / "image.nii.gz", ARRAY_XYZ))
+
+
+def test_binary_float_mask_becomes_label_1_named_after_the_file(tmp_path):
+    image = make_image(tmp_path)
+    mask = (ARRAY_XYZ % 3 == 0).astype(np.float32)
+    volume = load(tmp_path / "image.nii.gz", labels=save_nifti(tmp_path / "aorta.nii.gz", mask))
+    assert volume.labels.dtype == np.int32
+    assert_array_equal(volume.labels, mask.T.astype(np.int32))
+    assert volume.structures == (Structure(id=1, name="aorta"),)
+    assert_array_equal(volume.data, image.data)
+
+
+def test_0_255_mask_becomes_label_1(tmp_path):
+    image = make_image(tmp_path)
+    mask = np.where(ARRAY_XYZ > 50, 255, 0).astype(np.uint8)
+    volume = load_labels(save_nifti(tmp_path / "liver.nii", mask), image)
+    assert_array_equal(volume.labels, (mask.T > 0).astype(np.uint8))
+    assert volume.structures == (Structure(id=1, name="liver"),)
+
+
+def test_empty_mask_still_names_its_structure(tmp_path):
+    image = make_image(tmp_path)
+    path = save_nifti(tmp_path / "renal_arteries.nii.gz", np.zeros(SHAPE_XYZ, np.uint8))
+    volume = load_labels(path, image)
+    assert volume.label_ids() == []
+    assert volume.structures == (Structure(id=1, name="renal_arteries"),)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int16, np.uint64])
+def test_multi_label_map_names_each_id_present(tmp_path, dtype):
+    image = make_image(tmp_path)
+    label_map = np.zeros(SHAPE_XYZ, dtype)
+    label_map[0], label_map[2] = 2, 5
+    path = tmp_path / "organs.nrrd"
+    nrrd.write(str(path), label_map)
+    volume = load_labels(path, image)
+    assert volume.label_ids() == [2, 5]
+    assert [s.name for s in volume.structures] == ["label 2", "label 5"]
+    assert_array_equal(volume.labels, label_map.T)
+
+
+def test_mask_stored_with_flipped_axes_is_paired_through_world_coordinates(tmp_path):
+    # The image is RAS with positive steps. The mask holds the same grid in LPS, also with
+    # positive steps, so in RAS its x and y indices run the other way: mask voxel (a, b, c)
+    # sits at RAS (3 - a, 8 - 2b, 3c), i.e. on image voxel (3 - a, 4 - b, c).
+    image = Volume(data=ARRAY_XYZ.T, affine=np.diag([1.0, 2.0, 3.0, 1.0]), source="image")
+    mask_xyz = np.zeros(SHAPE_XYZ, np.uint8)
+    mask_xyz[0, 1, 2] = 1  # the image voxel (3, 3, 2) once x and y are reversed
+    header = {
+        "space": "left-posterior-superior",
+        "space directions": np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]]),
+        "space origin": np.array([-3.0, -8.0, 0.0]),
+    }
+    path = tmp_path / "mask.nrrd"
+    nrrd.write(str(path), mask_xyz, header)
+    volume = load_labels(path, image)
+    assert np.argwhere(volume.labels).tolist() == [[2, 3, 3]]  # (z, y, x)
+
+
+def test_npy_labels_pair_by_index(tmp_path):
+    image = make_image(tmp_path)
+    labels_zyx = (ARRAY_XYZ.T > 60).astype(np.uint16)
+    path = tmp_path / "mask.npy"
+    np.save(path, labels_zyx)
+    assert_array_equal(load_labels(path, image).labels, labels_zyx)
+
+
+# --- bad input -------------------------------------------------------------------------
+
+
+def _missing(tmp_path):
+    return tmp_path / "nope.nii.gz"
+
+
+def _directory(tmp_path):
+    (tmp_path / "series").mkdir()
+    return tmp_path / "series"
+
+
+def _unknown_suffix(tmp_path):
+    path = tmp_path / "ct.mha"
+    path.write_bytes(b"ObjectType = Image\n")
+    return path
+
+
+def _truncated_nii_gz(tmp_path):
+    rng = np.random.default_rng(0)
+    full = save_nifti(tmp_path / "full.nii.gz", rng.integers(0, 999, (20, 20, 20), np.int16))
+    data = full.read_bytes()
+    path = tmp_path / "cut.nii.gz"
+    path.write_bytes(data[: len(data) // 2])
+    return path
+
+
+def _random_bytes_nrrd(tmp_path):
+    path = tmp_path / "noise.nrrd"
+    path.write_bytes(np.random.default_rng(1).bytes(2000))
+    return path
+
+
+def _nrrd_magic_then_garbage(tmp_path):
+    path = tmp_path / "garbage.nrrd"
+    path.write_bytes(b"NRRD0004\n" + np.random.default_rng(2).bytes(2000))
+    return path
+
+
+def _two_d(tmp_path):
+    return save_nifti(tmp_path / "slice.nii.gz", ARRAY_XYZ[:, :, 0])
+
+
+def _four_d(tmp_path):
+    return save_nifti(tmp_path / "series.nii.gz", np.stack([ARRAY_XYZ] * 2, axis=-1))
+
+
+def _nan(tmp_path):
+    array = ARRAY_XYZ.astype(np.float32)
+    array[1, 1, 1] = np.nan
+    return save_nifti(tmp_path / "nan.nii.gz", array)
+
+
+def _complex(tmp_path):
+    return save_nifti(tmp_path / "complex.nii", ARRAY_XYZ.astype(np.complex64))
+
+
+def _detached_without_data_file(tmp_path):
+    path = tmp_path / "lost.nhdr"
+    nrrd.write(str(path), ARRAY_XYZ, {"encoding": "raw"}, detached_header=True)
+    (tmp_path / "lost.raw").unlink()
+    return path
+
+
+def _short_nrrd_data(tmp_path):
+    path = tmp_path / "short.nhdr"
+    nrrd.write(str(path), ARRAY_XYZ, {"encoding": "raw"}, detached_header=True)
+    raw = tmp_path / "short.raw"
+    raw.write_bytes(raw.read_bytes()[:-10])
+    return path
+
+
+def _truncated_npy(tmp_path):
+    path = tmp_path / "cut.npy"
+    np.save(path, ARRAY_XYZ.T)
+    path.write_bytes(path.read_bytes()[:-10])
+    return path
+
+
+BAD_INPUT = [
+    (_missing, "no such file"),
+    (_directory, "is a directory.*supported formats: NIfTI"),
+    (_unknown_suffix, r"unsupported file type '\.mha'.*NRRD \(\.nrrd, \.nhdr\)"),
+    (_truncated_nii_gz, "truncated or corrupt"),
+    (_random_bytes_nrrd, "not a readable NRRD file: Invalid NRRD magic line"),
+    (_nrrd_magic_then_garbage, "malformed NRRD header"),
+    (_two_d, "expected a 3-D volume, got 2-D data of size 4 x 5"),
+    (_four_d, "expected a 3-D volume, got 4-D data"),
+    (_nan, "NaN"),
+    (_complex, "unsupported voxel type complex64"),
+    (_detached_without_data_file, "its data file .*lost.raw does not exist"),
+    (_short_nrrd_data, "not a readable NRRD file: Size of the data"),
+    (_truncated_npy, "not a readable NumPy .npy file"),
+]
+
+
+@pytest.mark.parametrize(
+    ("make", "problem"),
+    [pytest.param(make, problem, id=make.__name__.strip("_")) for make, problem in BAD_INPUT],
+)
+def test_bad_input_is_a_load_error_naming_the_file(tmp_path, make, problem):
+    path = make(tmp_path)
+    with pytest.raises(LoadError, match=problem) as info:
+        load(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ")
+    assert "\n" not in message
+    # Raised "from None": the CLI shows one line, never the library's traceback.
+    assert info.value.__cause__ is None
+    assert info.value.__context__ is None or info.value.__suppress_context__
+
+
+def test_label_grid_mismatch_names_the_label_file(tmp_path):
+    image = make_image(tmp_path)
+    path = save_nifti(tmp_path / "small.nii.gz", np.zeros((3, 5, 6), np.uint8))
+    with pytest.raises(LoadError, match="does not share the image grid") as info:
+        load_labels(path, image)
+    assert str(info.value).startswith(f"{path}: label volume of shape (6, 5, 3)")
+
+
+def test_non_integer_labels_are_refused(tmp_path):
+    image = make_image(tmp_path)
+    path = save_nifti(tmp_path / "soft.nii.gz", np.full(SHAPE_XYZ, 0.5, np.float32))
+    with pytest.raises(LoadError, match="integer") as info:
+        load_labels(path, image)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("name", ["v.nii.gz", "v.nrrd", "v.npy"])
+def test_volume_too_large_for_memory_is_refused_before_reading(tmp_path, monkeypatch, name):
+    path = tmp_path / name
+    if name == "v.npy":
+        np.save(path, ARRAY_XYZ.T)
+    elif name == "v.nrrd":
+        nrrd.write(str(path), ARRAY_XYZ)
+    else:
+        save_nifti(path, ARRAY_XYZ)
+    monkeypatch.setattr(vio._common, "available_memory", lambda: 100)
+    with pytest.raises(LoadError, match="does not fit in the 0 MiB of memory") as info:
+        load(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads unreadable files"
+)
+def test_unreadable_file_is_a_load_error(tmp_path):
+    path = save_nifti(tmp_path / "secret.nii.gz", ARRAY_XYZ)
+    path.chmod(0)
+    try:
+        with pytest.raises(LoadError, match="permission denied"):
+            load(path)
+    finally:
+        path.chmod(0o644)
+
+
+def test_library_permission_error_becomes_a_load_error(tmp_path):
+    # Root (as in CI containers) reads any file, so the translation is tested on its own.
+    path = tmp_path / "secret.nii.gz"
+    with pytest.raises(LoadError, match="permission denied") as info:
+        with vio._common.reader_errors(path, "NIfTI"):
+            raise PermissionError(13, "Permission denied", str(path))
+    assert str(info.value) == f"{path}: permission denied"
+
+
+# --- real data (../shared/data) ----------------------------------------------------------
+
+
+def data_file(shared_data: Path, relative: str) -> Path:
+    path = shared_data / relative
+    if not path.exists():
+        pytest.skip(f"{relative} is not in {shared_data}")
+    return path
+
+
+@pytest.mark.data
+def test_real_ct_head_detached_gzip_nrrd(shared_data):
+    volume = load(data_file(shared_data, "ct-head/CThead.nhdr"))
+    assert volume.shape == (113, 256, 256)
+    assert volume.spacing == pytest.approx((1.0, 1.0, 2.0))
+    assert volume.data.dtype == np.dtype("uint16")
+    assert volume.data.dtype.isnative
+    assert volume.value_range == (0.0, 3272.0)
+
+
+@pytest.mark.data
+def test_real_ct_tooth_raw_big_endian(shared_data):
+    path = data_file(shared_data, "ct-tooth/tooth.nhdr")
+    volume = load(path)
+    assert volume.shape == (161, 94, 103)
+    assert volume.data.dtype == np.dtype("uint16")
+    assert volume.data.dtype.isnative
+    # The raw file holds x fastest, so read as (z, y, x) it must equal the volume.
+    raw = np.fromfile(path.with_name("tooth.raw"), dtype=">u2").reshape(161, 94, 103)
+    assert_array_equal(volume.data, raw)
+
+
+@pytest.mark.data
+def test_real_cta_aorta_with_label_mask(shared_data):
+    ct = data_file(shared_data, "cta-aorta/ct.nii.gz")
+    volume = load(ct, labels=data_file(shared_data, "cta-aorta/labels/aorta.nii.gz"))
+    assert volume.shape == (164, 126, 120)
+    assert volume.data.dtype == np.int16
+    assert volume.spacing == pytest.approx((1.5, 1.5, 1.5))
+    assert volume.label_ids() == [1]
+    assert volume.structures == (Structure(id=1, name="aorta"),)
+    assert 0 < np.count_nonzero(volume.labels) < volume.labels.size
+    # Contrast-filled aorta: bright in HU.
+    assert volume.data[volume.labels == 1].mean() > 200
+
+
+@pytest.mark.data
+def test_real_mr_head_masks_pair_through_world_coordinates(shared_data):
+    # README: the NIfTI's voxel order is flipped in x and y relative to the NRRD masks.
+    mask_path = data_file(shared_data, "mr-head/brain-mask.nrrd")
+    volume = load(data_file(shared_data, "mr-head/mr.nii.gz"), labels=mask_path)
+    as_stored = load(mask_path).data
+    assert_array_equal(volume.labels, as_stored[:, ::-1, ::-1])

@@ -1,0 +1,165 @@
+"""The ray caster: numba against the numpy reference, and analytic geometry."""
+
+import numpy as np
+import pytest
+
+from vomkit.camera import Camera, generate_rays, view_frame
+from vomkit.params import RaycastParams, ShadingParams
+from vomkit.raycast import raycast
+from vomkit.transfer import TransferFunction
+from vomkit.volume import Volume, volume_from_array
+
+STEP_TF = TransferFunction(
+    color_points=[(-1, 0.9, 0.8, 0.7), (1, 0.9, 0.8, 0.7)],
+    opacity_points=[(-1e-3, 0.0), (0.0, 1.0)],
+)
+
+
+def sphere_volume(radius_mm=10.0, spacing=(1.0, 1.0, 1.0), extent_mm=31.0):
+    sx, sy, sz = spacing
+    nx, ny, nz = (int(round(extent_mm / s)) + 1 for s in spacing)
+    k, j, i = np.mgrid[:nz, :ny, :nx].astype(np.float64)
+    x, y, z = i * sx, j * sy, k * sz
+    c = np.array([x.max(), y.max(), z.max()]) / 2
+    dist = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2)
+    data = (radius_mm - dist).astype(np.float32)  # signed distance, > 0 inside
+    labels = (dist <= radius_mm).astype(np.uint8) * 3
+    vol = Volume(data=data, affine=np.diag([sx, sy, sz, 1.0]), labels=labels)
+    return vol, c, radius_mm
+
+
+def blob_volume():
+    rng = np.random.default_rng(3)
+    shape = (14, 17, 19)
+    k, j, i = np.mgrid[: shape[0], : shape[1], : shape[2]].astype(np.float64)
+    data = np.zeros(shape)
+    for _ in range(5):
+        c = rng.uniform(3, 12, 3)
+        data += 100 * np.exp(-((i - c[0]) ** 2 + (j - c[1]) ** 2 + (k - c[2]) ** 2) / 9.0)
+    labels = (data > 40).astype(np.int32) + (data > 80)
+    theta = np.radians(20)
+    rot = np.array(
+        [[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0], [0, 0, 1]]
+    )
+    affine = np.eye(4)
+    affine[:3, :3] = rot @ np.diag([1.0, 1.3, 2.0])
+    affine[:3, 3] = (-5, 7, 11)
+    return Volume(data=data.astype(np.float32), affine=affine, labels=labels)
+
+
+BLOB_TF = TransferFunction(
+    color_points=[(0, 0.2, 0.4, 0.9), (50, 0.9, 0.6, 0.3), (120, 1, 1, 1)],
+    opacity_points=[(0, 0.0), (20, 0.0), (60, 0.3), (120, 0.9)],
+)
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+@pytest.mark.parametrize("shaded", [True, False])
+def test_numba_matches_reference(projection, shaded):
+    vol = blob_volume()
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3, projection=projection)
+    kw = dict(
+        params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
+        shading=ShadingParams(enabled=shaded, light_azimuth=15),
+    )
+    got = raycast(vol, BLOB_TF, cam, (40, 32), **kw)
+    want = raycast(vol, BLOB_TF, cam, (40, 32), backend="reference", **kw)
+    assert got.color.shape == (32, 40, 4) and got.depth.dtype == np.float32
+    assert got.ids.dtype == np.int32
+    np.testing.assert_allclose(got.color, want.color, atol=2e-5)
+    np.testing.assert_allclose(got.depth, want.depth, atol=2e-5)
+    assert np.mean(got.ids != want.ids) < 0.005
+    fg = got.depth < 1
+    assert 0.05 < fg.mean() < 0.95  # the scene has both foreground and background
+    assert set(np.unique(got.ids)) <= {0, 1, 2} and np.mean(got.ids[fg] > 0) > 0.8
+
+
+def analytic_sphere_depth(vol, center, radius, cam, w, h):
+    frame = view_frame(cam, vol.bounds_world())
+    o, d = generate_rays(frame, w, h)
+    oc = o - center
+    b = np.einsum("ijk,ijk->ij", oc, d)
+    disc = b**2 - (np.einsum("ijk,ijk->ij", oc, oc) - radius**2)
+    t = -b - np.sqrt(np.maximum(disc, 0))
+    proj = vol.bounds_world() @ frame.forward
+    z = ((o + t[..., None] * d) @ frame.forward - proj.min()) / (proj.max() - proj.min())
+    return np.where(disc > 0, z, 1.0), disc, proj.max() - proj.min()
+
+
+@pytest.mark.parametrize("spacing", [(1.0, 1.0, 1.0), (1.0, 1.0, 2.0), (0.8, 1.6, 1.2)])
+def test_orthographic_sphere_depth_is_the_cap(spacing):
+    vol, center, radius = sphere_volume(spacing=spacing)
+    cam = Camera(projection="orthographic", azimuth=25, elevation=-15)
+    w = h = 64
+    buf = raycast(vol, STEP_TF, cam, (w, h), shading=ShadingParams(enabled=False))
+    want, disc, extent = analytic_sphere_depth(vol, center, radius, cam, w, h)
+    # Well inside the silhouette the depth is the cap within one voxel (of the largest axis).
+    inner = disc > (0.2 * radius) ** 2 * 4
+    tol = max(spacing) / extent
+    assert np.abs(buf.depth[inner] - want[inner]).max() < tol
+    assert np.all(buf.depth[disc < -4.0] == 1.0)  # clear background is exactly 1
+    # ids: the label under the surface (id_search looks just behind the depth sample) ...
+    solid = np.mean(buf.ids[inner] == 3)
+    assert solid > 0.97 and np.all(buf.ids[buf.depth == 1] == 0)
+    # ... while SPEC's exact definition (id_search = 0) misses often at a mask's own edge.
+    exact = raycast(vol, STEP_TF, cam, (w, h), params=RaycastParams(id_search=0.0),
+                    shading=ShadingParams(enabled=False))  # fmt: skip
+    np.testing.assert_array_equal(exact.depth, buf.depth)
+    assert np.mean(exact.ids[inner] == 3) < solid - 0.1
+
+
+def test_anisotropic_sphere_stays_round():
+    vol, center, radius = sphere_volume(spacing=(1.0, 1.0, 2.0))
+    assert vol.shape == (17, 32, 32)  # half as many slices as rows
+    buf = raycast(
+        vol, STEP_TF, Camera(projection="orthographic"), (96, 96),
+        shading=ShadingParams(enabled=False),
+    )  # fmt: skip
+    fg = buf.depth < 1
+    rows = np.flatnonzero(fg.any(axis=1))
+    cols = np.flatnonzero(fg.any(axis=0))
+    height, width = np.ptp(rows) + 1, np.ptp(cols) + 1
+    assert abs(height - width) <= 1
+    frame = view_frame(Camera(projection="orthographic"), vol.bounds_world())
+    expected = 2 * radius / (2 * frame.half_height) * 96
+    assert abs(width - expected) <= 2
+
+
+def test_opacity_threshold_moves_depth_back():
+    vol = blob_volume()
+    cam = Camera(zoom=1.2)
+    lo = raycast(vol, BLOB_TF, cam, (32, 32), params=RaycastParams(opacity_threshold=0.3))
+    hi = raycast(vol, BLOB_TF, cam, (32, 32), params=RaycastParams(opacity_threshold=0.8))
+    both = (lo.depth < 1) & (hi.depth < 1)
+    assert both.any()
+    assert np.all(hi.depth[both] >= lo.depth[both])
+    assert (hi.depth < 1).sum() < (lo.depth < 1).sum()
+
+
+def test_transparent_transfer_function_gives_background():
+    vol = blob_volume()
+    clear = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0)])
+    buf = raycast(vol, clear, Camera(), (16, 16))
+    assert np.all(buf.depth == 1.0) and np.all(buf.ids == 0) and np.all(buf.color == 0)
+
+
+def test_integer_volume_renders_like_its_float_copy():
+    vol = blob_volume()
+    as_int = Volume(data=np.rint(vol.data).astype(np.int16), affine=vol.affine)
+    as_float = Volume(data=np.rint(vol.data).astype(np.float32), affine=vol.affine)
+    a = raycast(as_int, BLOB_TF, Camera(), (24, 24))
+    b = raycast(as_float, BLOB_TF, Camera(), (24, 24))
+    np.testing.assert_allclose(a.color, b.color, atol=1e-5)
+    np.testing.assert_array_equal(a.depth, b.depth)
+
+
+def test_sample_distance_corrects_opacity():
+    # A uniform semi-transparent slab looks the same at any sampling rate.
+    data = np.full((20, 20, 20), 10.0, dtype=np.float32)
+    vol = volume_from_array(data)
+    tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.05)])
+    cam = Camera(projection="orthographic", zoom=3)
+    a = raycast(vol, tf, cam, (8, 8), params=RaycastParams(sample_distance=1 / 3))
+    b = raycast(vol, tf, cam, (8, 8), params=RaycastParams(sample_distance=1.0))
+    np.testing.assert_allclose(a.color[..., 3], b.color[..., 3], atol=0.02)
+    assert 0.5 < a.color[4, 4, 3] < 0.7  # 1 - 0.95^19 = 0.62
