@@ -8,11 +8,22 @@ from pathlib import Path
 import pytest
 
 
+def _data_dir() -> Path:
+    env = os.environ.get("VOMKIT_DATA")
+    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data_optional() -> Path | None:
+    """The real-data folder, or None where it is absent (for tests that skip only in part)."""
+    path = _data_dir()
+    return path if path.is_dir() else None
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """The real volumes in ``../shared/data`` (or ``$VOMKIT_DATA``); skips the test if absent."""
-    env = os.environ.get("VOMKIT_DATA")
-    path = Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    path = _data_dir()
     if not path.is_dir():
         pytest.skip(f"real data not found at {path} (set VOMKIT_DATA to its folder)")
     return path

@@ -147,9 +147,7 @@ def test_structure_selection_limits_effects():
     img = halos(rc, mask, build_vom(depth, mask), HaloParams(size_px=5))
     assert img[20, 22, 0] < 1.0  # halo next to structure 1
     assert img[20, 72, 0] == 1.0  # none next to structure 2
-    dark = vicinity_darkening(
-        depth, mask, build_vom(depth, mask), VicinityParams(structures=(1,))
-    )
+    dark = vicinity_darkening(depth, mask, build_vom(depth, mask), VicinityParams(structures=(1,)))
     assert dark[:, 40:].max() == 0.0
 
 

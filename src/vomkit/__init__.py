@@ -1,11 +1,11 @@
 """vomkit: volume rendering with Vicinity Occlusion Maps.
 
-    >>> import vomkit
-    >>> vol = vomkit.sample()                      # the built-in CT phantom
-    >>> frame = vomkit.render(vol, size=(256, 256))
-    >>> frame.image.shape
-    (256, 256, 3)
-    >>> img = vomkit.shade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
+>>> import vomkit
+>>> vol = vomkit.sample()                      # the built-in CT phantom
+>>> frame = vomkit.render(vol, size=(256, 256))
+>>> frame.image.shape
+(256, 256, 3)
+>>> img = vomkit.shade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
 """
 
 from __future__ import annotations

@@ -6,8 +6,9 @@ as in an anterior photograph. ``azimuth`` turns the camera about the up axis (po
 camera moves towards the patient's left, showing the left side at 90), ``elevation`` raises it
 (positive: looking down from above), ``roll`` turns the image about the view direction.
 
-The frame fits the bounding sphere of the volume at ``zoom = 1``; ``zoom = 2`` shows half the
-height. ``pan`` moves the camera within the image plane, in mm (right, up).
+At ``zoom = 1`` the image height spans the longest side of the volume's box plus a 20% margin
+(at the focal plane); ``zoom = 2`` shows half of that. ``pan`` moves the camera within the
+image plane, in mm (right, up).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ class Camera:
         azimuth: degrees about the up axis, any value (typical -180..180).
         elevation: degrees above the horizontal, -90..90.
         roll: degrees about the view direction.
-        zoom: magnification, > 0 (1 fits the volume's bounding sphere).
+        zoom: magnification, > 0 (1 fits the volume's longest side with a margin).
         pan: (right, up) offset of the view centre in mm.
         projection: ``"perspective"`` or ``"orthographic"``.
         view_angle: vertical field of view in degrees for perspective, 1..120 (default 30).
@@ -76,9 +77,7 @@ def _rotate(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
     a = np.radians(degrees)
     axis = axis / np.linalg.norm(axis)
     return (
-        v * np.cos(a)
-        + np.cross(axis, v) * np.sin(a)
-        + axis * np.dot(axis, v) * (1.0 - np.cos(a))
+        v * np.cos(a) + np.cross(axis, v) * np.sin(a) + axis * np.dot(axis, v) * (1.0 - np.cos(a))
     )
 
 
@@ -99,7 +98,9 @@ def view_frame(camera: Camera, corners: np.ndarray) -> ViewFrame:
     """Place ``camera`` around the box with world ``corners`` (8, 3)."""
     corners = np.asarray(corners, dtype=np.float64)
     center = corners.mean(axis=0)
-    radius = float(np.max(np.linalg.norm(corners - center, axis=1)))
+    # Frame the largest side of the box with a 20% margin: the bounding sphere of a box
+    # leaves the content small, and scans rarely fill their box's corners.
+    radius = 1.2 * 0.5 * float(np.max(corners.max(axis=0) - corners.min(axis=0)))
     radius = max(radius, 1e-6)
     to_eye = np.array([0.0, 1.0, 0.0])
     up = np.array([0.0, 0.0, 1.0])
@@ -128,11 +129,7 @@ def generate_rays(frame: ViewFrame, width: int, height: int) -> tuple[np.ndarray
     aspect = width / height
     xs = ((np.arange(width) + 0.5) / width * 2.0 - 1.0) * aspect * frame.half_height
     ys = (1.0 - (np.arange(height) + 0.5) / height * 2.0) * frame.half_height
-    plane = (
-        frame.center
-        + xs[None, :, None] * frame.right
-        + ys[:, None, None] * frame.up
-    )
+    plane = frame.center + xs[None, :, None] * frame.right + ys[:, None, None] * frame.up
     if frame.perspective:
         eye = frame.center - frame.distance * frame.forward
         dirs = plane - eye

@@ -220,9 +220,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
     if both:
         vi["structures"] = both
     if args.vicinity_structures:
-        vi["structures"] = _structure_ids(
-            args.vicinity_structures, volume, "--vicinity-structures"
-        )
+        vi["structures"] = _structure_ids(args.vicinity_structures, volume, "--vicinity-structures")
     if vi:
         ch["vicinity"] = replace(scene.vicinity, **vi)
 

@@ -20,7 +20,9 @@ def _color(value: Any, what: str) -> Color:
     try:
         c = tuple(float(v) for v in value)
     except (TypeError, ValueError):
-        raise ParameterError(f"{what} must be three numbers R,G,B in [0, 1], got {value!r}") from None
+        raise ParameterError(
+            f"{what} must be three numbers R,G,B in [0, 1], got {value!r}"
+        ) from None
     if len(c) != 3 or not all(np.isfinite(c)) or min(c) < 0 or max(c) > 1:
         raise ParameterError(f"{what} must be three numbers R,G,B in [0, 1], got {value!r}")
     return c  # type: ignore[return-value]
@@ -40,8 +42,10 @@ def _number(obj: Any, name: str, lo: float, hi: float, *, lo_open: bool = False)
 
 def _size(obj: Any, name: str, lo: int = 1, hi: int = 256) -> None:
     v = getattr(obj, name)
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
-        isinstance(v, float) and v.is_integer()
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, np.integer))
+        and not (isinstance(v, float) and v.is_integer())
     ):
         raise ParameterError(f"{name} must be a whole number of pixels, got {v!r}")
     v = int(v)
@@ -98,18 +102,23 @@ class RaycastParams(_Serializable):
             rendered surface, where a nearest-neighbour label lookup falls outside a mask that
             ends at that same surface about half the time; 0 gives SPEC's exact definition
             (the id at the depth sample only), the default 2 makes selections solid.
+        jitter: offset each ray's first sample by a fixed per-pixel fraction of a step,
+            which trades the concentric "wood-grain" rings of fixed-step sampling on smooth
+            surfaces for a fine, deterministic noise (the same image on every run).
     """
 
     sample_distance: float = 0.5
     opacity_threshold: float = 0.95
     termination: float = 0.99
     id_search: float = 2.0
+    jitter: bool = True
 
     def __post_init__(self) -> None:
         _number(self, "sample_distance", 0.0, 4.0, lo_open=True)
         _number(self, "opacity_threshold", 0.0, 1.0, lo_open=True)
         _number(self, "termination", 0.0, 1.0, lo_open=True)
         _number(self, "id_search", 0.0, 8.0)
+        object.__setattr__(self, "jitter", bool(self.jitter))
         if self.termination < self.opacity_threshold:
             object.__setattr__(self, "termination", self.opacity_threshold)
 
@@ -173,9 +182,7 @@ class VicinityParams(_Serializable):
         _number(self, "factor", 0.0, 100.0)
         _number(self, "power", 0.0, 8.0, lo_open=True)
         object.__setattr__(self, "color", _color(self.color, "vicinity color"))
-        object.__setattr__(
-            self, "structures", _structures(self.structures, "vicinity structures")
-        )
+        object.__setattr__(self, "structures", _structures(self.structures, "vicinity structures"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -230,8 +237,17 @@ class HaloParams(_Serializable):
         object.__setattr__(self, "structure_colors", colors)
 
     def __hash__(self) -> int:  # dict field: hash by value for caching
-        return hash((self.enabled, self.size_px, self.weight, self.color, self.mode,
-                     self.structures, tuple(sorted(self.structure_colors.items()))))
+        return hash(
+            (
+                self.enabled,
+                self.size_px,
+                self.weight,
+                self.color,
+                self.mode,
+                self.structures,
+                tuple(sorted(self.structure_colors.items())),
+            )
+        )
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -14,7 +14,7 @@ Anatomy, in world mm (RAS+: +x right, +y anterior, +z superior; the volume centr
 - a 7 mm skull shell (cortical tables 1200 HU around 750 HU diploe) with orbits (bony
   bowls holding fat and eyes) opening at the face and a foramen magnum at the bottom, a
   mandible, and cervical vertebrae around a spinal cord;
-- brain (grey 40 HU, white 28 HU) with a folded surface under a thin CSF rim (8 HU), and
+- brain (grey 38 HU, white 26 HU) with a folded surface under a thin CSF rim (8 HU), and
   two crescent-shaped lateral ventricles (CSF, 5 HU);
 - contrast-filled arteries (420 HU): carotid and vertebral arteries entering from the neck,
   a circle of Willis, and anterior, middle and posterior cerebral artery trees that branch
@@ -53,8 +53,8 @@ _ORBIT_FAT = -80.0
 _EYE = 12.0
 _CSF_RIM = 8.0
 _CSF = 5.0
-_GREY = 40.0
-_WHITE = 28.0
+_GREY = 38.0
+_WHITE = 26.0
 _DIPLOE = 750.0
 _CORTICAL = 1200.0
 _THIN_BONE = 1000.0
@@ -98,11 +98,14 @@ class _Grid:
         ]
         # Width of the partial-volume ramp: about one voxel.
         self.ramp = float(np.cbrt(sx * sy * sz))
+        # Every point is within half a voxel diagonal of a voxel centre: tubes at least this
+        # thick rasterise to 26-connected voxel chains whatever their direction.
+        self.min_tube_radius = 0.5 * math.sqrt(sx * sx + sy * sy + sz * sz)
 
     def box(self, lo: Sequence[float], hi: Sequence[float]):
         """Slices and broadcastable (x, y, z) coordinates of the voxels in [lo, hi] mm."""
         ranges = []
-        for c, a, b in zip(self.axes, lo, hi):
+        for c, a, b in zip(self.axes, lo, hi, strict=True):
             i0, i1 = np.searchsorted(c, a), np.searchsorted(c, b, side="right")
             if i0 >= i1:
                 return None
@@ -193,7 +196,9 @@ def _merge(grid: _Grid, d_head, sdf, lo, hi, k: float) -> None:
 
 
 def _ellipse_box(centre, axes):
-    return [c - a for c, a in zip(centre, axes)], [c + a for c, a in zip(centre, axes)]
+    """The (lo, hi) corners in mm of an axis-aligned ellipsoid's bounding box."""
+    c, a = np.asarray(centre, float), np.asarray(axes, float)
+    return c - a, c + a
 
 
 def _head_sdf(grid: _Grid):
@@ -229,7 +234,7 @@ def _folds(x, y, z, f: float, phase: float):
 
 def _skull_and_brain(grid: _Grid, hu, labels, d_cran) -> None:
     (cx, cy, cz), (ax, ay, az) = _CRANIUM
-    box = grid.box((cx - 1.2 * ax, cy - 1.2 * ay, cz - 1.2 * az), (cx + 1.2 * ax, 1e9, 1e9))
+    box = grid.box((cx - 1.2 * ax, cy - 1.2 * ay, cz - 1.2 * az), (cx + 1.2 * ax, np.inf, np.inf))
     sl, x, y, z = box
     d = d_cran[sl]
     h, lab = hu[sl], labels[sl]
@@ -335,8 +340,8 @@ def _ventricles(grid: _Grid, hu, labels) -> None:
 
 # --- arteries -------------------------------------------------------------------------------
 
-_MAX_GENERATION = 6
-_MIN_RADIUS = 0.3
+_MAX_GENERATION = 7
+_MIN_RADIUS = 0.25
 
 
 def _inside_brain(p: np.ndarray) -> bool:
@@ -400,7 +405,7 @@ def _grow_tree(rng, p, u, length, radius, segments) -> None:
 
 def _polyline(points, radius, segments) -> None:
     pts = [np.asarray(p, float) for p in points]
-    segments.extend((a, b, radius) for a, b in zip(pts[:-1], pts[1:]))
+    segments.extend((a, b, radius) for a, b in zip(pts[:-1], pts[1:], strict=True))
 
 
 def _artery_segments(rng) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -422,8 +427,8 @@ def _artery_segments(rng) -> list[tuple[np.ndarray, np.ndarray, float]]:
             2.4,
             segs,
         )
-        _polyline([(s * 15, -14, -102), (s * 13, -16, -80), (s * 8, -20, -62), (s * 2, -15, -48)],
-                  1.6, segs)  # fmt: skip
+        vertebral = [(s * 15, -14, -102), (s * 13, -16, -80), (s * 8, -20, -62), (s * 2, -15, -48)]
+        _polyline(vertebral, 1.6, segs)
         # Circle of Willis: posterior communicating artery and the A1 segment.
         _polyline([ica_top, (s * 6, -6, -32)], 0.8, segs)
         _polyline([ica_top, aca_start], 1.3, segs)
@@ -439,7 +444,7 @@ def _artery_segments(rng) -> list[tuple[np.ndarray, np.ndarray, float]]:
 
 def _paint_segment(grid: _Grid, hu, labels, a, b, radius: float) -> None:
     """Rasterise a tube by distance to the segment, on the segment's bounding box only."""
-    r = max(radius, 0.6 * grid.ramp)  # keep thin vessels at least a voxel wide, connected
+    r = max(radius, grid.min_tube_radius)  # thin vessels stay connected on the grid
     pad = r + grid.ramp
     box = grid.box(np.minimum(a, b) - pad, np.maximum(a, b) + pad)
     if box is None:
@@ -472,9 +477,13 @@ def _grid_geometry(size: int, spacing) -> tuple[tuple[int, int, int], tuple[floa
     try:
         sp = tuple(float(v) for v in spacing)
     except (TypeError, ValueError):
-        raise ParameterError(f"phantom spacing must be three numbers in mm, got {spacing!r}") from None
+        raise ParameterError(
+            f"phantom spacing must be three numbers in mm, got {spacing!r}"
+        ) from None
     if len(sp) != 3 or not all(np.isfinite(sp)) or min(sp) <= 0:
-        raise ParameterError(f"phantom spacing must be three positive mm (x, y, z), got {spacing!r}")
+        raise ParameterError(
+            f"phantom spacing must be three positive mm (x, y, z), got {spacing!r}"
+        )
     nx, ny, nz = (round(FIELD_OF_VIEW_MM / s) for s in sp)
     if not all(16 <= n <= 1024 for n in (nx, ny, nz)):
         raise ParameterError(
@@ -505,13 +514,16 @@ def make_phantom(
             the head does not.
 
     Returns:
-        A :class:`Volume` of int16 HU indexed (z, y, x), with uint8 labels (1 skin/soft
-        tissue, 2 skull and other bone, 3 brain and spinal cord, 4 ventricles, 5 vessels;
-        0 air), :data:`STRUCTURES`, and the RAS+ affine ``diag(sx, sy, sz, 1)`` translated
-        so that the volume centre is at world (0, 0, 0): +x right, +y anterior (the face),
-        +z superior (the neck at -z).
+        A :class:`Volume` of int16 HU indexed (z, y, x), with uint8 labels (1 skin and
+        other soft tissue: scalp, fat, neck, eyes and the CSF rim around the brain; 2 skull
+        and other bone: mandible, vertebrae; 3 brain and spinal cord; 4 ventricles;
+        5 vessels, which override the others; 0 air), :data:`STRUCTURES`, and the RAS+
+        affine ``diag(sx, sy, sz, 1)`` translated so that the volume centre is at world
+        (0, 0, 0): +x right, +y anterior (the face), +z superior (the neck at -z).
     """
     shape, sp = _grid_geometry(size, spacing)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"phantom seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(seed)
     grid = _Grid(shape, sp)
 

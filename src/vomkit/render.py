@@ -11,8 +11,8 @@ from .camera import Camera
 from .params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams, _color
 from .raycast import RayBuffers, raycast
 from .transfer import TransferFunction, resolve_transfer_function
-from .vom import build_vom, halos, over_background, selection_mask, vicinity_shading
 from .volume import Volume
+from .vom import build_vom, halos, over_background, selection_mask, vicinity_shading
 
 
 @dataclass(eq=False)

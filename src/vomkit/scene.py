@@ -111,7 +111,9 @@ class Scene:
             if "transfer_function" in d:
                 tf = d["transfer_function"]
                 kw["transfer_function"] = (
-                    TransferFunction.from_dict(tf, source=source) if isinstance(tf, dict) else str(tf)
+                    TransferFunction.from_dict(tf, source=source)
+                    if isinstance(tf, dict)
+                    else str(tf)
                 )
             if "camera" in d:
                 cam = dict(d["camera"])

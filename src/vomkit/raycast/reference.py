@@ -104,7 +104,9 @@ def raycast_reference(
             safe = np.where(ok, gl, 1.0)
             ndl = np.abs(gw @ light) / safe
             ndh = np.abs(np.einsum("ij,ij->i", gw, half[act])) / safe
-            diff = np.where(ok, shading.ambient + shading.diffuse * ndl, shading.ambient + shading.diffuse)
+            diff = np.where(
+                ok, shading.ambient + shading.diffuse * ndl, shading.ambient + shading.diffuse
+            )
             spec = np.where(ok, shading.specular * ndh**shading.shininess, 0.0)
             c = c * diff[:, None] + spec[:, None]
         w = (1.0 - acc[act, 3]) * a

@@ -39,6 +39,16 @@ def _light_direction(frame, shading: ShadingParams) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def pixel_jitter(height: int, width: int) -> np.ndarray:
+    """A fixed pseudo-random fraction in [0, 1) per pixel (an integer hash, no RNG state)."""
+    idx = np.arange(height * width, dtype=np.uint64).reshape(height, width)
+    h = (idx + np.uint64(0x9E3779B97F4A7C15)) * np.uint64(0xBF58476D1CE4E5B9)
+    h ^= h >> np.uint64(31)
+    h *= np.uint64(0x94D049BB133111EB)
+    h ^= h >> np.uint64(29)
+    return (h >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+
+
 def setup_rays(
     volume: Volume,
     camera: Camera,
@@ -81,6 +91,8 @@ def setup_rays(
     dz = (dirs @ frame.forward) / extent
 
     step_mm = params.sample_distance * min(volume.spacing)
+    if params.jitter:
+        t_enter = t_enter + pixel_jitter(height, width) * step_mm
     return RaySetup(
         origin=np.ascontiguousarray(o_vox),
         direction=np.ascontiguousarray(d_vox),

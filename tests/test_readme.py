@@ -1,0 +1,72 @@
+"""The README's examples run, so they cannot rot."""
+
+import json
+import os
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+import vomkit
+from vomkit.cli import main
+from vomkit.transfer import TransferFunction
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def blocks(lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+
+
+def vomkit_commands() -> list[str]:
+    return [
+        line.strip()
+        for block in blocks("bash")
+        for line in block.splitlines()
+        if line.strip().startswith("vomkit ")
+    ]
+
+
+def test_readme_has_the_two_setup_commands_and_ci_runs_the_test_one():
+    setup = [b.strip() for b in blocks("bash") if "pip install" in b]
+    assert len(setup) == 2
+    assert "vomkit render" in setup[0] and "pytest" in setup[1]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert setup[1] in ci
+
+
+@pytest.mark.parametrize("command", vomkit_commands())
+def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional):
+    args = shlex.split(command)[1:]
+    for i, a in enumerate(args):
+        if a.startswith("../shared/data/"):
+            if shared_data_optional is None:
+                pytest.skip("../shared/data is not present")
+            args[i] = str(shared_data_optional / a.removeprefix("../shared/data/"))
+    out = args.index("-o") + 1
+    args[out] = str(tmp_path / Path(args[out]).name)
+    monkeypatch.chdir(tmp_path)
+    assert main(args + ["--size", "48x48", "-q"]) == 0
+    assert Path(args[out]).stat().st_size > 0
+
+
+def test_readme_python_example():
+    (code,) = blocks("python")
+    exec(compile(code, "README.md", "exec"), {"vomkit": vomkit})
+
+
+def test_readme_transfer_function_json_is_valid():
+    (text,) = blocks("json")
+    tf = TransferFunction.from_dict(json.loads(text))
+    assert tf.name == "mine" and len(tf.opacity_points) == 2
+
+
+def test_default_main_job_renders_without_arguments(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "-o", "vomkit.png", "--size", "48x48", "-q"]) == 0
+    assert (tmp_path / "vomkit.png").exists()
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "vomkit.png").stat().st_mode & 0o777 == 0o666 & ~umask
