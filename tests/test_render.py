@@ -325,10 +325,14 @@ def full_scene() -> Scene:
             pan=(3.0, -4.0),
             projection="orthographic",
             view_angle=40,
-        ),  # fmt: skip
+        ),
         raycast=RaycastParams(
-            sample_distance=0.75, opacity_threshold=0.8, termination=0.9, id_search=1.0
-        ),  # fmt: skip
+            sample_distance=0.75,
+            opacity_threshold=0.8,
+            termination=0.9,
+            id_search=1.0,
+            jitter=False,
+        ),
         shading=ShadingParams(
             enabled=False,
             ambient=0.3,
@@ -337,7 +341,7 @@ def full_scene() -> Scene:
             shininess=20,
             light_azimuth=10,
             light_elevation=15,
-        ),  # fmt: skip
+        ),
         vicinity=VicinityParams(
             enabled=False,
             size_px=7,
@@ -345,7 +349,7 @@ def full_scene() -> Scene:
             power=1.5,
             color=(0.5, 0.6, 0.7),
             structures=(3, 2),
-        ),  # fmt: skip
+        ),
         halo=HaloParams(
             enabled=False,
             size_px=9,
@@ -354,13 +358,16 @@ def full_scene() -> Scene:
             mode="additive",
             structures=(5,),
             structure_colors={5: (1.0, 0.0, 0.0), 2: (0.0, 1.0, 0.0)},
-        ),  # fmt: skip
+        ),
         background=(0.25, 0.5, 0.75),
     )
 
 
-@pytest.mark.parametrize("scene", [Scene(), full_scene(), full_scene().replace(transfer_function="ct-vessels")],
-                         ids=["default", "full", "preset"])  # fmt: skip
+@pytest.mark.parametrize(
+    "scene",
+    [Scene(), full_scene(), full_scene().replace(transfer_function="ct-vessels")],
+    ids=["default", "full", "preset"],
+)
 def test_scene_dict_round_trip_keeps_every_parameter(scene):
     back = Scene.from_dict(scene.to_dict())
     assert back == scene
@@ -369,6 +376,17 @@ def test_scene_dict_round_trip_keeps_every_parameter(scene):
     via_json = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
     assert via_json == scene
     assert via_json.halo.structure_colors == scene.halo.structure_colors
+
+
+def test_full_scene_sets_every_parameter():
+    """So that the round trips above cover every field, nested ones included."""
+    full, default = full_scene(), Scene()
+    for name in Scene.__dataclass_fields__:
+        a, b = getattr(full, name), getattr(default, name)
+        assert a != b, name
+        for sub in getattr(type(a), "__dataclass_fields__", {}):
+            if name != "transfer_function":
+                assert getattr(a, sub) != getattr(b, sub), f"{name}.{sub}"
 
 
 def test_scene_file_round_trip(tmp_path):
@@ -449,11 +467,6 @@ def test_bad_parameters_raise_parameter_error(make):
         make()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="camera.py Camera.__post_init__: float(v) on a non-numeric pan raises a bare "
-    "ValueError, not ParameterError",
-)
 def test_non_numeric_camera_pan_raises_parameter_error():
     with pytest.raises(ParameterError):
         Camera(pan=("a", "b"))

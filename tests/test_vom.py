@@ -162,3 +162,41 @@ def test_per_structure_halo_colors():
     left, right = img[20, 22], img[20, 72]
     assert left[0] == pytest.approx(1.0) and left[2] < 0.9  # reddish
     assert right[2] == pytest.approx(1.0) and right[0] < 0.9  # bluish
+
+
+SHADE_CASES = {
+    "defaults": (VicinityParams(), HaloParams()),
+    "selected": (
+        VicinityParams(structures=(1, 3), power=2.0, color=(1.0, 0.5, 0.0), size_px=3),
+        HaloParams(structures=(2,), mode="additive", color=(0.0, 0.0, 1.0), size_px=7),
+    ),
+    "colors": (
+        VicinityParams(enabled=False),
+        HaloParams(structure_colors={1: (1.0, 0.0, 0.0), 3: (0.0, 1.0, 0.0)}, weight=5.0),
+    ),
+    "huge-window": (VicinityParams(size_px=200), HaloParams(enabled=False)),
+    "both-off": (VicinityParams(enabled=False), HaloParams(enabled=False)),
+}
+
+
+@pytest.mark.parametrize("case", SHADE_CASES)
+def test_numba_shading_matches_numpy_reference(case):
+    from vomkit.raycast import RayBuffers
+    from vomkit.render import shade_buffers
+
+    h, w = 37, 53
+    depth = random_depth(h, w, fg=0.5)
+    ids = RNG.integers(0, 4, (h, w)).astype(np.int32)
+    ids[depth == 1.0] = 0
+    alpha = np.where(depth < 1, 1.0, RNG.uniform(0, 0.5, (h, w)))
+    color = np.concatenate([RNG.random((h, w, 3)) * alpha[..., None], alpha[..., None]], -1)
+    buffers = RayBuffers(color=color.astype(np.float32), depth=depth, ids=ids)
+    vicinity, halo = SHADE_CASES[case]
+    bg = (0.2, 0.3, 0.9)
+    got = shade_buffers(buffers, vicinity, halo, bg, backend="numba")
+    want = shade_buffers(buffers, vicinity, halo, bg, backend="numpy")
+    assert got.dtype == np.float32 and got.shape == (h, w, 3)
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    plain = np.clip(color[..., :3] + (1 - color[..., 3:]) * np.asarray(bg), 0, 1)
+    changed = np.abs(got - plain).max()
+    assert (changed < 1e-6) == (case == "both-off")  # float32 rounding only

@@ -61,7 +61,12 @@ class Camera:
                 f"camera projection must be one of {', '.join(PROJECTIONS)}, "
                 f"got {self.projection!r}"
             )
-        pan = tuple(float(v) for v in self.pan)
+        try:
+            pan = tuple(float(v) for v in self.pan)
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"camera pan must be two finite numbers (right, up) in mm, got {self.pan!r}"
+            ) from None
         if len(pan) != 2 or not np.isfinite(pan).all():
             raise ParameterError("camera pan must be two finite numbers (right, up) in mm")
         object.__setattr__(self, "pan", pan)

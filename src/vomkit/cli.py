@@ -70,6 +70,7 @@ def _add_scene_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("ray casting")
     g.add_argument("--sample-distance", type=float, help="step in voxels (default 0.5)")
     g.add_argument("--opacity-threshold", type=float, help="opacity of the depth sample (0.95)")
+    g.add_argument("--no-jitter", action="store_true", help="no per-pixel ray-start jitter")
     g.add_argument("--no-shading", action="store_true", help="no Phong shading")
     g.add_argument("--ambient", type=float)
     g.add_argument("--diffuse", type=float)
@@ -160,6 +161,23 @@ def _load_volume(args, scene):
     return volume, path, labels
 
 
+_OPTION_NAMES = {"size_px": "size", "opacity_threshold": "opacity-threshold",
+                 "sample_distance": "sample-distance", "view_angle": "view-angle"}  # fmt: skip
+
+
+def _replace(params, changes: dict, *, option: str = "--", prefix: str = ""):
+    """``dataclasses.replace`` whose errors name the command-line option that was wrong."""
+    try:
+        return replace(params, **changes)
+    except ParameterError as e:
+        message = str(e)
+        for key in changes:
+            if message.startswith(f"{prefix}{key} "):
+                name = option + _OPTION_NAMES.get(key, key.replace("_", "-"))
+                raise ParameterError(f"{name}: {message}") from None
+        raise
+
+
 def scene_from_args(args, volume, volume_path, labels_path):
     from .scene import Scene, load_scene, parse_size
     from .transfer import load_transfer_function, preset
@@ -189,7 +207,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
     if args.pan:
         cam["pan"] = _pair(args.pan, "pan")
     if cam:
-        ch["camera"] = replace(scene.camera, **cam)
+        ch["camera"] = _replace(scene.camera, cam, prefix="camera ")
 
     rc = {}
     if args.sample_distance is not None:
@@ -197,15 +215,17 @@ def scene_from_args(args, volume, volume_path, labels_path):
     if args.opacity_threshold is not None:
         rc["opacity_threshold"] = args.opacity_threshold
         rc["termination"] = max(scene.raycast.termination, args.opacity_threshold)
+    if args.no_jitter:
+        rc["jitter"] = False
     if rc:
-        ch["raycast"] = replace(scene.raycast, **rc)
+        ch["raycast"] = _replace(scene.raycast, rc)
 
     sh = {k: getattr(args, k) for k in ("ambient", "diffuse", "specular", "shininess")}
     sh = {k: v for k, v in sh.items() if v is not None}
     if args.no_shading:
         sh["enabled"] = False
     if sh:
-        ch["shading"] = replace(scene.shading, **sh)
+        ch["shading"] = _replace(scene.shading, sh)
 
     both = _structure_ids(args.structures, volume, "--structures") if args.structures else None
     vi = {}
@@ -222,7 +242,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
     if args.vicinity_structures:
         vi["structures"] = _structure_ids(args.vicinity_structures, volume, "--vicinity-structures")
     if vi:
-        ch["vicinity"] = replace(scene.vicinity, **vi)
+        ch["vicinity"] = _replace(scene.vicinity, vi, option="--vicinity-")
 
     ha = {}
     if args.no_halo:
@@ -246,7 +266,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
             colors[sid] = parse_color(col)
         ha["structure_colors"] = colors
     if ha:
-        ch["halo"] = replace(scene.halo, **ha)
+        ch["halo"] = _replace(scene.halo, ha, option="--halo-")
     return scene.replace(**ch)
 
 

@@ -43,12 +43,17 @@ def compose_figure(
     total_h = title_h + h + gap + cap_h
     canvas = Image.new("RGB", (total_w, total_h), (255, 255, 255))
     draw = ImageDraw.Draw(canvas)
+    # One font size for every title: the largest (up to font_px) at which each fits its panel.
+    size = font_px
+    while size > 7 and max(draw.textlength(t, font=font) for t in titles) > w - 4:
+        size -= 1
+        font = ImageFont.load_default(size=size)
     for i, (panel, title) in enumerate(zip(panels, titles, strict=False)):
         x = gap + i * (w + gap)
         arr = (np.clip(panel, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
         canvas.paste(Image.fromarray(arr), (x, title_h))
         tw = draw.textlength(title, font=font)
-        draw.text((x + (w - tw) / 2, (title_h - font_px) / 2), title, fill=(0, 0, 0), font=font)
+        draw.text((x + (w - tw) / 2, (title_h - size) / 2), title, fill=(0, 0, 0), font=font)
     if caption:
         small = ImageFont.load_default(size=max(10, int(font_px * 0.7)))
         draw.text((gap, title_h + h + gap / 2), caption, fill=(90, 90, 90), font=small)

@@ -73,17 +73,18 @@ class _Serializable:
         return asdict(self)  # type: ignore[call-overload]
 
     @classmethod
-    def from_dict(cls, d: dict, *, source: str = "scene"):
+    def from_dict(cls, d: dict):
+        """Build from a JSON object; errors say which parameter group was wrong."""
         if not isinstance(d, dict):
-            raise ParameterError(f"{source}: {cls.__name__} must be a JSON object")
+            raise ParameterError(f"{cls.__name__} must be a JSON object")
         names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
         unknown = set(d) - names
         if unknown:
-            raise ParameterError(f"{source}: unknown {cls.__name__} keys {sorted(unknown)}")
+            raise ParameterError(f"unknown {cls.__name__} keys {sorted(unknown)}")
         try:
             return cls(**d)
         except TypeError as e:
-            raise ParameterError(f"{source}: {cls.__name__}: {e}") from None
+            raise ParameterError(f"{cls.__name__}: {e}") from None
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Camera
+from .errors import ParameterError
 from .params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams, _color
 from .raycast import RayBuffers, raycast
 from .transfer import TransferFunction, resolve_transfer_function
@@ -52,13 +53,30 @@ def _halo_colors(ids: np.ndarray, halo: HaloParams) -> np.ndarray | None:
     return table[np.clip(ids, 0, top)]
 
 
+SHADE_BACKENDS = ("numba", "numpy")
+
+
 def shade_buffers(
     buffers: RayBuffers,
     vicinity: VicinityParams,
     halo: HaloParams,
     background: Color = (1.0, 1.0, 1.0),
+    *,
+    backend: str = "numba",
 ) -> np.ndarray:
-    """SPEC steps 2-6 on kept buffers: the final (H, W, 3) float32 image. No ray is cast."""
+    """SPEC steps 2-6 on kept buffers: the final (H, W, 3) float32 image. No ray is cast.
+
+    ``backend="numba"`` runs the fused kernels of ``vom.numba_backend``; ``"numpy"`` the
+    array-at-a-time reference path of ``vom.sat`` / ``vom.effects``. They agree to ~1e-6.
+    """
+    if backend == "numba":
+        from .vom.numba_backend import shade_numba
+
+        return shade_numba(buffers.color, buffers.depth, buffers.ids, vicinity, halo, background)
+    if backend != "numpy":
+        raise ParameterError(
+            f"unknown shading backend {backend!r}; choose one of {', '.join(SHADE_BACKENDS)}"
+        )
     depth, ids = buffers.depth, buffers.ids
     image = over_background(buffers.color, background)
     vom_v = None

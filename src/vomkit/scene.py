@@ -116,8 +116,10 @@ class Scene:
                     else str(tf)
                 )
             if "camera" in d:
+                if not isinstance(d["camera"], dict):
+                    raise ParameterError("camera must be a JSON object")
                 cam = dict(d["camera"])
-                if "pan" in cam:
+                if isinstance(cam.get("pan"), list):
                     cam["pan"] = tuple(cam["pan"])
                 kw["camera"] = Camera(**cam)
             for key, klass in (
@@ -127,9 +129,9 @@ class Scene:
                 ("halo", HaloParams),
             ):
                 if key in d:
-                    kw[key] = klass.from_dict(d[key], source=source)
+                    kw[key] = klass.from_dict(d[key])
             return cls(**kw)
-        except (ParameterError, TypeError) as e:
+        except (ParameterError, TypeError, ValueError) as e:
             raise VomkitError(f"{source}: {e}") from None
 
     def replace(self, **changes: Any) -> Scene:
