@@ -163,3 +163,34 @@ def test_sample_distance_corrects_opacity():
     b = raycast(vol, tf, cam, (8, 8), params=RaycastParams(sample_distance=1.0))
     np.testing.assert_allclose(a.color[..., 3], b.color[..., 3], atol=0.02)
     assert 0.5 < a.color[4, 4, 3] < 0.7  # 1 - 0.95^19 = 0.62
+
+
+@pytest.mark.parametrize("shaded", [True, False])
+def test_empty_space_skipping_gives_the_same_image(shaded):
+    import vomkit
+
+    vol = vomkit.sample(64)
+    tf = vomkit.preset("ct-bone")
+    cam = Camera(azimuth=40, elevation=25)
+    sh = ShadingParams(enabled=shaded)
+    skip = raycast(vol, tf, cam, (48, 48), params=RaycastParams(skip_empty=True), shading=sh)
+    full = raycast(vol, tf, cam, (48, 48), params=RaycastParams(skip_empty=False), shading=sh)
+    np.testing.assert_allclose(skip.color, full.color, atol=1e-6)
+    np.testing.assert_allclose(skip.depth, full.depth, atol=1e-6)
+    assert np.mean(skip.ids != full.ids) < 0.002
+
+
+def test_block_classification_follows_the_transfer_function():
+    from vomkit.raycast.skipping import BLOCK, block_ranges, classify_blocks
+
+    data = np.zeros((2 * BLOCK + 1, 2 * BLOCK + 1, 2 * BLOCK + 1), dtype=np.int16)
+    data[BLOCK + 3, 2, 2] = 500  # one bright voxel in block (1, 0, 0)
+    lo, hi = block_ranges(data)
+    assert lo.shape == (2, 2, 2) and hi[1, 0, 0] == 500 and hi[0, 1, 1] == 0
+    tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(100, 0.0), (400, 1.0)])
+    occ = classify_blocks(lo, hi, tf.lookup_table(0, 500, 0.5))
+    assert occ[1, 0, 0] == 1 and occ.sum() == 1
+    clear = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0)])
+    assert classify_blocks(lo, hi, clear.lookup_table(0, 500, 0.5)).sum() == 0
+    everything = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.2)])
+    assert classify_blocks(lo, hi, everything.lookup_table(0, 500, 0.5)).all()

@@ -106,6 +106,8 @@ class RaycastParams(_Serializable):
         jitter: offset each ray's first sample by a fixed per-pixel fraction of a step,
             which trades the concentric "wood-grain" rings of fixed-step sampling on smooth
             surfaces for a fine, deterministic noise (the same image on every run).
+        skip_empty: step over blocks of voxels the transfer function makes fully transparent
+            (empty-space skipping); the image is the same either way, only faster.
     """
 
     sample_distance: float = 0.5
@@ -113,6 +115,7 @@ class RaycastParams(_Serializable):
     termination: float = 0.99
     id_search: float = 2.0
     jitter: bool = True
+    skip_empty: bool = True
 
     def __post_init__(self) -> None:
         _number(self, "sample_distance", 0.0, 4.0, lo_open=True)
@@ -120,6 +123,7 @@ class RaycastParams(_Serializable):
         _number(self, "termination", 0.0, 1.0, lo_open=True)
         _number(self, "id_search", 0.0, 8.0)
         object.__setattr__(self, "jitter", bool(self.jitter))
+        object.__setattr__(self, "skip_empty", bool(self.skip_empty))
         if self.termination < self.opacity_threshold:
             object.__setattr__(self, "termination", self.opacity_threshold)
 

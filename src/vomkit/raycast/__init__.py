@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import weakref
+
 from ..camera import Camera
 from ..errors import ParameterError
 from ..params import RaycastParams, ShadingParams
@@ -11,6 +13,18 @@ from .buffers import RayBuffers
 from .setup import RaySetup, setup_rays
 
 BACKENDS = ("numba", "reference")
+
+# Block value ranges per volume, computed once (the data of a Volume never changes).
+_BLOCK_RANGES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _block_ranges(volume: Volume):
+    from .skipping import block_ranges
+
+    ranges = _BLOCK_RANGES.get(volume)
+    if ranges is None:
+        ranges = _BLOCK_RANGES[volume] = block_ranges(volume.data)
+    return ranges
 
 
 def raycast(
@@ -39,7 +53,16 @@ def raycast(
     if backend == "numba":
         from .numba_backend import raycast_numba
 
-        return raycast_numba(volume.data, volume.labels, lut, rays, params, shading)
+        occupancy = None
+        if params.skip_empty:
+            from .skipping import BLOCK, classify_blocks
+
+            occupancy = classify_blocks(*_block_ranges(volume), lut)
+        return (
+            raycast_numba(volume.data, volume.labels, lut, rays, params, shading, occupancy, BLOCK)
+            if occupancy is not None
+            else raycast_numba(volume.data, volume.labels, lut, rays, params, shading)
+        )
     if backend == "reference":
         from .reference import raycast_reference
 

@@ -1,0 +1,68 @@
+"""Empty-space skipping: a block grid of value ranges, classified by the transfer function.
+
+The volume is cut into blocks of ``BLOCK`` voxels per axis. Each block stores the minimum and
+maximum of the voxels its trilinear samples can touch (its own and the first voxel of the
+next block), computed once per volume. A transfer function then marks a block *empty* when
+its lookup table has zero opacity over the block's whole value range, which costs one
+prefix-count lookup per block (milliseconds for a 512^3 grid), so a changed transfer function
+re-classifies at once. The ray caster steps over empty blocks on its regular sample grid:
+the samples it skips would all have had zero opacity, so the image is bit-identical.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ..transfer import LookupTable
+
+BLOCK = 8
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _block_ranges_kernel(data, block, lo, hi):
+    nz, ny, nx = data.shape
+    bz, by, bx = lo.shape
+    for b in prange(bz * by * bx):
+        k0 = (b // (by * bx)) * block
+        j0 = ((b // bx) % by) * block
+        i0 = (b % bx) * block
+        vmin = np.inf
+        vmax = -np.inf
+        for k in range(k0, min(k0 + block + 1, nz)):
+            for j in range(j0, min(j0 + block + 1, ny)):
+                for i in range(i0, min(i0 + block + 1, nx)):
+                    v = data[k, j, i]
+                    if v < vmin:
+                        vmin = v
+                    if v > vmax:
+                        vmax = v
+        lo.ravel()[b] = vmin
+        hi.ravel()[b] = vmax
+
+
+def block_grid_shape(shape: tuple[int, int, int], block: int = BLOCK) -> tuple[int, int, int]:
+    """Blocks per axis (z, y, x) covering the cells between voxel centres."""
+    return tuple(max(1, -(-(n - 1) // block)) for n in shape)  # type: ignore[return-value]
+
+
+def block_ranges(data: np.ndarray, block: int = BLOCK) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) float64 arrays of shape ``block_grid_shape`` (callers cache them)."""
+    grid = block_grid_shape(data.shape, block)
+    lo = np.empty(grid)
+    hi = np.empty(grid)
+    _block_ranges_kernel(np.ascontiguousarray(data), block, lo, hi)
+    return lo, hi
+
+
+def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndarray:
+    """uint8 grid: 1 where some sample in the block may have non-zero opacity."""
+    alpha = lut.table[:, 3]
+    n = alpha.shape[0]
+    # count[i] = number of entries with alpha > 0 among table[0..i-1]
+    count = np.concatenate([[0], np.cumsum(alpha > 0)])
+    u_lo = np.clip((lo - lut.lo) * lut.inv_step, 0, n - 1)
+    u_hi = np.clip((hi - lut.lo) * lut.inv_step, 0, n - 1)
+    first = np.minimum(u_lo.astype(np.int64), n - 2)
+    last = np.minimum(u_hi.astype(np.int64), n - 2) + 1  # interpolation reaches entry + 1
+    return (count[last + 1] - count[first] > 0).astype(np.uint8)
