@@ -503,7 +503,7 @@ ERRORS = {
         ["opacity_threshold"],
     ),
     "bad structure color": (
-        ["render", "--sample", "--structure-color", "5"],
+        ["render", "--sample", "--structure-color", "99"],  # not in the labels
         "OUT/o.png",
         ["--structure-color"],
     ),

@@ -308,7 +308,7 @@ def _directory(tmp_path):
 
 
 def _unknown_suffix(tmp_path):
-    path = tmp_path / "ct.mha"
+    path = tmp_path / "ct.xyz"
     path.write_bytes(b"ObjectType = Image\n")
     return path
 
@@ -377,7 +377,7 @@ def _truncated_npy(tmp_path):
 BAD_INPUT = [
     (_missing, "no such file"),
     (_directory, "is a directory.*supported formats: NIfTI"),
-    (_unknown_suffix, r"unsupported file type '\.mha'.*NRRD \(\.nrrd, \.nhdr\)"),
+    (_unknown_suffix, r"unsupported file type '\.xyz'.*NRRD \(\.nrrd, \.nhdr\)"),
     (_truncated_nii_gz, "truncated or corrupt"),
     (_random_bytes_nrrd, "not a readable NRRD file: Invalid NRRD magic line"),
     (_nrrd_magic_then_garbage, "malformed NRRD header"),
@@ -408,8 +408,11 @@ def test_bad_input_is_a_load_error_naming_the_file(tmp_path, make, problem):
 
 
 def test_label_grid_mismatch_names_the_label_file(tmp_path):
+    # A file without geometry pairs by index, so its shape must match (a NIfTI of another
+    # shape is resampled through world coordinates instead: see test_labels.py).
     image = make_image(tmp_path)
-    path = save_nifti(tmp_path / "small.nii.gz", np.zeros((3, 5, 6), np.uint8))
+    path = tmp_path / "small.npy"
+    np.save(path, np.zeros((6, 5, 3), np.uint8))
     with pytest.raises(LoadError, match="does not share the image grid") as info:
         load_labels(path, image)
     assert str(info.value).startswith(f"{path}: label volume of shape (6, 5, 3)")

@@ -45,9 +45,12 @@ def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional
             if shared_data_optional is None:
                 pytest.skip("../shared/data is not present")
             args[i] = str(shared_data_optional / a.removeprefix("../shared/data/"))
+    monkeypatch.chdir(tmp_path)
+    if "-o" not in args:  # info, convert: no image to size; convert writes into tmp_path
+        assert main(args) == 0
+        return
     out = args.index("-o") + 1
     args[out] = str(tmp_path / Path(args[out]).name)
-    monkeypatch.chdir(tmp_path)
     assert main(args + ["--size", "48x48", "-q"]) == 0
     assert Path(args[out]).stat().st_size > 0
 

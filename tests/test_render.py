@@ -332,6 +332,7 @@ def full_scene() -> Scene:
             termination=0.9,
             id_search=1.0,
             jitter=False,
+            skip_empty=False,
         ),
         shading=ShadingParams(
             enabled=False,

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError, VomkitError
+from .errors import ParameterError, VomkitError, VomkitWarning
 
 EXIT_USAGE = 2
 
@@ -48,8 +49,43 @@ def _pair(text: str, what: str) -> tuple[float, float]:
     return a, b
 
 
+def _triple(kind):
+    """argparse type for ``A,B,C`` (three numbers of ``kind``)."""
+
+    def parse(text: str):
+        try:
+            values = tuple(kind(v) for v in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != 3:
+            raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, got {text!r}")
+        return values
+
+    return parse
+
+
+def _add_input_options(p: argparse.ArgumentParser) -> None:
+    """Options that tell ``io.load`` how to read the scan (passed on as reader options)."""
+    g = p.add_argument_group("reading the scan")
+    g.add_argument("--series", metavar="UID|NUMBER", help="DICOM series to read from a folder")
+    g.add_argument("--allow-gaps", action="store_const", const=True, default=None,
+                   help="DICOM: resample across missing slices instead of refusing")  # fmt: skip
+    g.add_argument("--spacing", type=_triple(float), metavar="SX,SY,SZ",
+                   help="voxel size in mm (.npy, TIFF, raw)")  # fmt: skip
+    g.add_argument("--shape", type=_triple(int), metavar="X,Y,Z", help="raw file: voxels")
+    g.add_argument("--dtype", help="raw file: voxel type, e.g. uint16, int16, float32")
+    g.add_argument("--endian", choices=("little", "big"), help="raw file: byte order")
+    g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
+
+
+def _load_options(args) -> dict:
+    keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset")
+    return {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
+
+
 def _add_scene_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scan", nargs="?", help="volume file (.nii, .nii.gz, .nrrd, .nhdr, .npy)")
+    p.add_argument("scan", nargs="?", help="volume file or folder (see vomkit info --help)")
+    _add_input_options(p)
     p.add_argument("--sample", action="store_true", help="render the built-in phantom")
     p.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     p.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
@@ -57,7 +93,8 @@ def _add_scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--size", metavar="WxH", help="image size in pixels (default 512x512)")
     g = p.add_argument_group("transfer function")
     g.add_argument("--preset", help="ct-bone, ct-skin-bone, ct-vessels, mr-default, auto")
-    g.add_argument("--tf", metavar="FILE.json", help="transfer function JSON file")
+    g.add_argument("--tf", metavar="FILE", help="transfer function: JSON, Slicer .vp or .xml")
+    g.add_argument("--tf-name", metavar="NAME", help="preset in a Slicer presets .xml")
     g.add_argument("--shift", type=float, help="window/level shift in data units")
     g = p.add_argument_group("camera")
     g.add_argument("--azimuth", type=float, help="degrees about the up axis")
@@ -116,6 +153,30 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", default="vomkit-figure.png", help="PNG to write")
     f.add_argument("--caption", help="a line of text under the panels (e.g. attribution)")
     f.set_defaults(func=cmd_figure)
+    i = sub.add_parser("info", help="what a scan (and label file) holds")
+    i.add_argument("scan", help="volume file or folder")
+    i.add_argument("--labels", metavar="FILE", help="label map, .seg.nrrd or folder of masks")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_input_options(i)
+    i.set_defaults(func=cmd_info)
+    c = sub.add_parser("convert", help="write a scan (or its labels) as NIfTI or NRRD")
+    c.add_argument("scan", help="volume file or folder")
+    c.add_argument("output", help="OUT.nii, OUT.nii.gz or OUT.nrrd")
+    c.add_argument("--labels", metavar="FILE", help="label map to pair with the scan")
+    c.add_argument("--write-labels", metavar="OUT", help="also write the labels on its grid")
+    c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_options(c)
+    c.set_defaults(func=cmd_convert)
+    v = sub.add_parser("view", help="interactive viewer in the browser (needs vomkit[viewer])")
+    v.add_argument("scan", nargs="?", help="volume file or folder; none: the built-in phantom")
+    _add_input_options(v)
+    v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
+    v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
+    v.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (127.0.0.1: this machine only)")  # fmt: skip
+    v.add_argument("--port", type=int, default=8080, help="port to listen on (8080)")
+    v.add_argument("--no-browser", action="store_true", help="print the URL only")
+    v.set_defaults(func=cmd_view, sample=False)
     return parser
 
 
@@ -154,7 +215,7 @@ def _load_volume(args, scene):
     if args.scan and args.sample:
         raise ParameterError("give either a SCAN or --sample, not both")
     path = args.scan or (None if args.sample else scene.volume)
-    volume = make_phantom() if path is None else io.load(path)
+    volume = make_phantom() if path is None else io.load(path, **_load_options(args))
     labels = args.labels or (scene.labels if not args.scan and not args.sample else None)
     if labels:
         volume = io.load_labels(labels, volume)
@@ -193,7 +254,9 @@ def scene_from_args(args, volume, volume_path, labels_path):
             preset(args.preset)  # validates the name
         ch["transfer_function"] = args.preset
     if args.tf:
-        ch["transfer_function"] = load_transfer_function(args.tf)
+        ch["transfer_function"] = load_transfer_function(args.tf, args.tf_name)
+    elif args.tf_name:
+        raise ParameterError("--tf-name needs --tf FILE.xml (a 3D Slicer presets file)")
     if args.shift is not None:
         ch["shift"] = args.shift
     if args.background:
@@ -260,10 +323,17 @@ def scene_from_args(args, volume, volume_path, labels_path):
         colors = dict(scene.halo.structure_colors)
         for item in args.structure_color:
             sid_text, sep, col = item.partition(":")
-            if not sep:
-                raise ParameterError(f"bad --structure-color {item!r}: expected ID:R,G,B")
             (sid,) = _structure_ids(sid_text, volume, "--structure-color")
-            colors[sid] = parse_color(col)
+            if sep:
+                colors[sid] = parse_color(col)
+                continue
+            own = volume.structure(sid)  # NAME alone: the color the label file gives it
+            if own is None or own.color is None:
+                raise ParameterError(
+                    f"bad --structure-color {item!r}: the label file gives structure {sid} "
+                    "no color; expected ID:R,G,B"
+                )
+            colors[sid] = own.color
         ha["structure_colors"] = colors
     if ha:
         ch["halo"] = _replace(scene.halo, ha, option="--halo-")
@@ -359,11 +429,76 @@ def cmd_figure(args) -> int:
     return 0
 
 
+def cmd_info(args) -> int:
+    import json
+
+    from . import io
+    from .io.summary import describe, format_text
+
+    options = _load_options(args)
+    volume = io.load(args.scan, labels=args.labels, **options)
+    reader = io.reader_for(args.scan, **options)
+    info = describe(volume, format_name=reader.name, labels_source=args.labels)
+    print(json.dumps(info) if args.json else format_text(info))
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from . import io
+    from .io.writers import output_format, write_volume
+
+    out = Path(args.output)
+    output_format(out)
+    outputs = [out]
+    if args.write_labels:
+        if not args.labels:
+            raise ParameterError("--write-labels needs --labels FILE")
+        output_format(Path(args.write_labels))
+        outputs.append(Path(args.write_labels))
+    inputs = [Path(args.scan)] + ([Path(args.labels)] if args.labels else [])
+    for o in outputs:
+        _check_output(str(o), o.suffix.lower(), "output")
+        if any(o.resolve() == i.resolve() for i in inputs):
+            raise ParameterError(f"output {str(o)!r} is an input file; it is never overwritten")
+    if len(outputs) == 2 and outputs[0].resolve() == outputs[1].resolve():
+        raise ParameterError("the volume and --write-labels outputs are the same file")
+    volume = io.load(args.scan, labels=args.labels, **_load_options(args))
+    write_volume(out, volume.data, volume.affine)
+    if args.write_labels:
+        write_volume(Path(args.write_labels), volume.labels, volume.affine, volume.structures)
+    if not args.quiet:
+        x, y, z = volume.shape[::-1]
+        print(f"wrote {', '.join(str(o) for o in outputs)} ({x}x{y}x{z} voxels)")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from .viewer import require_viewer, run_viewer
+
+    require_viewer()
+    scene = _base_scene(args)
+    volume, path, labels = _load_volume(args, scene)
+    scene = scene.replace(
+        volume=str(Path(path).resolve()) if path else None,
+        labels=str(Path(labels).resolve()) if labels else None,
+    )
+    return run_viewer(
+        volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+
+    def one_line_warning(message, category, filename, lineno, file=None, line=None):
+        print(f"vomkit {args.command}: warning: {message}", file=sys.stderr)
+
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", VomkitWarning)
+            warnings.showwarning = one_line_warning  # restored when the block ends
+            return args.func(args)
     except VomkitError as e:
         print(f"vomkit {args.command}: error: {e}", file=sys.stderr)
     except MemoryError:

@@ -23,3 +23,10 @@ class LoadError(VomkitError):
 
 class ParameterError(VomkitError, ValueError):
     """A parameter is out of range or malformed."""
+
+
+class VomkitWarning(UserWarning):
+    """Something the user should hear about that did not stop the work (one line).
+
+    E.g. a DICOM series with uneven slice spacing, resampled onto a regular grid.
+    """

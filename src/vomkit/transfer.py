@@ -185,9 +185,21 @@ def resolve_transfer_function(name_or_tf, data: np.ndarray) -> TransferFunction:
     return preset(str(name_or_tf))
 
 
-def load_transfer_function(path: str | Path) -> TransferFunction:
-    """Read a transfer function JSON written by :func:`save_transfer_function`."""
+def load_transfer_function(path: str | Path, name: str | None = None) -> TransferFunction:
+    """Read a transfer function: vomkit JSON, a 3D Slicer ``.vp``, or Slicer presets ``.xml``.
+
+    ``name`` picks a preset in a presets XML (needed when it holds several). The shading a
+    Slicer file carries is read by :mod:`vomkit.transfer_slicer` (``read_vp``).
+    """
     p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in (".vp", ".xml"):
+        from .transfer_slicer import read_presets_xml, read_vp
+
+        prop = read_vp(p) if suffix == ".vp" else read_presets_xml(p, name)
+        return prop.transfer_function
+    if name is not None:
+        raise VomkitError(f"{p}: a preset name applies to a Slicer presets .xml, not JSON")
     try:
         d = json.loads(p.read_text())
     except FileNotFoundError:

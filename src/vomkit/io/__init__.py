@@ -4,6 +4,8 @@
 :class:`Reader` whose ``accepts(path)`` is true reads the file. A new format is one module
 with a ``read_...(path) -> Volume`` function and one ``Reader`` entry below; a format that
 is a folder (a DICOM series) gives its own ``matches`` predicate instead of suffixes.
+Reader options (``spacing``, ``shape``, ``series``, ...) are keywords of ``load`` passed to the
+reader that declares them in ``Reader.options``; an option the format does not take is an error.
 
 Every reader returns ``data`` indexed ``(z, y, x)`` in the file's dtype (native byte order)
 and an affine from voxel index ``(i, j, k)`` to RAS+ millimetres, and raises
@@ -21,11 +23,16 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
+from . import tiff
+from .dicom import looks_like_dicom, read_dicom
+from .metaimage import read_metaimage
 from .nifti import read_nifti
 from .nrrd_format import read_nrrd
 from .numpy_format import read_npy
+from .raw import read_raw
+from .slicer_seg import read_seg_nrrd
 
-__all__ = ["READERS", "Reader", "load", "load_labels", "supported_formats"]
+__all__ = ["READERS", "Reader", "load", "load_labels", "reader_for", "supported_formats"]
 
 PathLike = str | os.PathLike[str]
 
@@ -38,14 +45,19 @@ class Reader:
         name: the format's name in messages, e.g. ``"NIfTI"``.
         suffixes: file-name endings, lower case, e.g. ``(".nii", ".nii.gz")``; shown in
             messages and stripped from file names to name structures.
-        read: ``read(path) -> Volume``.
+        read: ``read(path, **options) -> Volume``.
         matches: optional predicate on the path replacing the suffix test (for folders).
+        options: the keyword options ``read`` takes (``"spacing"``, ``"series"``, ...).
+        geometry: False for formats without world coordinates (``.npy``, raw, TIFF): their
+            label maps pair with an image by voxel index, not through the affines.
     """
 
     name: str
     suffixes: tuple[str, ...]
-    read: Callable[[Path], Volume]
+    read: Callable[..., Volume]
     matches: Callable[[Path], bool] | None = None
+    options: tuple[str, ...] = ()
+    geometry: bool = True
 
     def accepts(self, path: Path) -> bool:
         if self.matches is not None:
@@ -53,10 +65,32 @@ class Reader:
         return not path.is_dir() and path.name.lower().endswith(self.suffixes)
 
 
+_RAW_OPTIONS = ("shape", "dtype", "endian", "spacing", "offset")
+RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False)
+
 READERS: list[Reader] = [
     Reader("NIfTI", (".nii", ".nii.gz"), read_nifti),
+    Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
     Reader("NRRD", (".nrrd", ".nhdr"), read_nrrd),
-    Reader("NumPy", (".npy",), read_npy),
+    Reader("MetaImage", (".mha", ".mhd"), read_metaimage),
+    Reader("TIFF", tiff.SUFFIXES, tiff.read_tiff, options=("spacing",), geometry=False),
+    Reader(
+        "TIFF folder",
+        (),
+        tiff.read_tiff,
+        matches=tiff.is_tiff_folder,
+        options=("spacing",),
+        geometry=False,
+    ),
+    Reader("NumPy", (".npy",), read_npy, options=("spacing",), geometry=False),
+    Reader(
+        "DICOM",
+        (".dcm",),
+        read_dicom,
+        matches=looks_like_dicom,
+        options=("series", "allow_gaps"),
+    ),
+    RAW,
 ]
 
 
@@ -67,22 +101,28 @@ def supported_formats() -> str:
     )
 
 
-def load(path: PathLike, *, labels: PathLike | None = None) -> Volume:
+def load(path: PathLike, *, labels: PathLike | None = None, **options: object) -> Volume:
     """Read a volume file, and optionally a label volume on the same grid.
 
     Args:
         path: a file in one of the :func:`supported_formats`.
         labels: an optional label map or binary mask, read with :func:`load_labels`.
+        options: reader options, e.g. ``spacing=(sx, sy, sz)`` for ``.npy``/TIFF/raw,
+            ``shape=(x, y, z), dtype="uint16"`` for raw files (which they select whatever
+            the suffix), ``series=...`` for DICOM. Options set to None are ignored.
 
     Returns:
         A Volume indexed ``(z, y, x)`` with its RAS+ affine; ``source`` is ``str(path)``.
 
     Raises:
         LoadError: the file is missing, unreadable, of an unknown type, not 3-D, too large
-            for the available memory, or holds NaNs or an unsupported voxel type.
+            for the available memory, or holds NaNs or an unsupported voxel type; or an
+            option does not apply to the file's format.
     """
     p = Path(path)
-    volume = _reader_for(p).read(p)
+    options = {k: v for k, v in options.items() if v is not None}
+    reader = reader_for(p, **options)
+    volume = reader.read(p, **options)
     if labels is not None:
         volume = load_labels(labels, volume)
     return volume
@@ -91,26 +131,33 @@ def load(path: PathLike, *, labels: PathLike | None = None) -> Volume:
 def load_labels(path: PathLike, image: Volume) -> Volume:
     """``image`` with the label volume in ``path`` (any supported format) attached.
 
-    The labels must lie on the image grid and hold non-negative integer ids
-    (float files with integer values, e.g. 0/1 masks, are accepted and cast to int32).
-    A binary mask (0/1 or 0/255) becomes label id 1, named after the file
-    (``aorta.nii.gz`` -> "aorta");
-    in a multi-label map each id present is named ``"label <id>"``.
+    ``path`` is a label map, a binary mask, a 3D Slicer ``.seg.nrrd`` or a folder of binary
+    masks. Labels hold non-negative integer ids (float files with integer values, e.g. 0/1
+    masks, are accepted and cast to int32). A binary mask (0/1 or 0/255) becomes label id 1,
+    named after the file (``aorta.nii.gz`` -> "aorta"); a ``.seg.nrrd`` brings its segment
+    names and colors; in another multi-label map each id present is named ``"label <id>"``.
+    A folder of masks becomes one map: ids 1..N in natural name order (``mask2`` before
+    ``mask10``), named after the files; where masks overlap, the later file wins.
 
-    Where both files place the same voxel grid in the world but store its axes in another
-    order or direction (a mask written LPS-first next to a RAS NIfTI), the labels are
-    reindexed through the two affines; otherwise voxels pair by index and the shapes must
-    match.
+    Labels pair with the image through world coordinates: the label map is resampled onto
+    the image grid, nearest neighbour, through the two affines (a permuted or mirrored copy
+    of the grid, e.g. an LPS-first mask next to a RAS NIfTI, is reindexed exactly). Label
+    files without geometry (``.npy``, raw, TIFF) pair by voxel index and must match the
+    image's shape.
+
+    Raises:
+        LoadError: unreadable file, non-integer or negative ids, another shape (files
+            without geometry), or label and image boxes that do not overlap in the world.
     """
     p = Path(path)
-    labels = _on_image_grid(_reader_for(p).read(p), image)
-    if labels.shape != image.shape:
-        raise LoadError(
-            p,
-            f"label volume of shape {labels.shape} (z, y, x) does not share the image grid "
-            f"{image.shape} of {image.source}",
-        )
-    labels = _integer_labels(p, labels)
+    if p.is_dir() and not any(r.accepts(p) for r in READERS):
+        return _mask_folder(p, image)
+    reader = reader_for(p)
+    label_volume = reader.read(p)
+    labels = _integer_labels(p, label_volume.data)
+    labels = _on_image_grid(p, labels, label_volume.affine, image, by_index=not reader.geometry)
+    if label_volume.labels is not None and label_volume.structures:
+        return image.with_labels(labels, label_volume.structures)
     ids = _ids_present(labels)
     if ids == [255]:  # a 0/255 mask, as image editors save them
         labels, ids = (labels != 0).astype(np.uint8), [1]
@@ -119,6 +166,59 @@ def load_labels(path: PathLike, image: Volume) -> Volume:
     else:
         structures = tuple(Structure(id=i, name=f"label {i}") for i in ids)
     return image.with_labels(labels, structures)
+
+
+def _mask_folder(folder: Path, image: Volume) -> Volume:
+    """One label map from a folder of binary masks (see :func:`load_labels`)."""
+    try:
+        entries = [p for p in folder.iterdir() if not p.name.startswith(".")]
+    except OSError as exc:
+        raise LoadError(folder, f"cannot list the folder ({exc.strerror or exc})") from None
+    files = sorted(
+        (p for p in entries if any(r.accepts(p) for r in READERS) and not p.is_dir()),
+        key=tiff.natural_key,
+    )
+    if not files:
+        raise LoadError(
+            folder, f"the folder holds no mask files; supported formats: {supported_formats()}"
+        )
+    labels = np.zeros(image.shape, dtype=np.uint8 if len(files) < 256 else np.uint16)
+    for sid, file in enumerate(files, start=1):
+        reader = reader_for(file)
+        mask = reader.read(file)
+        on_grid = _on_image_grid(file, mask.data, mask.affine, image, by_index=not reader.geometry)
+        labels[on_grid != 0] = sid  # later files win where masks overlap
+    structures = tuple(Structure(id=i, name=_stem(f)) for i, f in enumerate(files, start=1))
+    return image.with_labels(labels, structures)
+
+
+def reader_for(path: PathLike, **options: object) -> Reader:
+    """The :class:`Reader` for ``path`` that takes ``options`` (None values ignored).
+
+    Raw options (``shape``, ``dtype``) select the raw reader for a file whose suffix no
+    other format claims.
+
+    Raises:
+        LoadError: missing or unreadable path, unknown format, or an option the format
+            does not take.
+    """
+    p = Path(path)
+    given = sorted(k for k, v in options.items() if v is not None)
+    try:
+        reader = _reader_for(p)
+    except LoadError:
+        if not ({"shape", "dtype"} & set(given)) or p.is_dir() or not p.exists():
+            raise
+        reader = RAW
+    unknown = [k for k in given if k not in reader.options]
+    if unknown:
+        takes = [f"{r.name}: {', '.join(r.options)}" for r in READERS if r.options]
+        raise LoadError(
+            p,
+            f"option {', '.join(unknown)} does not apply to {reader.name} files "
+            f"(options by format: {'; '.join(takes)})",
+        )
+    return reader
 
 
 def _reader_for(path: Path) -> Reader:
@@ -142,16 +242,53 @@ def _reader_for(path: Path) -> Reader:
     raise LoadError(path, f"{what}; supported formats: {supported_formats()}")
 
 
-def _on_image_grid(label_volume: Volume, image: Volume) -> np.ndarray:
-    """The label array indexed like the image's voxels, shape ``(z, y, x)``.
+def _on_image_grid(
+    path: Path, labels: np.ndarray, affine: np.ndarray, image: Volume, *, by_index: bool
+) -> np.ndarray:
+    """The label array ``(z, y, x)`` resampled onto the image's voxels through world space.
 
-    ``inv(label.affine) @ image.affine`` maps image voxel indices to label voxel indices.
-    When it is a signed permutation that maps the image's index box onto the label's, both
-    files hold the same grid and the labels are transposed and flipped to match. Anything
-    else (a label file without geometry, a ``.npy``) pairs voxels by index, unchanged.
+    ``inv(label affine) @ image affine`` maps image voxel indices to label voxel indices.
+    When it is (close to) the identity, or a signed permutation mapping one index box onto
+    the other, both files hold the same grid and the labels are transposed and flipped to
+    match (exact, no resampling). Otherwise each image voxel takes the label of the nearest
+    label voxel centre, 0 outside the label box. ``by_index``: the label file has no
+    geometry; voxels pair by index and the shapes must match. So do labels of the image's
+    shape whose affine is what a file without geometry gets (a positive diagonal, origin 0:
+    an NRRD without ``space directions``).
     """
-    labels = label_volume.data
-    index_map = np.linalg.solve(label_volume.affine, image.affine)
+    default_geometry = _is_default_affine(affine) and labels.shape == image.shape
+    if by_index or default_geometry:
+        if labels.shape != image.shape:
+            raise LoadError(
+                path,
+                f"label volume of shape {labels.shape} (z, y, x) does not share the image grid "
+                f"{image.shape} of {image.source} (the file has no world coordinates to "
+                "resample through)",
+            )
+        return labels
+    index_map = np.linalg.solve(affine, image.affine)
+    aligned = _permuted_grid(labels, index_map, image.shape)
+    if aligned is not None:
+        return aligned
+    resampled, inside = _resample_nearest(labels, index_map, image.shape)
+    if not inside:
+        raise LoadError(
+            path,
+            f"the label volume does not overlap the image {image.source} in world coordinates "
+            "(check that both files come from the same scan)",
+        )
+    return resampled
+
+
+def _is_default_affine(affine: np.ndarray) -> bool:
+    diagonal = np.diag(np.diag(affine))
+    return bool(np.allclose(affine, diagonal) and (np.diag(affine) > 0).all())
+
+
+def _permuted_grid(
+    labels: np.ndarray, index_map: np.ndarray, image_shape: tuple[int, ...]
+) -> np.ndarray | None:
+    """The labels reindexed, when ``index_map`` permutes/flips one index box onto the other."""
     rotation, offset = index_map[:3, :3], index_map[:3, 3]
     axes = np.round(rotation)
     is_signed_permutation = (
@@ -160,17 +297,47 @@ def _on_image_grid(label_volume: Volume, image: Volume) -> np.ndarray:
         and (np.abs(axes).sum(axis=1) == 1).all()
     )
     if not is_signed_permutation:
-        return labels
+        return None
     label_xyz = labels.T  # index (i, j, k) like the affine
     source_axis = np.abs(axes).argmax(axis=0)  # label axis that image axis a runs along
     flipped = axes[source_axis, np.arange(3)] < 0
     sizes = np.array(label_xyz.shape)[source_axis]
     expected_offset = np.where(flipped, sizes - 1, 0)
     if not np.allclose(offset[source_axis], expected_offset, atol=1e-2):
-        return labels
+        return None
+    if tuple(sizes[::-1]) != tuple(image_shape):
+        return None
     aligned = label_xyz.transpose(source_axis)
     aligned = aligned[tuple(slice(None, None, -1) if f else slice(None) for f in flipped)]
     return np.ascontiguousarray(aligned.T)
+
+
+def _resample_nearest(
+    labels: np.ndarray, index_map: np.ndarray, image_shape: tuple[int, ...]
+) -> tuple[np.ndarray, bool]:
+    """Nearest-neighbour labels at every image voxel, one z slice at a time (bounded memory).
+
+    Returns the ``(z, y, x)`` array and whether any image voxel fell inside the label box.
+    """
+    nz, ny, nx = image_shape
+    lz, ly, lx = labels.shape
+    out = np.zeros(image_shape, dtype=labels.dtype)
+    rotation, offset = index_map[:3, :3], index_map[:3, 3]
+    i = np.arange(nx, dtype=np.float64)
+    j = np.arange(ny, dtype=np.float64)[:, None]
+    plane = [rotation[a, 0] * i + rotation[a, 1] * j + offset[a] for a in range(3)]  # (ny, nx)
+    inside_any = False
+    for k in range(nz):
+        # floor(x + 0.5): ties go up, the same way on every axis; 1e-6 absorbs rounding.
+        li, lj, lk = (np.floor(plane[a] + rotation[a, 2] * k + 0.5 + 1e-6) for a in range(3))
+        inside = (li >= 0) & (li < lx) & (lj >= 0) & (lj < ly) & (lk >= 0) & (lk < lz)
+        if not inside.any():
+            continue
+        inside_any = True
+        out[k][inside] = labels[
+            lk[inside].astype(np.intp), lj[inside].astype(np.intp), li[inside].astype(np.intp)
+        ]
+    return out, inside_any
 
 
 def _integer_labels(path: Path, labels: np.ndarray) -> np.ndarray:

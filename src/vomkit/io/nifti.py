@@ -25,8 +25,11 @@ def read_nifti(path: Path) -> Volume:
     """
     import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
+    from nibabel.spatialimages import HeaderDataError
+    from nibabel.wrapstruct import WrapStructError
 
-    with reader_errors(path, "NIfTI", invalid=(ImageFileError,)):
+    invalid = (ImageFileError, HeaderDataError, WrapStructError)
+    with reader_errors(path, "NIfTI", invalid=invalid):
         # mmap=False: read into memory, so the Volume never aliases (or locks) the file.
         img = nib.load(path, mmap=False)
         shape = tuple(int(n) for n in img.shape)
@@ -39,6 +42,6 @@ def read_nifti(path: Path) -> Volume:
     check_voxel_type(path, dtype)
     # Scaled data come back as floats, at most 8 bytes a voxel.
     check_memory(path, shape, max(dtype.itemsize, 8) if scaled else dtype.itemsize)
-    with reader_errors(path, "NIfTI", invalid=(ImageFileError,)):
+    with reader_errors(path, "NIfTI", invalid=invalid):
         data = np.asanyarray(proxy)
     return make_volume(path, take_axes(data, axes).T, affine)

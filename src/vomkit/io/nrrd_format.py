@@ -57,6 +57,10 @@ def read_nrrd(path: Path) -> Volume:
     with reader_errors(path, "NRRD", invalid=(nrrd.NRRDError,)), open(path, "rb") as fh:
         try:
             header = nrrd.read_header(fh)
+        except StopIteration:  # pynrrd's way of saying the file ended inside the header
+            raise LoadError(
+                path, "the file ends inside the NRRD header (empty or truncated)"
+            ) from None
         except (ValueError, TypeError, IndexError) as exc:  # a field pynrrd cannot parse
             raise LoadError(path, f"malformed NRRD header ({one_line(exc)})") from None
         for required in ("sizes", "type"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tokenize
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Volume
-from ._common import check_memory, check_voxel_type, make_volume, reader_errors
+from ._common import check_memory, check_voxel_type, make_volume, one_line, reader_errors
 
 
 def read_npy(path: Path, *, spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> Volume:
@@ -23,12 +24,17 @@ def read_npy(path: Path, *, spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> Volum
 
     with reader_errors(path, "NumPy .npy"), open(path, "rb") as fh:
         version = np.lib.format.read_magic(fh)
-        if version == (1, 0):
-            shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
-        elif version == (2, 0):
-            shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
-        else:  # version 3 only adds unicode field names, i.e. record arrays
-            raise LoadError(path, f"unsupported .npy format version {version[0]}.{version[1]}")
+        try:
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+            elif version == (2, 0):
+                shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+            else:  # version 3 only adds unicode field names, i.e. record arrays
+                major, minor = version
+                raise LoadError(path, f"unsupported .npy format version {major}.{minor}")
+        except (SyntaxError, tokenize.TokenError, TypeError, KeyError) as exc:
+            # numpy parses the header as a Python literal: corrupt bytes surface as these.
+            raise LoadError(path, f"malformed .npy header ({one_line(exc)})") from None
     if dtype.hasobject:
         raise LoadError(path, "the array holds Python objects (pickled data), which are not loaded")
     check_voxel_type(path, dtype)

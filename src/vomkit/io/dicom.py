@@ -1,0 +1,659 @@
+"""DICOM series (a folder, a list of files) and multi-frame (enhanced) DICOM, through pydicom.
+
+Reading goes in two passes. The first parses every file's header, locating but not reading
+the pixel data (``defer_size``): files without the DICOM marker are skipped in a folder, the
+images are grouped by SeriesInstanceUID and one series is chosen, its slices (or frames) are
+sorted along the slice normal and their spacing checked (:mod:`._dicom_geometry`), and the
+memory needed is checked. Only then are the pixel data decoded through pydicom's pixel-data
+plugins (compressed syntaxes need the ``vomkit[dicom]`` extra), rescaled with
+RescaleSlope/Intercept and stacked.
+
+Slice spacing policy (see :func:`read_dicom`): duplicates and missing slices are refused
+(``allow_gaps=True`` interpolates across gaps), uneven spacing is resampled linearly with a
+:class:`~vomkit.errors.VomkitWarning`; a series is never stacked silently as if even.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import LoadError, VomkitWarning
+from ..volume import Volume
+from ._common import check_memory, make_volume, one_line
+from ._dicom_geometry import plan_stack, resample_slices
+from .progress import ProgressLine
+
+PathLike = str | os.PathLike[str]
+
+INSTALL_HINT = "install vomkit[dicom]"
+# pip packages that decode each family of compressed transfer syntaxes (pydicom 3 plugins).
+_DECODER_PACKAGES = {
+    "JPEG 2000": "pylibjpeg pylibjpeg-openjpeg",
+    "JPEG": "pylibjpeg pylibjpeg-libjpeg",
+    "RLE": "pylibjpeg pylibjpeg-rle",
+}
+# Values larger than this are read only when used (the pixel data, in the second pass).
+_DEFER_BYTES = 4096
+_PIXEL_TAGS = (0x7FE00010, 0x7FE00009, 0x7FE00008)  # Pixel Data, Double / Float Pixel Data
+# Files checked by ``looks_like_dicom`` when it is given a folder.
+_PROBE_FILES = 16
+
+
+def looks_like_dicom(path: Path) -> bool:
+    """The registry's test: a DICOM file (marker or ``.dcm``), or a folder holding some."""
+    if path.is_dir():
+        probed = 0
+        for root, dirs, files in os.walk(path):
+            dirs.sort()
+            for name in sorted(files):
+                if _has_dicom_marker(Path(root, name)) or name.lower().endswith(".dcm"):
+                    return True
+                probed += 1
+                if probed >= _PROBE_FILES:
+                    return False
+        return False
+    return path.name.lower().endswith(".dcm") or _has_dicom_marker(path)
+
+
+def _has_dicom_marker(path: Path) -> bool:
+    """A DICOM Part 10 file: a 128-byte preamble then ``DICM``."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(132)
+    except OSError:
+        return False
+    return len(head) == 132 and head[128:] == b"DICM"
+
+
+@dataclass
+class _Header:
+    """What the first pass keeps of one DICOM file."""
+
+    path: Path
+    ds: Any  # the pydicom Dataset, without pixel data
+    series_uid: str
+    series_number: int | None
+    description: str
+    modality: str
+    kind: str  # the SOP class's name, e.g. "CT Image Storage"
+    instance_uid: str
+    frames: int  # 0 for a file without an image (SR, waveform, ...)
+    has_pixels: bool
+    transfer_syntax: str
+
+
+@dataclass
+class _Slice:
+    """One 2-D image: a single-frame file, or one frame of a multi-frame file."""
+
+    path: Path
+    frame: int | None  # index in a multi-frame file
+    name: str
+    instance_uid: str
+    size: tuple[int, int]  # (rows, columns)
+    orientation: tuple[float, ...]
+    position: tuple[float, float, float]
+    pixel_spacing: tuple[float, float]
+    pixel_type: tuple[int, int, int, str]  # bits allocated, bits stored, signed, photometric
+    slope: float = 1.0
+    intercept: float = 0.0
+    transfer_syntax: str = field(default="", repr=False)
+
+
+def read_dicom(
+    path: PathLike | Sequence[PathLike],
+    *,
+    series: str | int | None = None,
+    allow_gaps: bool = False,
+    workers: int | None = None,
+    progress: bool | None = None,
+) -> Volume:
+    """Read one DICOM series as a Volume indexed ``(z, y, x)`` = (slice, row, column).
+
+    Args:
+        path: a folder (searched recursively; files that are not DICOM are skipped), a
+            single file (a multi-frame image), or a list of files.
+        series: which series to read when there are several: its SeriesInstanceUID or its
+            SeriesNumber. Without it, several series are a LoadError that lists them.
+        allow_gaps: interpolate linearly across missing slices (a warning) instead of
+            refusing the series.
+        workers: threads decoding pixel data (default 1: see ``_decode`` for why).
+        progress: show a progress line on stderr; None = only on a terminal, for long series.
+
+    Returns:
+        A Volume whose affine maps voxel (i=column, j=row, k=slice) to RAS+ mm (DICOM's LPS
+        with x and y negated, as nibabel and dcm2niix do), k growing along the slice normal
+        ``row cosine x column cosine``. Values are RescaleSlope * stored + RescaleIntercept
+        (CT in HU): the stored integer type when slope is 1 and intercept 0, the smallest of
+        int16/int32 holding the range when the slope is 1 and the intercepts whole numbers,
+        float32 otherwise (and float32 when slices were resampled).
+
+    Slices are sorted along the slice normal, never by file name or InstanceNumber. Uneven
+    but complete spacing (steps differing by over 1% of the median step) is resampled
+    linearly onto evenly spaced slices with a :class:`~vomkit.errors.VomkitWarning`; a gap
+    over 1.5 x the median step is a LoadError naming the slices around it unless
+    ``allow_gaps``; duplicate positions, mixed sizes, orientations, pixel spacings or pixel
+    types, a single slice, color images and files without pixel data are LoadErrors.
+
+    Raises:
+        LoadError: for everything above, unreadable or truncated files, a folder without a
+            DICOM image, a missing decoder (naming the package to install), or a volume that
+            would not fit in memory.
+    """
+    pydicom = _import_pydicom(path)
+    source, files, explicit = _gather_files(path)
+    notes: list[str] = []
+    with warnings.catch_warnings():
+        # pydicom warns about every oddity of real files; what matters is raised below.
+        warnings.simplefilter("ignore")
+        headers = [h for f in files if (h := _read_header(pydicom, f, explicit)) is not None]
+        chosen = _choose_series(source, headers, series, explicit)
+        _refuse_broken_images(headers, chosen[0].series_uid)
+        slices = [s for h in chosen for s in _slices_of(h)]
+        _check_uniform(source, slices)
+        slices, dropped = _drop_repeated_instances(slices)
+        if dropped:
+            notes.append(f"{source}: {dropped} file(s) repeat an instance already read; skipped")
+        first = slices[0]
+        plan = plan_stack(
+            source,
+            np.array([s.position for s in slices]),
+            np.array(first.orientation),
+            first.pixel_spacing,
+            [s.name for s in slices],
+            allow_gaps=allow_gaps,
+        )
+        notes.extend(plan.notes)
+        ordered = [slices[i] for i in plan.order]
+        rows, cols = first.size
+        _check_decoders(pydicom, ordered)
+        itemsize = max(first.pixel_type[0] // 8, 1)
+        if any(s.slope != 1 or s.intercept != int(s.intercept) for s in ordered):
+            itemsize = 4
+        elif any(s.intercept != 0 for s in ordered):
+            itemsize = max(itemsize, 2)
+        check_memory(source, (len(ordered), rows, cols), itemsize)
+        if plan.grid is not None:
+            check_memory(source, (len(ordered) + len(plan.grid), rows, cols), 4)
+        datasets = {h.path: h.ds for h in chosen}
+        data = _decode(datasets, ordered, workers=workers, progress=progress)
+    if plan.grid is not None:
+        data = resample_slices(data, plan.positions, plan.grid)
+    for note in notes:
+        warnings.warn(note, VomkitWarning, stacklevel=2)
+    return make_volume(source, data, plan.affine)
+
+
+def _import_pydicom(path: object) -> Any:
+    try:
+        import pydicom
+        import pydicom.pixels  # noqa: F401  (pixel_array, get_decoder)
+    except ImportError:
+        where = path if isinstance(path, str | os.PathLike) else "DICOM"
+        raise LoadError(where, f"reading DICOM needs pydicom: {INSTALL_HINT}") from None
+    return pydicom
+
+
+def _gather_files(path: PathLike | Sequence[PathLike]) -> tuple[Path, list[Path], bool]:
+    """(source for messages, files to read, whether the user named the files)."""
+    if isinstance(path, str | os.PathLike):
+        source = Path(path)
+        if source.is_dir():
+            files = sorted(
+                Path(root, name)
+                for root, _, names in os.walk(source)
+                for name in names
+                if not name.startswith(".")
+            )
+            if not files:
+                raise LoadError(source, "the folder is empty: no DICOM image in it")
+            return source, files, False
+        if not source.exists():
+            raise LoadError(source, "no such file or directory")
+        return source, [source], True
+    files = [Path(p) for p in path]
+    if not files:
+        raise LoadError("DICOM", "an empty list of files")
+    for f in files:
+        if not f.is_file():
+            raise LoadError(f, "no such file")
+    parents = {f.parent for f in files}
+    source = parents.pop() if len(parents) == 1 else Path(os.path.commonpath(files))
+    return source, files, True
+
+
+def _read_header(pydicom: Any, path: Path, explicit: bool) -> _Header | None:
+    """The header of a DICOM file; None for a file (in a folder) that is not DICOM."""
+    marked = _has_dicom_marker(path)
+    if not marked and not explicit and not path.name.lower().endswith(".dcm"):
+        return None
+    try:
+        # A file without the marker may still be DICOM (no preamble): read it by force, and
+        # trust the result only if it names an SOP class or an image size.
+        # defer_size: large values (the pixel data) are located but not read until used,
+        # so the decoding pass reuses this parse (0.24 -> 0.18 s for mr-head-dicom, the
+        # same as stop_before_pixels plus a second dcmread, without reading pixels here).
+        ds = pydicom.dcmread(path, defer_size=_DEFER_BYTES, force=not marked)
+        if not marked and "SOPClassUID" not in ds and "Rows" not in ds:
+            raise pydicom.errors.InvalidDicomError("no DICOM marker and no DICOM elements")
+        return _header_of(path, ds)
+    except PermissionError:
+        raise LoadError(path, "permission denied") from None
+    except pydicom.errors.InvalidDicomError:
+        if not explicit:
+            return None
+        raise LoadError(path, "not a DICOM file (no 'DICM' marker after the preamble)") from None
+    except Exception as exc:
+        # pydicom parses elements lazily: a corrupt header surfaces as any exception type,
+        # at dcmread or at the first attribute access (in _header_of). In a folder, a file
+        # without the marker that fails is not DICOM; one with the marker is a broken slice.
+        if not marked and not explicit:
+            return None
+        raise LoadError(path, f"corrupt or truncated DICOM header ({one_line(exc)})") from None
+
+
+def _header_of(path: Path, ds: Any) -> _Header:
+    def text(keyword: str) -> str:
+        value = ds.get(keyword)
+        return "" if value is None else str(value).strip()
+
+    number = ds.get("SeriesNumber")
+    frames = 0
+    if "Rows" in ds and "Columns" in ds:
+        frames = int(ds.get("NumberOfFrames") or 1)
+    meta = getattr(ds, "file_meta", None)
+    sop_class = ds.get("SOPClassUID") or (meta.get("MediaStorageSOPClassUID") if meta else None)
+    syntax = meta.get("TransferSyntaxUID") if meta is not None else None
+    return _Header(
+        path=path,
+        ds=ds,
+        series_uid=text("SeriesInstanceUID"),
+        series_number=int(number) if number not in (None, "") else None,
+        description=text("SeriesDescription"),
+        modality=text("Modality"),
+        kind=getattr(sop_class, "name", "") or str(sop_class or "DICOM object"),
+        instance_uid=text("SOPInstanceUID"),
+        frames=frames,
+        has_pixels=any(tag in ds for tag in _PIXEL_TAGS),
+        transfer_syntax=str(syntax or ""),
+    )
+
+
+def _choose_series(
+    source: Path, headers: list[_Header], series: str | int | None, explicit: bool
+) -> list[_Header]:
+    images = [h for h in headers if h.frames > 0]
+    if not images:
+        if len(headers) == 1 and explicit:
+            raise LoadError(
+                source, f"a DICOM {headers[0].kind} object without pixel data, not an image"
+            )
+        kinds = sorted({h.kind for h in headers})
+        found = f" (only {len(headers)} without pixel data: {', '.join(kinds)})" if kinds else ""
+        raise LoadError(source, f"no DICOM image found{found}")
+    groups: dict[str, list[_Header]] = {}
+    for h in images:
+        groups.setdefault(h.series_uid, []).append(h)
+    if series is None:
+        if len(groups) == 1:
+            return images
+        raise LoadError(
+            source,
+            f"{len(groups)} series found; pick one with --series UID|NUMBER: " + _describe(groups),
+        )
+    wanted = str(series).strip()
+    if wanted in groups:
+        return groups[wanted]
+    matches = {
+        uid: g
+        for uid, g in groups.items()
+        if g[0].series_number is not None and wanted == str(g[0].series_number)
+    }
+    if len(matches) == 1:
+        return next(iter(matches.values()))
+    if matches:
+        raise LoadError(
+            source, f"several series are numbered {wanted}; pick one by UID: {_describe(matches)}"
+        )
+    raise LoadError(source, f"no series {wanted!r} (UID or number); found: {_describe(groups)}")
+
+
+def _refuse_broken_images(headers: list[_Header], series_uid: str) -> None:
+    """An image-class file of the series with no image in it is a truncated slice."""
+    for h in headers:
+        same_series = h.series_uid in (series_uid, "")  # "": cut before its series UID
+        if h.frames == 0 and same_series and "Image Storage" in h.kind:
+            raise LoadError(h.path, f"a {h.kind} file without an image (a truncated file?)")
+
+
+def _describe(groups: dict[str, list[_Header]]) -> str:
+    def key(item: tuple[str, list[_Header]]) -> tuple[int, str]:
+        number = item[1][0].series_number
+        return (number if number is not None else -1, item[0])
+
+    parts = []
+    for uid, group in sorted(groups.items(), key=key):
+        h = group[0]
+        number = "#?" if h.series_number is None else f"#{h.series_number}"
+        desc = f' "{h.description}"' if h.description else ""
+        count = sum(g.frames for g in group)
+        parts.append(f"{number}{desc} {h.modality or '?'}, {count} slices, UID {uid or '?'}")
+    return "; ".join(parts)
+
+
+def _slices_of(header: _Header) -> list[_Slice]:
+    """The 2-D images of one file, with their geometry and rescale (as plain values)."""
+    ds, path = header.ds, header.path
+    if not header.has_pixels:
+        raise LoadError(path, "the DICOM image has no pixel data (a truncated file?)")
+    try:
+        return _read_slices(header, ds, path)
+    except LoadError:
+        raise
+    except Exception as exc:
+        # Lazy parsing of a corrupt element: any exception type (see _read_header).
+        raise LoadError(path, f"unreadable DICOM image header ({one_line(exc)})") from None
+
+
+def _read_slices(header: _Header, ds: Any, path: Path) -> list[_Slice]:
+    samples = int(ds.get("SamplesPerPixel") or 1)
+    if samples != 1:
+        raise LoadError(path, f"a color image ({samples} samples per pixel) is not a volume")
+    size = (int(ds.Rows), int(ds.Columns))
+    bits = int(ds.get("BitsAllocated") or 0)
+    pixel_type = (
+        bits,
+        int(ds.get("BitsStored") or bits),
+        int(ds.get("PixelRepresentation") or 0),
+        str(ds.get("PhotometricInterpretation") or ""),
+    )
+    common = dict(
+        path=path,
+        instance_uid=header.instance_uid,
+        size=size,
+        pixel_type=pixel_type,
+        transfer_syntax=header.transfer_syntax,
+    )
+    shared = _first_item(ds, "SharedFunctionalGroupsSequence")
+    per_frame = ds.get("PerFrameFunctionalGroupsSequence")
+    if header.frames == 1 and per_frame is None:
+        return [
+            _Slice(
+                frame=None,
+                name=path.name,
+                orientation=_floats(path, ds, "ImageOrientationPatient", 6),
+                position=_floats(path, ds, "ImagePositionPatient", 3),
+                pixel_spacing=_pixel_spacing(path, ds),
+                slope=_rescale(path, ds, "RescaleSlope", 1.0),
+                intercept=_rescale(path, ds, "RescaleIntercept", 0.0),
+                **common,
+            )
+        ]
+    if per_frame is None and shared is None:
+        raise LoadError(
+            path,
+            f"a multi-frame image ({header.frames} frames) without per-frame plane positions "
+            "(not an enhanced CT/MR image) is not supported",
+        )
+    if per_frame is not None and len(per_frame) != header.frames:
+        raise LoadError(
+            path,
+            f"NumberOfFrames is {header.frames} but there are {len(per_frame)} per-frame "
+            "functional groups",
+        )
+    slices = []
+    for f in range(header.frames):
+        frame_group = per_frame[f] if per_frame is not None else None
+
+        def find(sequence: str, keyword: str, frame_group: Any = frame_group) -> Any:
+            """The item of a functional group holding ``keyword``: per-frame, shared, top."""
+            for item in (_first_item(frame_group, sequence), _first_item(shared, sequence), ds):
+                if item is not None and keyword in item:
+                    return item
+            return None
+
+        plane = find("PlanePositionSequence", "ImagePositionPatient")
+        orient = find("PlaneOrientationSequence", "ImageOrientationPatient")
+        measures = find("PixelMeasuresSequence", "PixelSpacing")
+        value = find("PixelValueTransformationSequence", "RescaleSlope")
+        if plane is None or orient is None:
+            raise LoadError(path, f"frame {f + 1} has no plane position or orientation")
+        slices.append(
+            _Slice(
+                frame=f,
+                name=f"{path.name} frame {f + 1}",
+                orientation=_floats(path, orient, "ImageOrientationPatient", 6),
+                position=_floats(path, plane, "ImagePositionPatient", 3),
+                pixel_spacing=_pixel_spacing(path, ds if measures is None else measures),
+                slope=_rescale(path, value, "RescaleSlope", 1.0),
+                intercept=_rescale(path, value, "RescaleIntercept", 0.0),
+                **common,
+            )
+        )
+    return slices
+
+
+def _first_item(ds: Any, keyword: str) -> Any:
+    if ds is None:
+        return None
+    seq = ds.get(keyword)
+    return seq[0] if seq else None
+
+
+def _floats(path: Path, ds: Any, keyword: str, count: int) -> tuple[float, ...]:
+    value = ds.get(keyword)
+    if value is None:
+        raise LoadError(path, f"no {keyword}: the image has no place in the patient")
+    values = tuple(float(v) for v in (value if isinstance(value, Sequence) else [value]))
+    if len(values) != count or not np.isfinite(values).all():
+        raise LoadError(path, f"invalid {keyword} {list(values)}")
+    return values
+
+
+def _pixel_spacing(path: Path, ds: Any) -> tuple[float, float]:
+    keyword = "PixelSpacing" if "PixelSpacing" in ds else "ImagerPixelSpacing"
+    dy, dx = _floats(path, ds, keyword, 2)
+    if not (dx > 0 and dy > 0):
+        raise LoadError(path, f"invalid {keyword} {[dy, dx]}")
+    return dy, dx
+
+
+def _rescale(path: Path, ds: Any, keyword: str, default: float) -> float:
+    value = None if ds is None else ds.get(keyword)
+    if value in (None, ""):
+        return default
+    number = float(value)
+    if not np.isfinite(number) or (keyword == "RescaleSlope" and number == 0):
+        raise LoadError(path, f"invalid {keyword} {value}")
+    return number
+
+
+def _check_uniform(source: Path, slices: list[_Slice]) -> None:
+    """Refuse a series mixing image sizes, orientations, pixel spacings or pixel types."""
+    if len(slices) < 2:
+        raise LoadError(source, "a single slice is not a volume")
+    first = slices[0]
+    for what, get, same in (
+        ("image sizes (rows x columns)", lambda s: s.size, _equal),
+        ("pixel types (bits, stored, signed, photometric)", lambda s: s.pixel_type, _equal),
+        ("orientations", lambda s: s.orientation, _close(1e-4)),
+        ("pixel spacings", lambda s: s.pixel_spacing, _close(1e-4)),
+    ):
+        odd = next((s for s in slices if not same(get(s), get(first))), None)
+        if odd is not None:
+            raise LoadError(
+                source,
+                f"one series mixes {what}: {first.name} has {_show(get(first))}, "
+                f"{odd.name} has {_show(get(odd))}",
+            )
+
+
+def _equal(a: object, b: object) -> bool:
+    return a == b
+
+
+def _close(tol: float) -> Any:
+    return lambda a, b: bool(np.allclose(a, b, rtol=0, atol=tol))
+
+
+def _show(value: tuple) -> str:
+    if len(value) == 2 and all(isinstance(v, int) for v in value):
+        return f"{value[0]}x{value[1]}"
+    return str(tuple(round(v, 4) if isinstance(v, float) else v for v in value))
+
+
+def _drop_repeated_instances(slices: list[_Slice]) -> tuple[list[_Slice], int]:
+    """Keep one copy of each (SOPInstanceUID, frame): the same image saved twice."""
+    seen: set[tuple[str, int | None]] = set()
+    kept = []
+    for s in slices:
+        key = (s.instance_uid, s.frame)
+        if s.instance_uid and key in seen:
+            continue
+        seen.add(key)
+        kept.append(s)
+    return kept, len(slices) - len(kept)
+
+
+def _check_decoders(pydicom: Any, slices: list[_Slice]) -> None:
+    """A LoadError naming the package to install when a compressed syntax has no decoder."""
+    from pydicom.pixels import get_decoder
+    from pydicom.uid import UID
+
+    for syntax in sorted({s.transfer_syntax for s in slices if s.transfer_syntax}):
+        uid = UID(syntax)
+        path = next(s.path for s in slices if s.transfer_syntax == syntax)
+        try:
+            if not uid.is_compressed:
+                continue
+        except ValueError:  # pydicom: "UID is not a transfer syntax"
+            raise LoadError(path, f"unknown transfer syntax {syntax}") from None
+        try:
+            available = get_decoder(uid).is_available
+        except NotImplementedError:
+            raise LoadError(
+                path, f"pixel data in an unsupported transfer syntax: {uid.name or uid}"
+            ) from None
+        if not available:
+            family = next((k for k in _DECODER_PACKAGES if k in uid.name), "JPEG")
+            raise LoadError(
+                path,
+                f"no decoder for {uid.name} pixel data is installed: {INSTALL_HINT} "
+                f"(pip install {_DECODER_PACKAGES[family]})",
+            )
+
+
+def _output_dtype(raw: np.dtype, slices: list[_Slice]) -> np.dtype:
+    """The stored type when no rescale applies; an integer type when it stays whole; else f4."""
+    slopes = {s.slope for s in slices}
+    intercepts = {s.intercept for s in slices}
+    if slopes == {1.0} and intercepts == {0.0}:
+        return raw
+    if slopes != {1.0} or any(b != int(b) for b in intercepts) or raw.kind not in "iu":
+        return np.dtype(np.float32)
+    bits, stored, signed = slices[0].pixel_type[:3]
+    stored = min(stored or raw.itemsize * 8, raw.itemsize * 8)
+    lo, hi = (-(2 ** (stored - 1)), 2 ** (stored - 1) - 1) if signed else (0, 2**stored - 1)
+    lo, hi = lo + min(intercepts), hi + max(intercepts)
+    for candidate in (np.int16, np.int32):
+        info = np.iinfo(candidate)
+        if info.min <= lo and hi <= info.max:
+            return np.dtype(candidate)
+    return np.dtype(np.float64)
+
+
+def _decode(
+    datasets: dict[Path, Any],
+    ordered: list[_Slice],
+    *,
+    workers: int | None,
+    progress: bool | None,
+) -> np.ndarray:
+    """Decode every file once, in parallel, into a rescaled ``(k, rows, cols)`` stack."""
+    by_file: dict[Path, list[tuple[int, _Slice]]] = {}
+    for k, s in enumerate(ordered):
+        by_file.setdefault(s.path, []).append((k, s))
+    paths = list(by_file)
+
+    # The first file fixes the output type (pixel_array's dtype, then the rescale).
+    first = _pixels(datasets[paths[0]], paths[0], by_file[paths[0]])
+    dtype = _output_dtype(first.dtype, ordered)
+    rows, cols = ordered[0].size
+    out = np.empty((len(ordered), rows, cols), dtype=dtype)
+
+    def fill(path: Path, pixels: np.ndarray | None = None) -> None:
+        if pixels is None:
+            pixels = _pixels(datasets[path], path, by_file[path])
+        for k, s in by_file[path]:
+            _store(out, k, pixels[0 if s.frame is None else s.frame], s)
+
+    # Threads do not pay with today's decoders, measured on 2 cores: pylibjpeg-openjpeg and
+    # Pillow hold the GIL while decoding JPEG 2000 (ct-abdomen 0.47 s with 1, 2 or 4
+    # threads), and uncompressed reads are Python parsing (mr-head 0.25 s with 1 thread,
+    # 0.29 s with 2, 0.36 s with 4). So one thread by default; ``workers`` stays for
+    # decoders that release the GIL (gdcm).
+    workers = 1 if workers is None else max(int(workers), 1)
+    with ProgressLine("reading DICOM", len(paths), enabled=progress) as bar:
+        fill(paths[0], first)
+        bar.advance()
+        if workers <= 1 or len(paths) < 4:
+            for p in paths[1:]:
+                fill(p)
+                bar.advance()
+        else:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                for _ in pool.map(fill, paths[1:]):
+                    bar.advance()
+    return out
+
+
+def _pixels(ds: Any, path: Path, slices: list[tuple[int, _Slice]]) -> np.ndarray:
+    """A file's decoded pixels as ``(frames, rows, cols)``, problems as LoadErrors."""
+    from pydicom.pixels import pixel_array
+
+    try:
+        pixels = pixel_array(ds)
+        for tag in _PIXEL_TAGS:  # the encoded bytes are no longer needed
+            ds.pop(tag, None)
+    except MemoryError:
+        raise LoadError(path, "not enough memory to decode the pixel data") from None
+    except Exception as exc:
+        # pydicom and its plugins raise many types (AttributeError for no pixel data,
+        # ValueError for a short one, RuntimeError from decoders...): each is a bad file.
+        problem = one_line(exc)
+        if "no 'Pixel Data'" in problem or "PixelData" in problem and "missing" in problem:
+            raise LoadError(path, "the DICOM image has no pixel data") from None
+        raise LoadError(path, f"cannot decode the pixel data ({problem})") from None
+    rows, cols = slices[0][1].size
+    if pixels.ndim == 2:
+        pixels = pixels[np.newaxis]
+    frames = max(s.frame or 0 for _, s in slices) + 1
+    if pixels.ndim != 3 or pixels.shape[1:] != (rows, cols) or len(pixels) < frames:
+        raise LoadError(
+            path, f"decoded pixels of shape {pixels.shape}, expected {frames} x {rows} x {cols}"
+        )
+    if pixels.dtype.kind not in "biuf":
+        raise LoadError(path, f"unsupported pixel type {pixels.dtype}")
+    return pixels
+
+
+def _store(out: np.ndarray, k: int, pixels: np.ndarray, s: _Slice) -> None:
+    """``out[k] = slope * pixels + intercept`` in ``out``'s type (integers clipped to it)."""
+    if s.slope == 1.0 and s.intercept == 0.0 and pixels.dtype == out.dtype:
+        out[k] = pixels
+    elif out.dtype.kind in "iu":
+        info = np.iinfo(out.dtype)
+        shifted = pixels.astype(np.int64) + int(s.intercept)
+        np.clip(shifted, info.min, info.max, out=shifted)
+        out[k] = shifted
+    else:
+        np.multiply(pixels, s.slope, out=out[k], casting="unsafe")
+        out[k] += out.dtype.type(s.intercept)

@@ -1,0 +1,192 @@
+"""TIFF stacks through tifffile: a multi-page ``.tif``/``.tiff``, or a folder of single pages.
+
+A TIFF stack holds no position or orientation: the affine is ``diag(spacing)`` with the
+origin at voxel 0. The spacing comes from, in order: the ``spacing`` option, OME-XML
+``PhysicalSize{X,Y,Z}``, ImageJ's resolution tags and ``spacing`` entry, else 1 mm.
+Pages are ``(y, x)`` rows; page ``k`` is slice ``z = k``.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LoadError
+from ..volume import Volume
+from ._common import check_memory, check_voxel_type, make_volume, one_line, reader_errors
+
+SUFFIXES = (".tif", ".tiff")
+
+# Millimetres per unit, for the units ImageJ and OME write.
+_MM_PER_UNIT = {
+    "mm": 1.0,
+    "millimeter": 1.0,
+    "millimetre": 1.0,
+    "cm": 10.0,
+    "m": 1000.0,
+    "um": 1e-3,
+    "µm": 1e-3,
+    "\u03bcm": 1e-3,
+    "micron": 1e-3,
+    "microns": 1e-3,
+    "micrometer": 1e-3,
+    "nm": 1e-6,
+}
+
+
+@contextmanager
+def _tiff_errors(path: Path) -> Iterator[None]:
+    """reader_errors, plus what tifffile raises on corrupt files instead of TiffFileError."""
+    import tifffile
+
+    try:
+        with reader_errors(path, "TIFF", invalid=(tifffile.TiffFileError, struct.error)):
+            yield
+    except LoadError:
+        raise
+    # tifffile trusts tag values: a corrupt tag surfaces as any of these (found by fuzzing).
+    except (TypeError, RuntimeError, AssertionError, ArithmeticError, KeyError, IndexError,
+            AttributeError) as exc:  # fmt: skip
+        raise LoadError(path, f"not a readable TIFF file: {one_line(exc)}") from None
+
+
+def natural_key(path: Path) -> list:
+    """Sort key that orders ``slice2`` before ``slice10`` (digit runs compare as numbers)."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
+
+
+def tiff_files(folder: Path) -> list[Path]:
+    """The TIFF files in ``folder`` (not recursive, hidden files skipped), in natural order."""
+    files = [
+        p
+        for p in folder.iterdir()
+        if not p.name.startswith(".") and p.name.lower().endswith(SUFFIXES) and p.is_file()
+    ]
+    return sorted(files, key=natural_key)
+
+
+def is_tiff_folder(path: Path) -> bool:
+    """A folder whose visible files are all TIFFs (at least two)."""
+    if not path.is_dir():
+        return False
+    try:
+        visible = [p for p in path.iterdir() if not p.name.startswith(".") and p.is_file()]
+    except OSError:
+        return False
+    return len(visible) >= 2 and all(p.name.lower().endswith(SUFFIXES) for p in visible)
+
+
+def read_tiff(path: Path, *, spacing: Sequence[float] | None = None) -> Volume:
+    """Read a multi-page TIFF (or a folder of single-page TIFFs) as a ``(z, y, x)`` volume.
+
+    ``spacing`` is the (x, y, z) voxel size in mm; it replaces what the file says.
+    """
+    import tifffile
+
+    given = _checked_spacing(path, spacing)
+    if path.is_dir():
+        return _read_folder(path, given)
+    with _tiff_errors(path), tifffile.TiffFile(path) as tif:
+        series = tif.series[0]
+        shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
+        shape = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
+        if len(shape) != 3:
+            axes = getattr(series, "axes", "?")
+            raise LoadError(
+                path, f"expected a 3-D stack of 2-D pages, got shape {shape} (axes {axes})"
+            )
+        check_voxel_type(path, dtype)
+        check_memory(path, shape, dtype.itemsize)
+        found = _file_spacing(tif)
+        data = series.asarray().reshape(shape)
+    return make_volume(path, data, _affine(given or found))
+
+
+def _read_folder(folder: Path, given: tuple[float, float, float] | None) -> Volume:
+    import tifffile
+
+    files = tiff_files(folder)
+    if len(files) < 2:
+        raise LoadError(folder, "a TIFF folder needs at least two single-page TIFF files")
+    with _tiff_errors(files[0]), tifffile.TiffFile(files[0]) as tif:
+        page_shape = tuple(int(n) for n in tif.series[0].shape)
+        dtype = np.dtype(tif.series[0].dtype)
+        found = _file_spacing(tif)
+    if len(page_shape) != 2:
+        raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
+    check_voxel_type(files[0], dtype)
+    check_memory(folder, (len(files), *page_shape), dtype.itemsize)
+    data = np.empty((len(files), *page_shape), dtype=dtype)
+    for k, file in enumerate(files):
+        with _tiff_errors(file):
+            page = tifffile.imread(file)
+        if page.shape != page_shape or page.dtype != dtype:
+            raise LoadError(
+                file,
+                f"page of shape {page.shape} and type {page.dtype} does not match the first "
+                f"page {files[0].name} ({page_shape}, {dtype})",
+            )
+        data[k] = page
+    return make_volume(folder, data, _affine(given or (found[0], found[1], 1.0)))
+
+
+def _checked_spacing(path: Path, spacing: Sequence[float] | None):
+    if spacing is None:
+        return None
+    values = tuple(float(v) for v in spacing)
+    if len(values) != 3 or not (np.isfinite(values).all() and min(values) > 0):
+        raise LoadError(path, f"voxel spacing must be three positive numbers, got {spacing}")
+    return values
+
+
+def _affine(spacing: Sequence[float]) -> np.ndarray:
+    return np.diag([*(float(v) for v in spacing), 1.0])
+
+
+def _file_spacing(tif) -> tuple[float, float, float]:
+    """(x, y, z) spacing in mm from OME or ImageJ metadata; 1 mm where they say nothing."""
+    try:
+        if tif.is_ome and tif.ome_metadata:
+            ome = _ome_spacing(tif.ome_metadata)
+            if ome is not None:
+                return ome
+        if tif.is_imagej:
+            return _imagej_spacing(tif)
+    except (ValueError, TypeError, KeyError, ET.ParseError, ZeroDivisionError) as exc:
+        raise LoadError(tif.filehandle.path, f"malformed TIFF metadata ({one_line(exc)})") from None
+    return (1.0, 1.0, 1.0)
+
+
+def _ome_spacing(xml: str) -> tuple[float, float, float] | None:
+    root = ET.fromstring(xml)
+    pixels = next((e for e in root.iter() if e.tag.rsplit("}", 1)[-1] == "Pixels"), None)
+    if pixels is None:
+        return None
+    out = []
+    for axis in "XYZ":
+        size = pixels.get(f"PhysicalSize{axis}")
+        scale = _MM_PER_UNIT.get(pixels.get(f"PhysicalSize{axis}Unit", "µm").lower())
+        value = float(size) * scale if size is not None and scale is not None else 1.0
+        out.append(value if np.isfinite(value) and value > 0 else 1.0)
+    return out[0], out[1], out[2]
+
+
+def _imagej_spacing(tif) -> tuple[float, float, float]:
+    meta = tif.imagej_metadata or {}
+    scale = _MM_PER_UNIT.get(str(meta.get("unit", "")).strip().lower())
+    if scale is None:  # no unit, or "pixel": the numbers are not lengths
+        return (1.0, 1.0, 1.0)
+    tags = tif.pages[0].tags
+    out = []
+    for name in ("XResolution", "YResolution"):
+        tag = tags.get(name)
+        num, den = tag.value if tag is not None else (1, 1)
+        out.append(scale * den / num if num else 1.0)
+    out.append(scale * float(meta.get("spacing", 1.0)))
+    return tuple(v if np.isfinite(v) and v > 0 else 1.0 for v in out)  # type: ignore[return-value]
