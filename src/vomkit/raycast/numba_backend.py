@@ -41,6 +41,84 @@ def _trilinear(data, x, y, z):
     return c0 * (1.0 - fz) + c1 * fz
 
 
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _trilinear_gradient(data, x, y, z):
+    """Value and gradient (per voxel index) at a point, from one neighbourhood.
+
+    The gradient is the trilinear interpolation of per-voxel central differences (edges
+    clamped), which equals the central difference of trilinear samples one voxel apart; it
+    reads the 8 cell values plus 24 neighbours (32 loads) instead of 6 extra samples (48).
+    """
+    nz, ny, nx = data.shape
+    x = min(max(x, 0.0), nx - 1.0)
+    y = min(max(y, 0.0), ny - 1.0)
+    z = min(max(z, 0.0), nz - 1.0)
+    i = min(int(x), nx - 2)
+    j = min(int(y), ny - 2)
+    k = min(int(z), nz - 2)
+    fx = x - i
+    fy = y - j
+    fz = z - k
+    im = max(i - 1, 0)
+    ip = min(i + 2, nx - 1)
+    jm = max(j - 1, 0)
+    jp = min(j + 2, ny - 1)
+    km = max(k - 1, 0)
+    kp = min(k + 2, nz - 1)
+    a000 = float(data[k, j, i])
+    a001 = float(data[k, j, i + 1])
+    a010 = float(data[k, j + 1, i])
+    a011 = float(data[k, j + 1, i + 1])
+    a100 = float(data[k + 1, j, i])
+    a101 = float(data[k + 1, j, i + 1])
+    a110 = float(data[k + 1, j + 1, i])
+    a111 = float(data[k + 1, j + 1, i + 1])
+    gx = fx
+    gy = fy
+    gz = fz
+    ux = 1.0 - fx
+    uy = 1.0 - fy
+    uz = 1.0 - fz
+    v = ((a000 * ux + a001 * gx) * uy + (a010 * ux + a011 * gx) * gy) * uz + (
+        (a100 * ux + a101 * gx) * uy + (a110 * ux + a111 * gx) * gy
+    ) * gz
+    # d/dx at the 8 corners: corner x = i uses (i+1, i-1), corner x = i+1 uses (i+2, i).
+    x00 = (a001 - data[k, j, im]) * ux + (data[k, j, ip] - a000) * gx
+    x01 = (a011 - data[k, j + 1, im]) * ux + (data[k, j + 1, ip] - a010) * gx
+    x10 = (a101 - data[k + 1, j, im]) * ux + (data[k + 1, j, ip] - a100) * gx
+    x11 = (a111 - data[k + 1, j + 1, im]) * ux + (data[k + 1, j + 1, ip] - a110) * gx
+    dvx = 0.5 * ((x00 * uy + x01 * gy) * uz + (x10 * uy + x11 * gy) * gz)
+    y00 = (a010 - data[k, jm, i]) * uy + (data[k, jp, i] - a000) * gy
+    y01 = (a011 - data[k, jm, i + 1]) * uy + (data[k, jp, i + 1] - a001) * gy
+    y10 = (a110 - data[k + 1, jm, i]) * uy + (data[k + 1, jp, i] - a100) * gy
+    y11 = (a111 - data[k + 1, jm, i + 1]) * uy + (data[k + 1, jp, i + 1] - a101) * gy
+    dvy = 0.5 * ((y00 * ux + y01 * gx) * uz + (y10 * ux + y11 * gx) * gz)
+    z00 = (a100 - data[km, j, i]) * uz + (data[kp, j, i] - a000) * gz
+    z01 = (a101 - data[km, j, i + 1]) * uz + (data[kp, j, i + 1] - a001) * gz
+    z10 = (a110 - data[km, j + 1, i]) * uz + (data[kp, j + 1, i] - a010) * gz
+    z11 = (a111 - data[km, j + 1, i + 1]) * uz + (data[kp, j + 1, i + 1] - a011) * gz
+    dvz = 0.5 * ((z00 * ux + z01 * gx) * uy + (z10 * ux + z11 * gx) * gy)
+    return v, dvx, dvy, dvz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _int_power(base, n):
+    """base ** n for a whole n >= 0 by squaring: a float ``**`` costs a pow() call per sample,
+    which measured as much as the whole gradient."""
+    result = 1.0
+    while n > 0:
+        if n & 1:
+            result *= base
+        base *= base
+        n >>= 1
+    return result
+
+
+def _whole(value: float) -> int:
+    """``value`` as an int when it is a whole number (fast specular path), else -1."""
+    return int(value) if float(value).is_integer() and 0 <= value <= 1024 else -1
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _nearest(labels, x, y, z):
     nz, ny, nx = labels.shape
@@ -50,11 +128,11 @@ def _nearest(labels, x, y, z):
     return labels[k, j, i]
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
 def _raycast_kernel(
     data, labels, has_labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
-    shade, ka, kd, ks, shininess, gmat, light,
+    shade, ka, kd, ks, shininess, shininess_int, gmat, light,
     occupancy, block, tile, tile_order, color, depth, ids,
 ):  # fmt: skip
     height, width = t_enter.shape
@@ -128,7 +206,11 @@ def _raycast_kernel(
                             s_next = int(math.ceil((t_out - t0) / step))
                             s = s_next if s_next > s else s + 1
                             continue
-                    v = _trilinear(data, x, y, z)
+                    if shade:
+                        v, gx, gy, gz = _trilinear_gradient(data, x, y, z)
+                    else:
+                        v = _trilinear(data, x, y, z)
+                        gx = gy = gz = 0.0
                     u = (v - lut_lo) * lut_inv
                     u = min(max(u, 0.0), nlut - 1.0)
                     li = min(int(u), nlut - 2)
@@ -141,15 +223,6 @@ def _raycast_kernel(
                     cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
                     cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
                     if shade:
-                        gx = 0.5 * (
-                            _trilinear(data, x + 1.0, y, z) - _trilinear(data, x - 1.0, y, z)
-                        )
-                        gy = 0.5 * (
-                            _trilinear(data, x, y + 1.0, z) - _trilinear(data, x, y - 1.0, z)
-                        )
-                        gz = 0.5 * (
-                            _trilinear(data, x, y, z + 1.0) - _trilinear(data, x, y, z - 1.0)
-                        )
                         wx = gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz
                         wy = gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz
                         wz = gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz
@@ -158,7 +231,12 @@ def _raycast_kernel(
                             ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) / gl
                             ndh = abs(wx * hx + wy * hy + wz * hz) / gl
                             diff = ka + kd * ndl
-                            spec = ks * ndh**shininess
+                            if ks == 0.0:
+                                spec = 0.0
+                            elif shininess_int >= 0:
+                                spec = ks * _int_power(ndh, shininess_int)
+                            else:
+                                spec = ks * ndh**shininess
                         else:
                             diff = ka + kd
                             spec = 0.0
@@ -235,7 +313,7 @@ def raycast_numba(
         rays.dz, rays.step_mm, params.opacity_threshold, params.termination,
         id_search_steps(params),
         shading.enabled, shading.ambient, shading.diffuse, shading.specular,
-        shading.shininess, rays.gradient_to_world, rays.light,
+        shading.shininess, _whole(shading.shininess), rays.gradient_to_world, rays.light,
         _NO_BLOCKS if occupancy is None else occupancy, block, TILE,
         tile_order(height, width), color, depth, ids,
     )  # fmt: skip

@@ -37,6 +37,17 @@ def trilinear(data: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (c00 * (1 - fy) + c01 * fy) * (1 - fz) + (c10 * (1 - fy) + c11 * fy) * fz
 
 
+def central_differences(data: np.ndarray) -> list[np.ndarray]:
+    """Per-voxel gradient along x, y, z (index units): (d[i+1] - d[i-1]) / 2, edges clamped."""
+    d = data.astype(np.float64)
+    out = []
+    for axis in (2, 1, 0):  # x, y, z are the array's last, middle and first axes
+        p = np.concatenate([d.take([0], axis), d, d.take([-1], axis)], axis=axis)
+        n = d.shape[axis]
+        out.append(0.5 * (p.take(range(2, n + 2), axis) - p.take(range(n), axis)))
+    return out
+
+
 def nearest(labels: np.ndarray, p: np.ndarray) -> np.ndarray:
     nz, ny, nx = labels.shape
     idx = np.floor(p + 0.5).astype(np.int64)
@@ -77,6 +88,7 @@ def raycast_reference(
     n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
     table = lut.table.astype(np.float64)
     nlut = table.shape[0]
+    grad = central_differences(data) if shading.enabled else None
     for s in range(int(n_steps.max(initial=0))):
         act = np.flatnonzero(alive & (s < n_steps))
         if act.size == 0:
@@ -93,11 +105,8 @@ def raycast_reference(
         act, t, p, rgba, a = act[keep], t[keep], p[keep], rgba[keep], a[keep]
         c = rgba[:, :3]
         if shading.enabled and act.size:
-            g = np.empty((act.size, 3))
-            for axis in range(3):
-                e = np.zeros(3)
-                e[axis] = 1.0
-                g[:, axis] = 0.5 * (trilinear(data, p + e) - trilinear(data, p - e))
+            # Trilinear interpolation of per-voxel central differences (edges clamped).
+            g = np.stack([trilinear(c, p) for c in grad], axis=1)
             gw = g @ rays.gradient_to_world.T
             gl = np.linalg.norm(gw, axis=1)
             ok = gl > 1e-12
