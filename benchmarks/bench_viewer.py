@@ -1,0 +1,267 @@
+"""Viewer responsiveness at 512x512: slider-to-frame latency and drag frame rate.
+
+Two ways to measure, both on the built-in phantom:
+
+- ``server`` (default): the server-side path the viewer runs for every change, without a
+  browser: UI state -> Scene -> render worker (re-shade or re-cast) -> JPEG frame ready to
+  push. No trame needed.
+- ``--browser``: the whole loop through a real ``vomkit view`` in a subprocess driven by
+  headless Chromium (Debian's ``chromium`` + the ``playwright`` package): from the mouse
+  event in the page to the frame the server pushed, and frames decoded by the page per
+  second while dragging.
+
+JIT compile / kernel-cache load time is reported apart from the steady-state numbers.
+
+    python benchmarks/bench_viewer.py [--browser] [--size 512] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import vomkit
+from vomkit.camera import Camera
+from vomkit.scene import Scene
+from vomkit.viewer.interaction import CameraController
+from vomkit.viewer.state import scene_from_ui, structure_items, ui_from_scene
+from vomkit.viewer.worker import RenderWorker
+
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+def _stats(ms: list[float]) -> dict:
+    ms = sorted(ms)
+    return {
+        "n": len(ms),
+        "median_ms": statistics.median(ms),
+        "p95_ms": ms[min(len(ms) - 1, int(0.95 * len(ms)))],
+    }
+
+
+class _Results:
+    def __init__(self):
+        self.items, self.cond = [], threading.Condition()
+
+    def __call__(self, r):
+        with self.cond:
+            self.items.append(r)
+            self.cond.notify_all()
+
+    def wait(self, n: int, timeout: float = 60.0):
+        with self.cond:
+            if not self.cond.wait_for(lambda: len(self.items) >= n, timeout):
+                raise TimeoutError(f"{len(self.items)} of {n} frames")
+            return self.items[n - 1]
+
+
+def bench_server(size: int, repeats: int, drag_s: float) -> dict:
+    from vomkit.viewer.app import encode_jpeg  # PIL only; trame is imported lazily there
+
+    volume = vomkit.sample()
+    items = structure_items(volume)
+    base = Scene(size=(size, size))
+    ui = ui_from_scene(base, items)
+    out = _Results()
+    worker = RenderWorker(volume, out, encode=encode_jpeg).start()
+    res: dict = {"mode": "server", "size": size}
+    try:
+        t0 = time.perf_counter()
+        worker.submit(base)
+        first = out.wait(1)
+        res["first_frame_ms"] = (time.perf_counter() - t0) * 1000
+        res["first_raycast_ms (JIT/cache load included)"] = first.raycast_s * 1000
+
+        def latency(key: str, values) -> dict:
+            ms, casts = [], worker.casts
+            for v in values:
+                ui[key] = v
+                n = len(out.items)
+                t = time.perf_counter()
+                worker.submit(scene_from_ui(ui, base, items))
+                r = out.wait(n + 1)
+                ms.append((r.finished - t) * 1000)
+            return {**_stats(ms), "recasts": worker.casts - casts}
+
+        res["halo_size slider"] = latency("halo_size", [8 + (i * 7) % 40 for i in range(repeats)])
+        res["vicinity_factor slider"] = latency(
+            "vicinity_factor", [1.0 + (i * 1.3) % 8 for i in range(repeats)]
+        )
+        res["shift slider (re-cast)"] = latency(
+            "shift", [float(10 * (i + 1)) for i in range(max(3, repeats // 4))]
+        )
+
+        # Drag: mouse events at 60 Hz through the camera controller, as the app does.
+        ctl, camera = CameraController(volume.bounds_world()), Camera()
+        camera, _ = ctl.handle({"type": "LeftButtonPress", "x": 0, "y": 0}, camera)
+        n0, t0, x = len(out.items), time.perf_counter(), 0
+        submit_at: dict[int, float] = {}
+        while time.perf_counter() - t0 < drag_s:
+            x += 4
+            camera, _ = ctl.handle(
+                {"type": "MouseMove", "x": x, "y": 0, "w": size, "h": size}, camera
+            )
+            seq = worker.submit(scene_from_ui(ui, base, items, camera=camera), interactive=True)
+            submit_at[seq] = time.perf_counter()
+            time.sleep(1 / 60)
+        dragged = out.items[n0:]
+        span = time.perf_counter() - t0
+        lat = [(r.finished - submit_at[r.request.seq]) * 1000 for r in dragged]
+        t_release = time.perf_counter()
+        n = len(out.items)
+        worker.submit(scene_from_ui(ui, base, items, camera=camera))
+        refined = out.wait(n + 1)
+        while refined.scale != 1.0:
+            n += 1
+            refined = out.wait(n + 1)
+        res["drag"] = {
+            "fps": len(dragged) / span,
+            "frame_latency_ms": _stats(lat) if lat else None,
+            "scale": sorted({round(r.scale, 3) for r in dragged}),
+            "release_to_full_frame_ms": (refined.finished - t_release) * 1000,
+        }
+    finally:
+        worker.close()
+    return res
+
+
+def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    folder = Path(tempfile.mkdtemp(prefix="vomkit-bench-"))
+    (folder / "start.json").write_text(json.dumps({"size": [size, size]}))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
+    proc = subprocess.Popen(
+        [*cmd, "--scene", "start.json"],
+        cwd=folder,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    res: dict = {"mode": "browser", "size": size}
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 1100})
+            deadline = time.monotonic() + 60
+            while True:
+                try:
+                    page.goto(f"http://127.0.0.1:{port}/")
+                    break
+                except Exception:  # noqa: BLE001 - server still starting
+                    if time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.5)
+
+            def frames() -> tuple[int, bool]:
+                n, state = (page.locator(".vk-frames").text_content() or "0 busy").split()
+                return int(n), state == "settled"
+
+            def wait_settled(before: int, timeout: float = 60.0) -> float:
+                end = time.monotonic() + timeout
+                while time.monotonic() < end:
+                    n, done = frames()
+                    if n > before and done:
+                        return time.perf_counter()
+                    time.sleep(0.005)
+                raise TimeoutError(f"no settled frame after {before}: {frames()}")
+
+            wait_settled(0)
+            track = page.locator(".vk-halo-size .v-slider-track").bounding_box()
+            ms = []
+            for i in range(repeats):
+                n = frames()[0]
+                fx = 0.3 + 0.6 * (i % 2) + 0.03 * (i % 3)  # never on the thumb
+                t = time.perf_counter()
+                page.mouse.click(track["x"] + fx * track["width"], track["y"] + track["height"] / 2)
+                ms.append((wait_settled(n) - t) * 1000)
+            res["halo_size slider (click -> frame pushed)"] = _stats(ms)
+
+            page.evaluate(
+                "window.__loads = 0; document.querySelectorAll('.vk-area img')"
+                ".forEach(i => i.addEventListener('load', () => window.__loads++))"
+            )
+            box = page.locator(".vk-area").bounding_box()
+            cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+            n0 = frames()[0]
+            page.mouse.move(cx, cy)
+            page.mouse.down()
+            t0, k = time.perf_counter(), 0
+            while time.perf_counter() - t0 < drag_s:
+                k += 1
+                page.mouse.move(cx + 150 * ((k % 60) / 60 - 0.5), cy + 20 * ((k % 10) / 10))
+                page.wait_for_timeout(16)
+            span = time.perf_counter() - t0
+            pushed, decoded = frames()[0] - n0, page.evaluate("window.__loads")
+            t_up = time.perf_counter()
+            page.mouse.up()
+            refine_ms = (wait_settled(frames()[0]) - t_up) * 1000
+            res["drag"] = {
+                "pushed_fps": pushed / span,
+                "decoded_fps": decoded / span,
+                "release_to_full_frame_ms": refine_ms,
+            }
+            browser.close()
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        shutil.rmtree(folder, ignore_errors=True)
+    return res
+
+
+def _fmt(v) -> str:
+    if isinstance(v, dict) and "median_ms" in v:
+        text = f"median {v['median_ms']:.1f} ms, p95 {v['p95_ms']:.1f} ms, n={v['n']}"
+        return text + (f", re-casts {v['recasts']}" if "recasts" in v else "")
+    if isinstance(v, dict):
+        return "; ".join(f"{k} {_fmt(x)}" for k, x in v.items())
+    return f"{v:.1f}" if isinstance(v, float) else str(v)
+
+
+def _table(res: dict) -> str:
+    lines = [f"vomkit view benchmark ({res['mode']}, {res['size']}x{res['size']})"]
+    lines += [f"  {k:<44} {_fmt(v)}" for k, v in res.items() if k not in ("mode", "size")]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--browser", action="store_true", help="drive vomkit view in chromium")
+    ap.add_argument("--size", type=int, default=512, help="viewport edge in pixels (512)")
+    ap.add_argument("--repeats", type=int, default=20, help="slider moves to time (20)")
+    ap.add_argument("--drag-seconds", type=float, default=3.0, help="drag duration (3 s)")
+    ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = ap.parse_args(argv)
+    run = bench_browser if args.browser else bench_server
+    res = run(args.size, args.repeats, args.drag_seconds)
+    print(_table(res))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,609 @@
+"""The trame layer of ``vomkit view``: widgets, state sync, and the remote-controlled area.
+
+trame-rca pitfalls with a CPU renderer, and what this module does about each:
+
+- its scheduler calls the window's render *on the server's event loop*: here the RCA window
+  only hands over the last finished frame; :class:`~vomkit.viewer.worker.RenderWorker`
+  renders on its own thread and the encoded frame is pushed back on the loop with
+  ``call_soon_threadsafe``; the latest request wins, nothing queues up;
+- it forwards page-wide key events to the view and renders after every event: the adapter is
+  told not to render on interaction, key events are ignored, and renders are requested
+  explicitly when the camera or a parameter changes;
+- its default event throttle (25 ms) and target fps (30) cap the frame rate: the scheduler is
+  replaced by :class:`_Bridge` (no fps cap) and the client's throttle is set to 10 ms;
+- the first frame is 300x300 until the resize event: frames are rendered at the chosen
+  viewport size, whatever size the area last reported, and the area is sized to it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import io
+import sys
+import time
+import webbrowser
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError, VomkitError
+from ..scene import Scene, save_scene
+from ..volume import Volume
+from .interaction import CameraController
+from .state import (
+    DISPLAY_MODES,
+    SLIDERS,
+    VIEWPORT_SIZES,
+    scene_from_ui,
+    structure_items,
+    tf_items,
+    ui_from_scene,
+)
+from .worker import RenderResult, RenderWorker
+
+AREA_NAME = "vomkit_view"
+EVENT_THROTTLE_MS = 10
+JPEG_QUALITY = {True: 75, False: 95}  # interactive, still
+
+
+def encode_jpeg(image: np.ndarray, interactive: bool) -> tuple[bytes, dict]:
+    """(h, w, 3) uint8 -> JPEG bytes and the meta trame-rca's image display expects."""
+    from PIL import Image
+
+    quality = JPEG_QUALITY[bool(interactive)]
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="JPEG", quality=quality)
+    h, w = image.shape[:2]
+    meta = {
+        "type": "image/jpeg",
+        "codec": "",
+        "w": w,
+        "h": h,
+        "st": int(time.time() * 1000),
+        "key": "key",
+        "quality": quality,
+    }
+    return buf.getvalue(), meta
+
+
+class _Area:
+    """The window trame-rca's adapter talks to (``RemoteControlledAreaProtocol``)."""
+
+    def __init__(self, app: ViewerApp):
+        self._app = app
+
+    @property
+    def img_cols_rows(self):
+        img = self._app.last_image
+        if img is None:
+            img = np.zeros((1, 1, 3), np.uint8)
+        return img, img.shape[1], img.shape[0]
+
+    def process_resize_event(self, width: int, height: int) -> None:
+        self._app.area_size = (int(width), int(height))
+
+    def process_interaction_event(self, event: dict) -> None:
+        self._app.on_interaction(event)
+
+
+class _Bridge:
+    """Stands in for trame-rca's image scheduler: no render on the loop, no fps cap.
+
+    ``schedule_render`` (called by the adapter after a resize, i.e. when a client connects
+    or the area changes size) re-sends the last frame, or asks for one.
+    """
+
+    def __init__(self, area: _Area, app: ViewerApp):
+        self.rca = area
+        self._app = app
+        self.push = None
+        self.target_fps = 0.0
+
+    def set_push_callback(self, callback) -> None:
+        self.push = callback
+
+    def schedule_render(self) -> None:
+        self._app.on_client_size()
+
+    def update_quality(self, interactive=None, still=None) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    async def close(self) -> None:
+        pass
+
+
+class ViewerApp:
+    """One viewer: a volume, a starting scene, a trame server and a render worker."""
+
+    def __init__(
+        self,
+        volume: Volume,
+        scene: Scene | None = None,
+        *,
+        server=None,
+        backend: str = "numba",
+        png_path: str = "vomkit-view.png",
+        scene_path: str = "vomkit-view.json",
+    ):
+        from trame.app import get_server
+        from trame_rca.view_adapter import RcaViewAdapter
+
+        self.volume = volume
+        self.base = scene or Scene()
+        self.structures = structure_items(volume)
+        self.camera = self.base.camera
+        self.home_camera = self.base.camera
+        self.controller = CameraController(volume.bounds_world())
+        self.server = server or get_server(f"vomkit-view-{id(self)}", client_type="vue3")
+        self.state, self.ctrl = self.server.state, self.server.controller
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.last: RenderResult | None = None
+        self.area_size: tuple[int, int] | None = None
+        self._last_push = 0.0
+        self._fps = 0.0
+        self.pushed = 0
+
+        self.worker = RenderWorker(
+            volume, self._on_result_thread, encode=encode_jpeg, backend=backend
+        )
+        self._area = _Area(self)
+        self._bridge = _Bridge(self._area, self)
+        self.adapter = RcaViewAdapter(
+            self._area, AREA_NAME, scheduler=self._bridge, do_schedule_render_on_interaction=False
+        )
+
+        ui = ui_from_scene(self.base, self.structures)
+        self.ui_keys = tuple(ui)
+        self.state.update(ui)
+        self.state.update(
+            {
+                "trame__title": "vomkit view",
+                "tf_items": tf_items(self.base),
+                "display_items": [{"title": t, "value": k} for k, t in DISPLAY_MODES.items()],
+                "viewport_items": list(VIEWPORT_SIZES),
+                "png_path": png_path,
+                "scene_path": scene_path,
+                "message": "",
+                "error": "",
+                "stats": "",
+                "camera_text": self._camera_text(),
+                "frames": 0,
+                "settled": False,
+                "source": volume.source,
+            }
+        )
+        self.state.change(*self.ui_keys)(self._on_ui_change)
+        self.ctrl.on_server_ready.add(self._on_ready)
+        self._build_ui()
+        self.worker.start()
+        self.request()  # the first frame (and the JIT warm-up) while the page loads
+
+    # -- scene -------------------------------------------------------------------------------
+
+    def ui(self) -> dict[str, Any]:
+        return {k: self.state[k] for k in self.ui_keys}
+
+    def current_scene(self) -> Scene:
+        return scene_from_ui(self.ui(), self.base, self.structures, camera=self.camera)
+
+    def request(self, *, interactive: bool = False) -> None:
+        try:
+            scene = self.current_scene()
+        except (ParameterError, VomkitError, ValueError, TypeError) as e:
+            self.state.error = str(e)
+            return
+        if self.state.error:
+            self.state.error = ""
+        self.worker.submit(scene, self.state.display, interactive=interactive)
+
+    def _on_ui_change(self, **_):
+        self.request()
+
+    # -- interaction -------------------------------------------------------------------------
+
+    def on_interaction(self, event: dict) -> None:
+        camera, phase = self.controller.handle(event, self.camera)
+        if phase is None:
+            return  # key events, presses, moves without a button: no render
+        self.camera = camera
+        self.request(interactive=phase == "move")
+        with self.state:
+            self.state.camera_text = self._camera_text()
+
+    def reset_camera(self) -> None:
+        self.camera = self.home_camera
+        self.state.camera_text = self._camera_text()
+        self.request()
+
+    def _camera_text(self) -> str:
+        c = self.camera
+        return (
+            f"azimuth {c.azimuth:.1f}°, elevation {c.elevation:.1f}°, zoom {c.zoom:.2f}, "
+            f"pan {c.pan[0]:.1f}, {c.pan[1]:.1f} mm"
+        )
+
+    # -- frames: worker thread -> event loop -> browser -------------------------------------
+
+    @property
+    def last_image(self) -> np.ndarray | None:
+        return None if self.last is None else self.last.image
+
+    def _on_result_thread(self, result: RenderResult) -> None:
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            if result.error is None:
+                self.last = result  # pushed when a client connects
+            return
+        with contextlib.suppress(RuntimeError):  # loop closed while shutting down
+            loop.call_soon_threadsafe(self._deliver, result)
+
+    def _deliver(self, result: RenderResult) -> None:
+        if result.error is not None:
+            with self.state:
+                self.state.error = result.error
+            return
+        self.last = result
+        self._push(result)
+        now = time.perf_counter()
+        dt = now - self._last_push
+        self._last_push = now
+        if dt < 1.0:
+            self._fps = 1.0 / dt if self._fps == 0 else 0.7 * self._fps + 0.3 / dt
+        h, w = result.image.shape[:2]
+        cast = f"{result.raycast_s * 1000:.0f} ms" if result.recast else "kept"
+        with self.state:
+            self.state.stats = (
+                f"ray casting {cast} · VOM {result.vom_s * 1000:.1f} ms · "
+                f"{self._fps:.1f} fps · {w}x{h}"
+            )
+            self.state.frames = self.pushed
+            self.state.settled = result.scale == 1.0 and self.worker.idle()
+
+    def _push(self, result: RenderResult) -> None:
+        if result.payload is None:
+            result.payload, result.meta = encode_jpeg(result.image, result.request.interactive)
+        if self.adapter.streamer is not None:
+            self.adapter.push(result.payload, result.meta)
+            self.pushed += 1
+
+    def on_client_size(self) -> None:
+        """A client (re)connected or resized: give it the current frame."""
+        if self.last is not None and self.worker.idle():
+            self._push(self.last)
+        else:
+            self.request()
+
+    def _on_ready(self, **_):
+        self.loop = asyncio.get_event_loop()
+        if self.last is not None:
+            self._push(self.last)
+
+    # -- saving -------------------------------------------------------------------------------
+
+    def save_png(self) -> None:
+        from trame.app import asynchronous
+
+        asynchronous.create_task(self._save_png())
+
+    async def _save_png(self) -> None:
+        from ..outputs import write_png
+
+        try:
+            scene = self.current_scene()
+            path = Path(str(self.state.png_path)).expanduser()
+            if path.suffix.lower() != ".png":
+                raise VomkitError(f"{path}: the image file must end in .png")
+            loop = asyncio.get_running_loop()
+            result = await loop.run_in_executor(
+                None, self.worker.render_now, scene, self.state.display
+            )
+            if result.error:
+                raise VomkitError(result.error)
+            await loop.run_in_executor(None, write_png, path, result.image)
+            msg, err = f"wrote {path.resolve()}", ""
+        except (VomkitError, OSError) as e:
+            msg, err = "", str(e)
+        with self.state:
+            self.state.message, self.state.error = msg, err
+
+    def save_scene(self) -> None:
+        try:
+            path = Path(str(self.state.scene_path)).expanduser()
+            if path.suffix.lower() != ".json":
+                raise VomkitError(f"{path}: the scene file must end in .json")
+            save_scene(self.current_scene(), path)
+            self.state.message, self.state.error = f"wrote {path.resolve()}", ""
+        except (VomkitError, OSError) as e:
+            self.state.message, self.state.error = "", str(e)
+
+    # -- widgets -------------------------------------------------------------------------------
+
+    def _build_ui(self) -> None:
+        from trame.ui.vuetify3 import SinglePageWithDrawerLayout
+        from trame.widgets import html, rca
+        from trame.widgets import vuetify3 as v3
+
+        def slider(key: str, label: str, **kw):
+            lo, hi, step = SLIDERS[key]
+            v3.VSlider(
+                v_model=(key,),
+                label=label,
+                min=lo,
+                max=hi,
+                step=step,
+                thumb_label=True,
+                hide_details=True,
+                density="compact",
+                classes=f"vk-{key.replace('_', '-')} my-1",
+                **kw,
+            )
+
+        def color_button(key: str, label: str, model=None, update=None, clear=None):
+            model = model or key
+            with v3.VMenu(close_on_content_click=False, location="end"):
+                with v3.Template(v_slot_activator="{ props }"):
+                    with v3.VBtn(
+                        v_bind="props",
+                        size="small",
+                        variant="outlined",
+                        classes=f"vk-{key.replace('_', '-')}-btn text-none",
+                    ):
+                        html.Span(
+                            style=(
+                                f"{{ background: {model}, width: '14px', height: '14px', "
+                                "border: '1px solid #8888', borderRadius: '2px', "
+                                f"marginRight: '{6 if label else 0}px' }}",
+                            )
+                        )
+                        if label:
+                            html.Span(label)
+                with v3.VCard():
+                    v3.VColorPicker(
+                        model_value=(model,),
+                        update_modelValue=update or f"{key} = $event",
+                        modes=("['hex', 'rgb']",),
+                        mode="hex",
+                        show_swatches=True,
+                    )
+                    if clear:
+                        v3.VBtn("use the halo color", click=clear, size="small", variant="text")
+
+        with SinglePageWithDrawerLayout(self.server, full_height=True) as layout:
+            layout.title.set_text("vomkit view")
+            with layout.toolbar:
+                v3.VSpacer()
+                html.Div("{{ source }}", classes="text-caption mx-4")
+                v3.VBtn(
+                    "reset camera",
+                    click=self.reset_camera,
+                    prepend_icon="mdi-camera-retake",
+                    variant="text",
+                    classes="vk-reset",
+                )
+            with layout.drawer as drawer:
+                drawer.width = 360
+                with v3.VExpansionPanels(
+                    multiple=True,
+                    variant="accordion",
+                    v_model=("panels", ["p0", "p1", "p2", "p3", "p4"]),
+                ):
+                    with v3.VExpansionPanel(value="p0", title="Transfer function and ray casting"):
+                        with v3.VExpansionPanelText():
+                            v3.VSelect(
+                                v_model=("preset",),
+                                items=("tf_items",),
+                                label="preset",
+                                density="compact",
+                                hide_details=True,
+                                classes="vk-preset mb-2",
+                            )
+                            slider("shift", "shift")
+                            slider("opacity_threshold", "opacity threshold")
+                            v3.VSwitch(
+                                v_model=("shading",),
+                                label="shading",
+                                density="compact",
+                                hide_details=True,
+                                color="primary",
+                                classes="vk-shading",
+                            )
+                            color_button("background", "background")
+                    with v3.VExpansionPanel(value="p1", title="Vicinity shading"):
+                        with v3.VExpansionPanelText():
+                            v3.VSwitch(
+                                v_model=("vicinity_on",),
+                                label="vicinity shading",
+                                density="compact",
+                                hide_details=True,
+                                color="primary",
+                                classes="vk-vicinity-on",
+                            )
+                            slider("vicinity_size", "size")
+                            slider("vicinity_factor", "factor")
+                            slider("vicinity_power", "power")
+                            color_button("vicinity_color", "color")
+                    with v3.VExpansionPanel(value="p2", title="Halos"):
+                        with v3.VExpansionPanelText():
+                            v3.VSwitch(
+                                v_model=("halo_on",),
+                                label="halos",
+                                density="compact",
+                                hide_details=True,
+                                color="primary",
+                                classes="vk-halo-on",
+                            )
+                            slider("halo_size", "size")
+                            slider("halo_weight", "weight")
+                            with html.Div(classes="d-flex align-center ga-2 mt-1"):
+                                color_button("halo_color", "color")
+                                with v3.VBtnToggle(
+                                    v_model=("halo_mode",),
+                                    mandatory=True,
+                                    density="compact",
+                                    variant="outlined",
+                                    divided=True,
+                                    classes="vk-halo-mode",
+                                ):
+                                    v3.VBtn("blend", value="blend", size="small")
+                                    v3.VBtn("additive", value="additive", size="small")
+                    with v3.VExpansionPanel(value="p3", title="Structures"):
+                        with v3.VExpansionPanelText():
+                            self._structures_panel(html, v3, color_button)
+                    with v3.VExpansionPanel(value="p4", title="View and saving"):
+                        with v3.VExpansionPanelText():
+                            v3.VSelect(
+                                v_model=("viewport",),
+                                items=("viewport_items",),
+                                label="viewport size (px)",
+                                density="compact",
+                                hide_details=True,
+                                classes="vk-viewport mb-2",
+                            )
+                            v3.VSelect(
+                                v_model=("display",),
+                                items=("display_items",),
+                                label="display",
+                                density="compact",
+                                hide_details=True,
+                                classes="vk-display mb-2",
+                            )
+                            v3.VTextField(
+                                v_model=("png_path",),
+                                label="PNG file",
+                                density="compact",
+                                hide_details=True,
+                                classes="vk-png-path mb-1",
+                            )
+                            v3.VBtn(
+                                "save PNG",
+                                click=self.save_png,
+                                size="small",
+                                prepend_icon="mdi-image",
+                                classes="vk-save-png mb-2",
+                            )
+                            v3.VTextField(
+                                v_model=("scene_path",),
+                                label="scene file (vomkit render --scene)",
+                                density="compact",
+                                hide_details=True,
+                                classes="vk-scene-path mb-1",
+                            )
+                            v3.VBtn(
+                                "save scene",
+                                click=self.save_scene,
+                                size="small",
+                                prepend_icon="mdi-content-save",
+                                classes="vk-save-scene",
+                            )
+            with layout.content:
+                with html.Div(classes="pa-4 d-flex flex-column align-start ga-2"):
+                    area = rca.RemoteControlledArea(
+                        name=AREA_NAME,
+                        display="image",
+                        event_throttle_ms=EVENT_THROTTLE_MS,
+                        send_mouse_move=False,
+                        image_style=("{ width: viewport + 'px', height: viewport + 'px' }",),
+                        style=(
+                            "{ width: viewport + 'px', height: viewport + 'px', "
+                            "outline: '1px solid #8884', cursor: 'grab' }",
+                        ),
+                        classes="vk-area",
+                    )
+                    area.add_view_handler(self.adapter)
+                    html.Div("{{ stats }}", classes="vk-stats text-body-2")
+                    html.Div("{{ camera_text }}", classes="vk-camera text-body-2")
+                    html.Div("{{ message }}", classes="vk-message text-body-2 text-success")
+                    html.Div("{{ error }}", classes="vk-error text-body-2 text-error")
+                    html.Div(  # for tests and scripts: frames pushed, and whether all is done
+                        "{{ frames }} {{ settled ? 'settled' : 'busy' }}",
+                        classes="vk-frames",
+                        style="display: none",
+                    )
+                    html.Div(
+                        "drag: orbit · shift-drag or right-drag: pan · wheel: zoom",
+                        classes="text-caption text-medium-emphasis",
+                    )
+
+    def _structures_panel(self, html, v3, color_button) -> None:
+        if not self.structures:
+            html.Div(
+                "No labels: give vomkit view --labels FILE to pick structures.",
+                classes="text-body-2",
+            )
+            return
+        with html.Div(classes="vk-structures"):
+            with html.Div(classes="d-flex text-caption text-medium-emphasis"):
+                html.Span("structure", style="flex: 1")
+                html.Span("halo", style="width: 48px")
+                html.Span("vicinity", style="width: 56px")
+                html.Span("halo color", style="width: 96px")
+            for s in self.structures:
+                with html.Div(classes=f"d-flex align-center vk-structure vk-structure-{s.id}"):
+                    with html.Div(style="flex: 1", classes="text-body-2 text-truncate"):
+                        v3.VIcon("mdi-circle", color=s.color, size="small", classes="mr-1")
+                        html.Span(f"{s.name} ({s.id})")
+                    with html.Div(style="width: 48px"):
+                        v3.VCheckboxBtn(
+                            v_model=(s.halo_key,),
+                            density="compact",
+                            classes=f"vk-halo-{s.id}",
+                        )
+                    with html.Div(style="width: 56px"):
+                        v3.VCheckboxBtn(
+                            v_model=(s.vicinity_key,),
+                            density="compact",
+                            classes=f"vk-vicinity-{s.id}",
+                        )
+                    with html.Div(style="width: 96px"):
+                        color_button(
+                            s.color_key,
+                            "",
+                            model=f"({s.color_key} || halo_color)",
+                            update=f"{s.color_key} = $event",
+                            clear=f"{s.color_key} = ''",
+                        )
+
+
+def run_viewer(
+    volume: Volume,
+    scene: Scene | None = None,
+    *,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    open_browser: bool = True,
+    backend: str = "numba",
+) -> int:
+    """Serve the viewer on ``http://host:port/`` until interrupted. Blocks."""
+    app = ViewerApp(volume, scene, backend=backend)
+    url = f"http://{'127.0.0.1' if host in ('', '0.0.0.0') else host}:{{port}}/"
+
+    def announce(**_):
+        real = url.format(port=app.server.port)
+        print(f"vomkit view: serving {volume.source} at {real} (Ctrl+C to stop)", flush=True)
+        if open_browser:
+            webbrowser.open(real)
+
+    app.ctrl.on_server_ready.add(announce)
+    argv = sys.argv
+    sys.argv = argv[:1]  # trame parses sys.argv for its own options: give it none
+    try:
+        app.server.start(
+            port=port,
+            host=host,
+            open_browser=False,
+            show_connection_info=False,
+            timeout=0,
+            disable_logging=True,
+        )
+    finally:
+        sys.argv = argv
+        app.worker.close()
+    return 0
+
+
+__all__ = ["ViewerApp", "encode_jpeg", "run_viewer"]

@@ -1,0 +1,254 @@
+"""The viewer's UI state and its mapping to and from a :class:`~vomkit.scene.Scene`.
+
+The UI state is a flat dict of JSON values, one key per widget (trame syncs exactly such
+keys with the browser). :func:`ui_from_scene` fills it from a scene, :func:`scene_from_ui`
+turns it back into the scene that is rendered and saved. Neither imports a GUI library.
+
+Structure selection in the UI: one "halo" and one "vicinity" checkbox per label id. All
+checked means no restriction (``structures=None``: every foreground pixel, labelled or not);
+some checked restricts the effect to them; none checked turns the effect off (an empty
+selection is not a valid parameter). Each structure may carry its own halo color; ``""``
+means "the halo color".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+from ..errors import ParameterError
+from ..params import Color, HaloParams, VicinityParams
+from ..scene import Scene
+from ..transfer import TransferFunction, preset_names
+from ..volume import Volume
+
+#: Viewport edge lengths offered, in pixels (square viewports).
+VIEWPORT_SIZES = (256, 512, 768, 1024)
+
+#: Display modes: key -> title shown in the UI.
+DISPLAY_MODES = {
+    "final": "Final image",
+    "color": "Color map (ray casting only)",
+    "depth": "Depth map",
+    "vom_average": "VOM average depth",
+}
+
+#: The transfer-function item that stands for a scene's own (non-preset) transfer function.
+CUSTOM_TF = "custom"
+
+#: Slider ranges: key -> (min, max, step). Within the parameters' valid ranges.
+SLIDERS = {
+    "shift": (-1500.0, 1500.0, 10.0),
+    "opacity_threshold": (0.05, 1.0, 0.01),
+    "vicinity_size": (1, 64, 1),
+    "vicinity_factor": (0.0, 20.0, 0.1),
+    "vicinity_power": (0.1, 4.0, 0.05),
+    "halo_size": (1, 64, 1),
+    "halo_weight": (0.0, 20.0, 0.1),
+}
+
+_PALETTE = (
+    (0.90, 0.30, 0.25),
+    (0.25, 0.55, 0.90),
+    (0.30, 0.75, 0.35),
+    (0.95, 0.70, 0.20),
+    (0.60, 0.40, 0.80),
+    (0.20, 0.75, 0.75),
+)
+
+
+def hex_color(rgb: Color) -> str:
+    """(r, g, b) in [0, 1] -> ``"#rrggbb"``."""
+    return "#" + "".join(f"{round(min(max(float(c), 0.0), 1.0) * 255):02x}" for c in rgb)
+
+
+def rgb_color(text: str | Color | dict, what: str = "color") -> Color:
+    """``"#rrggbb"`` (or ``#rrggbbaa``, alpha ignored), an (r, g, b) triple, or a color
+    picker's ``{"r", "g", "b"}`` in 0..255 -> (r, g, b) in [0, 1]."""
+    if isinstance(text, dict):
+        try:
+            return tuple(float(text[k]) / 255.0 for k in "rgb")  # type: ignore[return-value]
+        except (KeyError, TypeError, ValueError):
+            raise ParameterError(f"{what}: bad color {text!r}") from None
+    if isinstance(text, (tuple, list)):
+        return tuple(float(v) for v in text)  # type: ignore[return-value]
+    t = str(text).strip()
+    if t.startswith("#") and len(t) in (7, 9):
+        try:
+            return tuple(int(t[i : i + 2], 16) / 255.0 for i in (1, 3, 5))  # type: ignore[return-value]
+        except ValueError:
+            pass
+    raise ParameterError(f"{what}: expected #rrggbb, got {text!r}")
+
+
+@dataclass(frozen=True)
+class StructureItem:
+    """One row of the structures panel: label id, name and display color (``#rrggbb``)."""
+
+    id: int
+    name: str
+    color: str
+
+    @property
+    def halo_key(self) -> str:
+        return f"s{self.id}_halo"
+
+    @property
+    def vicinity_key(self) -> str:
+        return f"s{self.id}_vicinity"
+
+    @property
+    def color_key(self) -> str:
+        return f"s{self.id}_halo_color"
+
+
+def structure_items(volume: Volume) -> list[StructureItem]:
+    """The structures of ``volume``'s labels: ids present in the label volume, with the names
+    and colors of ``volume.structures`` (unnamed ids get ``label N`` and a palette color)."""
+    items = []
+    for n, sid in enumerate(volume.label_ids()):
+        s = volume.structure(sid)
+        name = s.name if s is not None and s.name else f"label {sid}"
+        color = s.color if s is not None and s.color is not None else _PALETTE[n % len(_PALETTE)]
+        items.append(StructureItem(id=sid, name=name, color=hex_color(color)))
+    return items
+
+
+def tf_items(scene: Scene) -> list[str]:
+    """Transfer-function choices: ``auto``, the presets, and ``custom`` for a scene's own."""
+    items = ["auto", *preset_names()]
+    if isinstance(scene.transfer_function, TransferFunction):
+        items.append(CUSTOM_TF)
+    return items
+
+
+def _checked(selection: tuple[int, ...] | None, sid: int) -> bool:
+    return selection is None or sid in selection
+
+
+def ui_from_scene(scene: Scene, structures: list[StructureItem]) -> dict[str, Any]:
+    """The UI state that shows ``scene``: widget key -> JSON value."""
+    tf = scene.transfer_function
+    ui: dict[str, Any] = {
+        "preset": CUSTOM_TF if isinstance(tf, TransferFunction) else str(tf),
+        "shift": scene.shift,
+        "opacity_threshold": scene.raycast.opacity_threshold,
+        "shading": scene.shading.enabled,
+        "background": hex_color(scene.background),
+        "vicinity_on": scene.vicinity.enabled,
+        "vicinity_size": scene.vicinity.size_px,
+        "vicinity_factor": scene.vicinity.factor,
+        "vicinity_power": scene.vicinity.power,
+        "vicinity_color": hex_color(scene.vicinity.color),
+        "halo_on": scene.halo.enabled,
+        "halo_size": scene.halo.size_px,
+        "halo_weight": scene.halo.weight,
+        "halo_color": hex_color(scene.halo.color),
+        "halo_mode": scene.halo.mode,
+        "viewport": _viewport(scene.size),
+        "display": "final",
+    }
+    for s in structures:
+        ui[s.halo_key] = _checked(scene.halo.structures, s.id)
+        ui[s.vicinity_key] = _checked(scene.vicinity.structures, s.id)
+        c = scene.halo.structure_colors.get(s.id)
+        ui[s.color_key] = hex_color(c) if c is not None else ""
+    return ui
+
+
+def _viewport(size: tuple[int, int]) -> int:
+    """The offered viewport size nearest to a scene's (the viewer's viewports are square)."""
+    edge = max(size)
+    return min(VIEWPORT_SIZES, key=lambda v: abs(v - edge))
+
+
+def _selection(
+    ui: dict[str, Any], structures: list[StructureItem], key: str
+) -> tuple[bool, tuple[int, ...] | None]:
+    """(effect stays on, structures) from the per-structure checkboxes of one effect."""
+    if not structures:
+        return True, None
+    checked = tuple(s.id for s in structures if ui.get(getattr(s, key), True))
+    if len(checked) == len(structures):
+        return True, None
+    if not checked:
+        return False, None
+    return True, checked
+
+
+def scene_from_ui(
+    ui: dict[str, Any],
+    base: Scene,
+    structures: list[StructureItem],
+    *,
+    camera=None,
+) -> Scene:
+    """The scene the UI state shows. ``base`` supplies what the UI does not edit (paths, the
+    transfer function when ``preset`` is ``custom``, ray-casting and shading details), and
+    ``camera`` the current camera (``base.camera`` when None). Raises ParameterError on a
+    value out of range."""
+    preset = str(ui.get("preset", "auto"))
+    tf = base.transfer_function if preset == CUSTOM_TF else preset
+    if preset == CUSTOM_TF and not isinstance(tf, TransferFunction):
+        tf = "auto"
+    threshold = float(ui["opacity_threshold"])
+    edge = int(ui["viewport"])
+    if edge not in VIEWPORT_SIZES:
+        raise ParameterError(f"viewport must be one of {VIEWPORT_SIZES}, got {edge}")
+
+    vic_on, vic_sel = _selection(ui, structures, "vicinity_key")
+    halo_on, halo_sel = _selection(ui, structures, "halo_key")
+    known = {s.id for s in structures}
+    colors = {
+        s.id: rgb_color(ui[s.color_key], f"halo color of {s.name}")
+        for s in structures
+        if ui.get(s.color_key)
+    }
+    colors.update({k: v for k, v in base.halo.structure_colors.items() if k not in known})
+    vicinity = VicinityParams(
+        enabled=bool(ui["vicinity_on"]) and vic_on,
+        size_px=int(ui["vicinity_size"]),
+        factor=float(ui["vicinity_factor"]),
+        power=float(ui["vicinity_power"]),
+        color=rgb_color(ui["vicinity_color"], "vicinity color"),
+        structures=vic_sel,
+    )
+    halo = HaloParams(
+        enabled=bool(ui["halo_on"]) and halo_on,
+        size_px=int(ui["halo_size"]),
+        weight=float(ui["halo_weight"]),
+        color=rgb_color(ui["halo_color"], "halo color"),
+        mode=str(ui["halo_mode"]),
+        structures=halo_sel,
+        structure_colors=colors,
+    )
+    return base.replace(
+        transfer_function=tf,
+        shift=float(ui["shift"]),
+        size=(edge, edge),
+        camera=base.camera if camera is None else camera,
+        raycast=replace(
+            base.raycast,
+            opacity_threshold=threshold,
+            termination=max(base.raycast.termination, threshold),
+        ),
+        shading=replace(base.shading, enabled=bool(ui["shading"])),
+        vicinity=vicinity,
+        halo=halo,
+        background=rgb_color(ui["background"], "background"),
+    )
+
+
+def cast_key(scene: Scene) -> tuple:
+    """What the ray-cast buffers depend on. Two scenes with the same key share their buffers:
+    everything else (vicinity, halos, background) is re-shaded on them without re-casting."""
+    return (
+        scene.volume,
+        scene.labels,
+        scene.transfer_function,
+        scene.shift,
+        scene.size,
+        scene.camera,
+        scene.raycast,
+        scene.shading,
+    )

@@ -1,0 +1,255 @@
+"""``vomkit view`` end to end: a real server in a subprocess, driven by headless Chromium.
+
+Needs Debian's ``chromium`` (``apt-get install chromium``; ``.ci/run`` installs it) and the
+``playwright`` Python package (the test extra); never ``playwright install``. Skips cleanly
+when either, or the viewer's trame stack, is missing. The viewport is 256x256 so that
+numba and the browser can share two cores.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from io import BytesIO
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import numpy as np
+import pytest
+
+from vomkit.viewer import VIEWER_PACKAGES
+
+CHROMIUM = os.environ.get("VOMKIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+START_TIMEOUT_S = 60.0
+STEP_TIMEOUT_S = 20.0
+
+
+def _missing() -> str | None:
+    from importlib.util import find_spec
+
+    for mod, pip in {**VIEWER_PACKAGES, "playwright": "playwright"}.items():
+        if find_spec(mod) is None:
+            return f"{pip} is not installed (pip install -e '.[test]')"
+    if not Path(CHROMIUM).is_file():
+        return f"chromium not found at {CHROMIUM} (apt-get install chromium)"
+    return None
+
+
+pytestmark = pytest.mark.skipif(_missing() is not None, reason=str(_missing()))
+
+#: Console errors that do not mean anything is wrong: trame's client first asks a launcher
+#: endpoint (POST /paraview/) for its session, gets 405 from a plain server, and connects
+#: straight to the websocket instead.
+HARMLESS_CONSOLE = ("/paraview/",)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """``vomkit view`` on the phantom at 256x256, in a subprocess, cwd a temporary folder."""
+    folder = tmp_path_factory.mktemp("viewer")
+    (folder / "start.json").write_text(json.dumps({"size": [256, 256]}))
+    port = _free_port()
+    log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed at teardown
+    cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
+    proc = subprocess.Popen(
+        [*cmd, "--scene", "start.json"], cwd=folder, stdout=log, stderr=subprocess.STDOUT
+    )
+    url = f"http://127.0.0.1:{port}/"
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            if proc.poll() is not None:
+                pytest.fail(f"vomkit view exited: {(folder / 'server.log').read_text()}")
+            try:
+                with urllib.request.urlopen(url, timeout=2):
+                    break
+            except (urllib.error.URLError, OSError):
+                if time.monotonic() > deadline:
+                    pytest.fail(f"vomkit view did not answer within {START_TIMEOUT_S} s")
+                time.sleep(0.25)
+        yield {"url": url, "folder": folder, "port": port}
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture(scope="module")
+def page(browser, server):
+    """One page for the module, with every request and console message recorded."""
+    ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
+    pg = ctx.new_page()
+    pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
+    pg.requests, pg.console_errors = [], []
+    pg.on("request", lambda r: pg.requests.append(r.url))
+    pg.on(
+        "console",
+        lambda m: (
+            pg.console_errors.append(f"{m.text} at {m.location.get('url', '')}")
+            if m.type == "error"
+            else None
+        ),
+    )
+    pg.on("pageerror", lambda e: pg.console_errors.append(f"page error: {e}"))
+    pg.goto(server["url"])
+    pg.wait_for_selector(".vk-area img", state="attached")
+    settle(pg, 0)
+    yield pg
+    ctx.close()
+
+
+def frames(pg) -> tuple[int, bool]:
+    text = pg.locator(".vk-frames").text_content() or "0 busy"
+    n, state = text.split()
+    return int(n), state == "settled"
+
+
+def settle(pg, before: int) -> int:
+    """Wait until a full-resolution frame newer than ``before`` is shown and nothing is left
+    to render; returns the frame count."""
+    deadline = time.monotonic() + STEP_TIMEOUT_S
+    while time.monotonic() < deadline:
+        n, done = frames(pg)
+        if n > before and done:
+            pg.wait_for_timeout(250)  # the last frame's decode and paint
+            return n
+        pg.wait_for_timeout(50)
+    pytest.fail(f"no settled frame after {STEP_TIMEOUT_S} s (frames, settled = {frames(pg)})")
+
+
+def picture(pg) -> np.ndarray:
+    from PIL import Image
+
+    png = pg.locator(".vk-area").screenshot()
+    return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(np.int16)
+
+
+def test_page_loads_with_no_request_leaving_localhost(page, server):
+    hosts = {urlsplit(u).netloc for u in page.requests if urlsplit(u).scheme in ("http", "https")}
+    sockets = {urlsplit(u).netloc for u in page.requests if urlsplit(u).scheme in ("ws", "wss")}
+    assert hosts | sockets == {f"127.0.0.1:{server['port']}"}, page.requests
+    other = [u for u in page.requests if urlsplit(u).scheme not in ("http", "https", "ws", "wss")]
+    assert all(u.startswith(("blob:", "data:")) for u in other), other
+    errors = [e for e in page.console_errors if not any(h in e for h in HARMLESS_CONSOLE)]
+    assert errors == []
+    assert "ray casting" in page.locator(".vk-stats").inner_text()
+    img = picture(page)
+    assert img.shape[:2] == (256, 256) and img.std() > 10  # a real picture, not a blank
+
+
+def test_halo_size_slider_changes_the_picture_without_recasting(page):
+    before_img, n = picture(page), frames(page)[0]
+    track = page.locator(".vk-halo-size .v-slider-track")
+    box = track.bounding_box()
+    page.mouse.click(box["x"] + 0.6 * box["width"], box["y"] + box["height"] / 2)
+    settle(page, n)
+    after = picture(page)
+    assert np.abs(after - before_img).mean() > 0.5
+    assert "ray casting kept" in page.locator(".vk-stats").inner_text()
+
+
+def test_drag_orbits_the_camera(page):
+    before_cam = page.locator(".vk-camera").inner_text()
+    before_img, n = picture(page), frames(page)[0]
+    box = page.locator(".vk-area").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 60, cy + 20, steps=6)
+    page.mouse.up()
+    settle(page, n)
+    after_cam = page.locator(".vk-camera").inner_text()
+    assert after_cam != before_cam and "azimuth 0.0°" not in after_cam
+    assert np.abs(picture(page) - before_img).mean() > 1.0
+
+
+def test_unchecking_a_structure_removes_its_halo(page):
+    # Keep the halo on the skull only, then uncheck the skull too.
+    for sid in (1, 3, 4, 5):
+        n = frames(page)[0]
+        page.locator(f".vk-halo-{sid} input").uncheck()
+        settle(page, n)
+    with_halo = picture(page)
+    n = frames(page)[0]
+    page.locator(".vk-halo-2 input").uncheck()
+    settle(page, n)
+    without = picture(page)
+    brighter = (without - with_halo).max(axis=2)
+    # The skull's halo was dark (black, blend): removing it only brightens pixels.
+    assert (brighter > 40).sum() > 200
+    assert (brighter < -40).sum() < 20
+
+
+def test_saved_scene_rerenders_identically_from_the_cli(page, server, tmp_path):
+    from PIL import Image
+
+    from vomkit.cli import main
+
+    folder = server["folder"]
+    for sid in (1, 2, 3, 4, 5):  # halos on the brain only: a selection, saved in the scene
+        box = page.locator(f".vk-halo-{sid} input")
+        if box.is_checked() != (sid == 3):
+            n = frames(page)[0]
+            box.set_checked(sid == 3)
+            settle(page, n)
+    area = page.locator(".vk-area").bounding_box()
+    page.mouse.move(area["x"] + area["width"] / 2, area["y"] + area["height"] / 2)
+    n = frames(page)[0]
+    page.mouse.wheel(0, -120)  # zoom in
+    settle(page, n)
+    page.locator(".vk-save-png").click()
+    page.wait_for_function(
+        "document.querySelector('.vk-message').innerText.includes('vomkit-view.png')"
+    )
+    page.locator(".vk-save-scene").click()
+    page.wait_for_function(
+        "document.querySelector('.vk-message').innerText.includes('vomkit-view.json')"
+    )
+    scene = json.loads((folder / "vomkit-view.json").read_text())
+    assert scene["halo"]["structures"] == [3] and scene["size"] == [256, 256]
+    assert scene["camera"]["zoom"] > 1.0
+    out = tmp_path / "cli.png"
+    assert main(["render", "--scene", str(folder / "vomkit-view.json"), "-o", str(out), "-q"]) == 0
+    viewer = np.asarray(Image.open(folder / "vomkit-view.png").convert("RGB")).astype(int)
+    cli = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert viewer.shape == cli.shape == (256, 256, 3)
+    diff = np.abs(viewer - cli)
+    assert diff.max() <= 2 and (diff > 0).mean() < 0.001

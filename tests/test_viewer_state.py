@@ -1,0 +1,418 @@
+"""The viewer without a browser: UI state <-> Scene, mouse -> camera, display modes, worker."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import vomkit
+from vomkit.camera import Camera
+from vomkit.errors import ParameterError, VomkitError
+from vomkit.params import HaloParams
+from vomkit.scene import Scene, load_scene, save_scene
+from vomkit.transfer import TransferFunction, preset
+from vomkit.viewer import display, require_viewer
+from vomkit.viewer.interaction import CameraController, orbit, pan, zoom
+from vomkit.viewer.state import (
+    CUSTOM_TF,
+    VIEWPORT_SIZES,
+    StructureItem,
+    cast_key,
+    hex_color,
+    rgb_color,
+    scene_from_ui,
+    structure_items,
+    tf_items,
+    ui_from_scene,
+)
+from vomkit.viewer.worker import RenderWorker, interactive_scale, scaled_scene
+from vomkit.volume import volume_from_array
+
+ITEMS = [StructureItem(i, n, "#ffffff") for i, n in ((1, "a"), (2, "b"), (3, "c"))]
+
+
+@pytest.fixture(scope="module")
+def small():
+    return vomkit.sample(32)
+
+
+def ui_for(scene: Scene | None = None, items=ITEMS) -> dict:
+    return ui_from_scene(scene or Scene(), items)
+
+
+# -- state <-> scene -----------------------------------------------------------------------
+
+
+def test_default_scene_round_trips_through_the_ui():
+    assert scene_from_ui(ui_for(), Scene(), ITEMS) == Scene()
+
+
+def test_a_rich_scene_round_trips_through_the_ui():
+    scene = Scene(
+        transfer_function="ct-vessels",
+        shift=120.0,
+        size=(768, 768),
+        vicinity=vomkit.VicinityParams(size_px=7, factor=2.5, power=2.0, color=(1.0, 0.0, 0.0)),
+        halo=HaloParams(
+            size_px=20,
+            weight=5.0,
+            color=(0.2, 0.4, 0.6),
+            mode="additive",
+            structures=(1, 3),
+            structure_colors={3: (1.0, 0.0, 0.0)},
+        ),
+        background=(0.0, 0.0, 0.0),
+    )
+    ui = ui_for(scene)
+    assert ui["s2_halo"] is False and ui["s1_halo"] and ui["s3_halo_color"] == "#ff0000"
+    back = scene_from_ui(ui, Scene(), ITEMS)
+    assert back.halo.color == pytest.approx((0.2, 0.4, 0.6), abs=1 / 255)
+    assert back.replace(halo=replace(back.halo, color=scene.halo.color)) == scene
+
+
+def test_widgets_map_onto_the_parameters():
+    ui = ui_for()
+    ui.update(
+        preset="ct-bone",
+        shift=-200,
+        opacity_threshold=0.5,
+        shading=False,
+        vicinity_on=False,
+        halo_size=30,
+        halo_weight=7.5,
+        halo_color="#FF8000",
+        halo_mode="additive",
+        viewport=256,
+        background="#000000",
+    )
+    scene = scene_from_ui(ui, Scene(), ITEMS, camera=Camera(azimuth=30.0))
+    assert scene.transfer_function == "ct-bone" and scene.shift == -200.0
+    assert scene.raycast.opacity_threshold == 0.5 and scene.raycast.termination == 0.99
+    assert scene.shading.enabled is False and scene.vicinity.enabled is False
+    assert scene.halo.size_px == 30 and scene.halo.weight == 7.5 and scene.halo.mode == "additive"
+    assert scene.halo.color == pytest.approx((1.0, 128 / 255, 0.0))
+    assert scene.size == (256, 256) and scene.camera.azimuth == 30.0
+    assert scene.background == (0.0, 0.0, 0.0)
+
+
+def test_opacity_threshold_above_termination_raises_termination():
+    ui = ui_for()
+    ui["opacity_threshold"] = 1.0
+    rc = scene_from_ui(ui, Scene(), ITEMS).raycast
+    assert rc.opacity_threshold == 1.0 and rc.termination == 1.0
+    ui["opacity_threshold"] = 0.9  # back down: termination returns to the scene's own
+    assert scene_from_ui(ui, Scene(), ITEMS).raycast.termination == 0.99
+
+
+def test_structure_checkboxes_select_structures():
+    ui = ui_for()
+    assert scene_from_ui(ui, Scene(), ITEMS).halo.structures is None  # all: no restriction
+    ui["s2_halo"] = False
+    scene = scene_from_ui(ui, Scene(), ITEMS)
+    assert scene.halo.structures == (1, 3) and scene.vicinity.structures is None
+    ui["s1_halo"] = ui["s3_halo"] = False  # none: no halo at all
+    assert scene_from_ui(ui, Scene(), ITEMS).halo.enabled is False
+    ui["s1_vicinity"] = False
+    assert scene_from_ui(ui, Scene(), ITEMS).vicinity.structures == (2, 3)
+
+
+def test_per_structure_halo_colors():
+    ui = ui_for()
+    ui["s2_halo_color"] = "#00ff00"
+    colors = scene_from_ui(ui, Scene(), ITEMS).halo.structure_colors
+    assert colors == {2: (0.0, 1.0, 0.0)}
+    ui["s2_halo_color"] = ""  # "use the halo color"
+    assert scene_from_ui(ui, Scene(), ITEMS).halo.structure_colors == {}
+
+
+def test_a_scene_transfer_function_shows_as_custom_and_is_kept():
+    tf = TransferFunction(color_points=((0, 1, 1, 1),), opacity_points=((0, 0), (100, 1)))
+    scene = Scene(transfer_function=tf)
+    ui = ui_for(scene)
+    assert ui["preset"] == CUSTOM_TF and CUSTOM_TF in tf_items(scene)
+    assert scene_from_ui(ui, scene, ITEMS).transfer_function == tf
+    assert CUSTOM_TF not in tf_items(Scene()) and "ct-bone" in tf_items(Scene())
+
+
+def test_viewport_snaps_to_an_offered_size_and_rejects_others():
+    assert ui_for(Scene(size=(700, 500)))["viewport"] == 768
+    ui = ui_for()
+    ui["viewport"] = 300
+    with pytest.raises(ParameterError, match="viewport"):
+        scene_from_ui(ui, Scene(), ITEMS)
+    assert VIEWPORT_SIZES == (256, 512, 768, 1024)
+
+
+def test_out_of_range_values_raise_parameter_errors():
+    ui = ui_for()
+    ui["halo_color"] = "red"
+    with pytest.raises(ParameterError, match="halo color"):
+        scene_from_ui(ui, Scene(), ITEMS)
+    ui = ui_for()
+    ui["halo_size"] = 0
+    with pytest.raises(ParameterError):
+        scene_from_ui(ui, Scene(), ITEMS)
+
+
+def test_colors_convert_both_ways():
+    assert hex_color((1.0, 0.5, 0.0)) == "#ff8000"
+    assert rgb_color("#FF800080") == pytest.approx((1.0, 128 / 255, 0.0))
+    assert rgb_color({"r": 255, "g": 0, "b": 51, "a": 1}) == pytest.approx((1.0, 0.0, 0.2))
+    assert rgb_color(hex_color((0.2, 0.4, 0.6))) == pytest.approx((0.2, 0.4, 0.6), abs=1 / 255)
+
+
+def test_saved_ui_scene_is_what_the_cli_reads(tmp_path):
+    ui = ui_for()
+    ui.update(halo_size=25, s3_halo=False, s1_halo_color="#0000ff")
+    base = Scene(volume="/data/ct.nii.gz", labels="/data/seg.nii.gz")
+    scene = scene_from_ui(ui, base, ITEMS, camera=Camera(azimuth=45.0, zoom=2.0))
+    save_scene(scene, tmp_path / "view.json")
+    back = load_scene(tmp_path / "view.json")
+    assert back == scene and back.volume == "/data/ct.nii.gz" and back.halo.structures == (1, 2)
+
+
+def test_only_ray_casting_inputs_change_the_cast_key():
+    scene = Scene()
+    key = cast_key(scene)
+    for changed in (
+        scene.replace(halo=HaloParams(size_px=30)),
+        scene.replace(vicinity=vomkit.VicinityParams(factor=9.0)),
+        scene.replace(background=(0.0, 0.0, 0.0)),
+    ):
+        assert cast_key(changed) == key
+    for changed in (
+        scene.replace(camera=Camera(azimuth=1.0)),
+        scene.replace(shift=10.0),
+        scene.replace(size=(256, 256)),
+        scene.replace(raycast=replace(scene.raycast, opacity_threshold=0.5)),
+        scene.replace(transfer_function=preset("ct-bone")),
+    ):
+        assert cast_key(changed) != key
+
+
+def test_structure_items_come_from_the_labels(small):
+    items = structure_items(small)
+    assert [s.id for s in items] == small.label_ids()
+    assert items[0].name == small.structure(items[0].id).name
+    assert items[0].color == hex_color(small.structure(items[0].id).color)
+    data = np.zeros((8, 8, 8), np.int16)
+    labels = np.zeros((8, 8, 8), np.int16)
+    labels[2:4, 2:4, 2:4] = 7
+    unnamed = volume_from_array(data).with_labels(labels)
+    (item,) = structure_items(unnamed)
+    assert item.name == "label 7" and item.color.startswith("#")
+    assert structure_items(volume_from_array(data)) == []
+
+
+# -- mouse -> camera -----------------------------------------------------------------------
+
+
+def test_orbit_pan_zoom():
+    cam = Camera()
+    turned = orbit(cam, 100, 0, 400, 400)
+    assert turned.azimuth == pytest.approx(-45.0) and turned.elevation == 0.0
+    assert orbit(cam, 0, 10_000, 400, 400).elevation == -90.0  # clamped
+    assert pan(cam, 10, -5, 2.0).pan == (-20.0, 10.0)
+    assert zoom(cam, -1).zoom > 1.0 > zoom(cam, 1).zoom
+
+
+def _ev(kind, x=100, y=100, **kw):
+    return {"type": kind, "x": x, "y": y, "w": 200, "h": 200, **kw}
+
+
+def test_controller_drag_orbits_and_release_refines(small):
+    ctl, cam = CameraController(small.bounds_world()), Camera()
+    cam, phase = ctl.handle(_ev("LeftButtonPress"), cam)
+    assert phase is None
+    cam, phase = ctl.handle(_ev("MouseMove", x=150), cam)
+    assert phase == "move" and cam.azimuth == pytest.approx(-45.0)
+    cam2, phase = ctl.handle(_ev("LeftButtonRelease", x=150), cam)
+    assert phase == "end" and cam2 == cam
+
+
+def test_controller_shift_or_right_drag_pans_and_wheel_zooms(small):
+    for press in (_ev("LeftButtonPress", shiftKey=1), _ev("RightButtonPress")):
+        ctl = CameraController(small.bounds_world())
+        cam, _ = ctl.handle(press, Camera())
+        cam, phase = ctl.handle(_ev("MouseMove", x=120, y=90), cam)
+        assert phase == "move" and cam.azimuth == 0.0
+        assert cam.pan[0] < 0 < cam.pan[1]  # the volume follows the mouse
+    cam, phase = CameraController(small.bounds_world()).handle(
+        _ev("MouseWheel", spinY=-1), Camera()
+    )
+    assert phase == "move" and cam.zoom > 1.0
+
+
+def test_key_events_and_idle_moves_never_ask_for_a_render(small):
+    ctl = CameraController(small.bounds_world())
+    for event in (
+        {"type": "keyUp", "key": "a"},
+        {"type": "keyDown", "key": "ArrowLeft"},
+        _ev("MouseMove"),  # no button held
+        _ev("LeftButtonRelease"),  # no press before
+        {"type": "StartInteractionEvent"},
+    ):
+        assert ctl.handle(event, Camera()) == (Camera(), None)
+
+
+# -- display modes -------------------------------------------------------------------------
+
+
+def test_display_modes(small):
+    frame = vomkit.render(small, size=(48, 48))
+    bufs = frame.buffers
+    assert display.display_image("final", bufs, frame.image, frame.halo, (1, 1, 1)) is frame.image
+    color = display.display_image("color", bufs, frame.image, frame.halo, (1, 1, 1))
+    assert np.allclose(color[bufs.color[..., 3] == 0], 1.0)  # empty rays show the background
+    depth = display.depth_map(bufs)
+    fg = bufs.depth < 1.0
+    assert np.all(depth[~fg] == 0) and depth[fg].min() >= 0.15
+    near = np.unravel_index(np.argmin(np.where(fg, bufs.depth, 2.0)), fg.shape)
+    assert depth[near].max() == pytest.approx(1.0)
+    avg = display.vom_average_depth(bufs, HaloParams(size_px=2))
+    assert avg.shape == (48, 48, 3) and avg[0, 0, 0] == 0.0  # a corner far from the head
+    with pytest.raises(ValueError):
+        display.display_image("nope", bufs, frame.image, frame.halo, (1, 1, 1))
+    assert display.to_uint8(np.array([[[0.0, 0.5, 1.0]]])).tolist() == [[[0, 128, 255]]]
+
+
+# -- the render worker ---------------------------------------------------------------------
+
+
+class Collector:
+    def __init__(self):
+        self.results, self.cond = [], threading.Condition()
+
+    def __call__(self, result):
+        with self.cond:
+            self.results.append(result)
+            self.cond.notify_all()
+
+    def wait(self, n, timeout=30.0):
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while len(self.results) < n:
+                left = deadline - time.monotonic()
+                assert left > 0, f"{len(self.results)} of {n} results"
+                self.cond.wait(left)
+        return self.results
+
+
+@pytest.fixture()
+def worker(small):
+    out = Collector()
+    w = RenderWorker(small, out, refine_delay_s=0.05).start()
+    w.out = out
+    yield w
+    w.close()
+
+
+def test_vom_changes_reshade_kept_buffers_and_match_render(worker, small):
+    scene = Scene(size=(40, 40))
+    worker.submit(scene)
+    (first,) = worker.out.wait(1)
+    assert first.recast and first.error is None and first.image.shape == (40, 40, 3)
+    bigger = scene.replace(halo=HaloParams(size_px=20, color=(0.8, 0.1, 0.1)))
+    worker.submit(bigger)
+    second = worker.out.wait(2)[1]
+    assert not second.recast and second.raycast_s == 0.0 and worker.casts == 1
+    expected = vomkit.render(
+        small, tf=bigger.resolve_tf(small.data), size=(40, 40), halo=bigger.halo
+    )
+    assert np.array_equal(second.image, display.to_uint8(expected.image))
+
+
+def test_latest_request_wins(worker):
+    scenes = [Scene(size=(32, 32), shift=float(s)) for s in range(5)]
+    with worker._render_lock:  # hold the worker inside its first frame
+        worker.submit(scenes[0])
+        deadline = time.monotonic() + 10
+        while not worker._busy and time.monotonic() < deadline:  # until it took the first
+            time.sleep(0.005)
+        for s in scenes[1:]:
+            worker.submit(s)
+    worker.out.wait(2)
+    deadline = time.monotonic() + 10
+    while not worker.idle() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert [r.request.scene.shift for r in worker.out.results] == [0.0, 4.0]
+
+
+def test_interactive_frames_are_smaller_and_refined(worker):
+    worker.seconds_per_ray = 1.0  # pretend ray casting is slow: the smallest scale
+    scene = Scene(size=(256, 256), halo=HaloParams(size_px=16))
+    worker.submit(scene, interactive=True)
+    fast, refined = worker.out.wait(2)
+    assert fast.scale == 1 / 8 and fast.image.shape == (32, 32, 3)
+    assert refined.scale == 1.0 and refined.image.shape == (256, 256, 3)
+    assert refined.request.scene is scene and not refined.request.interactive
+
+
+def test_worker_reports_errors_and_goes_on(worker):
+    worker.submit(Scene(size=(32, 32), transfer_function="no-such-preset"))
+    assert "no-such-preset" in worker.out.wait(1)[0].error
+    worker.submit(Scene(size=(32, 32)))
+    assert worker.out.wait(2)[1].error is None
+
+
+def test_interactive_scale_and_scaled_scene():
+    assert interactive_scale(1e-9, (512, 512), 0.05) == 1.0
+    assert interactive_scale(4e-6, (512, 512), 0.07) == 1 / 4  # 1 s frames -> 128 px
+    assert interactive_scale(1.0, (256, 256), 0.05) == 1 / 8  # never under 32 px
+    assert interactive_scale(1.0, (64, 64), 0.05) == 1 / 2
+    s = scaled_scene(Scene(size=(512, 512), halo=HaloParams(size_px=12)), 1 / 4)
+    assert s.size == (128, 128) and s.halo.size_px == 3 and s.vicinity.size_px == 2
+
+
+# -- the CLI and the app layer -------------------------------------------------------------
+
+
+def test_view_command_options():
+    from vomkit.cli import build_parser
+
+    args = build_parser().parse_args(["view"])
+    assert (args.host, args.port, args.no_browser, args.scan) == ("127.0.0.1", 8080, False, None)
+    args = build_parser().parse_args(["view", "ct.nii", "--port", "9000", "--no-browser"])
+    assert (args.scan, args.port, args.no_browser) == ("ct.nii", 9000, True)
+
+
+def test_missing_viewer_stack_is_one_clear_error(monkeypatch, capsys):
+    import vomkit.viewer as viewer
+    from vomkit.cli import main
+
+    monkeypatch.setitem(viewer.VIEWER_PACKAGES, "vomkit_no_such_module", "no-such-pkg")
+    with pytest.raises(VomkitError, match="no-such-pkg.*vomkit\\[viewer\\]"):
+        require_viewer()
+    assert main(["view", "--no-browser"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'vomkit[viewer]'" in err
+
+
+def test_app_requests_renders_for_drags_but_not_for_keys(small):
+    pytest.importorskip("trame", reason="the viewer extra is not installed")
+    pytest.importorskip("trame_rca", reason="the viewer extra is not installed")
+    from vomkit.viewer.app import ViewerApp
+
+    app = ViewerApp(small, Scene(size=(256, 256)))
+    try:
+        submitted = []
+        real = app.worker.submit
+        app.worker.submit = lambda *a, **k: submitted.append(k) or real(*a, **k)
+        app.on_interaction({"type": "keyUp", "key": "x"})
+        app.on_interaction({"type": "keyDown", "key": "r"})
+        assert submitted == []
+        app.on_interaction(_ev("LeftButtonPress"))
+        app.on_interaction(_ev("MouseMove", x=140))
+        app.on_interaction(_ev("LeftButtonRelease", x=140))
+        assert submitted == [{"interactive": True}, {"interactive": False}]
+        assert app.camera.azimuth < 0 and "azimuth -36.0°" in app.state.camera_text
+        app.state.halo_size = 30
+        assert app.current_scene().halo.size_px == 30
+        app.reset_camera()
+        assert app.camera == Camera()
+    finally:
+        app.worker.close()
