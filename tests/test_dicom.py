@@ -326,16 +326,28 @@ def test_missing_decoder_names_the_package(tmp_path, monkeypatch):
         read_dicom(tmp_path)
 
 
-def test_compressed_round_trip_and_threads(tmp_path):
+def test_compressed_round_trip_in_worker_processes(tmp_path, monkeypatch):
     stored = small_volume()
     paths = write_series(tmp_path, stored)
     for p in paths:
         ds = pydicom.dcmread(p)
         ds.compress(RLELossless)
         ds.save_as(p, enforce_file_format=True)
-    np.testing.assert_array_equal(
-        read_dicom(tmp_path, workers=2).data, stored.astype(np.int32) - 1024
-    )
+    want = stored.astype(np.int32) - 1024
+    np.testing.assert_array_equal(read_dicom(tmp_path, workers=2).data, want)
+    np.testing.assert_array_equal(read_dicom(tmp_path, workers=1).data, want)
+    # Long compressed series go to worker processes by default.
+    import vomkit.io.dicom as dicom
+
+    monkeypatch.setattr(dicom, "PARALLEL_MIN_FILES", 3)
+    assert dicom._worker_count(None, paths, [type("S", (), {"transfer_syntax": RLELossless})])
+    np.testing.assert_array_equal(read_dicom(tmp_path).data, want)
+    # A corrupt file decoded in a worker is still a one-line LoadError naming it.
+    data = paths[2].read_bytes()
+    paths[2].write_bytes(data[: len(data) - 40])
+    with pytest.raises(LoadError) as err:
+        read_dicom(tmp_path, workers=2)
+    assert paths[2].name in str(err.value)
 
 
 def enhanced_dataset(stored: np.ndarray, r, c, origin, step: float, order) -> FileDataset:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -125,7 +124,8 @@ def read_dicom(
             SeriesNumber. Without it, several series are a LoadError that lists them.
         allow_gaps: interpolate linearly across missing slices (a warning) instead of
             refusing the series.
-        workers: threads decoding pixel data (default 1: see ``_decode`` for why).
+        workers: processes decoding pixel data; None: every core for compressed series of
+            at least ``PARALLEL_MIN_FILES`` files, else 1 (see ``_decode`` for why).
         progress: show a progress line on stderr; None = only on a terminal, for long series.
 
     Returns:
@@ -598,25 +598,99 @@ def _decode(
     # Threads do not pay with today's decoders, measured on 2 cores: pylibjpeg-openjpeg and
     # Pillow hold the GIL while decoding JPEG 2000 (ct-abdomen 0.47 s with 1, 2 or 4
     # threads), and uncompressed reads are Python parsing (mr-head 0.25 s with 1 thread,
-    # 0.29 s with 2, 0.36 s with 4). So one thread by default; ``workers`` stays for
-    # decoders that release the GIL (gdcm).
-    workers = 1 if workers is None else max(int(workers), 1)
+    # 0.29 s with 2, 0.36 s with 4). Compressed series are decoded in worker *processes*
+    # instead, which sidesteps the GIL; a process costs ~0.3 s to start, so only long series
+    # (``PARALLEL_MIN_FILES``) or an explicit ``workers`` use them.
+    n = _worker_count(workers, paths, ordered)
     with ProgressLine("reading DICOM", len(paths), enabled=progress) as bar:
         fill(paths[0], first)
         bar.advance()
-        if workers <= 1 or len(paths) < 4:
-            for p in paths[1:]:
+        rest = paths[1:]
+        if n <= 1 or len(rest) < 2:
+            for p in rest:
                 fill(p)
                 bar.advance()
         else:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                for _ in pool.map(fill, paths[1:]):
+            done = 0
+            try:
+                for p, (pixels, problem) in zip(rest, _decode_in_processes(rest, n)):  # noqa: B905
+                    if problem is not None:
+                        raise LoadError(p, problem)
+                    fill(p, _check_pixels(pixels, p, by_file[p]))
+                    bar.advance()
+                    done += 1
+            except _PoolUnavailable:
+                for p in rest[done:]:
+                    fill(p)
                     bar.advance()
     return out
 
 
+PARALLEL_MIN_FILES = 64
+
+
+class _PoolUnavailable(Exception):
+    """Worker processes cannot run here; decode in this process instead."""
+
+
+def _decode_in_processes(paths: list[Path], n: int):
+    """Yield ``(pixels, problem)`` per path, in order, decoded by ``n`` worker processes.
+
+    Raises _PoolUnavailable when the pool breaks (e.g. from an interactive session whose
+    main module a spawned worker cannot re-import); the caller decodes the rest itself.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = multiprocessing.get_context("spawn")  # fork is unsafe beside numba's threads
+    try:
+        with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
+            yield from pool.map(_decode_file, paths, chunksize=4)
+    except (BrokenProcessPool, OSError, RuntimeError):
+        raise _PoolUnavailable from None
+
+
+def _worker_count(workers: int | None, paths: list[Path], ordered: list[_Slice]) -> int:
+    """Processes for decoding: explicit ``workers``, else all cores for long compressed series."""
+    if workers is not None:
+        return max(int(workers), 1)
+    compressed = any(_is_compressed(s.transfer_syntax) for s in ordered)
+    if compressed and len(paths) >= PARALLEL_MIN_FILES:
+        return min(os.cpu_count() or 1, 8)
+    return 1
+
+
+def _is_compressed(syntax: str) -> bool:
+    from pydicom.uid import UID
+
+    try:
+        return bool(syntax) and UID(syntax).is_compressed
+    except ValueError:
+        return False
+
+
+def _decode_file(path: Path) -> tuple[np.ndarray | None, str | None]:
+    """Worker-process side: (pixels, None) or (None, problem). Errors travel as text, since a
+    LoadError does not survive pickling."""
+    import pydicom
+
+    try:
+        ds = pydicom.dcmread(path)
+        return _raw_pixels(ds, path), None
+    except LoadError as e:
+        return None, e.problem
+    except Exception as exc:  # noqa: BLE001 - any decoder failure is a bad file
+        return None, f"cannot decode the pixel data ({one_line(exc)})"
+
+
 def _pixels(ds: Any, path: Path, slices: list[tuple[int, _Slice]]) -> np.ndarray:
     """A file's decoded pixels as ``(frames, rows, cols)``, problems as LoadErrors."""
+    return _check_pixels(_raw_pixels(ds, path), path, slices)
+
+
+def _raw_pixels(ds: Any, path: Path) -> np.ndarray:
+    """pydicom's pixel array of a dataset, decoding problems as LoadErrors."""
     from pydicom.pixels import pixel_array
 
     try:
@@ -632,6 +706,11 @@ def _pixels(ds: Any, path: Path, slices: list[tuple[int, _Slice]]) -> np.ndarray
         if "no 'Pixel Data'" in problem or "PixelData" in problem and "missing" in problem:
             raise LoadError(path, "the DICOM image has no pixel data") from None
         raise LoadError(path, f"cannot decode the pixel data ({problem})") from None
+    return pixels
+
+
+def _check_pixels(pixels: np.ndarray, path: Path, slices: list[tuple[int, _Slice]]) -> np.ndarray:
+    """Decoded pixels as ``(frames, rows, cols)``, checked against the headers."""
     rows, cols = slices[0][1].size
     if pixels.ndim == 2:
         pixels = pixels[np.newaxis]
