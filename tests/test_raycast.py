@@ -149,8 +149,10 @@ def test_integer_volume_renders_like_its_float_copy():
     as_float = Volume(data=np.rint(vol.data).astype(np.float32), affine=vol.affine)
     a = raycast(as_int, BLOB_TF, Camera(), (24, 24))
     b = raycast(as_float, BLOB_TF, Camera(), (24, 24))
-    np.testing.assert_allclose(a.color, b.color, atol=1e-5)
-    np.testing.assert_array_equal(a.depth, b.depth)
+    # Float data get more table entries per unit (opacity correction is non-linear between
+    # them), so colors agree to 1e-4 rather than exactly.
+    np.testing.assert_allclose(a.color, b.color, atol=1e-4)
+    np.testing.assert_allclose(a.depth, b.depth, atol=1e-6)
 
 
 def test_sample_distance_corrects_opacity():
@@ -194,3 +196,37 @@ def test_block_classification_follows_the_transfer_function():
     assert classify_blocks(lo, hi, clear.lookup_table(0, 500, 0.5)).sum() == 0
     everything = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.2)])
     assert classify_blocks(lo, hi, everything.lookup_table(0, 500, 0.5)).all()
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_numba_ray_setup_matches_numpy(projection):
+    from vomkit.raycast.setup import setup_rays
+
+    vol = blob_volume()
+    cam = Camera(azimuth=90 if projection == "orthographic" else 33, elevation=20,
+                 projection=projection)  # fmt: skip
+    p, sh = RaycastParams(), ShadingParams()
+    a = setup_rays(vol, cam, 40, 30, p, sh, fast=False)
+    b = setup_rays(vol, cam, 40, 30, p, sh, fast=True)
+    hit_a, hit_b = a.t_enter <= a.t_exit, b.t_enter <= b.t_exit
+    assert hit_a.any() and not hit_a.all()
+    np.testing.assert_array_equal(hit_a, hit_b)
+    for name in ("origin", "direction", "view_dir", "z0", "dz"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-9)
+    np.testing.assert_allclose(a.t_enter[hit_a], b.t_enter[hit_a], atol=1e-9)
+    np.testing.assert_allclose(a.t_exit[hit_a], b.t_exit[hit_a], atol=1e-9)
+
+
+def test_float_volume_with_a_whole_number_range_keeps_its_transfer_function():
+    # A [0, 1] float volume once got a 2-entry table, flattening any transfer function.
+    tf = TransferFunction(
+        color_points=[(0, 1, 0, 0), (0.5, 0, 1, 0), (1, 0, 0, 1)],
+        opacity_points=[(0, 0), (0.6, 0), (0.7, 1), (1, 1)],
+    )
+    lut = tf.lookup_table(0.0, 1.0, 0.5)
+    assert lut.table.shape[0] == 4096
+    u = int(0.5 * lut.inv_step)
+    np.testing.assert_allclose(lut.table[u, :3], (0, 1, 0), atol=1e-3)  # green in the middle
+    assert lut.table[u, 3] == 0 and lut.table[-1, 3] == 1
+    exact = tf.lookup_table(0, 255, 0.5, integers=True)
+    assert exact.table.shape[0] == 256

@@ -350,6 +350,8 @@ def full_scene() -> Scene:
             power=1.5,
             color=(0.5, 0.6, 0.7),
             structures=(3, 2),
+            operator="vom-plane",
+            size_mm=12.0,
         ),
         halo=HaloParams(
             enabled=False,

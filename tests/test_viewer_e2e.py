@@ -171,6 +171,7 @@ def test_page_loads_with_no_request_leaving_localhost(page, server):
     errors = [e for e in page.console_errors if not any(h in e for h in HARMLESS_CONSOLE)]
     assert errors == []
     assert "ray casting" in page.locator(".vk-stats").inner_text()
+    assert page.locator(".vk-backend").inner_text().startswith("cpu (numba")  # which backend
     img = picture(page)
     assert img.shape[:2] == (256, 256) and img.std() > 10  # a real picture, not a blank
 

@@ -17,6 +17,8 @@ import numpy as np
 from .errors import ParameterError, VomkitError, VomkitWarning
 
 EXIT_USAGE = 2
+# "numba" stays accepted (the name before "cpu"); the help lists the four.
+BACKEND_CHOICES = ("auto", "cpu", "gl", "reference", "numba")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -114,8 +116,9 @@ def _add_scene_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--specular", type=float)
     g.add_argument("--shininess", type=float)
     g.add_argument("--background", metavar="R,G,B", help="background color (default white)")
-    g.add_argument("--backend", choices=("numba", "reference"), default="numba",
-                   help="ray-casting backend (reference: slow numpy oracle)")  # fmt: skip
+    g.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
+                   help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
+                   "gl (OpenGL compute shaders) or reference (slow numpy oracle)")  # fmt: skip
     g = p.add_argument_group("vicinity shading")
     g.add_argument("--no-vicinity", action="store_true", help="turn vicinity shading off")
     g.add_argument("--vicinity-size", type=int, help="window half-size in pixels")
@@ -123,6 +126,13 @@ def _add_scene_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--vicinity-power", type=float, help="exponent on the depth difference")
     g.add_argument("--vicinity-color", metavar="R,G,B", help="white darkens; a color tints")
     g.add_argument("--vicinity-structures", metavar="ID[,ID...]", help="restrict shading")
+    from .params import OCCLUSION_OPERATORS
+
+    g.add_argument("--occlusion", choices=OCCLUSION_OPERATORS, metavar="NAME",
+                   help="occlusion operator for the vicinity term: "
+                   f"{', '.join(OCCLUSION_OPERATORS)} (default vom, the paper's)")  # fmt: skip
+    g.add_argument("--occlusion-size-mm", type=float, metavar="MM",
+                   help="the operator's radius in mm (default: --vicinity-size px)")  # fmt: skip
     g = p.add_argument_group("halos")
     g.add_argument("--no-halo", action="store_true", help="turn halos off")
     g.add_argument("--halo-size", type=int, help="window half-size in pixels")
@@ -153,6 +163,17 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", default="vomkit-figure.png", help="PNG to write")
     f.add_argument("--caption", help="a line of text under the panels (e.g. attribution)")
     f.set_defaults(func=cmd_figure)
+    cmp = sub.add_parser("compare", help="score the occlusion operators against ground truth")
+    _add_scene_options(cmp)
+    cmp.add_argument("-o", "--output", default="vomkit-compare.png", help="figure PNG to write")
+    cmp.add_argument("--radius-mm", type=float, default=20.0, help="occlusion radius R (20)")
+    cmp.add_argument("--rays", type=int, default=256, help="ground-truth rays per pixel (256)")
+    cmp.add_argument("--operators", metavar="NAME[,NAME...]", help="which (default: all)")
+    cmp.add_argument("--timing-size", metavar="WxH|none", default="512x512",
+                     help="frame size of the operator timings (512x512; none: skip)")  # fmt: skip
+    cmp.add_argument("--table", metavar="FILE.md", help="also write the table (Markdown)")
+    cmp.add_argument("--json", metavar="FILE.json", help="also write the scores as JSON")
+    cmp.set_defaults(func=cmd_compare)
     i = sub.add_parser("info", help="what a scan (and label file) holds")
     i.add_argument("scan", help="volume file or folder")
     i.add_argument("--labels", metavar="FILE", help="label map, .seg.nrrd or folder of masks")
@@ -176,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="interface to listen on (127.0.0.1: this machine only)")  # fmt: skip
     v.add_argument("--port", type=int, default=8080, help="port to listen on (8080)")
     v.add_argument("--no-browser", action="store_true", help="print the URL only")
+    v.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
+                   help="auto (GPU when a hardware OpenGL device is present, else cpu), "
+                   "cpu, gl or reference")  # fmt: skip
     v.set_defaults(func=cmd_view, sample=False)
     return parser
 
@@ -300,6 +324,12 @@ def scene_from_args(args, volume, volume_path, labels_path):
             vi[key] = getattr(args, arg)
     if args.vicinity_color:
         vi["color"] = parse_color(args.vicinity_color)
+    if args.occlusion:
+        vi["operator"] = args.occlusion
+    if args.occlusion_size_mm is not None:
+        if not 0 < args.occlusion_size_mm <= 1000:
+            raise ParameterError("--occlusion-size-mm must be in (0, 1000] mm")
+        vi["size_mm"] = args.occlusion_size_mm
     if both:
         vi["structures"] = both
     if args.vicinity_structures:
@@ -340,6 +370,16 @@ def scene_from_args(args, volume, volume_path, labels_path):
     return scene.replace(**ch)
 
 
+def _check_backend(name: str) -> str:
+    """The backend to run (``auto`` resolved); ``gl`` without EGL stops here, in one line."""
+    from .gl import gl_context, resolve_backend
+
+    backend = resolve_backend(name)
+    if backend == "gl":
+        gl_context()  # raises GlUnavailableError (a VomkitError) saying what is missing
+    return backend
+
+
 def _render_frame(args):
     from .render import render
 
@@ -355,7 +395,7 @@ def _render_frame(args):
         vicinity=scene.vicinity,
         halo=scene.halo,
         background=scene.background,
-        backend=args.backend,
+        backend=_check_backend(args.backend),
     )
     return volume, scene, frame
 
@@ -429,6 +469,12 @@ def cmd_figure(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from .occlusion.command import run_compare
+
+    return run_compare(args)
+
+
 def cmd_info(args) -> int:
     import json
 
@@ -482,9 +528,11 @@ def cmd_view(args) -> int:
         volume=str(Path(path).resolve()) if path else None,
         labels=str(Path(labels).resolve()) if labels else None,
     )
+    backend = _check_backend(args.backend)
     return run_viewer(
-        volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser
-    )
+        volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser,
+        backend=backend,
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

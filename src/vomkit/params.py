@@ -14,6 +14,8 @@ from .errors import ParameterError
 
 Color = tuple[float, float, float]
 HALO_MODES = ("additive", "blend")
+#: Occlusion operators for the vicinity term (``vomkit.occlusion``); "vom" is SPEC's.
+OCCLUSION_OPERATORS = ("vom", "vom-clamped", "vom-plane", "ssao", "hbao")
 
 
 def _color(value: Any, what: str) -> Color:
@@ -172,6 +174,11 @@ class VicinityParams(_Serializable):
         power: exponent on the depth difference, (0, 8] (1 = the paper's linear form).
         color: vicinity color R,G,B in [0, 1]; white darkens, another color tints.
         structures: label ids the shading is restricted to (None: every foreground pixel).
+        operator: the occlusion operator that gives the darkening term (``vom``, the
+            default, is the paper's ``max(avg - d, 0)``; ``vom-clamped``, ``vom-plane``,
+            ``ssao``, ``hbao``: see ``vomkit.occlusion``).
+        size_mm: the operator's radius in mm, (0, 1000]; None uses ``size_px`` (pixels at the
+            volume's centre).
     """
 
     enabled: bool = True
@@ -180,6 +187,8 @@ class VicinityParams(_Serializable):
     power: float = 1.0
     color: Color = (1.0, 1.0, 1.0)
     structures: tuple[int, ...] | None = None
+    operator: str = "vom"
+    size_mm: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "enabled", bool(self.enabled))
@@ -188,6 +197,13 @@ class VicinityParams(_Serializable):
         _number(self, "power", 0.0, 8.0, lo_open=True)
         object.__setattr__(self, "color", _color(self.color, "vicinity color"))
         object.__setattr__(self, "structures", _structures(self.structures, "vicinity structures"))
+        if self.operator not in OCCLUSION_OPERATORS:
+            raise ParameterError(
+                f"vicinity operator must be one of {', '.join(OCCLUSION_OPERATORS)}, "
+                f"got {self.operator!r}"
+            )
+        if self.size_mm is not None:
+            _number(self, "size_mm", 0.0, 1000.0, lo_open=True)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +28,9 @@ class Frame:
         image: (H, W, 3) float32 in [0, 1], the final picture.
         vicinity, halo, background: the effect parameters that made ``image``.
         timings: seconds per stage (``raycast``, ``vom``).
+        backend: the shading backend that made ``image`` (``shade`` re-uses it).
+        geometry: the view geometry (``occlusion.ViewGeometry``: depth extent, pixel size in
+            mm) for occlusion operators sized in mm; None if unknown.
     """
 
     color: np.ndarray
@@ -37,6 +41,8 @@ class Frame:
     halo: HaloParams
     background: Color
     timings: dict[str, float] = field(default_factory=dict)
+    backend: str = "numba"
+    geometry: Any = None
 
     @property
     def buffers(self) -> RayBuffers:
@@ -53,7 +59,7 @@ def _halo_colors(ids: np.ndarray, halo: HaloParams) -> np.ndarray | None:
     return table[np.clip(ids, 0, top)]
 
 
-SHADE_BACKENDS = ("numba", "numpy")
+SHADE_BACKENDS = ("auto", "cpu", "gl", "numba", "numpy")
 
 
 def shade_buffers(
@@ -63,12 +69,32 @@ def shade_buffers(
     background: Color = (1.0, 1.0, 1.0),
     *,
     backend: str = "numba",
+    geometry: Any = None,
 ) -> np.ndarray:
     """SPEC steps 2-6 on kept buffers: the final (H, W, 3) float32 image. No ray is cast.
 
     ``backend="numba"`` runs the fused kernels of ``vom.numba_backend``; ``"numpy"`` the
     array-at-a-time reference path of ``vom.sat`` / ``vom.effects``. They agree to ~1e-6.
+    ``"gl"`` runs compute shaders (``vomkit.gl``); buffers the GPU already holds (those a
+    ``gl`` ray cast just returned) are not uploaded again. ``"cpu"`` is ``"numba"``;
+    ``"auto"`` is gl on a hardware OpenGL device, else numba.
+    A ``vicinity.operator`` other than ``"vom"`` takes its term from ``vomkit.occlusion`` on
+    the CPU (``geometry``, an ``occlusion.ViewGeometry``, sizes it in mm).
     """
+    if vicinity.enabled and (vicinity.operator != "vom" or vicinity.size_mm is not None):
+        from .occlusion.shading import shade_with_operator
+
+        return shade_with_operator(buffers, vicinity, halo, background, geometry)
+    if backend in ("auto", "cpu"):
+        from .gl import resolve_backend
+
+        backend = resolve_backend(backend)
+    if backend == "gl":
+        from .gl import default_renderer
+
+        renderer = default_renderer()
+        renderer.upload_buffers(buffers)
+        return renderer.shade(vicinity, halo, background)
     if backend == "numba":
         from .vom.numba_backend import shade_numba
 
@@ -101,16 +127,20 @@ def shade(
     vicinity: VicinityParams | None = None,
     halo: HaloParams | None = None,
     background: Color | None = None,
+    backend: str | None = None,
 ) -> np.ndarray:
     """Re-apply the VOM effects to ``frame``'s buffers with new parameters (no re-casting).
 
-    Parameters left as None keep the frame's own. Returns the (H, W, 3) float32 image.
+    Parameters left as None keep the frame's own (``backend``: the one that made the frame).
+    Returns the (H, W, 3) float32 image.
     """
     return shade_buffers(
         frame.buffers,
         vicinity if vicinity is not None else frame.vicinity,
         halo if halo is not None else frame.halo,
         frame.background if background is None else _color(background, "background"),
+        backend=frame.backend if backend is None else backend,
+        geometry=frame.geometry,
     )
 
 
@@ -130,8 +160,15 @@ def render(
     """Ray cast ``volume`` and apply vicinity shading and halos: one :class:`Frame`.
 
     ``tf`` is a TransferFunction, a preset name, or ``"auto"`` (ct-bone for data in HU, a
-    percentile ramp otherwise). ``size`` is (width, height) in pixels.
+    percentile ramp otherwise). ``size`` is (width, height) in pixels. ``backend``:
+    ``"numba"``/``"cpu"``, ``"gl"``, ``"auto"`` (gl on a hardware OpenGL device, else numba)
+    or ``"reference"`` (numpy ray casting, numba shading).
     """
+    if backend in ("auto", "cpu"):
+        from .gl import resolve_backend
+
+        backend = resolve_backend(backend)
+    shade_backend = "gl" if backend == "gl" else "numba"
     transfer = resolve_transfer_function(tf, volume.data)
     camera = camera or Camera()
     vicinity = vicinity or VicinityParams()
@@ -142,7 +179,12 @@ def render(
         volume, transfer, camera, size, params=raycast_params, shading=shading, backend=backend
     )
     t1 = time.perf_counter()
-    image = shade_buffers(buffers, vicinity, halo, background)
+    from .occlusion.geometry import view_geometry
+
+    geometry = view_geometry(volume, camera, size)
+    image = shade_buffers(
+        buffers, vicinity, halo, background, backend=shade_backend, geometry=geometry
+    )
     t2 = time.perf_counter()
     return Frame(
         color=buffers.color,
@@ -153,4 +195,6 @@ def render(
         halo=halo,
         background=background,
         timings={"raycast": t1 - t0, "vom": t2 - t1},
+        backend=shade_backend,
+        geometry=geometry,
     )

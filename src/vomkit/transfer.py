@@ -78,12 +78,20 @@ class TransferFunction:
         return out
 
     def lookup_table(
-        self, lo: float, hi: float, sample_distance: float, size: int | None = None
+        self,
+        lo: float,
+        hi: float,
+        sample_distance: float,
+        size: int | None = None,
+        *,
+        integers: bool = False,
     ) -> LookupTable:
         """Tabulate over data range [lo, hi] with opacity corrected for ``sample_distance``.
 
         ``sample_distance`` is in voxels (of the finest axis), the unit of the opacities.
-        Integer data with a range below 65536 get one entry per integer value (exact).
+        With ``integers`` (integer voxel types) a range below 65536 gets one entry per
+        integer value (exact); float data get about 4096 entries, on integers when the range
+        is a whole number.
         """
         if not sample_distance > 0:
             raise ParameterError("sample_distance must be positive")
@@ -92,7 +100,14 @@ class TransferFunction:
             hi = lo + 1.0
         if size is None:
             span = hi - lo
-            size = int(span) + 1 if span == int(span) and span < 65536 else 4096
+            if span == int(span) and 0 < span < 65536:
+                # Entries on every integer value (integer data: exactly one per value; float
+                # data: a whole number of entries per unit, about 4096 in all), so that
+                # transfer-function points on integers fall on entries.
+                per_unit = 1 if integers else max(1, 4095 // int(span))
+                size = int(span) * per_unit + 1
+            else:
+                size = 4096
         size = max(int(size), 2)
         values = np.linspace(lo, hi, size)
         rgba = self.evaluate(values)

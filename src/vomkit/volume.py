@@ -12,6 +12,7 @@ Conventions (see STYLE.md):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,8 +104,9 @@ class Volume:
         """Voxel size in mm along the i, j, k (x, y, z index) axes."""
         return tuple(float(v) for v in np.linalg.norm(self.affine[:3, :3], axis=0))  # type: ignore[return-value]
 
-    @property
+    @functools.cached_property
     def value_range(self) -> tuple[float, float]:
+        """(min, max) of the data, computed once (the data never changes)."""
         return float(self.data.min()), float(self.data.max())
 
     def with_labels(

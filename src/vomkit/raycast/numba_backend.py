@@ -102,6 +102,40 @@ def _trilinear_gradient(data, x, y, z):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _box_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bi, bj, bk, size):
+    """Ray parameter t where the ray leaves the axis-aligned box (bi, bj, bk) of ``size``."""
+    t_out = np.inf
+    if dx > 0.0:
+        t_out = min(t_out, ((bi + 1) * size - ox) * idx)
+    elif dx < 0.0:
+        t_out = min(t_out, (bi * size - ox) * idx)
+    if dy > 0.0:
+        t_out = min(t_out, ((bj + 1) * size - oy) * idy)
+    elif dy < 0.0:
+        t_out = min(t_out, (bj * size - oy) * idy)
+    if dz > 0.0:
+        t_out = min(t_out, ((bk + 1) * size - oz) * idz)
+    elif dz < 0.0:
+        t_out = min(t_out, (bk * size - oz) * idz)
+    return t_out
+
+
+COARSE_SHIFT = 2  # a coarse box is 4 blocks a side
+
+
+def coarse_occupancy(occupancy: np.ndarray) -> np.ndarray:
+    """Max-pool the block grid by 2**COARSE_SHIFT per axis (1 where any block is occupied)."""
+    f = 1 << COARSE_SHIFT
+    if occupancy.size == 0:
+        return occupancy
+    shape = tuple(-(-n // f) * f for n in occupancy.shape)
+    padded = np.zeros(shape, dtype=np.uint8)
+    padded[tuple(slice(0, n) for n in occupancy.shape)] = occupancy
+    nz, ny, nx = (n // f for n in shape)
+    return padded.reshape(nz, f, ny, f, nx, f).max(axis=(1, 3, 5))
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _int_power(base, n):
     """base ** n for a whole n >= 0 by squaring: a float ``**`` costs a pow() call per sample,
     which measured as much as the whole gradient."""
@@ -133,12 +167,17 @@ def _raycast_kernel(
     data, labels, has_labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
     shade, ka, kd, ks, shininess, shininess_int, gmat, light,
-    occupancy, block, tile, tile_order, color, depth, ids,
+    occupancy, coarse, cells, block, tile, tile_order, color, depth, ids,
 ):  # fmt: skip
     height, width = t_enter.shape
     nz, ny, nx = data.shape
     nlut = lut.shape[0]
     skip = occupancy.shape[0] > 0
+    use_cells = cells.shape[0] > 0
+    inv_step = 1.0 / step
+    block_shift = 0
+    while (1 << block_shift) < block:
+        block_shift += 1
     tiles_x = (width + tile - 1) // tile
     # Tiles in a shuffled order: prange hands each thread one contiguous chunk of the
     # iteration space, and a shuffled chunk is spread over the whole image (balanced work).
@@ -163,6 +202,9 @@ def _raycast_kernel(
                 dx = direction[row, col, 0]
                 dy = direction[row, col, 1]
                 dzv = direction[row, col, 2]
+                idx = 1.0 / dx if dx != 0.0 else 0.0
+                idy = 1.0 / dy if dy != 0.0 else 0.0
+                idz = 1.0 / dzv if dzv != 0.0 else 0.0
                 hx = light[0] - view_dir[row, col, 0]
                 hy = light[1] - view_dir[row, col, 1]
                 hz = light[2] - view_dir[row, col, 2]
@@ -183,28 +225,33 @@ def _raycast_kernel(
                         ci = min(int(min(max(x, 0.0), nx - 1.0)), nx - 2)
                         cj = min(int(min(max(y, 0.0), ny - 1.0)), ny - 2)
                         ck = min(int(min(max(z, 0.0), nz - 1.0)), nz - 2)
-                        bi = ci // block
-                        bj = cj // block
-                        bk = ck // block
-                        if occupancy[bk, bj, bi] == 0:
-                            # Jump to the first regular sample past this block's box.
-                            t_out = np.inf
-                            if dx > 0.0:
-                                t_out = min(t_out, ((bi + 1) * block - ox) / dx)
-                            elif dx < 0.0:
-                                t_out = min(t_out, (bi * block - ox) / dx)
-                            if dy > 0.0:
-                                t_out = min(t_out, ((bj + 1) * block - oy) / dy)
-                            elif dy < 0.0:
-                                t_out = min(t_out, (bj * block - oy) / dy)
-                            if dzv > 0.0:
-                                t_out = min(t_out, ((bk + 1) * block - oz) / dzv)
-                            elif dzv < 0.0:
-                                t_out = min(t_out, (bk * block - oz) / dzv)
+                        # Shifts, not //: an integer division by a runtime block size cost
+                        # ~25 cycles each, three per sample (measured: a third of the frame).
+                        # Coarse level first (blocks of 4^3 blocks), then the block.
+                        shift = block_shift + COARSE_SHIFT
+                        bi = ci >> shift
+                        bj = cj >> shift
+                        bk = ck >> shift
+                        size = block << COARSE_SHIFT
+                        empty = coarse[bk, bj, bi] == 0
+                        if not empty:
+                            bi = ci >> block_shift
+                            bj = cj >> block_shift
+                            bk = ck >> block_shift
+                            size = block
+                            empty = occupancy[bk, bj, bi] == 0
+                        if empty:
+                            # Jump to the first regular sample past this box.
+                            t_out = _box_exit(
+                                ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
+                            )
                             if t_out == np.inf:
                                 break
-                            s_next = int(math.ceil((t_out - t0) / step))
+                            s_next = int(math.ceil((t_out - t0) * inv_step))
                             s = s_next if s_next > s else s + 1
+                            continue
+                        if use_cells and cells[ck, cj, ci] == 0:  # empty cell, occupied block
+                            s += 1
                             continue
                     if shade:
                         v, gx, gy, gz = _trilinear_gradient(data, x, y, z)
@@ -296,6 +343,7 @@ def raycast_numba(
     shading: ShadingParams,
     occupancy: np.ndarray | None = None,
     block: int = 8,
+    cells: np.ndarray | None = None,
 ) -> RayBuffers:
     """Run the kernel; ``data`` (z, y, x) C-contiguous, any real dtype.
 
@@ -314,7 +362,9 @@ def raycast_numba(
         id_search_steps(params),
         shading.enabled, shading.ambient, shading.diffuse, shading.specular,
         shading.shininess, _whole(shading.shininess), rays.gradient_to_world, rays.light,
-        _NO_BLOCKS if occupancy is None else occupancy, block, TILE,
+        _NO_BLOCKS if occupancy is None else occupancy,
+        _NO_BLOCKS if occupancy is None else coarse_occupancy(occupancy),
+        _NO_BLOCKS if cells is None else cells, block, TILE,
         tile_order(height, width), color, depth, ids,
     )  # fmt: skip
     return RayBuffers(color=color, depth=depth, ids=ids)

@@ -56,7 +56,15 @@ def setup_rays(
     height: int,
     params: RaycastParams,
     shading: ShadingParams,
+    *,
+    fast: bool = True,
 ) -> RaySetup:
+    """Every ray of the frame; ``fast`` runs the numba kernel, else this numpy code (the
+    reference the tests hold the kernel to)."""
+    if fast:
+        from .setup_kernel import setup_rays_numba
+
+        return setup_rays_numba(volume, camera, width, height, params, shading)
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     origins, dirs = generate_rays(frame, width, height)

@@ -16,7 +16,7 @@ from numba import njit, prange
 
 from ..transfer import LookupTable
 
-BLOCK = 8
+BLOCK = 8  # a power of two: the kernel finds a sample's block with shifts
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -66,3 +66,43 @@ def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndar
     first = np.minimum(u_lo.astype(np.int64), n - 2)
     last = np.minimum(u_hi.astype(np.int64), n - 2) + 1  # interpolation reaches entry + 1
     return (count[last + 1] - count[first] > 0).astype(np.uint8)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out):
+    """out[k, j, i] = 1 when the cell between voxels (i..i+1, j..j+1, k..k+1) can sample a
+    non-zero opacity: some lookup entry its value range reaches has alpha > 0."""
+    nz, ny, nx = data.shape
+    for k in prange(nz - 1):
+        for j in range(ny - 1):
+            for i in range(nx - 1):
+                lo = data[k, j, i]
+                hi = lo
+                for dk in range(2):
+                    for dj in range(2):
+                        for di in range(2):
+                            v = data[k + dk, j + dj, i + di]
+                            if v < lo:
+                                lo = v
+                            elif v > hi:
+                                hi = v
+                u0 = min(max((lo - lut_lo) * lut_inv, 0.0), nlut - 1.0)
+                u1 = min(max((hi - lut_lo) * lut_inv, 0.0), nlut - 1.0)
+                first = min(int(u0), nlut - 2)
+                last = min(int(u1), nlut - 2) + 1
+                out[k, j, i] = 1 if count[last + 1] - count[first] > 0 else 0
+
+
+def cell_occupancy(data: np.ndarray, lut: LookupTable) -> np.ndarray:
+    """uint8 (nz-1, ny-1, nx-1): cells whose samples may be visible under ``lut``.
+
+    The finer level under the block grid: a sample in an occupied block but an empty cell is
+    skipped with one byte read instead of a trilinear fetch and a lookup. Rebuilt per
+    transfer function (one pass over the volume); one byte per voxel.
+    """
+    alpha = lut.table[:, 3]
+    count = np.concatenate([[0], np.cumsum(alpha > 0)]).astype(np.int64)
+    nz, ny, nx = data.shape
+    out = np.empty((nz - 1, ny - 1, nx - 1), dtype=np.uint8)
+    _cell_occupancy_kernel(data, count, lut.lo, lut.inv_step, alpha.shape[0], out)
+    return out

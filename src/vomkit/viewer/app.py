@@ -117,6 +117,16 @@ class _Bridge:
         pass
 
 
+def _backend_label(backend: str) -> str:
+    """What the frames are rendered on, for the toolbar (never fails the viewer)."""
+    try:
+        from ..gl import backend_name
+
+        return backend_name(backend)
+    except Exception as e:  # noqa: BLE001 - a label, not a reason to stop
+        return f"{backend} ({e.__class__.__name__})"
+
+
 class ViewerApp:
     """One viewer: a volume, a starting scene, a trame server and a render worker."""
 
@@ -163,6 +173,7 @@ class ViewerApp:
         self.state.update(
             {
                 "trame__title": "vomkit view",
+                "backend_name": _backend_label(backend),
                 "tf_items": tf_items(self.base),
                 "display_items": [{"title": t, "value": k} for k, t in DISPLAY_MODES.items()],
                 "viewport_items": list(VIEWPORT_SIZES),
@@ -378,6 +389,7 @@ class ViewerApp:
             with layout.toolbar:
                 v3.VSpacer()
                 html.Div("{{ source }}", classes="text-caption mx-4")
+                html.Div("{{ backend_name }}", classes="text-caption mx-4 vk-backend")
                 v3.VBtn(
                     "reset camera",
                     click=self.reset_camera,

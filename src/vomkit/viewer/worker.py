@@ -242,7 +242,10 @@ class RenderWorker:
                 t1 = time.perf_counter()
                 final = None
                 if req.display == "final":
-                    final = shade_buffers(buffers, scene.vicinity, scene.halo, scene.background)
+                    final = shade_buffers(
+                        buffers, scene.vicinity, scene.halo, scene.background,
+                        backend="numpy" if self.backend == "reference" else self.backend,
+                    )  # fmt: skip
                 shown = display_image(req.display, buffers, final, scene.halo, scene.background)
                 image = to_uint8(shown)
                 vom_s = time.perf_counter() - t1

@@ -1,0 +1,136 @@
+"""Depth-cue fidelity (issue 7): every occlusion operator against ground-truth obscurance.
+
+    python benchmarks/bench_occlusion.py [--size 256] [--radii 8,20] [--write-readme]
+
+Runs ``vomkit.occlusion.compare`` over the real scans in ``../shared/data`` (ct-head with
+ct-bone and ``--shift 1024``, ct-foot with ``auto``, cta-aorta with ct-vessels) and the built-in
+phantom, at each radius: Pearson r and Spearman rho against the ground truth over foreground
+pixels, the best-fit RMSE beside the "no occlusion" predictor's, and each operator's median
+milliseconds at 512x512 (after a warm-up call, so JIT compile time is excluded) with one
+numba thread and with all of them. ``--write-readme`` replaces the section between the
+``occlusion-benchmark`` markers of ``benchmarks/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("VOMKIT_DATA", ROOT.parent / "shared" / "data"))
+README = ROOT / "benchmarks" / "README.md"
+BEGIN = "<!-- occlusion-benchmark:begin -->"
+END = "<!-- occlusion-benchmark:end -->"
+
+# name -> (file, preset, shift, camera keywords); the cameras of README's figures.
+SCANS = {
+    "ct-head": ("ct-head/CThead.nhdr", "ct-bone", 1024.0,
+                dict(azimuth=150, roll=180, elevation=-10)),
+    "ct-foot": ("ct-foot/foot.nhdr", "auto", 0.0, {}),
+    "cta-aorta": ("cta-aorta/ct.nii.gz", "ct-vessels", 0.0, {}),
+    "phantom": (None, "auto", 0.0, {}),
+}  # fmt: skip
+
+
+def load(name: str):
+    import vomkit
+
+    rel, preset, shift, cam = SCANS[name]
+    vol = vomkit.sample() if rel is None else vomkit.load(DATA / rel)
+    tf = vomkit.Scene(transfer_function=preset, shift=shift).resolve_tf(vol.data)
+    return vol, tf, vomkit.Camera(**cam)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from vomkit.occlusion import OPERATORS
+    from vomkit.occlusion.compare import compare_operators, time_operators
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--size", type=int, default=256, help="ground-truth frame side (256)")
+    ap.add_argument("--radii", default="8,20", help="radii in mm (8,20)")
+    ap.add_argument("--rays", type=int, default=256)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--write-readme", action="store_true")
+    args = ap.parse_args(argv)
+    radii = [float(r) for r in args.radii.split(",")]
+    names = [n for n in SCANS if SCANS[n][0] is None or (DATA / SCANS[n][0]).exists()]
+    threads = numba.config.NUMBA_NUM_THREADS
+    rows, per_op = [], {}
+    t_start = time.perf_counter()
+    for name in names:
+        vol, tf, cam = load(name)
+        for radius in radii:
+            comp = compare_operators(vol, tf, cam, (args.size, args.size), radius_mm=radius,
+                                     rays=args.rays, timing_size=None)  # fmt: skip
+            ms = {}
+            for n in (1, threads):
+                numba.set_num_threads(n)
+                ms[n] = time_operators(vol, tf, cam, OPERATORS, radius, repeats=args.repeats)
+            numba.set_num_threads(threads)
+            for s in comp.scores:
+                m1, mn = ms[1][s.operator], ms[threads][s.operator]
+                per_op.setdefault((radius, s.operator), []).append((s.pearson, s.spearman, m1, mn))
+                rows.append(
+                    f"| {name} | {radius:g} | {s.operator} | {s.pearson:.3f} | {s.spearman:.3f} "
+                    f"| {s.rmse:.4f} | {s.rmse_none:.4f} | {s.rmse_ratio:.3f} | {m1:.2f} "
+                    f"| {mn:.2f} |"
+                )
+            gt_s = comp.seconds["ground_truth"]
+            print(f"{name} R={radius:g}: ground truth {gt_s:.1f} s", file=sys.stderr, flush=True)
+    summary = []
+    for (radius, op), vals in per_op.items():
+        v = np.asarray(vals)
+        summary.append(
+            f"| {radius:g} | {op} | {v[:, 0].mean():.3f} | {v[:, 1].mean():.3f} "
+            f"| {np.median(v[:, 2]):.2f} | {np.median(v[:, 3]):.2f} |"
+        )
+    machine = f"{platform.machine()}, {os.cpu_count()} cores, numba {numba.__version__}"
+    text = "\n".join(
+        [
+            f"Ground truth at {args.size}x{args.size}, {args.rays} rays; operator sizes = R; "
+            f"timings at 512x512 on {machine}, medians of {args.repeats} after a warm-up "
+            f"(1 thread | {threads} threads). Run took {time.perf_counter() - t_start:.0f} s.",
+            "",
+            "Mean over the scans (" + ", ".join(names) + "):",
+            "",
+            f"| R (mm) | operator | mean Pearson r | mean Spearman rho | ms 1 thread "
+            f"| ms {threads} threads |",
+            "|---|---|---|---|---|---|",
+            *summary,
+            "",
+            "Per scan:",
+            "",
+            "| scan | R (mm) | operator | Pearson r | Spearman rho | RMSE (fit) | RMSE (none) "
+            f"| RMSE ratio | ms 1 thread | ms {threads} threads |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
+    print(text)
+    if args.write_readme:
+        write_section(text)
+    return 0
+
+
+def write_section(text: str) -> None:
+    """Replace (or append) this benchmark's own section of benchmarks/README.md."""
+    block = f"{BEGIN}\n{text}\n{END}"
+    old = README.read_text() if README.exists() else "# Benchmarks\n"
+    if BEGIN in old and END in old:
+        head, rest = old.split(BEGIN, 1)
+        new = head + block + rest.split(END, 1)[1]
+    else:
+        heading = "\n## Occlusion operators against ground truth (bench_occlusion.py)\n\n"
+        new = old.rstrip("\n") + "\n" + heading + block + "\n"
+    README.write_text(new)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""``GlRenderer``: the GPU state of one view (volume textures, ray buffers, VOM tables).
+
+The three ray buffers stay on the GPU after a cast, so ``shade`` (a VOM parameter change)
+is three dispatches and, with ``read=False``, moves nothing through the CPU. Buffers read
+back with ``read_buffers`` (or uploaded with ``upload_buffers``) are remembered by identity,
+so ``shade_buffers(frame.buffers, ..., backend="gl")`` on them uploads nothing either.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+
+from ..camera import Camera
+from ..params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams
+from ..raycast.buffers import RayBuffers
+from ..raycast.setup import RaySetup
+from ..transfer import LookupTable
+from ..volume import Volume
+from .context import gl_context, gl_info, gl_thread
+from .raycast import RaycastPass, frame_uniforms, volume_texture
+from .vom import VomPass
+
+
+class _Cached:
+    """A GPU copy of one numpy array, refreshed when a different array comes."""
+
+    def __init__(self):
+        self.ref = None
+        self.value = None
+
+    def get(self, array, make):
+        if self.ref is not None and self.ref() is array:
+            return self.value
+        self.release()
+        self.value = make(array)
+        try:
+            self.ref = weakref.ref(array)
+        except TypeError:
+            self.ref = None
+        return self.value
+
+    def release(self):
+        if self.value is not None:
+            tex = self.value[0] if isinstance(self.value, tuple) else self.value
+            tex.release()
+        self.ref = self.value = None
+
+
+class GlRenderer:
+    """Ray casting and VOM effects on the OpenGL context of this process.
+
+    Every GL call runs on the one thread that owns the EGL context (``on_gl_thread``), so
+    any thread (a viewer's render thread) may call the methods.
+    """
+
+    def __init__(self):
+        self.ctx = gl_context()
+        self.info = gl_info()
+        self._raycast = RaycastPass(self.ctx)
+        self._vom = VomPass(self.ctx)
+        self._volume = _Cached()
+        self._labels = _Cached()
+        self._lut = _Cached()
+        self._targets: dict = {}
+        self._size: tuple[int, int] | None = None
+        self._resident: tuple | None = None  # weakrefs to the arrays the GPU buffers hold
+
+    # -- GPU buffers -------------------------------------------------------------------
+    def _ensure_targets(self, width: int, height: int):
+        if self._size != (width, height):
+            for tex in self._targets.values():
+                tex.release()
+            ctx = self.ctx
+            self._targets = {
+                "color": ctx.texture((width, height), 4, dtype="f4"),
+                "depth": ctx.texture((width, height), 1, dtype="f4"),
+                "ids": ctx.texture((width, height), 1, dtype="i4"),
+                "image": ctx.texture((width, height), 4, dtype="f4"),
+            }
+            self._size = (width, height)
+        self._resident = None
+        t = self._targets
+        return t["color"], t["depth"], t["ids"]
+
+    def _lut_buffer(self, lut: LookupTable):
+        table = np.ascontiguousarray(lut.table, dtype=np.float32)
+        return self._lut.get(lut, lambda _: self.ctx.buffer(table.tobytes()))
+
+    # -- ray casting -------------------------------------------------------------------
+    @gl_thread
+    def raycast(
+        self, data: np.ndarray, labels: np.ndarray | None, lut: LookupTable, rays: RaySetup,
+        params: RaycastParams, shading: ShadingParams, occupancy: np.ndarray | None = None,
+        block: int = 8,
+    ) -> None:  # fmt: skip
+        """Cast the rays of ``rays`` (uploaded per pixel); the buffers stay on the GPU."""
+        height, width = rays.t_enter.shape
+        targets = self._ensure_targets(width, height)
+        vol = self._volume.get(data, lambda a: volume_texture(self.ctx, a))
+        lab = None
+        if labels is not None:
+            lab = self._labels.get(labels, lambda a: volume_texture(self.ctx, a))
+        self._raycast.run(vol, lab, lut, self._lut_buffer(lut), params, shading,
+                          occupancy, block, targets, rays=rays)  # fmt: skip
+
+    @gl_thread
+    def raycast_camera(
+        self, volume: Volume, camera: Camera, size: tuple[int, int], lut: LookupTable,
+        params: RaycastParams, shading: ShadingParams, occupancy: np.ndarray | None = None,
+        block: int = 8,
+    ) -> None:  # fmt: skip
+        """Cast with the rays generated in the shader (no per-pixel set-up on the CPU)."""
+        width, height = (int(v) for v in size)
+        frame = frame_uniforms(volume, camera, width, height, params, shading)
+        targets = self._ensure_targets(width, height)
+        vol = self._volume.get(volume.data, lambda a: volume_texture(self.ctx, a))
+        lab = None
+        if volume.labels is not None:
+            lab = self._labels.get(volume.labels, lambda a: volume_texture(self.ctx, a))
+        self._raycast.run(vol, lab, lut, self._lut_buffer(lut), params, shading,
+                          occupancy, block, targets, frame=frame)  # fmt: skip
+
+    @gl_thread
+    def read_buffers(self) -> RayBuffers:
+        """The GPU's color, depth and ids as arrays (row 0 at the top, as every backend)."""
+        if self._size is None:
+            raise RuntimeError("nothing has been cast or uploaded yet")
+        width, height = self._size
+        t = self._targets
+        color = np.frombuffer(t["color"].read(), np.float32).reshape(height, width, 4)
+        depth = np.frombuffer(t["depth"].read(), np.float32).reshape(height, width)
+        ids = np.frombuffer(t["ids"].read(), np.int32).reshape(height, width)
+        buffers = RayBuffers(color=color.copy(), depth=depth.copy(), ids=ids.copy())
+        self._remember(buffers)
+        return buffers
+
+    @gl_thread
+    def upload_buffers(self, buffers: RayBuffers) -> None:
+        """Put kept buffers (from any backend) on the GPU for ``shade``."""
+        if self.holds(buffers):
+            return
+        height, width = buffers.depth.shape
+        color, depth, ids = self._ensure_targets(width, height)
+        color.write(np.ascontiguousarray(buffers.color, np.float32).tobytes())
+        depth.write(np.ascontiguousarray(buffers.depth, np.float32).tobytes())
+        ids.write(np.ascontiguousarray(buffers.ids, np.int32).tobytes())
+        self._remember(buffers)
+
+    def _remember(self, buffers: RayBuffers) -> None:
+        try:
+            self._resident = tuple(
+                weakref.ref(a) for a in (buffers.color, buffers.depth, buffers.ids)
+            )
+        except TypeError:
+            self._resident = None
+
+    def holds(self, buffers: RayBuffers) -> bool:
+        """True when the GPU buffers are these very arrays (not modified since, by contract)."""
+        if self._resident is None:
+            return False
+        arrays = (buffers.color, buffers.depth, buffers.ids)
+        return all(ref() is a for ref, a in zip(self._resident, arrays, strict=True))
+
+    # -- VOM ---------------------------------------------------------------------------
+    @gl_thread
+    def shade(
+        self, vicinity: VicinityParams, halo: HaloParams, background: Color = (1.0, 1.0, 1.0),
+        *, read: bool = True,
+    ) -> np.ndarray | None:  # fmt: skip
+        """SPEC steps 2-6 on the GPU buffers: the (H, W, 3) float32 image (``read=False``:
+        leave it in ``image_texture``)."""
+        if self._size is None:
+            raise RuntimeError("nothing has been cast or uploaded yet")
+        t = self._targets
+        self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
+                        background)  # fmt: skip
+        if not read:
+            return None
+        return self._read_image()
+
+    @gl_thread
+    def read_image(self) -> np.ndarray:
+        return self._read_image()
+
+    def _read_image(self) -> np.ndarray:
+        width, height = self._size  # type: ignore[misc]
+        rgba = np.frombuffer(self._targets["image"].read(), np.float32)
+        return np.ascontiguousarray(rgba.reshape(height, width, 4)[..., :3])
+
+    @property
+    def image_texture(self):
+        """The RGBA32F texture ``shade`` writes (for display without a read-back)."""
+        return self._targets.get("image")
+
+    @gl_thread
+    def finish(self) -> None:
+        """Wait for the GPU (for timing)."""
+        self.ctx.finish()

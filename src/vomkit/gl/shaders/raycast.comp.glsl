@@ -1,0 +1,269 @@
+#version 430
+// Ray casting, one invocation per pixel: the numba kernel (raycast/numba_backend.py) line for
+// line (gradient from one neighbourhood, integer specular power), so that the two backends
+// make the same buffers. Defines set by gl/raycast.py:
+//   VOLUME_SAMPLER, LABEL_SAMPLER: sampler3D / isampler3D / usampler3D for the voxel types;
+//   RAYS_FROM_FRAME: generate the rays here from the view frame (camera.generate_rays and
+//   raycast/setup.py in float32) instead of reading the per-pixel set-up from an SSBO.
+// Trilinear interpolation is done by hand from texelFetch (8 fetches), not by the texture
+// unit: hardware filtering weights have 8 fractional bits, which moves the threshold crossing
+// (depth) and the gradient away from the CPU's results.
+layout(local_size_x = 8, local_size_y = 8) in;
+
+uniform VOLUME_SAMPLER u_volume;
+uniform LABEL_SAMPLER u_labels;
+uniform usampler3D u_occupancy;
+layout(std430, binding = 0) readonly buffer Lut { vec4 lut[]; };
+layout(std430, binding = 1) readonly buffer Rays { vec4 rays[]; };  // 4 vec4 per pixel
+layout(rgba32f, binding = 0) writeonly uniform image2D u_color;
+layout(r32f, binding = 1) writeonly uniform image2D u_depth;
+layout(r32i, binding = 2) writeonly uniform iimage2D u_ids;
+
+uniform ivec2 u_size;  // (width, height)
+uniform ivec3 u_dims;  // (nx, ny, nz)
+uniform int u_nlut;
+uniform float u_lut_lo;
+uniform float u_lut_inv;
+uniform float u_step;
+uniform float u_threshold;
+uniform float u_termination;
+uniform int u_id_steps;
+uniform bool u_has_labels;
+uniform bool u_shade;
+uniform float u_ka;
+uniform float u_kd;
+uniform float u_ks;
+uniform float u_shininess;
+uniform int u_shininess_int;  // whole shininess (fast path), else -1
+uniform mat3 u_gmat;
+uniform vec3 u_light;
+uniform bool u_skip;
+uniform int u_block;
+
+#ifdef RAYS_FROM_FRAME
+uniform vec3 u_center;
+uniform vec3 u_forward;
+uniform vec3 u_right;
+uniform vec3 u_up;
+uniform float u_distance;
+uniform float u_half_height;
+uniform bool u_perspective;
+uniform mat3 u_inv3;  // world -> voxel index (x, y, z)
+uniform vec3 u_inv_t;
+uniform float u_zmin;
+uniform float u_extent;
+uniform bool u_jitter_on;
+uniform sampler2D u_jitter;  // r32f, pixel_jitter() of raycast/setup.py
+#endif
+
+float voxel(int i, int j, int k) {
+    return float(texelFetch(u_volume, ivec3(i, j, k), 0).r);
+}
+
+float trilinear(vec3 p) {
+    vec3 q = clamp(p, vec3(0.0), vec3(u_dims - 1));
+    ivec3 b = min(ivec3(q), u_dims - 2);
+    vec3 f = q - vec3(b);
+    int i = b.x, j = b.y, k = b.z;
+    float c00 = voxel(i, j, k) * (1.0 - f.x) + voxel(i + 1, j, k) * f.x;
+    float c01 = voxel(i, j + 1, k) * (1.0 - f.x) + voxel(i + 1, j + 1, k) * f.x;
+    float c10 = voxel(i, j, k + 1) * (1.0 - f.x) + voxel(i + 1, j, k + 1) * f.x;
+    float c11 = voxel(i, j + 1, k + 1) * (1.0 - f.x) + voxel(i + 1, j + 1, k + 1) * f.x;
+    float c0 = c00 * (1.0 - f.y) + c01 * f.y;
+    float c1 = c10 * (1.0 - f.y) + c11 * f.y;
+    return c0 * (1.0 - f.z) + c1 * f.z;
+}
+
+// Value and gradient (per voxel index) from one neighbourhood, as the numba kernel's
+// _trilinear_gradient: the trilinear interpolation of per-voxel central differences (edges
+// clamped), 32 fetches.
+float trilinear_gradient(vec3 p, out vec3 grad) {
+    vec3 q = clamp(p, vec3(0.0), vec3(u_dims - 1));
+    ivec3 b = min(ivec3(q), u_dims - 2);
+    vec3 g = q - vec3(b);
+    vec3 u = 1.0 - g;
+    int i = b.x, j = b.y, k = b.z;
+    int im = max(i - 1, 0), ip = min(i + 2, u_dims.x - 1);
+    int jm = max(j - 1, 0), jp = min(j + 2, u_dims.y - 1);
+    int km = max(k - 1, 0), kp = min(k + 2, u_dims.z - 1);
+    float a000 = voxel(i, j, k), a001 = voxel(i + 1, j, k);
+    float a010 = voxel(i, j + 1, k), a011 = voxel(i + 1, j + 1, k);
+    float a100 = voxel(i, j, k + 1), a101 = voxel(i + 1, j, k + 1);
+    float a110 = voxel(i, j + 1, k + 1), a111 = voxel(i + 1, j + 1, k + 1);
+    float v = ((a000 * u.x + a001 * g.x) * u.y + (a010 * u.x + a011 * g.x) * g.y) * u.z
+        + ((a100 * u.x + a101 * g.x) * u.y + (a110 * u.x + a111 * g.x) * g.y) * g.z;
+    // d/dx at the 8 corners: corner x = i uses (i+1, i-1), corner x = i+1 uses (i+2, i).
+    float x00 = (a001 - voxel(im, j, k)) * u.x + (voxel(ip, j, k) - a000) * g.x;
+    float x01 = (a011 - voxel(im, j + 1, k)) * u.x + (voxel(ip, j + 1, k) - a010) * g.x;
+    float x10 = (a101 - voxel(im, j, k + 1)) * u.x + (voxel(ip, j, k + 1) - a100) * g.x;
+    float x11 = (a111 - voxel(im, j + 1, k + 1)) * u.x + (voxel(ip, j + 1, k + 1) - a110) * g.x;
+    grad.x = 0.5 * ((x00 * u.y + x01 * g.y) * u.z + (x10 * u.y + x11 * g.y) * g.z);
+    float y00 = (a010 - voxel(i, jm, k)) * u.y + (voxel(i, jp, k) - a000) * g.y;
+    float y01 = (a011 - voxel(i + 1, jm, k)) * u.y + (voxel(i + 1, jp, k) - a001) * g.y;
+    float y10 = (a110 - voxel(i, jm, k + 1)) * u.y + (voxel(i, jp, k + 1) - a100) * g.y;
+    float y11 = (a111 - voxel(i + 1, jm, k + 1)) * u.y + (voxel(i + 1, jp, k + 1) - a101) * g.y;
+    grad.y = 0.5 * ((y00 * u.x + y01 * g.x) * u.z + (y10 * u.x + y11 * g.x) * g.z);
+    float z00 = (a100 - voxel(i, j, km)) * u.z + (voxel(i, j, kp) - a000) * g.z;
+    float z01 = (a101 - voxel(i + 1, j, km)) * u.z + (voxel(i + 1, j, kp) - a001) * g.z;
+    float z10 = (a110 - voxel(i, j + 1, km)) * u.z + (voxel(i, j + 1, kp) - a010) * g.z;
+    float z11 = (a111 - voxel(i + 1, j + 1, km)) * u.z + (voxel(i + 1, j + 1, kp) - a011) * g.z;
+    grad.z = 0.5 * ((z00 * u.x + z01 * g.x) * u.y + (z10 * u.x + z11 * g.x) * g.y);
+    return v;
+}
+
+// base ** n for a whole n >= 0 by squaring (the numba kernel's _int_power).
+float int_power(float base, int n) {
+    float result = 1.0;
+    while (n > 0) {
+        if ((n & 1) != 0) result *= base;
+        base *= base;
+        n >>= 1;
+    }
+    return result;
+}
+
+int nearest_label(vec3 p) {
+    ivec3 idx = clamp(ivec3(floor(p + 0.5)), ivec3(0), u_dims - 1);
+    return int(texelFetch(u_labels, idx, 0).r);
+}
+
+void main() {
+    ivec2 pix = ivec2(gl_GlobalInvocationID.xy);
+    if (pix.x >= u_size.x || pix.y >= u_size.y) return;
+    int col = pix.x, row = pix.y;
+    vec3 o, d, view_dir;
+    float t0, t1, z0, dz;
+#ifdef RAYS_FROM_FRAME
+    float aspect = float(u_size.x) / float(u_size.y);
+    float xs = ((float(col) + 0.5) / float(u_size.x) * 2.0 - 1.0) * aspect * u_half_height;
+    float ys = (1.0 - (float(row) + 0.5) / float(u_size.y) * 2.0) * u_half_height;
+    vec3 plane = u_center + xs * u_right + ys * u_up;
+    vec3 origin_w;
+    if (u_perspective) {
+        origin_w = u_center - u_distance * u_forward;
+        view_dir = normalize(plane - origin_w);
+    } else {
+        origin_w = plane - u_distance * u_forward;
+        view_dir = u_forward;
+    }
+    o = u_inv3 * origin_w + u_inv_t;
+    d = u_inv3 * view_dir;
+    // Slab intersection with the box of voxel centres [0, n-1] (raycast/setup.py).
+    vec3 hi = vec3(u_dims - 1);
+    float tmin = 0.0, tmax = 3.0e38;
+    bool miss = false;
+    for (int a = 0; a < 3; a++) {
+        if (d[a] == 0.0) {
+            miss = miss || o[a] < 0.0 || o[a] > hi[a];
+        } else {
+            float inv_d = 1.0 / d[a];
+            float ta = (0.0 - o[a]) * inv_d;
+            float tb = (hi[a] - o[a]) * inv_d;
+            tmin = max(tmin, min(ta, tb));
+            tmax = min(tmax, max(ta, tb));
+        }
+    }
+    t0 = tmin;
+    t1 = miss ? -1.0 : tmax;
+    z0 = (dot(origin_w, u_forward) - u_zmin) / u_extent;
+    dz = dot(view_dir, u_forward) / u_extent;
+    if (u_jitter_on) t0 += texelFetch(u_jitter, pix, 0).r * u_step;
+#else
+    int base = 4 * (row * u_size.x + col);
+    vec4 r0 = rays[base], r1 = rays[base + 1], r2 = rays[base + 2], r3 = rays[base + 3];
+    o = r0.xyz;
+    t0 = r0.w;
+    d = r1.xyz;
+    t1 = r1.w;
+    view_dir = r2.xyz;
+    z0 = r2.w;
+    dz = r3.x;
+#endif
+    vec4 acc = vec4(0.0);
+    float hit_z = 1.0;
+    int hit_id = 0;
+    bool hit = false;
+    vec3 h = u_light - view_dir;
+    float hn = length(h);
+    if (hn > 0.0) h /= hn;
+    int n_steps = t1 >= t0 ? int(floor((t1 - t0) / u_step)) + 1 : 0;
+    int s = 0;
+    while (s < n_steps) {
+        float t = t0 + float(s) * u_step;
+        vec3 p = o + t * d;
+        if (u_skip) {
+            // The cell the trilinear sample reads, hence its block.
+            ivec3 cell = min(ivec3(clamp(p, vec3(0.0), vec3(u_dims - 1))), u_dims - 2);
+            ivec3 blk = cell / u_block;
+            if (texelFetch(u_occupancy, blk, 0).r == 0u) {
+                // Jump to the first regular sample past this block's box.
+                float t_out = 3.0e38;
+                bool bounded = false;
+                for (int a = 0; a < 3; a++) {
+                    if (d[a] > 0.0) {
+                        t_out = min(t_out, (float((blk[a] + 1) * u_block) - o[a]) / d[a]);
+                        bounded = true;
+                    } else if (d[a] < 0.0) {
+                        t_out = min(t_out, (float(blk[a] * u_block) - o[a]) / d[a]);
+                        bounded = true;
+                    }
+                }
+                if (!bounded) break;
+                int s_next = int(ceil((t_out - t0) / u_step));
+                s = s_next > s ? s_next : s + 1;
+                continue;
+            }
+        }
+        vec3 g = vec3(0.0);
+        float v = u_shade ? trilinear_gradient(p, g) : trilinear(p);
+        float u = clamp((v - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
+        int li = min(int(u), u_nlut - 2);
+        float f = u - float(li);
+        vec4 rgba = lut[li] * (1.0 - f) + lut[li + 1] * f;
+        float a = rgba.a;
+        if (a <= 0.0) {
+            s += 1;
+            continue;
+        }
+        vec3 c = rgba.rgb;
+        if (u_shade) {
+            vec3 w = u_gmat * g;
+            float gl = length(w);
+            float diff, spec;
+            if (gl > 1e-12) {
+                float ndl = abs(dot(w, u_light)) / gl;
+                float ndh = abs(dot(w, h)) / gl;
+                diff = u_ka + u_kd * ndl;
+                if (u_ks == 0.0) {
+                    spec = 0.0;
+                } else if (u_shininess_int >= 0) {
+                    spec = u_ks * int_power(ndh, u_shininess_int);
+                } else {
+                    spec = ndh > 0.0 ? u_ks * pow(ndh, u_shininess) : 0.0;
+                }
+            } else {
+                diff = u_ka + u_kd;
+                spec = 0.0;
+            }
+            c = c * diff + spec;
+        }
+        float wgt = (1.0 - acc.a) * a;
+        acc.rgb += wgt * c;
+        acc.a += wgt;
+        if (!hit && acc.a >= u_threshold) {
+            hit = true;
+            hit_z = clamp(z0 + t * dz, 0.0, 1.0);
+            if (u_has_labels) {
+                hit_id = nearest_label(p);
+                for (int m = 1; hit_id == 0 && m <= u_id_steps; m++) {
+                    hit_id = nearest_label(o + (t + float(m) * u_step) * d);
+                }
+            }
+        }
+        if (acc.a >= u_termination) break;
+        s += 1;
+    }
+    imageStore(u_color, pix, min(acc, vec4(1.0)));
+    imageStore(u_depth, pix, vec4(hit_z));
+    imageStore(u_ids, pix, ivec4(hit_id));
+}

@@ -1,0 +1,65 @@
+"""``vomkit compare SCAN``: the figure and table of ``compare`` from the command line."""
+
+from __future__ import annotations
+
+import json
+
+from ..errors import ParameterError
+from .operators import OPERATORS, check_operator
+
+
+def _operators(text: str | None) -> tuple[str, ...]:
+    if not text:
+        return OPERATORS
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    try:
+        for n in names:
+            check_operator(n)
+    except ParameterError as e:
+        raise ParameterError(f"--operators: {e}") from None
+    if not names:
+        raise ParameterError("--operators: no operator given")
+    return names
+
+
+def run_compare(args) -> int:
+    from ..cli import _base_scene, _check_output, _load_volume, scene_from_args
+    from ..outputs import write_png, write_text_atomic
+    from ..scene import parse_size
+    from .compare import compare_operators, comparison_figure, format_table
+
+    out = _check_output(args.output, ".png", "output")
+    table = _check_output(args.table, ".md", "--table") if args.table else None
+    js = _check_output(args.json, ".json", "--json") if args.json else None
+    if not 0 < args.radius_mm <= 1000:
+        raise ParameterError("--radius-mm must be in (0, 1000] mm")
+    if not 1 <= args.rays <= 65536:
+        raise ParameterError("--rays must be in [1, 65536]")
+    operators = _operators(args.operators)
+    timing = None if args.timing_size.lower() == "none" else parse_size(args.timing_size)
+    volume, path, labels = _load_volume(args, _base_scene(args))
+    scene = scene_from_args(args, volume, path, labels)
+    size = parse_size(args.size) if args.size else (256, 256)
+    comp = compare_operators(
+        volume, scene.resolve_tf(volume.data), scene.camera, size,
+        radius_mm=args.radius_mm, rays=args.rays, operators=operators,
+        params=scene.raycast, timing_size=timing,
+    )  # fmt: skip
+    name = str(path) if path else "phantom"
+    comp.background = scene.background
+    write_png(out, comparison_figure(comp, caption=f"{name}, R = {args.radius_mm:g} mm"))
+    text = format_table(name, args.radius_mm, comp.scores, timing)
+    written = [out]
+    if table is not None:
+        write_text_atomic(table, text + "\n")
+        written.append(table)
+    if js is not None:
+        rows = [dict(s.__dict__, rmse_ratio=s.rmse_ratio) for s in comp.scores]
+        doc = {"scan": name, "radius_mm": args.radius_mm, "size": list(size), "scores": rows}
+        write_text_atomic(js, json.dumps(doc, indent=1) + "\n")
+        written.append(js)
+    if not args.quiet:
+        print(text)
+        gt = comp.seconds.get("ground_truth", 0.0)
+        print(f"wrote {', '.join(str(p) for p in written)} (ground truth {gt:.1f} s)")
+    return 0

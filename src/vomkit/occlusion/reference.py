@@ -1,0 +1,145 @@
+"""Slow, obvious numpy versions of every operator: the test oracle for the numba kernels.
+
+Window sums are taken by slicing, the plane by ``numpy.linalg.lstsq`` over the window's
+foreground pixels, the screen-space samples by plain Python loops. Only for tiny buffers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import ViewGeometry
+from .operators import check_operator, operator_sizes
+from .screen_space import BIAS, HBAO_STEPS, hbao_offsets, sampling_pattern, ssao_offsets
+
+
+def _window(h: int, w: int, y: int, x: int, s: int):
+    return slice(max(y - s, 0), min(y + s, h - 1) + 1), slice(max(x - s, 0), min(x + s, w - 1) + 1)
+
+
+def sat_term_reference(depth, mask, size, *, plane, clamp=np.inf):
+    h, w = depth.shape
+    d = np.where(mask, 1.0 - depth.astype(np.float64), 0.0)
+    out = np.zeros((h, w))
+    for y in range(h):
+        for x in range(w):
+            if not mask[y, x]:
+                continue
+            ys, xs = _window(h, w, y, x, size)
+            m = mask[ys, xs]
+            if not m.any():
+                continue
+            ref = d[ys, xs][m].mean()
+            if plane and m.sum() >= 3:
+                yy, xx = np.nonzero(m)
+                A = np.stack([np.ones(len(yy)), xx + xs.start - x, yy + ys.start - y], axis=-1)
+                if np.linalg.matrix_rank(A) == 3:
+                    ref = np.linalg.lstsq(A, d[ys, xs][m], rcond=None)[0][0]
+            out[y, x] = min(max(ref - d[y, x], 0.0), clamp)
+    return out
+
+
+def normals_reference(depth: np.ndarray, geometry: ViewGeometry) -> np.ndarray:
+    """View-space normals from the depth buffer (smaller-jump neighbour per axis)."""
+    h, w = depth.shape
+    pos = geometry.positions(depth)
+    fg = depth < 1.0
+    out = np.zeros((h, w, 3))
+    for r in range(h):
+        for c in range(w):
+            diffs = []
+            for axis in (1, 0):
+                best, vec = np.inf, np.zeros(3)
+                for step in (-1, 1):
+                    rr, cc = (r, c + step) if axis == 1 else (r + step, c)
+                    if 0 <= rr < h and 0 <= cc < w and fg[rr, cc]:
+                        jump = abs(float(depth[rr, cc]) - float(depth[r, c]))
+                        if jump < best:
+                            best, vec = jump, (pos[rr, cc] - pos[r, c]) * step
+                diffs.append(vec)
+            n = np.cross(diffs[0], diffs[1])
+            view = pos[r, c] if geometry.perspective else np.array([0.0, 0.0, 1.0])
+            if np.linalg.norm(n) < 1e-12:
+                out[r, c] = -view / np.linalg.norm(view)
+                continue
+            n /= np.linalg.norm(n)
+            out[r, c] = -n if n @ view > 0 else n
+    return out
+
+
+def screen_space_reference(depth, mask, geometry: ViewGeometry, radius_mm, *, hbao):
+    h, w = depth.shape
+    pos = geometry.positions(depth)
+    normals = normals_reference(depth, geometry)
+    offsets = hbao_offsets() if hbao else ssao_offsets()
+    rotation, jitter = sampling_pattern(2.0 * np.pi / (len(offsets) if hbao else 1.0))
+    pat = rotation.shape[0]
+    fg = depth < 1.0
+    raw = np.zeros((h, w))
+    for r in range(h):
+        for c in range(w):
+            if not mask[r, c]:
+                continue
+            p, n = pos[r, c], normals[r, c]
+            scale = p[2] / geometry.focal_mm if geometry.perspective else 1.0
+            rpx = radius_mm / (geometry.pixel_mm * scale)
+            if rpx < 1.0:
+                continue
+            ca, sa = rotation[r % pat, c % pat]
+            turn = np.array([[ca, -sa], [sa, ca]])
+
+            def occluder(qr, qc, p=p):
+                if not (0 <= qr < h and 0 <= qc < w) or not fg[qr, qc]:
+                    return None
+                v = pos[qr, qc] - p
+                d = np.linalg.norm(v)
+                return None if d > radius_mm or d == 0 else v / d
+
+            if hbao:
+                total = 0.0
+                for o in offsets:
+                    ox, oy = turn @ o
+                    top = 0.0
+                    for j in range(HBAO_STEPS):
+                        t = max(rpx * (j + jitter[r % pat, c % pat]) / HBAO_STEPS, 1.0)
+                        qc, qr = int(np.floor(c + ox * t + 0.5)), int(np.floor(r + oy * t + 0.5))
+                        if not (0 <= qr < h and 0 <= qc < w):
+                            break
+                        u = occluder(qr, qc)
+                        if u is not None:
+                            top = max(top, float(u @ n))
+                    top = max(top - BIAS, 0.0) / (1.0 - BIAS)
+                    total += top * top
+                raw[r, c] = total / len(offsets)
+            else:
+                total = 0.0
+                for o in offsets:
+                    ox, oy = (turn @ o) * rpx
+                    qc, qr = int(np.floor(c + ox + 0.5)), int(np.floor(r + oy + 0.5))
+                    if (qr, qc) == (r, c):
+                        continue
+                    u = occluder(qr, qc)
+                    if u is not None:
+                        total += max(float(u @ n) - BIAS, 0.0) / (1.0 - BIAS)
+                raw[r, c] = total / len(offsets)
+    out = np.zeros((h, w))
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c]:
+                ys, xs = _window(h, w, r, c, 1)
+                out[r, c] = raw[ys, xs][mask[ys, xs]].mean()
+    return out
+
+
+def occlusion_term_reference(
+    name, depth, mask, geometry: ViewGeometry, *, size_px=10, size_mm=None
+) -> np.ndarray:
+    """``operators.occlusion_term``, slowly."""
+    check_operator(name)
+    window, radius = operator_sizes(geometry, size_px, size_mm)
+    clamp = radius / geometry.extent_mm
+    if name == "vom":
+        return sat_term_reference(depth, mask, window, plane=False)
+    if name in ("vom-clamped", "vom-plane"):
+        return sat_term_reference(depth, mask, window, plane=name == "vom-plane", clamp=clamp)
+    return screen_space_reference(depth, mask, geometry, radius, hbao=name == "hbao")

@@ -1,0 +1,117 @@
+"""``setup_rays`` as one parallel numba pass: the numpy version built a dozen (H, W, 3)
+temporaries and cost 64 ms at 512x512, a third of an empty frame; this costs ~2 ms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..camera import Camera, view_frame
+from ..params import RaycastParams, ShadingParams
+from ..volume import Volume
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _setup_kernel(
+    center, forward, right, up, distance, half_height, perspective, inv3, inv_t, hi,
+    zmin, extent, jitter, step, origin, direction, view_dir, t_enter, t_exit, z0, dz,
+):  # fmt: skip
+    height, width = t_enter.shape
+    aspect = width / height
+    for row in prange(height):
+        ys = (1.0 - (row + 0.5) / height * 2.0) * half_height
+        for col in range(width):
+            xs = ((col + 0.5) / width * 2.0 - 1.0) * aspect * half_height
+            p = np.empty(3)
+            o = np.empty(3)
+            d = np.empty(3)
+            for a in range(3):
+                p[a] = center[a] + xs * right[a] + ys * up[a]
+            if perspective:
+                norm = 0.0
+                for a in range(3):
+                    o[a] = center[a] - distance * forward[a]
+                    d[a] = p[a] - o[a]
+                    norm += d[a] * d[a]
+                norm = math.sqrt(norm)
+                for a in range(3):
+                    d[a] /= norm
+            else:
+                for a in range(3):
+                    o[a] = p[a] - distance * forward[a]
+                    d[a] = forward[a]
+            t0 = -np.inf
+            t1 = np.inf
+            for a in range(3):
+                ov = inv3[a, 0] * o[0] + inv3[a, 1] * o[1] + inv3[a, 2] * o[2] + inv_t[a]
+                dv = inv3[a, 0] * d[0] + inv3[a, 1] * d[1] + inv3[a, 2] * d[2]
+                origin[row, col, a] = ov
+                direction[row, col, a] = dv
+                view_dir[row, col, a] = d[a]
+                if dv == 0.0:
+                    if ov < 0.0 or ov > hi[a]:
+                        t0 = np.inf
+                        t1 = -np.inf
+                else:
+                    ta = (0.0 - ov) / dv
+                    tb = (hi[a] - ov) / dv
+                    t0 = max(t0, min(ta, tb))
+                    t1 = min(t1, max(ta, tb))
+            t0 = max(t0, 0.0)
+            if jitter:
+                h = np.uint64(row * width + col) + np.uint64(0x9E3779B97F4A7C15)
+                h = h * np.uint64(0xBF58476D1CE4E5B9)
+                h ^= h >> np.uint64(31)
+                h = h * np.uint64(0x94D049BB133111EB)
+                h ^= h >> np.uint64(29)
+                t0 += float(h >> np.uint64(11)) / 9007199254740992.0 * step
+            t_enter[row, col] = t0
+            t_exit[row, col] = t1
+            z0[row, col] = (
+                o[0] * forward[0] + o[1] * forward[1] + o[2] * forward[2] - zmin
+            ) / extent
+            dz[row, col] = (d[0] * forward[0] + d[1] * forward[1] + d[2] * forward[2]) / extent
+
+
+def setup_rays_numba(
+    volume: Volume,
+    camera: Camera,
+    width: int,
+    height: int,
+    params: RaycastParams,
+    shading: ShadingParams,
+):
+    from .setup import RaySetup, _light_direction
+
+    corners = volume.bounds_world()
+    frame = view_frame(camera, corners)
+    inv = np.linalg.inv(volume.affine)
+    nz, ny, nx = volume.shape
+    hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
+    proj = corners @ frame.forward
+    zmin, zmax = float(proj.min()), float(proj.max())
+    extent = max(zmax - zmin, 1e-9)
+    step_mm = params.sample_distance * min(volume.spacing)
+    shape2, shape3 = (height, width), (height, width, 3)
+    origin, direction, view_dir = (np.empty(shape3) for _ in range(3))
+    t_enter, t_exit, z0, dz = (np.empty(shape2) for _ in range(4))
+    _setup_kernel(
+        frame.center, frame.forward, frame.right, frame.up, frame.distance, frame.half_height,
+        frame.perspective, np.ascontiguousarray(inv[:3, :3]), np.ascontiguousarray(inv[:3, 3]),
+        hi, zmin, extent, params.jitter, step_mm, origin, direction, view_dir, t_enter, t_exit,
+        z0, dz,
+    )  # fmt: skip
+    return RaySetup(
+        origin=origin,
+        direction=direction,
+        view_dir=view_dir,
+        t_enter=t_enter,
+        t_exit=t_exit,
+        z0=z0,
+        dz=dz,
+        step_mm=float(step_mm),
+        gradient_to_world=np.ascontiguousarray(inv[:3, :3].T),
+        light=_light_direction(frame, shading),
+    )

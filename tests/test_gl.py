@@ -1,0 +1,311 @@
+"""The gl backend (OpenGL compute shaders) against the numba backend and the numpy oracles.
+
+Runs on whatever EGL device is present (Mesa llvmpipe in CI) and skips with the reason where
+none is. Tolerances, stated once: depth within 1e-4 (float32 sample positions on the GPU,
+float64 on the CPU) on all but 0.5% of pixels; color and image within 2/255 per channel on
+all but 0.5% of pixels; ids equal wherever the 3x3 neighbourhood has one id; window sums
+within 1e-6 relative of float64 numpy, and the integer tables bit-exact.
+"""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("moderngl", reason="moderngl is not installed (pip install 'vomkit[gl]')")
+
+import vomkit  # noqa: E402
+from vomkit.camera import Camera  # noqa: E402
+from vomkit.gl import (  # noqa: E402
+    GlUnavailableError,
+    backend_name,
+    default_renderer,
+    gl_context,
+    raycast_gl,
+    resolve_backend,
+    shade_gl,
+)
+from vomkit.params import HaloParams, RaycastParams, ShadingParams, VicinityParams  # noqa: E402
+from vomkit.raycast import _block_ranges, raycast, setup_rays  # noqa: E402
+from vomkit.raycast.skipping import BLOCK, classify_blocks  # noqa: E402
+from vomkit.render import shade_buffers  # noqa: E402
+from vomkit.transfer import resolve_transfer_function  # noqa: E402
+
+try:
+    gl_context()
+except GlUnavailableError as e:  # pragma: no cover - depends on the machine
+    pytest.skip(f"no EGL device: {e}", allow_module_level=True)
+
+from test_raycast import BLOB_TF, STEP_TF, blob_volume, sphere_volume  # noqa: E402
+
+DEPTH_TOL, COLOR_TOL, MAX_BAD = 1e-4, 2 / 255, 0.005
+
+
+def assert_buffers_close(got, want):
+    bad_depth = np.abs(got.depth - want.depth) > DEPTH_TOL
+    assert bad_depth.mean() <= MAX_BAD, f"depth differs on {bad_depth.mean():.2%} of pixels"
+    bad_color = (np.abs(got.color - want.color) > COLOR_TOL).any(axis=-1)
+    assert bad_color.mean() <= MAX_BAD, f"color differs on {bad_color.mean():.2%} of pixels"
+    # ids away from edges: pixels whose 3x3 neighbourhood (in the CPU's ids) is uniform
+    ids = np.pad(want.ids, 1, mode="edge")
+    h, w = want.ids.shape
+    uniform = np.ones((h, w), dtype=bool)
+    for dy in range(3):
+        for dx in range(3):
+            uniform &= ids[dy : dy + h, dx : dx + w] == want.ids
+    assert np.array_equal(got.ids[uniform], want.ids[uniform])
+
+
+def assert_images_close(got, want):
+    assert got.shape == want.shape and got.dtype == np.float32
+    bad = (np.abs(got - want) > COLOR_TOL).any(axis=-1)
+    assert bad.mean() <= MAX_BAD, f"image differs on {bad.mean():.2%} of pixels"
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    return vomkit.sample(64)
+
+
+def _cast_both(vol, tf, cam, size, params=None, shading=None):
+    params = params or RaycastParams()
+    shading = shading or ShadingParams()
+    rays = setup_rays(vol, cam, *size, params, shading)
+    lut = tf.lookup_table(*vol.value_range, params.sample_distance)
+    occ = classify_blocks(*_block_ranges(vol), lut) if params.skip_empty else None
+    cam_size = dict(params=params, shading=shading, backend="numba")
+    want = raycast(vol, tf, cam, size, **cam_size)
+    got = raycast_gl(vol.data, vol.labels, lut, rays, params, shading, occ, BLOCK)
+    return got, want
+
+
+@pytest.mark.parametrize("skip_empty", [True, False])
+def test_phantom_raycast_matches_numba(phantom, skip_empty):
+    tf = resolve_transfer_function("auto", phantom.data)
+    params = RaycastParams(skip_empty=skip_empty)
+    got, want = _cast_both(phantom, tf, Camera(azimuth=30, elevation=10), (64, 64), params)
+    assert want.foreground.mean() > 0.1 and len(np.unique(want.ids)) > 2
+    assert_buffers_close(got, want)
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_blob_raycast_matches_numba(projection):
+    """Anisotropic, rotated grid, float32 data, int32 labels, id search, both projections."""
+    vol = blob_volume()
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3, projection=projection)
+    params = RaycastParams(sample_distance=0.4, opacity_threshold=0.6)
+    got, want = _cast_both(vol, BLOB_TF, cam, (48, 40), params)
+    assert want.foreground.mean() > 0.05
+    assert_buffers_close(got, want)
+
+
+def test_sphere_depth_matches_numba_unshaded_without_jitter():
+    vol, _, _ = sphere_volume(spacing=(1.0, 1.0, 2.0))
+    cam = Camera(projection="orthographic", azimuth=25, elevation=-15)
+    params = RaycastParams(id_search=0.0, jitter=False)
+    got, want = _cast_both(vol, STEP_TF, cam, (48, 48), params, ShadingParams(enabled=False))
+    assert want.foreground.mean() > 0.2
+    assert_buffers_close(got, want)
+    fg = want.foreground
+    np.testing.assert_allclose(got.depth[fg], want.depth[fg], atol=DEPTH_TOL)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32, np.float64])
+def test_voxel_types(dtype):
+    """Each voxel type uploads as a texture that reads back the same values: the same
+    buffers as its float32 copy (gl against gl: no numba compile per voxel type)."""
+    vol = blob_volume()
+    data = np.clip(vol.data, 0, 250).astype(dtype)
+    typed = vomkit.Volume(data=data, affine=vol.affine, labels=vol.labels.astype(np.uint8))
+    as_float = vomkit.Volume(data=data.astype(np.float32), affine=vol.affine, labels=vol.labels)
+    cam = Camera(zoom=1.2)
+    got = raycast(typed, BLOB_TF, cam, (32, 32), backend="gl")
+    want = raycast(as_float, BLOB_TF, cam, (32, 32), backend="gl")
+    assert want.foreground.mean() > 0.05
+    np.testing.assert_allclose(got.depth, want.depth, atol=1e-6)
+    # A float volume gets a finer lookup table than an integer one (more entries per unit),
+    # and the opacity correction is non-linear between entries: 1e-4, not exact.
+    np.testing.assert_allclose(got.color, want.color, atol=1e-4)
+    assert np.array_equal(got.ids, want.ids)
+
+
+def test_rays_generated_in_the_shader_match_setup_rays(phantom):
+    """The fast path (rays from the view frame, in the shader) = the uploaded CPU rays."""
+    tf = resolve_transfer_function("auto", phantom.data)
+    for cam in (Camera(azimuth=-50, elevation=30, roll=20), Camera(projection="orthographic")):
+        want = raycast(phantom, tf, cam, (56, 48), backend="numba")
+        got = raycast(phantom, tf, cam, (56, 48), backend="gl")
+        assert_buffers_close(got, want)
+
+
+# -- the VOM -------------------------------------------------------------------------------
+
+
+def _random_buffers(h, w, seed=0):
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:h, :w]
+    depth = np.ones((h, w), np.float32)
+    blob = (yy - h / 2) ** 2 / (h / 3) ** 2 + (xx - w / 2) ** 2 / (w / 3) ** 2 < 1
+    depth[blob] = rng.uniform(0.2, 0.9, blob.sum()).astype(np.float32)
+    ids = np.where(blob, rng.integers(1, 4, (h, w)), 0).astype(np.int32)
+    color = np.zeros((h, w, 4), np.float32)
+    color[blob] = rng.uniform(0, 1, (blob.sum(), 4)).astype(np.float32)
+    color[..., :3] *= color[..., 3:]
+    return vomkit.RayBuffers(color=color, depth=depth, ids=ids)
+
+
+def test_integer_tables_are_exact_and_window_sums_match_numpy():
+    h, w = 53, 70
+    buf = _random_buffers(h, w)
+    r = default_renderer()
+    r.upload_buffers(buf)
+    halo = HaloParams(structures=(1, 3), structure_colors={3: (0.2, 0.5, 1.0)})
+    from vomkit.gl.context import on_gl_thread
+
+    def build():
+        t = r._targets
+        r._vom.build_tables("h", t["depth"], t["ids"], halo.structures, halo)
+        return r._vom.read_tables("h", (w, h), 5)
+
+    sat = on_gl_thread(build)
+    mask = (buf.depth < 1) & np.isin(buf.ids, halo.structures)
+    d = np.where(mask, 1.0 - buf.depth.astype(np.float32), 0).astype(np.float32)
+    q = 2.0**24
+    col = np.where((buf.ids == 3)[..., None], (0.2, 0.5, 1.0), halo.color).astype(np.float32)
+    chans = [np.floor(d * q + 0.5), mask] + [np.floor(d * col[..., c] * q + 0.5) for c in range(3)]
+    for c, values in enumerate(chans):
+        want = np.zeros((h + 1, w + 1), np.uint64)
+        want[1:, 1:] = np.cumsum(np.cumsum(values.astype(np.uint64), axis=0), axis=1)
+        assert np.array_equal(sat[..., c], want), f"channel {c}"
+    # A window sum from the exact table agrees with float64 numpy to float64 precision
+    from vomkit.vom import summed_area_table, window_sum
+
+    s = 7
+    pad = sat[..., 0]
+    y0, y1 = np.maximum(np.arange(h) - s, 0), np.minimum(np.arange(h) + s, h - 1) + 1
+    x0, x1 = np.maximum(np.arange(w) - s, 0), np.minimum(np.arange(w) + s, w - 1) + 1
+    box = (pad[y1][:, x1] + pad[y0][:, x0] - pad[y0][:, x1] - pad[y1][:, x0]).astype(np.float64) / q
+    ref = window_sum(summed_area_table(np.where(mask, 1.0 - buf.depth.astype(np.float64), 0)), s)
+    np.testing.assert_allclose(box, ref, rtol=1e-6, atol=1e-6)
+
+
+def test_large_map_keeps_precision_where_float32_would_not():
+    """512x512: the integer VOM's window sums stay within 1e-6 of float64; a float32 SAT
+    of the same map is off by more than 1e-4 (why the tables are integers)."""
+    from vomkit.vom import summed_area_table, window_stats
+
+    h = w = 512
+    buf = _random_buffers(h, w, seed=1)
+    buf.depth[:] = np.where(buf.depth < 1, buf.depth, 0.3)  # every pixel foreground
+    vicinity = VicinityParams(size_px=20)
+    halo = HaloParams(enabled=False)
+    got = shade_gl(buf.color, buf.depth, buf.ids, vicinity, halo, (1, 1, 1))
+    want = shade_buffers(buf, vicinity, halo, (1, 1, 1), backend="numpy")
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    d = (1.0 - buf.depth).astype(np.float64)
+    sat64 = summed_area_table(d)
+    sat32 = np.cumsum(np.cumsum(d.astype(np.float32), axis=0, dtype=np.float32), axis=1,
+                      dtype=np.float32)  # fmt: skip
+    from vomkit.vom import Vom
+
+    m = np.ones_like(d)
+    avg64 = window_stats(Vom(sat64, summed_area_table(m)), 20).average
+    avg32 = window_stats(Vom(sat32.astype(np.float64), summed_area_table(m)), 20).average
+    assert np.abs(avg32 - avg64).max() > 1e-4
+
+
+EFFECT_CASES = {
+    "defaults": (VicinityParams(), HaloParams()),
+    "additive colored": (
+        VicinityParams(size_px=3, factor=8, power=2.0, color=(0.2, 1.0, 0.5)),
+        HaloParams(size_px=9, weight=5, color=(1.0, 0.5, 0.0), mode="additive"),
+    ),
+    "structures": (VicinityParams(structures=(1, 2)), HaloParams(structures=(2,), size_px=1)),
+    "structure colors": (
+        VicinityParams(enabled=False),
+        HaloParams(structure_colors={1: (1, 0, 0), 2: (0, 1, 0), 9: (0, 0, 1)}),
+    ),
+    "window past the image": (VicinityParams(size_px=200), HaloParams(size_px=256)),
+    "both off": (VicinityParams(enabled=False), HaloParams(enabled=False)),
+}
+
+
+@pytest.mark.parametrize("case", list(EFFECT_CASES))
+def test_effects_match_numpy(case):
+    vicinity, halo = EFFECT_CASES[case]
+    buf = _random_buffers(61, 47, seed=2)
+    bg = (0.1, 0.2, 0.3)
+    got = shade_buffers(buf, vicinity, halo, bg, backend="gl")
+    want = shade_buffers(buf, vicinity, halo, bg, backend="numpy")
+    np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+# -- render, shade, backends, CLI -----------------------------------------------------------
+
+
+def test_render_gl_matches_numba_and_reshades_on_the_gpu(phantom):
+    kw = dict(size=(64, 64), camera=Camera(azimuth=20), halo=HaloParams(structures=(1,)))
+    want = vomkit.render(phantom, backend="cpu", **kw)
+    got = vomkit.render(phantom, backend="gl", **kw)
+    assert got.backend == "gl" and want.backend == "numba"
+    assert_buffers_close(got.buffers, want.buffers)
+    assert_images_close(got.image, want.image)
+    r = default_renderer()
+    assert r.holds(got.buffers)  # the kept buffers are the GPU's: no upload to re-shade
+    halo = HaloParams(size_px=20, color=(0.8, 0.1, 0.1))
+    assert_images_close(vomkit.shade(got, halo=halo), vomkit.shade(want, halo=halo))
+
+
+def test_renderer_runs_from_another_thread(phantom):
+    import threading
+
+    out = {}
+
+    def work():
+        out["frame"] = vomkit.render(phantom, size=(24, 24), backend="gl")
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert out["frame"].image.shape == (24, 24, 3)
+
+
+def test_backend_names():
+    assert resolve_backend("cpu") == "numba"
+    assert resolve_backend("gl") == "gl"
+    assert resolve_backend("auto") in ("gl", "numba")
+    assert backend_name("cpu").startswith("cpu (numba, ")
+    name = backend_name("gl")
+    assert name.startswith("gl") and "OpenGL" in name
+    if "llvmpipe" in name:
+        assert name.startswith("gl software") and resolve_backend("auto") == "numba"
+
+
+def test_cli_backend_gl(tmp_path):
+    from vomkit.cli import main
+
+    out = tmp_path / "gl.png"
+    args = ["render", "--sample", "--size", "32x32", "-q", "-o"]
+    assert main([*args, str(out), "--backend", "gl"]) == 0
+    assert main([*args, str(tmp_path / "cpu.png"), "--backend", "cpu"]) == 0
+    from PIL import Image
+
+    a = np.asarray(Image.open(out), dtype=np.int16)
+    b = np.asarray(Image.open(tmp_path / "cpu.png"), dtype=np.int16)
+    assert (np.abs(a - b) > 2).mean() <= MAX_BAD
+
+
+def test_cli_without_moderngl_says_so_in_one_line(tmp_path):
+    code = (
+        "import sys; sys.modules['moderngl'] = None\n"
+        "from vomkit.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    out = str(tmp_path / "x.png")
+    run = [sys.executable, "-c", code, "render", "--sample", "--size", "8x8", "-o", out]
+    gl = subprocess.run([*run, "--backend", "gl"], capture_output=True, text=True)
+    assert gl.returncode == 1
+    assert gl.stderr.count("\n") == 1 and "needs moderngl" in gl.stderr
+    auto = subprocess.run([*run, "--backend", "auto", "-q"], capture_output=True, text=True)
+    assert auto.returncode == 0 and auto.stderr == ""

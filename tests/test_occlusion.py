@@ -1,0 +1,285 @@
+"""Occlusion operators against ground truth (issue 7): analytic scenes, numpy oracles, CLI."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vomkit import Camera, HaloParams, VicinityParams
+from vomkit.cli import main
+from vomkit.errors import ParameterError
+from vomkit.occlusion import (
+    OPERATORS,
+    default_geometry,
+    ground_truth_occlusion,
+    lookups_per_pixel,
+    occlusion_term,
+    shade_with_operator,
+    view_geometry,
+)
+from vomkit.occlusion.compare import pearson, spearman
+from vomkit.occlusion.reference import occlusion_term_reference
+from vomkit.raycast import RayBuffers
+from vomkit.render import shade_buffers
+from vomkit.scene import Scene
+from vomkit.transfer import TransferFunction
+from vomkit.volume import volume_from_array
+from vomkit.vom import build_vom, vicinity_darkening
+
+# Integer data: an exact lookup table (one entry per value), opaque above 700.
+TF = TransferFunction(
+    color_points=[(0, 1, 1, 1), (1000, 1, 1, 1)],
+    opacity_points=[(0, 0), (300, 0), (700, 1), (1000, 1)],
+)
+ORTHO = Camera(projection="orthographic")  # looks along -y, image right = world -x
+MC_TOL = 0.03  # 256 stratified rays; measured errors are below 0.02 away from edges
+
+
+def _scene(signed_distance: np.ndarray):
+    """Material where the signed distance (voxels, > 0 outside) is negative, 1-voxel ramp."""
+    data = np.rint(np.clip(0.5 - signed_distance, 0.0, 1.0) * 1000).astype(np.int16)
+    return volume_from_array(data)
+
+
+def _grid(shape):
+    k, j, i = np.meshgrid(*[np.arange(n, dtype=float) for n in shape], indexing="ij")
+    return i, j, k
+
+
+def test_plane_has_no_occlusion():
+    i, j, k = _grid((32, 32, 32))
+    gt = ground_truth_occlusion(_scene(j - 12.5), TF, ORTHO, (12, 12), radius_mm=8)
+    assert gt.foreground[2:-2, 2:-2].all()
+    assert np.nanmax(gt.occlusion) < 0.01
+    np.testing.assert_allclose(gt.normal[6, 6], [0, 1, 0], atol=1e-6)
+
+
+def _segment(h):
+    """Cosine-weighted fraction of the hemisphere that meets a wall at distance h * R."""
+    h = np.clip(h, 0.0, 1.0)
+    return (np.arccos(h) - h * np.sqrt(1 - h * h)) / np.pi
+
+
+def test_inside_corner_is_half_occluded():
+    # A floor (y <= 7.5) and a wall (x <= 10.5), both opaque; receivers on the floor.
+    i, j, k = _grid((64, 48, 32))
+    radius = 30.0
+    gt = ground_truth_occlusion(
+        _scene(np.minimum(j - 7.5, i - 10.5)), TF, ORTHO, (40, 40), radius_mm=radius
+    )
+    p = gt.point  # voxel index = world mm here
+    floor = gt.foreground & (np.abs(p[..., 1] - 7.5) < 1) & (np.abs(p[..., 2] - 32) < 8)
+    x = p[..., 0][floor] - 10.5
+    near = (x > 2) & (x < 8)
+    assert near.sum() >= 4
+    np.testing.assert_allclose(gt.occlusion[floor][near], _segment(x[near] / radius), atol=MC_TOL)
+    assert _segment(0.0) == pytest.approx(0.5)  # at the wall itself: exactly half
+
+
+def _v_groove_expected(length, radius, beta, n=200_000):
+    """Occlusion of a point on one wall of a V-groove, at ``length`` from the apex: the
+    cosine-weighted share of directions that meet the other wall within ``radius``
+    (closed-form ray-plane intersections, integrated over a fine random set)."""
+    rng = np.random.default_rng(1)
+    r, a = np.sqrt(rng.uniform(size=n)), 2 * np.pi * rng.uniform(size=n)
+    t1 = np.array([np.cos(beta), np.sin(beta)])  # along wall 1, away from the apex
+    n1 = np.array([-np.sin(beta), np.cos(beta)])
+    n2 = np.array([np.sin(beta), np.cos(beta)])  # wall 2 through the apex
+    up = np.sqrt(1 - r * r)
+    d = r[:, None] * np.cos(a)[:, None] * t1 + up[:, None] * n1
+    p = length * t1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -(p @ n2) / (d @ n2)
+    hit_x = p[0] + t * d[:, 0]
+    return float(np.mean((t > 0) & (t < radius) & (hit_x < 0)))
+
+
+def test_v_groove_matches_its_closed_form():
+    beta, radius = np.radians(30.0), 16.0
+    assert _v_groove_expected(1e-6, 1e6, beta) == pytest.approx(np.sin(beta) ** 2, abs=0.005)
+    i, j, k = _grid((48, 40, 64))
+    ic, y0 = 31.5, 6.5
+    sd1 = (j - y0) * np.cos(beta) - (i - ic) * np.sin(beta)
+    sd2 = (j - y0) * np.cos(beta) + (i - ic) * np.sin(beta)
+    gt = ground_truth_occlusion(_scene(np.minimum(sd1, sd2)), TF, ORTHO, (48, 48), radius_mm=radius)
+    p = gt.point
+    wall = gt.foreground & (np.abs(p[..., 2] - 24) < 6) & (p[..., 0] > ic + 3.5)
+    wall &= p[..., 0] < ic + 10
+    length = (p[..., 0][wall] - ic) / np.cos(beta)
+    expected = np.array([_v_groove_expected(L, radius, beta, 40_000) for L in length])
+    assert wall.sum() >= 4
+    np.testing.assert_allclose(gt.occlusion[wall], expected, atol=MC_TOL)
+
+
+def _tiny_buffers(seed=0, shape=(13, 15)):
+    """A bumpy surface with a hole and a step, background around it."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w]
+    depth = 0.4 + 0.02 * x + 0.15 * (x > w // 2) + 0.01 * rng.standard_normal(shape)
+    depth[(y - 6) ** 2 + (x - 4) ** 2 < 5] += 0.2
+    depth[:, :2] = 1.0
+    depth[:2, 10:] = 1.0
+    return depth.astype(np.float32)
+
+
+@pytest.mark.parametrize("name", OPERATORS)
+@pytest.mark.parametrize("perspective", [False, True], ids=["ortho", "persp"])
+def test_operator_matches_numpy_reference(name, perspective):
+    depth = _tiny_buffers()
+    mask = depth < 1.0
+    mask[5, 7] = False  # a receiver left out of the selection still occludes others
+    if perspective:
+        vol = volume_from_array(np.zeros((20, 20, 20), np.int16), spacing=(1.5, 1.5, 1.5))
+        geometry = view_geometry(vol, Camera(azimuth=20), depth.shape[::-1])
+    else:
+        geometry = default_geometry(depth.shape)
+    for size_px, size_mm in ((2, None), (3, 7.0)):
+        got = occlusion_term(name, depth, mask, geometry, size_px=size_px, size_mm=size_mm)
+        want = occlusion_term_reference(
+            name, depth, mask, geometry, size_px=size_px, size_mm=size_mm
+        )
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+        assert (got[~mask] == 0).all() and (got >= 0).all()
+
+
+def test_vom_operator_is_todays_vicinity_shading():
+    depth = _tiny_buffers(1)
+    mask = depth < 1.0
+    params = VicinityParams(size_px=3, factor=2.5)
+    term = occlusion_term("vom", depth, mask, default_geometry(depth.shape), size_px=3)
+    dark = vicinity_darkening(depth, mask, build_vom(depth, mask), params)
+    np.testing.assert_allclose(2.5 * term, dark, atol=1e-9)
+
+
+def _buffers(depth):
+    rng = np.random.default_rng(3)
+    fg = depth < 1.0
+    color = np.zeros(depth.shape + (4,), np.float32)
+    color[..., :3] = rng.uniform(0.3, 0.9, depth.shape + (3,)) * fg[..., None]
+    color[..., 3] = fg
+    return RayBuffers(color=color, depth=depth, ids=np.zeros(depth.shape, np.int32))
+
+
+def test_operators_compose_with_halos():
+    buffers = _buffers(_tiny_buffers(2))
+    halo = HaloParams(size_px=2)
+    for name in OPERATORS:
+        # No darkening: exactly the halo-only image, so the halo pass sees the shaded RC.
+        zero = VicinityParams(operator=name, factor=0.0)
+        want = shade_buffers(buffers, replace(zero, enabled=False), halo)
+        got = shade_with_operator(buffers, zero, halo, (1.0, 1.0, 1.0))
+        np.testing.assert_allclose(got, want, atol=2e-6)
+    # The default operator goes through SPEC's unchanged path.
+    vom = VicinityParams(size_px=3)
+    np.testing.assert_array_equal(
+        shade_buffers(buffers, vom, halo),
+        shade_buffers(buffers, replace(vom, operator="vom"), halo),
+    )
+
+
+def test_operator_cost_does_not_grow_with_radius():
+    # The algorithmic property behind the timings: a fixed number of reads per pixel.
+    for name in OPERATORS:
+        assert lookups_per_pixel(name) <= 40
+    depth = _tiny_buffers()
+    g = default_geometry(depth.shape)
+    for name in OPERATORS:  # and the radius changes the result, not the work
+        small = occlusion_term(name, depth, depth < 1, g, size_mm=2.0)
+        large = occlusion_term(name, depth, depth < 1, g, size_mm=6.0)
+        assert small.shape == large.shape
+
+
+def test_metrics():
+    a = np.array([1.0, 2.0, 3.0, 4.0])
+    assert pearson(a, 2 * a + 1) == pytest.approx(1.0)
+    assert spearman(a, a**3) == pytest.approx(1.0)
+    assert spearman(a, np.array([1.0, 1.0, 2.0, 2.0])) == pytest.approx(0.894427, abs=1e-6)
+
+
+def test_params_validate_and_serialize():
+    with pytest.raises(ParameterError, match="vicinity operator"):
+        VicinityParams(operator="nope")
+    with pytest.raises(ParameterError, match="size_mm"):
+        VicinityParams(size_mm=0)
+    scene = Scene(vicinity=VicinityParams(operator="hbao", size_mm=12.5))
+    back = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
+    assert back.vicinity.operator == "hbao" and back.vicinity.size_mm == 12.5
+
+
+def test_cli_render_and_figure_with_occlusion(tmp_path, capsys):
+    out = tmp_path / "r.png"
+    scene = tmp_path / "s.json"
+    argv = [
+        "render",
+        "--sample",
+        "--size",
+        "32x32",
+        "--occlusion",
+        "hbao",
+        "--occlusion-size-mm",
+        "10",
+        "-o",
+        str(out),
+        "--save-scene",
+        str(scene),
+        "-q",
+    ]
+    assert main(argv) == 0
+    assert out.stat().st_size > 0
+    assert json.loads(scene.read_text())["vicinity"]["operator"] == "hbao"
+    fig = tmp_path / "f.png"
+    assert main(["figure", "--sample", "--size", "32x32", "--occlusion", "vom-plane",
+                 "-o", str(fig), "-q"]) == 0  # fmt: skip
+    assert fig.exists()
+
+
+def test_cli_bad_operator_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["render", "--sample", "--occlusion", "nope", "-o", str(tmp_path / "x.png")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nope" in err
+    code = main(["compare", "--sample", "--operators", "vom,nope", "-o", str(tmp_path / "c.png")])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1 and "unknown occlusion operator" in err
+    assert main(["render", "--sample", "--occlusion-size-mm", "-3", "-o",
+                 str(tmp_path / "x.png")]) == 1  # fmt: skip
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_cli_compare_end_to_end(tmp_path, capsys):
+    out, table, js = tmp_path / "c.png", tmp_path / "c.md", tmp_path / "c.json"
+    argv = [
+        "compare",
+        "--sample",
+        "--size",
+        "24x24",
+        "--rays",
+        "16",
+        "--radius-mm",
+        "10",
+        "--timing-size",
+        "24x24",
+        "-o",
+        str(out),
+        "--table",
+        str(table),
+        "--json",
+        str(js),
+    ]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "Pearson r" in printed and "hbao" in printed
+    doc = json.loads(js.read_text())
+    assert [s["operator"] for s in doc["scores"]] == list(OPERATORS)
+    assert all(-1 <= s["pearson"] <= 1 and s["ms"] >= 0 for s in doc["scores"])
+    assert table.read_text().count("\n") == 2 + len(OPERATORS)
+    from PIL import Image
+
+    with Image.open(out) as im:
+        w, h = im.size
+    assert w > 6 * 24 and h > 2 * 24
