@@ -22,6 +22,7 @@ from .setup import RaySetup
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _trilinear(data, x, y, z):
+    """Trilinear sample of (z, y, x) ``data`` at voxel point (x, y, z), clamped to the grid."""
     nz, ny, nx = data.shape
     x = min(max(x, 0.0), nx - 1.0)
     y = min(max(y, 0.0), ny - 1.0)
@@ -29,9 +30,12 @@ def _trilinear(data, x, y, z):
     i = min(int(x), nx - 2)
     j = min(int(y), ny - 2)
     k = min(int(z), nz - 2)
-    fx = x - i
-    fy = y - j
-    fz = z - k
+    return _cell_value(data, i, j, k, x - i, y - j, z - k)
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _cell_value(data, i, j, k, fx, fy, fz):
+    """Trilinear value in cell (i, j, k) at fractions (fx, fy, fz), all in range."""
     c00 = data[k, j, i] * (1.0 - fx) + data[k, j, i + 1] * fx
     c01 = data[k, j + 1, i] * (1.0 - fx) + data[k, j + 1, i + 1] * fx
     c10 = data[k + 1, j, i] * (1.0 - fx) + data[k + 1, j, i + 1] * fx
@@ -43,12 +47,7 @@ def _trilinear(data, x, y, z):
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _trilinear_gradient(data, x, y, z):
-    """Value and gradient (per voxel index) at a point, from one neighbourhood.
-
-    The gradient is the trilinear interpolation of per-voxel central differences (edges
-    clamped), which equals the central difference of trilinear samples one voxel apart; it
-    reads the 8 cell values plus 24 neighbours (32 loads) instead of 6 extra samples (48).
-    """
+    """Value and gradient at a point (clamped to the grid): see ``_cell_value_gradient``."""
     nz, ny, nx = data.shape
     x = min(max(x, 0.0), nx - 1.0)
     y = min(max(y, 0.0), ny - 1.0)
@@ -56,9 +55,18 @@ def _trilinear_gradient(data, x, y, z):
     i = min(int(x), nx - 2)
     j = min(int(y), ny - 2)
     k = min(int(z), nz - 2)
-    fx = x - i
-    fy = y - j
-    fz = z - k
+    return _cell_value_gradient(data, i, j, k, x - i, y - j, z - k)
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _cell_value_gradient(data, i, j, k, fx, fy, fz):
+    """Value and gradient (per voxel index) at a point, from one neighbourhood.
+
+    The gradient is the trilinear interpolation of per-voxel central differences (edges
+    clamped), which equals the central difference of trilinear samples one voxel apart; it
+    reads the 8 cell values plus 24 neighbours (32 loads) instead of 6 extra samples (48).
+    """
+    nz, ny, nx = data.shape
     im = max(i - 1, 0)
     ip = min(i + 2, nx - 1)
     jm = max(j - 1, 0)
@@ -178,6 +186,10 @@ def _raycast_kernel(
     block_shift = 0
     while (1 << block_shift) < block:
         block_shift += 1
+    bz, by, bx = occupancy.shape if skip else (1, 1, 1)
+    xmax = nx - 1.0
+    ymax = ny - 1.0
+    zmax = nz - 1.0
     tiles_x = (width + tile - 1) // tile
     # Tiles in a shuffled order: prange hands each thread one contiguous chunk of the
     # iteration space, and a shuffled chunk is spread over the whole image (balanced work).
@@ -215,48 +227,56 @@ def _raycast_kernel(
                     hz /= hn
                 n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
                 s = 0
+                last_block = -1  # the occupied block the previous sample was in
                 while s < n_steps:
                     t = t0 + s * step
-                    x = ox + t * dx
-                    y = oy + t * dy
-                    z = oz + t * dzv
+                    x = min(max(ox + t * dx, 0.0), xmax)
+                    y = min(max(oy + t * dy, 0.0), ymax)
+                    z = min(max(oz + t * dzv, 0.0), zmax)
+                    # The cell the trilinear sample reads (computed once: the skip tests
+                    # and the sampling share it).
+                    ci = min(int(x), nx - 2)
+                    cj = min(int(y), ny - 2)
+                    ck = min(int(z), nz - 2)
                     if skip:
-                        # The cell the trilinear sample reads, hence its block.
-                        ci = min(int(min(max(x, 0.0), nx - 1.0)), nx - 2)
-                        cj = min(int(min(max(y, 0.0), ny - 1.0)), ny - 2)
-                        ck = min(int(min(max(z, 0.0), nz - 1.0)), nz - 2)
                         # Shifts, not //: an integer division by a runtime block size cost
                         # ~25 cycles each, three per sample (measured: a third of the frame).
-                        # Coarse level first (blocks of 4^3 blocks), then the block.
-                        shift = block_shift + COARSE_SHIFT
-                        bi = ci >> shift
-                        bj = cj >> shift
-                        bk = ck >> shift
-                        size = block << COARSE_SHIFT
-                        empty = coarse[bk, bj, bi] == 0
-                        if not empty:
-                            bi = ci >> block_shift
-                            bj = cj >> block_shift
-                            bk = ck >> block_shift
-                            size = block
-                            empty = occupancy[bk, bj, bi] == 0
-                        if empty:
-                            # Jump to the first regular sample past this box.
-                            t_out = _box_exit(
-                                ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
-                            )
-                            if t_out == np.inf:
-                                break
-                            s_next = int(math.ceil((t_out - t0) * inv_step))
-                            s = s_next if s_next > s else s + 1
-                            continue
+                        bi = ci >> block_shift
+                        bj = cj >> block_shift
+                        bk = ck >> block_shift
+                        here = (bk * by + bj) * bx + bi
+                        if here != last_block:
+                            # Coarse level first (4^3 blocks), then the block itself.
+                            size = block << COARSE_SHIFT
+                            qi = bi >> COARSE_SHIFT
+                            qj = bj >> COARSE_SHIFT
+                            qk = bk >> COARSE_SHIFT
+                            if coarse[qk, qj, qi] == 0:
+                                bi, bj, bk = qi, qj, qk
+                            else:
+                                size = block
+                                if occupancy[bk, bj, bi] != 0:
+                                    last_block = here
+                            if last_block != here:
+                                # Jump to the first regular sample past this empty box.
+                                t_out = _box_exit(
+                                    ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
+                                )
+                                if t_out == np.inf:
+                                    break
+                                s_next = int(math.ceil((t_out - t0) * inv_step))
+                                s = s_next if s_next > s else s + 1
+                                continue
                         if use_cells and cells[ck, cj, ci] == 0:  # empty cell, occupied block
                             s += 1
                             continue
+                    fx = x - ci
+                    fy = y - cj
+                    fz = z - ck
                     if shade:
-                        v, gx, gy, gz = _trilinear_gradient(data, x, y, z)
+                        v, gx, gy, gz = _cell_value_gradient(data, ci, cj, ck, fx, fy, fz)
                     else:
-                        v = _trilinear(data, x, y, z)
+                        v = _cell_value(data, ci, cj, ck, fx, fy, fz)
                         gx = gy = gz = 0.0
                     u = (v - lut_lo) * lut_inv
                     u = min(max(u, 0.0), nlut - 1.0)
