@@ -227,24 +227,41 @@ def bench_latency(quick: bool) -> dict:
 
 
 def bench_memory(quick: bool) -> dict:
-    here = str(Path(__file__).resolve().parent)
-    code = (
-        f"import resource, sys; sys.path.insert(0, {here!r})\n"
-        "import bench_render as b, vomkit\n"
-        "vol = b.big_volume(); base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-        "f = vomkit.render(vol, size=(512, 512))\n"
-        "peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-        "print(vol.data.nbytes, base * 1024, peak * 1024)\n"
+    """Peak resident memory of a fresh process that loads a 512x512x600 int16 .npy and
+    renders it, against the volume's size. The volume is written first by this process, so
+    the temporaries of building it are not counted."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "big.npy"
+        np.save(path, big_volume().data)
+        code = (
+            "import re, vomkit\n"
+            "# VmHWM: this address space's peak (ru_maxrss would keep the parent's, across exec)\n"
+            "rss = lambda: 1024 * int(re.search(r'VmHWM:\\s+(\\d+)',"
+            " open('/proc/self/status').read()).group(1))\n"
+            "vomkit.render(vomkit.sample(24), size=(8, 8))  # kernels loaded before measuring\n"
+            "start = rss()\n"
+            f"vol = vomkit.load({str(path)!r}, spacing=(224 / 512, 224 / 512, 0.6))\n"
+            "loaded = rss()\n"
+            "vomkit.render(vol, size=(512, 512))\n"
+            "print(vol.data.nbytes, start, loaded, rss())\n"
+        )
+        run = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        )
+    nbytes, start, loaded, peak = (int(v) for v in run.stdout.split())
+    out = dict(
+        volume_mb=nbytes / 2**20,
+        rss_before_load_mb=start / 2**20,
+        rss_after_load_mb=loaded / 2**20,
+        peak_rss_mb=peak / 2**20,
+        peak_over_volume=peak / nbytes,
+        added_over_volume=(peak - start) / nbytes,
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    nbytes, base, peak = (int(v) for v in run.stdout.split())
-    out = dict(volume_mb=nbytes / 2**20, rss_after_load_mb=base / 2**20, peak_rss_mb=peak / 2**20)
     print(
-        f"512x512x600 int16 ({out['volume_mb']:.0f} MB): peak RSS while rendering "
-        f"{out['peak_rss_mb']:.0f} MB = {peak / nbytes:.2f}x the volume "
-        f"(the building of the test volume itself included)"
+        f"512x512x600 int16 ({out['volume_mb']:.0f} MB): peak RSS {out['peak_rss_mb']:.0f} MB "
+        f"= {out['peak_over_volume']:.2f}x the volume; above the {out['rss_before_load_mb']:.0f}"
+        f" MB of Python, numpy and numba before loading: {out['added_over_volume']:.2f}x"
     )
-    out["peak_over_volume"] = peak / nbytes
     return out
 
 

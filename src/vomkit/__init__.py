@@ -22,14 +22,17 @@ from .volume import Structure, Volume, volume_from_array
 __version__ = "0.1.0"
 
 
-def load(path, *, labels=None) -> Volume:
-    """Read a scan (NIfTI, NRRD / detached .nhdr, .npy) into a :class:`Volume`.
+def load(path, *, labels=None, **options) -> Volume:
+    """Read a scan into a :class:`Volume`: NIfTI, NRRD / detached .nhdr, a DICOM series
+    folder, MetaImage, TIFF stacks, raw, .npy (``vomkit.io.supported_formats()``).
 
-    ``labels``: optional path of a label volume on the same grid.
+    ``labels``: optional label volume (paired with the scan through world coordinates).
+    ``options`` go to the format's reader: ``series``, ``allow_gaps`` (DICOM), ``spacing``
+    (.npy, TIFF, raw), ``shape``, ``dtype``, ``endian``, ``offset`` (raw).
     """
     from . import io
 
-    return io.load(path, labels=labels)
+    return io.load(path, labels=labels, **options)
 
 
 def sample(size: int = 160, *, seed: int = 0) -> Volume:
