@@ -516,3 +516,14 @@ def test_real_mr_head_masks_pair_through_world_coordinates(shared_data):
     volume = load(data_file(shared_data, "mr-head/mr.nii.gz"), labels=mask_path)
     as_stored = load(mask_path).data
     assert_array_equal(volume.labels, as_stored[:, ::-1, ::-1])
+
+
+def test_nrrd_header_with_nan_sizes_is_a_load_error(tmp_path):
+    # Found by the fuzz tests: numpy's cast warning escaped instead of a LoadError.
+    import nrrd
+
+    path = tmp_path / "nan.nrrd"
+    nrrd.write(str(path), np.zeros((3, 3, 3), np.uint8))
+    path.write_bytes(path.read_bytes().replace(b"sizes: 3 3 3", b"sizes: nan"))
+    with pytest.raises(LoadError, match="nan.nrrd"):
+        load(path)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import math
 import os
+import warnings
 import zlib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -36,7 +37,11 @@ def reader_errors(
     code is a bug and should not be dressed up as a bad file.
     """
     try:
-        yield
+        with warnings.catch_warnings():
+            # numpy's "invalid value encountered in cast" from a header like `sizes: nan`:
+            # a bad file, not a warning to print and then crash on.
+            warnings.simplefilter("error", RuntimeWarning)
+            yield
     except LoadError:
         raise
     except PermissionError:
@@ -51,7 +56,7 @@ def reader_errors(
         raise LoadError(path, problem) from None
     except MemoryError:
         raise LoadError(path, "not enough memory to load the volume") from None
-    except (*invalid, OSError, ValueError) as exc:
+    except (*invalid, OSError, ValueError, RuntimeWarning) as exc:
         raise LoadError(path, f"not a readable {format_name} file: {one_line(exc)}") from None
 
 

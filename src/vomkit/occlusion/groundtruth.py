@@ -27,6 +27,7 @@ from numba import njit, prange
 
 from ..camera import Camera
 from ..params import RaycastParams, ShadingParams
+from ..raycast.numba_backend import _cell_value
 from ..raycast.setup import setup_rays
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -37,20 +38,12 @@ MAX_PUSH_MM = 10.0
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _sample(data, x, y, z):
+    """The ray caster's trilinear sample (the point is inside the grid)."""
     nz, ny, nx = data.shape
     i = min(int(x), nx - 2)
     j = min(int(y), ny - 2)
     k = min(int(z), nz - 2)
-    fx = x - i
-    fy = y - j
-    fz = z - k
-    c00 = data[k, j, i] * (1.0 - fx) + data[k, j, i + 1] * fx
-    c01 = data[k, j + 1, i] * (1.0 - fx) + data[k, j + 1, i + 1] * fx
-    c10 = data[k + 1, j, i] * (1.0 - fx) + data[k + 1, j, i + 1] * fx
-    c11 = data[k + 1, j + 1, i] * (1.0 - fx) + data[k + 1, j + 1, i + 1] * fx
-    c0 = c00 * (1.0 - fy) + c01 * fy
-    c1 = c10 * (1.0 - fy) + c11 * fy
-    return c0 * (1.0 - fz) + c1 * fz
+    return _cell_value(data, i, j, k, x - i, y - j, z - k)
 
 
 @njit(cache=True, nogil=True, inline="always")

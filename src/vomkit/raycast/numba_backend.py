@@ -21,19 +21,6 @@ from .setup import RaySetup
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _trilinear(data, x, y, z):
-    """Trilinear sample of (z, y, x) ``data`` at voxel point (x, y, z), clamped to the grid."""
-    nz, ny, nx = data.shape
-    x = min(max(x, 0.0), nx - 1.0)
-    y = min(max(y, 0.0), ny - 1.0)
-    z = min(max(z, 0.0), nz - 1.0)
-    i = min(int(x), nx - 2)
-    j = min(int(y), ny - 2)
-    k = min(int(z), nz - 2)
-    return _cell_value(data, i, j, k, x - i, y - j, z - k)
-
-
-@njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _cell_value(data, i, j, k, fx, fy, fz):
     """Trilinear value in cell (i, j, k) at fractions (fx, fy, fz), all in range."""
     c00 = data[k, j, i] * (1.0 - fx) + data[k, j, i + 1] * fx
@@ -43,19 +30,6 @@ def _cell_value(data, i, j, k, fx, fy, fz):
     c0 = c00 * (1.0 - fy) + c01 * fy
     c1 = c10 * (1.0 - fy) + c11 * fy
     return c0 * (1.0 - fz) + c1 * fz
-
-
-@njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _trilinear_gradient(data, x, y, z):
-    """Value and gradient at a point (clamped to the grid): see ``_cell_value_gradient``."""
-    nz, ny, nx = data.shape
-    x = min(max(x, 0.0), nx - 1.0)
-    y = min(max(y, 0.0), ny - 1.0)
-    z = min(max(z, 0.0), nz - 1.0)
-    i = min(int(x), nx - 2)
-    j = min(int(y), ny - 2)
-    k = min(int(z), nz - 2)
-    return _cell_value_gradient(data, i, j, k, x - i, y - j, z - k)
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
