@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from vomkit.viewer import VIEWER_PACKAGES
+from vomkit.viewer.state import OPERATOR_TITLES
 
 CHROMIUM = os.environ.get("VOMKIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -219,6 +220,23 @@ def test_unchecking_a_structure_removes_its_halo(page):
     assert (brighter < -40).sum() < 20
 
 
+def test_occlusion_operator_and_size_mm_reshade_without_recasting(page):
+    before_img, n = picture(page), frames(page)[0]
+    page.locator(".vk-vicinity-operator").click()
+    page.get_by_role("option", name=OPERATOR_TITLES["hbao"], exact=True).click()
+    n = settle(page, n)
+    hbao = picture(page)
+    assert np.abs(hbao - before_img).mean() > 0.5
+    assert "ray casting kept" in page.locator(".vk-stats").inner_text()
+    track = page.locator(".vk-vicinity-size-mm .v-slider-track")  # 0..100 mm: about 20 mm
+    box = track.bounding_box()
+    page.mouse.click(box["x"] + 0.2 * box["width"], box["y"] + box["height"] / 2)
+    settle(page, n)
+    assert np.abs(picture(page) - hbao).mean() > 0.2
+    assert "ray casting kept" in page.locator(".vk-stats").inner_text()
+    assert "v-input--disabled" in (page.locator(".vk-vicinity-size").get_attribute("class") or "")
+
+
 def test_saved_scene_rerenders_identically_from_the_cli(page, server, tmp_path):
     from PIL import Image
 
@@ -247,6 +265,7 @@ def test_saved_scene_rerenders_identically_from_the_cli(page, server, tmp_path):
     scene = json.loads((folder / "vomkit-view.json").read_text())
     assert scene["halo"]["structures"] == [3] and scene["size"] == [256, 256]
     assert scene["camera"]["zoom"] > 1.0
+    assert scene["vicinity"]["operator"] == "hbao" and 10 < scene["vicinity"]["size_mm"] < 30
     out = tmp_path / "cli.png"
     assert main(["render", "--scene", str(folder / "vomkit-view.json"), "-o", str(out), "-q"]) == 0
     viewer = np.asarray(Image.open(folder / "vomkit-view.png").convert("RGB")).astype(int)
@@ -254,3 +273,27 @@ def test_saved_scene_rerenders_identically_from_the_cli(page, server, tmp_path):
     assert viewer.shape == cli.shape == (256, 256, 3)
     diff = np.abs(viewer - cli)
     assert diff.max() <= 2 and (diff > 0).mean() < 0.001
+
+
+def test_downloads_the_png_and_the_scene(page):
+    from PIL import Image
+
+    from vomkit.scene import Scene
+
+    errors_before = len(page.console_errors)
+    with page.expect_download() as info:
+        page.locator(".vk-download-png").click()
+    png = info.value
+    assert png.suggested_filename == "vomkit-view.png"
+    image = Image.open(png.path())
+    assert image.format == "PNG" and image.size == (256, 256)
+    shown = picture(page)  # the viewport's JPEG, so close but not equal
+    assert np.abs(np.asarray(image.convert("RGB")).astype(np.int16) - shown).mean() < 3
+    with page.expect_download() as info:
+        page.locator(".vk-download-scene").click()
+    scene_file = info.value
+    assert scene_file.suggested_filename == "vomkit-view.json"
+    scene = Scene.from_dict(json.loads(Path(scene_file.path()).read_text()))
+    assert scene.vicinity.operator == "hbao" and scene.vicinity.size_mm is not None
+    assert scene.size == (256, 256)
+    assert page.console_errors[errors_before:] == []

@@ -12,13 +12,16 @@ import pytest
 import vomkit
 from vomkit.camera import Camera
 from vomkit.errors import ParameterError, VomkitError
-from vomkit.params import HaloParams
+from vomkit.occlusion.geometry import view_geometry
+from vomkit.params import OCCLUSION_OPERATORS, HaloParams, VicinityParams
+from vomkit.render import shade_buffers
 from vomkit.scene import Scene, load_scene, save_scene
 from vomkit.transfer import TransferFunction, preset
 from vomkit.viewer import display, require_viewer
 from vomkit.viewer.interaction import CameraController, orbit, pan, zoom
 from vomkit.viewer.state import (
     CUSTOM_TF,
+    OPERATOR_TITLES,
     VIEWPORT_SIZES,
     StructureItem,
     cast_key,
@@ -97,6 +100,39 @@ def test_widgets_map_onto_the_parameters():
     assert scene.halo.color == pytest.approx((1.0, 128 / 255, 0.0))
     assert scene.size == (256, 256) and scene.camera.azimuth == 30.0
     assert scene.background == (0.0, 0.0, 0.0)
+
+
+def test_occlusion_operator_and_size_mm_round_trip_through_the_ui():
+    assert tuple(OPERATOR_TITLES) == OCCLUSION_OPERATORS
+    ui = ui_for()
+    assert ui["vicinity_operator"] == "vom" and ui["vicinity_size_mm"] == 0.0  # 0: pixels
+    for operator, size_mm in (("hbao", 20.0), ("ssao", None), ("vom-plane", 7.5)):
+        scene = Scene(vicinity=VicinityParams(operator=operator, size_mm=size_mm, size_px=6))
+        ui = ui_for(scene)
+        assert ui["vicinity_operator"] == operator
+        assert ui["vicinity_size_mm"] == (size_mm or 0.0)
+        assert scene_from_ui(ui, Scene(), ITEMS) == scene
+    ui = ui_for()
+    ui.update(vicinity_operator="vom-clamped", vicinity_size_mm=12)
+    vic = scene_from_ui(ui, Scene(), ITEMS).vicinity
+    assert vic.operator == "vom-clamped" and vic.size_mm == 12.0 and vic.size_px == 10
+    ui["vicinity_size_mm"] = 0  # back to the size in pixels
+    assert scene_from_ui(ui, Scene(), ITEMS).vicinity.size_mm is None
+    ui["vicinity_size_mm"] = ""  # an emptied number field too
+    assert scene_from_ui(ui, Scene(), ITEMS).vicinity.size_mm is None
+
+
+def test_bad_operator_or_size_mm_raise_parameter_errors():
+    for key, value in (
+        ("vicinity_operator", "nope"),
+        ("vicinity_size_mm", -3),
+        ("vicinity_size_mm", "ten"),
+        ("vicinity_size_mm", 5000),
+    ):
+        ui = ui_for()
+        ui[key] = value
+        with pytest.raises(ParameterError, match="operator|size_mm|size in mm"):
+            scene_from_ui(ui, Scene(), ITEMS)
 
 
 def test_opacity_threshold_above_termination_raises_termination():
@@ -181,6 +217,8 @@ def test_only_ray_casting_inputs_change_the_cast_key():
     for changed in (
         scene.replace(halo=HaloParams(size_px=30)),
         scene.replace(vicinity=vomkit.VicinityParams(factor=9.0)),
+        scene.replace(vicinity=vomkit.VicinityParams(operator="hbao")),
+        scene.replace(vicinity=vomkit.VicinityParams(operator="ssao", size_mm=15.0)),
         scene.replace(background=(0.0, 0.0, 0.0)),
     ):
         assert cast_key(changed) == key
@@ -326,6 +364,35 @@ def test_vom_changes_reshade_kept_buffers_and_match_render(worker, small):
     assert np.array_equal(second.image, display.to_uint8(expected.image))
 
 
+def test_operator_changes_reshade_kept_buffers_like_shade_buffers(worker, small):
+    scene = Scene(size=(40, 40), camera=Camera(azimuth=30.0, zoom=1.3))
+    worker.submit(scene)
+    (vom,) = worker.out.wait(1)
+    hbao = scene.replace(vicinity=VicinityParams(operator="hbao", size_px=4))
+    worker.submit(hbao)
+    shaded = worker.out.wait(2)[1]
+    assert not shaded.recast and worker.casts == 1 and shaded.error is None
+    assert np.abs(shaded.image.astype(int) - vom.image).mean() > 0.5  # a different term
+    buffers = worker._cache[cast_key(hbao)]
+    geometry = view_geometry(small, hbao.camera, hbao.size)
+    expected = shade_buffers(buffers, hbao.vicinity, hbao.halo, hbao.background, geometry=geometry)
+    assert np.array_equal(shaded.image, display.to_uint8(expected))
+
+
+def test_size_mm_shades_as_render_does(worker, small):
+    # render() computes the view geometry itself: the worker must hand over the same one.
+    camera = Camera(elevation=20.0, zoom=1.5)
+    for operator in ("vom", "hbao"):
+        vicinity = VicinityParams(operator=operator, size_mm=9.0, factor=6.0)
+        scene = Scene(size=(40, 40), camera=camera, vicinity=vicinity)
+        result = worker.render_now(scene)
+        expected = vomkit.render(
+            small, tf=scene.resolve_tf(small.data), camera=camera, size=(40, 40), vicinity=vicinity
+        )
+        assert np.array_equal(result.image, display.to_uint8(expected.image)), operator
+    assert worker.casts == 1
+
+
 def test_latest_request_wins(worker):
     scenes = [Scene(size=(32, 32), shift=float(s)) for s in range(5)]
     with worker._render_lock:  # hold the worker inside its first frame
@@ -366,6 +433,8 @@ def test_interactive_scale_and_scaled_scene():
     assert interactive_scale(1.0, (64, 64), 0.05) == 1 / 2
     s = scaled_scene(Scene(size=(512, 512), halo=HaloParams(size_px=12)), 1 / 4)
     assert s.size == (128, 128) and s.halo.size_px == 3 and s.vicinity.size_px == 2
+    mm = Scene(size=(512, 512), vicinity=VicinityParams(operator="ssao", size_mm=20.0))
+    assert scaled_scene(mm, 1 / 4).vicinity == replace(mm.vicinity, size_px=2)  # mm kept
 
 
 # -- the CLI and the app layer -------------------------------------------------------------
@@ -414,5 +483,34 @@ def test_app_requests_renders_for_drags_but_not_for_keys(small):
         assert app.current_scene().halo.size_px == 30
         app.reset_camera()
         assert app.camera == Camera()
+    finally:
+        app.worker.close()
+
+
+def test_app_downloads_the_png_and_the_scene(small):
+    pytest.importorskip("trame", reason="the viewer extra is not installed")
+    pytest.importorskip("trame_rca", reason="the viewer extra is not installed")
+    import asyncio
+    import io
+    import json
+
+    from PIL import Image
+
+    from vomkit.viewer.app import DOWNLOAD_PNG, DOWNLOAD_SCENE, ViewerApp
+
+    app = ViewerApp(small, Scene(size=(256, 256)))
+    try:
+        app.state.vicinity_operator = "hbao"
+        click = app._download_click(app.download_png, DOWNLOAD_PNG, "image/png")
+        assert click.startswith("trigger('") and f"utils.download('{DOWNLOAD_PNG}'" in click
+        png = asyncio.run(app.download_png())
+        image = Image.open(io.BytesIO(png))
+        assert image.format == "PNG" and image.size == (256, 256)
+        assert DOWNLOAD_PNG in app.state.message and app.state.error == ""
+        scene = Scene.from_dict(json.loads(app.download_scene()))
+        assert scene == app.current_scene() and scene.vicinity.operator == "hbao"
+        assert DOWNLOAD_SCENE in app.state.message
+        app.state.vicinity_size_mm = -1  # not a radius: no download, the error shown
+        assert app.download_scene() is None and "size_mm" in app.state.error
     finally:
         app.worker.close()

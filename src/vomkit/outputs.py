@@ -37,13 +37,26 @@ def write_text_atomic(path: Path, text: str) -> None:
     write_atomic(path, lambda p: p.write_text(text))
 
 
-def write_png(path: Path, image) -> None:
-    """Write an (H, W, 3) float image in [0, 1] (or uint8) as PNG, atomically."""
+def _png_image(image):
     import numpy as np
     from PIL import Image
 
     arr = np.asarray(image)
     if arr.dtype != np.uint8:
         arr = (np.clip(arr, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-    img = Image.fromarray(arr)
+    return Image.fromarray(arr)
+
+
+def write_png(path: Path, image) -> None:
+    """Write an (H, W, 3) float image in [0, 1] (or uint8) as PNG, atomically."""
+    img = _png_image(image)
     write_atomic(Path(path), lambda p: img.save(p, format="PNG"))
+
+
+def png_bytes(image) -> bytes:
+    """The bytes :func:`write_png` would write for ``image`` (for a browser download)."""
+    import io
+
+    buf = io.BytesIO()
+    _png_image(image).save(buf, format="PNG")
+    return buf.getvalue()

@@ -151,7 +151,12 @@ def load_scene(path: str | Path) -> Scene:
     return Scene.from_dict(d, source=str(p))
 
 
+def scene_json(scene: Scene) -> str:
+    """The text :func:`save_scene` writes: what ``vomkit render --scene`` reads."""
+    return json.dumps(scene.to_dict(), indent=1) + "\n"
+
+
 def save_scene(scene: Scene, path: str | Path) -> None:
     from .outputs import write_text_atomic
 
-    write_text_atomic(Path(path), json.dumps(scene.to_dict(), indent=1) + "\n")
+    write_text_atomic(Path(path), scene_json(scene))

@@ -13,6 +13,9 @@ trame-rca pitfalls with a CPU renderer, and what this module does about each:
   replaced by :class:`_Bridge` (no fps cap) and the client's throttle is set to 10 ms;
 - the first frame is 300x300 until the resize event: frames are rendered at the chosen
   viewport size, whatever size the area last reported, and the area is sized to it.
+
+Downloads use trame's client helper ``utils.download(name, content, type)``: the button calls
+a server trigger that returns the PNG bytes or the scene JSON, and the browser saves them.
 """
 
 from __future__ import annotations
@@ -29,11 +32,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, VomkitError
-from ..scene import Scene, save_scene
+from ..outputs import png_bytes, write_png
+from ..scene import Scene, save_scene, scene_json
 from ..volume import Volume
 from .interaction import CameraController
 from .state import (
     DISPLAY_MODES,
+    OPERATOR_TITLES,
     SLIDERS,
     VIEWPORT_SIZES,
     scene_from_ui,
@@ -46,6 +51,9 @@ from .worker import RenderResult, RenderWorker
 AREA_NAME = "vomkit_view"
 EVENT_THROTTLE_MS = 10
 JPEG_QUALITY = {True: 75, False: 95}  # interactive, still
+#: The names the browser saves downloads under.
+DOWNLOAD_PNG = "vomkit-view.png"
+DOWNLOAD_SCENE = "vomkit-view.json"
 
 
 def encode_jpeg(image: np.ndarray, interactive: bool) -> tuple[bytes, dict]:
@@ -176,6 +184,7 @@ class ViewerApp:
                 "backend_name": _backend_label(backend),
                 "tf_items": tf_items(self.base),
                 "display_items": [{"title": t, "value": k} for k, t in DISPLAY_MODES.items()],
+                "operator_items": [{"title": t, "value": k} for k, t in OPERATOR_TITLES.items()],
                 "viewport_items": list(VIEWPORT_SIZES),
                 "png_path": png_path,
                 "scene_path": scene_path,
@@ -301,21 +310,23 @@ class ViewerApp:
 
         asynchronous.create_task(self._save_png())
 
-    async def _save_png(self) -> None:
-        from ..outputs import write_png
+    async def _still_image(self) -> np.ndarray:
+        """The current view at full resolution, (h, w, 3) uint8, rendered off the loop (kept
+        buffers reused). Raises VomkitError."""
+        scene = self.current_scene()
+        loop = asyncio.get_running_loop()
+        result = await loop.run_in_executor(None, self.worker.render_now, scene, self.state.display)
+        if result.error:
+            raise VomkitError(result.error)
+        return result.image
 
+    async def _save_png(self) -> None:
         try:
-            scene = self.current_scene()
             path = Path(str(self.state.png_path)).expanduser()
             if path.suffix.lower() != ".png":
                 raise VomkitError(f"{path}: the image file must end in .png")
-            loop = asyncio.get_running_loop()
-            result = await loop.run_in_executor(
-                None, self.worker.render_now, scene, self.state.display
-            )
-            if result.error:
-                raise VomkitError(result.error)
-            await loop.run_in_executor(None, write_png, path, result.image)
+            image = await self._still_image()
+            await asyncio.get_running_loop().run_in_executor(None, write_png, path, image)
             msg, err = f"wrote {path.resolve()}", ""
         except (VomkitError, OSError) as e:
             msg, err = "", str(e)
@@ -331,6 +342,34 @@ class ViewerApp:
             self.state.message, self.state.error = f"wrote {path.resolve()}", ""
         except (VomkitError, OSError) as e:
             self.state.message, self.state.error = "", str(e)
+
+    async def download_png(self) -> bytes | None:
+        """Trigger: the current view as PNG bytes for the browser (None, and the error shown,
+        when it cannot be rendered)."""
+        try:
+            image = await self._still_image()
+        except VomkitError as e:
+            self.state.message, self.state.error = "", str(e)
+            return None
+        data = await asyncio.get_running_loop().run_in_executor(None, png_bytes, image)
+        h, w = image.shape[:2]
+        self.state.message, self.state.error = f"downloading {DOWNLOAD_PNG} ({w}x{h})", ""
+        return data
+
+    def download_scene(self) -> str | None:
+        """Trigger: the current scene's JSON (what "save scene" writes) for the browser."""
+        try:
+            text = scene_json(self.current_scene())
+        except VomkitError as e:
+            self.state.message, self.state.error = "", str(e)
+            return None
+        self.state.message, self.state.error = f"downloading {DOWNLOAD_SCENE}", ""
+        return text
+
+    def _download_click(self, trigger, name: str, mime: str) -> str:
+        """A click handler that fetches ``trigger``'s content and has the browser save it."""
+        t = self.ctrl.trigger_name(trigger)
+        return f"trigger('{t}').then((data) => data && utils.download('{name}', data, '{mime}'))"
 
     # -- widgets -------------------------------------------------------------------------------
 
@@ -435,7 +474,16 @@ class ViewerApp:
                                 color="primary",
                                 classes="vk-vicinity-on",
                             )
-                            slider("vicinity_size", "size")
+                            v3.VSelect(
+                                v_model=("vicinity_operator",),
+                                items=("operator_items",),
+                                label="occlusion operator",
+                                density="compact",
+                                hide_details=True,
+                                classes="vk-vicinity-operator my-2",
+                            )
+                            slider("vicinity_size", "size (px)", disabled=("vicinity_size_mm > 0",))
+                            slider("vicinity_size_mm", "size (mm, 0: use px)")
                             slider("vicinity_factor", "factor")
                             slider("vicinity_power", "power")
                             color_button("vicinity_color", "color")
@@ -491,13 +539,23 @@ class ViewerApp:
                                 hide_details=True,
                                 classes="vk-png-path mb-1",
                             )
-                            v3.VBtn(
-                                "save PNG",
-                                click=self.save_png,
-                                size="small",
-                                prepend_icon="mdi-image",
-                                classes="vk-save-png mb-2",
-                            )
+                            with html.Div(classes="d-flex ga-2 mb-2"):
+                                v3.VBtn(
+                                    "save PNG",
+                                    click=self.save_png,
+                                    size="small",
+                                    prepend_icon="mdi-image",
+                                    classes="vk-save-png",
+                                )
+                                v3.VBtn(
+                                    "download PNG",
+                                    click=self._download_click(
+                                        self.download_png, DOWNLOAD_PNG, "image/png"
+                                    ),
+                                    size="small",
+                                    prepend_icon="mdi-download",
+                                    classes="vk-download-png",
+                                )
                             v3.VTextField(
                                 v_model=("scene_path",),
                                 label="scene file (vomkit render --scene)",
@@ -505,13 +563,23 @@ class ViewerApp:
                                 hide_details=True,
                                 classes="vk-scene-path mb-1",
                             )
-                            v3.VBtn(
-                                "save scene",
-                                click=self.save_scene,
-                                size="small",
-                                prepend_icon="mdi-content-save",
-                                classes="vk-save-scene",
-                            )
+                            with html.Div(classes="d-flex ga-2"):
+                                v3.VBtn(
+                                    "save scene",
+                                    click=self.save_scene,
+                                    size="small",
+                                    prepend_icon="mdi-content-save",
+                                    classes="vk-save-scene",
+                                )
+                                v3.VBtn(
+                                    "download scene",
+                                    click=self._download_click(
+                                        self.download_scene, DOWNLOAD_SCENE, "application/json"
+                                    ),
+                                    size="small",
+                                    prepend_icon="mdi-download",
+                                    classes="vk-download-scene",
+                                )
             with layout.content:
                 with html.Div(classes="pa-4 d-flex flex-column align-start ga-2"):
                     area = rca.RemoteControlledArea(
@@ -618,4 +686,4 @@ def run_viewer(
     return 0
 
 
-__all__ = ["ViewerApp", "encode_jpeg", "run_viewer"]
+__all__ = ["DOWNLOAD_PNG", "DOWNLOAD_SCENE", "ViewerApp", "encode_jpeg", "run_viewer"]

@@ -4,6 +4,9 @@ The UI state is a flat dict of JSON values, one key per widget (trame syncs exac
 keys with the browser). :func:`ui_from_scene` fills it from a scene, :func:`scene_from_ui`
 turns it back into the scene that is rendered and saved. Neither imports a GUI library.
 
+The vicinity term's operator is a select (``vicinity_operator``) and its radius in mm a
+slider (``vicinity_size_mm``) where 0 means "use the size in pixels" (``size_mm=None``).
+
 Structure selection in the UI: one "halo" and one "vicinity" checkbox per label id. All
 checked means no restriction (``structures=None``: every foreground pixel, labelled or not);
 some checked restricts the effect to them; none checked turns the effect off (an empty
@@ -17,7 +20,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from ..errors import ParameterError
-from ..params import Color, HaloParams, VicinityParams
+from ..params import OCCLUSION_OPERATORS, Color, HaloParams, VicinityParams
 from ..scene import Scene
 from ..transfer import TransferFunction, preset_names
 from ..volume import Volume
@@ -33,6 +36,20 @@ DISPLAY_MODES = {
     "vom_average": "VOM average depth",
 }
 
+_OPERATOR_NOTES = {
+    "vom": "the paper's",
+    "vom-clamped": "bounded by the radius",
+    "vom-plane": "local plane fit",
+    "ssao": "hemisphere sampling",
+    "hbao": "horizon-based",
+    "hbao-smooth": "hbao, smoothed normals",
+}
+#: Occlusion operators of the vicinity term (``params.OCCLUSION_OPERATORS``, in its order):
+#: key -> title shown in the UI.
+OPERATOR_TITLES = {
+    k: f"{k} ({_OPERATOR_NOTES[k]})" if k in _OPERATOR_NOTES else k for k in OCCLUSION_OPERATORS
+}
+
 #: The transfer-function item that stands for a scene's own (non-preset) transfer function.
 CUSTOM_TF = "custom"
 
@@ -41,6 +58,7 @@ SLIDERS = {
     "shift": (-1500.0, 1500.0, 10.0),
     "opacity_threshold": (0.05, 1.0, 0.01),
     "vicinity_size": (1, 64, 1),
+    "vicinity_size_mm": (0.0, 100.0, 0.5),  # 0: use vicinity_size (pixels)
     "vicinity_factor": (0.0, 20.0, 0.1),
     "vicinity_power": (0.1, 4.0, 0.05),
     "halo_size": (1, 64, 1),
@@ -140,6 +158,8 @@ def ui_from_scene(scene: Scene, structures: list[StructureItem]) -> dict[str, An
         "vicinity_factor": scene.vicinity.factor,
         "vicinity_power": scene.vicinity.power,
         "vicinity_color": hex_color(scene.vicinity.color),
+        "vicinity_operator": scene.vicinity.operator,
+        "vicinity_size_mm": 0.0 if scene.vicinity.size_mm is None else scene.vicinity.size_mm,
         "halo_on": scene.halo.enabled,
         "halo_size": scene.halo.size_px,
         "halo_weight": scene.halo.weight,
@@ -174,6 +194,18 @@ def _selection(
     if not checked:
         return False, None
     return True, checked
+
+
+def _size_mm(value: Any) -> float | None:
+    """The mm widget's value -> ``VicinityParams.size_mm``: 0 or empty is None (pixels);
+    anything else is checked by VicinityParams (a negative radius is an error)."""
+    if value is None or value == "":
+        return None
+    try:
+        mm = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"vicinity size in mm must be a number, got {value!r}") from None
+    return None if mm == 0 else mm
 
 
 def scene_from_ui(
@@ -212,6 +244,8 @@ def scene_from_ui(
         power=float(ui["vicinity_power"]),
         color=rgb_color(ui["vicinity_color"], "vicinity color"),
         structures=vic_sel,
+        operator=str(ui.get("vicinity_operator", "vom")),
+        size_mm=_size_mm(ui.get("vicinity_size_mm")),
     )
     halo = HaloParams(
         enabled=bool(ui["halo_on"]) and halo_on,
@@ -241,7 +275,8 @@ def scene_from_ui(
 
 def cast_key(scene: Scene) -> tuple:
     """What the ray-cast buffers depend on. Two scenes with the same key share their buffers:
-    everything else (vicinity, halos, background) is re-shaded on them without re-casting."""
+    everything else (vicinity, its operator and mm size, halos, background) is re-shaded on
+    them without re-casting."""
     return (
         scene.volume,
         scene.labels,

@@ -7,8 +7,12 @@ being rendered replaces any request still waiting.
 
 - A scene whose ray-casting inputs (:func:`~vomkit.viewer.state.cast_key`) match kept
   buffers is only re-shaded (SPEC steps 2-6): no ray is cast for a VOM parameter change.
+- Re-shading passes the frame's view geometry (``occlusion.view_geometry`` of the volume,
+  camera and frame size, as :func:`~vomkit.render.render` does), so an occlusion operator
+  and a size in mm shade exactly as ``vomkit render`` shades them.
 - An *interactive* request (a drag, a wheel turn) renders at a reduced resolution chosen so
-  that the ray casting fits ``interactive_budget_s``, with the VOM window sizes scaled along.
+  that the ray casting fits ``interactive_budget_s``, with the VOM window sizes scaled along
+  (a size in mm needs no scaling: the geometry of the smaller frame converts it).
   When no newer request has come ``refine_delay_s`` later, the same view is rendered again
   at full resolution.
 
@@ -25,6 +29,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..occlusion.geometry import view_geometry
 from ..raycast import RayBuffers, raycast
 from ..render import shade_buffers
 from ..scene import Scene
@@ -55,7 +60,8 @@ def interactive_scale(
 
 
 def scaled_scene(scene: Scene, scale: float) -> Scene:
-    """``scene`` at ``scale`` times its resolution, VOM windows scaled to look the same."""
+    """``scene`` at ``scale`` times its resolution, VOM windows scaled to look the same (a
+    vicinity ``size_mm`` stays: it is converted at the frame's own pixel size)."""
     if scale == 1.0:
         return scene
     w, h = scene.size
@@ -245,6 +251,7 @@ class RenderWorker:
                     final = shade_buffers(
                         buffers, scene.vicinity, scene.halo, scene.background,
                         backend="numpy" if self.backend == "reference" else self.backend,
+                        geometry=view_geometry(self.volume, scene.camera, scene.size),
                     )  # fmt: skip
                 shown = display_image(req.display, buffers, final, scene.halo, scene.background)
                 image = to_uint8(shown)
