@@ -283,3 +283,16 @@ def test_cli_compare_end_to_end(tmp_path, capsys):
     with Image.open(out) as im:
         w, h = im.size
     assert w > 6 * 24 and h > 2 * 24
+
+
+def test_hbao_smooth_sees_no_occlusion_on_a_plane_and_some_in_a_groove():
+    g = default_geometry((24, 24))
+    yy, xx = np.mgrid[0:24, 0:24]
+    slanted = (0.3 + 0.004 * xx + 0.002 * yy).astype(np.float32)
+    term = occlusion_term("hbao-smooth", slanted, slanted < 1, g, size_mm=6.0)
+    np.testing.assert_allclose(term[4:-4, 4:-4], 0.0, atol=1e-6)
+    groove = (0.8 - 0.04 * np.abs(xx - 12)).astype(np.float32)  # a V-groove, 44-degree walls
+    term = occlusion_term("hbao-smooth", groove, groove < 1, g, size_mm=6.0)
+    assert term[12, 12] > 0.05 and term[12, 12] > term[12, 3]
+    # Constant cost: a fixed number of reads whatever the radius.
+    assert lookups_per_pixel("hbao-smooth") == lookups_per_pixel("hbao") + 10

@@ -15,7 +15,7 @@ from .errors import ParameterError
 Color = tuple[float, float, float]
 HALO_MODES = ("additive", "blend")
 #: Occlusion operators for the vicinity term (``vomkit.occlusion``); "vom" is SPEC's.
-OCCLUSION_OPERATORS = ("vom", "vom-clamped", "vom-plane", "ssao", "hbao")
+OCCLUSION_OPERATORS = ("vom", "vom-clamped", "vom-plane", "ssao", "hbao", "hbao-smooth")
 
 
 def _color(value: Any, what: str) -> Color:

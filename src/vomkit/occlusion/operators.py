@@ -10,6 +10,7 @@ operator puts where vicinity shading has ``max(avg - d, 0)``:
 | ``vom-plane`` | ``min(max(plane - d, 0), R / extent)`` | depth extent |
 | ``ssao`` | normal-oriented hemisphere sampling | occlusion in [0, 1] |
 | ``hbao`` | horizon-based, cosine-weighted | occlusion in [0, 1] |
+| ``hbao-smooth`` | ``hbao`` with 5x5-smoothed normals, receiver 0.5 mm off | occlusion in [0, 1] |
 
 The radius ``R`` is ``size_mm`` when given, else ``size_px`` pixels at the focal plane (the
 volume's centre). The SAT operators use a window of half-size ``size_px`` (or ``size_mm``
@@ -23,13 +24,14 @@ import numpy as np
 from ..errors import ParameterError
 from ..params import OCCLUSION_OPERATORS
 from .geometry import ViewGeometry
+from .hbao_smooth import NORMAL_BLUR, hbao_smooth_term
 from .sat_operators import MEAN_TABLES, PLANE_TABLES, sat_term
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES, screen_space_term
 
 OPERATORS = OCCLUSION_OPERATORS
 #: Operators whose term is an occlusion fraction; their factor is read as ``factor / 4``
 #: so that the default factor (4) darkens by exactly the estimated occlusion.
-FRACTION_OPERATORS = ("ssao", "hbao")
+FRACTION_OPERATORS = ("ssao", "hbao", "hbao-smooth")
 FRACTION_FACTOR_UNIT = 4.0
 
 
@@ -57,6 +59,8 @@ def lookups_per_pixel(name: str) -> int:
     if name == "vom-plane":
         return 4 * PLANE_TABLES
     normal = 5  # the pixel and four neighbours
+    if name == "hbao-smooth":  # + the normal window, separable (rows, then columns)
+        return normal + 2 * (2 * NORMAL_BLUR + 1) + HBAO_DIRECTIONS * HBAO_STEPS
     return normal + (SSAO_SAMPLES if name == "ssao" else HBAO_DIRECTIONS * HBAO_STEPS)
 
 
@@ -83,6 +87,8 @@ def occlusion_term(
         return sat_term(depth, mask, window, plane=False, clamp=clamp)
     if name == "vom-plane":
         return sat_term(depth, mask, window, plane=True, clamp=clamp)
+    if name == "hbao-smooth":
+        return hbao_smooth_term(depth, mask, geometry, radius)
     return screen_space_term(depth, mask, geometry, radius, hbao=name == "hbao")
 
 

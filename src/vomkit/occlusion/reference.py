@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import ViewGeometry
+from .hbao_smooth import NORMAL_BLUR, OFFSET_MM, direction_table
 from .operators import check_operator, operator_sizes
 from .screen_space import BIAS, HBAO_STEPS, hbao_offsets, sampling_pattern, ssao_offsets
 
@@ -131,6 +132,57 @@ def screen_space_reference(depth, mask, geometry: ViewGeometry, radius_mm, *, hb
     return out
 
 
+def hbao_smooth_reference(depth, mask, geometry: ViewGeometry, radius_mm):
+    """``hbao_smooth.hbao_smooth_term``: 5x5-mean normals, receiver moved off by 0.5 mm."""
+    h, w = depth.shape
+    pos = geometry.positions(depth)
+    fg = depth < 1.0
+    raw_normals = normals_reference(depth, geometry) * fg[..., None]
+    normals = raw_normals.copy()
+    for r in range(h):
+        for c in range(w):
+            ys, xs = _window(h, w, r, c, NORMAL_BLUR)
+            s = raw_normals[ys, xs].reshape(-1, 3).sum(axis=0)
+            if fg[r, c] and np.linalg.norm(s) > 1e-12:
+                normals[r, c] = s / np.linalg.norm(s)
+    dirs, jitter = direction_table()
+    pat = jitter.shape[0]
+    raw = np.zeros((h, w))
+    for r in range(h):
+        for c in range(w):
+            if not mask[r, c]:
+                continue
+            n = normals[r, c]
+            p = pos[r, c] + OFFSET_MM * n
+            scale = pos[r, c, 2] / geometry.focal_mm if geometry.perspective else 1.0
+            rpx = radius_mm / (geometry.pixel_mm * scale)
+            if rpx < 1.0:
+                continue
+            total = 0.0
+            for ox, oy in dirs[r % pat, c % pat]:
+                top = 0.0
+                for j in range(HBAO_STEPS):
+                    t = max(rpx * (j + jitter[r % pat, c % pat]) / HBAO_STEPS, 1.0)
+                    qc, qr = int(np.floor(c + ox * t + 0.5)), int(np.floor(r + oy * t + 0.5))
+                    if not (0 <= qr < h and 0 <= qc < w):
+                        break
+                    if not fg[qr, qc]:
+                        continue
+                    v = pos[qr, qc] - p
+                    d = np.linalg.norm(v)
+                    if d <= radius_mm and v @ n > 0:
+                        top = max(top, float(v @ n / d) ** 2)
+                total += top
+            raw[r, c] = total / len(dirs[0, 0])
+    out = np.zeros((h, w))
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c]:
+                ys, xs = _window(h, w, r, c, 1)
+                out[r, c] = raw[ys, xs][mask[ys, xs]].mean()
+    return out
+
+
 def occlusion_term_reference(
     name, depth, mask, geometry: ViewGeometry, *, size_px=10, size_mm=None
 ) -> np.ndarray:
@@ -142,4 +194,6 @@ def occlusion_term_reference(
         return sat_term_reference(depth, mask, window, plane=False)
     if name in ("vom-clamped", "vom-plane"):
         return sat_term_reference(depth, mask, window, plane=name == "vom-plane", clamp=clamp)
+    if name == "hbao-smooth":
+        return hbao_smooth_reference(depth, mask, geometry, radius)
     return screen_space_reference(depth, mask, geometry, radius, hbao=name == "hbao")
