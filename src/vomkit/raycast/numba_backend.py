@@ -33,12 +33,15 @@ def _cell_value(data, i, j, k, fx, fy, fz):
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _cell_value_gradient(data, i, j, k, fx, fy, fz):
-    """Value and gradient (per voxel index) at a point, from one neighbourhood.
+def _cell_gradient(
+    data, i, j, k, fx, fy, fz, a000, a001, a010, a011, a100, a101, a110, a111
+):  # fmt: skip
+    """Gradient (per voxel index) at a point of cell (i, j, k), given its 8 corner values.
 
-    The gradient is the trilinear interpolation of per-voxel central differences (edges
-    clamped), which equals the central difference of trilinear samples one voxel apart; it
-    reads the 8 cell values plus 24 neighbours (32 loads) instead of 6 extra samples (48).
+    It is the trilinear interpolation of per-voxel central differences (edges clamped),
+    which equals the central difference of trilinear samples one voxel apart, but reads
+    only the 24 neighbours around the cell (the corners are already in hand) instead of 6
+    extra samples (48 loads).
     """
     nz, ny, nx = data.shape
     im = max(i - 1, 0)
@@ -47,24 +50,12 @@ def _cell_value_gradient(data, i, j, k, fx, fy, fz):
     jp = min(j + 2, ny - 1)
     km = max(k - 1, 0)
     kp = min(k + 2, nz - 1)
-    a000 = float(data[k, j, i])
-    a001 = float(data[k, j, i + 1])
-    a010 = float(data[k, j + 1, i])
-    a011 = float(data[k, j + 1, i + 1])
-    a100 = float(data[k + 1, j, i])
-    a101 = float(data[k + 1, j, i + 1])
-    a110 = float(data[k + 1, j + 1, i])
-    a111 = float(data[k + 1, j + 1, i + 1])
     gx = fx
     gy = fy
     gz = fz
     ux = 1.0 - fx
     uy = 1.0 - fy
     uz = 1.0 - fz
-    v = ((a000 * ux + a001 * gx) * uy + (a010 * ux + a011 * gx) * gy) * uz + (
-        (a100 * ux + a101 * gx) * uy + (a110 * ux + a111 * gx) * gy
-    ) * gz
-    # d/dx at the 8 corners: corner x = i uses (i+1, i-1), corner x = i+1 uses (i+2, i).
     x00 = (a001 - data[k, j, im]) * ux + (data[k, j, ip] - a000) * gx
     x01 = (a011 - data[k, j + 1, im]) * ux + (data[k, j + 1, ip] - a010) * gx
     x10 = (a101 - data[k + 1, j, im]) * ux + (data[k + 1, j, ip] - a100) * gx
@@ -80,7 +71,7 @@ def _cell_value_gradient(data, i, j, k, fx, fy, fz):
     z10 = (a110 - data[km, j + 1, i]) * uz + (data[kp, j + 1, i] - a010) * gz
     z11 = (a111 - data[km, j + 1, i + 1]) * uz + (data[kp, j + 1, i + 1] - a011) * gz
     dvz = 0.5 * ((z00 * ux + z01 * gx) * uy + (z10 * ux + z11 * gx) * gy)
-    return v, dvx, dvy, dvz
+    return dvx, dvy, dvz
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -202,6 +193,10 @@ def _raycast_kernel(
                 n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
                 s = 0
                 last_block = -1  # the occupied block the previous sample was in
+                li_ = -1  # the cell whose corners a000..a111 hold
+                lj_ = -1
+                lk_ = -1
+                a000 = a001 = a010 = a011 = a100 = a101 = a110 = a111 = 0.0
                 while s < n_steps:
                     t = t0 + s * step
                     x = min(max(ox + t * dx, 0.0), xmax)
@@ -247,11 +242,25 @@ def _raycast_kernel(
                     fx = x - ci
                     fy = y - cj
                     fz = z - ck
-                    if shade:
-                        v, gx, gy, gz = _cell_value_gradient(data, ci, cj, ck, fx, fy, fz)
-                    else:
-                        v = _cell_value(data, ci, cj, ck, fx, fy, fz)
-                        gx = gy = gz = 0.0
+                    if ci != li_ or cj != lj_ or ck != lk_:
+                        # A new cell: read its corners. At 0.5 voxel a step, about half the
+                        # samples fall in the cell of the sample before and reuse them.
+                        li_ = ci
+                        lj_ = cj
+                        lk_ = ck
+                        a000 = float(data[ck, cj, ci])
+                        a001 = float(data[ck, cj, ci + 1])
+                        a010 = float(data[ck, cj + 1, ci])
+                        a011 = float(data[ck, cj + 1, ci + 1])
+                        a100 = float(data[ck + 1, cj, ci])
+                        a101 = float(data[ck + 1, cj, ci + 1])
+                        a110 = float(data[ck + 1, cj + 1, ci])
+                        a111 = float(data[ck + 1, cj + 1, ci + 1])
+                    ux = 1.0 - fx
+                    uy = 1.0 - fy
+                    v = ((a000 * ux + a001 * fx) * uy + (a010 * ux + a011 * fx) * fy) * (
+                        1.0 - fz
+                    ) + ((a100 * ux + a101 * fx) * uy + (a110 * ux + a111 * fx) * fy) * fz
                     u = (v - lut_lo) * lut_inv
                     u = min(max(u, 0.0), nlut - 1.0)
                     li = min(int(u), nlut - 2)
@@ -264,6 +273,11 @@ def _raycast_kernel(
                     cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
                     cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
                     if shade:
+                        # The gradient only where the sample is visible.
+                        gx, gy, gz = _cell_gradient(
+                            data, ci, cj, ck, fx, fy, fz,
+                            a000, a001, a010, a011, a100, a101, a110, a111,
+                        )  # fmt: skip
                         wx = gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz
                         wy = gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz
                         wz = gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz

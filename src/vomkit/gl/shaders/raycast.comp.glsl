@@ -75,7 +75,7 @@ float trilinear(vec3 p) {
 }
 
 // Value and gradient (per voxel index) from one neighbourhood, as the numba kernel's
-// _cell_value_gradient: the trilinear interpolation of per-voxel central differences (edges
+// _cell_gradient: the trilinear interpolation of per-voxel central differences (edges
 // clamped), 32 fetches.
 float trilinear_gradient(vec3 p, out vec3 grad) {
     vec3 q = clamp(p, vec3(0.0), vec3(u_dims - 1));
