@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import changed, within
 from PIL import Image
 
 import vomkit.phantom
@@ -98,21 +99,6 @@ def render(tmp_path) -> Renderer:
 def baseline(tmp_path_factory, cached_phantom) -> dict[str, np.ndarray]:
     """The phantom at 48x48 with every default."""
     return Renderer(tmp_path_factory.mktemp("baseline"))()
-
-
-def changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.any(a != b, axis=-1)
-
-
-def within(mask: np.ndarray, s: int) -> np.ndarray:
-    """Pixels whose (2s+1)^2 window holds a pixel of ``mask``."""
-    h, w = mask.shape
-    pad = np.pad(mask, s)
-    out = np.zeros_like(mask)
-    for dy in range(2 * s + 1):
-        for dx in range(2 * s + 1):
-            out |= pad[dy : dy + h, dx : dx + w]
-    return out
 
 
 # --- render: outputs ---------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _helpers import changed, within
 
 import vomkit
 from vomkit import (
@@ -42,22 +43,6 @@ def phantom() -> vomkit.Volume:
 @pytest.fixture(scope="module")
 def frame(phantom) -> Frame:
     return vomkit.render(phantom, size=SIZE)
-
-
-def changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(H, W) bool: pixels where two (H, W, 3) images differ."""
-    return np.any(a != b, axis=-1)
-
-
-def within(mask: np.ndarray, s: int) -> np.ndarray:
-    """(H, W) bool: pixels whose (2s+1)^2 window holds a pixel of ``mask`` (Chebyshev <= s)."""
-    h, w = mask.shape
-    pad = np.pad(mask, s)
-    out = np.zeros_like(mask)
-    for dy in range(2 * s + 1):
-        for dx in range(2 * s + 1):
-            out |= pad[dy : dy + h, dx : dx + w]
-    return out
 
 
 # --- the frame ---------------------------------------------------------------------------------
