@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -32,19 +31,10 @@ from pathlib import Path
 import vomkit
 from vomkit.camera import Camera
 from vomkit.scene import Scene
+from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, free_port
 from vomkit.viewer.interaction import CameraController
 from vomkit.viewer.state import scene_from_ui, structure_items, ui_from_scene
 from vomkit.viewer.worker import RenderWorker
-
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def _stats(ms: list[float]) -> dict:
@@ -145,12 +135,9 @@ def bench_server(size: int, repeats: int, drag_s: float) -> dict:
 def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
     from playwright.sync_api import sync_playwright
 
-    chromium = shutil.which("chromium") or "/usr/bin/chromium"
     folder = Path(tempfile.mkdtemp(prefix="vomkit-bench-"))
     (folder / "start.json").write_text(json.dumps({"size": [size, size]}))
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
     proc = subprocess.Popen(
         [*cmd, "--scene", "start.json"],
@@ -161,7 +148,7 @@ def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
     res: dict = {"mode": "browser", "size": size}
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 1100})
             deadline = time.monotonic() + 60
             while True:

@@ -9,9 +9,6 @@ numba and the browser can share two cores.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -25,18 +22,9 @@ import numpy as np
 import pytest
 
 from vomkit.viewer import VIEWER_PACKAGES
+from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, free_port
 from vomkit.viewer.state import OPERATOR_TITLES
 
-CHROMIUM = os.environ.get("VOMKIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 START_TIMEOUT_S = 60.0
 STEP_TIMEOUT_S = 20.0
 
@@ -60,18 +48,12 @@ pytestmark = pytest.mark.skipif(_missing() is not None, reason=str(_missing()))
 HARMLESS_CONSOLE = ("/paraview/",)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """``vomkit view`` on the phantom at 256x256, in a subprocess, cwd a temporary folder."""
     folder = tmp_path_factory.mktemp("viewer")
     (folder / "start.json").write_text(json.dumps({"size": [256, 256]}))
-    port = _free_port()
+    port = free_port()
     log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed at teardown
     cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
     proc = subprocess.Popen(

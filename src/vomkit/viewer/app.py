@@ -366,6 +366,35 @@ class ViewerApp:
         self.state.message, self.state.error = f"downloading {DOWNLOAD_SCENE}", ""
         return text
 
+    def _file_row(self, key, label, what, icon, save, download, filename, mime):
+        """A path field with "save <what>" (to that path, on the server) and "download <what>"
+        (to the browser) buttons; ``key`` names the state variable and the CSS classes."""
+        from trame.widgets import html
+        from trame.widgets import vuetify3 as v3
+
+        v3.VTextField(
+            v_model=(f"{key}_path",),
+            label=label,
+            density="compact",
+            hide_details=True,
+            classes=f"vk-{key}-path mb-1",
+        )
+        with html.Div(classes="d-flex ga-2 mb-2"):
+            v3.VBtn(
+                f"save {what}",
+                click=save,
+                size="small",
+                prepend_icon=icon,
+                classes=f"vk-save-{key}",
+            )
+            v3.VBtn(
+                f"download {what}",
+                click=self._download_click(download, filename, mime),
+                size="small",
+                prepend_icon="mdi-download",
+                classes=f"vk-download-{key}",
+            )
+
     def _download_click(self, trigger, name: str, mime: str) -> str:
         """A click handler that fetches ``trigger``'s content and has the browser save it."""
         t = self.ctrl.trigger_name(trigger)
@@ -532,54 +561,15 @@ class ViewerApp:
                                 hide_details=True,
                                 classes="vk-display mb-2",
                             )
-                            v3.VTextField(
-                                v_model=("png_path",),
-                                label="PNG file",
-                                density="compact",
-                                hide_details=True,
-                                classes="vk-png-path mb-1",
-                            )
-                            with html.Div(classes="d-flex ga-2 mb-2"):
-                                v3.VBtn(
-                                    "save PNG",
-                                    click=self.save_png,
-                                    size="small",
-                                    prepend_icon="mdi-image",
-                                    classes="vk-save-png",
-                                )
-                                v3.VBtn(
-                                    "download PNG",
-                                    click=self._download_click(
-                                        self.download_png, DOWNLOAD_PNG, "image/png"
-                                    ),
-                                    size="small",
-                                    prepend_icon="mdi-download",
-                                    classes="vk-download-png",
-                                )
-                            v3.VTextField(
-                                v_model=("scene_path",),
-                                label="scene file (vomkit render --scene)",
-                                density="compact",
-                                hide_details=True,
-                                classes="vk-scene-path mb-1",
-                            )
-                            with html.Div(classes="d-flex ga-2"):
-                                v3.VBtn(
-                                    "save scene",
-                                    click=self.save_scene,
-                                    size="small",
-                                    prepend_icon="mdi-content-save",
-                                    classes="vk-save-scene",
-                                )
-                                v3.VBtn(
-                                    "download scene",
-                                    click=self._download_click(
-                                        self.download_scene, DOWNLOAD_SCENE, "application/json"
-                                    ),
-                                    size="small",
-                                    prepend_icon="mdi-download",
-                                    classes="vk-download-scene",
-                                )
+                            self._file_row(
+                                "png", "PNG file", "PNG", "mdi-image",
+                                self.save_png, self.download_png, DOWNLOAD_PNG, "image/png",
+                            )  # fmt: skip
+                            self._file_row(
+                                "scene", "scene file (vomkit render --scene)", "scene",
+                                "mdi-content-save", self.save_scene, self.download_scene,
+                                DOWNLOAD_SCENE, "application/json",
+                            )  # fmt: skip
             with layout.content:
                 with html.Div(classes="pa-4 d-flex flex-column align-start ga-2"):
                     area = rca.RemoteControlledArea(
