@@ -18,6 +18,18 @@ def _window(h: int, w: int, y: int, x: int, s: int):
     return slice(max(y - s, 0), min(y + s, h - 1) + 1), slice(max(x - s, 0), min(x + s, w - 1) + 1)
 
 
+def _masked_blur3(raw, mask):
+    """The operators' output blur: the mean of ``raw`` over the masked 3x3 window."""
+    h, w = raw.shape
+    out = np.zeros((h, w))
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c]:
+                ys, xs = _window(h, w, r, c, 1)
+                out[r, c] = raw[ys, xs][mask[ys, xs]].mean()
+    return out
+
+
 def sat_term_reference(depth, mask, size, *, plane, clamp=np.inf):
     h, w = depth.shape
     d = np.where(mask, 1.0 - depth.astype(np.float64), 0.0)
@@ -123,13 +135,7 @@ def screen_space_reference(depth, mask, geometry: ViewGeometry, radius_mm, *, hb
                     if u is not None:
                         total += max(float(u @ n) - BIAS, 0.0) / (1.0 - BIAS)
                 raw[r, c] = total / len(offsets)
-    out = np.zeros((h, w))
-    for r in range(h):
-        for c in range(w):
-            if mask[r, c]:
-                ys, xs = _window(h, w, r, c, 1)
-                out[r, c] = raw[ys, xs][mask[ys, xs]].mean()
-    return out
+    return _masked_blur3(raw, mask)
 
 
 def hbao_smooth_reference(depth, mask, geometry: ViewGeometry, radius_mm):
@@ -174,13 +180,7 @@ def hbao_smooth_reference(depth, mask, geometry: ViewGeometry, radius_mm):
                         top = max(top, float(v @ n / d) ** 2)
                 total += top
             raw[r, c] = total / len(dirs[0, 0])
-    out = np.zeros((h, w))
-    for r in range(h):
-        for c in range(w):
-            if mask[r, c]:
-                ys, xs = _window(h, w, r, c, 1)
-                out[r, c] = raw[ys, xs][mask[ys, xs]].mean()
-    return out
+    return _masked_blur3(raw, mask)
 
 
 def occlusion_term_reference(

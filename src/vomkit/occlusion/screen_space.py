@@ -49,31 +49,31 @@ def _position(depth, r, c, xs, ys, z_off, extent, focal, persp):
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True, error_model="numpy")
+def _tangent(depth, r, c, sr, sc, px, py, pz, xs, ys, z_off, extent, focal, persp):
+    """View-space step from pixel (r, c) along (sr, sc) = (0, 1) or (1, 0), to whichever of
+    the two neighbours has the smaller depth jump (zero where neither is foreground)."""
+    h, w = depth.shape
+    tx = ty = tz = 0.0
+    best = np.inf
+    for sign in (-1, 1):
+        rr = r + sign * sr
+        cc = c + sign * sc
+        if 0 <= rr < h and 0 <= cc < w and depth[rr, cc] < 1.0:
+            jump = abs(depth[rr, cc] - depth[r, c])
+            if jump < best:
+                best = jump
+                qx, qy, qz = _position(depth, rr, cc, xs, ys, z_off, extent, focal, persp)
+                tx, ty, tz = (qx - px) * sign, (qy - py) * sign, (qz - pz) * sign
+    return tx, ty, tz
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True, error_model="numpy")
 def _normal(depth, r, c, xs, ys, z_off, extent, focal, persp):
     """Unit view-space normal from the depth buffer, facing the eye."""
-    h, w = depth.shape
     px, py, pz = _position(depth, r, c, xs, ys, z_off, extent, focal, persp)
-    # Horizontal difference: the neighbour with the smaller depth jump.
-    ax = ay = az = 0.0
-    best = np.inf
-    for dc in (-1, 1):
-        cc = c + dc
-        if 0 <= cc < w and depth[r, cc] < 1.0:
-            jump = abs(depth[r, cc] - depth[r, c])
-            if jump < best:
-                best = jump
-                qx, qy, qz = _position(depth, r, cc, xs, ys, z_off, extent, focal, persp)
-                ax, ay, az = (qx - px) * dc, (qy - py) * dc, (qz - pz) * dc
-    bx = by = bz = 0.0
-    best = np.inf
-    for dr in (-1, 1):
-        rr = r + dr
-        if 0 <= rr < h and depth[rr, c] < 1.0:
-            jump = abs(depth[rr, c] - depth[r, c])
-            if jump < best:
-                best = jump
-                qx, qy, qz = _position(depth, rr, c, xs, ys, z_off, extent, focal, persp)
-                bx, by, bz = (qx - px) * dr, (qy - py) * dr, (qz - pz) * dr
+    # Tangents along the row and the column, each to the neighbour with the smaller jump.
+    ax, ay, az = _tangent(depth, r, c, 0, 1, px, py, pz, xs, ys, z_off, extent, focal, persp)
+    bx, by, bz = _tangent(depth, r, c, 1, 0, px, py, pz, xs, ys, z_off, extent, focal, persp)
     nx = ay * bz - az * by
     ny = az * bx - ax * bz
     nz = ax * by - ay * bx
