@@ -57,6 +57,18 @@ def expected_affine(r, c, origin, spacing) -> np.ndarray:
     return LPS_TO_RAS @ lps
 
 
+def new_dataset(sop_class: str, name: str) -> FileDataset:
+    """An empty Explicit VR Little Endian dataset of ``sop_class`` with a fresh instance UID."""
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = sop_class
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = FileDataset(name, {}, file_meta=meta, preamble=b"\0" * 128)
+    ds.SOPClassUID = sop_class
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    return ds
+
+
 def slice_dataset(
     pixels: np.ndarray,
     position,
@@ -70,13 +82,7 @@ def slice_dataset(
     series_number: int = 3,
     instance: int = 1,
 ) -> FileDataset:
-    meta = FileMetaDataset()
-    meta.MediaStorageSOPClassUID = CTImageStorage
-    meta.MediaStorageSOPInstanceUID = generate_uid()
-    meta.TransferSyntaxUID = ExplicitVRLittleEndian
-    ds = FileDataset("slice", {}, file_meta=meta, preamble=b"\0" * 128)
-    ds.SOPClassUID = CTImageStorage
-    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds = new_dataset(CTImageStorage, "slice")
     ds.StudyInstanceUID = "1.2.826.0.1.3680043.8.498.100"
     ds.SeriesInstanceUID = series_uid
     ds.SeriesNumber = series_number
@@ -256,13 +262,7 @@ def test_single_slice_refused(tmp_path):
 
 
 def structured_report(path: Path) -> None:
-    meta = FileMetaDataset()
-    meta.MediaStorageSOPClassUID = BasicTextSRStorage
-    meta.MediaStorageSOPInstanceUID = generate_uid()
-    meta.TransferSyntaxUID = ExplicitVRLittleEndian
-    ds = FileDataset("sr", {}, file_meta=meta, preamble=b"\0" * 128)
-    ds.SOPClassUID = BasicTextSRStorage
-    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds = new_dataset(BasicTextSRStorage, "sr")
     ds.SeriesInstanceUID = generate_uid()
     ds.Modality = "SR"
     ds.save_as(path, enforce_file_format=True)
@@ -352,13 +352,7 @@ def test_compressed_round_trip_in_worker_processes(tmp_path, monkeypatch):
 
 def enhanced_dataset(stored: np.ndarray, r, c, origin, step: float, order) -> FileDataset:
     """An Enhanced CT image whose frames are stored in the shuffled ``order`` of slices."""
-    meta = FileMetaDataset()
-    meta.MediaStorageSOPClassUID = EnhancedCTImageStorage
-    meta.MediaStorageSOPInstanceUID = generate_uid()
-    meta.TransferSyntaxUID = ExplicitVRLittleEndian
-    ds = FileDataset("mf", {}, file_meta=meta, preamble=b"\0" * 128)
-    ds.SOPClassUID = EnhancedCTImageStorage
-    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds = new_dataset(EnhancedCTImageStorage, "mf")
     ds.SeriesInstanceUID = generate_uid()
     ds.Modality = "CT"
     ds.NumberOfFrames = len(stored)

@@ -46,6 +46,22 @@ _TO_RAS = {
 }
 
 
+def read_header(path: Path, fh) -> tuple[dict, tuple[int, ...]]:
+    """The NRRD header of the open file ``fh`` and its ``sizes``, problems as LoadErrors."""
+    import nrrd
+
+    try:
+        header = nrrd.read_header(fh)
+    except StopIteration:  # pynrrd's way of saying the file ended inside the header
+        raise LoadError(path, "the file ends inside the NRRD header (empty or truncated)") from None
+    except (ValueError, TypeError, IndexError) as exc:  # a field pynrrd cannot parse
+        raise LoadError(path, f"malformed NRRD header ({one_line(exc)})") from None
+    for required in ("sizes", "type"):
+        if required not in header:
+            raise LoadError(path, f"the NRRD header has no '{required}' field")
+    return header, tuple(int(n) for n in header["sizes"])
+
+
 def read_nrrd(path: Path) -> Volume:
     """Read an NRRD file, attached or detached (``data file:``), raw, gzip or bzip2 encoded.
 
@@ -55,18 +71,7 @@ def read_nrrd(path: Path) -> Volume:
     import nrrd
 
     with reader_errors(path, "NRRD", invalid=(nrrd.NRRDError,)), open(path, "rb") as fh:
-        try:
-            header = nrrd.read_header(fh)
-        except StopIteration:  # pynrrd's way of saying the file ended inside the header
-            raise LoadError(
-                path, "the file ends inside the NRRD header (empty or truncated)"
-            ) from None
-        except (ValueError, TypeError, IndexError) as exc:  # a field pynrrd cannot parse
-            raise LoadError(path, f"malformed NRRD header ({one_line(exc)})") from None
-        for required in ("sizes", "type"):
-            if required not in header:
-                raise LoadError(path, f"the NRRD header has no '{required}' field")
-        shape = tuple(int(n) for n in header["sizes"])
+        header, shape = read_header(path, fh)
         axes = volume_axes(path, shape, _spatial_axes(header, len(shape)))
         itemsize = _ITEMSIZE.get(str(header["type"]).strip().lower())
         if itemsize is None:

@@ -15,8 +15,8 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from ._common import check_memory, make_volume, one_line, reader_errors
-from .nrrd_format import _ITEMSIZE, _affine, _spatial_axes
+from ._common import check_memory, make_volume, reader_errors
+from .nrrd_format import _ITEMSIZE, _affine, _spatial_axes, read_header
 
 SUFFIXES = (".seg.nrrd",)
 _SEGMENT_FIELD = re.compile(r"^segment(\d+)_(name|color|labelvalue|layer)$", re.IGNORECASE)
@@ -33,18 +33,7 @@ def read_seg_nrrd(path: Path) -> Volume:
     import nrrd
 
     with reader_errors(path, "NRRD", invalid=(nrrd.NRRDError,)), open(path, "rb") as fh:
-        try:
-            header = nrrd.read_header(fh)
-        except StopIteration:  # pynrrd's way of saying the file ended inside the header
-            raise LoadError(
-                path, "the file ends inside the NRRD header (empty or truncated)"
-            ) from None
-        except (ValueError, TypeError, IndexError) as exc:
-            raise LoadError(path, f"malformed NRRD header ({one_line(exc)})") from None
-        for required in ("sizes", "type"):
-            if required not in header:
-                raise LoadError(path, f"the NRRD header has no '{required}' field")
-        shape = tuple(int(n) for n in header["sizes"])
+        header, shape = read_header(path, fh)
         spatial = _spatial_axes(header, len(shape))
         if len(spatial) != 3 or len(shape) not in (3, 4):
             raise LoadError(path, f"expected 3-D segments (optionally in layers), got {shape}")
