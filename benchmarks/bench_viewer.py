@@ -21,7 +21,6 @@ import argparse
 import json
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -31,7 +30,7 @@ from pathlib import Path
 import vomkit
 from vomkit.camera import Camera
 from vomkit.scene import Scene
-from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, free_port
+from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
 from vomkit.viewer.interaction import CameraController
 from vomkit.viewer.state import scene_from_ui, structure_items, ui_from_scene
 from vomkit.viewer.worker import RenderWorker
@@ -136,29 +135,12 @@ def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
     from playwright.sync_api import sync_playwright
 
     folder = Path(tempfile.mkdtemp(prefix="vomkit-bench-"))
-    (folder / "start.json").write_text(json.dumps({"size": [size, size]}))
-    port = free_port()
-    cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
-    proc = subprocess.Popen(
-        [*cmd, "--scene", "start.json"],
-        cwd=folder,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
     res: dict = {"mode": "browser", "size": size}
     try:
-        with sync_playwright() as p:
+        with serving(folder, size) as url, sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 1100})
-            deadline = time.monotonic() + 60
-            while True:
-                try:
-                    page.goto(f"http://127.0.0.1:{port}/")
-                    break
-                except Exception:  # noqa: BLE001 - server still starting
-                    if time.monotonic() > deadline:
-                        raise
-                    time.sleep(0.5)
+            page.goto(url)
 
             def frames() -> tuple[int, bool]:
                 n, state = (page.locator(".vk-frames").text_content() or "0 busy").split()
@@ -210,11 +192,6 @@ def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
             }
             browser.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
         shutil.rmtree(folder, ignore_errors=True)
     return res
 

@@ -9,11 +9,7 @@ numba and the browser can share two cores.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
-import urllib.error
-import urllib.request
 from io import BytesIO
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -22,7 +18,7 @@ import numpy as np
 import pytest
 
 from vomkit.viewer import VIEWER_PACKAGES
-from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, free_port
+from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
 from vomkit.viewer.state import OPERATOR_TITLES
 
 START_TIMEOUT_S = 60.0
@@ -52,35 +48,11 @@ HARMLESS_CONSOLE = ("/paraview/",)
 def server(tmp_path_factory):
     """``vomkit view`` on the phantom at 256x256, in a subprocess, cwd a temporary folder."""
     folder = tmp_path_factory.mktemp("viewer")
-    (folder / "start.json").write_text(json.dumps({"size": [256, 256]}))
-    port = free_port()
-    log = open(folder / "server.log", "wb")  # noqa: SIM115 - closed at teardown
-    cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
-    proc = subprocess.Popen(
-        [*cmd, "--scene", "start.json"], cwd=folder, stdout=log, stderr=subprocess.STDOUT
-    )
-    url = f"http://127.0.0.1:{port}/"
     try:
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
-            if proc.poll() is not None:
-                pytest.fail(f"vomkit view exited: {(folder / 'server.log').read_text()}")
-            try:
-                with urllib.request.urlopen(url, timeout=2):
-                    break
-            except (urllib.error.URLError, OSError):
-                if time.monotonic() > deadline:
-                    pytest.fail(f"vomkit view did not answer within {START_TIMEOUT_S} s")
-                time.sleep(0.25)
-        yield {"url": url, "folder": folder, "port": port}
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-        log.close()
+        with serving(folder, 256, timeout_s=START_TIMEOUT_S) as url:
+            yield {"url": url, "folder": folder, "port": urlsplit(url).port}
+    except RuntimeError as e:
+        pytest.fail(str(e))
 
 
 @pytest.fixture(scope="module")
