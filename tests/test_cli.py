@@ -612,3 +612,12 @@ def test_cta_aorta_halos_only_around_the_aorta(shared_data, render):
     # a binary mask's structure is named after its file
     by_name = render(*args, "--structures", "aorta", scan=(ct,), size="64x64")
     assert np.array_equal(by_name["image"], halo["image"])
+
+
+def test_no_jitter_renders_the_unjittered_rays(render, baseline, tmp_path):
+    still = render("--no-jitter", "--save-scene", tmp_path / "s.json")
+    assert not np.array_equal(still["color"], baseline["color"])  # the jitter is real
+    scene = json.loads((tmp_path / "s.json").read_text())
+    assert scene["raycast"]["jitter"] is False
+    again = render("--scene", tmp_path / "s.json")
+    assert np.array_equal(again["color"], still["color"])
