@@ -7,8 +7,10 @@ ct-bone and ``--shift 1024``, ct-foot with ``auto``, cta-aorta with ct-vessels) 
 phantom, at each radius: Pearson r and Spearman rho against the ground truth over foreground
 pixels, the best-fit RMSE beside the "no occlusion" predictor's, and each operator's median
 milliseconds at 512x512 (after a warm-up call, so JIT compile time is excluded) with one
-numba thread and with all of them. ``--write-readme`` replaces the section between the
-``occlusion-benchmark`` markers of ``benchmarks/README.md``.
+numba thread and with all of them; for ``vom-volume`` also its set-up, apart: the extinction
+field (once per transfer function) and its box filter (once per radius).
+``--write-readme`` replaces the section between the ``occlusion-benchmark`` markers of
+``benchmarks/README.md``.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def load(name: str):
 
 def main(argv: list[str] | None = None) -> int:
     from vomkit.occlusion import OPERATORS
-    from vomkit.occlusion.compare import compare_operators, time_operators
+    from vomkit.occlusion.compare import compare_operators, time_field, time_operators
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--size", type=int, default=256, help="ground-truth frame side (256)")
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     radii = [float(r) for r in args.radii.split(",")]
     names = [n for n in SCANS if SCANS[n][0] is None or (DATA / SCANS[n][0]).exists()]
     threads = numba.config.NUMBA_NUM_THREADS
-    rows, per_op = [], {}
+    rows, per_op, setup_rows = [], {}, []
     t_start = time.perf_counter()
     for name in names:
         vol, tf, cam = load(name)
@@ -73,7 +75,18 @@ def main(argv: list[str] | None = None) -> int:
             for n in (1, threads):
                 numba.set_num_threads(n)
                 ms[n] = time_operators(vol, tf, cam, OPERATORS, radius, repeats=args.repeats)
+                if "vom-volume" in OPERATORS:
+                    f = time_field(vol, tf, radius)
+                    ms[n]["field"], ms[n]["filter"] = f["field"], f["filter"]
             numba.set_num_threads(threads)
+            if "field" in ms[1]:
+                from vomkit.occlusion.volume_field import field_block
+
+                setup_rows.append(
+                    f"| {name} | {radius:g} | {field_block(vol, radius)} "
+                    f"| {ms[1]['field']:.1f} | {ms[threads]['field']:.1f} "
+                    f"| {ms[1]['filter']:.1f} | {ms[threads]['filter']:.1f} |"
+                )
             for s in comp.scores:
                 m1, mn = ms[1][s.operator], ms[threads][s.operator]
                 per_op.setdefault((radius, s.operator), []).append((s.pearson, s.spearman, m1, mn))
@@ -104,6 +117,15 @@ def main(argv: list[str] | None = None) -> int:
             f"| ms {threads} threads |",
             "|---|---|---|---|---|---|",
             *summary,
+            "",
+            "`vom-volume`'s set-up, apart from its per-frame time above (ms, 1 thread | "
+            f"{threads} threads): the extinction field, built when the transfer function "
+            "changes, and its box filter, built when the radius changes:",
+            "",
+            f"| scan | R (mm) | block | field, 1 | field, {threads} | filter, 1 "
+            f"| filter, {threads} |",
+            "|---|---|---|---|---|---|---|",
+            *setup_rows,
             "",
             "Per scan:",
             "",

@@ -4,7 +4,10 @@ Runs on whatever EGL device is present (Mesa llvmpipe in CI) and skips with the 
 none is. Tolerances, stated once: depth within 1e-4 (float32 sample positions on the GPU,
 float64 on the CPU) on all but 0.5% of pixels; color and image within 2/255 per channel on
 all but 0.5% of pixels; ids equal wherever the 3x3 neighbourhood has one id; window sums
-within 1e-6 relative of float64 numpy, and the integer tables bit-exact.
+within 1e-6 relative of float64 numpy, and the integer tables bit-exact; normals within
+0.05 degree of numba's on foreground pixels away from edges (measured on llvmpipe: at most
+0.0007 degree there, 0.003 degree on any foreground pixel), and within it on all but 0.5%
+of the foreground.
 """
 
 import subprocess
@@ -40,6 +43,7 @@ except GlUnavailableError as e:  # pragma: no cover - depends on the machine
 from test_raycast import BLOB_TF, STEP_TF, blob_volume, sphere_volume  # noqa: E402
 
 DEPTH_TOL, COLOR_TOL, MAX_BAD = 1e-4, 2 / 255, 0.005
+NORMAL_TOL_DEG = 0.05
 
 
 def assert_buffers_close(got, want):
@@ -137,6 +141,116 @@ def test_rays_generated_in_the_shader_match_setup_rays(phantom):
         want = raycast(phantom, tf, cam, (56, 48), backend="numba")
         got = raycast(phantom, tf, cam, (56, 48), backend="gl")
         assert_buffers_close(got, want)
+
+
+# -- the normal buffer --------------------------------------------------------------------
+
+
+def _angles_deg(a, b):
+    """Angle between unit vectors, in float64 (arccos of a float32 dot bottoms at 0.03 deg)."""
+    a, b = a.astype(np.float64), b.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1)))
+
+
+def _interior(buf):
+    """Foreground pixels whose 3x3 neighbourhood is foreground with one id (away from
+    silhouettes and structure edges)."""
+    h, w = buf.depth.shape
+    ids = np.pad(buf.ids, 1, mode="edge")
+    fg = np.pad(buf.foreground, 1, mode="constant")
+    ok = buf.foreground.copy()
+    for dy in range(3):
+        for dx in range(3):
+            ok &= fg[dy : dy + h, dx : dx + w] & (ids[dy : dy + h, dx : dx + w] == buf.ids)
+    return ok
+
+
+def assert_normals_close(got, want):
+    assert got.normal is not None and got.normal.shape == (*want.depth.shape, 3)
+    assert got.normal.dtype == np.float32
+    assert np.all(got.normal[~got.foreground] == 0), "background normals are not zero"
+    fg = got.foreground & want.foreground
+    np.testing.assert_allclose(np.linalg.norm(got.normal[got.foreground], axis=-1), 1, atol=1e-5)
+    inner = _interior(want) & got.foreground
+    assert inner.sum() >= 50
+    assert _angles_deg(got.normal[inner], want.normal[inner]).max() <= NORMAL_TOL_DEG
+    bad = _angles_deg(got.normal[fg], want.normal[fg]) > NORMAL_TOL_DEG
+    assert bad.mean() <= MAX_BAD, f"normals differ on {bad.mean():.2%} of foreground pixels"
+
+
+def _normal_scene(name):
+    """(volume, tf, camera, size, params): the phantom, or the small blob scene (anisotropic
+    rotated grid, labels, perspective with roll)."""
+    if name == "phantom":
+        vol = vomkit.sample(64)
+        tf = resolve_transfer_function("auto", vol.data)
+        return vol, tf, Camera(azimuth=30, elevation=10), (64, 64), RaycastParams()
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
+    params = RaycastParams(sample_distance=0.4, opacity_threshold=0.6)
+    return blob_volume(), BLOB_TF, cam, (72, 60), params
+
+
+@pytest.mark.parametrize("shaded", [True, False], ids=["shaded", "unshaded"])
+@pytest.mark.parametrize("scene", ["phantom", "blob"])
+def test_normals_match_numba(scene, shaded):
+    """Both ray sources (the CPU's rays uploaded, rays made in the shader) against numba;
+    without ``normals`` the other buffers are the very same and ``normal`` is None."""
+    vol, tf, cam, size, params = _normal_scene(scene)
+    shading = ShadingParams(enabled=shaded)
+    kw = dict(params=params, shading=shading)
+    want = raycast(vol, tf, cam, size, backend="numba", normals=True, **kw)
+    assert want.foreground.mean() > 0.05
+    plain = raycast(vol, tf, cam, size, backend="gl", **kw)
+    got = raycast(vol, tf, cam, size, backend="gl", normals=True, **kw)
+    assert plain.normal is None
+    assert_buffers_close(got, want)
+    assert_normals_close(got, want)
+    for name in ("color", "depth", "ids"):
+        assert np.array_equal(getattr(got, name), getattr(plain, name)), name
+    # the CPU's rays, uploaded
+    rays = setup_rays(vol, cam, *size, params, shading)
+    lut = tf.lookup_table(*vol.value_range, params.sample_distance)
+    occ = classify_blocks(*_block_ranges(vol), lut)
+    got = raycast_gl(vol.data, vol.labels, lut, rays, params, shading, occ, BLOCK, normals=True)
+    plain = raycast_gl(vol.data, vol.labels, lut, rays, params, shading, occ, BLOCK)
+    assert plain.normal is None
+    assert_normals_close(got, want)
+    for name in ("color", "depth", "ids"):
+        assert np.array_equal(getattr(got, name), getattr(plain, name)), name
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_normals_without_a_gradient_face_the_viewer(projection):
+    """A constant opaque volume has no gradient: the normal is -view direction, as numba's."""
+    vol, _, _ = sphere_volume()
+    flat = vomkit.Volume(data=np.full_like(vol.data, 100.0), affine=vol.affine)
+    cam = Camera(azimuth=40, elevation=25, projection=projection)
+    kw = dict(params=RaycastParams(jitter=False), normals=True)
+    want = raycast(flat, STEP_TF, cam, (32, 24), backend="numba", **kw)
+    got = raycast(flat, STEP_TF, cam, (32, 24), backend="gl", **kw)
+    assert want.foreground.mean() > 0.3
+    assert np.array_equal(got.foreground, want.foreground)
+    np.testing.assert_allclose(got.normal, want.normal, atol=1e-5)
+    rays = setup_rays(flat, cam, 32, 24, RaycastParams(jitter=False), ShadingParams())
+    fg = want.foreground
+    np.testing.assert_allclose(want.normal[fg], -rays.view_dir[fg], atol=1e-6)
+
+
+def test_normals_keep_the_gpu_buffers_for_reshading(phantom):
+    """A cast with normals keeps color, depth and ids on the GPU as before (no upload to
+    re-shade); the next cast without normals reads back no normal."""
+    tf = resolve_transfer_function("auto", phantom.data)
+    buf = raycast(phantom, tf, Camera(azimuth=20), (40, 40), backend="gl", normals=True)
+    assert buf.normal is not None and default_renderer().holds(buf)
+    halo = HaloParams(size_px=6, color=(0.8, 0.1, 0.1))
+    got = shade_buffers(buf, VicinityParams(), halo, (1, 1, 1), backend="gl")
+    want = shade_buffers(buf, VicinityParams(), halo, (1, 1, 1), backend="numpy")
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    again = raycast(phantom, tf, Camera(azimuth=20), (40, 40), backend="gl")
+    assert again.normal is None and np.array_equal(again.color, buf.color)
+    r = default_renderer()
+    r.upload_buffers(_random_buffers(40, 40))
+    assert r.read_buffers().normal is None
 
 
 # -- the VOM -------------------------------------------------------------------------------

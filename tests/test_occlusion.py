@@ -21,6 +21,7 @@ from vomkit.occlusion import (
     view_geometry,
 )
 from vomkit.occlusion.compare import pearson, spearman
+from vomkit.occlusion.operators import needs_volume
 from vomkit.occlusion.reference import occlusion_term_reference
 from vomkit.raycast import RayBuffers
 from vomkit.render import shade_buffers
@@ -126,7 +127,11 @@ def _tiny_buffers(seed=0, shape=(13, 15)):
     return depth.astype(np.float32)
 
 
-@pytest.mark.parametrize("name", OPERATORS)
+# The operators that read only the depth buffer (vom-volume: tests/test_vom_volume.py).
+SCREEN_OPERATORS = tuple(n for n in OPERATORS if not needs_volume(n))
+
+
+@pytest.mark.parametrize("name", SCREEN_OPERATORS)
 @pytest.mark.parametrize("perspective", [False, True], ids=["ortho", "persp"])
 def test_operator_matches_numpy_reference(name, perspective):
     depth = _tiny_buffers()
@@ -167,7 +172,7 @@ def _buffers(depth):
 def test_operators_compose_with_halos():
     buffers = _buffers(_tiny_buffers(2))
     halo = HaloParams(size_px=2)
-    for name in OPERATORS:
+    for name in SCREEN_OPERATORS:
         # No darkening: exactly the halo-only image, so the halo pass sees the shaded RC.
         zero = VicinityParams(operator=name, factor=0.0)
         want = shade_buffers(buffers, replace(zero, enabled=False), halo)
@@ -187,7 +192,7 @@ def test_operator_cost_does_not_grow_with_radius():
         assert lookups_per_pixel(name) <= 40
     depth = _tiny_buffers()
     g = default_geometry(depth.shape)
-    for name in OPERATORS:  # and the radius changes the result, not the work
+    for name in SCREEN_OPERATORS:  # and the radius changes the result, not the work
         small = occlusion_term(name, depth, depth < 1, g, size_mm=2.0)
         large = occlusion_term(name, depth, depth < 1, g, size_mm=6.0)
         assert small.shape == large.shape

@@ -373,10 +373,35 @@ def test_operator_changes_reshade_kept_buffers_like_shade_buffers(worker, small)
     shaded = worker.out.wait(2)[1]
     assert not shaded.recast and worker.casts == 1 and shaded.error is None
     assert np.abs(shaded.image.astype(int) - vom.image).mean() > 0.5  # a different term
-    buffers = worker._cache[cast_key(hbao)]
+    buffers, _ = worker._cache[cast_key(hbao)]
     geometry = view_geometry(small, hbao.camera, hbao.size)
     expected = shade_buffers(buffers, hbao.vicinity, hbao.halo, hbao.background, geometry=geometry)
     assert np.array_equal(shaded.image, display.to_uint8(expected))
+
+
+def test_vom_volume_reshades_kept_buffers_and_matches_render(worker, small):
+    # Shading on: the normal buffer comes free with every cast, so the switch re-shades.
+    scene = Scene(size=(40, 40))
+    worker.submit(scene)
+    worker.out.wait(1)
+    vv = scene.replace(vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
+    worker.submit(vv)
+    shaded = worker.out.wait(2)[1]
+    assert shaded.error is None and not shaded.recast and worker.casts == 1
+    expected = vomkit.render(small, tf=vv.resolve_tf(small.data), size=(40, 40),
+                             vicinity=vv.vicinity, halo=vv.halo)  # fmt: skip
+    assert np.array_equal(shaded.image, display.to_uint8(expected.image))
+    # Shading off: the switch casts once (for the normals), a new radius only re-shades.
+    flat = scene.replace(shading=replace(scene.shading, enabled=False))
+    flat_vv = flat.replace(vicinity=vv.vicinity)
+    wider = flat.replace(vicinity=replace(vv.vicinity, size_mm=20.0))
+    for i, s in enumerate((flat, flat_vv, wider)):
+        worker.submit(s)
+        worker.out.wait(3 + i)
+    results = worker.out.results[2:5]
+    assert [r.recast for r in results] == [True, True, False] and worker.casts == 3
+    assert all(r.error is None for r in results)
+    assert np.abs(results[2].image.astype(int) - results[1].image).max() > 0
 
 
 def test_size_mm_shades_as_render_does(worker, small):

@@ -15,7 +15,9 @@ from .errors import ParameterError
 Color = tuple[float, float, float]
 HALO_MODES = ("additive", "blend")
 #: Occlusion operators for the vicinity term (``vomkit.occlusion``); "vom" is SPEC's.
-OCCLUSION_OPERATORS = ("vom", "vom-clamped", "vom-plane", "ssao", "hbao", "hbao-smooth")
+OCCLUSION_OPERATORS = (
+    "vom", "vom-clamped", "vom-plane", "ssao", "hbao", "hbao-smooth", "vom-volume",
+)  # fmt: skip
 
 
 def _color(value: Any, what: str) -> Color:
@@ -176,7 +178,7 @@ class VicinityParams(_Serializable):
         structures: label ids the shading is restricted to (None: every foreground pixel).
         operator: the occlusion operator that gives the darkening term (``vom``, the
             default, is the paper's ``max(avg - d, 0)``; ``vom-clamped``, ``vom-plane``,
-            ``ssao``, ``hbao``: see ``vomkit.occlusion``).
+            ``ssao``, ``hbao``, ``hbao-smooth``, ``vom-volume``: see ``vomkit.occlusion``).
         size_mm: the operator's radius in mm, (0, 1000]; None uses ``size_px`` (pixels at the
             volume's centre).
     """

@@ -31,6 +31,10 @@ class Frame:
         backend: the shading backend that made ``image`` (``shade`` re-uses it).
         geometry: the view geometry (``occlusion.ViewGeometry``: depth extent, pixel size in
             mm) for occlusion operators sized in mm; None if unknown.
+        normal: (H, W, 3) float32 normal buffer (``RayBuffers.normal``), or None when the
+            frame was cast without it.
+        source: the volume and transfer function (``occlusion.volume_field.VolumeSource``)
+            for the object-space operators (``vom-volume``); None if unknown.
     """
 
     color: np.ndarray
@@ -43,10 +47,12 @@ class Frame:
     timings: dict[str, float] = field(default_factory=dict)
     backend: str = "numba"
     geometry: Any = None
+    normal: np.ndarray | None = None
+    source: Any = None
 
     @property
     def buffers(self) -> RayBuffers:
-        return RayBuffers(color=self.color, depth=self.depth, ids=self.ids)
+        return RayBuffers(color=self.color, depth=self.depth, ids=self.ids, normal=self.normal)
 
 
 def _halo_colors(ids: np.ndarray, halo: HaloParams) -> np.ndarray | None:
@@ -70,6 +76,7 @@ def shade_buffers(
     *,
     backend: str = "numba",
     geometry: Any = None,
+    source: Any = None,
 ) -> np.ndarray:
     """SPEC steps 2-6 on kept buffers: the final (H, W, 3) float32 image. No ray is cast.
 
@@ -79,12 +86,13 @@ def shade_buffers(
     ``gl`` ray cast just returned) are not uploaded again. ``"cpu"`` is ``"numba"``;
     ``"auto"`` is gl on a hardware OpenGL device, else numba.
     A ``vicinity.operator`` other than ``"vom"`` takes its term from ``vomkit.occlusion`` on
-    the CPU (``geometry``, an ``occlusion.ViewGeometry``, sizes it in mm).
+    the CPU (``geometry``, an ``occlusion.ViewGeometry``, sizes it in mm; ``source``, an
+    ``occlusion.volume_field.VolumeSource``, feeds ``vom-volume`` with ``buffers.normal``).
     """
     if vicinity.enabled and (vicinity.operator != "vom" or vicinity.size_mm is not None):
         from .occlusion.shading import shade_with_operator
 
-        return shade_with_operator(buffers, vicinity, halo, background, geometry)
+        return shade_with_operator(buffers, vicinity, halo, background, geometry, source)
     if backend in ("auto", "cpu"):
         from .gl import resolve_backend
 
@@ -141,6 +149,7 @@ def shade(
         frame.background if background is None else _color(background, "background"),
         backend=frame.backend if backend is None else backend,
         geometry=frame.geometry,
+        source=frame.source,
     )
 
 
@@ -174,17 +183,22 @@ def render(
     vicinity = vicinity or VicinityParams()
     halo = halo or HaloParams()
     background = _color(background, "background")
+    from .occlusion.geometry import view_geometry
+    from .occlusion.operators import needs_volume
+    from .occlusion.volume_field import VolumeSource
+
     t0 = time.perf_counter()
     buffers = raycast(
-        volume, transfer, camera, size, params=raycast_params, shading=shading, backend=backend
-    )
+        volume, transfer, camera, size, params=raycast_params, shading=shading, backend=backend,
+        normals=vicinity.enabled and needs_volume(vicinity.operator),
+    )  # fmt: skip
     t1 = time.perf_counter()
-    from .occlusion.geometry import view_geometry
-
     geometry = view_geometry(volume, camera, size)
+    source = VolumeSource(volume, transfer)
     image = shade_buffers(
-        buffers, vicinity, halo, background, backend=shade_backend, geometry=geometry
-    )
+        buffers, vicinity, halo, background, backend=shade_backend, geometry=geometry,
+        source=source,
+    )  # fmt: skip
     t2 = time.perf_counter()
     return Frame(
         color=buffers.color,
@@ -197,4 +211,6 @@ def render(
         timings={"raycast": t1 - t0, "vom": t2 - t1},
         backend=shade_backend,
         geometry=geometry,
+        normal=buffers.normal,
+        source=source,
     )

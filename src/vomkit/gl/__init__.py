@@ -2,8 +2,9 @@
 
 Same functions, same signatures and same buffers as the numba backends:
 
-- :func:`raycast_gl` ``(data, labels, lut, rays, params, shading, occupancy, block)``
-  -> :class:`~vomkit.raycast.RayBuffers`, like ``raycast.numba_backend.raycast_numba``;
+- :func:`raycast_gl` ``(data, labels, lut, rays, params, shading, occupancy, block,
+  normals=False)`` -> :class:`~vomkit.raycast.RayBuffers`, like
+  ``raycast.numba_backend.raycast_numba``;
 - :func:`shade_gl` ``(color, depth, ids, vicinity, halo, background)`` -> image, like
   ``vom.numba_backend.shade_numba``;
 - :class:`GlRenderer` keeps textures and buffers on the GPU between re-shades.
@@ -49,10 +50,12 @@ def raycast_gl(
     shading: ShadingParams,
     occupancy: np.ndarray | None = None,
     block: int = 8,
+    normals: bool = False,
 ) -> RayBuffers:
-    """Cast on the GPU with the CPU's per-pixel rays; the buffers are also kept there."""
+    """Cast on the GPU with the CPU's per-pixel rays; the buffers are also kept there.
+    ``normals`` also writes ``RayBuffers.normal``."""
     r = default_renderer()
-    r.raycast(data, labels, lut, rays, params, shading, occupancy, block)
+    r.raycast(data, labels, lut, rays, params, shading, occupancy, block, normals=normals)
     return r.read_buffers()
 
 

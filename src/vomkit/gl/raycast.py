@@ -1,4 +1,5 @@
-"""The ray-casting pass on the GPU (SPEC step 1): textures in, three buffers out.
+"""The ray-casting pass on the GPU (SPEC step 1): textures in, three buffers out (four with
+the normal buffer).
 
 The volume, the label volume and the empty-space block grid are 3D textures in their own
 voxel types (int16 as R16I, uint8 as R8UI, ...; float64 is narrowed to float32), read with
@@ -165,10 +166,11 @@ class RaycastPass:
     def run(
         self, volume, labels, lut: LookupTable, lut_buffer, params: RaycastParams,
         shading: ShadingParams, occupancy: np.ndarray | None, block: int, outputs,
-        rays: RaySetup | None = None, frame: dict | None = None,
+        rays: RaySetup | None = None, frame: dict | None = None, normal=None,
     ) -> None:  # fmt: skip
-        """Cast into ``outputs`` = (color, depth, ids) textures; ``volume`` and ``labels`` are
-        ``(texture, sampler_type)`` pairs (labels None: no label volume)."""
+        """Cast into ``outputs`` = (color, depth, ids) textures, and the normal buffer into
+        the RGBA32F texture ``normal`` (xyz) when one is given; ``volume`` and ``labels``
+        are ``(texture, sampler_type)`` pairs (labels None: no label volume)."""
         (dummy_tex, dummy_sampler), dummy_blocks = self._dummies()
         vol_tex, vol_sampler = volume
         lab_tex, lab_sampler = labels if labels is not None else (dummy_tex, dummy_sampler)
@@ -189,6 +191,8 @@ class RaycastPass:
         color.bind_to_image(0, read=False, write=True)
         depth.bind_to_image(1, read=False, write=True)
         ids.bind_to_image(2, read=False, write=True)
+        if normal is not None:
+            normal.bind_to_image(3, read=False, write=True)
         values = {
             "u_size": (width, height),
             "u_dims": (nx, ny, nz),
@@ -200,6 +204,7 @@ class RaycastPass:
             "u_id_steps": id_search_steps(params),
             "u_has_labels": labels is not None,
             "u_shade": bool(shading.enabled),
+            "u_normals": normal is not None,
             "u_ka": float(shading.ambient),
             "u_kd": float(shading.diffuse),
             "u_ks": float(shading.specular),

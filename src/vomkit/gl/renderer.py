@@ -1,7 +1,9 @@
 """``GlRenderer``: the GPU state of one view (volume textures, ray buffers, VOM tables).
 
 The three ray buffers stay on the GPU after a cast, so ``shade`` (a VOM parameter change)
-is three dispatches and, with ``read=False``, moves nothing through the CPU. Buffers read
+is three dispatches and, with ``read=False``, moves nothing through the CPU. A cast with
+``normals=True`` also writes the normal buffer (an RGBA32F texture made on first use), which
+``read_buffers`` then returns as ``RayBuffers.normal``. Buffers read
 back with ``read_buffers`` (or uploaded with ``upload_buffers``) are remembered by identity,
 so ``shade_buffers(frame.buffers, ..., backend="gl")`` on them uploads nothing either.
 """
@@ -65,10 +67,12 @@ class GlRenderer:
         self._lut = _Cached()
         self._targets: dict = {}
         self._size: tuple[int, int] | None = None
+        self._has_normal = False  # the last cast wrote the "normal" target
         self._resident: tuple | None = None  # weakrefs to the arrays the GPU buffers hold
 
     # -- GPU buffers -------------------------------------------------------------------
     def _ensure_targets(self, width: int, height: int):
+        self._has_normal = False
         if self._size != (width, height):
             for tex in self._targets.values():
                 tex.release()
@@ -84,6 +88,16 @@ class GlRenderer:
         t = self._targets
         return t["color"], t["depth"], t["ids"]
 
+    def _normal_target(self, normals: bool):
+        """The normal buffer's texture (made on first use at this size), or None."""
+        if not normals:
+            return None
+        tex = self._targets.get("normal")
+        if tex is None:
+            tex = self._targets["normal"] = self.ctx.texture(self._size, 4, dtype="f4")
+        self._has_normal = True
+        return tex
+
     def _lut_buffer(self, lut: LookupTable):
         table = np.ascontiguousarray(lut.table, dtype=np.float32)
         return self._lut.get(lut, lambda _: self.ctx.buffer(table.tobytes()))
@@ -93,38 +107,43 @@ class GlRenderer:
     def raycast(
         self, data: np.ndarray, labels: np.ndarray | None, lut: LookupTable, rays: RaySetup,
         params: RaycastParams, shading: ShadingParams, occupancy: np.ndarray | None = None,
-        block: int = 8,
+        block: int = 8, normals: bool = False,
     ) -> None:  # fmt: skip
-        """Cast the rays of ``rays`` (uploaded per pixel); the buffers stay on the GPU."""
+        """Cast the rays of ``rays`` (uploaded per pixel); the buffers stay on the GPU.
+        ``normals`` also writes the normal buffer."""
         height, width = rays.t_enter.shape
         targets = self._ensure_targets(width, height)
+        normal = self._normal_target(normals)
         vol = self._volume.get(data, lambda a: volume_texture(self.ctx, a))
         lab = None
         if labels is not None:
             lab = self._labels.get(labels, lambda a: volume_texture(self.ctx, a))
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), params, shading,
-                          occupancy, block, targets, rays=rays)  # fmt: skip
+                          occupancy, block, targets, rays=rays, normal=normal)  # fmt: skip
 
     @gl_thread
     def raycast_camera(
         self, volume: Volume, camera: Camera, size: tuple[int, int], lut: LookupTable,
         params: RaycastParams, shading: ShadingParams, occupancy: np.ndarray | None = None,
-        block: int = 8,
+        block: int = 8, normals: bool = False,
     ) -> None:  # fmt: skip
-        """Cast with the rays generated in the shader (no per-pixel set-up on the CPU)."""
+        """Cast with the rays generated in the shader (no per-pixel set-up on the CPU).
+        ``normals`` also writes the normal buffer."""
         width, height = (int(v) for v in size)
         frame = frame_uniforms(volume, camera, width, height, params, shading)
         targets = self._ensure_targets(width, height)
+        normal = self._normal_target(normals)
         vol = self._volume.get(volume.data, lambda a: volume_texture(self.ctx, a))
         lab = None
         if volume.labels is not None:
             lab = self._labels.get(volume.labels, lambda a: volume_texture(self.ctx, a))
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), params, shading,
-                          occupancy, block, targets, frame=frame)  # fmt: skip
+                          occupancy, block, targets, frame=frame, normal=normal)  # fmt: skip
 
     @gl_thread
     def read_buffers(self) -> RayBuffers:
-        """The GPU's color, depth and ids as arrays (row 0 at the top, as every backend)."""
+        """The GPU's color, depth and ids as arrays (row 0 at the top, as every backend), and
+        the normal buffer when the last cast wrote one (else ``normal`` is None)."""
         if self._size is None:
             raise RuntimeError("nothing has been cast or uploaded yet")
         width, height = self._size
@@ -132,7 +151,12 @@ class GlRenderer:
         color = np.frombuffer(t["color"].read(), np.float32).reshape(height, width, 4)
         depth = np.frombuffer(t["depth"].read(), np.float32).reshape(height, width)
         ids = np.frombuffer(t["ids"].read(), np.int32).reshape(height, width)
-        buffers = RayBuffers(color=color.copy(), depth=depth.copy(), ids=ids.copy())
+        normal = None
+        if self._has_normal:
+            rgba = np.frombuffer(t["normal"].read(), np.float32).reshape(height, width, 4)
+            normal = np.ascontiguousarray(rgba[..., :3])
+        buffers = RayBuffers(color=color.copy(), depth=depth.copy(), ids=ids.copy(),
+                             normal=normal)  # fmt: skip
         self._remember(buffers)
         return buffers
 

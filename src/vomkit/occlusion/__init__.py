@@ -3,7 +3,8 @@
 - ``groundtruth``: the reference obscurance renderer (numba, slow and exact).
 - ``operators``: ``vom`` (SPEC), ``vom-clamped``, ``vom-plane`` (summed-area tables) and
   ``ssao``, ``hbao`` (screen space, normals from the depth buffer), all on the ray caster's
-  buffers, each sized in pixels or millimetres (``geometry``).
+  buffers, each sized in pixels or millimetres (``geometry``); ``vom-volume``
+  (``volume_field``) in object space, from the normal buffer and the volume's extinction.
 - ``shading``: vicinity shading with any operator, composed with halos.
 - ``compare``: the study behind ``vomkit compare``: metrics, figure and table.
 """

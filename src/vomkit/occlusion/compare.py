@@ -25,7 +25,8 @@ from ..volume import Volume
 from ..vom import over_background
 from .geometry import view_geometry
 from .groundtruth import GroundTruth, ground_truth_occlusion
-from .operators import OPERATORS, occlusion_term
+from .operators import OPERATORS, needs_volume, occlusion_term
+from .volume_field import VolumeSource
 
 
 def _ranks(a: np.ndarray) -> np.ndarray:
@@ -105,15 +106,20 @@ def time_operators(
     params: RaycastParams | None = None,
     repeats: int = 15,
 ) -> dict[str, float]:
-    """Median milliseconds of each operator's term on a ``size`` frame of the scene."""
-    buffers = raycast(volume, tf, camera, size, params=params)
+    """Median milliseconds of each operator's term on a ``size`` frame of the scene (for
+    ``vom-volume`` the per-frame lookup; its field, built once per transfer function and
+    radius, is built by the warm-up call and timed by ``time_field``)."""
+    normals = any(needs_volume(n) for n in operators)
+    buffers = raycast(volume, tf, camera, size, params=params, normals=normals)
     geometry = view_geometry(volume, camera, size)
+    source = VolumeSource(volume, tf)
     mask = buffers.foreground
     out = {}
     for name in operators:
 
         def run(name=name):
-            return occlusion_term(name, buffers.depth, mask, geometry, size_mm=radius_mm)
+            return occlusion_term(name, buffers.depth, mask, geometry, size_mm=radius_mm,
+                                  normal=buffers.normal, source=source)  # fmt: skip
 
         run()  # warm-up: JIT compile / load from cache
         times = []
@@ -123,6 +129,29 @@ def time_operators(
             times.append(time.perf_counter() - t)
         out[name] = 1000.0 * float(np.median(times))
     return out
+
+
+def time_field(
+    volume: Volume, tf: TransferFunction, radius_mm: float, *, repeats: int = 5
+) -> dict[str, float]:
+    """``vom-volume``'s set-up, median milliseconds: ``field`` (the block extinction grid,
+    once per transfer function) and ``filter`` (its box filter, once per radius), both built
+    from scratch each time (JIT compile time excluded by a warm-up)."""
+    from .volume_field import box_mean, extinction_field, field_block
+
+    block = field_block(volume, radius_mm)
+    fields, filters = [], []
+    for i in range(repeats + 1):
+        t0 = time.perf_counter()
+        extinction = extinction_field(volume, tf, block, cache=False)
+        t1 = time.perf_counter()
+        box_mean(extinction.sigma, extinction.half_blocks(radius_mm))
+        t2 = time.perf_counter()
+        if i:  # the first is the warm-up
+            fields.append(t1 - t0)
+            filters.append(t2 - t1)
+    return {"field": 1000.0 * float(np.median(fields)),
+            "filter": 1000.0 * float(np.median(filters))}  # fmt: skip
 
 
 def compare_operators(
@@ -141,7 +170,8 @@ def compare_operators(
     """Ground truth and every operator (sized ``radius_mm``) on one ``size`` frame."""
     seconds = {}
     t0 = time.perf_counter()
-    buffers = raycast(volume, tf, camera, size, params=params)
+    normals = any(needs_volume(n) for n in operators)
+    buffers = raycast(volume, tf, camera, size, params=params, normals=normals)
     t1 = time.perf_counter()
     truth = ground_truth_occlusion(
         volume, tf, camera, size, radius_mm=radius_mm, rays=rays, params=params
@@ -151,8 +181,17 @@ def compare_operators(
     geometry = view_geometry(volume, camera, size)
     mask = buffers.foreground
     valid = mask & truth.foreground
+    source = VolumeSource(volume, tf)
     terms = {
-        name: occlusion_term(name, buffers.depth, mask, geometry, size_mm=radius_mm)
+        name: occlusion_term(
+            name,
+            buffers.depth,
+            mask,
+            geometry,
+            size_mm=radius_mm,
+            normal=buffers.normal,
+            source=source,
+        )  # fmt: skip
         for name in operators
     }
     ms = (

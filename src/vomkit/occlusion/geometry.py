@@ -33,6 +33,8 @@ class ViewGeometry:
         z_offset_mm: view-space Z of depth ``z = 0`` (the box's near side), mm.
         focal_mm: eye to focal plane (perspective); 1.0 for orthographic (unused).
         perspective: whether the lateral scale grows with Z.
+        to_world: (3, 4) float64, view space -> world mm (``world = M[:, :3] @ XYZ + M[:, 3]``),
+            for the object-space operators; None when the volume and camera are unknown.
     """
 
     xs: np.ndarray
@@ -41,6 +43,7 @@ class ViewGeometry:
     z_offset_mm: float
     focal_mm: float
     perspective: bool
+    to_world: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -58,6 +61,13 @@ class ViewGeometry:
         scale = z / self.focal_mm if self.perspective else np.ones_like(z)
         return np.stack([self.xs[None, :] * scale, self.ys[:, None] * scale, z], axis=-1)
 
+    def world_positions(self, depth: np.ndarray) -> np.ndarray:
+        """(H, W, 3) float64 world positions (mm) of every depth sample."""
+        if self.to_world is None:
+            raise ValueError("this view geometry has no world frame (volume and camera unknown)")
+        m = self.to_world
+        return self.positions(depth) @ m[:, :3].T + m[:, 3]
+
 
 def view_geometry(volume: Volume, camera: Camera, size: tuple[int, int]) -> ViewGeometry:
     """The geometry of a ``size = (width, height)`` frame of ``volume`` seen by ``camera``."""
@@ -70,10 +80,17 @@ def view_geometry(volume: Volume, camera: Camera, size: tuple[int, int]) -> View
     aspect = width / height
     xs = ((np.arange(width) + 0.5) / width * 2.0 - 1.0) * aspect * frame.half_height
     ys = (1.0 - (np.arange(height) + 0.5) / height * 2.0) * frame.half_height
+    axes = np.stack([frame.right, frame.up, frame.forward], axis=1)  # columns: X, Y, Z
     if frame.perspective:
-        eye_z = float((frame.center - frame.distance * frame.forward) @ frame.forward)
-        return ViewGeometry(xs, ys, extent, zmin - eye_z, frame.distance, True)
-    return ViewGeometry(xs, ys, extent, 0.0, 1.0, False)
+        eye = frame.center - frame.distance * frame.forward
+        eye_z = float(eye @ frame.forward)
+        to_world = np.concatenate([axes, eye[:, None]], axis=1)
+        return ViewGeometry(xs, ys, extent, zmin - eye_z, frame.distance, True, to_world)
+    # Orthographic Z counts from the box's near side: world = focal + X r + Y u + (Z + zmin
+    # - focal . f) f.
+    base = frame.center + (zmin - float(frame.center @ frame.forward)) * frame.forward
+    to_world = np.concatenate([axes, base[:, None]], axis=1)
+    return ViewGeometry(xs, ys, extent, 0.0, 1.0, False, to_world)
 
 
 def default_geometry(shape: tuple[int, int]) -> ViewGeometry:

@@ -11,10 +11,14 @@ operator puts where vicinity shading has ``max(avg - d, 0)``:
 | ``ssao`` | normal-oriented hemisphere sampling | occlusion in [0, 1] |
 | ``hbao`` | horizon-based, cosine-weighted | occlusion in [0, 1] |
 | ``hbao-smooth`` | ``hbao`` with 5x5-smoothed normals, receiver 0.5 mm off | occlusion in [0, 1] |
+| ``vom-volume`` | ``1 - exp(-R * mean extinction)`` of a box in front of the surface | [0, 1] |
 
 The radius ``R`` is ``size_mm`` when given, else ``size_px`` pixels at the focal plane (the
 volume's centre). The SAT operators use a window of half-size ``size_px`` (or ``size_mm``
 converted at the focal plane); the screen-space ones convert ``R`` at each pixel's own depth.
+
+``vom-volume`` works in object space: it reads the ray caster's normal buffer and the
+volume's extinction field (``source``, a ``volume_field.VolumeSource``) besides the depth.
 """
 
 from __future__ import annotations
@@ -27,11 +31,14 @@ from .geometry import ViewGeometry
 from .hbao_smooth import NORMAL_BLUR, hbao_smooth_term
 from .sat_operators import MEAN_TABLES, PLANE_TABLES, sat_term
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES, screen_space_term
+from .volume_field import VolumeSource, volume_term
 
 OPERATORS = OCCLUSION_OPERATORS
 #: Operators whose term is an occlusion fraction; their factor is read as ``factor / 4``
 #: so that the default factor (4) darkens by exactly the estimated occlusion.
-FRACTION_OPERATORS = ("ssao", "hbao", "hbao-smooth")
+FRACTION_OPERATORS = ("ssao", "hbao", "hbao-smooth", "vom-volume")
+#: Operators that read the normal buffer and the volume (``RayBuffers.normal``, ``source``).
+OBJECT_SPACE_OPERATORS = ("vom-volume",)
 FRACTION_FACTOR_UNIT = 4.0
 
 
@@ -51,9 +58,16 @@ def operator_sizes(
     return max(1, int(round(size_mm / geometry.pixel_mm))), float(size_mm)
 
 
+def needs_volume(name: str) -> bool:
+    """Whether operator ``name`` reads the normal buffer and the volume."""
+    return check_operator(name) in OBJECT_SPACE_OPERATORS
+
+
 def lookups_per_pixel(name: str) -> int:
     """Depth or table reads per receiving pixel: fixed by the operator, never by its radius."""
     check_operator(name)
+    if name == "vom-volume":
+        return 1 + 3 + 8  # depth, normal, one trilinear lookup of the box-filtered field
     if name in ("vom", "vom-clamped"):
         return 4 * MEAN_TABLES
     if name == "vom-plane":
@@ -72,14 +86,24 @@ def occlusion_term(
     *,
     size_px: int = 10,
     size_mm: float | None = None,
+    normal: np.ndarray | None = None,
+    source: VolumeSource | None = None,
 ) -> np.ndarray:
     """The operator's darkening term, (H, W) float64 >= 0, 0 off ``mask``.
 
     ``depth``: SPEC's z (0 near, 1 far side of the bounding box; background 1.0). ``mask``:
-    the receiving pixels (the selected foreground).
+    the receiving pixels (the selected foreground). ``normal`` (the ray caster's normal
+    buffer) and ``source`` (the volume and transfer function): for ``vom-volume`` only.
     """
     check_operator(name)
     window, radius = operator_sizes(geometry, size_px, size_mm)
+    if name == "vom-volume":
+        if normal is None or source is None or geometry.to_world is None:
+            raise ParameterError(
+                "occlusion operator vom-volume reads the volume and the ray caster's normal "
+                "buffer: render the frame with it (vomkit.render / raycast(normals=True))"
+            )
+        return volume_term(depth, mask, normal, geometry, source, radius)
     if name == "vom":
         return sat_term(depth, mask, window, plane=False)
     clamp = radius / geometry.extent_mm

@@ -183,12 +183,59 @@ def hbao_smooth_reference(depth, mask, geometry: ViewGeometry, radius_mm):
     return _masked_blur3(raw, mask)
 
 
+def _box_weights(n: int, half: float) -> np.ndarray:
+    """(n, n): the share of cell i (spanning [i - 0.5, i + 0.5]) in the box [u - h, u + h]."""
+    w = np.zeros((n, n))
+    for u in range(n):
+        for i in range(n):
+            w[u, i] = max(min(u + half, i + 0.5) - max(u - half, i - 0.5), 0.0) / (2.0 * half)
+    return w
+
+
+def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, radius_mm):
+    """``vom-volume`` from its definition: the transfer function evaluated at every voxel,
+    block means by reshaping, the box as explicit per-axis weights, a plain trilinear."""
+    from .volume_field import BOX, MAX_ALPHA, OFFSET_MM, field_block
+
+    volume, tf = source.volume, source.tf
+    block = field_block(volume, radius_mm)
+    spacing = np.sqrt((volume.affine[:3, :3] ** 2).sum(axis=0))
+    alpha = tf.evaluate(volume.data.astype(np.float64).ravel())[:, 3].reshape(volume.shape)
+    sigma = -np.log1p(-np.clip(alpha, 0.0, MAX_ALPHA)) / spacing.min()
+    pad = [(0, -n % block) for n in sigma.shape]
+    sigma = np.pad(sigma, pad)
+    bz, by, bx = (n // block for n in sigma.shape)
+    means = sigma.reshape(bz, block, by, block, bx, block).mean(axis=(1, 3, 5))
+    half = BOX * radius_mm / (spacing * block)
+    wx, wy, wz = (_box_weights(n, h) for n, h in zip((bx, by, bz), half, strict=True))
+    grid = np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means)
+    inv = np.linalg.inv(volume.affine)
+    push = 0.5 * radius_mm + min(OFFSET_MM, 0.5 * radius_mm)
+    centres = geometry.world_positions(depth) + push * normal.astype(np.float64)
+    out = np.zeros(depth.shape)
+    for r, c in zip(*np.nonzero(mask), strict=True):
+        q = (inv[:3, :3] @ centres[r, c] + inv[:3, 3] - (block - 1) / 2.0) / block
+        base = np.floor(q).astype(int)
+        f = q - base
+        total = 0.0
+        for corner in np.ndindex(2, 2, 2):  # (dx, dy, dz); outside the grid counts as 0
+            i, j, k = base + corner
+            if 0 <= i < bx and 0 <= j < by and 0 <= k < bz:
+                w = np.prod(np.where(corner, f, 1.0 - f))
+                total += w * grid[k, j, i]
+        out[r, c] = 1.0 - np.exp(-radius_mm * total)
+    return out
+
+
 def occlusion_term_reference(
-    name, depth, mask, geometry: ViewGeometry, *, size_px=10, size_mm=None
-) -> np.ndarray:
+    name, depth, mask, geometry: ViewGeometry, *, size_px=10, size_mm=None, normal=None,
+    source=None,
+) -> np.ndarray:  # fmt: skip
     """``operators.occlusion_term``, slowly."""
     check_operator(name)
     window, radius = operator_sizes(geometry, size_px, size_mm)
+    if name == "vom-volume":
+        return vom_volume_reference(depth, mask, normal, geometry, source, radius)
     clamp = radius / geometry.extent_mm
     if name == "vom":
         return sat_term_reference(depth, mask, window, plane=False)

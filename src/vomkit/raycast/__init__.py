@@ -58,6 +58,7 @@ def raycast(
     params: RaycastParams | None = None,
     shading: ShadingParams | None = None,
     backend: str = "numba",
+    normals: bool = False,
 ) -> RayBuffers:
     """Cast one ray per pixel of a ``size = (width, height)`` image through ``volume``.
 
@@ -65,6 +66,7 @@ def raycast(
     exactly 1.0) and structure-id buffers. ``backend``: ``"numba"`` (alias ``"cpu"``),
     ``"gl"`` (OpenGL compute shaders; the buffers also stay on the GPU for ``shade_buffers``),
     ``"auto"`` (gl on a hardware OpenGL device, else numba) or ``"reference"`` (numpy).
+    ``normals`` also writes ``RayBuffers.normal`` (for the object-space occlusion operators).
     """
     if backend in ("auto", "cpu"):
         from ..gl import resolve_backend
@@ -85,7 +87,7 @@ def raycast(
         renderer = default_renderer()
         # Rays generated in the shader (the same formulas as setup_rays, in float32).
         renderer.raycast_camera(volume, camera, (width, height), lut, params, shading,
-                                occupancy, BLOCK)  # fmt: skip
+                                occupancy, BLOCK, normals=normals)  # fmt: skip
         return renderer.read_buffers()
     rays = setup_rays(volume, camera, width, height, params, shading)
     lut = tf.lookup_table(lo, hi, params.sample_distance, integers=_is_integer(volume))
@@ -93,18 +95,23 @@ def raycast(
         from .numba_backend import raycast_numba
 
         if not params.skip_empty:
-            return raycast_numba(volume.data, volume.labels, lut, rays, params, shading)
+            return raycast_numba(
+                volume.data, volume.labels, lut, rays, params, shading, normals=normals
+            )
         from .skipping import BLOCK, classify_blocks
 
         occupancy = classify_blocks(*_block_ranges(volume), lut)
         cells = _cells(volume, lut)
         return raycast_numba(
-            volume.data, volume.labels, lut, rays, params, shading, occupancy, BLOCK, cells
-        )
+            volume.data, volume.labels, lut, rays, params, shading, occupancy, BLOCK, cells,
+            normals=normals,
+        )  # fmt: skip
     if backend == "reference":
         from .reference import raycast_reference
 
-        return raycast_reference(volume.data, volume.labels, lut, rays, params, shading)
+        return raycast_reference(
+            volume.data, volume.labels, lut, rays, params, shading, normals=normals
+        )
     raise ParameterError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
 
 

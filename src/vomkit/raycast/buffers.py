@@ -20,11 +20,18 @@ class RayBuffers:
             Background (the ray never reaches the threshold) holds exactly 1.0.
         ids: (H, W) int32 label id at that same sample (nearest voxel); 0 for background or
             unlabeled.
+        normal: (H, W, 3) float32 unit world-space normal at the depth sample, or None when
+            not asked for (``raycast(..., normals=True)``): the sum of the world gradients of
+            the visible samples up to and including the depth sample, each turned to face
+            the viewer and weighted by its compositing weight ``(1 - A) * alpha``,
+            normalized; ``-view direction`` where that sum vanishes; zeros on background.
+            Occlusion operators in object space (``vom-volume``) read it.
     """
 
     color: np.ndarray
     depth: np.ndarray
     ids: np.ndarray
+    normal: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

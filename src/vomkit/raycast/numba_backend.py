@@ -140,13 +140,14 @@ def _raycast_kernel(
     data, labels, has_labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
     shade, ka, kd, ks, shininess, shininess_int, gmat, light,
-    occupancy, coarse, cells, block, tile, tile_order, color, depth, ids,
+    occupancy, coarse, cells, block, tile, tile_order, color, depth, ids, normal,
 ):  # fmt: skip
     height, width = t_enter.shape
     nz, ny, nx = data.shape
     nlut = lut.shape[0]
     skip = occupancy.shape[0] > 0
     use_cells = cells.shape[0] > 0
+    want_normal = normal.shape[0] > 0
     inv_step = 1.0 / step
     block_shift = 0
     while (1 << block_shift) < block:
@@ -171,6 +172,9 @@ def _raycast_kernel(
                 hit_z = 1.0
                 hit_id = 0
                 hit = False
+                nsx = 0.0  # the normal's compositing-weighted sum (want_normal)
+                nsy = 0.0
+                nsz = 0.0
                 t0 = t_enter[row, col]
                 t1 = t_exit[row, col]
                 ox = origin[row, col, 0]
@@ -182,9 +186,12 @@ def _raycast_kernel(
                 idx = 1.0 / dx if dx != 0.0 else 0.0
                 idy = 1.0 / dy if dy != 0.0 else 0.0
                 idz = 1.0 / dzv if dzv != 0.0 else 0.0
-                hx = light[0] - view_dir[row, col, 0]
-                hy = light[1] - view_dir[row, col, 1]
-                hz = light[2] - view_dir[row, col, 2]
+                vdx = view_dir[row, col, 0]
+                vdy = view_dir[row, col, 1]
+                vdz = view_dir[row, col, 2]
+                hx = light[0] - vdx
+                hy = light[1] - vdy
+                hz = light[2] - vdz
                 hn = math.sqrt(hx * hx + hy * hy + hz * hz)
                 if hn > 0.0:
                     hx /= hn
@@ -272,7 +279,9 @@ def _raycast_kernel(
                     cr = lut[li, 0] * (1.0 - f) + lut[li + 1, 0] * f
                     cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
                     cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
-                    if shade:
+                    w = (1.0 - acc_a) * a
+                    wx = wy = wz = 0.0
+                    if shade or (want_normal and not hit):
                         # The gradient only where the sample is visible.
                         gx, gy, gz = _cell_gradient(
                             data, ci, cj, ck, fx, fy, fz,
@@ -281,6 +290,17 @@ def _raycast_kernel(
                         wx = gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz
                         wy = gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz
                         wz = gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz
+                        if want_normal and not hit:
+                            # Each sample's gradient turned to face the viewer, weighted.
+                            if wx * vdx + wy * vdy + wz * vdz > 0.0:
+                                nsx -= w * wx
+                                nsy -= w * wy
+                                nsz -= w * wz
+                            else:
+                                nsx += w * wx
+                                nsy += w * wy
+                                nsz += w * wz
+                    if shade:
                         gl = math.sqrt(wx * wx + wy * wy + wz * wz)
                         if gl > 1e-12:
                             ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) / gl
@@ -298,7 +318,6 @@ def _raycast_kernel(
                         cr = cr * diff + spec
                         cg = cg * diff + spec
                         cb = cb * diff + spec
-                    w = (1.0 - acc_a) * a
                     acc_r += w * cr
                     acc_g += w * cg
                     acc_b += w * cb
@@ -322,6 +341,16 @@ def _raycast_kernel(
                 color[row, col, 3] = min(acc_a, 1.0)
                 depth[row, col] = hit_z
                 ids[row, col] = hit_id
+                if want_normal and hit:
+                    nl = math.sqrt(nsx * nsx + nsy * nsy + nsz * nsz)
+                    if nl > 1e-12:
+                        normal[row, col, 0] = nsx / nl
+                        normal[row, col, 1] = nsy / nl
+                        normal[row, col, 2] = nsz / nl
+                    else:  # no gradient up to the depth sample: face the viewer
+                        normal[row, col, 0] = -vdx
+                        normal[row, col, 1] = -vdy
+                        normal[row, col, 2] = -vdz
 
 
 TILE = 8
@@ -352,8 +381,12 @@ def raycast_numba(
     occupancy: np.ndarray | None = None,
     block: int = 8,
     cells: np.ndarray | None = None,
+    normals: bool = False,
 ) -> RayBuffers:
     """Run the kernel; ``data`` (z, y, x) C-contiguous, any real dtype.
+
+    ``normals`` also writes ``RayBuffers.normal`` (the gradient is then computed for the
+    visible samples up to the depth sample even without shading).
 
     ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
     skipping; None samples every step.
@@ -362,6 +395,7 @@ def raycast_numba(
     color = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.ones((height, width), dtype=np.float32)
     ids = np.zeros((height, width), dtype=np.int32)
+    normal = np.zeros((height, width, 3) if normals else (0, 0, 3), dtype=np.float32)
     lab = _NO_LABELS if labels is None else np.ascontiguousarray(labels)
     _raycast_kernel(
         np.ascontiguousarray(data), lab, labels is not None, lut.table, lut.lo, lut.inv_step,
@@ -373,6 +407,6 @@ def raycast_numba(
         _NO_BLOCKS if occupancy is None else occupancy,
         _NO_BLOCKS if occupancy is None else coarse_occupancy(occupancy),
         _NO_BLOCKS if cells is None else cells, block, TILE,
-        tile_order(height, width), color, depth, ids,
+        tile_order(height, width), color, depth, ids, normal,
     )  # fmt: skip
-    return RayBuffers(color=color, depth=depth, ids=ids)
+    return RayBuffers(color=color, depth=depth, ids=ids, normal=normal if normals else None)

@@ -64,6 +64,8 @@ def raycast_reference(
     rays: RaySetup,
     params: RaycastParams,
     shading: ShadingParams,
+    *,
+    normals: bool = False,
 ) -> RayBuffers:
     height, width = rays.t_enter.shape
     n = height * width
@@ -88,7 +90,8 @@ def raycast_reference(
     n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
     table = lut.table.astype(np.float64)
     nlut = table.shape[0]
-    grad = central_differences(data) if shading.enabled else None
+    grad = central_differences(data) if shading.enabled or normals else None
+    nsum = np.zeros((n, 3))
     for s in range(int(n_steps.max(initial=0))):
         act = np.flatnonzero(alive & (s < n_steps))
         if act.size == 0:
@@ -104,10 +107,17 @@ def raycast_reference(
         keep = a > 0
         act, t, p, rgba, a = act[keep], t[keep], p[keep], rgba[keep], a[keep]
         c = rgba[:, :3]
-        if shading.enabled and act.size:
+        w = (1.0 - acc[act, 3]) * a
+        if grad is not None and act.size:
             # Trilinear interpolation of per-voxel central differences (edges clamped).
             g = np.stack([trilinear(c, p) for c in grad], axis=1)
             gw = g @ rays.gradient_to_world.T
+        if normals and act.size:
+            # Facing the viewer (against the view direction), weighted, until the hit.
+            facing = np.where((np.einsum("ij,ij->i", gw, v[act]) < 0)[:, None], -gw, gw)
+            before = ~hit[act]
+            nsum[act[before]] += w[before, None] * facing[before]
+        if shading.enabled and act.size:
             gl = np.linalg.norm(gw, axis=1)
             ok = gl > 1e-12
             safe = np.where(ok, gl, 1.0)
@@ -118,7 +128,6 @@ def raycast_reference(
             )
             spec = np.where(ok, shading.specular * ndh**shading.shininess, 0.0)
             c = c * diff[:, None] + spec[:, None]
-        w = (1.0 - acc[act, 3]) * a
         acc[act, :3] += w[:, None] * c
         acc[act, 3] += w
         new_hit = ~hit[act] & (acc[act, 3] >= params.opacity_threshold)
@@ -137,8 +146,14 @@ def raycast_reference(
         alive[act[acc[act, 3] >= params.termination]] = False
 
     color = np.minimum(acc, 1.0).reshape(height, width, 4).astype(np.float32)
+    normal = None
+    if normals:
+        length = np.linalg.norm(nsum, axis=1, keepdims=True)
+        unit = np.where(length > 1e-12, nsum / np.where(length > 1e-12, length, 1.0), v)
+        normal = np.where(hit[:, None], unit, 0.0).reshape(height, width, 3).astype(np.float32)
     return RayBuffers(
         color=color,
         depth=hit_z.reshape(height, width).astype(np.float32),
         ids=hit_id.reshape(height, width).astype(np.int32),
+        normal=normal,
     )

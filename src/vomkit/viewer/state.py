@@ -43,6 +43,7 @@ _OPERATOR_NOTES = {
     "ssao": "hemisphere sampling",
     "hbao": "horizon-based",
     "hbao-smooth": "hbao, smoothed normals",
+    "vom-volume": "in the volume, closest to ground truth",
 }
 #: Occlusion operators of the vicinity term (``params.OCCLUSION_OPERATORS``, in its order):
 #: key -> title shown in the UI.
@@ -273,11 +274,23 @@ def scene_from_ui(
     )
 
 
+def cast_normals(scene: Scene) -> bool:
+    """Whether the viewer casts the normal buffer: with shading on it costs nothing (the
+    gradient is computed anyway), so switching to ``vom-volume`` never re-casts; without
+    shading only while an operator reads it."""
+    from ..occlusion.operators import needs_volume
+
+    vicinity = scene.vicinity
+    return scene.shading.enabled or (vicinity.enabled and needs_volume(vicinity.operator))
+
+
 def cast_key(scene: Scene) -> tuple:
     """What the ray-cast buffers depend on. Two scenes with the same key share their buffers:
     everything else (vicinity, its operator and mm size, halos, background) is re-shaded on
-    them without re-casting."""
+    them without re-casting (an unshaded scene switching to ``vom-volume`` casts once, for
+    the normal buffer: ``cast_normals``)."""
     return (
+        cast_normals(scene),
         scene.volume,
         scene.labels,
         scene.transfer_function,

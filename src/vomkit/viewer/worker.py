@@ -30,12 +30,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..occlusion.geometry import view_geometry
+from ..occlusion.volume_field import VolumeSource
 from ..raycast import RayBuffers, raycast
 from ..render import shade_buffers
 from ..scene import Scene
 from ..volume import Volume
 from .display import display_image, to_uint8
-from .state import cast_key
+from .state import cast_key, cast_normals
 
 #: Reduced resolutions tried while dragging, largest first.
 INTERACTIVE_SCALES = (1.0, 1 / 2, 1 / 3, 1 / 4, 1 / 6, 1 / 8)
@@ -210,30 +211,33 @@ class RenderWorker:
 
                 traceback.print_exc()
 
-    def _buffers(self, scene: Scene) -> tuple[RayBuffers, float]:
+    def _buffers(self, scene: Scene) -> tuple[RayBuffers, VolumeSource, float]:
         key = cast_key(scene)
-        buffers = self._cache.get(key)
-        if buffers is not None:
+        kept = self._cache.get(key)
+        if kept is not None:
             self._cache.move_to_end(key)
-            return buffers, 0.0
+            return kept[0], kept[1], 0.0
         t0 = time.perf_counter()
+        tf = scene.resolve_tf(self.volume.data)
         buffers = raycast(
             self.volume,
-            scene.resolve_tf(self.volume.data),
+            tf,
             scene.camera,
             scene.size,
             params=scene.raycast,
             shading=scene.shading,
             backend=self.backend,
+            normals=cast_normals(scene),
         )
         dt = time.perf_counter() - t0
         self.casts += 1
         rays = scene.size[0] * scene.size[1]
         self.seconds_per_ray = 0.5 * self.seconds_per_ray + 0.5 * dt / max(rays, 1)
-        self._cache[key] = buffers
+        source = VolumeSource(self.volume, tf)
+        self._cache[key] = (buffers, source)
         while len(self._cache) > self._keep:
             self._cache.popitem(last=False)
-        return buffers, dt
+        return buffers, source, dt
 
     def _render(self, req: RenderRequest, *, encode: bool) -> RenderResult:
         scale = 1.0
@@ -244,7 +248,7 @@ class RenderWorker:
         scene = scaled_scene(req.scene, scale)
         try:
             with self._render_lock:
-                buffers, raycast_s = self._buffers(scene)
+                buffers, source, raycast_s = self._buffers(scene)
                 t1 = time.perf_counter()
                 final = None
                 if req.display == "final":
@@ -252,6 +256,7 @@ class RenderWorker:
                         buffers, scene.vicinity, scene.halo, scene.background,
                         backend="numpy" if self.backend == "reference" else self.backend,
                         geometry=view_geometry(self.volume, scene.camera, scene.size),
+                        source=source,
                     )  # fmt: skip
                 shown = display_image(req.display, buffers, final, scene.halo, scene.background)
                 image = to_uint8(shown)

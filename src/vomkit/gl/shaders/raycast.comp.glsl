@@ -18,6 +18,8 @@ layout(std430, binding = 1) readonly buffer Rays { vec4 rays[]; };  // 4 vec4 pe
 layout(rgba32f, binding = 0) writeonly uniform image2D u_color;
 layout(r32f, binding = 1) writeonly uniform image2D u_depth;
 layout(r32i, binding = 2) writeonly uniform iimage2D u_ids;
+// The normal buffer (RayBuffers.normal, xyz; w = 0), bound and written only when u_normals.
+layout(rgba32f, binding = 3) writeonly uniform image2D u_normal;
 
 uniform ivec2 u_size;  // (width, height)
 uniform ivec3 u_dims;  // (nx, ny, nz)
@@ -30,6 +32,7 @@ uniform float u_termination;
 uniform int u_id_steps;
 uniform bool u_has_labels;
 uniform bool u_shade;
+uniform bool u_normals;  // also write u_normal
 uniform float u_ka;
 uniform float u_kd;
 uniform float u_ks;
@@ -183,6 +186,7 @@ void main() {
     float hit_z = 1.0;
     int hit_id = 0;
     bool hit = false;
+    vec3 nsum = vec3(0.0);  // the normal's compositing-weighted sum (u_normals)
     vec3 h = u_light - view_dir;
     float hn = length(h);
     if (hn > 0.0) h /= hn;
@@ -215,7 +219,9 @@ void main() {
             }
         }
         vec3 g = vec3(0.0);
-        float v = u_shade ? trilinear_gradient(p, g) : trilinear(p);
+        // The gradient where shading or the normal (up to the depth sample) needs it.
+        bool want_grad = u_shade || (u_normals && !hit);
+        float v = want_grad ? trilinear_gradient(p, g) : trilinear(p);
         float u = clamp((v - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
         int li = min(int(u), u_nlut - 2);
         float f = u - float(li);
@@ -226,8 +232,20 @@ void main() {
             continue;
         }
         vec3 c = rgba.rgb;
+        float wgt = (1.0 - acc.a) * a;
+        vec3 w = vec3(0.0);
+        if (want_grad) {
+            w = u_gmat * g;
+            if (u_normals && !hit) {
+                // Each sample's gradient turned to face the viewer, weighted.
+                if (dot(w, view_dir) > 0.0) {
+                    nsum -= wgt * w;
+                } else {
+                    nsum += wgt * w;
+                }
+            }
+        }
         if (u_shade) {
-            vec3 w = u_gmat * g;
             float gl = length(w);
             float diff, spec;
             if (gl > 1e-12) {
@@ -247,7 +265,6 @@ void main() {
             }
             c = c * diff + spec;
         }
-        float wgt = (1.0 - acc.a) * a;
         acc.rgb += wgt * c;
         acc.a += wgt;
         if (!hit && acc.a >= u_threshold) {
@@ -266,4 +283,13 @@ void main() {
     imageStore(u_color, pix, min(acc, vec4(1.0)));
     imageStore(u_depth, pix, vec4(hit_z));
     imageStore(u_ids, pix, ivec4(hit_id));
+    if (u_normals) {
+        vec3 nrm = vec3(0.0);
+        if (hit) {
+            float nl = length(nsum);
+            // No gradient up to the depth sample: face the viewer.
+            nrm = nl > 1e-12 ? nsum / nl : -view_dir;
+        }
+        imageStore(u_normal, pix, vec4(nrm, 0.0));
+    }
 }

@@ -1,0 +1,275 @@
+"""vom-volume: the normal buffer, the extinction field, the operator and its fidelity."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import vomkit
+from vomkit import Camera, HaloParams, ShadingParams, VicinityParams
+from vomkit.errors import ParameterError
+from vomkit.occlusion import lookups_per_pixel, occlusion_term, view_geometry
+from vomkit.occlusion.compare import compare_operators, pearson
+from vomkit.occlusion.reference import occlusion_term_reference
+from vomkit.occlusion.volume_field import (
+    BOX,
+    MAX_BLOCKS,
+    OFFSET_MM,
+    VolumeSource,
+    box_mean,
+    extinction_field,
+    field_block,
+)
+from vomkit.raycast import raycast
+from vomkit.render import render, shade
+from vomkit.transfer import TransferFunction
+from vomkit.volume import volume_from_array
+
+# Integer data, an exact lookup table: opaque above 700, clear below 300.
+TF = TransferFunction(
+    color_points=[(0, 1, 1, 1), (1000, 1, 1, 1)],
+    opacity_points=[(0, 0), (300, 0), (700, 1), (1000, 1)],
+)
+
+
+def _grid(shape):
+    k, j, i = np.meshgrid(*[np.arange(n, dtype=float) for n in shape], indexing="ij")
+    return i, j, k
+
+
+def _scene(signed_distance, spacing=(1.0, 1.0, 1.0)):
+    """Material where the signed distance (voxels, > 0 outside) is negative, 1-voxel ramp."""
+    data = np.rint(np.clip(0.5 - signed_distance, 0.0, 1.0) * 1000).astype(np.int16)
+    return volume_from_array(data, spacing=spacing)
+
+
+def _sphere(n=40, r=12.0):
+    i, j, k = _grid((n, n, n))
+    c = (n - 1) / 2.0
+    return _scene(np.sqrt((i - c) ** 2 + (j - c) ** 2 + (k - c) ** 2) - r), c
+
+
+# -- the normal buffer -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shaded", [False, True], ids=["flat", "shaded"])
+def test_normals_match_the_reference_and_leave_the_rest_unchanged(shaded):
+    vol = vomkit.sample(48)
+    tf = vomkit.Scene().resolve_tf(vol.data)
+    cam = Camera(azimuth=35.0, elevation=15.0)
+    shading = ShadingParams(enabled=shaded)
+    with_n = raycast(vol, tf, cam, (40, 36), shading=shading, normals=True)
+    without = raycast(vol, tf, cam, (40, 36), shading=shading)
+    ref = raycast(vol, tf, cam, (40, 36), shading=shading, normals=True, backend="reference")
+    assert without.normal is None
+    for a, b in ((with_n.color, without.color), (with_n.depth, without.depth)):
+        np.testing.assert_array_equal(a, b)
+    fg = with_n.depth < 1.0
+    assert fg.sum() > 300
+    np.testing.assert_allclose(with_n.normal, ref.normal, atol=2e-5)
+    np.testing.assert_allclose(np.linalg.norm(with_n.normal[fg], axis=-1), 1.0, atol=1e-5)
+    assert (with_n.normal[~fg] == 0).all()
+
+
+def test_normals_of_a_sphere_point_outwards():
+    vol, c = _sphere()
+    for cam in (Camera(azimuth=20.0, elevation=30.0), Camera(projection="orthographic")):
+        b = raycast(vol, TF, cam, (32, 32), normals=True)
+        fg = b.depth < 1.0
+        g = view_geometry(vol, cam, (32, 32))
+        p = g.world_positions(b.depth)[fg]
+        radial = p - vol.affine[:3, :3] @ np.full(3, c) - vol.affine[:3, 3]
+        radial /= np.linalg.norm(radial, axis=-1, keepdims=True)
+        cos = (b.normal[fg] * radial).sum(-1)
+        assert fg.sum() > 200 and np.median(cos) > 0.99 and cos.min() > 0.9  # a voxel sphere
+
+
+# -- the extinction field and its box filter ------------------------------------------------
+
+
+def test_block_means_are_the_extinction_of_the_transfer_function():
+    rng = np.random.default_rng(1)
+    data = rng.integers(0, 1000, (7, 9, 10)).astype(np.int16)
+    vol = volume_from_array(data, spacing=(0.5, 0.5, 2.0))  # finest axis 0.5 mm
+    field = extinction_field(vol, TF, 2, cache=False)
+    alpha = np.clip(TF.evaluate(data.astype(float).ravel())[:, 3], 0, 0.999).reshape(data.shape)
+    sigma = np.pad(-np.log1p(-alpha) / 0.5, [(0, 1), (0, 1), (0, 0)])  # outside counts as 0
+    want = sigma.reshape(4, 2, 5, 2, 5, 2).mean(axis=(1, 3, 5))
+    np.testing.assert_allclose(field.sigma, want, rtol=1e-5, atol=1e-6)
+    # Block centres: voxel i*b + (b-1)/2 is block coordinate i.
+    world = vol.affine @ np.array([2 * 3 + 0.5, 2 * 1 + 0.5, 2 * 2 + 0.5, 1.0])
+    np.testing.assert_allclose(field.world_to_block @ world, [3, 1, 2], atol=1e-12)
+    np.testing.assert_allclose(field.block_mm, [1.0, 1.0, 4.0])
+    # Cached per transfer function; a new one rebuilds.
+    assert extinction_field(vol, TF, 2) is extinction_field(vol, TF, 2)
+    other = replace(TF, opacity_points=((0, 0), (100, 0), (700, 1), (1000, 1)))
+    assert extinction_field(vol, other, 2) is not extinction_field(vol, TF, 2)
+
+
+def test_box_mean_is_the_exact_box_integral():
+    rng = np.random.default_rng(2)
+    a = rng.random((5, 6, 7)).astype(np.float32)
+    half = np.array([1.3, 0.7, 2.2])
+
+    def weights(n, h):
+        w = np.zeros((n, n))
+        for u in range(n):
+            for i in range(n):
+                w[u, i] = max(min(u + h, i + 0.5) - max(u - h, i - 0.5), 0.0) / (2 * h)
+        return w
+
+    want = np.einsum("zk,yj,xi,kji->zyx", weights(5, 2.2), weights(6, 0.7), weights(7, 1.3), a)
+    np.testing.assert_allclose(box_mean(a, half), want, atol=1e-6)
+    ones = np.ones((9, 9, 9), np.float32)
+    assert box_mean(ones, np.array([2.0, 2.0, 2.0]))[4, 4, 4] == pytest.approx(1.0)
+
+
+def test_block_size_follows_the_radius_and_the_memory_cap():
+    vol = volume_from_array(np.zeros((16, 16, 16), np.int16))  # 1 mm voxels
+    assert field_block(vol, 8.0) == 1  # box half-size 2.8 mm: blocks of 1 mm
+    assert field_block(vol, 20.0) == 2  # 6.9 mm: 2 mm
+    assert field_block(vol, 60.0) == 8
+    big = np.lib.stride_tricks.as_strided(np.zeros(1, np.int16), (600, 512, 512), (0, 0, 0))
+    huge = volume_from_array(big)
+    b = field_block(huge, 8.0)
+    blocks = [np.prod([-(-n // m) for n in big.shape]) for m in (b // 2, b)]
+    assert b == 4 and blocks[0] > MAX_BLOCKS >= blocks[1]  # 2 would exceed 64 MB
+
+
+# -- the operator ----------------------------------------------------------------------------
+
+
+def _term(vol, tf, cam, size, radius):
+    b = raycast(vol, tf, cam, size, normals=True)
+    g = view_geometry(vol, cam, size)
+    src = VolumeSource(vol, tf)
+    mask = b.depth < 1.0
+    term = occlusion_term("vom-volume", b.depth, mask, g, size_mm=radius, normal=b.normal,
+                          source=src)  # fmt: skip
+    return term, b, g, src, mask
+
+
+@pytest.mark.parametrize("radius", [5.0, 12.0])
+@pytest.mark.parametrize("perspective", [False, True], ids=["ortho", "persp"])
+def test_operator_matches_its_numpy_reference(radius, perspective):
+    i, j, k = _grid((24, 22, 20))
+    vol = _scene(np.minimum(j - 8.5, np.hypot(i - 11, k - 9) - 3.0), spacing=(1.2, 1.0, 1.5))
+    cam = Camera(azimuth=25.0, elevation=35.0,
+                 projection="perspective" if perspective else "orthographic")  # fmt: skip
+    term, b, g, src, mask = _term(vol, TF, cam, (20, 18), radius)
+    want = occlusion_term_reference("vom-volume", b.depth, mask, g, size_mm=radius,
+                                    normal=b.normal, source=src)  # fmt: skip
+    assert mask.sum() > 100 and term.max() > 0.05
+    np.testing.assert_allclose(term, want, atol=2e-5)
+    assert (term[~mask] == 0).all() and (term >= 0).all() and (term <= 1).all()
+
+
+def test_a_plane_is_not_occluded_and_a_corner_is():
+    i, j, k = _grid((48, 40, 40))
+    cam = Camera(projection="orthographic")  # looks along -y at the floor's face
+    term, b, *_ = _term(_scene(j - 10.5), TF, cam, (24, 24), 10.0)
+    assert (b.depth[4:-4, 4:-4] < 1).all()
+    np.testing.assert_allclose(term[4:-4, 4:-4], 0.0, atol=1e-6)
+    # A wall at x <= 8.5 beside the floor: occlusion grows towards the inside corner.
+    corner = _scene(np.minimum(j - 10.5, i - 8.5))
+    term, b, g, *_ = _term(corner, TF, Camera(projection="orthographic", azimuth=-30), (40, 40),
+                           10.0)  # fmt: skip
+    p = g.world_positions(b.depth)
+    floor = (b.depth < 1) & (np.abs(p[..., 1] - 10.5) < 1.0) & (np.abs(p[..., 2] - 20) < 6)
+    x = p[..., 0][floor] - 8.5
+    t = term[floor]
+    near, far = t[(x > 0.5) & (x < 3)], t[x > 14]
+    assert near.size and far.size
+    assert near.min() > 0.3 and far.max() < 1e-3
+
+
+def test_uniform_fog_gives_beer_lambert():
+    # Semi-transparent material everywhere in front of an opaque floor: the box holds fog only.
+    sigma_voxel = 0.02
+    fog = int(round(300 + 400 * (1 - np.exp(-sigma_voxel))))  # alpha = 1 - e^-sigma there
+    i, j, k = _grid((64, 48, 64))
+    data = np.where(j <= 10, 1000, fog).astype(np.int16)
+    vol = volume_from_array(data)
+    alpha = TF.evaluate(np.array([float(fog)]))[0, 3]
+    sigma = -np.log1p(-alpha)  # per mm: 1 mm voxels
+    cam = Camera(projection="orthographic")
+    b = raycast(vol, TF, cam, (24, 24), normals=True)
+    g = view_geometry(vol, cam, (24, 24))
+    mask = np.zeros(b.depth.shape, bool)
+    mask[8:-8, 8:-8] = True
+    radius = 12.0
+    n = np.zeros(b.depth.shape + (3,), np.float32)
+    n[..., 1] = 1.0  # the floor's normal, given: the fog blurs the ray caster's
+    depth = np.full(b.depth.shape, 1.0, np.float32)
+    # Receivers 20 mm deep in the fog, so that the box (and its trilinear blur) is all fog.
+    y_plane = 25.0
+    pos = g.world_positions(np.zeros_like(depth))
+    z = (pos[..., 1] - y_plane) / g.extent_mm  # orthographic: depth is linear in -y
+    depth[:] = np.clip(z, 0, 1)
+    term = occlusion_term("vom-volume", depth, mask, g, size_mm=radius, normal=n,
+                          source=VolumeSource(vol, TF))  # fmt: skip
+    np.testing.assert_allclose(term[mask], 1.0 - np.exp(-radius * sigma), rtol=2e-3)
+
+
+def test_frames_without_normals_say_what_is_missing():
+    vol = vomkit.sample(40)
+    frame = render(vol, size=(24, 24))
+    with pytest.raises(ParameterError, match="vom-volume.*normal buffer"):
+        shade(frame, vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
+    depth = np.full((8, 8), 0.5, np.float32)
+    with pytest.raises(ParameterError, match="vom-volume"):
+        occlusion_term("vom-volume", depth, depth < 1, view_geometry(vol, Camera(), (8, 8)))
+
+
+def test_render_and_reshade_with_vom_volume():
+    vol = vomkit.sample(48)
+    vic = VicinityParams(operator="vom-volume", size_mm=15.0)
+    frame = render(vol, size=(48, 48), vicinity=vic, halo=HaloParams(enabled=False),
+                   shading=ShadingParams(enabled=False))  # fmt: skip
+    assert frame.normal is not None and frame.source is not None
+    flat = render(
+        vol,
+        size=(48, 48),
+        vicinity=replace(vic, enabled=False),
+        halo=HaloParams(enabled=False),
+        shading=ShadingParams(enabled=False),
+    )
+    fg = frame.depth < 1
+    assert flat.normal is None  # cast without normals when no operator reads them
+    darker = flat.image[fg].mean() - frame.image[fg].mean()
+    assert darker > 0.01 and (frame.image <= flat.image + 1e-6).all()
+    # A new radius re-shades the kept buffers (no ray is cast) and changes the picture.
+    wider = shade(frame, vicinity=replace(vic, size_mm=30.0))
+    assert np.abs(wider - frame.image).max() > 0.01
+    again = shade(frame)
+    np.testing.assert_array_equal(again, frame.image)
+
+
+def test_constant_cost_and_constants():
+    assert lookups_per_pixel("vom-volume") == 12  # depth, normal, 8 corners: any radius
+    assert 0 < BOX < 0.5 and OFFSET_MM == 3.0
+
+
+def test_follows_ground_truth_better_than_the_screen_space_operators():
+    # The phantom at a small size: the operator's fidelity, measured as the benchmark does.
+    vol = vomkit.sample(64)
+    tf = vomkit.Scene().resolve_tf(vol.data)
+    comp = compare_operators(
+        vol,
+        tf,
+        Camera(),
+        (64, 64),
+        radius_mm=20.0,
+        rays=64,
+        operators=("vom", "hbao-smooth", "vom-volume"),
+        timing_size=None,
+    )
+    r = {s.operator: s.pearson for s in comp.scores}
+    assert r["vom-volume"] > 0.75
+    assert r["vom-volume"] > r["hbao-smooth"] + 0.05 > r["vom"] + 0.05
+    valid = comp.valid
+    assert pearson(comp.terms["vom-volume"][valid], comp.truth.occlusion[valid]) == pytest.approx(
+        r["vom-volume"]
+    )
