@@ -69,13 +69,13 @@ class ExtinctionField:
         return BOX * float(radius_mm) / self.block_mm
 
     def filtered(self, radius_mm: float) -> np.ndarray:
-        """The box-filtered field for radius ``radius_mm`` (kept for the last few radii),
+        """The box-filtered field for radius ``radius_mm`` (kept for the last two radii),
         padded with one empty block on every side."""
         key = round(float(radius_mm), 6)
         grid = self._filtered.get(key)
         if grid is None:
             grid = np.pad(box_mean(self.sigma, self.half_blocks(radius_mm)), 1)
-            if len(self._filtered) >= 4:
+            if len(self._filtered) >= 2:  # a slider drag makes many radii: keep two
                 self._filtered.pop(next(iter(self._filtered)))
             self._filtered[key] = grid
         return grid
