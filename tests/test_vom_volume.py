@@ -273,3 +273,16 @@ def test_follows_ground_truth_better_than_the_screen_space_operators():
     assert pearson(comp.terms["vom-volume"][valid], comp.truth.occlusion[valid]) == pytest.approx(
         r["vom-volume"]
     )
+
+
+def test_composes_with_halos_like_the_other_operators():
+    vol = vomkit.sample(40)
+    halo = HaloParams(size_px=3)
+    zero = VicinityParams(operator="vom-volume", size_mm=10.0, factor=0.0)
+    frame = render(vol, size=(32, 32), vicinity=zero, halo=halo)
+    halo_only = shade(frame, vicinity=replace(zero, enabled=False))
+    np.testing.assert_allclose(frame.image, halo_only, atol=2e-6)  # no darkening: halos only
+    dark = shade(frame, vicinity=replace(zero, factor=4.0))
+    bg = frame.depth == 1.0
+    np.testing.assert_allclose(dark[bg], frame.image[bg], atol=2e-6)  # halos unchanged
+    assert (dark[~bg] <= frame.image[~bg] + 1e-6).all() and (dark < frame.image - 1e-3).any()

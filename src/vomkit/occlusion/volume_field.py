@@ -159,43 +159,66 @@ class VolumeSource:
         return extinction_field(self.volume, self.tf, field_block(self.volume, radius_mm))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _ends(t, half, n):
+    """The box [t - half, t + half] around cell centre t, as running-sum positions (cell i
+    spans [i - 0.5, i + 0.5], so its left edge is position i), clamped to [0, n]: each end's
+    cell and fraction."""
+    lo = min(max(t - half + 0.5, 0.0), float(n))
+    hi = min(max(t + half + 0.5, 0.0), float(n))
+    a = min(int(lo), n - 1)
+    b = min(int(hi), n - 1)
+    return a, lo - a, b, hi - b
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def _box_lines(src, dst, n, stride, inner, outer_stride, half):
-    """Mean over ``[u - half, u + half]`` around every cell centre ``u`` of each line of
-    ``n`` cells (flat arrays; a line starts at ``(l // inner) * outer_stride + l % inner``
-    and steps by ``stride``): its running sum read at fractional positions, cell ``i``
-    spanning ``[i - 0.5, i + 0.5]`` and outside counting as 0."""
-    lines = src.shape[0] // n
+def _box_axis(src, dst, axis, half):
+    """``dst``: the mean of ``src`` over ``[u - half, u + half]`` along ``axis`` around every
+    cell centre ``u``, outside counting as 0: running sums (float64) read at fractional
+    positions. The loops run over whole rows of x, so every inner loop is contiguous."""
+    nz, ny, nx = src.shape
     width = max(2.0 * half, 1e-9)
-    for line in prange(lines):
-        base = (line // inner) * outer_stride + line % inner
-        cum = np.empty(n + 1)
-        cum[0] = 0.0
-        for t in range(n):
-            cum[t + 1] = cum[t] + src[base + t * stride]
-        for t in range(n):
-            lo = min(max(t - half + 0.5, 0.0), float(n))
-            hi = min(max(t + half + 0.5, 0.0), float(n))
-            a = min(int(lo), n - 1)
-            b = min(int(hi), n - 1)
-            s_lo = cum[a] + (cum[a + 1] - cum[a]) * (lo - a)
-            s_hi = cum[b] + (cum[b + 1] - cum[b]) * (hi - b)
-            dst[base + t * stride] = (s_hi - s_lo) / width
+    if axis == 0 or axis == 1:
+        outer = ny if axis == 0 else nz
+        n = nz if axis == 0 else ny
+        for o in prange(outer):
+            cum = np.zeros((n + 1, nx))
+            for t in range(n):
+                for i in range(nx):
+                    v = src[t, o, i] if axis == 0 else src[o, t, i]
+                    cum[t + 1, i] = cum[t, i] + v
+            for t in range(n):
+                a, fa, b, fb = _ends(t, half, n)
+                for i in range(nx):
+                    s_lo = cum[a, i] + (cum[a + 1, i] - cum[a, i]) * fa
+                    s_hi = cum[b, i] + (cum[b + 1, i] - cum[b, i]) * fb
+                    if axis == 0:
+                        dst[t, o, i] = (s_hi - s_lo) / width
+                    else:
+                        dst[o, t, i] = (s_hi - s_lo) / width
+    else:
+        for k in prange(nz):
+            cum = np.zeros(nx + 1)
+            for j in range(ny):
+                for i in range(nx):
+                    cum[i + 1] = cum[i] + src[k, j, i]
+                for t in range(nx):
+                    a, fa, b, fb = _ends(t, half, nx)
+                    s_lo = cum[a] + (cum[a + 1] - cum[a]) * fa
+                    s_hi = cum[b] + (cum[b + 1] - cum[b]) * fb
+                    dst[k, j, t] = (s_hi - s_lo) / width
 
 
 def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     """(z, y, x) grid: the mean of ``sigma`` over the box of half-sizes ``half_xyz`` (blocks,
     x y z order) around each block centre, outside the grid counting as 0 (separable: a 3-D
     summed-area table read at fractional corners). float32."""
-    nz, ny, nx = sigma.shape
-    a = np.ascontiguousarray(sigma, dtype=np.float32).ravel()
+    a = np.ascontiguousarray(sigma, dtype=np.float32)
     b = np.empty_like(a)
-    # (axis length, element stride, lines per outer step, outer stride) for x, y, z.
-    layout = ((nx, 1, 1, nx), (ny, nx, nx, nx * ny), (nz, nx * ny, nx * ny, 0))
-    for (n, stride, inner, outer), half in zip(layout, half_xyz, strict=True):
-        _box_lines(a, b, n, stride, inner, outer, float(half))
-        a, b = b, a
-    return a.reshape(nz, ny, nx)
+    for axis, half in zip((2, 1, 0), half_xyz, strict=True):
+        _box_axis(a, b, axis, float(half))
+        a, b = (b, a) if a is not sigma else (b, np.empty_like(a))
+    return a
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
