@@ -230,3 +230,38 @@ def test_float_volume_with_a_whole_number_range_keeps_its_transfer_function():
     assert lut.table[u, 3] == 0 and lut.table[-1, 3] == 1
     exact = tf.lookup_table(0, 255, 0.5, integers=True)
     assert exact.table.shape[0] == 256
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_tile_order_covers_every_tile_once_in_interleaved_rows(threads):
+    from vomkit.raycast.numba_backend import tile_order
+
+    order = tile_order(45, 70, 8, threads)  # 6 x 9 tiles, partial ones at the edges
+    assert sorted(order.tolist()) == list(range(54))
+    rows = order // 9
+    chunks = np.array_split(rows, threads) if threads > 1 else [rows]
+    first = [c[0] for c in chunks if c.size]
+    assert first == list(range(threads))[: len(first)]  # thread t starts on tile row t
+    assert (np.diff(order[rows == rows[0]]) == 1).all()  # a row goes left to right
+
+
+def test_image_does_not_depend_on_the_tile_order_or_thread_count():
+    import numba
+
+    from vomkit.raycast import numba_backend
+
+    vol = volume_from_array(np.pad(np.full((10, 12, 14), 800, np.int16), 4))
+    tf = TransferFunction(color_points=[(0, 1, 1, 1), (1000, 1, 0.5, 0.2)],
+                          opacity_points=[(0, 0), (300, 0), (700, 0.6), (1000, 0.9)])  # fmt: skip
+    cam = Camera(azimuth=30, elevation=20)
+    base = raycast(vol, tf, cam, (37, 29))
+    n = numba.get_num_threads()
+    try:
+        for threads in {1, n}:
+            numba.set_num_threads(threads)
+            again = raycast(vol, tf, cam, (37, 29))
+            np.testing.assert_array_equal(again.color, base.color)
+            np.testing.assert_array_equal(again.depth, base.depth)
+    finally:
+        numba.set_num_threads(n)
+    assert numba_backend.tile_order(37, 29, 8, 1).tolist() == list(range(20))

@@ -157,8 +157,9 @@ def _raycast_kernel(
     ymax = ny - 1.0
     zmax = nz - 1.0
     tiles_x = (width + tile - 1) // tile
-    # Tiles in a shuffled order: prange hands each thread one contiguous chunk of the
-    # iteration space, and a shuffled chunk is spread over the whole image (balanced work).
+    # Tiles in ``tile_order``: prange hands each thread one contiguous chunk of it, which
+    # holds every T-th row of tiles, left to right (balanced work, and each ray finds most of
+    # the cache lines it needs left there by the rays of the tile before).
     for k in prange(tile_order.shape[0]):
         tid = tile_order[k]
         row0 = (tid // tiles_x) * tile
@@ -356,10 +357,21 @@ def _raycast_kernel(
 TILE = 8
 
 
-def tile_order(height: int, width: int, tile: int = TILE) -> np.ndarray:
-    """A fixed shuffle of the image's tiles (see the kernel's comment)."""
-    n = (-(-height // tile)) * (-(-width // tile))
-    return np.random.default_rng(0).permutation(n).astype(np.int64)
+def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = None):
+    """The order the kernel takes its tiles in: thread ``t`` of ``T`` (prange's static
+    schedule gives each one contiguous chunk) gets tile rows ``t, t + T, t + 2T, ...``, each
+    left to right.
+
+    Interleaved rows balance the threads whatever the image holds. Within a chunk, each tile
+    is next to the one before, so its rays find the cache lines of the volume that the last
+    tile's rays loaded: 13-18% faster than the shuffled tiles used before (benchmarks/README).
+    """
+    import numba
+
+    threads = numba.get_num_threads() if threads is None else int(threads)
+    rows, cols = -(-height // tile), -(-width // tile)
+    ids = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    return np.concatenate([ids[t::threads].ravel() for t in range(max(threads, 1))])
 
 
 def id_search_steps(params: RaycastParams) -> int:
