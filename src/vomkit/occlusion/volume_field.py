@@ -223,12 +223,14 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
 def _term_kernel(
-    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, to_world,
-    world_to_block, grid, radius, offset, out,
+    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_block,
+    world_dir_to_block, grid, radius, offset, out,
 ):  # fmt: skip
     height, width = depth.shape
     gz, gy, gx = grid.shape
     push = 0.5 * radius + offset
+    m = view_to_block
+    d = world_dir_to_block
     for row in prange(height):
         for col in range(width):
             if not mask[row, col]:
@@ -238,29 +240,16 @@ def _term_kernel(
             scale = z / focal if perspective else 1.0
             vx = xs[col] * scale
             vy = ys[row] * scale
-            # The box centre: the world point moved along the normal.
-            cw0 = to_world[0, 0] * vx + to_world[0, 1] * vy + to_world[0, 2] * z + to_world[0, 3]
-            cw1 = to_world[1, 0] * vx + to_world[1, 1] * vy + to_world[1, 2] * z + to_world[1, 3]
-            cw2 = to_world[2, 0] * vx + to_world[2, 1] * vy + to_world[2, 2] * z + to_world[2, 3]
-            cw0 += push * normal[row, col, 0]
-            cw1 += push * normal[row, col, 1]
-            cw2 += push * normal[row, col, 2]
-            # Block coordinates in the padded grid (+1), then one trilinear lookup.
-            bx = (
-                world_to_block[0, 0] * cw0
-                + world_to_block[0, 1] * cw1
-                + (world_to_block[0, 2] * cw2 + world_to_block[0, 3] + 1.0)
-            )
-            by = (
-                world_to_block[1, 0] * cw0
-                + world_to_block[1, 1] * cw1
-                + (world_to_block[1, 2] * cw2 + world_to_block[1, 3] + 1.0)
-            )
-            bz = (
-                world_to_block[2, 0] * cw0
-                + world_to_block[2, 1] * cw1
-                + (world_to_block[2, 2] * cw2 + world_to_block[2, 3] + 1.0)
-            )
+            # The box centre in (padded) block coordinates: the point moved along the normal.
+            nx_ = push * normal[row, col, 0]
+            ny_ = push * normal[row, col, 1]
+            nz_ = push * normal[row, col, 2]
+            bx = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
+            by = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
+            bz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
+            bx += d[0, 0] * nx_ + d[0, 1] * ny_ + d[0, 2] * nz_
+            by += d[1, 0] * nx_ + d[1, 1] * ny_ + d[1, 2] * nz_
+            bz += d[2, 0] * nx_ + d[2, 1] * ny_ + d[2, 2] * nz_
             if not (0.0 <= bx < gx - 1.0 and 0.0 <= by < gy - 1.0 and 0.0 <= bz < gz - 1.0):
                 out[row, col] = 0.0  # beyond the padding: nothing there
                 continue
@@ -292,11 +281,15 @@ def volume_term(
     out = np.empty(depth.shape, dtype=np.float64)
     radius = float(radius_mm)
     extinction = source.field(radius)
+    # view mm -> world mm -> block coordinates of the grid padded by one block (+1).
+    w2b = extinction.world_to_block
+    view_to_block = w2b[:, :3] @ geometry.to_world
+    view_to_block[:, 3] += w2b[:, 3] + 1.0
     _term_kernel(
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
-        np.ascontiguousarray(geometry.to_world), np.ascontiguousarray(extinction.world_to_block),
+        np.ascontiguousarray(view_to_block), np.ascontiguousarray(w2b[:, :3]),
         extinction.filtered(radius), radius, min(OFFSET_MM, 0.5 * radius), out,
     )  # fmt: skip
     return out
