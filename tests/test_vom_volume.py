@@ -286,3 +286,21 @@ def test_composes_with_halos_like_the_other_operators():
     bg = frame.depth == 1.0
     np.testing.assert_allclose(dark[bg], frame.image[bg], atol=2e-6)  # halos unchanged
     assert (dark[~bg] <= frame.image[~bg] + 1e-6).all() and (dark < frame.image - 1e-3).any()
+
+
+def test_cli_render_and_figure_with_vom_volume(tmp_path):
+    import json
+
+    from vomkit.cli import main
+
+    scene = tmp_path / "s.json"
+    out = tmp_path / "r.png"
+    assert main(["render", "--sample", "--size", "40x40", "--no-shading", "--occlusion",
+                 "vom-volume", "--occlusion-size-mm", "12", "-o", str(out),
+                 "--save-scene", str(scene), "-q"]) == 0  # fmt: skip
+    saved = json.loads(scene.read_text())["vicinity"]
+    assert saved["operator"] == "vom-volume" and saved["size_mm"] == 12.0
+    fig = tmp_path / "f.png"
+    assert main(["figure", "--sample", "--size", "32x32", "--occlusion", "vom-volume",
+                 "-o", str(fig), "-q"]) == 0  # fmt: skip
+    assert out.stat().st_size > 0 and fig.stat().st_size > 0
