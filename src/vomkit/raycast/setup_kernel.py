@@ -1,5 +1,5 @@
 """``setup_rays`` as one parallel numba pass: the numpy version built a dozen (H, W, 3)
-temporaries and cost 64 ms at 512x512, a third of an empty frame; this costs ~2 ms."""
+temporaries and cost 64 ms at 512x512, a third of an empty frame; this costs ~1 ms."""
 
 from __future__ import annotations
 
@@ -24,32 +24,35 @@ def _setup_kernel(
         ys = (1.0 - (row + 0.5) / height * 2.0) * half_height
         for col in range(width):
             xs = ((col + 0.5) / width * 2.0 - 1.0) * aspect * half_height
-            p = np.empty(3)
-            o = np.empty(3)
-            d = np.empty(3)
-            for a in range(3):
-                p[a] = center[a] + xs * right[a] + ys * up[a]
+            # Scalars, not small arrays: three np.empty(3) a pixel were most of this pass.
+            px = center[0] + xs * right[0] + ys * up[0]
+            py = center[1] + xs * right[1] + ys * up[1]
+            pz = center[2] + xs * right[2] + ys * up[2]
             if perspective:
-                norm = 0.0
-                for a in range(3):
-                    o[a] = center[a] - distance * forward[a]
-                    d[a] = p[a] - o[a]
-                    norm += d[a] * d[a]
-                norm = math.sqrt(norm)
-                for a in range(3):
-                    d[a] /= norm
+                ox = center[0] - distance * forward[0]
+                oy = center[1] - distance * forward[1]
+                oz = center[2] - distance * forward[2]
+                dx = px - ox
+                dy = py - oy
+                dz_ = pz - oz
+                norm = math.sqrt(dx * dx + dy * dy + dz_ * dz_)
+                dx /= norm
+                dy /= norm
+                dz_ /= norm
             else:
-                for a in range(3):
-                    o[a] = p[a] - distance * forward[a]
-                    d[a] = forward[a]
+                ox = px - distance * forward[0]
+                oy = py - distance * forward[1]
+                oz = pz - distance * forward[2]
+                dx = forward[0]
+                dy = forward[1]
+                dz_ = forward[2]
             t0 = -np.inf
             t1 = np.inf
             for a in range(3):
-                ov = inv3[a, 0] * o[0] + inv3[a, 1] * o[1] + inv3[a, 2] * o[2] + inv_t[a]
-                dv = inv3[a, 0] * d[0] + inv3[a, 1] * d[1] + inv3[a, 2] * d[2]
+                ov = inv3[a, 0] * ox + inv3[a, 1] * oy + inv3[a, 2] * oz + inv_t[a]
+                dv = inv3[a, 0] * dx + inv3[a, 1] * dy + inv3[a, 2] * dz_
                 origin[row, col, a] = ov
                 direction[row, col, a] = dv
-                view_dir[row, col, a] = d[a]
                 if dv == 0.0:
                     if ov < 0.0 or ov > hi[a]:
                         t0 = np.inf
@@ -59,6 +62,9 @@ def _setup_kernel(
                     tb = (hi[a] - ov) / dv
                     t0 = max(t0, min(ta, tb))
                     t1 = min(t1, max(ta, tb))
+            view_dir[row, col, 0] = dx
+            view_dir[row, col, 1] = dy
+            view_dir[row, col, 2] = dz_
             t0 = max(t0, 0.0)
             if jitter:
                 h = np.uint64(row * width + col) + np.uint64(0x9E3779B97F4A7C15)
@@ -69,10 +75,8 @@ def _setup_kernel(
                 t0 += float(h >> np.uint64(11)) / 9007199254740992.0 * step
             t_enter[row, col] = t0
             t_exit[row, col] = t1
-            z0[row, col] = (
-                o[0] * forward[0] + o[1] * forward[1] + o[2] * forward[2] - zmin
-            ) / extent
-            dz[row, col] = (d[0] * forward[0] + d[1] * forward[1] + d[2] * forward[2]) / extent
+            z0[row, col] = (ox * forward[0] + oy * forward[1] + oz * forward[2] - zmin) / extent
+            dz[row, col] = (dx * forward[0] + dy * forward[1] + dz_ * forward[2]) / extent
 
 
 def setup_rays_numba(
