@@ -199,7 +199,7 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
 
     volume, tf = source.volume, source.tf
     block = field_block(volume, radius_mm)
-    spacing = np.sqrt((volume.affine[:3, :3] ** 2).sum(axis=0))
+    spacing = np.asarray(volume.spacing)
     alpha = tf.evaluate(volume.data.astype(np.float64).ravel())[:, 3].reshape(volume.shape)
     sigma = -np.log1p(-np.clip(alpha, 0.0, MAX_ALPHA)) / spacing.min()
     pad = [(0, -n % block) for n in sigma.shape]

@@ -104,7 +104,7 @@ def _block_means(data, table, lo, inv_step, block, out):
 
 def field_block(volume: Volume, radius_mm: float) -> int:
     """Voxels per block side of the field for radius ``radius_mm`` (see the module doc)."""
-    finest = float(np.sqrt((volume.affine[:3, :3] ** 2).sum(axis=0)).min())
+    finest = min(volume.spacing)
     block = 1
     while 2 * block * finest <= BOX * float(radius_mm) / 2.0:
         block *= 2
@@ -123,7 +123,7 @@ def extinction_field(
     integers = bool(np.issubdtype(volume.data.dtype, np.integer))
     lut = tf.lookup_table(lo, hi, 1.0, integers=integers)  # opacity per voxel of travel
     alpha = np.clip(lut.table[:, 3].astype(np.float64), 0.0, MAX_ALPHA)
-    spacing = np.sqrt((volume.affine[:3, :3] ** 2).sum(axis=0))  # mm per index step, x y z
+    spacing = np.asarray(volume.spacing)  # mm per index step, x y z
     sigma_table = -np.log1p(-alpha) / float(spacing.min())
     key = (lut.lo, lut.inv_step, sigma_table.tobytes())
     cached = _FIELDS.get(volume) if cache else None
@@ -150,13 +150,19 @@ _FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 @dataclass(frozen=True, eq=False)
 class VolumeSource:
     """What the object-space operators read beside the buffers: the volume and the transfer
-    function of the frame (``Frame.source``)."""
+    function of the frame (``Frame.source``). It keeps the fields it was given, so a
+    re-shade does not tabulate the transfer function again to find them in the cache."""
 
     volume: Volume
     tf: TransferFunction
+    _fields: dict = field(default_factory=dict, repr=False)
 
     def field(self, radius_mm: float) -> ExtinctionField:
-        return extinction_field(self.volume, self.tf, field_block(self.volume, radius_mm))
+        block = field_block(self.volume, radius_mm)
+        found = self._fields.get(block)
+        if found is None:
+            found = self._fields[block] = extinction_field(self.volume, self.tf, block)
+        return found
 
 
 @njit(cache=True, nogil=True, inline="always")
