@@ -12,7 +12,7 @@ from vomkit import Camera, HaloParams, ShadingParams, VicinityParams
 from vomkit.errors import ParameterError
 from vomkit.occlusion import lookups_per_pixel, occlusion_term, view_geometry
 from vomkit.occlusion.compare import compare_operators, pearson
-from vomkit.occlusion.reference import occlusion_term_reference
+from vomkit.occlusion.reference import box_weights, occlusion_term_reference
 from vomkit.occlusion.volume_field import (
     BOX,
     MAX_BLOCKS,
@@ -113,14 +113,8 @@ def test_box_mean_is_the_exact_box_integral():
     a = rng.random((5, 6, 7)).astype(np.float32)
     half = np.array([1.3, 0.7, 2.2])
 
-    def weights(n, h):
-        w = np.zeros((n, n))
-        for u in range(n):
-            for i in range(n):
-                w[u, i] = max(min(u + h, i + 0.5) - max(u - h, i - 0.5), 0.0) / (2 * h)
-        return w
-
-    want = np.einsum("zk,yj,xi,kji->zyx", weights(5, 2.2), weights(6, 0.7), weights(7, 1.3), a)
+    w = box_weights  # the oracle's explicit per-axis weights
+    want = np.einsum("zk,yj,xi,kji->zyx", w(5, 2.2), w(6, 0.7), w(7, 1.3), a)
     np.testing.assert_allclose(box_mean(a, half), want, atol=1e-6)
     ones = np.ones((9, 9, 9), np.float32)
     assert box_mean(ones, np.array([2.0, 2.0, 2.0]))[4, 4, 4] == pytest.approx(1.0)
@@ -194,20 +188,18 @@ def test_uniform_fog_gives_beer_lambert():
     vol = volume_from_array(data)
     alpha = TF.evaluate(np.array([float(fog)]))[0, 3]
     sigma = -np.log1p(-alpha)  # per mm: 1 mm voxels
-    cam = Camera(projection="orthographic")
-    b = raycast(vol, TF, cam, (24, 24), normals=True)
+    cam = Camera(projection="orthographic")  # looks along -y
     g = view_geometry(vol, cam, (24, 24))
-    mask = np.zeros(b.depth.shape, bool)
+    mask = np.zeros((24, 24), bool)
     mask[8:-8, 8:-8] = True
     radius = 12.0
-    n = np.zeros(b.depth.shape + (3,), np.float32)
-    n[..., 1] = 1.0  # the floor's normal, given: the fog blurs the ray caster's
-    depth = np.full(b.depth.shape, 1.0, np.float32)
-    # Receivers 20 mm deep in the fog, so that the box (and its trilinear blur) is all fog.
+    n = np.zeros((24, 24, 3), np.float32)
+    n[..., 1] = 1.0  # given, facing up: the fog would blur the ray caster's normal
+    # Receivers on the plane y = 25 mm, inside the fog: the box (and its trilinear blur) lies
+    # between y = 30 and 38, all fog, below the volume's top at 47.
     y_plane = 25.0
-    pos = g.world_positions(np.zeros_like(depth))
-    z = (pos[..., 1] - y_plane) / g.extent_mm  # orthographic: depth is linear in -y
-    depth[:] = np.clip(z, 0, 1)
+    top = g.world_positions(np.zeros((24, 24), np.float32))  # depth 0: the box's near side
+    depth = np.clip((top[..., 1] - y_plane) / g.extent_mm, 0, 1).astype(np.float32)
     term = occlusion_term("vom-volume", depth, mask, g, size_mm=radius, normal=n,
                           source=VolumeSource(vol, TF))  # fmt: skip
     np.testing.assert_allclose(term[mask], 1.0 - np.exp(-radius * sigma), rtol=2e-3)

@@ -23,7 +23,7 @@ from ..raycast import RayBuffers, raycast
 from ..transfer import TransferFunction
 from ..volume import Volume
 from ..vom import over_background
-from .geometry import view_geometry
+from .geometry import ViewGeometry, view_geometry
 from .groundtruth import GroundTruth, ground_truth_occlusion
 from .operators import OPERATORS, needs_volume, occlusion_term
 from .volume_field import VolumeSource
@@ -95,6 +95,29 @@ class Comparison:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True, eq=False)
+class _Inputs:
+    """What every operator reads for one frame: the buffers (with normals when an operator
+    needs them), the receiving mask, the view geometry and the volume source."""
+
+    buffers: RayBuffers
+    mask: np.ndarray
+    geometry: ViewGeometry
+    source: VolumeSource
+
+    def term(self, name: str, radius_mm: float) -> np.ndarray:
+        b = self.buffers
+        return occlusion_term(name, b.depth, self.mask, self.geometry, size_mm=radius_mm,
+                              normal=b.normal, source=self.source)  # fmt: skip
+
+
+def _inputs(volume, tf, camera, size, operators, params) -> _Inputs:
+    normals = any(needs_volume(n) for n in operators)
+    buffers = raycast(volume, tf, camera, size, params=params, normals=normals)
+    geometry = view_geometry(volume, camera, size)
+    return _Inputs(buffers, buffers.foreground, geometry, VolumeSource(volume, tf))
+
+
 def time_operators(
     volume: Volume,
     tf: TransferFunction,
@@ -109,17 +132,12 @@ def time_operators(
     """Median milliseconds of each operator's term on a ``size`` frame of the scene (for
     ``vom-volume`` the per-frame lookup; its field, built once per transfer function and
     radius, is built by the warm-up call and timed by ``time_field``)."""
-    normals = any(needs_volume(n) for n in operators)
-    buffers = raycast(volume, tf, camera, size, params=params, normals=normals)
-    geometry = view_geometry(volume, camera, size)
-    source = VolumeSource(volume, tf)
-    mask = buffers.foreground
+    inputs = _inputs(volume, tf, camera, size, operators, params)
     out = {}
     for name in operators:
 
         def run(name=name):
-            return occlusion_term(name, buffers.depth, mask, geometry, size_mm=radius_mm,
-                                  normal=buffers.normal, source=source)  # fmt: skip
+            return inputs.term(name, radius_mm)
 
         run()  # warm-up: JIT compile / load from cache
         times = []
@@ -170,30 +188,16 @@ def compare_operators(
     """Ground truth and every operator (sized ``radius_mm``) on one ``size`` frame."""
     seconds = {}
     t0 = time.perf_counter()
-    normals = any(needs_volume(n) for n in operators)
-    buffers = raycast(volume, tf, camera, size, params=params, normals=normals)
+    inputs = _inputs(volume, tf, camera, size, operators, params)
     t1 = time.perf_counter()
     truth = ground_truth_occlusion(
         volume, tf, camera, size, radius_mm=radius_mm, rays=rays, params=params
     )
     t2 = time.perf_counter()
     seconds.update(raycast=t1 - t0, ground_truth=t2 - t1)
-    geometry = view_geometry(volume, camera, size)
-    mask = buffers.foreground
-    valid = mask & truth.foreground
-    source = VolumeSource(volume, tf)
-    terms = {
-        name: occlusion_term(
-            name,
-            buffers.depth,
-            mask,
-            geometry,
-            size_mm=radius_mm,
-            normal=buffers.normal,
-            source=source,
-        )  # fmt: skip
-        for name in operators
-    }
+    buffers = inputs.buffers
+    valid = inputs.mask & truth.foreground
+    terms = {name: inputs.term(name, radius_mm) for name in operators}
     ms = (
         time_operators(volume, tf, camera, operators, radius_mm, timing_size, params=params,
                        repeats=repeats)

@@ -183,7 +183,7 @@ def hbao_smooth_reference(depth, mask, geometry: ViewGeometry, radius_mm):
     return _masked_blur3(raw, mask)
 
 
-def _box_weights(n: int, half: float) -> np.ndarray:
+def box_weights(n: int, half: float) -> np.ndarray:
     """(n, n): the share of cell i (spanning [i - 0.5, i + 0.5]) in the box [u - h, u + h]."""
     w = np.zeros((n, n))
     for u in range(n):
@@ -207,7 +207,7 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
     bz, by, bx = (n // block for n in sigma.shape)
     means = sigma.reshape(bz, block, by, block, bx, block).mean(axis=(1, 3, 5))
     half = BOX * radius_mm / (spacing * block)
-    wx, wy, wz = (_box_weights(n, h) for n, h in zip((bx, by, bz), half, strict=True))
+    wx, wy, wz = (box_weights(n, h) for n, h in zip((bx, by, bz), half, strict=True))
     grid = np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means)
     inv = np.linalg.inv(volume.affine)
     push = 0.5 * radius_mm + min(OFFSET_MM, 0.5 * radius_mm)
