@@ -265,3 +265,43 @@ def test_image_does_not_depend_on_the_tile_order_or_thread_count():
     finally:
         numba.set_num_threads(n)
     assert numba_backend.tile_order(37, 29, 8, 1).tolist() == list(range(20))
+
+
+def test_fixed_point_samples_stay_in_the_volume_and_on_the_float_line():
+    from vomkit.raycast.numba_backend import FIXED_BITS, _fixed_line
+
+    rng = np.random.default_rng(5)
+    n = 40  # voxels along the axis: positions must lie in [0, n - 1)
+    lim = ((n - 1) << FIXED_BITS) - 1
+    one = float(1 << FIXED_BITS)
+    for _ in range(2000):
+        steps = int(rng.integers(1, 300))
+        p0, p1 = rng.uniform(0, n - 1, 2)
+        # end points as a slab test leaves them: on a face, or past it by a rounding error
+        p0 = rng.choice([p0, 0.0, n - 1.0, -1e-12, n - 1 + 1e-12])
+        p1 = rng.choice([p1, 0.0, n - 1.0, -1e-12, n - 1 + 1e-12])
+        dp = (p1 - p0) / max(steps - 1, 1)
+        start, step = _fixed_line(p0, dp, steps, lim)
+        s = np.arange(steps)
+        fixed = start + s * step
+        assert fixed.min() >= 0 and fixed.max() <= lim
+        want = np.clip(p0 + s * dp, 0, n - 1)
+        assert np.abs(fixed / one - want).max() < 1e-6
+
+
+@pytest.mark.parametrize("azimuth", [0, 90, 180])
+def test_rays_along_the_faces_of_the_volume_match_the_reference(azimuth):
+    # An axis-aligned orthographic view: the outer rays run along the faces of the box,
+    # where the fixed-point positions must stay inside without a per-sample clamp.
+    data = np.zeros((9, 11, 13), np.float32)
+    data[:, :, -1] = 100  # the far x face
+    data[:, 0, :] = 60  # the y = 0 face
+    data[-1] = 80  # the last z slice
+    vol = volume_from_array(data)
+    cam = Camera(azimuth=azimuth, elevation=0, projection="orthographic")
+    kw = dict(params=RaycastParams(sample_distance=0.5))
+    got = raycast(vol, BLOB_TF, cam, (31, 27), **kw)
+    want = raycast(vol, BLOB_TF, cam, (31, 27), backend="reference", **kw)
+    assert got.color[..., 3].max() > 0.5  # the faces are seen
+    np.testing.assert_allclose(got.color, want.color, atol=2e-5)
+    np.testing.assert_allclose(got.depth, want.depth, atol=2e-5)

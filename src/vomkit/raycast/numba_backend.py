@@ -45,11 +45,11 @@ def _cell_gradient(
     """
     nz, ny, nx = data.shape
     im = max(i - 1, 0)
-    ip = min(i + 2, nx - 1)
+    ip = max(min(i + 2, nx - 1), 0)  # max: not negative, no wraparound
     jm = max(j - 1, 0)
-    jp = min(j + 2, ny - 1)
+    jp = max(min(j + 2, ny - 1), 0)  # max: not negative, no wraparound
     km = max(k - 1, 0)
-    kp = min(k + 2, nz - 1)
+    kp = max(min(k + 2, nz - 1), 0)  # max: not negative, no wraparound
     gx = fx
     gy = fy
     gz = fz
@@ -94,6 +94,26 @@ def _box_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bi, bj, bk, size):
 
 
 COARSE_SHIFT = 2  # a coarse box is 4 blocks a side
+FIXED_BITS = 32  # fractional bits of the fixed-point sample positions (2**-32 voxel)
+FIXED_MASK = (1 << FIXED_BITS) - 1
+FIXED_ONE = float(1 << FIXED_BITS)
+FIXED_STEP = 1.0 / FIXED_ONE
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _fixed_line(p0, dp, n_steps, lim):
+    """One axis of a ray's samples in fixed point: start and step, with all ``n_steps``
+    samples in [0, lim] (a sample past the end by rounding gets a step shorter by a few
+    2**-32 voxel; the float path would have clamped it to the face instead)."""
+    start = min(max(int(round(p0 * FIXED_ONE)), 0), lim)
+    step = int(round(dp * FIXED_ONE))
+    n1 = n_steps - 1
+    if n1 > 0:
+        if start + n1 * step > lim:
+            step = (lim - start) // n1
+        elif start + n1 * step < 0:
+            step = -(start // n1)
+    return start, step
 
 
 def coarse_occupancy(occupancy: np.ndarray) -> np.ndarray:
@@ -137,25 +157,36 @@ def _nearest(labels, x, y, z):
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
 def _raycast_kernel(
-    data, labels, has_labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
+    data, labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
-    shade, ka, kd, ks, shininess, shininess_int, gmat, light,
-    occupancy, coarse, cells, block, tile, tile_order, color, depth, ids, normal,
+    shading, gmat, light, occupancy, coarse, cells, block, tile, tile_order,
+    color, depth, ids, normal,
 ):  # fmt: skip
+    # ``labels``, ``shading``, ``occupancy``, ``cells`` and ``normal`` may each be None:
+    # numba then compiles a kernel without that code (a flat kernel keeps its state in
+    # registers: 5-10% faster than one general kernel with runtime flags).
     height, width = t_enter.shape
     nz, ny, nx = data.shape
     nlut = lut.shape[0]
-    skip = occupancy.shape[0] > 0
-    use_cells = cells.shape[0] > 0
-    want_normal = normal.shape[0] > 0
+    if shading is None:
+        shade = False
+        ka = kd = ks = shininess = 0.0
+        shininess_int = -1
+    else:
+        shade = True
+        ka, kd, ks, shininess, shininess_int = shading
+    want_normal = normal is not None
     inv_step = 1.0 / step
     block_shift = 0
     while (1 << block_shift) < block:
         block_shift += 1
-    bz, by, bx = occupancy.shape if skip else (1, 1, 1)
-    xmax = nx - 1.0
-    ymax = ny - 1.0
-    zmax = nz - 1.0
+    bx = by = 1
+    if occupancy is not None:
+        by = occupancy.shape[1]
+        bx = occupancy.shape[2]
+    pxlim = ((nx - 1) << FIXED_BITS) - 1  # the last fixed-point position in cell nx - 2
+    pylim = ((ny - 1) << FIXED_BITS) - 1
+    pzlim = ((nz - 1) << FIXED_BITS) - 1
     tiles_x = (width + tile - 1) // tile
     # Tiles in ``tile_order``: prange hands each thread one contiguous chunk of it, which
     # holds every T-th row of tiles, left to right (balanced work, and each ray finds most of
@@ -199,6 +230,13 @@ def _raycast_kernel(
                     hy /= hn
                     hz /= hn
                 n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
+                # Sample positions in fixed point (FIXED_BITS fractional bits): sample s is at
+                # p0 + s * dp exactly, its cell a shift away. The end points are made to lie
+                # inside [0, n - 1) per axis (they do up to rounding), so no sample needs a
+                # clamp: 9 integer instructions from s to the cell instead of ~22.
+                px0, dpx = _fixed_line(ox + t0 * dx, step * dx, n_steps, pxlim)
+                py0, dpy = _fixed_line(oy + t0 * dy, step * dy, n_steps, pylim)
+                pz0, dpz = _fixed_line(oz + t0 * dzv, step * dzv, n_steps, pzlim)
                 s = 0
                 last_block = -1  # the occupied block the previous sample was in
                 li_ = -1  # the cell whose corners a000..a111 hold
@@ -206,16 +244,15 @@ def _raycast_kernel(
                 lk_ = -1
                 a000 = a001 = a010 = a011 = a100 = a101 = a110 = a111 = 0.0
                 while s < n_steps:
-                    t = t0 + s * step
-                    x = min(max(ox + t * dx, 0.0), xmax)
-                    y = min(max(oy + t * dy, 0.0), ymax)
-                    z = min(max(oz + t * dzv, 0.0), zmax)
+                    px = px0 + s * dpx
+                    py = py0 + s * dpy
+                    pz = pz0 + s * dpz
                     # The cell the trilinear sample reads (computed once: the skip tests
                     # and the sampling share it).
-                    ci = min(int(x), nx - 2)
-                    cj = min(int(y), ny - 2)
-                    ck = min(int(z), nz - 2)
-                    if skip:
+                    ci = max(px >> FIXED_BITS, 0)
+                    cj = max(py >> FIXED_BITS, 0)
+                    ck = max(pz >> FIXED_BITS, 0)
+                    if occupancy is not None and coarse is not None:
                         # Shifts, not //: an integer division by a runtime block size cost
                         # ~25 cycles each, three per sample (measured: a third of the frame).
                         bi = ci >> block_shift
@@ -244,12 +281,12 @@ def _raycast_kernel(
                                 s_next = int(math.ceil((t_out - t0) * inv_step))
                                 s = s_next if s_next > s else s + 1
                                 continue
-                        if use_cells and cells[ck, cj, ci] == 0:  # empty cell, occupied block
+                        if cells is not None and cells[ck, cj, ci] == 0:  # an empty cell
                             s += 1
                             continue
-                    fx = x - ci
-                    fy = y - cj
-                    fz = z - ck
+                    fx = (px & FIXED_MASK) * FIXED_STEP
+                    fy = (py & FIXED_MASK) * FIXED_STEP
+                    fz = (pz & FIXED_MASK) * FIXED_STEP
                     if ci != li_ or cj != lj_ or ck != lk_:
                         # A new cell: read its corners. At 0.5 voxel a step, about half the
                         # samples fall in the cell of the sample before and reuse them.
@@ -271,7 +308,7 @@ def _raycast_kernel(
                     ) + ((a100 * ux + a101 * fx) * uy + (a110 * ux + a111 * fx) * fy) * fz
                     u = (v - lut_lo) * lut_inv
                     u = min(max(u, 0.0), nlut - 1.0)
-                    li = min(int(u), nlut - 2)
+                    li = max(min(int(u), nlut - 2), 0)
                     f = u - li
                     a = lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
                     if a <= 0.0:
@@ -304,8 +341,9 @@ def _raycast_kernel(
                     if shade:
                         gl = math.sqrt(wx * wx + wy * wy + wz * wz)
                         if gl > 1e-12:
-                            ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) / gl
-                            ndh = abs(wx * hx + wy * hy + wz * hz) / gl
+                            inv_gl = 1.0 / gl
+                            ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) * inv_gl
+                            ndh = abs(wx * hx + wy * hy + wz * hz) * inv_gl
                             diff = ka + kd * ndl
                             if ks == 0.0:
                                 spec = 0.0
@@ -325,9 +363,10 @@ def _raycast_kernel(
                     acc_a += w
                     if not hit and acc_a >= threshold:
                         hit = True
+                        t = t0 + s * step
                         hit_z = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
-                        if has_labels:
-                            hit_id = _nearest(labels, x, y, z)
+                        if labels is not None:
+                            hit_id = _nearest(labels, ci + fx, cj + fy, ck + fz)
                             m = 1
                             while hit_id == 0 and m <= id_steps:
                                 tm = t + m * step
@@ -342,7 +381,7 @@ def _raycast_kernel(
                 color[row, col, 3] = min(acc_a, 1.0)
                 depth[row, col] = hit_z
                 ids[row, col] = hit_id
-                if want_normal and hit:
+                if normal is not None and hit:
                     nl = math.sqrt(nsx * nsx + nsy * nsy + nsz * nsz)
                     if nl > 1e-12:
                         normal[row, col, 0] = nsx / nl
@@ -379,10 +418,6 @@ def id_search_steps(params: RaycastParams) -> int:
     return int(math.ceil(params.id_search / params.sample_distance - 1e-9))
 
 
-_NO_LABELS = np.zeros((1, 1, 1), dtype=np.int32)
-_NO_BLOCKS = np.zeros((0, 0, 0), dtype=np.uint8)
-
-
 def raycast_numba(
     data: np.ndarray,
     labels: np.ndarray | None,
@@ -407,18 +442,20 @@ def raycast_numba(
     color = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.ones((height, width), dtype=np.float32)
     ids = np.zeros((height, width), dtype=np.int32)
-    normal = np.zeros((height, width, 3) if normals else (0, 0, 3), dtype=np.float32)
-    lab = _NO_LABELS if labels is None else np.ascontiguousarray(labels)
+    normal = np.zeros((height, width, 3), dtype=np.float32) if normals else None
+    shading_terms = None
+    if shading.enabled:
+        shading_terms = (
+            float(shading.ambient), float(shading.diffuse), float(shading.specular),
+            float(shading.shininess), _whole(shading.shininess),
+        )  # fmt: skip
     _raycast_kernel(
-        np.ascontiguousarray(data), lab, labels is not None, lut.table, lut.lo, lut.inv_step,
-        rays.origin, rays.direction, rays.view_dir, rays.t_enter, rays.t_exit, rays.z0,
-        rays.dz, rays.step_mm, params.opacity_threshold, params.termination,
-        id_search_steps(params),
-        shading.enabled, shading.ambient, shading.diffuse, shading.specular,
-        shading.shininess, _whole(shading.shininess), rays.gradient_to_world, rays.light,
-        _NO_BLOCKS if occupancy is None else occupancy,
-        _NO_BLOCKS if occupancy is None else coarse_occupancy(occupancy),
-        _NO_BLOCKS if cells is None else cells, block, TILE,
-        tile_order(height, width), color, depth, ids, normal,
+        np.ascontiguousarray(data), None if labels is None else np.ascontiguousarray(labels),
+        lut.table, lut.lo, lut.inv_step, rays.origin, rays.direction, rays.view_dir,
+        rays.t_enter, rays.t_exit, rays.z0, rays.dz, rays.step_mm, params.opacity_threshold,
+        params.termination, id_search_steps(params), shading_terms, rays.gradient_to_world,
+        rays.light, occupancy, None if occupancy is None else coarse_occupancy(occupancy),
+        cells if occupancy is not None else None, block, TILE, tile_order(height, width),
+        color, depth, ids, normal,
     )  # fmt: skip
-    return RayBuffers(color=color, depth=depth, ids=ids, normal=normal if normals else None)
+    return RayBuffers(color=color, depth=depth, ids=ids, normal=normal)
