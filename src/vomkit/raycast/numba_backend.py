@@ -177,13 +177,21 @@ def _raycast_kernel(
         ka, kd, ks, shininess, shininess_int = shading
     want_normal = normal is not None
     inv_step = 1.0 / step
+    # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
+    # zero-opacity entries: the sample is transparent before any table read.
+    u_clear_below = -1.0
+    u_clear_above = float(nlut)
+    for e in range(nlut):
+        if lut[e, 3] > 0.0:
+            u_clear_below = e - 1.0
+            break
+    for e in range(nlut - 1, -1, -1):
+        if lut[e, 3] > 0.0:
+            u_clear_above = e + 1.0
+            break
     block_shift = 0
     while (1 << block_shift) < block:
         block_shift += 1
-    bx = by = 1
-    if occupancy is not None:
-        by = occupancy.shape[1]
-        bx = occupancy.shape[2]
     pxlim = ((nx - 1) << FIXED_BITS) - 1  # the last fixed-point position in cell nx - 2
     pylim = ((ny - 1) << FIXED_BITS) - 1
     pzlim = ((nz - 1) << FIXED_BITS) - 1
@@ -238,15 +246,17 @@ def _raycast_kernel(
                 py0, dpy = _fixed_line(oy + t0 * dy, step * dy, n_steps, pylim)
                 pz0, dpz = _fixed_line(oz + t0 * dzv, step * dzv, n_steps, pzlim)
                 s = 0
-                last_block = -1  # the occupied block the previous sample was in
+                oi_ = -(1 << 40)  # a cell of the occupied block an earlier sample was in
+                oj_ = -(1 << 40)
+                ok_ = -(1 << 40)
                 li_ = -1  # the cell whose corners a000..a111 hold
                 lj_ = -1
                 lk_ = -1
                 a000 = a001 = a010 = a011 = a100 = a101 = a110 = a111 = 0.0
+                px = px0  # sample s's position, stepped along with s
+                py = py0
+                pz = pz0
                 while s < n_steps:
-                    px = px0 + s * dpx
-                    py = py0 + s * dpy
-                    pz = pz0 + s * dpz
                     # The cell the trilinear sample reads (computed once: the skip tests
                     # and the sampling share it).
                     ci = max(px >> FIXED_BITS, 0)
@@ -255,11 +265,13 @@ def _raycast_kernel(
                     if occupancy is not None and coarse is not None:
                         # Shifts, not //: an integer division by a runtime block size cost
                         # ~25 cycles each, three per sample (measured: a third of the frame).
-                        bi = ci >> block_shift
-                        bj = cj >> block_shift
-                        bk = ck >> block_shift
-                        here = (bk * by + bj) * bx + bi
-                        if here != last_block:
+                        # Still in the occupied block of an earlier sample when no cell
+                        # index differs from that sample's above the block bits.
+                        if ((ci ^ oi_) | (cj ^ oj_) | (ck ^ ok_)) >> block_shift != 0:
+                            bi = ci >> block_shift
+                            bj = cj >> block_shift
+                            bk = ck >> block_shift
+                            in_block = False
                             # Coarse level first (4^3 blocks), then the block itself.
                             size = block << COARSE_SHIFT
                             qi = bi >> COARSE_SHIFT
@@ -270,8 +282,11 @@ def _raycast_kernel(
                             else:
                                 size = block
                                 if occupancy[bk, bj, bi] != 0:
-                                    last_block = here
-                            if last_block != here:
+                                    in_block = True
+                                    oi_ = ci
+                                    oj_ = cj
+                                    ok_ = ck
+                            if not in_block:
                                 # Jump to the first regular sample past this empty box.
                                 t_out = _box_exit(
                                     ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
@@ -280,14 +295,20 @@ def _raycast_kernel(
                                     break
                                 s_next = int(math.ceil((t_out - t0) * inv_step))
                                 s = s_next if s_next > s else s + 1
+                                px = px0 + s * dpx
+                                py = py0 + s * dpy
+                                pz = pz0 + s * dpz
                                 continue
                         if cells is not None and cells[ck, cj, ci] == 0:  # an empty cell
                             s += 1
+                            px += dpx
+                            py += dpy
+                            pz += dpz
                             continue
                     fx = (px & FIXED_MASK) * FIXED_STEP
                     fy = (py & FIXED_MASK) * FIXED_STEP
                     fz = (pz & FIXED_MASK) * FIXED_STEP
-                    if ci != li_ or cj != lj_ or ck != lk_:
+                    if (ci ^ li_) | (cj ^ lj_) | (ck ^ lk_) != 0:
                         # A new cell: read its corners. At 0.5 voxel a step, about half the
                         # samples fall in the cell of the sample before and reuse them.
                         li_ = ci
@@ -308,11 +329,18 @@ def _raycast_kernel(
                     ) + ((a100 * ux + a101 * fx) * uy + (a110 * ux + a111 * fx) * fy) * fz
                     u = (v - lut_lo) * lut_inv
                     u = min(max(u, 0.0), nlut - 1.0)
-                    li = max(min(int(u), nlut - 2), 0)
-                    f = u - li
-                    a = lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
+                    a = 0.0
+                    li = 0
+                    f = 0.0
+                    if u_clear_below < u < u_clear_above:
+                        li = max(min(int(u), nlut - 2), 0)
+                        f = u - li
+                        a = lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
                     if a <= 0.0:
                         s += 1
+                        px += dpx
+                        py += dpy
+                        pz += dpz
                         continue
                     cr = lut[li, 0] * (1.0 - f) + lut[li + 1, 0] * f
                     cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
@@ -375,6 +403,9 @@ def _raycast_kernel(
                     if acc_a >= termination:
                         break
                     s += 1
+                    px += dpx
+                    py += dpy
+                    pz += dpz
                 color[row, col, 0] = min(acc_r, 1.0)
                 color[row, col, 1] = min(acc_g, 1.0)
                 color[row, col, 2] = min(acc_b, 1.0)
