@@ -33,45 +33,71 @@ def _cell_value(data, i, j, k, fx, fy, fz):
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _cell_gradient(
-    data, i, j, k, fx, fy, fz, a000, a001, a010, a011, a100, a101, a110, a111
+def _cell_differences(
+    data, i, j, k, a000, a001, a010, a011, a100, a101, a110, a111
 ):  # fmt: skip
-    """Gradient (per voxel index) at a point of cell (i, j, k), given its 8 corner values.
+    """The central differences (times 2) at the 8 corners of cell (i, j, k), given its corner
+    values: 24 reads of the neighbours around the cell (edges clamped).
 
-    It is the trilinear interpolation of per-voxel central differences (edges clamped),
-    which equals the central difference of trilinear samples one voxel apart, but reads
-    only the 24 neighbours around the cell (the corners are already in hand) instead of 6
-    extra samples (48 loads).
+    In the order of ``_cell_gradient``: the x differences of corners 000, 001, ..., 111
+    (bits k, j, i), then the y and the z differences. A corner's difference along an axis
+    is (the voxel after - the voxel before), one of which is the other corner on that edge.
+    A ray keeps them while it stays in the cell (about half its visible samples).
     """
     nz, ny, nx = data.shape
     im = max(i - 1, 0)
     ip = max(min(i + 2, nx - 1), 0)  # max: not negative, no wraparound
     jm = max(j - 1, 0)
-    jp = max(min(j + 2, ny - 1), 0)  # max: not negative, no wraparound
+    jp = max(min(j + 2, ny - 1), 0)
     km = max(k - 1, 0)
-    kp = max(min(k + 2, nz - 1), 0)  # max: not negative, no wraparound
-    gx = fx
-    gy = fy
-    gz = fz
+    kp = max(min(k + 2, nz - 1), 0)
+    return (
+        a001 - data[k, j, im], data[k, j, ip] - a000,
+        a011 - data[k, j + 1, im], data[k, j + 1, ip] - a010,
+        a101 - data[k + 1, j, im], data[k + 1, j, ip] - a100,
+        a111 - data[k + 1, j + 1, im], data[k + 1, j + 1, ip] - a110,
+        a010 - data[k, jm, i], a011 - data[k, jm, i + 1],
+        data[k, jp, i] - a000, data[k, jp, i + 1] - a001,
+        a110 - data[k + 1, jm, i], a111 - data[k + 1, jm, i + 1],
+        data[k + 1, jp, i] - a100, data[k + 1, jp, i + 1] - a101,
+        a100 - data[km, j, i], a101 - data[km, j, i + 1],
+        a110 - data[km, j + 1, i], a111 - data[km, j + 1, i + 1],
+        data[kp, j, i] - a000, data[kp, j, i + 1] - a001,
+        data[kp, j + 1, i] - a010, data[kp, j + 1, i + 1] - a011,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _cell_gradient(d, fx, fy, fz):
+    """Gradient (per voxel index) at fractions (fx, fy, fz) of a cell whose corner
+    differences are ``d`` (``_cell_differences``): their trilinear interpolation.
+
+    That equals the central difference of trilinear samples one voxel apart, but reads only
+    the 24 neighbours around the cell (the corners are already in hand) instead of 6 extra
+    samples (48 loads).
+    """
     ux = 1.0 - fx
     uy = 1.0 - fy
     uz = 1.0 - fz
-    x00 = (a001 - data[k, j, im]) * ux + (data[k, j, ip] - a000) * gx
-    x01 = (a011 - data[k, j + 1, im]) * ux + (data[k, j + 1, ip] - a010) * gx
-    x10 = (a101 - data[k + 1, j, im]) * ux + (data[k + 1, j, ip] - a100) * gx
-    x11 = (a111 - data[k + 1, j + 1, im]) * ux + (data[k + 1, j + 1, ip] - a110) * gx
-    dvx = 0.5 * ((x00 * uy + x01 * gy) * uz + (x10 * uy + x11 * gy) * gz)
-    y00 = (a010 - data[k, jm, i]) * uy + (data[k, jp, i] - a000) * gy
-    y01 = (a011 - data[k, jm, i + 1]) * uy + (data[k, jp, i + 1] - a001) * gy
-    y10 = (a110 - data[k + 1, jm, i]) * uy + (data[k + 1, jp, i] - a100) * gy
-    y11 = (a111 - data[k + 1, jm, i + 1]) * uy + (data[k + 1, jp, i + 1] - a101) * gy
-    dvy = 0.5 * ((y00 * ux + y01 * gx) * uz + (y10 * ux + y11 * gx) * gz)
-    z00 = (a100 - data[km, j, i]) * uz + (data[kp, j, i] - a000) * gz
-    z01 = (a101 - data[km, j, i + 1]) * uz + (data[kp, j, i + 1] - a001) * gz
-    z10 = (a110 - data[km, j + 1, i]) * uz + (data[kp, j + 1, i] - a010) * gz
-    z11 = (a111 - data[km, j + 1, i + 1]) * uz + (data[kp, j + 1, i + 1] - a011) * gz
-    dvz = 0.5 * ((z00 * ux + z01 * gx) * uy + (z10 * ux + z11 * gx) * gy)
-    return dvx, dvy, dvz
+    w00 = uy * uz
+    w01 = fy * uz
+    w10 = uy * fz
+    w11 = fy * fz
+    w000 = ux * w00
+    w001 = fx * w00
+    w010 = ux * w01
+    w011 = fx * w01
+    w100 = ux * w10
+    w101 = fx * w10
+    w110 = ux * w11
+    w111 = fx * w11
+    dvx = d[0] * w000 + d[1] * w001 + d[2] * w010 + d[3] * w011
+    dvx += d[4] * w100 + d[5] * w101 + d[6] * w110 + d[7] * w111
+    dvy = d[8] * w000 + d[9] * w001 + d[10] * w010 + d[11] * w011
+    dvy += d[12] * w100 + d[13] * w101 + d[14] * w110 + d[15] * w111
+    dvz = d[16] * w000 + d[17] * w001 + d[18] * w010 + d[19] * w011
+    dvz += d[20] * w100 + d[21] * w101 + d[22] * w110 + d[23] * w111
+    return 0.5 * dvx, 0.5 * dvy, 0.5 * dvz
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -93,6 +119,7 @@ def _box_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bi, bj, bk, size):
     return t_out
 
 
+_NO_DIFFERENCES = (0.0,) * 24
 COARSE_SHIFT = 2  # a coarse box is 4 blocks a side
 FIXED_BITS = 32  # fractional bits of the fixed-point sample positions (2**-32 voxel)
 FIXED_MASK = (1 << FIXED_BITS) - 1
@@ -253,6 +280,10 @@ def _raycast_kernel(
                 lj_ = -1
                 lk_ = -1
                 a000 = a001 = a010 = a011 = a100 = a101 = a110 = a111 = 0.0
+                gi_ = -1  # the cell whose corner differences ``diffs`` holds
+                gj_ = -1
+                gk_ = -1
+                diffs = _NO_DIFFERENCES
                 px = px0  # sample s's position, stepped along with s
                 py = py0
                 pz = pz0
@@ -349,10 +380,15 @@ def _raycast_kernel(
                     wx = wy = wz = 0.0
                     if shade or (want_normal and not hit):
                         # The gradient only where the sample is visible.
-                        gx, gy, gz = _cell_gradient(
-                            data, ci, cj, ck, fx, fy, fz,
-                            a000, a001, a010, a011, a100, a101, a110, a111,
-                        )  # fmt: skip
+                        if (ci ^ gi_) | (cj ^ gj_) | (ck ^ gk_) != 0:
+                            gi_ = ci
+                            gj_ = cj
+                            gk_ = ck
+                            diffs = _cell_differences(
+                                data, ci, cj, ck,
+                                a000, a001, a010, a011, a100, a101, a110, a111,
+                            )  # fmt: skip
+                        gx, gy, gz = _cell_gradient(diffs, fx, fy, fz)
                         wx = gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz
                         wy = gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz
                         wz = gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz
