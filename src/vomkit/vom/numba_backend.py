@@ -100,7 +100,8 @@ def _effects_kernel(
                     avg = _box(v_sat_d, y0, x0, y1, x1) / n
                     diff = avg - (1.0 - z)
                     if diff > 0.0:
-                        dark = v_factor * diff**v_power
+                        # The paper's linear form without a pow() call per pixel.
+                        dark = v_factor * (diff if v_power == 1.0 else diff**v_power)
                         r = min(max(r - dark * v_color[0], 0.0), 1.0)
                         g = min(max(g - dark * v_color[1], 0.0), 1.0)
                         b = min(max(b - dark * v_color[2], 0.0), 1.0)
@@ -113,7 +114,7 @@ def _effects_kernel(
                 if n > 0:
                     sum_d = _box(h_sat_d, y0, x0, y1, x1)
                     resolution = (y1 - y0) * (x1 - x0)
-                    dark = (sum_d / n) * h_weight * n / resolution
+                    dark = sum_d * h_weight / resolution  # = avg * weight * N / resolution
                     hr = h_color[0]
                     hg = h_color[1]
                     hb = h_color[2]
