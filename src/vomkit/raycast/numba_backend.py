@@ -1,10 +1,13 @@
 """The numba CPU ray caster.
 
-One ray per pixel, rows in parallel. The per-ray loop marches ``t`` from the box entry to its
-exit in fixed steps; empty-space skipping (issue: performance) slots in by advancing ``t``
-past blocks the transfer function makes transparent, without changing the compositing.
-Integer volumes are sampled as they are (numba specialises the kernel per dtype), so no
-float copy of the volume is ever made.
+One ray per pixel, 8x8-pixel tiles in parallel. The per-ray loop steps sample by sample from
+the box entry to its exit; sample positions are fixed-point integers (a sample's cell is a
+shift away) whose end points are fitted inside the volume, so no sample needs a clamp.
+Empty-space skipping advances past boxes, blocks and cells the transfer function makes
+transparent, without changing the compositing. Integer volumes are sampled as they are (numba
+specialises the kernel per dtype), so no float copy of the volume is ever made. The optional
+inputs (labels, shading, the block grids, the normal buffer) are None or arrays, and numba
+compiles one kernel per combination, each without the code of what it lacks.
 """
 
 from __future__ import annotations
