@@ -200,3 +200,57 @@ def test_numba_shading_matches_numpy_reference(case):
     plain = np.clip(color[..., :3] + (1 - color[..., 3:]) * np.asarray(bg), 0, 1)
     changed = np.abs(got - plain).max()
     assert (changed < 1e-6) == (case == "both-off")  # float32 rounding only
+
+
+def _buffers(h, w, fg=0.5, seed=3):
+    from vomkit.raycast import RayBuffers
+
+    rng = np.random.default_rng(seed)
+    depth = rng.uniform(0.05, 0.95, (h, w)).astype(np.float32)
+    depth[rng.random((h, w)) > fg] = 1.0
+    ids = rng.integers(0, 4, (h, w)).astype(np.int32)
+    ids[depth == 1.0] = 0
+    alpha = np.where(depth < 1, 1.0, rng.uniform(0, 0.5, (h, w)))
+    color = np.concatenate([rng.random((h, w, 3)) * alpha[..., None], alpha[..., None]], -1)
+    return RayBuffers(color=color.astype(np.float32), depth=depth, ids=ids)
+
+
+def test_packed_table_stays_exact_where_its_totals_wrap(monkeypatch):
+    """800^2 of foreground at the largest windows, in one band: the packed int64 table's totals
+    pass 2^63, so only modular differences keep the window sums right."""
+    from vomkit.render import shade_buffers
+    from vomkit.vom import numba_backend
+
+    monkeypatch.setattr(numba_backend, "band_count", lambda h, s: 1)
+    buffers = _buffers(800, 800, fg=0.97)
+    assert int((buffers.depth < 1).sum()) << numba_backend.COUNT_SHIFT > 2**63
+    vicinity, halo = VicinityParams(size_px=256), HaloParams(size_px=256, weight=8.0)
+    got = shade_buffers(buffers, vicinity, halo, (1, 1, 1), backend="numba")
+    want = shade_buffers(buffers, vicinity, halo, (1, 1, 1), backend="numpy")
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    assert (
+        np.abs(got - np.clip(buffers.color[..., :3] + 1 - buffers.color[..., 3:], 0, 1)).max()
+        > 0.05
+    )
+
+
+@pytest.mark.parametrize("shape", [(37, 53), (1, 40), (40, 2), (200, 7)])
+@pytest.mark.parametrize("case", ["defaults", "selected", "colors"])
+def test_bands_of_rows_give_the_image_of_one_band(monkeypatch, shape, case):
+    """Each thread's band starts its own tables; the image must not depend on the bands."""
+    from vomkit.render import shade_buffers
+    from vomkit.vom import numba_backend
+
+    buffers = _buffers(*shape)
+    vicinity, halo = SHADE_CASES[case]
+    images = {}
+    for n in (1, 2, 5):
+        monkeypatch.setattr(numba_backend, "band_count", lambda h, s, n=n: max(1, min(n, h)))
+        images[n] = shade_buffers(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numba")
+    want = shade_buffers(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numpy")
+    np.testing.assert_allclose(images[1], want, atol=1e-6)
+    for n in (2, 5):
+        if case == "colors":  # float sums of the colors, started at other rows
+            np.testing.assert_allclose(images[n], images[1], atol=1e-6)
+        else:  # integer tables: bit for bit
+            np.testing.assert_array_equal(images[n], images[1])
