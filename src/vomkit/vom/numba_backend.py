@@ -7,8 +7,8 @@ of its own band of image rows starting from zero ``size`` rows above the band. I
 ``2 size + 2`` table rows a window reaches, in a ring that stays in cache, builds each table row
 just before the first image row whose window needs it, and shades the image row in short passes
 over row buffers (masks, the vicinity's excess depth, the halo's strength, the composition),
-each a loop without branches that the compiler vectorises: the interior columns, whose windows
-need no clamp, index through views so that every index is the loop counter. The frame's traffic
+each a loop without branches that the compiler vectorises. Ring rows are padded (see
+``_table_row``) so that no window needs a clamp at the image's edges. The frame's traffic
 is the buffers read once and the image written once; the tables no longer go through memory
 three times (built, summed down the columns, read back).
 
@@ -48,7 +48,8 @@ def _table_row(depth, ids, selected, colors, use_colors, r, prev, cur, prev_c, c
     A ring row holds table column c (0..W, column 0 the zeros) at ``P + c``, with P pad columns
     either side: 0 on the left, column W repeated on the right, which is what a window clipped
     to the image reads there. Every lookup of a window of half-size <= P is then in the row,
-    with no clamp. The left pad is written once, when the ring is set up.
+    with no clamp. The left pad is written once, when the ring is set up. The colors' rows
+    (``cur_c``, rarely used, read with clamps) are not padded.
     """
     w = depth.shape[1]
     pad = (cur.shape[0] - w - 1) // 2
@@ -80,7 +81,7 @@ def _table_row(depth, ids, selected, colors, use_colors, r, prev, cur, prev_c, c
 @njit(cache=True, nogil=True, inline="always")
 def _row_mask(depth, ids, selected, y, mask):
     """mask[x] = pixel (y, x) is on the selected foreground."""
-    if selected.shape[0] == 0:
+    if selected.shape[0] == 0:  # no selection: a loop without the table read, vectorised
         for x in range(depth.shape[1]):
             mask[x] = depth[y, x] < 1.0
     else:
@@ -95,6 +96,17 @@ def _window(top, bottom, x0, x1):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _window_views(top, bottom, s, w):
+    """Views of a padded row pair whose index x reads columns ``x - s`` and ``x + s + 1``.
+
+    Every index is then the loop counter: a negative index would make numba add a wraparound,
+    and LLVM turn the loads into gathers.
+    """
+    pad = (top.shape[0] - w - 1) // 2
+    return top[pad - s :], bottom[pad - s :], top[pad + s + 1 :], bottom[pad + s + 1 :]
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _excess(v, z, on):
     """max(avg - d, 0) where ``on`` and the window holds foreground, else 0 (eq. 6)."""
     n = v >> COUNT_SHIFT
@@ -106,14 +118,10 @@ def _excess(v, z, on):
 def _vicinity_row(depth, y, top, bottom, s, mask, excess):
     """excess[x] = max(avg - d, 0) of pixel (y, x) on the mask, 0 elsewhere.
 
-    The padded rows make the window's columns ``x - s`` and ``x + s + 1`` plain offsets, and
-    the views make every index the loop counter: one loop without branches or clamps, which
-    LLVM vectorises (a negative index would make numba add a wraparound, and the loads gathers).
+    One loop without branches or clamps, which LLVM vectorises.
     """
     w = depth.shape[1]
-    pad = (top.shape[0] - w - 1) // 2
-    t0, b0 = top[pad - s :], bottom[pad - s :]
-    t1, b1 = top[pad + s + 1 :], bottom[pad + s + 1 :]
+    t0, b0, t1, b1 = _window_views(top, bottom, s, w)
     z = depth[y]
     for x in range(w):
         excess[x] = _excess(b1[x] - t1[x] - b0[x] + t0[x], z[x], mask[x])
@@ -132,9 +140,7 @@ def _halo_row(w, top, bottom, s, rows, weight, inv_cols, mask, strength):
     ``inv_cols[x]`` is 1 / the columns of x's window clipped to the image (its resolution is
     rows x columns); the lookups as in ``_vicinity_row``.
     """
-    pad = (top.shape[0] - w - 1) // 2
-    t0, b0 = top[pad - s :], bottom[pad - s :]
-    t1, b1 = top[pad + s + 1 :], bottom[pad + s + 1 :]
+    t0, b0, t1, b1 = _window_views(top, bottom, s, w)
     k = weight / (NEAR_SCALE * rows)
     for x in range(w):
         strength[x] = _strength(b1[x] - t1[x] - b0[x] + t0[x], mask[x], k * inv_cols[x])
@@ -149,17 +155,17 @@ def _shade_band(
 ):  # fmt: skip
     """Image rows ys..ye-1: their table rows in the rings, then each row shaded in passes.
 
-    ``rv`` (R, W + 1) is the ring of the vicinity selection's table rows; the halos read ``rh``
-    when ``h_separate`` (their own selection or colors), else ``rv``. Each image row goes
-    through short passes over row buffers (masks, excess, strength, the composition), each a
-    loop without branches that the compiler vectorises.
+    ``rv`` (R, W + 1 + 2 P) is the ring of the vicinity selection's padded table rows; the halos
+    read ``rh`` when ``h_separate`` (their own selection or colors), else ``rv`` and its masks.
+    Each image row goes through short passes over row buffers (masks, excess, strength, the
+    composition), each a loop without branches that the compiler vectorises.
     """
     h, w = depth.shape
     R = rv.shape[0]
     s_max = max(v_size if v_on else 0, h_size if h_on else 0)
     build_v = v_on or (h_on and not h_separate)
     mask_v = np.zeros(w, dtype=np.bool_)
-    mask_h = np.zeros(w, dtype=np.bool_)
+    mask_h = np.zeros(w, dtype=np.bool_) if h_separate else mask_v  # the same selection
     excess = np.zeros(w)  # stays 0 where the vicinity is off
     strength = np.zeros(w)  # stays 0 where the halos are off
     hcol = np.empty(3 * w)  # the halo color of each pixel of the row, (r, g, b) in turn
@@ -207,8 +213,6 @@ def _shade_band(
         if h_on:
             if h_separate:
                 _row_mask(depth, ids, h_sel, y, mask_h)
-            else:
-                mask_h[:] = mask_v  # the same selection
             ht = rh[(hy0 - r0) % R]
             hb = rh[(hy1 - r0) % R]
             _halo_row(w, ht, hb, h_size, hy1 - hy0, h_weight, inv_cols, mask_h, strength)
