@@ -185,6 +185,23 @@ def bench_vom(quick: bool) -> dict:
         t = median_time(lambda v=v, h=h: shade_buffers(frame.buffers, v, h), 20)
         out["by_size"].append(dict(size_px=s, ms=t * 1e3))
         print(f"VOM (tables + both effects) at 512x512, window half-size {s:2d}: {t * 1e3:.2f} ms")
+    settings = {
+        "defaults": (vomkit.VicinityParams(), vomkit.HaloParams()),
+        "selected structures": (
+            vomkit.VicinityParams(structures=(2,)),
+            vomkit.HaloParams(structures=(5,)),
+        ),
+        "per-structure halo colors": (
+            vomkit.VicinityParams(),
+            vomkit.HaloParams(structure_colors={2: (1.0, 0.9, 0.6), 5: (0.9, 0.1, 0.1)}),
+        ),
+        "vicinity power 2": (vomkit.VicinityParams(power=2.0), vomkit.HaloParams()),
+    }
+    out["by_setting"] = []
+    for name, (v, h) in settings.items():
+        t = median_time(lambda v=v, h=h: shade_buffers(frame.buffers, v, h), 20)
+        out["by_setting"].append(dict(setting=name, ms=t * 1e3))
+        print(f"VOM at 512x512, {name}: {t * 1e3:.2f} ms")
     for px in (256, 512, 768, 1024):
         f = vomkit.render(vol, size=(px, px))
         t = median_time(lambda f=f: shade_buffers(f.buffers, f.vicinity, f.halo), 10)

@@ -249,8 +249,47 @@ def test_bands_of_rows_give_the_image_of_one_band(monkeypatch, shape, case):
         images[n] = shade_buffers(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numba")
     want = shade_buffers(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numpy")
     np.testing.assert_allclose(images[1], want, atol=1e-6)
-    for n in (2, 5):
-        if case == "colors":  # float sums of the colors, started at other rows
-            np.testing.assert_allclose(images[n], images[1], atol=1e-6)
-        else:  # integer tables: bit for bit
-            np.testing.assert_array_equal(images[n], images[1])
+    for n in (2, 5):  # integer tables, the colors' too: bit for bit
+        np.testing.assert_array_equal(images[n], images[1])
+
+
+WIDE_ID_CASES = {
+    # Ids past 63 take the bitset's later words; negative ids are never selected, and
+    # take the halo color.
+    "selected-wide": (
+        VicinityParams(structures=(3, 64, 200), size_px=4),
+        HaloParams(structures=(63, 130), size_px=6, mode="additive"),
+    ),
+    "colors-wide": (
+        VicinityParams(structures=(200,)),
+        HaloParams(
+            structure_colors={3: (1.0, 0.0, 0.0), 64: (0.0, 1.0, 0.0), 200: (0.0, 0.0, 1.0)},
+            structures=(3, 64, 130, 200),
+            weight=5.0,
+        ),
+    ),
+    "colors-all": (
+        VicinityParams(enabled=False),
+        HaloParams(structure_colors={i: (i / 300, 1 - i / 300, 0.5) for i in (1, 3, 63, 64, 130)}),
+    ),
+}
+
+
+@pytest.mark.parametrize("case", WIDE_ID_CASES)
+def test_numba_matches_numpy_with_large_and_negative_ids(case):
+    """The numba path reads selections as bitsets and colors by structure; label ids of any
+    size, and bad negative ones, must select and color as the numpy reference does."""
+    from vomkit.render import shade_buffers
+
+    buffers = _buffers(41, 57, fg=0.7, seed=11)
+    rng = np.random.default_rng(5)
+    ids = rng.choice(np.array([-7, 1, 3, 63, 64, 130, 200, 5000], dtype=np.int32), (41, 57))
+    buffers = type(buffers)(color=buffers.color, depth=buffers.depth, ids=ids)
+    vicinity, halo = WIDE_ID_CASES[case]
+    got = shade_buffers(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numba")
+    want = shade_buffers(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numpy")
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    plain = shade_buffers(
+        buffers, VicinityParams(enabled=False), HaloParams(enabled=False), (0.2, 0.3, 0.9)
+    )
+    assert np.abs(got - plain).max() > 0.05  # the effects did reach the image

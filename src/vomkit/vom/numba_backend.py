@@ -12,13 +12,21 @@ each a loop without branches that the compiler vectorises. Ring rows are padded 
 is the buffers read once and the image written once; the tables no longer go through memory
 three times (built, summed down the columns, read back).
 
+No loop reads a table by label id: vectorised, that is a gather, and gathers are slow on
+this machine's CPUs (several times a plain load). A selection is a bitset over the ids
+(``_on``), per-structure colors are written into a row one structure at a time
+(``_color_row``). The row buffers of the effects hold float32, the image's precision; the
+composition computes in float64 like the reference, so with both effects off the image is
+exactly the plain color over the background.
+
 One int64 table holds both of the paper's sums (SAT_depth and SAT_Ndepth): a pixel adds
 ``(1 << COUNT_SHIFT) + round(d * 2^NEAR_BITS)``. A window of at most 513^2 pixels (size_px
 <= 256) keeps its nearness sum below 2^43 and its count below 2^19, so both come back exact
 from one four-lookup difference: ``count = v >> COUNT_SHIFT``, ``sum_d = (v & NEAR_MASK) /
 2^NEAR_BITS``. The table may wrap around 2^64 on large bands; the differences of a wrapped
 table are still exact, int64 arithmetic being modular. d is kept to 2^-24, the resolution of
-the float32 depth it comes from. Per-structure halo colors add a float64 ring of three sums.
+the float32 depth it comes from. Per-structure halo colors add three int64 tables of
+``d * color`` in fixed point (``_color_row``), exact like the first.
 """
 
 from __future__ import annotations
@@ -33,66 +41,102 @@ NEAR_BITS = 24
 COUNT_SHIFT = 44
 NEAR_MASK = (1 << COUNT_SHIFT) - 1
 NEAR_SCALE = float(1 << NEAR_BITS)
+COLOR_BITS = 40  # the colors' tables: d * color in fixed point, 2^-40 (see _color_row)
+COLOR_TO_NEAR = float(1 << NEAR_BITS) / float(1 << COLOR_BITS)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _selected(z, i, selected):
-    nsel = selected.shape[0]
-    return z < 1.0 and (nsel == 0 or (0 <= i < nsel and selected[i]))
+def _on(z, i, word):
+    """Pixel on the selected foreground, for a selection of ids below 64 (one bitset word)."""
+    return (z < 1.0) & (i >= 0) & (i < 64) & (((word >> (i & 63)) & 1) != 0)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _table_row(depth, ids, selected, colors, use_colors, r, prev, cur, prev_c, cur_c):
-    """Table row ``cur = prev + prefix sums of image row r``, in the padded layout.
+def _on_words(z, i, bits):
+    """``_on`` for a selection of any ids: the bitset word is read at a clamped index."""
+    n = bits.shape[0]
+    word = bits[min(max(i >> 6, 0), n - 1)]
+    return (z < 1.0) & (i >= 0) & (i < 64 * n) & (((word >> (i & 63)) & 1) != 0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _foreground_row(z, ir, bits, mask):
+    """mask[x] = pixel x of the row is on the selected foreground; ``bits`` is the selection
+    as a bitset over the ids (``_selection_bits``), empty for every foreground pixel.
+
+    Loops without branches or gathers (a table read by id would be one), which vectorise.
+    """
+    if bits.shape[0] == 0:
+        for x in range(z.shape[0]):
+            mask[x] = z[x] < 1.0
+    elif bits.shape[0] == 1:
+        word = bits[0]
+        for x in range(z.shape[0]):
+            mask[x] = _on(z[x], ir[x], word)
+    else:
+        for x in range(z.shape[0]):
+            mask[x] = _on_words(z[x], ir[x], bits)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _running_sum(inc, above, right):
+    """inc[x] <- above[x] + inc[0] + ... + inc[x] (a one-add dependency chain), then the right
+    pad repeats the last column."""
+    acc = np.int64(0)
+    for x in range(inc.shape[0]):
+        acc += inc[x]
+        inc[x] = above[x] + acc
+    last = inc[inc.shape[0] - 1]
+    for j in range(right.shape[0]):
+        right[j] = last
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _table_row(z, on, prev, cur):
+    """Table row ``cur = prev + prefix sums of the row's packed terms``, in the padded layout.
 
     A ring row holds table column c (0..W, column 0 the zeros) at ``P + c``, with P pad columns
     either side: 0 on the left, column W repeated on the right, which is what a window clipped
     to the image reads there. Every lookup of a window of half-size <= P is then in the row,
-    with no clamp. The left pad is written once, when the ring is set up. The colors' rows
-    (``cur_c``, rarely used, read with clamps) are not padded.
+    with no clamp. The left pad is written once, when the ring is set up.
     """
-    w = depth.shape[1]
+    w = z.shape[0]
     pad = (cur.shape[0] - w - 1) // 2
     one = np.int64(1) << COUNT_SHIFT
-    acc = np.int64(0)
-    acc_r = 0.0
-    acc_g = 0.0
-    acc_b = 0.0
-    for x in range(w):
-        z = depth[r, x]
-        i = ids[r, x]
-        if _selected(z, i, selected):
-            d = 1.0 - z
-            acc += one + np.int64(d * NEAR_SCALE + 0.5)
-            if use_colors:
-                acc_r += d * colors[i, 0]
-                acc_g += d * colors[i, 1]
-                acc_b += d * colors[i, 2]
-        cur[pad + x + 1] = prev[pad + x + 1] + acc
-        if use_colors:
-            cur_c[x + 1, 0] = prev_c[x + 1, 0] + acc_r
-            cur_c[x + 1, 1] = prev_c[x + 1, 1] + acc_g
-            cur_c[x + 1, 2] = prev_c[x + 1, 2] + acc_b
-    last = cur[pad + w]
-    for j in range(pad):
-        cur[pad + w + 1 + j] = last
+    inc = cur[pad + 1 : pad + 1 + w]
+    for x in range(w):  # each pixel's packed term, without branches (vectorised)
+        t = one + np.int64((1.0 - z[x]) * NEAR_SCALE + 0.5)
+        inc[x] = t if on[x] else 0
+    _running_sum(inc, prev[pad + 1 : pad + 1 + w], cur[pad + 1 + w :])
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _row_mask(depth, ids, selected, y, mask):
-    """mask[x] = pixel (y, x) is on the selected foreground."""
-    if selected.shape[0] == 0:  # no selection: a loop without the table read, vectorised
-        for x in range(depth.shape[1]):
-            mask[x] = depth[y, x] < 1.0
-    else:
-        for x in range(depth.shape[1]):
-            mask[x] = _selected(depth[y, x], ids[y, x], selected)
+def _color_row(z, ir, on, color_ids, colors, prev, cur, col):
+    """The three color tables' rows (``cur[c]``, padded like ``_table_row``): running sums of
+    ``d * color[c]`` of each pixel's structure, in fixed point 2^-COLOR_BITS. A window of
+    <= 513^2 pixels sums to < 2^59: exact in int64, and every band's tables give the same
+    differences.
 
-
-@njit(cache=True, nogil=True, inline="always")
-def _window(top, bottom, x0, x1):
-    """The window's packed sums from its first row - 1 and last row: four lookups."""
-    return bottom[x1] - top[x1] - bottom[x0] + top[x0]
+    ``colors[c, 0]`` is the halo color, ``colors[c, e]`` that of structure ``color_ids[e]``
+    (e >= 1), both times 2^COLOR_BITS. The row of colors ``col`` is written one structure at
+    a time, a compare and a select per pixel: reading a table by id would be a gather.
+    """
+    w = z.shape[0]
+    pad = (cur.shape[1] - w - 1) // 2
+    for c in range(3):
+        v0 = colors[c, 0]
+        for x in range(w):
+            col[x] = v0
+        for e in range(1, color_ids.shape[0]):
+            sid = color_ids[e]
+            v = colors[c, e]
+            for x in range(w):
+                col[x] = v if ir[x] == sid else col[x]
+        inc = cur[c, pad + 1 : pad + 1 + w]
+        for x in range(w):
+            t = np.int64((1.0 - z[x]) * col[x] + 0.5)
+            inc[x] = t if on[x] else 0
+        _running_sum(inc, prev[c, pad + 1 : pad + 1 + w], cur[c, pad + 1 + w :])
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -115,14 +159,13 @@ def _excess(v, z, on):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _vicinity_row(depth, y, top, bottom, s, mask, excess):
-    """excess[x] = max(avg - d, 0) of pixel (y, x) on the mask, 0 elsewhere.
+def _vicinity_row(z, top, bottom, s, mask, excess):
+    """excess[x] = max(avg - d, 0) of pixel x of the row on the mask, 0 elsewhere.
 
     One loop without branches or clamps, which LLVM vectorises.
     """
-    w = depth.shape[1]
+    w = z.shape[0]
     t0, b0, t1, b1 = _window_views(top, bottom, s, w)
-    z = depth[y]
     for x in range(w):
         excess[x] = _excess(b1[x] - t1[x] - b0[x] + t0[x], z[x], mask[x])
 
@@ -146,31 +189,100 @@ def _halo_row(w, top, bottom, s, rows, weight, inv_cols, mask, strength):
         strength[x] = _strength(b1[x] - t1[x] - b0[x] + t0[x], mask[x], k * inv_cols[x])
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _halo_color_row(w, top, bottom, ctop, cbottom, s, inv, hcol):
+    """hcol[c, x]: the nearness-weighted color of the structures in x's window (sum of
+    d * color / sum of d), from the color tables; finite everywhere, used where the strength
+    is not 0."""
+    t0, b0, t1, b1 = _window_views(top, bottom, s, w)
+    for x in range(w):
+        inv[x] = COLOR_TO_NEAR / max((b1[x] - t1[x] - b0[x] + t0[x]) & NEAR_MASK, 1)
+    for c in range(3):
+        c0, d0, c1, d1 = _window_views(ctop[c], cbottom[c], s, w)
+        hc = hcol[c]
+        for x in range(w):
+            hc[x] = (d1[x] - c1[x] - d0[x] + c0[x]) * inv[x]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
+def _clamp(v):
+    return min(max(v, 0.0), 1.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
+def _mix(c, a, bg, e, vc, t, hc, blend):
+    """One channel of SPEC step 6: over the background, darkened, then the halo."""
+    v = _clamp(_clamp(c + a * bg) - e * vc)
+    return _clamp((1.0 - t) * v + t * hc) if blend else _clamp(v + t * hc)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
+def _compose(crow, excess, strength, hcol, per_pixel, blend, k, orow):
+    """One row's composition (SPEC step 6). ``k`` holds the background (0-2), the darkening
+    color times the factor (3-5) and the halo color (6-8), or ``hcol`` (3, W) per pixel."""
+    b0, b1, b2, v0, v1, v2, h0, h1, h2 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
+    for x in range(excess.shape[0]):
+        a = 1.0 - crow[4 * x + 3]
+        e = excess[x]
+        t = _clamp(strength[x]) if blend else strength[x]
+        if per_pixel:
+            h0, h1, h2 = hcol[0, x], hcol[1, x], hcol[2, x]
+        orow[3 * x] = _mix(crow[4 * x], a, b0, e, v0, t, h0, blend)
+        orow[3 * x + 1] = _mix(crow[4 * x + 1], a, b1, e, v1, t, h1, blend)
+        orow[3 * x + 2] = _mix(crow[4 * x + 2], a, b2, e, v2, t, h2, blend)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
+def _compose_row(crow, excess, strength, hcol, per_pixel, blend, k, orow):
+    """``_compose`` with its two switches as constants: four loops without branches.
+
+    An effect that is off, or does not reach a pixel, has excess or strength 0 there and
+    leaves the color as it is.
+    """
+    if per_pixel:
+        if blend:
+            _compose(crow, excess, strength, hcol, True, True, k, orow)
+        else:
+            _compose(crow, excess, strength, hcol, True, False, k, orow)
+    elif blend:
+        _compose(crow, excess, strength, hcol, False, True, k, orow)
+    else:
+        _compose(crow, excess, strength, hcol, False, False, k, orow)
+
+
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _shade_band(
     ys, ye, color, depth, ids, background,
     v_on, v_sel, v_size, v_factor, v_power, v_color,
-    h_on, h_sel, h_separate, colors, h_use_colors, h_size, h_weight, h_color, h_blend,
-    rv, rh, rc, out,
+    h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
+    h_blend, rv, rh, rc, out,
 ):  # fmt: skip
     """Image rows ys..ye-1: their table rows in the rings, then each row shaded in passes.
 
     ``rv`` (R, W + 1 + 2 P) is the ring of the vicinity selection's padded table rows; the halos
-    read ``rh`` when ``h_separate`` (their own selection or colors), else ``rv`` and its masks.
-    Each image row goes through short passes over row buffers (masks, excess, strength, the
-    composition), each a loop without branches that the compiler vectorises.
+    read ``rh`` when ``h_separate`` (their own selection or colors), else ``rv`` and its masks;
+    ``rc`` (R, 3, W + 1 + 2 P) the color tables' rows. Each image row goes through short passes
+    over row buffers (masks, excess, strength, halo colors, the composition), each a loop
+    without branches that the compiler vectorises.
     """
     h, w = depth.shape
     R = rv.shape[0]
     s_max = max(v_size if v_on else 0, h_size if h_on else 0)
     build_v = v_on or (h_on and not h_separate)
+    on = np.zeros(w, dtype=np.bool_)  # the foreground of the table row being built
     mask_v = np.zeros(w, dtype=np.bool_)
     mask_h = np.zeros(w, dtype=np.bool_) if h_separate else mask_v  # the same selection
-    excess = np.zeros(w)  # stays 0 where the vicinity is off
-    strength = np.zeros(w)  # stays 0 where the halos are off
-    hcol = np.empty(3 * w)  # the halo color of each pixel of the row, (r, g, b) in turn
-    for x in range(w):
-        hcol[3 * x : 3 * x + 3] = h_color
+    excess = np.zeros(w, dtype=np.float32)  # stays 0 where the vicinity is off
+    strength = np.zeros(w, dtype=np.float32)  # stays 0 where the halos are off
+    hcol = np.zeros((3, w), dtype=np.float32)  # per-structure halo colors, by channel
+    inv = np.empty(w)  # 1 / each halo window's nearness sum
+    col = np.empty(w)  # a table row's colors (see _color_row)
+    p32 = np.float32(v_power)
+    k = np.empty(9)  # the composition's constants (see _compose)
+    for c in range(3):
+        k[c] = background[c]
+        k[3 + c] = v_factor * v_color[c]
+        k[6 + c] = h_color[c]
     inv_cols = np.empty(w)  # 1 / the columns of each pixel's halo window, clipped
     for x in range(w):
         inv_cols[x] = 1.0 / (min(x + h_size, w - 1) + 1 - max(x - h_size, 0))
@@ -182,74 +294,55 @@ def _shade_band(
         rh[:, : pad + 1] = 0
         rh[0, :] = 0
         if h_use_colors:
-            rc[:, 0, :] = 0.0
-            rc[0, :, :] = 0.0
+            rc[:, :, : pad + 1] = 0
+            rc[0] = 0
     built = r0  # next table row to build
     for y in range(ys, ye):
         last = min(y + s_max, h - 1)
         while built <= last:
             a = (built - r0) % R
             b = (built - r0 + 1) % R
+            z = depth[built]
             if build_v:
-                _table_row(depth, ids, v_sel, colors, False, built, rv[a], rv[b], rc[0], rc[0])
+                _foreground_row(z, ids[built], v_sel, on)
+                _table_row(z, on, rv[a], rv[b])
             if h_separate:
-                c_prev, c_cur = (rc[a], rc[b]) if h_use_colors else (rc[0], rc[0])
-                _table_row(
-                    depth, ids, h_sel, colors, h_use_colors, built, rh[a], rh[b], c_prev, c_cur
-                )
+                _foreground_row(z, ids[built], h_sel, on)
+                _table_row(z, on, rh[a], rh[b])
+                if h_use_colors:
+                    _color_row(z, ids[built], on, color_ids, colors, rc[a], rc[b], col)
             built += 1
+        z = depth[y]
         if v_on:
-            _row_mask(depth, ids, v_sel, y, mask_v)
+            _foreground_row(z, ids[y], v_sel, mask_v)
             vt = rv[(max(y - v_size, 0) - r0) % R]
             vb = rv[(min(y + v_size, h - 1) - r0 + 1) % R]
-            _vicinity_row(depth, y, vt, vb, v_size, mask_v, excess)
-            if v_power != 1.0:
+            _vicinity_row(z, vt, vb, v_size, mask_v, excess)
+            if v_power != 1.0:  # pow is a call: only where there is an excess (0^p = 0)
                 for x in range(w):
-                    excess[x] = excess[x] ** v_power
-        hy0 = max(y - h_size, 0)
-        hy1 = min(y + h_size, h - 1) + 1
-        ct = rc[(hy0 - r0) % R if h_use_colors else 0]
-        cb = rc[(hy1 - r0) % R if h_use_colors else 0]
+                    if excess[x] > 0.0:
+                        excess[x] = excess[x] ** p32
         if h_on:
             if h_separate:
-                _row_mask(depth, ids, h_sel, y, mask_h)
+                _foreground_row(z, ids[y], h_sel, mask_h)
+            hy0 = max(y - h_size, 0)
+            hy1 = min(y + h_size, h - 1) + 1
             ht = rh[(hy0 - r0) % R]
             hb = rh[(hy1 - r0) % R]
             _halo_row(w, ht, hb, h_size, hy1 - hy0, h_weight, inv_cols, mask_h, strength)
-        if h_use_colors:  # the nearness-weighted color of the structures around
-            for x in range(w):
-                if strength[x] > 0.0:
-                    x0 = max(x - h_size, 0)
-                    x1 = min(x + h_size, w - 1) + 1
-                    inv = NEAR_SCALE / (_window(ht, hb, pad + x0, pad + x1) & NEAR_MASK)
-                    for c in range(3):
-                        hcol[3 * x + c] = (cb[x1, c] - ct[x1, c] - cb[x0, c] + ct[x0, c]) * inv
-                else:
-                    hcol[3 * x : 3 * x + 3] = h_color
-        # The composition, without branches: an effect that is off, or does not reach a
-        # pixel, has excess or strength 0 there and leaves the color as it is.
-        crow = color[y]
-        orow = out[y]
-        for x in range(w):
-            a = 1.0 - crow[4 * x + 3]
-            dark = v_factor * excess[x]
-            t = min(max(strength[x], 0.0), 1.0) if h_blend else strength[x]
-            for c in range(3):
-                v = min(max(crow[4 * x + c] + a * background[c], 0.0), 1.0)
-                v = min(max(v - dark * v_color[c], 0.0), 1.0)
-                if h_blend:
-                    v = (1.0 - t) * v + t * hcol[3 * x + c]
-                else:
-                    v += t * hcol[3 * x + c]
-                orow[3 * x + c] = min(max(v, 0.0), 1.0)
+            if h_use_colors:
+                ct = rc[(hy0 - r0) % R]
+                cb = rc[(hy1 - r0) % R]
+                _halo_color_row(w, ht, hb, ct, cb, h_size, inv, hcol)
+        _compose_row(color[y], excess, strength, hcol, h_use_colors, h_blend, k, out[y])
 
 
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _vom_kernel(
     color, depth, ids, background,
     v_on, v_sel, v_size, v_factor, v_power, v_color,
-    h_on, h_sel, h_separate, colors, h_use_colors, h_size, h_weight, h_color, h_blend,
-    ring_v, ring_h, ring_c, out,
+    h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
+    h_blend, ring_v, ring_h, ring_c, out,
 ):  # fmt: skip
     """Vicinity shading and halos of every pixel, one band of rows per thread (see the module
     docstring); ``ring_*[k]`` are band k's rings."""
@@ -259,26 +352,29 @@ def _vom_kernel(
         _shade_band(
             k * h // nbands, (k + 1) * h // nbands, color, depth, ids, background,
             v_on, v_sel, v_size, v_factor, v_power, v_color,
-            h_on, h_sel, h_separate, colors, h_use_colors, h_size, h_weight, h_color, h_blend,
-            ring_v[k], ring_h[k] if h_separate else ring_v[k], ring_c[k], out,
+            h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
+            h_blend, ring_v[k], ring_h[k] if h_separate else ring_v[k], ring_c[k], out,
         )  # fmt: skip
 
 
-def _selection_table(structures: tuple[int, ...] | None) -> np.ndarray:
-    """Boolean table by label id; empty means "every foreground pixel"."""
+def _selection_bits(structures: tuple[int, ...] | None) -> np.ndarray:
+    """The selection as a bitset over label ids, int64 words (bit i of word k: id 64 k + i);
+    empty means "every foreground pixel"."""
     if structures is None:
-        return np.zeros(0, dtype=np.bool_)
-    table = np.zeros(max(structures) + 1, dtype=np.bool_)
-    table[list(structures)] = True
-    return table
+        return np.zeros(0, dtype=np.int64)
+    bits = np.zeros(max(structures) // 64 + 1, dtype=np.uint64)
+    for sid in structures:
+        bits[sid // 64] |= np.uint64(1) << np.uint64(sid % 64)
+    return bits.view(np.int64)
 
 
-def _color_table(ids: np.ndarray, halo: HaloParams) -> np.ndarray:
-    top = max(int(ids.max(initial=0)), max(halo.structure_colors, default=0))
-    table = np.tile(np.asarray(halo.color, dtype=np.float64), (top + 1, 1))
-    for sid, c in halo.structure_colors.items():
-        table[sid] = c
-    return table
+def _color_table(halo: HaloParams) -> tuple[np.ndarray, np.ndarray]:
+    """The per-structure halo colors for ``_color_row``: (ids, colors (3, ids) times
+    2^COLOR_BITS), entry 0 the halo color (its id unused)."""
+    items = sorted(halo.structure_colors.items())
+    color_ids = np.array([-1] + [sid for sid, _ in items], dtype=np.int32)
+    colors = np.array([halo.color] + [c for _, c in items], dtype=np.float64).T
+    return color_ids, np.ascontiguousarray(colors * float(1 << COLOR_BITS))
 
 
 def band_count(height: int, s_max: int) -> int:
@@ -300,24 +396,24 @@ def shade_numba(
     color = np.ascontiguousarray(color, dtype=np.float32)
     h, w = depth.shape
     v_on, h_on = vicinity.enabled, halo.enabled
-    colors = _color_table(ids, halo) if h_on and halo.structure_colors else None
+    use_colors = h_on and bool(halo.structure_colors)
+    color_ids, colors = _color_table(halo)
     # One table serves both effects when they select the same structures (and no colors).
-    h_separate = h_on and (not v_on or colors is not None or halo.structures != vicinity.structures)
+    h_separate = h_on and (not v_on or use_colors or halo.structures != vicinity.structures)
     s_max = max(vicinity.size_px if v_on else 0, halo.size_px if h_on else 0)
     nb = band_count(h, s_max)
     rows = min(2 * s_max + 2, h + 1)
     width = w + 1 + 2 * s_max  # padded rows (see _table_row)
     ring_v = np.empty((nb, rows, width), dtype=np.int64)
     ring_h = np.empty((nb, rows if h_separate else 1, width), dtype=np.int64)
-    use_colors = colors is not None
-    ring_c = np.empty((nb, rows, w + 1, 3)) if use_colors else np.empty((nb, 1, 1, 3))
+    ring_c = np.empty((nb, rows, 3, width) if use_colors else (nb, 1, 3, 1), dtype=np.int64)
     out = np.empty((h, w, 3), dtype=np.float32)
     _vom_kernel(
         color.reshape(h, 4 * w), depth, ids, np.asarray(background, dtype=np.float64),
-        v_on, _selection_table(vicinity.structures), vicinity.size_px, vicinity.factor,
+        v_on, _selection_bits(vicinity.structures), vicinity.size_px, vicinity.factor,
         vicinity.power, np.asarray(vicinity.color, dtype=np.float64),
-        h_on, _selection_table(halo.structures), h_separate,
-        colors if use_colors else np.zeros((1, 3)), use_colors,
+        h_on, _selection_bits(halo.structures), h_separate,
+        color_ids, colors, use_colors,
         halo.size_px, halo.weight, np.asarray(halo.color, dtype=np.float64),
         halo.mode == "blend", ring_v, ring_h, ring_c, out.reshape(h, 3 * w),
     )  # fmt: skip
