@@ -17,7 +17,8 @@ this machine's CPUs (several times a plain load). A selection is a bitset over t
 (``_on``), per-structure colors are written into a row one structure at a time
 (``_color_row``). The row buffers of the effects hold float32, the image's precision; the
 composition computes in float64 like the reference, so with both effects off the image is
-exactly the plain color over the background.
+exactly the plain color over the background. The row passes are functions of their own,
+compiled once each: inlined at their call sites they compiled 6 s longer for 1-3% of speed.
 
 One int64 table holds both of the paper's sums (SAT_depth and SAT_Ndepth): a pixel adds
 ``(1 << COUNT_SHIFT) + round(d * 2^NEAR_BITS)``. A window of at most 513^2 pixels (size_px
@@ -59,7 +60,7 @@ def _on_words(z, i, bits):
     return (z < 1.0) & (i >= 0) & (i < 64 * n) & (((word >> (i & 63)) & 1) != 0)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _foreground_row(z, ir, bits, mask):
     """mask[x] = pixel x of the row is on the selected foreground; ``bits`` is the selection
     as a bitset over the ids (``_selection_bits``), empty for every foreground pixel.
@@ -91,7 +92,7 @@ def _running_sum(inc, above, right):
         right[j] = last
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _table_row(z, on, prev, cur):
     """Table row ``cur = prev + prefix sums of the row's packed terms``, in the padded layout.
 
@@ -110,7 +111,7 @@ def _table_row(z, on, prev, cur):
     _running_sum(inc, prev[pad + 1 : pad + 1 + w], cur[pad + 1 + w :])
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _color_row(z, ir, on, color_ids, colors, prev, cur, col):
     """The three color tables' rows (``cur[c]``, padded like ``_table_row``): running sums of
     ``d * color[c]`` of each pixel's structure, in fixed point 2^-COLOR_BITS. A window of
@@ -158,7 +159,7 @@ def _excess(v, z, on):
     return diff if on and n > 0 and diff > 0.0 else 0.0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _vicinity_row(z, top, bottom, s, mask, excess):
     """excess[x] = max(avg - d, 0) of pixel x of the row on the mask, 0 elsewhere.
 
@@ -176,7 +177,7 @@ def _strength(v, on, inv_res):
     return (v & NEAR_MASK) * inv_res if not on and v >> COUNT_SHIFT > 0 else 0.0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _halo_row(w, top, bottom, s, rows, weight, inv_cols, mask, strength):
     """strength[x] of the halo at pixel x of the row off the mask (eq. 8), 0 elsewhere.
 
@@ -189,7 +190,7 @@ def _halo_row(w, top, bottom, s, rows, weight, inv_cols, mask, strength):
         strength[x] = _strength(b1[x] - t1[x] - b0[x] + t0[x], mask[x], k * inv_cols[x])
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _halo_color_row(w, top, bottom, ctop, cbottom, s, inv, hcol):
     """hcol[c, x]: the nearness-weighted color of the structures in x's window (sum of
     d * color / sum of d), from the color tables; finite everywhere, used where the strength
@@ -232,7 +233,7 @@ def _compose(crow, excess, strength, hcol, per_pixel, blend, k, orow):
         orow[3 * x + 2] = _mix(crow[4 * x + 2], a, b2, e, v2, t, h2, blend)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _compose_row(crow, excess, strength, hcol, per_pixel, blend, k, orow):
     """``_compose`` with its two switches as constants: four loops without branches.
 
