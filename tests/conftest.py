@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# The tests keep vomkit's disk cache (the built phantom) out of the user's home folder: one
+# folder for the session, shared by the CLI's subprocesses through the environment.
+if "VOMKIT_CACHE_DIR" not in os.environ:
+    os.environ["VOMKIT_CACHE_DIR"] = tempfile.mkdtemp(prefix="vomkit-test-cache-")
 
 
 def _data_dir() -> Path:

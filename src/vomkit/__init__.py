@@ -36,10 +36,14 @@ def load(path, *, labels=None, **options) -> Volume:
 
 
 def sample(size: int = 160, *, seed: int = 0) -> Volume:
-    """The built-in default scan: a procedural CT head phantom (HU) with labels."""
-    from .phantom import make_phantom
+    """The built-in default scan: a procedural CT head phantom (HU) with labels.
 
-    return make_phantom(size, seed=seed)
+    Built once and kept in vomkit's disk cache (``~/.cache/vomkit``; ``VOMKIT_CACHE_DIR``
+    moves it, ``VOMKIT_CACHE_DIR=none`` turns it off): see :mod:`vomkit.cache`.
+    """
+    from .phantom import cached_phantom
+
+    return cached_phantom(size, seed=seed)
 
 
 __all__ = [

@@ -233,16 +233,21 @@ def _structure_ids(text: str, volume, what: str) -> tuple[int, ...]:
 
 
 def _load_volume(args, scene):
-    from . import io
-    from .phantom import make_phantom
-
     if args.scan and args.sample:
         raise ParameterError("give either a SCAN or --sample, not both")
     path = args.scan or (None if args.sample else scene.volume)
-    volume = make_phantom() if path is None else io.load(path, **_load_options(args))
     labels = args.labels or (scene.labels if not args.scan and not args.sample else None)
-    if labels:
-        volume = io.load_labels(labels, volume)
+    if path is None:
+        from .phantom import cached_phantom
+
+        volume = cached_phantom()
+    if path is not None or labels:
+        from . import io  # the readers, imported only when a file is read
+
+        if path is not None:
+            volume = io.load(path, **_load_options(args))
+        if labels:
+            volume = io.load_labels(labels, volume)
     return volume, path, labels
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -493,6 +494,11 @@ def _grid_geometry(size: int, spacing) -> tuple[tuple[int, int, int], tuple[floa
     return (nz, ny, nx), sp  # type: ignore[return-value]
 
 
+def _check_seed(seed) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"phantom seed must be a non-negative integer, got {seed!r}")
+
+
 def make_phantom(
     size: int = 160,
     *,
@@ -522,8 +528,7 @@ def make_phantom(
         (0, 0, 0): +x right, +y anterior (the face), +z superior (the neck at -z).
     """
     shape, sp = _grid_geometry(size, spacing)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"phantom seed must be a non-negative integer, got {seed!r}")
+    _check_seed(seed)
     rng = np.random.default_rng(seed)
     grid = _Grid(shape, sp)
 
@@ -553,6 +558,47 @@ def make_phantom(
         data=data,
         affine=affine,
         labels=labels,
+        structures=STRUCTURES,
+        source=f"vomkit phantom (seed={seed})",
+    )
+
+
+CACHE_MAX_SIZE = 256  # grids up to 256^3 (48 MB on disk) go to the cache; larger are rare
+
+
+def cached_phantom(size: int = 160, *, seed: int = 0) -> Volume:
+    """:func:`make_phantom` on the default grid, kept in vomkit's disk cache (:mod:`vomkit.cache`).
+
+    Building the phantom takes about 0.6 s at 160^3; reading it back takes milliseconds. The
+    entry's key covers this module's source and numpy's version, so a change of either
+    builds it again. Grids above :data:`CACHE_MAX_SIZE` are built each time.
+    """
+    from .cache import cached_arrays, source_digest
+
+    shape, _ = _grid_geometry(size, None)  # the errors of make_phantom, before any file
+    _check_seed(seed)
+    if shape[0] > CACHE_MAX_SIZE:
+        return make_phantom(size, seed=seed)
+
+    def compute() -> dict[str, np.ndarray]:
+        vol = make_phantom(size, seed=seed)
+        return {"data": vol.data, "labels": vol.labels, "affine": vol.affine}
+
+    def valid(a: dict[str, np.ndarray]) -> bool:
+        return (
+            a["data"].shape == shape
+            and a["data"].dtype == np.int16
+            and a["labels"].shape == shape
+            and a["labels"].dtype == np.uint8
+            and a["affine"].shape == (4, 4)
+        )
+
+    digest = source_digest(Path(__file__).read_bytes(), np.__version__, f"{size} {seed}")
+    arrays = cached_arrays(f"phantom-{size}-{seed}", digest, compute, valid)
+    return Volume(
+        data=arrays["data"],
+        affine=arrays["affine"],
+        labels=arrays["labels"],
         structures=STRUCTURES,
         source=f"vomkit phantom (seed={seed})",
     )
