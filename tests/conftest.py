@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -10,8 +11,15 @@ import pytest
 
 # The tests keep vomkit's disk cache (the built phantom) out of the user's home folder: one
 # folder for the session, shared by the CLI's subprocesses through the environment.
+_TEST_CACHE = None
 if "VOMKIT_CACHE_DIR" not in os.environ:
-    os.environ["VOMKIT_CACHE_DIR"] = tempfile.mkdtemp(prefix="vomkit-test-cache-")
+    _TEST_CACHE = tempfile.mkdtemp(prefix="vomkit-test-cache-")
+    os.environ["VOMKIT_CACHE_DIR"] = _TEST_CACHE
+
+
+def pytest_unconfigure(config):
+    if _TEST_CACHE is not None:
+        shutil.rmtree(_TEST_CACHE, ignore_errors=True)
 
 
 def _data_dir() -> Path:
