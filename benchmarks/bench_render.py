@@ -221,11 +221,23 @@ def bench_latency(quick: bool) -> dict:
 
     vol = vomkit.sample()
     frame = vomkit.render(vol, size=(512, 512))
-    reshade = median_time(lambda: vomkit.shade(frame, halo=vomkit.HaloParams(size_px=15)), 20)
+    halo = vomkit.HaloParams(size_px=15)
+    reshade = median_time(lambda: vomkit.shade(frame, halo=halo), 20)
+    idle = []  # a slider moved once: each re-shade after 0.2 s of nothing
+    for _ in range(10):
+        time.sleep(0.2)
+        t = time.perf_counter()
+        vomkit.shade(frame, halo=halo)
+        idle.append(time.perf_counter() - t)
     camera_move = median_time(
         lambda: vomkit.render(vol, size=(512, 512), camera=vomkit.Camera(azimuth=10)), 3
     )
-    out = dict(reshade_ms=reshade * 1e3, camera_move_ms=camera_move * 1e3)
+    out = dict(
+        reshade_ms=reshade * 1e3,
+        reshade_after_idle_ms=float(np.median(idle)) * 1e3,
+        reshade_after_idle_max_ms=max(idle) * 1e3,
+        camera_move_ms=camera_move * 1e3,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, NUMBA_CACHE_DIR=tmp)
         png = str(Path(tmp) / "x.png")
@@ -233,7 +245,9 @@ def bench_latency(quick: bool) -> dict:
         out["cold_cache_render_s"] = _wall(cmd, env)  # includes compiling every kernel
         out["warm_cache_render_s"] = float(np.median([_wall(cmd, env) for _ in range(3)]))
     print(
-        f"re-shade after a halo-size change, 512x512: {out['reshade_ms']:.2f} ms\n"
+        f"re-shade after a halo-size change, 512x512: {out['reshade_ms']:.2f} ms in a burst, "
+        f"{out['reshade_after_idle_ms']:.2f} ms after 0.2 s idle (max "
+        f"{out['reshade_after_idle_max_ms']:.2f})\n"
         f"camera move (ray cast + VOM), 512x512:      {out['camera_move_ms']:.0f} ms\n"
         f"`vomkit render` of the default scene, cold numba cache: "
         f"{out['cold_cache_render_s']:.1f} s (JIT compile included)\n"

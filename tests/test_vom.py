@@ -293,3 +293,30 @@ def test_numba_matches_numpy_with_large_and_negative_ids(case):
         buffers, VicinityParams(enabled=False), HaloParams(enabled=False), (0.2, 0.3, 0.9)
     )
     assert np.abs(got - plain).max() > 0.05  # the effects did reach the image
+
+
+def test_the_vom_runs_on_the_calling_thread_after_the_workers_idle(monkeypatch):
+    """Waking numba's idle workers costs more than they save on an isolated frame: one band
+    then, and the threads' bands once a kernel has just run (a ray cast, a previous VOM)."""
+    import numba
+
+    from vomkit import pool
+    from vomkit.vom import numba_backend
+
+    monkeypatch.setattr(pool, "_last_busy", float("-inf"))
+    assert not pool.recently_busy()
+    assert numba_backend.band_count(512, 12) == 1
+    monkeypatch.setattr(pool, "IDLE_S", 5.0)  # "just now", even on a loaded machine
+    pool.mark_busy()
+    assert pool.recently_busy() and not pool.recently_busy(idle_s=0.0)
+    assert numba_backend.band_count(512, 12) == max(1, min(numba.get_num_threads(), 512 // 25))
+
+
+def test_a_ray_cast_marks_the_workers_busy(monkeypatch):
+    import vomkit
+    from vomkit import pool
+
+    vol = vomkit.sample(24)
+    monkeypatch.setattr(pool, "_last_busy", float("-inf"))
+    vomkit.raycast(vol, vomkit.preset("ct-bone"), vomkit.Camera(), (8, 8))
+    assert pool.recently_busy(idle_s=5.0)

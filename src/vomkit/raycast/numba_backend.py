@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..params import RaycastParams, ShadingParams
+from ..pool import mark_busy
 from ..transfer import LookupTable
 from .buffers import RayBuffers
 from .setup import RaySetup
@@ -528,4 +529,5 @@ def raycast_numba(
         cells if occupancy is not None else None, block, TILE, tile_order(height, width),
         color, depth, ids, normal,
     )  # fmt: skip
+    mark_busy()
     return RayBuffers(color=color, depth=depth, ids=ids, normal=normal)

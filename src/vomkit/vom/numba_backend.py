@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..params import Color, HaloParams, VicinityParams
+from ..pool import mark_busy, recently_busy
 
 NEAR_BITS = 24
 COUNT_SHIFT = 44
@@ -379,7 +380,13 @@ def _color_table(halo: HaloParams) -> tuple[np.ndarray, np.ndarray]:
 
 
 def band_count(height: int, s_max: int) -> int:
-    """Bands of image rows, one per thread; none thinner than the window (its overlap)."""
+    """Bands of image rows, one per thread; none thinner than the window (its overlap).
+
+    One band, on the calling thread, when numba's workers have been idle (``vomkit.pool``):
+    waking them would cost more than they save.
+    """
+    if not recently_busy():
+        return 1
     return max(1, min(numba.get_num_threads(), height // max(2 * s_max + 1, 16)))
 
 
@@ -409,13 +416,20 @@ def shade_numba(
     ring_h = np.empty((nb, rows if h_separate else 1, width), dtype=np.int64)
     ring_c = np.empty((nb, rows, 3, width) if use_colors else (nb, 1, 3, 1), dtype=np.int64)
     out = np.empty((h, w, 3), dtype=np.float32)
-    _vom_kernel(
-        color.reshape(h, 4 * w), depth, ids, np.asarray(background, dtype=np.float64),
-        v_on, _selection_bits(vicinity.structures), vicinity.size_px, vicinity.factor,
-        vicinity.power, np.asarray(vicinity.color, dtype=np.float64),
-        h_on, _selection_bits(halo.structures), h_separate,
-        color_ids, colors, use_colors,
-        halo.size_px, halo.weight, np.asarray(halo.color, dtype=np.float64),
-        halo.mode == "blend", ring_v, ring_h, ring_c, out.reshape(h, 3 * w),
-    )  # fmt: skip
+    # One band runs with one thread: the parallel region then waits for no worker.
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1 if nb == 1 else threads)
+    try:
+        _vom_kernel(
+            color.reshape(h, 4 * w), depth, ids, np.asarray(background, dtype=np.float64),
+            v_on, _selection_bits(vicinity.structures), vicinity.size_px, vicinity.factor,
+            vicinity.power, np.asarray(vicinity.color, dtype=np.float64),
+            h_on, _selection_bits(halo.structures), h_separate,
+            color_ids, colors, use_colors,
+            halo.size_px, halo.weight, np.asarray(halo.color, dtype=np.float64),
+            halo.mode == "blend", ring_v, ring_h, ring_c, out.reshape(h, 3 * w),
+        )  # fmt: skip
+    finally:
+        numba.set_num_threads(threads)
+    mark_busy()  # the next call soon after is part of a burst: worth waking the workers
     return out
