@@ -131,7 +131,8 @@ def bench_vtk(quick: bool) -> list[dict]:
     from vomkit.vom import over_background
 
     rows = []
-    repeats = 3 if quick else 5
+    repeats = 3 if quick else 9  # pairs with the fixed-point mapper; its times drift by 30%
+    gpu_repeats = 3  # the GPU mapper on llvmpipe takes seconds a frame: for reference only
     names = [n for n in ("ct-head", "ct-foot") if (DATA / SCANS[n][0]).exists()]
     for name in names:
         vol, tf, cam = load_scan(name)
@@ -145,12 +146,13 @@ def bench_vtk(quick: bool) -> list[dict]:
             ours = raycast(vol, tf, cam, size, params=rp, shading=sp)
             images = {k: s.render() for k, s in scenes.items()}
             t_ours, t_vtk = [], {k: [] for k in scenes}
-            for _ in range(repeats):  # alternate so load hits both alike
+            for i in range(repeats):  # alternate so load hits both alike
                 t = time.perf_counter()
                 raycast(vol, tf, cam, size, params=rp, shading=sp)
                 t_ours.append(time.perf_counter() - t)
                 for k, s in scenes.items():
-                    t_vtk[k].append(s.time_frame())
+                    if k == "fixed" or i < gpu_repeats:
+                        t_vtk[k].append(s.time_frame())
             mine = over_background(ours.color, (1, 1, 1))
             row = dict(scan=name, shading=shaded, vomkit_ms=1e3 * float(np.median(t_ours)))
             for k in scenes:
