@@ -241,13 +241,14 @@ def _load_volume(args, scene):
         from .phantom import cached_phantom
 
         volume = cached_phantom()
-    if path is not None or labels:
+    else:
         from . import io  # the readers, imported only when a file is read
 
-        if path is not None:
-            volume = io.load(path, **_load_options(args))
-        if labels:
-            volume = io.load_labels(labels, volume)
+        volume = io.load(path, **_load_options(args))
+    if labels:
+        from . import io
+
+        volume = io.load_labels(labels, volume)
     return volume, path, labels
 
 

@@ -554,6 +554,10 @@ def make_phantom(
     sx, sy, sz = sp
     affine = np.diag([sx, sy, sz, 1.0])
     affine[:3, 3] = [-(nx - 1) / 2 * sx, -(ny - 1) / 2 * sy, -(nz - 1) / 2 * sz]
+    return _phantom_volume(data, labels, affine, seed)
+
+
+def _phantom_volume(data, labels, affine, seed) -> Volume:
     return Volume(
         data=data,
         affine=affine,
@@ -594,11 +598,5 @@ def cached_phantom(size: int = 160, *, seed: int = 0) -> Volume:
         )
 
     digest = source_digest(Path(__file__).read_bytes(), np.__version__, f"{size} {seed}")
-    arrays = cached_arrays(f"phantom-{size}-{seed}", digest, compute, valid)
-    return Volume(
-        data=arrays["data"],
-        affine=arrays["affine"],
-        labels=arrays["labels"],
-        structures=STRUCTURES,
-        source=f"vomkit phantom (seed={seed})",
-    )
+    a = cached_arrays(f"phantom-{size}-{seed}", digest, compute, valid)
+    return _phantom_volume(a["data"], a["labels"], a["affine"], seed)
