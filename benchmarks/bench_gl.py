@@ -37,12 +37,12 @@ def _scene(name: str):
 
 def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
     from vomkit.gl import backend_name, default_renderer
-    from vomkit.params import HaloParams, RaycastParams, ShadingParams, VicinityParams
-    from vomkit.raycast import _block_ranges
+    from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams
+    from vomkit.raycast import _block_ranges  # noqa: PLC2701
     from vomkit.raycast.skipping import BLOCK, classify_blocks
 
     r = default_renderer()
-    params, shading = RaycastParams(), ShadingParams()
+    params, shading = RaycastParams(), LightingParams()
     vicinity, halo = VicinityParams(), HaloParams()
     lut = tf.lookup_table(*vol.value_range, params.sample_distance)
     occ = classify_blocks(*_block_ranges(vol), lut)
@@ -86,7 +86,7 @@ def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
 def bench_cpu(vol, tf, cam, size: int, frames: int) -> dict:
     import vomkit
     from vomkit.gl import backend_name
-    from vomkit.render import shade_buffers
+    from vomkit.render import apply_effects
 
     def cast():
         return vomkit.raycast(vol, tf, cam, (size, size), backend="numba")
@@ -94,7 +94,7 @@ def bench_cpu(vol, tf, cam, size: int, frames: int) -> dict:
     buffers = cast()
     ray_s = median_time(cast, max(2, frames // 5))
     vom_s = median_time(
-        lambda: shade_buffers(
+        lambda: apply_effects(
             buffers, vomkit.VicinityParams(), vomkit.HaloParams(), backend="numba"
         ),
         max(2, frames // 5),
@@ -112,7 +112,7 @@ def agreement(vol, tf, cam, size: int) -> dict:
     """gl against numba on the same scene: the numbers test_gl.py bounds."""
     import vomkit
 
-    kw = dict(size=(size, size), camera=cam, tf=tf)
+    kw = dict(size=(size, size), camera=cam, transfer_function=tf)
     a = vomkit.render(vol, backend="gl", **kw)
     b = vomkit.render(vol, backend="numba", **kw)
     dd = np.abs(a.depth - b.depth)

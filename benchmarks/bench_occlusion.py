@@ -2,7 +2,7 @@
 
     python benchmarks/bench_occlusion.py [--size 256] [--radii 8,20] [--write-readme]
 
-Runs ``vomkit.occlusion.compare`` over the real scans in ``../shared/data`` (ct-head with
+Runs ``vomkit.study.compare`` over the real scans in ``../shared/data`` (ct-head with
 ct-bone and ``--shift 1024``, ct-foot with ``auto``, cta-aorta with ct-vessels) and the built-in
 phantom, at each radius: Pearson r and Spearman rho against the ground truth over foreground
 pixels, the best-fit RMSE beside the "no occlusion" predictor's, and each operator's median
@@ -52,7 +52,7 @@ def load(name: str):
 
 def main(argv: list[str] | None = None) -> int:
     from vomkit.occlusion import OPERATORS
-    from vomkit.occlusion.compare import compare_operators, time_field, time_operators
+    from vomkit.study.compare import compare_operators, time_field, time_operators
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--size", type=int, default=256, help="ground-truth frame side (256)")

@@ -80,8 +80,8 @@ def available_scans(quick: bool) -> list[str]:
 
 def bench_table1(quick: bool) -> list[dict]:
     import vomkit
-    from vomkit.raycast import raycast
-    from vomkit.render import shade_buffers
+    from vomkit import raycast
+    from vomkit.render import apply_effects
 
     rows = []
     sizes = (256, 512)
@@ -93,17 +93,17 @@ def bench_table1(quick: bool) -> list[dict]:
             for sd in distances:
                 for shaded in (False, True):
                     rp = vomkit.RaycastParams(sample_distance=sd)
-                    sp = vomkit.ShadingParams(enabled=shaded)
+                    sp = vomkit.LightingParams(enabled=shaded)
                     args = (vol, tf, cam, (size, size))
-                    kw = dict(params=rp, shading=sp)
+                    kw = dict(raycast_params=rp, lighting=sp)
                     buf = raycast(*args, **kw)
                     t_rc = median_time(lambda a=args, k=kw: raycast(*a, **k), repeats)
                     effects = (buf, vomkit.VicinityParams(), vomkit.HaloParams())
-                    t_vom = median_time(lambda e=effects: shade_buffers(*e), 10)
+                    t_vom = median_time(lambda e=effects: apply_effects(*e), 10)
                     rows.append(
                         dict(
                             scan=name, slices=vol.shape[0], size=size, sample_distance=sd,
-                            shading=shaded, raycast_fps=1 / t_rc, vom_ms=t_vom * 1e3,
+                            lighting=shaded, raycast_fps=1 / t_rc, vom_ms=t_vom * 1e3,
                             full_fps=1 / (t_rc + t_vom), vom_share=t_vom / (t_rc + t_vom),
                         )
                     )  # fmt: skip
@@ -127,7 +127,7 @@ def bench_vtk(quick: bool) -> list[dict]:
     from vtk_reference import VtkScene
 
     import vomkit
-    from vomkit.raycast import raycast
+    from vomkit import raycast
     from vomkit.vom import over_background
 
     rows = []
@@ -138,23 +138,23 @@ def bench_vtk(quick: bool) -> list[dict]:
         vol, tf, cam = load_scan(name)
         for shaded in (False, True):
             rp = vomkit.RaycastParams(sample_distance=0.5)
-            sp = vomkit.ShadingParams(enabled=shaded)
+            sp = vomkit.LightingParams(enabled=shaded)
             size = (512, 512)
             scenes = {"fixed": VtkScene(vol, tf, cam, size, rp, sp, (1, 1, 1), "fixed")}
             if not quick:
                 scenes["gpu-llvmpipe"] = VtkScene(vol, tf, cam, size, rp, sp, (1, 1, 1), "gpu")
-            ours = raycast(vol, tf, cam, size, params=rp, shading=sp)
+            ours = raycast(vol, tf, cam, size, raycast_params=rp, lighting=sp)
             images = {k: s.render() for k, s in scenes.items()}
             t_ours, t_vtk = [], {k: [] for k in scenes}
             for i in range(repeats):  # alternate so load hits both alike
                 t = time.perf_counter()
-                raycast(vol, tf, cam, size, params=rp, shading=sp)
+                raycast(vol, tf, cam, size, raycast_params=rp, lighting=sp)
                 t_ours.append(time.perf_counter() - t)
                 for k, s in scenes.items():
                     if k == "fixed" or i < gpu_repeats:
                         t_vtk[k].append(s.time_frame())
             mine = over_background(ours.color, (1, 1, 1))
-            row = dict(scan=name, shading=shaded, vomkit_ms=1e3 * float(np.median(t_ours)))
+            row = dict(scan=name, lighting=shaded, vomkit_ms=1e3 * float(np.median(t_ours)))
             for k in scenes:
                 row[f"vtk_{k}_ms"] = 1e3 * float(np.median(t_vtk[k]))
                 row[f"speedup_vs_{k}"] = row[f"vtk_{k}_ms"] / row["vomkit_ms"]
@@ -177,14 +177,14 @@ def bench_vtk(quick: bool) -> list[dict]:
 
 def bench_vom(quick: bool) -> dict:
     import vomkit
-    from vomkit.render import shade_buffers
+    from vomkit.render import apply_effects
 
     vol = vomkit.sample(128)
     out: dict = {"by_size": [], "by_viewport": []}
     frame = vomkit.render(vol, size=(512, 512))
     for s in (2, 5, 10, 20, 40):
         v, h = vomkit.VicinityParams(size_px=s), vomkit.HaloParams(size_px=s)
-        t = median_time(lambda v=v, h=h: shade_buffers(frame.buffers, v, h), 20)
+        t = median_time(lambda v=v, h=h: apply_effects(frame.buffers, v, h), 20)
         out["by_size"].append(dict(size_px=s, ms=t * 1e3))
         print(f"VOM (tables + both effects) at 512x512, window half-size {s:2d}: {t * 1e3:.2f} ms")
     settings = {
@@ -201,12 +201,12 @@ def bench_vom(quick: bool) -> dict:
     }
     out["by_setting"] = []
     for name, (v, h) in settings.items():
-        t = median_time(lambda v=v, h=h: shade_buffers(frame.buffers, v, h), 20)
+        t = median_time(lambda v=v, h=h: apply_effects(frame.buffers, v, h), 20)
         out["by_setting"].append(dict(setting=name, ms=t * 1e3))
         print(f"VOM at 512x512, {name}: {t * 1e3:.2f} ms")
     for px in (256, 512, 768, 1024):
         f = vomkit.render(vol, size=(px, px))
-        t = median_time(lambda f=f: shade_buffers(f.buffers, f.vicinity, f.halo), 10)
+        t = median_time(lambda f=f: apply_effects(f.buffers, f.vicinity, f.halo), 10)
         out["by_viewport"].append(dict(viewport=px, ms=t * 1e3, ns_per_pixel=t * 1e9 / px**2))
         print(f"VOM at {px}x{px}: {t * 1e3:.2f} ms ({t * 1e9 / px**2:.1f} ns/pixel)")
     return out
@@ -224,12 +224,12 @@ def bench_latency(quick: bool) -> dict:
     vol = vomkit.sample()
     frame = vomkit.render(vol, size=(512, 512))
     halo = vomkit.HaloParams(size_px=15)
-    reshade = median_time(lambda: vomkit.shade(frame, halo=halo), 20)
+    reshade = median_time(lambda: vomkit.reshade(frame, halo=halo), 20)
     idle = []  # a slider moved once: each re-shade after 0.2 s of nothing
     for _ in range(10):
         time.sleep(0.2)
         t = time.perf_counter()
-        vomkit.shade(frame, halo=halo)
+        vomkit.reshade(frame, halo=halo)
         idle.append(time.perf_counter() - t)
     camera_move = median_time(
         lambda: vomkit.render(vol, size=(512, 512), camera=vomkit.Camera(azimuth=10)), 3

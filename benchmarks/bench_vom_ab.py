@@ -42,7 +42,7 @@ def load_revision(rev: str, folder: Path):
 
 def buffers():
     import vomkit
-    from vomkit.raycast import raycast
+    from vomkit import raycast
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_render import DATA, SCANS, load_scan
@@ -51,7 +51,7 @@ def buffers():
     names = [n for n in ("ct-bonsai", "mr-head", "ct-head") if (DATA / SCANS[n][0]).exists()]
     for name in names:
         vol, tf, cam = load_scan(name)
-        b = raycast(vol, tf, cam, (512, 512), params=rp)
+        b = raycast(vol, tf, cam, (512, 512), raycast_params=rp)
         ids = (b.depth < 0.5).astype(np.int32) + (b.depth < 1).astype(np.int32)
         yield name, (b.color, b.depth, ids)
     if not names:

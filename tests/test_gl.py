@@ -19,6 +19,7 @@ import pytest
 pytest.importorskip("moderngl", reason="moderngl is not installed (pip install 'vomkit[gl]')")
 
 import vomkit  # noqa: E402
+from vomkit import raycast
 from vomkit.camera import Camera  # noqa: E402
 from vomkit.gl import (  # noqa: E402
     GlUnavailableError,
@@ -29,10 +30,10 @@ from vomkit.gl import (  # noqa: E402
     resolve_backend,
     shade_gl,
 )
-from vomkit.params import HaloParams, RaycastParams, ShadingParams, VicinityParams  # noqa: E402
-from vomkit.raycast import _block_ranges, raycast, setup_rays  # noqa: E402
+from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams  # noqa: E402
+from vomkit.raycast import _block_ranges, setup_rays  # noqa: E402
 from vomkit.raycast.skipping import BLOCK, classify_blocks  # noqa: E402
-from vomkit.render import shade_buffers  # noqa: E402
+from vomkit.render import apply_effects  # noqa: E402
 from vomkit.transfer import resolve_transfer_function  # noqa: E402
 
 try:
@@ -74,11 +75,11 @@ def phantom():
 
 def _cast_both(vol, tf, cam, size, params=None, shading=None):
     params = params or RaycastParams()
-    shading = shading or ShadingParams()
+    shading = shading or LightingParams()
     rays = setup_rays(vol, cam, *size, params, shading)
     lut = tf.lookup_table(*vol.value_range, params.sample_distance)
     occ = classify_blocks(*_block_ranges(vol), lut) if params.skip_empty else None
-    cam_size = dict(params=params, shading=shading, backend="numba")
+    cam_size = dict(raycast_params=params, lighting=shading, backend="numba")
     want = raycast(vol, tf, cam, size, **cam_size)
     got = raycast_gl(vol.data, vol.labels, lut, rays, params, shading, occ, BLOCK)
     return got, want
@@ -108,7 +109,7 @@ def test_sphere_depth_matches_numba_unshaded_without_jitter():
     vol, _, _ = sphere_volume(spacing=(1.0, 1.0, 2.0))
     cam = Camera(projection="orthographic", azimuth=25, elevation=-15)
     params = RaycastParams(id_search=0.0, jitter=False)
-    got, want = _cast_both(vol, STEP_TF, cam, (48, 48), params, ShadingParams(enabled=False))
+    got, want = _cast_both(vol, STEP_TF, cam, (48, 48), params, LightingParams(enabled=False))
     assert want.foreground.mean() > 0.2
     assert_buffers_close(got, want)
     fg = want.foreground
@@ -196,8 +197,8 @@ def test_normals_match_numba(scene, shaded):
     """Both ray sources (the CPU's rays uploaded, rays made in the shader) against numba;
     without ``normals`` the other buffers are the very same and ``normal`` is None."""
     vol, tf, cam, size, params = _normal_scene(scene)
-    shading = ShadingParams(enabled=shaded)
-    kw = dict(params=params, shading=shading)
+    shading = LightingParams(enabled=shaded)
+    kw = dict(raycast_params=params, lighting=shading)
     want = raycast(vol, tf, cam, size, backend="numba", normals=True, **kw)
     assert want.foreground.mean() > 0.05
     plain = raycast(vol, tf, cam, size, backend="gl", **kw)
@@ -225,13 +226,13 @@ def test_normals_without_a_gradient_face_the_viewer(projection):
     vol, _, _ = sphere_volume()
     flat = vomkit.Volume(data=np.full_like(vol.data, 100.0), affine=vol.affine)
     cam = Camera(azimuth=40, elevation=25, projection=projection)
-    kw = dict(params=RaycastParams(jitter=False), normals=True)
+    kw = dict(raycast_params=RaycastParams(jitter=False), normals=True)
     want = raycast(flat, STEP_TF, cam, (32, 24), backend="numba", **kw)
     got = raycast(flat, STEP_TF, cam, (32, 24), backend="gl", **kw)
     assert want.foreground.mean() > 0.3
     assert np.array_equal(got.foreground, want.foreground)
     np.testing.assert_allclose(got.normal, want.normal, atol=1e-5)
-    rays = setup_rays(flat, cam, 32, 24, RaycastParams(jitter=False), ShadingParams())
+    rays = setup_rays(flat, cam, 32, 24, RaycastParams(jitter=False), LightingParams())
     fg = want.foreground
     np.testing.assert_allclose(want.normal[fg], -rays.view_dir[fg], atol=1e-6)
 
@@ -243,8 +244,8 @@ def test_normals_keep_the_gpu_buffers_for_reshading(phantom):
     buf = raycast(phantom, tf, Camera(azimuth=20), (40, 40), backend="gl", normals=True)
     assert buf.normal is not None and default_renderer().holds(buf)
     halo = HaloParams(size_px=6, color=(0.8, 0.1, 0.1))
-    got = shade_buffers(buf, VicinityParams(), halo, (1, 1, 1), backend="gl")
-    want = shade_buffers(buf, VicinityParams(), halo, (1, 1, 1), backend="numpy")
+    got = apply_effects(buf, VicinityParams(), halo, (1, 1, 1), backend="gl")
+    want = apply_effects(buf, VicinityParams(), halo, (1, 1, 1), backend="numpy")
     np.testing.assert_allclose(got, want, atol=1e-5)
     again = raycast(phantom, tf, Camera(azimuth=20), (40, 40), backend="gl")
     assert again.normal is None and np.array_equal(again.color, buf.color)
@@ -315,7 +316,7 @@ def test_large_map_keeps_precision_where_float32_would_not():
     vicinity = VicinityParams(size_px=20)
     halo = HaloParams(enabled=False)
     got = shade_gl(buf.color, buf.depth, buf.ids, vicinity, halo, (1, 1, 1))
-    want = shade_buffers(buf, vicinity, halo, (1, 1, 1), backend="numpy")
+    want = apply_effects(buf, vicinity, halo, (1, 1, 1), backend="numpy")
     np.testing.assert_allclose(got, want, atol=2e-5)
     d = (1.0 - buf.depth).astype(np.float64)
     sat64 = summed_area_table(d)
@@ -350,8 +351,8 @@ def test_effects_match_numpy(case):
     vicinity, halo = EFFECT_CASES[case]
     buf = _random_buffers(61, 47, seed=2)
     bg = (0.1, 0.2, 0.3)
-    got = shade_buffers(buf, vicinity, halo, bg, backend="gl")
-    want = shade_buffers(buf, vicinity, halo, bg, backend="numpy")
+    got = apply_effects(buf, vicinity, halo, bg, backend="gl")
+    want = apply_effects(buf, vicinity, halo, bg, backend="numpy")
     np.testing.assert_allclose(got, want, atol=1e-5)
 
 
@@ -368,7 +369,7 @@ def test_render_gl_matches_numba_and_reshades_on_the_gpu(phantom):
     r = default_renderer()
     assert r.holds(got.buffers)  # the kept buffers are the GPU's: no upload to re-shade
     halo = HaloParams(size_px=20, color=(0.8, 0.1, 0.1))
-    assert_images_close(vomkit.shade(got, halo=halo), vomkit.shade(want, halo=halo))
+    assert_images_close(vomkit.reshade(got, halo=halo), vomkit.reshade(want, halo=halo))
 
 
 def test_renderer_runs_from_another_thread(phantom):

@@ -9,23 +9,17 @@ import numpy as np
 import pytest
 
 from vomkit import Camera, HaloParams, VicinityParams
+from vomkit.camera import default_geometry, view_geometry
 from vomkit.cli import main
 from vomkit.errors import ParameterError
-from vomkit.occlusion import (
-    OPERATORS,
-    default_geometry,
-    ground_truth_occlusion,
-    lookups_per_pixel,
-    occlusion_term,
-    shade_with_operator,
-    view_geometry,
-)
-from vomkit.occlusion.compare import pearson, spearman
+from vomkit.occlusion import OPERATOR_NAMES as OPERATORS
+from vomkit.occlusion import lookups_per_pixel, occlusion_term, occlusion_term_reference
 from vomkit.occlusion.operators import needs_volume
-from vomkit.occlusion.reference import occlusion_term_reference
 from vomkit.raycast import RayBuffers
-from vomkit.render import shade_buffers
+from vomkit.render import apply_effects
 from vomkit.scene import Scene
+from vomkit.study import ground_truth_occlusion
+from vomkit.study.compare import pearson, spearman
 from vomkit.transfer import TransferFunction
 from vomkit.volume import volume_from_array
 from vomkit.vom import build_vom, vicinity_darkening
@@ -175,14 +169,14 @@ def test_operators_compose_with_halos():
     for name in SCREEN_OPERATORS:
         # No darkening: exactly the halo-only image, so the halo pass sees the shaded RC.
         zero = VicinityParams(operator=name, factor=0.0)
-        want = shade_buffers(buffers, replace(zero, enabled=False), halo)
-        got = shade_with_operator(buffers, zero, halo, (1.0, 1.0, 1.0))
+        want = apply_effects(buffers, replace(zero, enabled=False), halo)
+        got = apply_effects(buffers, zero, halo, (1.0, 1.0, 1.0))
         np.testing.assert_allclose(got, want, atol=2e-6)
     # The default operator goes through SPEC's unchanged path.
     vom = VicinityParams(size_px=3)
     np.testing.assert_array_equal(
-        shade_buffers(buffers, vom, halo),
-        shade_buffers(buffers, replace(vom, operator="vom"), halo),
+        apply_effects(buffers, vom, halo),
+        apply_effects(buffers, replace(vom, operator="vom"), halo),
     )
 
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from vomkit import raycast
 from vomkit.camera import Camera, generate_rays, view_frame
-from vomkit.params import RaycastParams, ShadingParams
-from vomkit.raycast import raycast
+from vomkit.params import LightingParams, RaycastParams
 from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume, volume_from_array
 
@@ -59,8 +59,8 @@ def test_numba_matches_reference(projection, shaded):
     vol = blob_volume()
     cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3, projection=projection)
     kw = dict(
-        params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
-        shading=ShadingParams(enabled=shaded, light_azimuth=15),
+        raycast_params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
+        lighting=LightingParams(enabled=shaded, light_azimuth=15),
     )
     got = raycast(vol, BLOB_TF, cam, (40, 32), **kw)
     want = raycast(vol, BLOB_TF, cam, (40, 32), backend="reference", **kw)
@@ -91,7 +91,7 @@ def test_orthographic_sphere_depth_is_the_cap(spacing):
     vol, center, radius = sphere_volume(spacing=spacing)
     cam = Camera(projection="orthographic", azimuth=25, elevation=-15)
     w = h = 64
-    buf = raycast(vol, STEP_TF, cam, (w, h), shading=ShadingParams(enabled=False))
+    buf = raycast(vol, STEP_TF, cam, (w, h), lighting=LightingParams(enabled=False))
     want, disc, extent = analytic_sphere_depth(vol, center, radius, cam, w, h)
     # Well inside the silhouette the depth is the cap within one voxel (of the largest axis).
     inner = disc > (0.2 * radius) ** 2 * 4
@@ -102,8 +102,8 @@ def test_orthographic_sphere_depth_is_the_cap(spacing):
     solid = np.mean(buf.ids[inner] == 3)
     assert solid > 0.97 and np.all(buf.ids[buf.depth == 1] == 0)
     # ... while SPEC's exact definition (id_search = 0) misses often at a mask's own edge.
-    exact = raycast(vol, STEP_TF, cam, (w, h), params=RaycastParams(id_search=0.0),
-                    shading=ShadingParams(enabled=False))  # fmt: skip
+    exact = raycast(vol, STEP_TF, cam, (w, h), raycast_params=RaycastParams(id_search=0.0),
+                    lighting=LightingParams(enabled=False))  # fmt: skip
     np.testing.assert_array_equal(exact.depth, buf.depth)
     assert np.mean(exact.ids[inner] == 3) < solid - 0.1
 
@@ -113,7 +113,7 @@ def test_anisotropic_sphere_stays_round():
     assert vol.shape == (17, 32, 32)  # half as many slices as rows
     buf = raycast(
         vol, STEP_TF, Camera(projection="orthographic"), (96, 96),
-        shading=ShadingParams(enabled=False),
+        lighting=LightingParams(enabled=False),
     )  # fmt: skip
     fg = buf.depth < 1
     rows = np.flatnonzero(fg.any(axis=1))
@@ -128,8 +128,8 @@ def test_anisotropic_sphere_stays_round():
 def test_opacity_threshold_moves_depth_back():
     vol = blob_volume()
     cam = Camera(zoom=1.2)
-    lo = raycast(vol, BLOB_TF, cam, (32, 32), params=RaycastParams(opacity_threshold=0.3))
-    hi = raycast(vol, BLOB_TF, cam, (32, 32), params=RaycastParams(opacity_threshold=0.8))
+    lo = raycast(vol, BLOB_TF, cam, (32, 32), raycast_params=RaycastParams(opacity_threshold=0.3))
+    hi = raycast(vol, BLOB_TF, cam, (32, 32), raycast_params=RaycastParams(opacity_threshold=0.8))
     both = (lo.depth < 1) & (hi.depth < 1)
     assert both.any()
     assert np.all(hi.depth[both] >= lo.depth[both])
@@ -161,8 +161,8 @@ def test_sample_distance_corrects_opacity():
     vol = volume_from_array(data)
     tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.05)])
     cam = Camera(projection="orthographic", zoom=3)
-    a = raycast(vol, tf, cam, (8, 8), params=RaycastParams(sample_distance=1 / 3))
-    b = raycast(vol, tf, cam, (8, 8), params=RaycastParams(sample_distance=1.0))
+    a = raycast(vol, tf, cam, (8, 8), raycast_params=RaycastParams(sample_distance=1 / 3))
+    b = raycast(vol, tf, cam, (8, 8), raycast_params=RaycastParams(sample_distance=1.0))
     np.testing.assert_allclose(a.color[..., 3], b.color[..., 3], atol=0.02)
     assert 0.5 < a.color[4, 4, 3] < 0.7  # 1 - 0.95^19 = 0.62
 
@@ -174,9 +174,13 @@ def test_empty_space_skipping_gives_the_same_image(shaded):
     vol = vomkit.sample(64)
     tf = vomkit.preset("ct-bone")
     cam = Camera(azimuth=40, elevation=25)
-    sh = ShadingParams(enabled=shaded)
-    skip = raycast(vol, tf, cam, (48, 48), params=RaycastParams(skip_empty=True), shading=sh)
-    full = raycast(vol, tf, cam, (48, 48), params=RaycastParams(skip_empty=False), shading=sh)
+    sh = LightingParams(enabled=shaded)
+    skip = raycast(
+        vol, tf, cam, (48, 48), raycast_params=RaycastParams(skip_empty=True), lighting=sh
+    )
+    full = raycast(
+        vol, tf, cam, (48, 48), raycast_params=RaycastParams(skip_empty=False), lighting=sh
+    )
     np.testing.assert_allclose(skip.color, full.color, atol=1e-6)
     np.testing.assert_allclose(skip.depth, full.depth, atol=1e-6)
     assert np.mean(skip.ids != full.ids) < 0.002
@@ -205,7 +209,7 @@ def test_numba_ray_setup_matches_numpy(projection):
     vol = blob_volume()
     cam = Camera(azimuth=90 if projection == "orthographic" else 33, elevation=20,
                  projection=projection)  # fmt: skip
-    p, sh = RaycastParams(), ShadingParams()
+    p, sh = RaycastParams(), LightingParams()
     a = setup_rays(vol, cam, 40, 30, p, sh, fast=False)
     b = setup_rays(vol, cam, 40, 30, p, sh, fast=True)
     hit_a, hit_b = a.t_enter <= a.t_exit, b.t_enter <= b.t_exit
@@ -299,7 +303,7 @@ def test_rays_along_the_faces_of_the_volume_match_the_reference(azimuth):
     data[-1] = 80  # the last z slice
     vol = volume_from_array(data)
     cam = Camera(azimuth=azimuth, elevation=0, projection="orthographic")
-    kw = dict(params=RaycastParams(sample_distance=0.5))
+    kw = dict(raycast_params=RaycastParams(sample_distance=0.5))
     got = raycast(vol, BLOB_TF, cam, (31, 27), **kw)
     want = raycast(vol, BLOB_TF, cam, (31, 27), backend="reference", **kw)
     assert got.color[..., 3].max() > 0.5  # the faces are seen

@@ -18,9 +18,9 @@ from vomkit import (
     Camera,
     Frame,
     HaloParams,
+    LightingParams,
     ParameterError,
     RaycastParams,
-    ShadingParams,
     TransferFunction,
     VicinityParams,
     VomkitError,
@@ -83,7 +83,7 @@ def test_size_is_width_by_height(phantom):
 
 def test_unshaded_color_is_premultiplied(phantom):
     # Phong specular light may lift a lit channel above alpha; unshaded colors cannot
-    f = vomkit.render(phantom, size=(32, 32), shading=ShadingParams(enabled=False))
+    f = vomkit.render(phantom, size=(32, 32), lighting=LightingParams(enabled=False))
     assert np.all(f.color[..., :3] <= f.color[..., 3:4] + 1e-6)
     assert np.all(f.color[f.depth == 1.0][:, 3] < RaycastParams().opacity_threshold)
 
@@ -94,18 +94,18 @@ def test_frame_buffers_property_returns_the_same_arrays(frame):
 
 
 def test_transfer_function_given_as_name_object_or_auto_agree(phantom):
-    by_name = vomkit.render(phantom, size=(32, 32), tf="ct-bone")
-    by_object = vomkit.render(phantom, size=(32, 32), tf=preset("ct-bone"))
+    by_name = vomkit.render(phantom, size=(32, 32), transfer_function="ct-bone")
+    by_object = vomkit.render(phantom, size=(32, 32), transfer_function=preset("ct-bone"))
     auto = vomkit.render(phantom, size=(32, 32))  # the phantom is HU: auto picks ct-bone
     assert np.array_equal(by_name.image, by_object.image)
     assert np.array_equal(by_name.image, auto.image)
-    other = vomkit.render(phantom, size=(32, 32), tf="ct-skin-bone")
+    other = vomkit.render(phantom, size=(32, 32), transfer_function="ct-skin-bone")
     assert not np.array_equal(by_name.color, other.color)
 
 
 def test_render_rejects_unknown_preset_and_bad_size(phantom):
     with pytest.raises(VomkitError, match="nope"):
-        vomkit.render(phantom, size=(16, 16), tf="nope")
+        vomkit.render(phantom, size=(16, 16), transfer_function="nope")
     with pytest.raises(ParameterError):
         vomkit.render(phantom, size=(0, 16))
     with pytest.raises(ParameterError):
@@ -116,8 +116,8 @@ def test_render_rejects_unknown_preset_and_bad_size(phantom):
 
 
 def test_shade_with_the_frames_own_parameters_reproduces_its_image(frame):
-    assert np.array_equal(vomkit.shade(frame), frame.image)
-    again = vomkit.shade(frame, vicinity=frame.vicinity, halo=frame.halo, background=(1, 1, 1))
+    assert np.array_equal(vomkit.reshade(frame), frame.image)
+    again = vomkit.reshade(frame, vicinity=frame.vicinity, halo=frame.halo, background=(1, 1, 1))
     assert np.array_equal(again, frame.image)
 
 
@@ -151,17 +151,17 @@ def test_shade_with_new_parameters_changes_the_image_without_casting_rays(
         "background": dict(background=(0.0, 0.0, 0.0)),
     }
     for what, kw in variants.items():
-        image = vomkit.shade(frame, **kw)
+        image = vomkit.reshade(frame, **kw)
         assert image.shape == frame.image.shape and image.dtype == np.float32, what
         assert 0.0 <= image.min() and image.max() <= 1.0, what
         assert not np.array_equal(image, frame.image), f"{what} should change the image"
     # and the frame's own parameters still give its image back
-    assert np.array_equal(vomkit.shade(frame), frame.image)
+    assert np.array_equal(vomkit.reshade(frame), frame.image)
 
 
 def test_both_effects_off_is_the_color_over_the_background(frame):
     for bg in ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0), (0.2, 0.4, 0.6)):
-        image = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=bg)
+        image = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=bg)
         expected = over_background(frame.color, bg).astype(np.float32)
         assert np.array_equal(image, expected)
         assert np.allclose(image[frame.color[..., 3] == 0], bg)
@@ -175,8 +175,8 @@ def test_render_with_both_effects_off_is_the_color_over_the_background(phantom):
 
 
 def test_vicinity_shading_darkens_foreground_only(frame):
-    plain = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    shaded = vomkit.shade(frame, halo=NO_HALO)
+    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    shaded = vomkit.reshade(frame, halo=NO_HALO)
     diff = changed(plain, shaded)
     assert diff.any()
     assert np.all(frame.depth[diff] < 1.0), "vicinity shading acts on foreground pixels"
@@ -184,9 +184,9 @@ def test_vicinity_shading_darkens_foreground_only(frame):
 
 
 def test_halos_change_background_only_and_stay_near_the_object(frame):
-    plain = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
     halo = HaloParams(size_px=5)
-    haloed = vomkit.shade(frame, vicinity=NO_VICINITY, halo=halo)
+    haloed = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=halo)
     diff = changed(plain, haloed)
     assert diff.any()
     assert np.all(frame.depth[diff] == 1.0), "halos act on background pixels"
@@ -195,15 +195,15 @@ def test_halos_change_background_only_and_stay_near_the_object(frame):
 
 
 def test_zero_weight_halo_and_zero_factor_vicinity_change_nothing(frame):
-    plain = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    zero = vomkit.shade(frame, vicinity=VicinityParams(factor=0.0), halo=HaloParams(weight=0.0))
+    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    zero = vomkit.reshade(frame, vicinity=VicinityParams(factor=0.0), halo=HaloParams(weight=0.0))
     assert np.array_equal(zero, plain)
 
 
 def test_halos_restricted_to_a_structure_change_fewer_pixels(frame):
-    plain = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    everywhere = vomkit.shade(frame, vicinity=NO_VICINITY, halo=HaloParams(size_px=6))
-    vessels = vomkit.shade(
+    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    everywhere = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=HaloParams(size_px=6))
+    vessels = vomkit.reshade(
         frame, vicinity=NO_VICINITY, halo=HaloParams(size_px=6, structures=(VESSELS,))
     )
     all_changed, vessel_changed = changed(plain, everywhere), changed(plain, vessels)
@@ -225,17 +225,17 @@ def test_structure_selection_through_render(phantom):
 
 
 def test_vicinity_restricted_to_a_structure_changes_only_that_structure(frame):
-    plain = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    skull = vomkit.shade(frame, vicinity=VicinityParams(structures=(SKULL,)), halo=NO_HALO)
+    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    skull = vomkit.reshade(frame, vicinity=VicinityParams(structures=(SKULL,)), halo=NO_HALO)
     diff = changed(plain, skull)
     assert diff.any()
     assert np.all(frame.ids[diff] == SKULL)
 
 
 def test_structure_halo_color_tints_the_halo(frame):
-    plain = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
     red = HaloParams(structures=(VESSELS,), structure_colors={VESSELS: (1.0, 0.0, 0.0)})
-    image = vomkit.shade(frame, vicinity=NO_VICINITY, halo=red)
+    image = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=red)
     diff = changed(plain, image)
     assert diff.any()
     # blending towards red never lowers the red channel and lowers green and blue
@@ -245,9 +245,9 @@ def test_structure_halo_color_tints_the_halo(frame):
 
 
 def test_additive_halos_add_the_halo_color(frame):
-    black = vomkit.shade(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=(0, 0, 0))
+    black = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=(0, 0, 0))
     blue = HaloParams(mode="additive", color=(0.0, 0.0, 1.0))
-    image = vomkit.shade(frame, vicinity=NO_VICINITY, halo=blue, background=(0, 0, 0))
+    image = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=blue, background=(0, 0, 0))
     diff = changed(black, image)
     assert diff.any()
     assert np.all(image[diff][:, 2] > black[diff][:, 2])
@@ -319,7 +319,7 @@ def full_scene() -> Scene:
             jitter=False,
             skip_empty=False,
         ),
-        shading=ShadingParams(
+        lighting=LightingParams(
             enabled=False,
             ambient=0.3,
             diffuse=0.5,
@@ -435,8 +435,8 @@ BAD_PARAMETERS = {
     "raycast sample distance 0": lambda: RaycastParams(sample_distance=0),
     "raycast opacity threshold": lambda: RaycastParams(opacity_threshold=1.5),
     "raycast id search": lambda: RaycastParams(id_search=-1),
-    "shading shininess": lambda: ShadingParams(shininess=0),
-    "shading ambient": lambda: ShadingParams(ambient=3),
+    "shading shininess": lambda: LightingParams(shininess=0),
+    "shading ambient": lambda: LightingParams(ambient=3),
     "scene size": lambda: Scene(size=(0, 10)),
     "scene background": lambda: Scene(background=(0, 0, 2)),
     "scene shift": lambda: Scene(shift="x"),

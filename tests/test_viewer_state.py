@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import vomkit
-from vomkit.camera import Camera
+from vomkit.camera import Camera, view_geometry
 from vomkit.errors import ParameterError, VomkitError
-from vomkit.occlusion.geometry import view_geometry
-from vomkit.params import OCCLUSION_OPERATORS, HaloParams, VicinityParams
-from vomkit.render import shade_buffers
+from vomkit.occlusion import OPERATOR_NAMES as OCCLUSION_OPERATORS
+from vomkit.params import HaloParams, VicinityParams
+from vomkit.render import apply_effects
 from vomkit.scene import Scene, load_scene, save_scene
 from vomkit.transfer import TransferFunction, preset
 from vomkit.viewer import display, require_viewer
@@ -83,7 +83,7 @@ def test_widgets_map_onto_the_parameters():
         preset="ct-bone",
         shift=-200,
         opacity_threshold=0.5,
-        shading=False,
+        lighting=False,
         vicinity_on=False,
         halo_size=30,
         halo_weight=7.5,
@@ -94,8 +94,10 @@ def test_widgets_map_onto_the_parameters():
     )
     scene = scene_from_ui(ui, Scene(), ITEMS, camera=Camera(azimuth=30.0))
     assert scene.transfer_function == "ct-bone" and scene.shift == -200.0
-    assert scene.raycast.opacity_threshold == 0.5 and scene.raycast.termination == 0.99
-    assert scene.shading.enabled is False and scene.vicinity.enabled is False
+    assert (
+        scene.raycast_params.opacity_threshold == 0.5 and scene.raycast_params.termination == 0.99
+    )
+    assert scene.lighting.enabled is False and scene.vicinity.enabled is False
     assert scene.halo.size_px == 30 and scene.halo.weight == 7.5 and scene.halo.mode == "additive"
     assert scene.halo.color == pytest.approx((1.0, 128 / 255, 0.0))
     assert scene.size == (256, 256) and scene.camera.azimuth == 30.0
@@ -226,7 +228,7 @@ def test_only_ray_casting_inputs_change_the_cast_key():
         scene.replace(camera=Camera(azimuth=1.0)),
         scene.replace(shift=10.0),
         scene.replace(size=(256, 256)),
-        scene.replace(raycast=replace(scene.raycast, opacity_threshold=0.5)),
+        scene.replace(raycast=replace(scene.raycast_params, opacity_threshold=0.5)),
         scene.replace(transfer_function=preset("ct-bone")),
     ):
         assert cast_key(changed) != key
@@ -359,7 +361,7 @@ def test_vom_changes_reshade_kept_buffers_and_match_render(worker, small):
     second = worker.out.wait(2)[1]
     assert not second.recast and second.raycast_s == 0.0 and worker.casts == 1
     expected = vomkit.render(
-        small, tf=bigger.resolve_tf(small.data), size=(40, 40), halo=bigger.halo
+        small, transfer_function=bigger.resolve_tf(small.data), size=(40, 40), halo=bigger.halo
     )
     assert np.array_equal(second.image, display.to_uint8(expected.image))
 
@@ -375,7 +377,7 @@ def test_operator_changes_reshade_kept_buffers_like_shade_buffers(worker, small)
     assert np.abs(shaded.image.astype(int) - vom.image).mean() > 0.5  # a different term
     buffers, _ = worker._cache[cast_key(hbao)]
     geometry = view_geometry(small, hbao.camera, hbao.size)
-    expected = shade_buffers(buffers, hbao.vicinity, hbao.halo, hbao.background, geometry=geometry)
+    expected = apply_effects(buffers, hbao.vicinity, hbao.halo, hbao.background, geometry=geometry)
     assert np.array_equal(shaded.image, display.to_uint8(expected))
 
 
@@ -388,11 +390,11 @@ def test_vom_volume_reshades_kept_buffers_and_matches_render(worker, small):
     worker.submit(vv)
     shaded = worker.out.wait(2)[1]
     assert shaded.error is None and not shaded.recast and worker.casts == 1
-    expected = vomkit.render(small, tf=vv.resolve_tf(small.data), size=(40, 40),
+    expected = vomkit.render(small, transfer_function=vv.resolve_tf(small.data), size=(40, 40),
                              vicinity=vv.vicinity, halo=vv.halo)  # fmt: skip
     assert np.array_equal(shaded.image, display.to_uint8(expected.image))
     # Shading off: the switch casts once (for the normals), a new radius only re-shades.
-    flat = scene.replace(shading=replace(scene.shading, enabled=False))
+    flat = scene.replace(lighting=replace(scene.lighting, enabled=False))
     flat_vv = flat.replace(vicinity=vv.vicinity)
     wider = flat.replace(vicinity=replace(vv.vicinity, size_mm=20.0))
     for i, s in enumerate((flat, flat_vv, wider)):
@@ -412,7 +414,11 @@ def test_size_mm_shades_as_render_does(worker, small):
         scene = Scene(size=(40, 40), camera=camera, vicinity=vicinity)
         result = worker.render_now(scene)
         expected = vomkit.render(
-            small, tf=scene.resolve_tf(small.data), camera=camera, size=(40, 40), vicinity=vicinity
+            small,
+            transfer_function=scene.resolve_tf(small.data),
+            camera=camera,
+            size=(40, 40),
+            vicinity=vicinity,
         )
         assert np.array_equal(result.image, display.to_uint8(expected.image)), operator
     assert worker.casts == 1

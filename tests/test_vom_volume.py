@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import vomkit
-from vomkit import Camera, HaloParams, ShadingParams, VicinityParams
+from vomkit import Camera, HaloParams, LightingParams, VicinityParams, raycast
+from vomkit.camera import view_geometry
 from vomkit.errors import ParameterError
-from vomkit.occlusion import lookups_per_pixel, occlusion_term, view_geometry
-from vomkit.occlusion.compare import compare_operators, pearson
-from vomkit.occlusion.reference import box_weights, occlusion_term_reference
+from vomkit.occlusion import lookups_per_pixel, occlusion_term, occlusion_term_reference
+from vomkit.occlusion.reference import box_weights
 from vomkit.occlusion.volume_field import (
     BOX,
     MAX_BLOCKS,
@@ -22,8 +22,8 @@ from vomkit.occlusion.volume_field import (
     extinction_field,
     field_block,
 )
-from vomkit.raycast import raycast
 from vomkit.render import render, shade
+from vomkit.study.compare import compare_operators, pearson
 from vomkit.transfer import TransferFunction
 from vomkit.volume import volume_from_array
 
@@ -59,10 +59,10 @@ def test_normals_match_the_reference_and_leave_the_rest_unchanged(shaded):
     vol = vomkit.sample(48)
     tf = vomkit.Scene().resolve_tf(vol.data)
     cam = Camera(azimuth=35.0, elevation=15.0)
-    shading = ShadingParams(enabled=shaded)
-    with_n = raycast(vol, tf, cam, (40, 36), shading=shading, normals=True)
-    without = raycast(vol, tf, cam, (40, 36), shading=shading)
-    ref = raycast(vol, tf, cam, (40, 36), shading=shading, normals=True, backend="reference")
+    shading = LightingParams(enabled=shaded)
+    with_n = raycast(vol, tf, cam, (40, 36), lighting=shading, normals=True)
+    without = raycast(vol, tf, cam, (40, 36), lighting=shading)
+    ref = raycast(vol, tf, cam, (40, 36), lighting=shading, normals=True, backend="reference")
     assert without.normal is None
     for a, b in ((with_n.color, without.color), (with_n.depth, without.depth)):
         np.testing.assert_array_equal(a, b)
@@ -219,14 +219,14 @@ def test_render_and_reshade_with_vom_volume():
     vol = vomkit.sample(48)
     vic = VicinityParams(operator="vom-volume", size_mm=15.0)
     frame = render(vol, size=(48, 48), vicinity=vic, halo=HaloParams(enabled=False),
-                   shading=ShadingParams(enabled=False))  # fmt: skip
+                   lighting=LightingParams(enabled=False))  # fmt: skip
     assert frame.normal is not None and frame.source is not None
     flat = render(
         vol,
         size=(48, 48),
         vicinity=replace(vic, enabled=False),
         halo=HaloParams(enabled=False),
-        shading=ShadingParams(enabled=False),
+        lighting=LightingParams(enabled=False),
     )
     fg = frame.depth < 1
     assert flat.normal is None  # cast without normals when no operator reads them

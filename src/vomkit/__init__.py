@@ -5,16 +5,17 @@
 >>> frame = vomkit.render(vol, size=(256, 256))
 >>> frame.image.shape
 (256, 256, 3)
->>> img = vomkit.shade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
+>>> img = vomkit.reshade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
 """
 
 from __future__ import annotations
 
+from .backends import raycast
 from .camera import Camera
 from .errors import LoadError, ParameterError, VomkitError
-from .params import HaloParams, RaycastParams, ShadingParams, VicinityParams
-from .raycast import RayBuffers, raycast
-from .render import Frame, render, shade
+from .params import HaloParams, LightingParams, RaycastParams, VicinityParams, parse_color
+from .raycast import RayBuffers
+from .render import Frame, apply_effects, render, reshade
 from .scene import Scene, load_scene, save_scene
 from .transfer import TransferFunction, preset, preset_names
 from .volume import Structure, Volume, volume_from_array
@@ -53,22 +54,40 @@ __all__ = [
     "LoadError",
     "ParameterError",
     "RayBuffers",
+    "LightingParams",
     "RaycastParams",
     "Scene",
-    "ShadingParams",
     "Structure",
     "TransferFunction",
     "VicinityParams",
     "Volume",
     "VomkitError",
+    "apply_effects",
     "load",
     "load_scene",
+    "parse_color",
     "preset",
     "preset_names",
     "raycast",
     "render",
+    "reshade",
     "sample",
     "save_scene",
-    "shade",
     "volume_from_array",
 ]
+
+_DEPRECATED = {"ShadingParams": "LightingParams", "shade": "reshade"}
+
+
+def __getattr__(name: str):
+    """The names of the previous release, for one release, with a DeprecationWarning."""
+    if name in _DEPRECATED:
+        import warnings
+
+        warnings.warn(
+            f"vomkit.{name} is deprecated; use vomkit.{_DEPRECATED[name]}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return globals()[_DEPRECATED[name]]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

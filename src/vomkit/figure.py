@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .render import Frame, shade
+from .render import Frame, reshade
 
 PANEL_TITLES = ("(a) Ray casting", "(b) Vicinity shading", "(c) Vicinity shading and halos")
 
@@ -18,9 +18,9 @@ def figure_panels(frame: Frame) -> list[np.ndarray]:
     on_v = replace(frame.vicinity, enabled=True)
     on_h = replace(frame.halo, enabled=True)
     return [
-        shade(frame, vicinity=off_v, halo=off_h),
-        shade(frame, vicinity=on_v, halo=off_h),
-        shade(frame, vicinity=on_v, halo=on_h),
+        reshade(frame, vicinity=off_v, halo=off_h),
+        reshade(frame, vicinity=on_v, halo=off_h),
+        reshade(frame, vicinity=on_v, halo=on_h),
     ]
 
 

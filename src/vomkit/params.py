@@ -11,24 +11,43 @@ from typing import Any
 import numpy as np
 
 from .errors import ParameterError
+from .occlusion.operators import OPERATOR_NAMES
 
 Color = tuple[float, float, float]
 HALO_MODES = ("additive", "blend")
-#: Occlusion operators for the vicinity term (``vomkit.occlusion``); "vom" is SPEC's.
-OCCLUSION_OPERATORS = (
-    "vom", "vom-clamped", "vom-plane", "ssao", "hbao", "hbao-smooth", "vom-volume",
-)  # fmt: skip
 
 
-def _color(value: Any, what: str) -> Color:
+def parse_color(value: Any, what: str = "color") -> Color:
+    """A color in any of the forms vomkit reads -> (r, g, b) floats in [0, 1].
+
+    Accepts ``"R,G,B"`` (floats in [0, 1]), ``"#rrggbb"`` (or ``#rrggbbaa``, alpha
+    ignored), a sequence of three numbers in [0, 1], or a color picker's
+    ``{"r": .., "g": .., "b": ..}`` in 0..255. The command line, the scene files and the
+    viewer all read colors through this one function.
+
+    Raises:
+        ParameterError: one line naming ``what`` and the value.
+    """
+    bad = ParameterError(
+        f"{what}: bad color {value!r}: expected R,G,B with each in [0, 1], or #rrggbb"
+    )
     try:
-        c = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{what} must be three numbers R,G,B in [0, 1], got {value!r}"
-        ) from None
+        if isinstance(value, dict):
+            c = tuple(float(value[k]) / 255.0 for k in "rgb")
+        elif isinstance(value, str):
+            t = value.strip()
+            if t.startswith("#"):
+                if len(t) not in (7, 9):
+                    raise bad
+                c = tuple(int(t[i : i + 2], 16) / 255.0 for i in (1, 3, 5))
+            else:
+                c = tuple(float(v) for v in t.split(","))
+        else:
+            c = tuple(float(v) for v in value)
+    except (TypeError, ValueError, KeyError):
+        raise bad from None
     if len(c) != 3 or not all(np.isfinite(c)) or min(c) < 0 or max(c) > 1:
-        raise ParameterError(f"{what} must be three numbers R,G,B in [0, 1], got {value!r}")
+        raise bad
     return c  # type: ignore[return-value]
 
 
@@ -133,8 +152,9 @@ class RaycastParams(_Serializable):
 
 
 @dataclass(frozen=True, kw_only=True)
-class ShadingParams(_Serializable):
-    """Phong shading from the volume gradient, light following the camera by default.
+class LightingParams(_Serializable):
+    """Phong lighting of the ray-cast samples from the volume gradient (the light follows the
+    camera by default).
 
     Attributes:
         enabled: shade at all (off: the transfer function's color as is).
@@ -197,11 +217,11 @@ class VicinityParams(_Serializable):
         _size(self, "size_px")
         _number(self, "factor", 0.0, 100.0)
         _number(self, "power", 0.0, 8.0, lo_open=True)
-        object.__setattr__(self, "color", _color(self.color, "vicinity color"))
+        object.__setattr__(self, "color", parse_color(self.color, "vicinity color"))
         object.__setattr__(self, "structures", _structures(self.structures, "vicinity structures"))
-        if self.operator not in OCCLUSION_OPERATORS:
+        if self.operator not in OPERATOR_NAMES:
             raise ParameterError(
-                f"vicinity operator must be one of {', '.join(OCCLUSION_OPERATORS)}, "
+                f"vicinity operator must be one of {', '.join(OPERATOR_NAMES)}, "
                 f"got {self.operator!r}"
             )
         if self.size_mm is not None:
@@ -240,7 +260,7 @@ class HaloParams(_Serializable):
         object.__setattr__(self, "enabled", bool(self.enabled))
         _size(self, "size_px")
         _number(self, "weight", 0.0, 100.0)
-        object.__setattr__(self, "color", _color(self.color, "halo color"))
+        object.__setattr__(self, "color", parse_color(self.color, "halo color"))
         if self.mode not in HALO_MODES:
             raise ParameterError(
                 f"halo mode must be one of {', '.join(HALO_MODES)}, got {self.mode!r}"
@@ -256,7 +276,7 @@ class HaloParams(_Serializable):
                 raise ParameterError(f"halo structure_colors: bad label id {k!r}") from None
             if sid <= 0:
                 raise ParameterError("halo structure_colors: label ids must be positive")
-            colors[sid] = _color(v, f"halo color of structure {sid}")
+            colors[sid] = parse_color(v, f"halo color of structure {sid}")
         object.__setattr__(self, "structure_colors", colors)
 
     def __hash__(self) -> int:  # dict field: hash by value for caching
@@ -276,3 +296,22 @@ class HaloParams(_Serializable):
         d = asdict(self)
         d["structure_colors"] = {str(k): list(v) for k, v in self.structure_colors.items()}
         return d
+
+
+_DEPRECATED = {
+    "ShadingParams": ("LightingParams", lambda: LightingParams),
+    "OCCLUSION_OPERATORS": ("occlusion.OPERATOR_NAMES", lambda: OPERATOR_NAMES),
+}
+
+
+def __getattr__(name: str):
+    """The names of the previous release, for one release, with a DeprecationWarning."""
+    if name in _DEPRECATED:
+        import warnings
+
+        new, value = _DEPRECATED[name]
+        warnings.warn(
+            f"vomkit.params.{name} is deprecated; use {new}", DeprecationWarning, stacklevel=2
+        )
+        return value()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,20 +1,35 @@
-"""``render`` chains the stages; ``shade`` re-applies the VOM effects to kept buffers."""
+"""``render(volume, scene)`` chains the stages; ``reshade`` re-applies the effects to a frame.
+
+The flow, each step a pure function of arrays (``docs/method.md``):
+
+1. ray casting (``backends.raycast``: color, depth and structure-id buffers);
+2. to 6. the effects (:func:`apply_effects`): the VOM's summed-area tables, vicinity shading
+   (eq. 5-7) with the chosen occlusion operator's term, halos (eq. 9-10) and the
+   composition over the background.
+
+Changing an effect's parameters never casts rays again: :func:`reshade` runs steps 2-6 on a
+:class:`Frame`'s kept buffers.
+"""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from .camera import Camera
+from . import backends
+from .camera import ViewGeometry, default_geometry, view_geometry
 from .errors import ParameterError
-from .params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams, _color
-from .raycast import RayBuffers, raycast
-from .transfer import TransferFunction, resolve_transfer_function
+from .occlusion import darkening, needs_volume, occlusion_term, operator_sizes
+from .occlusion.volume_field import VolumeSource
+from .params import Color, HaloParams, VicinityParams, parse_color
+from .raycast import RayBuffers
+from .scene import Scene
 from .volume import Volume
-from .vom import build_vom, halos, over_background, selection_mask, vicinity_shading
+from .vom import selection_mask
 
 
 @dataclass(eq=False)
@@ -22,19 +37,21 @@ class Frame:
     """One rendered frame: the ray-cast buffers, the final image, and how it was made.
 
     Attributes:
-        color: (H, W, 4) float32, composited premultiplied RGB and alpha, before VOM effects.
-        depth: (H, W) float32, SPEC's z: 0 near / 1 far side of the bounding box; background 1.0.
+        color: (H, W, 4) float32, composited premultiplied RGB and alpha, before the effects.
+        depth: (H, W) float32, the normalized depth ``z``: 0 near / 1 far side of the
+            bounding box; background 1.0.
         ids: (H, W) int32 structure ids at the depth sample; 0 background or unlabeled.
         image: (H, W, 3) float32 in [0, 1], the final picture.
         vicinity, halo, background: the effect parameters that made ``image``.
         timings: seconds per stage (``raycast``, ``vom``).
-        backend: the shading backend that made ``image`` (``shade`` re-uses it).
-        geometry: the view geometry (``occlusion.ViewGeometry``: depth extent, pixel size in
+        backend: the backend that made ``image`` (``reshade`` re-uses it).
+        geometry: the view geometry (``camera.ViewGeometry``: depth extent, pixel size in
             mm) for occlusion operators sized in mm; None if unknown.
         normal: (H, W, 3) float32 normal buffer (``RayBuffers.normal``), or None when the
             frame was cast without it.
         source: the volume and transfer function (``occlusion.volume_field.VolumeSource``)
             for the object-space operators (``vom-volume``); None if unknown.
+        scene: the whole :class:`~vomkit.scene.Scene` that was rendered, or None.
     """
 
     color: np.ndarray
@@ -45,91 +62,80 @@ class Frame:
     halo: HaloParams
     background: Color
     timings: dict[str, float] = field(default_factory=dict)
-    backend: str = "numba"
+    backend: str = "cpu"
     geometry: Any = None
     normal: np.ndarray | None = None
     source: Any = None
+    scene: Scene | None = None
 
     @property
     def buffers(self) -> RayBuffers:
         return RayBuffers(color=self.color, depth=self.depth, ids=self.ids, normal=self.normal)
 
 
-def _halo_colors(ids: np.ndarray, halo: HaloParams) -> np.ndarray | None:
-    if not halo.structure_colors:
-        return None
-    top = max(int(ids.max(initial=0)), max(halo.structure_colors))
-    table = np.tile(np.asarray(halo.color, dtype=np.float64), (top + 1, 1))
-    for sid, c in halo.structure_colors.items():
-        table[sid] = c
-    return table[np.clip(ids, 0, top)]
+def needs_normals(vicinity: VicinityParams) -> bool:
+    """Whether a frame with these vicinity parameters must cast the normal buffer."""
+    return vicinity.enabled and needs_volume(vicinity.operator)
 
 
-SHADE_BACKENDS = ("auto", "cpu", "gl", "numba", "numpy")
-
-
-def shade_buffers(
+def apply_effects(
     buffers: RayBuffers,
     vicinity: VicinityParams,
     halo: HaloParams,
     background: Color = (1.0, 1.0, 1.0),
     *,
-    backend: str = "numba",
-    geometry: Any = None,
-    source: Any = None,
+    backend: str = "cpu",
+    geometry: ViewGeometry | None = None,
+    source: VolumeSource | None = None,
 ) -> np.ndarray:
-    """SPEC steps 2-6 on kept buffers: the final (H, W, 3) float32 image. No ray is cast.
+    """Steps 2-6 of ``docs/method.md`` on kept buffers: the final image. No ray is cast.
 
-    ``backend="numba"`` runs the fused kernels of ``vom.numba_backend``; ``"numpy"`` the
-    array-at-a-time reference path of ``vom.sat`` / ``vom.effects``. They agree to ~1e-6.
-    ``"gl"`` runs compute shaders (``vomkit.gl``); buffers the GPU already holds (those a
-    ``gl`` ray cast just returned) are not uploaded again. ``"cpu"`` is ``"numba"``;
-    ``"auto"`` is gl on a hardware OpenGL device, else numba.
-    A ``vicinity.operator`` other than ``"vom"`` takes its term from ``vomkit.occlusion`` on
-    the CPU (``geometry``, an ``occlusion.ViewGeometry``, sizes it in mm; ``source``, an
-    ``occlusion.volume_field.VolumeSource``, feeds ``vom-volume`` with ``buffers.normal``).
+    Parameters
+    ----------
+    buffers : RayBuffers
+        The ray caster's color (H, W, 4), normalized depth (H, W: 0 near, 1 far, background
+        1.0), structure ids (H, W), and the normal buffer where an operator reads it.
+    vicinity, halo : VicinityParams, HaloParams
+        Vicinity shading (eq. 5-7, with ``vicinity.operator``'s term) and halos (eq. 9-10).
+    background : (r, g, b)
+        The background color in [0, 1].
+    backend : str
+        ``cpu``, ``gl``, ``reference`` or ``auto`` (``vomkit.backends``); a ``gl`` backend
+        does not upload the buffers its own cast left on the GPU. Frames whose vicinity term
+        comes from another operator than ``vom`` are shaded on the CPU (``reference``: numpy).
+    geometry : ViewGeometry, optional
+        Pixels to mm, for operators sized in mm (a stand-in of 1 mm pixels when None).
+    source : VolumeSource, optional
+        The volume and transfer function, for ``vom-volume``.
+
+    Returns
+    -------
+    (H, W, 3) float32 array
+        The final picture in [0, 1].
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, eq. 5-7 and 9-10.
     """
+    background = parse_color(background, "background")
     if vicinity.enabled and (vicinity.operator != "vom" or vicinity.size_mm is not None):
-        from .occlusion.shading import shade_with_operator
-
-        return shade_with_operator(buffers, vicinity, halo, background, geometry, source)
-    if backend in ("auto", "cpu"):
-        from .gl import resolve_backend
-
-        backend = resolve_backend(backend)
-    if backend == "gl":
-        from .gl import default_renderer
-
-        renderer = default_renderer()
-        renderer.upload_buffers(buffers)
-        return renderer.shade(vicinity, halo, background)
-    if backend == "numba":
-        from .vom.numba_backend import shade_numba
-
-        return shade_numba(buffers.color, buffers.depth, buffers.ids, vicinity, halo, background)
-    if backend != "numpy":
-        raise ParameterError(
-            f"unknown shading backend {backend!r}; choose one of {', '.join(SHADE_BACKENDS)}"
-        )
-    depth, ids = buffers.depth, buffers.ids
-    image = over_background(buffers.color, background)
-    vom_v = None
-    if vicinity.enabled:
-        mask_v = selection_mask(depth, ids, vicinity.structures)
-        vom_v = build_vom(depth, mask_v)
-        image = vicinity_shading(image, depth, mask_v, vom_v, vicinity)
-    if halo.enabled:
-        mask_h = selection_mask(depth, ids, halo.structures)
-        colors = _halo_colors(ids, halo)
-        if vom_v is not None and colors is None and halo.structures == vicinity.structures:
-            vom_h = vom_v  # same selection: one VOM serves both effects
-        else:
-            vom_h = build_vom(depth, mask_h, colors)
-        image = halos(image, mask_h, vom_h, halo)
-    return image.astype(np.float32)
+        geometry = geometry or default_geometry(buffers.shape)
+        if vicinity.operator == "vom":  # the paper's term, its window converted from mm
+            window, _ = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
+            vom = replace(vicinity, size_px=min(window, 256), size_mm=None)
+            return backends.shade(backend, buffers, vom, halo, background)
+        mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)
+        term = occlusion_term(
+            vicinity.operator, buffers.depth, mask, geometry,
+            size_px=vicinity.size_px, size_mm=vicinity.size_mm,
+            normal=buffers.normal, source=source,
+        )  # fmt: skip
+        dark = darkening(term, vicinity.operator, vicinity.factor, vicinity.power)
+        return backends.shade(backend, buffers, vicinity, halo, background, vicinity_term=dark)
+    return backends.shade(backend, buffers, vicinity, halo, background)
 
 
-def shade(
+def reshade(
     frame: Frame,
     *,
     vicinity: VicinityParams | None = None,
@@ -137,67 +143,96 @@ def shade(
     background: Color | None = None,
     backend: str | None = None,
 ) -> np.ndarray:
-    """Re-apply the VOM effects to ``frame``'s buffers with new parameters (no re-casting).
+    """Re-apply the effects to ``frame``'s buffers with new parameters (no ray is cast).
 
     Parameters left as None keep the frame's own (``backend``: the one that made the frame).
     Returns the (H, W, 3) float32 image.
     """
-    return shade_buffers(
+    return apply_effects(
         frame.buffers,
         vicinity if vicinity is not None else frame.vicinity,
         halo if halo is not None else frame.halo,
-        frame.background if background is None else _color(background, "background"),
+        frame.background if background is None else background,
         backend=frame.backend if backend is None else backend,
         geometry=frame.geometry,
         source=frame.source,
     )
 
 
-def render(
-    volume: Volume,
-    *,
-    tf: TransferFunction | str | None = "auto",
-    camera: Camera | None = None,
-    size: tuple[int, int] = (512, 512),
-    raycast_params: RaycastParams | None = None,
-    shading: ShadingParams | None = None,
-    vicinity: VicinityParams | None = None,
-    halo: HaloParams | None = None,
-    background: Color = (1.0, 1.0, 1.0),
-    backend: str = "numba",
-) -> Frame:
-    """Ray cast ``volume`` and apply vicinity shading and halos: one :class:`Frame`.
+def cast_scene(
+    volume: Volume, scene: Scene, *, backend: str = "cpu", normals: bool | None = None
+) -> tuple[RayBuffers, VolumeSource]:
+    """Step 1 for ``scene``: the buffers, and the volume source the effects may read.
 
-    ``tf`` is a TransferFunction, a preset name, or ``"auto"`` (ct-bone for data in HU, a
-    percentile ramp otherwise). ``size`` is (width, height) in pixels. ``backend``:
-    ``"numba"``/``"cpu"``, ``"gl"``, ``"auto"`` (gl on a hardware OpenGL device, else numba)
-    or ``"reference"`` (numpy ray casting, numba shading).
+    ``normals`` (default: whether the scene's occlusion operator reads them) also casts the
+    normal buffer.
     """
-    if backend in ("auto", "cpu"):
-        from .gl import resolve_backend
-
-        backend = resolve_backend(backend)
-    shade_backend = "gl" if backend == "gl" else "numba"
-    transfer = resolve_transfer_function(tf, volume.data)
-    camera = camera or Camera()
-    vicinity = vicinity or VicinityParams()
-    halo = halo or HaloParams()
-    background = _color(background, "background")
-    from .occlusion.geometry import view_geometry
-    from .occlusion.operators import needs_volume
-    from .occlusion.volume_field import VolumeSource
-
-    t0 = time.perf_counter()
-    buffers = raycast(
-        volume, transfer, camera, size, params=raycast_params, shading=shading, backend=backend,
-        normals=vicinity.enabled and needs_volume(vicinity.operator),
+    tf = scene.resolve_tf(volume.data)
+    buffers = backends.raycast(
+        volume, tf, scene.camera, scene.size, raycast_params=scene.raycast_params,
+        lighting=scene.lighting, backend=backend,
+        normals=needs_normals(scene.vicinity) if normals is None else normals,
     )  # fmt: skip
+    return buffers, VolumeSource(volume, tf)
+
+
+_LEGACY_KEYWORDS = {"tf": "transfer_function", "shading": "lighting"}
+
+
+def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", **changes):
+    """Render ``volume`` as ``scene`` describes it: one :class:`Frame`.
+
+    Parameters
+    ----------
+    volume : Volume
+        The scan and its labels (``vomkit.load``, ``vomkit.sample``).
+    scene : Scene, optional
+        Every parameter of the picture (defaults when None): transfer function and shift,
+        camera, size, ray casting, lighting, vicinity shading, halos, background.
+    backend : str
+        ``cpu`` (numba, the default), ``gl``, ``reference`` or ``auto``
+        (``vomkit.backends``).
+    **changes
+        Scene fields to override, e.g. ``size=(256, 256)``, ``camera=Camera(azimuth=90)``,
+        ``transfer_function="ct-bone"``, ``halo=HaloParams(size_px=20)``.
+
+    Returns
+    -------
+    Frame
+        The buffers, the image, the timings and the scene.
+
+    Examples
+    --------
+    >>> import vomkit
+    >>> frame = vomkit.render(vomkit.sample(), size=(64, 64))
+    >>> frame.image.shape
+    (64, 64, 3)
+    """
+    for old, new in _LEGACY_KEYWORDS.items():
+        if old in changes:
+            warnings.warn(
+                f"render({old}=...) is deprecated; use {new}=...", DeprecationWarning,
+                stacklevel=2,
+            )  # fmt: skip
+            changes[new] = changes.pop(old)
+    scene = scene if scene is not None else Scene()
+    if not isinstance(scene, Scene):
+        raise ParameterError(f"render: scene must be a vomkit.Scene, got {type(scene).__name__}")
+    if changes.get("transfer_function", "") is None:
+        changes["transfer_function"] = "auto"
+    if changes:
+        try:
+            scene = scene.replace(**changes)
+        except TypeError as e:
+            raise TypeError(f"render(): {e}") from None
+    chosen = backends.resolve_backend(backend)
+    t0 = time.perf_counter()
+    buffers, source = cast_scene(volume, scene, backend=chosen.name)
     t1 = time.perf_counter()
-    geometry = view_geometry(volume, camera, size)
-    source = VolumeSource(volume, transfer)
-    image = shade_buffers(
-        buffers, vicinity, halo, background, backend=shade_backend, geometry=geometry,
-        source=source,
+    geometry = view_geometry(volume, scene.camera, scene.size)
+    image = apply_effects(
+        buffers, scene.vicinity, scene.halo, scene.background, backend=chosen.name,
+        geometry=geometry, source=source,
     )  # fmt: skip
     t2 = time.perf_counter()
     return Frame(
@@ -205,12 +240,30 @@ def render(
         depth=buffers.depth,
         ids=buffers.ids,
         image=image,
-        vicinity=vicinity,
-        halo=halo,
-        background=background,
+        vicinity=scene.vicinity,
+        halo=scene.halo,
+        background=scene.background,
         timings={"raycast": t1 - t0, "vom": t2 - t1},
-        backend=shade_backend,
+        backend=chosen.name,
         geometry=geometry,
         normal=buffers.normal,
         source=source,
+        scene=scene,
     )
+
+
+def shade(frame: Frame, **kw) -> np.ndarray:
+    """Deprecated name of :func:`reshade`."""
+    warnings.warn("vomkit.shade is deprecated; use vomkit.reshade", DeprecationWarning, 2)
+    return reshade(frame, **kw)
+
+
+def shade_buffers(buffers: RayBuffers, vicinity, halo, background=(1.0, 1.0, 1.0), **kw):
+    """Deprecated name of :func:`apply_effects`."""
+    warnings.warn(
+        "vomkit.render.shade_buffers is deprecated; use vomkit.apply_effects",
+        DeprecationWarning,
+        2,
+    )
+    kw.setdefault("backend", "cpu")
+    return apply_effects(buffers, vicinity, halo, background, **kw)

@@ -13,10 +13,19 @@ from typing import Any
 
 from .camera import Camera
 from .errors import ParameterError, VomkitError
-from .params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams, _color
+from .params import (
+    Color,
+    HaloParams,
+    LightingParams,
+    RaycastParams,
+    VicinityParams,
+    parse_color,
+)
 from .transfer import TransferFunction, resolve_transfer_function
 
-SCENE_VERSION = 1
+SCENE_VERSION = 2
+#: Keys of version 1 scene files, read as their version 2 names.
+_V1_KEYS = {"raycast": "raycast_params", "shading": "lighting"}
 
 
 def parse_size(text: str | tuple | list) -> tuple[int, int]:
@@ -44,6 +53,11 @@ class Scene:
         transfer_function: a preset name, ``"auto"``, or a TransferFunction.
         shift: window/level shift in data units added to the transfer function's own.
         size: (width, height) in pixels.
+        camera: the orbit camera.
+        raycast_params: ray sampling, opacity threshold, early termination.
+        lighting: Phong lighting of the ray-cast samples.
+        vicinity: vicinity shading (eq. 5-7) and its occlusion operator.
+        halo: halos (eq. 9-10).
         background: R,G,B in [0, 1].
     """
 
@@ -53,15 +67,15 @@ class Scene:
     shift: float = 0.0
     size: tuple[int, int] = (512, 512)
     camera: Camera = field(default_factory=Camera)
-    raycast: RaycastParams = field(default_factory=RaycastParams)
-    shading: ShadingParams = field(default_factory=ShadingParams)
+    raycast_params: RaycastParams = field(default_factory=RaycastParams)
+    lighting: LightingParams = field(default_factory=LightingParams)
     vicinity: VicinityParams = field(default_factory=VicinityParams)
     halo: HaloParams = field(default_factory=HaloParams)
     background: Color = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "size", parse_size(self.size))
-        object.__setattr__(self, "background", _color(self.background, "background"))
+        object.__setattr__(self, "background", parse_color(self.background, "background"))
         try:
             object.__setattr__(self, "shift", float(self.shift))
         except (TypeError, ValueError):
@@ -81,8 +95,8 @@ class Scene:
             "shift": self.shift,
             "size": list(self.size),
             "camera": self.camera.to_dict(),
-            "raycast": self.raycast.to_dict(),
-            "shading": self.shading.to_dict(),
+            "raycast_params": self.raycast_params.to_dict(),
+            "lighting": self.lighting.to_dict(),
             "vicinity": self.vicinity.to_dict(),
             "halo": self.halo.to_dict(),
             "background": list(self.background),
@@ -93,12 +107,14 @@ class Scene:
         if not isinstance(d, dict):
             raise VomkitError(f"{source}: a scene must be a JSON object")
         d = dict(d)
-        version = d.pop("vomkit_scene", SCENE_VERSION)
-        if version != SCENE_VERSION:
+        version = d.pop("vomkit_scene", None)
+        if version not in (None, 1, SCENE_VERSION):
             raise VomkitError(f"{source}: unsupported scene version {version!r}")
+        if version != SCENE_VERSION:  # version 1, or unversioned: its keys may be the old ones
+            d = {_V1_KEYS.get(k, k): v for k, v in d.items()}
         known = {
-            "volume", "labels", "transfer_function", "shift", "size", "camera", "raycast",
-            "shading", "vicinity", "halo", "background",
+            "volume", "labels", "transfer_function", "shift", "size", "camera",
+            "raycast_params", "lighting", "vicinity", "halo", "background",
         }  # fmt: skip
         unknown = set(d) - known
         if unknown:
@@ -123,8 +139,8 @@ class Scene:
                     cam["pan"] = tuple(cam["pan"])
                 kw["camera"] = Camera(**cam)
             for key, klass in (
-                ("raycast", RaycastParams),
-                ("shading", ShadingParams),
+                ("raycast_params", RaycastParams),
+                ("lighting", LightingParams),
                 ("vicinity", VicinityParams),
                 ("halo", HaloParams),
             ):
@@ -135,7 +151,31 @@ class Scene:
             raise VomkitError(f"{source}: {e}") from None
 
     def replace(self, **changes: Any) -> Scene:
+        """A copy with ``changes`` (field names; ``raycast`` and ``shading``, the names of the
+        previous release, are read as ``raycast_params`` and ``lighting`` with a warning)."""
+        for old, new in _V1_KEYS.items():
+            if old in changes:
+                _deprecated(f"Scene.replace({old}=...)", f"{new}=...")
+                changes[new] = changes.pop(old)
         return replace(self, **changes)
+
+    @property
+    def raycast(self) -> RaycastParams:
+        """Deprecated name of :attr:`raycast_params`."""
+        _deprecated("Scene.raycast", "Scene.raycast_params")
+        return self.raycast_params
+
+    @property
+    def shading(self) -> LightingParams:
+        """Deprecated name of :attr:`lighting`."""
+        _deprecated("Scene.shading", "Scene.lighting")
+        return self.lighting
+
+
+def _deprecated(old: str, new: str) -> None:
+    import warnings
+
+    warnings.warn(f"{old} is deprecated; use {new}", DeprecationWarning, stacklevel=3)
 
 
 def load_scene(path: str | Path) -> Scene:

@@ -2,24 +2,27 @@
 
 Same functions, same signatures and same buffers as the numba backends:
 
-- :func:`raycast_gl` ``(data, labels, lut, rays, params, shading, occupancy, block,
+- :func:`raycast_gl` ``(data, labels, lut, rays, raycast_params, lighting, occupancy, block,
   normals=False)`` -> :class:`~vomkit.raycast.RayBuffers`, like
   ``raycast.numba_backend.raycast_numba``;
 - :func:`shade_gl` ``(color, depth, ids, vicinity, halo, background)`` -> image, like
   ``vom.numba_backend.shade_numba``;
 - :class:`GlRenderer` keeps textures and buffers on the GPU between re-shades.
 
-Shaders are ``shaders/*.glsl``. ``backend_name`` says in words what a backend runs on.
+Shaders are ``shaders/*.glsl``. ``vomkit.backends`` names this backend beside the others.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams
+from ..camera import Camera
+from ..errors import ParameterError
+from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from ..raycast.buffers import RayBuffers
-from ..raycast.setup import RaySetup
-from ..transfer import LookupTable
+from ..raycast.rays import RaySetup
+from ..transfer import LookupTable, TransferFunction
+from ..volume import Volume
 from .context import (
     GlUnavailableError,
     gl_available,
@@ -46,8 +49,8 @@ def raycast_gl(
     labels: np.ndarray | None,
     lut: LookupTable,
     rays: RaySetup,
-    params: RaycastParams,
-    shading: ShadingParams,
+    raycast_params: RaycastParams,
+    lighting: LightingParams,
     occupancy: np.ndarray | None = None,
     block: int = 8,
     normals: bool = False,
@@ -55,7 +58,7 @@ def raycast_gl(
     """Cast on the GPU with the CPU's per-pixel rays; the buffers are also kept there.
     ``normals`` also writes ``RayBuffers.normal``."""
     r = default_renderer()
-    r.raycast(data, labels, lut, rays, params, shading, occupancy, block, normals=normals)
+    r.raycast(data, labels, lut, rays, raycast_params, lighting, occupancy, block, normals=normals)
     return r.read_buffers()
 
 
@@ -74,43 +77,46 @@ def shade_gl(
     return r.shade(vicinity, halo, background)
 
 
-def resolve_backend(backend: str) -> str:
-    """``"auto"`` -> ``"gl"`` on a hardware OpenGL device, else ``"numba"``; ``"cpu"`` ->
-    ``"numba"``; other names unchanged."""
-    if backend == "auto":
-        return "gl" if hardware_gl() else "numba"
-    if backend == "cpu":
-        return "numba"
-    return backend
+def cast_gl(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    size: tuple[int, int] = (512, 512),
+    *,
+    raycast_params: RaycastParams | None = None,
+    lighting: LightingParams | None = None,
+    normals: bool = False,
+) -> RayBuffers:
+    """``raycast.cast_cpu`` on the GPU: the same arguments, the same buffers.
 
+    Rays are generated in the shader (the formulas of ``raycast.setup``, in float32); the
+    buffers also stay on the GPU, so that :func:`shade_gl` right after does not upload them.
+    """
+    from ..raycast import block_occupancy, lookup_table
+    from ..raycast.skipping import BLOCK
 
-def backend_name(backend: str) -> str:
-    """In words, what ``backend`` runs on, e.g. ``"cpu (numba, 2 threads)"`` or
-    ``"gl (NVIDIA H100 80GB HBM3/PCIe/SSE2, OpenGL 4.6.0 NVIDIA 550.54)"``."""
-    chosen = resolve_backend(backend)
-    if chosen == "gl":
-        info = gl_info()
-        kind = " software" if is_software(info["GL_RENDERER"]) else ""
-        return f"gl{kind} ({info['GL_RENDERER']}, OpenGL {info['GL_VERSION']})"
-    if chosen == "numba":
-        import numba
-
-        n = numba.get_num_threads()
-        return f"cpu (numba, {n} thread{'s' if n != 1 else ''})"
-    if chosen == "reference":
-        return "reference (numpy)"
-    return chosen
+    raycast_params = raycast_params or RaycastParams()
+    lighting = lighting or LightingParams()
+    width, height = (int(v) for v in size)
+    if not (1 <= width <= 8192 and 1 <= height <= 8192):
+        raise ParameterError(f"image size must be between 1x1 and 8192x8192, got {size}")
+    lut = lookup_table(volume, tf, raycast_params)
+    occupancy = block_occupancy(volume, lut) if raycast_params.skip_empty else None
+    renderer = default_renderer()
+    renderer.raycast_camera(volume, camera, (width, height), lut, raycast_params, lighting,
+                            occupancy, BLOCK, normals=normals)  # fmt: skip
+    return renderer.read_buffers()
 
 
 __all__ = [
     "GlUnavailableError",
-    "backend_name",
+    "is_software",
+    "cast_gl",
     "default_renderer",
     "gl_available",
     "gl_context",
     "gl_info",
     "hardware_gl",
     "raycast_gl",
-    "resolve_backend",
     "shade_gl",
 ]

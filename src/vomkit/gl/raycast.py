@@ -17,9 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import Camera, view_frame
-from ..params import RaycastParams, ShadingParams
-from ..raycast.numba_backend import _whole, id_search_steps
-from ..raycast.setup import RaySetup, _light_direction, pixel_jitter
+from ..params import LightingParams, RaycastParams
+from ..raycast.numba_backend import id_search_steps, whole_exponent
+from ..raycast.rays import RaySetup, light_direction
+from ..raycast.setup import pixel_jitter
 from ..transfer import LookupTable
 from ..volume import Volume
 from .context import shader_source
@@ -65,7 +66,7 @@ def volume_texture(ctx, data: np.ndarray):
     return tex, sampler
 
 
-def _set(prog, name: str, value) -> None:
+def set_uniform(prog, name: str, value) -> None:
     """Set a uniform the compiler kept (unused ones are optimised away)."""
     member = prog.get(name, None)
     if member is not None:
@@ -76,13 +77,13 @@ def _mat3(m: np.ndarray) -> tuple:
     return tuple(float(v) for v in np.asarray(m, dtype=np.float64).ravel(order="F"))
 
 
-def _vec3(v) -> tuple:
+def vec3(v) -> tuple:
     return tuple(float(x) for x in v)
 
 
 def frame_uniforms(
-    volume: Volume, camera: Camera, width: int, height: int, params: RaycastParams,
-    shading: ShadingParams,
+    volume: Volume, camera: Camera, width: int, height: int, raycast_params: RaycastParams,
+    lighting: LightingParams,
 ) -> dict:  # fmt: skip
     """What the shader needs to generate the rays ``setup_rays`` would (RAYS_FROM_FRAME)."""
     corners = volume.bounds_world()
@@ -91,21 +92,21 @@ def frame_uniforms(
     proj = corners @ frame.forward
     zmin, zmax = float(proj.min()), float(proj.max())
     return {
-        "u_center": _vec3(frame.center),
-        "u_forward": _vec3(frame.forward),
-        "u_right": _vec3(frame.right),
-        "u_up": _vec3(frame.up),
+        "u_center": vec3(frame.center),
+        "u_forward": vec3(frame.forward),
+        "u_right": vec3(frame.right),
+        "u_up": vec3(frame.up),
         "u_distance": float(frame.distance),
         "u_half_height": float(frame.half_height),
         "u_perspective": bool(frame.perspective),
         "u_inv3": _mat3(inv[:3, :3]),
-        "u_inv_t": _vec3(inv[:3, 3]),
+        "u_inv_t": vec3(inv[:3, 3]),
         "u_zmin": zmin,
         "u_extent": max(zmax - zmin, 1e-9),
-        "u_jitter_on": bool(params.jitter),
-        "u_step": float(params.sample_distance * min(volume.spacing)),
+        "u_jitter_on": bool(raycast_params.jitter),
+        "u_step": float(raycast_params.sample_distance * min(volume.spacing)),
         "u_gmat": _mat3(inv[:3, :3].T),
-        "u_light": _vec3(_light_direction(frame, shading)),
+        "u_light": vec3(light_direction(frame, lighting)),
     }
 
 
@@ -164,8 +165,8 @@ class RaycastPass:
         return self._dummy_labels, self._dummy_blocks
 
     def run(
-        self, volume, labels, lut: LookupTable, lut_buffer, params: RaycastParams,
-        shading: ShadingParams, occupancy: np.ndarray | None, block: int, outputs,
+        self, volume, labels, lut: LookupTable, lut_buffer, raycast_params: RaycastParams,
+        lighting: LightingParams, occupancy: np.ndarray | None, block: int, outputs,
         rays: RaySetup | None = None, frame: dict | None = None, normal=None,
     ) -> None:  # fmt: skip
         """Cast into ``outputs`` = (color, depth, ids) textures, and the normal buffer into
@@ -184,9 +185,9 @@ class RaycastPass:
         if occupancy is not None:
             blocks = volume_texture(self.ctx, np.ascontiguousarray(occupancy, np.uint8))[0]
         blocks.use(location=2)
-        _set(prog, "u_volume", 0)
-        _set(prog, "u_labels", 1)
-        _set(prog, "u_occupancy", 2)
+        set_uniform(prog, "u_volume", 0)
+        set_uniform(prog, "u_labels", 1)
+        set_uniform(prog, "u_occupancy", 2)
         lut_buffer.bind_to_storage_buffer(0)
         color.bind_to_image(0, read=False, write=True)
         depth.bind_to_image(1, read=False, write=True)
@@ -199,17 +200,17 @@ class RaycastPass:
             "u_nlut": int(lut.table.shape[0]),
             "u_lut_lo": float(lut.lo),
             "u_lut_inv": float(lut.inv_step),
-            "u_threshold": float(params.opacity_threshold),
-            "u_termination": float(params.termination),
-            "u_id_steps": id_search_steps(params),
+            "u_threshold": float(raycast_params.opacity_threshold),
+            "u_termination": float(raycast_params.termination),
+            "u_id_steps": id_search_steps(raycast_params),
             "u_has_labels": labels is not None,
-            "u_shade": bool(shading.enabled),
+            "u_shade": bool(lighting.enabled),
             "u_normals": normal is not None,
-            "u_ka": float(shading.ambient),
-            "u_kd": float(shading.diffuse),
-            "u_ks": float(shading.specular),
-            "u_shininess": float(shading.shininess),
-            "u_shininess_int": _whole(shading.shininess),
+            "u_ka": float(lighting.ambient),
+            "u_kd": float(lighting.diffuse),
+            "u_ks": float(lighting.specular),
+            "u_shininess": float(lighting.shininess),
+            "u_shininess_int": whole_exponent(lighting.shininess),
             "u_skip": occupancy is not None,
             "u_block": int(block),
         }
@@ -223,14 +224,14 @@ class RaycastPass:
             self._rays_buffer.bind_to_storage_buffer(1)
             values.update(
                 u_step=float(rays.step_mm), u_gmat=_mat3(rays.gradient_to_world),
-                u_light=_vec3(rays.light),
+                u_light=vec3(rays.light),
             )  # fmt: skip
         else:
             values.update(frame)
             self.jitter_texture(width, height).use(location=3)
             values["u_jitter"] = 3
         for name, value in values.items():
-            _set(prog, name, value)
+            set_uniform(prog, name, value)
         prog.run(-(-width // LOCAL), -(-height // LOCAL), 1)
         self.ctx.memory_barrier()
         if occupancy is not None:

@@ -15,7 +15,7 @@ import weakref
 import numpy as np
 
 from ..camera import Camera
-from ..params import Color, HaloParams, RaycastParams, ShadingParams, VicinityParams
+from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from ..raycast.buffers import RayBuffers
 from ..raycast.setup import RaySetup
 from ..transfer import LookupTable
@@ -106,8 +106,8 @@ class GlRenderer:
     @gl_thread
     def raycast(
         self, data: np.ndarray, labels: np.ndarray | None, lut: LookupTable, rays: RaySetup,
-        params: RaycastParams, shading: ShadingParams, occupancy: np.ndarray | None = None,
-        block: int = 8, normals: bool = False,
+        raycast_params: RaycastParams, lighting: LightingParams,
+        occupancy: np.ndarray | None = None, block: int = 8, normals: bool = False,
     ) -> None:  # fmt: skip
         """Cast the rays of ``rays`` (uploaded per pixel); the buffers stay on the GPU.
         ``normals`` also writes the normal buffer."""
@@ -118,26 +118,26 @@ class GlRenderer:
         lab = None
         if labels is not None:
             lab = self._labels.get(labels, lambda a: volume_texture(self.ctx, a))
-        self._raycast.run(vol, lab, lut, self._lut_buffer(lut), params, shading,
+        self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,
                           occupancy, block, targets, rays=rays, normal=normal)  # fmt: skip
 
     @gl_thread
     def raycast_camera(
         self, volume: Volume, camera: Camera, size: tuple[int, int], lut: LookupTable,
-        params: RaycastParams, shading: ShadingParams, occupancy: np.ndarray | None = None,
-        block: int = 8, normals: bool = False,
+        raycast_params: RaycastParams, lighting: LightingParams,
+        occupancy: np.ndarray | None = None, block: int = 8, normals: bool = False,
     ) -> None:  # fmt: skip
         """Cast with the rays generated in the shader (no per-pixel set-up on the CPU).
         ``normals`` also writes the normal buffer."""
         width, height = (int(v) for v in size)
-        frame = frame_uniforms(volume, camera, width, height, params, shading)
+        frame = frame_uniforms(volume, camera, width, height, raycast_params, lighting)
         targets = self._ensure_targets(width, height)
         normal = self._normal_target(normals)
         vol = self._volume.get(volume.data, lambda a: volume_texture(self.ctx, a))
         lab = None
         if volume.labels is not None:
             lab = self._labels.get(volume.labels, lambda a: volume_texture(self.ctx, a))
-        self._raycast.run(vol, lab, lut, self._lut_buffer(lut), params, shading,
+        self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,
                           occupancy, block, targets, frame=frame, normal=normal)  # fmt: skip
 
     @gl_thread

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..params import Color, HaloParams, VicinityParams
 from .context import shader_source
-from .raycast import _set, _vec3
+from .raycast import set_uniform, vec3
 
 SCAN_GROUP = 256  # sat_scan.comp.glsl WG
 EFFECTS_LOCAL = 16
@@ -103,14 +103,14 @@ class VomPass:
             "u_size": (width, height),
             "u_nsel": int(sel.shape[0]),
             "u_ncolors": int(ctable.shape[0]),
-            "u_base_color": _vec3(halo.color if halo else (0, 0, 0)),
+            "u_base_color": vec3(halo.color if halo else (0, 0, 0)),
         }
         for name, value in values.items():
-            _set(rows, name, value)
+            set_uniform(rows, name, value)
         rows.run(height, 1, 1)
         self.ctx.memory_barrier()
         cols = self._program("sat_scan.comp.glsl", C=channels)
-        _set(cols, "u_size", (width, height))
+        set_uniform(cols, "u_size", (width, height))
         cols.run(width, 1, 1)
         self.ctx.memory_barrier()
         return buf, channels, sel
@@ -156,21 +156,21 @@ class VomPass:
         out.bind_to_image(3, read=False, write=True)
         values = {
             "u_size": (width, height),
-            "u_background": _vec3(background),
+            "u_background": vec3(background),
             "v_on": v is not None,
             "v_nsel": int(v[2].shape[0]) if v else 0,
             "v_size": int(vicinity.size_px),
             "v_factor": float(vicinity.factor),
             "v_power": float(vicinity.power),
-            "v_color": _vec3(vicinity.color),
+            "v_color": vec3(vicinity.color),
             "h_on": hv is not None,
             "h_nsel": int(hv[2].shape[0]) if hv else 0,
             "h_size": int(halo.size_px),
             "h_weight": float(halo.weight),
-            "h_color": _vec3(halo.color),
+            "h_color": vec3(halo.color),
             "h_blend": halo.mode == "blend",
         }
         for name, value in values.items():
-            _set(prog, name, value)
+            set_uniform(prog, name, value)
         prog.run(-(-width // EFFECTS_LOCAL), -(-height // EFFECTS_LOCAL), 1)
         self.ctx.memory_barrier()

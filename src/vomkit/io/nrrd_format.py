@@ -21,7 +21,7 @@ from ._common import (
 )
 
 # Bytes per voxel for each NRRD type name (NRRD spec, "type:" field).
-_ITEMSIZE = {
+ITEMSIZE = {
     name: size
     for size, names in {
         1: "signed char, int8, int8_t, uchar, unsigned char, uint8, uint8_t",
@@ -72,18 +72,18 @@ def read_nrrd(path: Path) -> Volume:
 
     with reader_errors(path, "NRRD", invalid=(nrrd.NRRDError,)), open(path, "rb") as fh:
         header, shape = read_header(path, fh)
-        axes = volume_axes(path, shape, _spatial_axes(header, len(shape)))
-        itemsize = _ITEMSIZE.get(str(header["type"]).strip().lower())
+        axes = volume_axes(path, shape, spatial_axes(header, len(shape)))
+        itemsize = ITEMSIZE.get(str(header["type"]).strip().lower())
         if itemsize is None:
             raise LoadError(path, f"unsupported NRRD voxel type '{header['type']}'")
         check_memory(path, shape, itemsize)
         data = nrrd.read_data(header, fh, str(path), index_order="F")
 
-    affine = _affine(path, header, axes)
+    affine = nrrd_affine(path, header, axes)
     return make_volume(path, take_axes(data, axes).T, affine)
 
 
-def _spatial_axes(header: dict, ndim: int) -> list[int]:
+def spatial_axes(header: dict, ndim: int) -> list[int]:
     """Axes the header marks as spatial: a space direction, else a domain/space kind."""
     if "space directions" in header:
         directions = np.asarray(header["space directions"], dtype=np.float64)
@@ -95,7 +95,7 @@ def _spatial_axes(header: dict, ndim: int) -> list[int]:
     return list(range(ndim))
 
 
-def _affine(path: Path, header: dict, axes: tuple[int, int, int]) -> np.ndarray:
+def nrrd_affine(path: Path, header: dict, axes: tuple[int, int, int]) -> np.ndarray:
     affine = np.eye(4)
     if "space directions" in header:
         directions = np.asarray(header["space directions"], dtype=np.float64)

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import LoadError
 from ..volume import Structure, Volume
 from ._common import check_memory, make_volume, reader_errors
-from .nrrd_format import _ITEMSIZE, _affine, _spatial_axes, read_header
+from .nrrd_format import ITEMSIZE, nrrd_affine, spatial_axes, read_header
 
 SUFFIXES = (".seg.nrrd",)
 _SEGMENT_FIELD = re.compile(r"^segment(\d+)_(name|color|labelvalue|layer)$", re.IGNORECASE)
@@ -34,17 +34,17 @@ def read_seg_nrrd(path: Path) -> Volume:
 
     with reader_errors(path, "NRRD", invalid=(nrrd.NRRDError,)), open(path, "rb") as fh:
         header, shape = read_header(path, fh)
-        spatial = _spatial_axes(header, len(shape))
+        spatial = spatial_axes(header, len(shape))
         if len(spatial) != 3 or len(shape) not in (3, 4):
             raise LoadError(path, f"expected 3-D segments (optionally in layers), got {shape}")
-        itemsize = _ITEMSIZE.get(str(header["type"]).strip().lower())
+        itemsize = ITEMSIZE.get(str(header["type"]).strip().lower())
         if itemsize is None or str(header["type"]).strip().lower() in ("float", "double"):
             raise LoadError(path, f"segment layers must hold integers, not '{header['type']}'")
         check_memory(path, shape, itemsize if len(shape) == 3 else max(itemsize, 4))
         data = nrrd.read_data(header, fh, str(path), index_order="F")
 
     axes = (spatial[0], spatial[1], spatial[2])
-    affine = _affine(path, header, axes)
+    affine = nrrd_affine(path, header, axes)
     segments = _segments(path, header)
     if len(shape) == 3:
         layers = data[np.newaxis]

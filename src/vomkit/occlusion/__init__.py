@@ -1,29 +1,38 @@
-"""Depth-cue fidelity: ground-truth occlusion and operators that approximate it (issue 7).
+"""Occlusion operators: the vicinity term of vicinity shading, by name.
 
-- ``groundtruth``: the reference obscurance renderer (numba, slow and exact).
-- ``operators``: ``vom`` (SPEC), ``vom-clamped``, ``vom-plane`` (summed-area tables) and
-  ``ssao``, ``hbao`` (screen space, normals from the depth buffer), all on the ray caster's
-  buffers, each sized in pixels or millimetres (``geometry``); ``vom-volume``
-  (``volume_field``) in object space, from the normal buffer and the volume's extinction.
-- ``shading``: vicinity shading with any operator, composed with halos.
-- ``compare``: the study behind ``vomkit compare``: metrics, figure and table.
+Each operator is one entry of :data:`~vomkit.occlusion.operators.OPERATORS` (its term, its
+numpy reference, what it reads, a note). ``vom`` is the paper's ``max(avg - d, 0)`` (eq. 6 of
+``docs/method.md``); ``vom-clamped`` and ``vom-plane`` are built on summed-area tables
+(``sat_operators``), ``ssao``, ``hbao`` and ``hbao-smooth`` sample the depth buffer
+(``screen_space``, ``hbao_smooth``), ``vom-volume`` reads the volume's extinction
+(``volume_field``). Every term is a pure function of arrays; the fidelity study that scores
+them against ground truth lives in :mod:`vomkit.study`.
 """
 
-from .geometry import ViewGeometry, default_geometry, view_geometry
-from .groundtruth import GroundTruth, ground_truth_occlusion
-from .operators import OPERATORS, darkening, lookups_per_pixel, occlusion_term
-from .shading import operator_darkening, shade_with_operator
+from .operators import (
+    OPERATOR_NAMES,
+    OPERATORS,
+    Operator,
+    check_operator,
+    darkening,
+    get_operator,
+    lookups_per_pixel,
+    needs_volume,
+    occlusion_term,
+    occlusion_term_reference,
+    operator_sizes,
+)
 
 __all__ = [
     "OPERATORS",
-    "GroundTruth",
-    "ViewGeometry",
+    "OPERATOR_NAMES",
+    "Operator",
+    "check_operator",
     "darkening",
-    "default_geometry",
-    "ground_truth_occlusion",
+    "get_operator",
     "lookups_per_pixel",
+    "needs_volume",
     "occlusion_term",
-    "operator_darkening",
-    "shade_with_operator",
-    "view_geometry",
+    "occlusion_term_reference",
+    "operator_sizes",
 ]

@@ -32,8 +32,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .geometry import ViewGeometry
-from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, _blur_kernel
+from ..camera import ViewGeometry
+from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, blur_kernel
 
 OFFSET_MM = 0.5
 NORMAL_BLUR = 2  # half-size of the normal-smoothing window, pixels (5x5)
@@ -250,5 +250,5 @@ def hbao_smooth_term(
         float(offset_mm), dirs, jitter, int(n_steps), raw,
     )  # fmt: skip
     out = np.empty((h, w))
-    _blur_kernel(raw, mask, out)
+    blur_kernel(raw, mask, out)
     return out

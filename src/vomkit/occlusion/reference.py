@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import ViewGeometry
+from ..camera import ViewGeometry
 from .hbao_smooth import NORMAL_BLUR, OFFSET_MM, direction_table
-from .operators import check_operator, operator_sizes
 from .screen_space import BIAS, HBAO_STEPS, hbao_offsets, sampling_pattern, ssao_offsets
 
 
@@ -225,22 +224,3 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
                 total += w * grid[k, j, i]
         out[r, c] = 1.0 - np.exp(-radius_mm * total)
     return out
-
-
-def occlusion_term_reference(
-    name, depth, mask, geometry: ViewGeometry, *, size_px=10, size_mm=None, normal=None,
-    source=None,
-) -> np.ndarray:  # fmt: skip
-    """``operators.occlusion_term``, slowly."""
-    check_operator(name)
-    window, radius = operator_sizes(geometry, size_px, size_mm)
-    if name == "vom-volume":
-        return vom_volume_reference(depth, mask, normal, geometry, source, radius)
-    clamp = radius / geometry.extent_mm
-    if name == "vom":
-        return sat_term_reference(depth, mask, window, plane=False)
-    if name in ("vom-clamped", "vom-plane"):
-        return sat_term_reference(depth, mask, window, plane=name == "vom-plane", clamp=clamp)
-    if name == "hbao-smooth":
-        return hbao_smooth_reference(depth, mask, geometry, radius)
-    return screen_space_reference(depth, mask, geometry, radius, hbao=name == "hbao")

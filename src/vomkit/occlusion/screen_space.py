@@ -32,7 +32,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
-from .geometry import ViewGeometry
+from ..camera import ViewGeometry
 
 SSAO_SAMPLES = 8
 HBAO_DIRECTIONS = 4
@@ -158,7 +158,7 @@ def _screen_space_kernel(
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _blur_kernel(term, mask, out):
+def blur_kernel(term, mask, out):
     """Mean of ``term`` over the receivers of each receiver's 3x3 window."""
     h, w = term.shape
     for r in prange(h):
@@ -234,5 +234,5 @@ def screen_space_term(
         len(offsets), HBAO_STEPS, BIAS, raw,
     )  # fmt: skip
     out = np.empty((h, w))
-    _blur_kernel(raw, mask, out)
+    blur_kernel(raw, mask, out)
     return out

@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, prange
 
+from ..camera import ViewGeometry
 from ..transfer import TransferFunction
 from ..volume import Volume
-from .geometry import ViewGeometry
 
 BOX = 0.9 * 0.5 / 1.3  # box half-size / R
 OFFSET_MM = 3.0

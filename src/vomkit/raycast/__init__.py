@@ -1,4 +1,8 @@
-"""Ray casting (SPEC step 1): volume + transfer function + camera -> RayBuffers."""
+"""Ray casting (``docs/method.md``, step 1): volume + transfer function + camera -> RayBuffers.
+
+``cast_cpu`` runs the numba kernels, ``cast_reference`` the numpy oracle; the GPU backend is
+``vomkit.gl`` and the table that names them all is ``vomkit.backends``.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +12,12 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import ParameterError
-from ..params import RaycastParams, ShadingParams
+from ..params import LightingParams, RaycastParams
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .buffers import RayBuffers
-from .setup import RaySetup, setup_rays
-
-BACKENDS = ("auto", "cpu", "gl", "numba", "reference")
+from .rays import RaySetup
+from .setup import setup_rays
 
 # Block value ranges per volume, computed once (the data of a Volume never changes).
 _BLOCK_RANGES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -49,70 +52,116 @@ def _cells(volume: Volume, lut):
     return cached[1]
 
 
-def raycast(
+def _check_size(size) -> tuple[int, int]:
+    width, height = (int(v) for v in size)
+    if not (1 <= width <= 8192 and 1 <= height <= 8192):
+        raise ParameterError(f"image size must be between 1x1 and 8192x8192, got {size}")
+    return width, height
+
+
+def lookup_table(volume: Volume, tf: TransferFunction, raycast_params: RaycastParams):
+    """The transfer function tabulated over ``volume``'s value range for this step size."""
+    lo, hi = volume.value_range
+    return tf.lookup_table(lo, hi, raycast_params.sample_distance, integers=_is_integer(volume))
+
+
+def block_occupancy(volume: Volume, lut):
+    """Which blocks of ``BLOCK``^3 voxels hold a visible value under ``lut`` (the block value
+    ranges are computed once per volume): the empty-space skipping grid every backend reads."""
+    from .skipping import classify_blocks
+
+    return classify_blocks(*_block_ranges(volume), lut)
+
+
+def cast_cpu(
     volume: Volume,
     tf: TransferFunction,
     camera: Camera,
     size: tuple[int, int] = (512, 512),
     *,
-    params: RaycastParams | None = None,
-    shading: ShadingParams | None = None,
-    backend: str = "numba",
+    raycast_params: RaycastParams | None = None,
+    lighting: LightingParams | None = None,
     normals: bool = False,
 ) -> RayBuffers:
-    """Cast one ray per pixel of a ``size = (width, height)`` image through ``volume``.
+    """The ray-casting pass (``docs/method.md``, step 1) on the CPU with numba.
 
-    Returns the color, depth (SPEC's z: 0 near, 1 far side of the bounding box, background
-    exactly 1.0) and structure-id buffers. ``backend``: ``"numba"`` (alias ``"cpu"``),
-    ``"gl"`` (OpenGL compute shaders; the buffers also stay on the GPU for ``shade_buffers``),
-    ``"auto"`` (gl on a hardware OpenGL device, else numba) or ``"reference"`` (numpy).
-    ``normals`` also writes ``RayBuffers.normal`` (for the object-space occlusion operators).
+    Parameters
+    ----------
+    volume : Volume
+        The scan (and its labels), indexed ``(z, y, x)`` with its voxel-to-world affine.
+    tf : TransferFunction
+        Maps data values to color and opacity.
+    camera : Camera
+        The orbit camera.
+    size : (int, int)
+        ``(width, height)`` of the image in pixels, each in [1, 8192].
+    raycast_params, lighting : RaycastParams, LightingParams
+        Sampling and early termination; Phong lighting (defaults when None).
+    normals : bool
+        Also write ``RayBuffers.normal`` (for the object-space occlusion operators).
+
+    Returns
+    -------
+    RayBuffers
+        ``color`` (H, W, 4) premultiplied, ``depth`` (H, W) the normalized depth ``z`` (0 near,
+        1 far side of the bounding box, background exactly 1.0), ``ids`` (H, W) the structure
+        id at the depth sample.
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, section 3 (the color, depth and
+    structure-id maps); ``docs/method.md``.
     """
-    if backend in ("auto", "cpu"):
-        from ..gl import resolve_backend
+    from .numba_backend import raycast_numba
 
-        backend = resolve_backend(backend)
-    params = params or RaycastParams()
-    shading = shading or ShadingParams()
-    width, height = (int(v) for v in size)
-    if not (1 <= width <= 8192 and 1 <= height <= 8192):
-        raise ParameterError(f"image size must be between 1x1 and 8192x8192, got {size}")
-    lo, hi = volume.value_range
-    if backend == "gl":
-        from ..gl import default_renderer
-        from .skipping import BLOCK, classify_blocks
-
-        lut = tf.lookup_table(lo, hi, params.sample_distance, integers=_is_integer(volume))
-        occupancy = classify_blocks(*_block_ranges(volume), lut) if params.skip_empty else None
-        renderer = default_renderer()
-        # Rays generated in the shader (the same formulas as setup_rays, in float32).
-        renderer.raycast_camera(volume, camera, (width, height), lut, params, shading,
-                                occupancy, BLOCK, normals=normals)  # fmt: skip
-        return renderer.read_buffers()
-    rays = setup_rays(volume, camera, width, height, params, shading)
-    lut = tf.lookup_table(lo, hi, params.sample_distance, integers=_is_integer(volume))
-    if backend == "numba":
-        from .numba_backend import raycast_numba
-
-        if not params.skip_empty:
-            return raycast_numba(
-                volume.data, volume.labels, lut, rays, params, shading, normals=normals
-            )
-        from .skipping import BLOCK, classify_blocks
-
-        occupancy = classify_blocks(*_block_ranges(volume), lut)
-        cells = _cells(volume, lut)
+    raycast_params = raycast_params or RaycastParams()
+    lighting = lighting or LightingParams()
+    width, height = _check_size(size)
+    rays = setup_rays(volume, camera, width, height, raycast_params, lighting)
+    lut = lookup_table(volume, tf, raycast_params)
+    if not raycast_params.skip_empty:
         return raycast_numba(
-            volume.data, volume.labels, lut, rays, params, shading, occupancy, BLOCK, cells,
-            normals=normals,
-        )  # fmt: skip
-    if backend == "reference":
-        from .reference import raycast_reference
-
-        return raycast_reference(
-            volume.data, volume.labels, lut, rays, params, shading, normals=normals
+            volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
         )
-    raise ParameterError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    from .skipping import BLOCK
+
+    occupancy = block_occupancy(volume, lut)
+    cells = _cells(volume, lut)
+    return raycast_numba(
+        volume.data, volume.labels, lut, rays, raycast_params, lighting, occupancy, BLOCK,
+        cells, normals=normals,
+    )  # fmt: skip
 
 
-__all__ = ["RayBuffers", "RaySetup", "raycast", "setup_rays", "BACKENDS"]
+def cast_reference(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    size: tuple[int, int] = (512, 512),
+    *,
+    raycast_params: RaycastParams | None = None,
+    lighting: LightingParams | None = None,
+    normals: bool = False,
+) -> RayBuffers:
+    """:func:`cast_cpu` in plain numpy, sample by sample: the slow, obvious test oracle."""
+    from .reference import raycast_reference
+
+    raycast_params = raycast_params or RaycastParams()
+    lighting = lighting or LightingParams()
+    width, height = _check_size(size)
+    rays = setup_rays(volume, camera, width, height, raycast_params, lighting)
+    lut = lookup_table(volume, tf, raycast_params)
+    return raycast_reference(
+        volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
+    )
+
+
+__all__ = [
+    "RayBuffers",
+    "RaySetup",
+    "block_occupancy",
+    "cast_cpu",
+    "cast_reference",
+    "lookup_table",
+    "setup_rays",
+]

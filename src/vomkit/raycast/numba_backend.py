@@ -6,7 +6,7 @@ shift away) whose end points are fitted inside the volume, so no sample needs a 
 Empty-space skipping advances past boxes, blocks and cells the transfer function makes
 transparent, without changing the compositing. Integer volumes are sampled as they are (numba
 specialises the kernel per dtype), so no float copy of the volume is ever made. The optional
-inputs (labels, shading, the block grids, the normal buffer) are None or arrays, and numba
+inputs (labels, lighting, the block grids, the normal buffer) are None or arrays, and numba
 compiles one kernel per combination, each without the code of what it lacks.
 """
 
@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..params import RaycastParams, ShadingParams
+from ..params import LightingParams, RaycastParams
 from ..pool import mark_busy
 from ..transfer import LookupTable
 from .buffers import RayBuffers
@@ -25,7 +25,7 @@ from .setup import RaySetup
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _cell_value(data, i, j, k, fx, fy, fz):
+def cell_value(data, i, j, k, fx, fy, fz):
     """Trilinear value in cell (i, j, k) at fractions (fx, fy, fz), all in range."""
     c00 = data[k, j, i] * (1.0 - fx) + data[k, j, i + 1] * fx
     c01 = data[k, j + 1, i] * (1.0 - fx) + data[k, j + 1, i + 1] * fx
@@ -172,7 +172,7 @@ def _int_power(base, n):
     return result
 
 
-def _whole(value: float) -> int:
+def whole_exponent(value: float) -> int:
     """``value`` as an int when it is a whole number (fast specular path), else -1."""
     return int(value) if float(value).is_integer() and 0 <= value <= 1024 else -1
 
@@ -190,22 +190,22 @@ def _nearest(labels, x, y, z):
 def _raycast_kernel(
     data, labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
-    shading, gmat, light, occupancy, coarse, cells, block, tile, tile_order,
+    lighting, gmat, light, occupancy, coarse, cells, block, tile, tile_order,
     color, depth, ids, normal,
 ):  # fmt: skip
-    # ``labels``, ``shading``, ``occupancy``, ``cells`` and ``normal`` may each be None:
+    # ``labels``, ``lighting``, ``occupancy``, ``cells`` and ``normal`` may each be None:
     # numba then compiles a kernel without that code (a flat kernel keeps its state in
     # registers: 5-10% faster than one general kernel with runtime flags).
     height, width = t_enter.shape
     nz, ny, nx = data.shape
     nlut = lut.shape[0]
-    if shading is None:
+    if lighting is None:
         shade = False
         ka = kd = ks = shininess = 0.0
         shininess_int = -1
     else:
         shade = True
-        ka, kd, ks, shininess, shininess_int = shading
+        ka, kd, ks, shininess, shininess_int = lighting
     want_normal = normal is not None
     inv_step = 1.0 / step
     # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
@@ -484,9 +484,9 @@ def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = 
     return np.concatenate([ids[t::threads].ravel() for t in range(max(threads, 1))])
 
 
-def id_search_steps(params: RaycastParams) -> int:
+def id_search_steps(raycast_params: RaycastParams) -> int:
     """How many further samples may be looked at for a label (RaycastParams.id_search)."""
-    return int(math.ceil(params.id_search / params.sample_distance - 1e-9))
+    return int(math.ceil(raycast_params.id_search / raycast_params.sample_distance - 1e-9))
 
 
 def raycast_numba(
@@ -494,8 +494,8 @@ def raycast_numba(
     labels: np.ndarray | None,
     lut: LookupTable,
     rays: RaySetup,
-    params: RaycastParams,
-    shading: ShadingParams,
+    raycast_params: RaycastParams,
+    lighting: LightingParams,
     occupancy: np.ndarray | None = None,
     block: int = 8,
     cells: np.ndarray | None = None,
@@ -504,7 +504,7 @@ def raycast_numba(
     """Run the kernel; ``data`` (z, y, x) C-contiguous, any real dtype.
 
     ``normals`` also writes ``RayBuffers.normal`` (the gradient is then computed for the
-    visible samples up to the depth sample even without shading).
+    visible samples up to the depth sample even without lighting).
 
     ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
     skipping; None samples every step.
@@ -515,16 +515,17 @@ def raycast_numba(
     ids = np.zeros((height, width), dtype=np.int32)
     normal = np.zeros((height, width, 3), dtype=np.float32) if normals else None
     shading_terms = None
-    if shading.enabled:
+    if lighting.enabled:
         shading_terms = (
-            float(shading.ambient), float(shading.diffuse), float(shading.specular),
-            float(shading.shininess), _whole(shading.shininess),
+            float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
+            float(lighting.shininess), whole_exponent(lighting.shininess),
         )  # fmt: skip
     _raycast_kernel(
         np.ascontiguousarray(data), None if labels is None else np.ascontiguousarray(labels),
         lut.table, lut.lo, lut.inv_step, rays.origin, rays.direction, rays.view_dir,
-        rays.t_enter, rays.t_exit, rays.z0, rays.dz, rays.step_mm, params.opacity_threshold,
-        params.termination, id_search_steps(params), shading_terms, rays.gradient_to_world,
+        rays.t_enter, rays.t_exit, rays.z0, rays.dz, rays.step_mm,
+        raycast_params.opacity_threshold, raycast_params.termination,
+        id_search_steps(raycast_params), shading_terms, rays.gradient_to_world,
         rays.light, occupancy, None if occupancy is None else coarse_occupancy(occupancy),
         cells if occupancy is not None else None, block, TILE, tile_order(height, width),
         color, depth, ids, normal,

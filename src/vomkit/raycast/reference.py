@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import RaycastParams, ShadingParams
+from ..params import LightingParams, RaycastParams
 from ..transfer import LookupTable
 from .buffers import RayBuffers
 from .numba_backend import id_search_steps
@@ -62,8 +62,8 @@ def raycast_reference(
     labels: np.ndarray | None,
     lut: LookupTable,
     rays: RaySetup,
-    params: RaycastParams,
-    shading: ShadingParams,
+    raycast_params: RaycastParams,
+    lighting: LightingParams,
     *,
     normals: bool = False,
 ) -> RayBuffers:
@@ -90,7 +90,7 @@ def raycast_reference(
     n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
     table = lut.table.astype(np.float64)
     nlut = table.shape[0]
-    grad = central_differences(data) if shading.enabled or normals else None
+    grad = central_differences(data) if lighting.enabled or normals else None
     nsum = np.zeros((n, 3))
     for s in range(int(n_steps.max(initial=0))):
         act = np.flatnonzero(alive & (s < n_steps))
@@ -117,33 +117,33 @@ def raycast_reference(
             facing = np.where((np.einsum("ij,ij->i", gw, v[act]) < 0)[:, None], -gw, gw)
             before = ~hit[act]
             nsum[act[before]] += w[before, None] * facing[before]
-        if shading.enabled and act.size:
+        if lighting.enabled and act.size:
             gl = np.linalg.norm(gw, axis=1)
             ok = gl > 1e-12
             safe = np.where(ok, gl, 1.0)
             ndl = np.abs(gw @ light) / safe
             ndh = np.abs(np.einsum("ij,ij->i", gw, half[act])) / safe
             diff = np.where(
-                ok, shading.ambient + shading.diffuse * ndl, shading.ambient + shading.diffuse
+                ok, lighting.ambient + lighting.diffuse * ndl, lighting.ambient + lighting.diffuse
             )
-            spec = np.where(ok, shading.specular * ndh**shading.shininess, 0.0)
+            spec = np.where(ok, lighting.specular * ndh**lighting.shininess, 0.0)
             c = c * diff[:, None] + spec[:, None]
         acc[act, :3] += w[:, None] * c
         acc[act, 3] += w
-        new_hit = ~hit[act] & (acc[act, 3] >= params.opacity_threshold)
+        new_hit = ~hit[act] & (acc[act, 3] >= raycast_params.opacity_threshold)
         idx = act[new_hit]
         hit[idx] = True
         hit_z[idx] = np.clip(z0[idx] + t[new_hit] * dz[idx], 0.0, 1.0)
         if labels is not None:
             found = nearest(labels, p[new_hit])
-            for m in range(1, id_search_steps(params) + 1):
+            for m in range(1, id_search_steps(raycast_params) + 1):
                 miss = found == 0
                 if not miss.any():
                     break
                 tm = t[new_hit][miss] + m * rays.step_mm
                 found[miss] = nearest(labels, o[idx[miss]] + tm[:, None] * d[idx[miss]])
             hit_id[idx] = found
-        alive[act[acc[act, 3] >= params.termination]] = False
+        alive[act[acc[act, 3] >= raycast_params.termination]] = False
 
     color = np.minimum(acc, 1.0).reshape(height, width, 4).astype(np.float32)
     normal = None

@@ -9,34 +9,12 @@ is affine in ``t``: ``z = z0 + t * dz``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..camera import Camera, generate_rays, view_frame
-from ..params import RaycastParams, ShadingParams
+from ..params import LightingParams, RaycastParams
 from ..volume import Volume
-
-
-@dataclass(frozen=True, eq=False)
-class RaySetup:
-    origin: np.ndarray  # (H, W, 3) float64 voxel coordinates (x, y, z index order) at t = 0
-    direction: np.ndarray  # (H, W, 3) float64 voxels per mm
-    view_dir: np.ndarray  # (H, W, 3) float64 unit world direction of each ray
-    t_enter: np.ndarray  # (H, W) float64 mm; t_enter > t_exit where the ray misses the box
-    t_exit: np.ndarray  # (H, W) float64 mm
-    z0: np.ndarray  # (H, W) float64
-    dz: np.ndarray  # (H, W) float64 per mm
-    step_mm: float
-    gradient_to_world: np.ndarray  # (3, 3): world gradient = G @ voxel-index gradient
-    light: np.ndarray  # (3,) unit world vector towards the light
-
-
-def _light_direction(frame, shading: ShadingParams) -> np.ndarray:
-    to_cam = -frame.forward
-    az, el = np.radians(shading.light_azimuth), np.radians(shading.light_elevation)
-    v = np.cos(el) * (np.cos(az) * to_cam + np.sin(az) * frame.right) + np.sin(el) * frame.up
-    return v / np.linalg.norm(v)
+from .rays import RaySetup, light_direction
 
 
 def pixel_jitter(height: int, width: int) -> np.ndarray:
@@ -54,8 +32,8 @@ def setup_rays(
     camera: Camera,
     width: int,
     height: int,
-    params: RaycastParams,
-    shading: ShadingParams,
+    raycast_params: RaycastParams,
+    lighting: LightingParams,
     *,
     fast: bool = True,
 ) -> RaySetup:
@@ -64,7 +42,7 @@ def setup_rays(
     if fast:
         from .setup_kernel import setup_rays_numba
 
-        return setup_rays_numba(volume, camera, width, height, params, shading)
+        return setup_rays_numba(volume, camera, width, height, raycast_params, lighting)
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     origins, dirs = generate_rays(frame, width, height)
@@ -98,8 +76,8 @@ def setup_rays(
     z0 = (origins @ frame.forward - zmin) / extent
     dz = (dirs @ frame.forward) / extent
 
-    step_mm = params.sample_distance * min(volume.spacing)
-    if params.jitter:
+    step_mm = raycast_params.sample_distance * min(volume.spacing)
+    if raycast_params.jitter:
         t_enter = t_enter + pixel_jitter(height, width) * step_mm
     return RaySetup(
         origin=np.ascontiguousarray(o_vox),
@@ -111,5 +89,5 @@ def setup_rays(
         dz=np.ascontiguousarray(dz),
         step_mm=float(step_mm),
         gradient_to_world=np.ascontiguousarray(inv[:3, :3].T),
-        light=_light_direction(frame, shading),
+        light=light_direction(frame, lighting),
     )

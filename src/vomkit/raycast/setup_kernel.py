@@ -9,8 +9,9 @@ import numpy as np
 from numba import njit, prange
 
 from ..camera import Camera, view_frame
-from ..params import RaycastParams, ShadingParams
+from ..params import LightingParams, RaycastParams
 from ..volume import Volume
+from .rays import RaySetup, light_direction
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -84,11 +85,9 @@ def setup_rays_numba(
     camera: Camera,
     width: int,
     height: int,
-    params: RaycastParams,
-    shading: ShadingParams,
+    raycast_params: RaycastParams,
+    lighting: LightingParams,
 ):
-    from .setup import RaySetup, _light_direction
-
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     inv = np.linalg.inv(volume.affine)
@@ -97,15 +96,15 @@ def setup_rays_numba(
     proj = corners @ frame.forward
     zmin, zmax = float(proj.min()), float(proj.max())
     extent = max(zmax - zmin, 1e-9)
-    step_mm = params.sample_distance * min(volume.spacing)
+    step_mm = raycast_params.sample_distance * min(volume.spacing)
     shape2, shape3 = (height, width), (height, width, 3)
     origin, direction, view_dir = (np.empty(shape3) for _ in range(3))
     t_enter, t_exit, z0, dz = (np.empty(shape2) for _ in range(4))
     _setup_kernel(
         frame.center, frame.forward, frame.right, frame.up, frame.distance, frame.half_height,
         frame.perspective, np.ascontiguousarray(inv[:3, :3]), np.ascontiguousarray(inv[:3, 3]),
-        hi, zmin, extent, params.jitter, step_mm, origin, direction, view_dir, t_enter, t_exit,
-        z0, dz,
+        hi, zmin, extent, raycast_params.jitter, step_mm, origin, direction, view_dir, t_enter,
+        t_exit, z0, dz,
     )  # fmt: skip
     return RaySetup(
         origin=origin,
@@ -117,5 +116,5 @@ def setup_rays_numba(
         dz=dz,
         step_mm=float(step_mm),
         gradient_to_world=np.ascontiguousarray(inv[:3, :3].T),
-        light=_light_direction(frame, shading),
+        light=light_direction(frame, lighting),
     )

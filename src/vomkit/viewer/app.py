@@ -128,7 +128,7 @@ class _Bridge:
 def _backend_label(backend: str) -> str:
     """What the frames are rendered on, for the toolbar (never fails the viewer)."""
     try:
-        from ..gl import backend_name
+        from ..backends import backend_name
 
         return backend_name(backend)
     except Exception as e:  # noqa: BLE001 - a label, not a reason to stop

@@ -20,7 +20,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from ..errors import ParameterError
-from ..params import OCCLUSION_OPERATORS, Color, HaloParams, VicinityParams
+from ..occlusion import OPERATORS, needs_volume
+from ..params import Color, HaloParams, VicinityParams, parse_color
 from ..scene import Scene
 from ..transfer import TransferFunction, preset_names
 from ..volume import Volume
@@ -36,19 +37,10 @@ DISPLAY_MODES = {
     "vom_average": "VOM average depth",
 }
 
-_OPERATOR_NOTES = {
-    "vom": "the paper's",
-    "vom-clamped": "bounded by the radius",
-    "vom-plane": "local plane fit",
-    "ssao": "hemisphere sampling",
-    "hbao": "horizon-based",
-    "hbao-smooth": "hbao, smoothed normals",
-    "vom-volume": "in the volume, closest to ground truth",
-}
-#: Occlusion operators of the vicinity term (``params.OCCLUSION_OPERATORS``, in its order):
+#: Occlusion operators of the vicinity term (``occlusion.OPERATORS``, in its order):
 #: key -> title shown in the UI.
 OPERATOR_TITLES = {
-    k: f"{k} ({_OPERATOR_NOTES[k]})" if k in _OPERATOR_NOTES else k for k in OCCLUSION_OPERATORS
+    name: f"{name} ({op.note})" if op.note else name for name, op in OPERATORS.items()
 }
 
 #: The transfer-function item that stands for a scene's own (non-preset) transfer function.
@@ -82,22 +74,9 @@ def hex_color(rgb: Color) -> str:
 
 
 def rgb_color(text: str | Color | dict, what: str = "color") -> Color:
-    """``"#rrggbb"`` (or ``#rrggbbaa``, alpha ignored), an (r, g, b) triple, or a color
-    picker's ``{"r", "g", "b"}`` in 0..255 -> (r, g, b) in [0, 1]."""
-    if isinstance(text, dict):
-        try:
-            return tuple(float(text[k]) / 255.0 for k in "rgb")  # type: ignore[return-value]
-        except (KeyError, TypeError, ValueError):
-            raise ParameterError(f"{what}: bad color {text!r}") from None
-    if isinstance(text, (tuple, list)):
-        return tuple(float(v) for v in text)  # type: ignore[return-value]
-    t = str(text).strip()
-    if t.startswith("#") and len(t) in (7, 9):
-        try:
-            return tuple(int(t[i : i + 2], 16) / 255.0 for i in (1, 3, 5))  # type: ignore[return-value]
-        except ValueError:
-            pass
-    raise ParameterError(f"{what}: expected #rrggbb, got {text!r}")
+    """A color from the page (``#rrggbb``, ``#rrggbbaa``, a picker's ``{"r", "g", "b"}`` in
+    0..255, or a triple): :func:`vomkit.params.parse_color`, the one color parser."""
+    return parse_color(text, what)
 
 
 @dataclass(frozen=True)
@@ -151,8 +130,8 @@ def ui_from_scene(scene: Scene, structures: list[StructureItem]) -> dict[str, An
     ui: dict[str, Any] = {
         "preset": CUSTOM_TF if isinstance(tf, TransferFunction) else str(tf),
         "shift": scene.shift,
-        "opacity_threshold": scene.raycast.opacity_threshold,
-        "shading": scene.shading.enabled,
+        "opacity_threshold": scene.raycast_params.opacity_threshold,
+        "shading": scene.lighting.enabled,
         "background": hex_color(scene.background),
         "vicinity_on": scene.vicinity.enabled,
         "vicinity_size": scene.vicinity.size_px,
@@ -262,12 +241,12 @@ def scene_from_ui(
         shift=float(ui["shift"]),
         size=(edge, edge),
         camera=base.camera if camera is None else camera,
-        raycast=replace(
-            base.raycast,
+        raycast_params=replace(
+            base.raycast_params,
             opacity_threshold=threshold,
-            termination=max(base.raycast.termination, threshold),
+            termination=max(base.raycast_params.termination, threshold),
         ),
-        shading=replace(base.shading, enabled=bool(ui["shading"])),
+        lighting=replace(base.lighting, enabled=bool(ui["shading"])),
         vicinity=vicinity,
         halo=halo,
         background=rgb_color(ui["background"], "background"),
@@ -278,10 +257,8 @@ def cast_normals(scene: Scene) -> bool:
     """Whether the viewer casts the normal buffer: with shading on it costs nothing (the
     gradient is computed anyway), so switching to ``vom-volume`` never re-casts; without
     shading only while an operator reads it."""
-    from ..occlusion.operators import needs_volume
-
     vicinity = scene.vicinity
-    return scene.shading.enabled or (vicinity.enabled and needs_volume(vicinity.operator))
+    return scene.lighting.enabled or (vicinity.enabled and needs_volume(vicinity.operator))
 
 
 def cast_key(scene: Scene) -> tuple:
@@ -297,6 +274,6 @@ def cast_key(scene: Scene) -> tuple:
         scene.shift,
         scene.size,
         scene.camera,
-        scene.raycast,
-        scene.shading,
+        scene.raycast_params,
+        scene.lighting,
     )

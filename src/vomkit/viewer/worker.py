@@ -7,7 +7,7 @@ being rendered replaces any request still waiting.
 
 - A scene whose ray-casting inputs (:func:`~vomkit.viewer.state.cast_key`) match kept
   buffers is only re-shaded (SPEC steps 2-6): no ray is cast for a VOM parameter change.
-- Re-shading passes the frame's view geometry (``occlusion.view_geometry`` of the volume,
+- Re-shading passes the frame's view geometry (``camera.view_geometry`` of the volume,
   camera and frame size, as :func:`~vomkit.render.render` does), so an occlusion operator
   and a size in mm shade exactly as ``vomkit render`` shades them.
 - An *interactive* request (a drag, a wheel turn) renders at a reduced resolution chosen so
@@ -29,10 +29,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..occlusion.geometry import view_geometry
+from ..camera import view_geometry
 from ..occlusion.volume_field import VolumeSource
-from ..raycast import RayBuffers, raycast
-from ..render import shade_buffers
+from ..raycast import RayBuffers
+from ..render import apply_effects, cast_scene
 from ..scene import Scene
 from ..volume import Volume
 from .display import display_image, to_uint8
@@ -218,22 +218,13 @@ class RenderWorker:
             self._cache.move_to_end(key)
             return kept[0], kept[1], 0.0
         t0 = time.perf_counter()
-        tf = scene.resolve_tf(self.volume.data)
-        buffers = raycast(
-            self.volume,
-            tf,
-            scene.camera,
-            scene.size,
-            params=scene.raycast,
-            shading=scene.shading,
-            backend=self.backend,
-            normals=cast_normals(scene),
+        buffers, source = cast_scene(
+            self.volume, scene, backend=self.backend, normals=cast_normals(scene)
         )
         dt = time.perf_counter() - t0
         self.casts += 1
         rays = scene.size[0] * scene.size[1]
         self.seconds_per_ray = 0.5 * self.seconds_per_ray + 0.5 * dt / max(rays, 1)
-        source = VolumeSource(self.volume, tf)
         self._cache[key] = (buffers, source)
         while len(self._cache) > self._keep:
             self._cache.popitem(last=False)
@@ -252,9 +243,9 @@ class RenderWorker:
                 t1 = time.perf_counter()
                 final = None
                 if req.display == "final":
-                    final = shade_buffers(
+                    final = apply_effects(
                         buffers, scene.vicinity, scene.halo, scene.background,
-                        backend="numpy" if self.backend == "reference" else self.backend,
+                        backend=self.backend,
                         geometry=view_geometry(self.volume, scene.camera, scene.size),
                         source=source,
                     )  # fmt: skip

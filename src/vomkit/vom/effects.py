@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import HaloParams, VicinityParams
-from .sat import Vom, window_stats
+from ..params import Color, HaloParams, VicinityParams
+from .sat import Vom, build_vom, selection_mask, window_stats
 
 
 def over_background(color: np.ndarray, background) -> np.ndarray:
@@ -73,3 +73,69 @@ def halos(rc: np.ndarray, mask: np.ndarray, vom: Vom, params: HaloParams) -> np.
         a = np.clip(dark, 0.0, 1.0)[..., None]
         out = (1.0 - a) * rc + a * color
     return np.clip(out, 0.0, 1.0)
+
+
+def halo_colors(ids: np.ndarray, halo: HaloParams) -> np.ndarray | None:
+    """(H, W, 3) per-pixel structure colors for the halo VOM (None without per-structure
+    colors): each pixel takes its structure's color, others the halo color."""
+    if not halo.structure_colors:
+        return None
+    top = max(int(ids.max(initial=0)), max(halo.structure_colors))
+    table = np.tile(np.asarray(halo.color, dtype=np.float64), (top + 1, 1))
+    for sid, c in halo.structure_colors.items():
+        table[sid] = c
+    return table[np.clip(ids, 0, top)]
+
+
+def shade_numpy(
+    color: np.ndarray,
+    depth: np.ndarray,
+    ids: np.ndarray,
+    vicinity: VicinityParams,
+    halo: HaloParams,
+    background: Color,
+    *,
+    vicinity_term: np.ndarray | None = None,
+) -> np.ndarray:
+    """Steps 2-6 of ``docs/method.md`` array at a time: the numpy oracle of ``shade_numba``.
+
+    Parameters
+    ----------
+    color : (H, W, 4) float array
+        The ray-cast color, premultiplied RGB and alpha.
+    depth : (H, W) float array
+        The normalized depth ``z`` (0 near, 1 far; background 1.0).
+    ids : (H, W) int array
+        Structure ids at the depth sample (0: background or unlabeled).
+    vicinity, halo : VicinityParams, HaloParams
+        The effects (eq. 5-7 and 9-10).
+    background : (r, g, b)
+        The background color.
+    vicinity_term : (H, W) float array, optional
+        A darkening ``dark`` computed elsewhere (an occlusion operator's, already times its
+        factor): vicinity shading is then ``F = RC - dark * vicinity.color`` (eq. 5) instead
+        of the VOM's own eq. 6-7; ``vicinity.enabled`` is ignored.
+
+    Returns
+    -------
+    (H, W, 3) float32 array
+        The final image in [0, 1].
+    """
+    image = over_background(color, background)
+    vom_v = None
+    if vicinity_term is not None:
+        dark = np.asarray(vicinity_term, dtype=np.float64)
+        image = np.clip(image - dark[..., None] * np.asarray(vicinity.color), 0.0, 1.0)
+    elif vicinity.enabled:
+        mask_v = selection_mask(depth, ids, vicinity.structures)
+        vom_v = build_vom(depth, mask_v)
+        image = vicinity_shading(image, depth, mask_v, vom_v, vicinity)
+    if halo.enabled:
+        mask_h = selection_mask(depth, ids, halo.structures)
+        colors = halo_colors(ids, halo)
+        if vom_v is not None and colors is None and halo.structures == vicinity.structures:
+            vom_h = vom_v  # same selection: one VOM serves both effects
+        else:
+            vom_h = build_vom(depth, mask_h, colors)
+        image = halos(image, mask_h, vom_h, halo)
+    return image.astype(np.float32)

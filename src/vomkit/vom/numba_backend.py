@@ -255,7 +255,7 @@ def _compose_row(crow, excess, strength, hcol, per_pixel, blend, k, orow):
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
 def _shade_band(
     ys, ye, color, depth, ids, background,
-    v_on, v_sel, v_size, v_factor, v_power, v_color,
+    v_on, v_sel, v_size, v_factor, v_power, v_color, v_given, v_term,
     h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
     h_blend, rv, rh, rc, out,
 ):  # fmt: skip
@@ -263,6 +263,7 @@ def _shade_band(
 
     ``rv`` (R, W + 1 + 2 P) is the ring of the vicinity selection's padded table rows; the halos
     read ``rh`` when ``h_separate`` (their own selection or colors), else ``rv`` and its masks;
+    ``v_given``: the vicinity's darkening is ``v_term`` (H, W), given (vicinity ``v_on`` off);
     ``rc`` (R, 3, W + 1 + 2 P) the color tables' rows. Each image row goes through short passes
     over row buffers (masks, excess, strength, halo colors, the composition), each a loop
     without branches that the compiler vectorises.
@@ -324,6 +325,8 @@ def _shade_band(
                 for x in range(w):
                     if excess[x] > 0.0:
                         excess[x] = excess[x] ** p32
+        elif v_given:  # an occlusion operator's darkening, computed before (v_factor 1)
+            excess[:] = v_term[y]
         if h_on:
             if h_separate:
                 _foreground_row(z, ids[y], h_sel, mask_h)
@@ -342,7 +345,7 @@ def _shade_band(
 @njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _vom_kernel(
     color, depth, ids, background,
-    v_on, v_sel, v_size, v_factor, v_power, v_color,
+    v_on, v_sel, v_size, v_factor, v_power, v_color, v_given, v_term,
     h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
     h_blend, ring_v, ring_h, ring_c, out,
 ):  # fmt: skip
@@ -353,7 +356,7 @@ def _vom_kernel(
     for k in prange(nbands):
         _shade_band(
             k * h // nbands, (k + 1) * h // nbands, color, depth, ids, background,
-            v_on, v_sel, v_size, v_factor, v_power, v_color,
+            v_on, v_sel, v_size, v_factor, v_power, v_color, v_given, v_term,
             h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
             h_blend, ring_v[k], ring_h[k] if h_separate else ring_v[k], ring_c[k], out,
         )  # fmt: skip
@@ -397,13 +400,34 @@ def shade_numba(
     vicinity: VicinityParams,
     halo: HaloParams,
     background: Color,
+    *,
+    vicinity_term: np.ndarray | None = None,
 ) -> np.ndarray:
-    """SPEC steps 2-6 on the buffers: the final (H, W, 3) float32 image."""
+    """Steps 2-6 of ``docs/method.md`` on the buffers: the final (H, W, 3) float32 image.
+
+    The arguments are those of :func:`vomkit.vom.shade_numpy`, its oracle: ``color`` (H, W, 4)
+    premultiplied, ``depth`` (H, W) the normalized depth (0 near, 1 far, background 1.0),
+    ``ids`` (H, W) structure ids, the effects' parameters and the background;
+    ``vicinity_term`` an occlusion operator's darkening (H, W), which then takes the place
+    of eq. 6-7 in vicinity shading (eq. 5 with ``dark = vicinity_term``).
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, eq. 5-7 (vicinity shading) and
+    eq. 9-10 (halos).
+    """
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     ids = np.ascontiguousarray(ids, dtype=np.int32)
     color = np.ascontiguousarray(color, dtype=np.float32)
     h, w = depth.shape
-    v_on, h_on = vicinity.enabled, halo.enabled
+    v_given = vicinity_term is not None
+    v_on, h_on = vicinity.enabled and not v_given, halo.enabled
+    if v_given:
+        v_term = np.ascontiguousarray(vicinity_term, dtype=np.float32)
+        if v_term.shape != depth.shape:
+            raise ValueError(f"vicinity_term is {v_term.shape}, the depth {depth.shape}")
+    else:
+        v_term = np.zeros((1, 1), dtype=np.float32)
     use_colors = h_on and bool(halo.structure_colors)
     color_ids, colors = _color_table(halo)
     # One table serves both effects when they select the same structures (and no colors).
@@ -422,8 +446,9 @@ def shade_numba(
     try:
         _vom_kernel(
             color.reshape(h, 4 * w), depth, ids, np.asarray(background, dtype=np.float64),
-            v_on, _selection_bits(vicinity.structures), vicinity.size_px, vicinity.factor,
-            vicinity.power, np.asarray(vicinity.color, dtype=np.float64),
+            v_on, _selection_bits(vicinity.structures), vicinity.size_px,
+            1.0 if v_given else vicinity.factor, vicinity.power,
+            np.asarray(vicinity.color, dtype=np.float64), v_given, v_term,
             h_on, _selection_bits(halo.structures), h_separate,
             color_ids, colors, use_colors,
             halo.size_px, halo.weight, np.asarray(halo.color, dtype=np.float64),

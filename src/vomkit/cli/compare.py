@@ -1,16 +1,17 @@
-"""``vomkit compare SCAN``: the figure and table of ``compare`` from the command line."""
+"""``vomkit compare SCAN``: the fidelity study (:mod:`vomkit.study`) from the command line."""
 
 from __future__ import annotations
 
 import json
 
 from ..errors import ParameterError
-from .operators import OPERATORS, check_operator
+from ..occlusion import OPERATOR_NAMES, check_operator
+from .scene_args import base_scene, check_output, load_volume, scene_from_args
 
 
 def _operators(text: str | None) -> tuple[str, ...]:
     if not text:
-        return OPERATORS
+        return OPERATOR_NAMES
     names = tuple(t.strip() for t in text.split(",") if t.strip())
     try:
         for n in names:
@@ -22,28 +23,28 @@ def _operators(text: str | None) -> tuple[str, ...]:
     return names
 
 
-def run_compare(args) -> int:
-    from ..cli import _base_scene, _check_output, _load_volume, scene_from_args
+def cmd_compare(args) -> int:
+    """``vomkit compare``: every operator against ground truth, a figure and a table."""
     from ..outputs import write_png, write_text_atomic
     from ..scene import parse_size
-    from .compare import compare_operators, comparison_figure, format_table
+    from ..study.compare import compare_operators, comparison_figure, format_table
 
-    out = _check_output(args.output, ".png", "output")
-    table = _check_output(args.table, ".md", "--table") if args.table else None
-    js = _check_output(args.json, ".json", "--json") if args.json else None
+    out = check_output(args.output, ".png", "output")
+    table = check_output(args.table, ".md", "--table") if args.table else None
+    js = check_output(args.json, ".json", "--json") if args.json else None
     if not 0 < args.radius_mm <= 1000:
         raise ParameterError("--radius-mm must be in (0, 1000] mm")
     if not 1 <= args.rays <= 65536:
         raise ParameterError("--rays must be in [1, 65536]")
     operators = _operators(args.operators)
     timing = None if args.timing_size.lower() == "none" else parse_size(args.timing_size)
-    volume, path, labels = _load_volume(args, _base_scene(args))
+    volume, path, labels = load_volume(args, base_scene(args))
     scene = scene_from_args(args, volume, path, labels)
     size = parse_size(args.size) if args.size else (256, 256)
     comp = compare_operators(
         volume, scene.resolve_tf(volume.data), scene.camera, size,
         radius_mm=args.radius_mm, rays=args.rays, operators=operators,
-        params=scene.raycast, timing_size=timing,
+        params=scene.raycast_params, timing_size=timing,
     )  # fmt: skip
     name = str(path) if path else "phantom"
     comp.background = scene.background

@@ -17,16 +17,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import Camera
+from ..backends import raycast
+from ..camera import Camera, ViewGeometry, view_geometry
+from ..occlusion.operators import OPERATOR_NAMES, needs_volume, occlusion_term
+from ..occlusion.volume_field import VolumeSource
 from ..params import RaycastParams
-from ..raycast import RayBuffers, raycast
+from ..raycast import RayBuffers
 from ..transfer import TransferFunction
 from ..volume import Volume
 from ..vom import over_background
-from .geometry import ViewGeometry, view_geometry
 from .groundtruth import GroundTruth, ground_truth_occlusion
-from .operators import OPERATORS, needs_volume, occlusion_term
-from .volume_field import VolumeSource
 
 
 def _ranks(a: np.ndarray) -> np.ndarray:
@@ -113,7 +113,7 @@ class _Inputs:
 
 def _inputs(volume, tf, camera, size, operators, params) -> _Inputs:
     normals = any(needs_volume(n) for n in operators)
-    buffers = raycast(volume, tf, camera, size, params=params, normals=normals)
+    buffers = raycast(volume, tf, camera, size, raycast_params=params, normals=normals)
     geometry = view_geometry(volume, camera, size)
     return _Inputs(buffers, buffers.foreground, geometry, VolumeSource(volume, tf))
 
@@ -155,7 +155,7 @@ def time_field(
     """``vom-volume``'s set-up, median milliseconds: ``field`` (the block extinction grid,
     once per transfer function) and ``filter`` (its box filter, once per radius), both built
     from scratch each time (JIT compile time excluded by a warm-up)."""
-    from .volume_field import box_mean, extinction_field, field_block
+    from ..occlusion.volume_field import box_mean, extinction_field, field_block
 
     block = field_block(volume, radius_mm)
     fields, filters = [], []
@@ -180,7 +180,7 @@ def compare_operators(
     *,
     radius_mm: float = 20.0,
     rays: int = 256,
-    operators: tuple[str, ...] = OPERATORS,
+    operators: tuple[str, ...] = OPERATOR_NAMES,
     params: RaycastParams | None = None,
     timing_size: tuple[int, int] | None = (512, 512),
     repeats: int = 15,

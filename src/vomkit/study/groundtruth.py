@@ -26,8 +26,8 @@ import numpy as np
 from numba import njit, prange
 
 from ..camera import Camera
-from ..params import RaycastParams, ShadingParams
-from ..raycast.numba_backend import _cell_value
+from ..params import LightingParams, RaycastParams
+from ..raycast.numba_backend import cell_value
 from ..raycast.setup import setup_rays
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -43,7 +43,7 @@ def _sample(data, x, y, z):
     i = min(int(x), nx - 2)
     j = min(int(y), ny - 2)
     k = min(int(z), nz - 2)
-    return _cell_value(data, i, j, k, x - i, y - j, z - k)
+    return cell_value(data, i, j, k, x - i, y - j, z - k)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -286,7 +286,7 @@ def ground_truth_occlusion(
     if not radius_mm > 0:
         raise ValueError("radius_mm must be positive")
     width, height = (int(v) for v in size)
-    setup = setup_rays(volume, camera, width, height, params, ShadingParams())
+    setup = setup_rays(volume, camera, width, height, params, LightingParams())
     lo, hi = volume.value_range
     integers = bool(np.issubdtype(volume.data.dtype, np.integer))
     lut = tf.lookup_table(lo, hi, params.sample_distance, integers=integers)

@@ -1,0 +1,204 @@
+"""The rendering backends, in one table: each a ray-casting pass and an effects pass.
+
+| name | ray casting | effects (steps 2-6 of ``docs/method.md``) |
+|---|---|---|
+| ``cpu`` | ``raycast.cast_cpu`` (numba) | ``vom.shade_numba`` (numba) |
+| ``gl`` | ``gl.cast_gl`` (OpenGL compute shaders) | ``gl.shade_gl`` |
+| ``reference`` | ``raycast.cast_reference`` (numpy) | ``vom.shade_numpy`` (numpy) |
+
+``auto`` resolves to ``gl`` on a hardware OpenGL device and to ``cpu`` otherwise;
+``numba`` and ``numpy`` are older names of ``cpu`` and ``reference``. Every other module asks
+this one: adding a backend is one :class:`Backend` entry in :data:`BACKENDS` plus its test.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera
+from .errors import ParameterError
+from .params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
+from .raycast import RayBuffers, cast_cpu, cast_reference
+from .transfer import TransferFunction
+from .volume import Volume
+from .vom import shade_numpy
+
+
+def _shade_cpu(color, depth, ids, vicinity, halo, background, *, vicinity_term=None):
+    from .vom.numba_backend import shade_numba
+
+    return shade_numba(color, depth, ids, vicinity, halo, background, vicinity_term=vicinity_term)
+
+
+def _cast_gl(*args, **kw) -> RayBuffers:
+    from .gl import cast_gl
+
+    return cast_gl(*args, **kw)
+
+
+def _shade_gl(color, depth, ids, vicinity, halo, background):
+    from .gl import shade_gl
+
+    return shade_gl(color, depth, ids, vicinity, halo, background)
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One backend.
+
+    Attributes:
+        name: its name on the command line and in the API.
+        raycast: ``raycast(volume, tf, camera, size, *, raycast_params, lighting, normals)
+            -> RayBuffers``.
+        shade: ``shade(color, depth, ids, vicinity, halo, background) -> image`` (H, W, 3).
+        takes_term: whether ``shade`` also takes ``vicinity_term=`` (an occlusion operator's
+            darkening); a backend without it has such frames shaded on the CPU.
+        description: what it runs on, in a few words.
+    """
+
+    name: str
+    raycast: Callable[..., RayBuffers]
+    shade: Callable[..., np.ndarray]
+    takes_term: bool
+    description: str
+
+
+BACKENDS: dict[str, Backend] = {
+    b.name: b
+    for b in (
+        Backend("cpu", cast_cpu, _shade_cpu, True, "numba on the CPU"),
+        Backend("gl", _cast_gl, _shade_gl, False, "OpenGL compute shaders (headless EGL)"),
+        Backend("reference", cast_reference, shade_numpy, True, "the slow numpy oracle"),
+    )
+}
+#: Older names, still accepted.
+ALIASES = {"numba": "cpu", "numpy": "reference"}
+#: What ``--backend`` offers.
+CHOICES: tuple[str, ...] = ("auto", *BACKENDS)
+
+
+def resolve_backend(name: str) -> Backend:
+    """The :class:`Backend` called ``name`` (``auto``: ``gl`` on a hardware OpenGL device,
+    else ``cpu``); a :class:`ParameterError` lists the choices."""
+    if name == "auto":
+        from .gl import hardware_gl
+
+        name = "gl" if hardware_gl() else "cpu"
+    name = ALIASES.get(name, name)
+    try:
+        return BACKENDS[name]
+    except (KeyError, TypeError):
+        raise ParameterError(
+            f"unknown backend {name!r}; choose one of {', '.join(CHOICES)}"
+        ) from None
+
+
+def backend_name(name: str) -> str:
+    """In words, what backend ``name`` runs on, e.g. ``"cpu (numba, 2 threads)"`` or
+    ``"gl (NVIDIA H100 80GB HBM3/PCIe/SSE2, OpenGL 4.6.0 NVIDIA 550.54)"``."""
+    backend = resolve_backend(name)
+    if backend.name == "gl":
+        from .gl import gl_info, is_software
+
+        info = gl_info()
+        kind = " software" if is_software(info["GL_RENDERER"]) else ""
+        return f"gl{kind} ({info['GL_RENDERER']}, OpenGL {info['GL_VERSION']})"
+    if backend.name == "cpu":
+        import numba
+
+        n = numba.get_num_threads()
+        return f"cpu (numba, {n} thread{'s' if n != 1 else ''})"
+    return f"{backend.name} ({backend.description})"
+
+
+def _renamed(kw: dict, old: str, new: str, where: str) -> None:
+    if old in kw:
+        warnings.warn(
+            f"{where}({old}=...) is deprecated; use {new}=...", DeprecationWarning, stacklevel=3
+        )
+        if kw.get(new) is not None:
+            raise ParameterError(f"{where}: give {new}= or {old}=, not both")
+        kw[new] = kw.pop(old)
+
+
+def raycast(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    size: tuple[int, int] = (512, 512),
+    *,
+    raycast_params: RaycastParams | None = None,
+    lighting: LightingParams | None = None,
+    backend: str = "cpu",
+    normals: bool = False,
+    **deprecated,
+) -> RayBuffers:
+    """Cast one ray per pixel of a ``size = (width, height)`` image through ``volume``.
+
+    Parameters
+    ----------
+    volume, tf, camera, size
+        The scan, its transfer function, the camera and the image size in pixels.
+    raycast_params, lighting : RaycastParams, LightingParams
+        Sampling and Phong lighting (defaults when None).
+    backend : str
+        A name of :data:`CHOICES` (``cpu``, ``gl``, ``reference`` or ``auto``).
+    normals : bool
+        Also write ``RayBuffers.normal`` (for the object-space occlusion operators).
+
+    Returns
+    -------
+    RayBuffers
+        The color, the normalized depth ``z`` (0 near, 1 far side of the bounding box,
+        background exactly 1.0) and the structure ids (``docs/method.md``, step 1).
+    """
+    _renamed(deprecated, "params", "raycast_params", "raycast")
+    _renamed(deprecated, "shading", "lighting", "raycast")
+    raycast_params = deprecated.pop("raycast_params", raycast_params)
+    lighting = deprecated.pop("lighting", lighting)
+    if deprecated:
+        raise TypeError(f"raycast() got unexpected keyword arguments {sorted(deprecated)}")
+    return resolve_backend(backend).raycast(
+        volume, tf, camera, size, raycast_params=raycast_params, lighting=lighting,
+        normals=normals,
+    )  # fmt: skip
+
+
+def shade(
+    backend: str,
+    buffers: RayBuffers,
+    vicinity: VicinityParams,
+    halo: HaloParams,
+    background: Color,
+    *,
+    vicinity_term: np.ndarray | None = None,
+) -> np.ndarray:
+    """The effects pass of ``backend`` on ``buffers``: the final (H, W, 3) float32 image.
+
+    ``vicinity_term`` (an occlusion operator's darkening) goes to the CPU when the backend's
+    own pass does not take one. A ``gl`` backend re-uses the buffers its last cast left on the
+    GPU instead of uploading them again.
+    """
+    chosen = resolve_backend(backend)
+    if vicinity_term is not None and not chosen.takes_term:
+        chosen = BACKENDS["cpu"]
+    args = (buffers.color, buffers.depth, buffers.ids, vicinity, halo, background)
+    if chosen.takes_term:
+        return chosen.shade(*args, vicinity_term=vicinity_term)
+    return chosen.shade(*args)
+
+
+__all__ = [
+    "ALIASES",
+    "BACKENDS",
+    "Backend",
+    "CHOICES",
+    "backend_name",
+    "raycast",
+    "resolve_backend",
+    "shade",
+]

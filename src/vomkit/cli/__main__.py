@@ -1,0 +1,7 @@
+"""``python -m vomkit.cli``: the same as ``vomkit``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

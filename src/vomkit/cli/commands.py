@@ -1,0 +1,133 @@
+"""The commands ``render``, ``figure``, ``info``, ``convert`` and ``view``.
+
+Each takes the parsed arguments, writes its outputs whole or not at all and returns the exit
+status; errors are :class:`~vomkit.errors.VomkitError` (one line, printed by ``main``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+from .scene_args import (
+    base_scene,
+    check_backend,
+    check_output,
+    load_options,
+    load_volume,
+    render_frame,
+)
+
+
+def report(args, frame, written: list[Path]) -> None:
+    if args.quiet:
+        return
+    t = frame.timings
+    h, w = frame.depth.shape
+    files = ", ".join(str(p) for p in written)
+    print(
+        f"wrote {files} ({w}x{h}; ray casting {t['raycast'] * 1000:.0f} ms, "
+        f"VOM {t['vom'] * 1000:.1f} ms)"
+    )
+
+
+def cmd_render(args) -> int:
+    from ..outputs import write_atomic, write_png
+    from ..scene import save_scene
+
+    out = check_output(args.output, ".png", "output")
+    buf = check_output(args.buffers, ".npz", "--buffers") if args.buffers else None
+    scn = check_output(args.save_scene, ".json", "--save-scene") if args.save_scene else None
+    volume, scene, frame = render_frame(args)
+    write_png(out, frame.image)
+    written = [out]
+    if buf is not None:
+        arrays = {"color": frame.color, "depth": frame.depth, "ids": frame.ids,
+                  "image": frame.image}  # fmt: skip
+        write_atomic(buf, lambda p: np.savez_compressed(p, **arrays))
+        written.append(buf)
+    if scn is not None:
+        save_scene(scene, scn)
+        written.append(scn)
+    report(args, frame, written)
+    return 0
+
+
+def cmd_figure(args) -> int:
+    from ..figure import compose_figure, figure_panels
+    from ..outputs import write_png
+    from ..scene import save_scene
+
+    out = check_output(args.output, ".png", "output")
+    scn = check_output(args.save_scene, ".json", "--save-scene") if args.save_scene else None
+    volume, scene, frame = render_frame(args)
+    image = compose_figure(figure_panels(frame), caption=args.caption)
+    write_png(out, image)
+    written = [out]
+    if scn is not None:
+        save_scene(scene, scn)
+        written.append(scn)
+    report(args, frame, written)
+    return 0
+
+
+def cmd_info(args) -> int:
+    import json
+
+    from .. import io
+    from ..io.summary import describe, format_text
+
+    options = load_options(args)
+    volume = io.load(args.scan, labels=args.labels, **options)
+    reader = io.reader_for(args.scan, **options)
+    info = describe(volume, format_name=reader.name, labels_source=args.labels)
+    print(json.dumps(info) if args.json else format_text(info))
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from .. import io
+    from ..io.writers import output_format, write_volume
+
+    out = Path(args.output)
+    output_format(out)
+    outputs = [out]
+    if args.write_labels:
+        if not args.labels:
+            raise ParameterError("--write-labels needs --labels FILE")
+        output_format(Path(args.write_labels))
+        outputs.append(Path(args.write_labels))
+    inputs = [Path(args.scan)] + ([Path(args.labels)] if args.labels else [])
+    for o in outputs:
+        check_output(str(o), o.suffix.lower(), "output")
+        if any(o.resolve() == i.resolve() for i in inputs):
+            raise ParameterError(f"output {str(o)!r} is an input file; it is never overwritten")
+    if len(outputs) == 2 and outputs[0].resolve() == outputs[1].resolve():
+        raise ParameterError("the volume and --write-labels outputs are the same file")
+    volume = io.load(args.scan, labels=args.labels, **load_options(args))
+    write_volume(out, volume.data, volume.affine)
+    if args.write_labels:
+        write_volume(Path(args.write_labels), volume.labels, volume.affine, volume.structures)
+    if not args.quiet:
+        x, y, z = volume.shape[::-1]
+        print(f"wrote {', '.join(str(o) for o in outputs)} ({x}x{y}x{z} voxels)")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from ..viewer import require_viewer, run_viewer
+
+    require_viewer()
+    scene = base_scene(args)
+    volume, path, labels = load_volume(args, scene)
+    scene = scene.replace(
+        volume=str(Path(path).resolve()) if path else None,
+        labels=str(Path(labels).resolve()) if labels else None,
+    )
+    backend = check_backend(args.backend)
+    return run_viewer(
+        volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser,
+        backend=backend,
+    )  # fmt: skip

@@ -1,0 +1,171 @@
+"""The ``vomkit`` command line's parser: every command and its options.
+
+The commands themselves are in ``commands.py`` (``render``, ``figure``, ``info``,
+``convert``, ``view``) and ``compare.py``; ``scene_args.py`` turns the options into a Scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..backends import ALIASES, CHOICES
+from ..occlusion import OPERATOR_NAMES
+from . import commands, compare
+
+EXIT_USAGE = 2
+# The older names stay accepted (``numba`` for cpu); the help lists the current ones.
+BACKEND_CHOICES = CHOICES + tuple(ALIASES)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error instead of usage + message."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def triple(kind):
+    """argparse type for ``A,B,C`` (three numbers of ``kind``)."""
+
+    def parse(text: str):
+        try:
+            values = tuple(kind(v) for v in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != 3:
+            raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, got {text!r}")
+        return values
+
+    return parse
+
+
+def add_input_options(p: argparse.ArgumentParser) -> None:
+    """Options that tell ``io.load`` how to read the scan (passed on as reader options)."""
+    g = p.add_argument_group("reading the scan")
+    g.add_argument("--series", metavar="UID|NUMBER", help="DICOM series to read from a folder")
+    g.add_argument("--allow-gaps", action="store_const", const=True, default=None,
+                   help="DICOM: resample across missing slices instead of refusing")  # fmt: skip
+    g.add_argument("--spacing", type=triple(float), metavar="SX,SY,SZ",
+                   help="voxel size in mm (.npy, TIFF, raw)")  # fmt: skip
+    g.add_argument("--shape", type=triple(int), metavar="X,Y,Z", help="raw file: voxels")
+    g.add_argument("--dtype", help="raw file: voxel type, e.g. uint16, int16, float32")
+    g.add_argument("--endian", choices=("little", "big"), help="raw file: byte order")
+    g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
+
+
+def add_scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scan", nargs="?", help="volume file or folder (see vomkit info --help)")
+    add_input_options(p)
+    p.add_argument("--sample", action="store_true", help="render the built-in phantom")
+    p.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
+    p.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
+    p.add_argument("--save-scene", metavar="FILE", help="write every parameter as JSON")
+    p.add_argument("--size", metavar="WxH", help="image size in pixels (default 512x512)")
+    g = p.add_argument_group("transfer function")
+    g.add_argument("--preset", help="ct-bone, ct-skin-bone, ct-vessels, mr-default, auto")
+    g.add_argument("--tf", metavar="FILE", help="transfer function: JSON, Slicer .vp or .xml")
+    g.add_argument("--tf-name", metavar="NAME", help="preset in a Slicer presets .xml")
+    g.add_argument("--shift", type=float, help="window/level shift in data units")
+    g = p.add_argument_group("camera")
+    g.add_argument("--azimuth", type=float, help="degrees about the up axis")
+    g.add_argument("--elevation", type=float, help="degrees above the horizon, -90..90")
+    g.add_argument("--roll", type=float, help="degrees about the view direction")
+    g.add_argument("--zoom", type=float, help="magnification (1 fits the volume)")
+    g.add_argument("--pan", metavar="X,Y", help="view centre offset in mm (right, up)")
+    g.add_argument("--projection", choices=("perspective", "orthographic"))
+    g.add_argument("--view-angle", type=float, help="perspective field of view, degrees")
+    g = p.add_argument_group("ray casting")
+    g.add_argument("--sample-distance", type=float, help="step in voxels (default 0.5)")
+    g.add_argument("--opacity-threshold", type=float, help="opacity of the depth sample (0.95)")
+    g.add_argument("--no-jitter", action="store_true", help="no per-pixel ray-start jitter")
+    g.add_argument("--no-lighting", "--no-shading", dest="no_shading", action="store_true",
+                   help="no Phong lighting")  # fmt: skip
+    g.add_argument("--ambient", type=float)
+    g.add_argument("--diffuse", type=float)
+    g.add_argument("--specular", type=float)
+    g.add_argument("--shininess", type=float)
+    g.add_argument("--background", metavar="R,G,B", help="background color (default white)")
+    g.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
+                   help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
+                   "gl (OpenGL compute shaders) or reference (slow numpy oracle)")  # fmt: skip
+    g = p.add_argument_group("vicinity shading")
+    g.add_argument("--no-vicinity", action="store_true", help="turn vicinity shading off")
+    g.add_argument("--vicinity-size", type=int, help="window half-size in pixels")
+    g.add_argument("--vicinity-factor", type=float, help="darkening factor")
+    g.add_argument("--vicinity-power", type=float, help="exponent on the depth difference")
+    g.add_argument("--vicinity-color", metavar="R,G,B", help="white darkens; a color tints")
+    g.add_argument("--vicinity-structures", metavar="ID[,ID...]", help="restrict shading")
+    g.add_argument("--occlusion", choices=OPERATOR_NAMES, metavar="NAME",
+                   help="occlusion operator for the vicinity term: "
+                   f"{', '.join(OPERATOR_NAMES)} (default vom, the paper's)")  # fmt: skip
+    g.add_argument("--occlusion-size-mm", type=float, metavar="MM",
+                   help="the operator's radius in mm (default: --vicinity-size px)")  # fmt: skip
+    g = p.add_argument_group("halos")
+    g.add_argument("--no-halo", action="store_true", help="turn halos off")
+    g.add_argument("--halo-size", type=int, help="window half-size in pixels")
+    g.add_argument("--halo-weight", type=float, help="halo strength")
+    g.add_argument("--halo-color", metavar="R,G,B", help="halo color (default black)")
+    g.add_argument("--halo-mode", choices=("additive", "blend"))
+    g.add_argument("--halo-structures", metavar="ID[,ID...]", help="restrict halos")
+    g.add_argument("--structure-color", action="append", metavar="ID:R,G,B",
+                   help="halo color of one structure (repeatable)")  # fmt: skip
+    p.add_argument("--structures", metavar="ID[,ID...]",
+                   help="restrict both effects to these label ids or names")  # fmt: skip
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(
+        prog="vomkit",
+        description="Volume rendering with Vicinity Occlusion Maps (vicinity shading, halos).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    r = sub.add_parser("render", help="render a scan to PNG")
+    add_scene_options(r)
+    r.add_argument("-o", "--output", default="vomkit.png", help="PNG to write")
+    r.add_argument("--buffers", metavar="OUT.npz", help="also save color, depth, ids, image")
+    r.set_defaults(func=commands.cmd_render)
+    f = sub.add_parser("figure", help="the paper's Figure 1 triptych as one PNG")
+    add_scene_options(f)
+    f.add_argument("-o", "--output", default="vomkit-figure.png", help="PNG to write")
+    f.add_argument("--caption", help="a line of text under the panels (e.g. attribution)")
+    f.set_defaults(func=commands.cmd_figure)
+    cmp = sub.add_parser("compare", help="score the occlusion operators against ground truth")
+    add_scene_options(cmp)
+    cmp.add_argument("-o", "--output", default="vomkit-compare.png", help="figure PNG to write")
+    cmp.add_argument("--radius-mm", type=float, default=20.0, help="occlusion radius R (20)")
+    cmp.add_argument("--rays", type=int, default=256, help="ground-truth rays per pixel (256)")
+    cmp.add_argument("--operators", metavar="NAME[,NAME...]", help="which (default: all)")
+    cmp.add_argument("--timing-size", metavar="WxH|none", default="512x512",
+                     help="frame size of the operator timings (512x512; none: skip)")  # fmt: skip
+    cmp.add_argument("--table", metavar="FILE.md", help="also write the table (Markdown)")
+    cmp.add_argument("--json", metavar="FILE.json", help="also write the scores as JSON")
+    cmp.set_defaults(func=compare.cmd_compare)
+    i = sub.add_parser("info", help="what a scan (and label file) holds")
+    i.add_argument("scan", help="volume file or folder")
+    i.add_argument("--labels", metavar="FILE", help="label map, .seg.nrrd or folder of masks")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+    add_input_options(i)
+    i.set_defaults(func=commands.cmd_info)
+    c = sub.add_parser("convert", help="write a scan (or its labels) as NIfTI or NRRD")
+    c.add_argument("scan", help="volume file or folder")
+    c.add_argument("output", help="OUT.nii, OUT.nii.gz or OUT.nrrd")
+    c.add_argument("--labels", metavar="FILE", help="label map to pair with the scan")
+    c.add_argument("--write-labels", metavar="OUT", help="also write the labels on its grid")
+    c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    add_input_options(c)
+    c.set_defaults(func=commands.cmd_convert)
+    v = sub.add_parser("view", help="interactive viewer in the browser (needs vomkit[viewer])")
+    v.add_argument("scan", nargs="?", help="volume file or folder; none: the built-in phantom")
+    add_input_options(v)
+    v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
+    v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
+    v.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (127.0.0.1: this machine only)")  # fmt: skip
+    v.add_argument("--port", type=int, default=8080, help="port to listen on (8080)")
+    v.add_argument("--no-browser", action="store_true", help="print the URL only")
+    v.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
+                   help="auto (GPU when a hardware OpenGL device is present, else cpu), "
+                   "cpu, gl or reference")  # fmt: skip
+    v.set_defaults(func=commands.cmd_view, sample=False)
+    return parser

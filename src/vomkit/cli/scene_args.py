@@ -1,0 +1,239 @@
+"""Command-line options -> the scan and the :class:`~vomkit.scene.Scene` they describe.
+
+Every value goes through the parameters' own validation; an error names the option.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..params import parse_color
+
+
+def load_options(args) -> dict:
+    keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset")
+    return {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
+
+
+def pair(text: str, what: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ParameterError(f"bad {what} {text!r}: expected two numbers X,Y") from None
+    return a, b
+
+
+def structure_ids(text: str, volume, what: str) -> tuple[int, ...]:
+    """Parse ``ID[,ID...]`` (ids or structure names) and check them against the labels."""
+    if volume.labels is None:
+        raise ParameterError(f"{what} needs a label volume: give --labels FILE")
+    present = volume.label_ids()
+    names = {s.name.lower(): s.id for s in volume.structures}
+    ids = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        if item.lstrip("-").isdigit():
+            sid = int(item)
+        elif item.lower() in names:
+            sid = names[item.lower()]
+        else:
+            known = ", ".join(sorted(names)) or "none"
+            raise ParameterError(f"{what}: unknown structure {item!r} (names: {known})")
+        if sid not in present:
+            shown = ", ".join(str(i) for i in present[:20]) or "none"
+            raise ParameterError(
+                f"{what}: structure {sid} is not in the label volume (ids present: {shown})"
+            )
+        ids.append(sid)
+    if not ids:
+        raise ParameterError(f"{what}: no structure given")
+    return tuple(ids)
+
+
+def load_volume(args, scene):
+    if args.scan and args.sample:
+        raise ParameterError("give either a SCAN or --sample, not both")
+    path = args.scan or (None if args.sample else scene.volume)
+    labels = args.labels or (scene.labels if not args.scan and not args.sample else None)
+    if path is None:
+        from ..phantom import cached_phantom
+
+        volume = cached_phantom()
+    else:
+        from .. import io  # the readers, imported only when a file is read
+
+        volume = io.load(path, **load_options(args))
+    if labels:
+        from .. import io
+
+        volume = io.load_labels(labels, volume)
+    return volume, path, labels
+
+
+OPTION_NAMES = {"size_px": "size", "opacity_threshold": "opacity-threshold",
+                 "sample_distance": "sample-distance", "view_angle": "view-angle"}  # fmt: skip
+
+
+def replace_option(params, changes: dict, *, option: str = "--", prefix: str = ""):
+    """``dataclasses.replace`` whose errors name the command-line option that was wrong."""
+    try:
+        return replace(params, **changes)
+    except ParameterError as e:
+        message = str(e)
+        for key in changes:
+            if message.startswith(f"{prefix}{key} "):
+                name = option + OPTION_NAMES.get(key, key.replace("_", "-"))
+                raise ParameterError(f"{name}: {message}") from None
+        raise
+
+
+def scene_from_args(args, volume, volume_path, labels_path):
+    from ..scene import Scene, load_scene, parse_size
+    from ..transfer import preset
+    from ..transfer_files import load_transfer_function
+
+    scene = load_scene(args.scene) if args.scene else Scene()
+    ch: dict = {"volume": str(volume_path) if volume_path else None, "labels": labels_path}
+    if args.size:
+        ch["size"] = parse_size(args.size)
+    if args.preset and args.tf:
+        raise ParameterError("give either --preset or --tf, not both")
+    if args.preset:
+        if args.preset != "auto":
+            preset(args.preset)  # validates the name
+        ch["transfer_function"] = args.preset
+    if args.tf:
+        ch["transfer_function"] = load_transfer_function(args.tf, args.tf_name)
+    elif args.tf_name:
+        raise ParameterError("--tf-name needs --tf FILE.xml (a 3D Slicer presets file)")
+    if args.shift is not None:
+        ch["shift"] = args.shift
+    if args.background:
+        ch["background"] = parse_color(args.background)
+
+    cam = {}
+    for key in ("azimuth", "elevation", "roll", "zoom", "projection", "view_angle"):
+        v = getattr(args, key)
+        if v is not None:
+            cam[key] = v
+    if args.pan:
+        cam["pan"] = pair(args.pan, "pan")
+    if cam:
+        ch["camera"] = replace_option(scene.camera, cam, prefix="camera ")
+
+    rc = {}
+    if args.sample_distance is not None:
+        rc["sample_distance"] = args.sample_distance
+    if args.opacity_threshold is not None:
+        rc["opacity_threshold"] = args.opacity_threshold
+        rc["termination"] = max(scene.raycast_params.termination, args.opacity_threshold)
+    if args.no_jitter:
+        rc["jitter"] = False
+    if rc:
+        ch["raycast_params"] = replace_option(scene.raycast_params, rc)
+
+    sh = {k: getattr(args, k) for k in ("ambient", "diffuse", "specular", "shininess")}
+    sh = {k: v for k, v in sh.items() if v is not None}
+    if args.no_shading:
+        sh["enabled"] = False
+    if sh:
+        ch["lighting"] = replace_option(scene.lighting, sh)
+
+    both = structure_ids(args.structures, volume, "--structures") if args.structures else None
+    vi = {}
+    if args.no_vicinity:
+        vi["enabled"] = False
+    for key, arg in (("size_px", "vicinity_size"), ("factor", "vicinity_factor"),
+                     ("power", "vicinity_power")):  # fmt: skip
+        if getattr(args, arg) is not None:
+            vi[key] = getattr(args, arg)
+    if args.vicinity_color:
+        vi["color"] = parse_color(args.vicinity_color)
+    if args.occlusion:
+        vi["operator"] = args.occlusion
+    if args.occlusion_size_mm is not None:
+        if not 0 < args.occlusion_size_mm <= 1000:
+            raise ParameterError("--occlusion-size-mm must be in (0, 1000] mm")
+        vi["size_mm"] = args.occlusion_size_mm
+    if both:
+        vi["structures"] = both
+    if args.vicinity_structures:
+        vi["structures"] = structure_ids(args.vicinity_structures, volume, "--vicinity-structures")
+    if vi:
+        ch["vicinity"] = replace_option(scene.vicinity, vi, option="--vicinity-")
+
+    ha = {}
+    if args.no_halo:
+        ha["enabled"] = False
+    for key, arg in (("size_px", "halo_size"), ("weight", "halo_weight"), ("mode", "halo_mode")):
+        if getattr(args, arg) is not None:
+            ha[key] = getattr(args, arg)
+    if args.halo_color:
+        ha["color"] = parse_color(args.halo_color)
+    if both:
+        ha["structures"] = both
+    if args.halo_structures:
+        ha["structures"] = structure_ids(args.halo_structures, volume, "--halo-structures")
+    if args.structure_color:
+        colors = dict(scene.halo.structure_colors)
+        for item in args.structure_color:
+            sid_text, sep, col = item.partition(":")
+            (sid,) = structure_ids(sid_text, volume, "--structure-color")
+            if sep:
+                colors[sid] = parse_color(col)
+                continue
+            own = volume.structure(sid)  # NAME alone: the color the label file gives it
+            if own is None or own.color is None:
+                raise ParameterError(
+                    f"bad --structure-color {item!r}: the label file gives structure {sid} "
+                    "no color; expected ID:R,G,B"
+                )
+            colors[sid] = own.color
+        ha["structure_colors"] = colors
+    if ha:
+        ch["halo"] = replace_option(scene.halo, ha, option="--halo-")
+    return scene.replace(**ch)
+
+
+def check_backend(name: str) -> str:
+    """The backend to run (``auto`` resolved); ``gl`` without EGL stops here, in one line."""
+    from ..backends import resolve_backend
+
+    backend = resolve_backend(name).name
+    if backend == "gl":
+        from ..gl import gl_context
+
+        gl_context()  # raises GlUnavailableError (a VomkitError) saying what is missing
+    return backend
+
+
+def render_frame(args):
+    """Load the scan the options name, build their scene and render it."""
+    from ..render import render
+
+    volume, path, labels = load_volume(args, base_scene(args))
+    scene = scene_from_args(args, volume, path, labels)
+    frame = render(volume, scene, backend=check_backend(args.backend))
+    return volume, scene, frame
+
+
+def base_scene(args):
+    """The scene of ``--scene FILE``, or the defaults."""
+    from ..scene import Scene, load_scene
+
+    return load_scene(args.scene) if args.scene else Scene()
+
+
+def check_output(path: str, suffix: str, what: str) -> Path:
+    """``path`` as an output: the right suffix, not a folder, in a folder that exists."""
+    p = Path(path)
+    if p.suffix.lower() != suffix:
+        raise ParameterError(f"{what} {path!r} must end in {suffix}")
+    if p.exists() and p.is_dir():
+        raise ParameterError(f"{what} {path!r} is a folder")
+    if not (p.parent if str(p.parent) else Path(".")).is_dir():
+        raise ParameterError(f"{what} {path!r}: the folder {p.parent} does not exist")
+    return p
