@@ -1,4 +1,4 @@
-"""Depth-cue fidelity (issue 7): every occlusion operator against ground-truth obscurance.
+"""Depth-cue fidelity: every occlusion operator against ground-truth obscurance.
 
     python benchmarks/bench_occlusion.py [--size 256] [--radii 8,20] [--write-readme]
 

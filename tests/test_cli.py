@@ -22,7 +22,8 @@ from PIL import Image
 import vomkit.phantom
 from vomkit.cli import main
 from vomkit.phantom import VESSELS
-from vomkit.transfer import preset, save_transfer_function
+from vomkit.transfer import preset
+from vomkit.transfer_files import save_transfer_function
 from vomkit.vom import over_background
 
 SIZE = "48x48"
@@ -618,6 +619,6 @@ def test_no_jitter_renders_the_unjittered_rays(render, baseline, tmp_path):
     still = render("--no-jitter", "--save-scene", tmp_path / "s.json")
     assert not np.array_equal(still["color"], baseline["color"])  # the jitter is real
     scene = json.loads((tmp_path / "s.json").read_text())
-    assert scene["raycast"]["jitter"] is False
+    assert scene["raycast_params"]["jitter"] is False
     again = render("--scene", tmp_path / "s.json")
     assert np.array_equal(again["color"], still["color"])

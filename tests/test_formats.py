@@ -228,7 +228,7 @@ PRESETS = """<?xml version="1.0" encoding="UTF-8"?>
 
 
 def test_slicer_vp_file_loads_as_transfer_function(tmp_path):
-    from vomkit.transfer import load_transfer_function
+    from vomkit.transfer_files import load_transfer_function
     from vomkit.transfer_slicer import read_vp
 
     path = tmp_path / "bone.vp"
@@ -242,7 +242,7 @@ def test_slicer_vp_file_loads_as_transfer_function(tmp_path):
 
 def test_slicer_presets_xml_by_name(tmp_path):
     from vomkit.errors import VomkitError
-    from vomkit.transfer import load_transfer_function
+    from vomkit.transfer_files import load_transfer_function
 
     path = tmp_path / "presets.xml"
     path.write_text(PRESETS)
@@ -255,7 +255,7 @@ def test_slicer_presets_xml_by_name(tmp_path):
 
 def test_slicer_vp_with_a_wrong_count_is_one_line(tmp_path):
     from vomkit.errors import VomkitError
-    from vomkit.transfer import load_transfer_function
+    from vomkit.transfer_files import load_transfer_function
 
     path = tmp_path / "bad.vp"
     path.write_text(VP.replace("8 -1000", "9 -1000"))

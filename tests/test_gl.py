@@ -20,14 +20,13 @@ pytest.importorskip("moderngl", reason="moderngl is not installed (pip install '
 
 import vomkit  # noqa: E402
 from vomkit import raycast
+from vomkit.backends import backend_name, resolve_backend  # noqa: E402
 from vomkit.camera import Camera  # noqa: E402
 from vomkit.gl import (  # noqa: E402
     GlUnavailableError,
-    backend_name,
     default_renderer,
     gl_context,
     raycast_gl,
-    resolve_backend,
     shade_gl,
 )
 from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams  # noqa: E402
@@ -363,7 +362,7 @@ def test_render_gl_matches_numba_and_reshades_on_the_gpu(phantom):
     kw = dict(size=(64, 64), camera=Camera(azimuth=20), halo=HaloParams(structures=(1,)))
     want = vomkit.render(phantom, backend="cpu", **kw)
     got = vomkit.render(phantom, backend="gl", **kw)
-    assert got.backend == "gl" and want.backend == "numba"
+    assert got.backend == "gl" and want.backend == "cpu"
     assert_buffers_close(got.buffers, want.buffers)
     assert_images_close(got.image, want.image)
     r = default_renderer()
@@ -387,14 +386,12 @@ def test_renderer_runs_from_another_thread(phantom):
 
 
 def test_backend_names():
-    assert resolve_backend("cpu") == "numba"
-    assert resolve_backend("gl") == "gl"
-    assert resolve_backend("auto") in ("gl", "numba")
-    assert backend_name("cpu").startswith("cpu (numba, ")
+    assert resolve_backend("gl").name == "gl"
+    assert resolve_backend("auto").name in ("gl", "cpu")
     name = backend_name("gl")
     assert name.startswith("gl") and "OpenGL" in name
     if "llvmpipe" in name:
-        assert name.startswith("gl software") and resolve_backend("auto") == "numba"
+        assert name.startswith("gl software") and resolve_backend("auto").name == "cpu"
 
 
 def test_cli_backend_gl(tmp_path):

@@ -149,7 +149,7 @@ def test_convert_every_shared_dataset(shared_data, tmp_path, name, dims, spacing
     try:
         volume = load(path)
     except LoadError as exc:
-        if path.is_dir():  # a DICOM series needs the DICOM reader (another part of issue 3)
+        if path.is_dir():  # a DICOM series needs the DICOM reader (read by the DICOM reader)
             pytest.skip(f"cannot read yet: {exc}")
         raise
     assert volume.shape[::-1] == dims

@@ -1,4 +1,4 @@
-"""Occlusion operators against ground truth (issue 7): analytic scenes, numpy oracles, CLI."""
+"""Occlusion operators against ground truth: analytic scenes and numpy oracles."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import pytest
 
 from vomkit import Camera, HaloParams, VicinityParams
 from vomkit.camera import default_geometry, view_geometry
-from vomkit.cli import main
 from vomkit.errors import ParameterError
 from vomkit.occlusion import OPERATOR_NAMES as OPERATORS
 from vomkit.occlusion import lookups_per_pixel, occlusion_term, occlusion_term_reference
@@ -172,7 +171,7 @@ def test_operators_compose_with_halos():
         want = apply_effects(buffers, replace(zero, enabled=False), halo)
         got = apply_effects(buffers, zero, halo, (1.0, 1.0, 1.0))
         np.testing.assert_allclose(got, want, atol=2e-6)
-    # The default operator goes through SPEC's unchanged path.
+    # The default operator goes through the paper's own path.
     vom = VicinityParams(size_px=3)
     np.testing.assert_array_equal(
         apply_effects(buffers, vom, halo),
@@ -207,81 +206,6 @@ def test_params_validate_and_serialize():
     scene = Scene(vicinity=VicinityParams(operator="hbao", size_mm=12.5))
     back = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
     assert back.vicinity.operator == "hbao" and back.vicinity.size_mm == 12.5
-
-
-def test_cli_render_and_figure_with_occlusion(tmp_path, capsys):
-    out = tmp_path / "r.png"
-    scene = tmp_path / "s.json"
-    argv = [
-        "render",
-        "--sample",
-        "--size",
-        "32x32",
-        "--occlusion",
-        "hbao",
-        "--occlusion-size-mm",
-        "10",
-        "-o",
-        str(out),
-        "--save-scene",
-        str(scene),
-        "-q",
-    ]
-    assert main(argv) == 0
-    assert out.stat().st_size > 0
-    assert json.loads(scene.read_text())["vicinity"]["operator"] == "hbao"
-    fig = tmp_path / "f.png"
-    assert main(["figure", "--sample", "--size", "32x32", "--occlusion", "vom-plane",
-                 "-o", str(fig), "-q"]) == 0  # fmt: skip
-    assert fig.exists()
-
-
-def test_cli_bad_operator_is_one_line(tmp_path, capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["render", "--sample", "--occlusion", "nope", "-o", str(tmp_path / "x.png")])
-    assert e.value.code == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "nope" in err
-    code = main(["compare", "--sample", "--operators", "vom,nope", "-o", str(tmp_path / "c.png")])
-    err = capsys.readouterr().err
-    assert code == 1 and err.count("\n") == 1 and "unknown occlusion operator" in err
-    assert main(["render", "--sample", "--occlusion-size-mm", "-3", "-o",
-                 str(tmp_path / "x.png")]) == 1  # fmt: skip
-    assert capsys.readouterr().err.count("\n") == 1
-
-
-def test_cli_compare_end_to_end(tmp_path, capsys):
-    out, table, js = tmp_path / "c.png", tmp_path / "c.md", tmp_path / "c.json"
-    argv = [
-        "compare",
-        "--sample",
-        "--size",
-        "24x24",
-        "--rays",
-        "16",
-        "--radius-mm",
-        "10",
-        "--timing-size",
-        "24x24",
-        "-o",
-        str(out),
-        "--table",
-        str(table),
-        "--json",
-        str(js),
-    ]
-    assert main(argv) == 0
-    printed = capsys.readouterr().out
-    assert "Pearson r" in printed and "hbao" in printed
-    doc = json.loads(js.read_text())
-    assert [s["operator"] for s in doc["scores"]] == list(OPERATORS)
-    assert all(-1 <= s["pearson"] <= 1 and s["ms"] >= 0 for s in doc["scores"])
-    assert table.read_text().count("\n") == 2 + len(OPERATORS)
-    from PIL import Image
-
-    with Image.open(out) as im:
-        w, h = im.size
-    assert w > 6 * 24 and h > 2 * 24
 
 
 def test_hbao_smooth_sees_no_occlusion_on_a_plane_and_some_in_a_groove():

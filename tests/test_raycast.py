@@ -101,7 +101,8 @@ def test_orthographic_sphere_depth_is_the_cap(spacing):
     # ids: the label under the surface (id_search looks just behind the depth sample) ...
     solid = np.mean(buf.ids[inner] == 3)
     assert solid > 0.97 and np.all(buf.ids[buf.depth == 1] == 0)
-    # ... while SPEC's exact definition (id_search = 0) misses often at a mask's own edge.
+    # ... while the strict definition of docs/method.md (id_search = 0) misses often at a mask's
+    # own edge.
     exact = raycast(vol, STEP_TF, cam, (w, h), raycast_params=RaycastParams(id_search=0.0),
                     lighting=LightingParams(enabled=False))  # fmt: skip
     np.testing.assert_array_equal(exact.depth, buf.depth)

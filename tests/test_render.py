@@ -1,4 +1,4 @@
-"""The Python API: ``render`` chains the stages, ``shade`` re-applies the VOM effects only.
+"""The Python API: ``render`` chains the stages, ``reshade`` re-applies the effects only.
 
 Everything runs on the small built-in phantom (``vomkit.sample(64)``) at 64 x 64 pixels or less.
 """
@@ -6,8 +6,6 @@ Everything runs on the small built-in phantom (``vomkit.sample(64)``) at 64 x 64
 from __future__ import annotations
 
 import importlib
-import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,19 +13,16 @@ from _helpers import changed, within
 
 import vomkit
 from vomkit import (
-    Camera,
     Frame,
     HaloParams,
     LightingParams,
     ParameterError,
     RaycastParams,
-    TransferFunction,
     VicinityParams,
     VomkitError,
 )
 from vomkit.phantom import BRAIN, SKIN, SKULL, VENTRICLES, VESSELS
-from vomkit.scene import Scene, load_scene, save_scene
-from vomkit.transfer import load_transfer_function, preset, save_transfer_function
+from vomkit.transfer import preset
 from vomkit.vom import over_background
 
 SIZE = (64, 64)
@@ -134,7 +129,7 @@ def test_shade_with_new_parameters_changes_the_image_without_casting_rays(
     monkeypatch.setattr(
         importlib.import_module("vomkit.raycast.reference"), "raycast_reference", no_rays
     )
-    monkeypatch.setattr(importlib.import_module("vomkit.render"), "raycast", no_rays)
+    monkeypatch.setattr(importlib.import_module("vomkit.backends"), "raycast", no_rays)
     monkeypatch.setattr(vomkit, "raycast", no_rays)
     with pytest.raises(AssertionError, match="must not cast"):  # the patch is in effect
         vomkit.render(phantom, size=(8, 8))
@@ -254,227 +249,33 @@ def test_additive_halos_add_the_halo_color(frame):
     assert np.array_equal(image[..., :2], black[..., :2])
 
 
-# --- transfer functions and scenes -------------------------------------------------------------
+def test_render_takes_a_scene_and_field_overrides(phantom):
+    scene = vomkit.Scene(size=(24, 16), halo=HaloParams(size_px=5))
+    by_scene = vomkit.render(phantom, scene)
+    by_fields = vomkit.render(phantom, size=(24, 16), halo=HaloParams(size_px=5))
+    assert np.array_equal(by_scene.image, by_fields.image)
+    assert by_scene.scene == scene and by_scene.image.shape == (16, 24, 3)
+    overridden = vomkit.render(phantom, scene, size=(12, 12))
+    assert overridden.image.shape == (12, 12, 3) and overridden.scene.halo.size_px == 5
+    with pytest.raises(TypeError, match="colour"):
+        vomkit.render(phantom, colour=1)
+    with pytest.raises(ParameterError, match="must be a vomkit.Scene"):
+        vomkit.render(phantom, {"size": (8, 8)})
 
 
-def test_transfer_function_json_round_trip(tmp_path):
-    tf = TransferFunction(
-        name="mine",
-        description="a test ramp",
-        shift=12.5,
-        color_points=[(-100, 0.1, 0.2, 0.3), (0, 0.5, 0.5, 0.5), (400.25, 1.0, 0.9, 0.8)],
-        opacity_points=[(-100, 0.0), (50, 0.3), (400.25, 0.9)],
-    )
-    path = tmp_path / "tf.json"
-    save_transfer_function(tf, path)
-    assert json.loads(path.read_text())["name"] == "mine"
-    back = load_transfer_function(path)
-    assert back == tf
-    values = np.linspace(-200, 500, 101)
-    assert np.array_equal(back.evaluate(values), tf.evaluate(values))
-    for name in vomkit.preset_names():
-        save_transfer_function(preset(name), tmp_path / f"{name}.json")
-        assert load_transfer_function(tmp_path / f"{name}.json") == preset(name)
-    assert not list(tmp_path.glob(".*")), "no temporary file is left behind"
+def test_the_names_of_the_previous_release_warn_and_still_work(phantom, frame):
+    with pytest.warns(DeprecationWarning, match="reshade"):
+        img = vomkit.shade(frame, halo=NO_HALO)
+    assert np.array_equal(img, vomkit.reshade(frame, halo=NO_HALO))
+    with pytest.warns(DeprecationWarning, match="LightingParams"):
+        assert vomkit.ShadingParams is LightingParams
+    with pytest.warns(DeprecationWarning, match="LightingParams"):
+        from vomkit.params import ShadingParams  # noqa: F401
+    with pytest.warns(DeprecationWarning, match="transfer_function"):
+        old = vomkit.render(phantom, size=(16, 16), tf="ct-bone")
+    new = vomkit.render(phantom, size=(16, 16), transfer_function="ct-bone")
+    assert np.array_equal(old.image, new.image)
+    with pytest.warns(DeprecationWarning, match="apply_effects"):
+        from vomkit.render import shade_buffers
 
-
-def test_loading_a_bad_transfer_function_names_the_file(tmp_path):
-    missing = tmp_path / "missing.json"
-    with pytest.raises(VomkitError, match="missing.json"):
-        load_transfer_function(missing)
-    bad = tmp_path / "bad.json"
-    bad.write_text('{"color_points": [[0, 2, 0, 0]], "opacity_points": [[0, 1]]}')
-    with pytest.raises(VomkitError, match="bad.json"):
-        load_transfer_function(bad)
-
-
-def full_scene() -> Scene:
-    """A Scene with every parameter away from its default."""
-    tf = TransferFunction(
-        name="custom",
-        color_points=[(0, 0.1, 0.2, 0.3), (300, 0.9, 0.8, 0.7)],
-        opacity_points=[(0, 0.0), (300, 0.6)],
-        shift=-20.0,
-    )
-    return Scene(
-        volume="scan.nii.gz",
-        labels="labels.nii.gz",
-        transfer_function=tf,
-        shift=150.0,
-        size=(96, 64),
-        camera=Camera(
-            azimuth=30,
-            elevation=-20,
-            roll=5,
-            zoom=1.5,
-            pan=(3.0, -4.0),
-            projection="orthographic",
-            view_angle=40,
-        ),
-        raycast=RaycastParams(
-            sample_distance=0.75,
-            opacity_threshold=0.8,
-            termination=0.9,
-            id_search=1.0,
-            jitter=False,
-            skip_empty=False,
-        ),
-        lighting=LightingParams(
-            enabled=False,
-            ambient=0.3,
-            diffuse=0.5,
-            specular=0.7,
-            shininess=20,
-            light_azimuth=10,
-            light_elevation=15,
-        ),
-        vicinity=VicinityParams(
-            enabled=False,
-            size_px=7,
-            factor=2.5,
-            power=1.5,
-            color=(0.5, 0.6, 0.7),
-            structures=(3, 2),
-            operator="vom-plane",
-            size_mm=12.0,
-        ),
-        halo=HaloParams(
-            enabled=False,
-            size_px=9,
-            weight=1.25,
-            color=(0.1, 0.2, 0.3),
-            mode="additive",
-            structures=(5,),
-            structure_colors={5: (1.0, 0.0, 0.0), 2: (0.0, 1.0, 0.0)},
-        ),
-        background=(0.25, 0.5, 0.75),
-    )
-
-
-@pytest.mark.parametrize(
-    "scene",
-    [Scene(), full_scene(), full_scene().replace(transfer_function="ct-vessels")],
-    ids=["default", "full", "preset"],
-)
-def test_scene_dict_round_trip_keeps_every_parameter(scene):
-    back = Scene.from_dict(scene.to_dict())
-    assert back == scene
-    for name in scene.__dataclass_fields__:
-        assert getattr(back, name) == getattr(scene, name), name
-    via_json = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
-    assert via_json == scene
-    assert via_json.halo.structure_colors == scene.halo.structure_colors
-
-
-def test_full_scene_sets_every_parameter():
-    """So that the round trips above cover every field, nested ones included."""
-    full, default = full_scene(), Scene()
-    for name in Scene.__dataclass_fields__:
-        a, b = getattr(full, name), getattr(default, name)
-        assert a != b, name
-        for sub in getattr(type(a), "__dataclass_fields__", {}):
-            if name != "transfer_function":
-                assert getattr(a, sub) != getattr(b, sub), f"{name}.{sub}"
-
-
-def test_scene_file_round_trip(tmp_path):
-    scene = full_scene()
-    save_scene(scene, tmp_path / "scene.json")
-    assert load_scene(tmp_path / "scene.json") == scene
-    assert [p.name for p in tmp_path.iterdir()] == ["scene.json"]
-
-
-def test_scene_resolve_tf_applies_the_shift(phantom):
-    scene = Scene(transfer_function="ct-bone", shift=100.0)
-    tf = scene.resolve_tf(phantom.data)
-    assert tf.shift == preset("ct-bone").shift + 100.0
-    assert Scene().resolve_tf(phantom.data) == preset("ct-bone")  # HU data: auto is ct-bone
-
-
-def test_scene_from_dict_rejects_unknown_keys_and_versions():
-    with pytest.raises(VomkitError, match="bogus"):
-        Scene.from_dict({"bogus": 1})
-    with pytest.raises(VomkitError, match="version"):
-        Scene.from_dict({"vomkit_scene": 99})
-    with pytest.raises(VomkitError):
-        Scene.from_dict({"halo": {"mode": "x"}})
-    with pytest.raises(VomkitError):
-        Scene.from_dict({"vicinity": {"unknown_key": 1}})
-
-
-# --- parameter validation ----------------------------------------------------------------------
-
-BAD_PARAMETERS = {
-    "halo mode": lambda: HaloParams(mode="x"),
-    "halo size 0": lambda: HaloParams(size_px=0),
-    "halo size fractional": lambda: HaloParams(size_px=2.5),
-    "halo size too big": lambda: HaloParams(size_px=1000),
-    "halo weight negative": lambda: HaloParams(weight=-1),
-    "halo color out of range": lambda: HaloParams(color=(1.5, 0, 0)),
-    "halo color two numbers": lambda: HaloParams(color=(1, 0)),
-    "halo color text": lambda: HaloParams(color="red"),
-    "halo structure 0": lambda: HaloParams(structures=(0,)),
-    "halo structures empty": lambda: HaloParams(structures=()),
-    "halo structure color bad": lambda: HaloParams(structure_colors={5: (2, 0, 0)}),
-    "halo structure color id": lambda: HaloParams(structure_colors={"x": (1, 0, 0)}),
-    "vicinity size 0": lambda: VicinityParams(size_px=0),
-    "vicinity size bool": lambda: VicinityParams(size_px=True),
-    "vicinity factor negative": lambda: VicinityParams(factor=-1),
-    "vicinity factor nan": lambda: VicinityParams(factor=float("nan")),
-    "vicinity power 0": lambda: VicinityParams(power=0),
-    "vicinity color out of range": lambda: VicinityParams(color=(0, -0.1, 0)),
-    "vicinity color nan": lambda: VicinityParams(color=(0, float("nan"), 0)),
-    "vicinity structures text": lambda: VicinityParams(structures=("a",)),
-    "camera zoom 0": lambda: Camera(zoom=0),
-    "camera zoom negative": lambda: Camera(zoom=-1),
-    "camera elevation": lambda: Camera(elevation=95),
-    "camera projection": lambda: Camera(projection="fisheye"),
-    "camera view angle": lambda: Camera(view_angle=0),
-    "camera azimuth inf": lambda: Camera(azimuth=float("inf")),
-    "camera pan three numbers": lambda: Camera(pan=(1, 2, 3)),
-    "raycast sample distance 0": lambda: RaycastParams(sample_distance=0),
-    "raycast opacity threshold": lambda: RaycastParams(opacity_threshold=1.5),
-    "raycast id search": lambda: RaycastParams(id_search=-1),
-    "shading shininess": lambda: LightingParams(shininess=0),
-    "shading ambient": lambda: LightingParams(ambient=3),
-    "scene size": lambda: Scene(size=(0, 10)),
-    "scene background": lambda: Scene(background=(0, 0, 2)),
-    "scene shift": lambda: Scene(shift="x"),
-    "tf decreasing": lambda: TransferFunction(
-        color_points=[(1, 0, 0, 0), (0, 1, 1, 1)], opacity_points=[(0, 0)]
-    ),
-    "tf opacity out of range": lambda: TransferFunction(
-        color_points=[(0, 0, 0, 0)], opacity_points=[(0, 1.5)]
-    ),
-}
-
-
-@pytest.mark.parametrize("make", BAD_PARAMETERS.values(), ids=BAD_PARAMETERS.keys())
-def test_bad_parameters_raise_parameter_error(make):
-    with pytest.raises(ParameterError):
-        make()
-
-
-def test_non_numeric_camera_pan_raises_parameter_error():
-    with pytest.raises(ParameterError):
-        Camera(pan=("a", "b"))
-
-
-def test_parameters_are_frozen_and_replaceable():
-    halo = HaloParams()
-    with pytest.raises(AttributeError):
-        halo.size_px = 3  # type: ignore[misc]
-    assert replace(halo, size_px=3).size_px == 3
-    with pytest.raises(ParameterError):
-        replace(halo, mode="x")
-    with pytest.raises(TypeError):
-        HaloParams(12)  # type: ignore[misc]  # keyword-only
-
-
-def test_good_parameters_are_normalised():
-    v = VicinityParams(size_px=5.0, color=[1, 0, 0], structures=[3, 2, 3])
-    assert v.size_px == 5 and isinstance(v.size_px, int)
-    assert v.color == (1.0, 0.0, 0.0) and v.structures == (2, 3)
-    h = HaloParams(structure_colors={"5": [0, 1, 0]})
-    assert h.structure_colors == {5: (0.0, 1.0, 0.0)}
-    assert RaycastParams(opacity_threshold=0.995, termination=0.99).termination == 0.995
+        assert np.array_equal(shade_buffers(frame.buffers, frame.vicinity, frame.halo), frame.image)

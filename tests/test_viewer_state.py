@@ -83,7 +83,7 @@ def test_widgets_map_onto_the_parameters():
         preset="ct-bone",
         shift=-200,
         opacity_threshold=0.5,
-        lighting=False,
+        shading=False,
         vicinity_on=False,
         halo_size=30,
         halo_weight=7.5,
@@ -140,10 +140,10 @@ def test_bad_operator_or_size_mm_raise_parameter_errors():
 def test_opacity_threshold_above_termination_raises_termination():
     ui = ui_for()
     ui["opacity_threshold"] = 1.0
-    rc = scene_from_ui(ui, Scene(), ITEMS).raycast
+    rc = scene_from_ui(ui, Scene(), ITEMS).raycast_params
     assert rc.opacity_threshold == 1.0 and rc.termination == 1.0
     ui["opacity_threshold"] = 0.9  # back down: termination returns to the scene's own
-    assert scene_from_ui(ui, Scene(), ITEMS).raycast.termination == 0.99
+    assert scene_from_ui(ui, Scene(), ITEMS).raycast_params.termination == 0.99
 
 
 def test_structure_checkboxes_select_structures():
@@ -228,7 +228,7 @@ def test_only_ray_casting_inputs_change_the_cast_key():
         scene.replace(camera=Camera(azimuth=1.0)),
         scene.replace(shift=10.0),
         scene.replace(size=(256, 256)),
-        scene.replace(raycast=replace(scene.raycast_params, opacity_threshold=0.5)),
+        scene.replace(raycast_params=replace(scene.raycast_params, opacity_threshold=0.5)),
         scene.replace(transfer_function=preset("ct-bone")),
     ):
         assert cast_key(changed) != key
@@ -527,12 +527,13 @@ def test_app_downloads_the_png_and_the_scene(small):
 
     from PIL import Image
 
+    from vomkit.viewer import layout
     from vomkit.viewer.app import DOWNLOAD_PNG, DOWNLOAD_SCENE, ViewerApp
 
     app = ViewerApp(small, Scene(size=(256, 256)))
     try:
         app.state.vicinity_operator = "hbao"
-        click = app._download_click(app.download_png, DOWNLOAD_PNG, "image/png")
+        click = layout._download_click(app, app.download_png, DOWNLOAD_PNG, "image/png")
         assert click.startswith("trigger('") and f"utils.download('{DOWNLOAD_PNG}'" in click
         png = asyncio.run(app.download_png())
         image = Image.open(io.BytesIO(png))

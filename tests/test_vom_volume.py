@@ -22,7 +22,7 @@ from vomkit.occlusion.volume_field import (
     extinction_field,
     field_block,
 )
-from vomkit.render import render, shade
+from vomkit.render import render, reshade
 from vomkit.study.compare import compare_operators, pearson
 from vomkit.transfer import TransferFunction
 from vomkit.volume import volume_from_array
@@ -209,7 +209,7 @@ def test_frames_without_normals_say_what_is_missing():
     vol = vomkit.sample(40)
     frame = render(vol, size=(24, 24))
     with pytest.raises(ParameterError, match="vom-volume.*normal buffer"):
-        shade(frame, vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
+        reshade(frame, vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
     depth = np.full((8, 8), 0.5, np.float32)
     with pytest.raises(ParameterError, match="vom-volume"):
         occlusion_term("vom-volume", depth, depth < 1, view_geometry(vol, Camera(), (8, 8)))
@@ -233,9 +233,9 @@ def test_render_and_reshade_with_vom_volume():
     darker = flat.image[fg].mean() - frame.image[fg].mean()
     assert darker > 0.01 and (frame.image <= flat.image + 1e-6).all()
     # A new radius re-shades the kept buffers (no ray is cast) and changes the picture.
-    wider = shade(frame, vicinity=replace(vic, size_mm=30.0))
+    wider = reshade(frame, vicinity=replace(vic, size_mm=30.0))
     assert np.abs(wider - frame.image).max() > 0.01
-    again = shade(frame)
+    again = reshade(frame)
     np.testing.assert_array_equal(again, frame.image)
 
 
@@ -272,9 +272,9 @@ def test_composes_with_halos_like_the_other_operators():
     halo = HaloParams(size_px=3)
     zero = VicinityParams(operator="vom-volume", size_mm=10.0, factor=0.0)
     frame = render(vol, size=(32, 32), vicinity=zero, halo=halo)
-    halo_only = shade(frame, vicinity=replace(zero, enabled=False))
+    halo_only = reshade(frame, vicinity=replace(zero, enabled=False))
     np.testing.assert_allclose(frame.image, halo_only, atol=2e-6)  # no darkening: halos only
-    dark = shade(frame, vicinity=replace(zero, factor=4.0))
+    dark = reshade(frame, vicinity=replace(zero, factor=4.0))
     bg = frame.depth == 1.0
     np.testing.assert_allclose(dark[bg], frame.image[bg], atol=2e-6)  # halos unchanged
     assert (dark[~bg] <= frame.image[~bg] + 1e-6).all() and (dark < frame.image - 1e-3).any()

@@ -169,7 +169,7 @@ class ViewGeometry:
         xs: (W,) float64, image-plane x of each pixel column at the focal plane, mm.
         ys: (H,) float64, image-plane y of each pixel row at the focal plane, mm (row 0 top).
         extent_mm: the bounding box's depth extent along the view (``zmax - zmin``), mm: one
-            unit of SPEC's depth ``z``.
+            unit of the normalized depth ``z``.
         z_offset_mm: view-space Z of depth ``z = 0`` (the box's near side), mm.
         focal_mm: eye to focal plane (perspective); 1.0 for orthographic (unused).
         perspective: whether the lateral scale grows with Z.

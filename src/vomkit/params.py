@@ -124,8 +124,8 @@ class RaycastParams(_Serializable):
         id_search: voxels (of the finest axis) to look further along the ray for a label when
             the depth sample itself is unlabeled, [0, 8]. The depth sample sits on the
             rendered surface, where a nearest-neighbour label lookup falls outside a mask that
-            ends at that same surface about half the time; 0 gives SPEC's exact definition
-            (the id at the depth sample only), the default 2 makes selections solid.
+            ends at that same surface about half the time; 0 gives the strict definition of
+            docs/method.md (the id at the depth sample only), the default 2 makes selections solid.
         jitter: offset each ray's first sample by a fixed per-pixel fraction of a step,
             which trades the concentric "wood-grain" rings of fixed-step sampling on smooth
             surfaces for a fine, deterministic noise (the same image on every run).

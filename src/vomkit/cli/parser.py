@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
     v.add_argument("--host", default="127.0.0.1",
-                   help="interface to listen on (127.0.0.1: this machine only)")  # fmt: skip
+                   help="interface to listen on (127.0.0.1: local connections only)")  # fmt: skip
     v.add_argument("--port", type=int, default=8080, help="port to listen on (8080)")
     v.add_argument("--no-browser", action="store_true", help="print the URL only")
     v.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",

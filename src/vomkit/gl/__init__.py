@@ -70,8 +70,8 @@ def shade_gl(
     halo: HaloParams,
     background: Color,
 ) -> np.ndarray:
-    """SPEC steps 2-6 on the GPU: the final (H, W, 3) float32 image. Buffers the GPU already
-    holds (the last cast's, read back) are not uploaded again."""
+    """steps 2-6 of docs/method.md on the GPU: the final (H, W, 3) float32 image. Buffers the GPU
+    already holds (the last cast's, read back) are not uploaded again."""
     r = default_renderer()
     r.upload_buffers(RayBuffers(color=color, depth=depth, ids=ids))
     return r.shade(vicinity, halo, background)

@@ -1,5 +1,5 @@
-"""The ray-casting pass on the GPU (SPEC step 1): textures in, three buffers out (four with
-the normal buffer).
+"""The ray-casting pass on the GPU (docs/method.md, step 1): textures in, three buffers out (four
+with the normal buffer).
 
 The volume, the label volume and the empty-space block grid are 3D textures in their own
 voxel types (int16 as R16I, uint8 as R8UI, ...; float64 is narrowed to float32), read with

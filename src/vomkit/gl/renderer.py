@@ -193,8 +193,8 @@ class GlRenderer:
         self, vicinity: VicinityParams, halo: HaloParams, background: Color = (1.0, 1.0, 1.0),
         *, read: bool = True,
     ) -> np.ndarray | None:  # fmt: skip
-        """SPEC steps 2-6 on the GPU buffers: the (H, W, 3) float32 image (``read=False``:
-        leave it in ``image_texture``)."""
+        """steps 2-6 of docs/method.md on the GPU buffers: the (H, W, 3) float32 image
+        (``read=False``: leave it in ``image_texture``)."""
         if self._size is None:
             raise RuntimeError("nothing has been cast or uploaded yet")
         t = self._targets

@@ -1,4 +1,5 @@
-"""The VOM on the GPU (SPEC steps 2-6): exact integer summed-area tables, then the effects.
+"""The VOM on the GPU (steps 2-6 of docs/method.md): exact integer summed-area tables, then the
+effects.
 
 Precision: nearness ``d = 1 - z`` is quantized to 2^24 levels (``round(d * 2^24)``, error
 <= 3e-8, below float32's own resolution of z near 1) and the tables accumulate unsigned

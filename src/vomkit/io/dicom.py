@@ -695,7 +695,7 @@ def _raw_pixels(ds: Any, path: Path) -> np.ndarray:
 
     try:
         pixels = pixel_array(ds)
-        for tag in _PIXEL_TAGS:  # the encoded bytes are no longer needed
+        for tag in _PIXEL_TAGS:  # the encoded bytes are not needed after decoding
             ds.pop(tag, None)
     except MemoryError:
         raise LoadError(path, "not enough memory to decode the pixel data") from None

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import LoadError
 from ..volume import Structure, Volume
 from ._common import check_memory, make_volume, reader_errors
-from .nrrd_format import ITEMSIZE, nrrd_affine, spatial_axes, read_header
+from .nrrd_format import ITEMSIZE, nrrd_affine, read_header, spatial_axes
 
 SUFFIXES = (".seg.nrrd",)
 _SEGMENT_FIELD = re.compile(r"^segment(\d+)_(name|color|labelvalue|layer)$", re.IGNORECASE)

@@ -12,8 +12,8 @@ R = 8 / 20 mm; plain ``hbao`` there 0.47 / 0.65):
   degrees) and gave 0.54 / 0.68. Smoothing the depth instead measured worse (0.47 / 0.63);
   a 7x7 window no better than 5x5 (0.54 / 0.68).
 - **The receiver moved off the surface** by ``OFFSET_MM`` along its normal, as the ground
-  truth moves its start point out of the material: the surface's own roughness no longer
-  reads as a horizon. 0.5 mm gave 0.51 / 0.65 without the smoothed normals; 1 mm 0.52 / 0.65,
+  truth moves its start point out of the material: the surface's own roughness does not
+  read as a horizon. 0.5 mm gave 0.51 / 0.65 without the smoothed normals; 1 mm 0.52 / 0.65,
   2 mm 0.52 / 0.64, 3 mm 0.50 / 0.62.
 - **Cheaper samples.** Positions are computed once into a float32 (H, W, 3) buffer instead of
   per sample, and the horizon is kept as ``sin^2 h = (v . n)^2 / |v|^2`` (only for ``v . n >
@@ -226,8 +226,8 @@ def hbao_smooth_term(
 ) -> np.ndarray:
     """The ``hbao-smooth`` occlusion estimate in [0, 1], (H, W) float64, 0 off ``mask``.
 
-    ``depth``: SPEC's z (0 near, 1 far side of the box; background 1.0); every foreground
-    pixel occludes, ``mask`` selects the receivers.
+    ``depth``: the normalized depth z (0 near, 1 far side of the box; background 1.0); every
+    foreground pixel occludes, ``mask`` selects the receivers.
     """
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     mask = np.ascontiguousarray(mask, dtype=np.bool_)

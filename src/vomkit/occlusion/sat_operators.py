@@ -3,10 +3,10 @@
 Every window sum costs four lookups per table whatever the window's size, so each operator's
 cost is independent of its radius.
 
-- ``vom`` is SPEC's vicinity term ``max(avg - d, 0)`` (nearness ``d = 1 - z`` in units of the
+- ``vom`` is the paper's vicinity term ``max(avg - d, 0)`` (nearness ``d = 1 - z`` in units of the
   volume's depth extent), the paper's eq. 6.
 - ``vom-clamped`` bounds that difference at the radius, converted from mm to depth units with
-  the extent (``ViewGeometry.extent_mm``): a surface seen through an opening is no longer
+  the extent (``ViewGeometry.extent_mm``): a surface seen through an opening is not
   darkened without bound by a wall far in front of it.
 - ``vom-plane`` replaces the masked mean by the least-squares plane through the window's
   foreground depths, evaluated at the pixel, then clamps like ``vom-clamped``. A slanted
@@ -121,8 +121,8 @@ def sat_term(
 ) -> np.ndarray:
     """The darkening term of the SAT operators, (H, W) float64, 0 off the mask.
 
-    ``depth``: SPEC's z (0 near, 1 far side of the box; background 1.0). ``clamp``: bound on
-    the difference, in depth units (``np.inf``: none, i.e. ``vom``).
+    ``depth``: the normalized depth z (0 near, 1 far side of the box; background 1.0). ``clamp``:
+    bound on the difference, in depth units (``np.inf``: none, i.e. ``vom``).
     """
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     mask = np.ascontiguousarray(mask, dtype=np.bool_)

@@ -1,6 +1,6 @@
 """Screen-space ambient occlusion on the depth buffer: ``ssao`` and ``hbao``.
 
-Both reconstruct each pixel's view-space position in mm from SPEC's depth (``ViewGeometry``)
+Both reconstruct each pixel's view-space position in mm from the normalized depth (``ViewGeometry``)
 and its normal **from the depth buffer** (the cross product of the position's differences to
 the horizontal and vertical neighbours, each taken on the side with the smaller depth jump,
 turned to face the eye); no second pass over the volume is needed, so they run on kept
@@ -218,7 +218,7 @@ def screen_space_term(
 ) -> np.ndarray:
     """The ``ssao`` / ``hbao`` occlusion estimate in [0, 1], (H, W) float64, 0 off the mask.
 
-    ``depth``: SPEC's z (0 near, 1 far side of the box; background 1.0).
+    ``depth``: the normalized depth z (0 near, 1 far side of the box; background 1.0).
     """
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     mask = np.ascontiguousarray(mask, dtype=np.bool_)

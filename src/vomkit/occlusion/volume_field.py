@@ -23,7 +23,7 @@ The constants come from the study in ``benchmarks/README.md`` (mean Pearson r ag
 ground truth over the benchmark scans): a box of half-size ``0.9 * (R / 2) / 1.3`` (it fits
 in the half space in front of a surface of any orientation but the most diagonal), the box
 moved ``offset = min(3 mm, R / 2)`` off the depth sample (which lies inside the material, as
-SPEC's threshold crossing does), one box rather than several along the normal.
+the ray caster's threshold crossing does), one box rather than several along the normal.
 """
 
 from __future__ import annotations

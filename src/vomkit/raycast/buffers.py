@@ -1,4 +1,4 @@
-"""The three buffers a ray-casting pass writes (SPEC step 1)."""
+"""The three buffers a ray-casting pass writes (docs/method.md, step 1)."""
 
 from __future__ import annotations
 

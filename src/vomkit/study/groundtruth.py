@@ -1,6 +1,6 @@
 """The reference obscurance renderer: ground-truth ambient occlusion, slow and exact.
 
-For every foreground pixel (SPEC: its ray reaches the opacity threshold):
+For every foreground pixel (docs/method.md: its ray reaches the opacity threshold):
 
 1. the point is the depth sample (the first sample where accumulated opacity reaches the
    threshold), found by re-marching the pixel's ray exactly as the ray caster does;

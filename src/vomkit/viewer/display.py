@@ -1,8 +1,8 @@
 """What the viewport shows: the final image or one of the pipeline's intermediate maps.
 
 Every function takes the kept ray-cast buffers and returns an (H, W, 3) float32 image in
-[0, 1]. Depth convention of the buffers: SPEC's z, 0 at the near side of the bounding box,
-1 at the far side, background exactly 1.0.
+[0, 1]. Depth convention of the buffers: the normalized depth z, 0 at the near side of the bounding
+box, 1 at the far side, background exactly 1.0.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def _gray(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def color_map(buffers: RayBuffers, background: Color) -> np.ndarray:
-    """The ray-cast color (SPEC step 1) over the background, before any VOM effect."""
+    """The ray-cast color (docs/method.md, step 1) over the background, before any VOM effect."""
     return over_background(buffers.color, background).astype(np.float32)
 
 
@@ -41,9 +41,9 @@ def depth_map(buffers: RayBuffers) -> np.ndarray:
 
 
 def vom_average_depth(buffers: RayBuffers, halo: HaloParams) -> np.ndarray:
-    """The VOM's window average of nearness (SPEC step 3, ``avg = sum(d) / N``) for the halo
-    selection and halo size: bright where near geometry surrounds the pixel; black where the
-    window holds no selected foreground (N = 0, no effect there)."""
+    """The VOM's window average of nearness (step 3 of docs/method.md, ``avg = sum(d) / N``) for
+    the halo selection and halo size: bright where near geometry surrounds the pixel; black where
+    the window holds no selected foreground (N = 0, no effect there)."""
     mask = selection_mask(buffers.depth, buffers.ids, halo.structures)
     avg = window_stats(build_vom(buffers.depth, mask), halo.size_px).average
     return _gray(np.nan_to_num(avg, nan=0.0), np.isfinite(avg))

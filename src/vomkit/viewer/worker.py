@@ -6,7 +6,8 @@ app moves it onto its event loop). Nothing queues up: a request submitted while 
 being rendered replaces any request still waiting.
 
 - A scene whose ray-casting inputs (:func:`~vomkit.viewer.state.cast_key`) match kept
-  buffers is only re-shaded (SPEC steps 2-6): no ray is cast for a VOM parameter change.
+  buffers is only re-shaded (steps 2-6 of docs/method.md): no ray is cast for a VOM parameter
+  change.
 - Re-shading passes the frame's view geometry (``camera.view_geometry`` of the volume,
   camera and frame size, as :func:`~vomkit.render.render` does), so an occlusion operator
   and a size in mm shade exactly as ``vomkit render`` shades them.

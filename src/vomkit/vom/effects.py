@@ -1,4 +1,4 @@
-"""Vicinity shading (SPEC step 4), halos (step 5) and composition (step 6).
+"""Vicinity shading (docs/method.md, step 4), halos (step 5) and composition (step 6).
 
 Every function takes arrays and returns a new image; none re-casts rays. ``rc`` is the ray-cast
 color over the background, (H, W, 3) float in [0, 1]. ``mask`` marks the selected foreground
@@ -36,7 +36,30 @@ def vicinity_darkening(
 def vicinity_shading(
     rc: np.ndarray, depth: np.ndarray, mask: np.ndarray, vom: Vom, params: VicinityParams
 ) -> np.ndarray:
-    """``F = RC - dark_v * vicinity_color`` on the selected foreground, clamped (eq. 5)."""
+    """Vicinity shading: ``F = RC - dark_v * vicinity_color`` on the selected foreground.
+
+    Parameters
+    ----------
+    rc : (H, W, 3) float array
+        The ray-cast color over the background, in [0, 1].
+    depth : (H, W) float array
+        The normalized depth ``z`` (0 near, 1 far; background 1.0).
+    mask : (H, W) bool array
+        The selected foreground (the VOM's ``m``).
+    vom : Vom
+        The tables built from the same depth and mask.
+    params : VicinityParams
+        ``size_px`` (s), ``factor``, ``power`` and ``color``.
+
+    Returns
+    -------
+    (H, W, 3) float64 array
+        The shaded image, clamped to [0, 1]; unchanged off the mask.
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, eq. 5-7.
+    """
     dark = vicinity_darkening(depth, mask, vom, params)
     color = np.asarray(params.color, dtype=np.float64)
     return np.clip(rc - dark[..., None] * color, 0.0, 1.0)
@@ -65,7 +88,31 @@ def halo_strength(mask: np.ndarray, vom: Vom, params: HaloParams):
 
 
 def halos(rc: np.ndarray, mask: np.ndarray, vom: Vom, params: HaloParams) -> np.ndarray:
-    """Apply halos outside the selected structures (eq. 9, or the blend mode)."""
+    """Halos around the selected structures, on background pixels.
+
+    Parameters
+    ----------
+    rc : (H, W, 3) float array
+        The image so far (after vicinity shading), in [0, 1].
+    mask : (H, W) bool array
+        The structures that get halos (the VOM's ``m``).
+    vom : Vom
+        The tables built from the depth and ``mask`` (with ``sat_c`` for per-structure
+        colors).
+    params : HaloParams
+        ``size_px``, ``weight``, ``color`` and ``mode``: ``additive`` is eq. 9,
+        ``F = RC + dark_h * color``; ``blend`` is ``F = (1 - a) RC + a color`` with
+        ``a = clamp(dark_h, 0, 1)``.
+
+    Returns
+    -------
+    (H, W, 3) float64 array
+        The image with halos, clamped to [0, 1]; unchanged on the mask.
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, eq. 9-10.
+    """
     dark, color = halo_strength(mask, vom, params)
     if params.mode == "additive":
         out = rc + dark[..., None] * color

@@ -9,12 +9,12 @@ just before the first image row whose window needs it, and shades the image row 
 over row buffers (masks, the vicinity's excess depth, the halo's strength, the composition),
 each a loop without branches that the compiler vectorises. Ring rows are padded (see
 ``_table_row``) so that no window needs a clamp at the image's edges. The frame's traffic
-is the buffers read once and the image written once; the tables no longer go through memory
-three times (built, summed down the columns, read back).
+is the buffers read once and the image written once; the tables never go through main memory
+(built, summed down the columns and read back, they would cross it three times).
 
-No loop reads a table by label id: vectorised, that is a gather, and gathers are slow on
-this machine's CPUs (several times a plain load). A selection is a bitset over the ids
-(``_on``), per-structure colors are written into a row one structure at a time
+No loop reads a table by label id: vectorised, that is a gather, and a gather measured several
+times a plain load on the 2-core development machine's x86 CPUs. A selection is a bitset over
+the ids (``_on``), per-structure colors are written into a row one structure at a time
 (``_color_row``). The row buffers of the effects hold float32, the image's precision; the
 composition computes in float64 like the reference, so with both effects off the image is
 exactly the plain color over the background. The row passes are functions of their own,
@@ -213,15 +213,16 @@ def _clamp(v):
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
 def _mix(c, a, bg, e, vc, t, hc, blend):
-    """One channel of SPEC step 6: over the background, darkened, then the halo."""
+    """One channel of step 6 of docs/method.md: over the background, darkened, then the halo."""
     v = _clamp(_clamp(c + a * bg) - e * vc)
     return _clamp((1.0 - t) * v + t * hc) if blend else _clamp(v + t * hc)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=True, inline="always")
 def _compose(crow, excess, strength, hcol, per_pixel, blend, k, orow):
-    """One row's composition (SPEC step 6). ``k`` holds the background (0-2), the darkening
-    color times the factor (3-5) and the halo color (6-8), or ``hcol`` (3, W) per pixel."""
+    """One row's composition (docs/method.md, step 6). ``k`` holds the background (0-2), the
+    darkening color times the factor (3-5) and the halo color (6-8), or ``hcol`` (3, W) per
+    pixel."""
     b0, b1, b2, v0, v1, v2, h0, h1, h2 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
     for x in range(excess.shape[0]):
         a = 1.0 - crow[4 * x + 3]

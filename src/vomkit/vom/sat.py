@@ -1,7 +1,7 @@
-"""The Vicinity Occlusion Map (SPEC step 2) and window statistics (step 3).
+"""The Vicinity Occlusion Map (docs/method.md, step 2) and window statistics (step 3).
 
-Depth convention: ``depth`` is SPEC's z in [0, 1], 0 at the near side of the bounding box,
-1 at the far side; background pixels hold 1.0. From it, nearness ``d = 1 - z`` on the
+Depth convention: ``depth`` is the normalized depth z in [0, 1], 0 at the near side of the bounding
+box, 1 at the far side; background pixels hold 1.0. From it, nearness ``d = 1 - z`` on the
 selected foreground and 0 elsewhere, and the mask ``m`` (1 on the selected foreground).
 """
 
@@ -15,9 +15,22 @@ import numpy as np
 def selection_mask(
     depth: np.ndarray, ids: np.ndarray | None = None, structures: tuple[int, ...] | None = None
 ) -> np.ndarray:
-    """Foreground pixels (``depth < 1``), restricted to ``structures`` when given.
+    """The VOM's mask ``m``: foreground pixels, restricted to ``structures`` when given.
 
-    Structure selection: pixels whose id is not selected count as background for the VOM.
+    Parameters
+    ----------
+    depth : (H, W) float array
+        The normalized depth ``z`` (0 near, 1 far side of the bounding box; background 1.0).
+    ids : (H, W) int array, optional
+        Structure ids at the depth sample; needed with ``structures``.
+    structures : tuple of int, optional
+        The selected label ids (None: every foreground pixel).
+
+    Returns
+    -------
+    (H, W) bool array
+        ``depth < 1`` and, with a selection, ``ids`` in ``structures``: pixels whose id is not
+        selected count as background for the VOM (structure selection, ``docs/method.md``).
     """
     mask = depth < 1.0
     if structures is not None:
@@ -33,9 +46,23 @@ def nearness(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def summed_area_table(a: np.ndarray) -> np.ndarray:
-    """``S[y, x] = sum(a[0..y, 0..x])`` (inclusive), in float64 over the last two axes.
+    """The summed-area table of ``a`` (eq. 4): ``S[y, x] = sum(a[0..y, 0..x])``, inclusive.
 
-    float64 keeps every window sum of a <= 8192^2 image of [0, 1] values exact to ~1e-9.
+    Parameters
+    ----------
+    a : (H, W) array
+        Values to sum (the nearness ``d`` or the mask ``m``).
+
+    Returns
+    -------
+    (H, W) float64 array
+        The table; any window sum is then four lookups (:func:`window_sum`). float64 keeps
+        every window sum of a <= 8192^2 image of [0, 1] values exact to ~1e-9.
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, eq. 4 (after Crow, *Summed-area tables
+    for texture mapping*, SIGGRAPH 1984).
     """
     return np.cumsum(np.cumsum(np.asarray(a, dtype=np.float64), axis=0), axis=1)
 
@@ -61,10 +88,27 @@ class Vom:
 
 
 def build_vom(depth: np.ndarray, mask: np.ndarray, colors: np.ndarray | None = None) -> Vom:
-    """Build the VOM of a depth map (SPEC z; background 1.0) restricted to ``mask``.
+    """The Vicinity Occlusion Map of a depth map: its two summed-area tables.
 
-    ``colors`` (H, W, 3), if given, is the per-pixel halo color of the structure seen there;
-    its nearness-weighted SAT lets halos take the color of the structures they surround.
+    Parameters
+    ----------
+    depth : (H, W) float array
+        The normalized depth ``z`` (0 near, 1 far side of the bounding box; background 1.0).
+    mask : (H, W) bool array
+        The selected foreground ``m`` (:func:`selection_mask`).
+    colors : (H, W, 3) float array, optional
+        The per-pixel halo color of the structure seen there: its nearness-weighted table lets
+        halos take the color of the structures they surround.
+
+    Returns
+    -------
+    Vom
+        ``sat_d`` of the nearness ``d = 1 - z`` on the mask (0 elsewhere), ``sat_m`` of the
+        mask, and ``sat_c`` of ``d * colors`` when given.
+
+    References
+    ----------
+    Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, section 4.1 and eq. 4, 7.
     """
     d = nearness(depth, mask)
     sat_c = None
@@ -92,7 +136,7 @@ def window_sum(sat: np.ndarray, size: int) -> np.ndarray:
 
 
 def window_resolution(shape: tuple[int, int], size: int) -> np.ndarray:
-    """Number of pixels in each clipped window (SPEC's ``resolution``)."""
+    """Number of pixels in each clipped window (``resolution`` of eq. 10)."""
     h, w = shape
     y0, y1 = _window_bounds(h, size)
     x0, x1 = _window_bounds(w, size)
@@ -101,7 +145,7 @@ def window_resolution(shape: tuple[int, int], size: int) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class WindowStats:
-    """Per-pixel statistics of the window of half-size ``size`` (SPEC step 3)."""
+    """Per-pixel statistics of the window of half-size ``size`` (docs/method.md, step 3)."""
 
     sum_d: np.ndarray  # sum of nearness
     count: np.ndarray  # N: foreground pixels in the window
@@ -116,6 +160,22 @@ class WindowStats:
 
 
 def window_stats(vom: Vom, size: int) -> WindowStats:
+    """The window statistics of every pixel (``docs/method.md``, step 3).
+
+    Parameters
+    ----------
+    vom : Vom
+        The tables (:func:`build_vom`).
+    size : int
+        The window half-size ``s`` in pixels: the window is ``[x-s, x+s] x [y-s, y+s]``,
+        clipped to the image.
+
+    Returns
+    -------
+    WindowStats
+        ``sum_d``, ``count`` (N), ``resolution`` (pixels of the clipped window) and ``sum_c``;
+        ``average`` is eq. 7's ``avg = sum(d) / N``.
+    """
     sum_c = window_sum(vom.sat_c, size) if vom.sat_c is not None else None
     # N is a sum of integers: round away float noise of the subtraction.
     count = np.rint(window_sum(vom.sat_m, size))

@@ -1,5 +1,5 @@
 #version 430
-// Vicinity shading (SPEC step 4) and halos (step 5) over RC (step 6), one invocation per
+// Vicinity shading (docs/method.md, step 4) and halos (step 5) over RC (step 6), one invocation per
 // pixel: vom/numba_backend.py's _shade_band with the window sums taken from the exact
 // integer tables of sat_scan.comp.glsl. V_C / H_C: channels of the vicinity / halo tables.
 #include "uint64.glsl"

@@ -1,5 +1,5 @@
 #version 430
-// One pass of the summed-area tables (SPEC step 2) as a parallel prefix sum: one workgroup
+// One pass of the summed-area tables (docs/method.md, step 2) as a parallel prefix sum: one workgroup
 // per row (SCAN_ROWS) or per column, each invocation sums a contiguous chunk, the chunk
 // totals are scanned in shared memory (Hillis-Steele), then each chunk is written with its
 // offset. Tables are padded, (H+1) x (W+1) x C entries, row 0 and column 0 zero.
