@@ -179,16 +179,10 @@ def _deprecated(old: str, new: str) -> None:
 
 
 def load_scene(path: str | Path) -> Scene:
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise VomkitError(f"{p}: no such scene file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise VomkitError(f"{p}: cannot read ({e.__class__.__name__})") from None
-    except json.JSONDecodeError as e:
-        raise VomkitError(f"{p}: not valid JSON (line {e.lineno}: {e.msg})") from None
-    return Scene.from_dict(d, source=str(p))
+    """Read a scene file (``vomkit render --save-scene``, the viewer's "save scene")."""
+    from .jsonio import read_json
+
+    return Scene.from_dict(read_json(path, "scene file"), source=str(Path(path)))
 
 
 def scene_json(scene: Scene) -> str:

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from .errors import VomkitError
+from .jsonio import read_json
 from .transfer import TransferFunction
 from .transfer_slicer import read_presets_xml, read_vp
 
@@ -27,15 +28,7 @@ def load_transfer_function(path: str | Path, name: str | None = None) -> Transfe
         return prop.transfer_function
     if name is not None:
         raise VomkitError(f"{p}: a preset name applies to a Slicer presets .xml, not JSON")
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise VomkitError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise VomkitError(f"{p}: cannot read ({e.__class__.__name__})") from None
-    except json.JSONDecodeError as e:
-        raise VomkitError(f"{p}: not valid JSON (line {e.lineno}: {e.msg})") from None
-    return TransferFunction.from_dict(d, source=str(p))
+    return TransferFunction.from_dict(read_json(p), source=str(p))
 
 
 def save_transfer_function(tf: TransferFunction, path: str | Path) -> None:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import Camera
-from ..errors import ParameterError
 from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from ..raycast.buffers import RayBuffers
 from ..raycast.rays import RaySetup
@@ -92,14 +91,12 @@ def cast_gl(
     Rays are generated in the shader (the formulas of ``raycast.setup``, in float32); the
     buffers also stay on the GPU, so that :func:`shade_gl` right after does not upload them.
     """
-    from ..raycast import block_occupancy, lookup_table
+    from ..raycast import block_occupancy, check_size, lookup_table
     from ..raycast.skipping import BLOCK
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
-    width, height = (int(v) for v in size)
-    if not (1 <= width <= 8192 and 1 <= height <= 8192):
-        raise ParameterError(f"image size must be between 1x1 and 8192x8192, got {size}")
+    width, height = check_size(size)
     lut = lookup_table(volume, tf, raycast_params)
     occupancy = block_occupancy(volume, lut) if raycast_params.skip_empty else None
     renderer = default_renderer()

@@ -52,7 +52,8 @@ def _cells(volume: Volume, lut):
     return cached[1]
 
 
-def _check_size(size) -> tuple[int, int]:
+def check_size(size) -> tuple[int, int]:
+    """``size = (width, height)`` as ints, each in [1, 8192] (else :class:`ParameterError`)."""
     width, height = (int(v) for v in size)
     if not (1 <= width <= 8192 and 1 <= height <= 8192):
         raise ParameterError(f"image size must be between 1x1 and 8192x8192, got {size}")
@@ -71,6 +72,12 @@ def block_occupancy(volume: Volume, lut):
     from .skipping import classify_blocks
 
     return classify_blocks(*_block_ranges(volume), lut)
+
+
+def _rays_and_table(volume, tf, camera, size, raycast_params, lighting):
+    width, height = check_size(size)
+    rays = setup_rays(volume, camera, width, height, raycast_params, lighting)
+    return rays, lookup_table(volume, tf, raycast_params)
 
 
 def cast_cpu(
@@ -116,9 +123,7 @@ def cast_cpu(
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
-    width, height = _check_size(size)
-    rays = setup_rays(volume, camera, width, height, raycast_params, lighting)
-    lut = lookup_table(volume, tf, raycast_params)
+    rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting)
     if not raycast_params.skip_empty:
         return raycast_numba(
             volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
@@ -148,9 +153,7 @@ def cast_reference(
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
-    width, height = _check_size(size)
-    rays = setup_rays(volume, camera, width, height, raycast_params, lighting)
-    lut = lookup_table(volume, tf, raycast_params)
+    rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting)
     return raycast_reference(
         volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
     )
@@ -162,6 +165,7 @@ __all__ = [
     "block_occupancy",
     "cast_cpu",
     "cast_reference",
+    "check_size",
     "lookup_table",
     "setup_rays",
 ]
