@@ -79,7 +79,13 @@ class Renderer:
         self.n = 0
 
     def __call__(
-        self, *options, scan: tuple = ("--sample",), size: str = SIZE
+        self,
+        *options,
+        scan: tuple = (
+            "--sample",
+            "phantom",
+        ),
+        size: str = SIZE,
     ) -> dict[str, np.ndarray]:
         self.n += 1
         png, npz = self.folder / f"r{self.n}.png", self.folder / f"r{self.n}.npz"
@@ -107,7 +113,7 @@ def baseline(tmp_path_factory, cached_phantom) -> dict[str, np.ndarray]:
 
 def test_render_writes_an_rgb_png_of_the_requested_size(tmp_path, capsys):
     out = tmp_path / "out.png"
-    assert cli("render", "--sample", "--size", "64x48", "-o", out) == 0
+    assert cli("render", "--sample", "phantom", "--size", "64x48", "-o", out) == 0
     image = read_png(out)
     assert image.shape == (48, 64, 3) and image.dtype == np.uint8
     assert image.min() < 128 and image.max() == 255, "a head on a white background"
@@ -118,13 +124,18 @@ def test_render_writes_an_rgb_png_of_the_requested_size(tmp_path, capsys):
 
 
 def test_quiet_prints_nothing(tmp_path, capsys):
-    assert cli("render", "--sample", "--size", "16x16", "-q", "-o", tmp_path / "q.png") == 0
+    assert (
+        cli("render", "--sample", "phantom", "--size", "16x16", "-q", "-o", tmp_path / "q.png") == 0
+    )
     assert capsys.readouterr() == ("", "")
 
 
 def test_buffers_hold_color_depth_ids_image_matching_the_png(tmp_path):
     out, npz = tmp_path / "out.png", tmp_path / "out.npz"
-    assert cli("render", "--sample", "--size", "64x48", "-q", "-o", out, "--buffers", npz) == 0
+    assert (
+        cli("render", "--sample", "phantom", "--size", "64x48", "-q", "-o", out, "--buffers", npz)
+        == 0
+    )
     bufs = read_npz(npz)
     assert set(bufs) == set(BUFFERS)
     for name, (channels, dtype) in BUFFERS.items():
@@ -145,7 +156,7 @@ def test_save_scene_then_render_scene_gives_the_identical_png(tmp_path):
         "--vicinity-color 1,0.5,0.5 --halo-size 6 --halo-weight 2 --halo-color 0,0,0.5 "
         "--structures 5,2 --structure-color 5:1,0,0 --background 0.9,0.9,0.8"
     ).split()
-    assert cli("render", "--sample", *options, "-q", "-o", a, "--save-scene", scene) == 0
+    assert cli("render", "--sample", "phantom", *options, "-q", "-o", a, "--save-scene", scene) == 0
     saved = json.loads(scene.read_text())
     assert saved["size"] == [64, 48] and saved["transfer_function"] == "ct-vessels"
     assert saved["halo"]["structures"] == [2, 5] and saved["halo"]["structure_colors"] == {
@@ -165,7 +176,7 @@ def test_scene_keeps_a_transfer_function_file(tmp_path):
     save_transfer_function(tf, tmp_path / "green.json")
     a, b, scene = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "s.json"
     args = ("--size", "32x32", "-q", "--tf", tmp_path / "green.json", "--save-scene", scene)
-    assert cli("render", "--sample", *args, "-o", a) == 0
+    assert cli("render", "--sample", "phantom", *args, "-o", a) == 0
     (tmp_path / "green.json").unlink()  # the scene holds the function itself
     assert cli("render", "--scene", scene, "-q", "-o", b) == 0
     assert a.read_bytes() == b.read_bytes()
@@ -173,7 +184,7 @@ def test_scene_keeps_a_transfer_function_file(tmp_path):
 
 def test_figure_writes_three_titled_panels(tmp_path, capsys):
     fig = tmp_path / "fig.png"
-    assert cli("figure", "--sample", "--size", "64x64", "-o", fig) == 0
+    assert cli("figure", "--sample", "phantom", "--size", "64x64", "-o", fig) == 0
     image = read_png(fig)
     h, w, _ = image.shape
     assert 3 * 64 < w < 3 * 64 + 64, "three 64-pixel panels side by side"
@@ -181,7 +192,18 @@ def test_figure_writes_three_titled_panels(tmp_path, capsys):
     assert "fig.png" in capsys.readouterr().out
     captioned = tmp_path / "cap.png"
     assert (
-        cli("figure", "--sample", "--size", "64x64", "-q", "-o", captioned, "--caption", "phantom")
+        cli(
+            "figure",
+            "--sample",
+            "phantom",
+            "--size",
+            "64x64",
+            "-q",
+            "-o",
+            captioned,
+            "--caption",
+            "phantom",
+        )
         == 0
     )
     assert read_png(captioned).shape[0] > h
@@ -191,7 +213,7 @@ def test_figure_writes_three_titled_panels(tmp_path, capsys):
 def test_figure_panels_are_plain_vicinity_and_halos(tmp_path, render):
     """Panel (a) is the ray casting alone, (c) the full default image."""
     fig = tmp_path / "fig.png"
-    assert cli("figure", "--sample", "--size", SIZE, "-q", "-o", fig) == 0
+    assert cli("figure", "--sample", "phantom", "--size", SIZE, "-q", "-o", fig) == 0
     image = read_png(fig)
     plain = render("--no-vicinity", "--no-halo")["png"]
     full = render()["png"]
@@ -210,7 +232,18 @@ def test_figure_panels_are_plain_vicinity_and_halos(tmp_path, render):
 
 def test_python_m_vomkit_entry_point(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "vomkit", "render", "--sample", "--size", "48x48", "-o", "out.png"],
+        [
+            sys.executable,
+            "-m",
+            "vomkit",
+            "render",
+            "--sample",
+            "phantom",
+            "--size",
+            "48x48",
+            "-o",
+            "out.png",
+        ],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -228,7 +261,7 @@ def test_outputs_get_the_usual_file_permissions(tmp_path):
     os.umask(umask)
     out, npz, scene = tmp_path / "out.png", tmp_path / "out.npz", tmp_path / "s.json"
     args = ("-o", out, "--buffers", npz, "--save-scene", scene)
-    assert cli("render", "--sample", "--size", "16x16", "-q", *args) == 0
+    assert cli("render", "--sample", "phantom", "--size", "16x16", "-q", *args) == 0
     for path in (out, npz, scene):
         assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path.name
 
@@ -431,72 +464,120 @@ def folders(tmp_path) -> tuple[Path, Path]:
 # by the two folders. Every case must exit non-zero, print one line on stderr and write nothing.
 ERRORS = {
     "missing scan": (["render", "IN/missing.nii.gz"], "OUT/o.png", ["missing.nii.gz"]),
-    "unknown preset": (["render", "--sample", "--preset", "nope"], "OUT/o.png", ["nope"]),
-    "bad halo color": (["render", "--sample", "--halo-color", "2,0,0"], "OUT/o.png", ["2,0,0"]),
-    "bad background": (["render", "--sample", "--background", "red"], "OUT/o.png", ["red"]),
+    "unknown preset": (
+        ["render", "--sample", "phantom", "--preset", "nope"],
+        "OUT/o.png",
+        ["nope"],
+    ),
+    "bad halo color": (
+        ["render", "--sample", "phantom", "--halo-color", "2,0,0"],
+        "OUT/o.png",
+        ["2,0,0"],
+    ),
+    "bad background": (
+        ["render", "--sample", "phantom", "--background", "red"],
+        "OUT/o.png",
+        ["red"],
+    ),
     "label grid mismatch": (
         ["render", "IN/scan.npy", "--labels", "IN/lab_wrong.npy"],
         "OUT/o.png",
         ["lab_wrong.npy", "(10, 12, 13)", "(10, 12, 14)"],
     ),
-    "structure not in labels": (["render", "--sample", "--structures", "99"], "OUT/o.png", ["99"]),
+    "structure not in labels": (
+        ["render", "--sample", "phantom", "--structures", "99"],
+        "OUT/o.png",
+        ["99"],
+    ),
     "structures without labels": (
         ["render", "IN/scan.npy", "--structures", "1"],
         "OUT/o.png",
         ["label"],
     ),
     "unknown structure name": (
-        ["render", "--sample", "--structures", "liver"],
+        ["render", "--sample", "phantom", "--structures", "liver"],
         "OUT/o.png",
         ["liver"],
     ),
-    "unknown option": (["render", "--sample", "--bogus"], "OUT/o.png", ["--bogus"]),
-    "bad choice": (["render", "--sample", "--halo-mode", "x"], "OUT/o.png", ["--halo-mode"]),
+    "unknown option": (["render", "--sample", "phantom", "--bogus"], "OUT/o.png", ["--bogus"]),
+    "bad choice": (
+        ["render", "--sample", "phantom", "--halo-mode", "x"],
+        "OUT/o.png",
+        ["--halo-mode"],
+    ),
     "no command": ([], None, ["command"]),
-    "output folder missing": (["render", "--sample"], "OUT/nodir/o.png", ["nodir"]),
-    "output is a folder": (["render", "--sample"], "OUT/dir.png", ["dir.png", "folder"]),
-    "output not png": (["render", "--sample"], "OUT/o.jpg", ["o.jpg", ".png"]),
-    "buffers not npz": (["render", "--sample", "--buffers", "OUT/b.txt"], "OUT/o.png", ["b.txt"]),
+    "output folder missing": (["render", "--sample", "phantom"], "OUT/nodir/o.png", ["nodir"]),
+    "output is a folder": (["render", "--sample", "phantom"], "OUT/dir.png", ["dir.png", "folder"]),
+    "output not png": (["render", "--sample", "phantom"], "OUT/o.jpg", ["o.jpg", ".png"]),
+    "buffers not npz": (
+        ["render", "--sample", "phantom", "--buffers", "OUT/b.txt"],
+        "OUT/o.png",
+        ["b.txt"],
+    ),
     "save-scene not json": (
-        ["render", "--sample", "--save-scene", "OUT/s.txt"],
+        ["render", "--sample", "phantom", "--save-scene", "OUT/s.txt"],
         "OUT/o.png",
         ["s.txt"],
     ),
     "corrupt scene json": (["render", "--scene", "IN/bad.json"], "OUT/o.png", ["bad.json"]),
     "bad value in scene": (["render", "--scene", "IN/badhalo.json"], "OUT/o.png", ["badhalo.json"]),
     "missing scene": (["render", "--scene", "IN/none.json"], "OUT/o.png", ["none.json"]),
-    "missing tf": (["render", "--sample", "--tf", "IN/none.json"], "OUT/o.png", ["none.json"]),
-    "bad tf": (["render", "--sample", "--tf", "IN/badtf.json"], "OUT/o.png", ["badtf.json"]),
+    "missing tf": (
+        ["render", "--sample", "phantom", "--tf", "IN/none.json"],
+        "OUT/o.png",
+        ["none.json"],
+    ),
+    "bad tf": (
+        ["render", "--sample", "phantom", "--tf", "IN/badtf.json"],
+        "OUT/o.png",
+        ["badtf.json"],
+    ),
     "preset and tf": (
-        ["render", "--sample", "--preset", "ct-bone", "--tf", "IN/badtf.json"],
+        ["render", "--sample", "phantom", "--preset", "ct-bone", "--tf", "IN/badtf.json"],
         "OUT/o.png",
         ["--tf"],
     ),
     "missing labels": (
-        ["render", "--sample", "--labels", "IN/none.nii.gz"],
+        ["render", "--sample", "phantom", "--labels", "IN/none.nii.gz"],
         "OUT/o.png",
         ["none.nii.gz"],
     ),
     "unsupported scan type": (["render", "IN/bad.json"], "OUT/o.png", ["bad.json"]),
-    "scan and sample": (["render", "IN/scan.npy", "--sample"], "OUT/o.png", ["--sample"]),
-    "size 0x10": (["render", "--sample", "--size", "0x10"], "OUT/o.png", ["0x10"]),
-    "size without x": (["render", "--sample", "--size", "10"], "OUT/o.png", ["10"]),
-    "zoom 0": (["render", "--sample", "--zoom", "0"], "OUT/o.png", ["zoom"]),
-    "elevation": (["render", "--sample", "--elevation", "100"], "OUT/o.png", ["elevation"]),
-    "halo size 0": (["render", "--sample", "--halo-size", "0"], "OUT/o.png", ["size_px", "0"]),
+    "scan and sample": (
+        ["render", "IN/scan.npy", "--sample"],
+        "OUT/o.png",
+        ["--sample", "phantom"],
+    ),
+    "size 0x10": (["render", "--sample", "phantom", "--size", "0x10"], "OUT/o.png", ["0x10"]),
+    "size without x": (["render", "--sample", "phantom", "--size", "10"], "OUT/o.png", ["10"]),
+    "zoom 0": (["render", "--sample", "phantom", "--zoom", "0"], "OUT/o.png", ["zoom"]),
+    "elevation": (
+        ["render", "--sample", "phantom", "--elevation", "100"],
+        "OUT/o.png",
+        ["elevation"],
+    ),
+    "halo size 0": (
+        ["render", "--sample", "phantom", "--halo-size", "0"],
+        "OUT/o.png",
+        ["size_px", "0"],
+    ),
     "opacity threshold 0": (
-        ["render", "--sample", "--opacity-threshold", "0"],
+        ["render", "--sample", "phantom", "--opacity-threshold", "0"],
         "OUT/o.png",
         ["opacity_threshold"],
     ),
     "bad structure color": (
-        ["render", "--sample", "--structure-color", "99"],  # not in the labels
+        ["render", "--sample", "phantom", "--structure-color", "99"],  # not in the labels
         "OUT/o.png",
         ["--structure-color"],
     ),
-    "bad pan": (["render", "--sample", "--pan", "1"], "OUT/o.png", ["pan"]),
-    "figure unknown preset": (["figure", "--sample", "--preset", "nope"], "OUT/f.png", ["nope"]),
-    "figure output not png": (["figure", "--sample"], "OUT/f.jpg", ["f.jpg"]),
+    "bad pan": (["render", "--sample", "phantom", "--pan", "1"], "OUT/o.png", ["pan"]),
+    "figure unknown preset": (
+        ["figure", "--sample", "phantom", "--preset", "nope"],
+        "OUT/f.png",
+        ["nope"],
+    ),
+    "figure output not png": (["figure", "--sample", "phantom"], "OUT/f.jpg", ["f.jpg"]),
     "scene camera not an object": (
         ["render", "--scene", "IN/cam_text.json"],
         "OUT/o.png",
@@ -562,7 +643,18 @@ def test_failed_render_does_not_clobber_existing_outputs(failure, tmp_path, caps
     png, npz, scene = tmp_path / "o.png", tmp_path / "o.npz", tmp_path / "o.json"
     for path in (png, npz, scene):
         path.write_bytes(b"sentinel " + path.name.encode())
-    rc = cli("render", "--sample", *failure, "-o", png, "--buffers", npz, "--save-scene", scene)
+    rc = cli(
+        "render",
+        "--sample",
+        "phantom",
+        *failure,
+        "-o",
+        png,
+        "--buffers",
+        npz,
+        "--save-scene",
+        scene,
+    )
     assert rc != 0
     assert len(capsys.readouterr().err.splitlines()) == 1
     for path in (png, npz, scene):
@@ -573,7 +665,7 @@ def test_failed_render_does_not_clobber_existing_outputs(failure, tmp_path, caps
 def test_successful_render_replaces_an_existing_output(tmp_path):
     png = tmp_path / "o.png"
     png.write_bytes(b"old")
-    assert cli("render", "--sample", "--size", "16x16", "-q", "-o", png) == 0
+    assert cli("render", "--sample", "phantom", "--size", "16x16", "-q", "-o", png) == 0
     assert read_png(png).shape == (16, 16, 3)
     assert [p.name for p in tmp_path.iterdir()] == ["o.png"]
 

@@ -16,6 +16,7 @@ def test_cli_render_and_figure_with_occlusion(tmp_path, capsys):
     argv = [
         "render",
         "--sample",
+        "phantom",
         "--size",
         "32x32",
         "--occlusion",
@@ -32,21 +33,25 @@ def test_cli_render_and_figure_with_occlusion(tmp_path, capsys):
     assert out.stat().st_size > 0
     assert json.loads(scene.read_text())["vicinity"]["operator"] == "hbao"
     fig = tmp_path / "f.png"
-    assert main(["figure", "--sample", "--size", "32x32", "--occlusion", "vom-plane",
+    assert main(["figure", "--sample", "phantom", "--size", "32x32", "--occlusion", "vom-plane",
                  "-o", str(fig), "-q"]) == 0  # fmt: skip
     assert fig.exists()
 
 
 def test_cli_bad_operator_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
-        main(["render", "--sample", "--occlusion", "nope", "-o", str(tmp_path / "x.png")])
+        main(
+            ["render", "--sample", "phantom", "--occlusion", "nope", "-o", str(tmp_path / "x.png")]
+        )
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "nope" in err
-    code = main(["compare", "--sample", "--operators", "vom,nope", "-o", str(tmp_path / "c.png")])
+    code = main(
+        ["compare", "--sample", "phantom", "--operators", "vom,nope", "-o", str(tmp_path / "c.png")]
+    )
     err = capsys.readouterr().err
     assert code == 1 and err.count("\n") == 1 and "unknown occlusion operator" in err
-    assert main(["render", "--sample", "--occlusion-size-mm", "-3", "-o",
+    assert main(["render", "--sample", "phantom", "--occlusion-size-mm", "-3", "-o",
                  str(tmp_path / "x.png")]) == 1  # fmt: skip
     assert capsys.readouterr().err.count("\n") == 1
 
@@ -56,6 +61,7 @@ def test_cli_compare_end_to_end(tmp_path, capsys):
     argv = [
         "compare",
         "--sample",
+        "phantom",
         "--size",
         "24x24",
         "--rays",

@@ -269,6 +269,6 @@ def test_cli_render_with_slicer_preset(tmp_path):
     path = tmp_path / "presets.xml"
     path.write_text(PRESETS)
     out = tmp_path / "out.png"
-    args = ["render", "--sample", "--tf", str(path), "--tf-name", "CT-Bone", "--size", "16x16",
-            "--backend", "reference", "-o", str(out), "-q"]  # fmt: skip
+    args = ["render", "--sample", "phantom", "--tf", str(path), "--tf-name", "CT-Bone",
+            "--size", "16x16", "--backend", "reference", "-o", str(out), "-q"]  # fmt: skip
     assert main(args) == 0 and out.is_file()

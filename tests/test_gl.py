@@ -398,7 +398,7 @@ def test_cli_backend_gl(tmp_path):
     from vomkit.cli import main
 
     out = tmp_path / "gl.png"
-    args = ["render", "--sample", "--size", "32x32", "-q", "-o"]
+    args = ["render", "--sample", "phantom", "--size", "32x32", "-q", "-o"]
     assert main([*args, str(out), "--backend", "gl"]) == 0
     assert main([*args, str(tmp_path / "cpu.png"), "--backend", "cpu"]) == 0
     from PIL import Image
@@ -415,7 +415,7 @@ def test_cli_without_moderngl_says_so_in_one_line(tmp_path):
         "sys.exit(main(sys.argv[1:]))\n"
     )
     out = str(tmp_path / "x.png")
-    run = [sys.executable, "-c", code, "render", "--sample", "--size", "8x8", "-o", out]
+    run = [sys.executable, "-c", code, "render", "--sample", "phantom", "--size", "8x8", "-o", out]
     gl = subprocess.run([*run, "--backend", "gl"], capture_output=True, text=True)
     assert gl.returncode == 1
     assert gl.stderr.count("\n") == 1 and "needs moderngl" in gl.stderr

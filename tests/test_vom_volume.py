@@ -287,12 +287,12 @@ def test_cli_render_and_figure_with_vom_volume(tmp_path):
 
     scene = tmp_path / "s.json"
     out = tmp_path / "r.png"
-    assert main(["render", "--sample", "--size", "40x40", "--no-shading", "--occlusion",
+    assert main(["render", "--sample", "phantom", "--size", "40x40", "--no-shading", "--occlusion",
                  "vom-volume", "--occlusion-size-mm", "12", "-o", str(out),
                  "--save-scene", str(scene), "-q"]) == 0  # fmt: skip
     saved = json.loads(scene.read_text())["vicinity"]
     assert saved["operator"] == "vom-volume" and saved["size_mm"] == 12.0
     fig = tmp_path / "f.png"
-    assert main(["figure", "--sample", "--size", "32x32", "--occlusion", "vom-volume",
+    assert main(["figure", "--sample", "phantom", "--size", "32x32", "--occlusion", "vom-volume",
                  "-o", str(fig), "-q"]) == 0  # fmt: skip
     assert out.stat().st_size > 0 and fig.stat().st_size > 0

@@ -12,6 +12,7 @@ import sys
 import warnings
 
 from ..errors import VomkitError, VomkitWarning
+from ..jit import compile_notices
 from .parser import build_parser
 from .scene_args import scene_from_args
 
@@ -25,8 +26,12 @@ def main(argv: list[str] | None = None) -> int:
     def one_line_warning(message, category, filename, lineno, file=None, line=None):
         print(f"vomkit {args.command}: warning: {message}", file=sys.stderr)
 
+    def say(line: str) -> None:
+        if not getattr(args, "quiet", False):
+            print(f"vomkit {args.command}: {line}", file=sys.stderr, flush=True)
+
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), compile_notices(say):
             warnings.simplefilter("always", VomkitWarning)
             warnings.showwarning = one_line_warning  # restored when the block ends
             return args.func(args)

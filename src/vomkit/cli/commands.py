@@ -76,14 +76,31 @@ def cmd_figure(args) -> int:
 def cmd_info(args) -> int:
     import json
 
-    from .. import io
+    from .. import data, io
     from ..io.summary import describe, format_text
 
-    options = load_options(args)
-    volume = io.load(args.scan, labels=args.labels, **options)
-    reader = io.reader_for(args.scan, **options)
-    info = describe(volume, format_name=reader.name, labels_source=args.labels)
-    print(json.dumps(info) if args.json else format_text(info))
+    if args.scan and args.sample:
+        raise ParameterError("give either a SCAN or --sample, not both")
+    if args.scan:
+        options = load_options(args)
+        volume = io.load(args.scan, labels=args.labels, **options)
+        format_name, sample = io.reader_for(args.scan, **options).name, None
+    else:
+        sample = data.get(args.sample or data.DEFAULT)
+        volume = data.load(sample.name)
+        if args.labels:
+            volume = io.load_labels(args.labels, volume)
+        format_name = "built-in scan"
+    built_in = None if args.labels or sample is None else "built in"
+    info = describe(volume, format_name=format_name, labels_source=args.labels or built_in)
+    if sample is not None:
+        info.update(sample=sample.name, attribution=sample.attribution, license=sample.license)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    print(format_text(info))
+    if sample is not None:
+        print(f"attribution  {sample.attribution}, {sample.license}")
     return 0
 
 
@@ -120,10 +137,15 @@ def cmd_view(args) -> int:
     from ..viewer import require_viewer, run_viewer
 
     require_viewer()
+    from .. import data
+
     scene = base_scene(args)
     volume, path, labels = load_volume(args, scene)
+    name = data.sample_name(path)
+    if name is not None and not args.scene and not labels:
+        scene = data.scene(name)
     scene = scene.replace(
-        volume=str(Path(path).resolve()) if path else None,
+        volume=path if name is not None else str(Path(path).resolve()),
         labels=str(Path(labels).resolve()) if labels else None,
     )
     backend = check_backend(args.backend)

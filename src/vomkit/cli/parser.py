@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from ..backends import ALIASES, CHOICES
+from ..data import DEFAULT, names
 from ..occlusion import OPERATOR_NAMES
 from . import commands, compare
 
@@ -53,10 +54,16 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
 
 
+def add_sample_option(p: argparse.ArgumentParser) -> None:
+    """``--sample [NAME]``: a scan built into vomkit (``vomkit.data``) instead of a file."""
+    p.add_argument("--sample", nargs="?", const=DEFAULT, choices=names(), metavar="NAME",
+                   help=f"a built-in scan: {', '.join(names())} (default {DEFAULT})")  # fmt: skip
+
+
 def add_scene_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scan", nargs="?", help="volume file or folder (see vomkit info --help)")
+    p.add_argument("scan", nargs="?", help=f"volume file or folder; none: --sample {DEFAULT}")
     add_input_options(p)
-    p.add_argument("--sample", action="store_true", help="render the built-in phantom")
+    add_sample_option(p)
     p.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     p.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
     p.add_argument("--save-scene", metavar="FILE", help="write every parameter as JSON")
@@ -142,7 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--json", metavar="FILE.json", help="also write the scores as JSON")
     cmp.set_defaults(func=compare.cmd_compare)
     i = sub.add_parser("info", help="what a scan (and label file) holds")
-    i.add_argument("scan", help="volume file or folder")
+    i.add_argument("scan", nargs="?", help=f"volume file or folder; none: --sample {DEFAULT}")
+    add_sample_option(i)
     i.add_argument("--labels", metavar="FILE", help="label map, .seg.nrrd or folder of masks")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     add_input_options(i)
@@ -156,7 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_input_options(c)
     c.set_defaults(func=commands.cmd_convert)
     v = sub.add_parser("view", help="interactive viewer in the browser (needs vomkit[viewer])")
-    v.add_argument("scan", nargs="?", help="volume file or folder; none: the built-in phantom")
+    v.add_argument("scan", nargs="?", help=f"volume file or folder; none: --sample {DEFAULT}")
+    add_sample_option(v)
     add_input_options(v)
     v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
@@ -167,5 +176,5 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
                    help="auto (GPU when a hardware OpenGL device is present, else cpu), "
                    "cpu, gl or reference")  # fmt: skip
-    v.set_defaults(func=commands.cmd_view, sample=False)
+    v.set_defaults(func=commands.cmd_view)
     return parser

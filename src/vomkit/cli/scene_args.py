@@ -54,14 +54,21 @@ def structure_ids(text: str, volume, what: str) -> tuple[int, ...]:
 
 
 def load_volume(args, scene):
+    """The scan the options (or the scene) name: ``(volume, path, labels path)``.
+
+    With no file, a built-in scan (``--sample NAME``, default ``cta-aorta``); its ``path`` is
+    then ``vomkit:NAME``, which is what a saved scene records.
+    """
+    from .. import data
+
     if args.scan and args.sample:
         raise ParameterError("give either a SCAN or --sample, not both")
-    path = args.scan or (None if args.sample else scene.volume)
+    path = args.scan or (data.PREFIX + args.sample if args.sample else scene.volume)
+    path = path or data.PREFIX + data.DEFAULT
     labels = args.labels or (scene.labels if not args.scan and not args.sample else None)
-    if path is None:
-        from ..phantom import cached_phantom
-
-        volume = cached_phantom()
+    name = data.sample_name(path)
+    if name is not None:
+        volume = data.load(name)
     else:
         from .. import io  # the readers, imported only when a file is read
 
@@ -91,11 +98,18 @@ def replace_option(params, changes: dict, *, option: str = "--", prefix: str = "
 
 
 def scene_from_args(args, volume, volume_path, labels_path):
+    from .. import data
     from ..scene import Scene, load_scene, parse_size
     from ..transfer import preset
     from ..transfer_files import load_transfer_function
 
-    scene = load_scene(args.scene) if args.scene else Scene()
+    name = data.sample_name(volume_path)
+    if args.scene:
+        scene = load_scene(args.scene)
+    elif name is not None and not labels_path:
+        scene = data.scene(name)  # the built-in scan's own view of it
+    else:
+        scene = Scene()
     ch: dict = {"volume": str(volume_path) if volume_path else None, "labels": labels_path}
     if args.size:
         ch["size"] = parse_size(args.size)

@@ -1,0 +1,64 @@
+"""The compile notices: one line per kernel group that numba really compiles."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from numba import njit
+
+from vomkit import jit
+
+
+def test_notice_names_the_group_and_its_time():
+    line = jit.notice("vomkit.raycast")
+    assert line.startswith("compiling the ray caster for first use") and "about 12 s" in line
+
+
+def test_groups_are_found_by_module():
+    class Fake:
+        def __init__(self, module):
+            self.py_func = type("F", (), {"__module__": module})
+
+    assert jit._group(Fake("vomkit.raycast.numba_backend")) == "vomkit.raycast"
+    assert jit._group(Fake("vomkit.vom.numba_backend")) == "vomkit.vom"
+    assert jit._group(Fake("vomkit.vomx")) is None
+    assert jit._group(Fake("numpy")) is None and jit._group(None) is None
+
+
+def test_a_compile_is_announced_once_and_a_foreign_one_not(monkeypatch):
+    said = []
+
+    def fresh(x):
+        return x + 1
+
+    kernel = njit(fresh)
+    monkeypatch.setitem(jit.GROUPS, "tests", ("a test kernel", 1))
+    monkeypatch.setattr(fresh, "__module__", "tests.test_jit")
+    with jit.compile_notices(said.append) as announced:
+        assert kernel(1) == 2
+        assert kernel(1.5) == 2.5  # a second compile of the same group: no second line
+    assert said == ["compiling a test kernel for first use (once per machine and voxel type): "
+                    "about 1 s"] and announced == {"tests"}  # fmt: skip
+    other = njit(lambda x: x * 2)
+    with jit.compile_notices(said.append):
+        assert other(3) == 6
+    assert len(said) == 1
+    kernel(2)  # outside the block: no listener left behind
+    assert len(said) == 1
+
+
+def test_the_cli_says_it_compiles_on_a_cold_cache_and_is_quiet_on_a_warm_one(tmp_path):
+    env_cold = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VOMKIT_CACHE_DIR": "none"}
+    cmd = [sys.executable, "-c",
+           "from vomkit.cli import main; import sys; sys.exit(main(sys.argv[1:]))",
+           "render", "--sample", "phantom", "--size", "16x16", "--no-halo", "--no-vicinity",
+           "-o", str(tmp_path / "a.png")]  # fmt: skip
+    import os
+
+    env = {**os.environ, **env_cold}
+    cold = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert cold.returncode == 0, cold.stderr
+    assert "compiling the ray caster for first use" in cold.stderr
+    warm = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert warm.returncode == 0 and "compiling" not in warm.stderr
