@@ -153,3 +153,26 @@ def cmd_view(args) -> int:
         volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser,
         backend=backend,
     )  # fmt: skip
+
+
+def cmd_warmup(args) -> int:
+    """``vomkit warmup``: compile the standard variants' kernels into numba's cache."""
+    import time
+
+    from ..warmup import DTYPES, FAMILIES, warmup
+
+    dtypes = tuple(t.strip() for t in args.dtypes.split(",") if t.strip())
+    unknown = sorted(set(dtypes) - set(DTYPES))
+    if unknown or not dtypes:
+        raise ParameterError(f"--dtypes: expected some of {','.join(DTYPES)}, got {args.dtypes!r}")
+    if not 1 <= args.jobs <= 64:
+        raise ParameterError("--jobs must be in [1, 64]")
+    if not args.quiet:
+        for family in FAMILIES:
+            print(f"compiling {family.description}")
+    t0 = time.perf_counter()
+    seconds = warmup(args.jobs, dtypes)
+    if not args.quiet:
+        each = ", ".join(f"{name} {s:.1f} s" for name, s in seconds.items())
+        print(f"compiled in {time.perf_counter() - t0:.1f} s ({each}); cached for every later run")
+    return 0

@@ -11,6 +11,7 @@ import argparse
 from ..backends import ALIASES, CHOICES
 from ..data import DEFAULT, names
 from ..occlusion import OPERATOR_NAMES
+from ..warmup import DTYPES
 from . import commands, compare
 
 EXIT_USAGE = 2
@@ -163,6 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     add_input_options(c)
     c.set_defaults(func=commands.cmd_convert)
+    w = sub.add_parser("warmup", help="compile the kernels once per machine (parallel processes)")
+    w.add_argument("--jobs", type=int, default=2, help="processes at a time (2)")
+    w.add_argument("--dtypes", metavar="T[,T...]", default=",".join(DTYPES),
+                   help=f"voxel types of the ray caster ({','.join(DTYPES)})")  # fmt: skip
+    w.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    w.set_defaults(func=commands.cmd_warmup)
     v = sub.add_parser("view", help="interactive viewer in the browser (needs vomkit[viewer])")
     v.add_argument("scan", nargs="?", help=f"volume file or folder; none: --sample {DEFAULT}")
     add_sample_option(v)
