@@ -7,6 +7,7 @@ with shuffled file names and InstanceNumbers, so only the positions can order th
 from __future__ import annotations
 
 import io
+import json
 import random
 import tempfile
 import warnings
@@ -25,6 +26,7 @@ from pydicom.uid import (  # noqa: E402
     BasicTextSRStorage,
     CTImageStorage,
     EnhancedCTImageStorage,
+    EnhancedMRImageStorage,
     ExplicitVRLittleEndian,
     RLELossless,
     generate_uid,
@@ -243,7 +245,9 @@ def test_mixed_sizes_and_orientations_refused(tmp_path):
     write_series(tmp_path / "a", small_volume(shape=(3, 4, 3)))
     ds = slice_dataset(small_volume(shape=(1, 5, 3))[0], (10.0, -20.0, 34.5))
     ds.save_as(tmp_path / "a" / "odd.dcm", enforce_file_format=True)
-    with pytest.raises(LoadError, match=r"mixes image sizes.*4x3.*5x3"):
+    with pytest.raises(
+        LoadError, match=r"mixes image sizes.*3 slice\(s\) are 4x3 but odd.dcm 5x3$"
+    ):
         read_dicom(tmp_path / "a")
     write_series(tmp_path / "b", small_volume(shape=(3, 4, 3)))
     r, c = oblique_axes(10)
@@ -305,8 +309,8 @@ def test_truncated_and_random_files(tmp_path):
 
 def test_memory_refused_before_decoding(tmp_path, monkeypatch):
     write_series(tmp_path, small_volume())
-    monkeypatch.setattr("vomkit.io._common.available_memory", lambda: 100)
-    with pytest.raises(LoadError, match="does not fit"):
+    monkeypatch.setattr("vomkit.io._memory.available_memory", lambda: 100)
+    with pytest.raises(LoadError, match="over the memory limit.*--downsample"):
         read_dicom(tmp_path)
 
 
@@ -524,3 +528,204 @@ def test_cli_prints_warnings_as_one_line_and_allow_gaps_reaches_the_reader(tmp_p
     warned = [line for line in out.err.splitlines() if "warning" in line]
     assert len(warned) == 1 and "missing slice" in warned[0]
     assert "Traceback" not in out.err
+
+
+# --- images without plane positions, mixed sizes, downsampling, the memory limit --------------
+
+
+def enhanced_mr_without_geometry(stored: np.ndarray, *, shared: Dataset | None = None, **top):
+    """An Enhanced MR image without plane positions: frames, pixels and ``top`` elements."""
+    ds = new_dataset(EnhancedMRImageStorage, "mr")
+    ds.SeriesInstanceUID = generate_uid()
+    ds.Modality = "MR"
+    ds.NumberOfFrames = len(stored)
+    ds.Rows, ds.Columns = stored.shape[1:]
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+    for keyword, value in top.items():
+        setattr(ds, keyword, value)
+    if shared is not None:
+        ds.SharedFunctionalGroupsSequence = Sequence([shared])
+    ds.PixelData = np.ascontiguousarray(stored).astype("<u2").tobytes()
+    return ds
+
+
+def one_warning(record) -> str:
+    messages = [str(w.message) for w in record if issubclass(w.category, VomkitWarning)]
+    assert len(messages) == 1, messages
+    assert "\n" not in messages[0]
+    return messages[0]
+
+
+@pytest.mark.parametrize(
+    ("top", "shared_measures", "spacing", "said"),
+    [
+        (
+            {"PixelSpacing": [0.8, 0.7], "SpacingBetweenSlices": 3.0, "SliceThickness": 2.0},
+            None,
+            (0.7, 0.8, 3.0),
+            "3 mm slice step from SpacingBetweenSlices, 0.7 x 0.8 mm pixels from PixelSpacing",
+        ),
+        ({"SliceThickness": 2.0}, None, (1.0, 1.0, 2.0), "from SliceThickness, 1 x 1 mm pixels"),
+        ({}, {"PixelSpacing": [0.5, 0.4], "SliceThickness": 4.0}, (0.4, 0.5, 4.0), "0.4 x 0.5"),
+        ({}, None, (1.0, 1.0, 1.0), "1 mm slice step 1 mm, no SliceThickness"),
+    ],
+)
+def test_multiframe_without_plane_positions_loads_on_assumed_geometry(
+    tmp_path, top, shared_measures, spacing, said
+):
+    stored = small_volume()
+    shared = None
+    if shared_measures is not None:
+        measures, shared = Dataset(), Dataset()
+        for keyword, value in shared_measures.items():
+            setattr(measures, keyword, value)
+        shared.PixelMeasuresSequence = Sequence([measures])
+    path = tmp_path / "mr.dcm"
+    enhanced_mr_without_geometry(stored, shared=shared, **top).save_as(
+        path, enforce_file_format=True
+    )
+    with pytest.warns(VomkitWarning) as record:
+        volume = load(path)
+    message = one_warning(record)
+    assert message.startswith(f"{path}: a multi-frame image (5 frames) without per-frame")
+    assert said in message and "identity orientation" in message
+    assert_frames = np.testing.assert_array_equal
+    assert_frames(volume.data, stored)  # frames in file order
+    want = LPS_TO_RAS @ np.diag([*spacing, 1.0])
+    np.testing.assert_allclose(volume.affine, want + 0.0, atol=1e-9)
+    assert said in volume.geometry_assumed
+
+
+def test_pydicom_emri_small_loads_with_a_warning():
+    from pydicom.data import get_testdata_file
+
+    path = get_testdata_file("emri_small.dcm", download=False)
+    if path is None:
+        pytest.skip("pydicom's emri_small.dcm is not installed (it is downloaded on demand)")
+    with pytest.warns(VomkitWarning, match="geometry assumed"):
+        volume = load(path)
+    assert volume.geometry_assumed and volume.shape[0] == 10
+
+
+def test_info_reports_the_assumed_geometry(tmp_path, capsys):
+    from vomkit.cli import main
+
+    path = tmp_path / "mr.dcm"
+    enhanced_mr_without_geometry(small_volume(), SliceThickness=2.5).save_as(
+        path, enforce_file_format=True
+    )
+    assert main(["info", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert "2.5 mm slice step from SliceThickness" in info["geometry_assumed"]
+    assert main(["info", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert any(
+        line.startswith("geometry     assumed (frames in file order, 2.5 mm") for line in lines
+    )
+    # A positioned series says nothing about geometry.
+    write_series(tmp_path / "s", small_volume())
+    assert main(["info", str(tmp_path / "s"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["geometry_assumed"] is None
+
+
+def drop_positions(paths: list[Path], **changes) -> None:
+    for p in paths:
+        ds = pydicom.dcmread(p)
+        del ds.ImagePositionPatient
+        for keyword, value in changes.items():
+            setattr(ds, keyword, value)
+        ds.save_as(p, enforce_file_format=True)
+
+
+def test_slices_without_positions_are_ordered_by_instance_number(tmp_path):
+    stored = small_volume()
+    paths = write_series(tmp_path, stored, seed=3)
+    drop_positions(paths, SliceThickness=2.5)
+    numbers = [pydicom.dcmread(p).InstanceNumber for p in paths]  # slice k's number
+    assert numbers != sorted(numbers)  # shuffled, so positions and numbers disagree
+    with pytest.warns(VomkitWarning) as record:
+        volume = read_dicom(tmp_path)
+    message = one_warning(record)
+    assert "5 of 5 slices have no ImagePositionPatient" in message
+    assert "InstanceNumber order, 2.5 mm slice step from SliceThickness" in message
+    np.testing.assert_array_equal(volume.data, stored[np.argsort(numbers)].astype(np.int32) - 1024)
+    assert_allclose = np.testing.assert_allclose
+    assert_allclose(volume.spacing, (0.7, 0.8, 2.5))
+    assert "from ImageOrientationPatient orientation" in volume.geometry_assumed
+
+
+def test_slices_without_positions_or_with_repeated_numbers_are_refused(tmp_path):
+    paths = write_series(tmp_path / "a", small_volume(shape=(3, 4, 3)))
+    drop_positions(paths)
+    ds = pydicom.dcmread(paths[1])
+    del ds.InstanceNumber
+    ds.save_as(paths[1], enforce_file_format=True)
+    with pytest.raises(LoadError, match=f"{paths[1].name} has neither ImagePositionPatient"):
+        read_dicom(tmp_path / "a")
+    paths = write_series(tmp_path / "b", small_volume(shape=(3, 4, 3)))
+    drop_positions(paths, InstanceNumber=7)
+    with pytest.raises(LoadError, match="share InstanceNumber 7"):
+        read_dicom(tmp_path / "b")
+
+
+def test_mixed_sizes_name_a_few_odd_slices_and_their_sizes(tmp_path):
+    folder = tmp_path / "s"
+    write_series(folder, small_volume(shape=(6, 4, 3)))
+    for k, rows in enumerate((5, 6, 5, 5, 2)):
+        ds = slice_dataset(small_volume(shape=(1, rows, 3))[0], (10.0, -20.0, 40.0 + k))
+        ds.save_as(folder / f"odd{k}.dcm", enforce_file_format=True)
+    with pytest.raises(LoadError) as info:
+        read_dicom(folder)
+    message = str(info.value)
+    assert "6 slice(s) are 4x3 but odd0.dcm 5x3, odd1.dcm 6x3, odd2.dcm 5x3 and 2 more" in message
+    assert "odd4.dcm" not in message and "\n" not in message
+
+
+def test_downsample_skips_slices_before_decoding(tmp_path):
+    stored = small_volume(shape=(5, 7, 6))
+    paths = write_series(tmp_path, stored, intercept=0)
+    full = read_dicom(tmp_path)
+    # Slice 1 (by position) is never decoded with downsample=2: its broken pixels go unseen.
+    ds = pydicom.dcmread(paths[1])
+    ds.PixelData = ds.PixelData[:10]
+    ds.save_as(paths[1], enforce_file_format=True)
+    with pytest.raises(LoadError, match=paths[1].name):
+        read_dicom(tmp_path)
+    half = load(tmp_path, downsample=2)
+    np.testing.assert_array_equal(half.data, full.data[::2, ::2, ::2])
+    assert half.shape == (3, 4, 3)
+    np.testing.assert_allclose(half.affine[:3, :3], full.affine[:3, :3] * 2)
+    np.testing.assert_allclose(half.affine[:3, 3], full.affine[:3, 3])
+
+
+def test_downsample_of_a_resampled_series_and_of_a_multiframe(tmp_path):
+    stored = small_volume(shape=(5, 7, 6))
+    write_series(tmp_path / "u", stored, positions=np.array([0.0, 1.0, 2.1, 3.0, 4.0]))
+    with pytest.warns(VomkitWarning, match="uneven"):
+        full = read_dicom(tmp_path / "u")
+    with pytest.warns(VomkitWarning, match="uneven"):
+        half = read_dicom(tmp_path / "u", downsample=2)
+    np.testing.assert_allclose(half.data, full.data[::2, ::2, ::2])
+    np.testing.assert_allclose(half.affine[:3, :3], full.affine[:3, :3] * 2)
+    r, c = oblique_axes(35)
+    enhanced_dataset(stored, r, c, (1.0, 2.0, 3.0), 2.5, [3, 0, 4, 1, 2]).save_as(
+        tmp_path / "e.dcm", enforce_file_format=True
+    )
+    full, third = load(tmp_path / "e.dcm"), load(tmp_path / "e.dcm", downsample=3)
+    np.testing.assert_array_equal(third.data, full.data[::3, ::3, ::3])
+    np.testing.assert_allclose(third.affine[:3, :3], full.affine[:3, :3] * 3)
+
+
+def test_memory_limit_keyword_and_environment_variable(tmp_path, monkeypatch):
+    write_series(tmp_path, small_volume(shape=(8, 16, 16)))  # 2048 voxels, int16 + 1 byte
+    with pytest.raises(LoadError) as info:
+        load(tmp_path, memory_limit="2KB")
+    message = str(info.value)
+    assert "over the memory limit of 0 MiB (memory_limit)" in message
+    assert "--downsample 2 (downsample=2" in message and "crop it" in message
+    assert load(tmp_path, memory_limit="2KB", downsample=2).shape == (4, 8, 8)
+    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", "4kb")
+    with pytest.raises(LoadError, match=r"\(VOMKIT_MEMORY_LIMIT\)"):
+        load(tmp_path)
+    assert load(tmp_path, memory_limit="1MB").shape == (8, 16, 16)  # the keyword wins

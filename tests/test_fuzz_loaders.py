@@ -1,11 +1,13 @@
 """Property-based: corrupted headers and truncated files give a Volume or a LoadError, never
-another exception (each loader's own guards, or reader_errors, must catch what libraries throw).
+another exception (each loader's own guards, or reader_errors, must catch what libraries throw);
+degenerate data (NaN, inf, constant, thin, odd label ids) load and render, or fail in one line.
 """
 
 from __future__ import annotations
 
 import gzip
 import io
+import warnings
 from pathlib import Path
 
 import metaimageio
@@ -17,7 +19,7 @@ import tifffile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vomkit.errors import LoadError
+from vomkit.errors import LoadError, VomkitWarning
 from vomkit.io import load
 from vomkit.volume import Volume
 
@@ -104,15 +106,21 @@ FORMATS = {
 }
 
 
-def _load_is_volume_or_load_error(path: Path, **options) -> None:
+def _load_is_volume_or_load_error(path: Path, **options) -> Volume | None:
     try:
-        volume = load(path, **options)
+        with warnings.catch_warnings(record=True) as record:
+            warnings.simplefilter("always")
+            volume = load(path, **options)
     except LoadError as exc:
         message = str(exc)
         assert "\n" not in message
         assert message.startswith(str(path)) or "/" in message
-        return
+        return None
     assert isinstance(volume, Volume)
+    for w in record:  # e.g. NaN voxels replaced: a one-line VomkitWarning naming the file
+        assert issubclass(w.category, VomkitWarning), w
+        assert "\n" not in str(w.message) and str(path) in str(w.message)
+    return volume
 
 
 @pytest.mark.parametrize("fmt", sorted(FORMATS))
@@ -176,3 +184,72 @@ def test_metaimage_with_random_header_fields(tmp_path_factory, fields):
     path = tmp_path_factory.mktemp("mhaf") / "a.mha"
     path.write_bytes(("\n".join(lines) + "\n").encode() + bytes(64))
     _load_is_volume_or_load_error(path)
+
+
+_SPECIAL = [np.nan, np.inf, -np.inf, 0.0, 1.0, -1e30, 1e30, 3e38]
+
+
+@st.composite
+def degenerate_arrays(draw) -> np.ndarray:
+    """Small (z, y, x) arrays: constant or random, with NaN/inf voxels, axes of 1 voxel."""
+    shape = draw(st.tuples(st.integers(1, 4), st.integers(1, 4), st.integers(1, 4)))
+    dtype = draw(st.sampled_from(["float32", "float64", "int16", "uint8"]))
+    if draw(st.booleans()):
+        array = np.full(shape, draw(st.integers(0, 200)), dtype=dtype)
+    else:
+        array = np.random.default_rng(draw(st.integers(0, 99))).integers(0, 200, shape)
+        array = array.astype(dtype)
+    if array.dtype.kind == "f":
+        for _ in range(draw(st.integers(0, 3))):
+            index = tuple(draw(st.integers(0, n - 1)) for n in shape)
+            array[index] = draw(st.sampled_from(_SPECIAL))
+    return array
+
+
+def _renders(volume: Volume) -> None:
+    import vomkit
+
+    image = vomkit.render(volume, size=(16, 16)).image
+    assert image.shape == (16, 16, 3) and np.isfinite(image).all()
+
+
+@FUZZ
+@given(array=degenerate_arrays(), suffix=st.sampled_from([".npy", ".nii"]))
+def test_degenerate_data_renders_or_fails_in_one_line(tmp_path_factory, array, suffix):
+    path = tmp_path_factory.mktemp("degenerate") / f"v{suffix}"
+    if suffix == ".npy":
+        np.save(path, array)
+    else:
+        nib.save(nib.Nifti1Image(array.T, np.eye(4)), path)
+    volume = _load_is_volume_or_load_error(path)
+    if volume is not None:
+        assert np.isfinite(volume.data).all()
+        _renders(volume)
+
+
+@FUZZ
+@given(
+    ids=st.lists(
+        st.sampled_from([0, 1, 7, -1, -(2**40), 2**31 - 1, 2**31, 2**32, 2**62]), min_size=1
+    ),
+    dtype=st.sampled_from(["int64", "float64", "int32"]),
+)
+def test_label_ids_of_any_size_load_or_fail_in_one_line(tmp_path_factory, ids, dtype):
+    from vomkit.io import load_labels
+    from vomkit.volume import volume_from_array
+
+    image = volume_from_array(ZYX.astype(np.float32), source="image")
+    labels = np.zeros(ZYX.shape, dtype=np.int64)
+    labels.flat[: len(ids)] = ids
+    if dtype == "int32":
+        labels = np.clip(labels, -(2**31), 2**31 - 1)
+    path = tmp_path_factory.mktemp("ids") / "labels.npy"
+    np.save(path, labels.astype(dtype))
+    try:
+        paired = load_labels(path, image)
+    except LoadError as exc:
+        assert str(exc).startswith(f"{path}: label ids must") and "\n" not in str(exc)
+        assert labels.min() < 0 or labels.max() > 2**31 - 1
+        return
+    assert 0 <= labels.min() and labels.max() <= 2**31 - 1
+    _renders(paired)

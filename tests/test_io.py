@@ -12,7 +12,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 import vomkit.io as vio
-from vomkit.errors import LoadError
+from vomkit.errors import LoadError, ParameterError, VomkitError, VomkitWarning
 from vomkit.io import Reader, load, load_labels
 from vomkit.io.numpy_format import read_npy
 from vomkit.volume import Structure, Volume
@@ -342,10 +342,12 @@ def _four_d(tmp_path):
     return save_nifti(tmp_path / "series.nii.gz", np.stack([ARRAY_XYZ] * 2, axis=-1))
 
 
-def _nan(tmp_path):
-    array = ARRAY_XYZ.astype(np.float32)
-    array[1, 1, 1] = np.nan
-    return save_nifti(tmp_path / "nan.nii.gz", array)
+def _all_nan(tmp_path):
+    return save_nifti(tmp_path / "nan.nii.gz", np.full(SHAPE_XYZ, np.nan, np.float32))
+
+
+def _thin(tmp_path):
+    return save_nifti(tmp_path / "thin.nii.gz", ARRAY_XYZ[:, :, :1])
 
 
 def _complex(tmp_path):
@@ -383,7 +385,8 @@ BAD_INPUT = [
     (_nrrd_magic_then_garbage, "malformed NRRD header"),
     (_two_d, "expected a 3-D volume, got 2-D data of size 4 x 5"),
     (_four_d, "expected a 3-D volume, got 4-D data"),
-    (_nan, "NaN"),
+    (_all_nan, "all 120 voxels are NaN or infinite: nothing to render"),
+    (_thin, r"shape \(1, 5, 4\) \(z, y, x\) is too thin to render"),
     (_complex, "unsupported voxel type complex64"),
     (_detached_without_data_file, "its data file .*lost.raw does not exist"),
     (_short_nrrd_data, "not a readable NRRD file: Size of the data"),
@@ -435,10 +438,12 @@ def test_volume_too_large_for_memory_is_refused_before_reading(tmp_path, monkeyp
         nrrd.write(str(path), ARRAY_XYZ)
     else:
         save_nifti(path, ARRAY_XYZ)
-    monkeypatch.setattr(vio._common, "available_memory", lambda: 100)
-    with pytest.raises(LoadError, match="does not fit in the 0 MiB of memory") as info:
+    monkeypatch.setattr(vio._memory, "available_memory", lambda: 100)
+    with pytest.raises(
+        LoadError, match="over the memory limit of 0 MiB .half of the 0 MiB"
+    ) as info:
         load(path)
-    assert str(path) in str(info.value)
+    assert str(path) in str(info.value) and "--downsample" in str(info.value)
 
 
 @pytest.mark.skipif(
@@ -527,3 +532,221 @@ def test_nrrd_header_with_nan_sizes_is_a_load_error(tmp_path):
     path.write_bytes(path.read_bytes().replace(b"sizes: 3 3 3", b"sizes: nan"))
     with pytest.raises(LoadError, match="nan.nrrd"):
         load(path)
+
+
+# --- downsampling, the memory estimate, degenerate data -----------------------------------------
+
+
+def _write_every_format(folder: Path, array_xyz: np.ndarray) -> dict[str, tuple[Path, dict]]:
+    """The array in each format that takes ``downsample``, with the options to read it."""
+    import metaimageio
+    import tifffile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    zyx = np.ascontiguousarray(array_xyz.T)
+    nrrd.write(str(folder / "v.nrrd"), array_xyz)
+    np.save(folder / "v.npy", zyx)
+    zyx.astype("<i2").tofile(folder / "v.raw")
+    metaimageio.write(folder / "v.mha", zyx)
+    tifffile.imwrite(folder / "v.tif", zyx)
+    raw = {"shape": array_xyz.shape, "dtype": "int16"}
+    return {
+        "nifti": (save_nifti(folder / "v.nii.gz", array_xyz), {}),
+        "nrrd": (folder / "v.nrrd", {}),
+        "npy": (folder / "v.npy", {}),
+        "raw": (folder / "v.raw", raw),
+        "metaimage": (folder / "v.mha", {}),
+        "tiff": (folder / "v.tif", {}),
+    }
+
+
+@pytest.mark.parametrize("fmt", ["nifti", "nrrd", "npy", "raw", "metaimage", "tiff"])
+@pytest.mark.parametrize("factor", [2, 3])
+def test_downsample_keeps_every_nth_voxel_and_scales_the_affine(tmp_path, fmt, factor):
+    array = np.arange(7 * 8 * 9, dtype=np.int16).reshape(7, 8, 9)
+    path, options = _write_every_format(tmp_path, array)[fmt]
+    full = load(path, **options)
+    small = load(path, downsample=factor, **options)
+    assert_array_equal(small.data, full.data[::factor, ::factor, ::factor])
+    # Voxel (1, 1, 1) of the small grid is voxel (n, n, n) of the full one, in the world too.
+    assert_allclose(small.affine @ [1, 1, 1, 1], full.affine @ [factor, factor, factor, 1])
+    assert_allclose(small.spacing, np.array(full.spacing) * factor)
+
+
+def test_downsample_of_a_tiff_folder_skips_files(tmp_path):
+    import tifffile
+
+    folder = tmp_path / "pages"
+    folder.mkdir()
+    zyx = np.arange(5 * 6 * 7, dtype=np.uint16).reshape(5, 6, 7)
+    for k, page in enumerate(zyx):
+        tifffile.imwrite(folder / f"p{k}.tif", page)
+    (folder / "p3.tif").write_bytes(b"not a tiff")  # skipped with downsample=2: never read
+    with pytest.raises(LoadError, match="p3.tif"):
+        load(folder)
+    assert_array_equal(load(folder, downsample=2).data, zyx[::2, ::2, ::2])
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, "two", True])
+def test_downsample_must_be_a_whole_number_of_at_least_1(tmp_path, bad):
+    path = save_nifti(tmp_path / "v.nii.gz", ARRAY_XYZ)
+    with pytest.raises(LoadError, match="downsample must be a whole number >= 1") as info:
+        load(path, downsample=bad)
+    assert str(info.value).startswith(str(path))
+
+
+def test_downsample_that_leaves_one_voxel_is_too_thin(tmp_path):
+    path = save_nifti(tmp_path / "v.nii.gz", ARRAY_XYZ)  # 4 x 5 x 6
+    with pytest.raises(LoadError, match="too thin to render"):
+        load(path, downsample=4)
+
+
+def test_cli_downsample_reaches_the_reader(tmp_path, capsys):
+    import json
+
+    from vomkit.cli import main
+
+    path = save_nifti(tmp_path / "v.nii.gz", ARRAY_XYZ)
+    assert main(["info", str(path), "--downsample", "2", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["dimensions"] == [2, 3, 3]
+    assert info["spacing"] == [2.0, 2.0, 4.0]
+
+
+def test_memory_estimate_counts_the_voxels_and_what_the_renderer_keeps(tmp_path, monkeypatch):
+    from vomkit.io._memory import check_memory, parse_size, rendered_bytes
+
+    assert rendered_bytes((10, 10, 10), 2) == 3000  # int16 + the uint8 cell grid
+    assert parse_size("8GB") == 8 * 10**9 and parse_size("500MB") == 500 * 10**6
+    assert parse_size("2GiB") == 2 * 2**30 and parse_size("1.5k") == 1500
+    assert parse_size(4096) == 4096
+    for bad in ("lots", "-1GB", "0"):
+        with pytest.raises(ParameterError, match="memory limit"):
+            parse_size(bad)
+    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", "3000")
+    check_memory("v", (10, 10, 10), 2)  # exactly at the limit: accepted
+    with pytest.raises(LoadError, match=r"v: the volume \(10 x 10 x 11 voxels\) needs about"):
+        check_memory("v", (10, 10, 11), 2)
+    check_memory("v", (20, 20, 20), 2, downsample=2)
+    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", "plenty")
+    with pytest.raises(ParameterError, match="VOMKIT_MEMORY_LIMIT 'plenty'"):
+        load(save_nifti(tmp_path / "v.nii.gz", ARRAY_XYZ))
+
+
+def test_memory_limit_applies_to_every_format(tmp_path):
+    array = np.arange(7 * 8 * 9, dtype=np.int16).reshape(7, 8, 9)  # 504 voxels x 3 bytes
+    for fmt, (path, options) in _write_every_format(tmp_path, array).items():
+        with pytest.raises(LoadError, match="over the memory limit") as info:
+            load(path, memory_limit=1000, **options)
+        assert str(info.value).startswith(str(path)), fmt
+        assert load(path, memory_limit=1000, downsample=2, **options).shape == (5, 4, 4)
+
+
+def _nan_and_inf_array() -> np.ndarray:
+    array = ARRAY_XYZ.astype(np.float32)
+    array[1, 1, 1] = np.nan
+    array[2, 2, 2] = np.inf
+    array[0, 1, 2] = -np.inf
+    return array
+
+
+def test_nan_and_inf_are_replaced_with_a_warning_and_render(tmp_path):
+    import vomkit
+
+    path = save_nifti(tmp_path / "nan.nii.gz", _nan_and_inf_array())
+    with pytest.warns(VomkitWarning) as record:
+        volume = load(path)
+    (message,) = (str(w.message) for w in record)
+    assert message == (
+        f"{path}: 3 NaN or infinite voxel(s) of 120 replaced (NaN and -inf by the lowest "
+        "finite value 0, +inf by the highest 119)"
+    )
+    data_xyz = volume.data.T
+    assert data_xyz[1, 1, 1] == 0 and data_xyz[0, 1, 2] == 0 and data_xyz[2, 2, 2] == 119
+    assert np.isfinite(volume.data).all()
+    image = vomkit.render(volume, size=(16, 16)).image
+    assert image.shape == (16, 16, 3) and np.isfinite(image).all()
+
+
+def test_nan_in_an_array_is_a_one_line_error_before_rendering():
+    from vomkit import volume_from_array
+
+    with pytest.raises(VomkitError, match="^<array>: the volume contains NaN or infinite values$"):
+        volume_from_array(_nan_and_inf_array().T)
+
+
+@pytest.mark.parametrize(
+    "array",
+    [
+        np.full((4, 5, 6), 7, np.int16),
+        np.zeros((4, 5, 6), np.float32),
+        np.full((4, 5, 6), -1e6, np.float64),
+        np.full((2, 2, 2), 255, np.uint8),
+    ],
+    ids=["int16", "float32-zero", "float64-large", "uint8-2x2x2"],
+)
+def test_constant_and_small_volumes_load_and_render(tmp_path, array):
+    import vomkit
+
+    path = tmp_path / "c.npy"
+    np.save(path, array)
+    volume = load(path)
+    assert volume.value_range == (float(array.flat[0]),) * 2
+    image = vomkit.render(volume, size=(16, 16)).image
+    assert np.isfinite(image).all()
+
+
+@pytest.mark.parametrize(
+    ("array", "problem"),
+    [
+        (np.ones((1, 5, 6), np.float32), "too thin to render"),
+        (np.array([1e308, -1e308] * 60).reshape(4, 5, 6), "cannot be rendered"),
+        (np.full((4, 5, 6), 2**63, np.uint64), "cannot be rendered"),
+        (np.full((4, 5, 6), 1e30), "cannot be rendered"),
+    ],
+    ids=["one-slice", "range-overflows", "uint64-constant-beyond-2**53", "float-constant"],
+)
+def test_unrenderable_volumes_are_one_line_errors(tmp_path, array, problem):
+    from vomkit import volume_from_array
+
+    path = tmp_path / "v.npy"
+    np.save(path, array)
+    with pytest.raises(LoadError, match=problem) as info:
+        load(path)
+    assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
+    with pytest.raises(VomkitError, match=f"^<array>: .*{problem}"):
+        volume_from_array(array)
+
+
+@pytest.mark.parametrize(
+    ("ids", "dtype"),
+    [
+        (-1, np.int16),
+        (2**31, np.uint32),
+        (2**40, np.int64),
+        (2**63, np.uint64),
+        (2**33, np.float64),
+    ],
+)
+def test_label_ids_out_of_range_are_refused_on_load_and_render(tmp_path, ids, dtype):
+    import vomkit
+
+    image = make_image(tmp_path)
+    labels = np.zeros(image.shape, dtype=dtype)
+    labels[1, 1, 1] = ids
+    path = tmp_path / "ids.npy"
+    np.save(path, labels)
+    with pytest.raises(LoadError, match="label ids must") as info:
+        load_labels(path, image)
+    assert str(info.value).startswith(str(path))
+    with pytest.raises(VomkitError, match=r"label ids must lie in 0 \.\. 2\*\*31 - 1"):
+        vomkit.render(image.with_labels(labels), size=(16, 16))
+
+
+def test_largest_label_id_renders(tmp_path):
+    import vomkit
+
+    image = make_image(tmp_path)
+    labels = np.full(image.shape, 2**31 - 1, dtype=np.int64)
+    frame = vomkit.render(image.with_labels(labels), size=(16, 16))
+    assert set(np.unique(frame.ids)) <= {0, 2**31 - 1}

@@ -20,6 +20,8 @@ import numpy as np
 from .errors import VomkitError
 
 _LABEL_DTYPES = (np.uint8, np.uint16, np.int16, np.int32, np.uint32, np.int64, np.int8)
+# Structure ids travel through int32 buffers (``RayBuffers.ids``): larger ids would wrap.
+_MAX_LABEL_ID = np.iinfo(np.int32).max
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,9 @@ class Volume:
         labels: optional integer array of ``data.shape``; 0 = unlabeled.
         structures: names and colors for label ids (may be empty; ids not listed are unnamed).
         source: where the volume came from (a path or a description), for messages.
+        geometry_assumed: None when the file gave the geometry; else one line saying what
+            the reader assumed (e.g. a DICOM image without plane positions: spacing,
+            orientation, slice order), which ``vomkit info`` reports.
     """
 
     data: np.ndarray
@@ -48,6 +53,7 @@ class Volume:
     labels: np.ndarray | None = None
     structures: tuple[Structure, ...] = ()
     source: str = "<array>"
+    geometry_assumed: str | None = None
 
     def __post_init__(self) -> None:
         data = np.asarray(self.data)
@@ -68,6 +74,8 @@ class Volume:
         if np.issubdtype(data.dtype, np.floating) and not np.isfinite(data).all():
             raise VomkitError(f"{self.source}: the volume contains NaN or infinite values")
         object.__setattr__(self, "data", data)
+        if data.dtype.kind == "f" or data.dtype.itemsize == 8:
+            self._check_range()
 
         affine = np.asarray(self.affine, dtype=np.float64)
         if affine.shape != (4, 4) or not np.isfinite(affine).all():
@@ -83,6 +91,11 @@ class Volume:
                     f"{self.source}: label volume of shape {labels.shape} (z, y, x) does not "
                     f"share the image grid {data.shape}"
                 )
+            if labels.size and (labels.min() < 0 or labels.max() > _MAX_LABEL_ID):
+                raise VomkitError(
+                    f"{self.source}: label ids must lie in 0 .. 2**31 - 1 (found "
+                    f"{labels.min()} .. {labels.max()})"
+                )
             if not np.issubdtype(labels.dtype, np.integer):
                 if np.issubdtype(labels.dtype, np.floating) and np.all(np.mod(labels, 1) == 0):
                     labels = labels.astype(np.int32)
@@ -93,6 +106,16 @@ class Volume:
             if labels.dtype.byteorder not in ("=", "|") or labels.dtype not in _LABEL_DTYPES:
                 labels = labels.astype(np.int32)
             object.__setattr__(self, "labels", np.ascontiguousarray(labels))
+
+    def _check_range(self) -> None:
+        """Refuse values the transfer-function table cannot span (float64 or 64-bit ints)."""
+        lo, hi = self.value_range
+        span = hi - lo
+        if not np.isfinite(span) or (span == 0 and lo + 1.0 == lo):
+            raise VomkitError(
+                f"{self.source}: values {lo:g} .. {hi:g} cannot be rendered (the range "
+                "overflows, or a constant beyond 2**53 has no resolution); rescale the data"
+            )
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -119,6 +142,7 @@ class Volume:
             labels=labels,
             structures=structures,
             source=self.source,
+            geometry_assumed=self.geometry_assumed,
         )
 
     def structure(self, sid: int) -> Structure | None:

@@ -51,6 +51,8 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--dtype", help="raw file: voxel type, e.g. uint16, int16, float32")
     g.add_argument("--endian", choices=("little", "big"), help="raw file: byte order")
     g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
+    g.add_argument("--downsample", type=int, metavar="N",
+                   help="keep every N-th voxel along each axis (large scans)")  # fmt: skip
 
 
 def add_scene_options(p: argparse.ArgumentParser) -> None:

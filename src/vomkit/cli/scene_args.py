@@ -13,7 +13,7 @@ from ..params import parse_color
 
 
 def load_options(args) -> dict:
-    keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset")
+    keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset", "downsample")
     return {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
 
 

@@ -24,6 +24,8 @@ import numpy as np
 from ..errors import LoadError
 from ..volume import Structure, Volume
 from . import tiff
+from ._common import check_downsample
+from ._memory import limit_memory
 from .dicom import looks_like_dicom, read_dicom
 from .metaimage import read_metaimage
 from .nifti import read_nifti
@@ -101,7 +103,17 @@ def supported_formats() -> str:
     )
 
 
-def load(path: PathLike, *, labels: PathLike | None = None, **options: object) -> Volume:
+# Options every reader takes (each read function has the keyword).
+COMMON_OPTIONS = ("downsample",)
+
+
+def load(
+    path: PathLike,
+    *,
+    labels: PathLike | None = None,
+    memory_limit: str | int | None = None,
+    **options: object,
+) -> Volume:
     """Read a volume file, and optionally a label volume on the same grid.
 
     Args:
@@ -109,22 +121,32 @@ def load(path: PathLike, *, labels: PathLike | None = None, **options: object) -
         labels: an optional label map or binary mask, read with :func:`load_labels`.
         options: reader options, e.g. ``spacing=(sx, sy, sz)`` for ``.npy``/TIFF/raw,
             ``shape=(x, y, z), dtype="uint16"`` for raw files (which they select whatever
-            the suffix), ``series=...`` for DICOM. Options set to None are ignored.
+            the suffix), ``series=...`` for DICOM, ``downsample=n`` for every format (keep
+            every n-th voxel along each axis, applied while reading where the format allows;
+            spacing and affine follow). Options set to None are ignored.
+        memory_limit: the most memory the volume may take as rendered, e.g. ``"8GB"`` or
+            bytes; default ``VOMKIT_MEMORY_LIMIT``, else half the available memory (see
+            :mod:`vomkit.io._memory` for the estimate).
 
     Returns:
         A Volume indexed ``(z, y, x)`` with its RAS+ affine; ``source`` is ``str(path)``.
 
     Raises:
         LoadError: the file is missing, unreadable, of an unknown type, not 3-D, too large
-            for the available memory, or holds NaNs or an unsupported voxel type; or an
-            option does not apply to the file's format.
+            for the memory limit (the message gives the ``--downsample`` factor that fits),
+            holds no finite value or an unsupported voxel type; or an option does not apply
+            to the file's format. NaN and infinite voxels are replaced with a
+            :class:`~vomkit.errors.VomkitWarning` (the lowest/highest finite value).
     """
     p = Path(path)
     options = {k: v for k, v in options.items() if v is not None}
     reader = reader_for(p, **options)
-    volume = reader.read(p, **options)
-    if labels is not None:
-        volume = load_labels(labels, volume)
+    if "downsample" in options:
+        options["downsample"] = check_downsample(p, options["downsample"])
+    with limit_memory(memory_limit):
+        volume = reader.read(p, **options)
+        if labels is not None:
+            volume = load_labels(labels, volume)
     return volume
 
 
@@ -210,9 +232,10 @@ def reader_for(path: PathLike, **options: object) -> Reader:
         if not ({"shape", "dtype"} & set(given)) or p.is_dir() or not p.exists():
             raise
         reader = RAW
-    unknown = [k for k in given if k not in reader.options]
+    unknown = [k for k in given if k not in (*reader.options, *COMMON_OPTIONS)]
     if unknown:
         takes = [f"{r.name}: {', '.join(r.options)}" for r in READERS if r.options]
+        takes.append(f"all: {', '.join(COMMON_OPTIONS)}")
         raise LoadError(
             p,
             f"option {', '.join(unknown)} does not apply to {reader.name} files "
@@ -349,6 +372,8 @@ def _integer_labels(path: Path, labels: np.ndarray) -> np.ndarray:
         labels = labels.astype(np.int32)
     if labels.size and labels.min() < 0:
         raise LoadError(path, f"label ids must be >= 0, found {labels.min()}")
+    if labels.size and labels.max() > np.iinfo(np.int32).max:
+        raise LoadError(path, f"label ids must lie in 0 .. 2**31 - 1, found {labels.max()}")
     return labels
 
 

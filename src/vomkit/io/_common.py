@@ -1,4 +1,4 @@
-"""Steps every reader shares: a memory guard, error translation, and array -> Volume.
+"""Steps every reader shares: the memory guard, error translation, downsampling, array -> Volume.
 
 Readers hand arrays over indexed ``(z, y, x)``; file libraries (nibabel, pynrrd) index their
 arrays ``(x, y, z)``, so the readers transpose (``.T``) before calling :func:`make_volume`.
@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import gzip
 import math
-import os
 import warnings
 import zlib
 from collections.abc import Iterator, Sequence
@@ -17,8 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LoadError, VomkitError
+from ..errors import LoadError, VomkitError, VomkitWarning
 from ..volume import Volume
+from . import _memory
+from ._memory import check_memory
+
+__all__ = ["check_memory"]  # re-exported: every reader takes the guard from here
 
 
 def one_line(exc: BaseException) -> str:
@@ -60,49 +63,39 @@ def reader_errors(
         raise LoadError(path, f"not a readable {format_name} file: {one_line(exc)}") from None
 
 
-def available_memory() -> int | None:
-    """Bytes this process could still allocate, or None where the system does not say."""
-    limits = []
+def check_downsample(path: Path, factor: object) -> int:
+    """The ``downsample`` reader option as an int >= 1, or a LoadError naming the file."""
+    if isinstance(factor, bool) or not isinstance(factor, int | np.integer | str):
+        raise LoadError(path, f"downsample must be a whole number >= 1, got {factor!r}")
     try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    limits.append(int(line.split()[1]) * 1024)
-                    break
-    except (OSError, ValueError, IndexError):
-        pass
-    if not limits:
-        try:
-            limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES"))
-        except (AttributeError, ValueError, OSError):
-            pass
-    # A container's cgroup (v2) limit can be far below what the host's /proc/meminfo shows.
-    try:
-        cgroup = Path("/sys/fs/cgroup")
-        limit = (cgroup / "memory.max").read_text().strip()
-        if limit != "max":
-            used = int((cgroup / "memory.current").read_text())
-            limits.append(max(int(limit) - used, 0))
-    except (OSError, ValueError):
-        pass
-    return min(limits) if limits else None
+        value = int(factor)
+    except ValueError:
+        raise LoadError(path, f"downsample must be a whole number >= 1, got {factor!r}") from None
+    if value < 1:
+        raise LoadError(path, f"downsample must be a whole number >= 1, got {value}")
+    return value
 
 
-def _megabytes(nbytes: int) -> str:
-    return f"{nbytes / 2**20:,.0f} MiB"
-
-
-def check_memory(path: Path, shape: Sequence[int], itemsize: int) -> None:
-    """Refuse, from the header alone, a volume that would not fit in the available memory."""
+def check_read_whole(path: Path, shape: Sequence[int], itemsize: int, downsample: int) -> None:
+    """For readers that read the whole file before striding it: that read must fit too."""
+    if downsample <= 1:
+        return
     nbytes = math.prod(int(n) for n in shape) * int(itemsize)
-    available = available_memory()
+    available = _memory.available_memory()
     if available is not None and nbytes > available:
-        size = " x ".join(str(int(n)) for n in shape)
         raise LoadError(
             path,
-            f"the volume ({size} voxels, {_megabytes(nbytes)}) does not fit in the "
-            f"{_megabytes(available)} of memory available",
+            f"this format is read whole before downsampling: {_memory.mebibytes(nbytes)}, "
+            f"more than the {_memory.mebibytes(available)} of memory available (convert it "
+            "to NIfTI or crop it first)",
         )
+
+
+def downsample_affine(affine: np.ndarray, factor: int) -> np.ndarray:
+    """The affine of the grid that keeps every ``factor``-th voxel, starting at voxel 0."""
+    out = np.array(affine, dtype=np.float64)
+    out[:3, :3] *= factor
+    return out
 
 
 def check_voxel_type(path: Path, dtype: np.dtype) -> None:
@@ -140,10 +133,29 @@ def take_axes(data: np.ndarray, axes: Sequence[int]) -> np.ndarray:
     return data[index]
 
 
-def make_volume(path: Path, data_zyx: np.ndarray, affine: np.ndarray) -> Volume:
-    """A Volume from a ``(z, y, x)`` array in the file's own dtype, with problems as LoadErrors."""
+def make_volume(
+    path: Path,
+    data_zyx: np.ndarray,
+    affine: np.ndarray,
+    *,
+    downsample: int = 1,
+    strided: bool = False,
+    geometry_assumed: str | None = None,
+) -> Volume:
+    """A Volume from a ``(z, y, x)`` array in the file's own dtype, with problems as LoadErrors.
+
+    ``downsample``: keep every n-th voxel along each axis (``strided``: the reader already
+    did, only the affine is left to scale). ``geometry_assumed``: see ``Volume``. NaN and
+    infinite voxels are replaced (see :func:`replace_non_finite`).
+    """
     data = np.asarray(data_zyx)
     check_voxel_type(path, data.dtype)
+    if downsample > 1:
+        if not strided:
+            data = data[::downsample, ::downsample, ::downsample]
+        affine = downsample_affine(affine, downsample)
+    if data.dtype.kind == "f":
+        data = replace_non_finite(path, data)
     if data.dtype == np.bool_:
         data = data.view(np.uint8)
     if not data.dtype.isnative:
@@ -151,7 +163,32 @@ def make_volume(path: Path, data_zyx: np.ndarray, affine: np.ndarray) -> Volume:
     data = np.ascontiguousarray(data)
     source = str(path)
     try:
-        return Volume(data=data, affine=affine, source=source)
+        return Volume(data=data, affine=affine, source=source, geometry_assumed=geometry_assumed)
     except VomkitError as exc:
         problem = str(exc).removeprefix(f"{source}: ")
         raise LoadError(path, problem) from None
+
+
+def replace_non_finite(path: Path, data: np.ndarray) -> np.ndarray:
+    """Float data with NaN and -inf set to the lowest finite value, +inf to the highest.
+
+    The renderer needs finite samples; a NaN is most often "no measurement" (outside a
+    reconstruction's field of view, a masked MR map), which the lowest value renders as
+    empty space. A :class:`~vomkit.errors.VomkitWarning` says how many voxels changed;
+    data without any finite value is a LoadError.
+    """
+    finite = np.isfinite(data)
+    if finite.all():
+        return data
+    count = data.size - int(np.count_nonzero(finite))
+    if count == data.size:
+        raise LoadError(path, f"all {data.size:,} voxels are NaN or infinite: nothing to render")
+    lo, hi = data[finite].min(), data[finite].max()
+    fixed = np.nan_to_num(data, nan=lo, posinf=hi, neginf=lo)
+    warnings.warn(
+        f"{path}: {count:,} NaN or infinite voxel(s) of {data.size:,} replaced (NaN and -inf "
+        f"by the lowest finite value {float(lo):g}, +inf by the highest {float(hi):g})",
+        VomkitWarning,
+        stacklevel=3,
+    )
+    return fixed

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..errors import LoadError, VomkitWarning
 from ..volume import Volume
-from ._common import check_memory, make_volume, one_line
+from ._common import check_downsample, check_memory, downsample_affine, make_volume, one_line
+from ._dicom_assumed import assumed_stack, check_sizes, pixel_spacing, slice_step
 from ._dicom_geometry import plan_stack, resample_slices
 from .progress import ProgressLine
 
@@ -98,13 +99,16 @@ class _Slice:
     name: str
     instance_uid: str
     size: tuple[int, int]  # (rows, columns)
-    orientation: tuple[float, ...]
-    position: tuple[float, float, float]
-    pixel_spacing: tuple[float, float]
+    orientation: tuple[float, ...] | None  # None: the file gives none
+    position: tuple[float, float, float] | None
+    pixel_spacing: tuple[float, float] | None
     pixel_type: tuple[int, int, int, str]  # bits allocated, bits stored, signed, photometric
     slope: float = 1.0
     intercept: float = 0.0
     transfer_syntax: str = field(default="", repr=False)
+    instance_number: int | None = None
+    # (mm, keyword) from SpacingBetweenSlices or SliceThickness, for assumed geometry.
+    slice_step: tuple[float, str] | None = None
 
 
 def read_dicom(
@@ -114,6 +118,7 @@ def read_dicom(
     allow_gaps: bool = False,
     workers: int | None = None,
     progress: bool | None = None,
+    downsample: int = 1,
 ) -> Volume:
     """Read one DICOM series as a Volume indexed ``(z, y, x)`` = (slice, row, column).
 
@@ -127,6 +132,8 @@ def read_dicom(
         workers: processes decoding pixel data; None: every core for compressed series of
             at least ``PARALLEL_MIN_FILES`` files, else 1 (see ``_decode`` for why).
         progress: show a progress line on stderr; None = only on a terminal, for long series.
+        downsample: keep every n-th slice, row and column; skipped slices are never decoded
+            and rows and columns are strided before stacking (the affine follows).
 
     Returns:
         A Volume whose affine maps voxel (i=column, j=row, k=slice) to RAS+ mm (DICOM's LPS
@@ -143,6 +150,14 @@ def read_dicom(
     ``allow_gaps``; duplicate positions, mixed sizes, orientations, pixel spacings or pixel
     types, a single slice, color images and files without pixel data are LoadErrors.
 
+    Images without plane positions load on an assumed geometry, with a warning: a
+    multi-frame image without per-frame positions (frames in file order), or single-frame
+    slices without ImagePositionPatient (ordered by InstanceNumber). The slice step is
+    SpacingBetweenSlices, else SliceThickness, else 1 mm; the pixels are PixelSpacing
+    (shared functional groups included), else 1 mm; the orientation the files' own, else
+    the identity (``ImageOrientationPatient`` 1,0,0,0,1,0). ``Volume.geometry_assumed``
+    says which.
+
     Raises:
         LoadError: for everything above, unreadable or truncated files, a folder without a
             DICOM image, a missing decoder (naming the package to install), or a volume that
@@ -150,6 +165,7 @@ def read_dicom(
     """
     pydicom = _import_pydicom(path)
     source, files, explicit = _gather_files(path)
+    step = check_downsample(source, downsample)
     notes: list[str] = []
     with warnings.catch_warnings():
         # pydicom warns about every oddity of real files; what matters is raised below.
@@ -163,14 +179,20 @@ def read_dicom(
         if dropped:
             notes.append(f"{source}: {dropped} file(s) repeat an instance already read; skipped")
         first = slices[0]
-        plan = plan_stack(
-            source,
-            np.array([s.position for s in slices]),
-            np.array(first.orientation),
-            first.pixel_spacing,
-            [s.name for s in slices],
-            allow_gaps=allow_gaps,
-        )
+        assumed = None
+        if any(s.position is None or s.orientation is None for s in slices):
+            plan, assumed = assumed_stack(source, slices)
+        else:
+            if first.pixel_spacing is None:
+                raise LoadError(first.path, "no PixelSpacing: the image has no size in mm")
+            plan = plan_stack(
+                source,
+                np.array([s.position for s in slices]),
+                np.array(first.orientation),
+                first.pixel_spacing,
+                [s.name for s in slices],
+                allow_gaps=allow_gaps,
+            )
         notes.extend(plan.notes)
         ordered = [slices[i] for i in plan.order]
         rows, cols = first.size
@@ -180,16 +202,20 @@ def read_dicom(
             itemsize = 4
         elif any(s.intercept != 0 for s in ordered):
             itemsize = max(itemsize, 2)
-        check_memory(source, (len(ordered), rows, cols), itemsize)
-        if plan.grid is not None:
-            check_memory(source, (len(ordered) + len(plan.grid), rows, cols), 4)
+        if plan.grid is None:
+            check_memory(source, (len(ordered), rows, cols), itemsize, downsample=step)
+            ordered = ordered[::step]  # skipped slices are never decoded
+        else:  # every slice is needed to interpolate; the output keeps every n-th
+            check_memory(source, (len(plan.grid), rows, cols), 4, downsample=step)
+            check_memory(source, (len(ordered) * step, rows, cols), 4, downsample=step)
         datasets = {h.path: h.ds for h in chosen}
-        data = _decode(datasets, ordered, workers=workers, progress=progress)
+        data = _decode(datasets, ordered, workers=workers, progress=progress, step=step)
     if plan.grid is not None:
-        data = resample_slices(data, plan.positions, plan.grid)
+        data = resample_slices(data, plan.positions, plan.grid[::step])
     for note in notes:
         warnings.warn(note, VomkitWarning, stacklevel=2)
-    return make_volume(source, data, plan.affine)
+    affine = downsample_affine(plan.affine, step)
+    return make_volume(source, data, affine, geometry_assumed=assumed)
 
 
 def _import_pydicom(path: object) -> Any:
@@ -375,9 +401,11 @@ def _read_slices(header: _Header, ds: Any, path: Path) -> list[_Slice]:
         int(ds.get("PixelRepresentation") or 0),
         str(ds.get("PhotometricInterpretation") or ""),
     )
+    number = ds.get("InstanceNumber")
     common = dict(
         path=path,
         instance_uid=header.instance_uid,
+        instance_number=int(number) if number not in (None, "") else None,
         size=size,
         pixel_type=pixel_type,
         transfer_syntax=header.transfer_syntax,
@@ -389,20 +417,15 @@ def _read_slices(header: _Header, ds: Any, path: Path) -> list[_Slice]:
             _Slice(
                 frame=None,
                 name=path.name,
-                orientation=_floats(path, ds, "ImageOrientationPatient", 6),
-                position=_floats(path, ds, "ImagePositionPatient", 3),
-                pixel_spacing=_pixel_spacing(path, ds),
+                orientation=_floats(path, ds, "ImageOrientationPatient", 6, required=False),
+                position=_floats(path, ds, "ImagePositionPatient", 3, required=False),
+                pixel_spacing=pixel_spacing(path, ds),
                 slope=_rescale(path, ds, "RescaleSlope", 1.0),
                 intercept=_rescale(path, ds, "RescaleIntercept", 0.0),
+                slice_step=slice_step(path, ds),
                 **common,
             )
         ]
-    if per_frame is None and shared is None:
-        raise LoadError(
-            path,
-            f"a multi-frame image ({header.frames} frames) without per-frame plane positions "
-            "(not an enhanced CT/MR image) is not supported",
-        )
     if per_frame is not None and len(per_frame) != header.frames:
         raise LoadError(
             path,
@@ -424,17 +447,21 @@ def _read_slices(header: _Header, ds: Any, path: Path) -> list[_Slice]:
         orient = find("PlaneOrientationSequence", "ImageOrientationPatient")
         measures = find("PixelMeasuresSequence", "PixelSpacing")
         value = find("PixelValueTransformationSequence", "RescaleSlope")
-        if plane is None or orient is None:
-            raise LoadError(path, f"frame {f + 1} has no plane position or orientation")
+        step = find("PixelMeasuresSequence", "SpacingBetweenSlices") or find(
+            "PixelMeasuresSequence", "SliceThickness"
+        )
         slices.append(
             _Slice(
                 frame=f,
                 name=f"{path.name} frame {f + 1}",
-                orientation=_floats(path, orient, "ImageOrientationPatient", 6),
-                position=_floats(path, plane, "ImagePositionPatient", 3),
-                pixel_spacing=_pixel_spacing(path, ds if measures is None else measures),
+                orientation=None
+                if orient is None
+                else _floats(path, orient, "ImageOrientationPatient", 6),
+                position=None if plane is None else _floats(path, plane, "ImagePositionPatient", 3),
+                pixel_spacing=pixel_spacing(path, ds if measures is None else measures),
                 slope=_rescale(path, value, "RescaleSlope", 1.0),
                 intercept=_rescale(path, value, "RescaleIntercept", 0.0),
+                slice_step=None if step is None else slice_step(path, step),
                 **common,
             )
         )
@@ -448,22 +475,18 @@ def _first_item(ds: Any, keyword: str) -> Any:
     return seq[0] if seq else None
 
 
-def _floats(path: Path, ds: Any, keyword: str, count: int) -> tuple[float, ...]:
+def _floats(
+    path: Path, ds: Any, keyword: str, count: int, *, required: bool = True
+) -> tuple[float, ...] | None:
     value = ds.get(keyword)
+    if value is None and not required:
+        return None
     if value is None:
         raise LoadError(path, f"no {keyword}: the image has no place in the patient")
     values = tuple(float(v) for v in (value if isinstance(value, Sequence) else [value]))
     if len(values) != count or not np.isfinite(values).all():
         raise LoadError(path, f"invalid {keyword} {list(values)}")
     return values
-
-
-def _pixel_spacing(path: Path, ds: Any) -> tuple[float, float]:
-    keyword = "PixelSpacing" if "PixelSpacing" in ds else "ImagerPixelSpacing"
-    dy, dx = _floats(path, ds, keyword, 2)
-    if not (dx > 0 and dy > 0):
-        raise LoadError(path, f"invalid {keyword} {[dy, dx]}")
-    return dy, dx
 
 
 def _rescale(path: Path, ds: Any, keyword: str, default: float) -> float:
@@ -480,9 +503,9 @@ def _check_uniform(source: Path, slices: list[_Slice]) -> None:
     """Refuse a series mixing image sizes, orientations, pixel spacings or pixel types."""
     if len(slices) < 2:
         raise LoadError(source, "a single slice is not a volume")
+    check_sizes(source, [(s.name, s.size) for s in slices])
     first = slices[0]
     for what, get, same in (
-        ("image sizes (rows x columns)", lambda s: s.size, _equal),
         ("pixel types (bits, stored, signed, photometric)", lambda s: s.pixel_type, _equal),
         ("orientations", lambda s: s.orientation, _close(1e-4)),
         ("pixel spacings", lambda s: s.pixel_spacing, _close(1e-4)),
@@ -501,10 +524,17 @@ def _equal(a: object, b: object) -> bool:
 
 
 def _close(tol: float) -> Any:
-    return lambda a, b: bool(np.allclose(a, b, rtol=0, atol=tol))
+    def close(a: Any, b: Any) -> bool:
+        if a is None or b is None:
+            return a is b
+        return bool(np.allclose(a, b, rtol=0, atol=tol))
+
+    return close
 
 
-def _show(value: tuple) -> str:
+def _show(value: tuple | None) -> str:
+    if value is None:
+        return "none"
     if len(value) == 2 and all(isinstance(v, int) for v in value):
         return f"{value[0]}x{value[1]}"
     return str(tuple(round(v, 4) if isinstance(v, float) else v for v in value))
@@ -576,8 +606,12 @@ def _decode(
     *,
     workers: int | None,
     progress: bool | None,
+    step: int = 1,
 ) -> np.ndarray:
-    """Decode every file once, in parallel, into a rescaled ``(k, rows, cols)`` stack."""
+    """Decode every file once, in parallel, into a rescaled ``(k, rows, cols)`` stack.
+
+    ``step``: keep every n-th row and column of each slice (``--downsample``).
+    """
     by_file: dict[Path, list[tuple[int, _Slice]]] = {}
     for k, s in enumerate(ordered):
         by_file.setdefault(s.path, []).append((k, s))
@@ -586,14 +620,14 @@ def _decode(
     # The first file fixes the output type (pixel_array's dtype, then the rescale).
     first = _pixels(datasets[paths[0]], paths[0], by_file[paths[0]])
     dtype = _output_dtype(first.dtype, ordered)
-    rows, cols = ordered[0].size
+    rows, cols = (-(-n // step) for n in ordered[0].size)
     out = np.empty((len(ordered), rows, cols), dtype=dtype)
 
     def fill(path: Path, pixels: np.ndarray | None = None) -> None:
         if pixels is None:
             pixels = _pixels(datasets[path], path, by_file[path])
         for k, s in by_file[path]:
-            _store(out, k, pixels[0 if s.frame is None else s.frame], s)
+            _store(out, k, pixels[0 if s.frame is None else s.frame, ::step, ::step], s)
 
     # Threads do not pay with today's decoders, measured on 2 cores: pylibjpeg-openjpeg and
     # Pillow hold the GIL while decoding JPEG 2000 (ct-abdomen 0.47 s with 1, 2 or 4

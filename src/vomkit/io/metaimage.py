@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Volume
-from ._common import check_memory, make_volume, one_line, reader_errors
+from ._common import check_memory, check_read_whole, make_volume, one_line, reader_errors
 
 # ITK MetaIO element types and their sizes in bytes (the memory guard reads them first).
 _ITEMSIZE = {
@@ -31,11 +31,12 @@ _ITEMSIZE = {
 _LPS_TO_RAS = np.array([-1.0, -1.0, 1.0])
 
 
-def read_metaimage(path: Path) -> Volume:
+def read_metaimage(path: Path, *, downsample: int = 1) -> Volume:
     """Read a MetaImage; the affine is ``TransformMatrix``, ``ElementSpacing`` and ``Offset``.
 
     ``TransformMatrix`` lists the direction of each index axis in turn (ITK writes the
     direction matrix column by column); the LPS directions and origin become RAS+.
+    ``downsample``: every n-th voxel (metaimageio reads the whole file first).
     """
     try:
         import metaimageio
@@ -45,7 +46,8 @@ def read_metaimage(path: Path) -> Volume:
         ) from None
 
     shape, itemsize = _header_size(path)
-    check_memory(path, shape, itemsize)
+    check_memory(path, shape, itemsize, downsample=downsample)
+    check_read_whole(path, shape, itemsize, downsample)
     with reader_errors(path, "MetaImage"):
         try:
             data, meta = metaimageio.read(path)
@@ -55,7 +57,7 @@ def read_metaimage(path: Path) -> Volume:
     if data is None or data.ndim != 3:
         got = "no data" if data is None else f"{data.ndim}-D data of shape {data.shape}"
         raise LoadError(path, f"expected a 3-D scalar volume, got {got}")
-    return make_volume(path, data, _affine(path, meta))
+    return make_volume(path, data, _affine(path, meta), downsample=downsample)
 
 
 def _header_size(path: Path) -> tuple[tuple[int, ...], int]:

@@ -17,11 +17,12 @@ from ._common import (
 )
 
 
-def read_nifti(path: Path) -> Volume:
+def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
     """Read a NIfTI file; the affine is nibabel's best one (sform, else qform), RAS+ in mm.
 
     The data keep the file's dtype unless the header asks for scaling (``scl_slope``), in
-    which case nibabel returns the scaled floats.
+    which case nibabel returns the scaled floats. ``downsample``: every n-th voxel, read
+    through nibabel's strided slicing (the full array is never in memory).
     """
     import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
@@ -41,7 +42,12 @@ def read_nifti(path: Path) -> Volume:
     axes = volume_axes(path, shape)
     check_voxel_type(path, dtype)
     # Scaled data come back as floats, at most 8 bytes a voxel.
-    check_memory(path, shape, max(dtype.itemsize, 8) if scaled else dtype.itemsize)
+    itemsize = max(dtype.itemsize, 8) if scaled else dtype.itemsize
+    check_memory(path, [shape[a] for a in axes], itemsize, downsample=downsample)
     with reader_errors(path, "NIfTI", invalid=invalid):
-        data = np.asanyarray(proxy)
-    return make_volume(path, take_axes(data, axes).T, affine)
+        if downsample > 1:
+            step = slice(None, None, downsample)
+            data = np.asanyarray(proxy[tuple(step if a in axes else 0 for a in range(len(shape)))])
+        else:
+            data = take_axes(np.asanyarray(proxy), axes)
+    return make_volume(path, data.T, affine, downsample=downsample, strided=True)

@@ -13,6 +13,7 @@ from ..errors import LoadError
 from ..volume import Volume
 from ._common import (
     check_memory,
+    check_read_whole,
     make_volume,
     one_line,
     reader_errors,
@@ -62,11 +63,12 @@ def read_header(path: Path, fh) -> tuple[dict, tuple[int, ...]]:
     return header, tuple(int(n) for n in header["sizes"])
 
 
-def read_nrrd(path: Path) -> Volume:
+def read_nrrd(path: Path, *, downsample: int = 1) -> Volume:
     """Read an NRRD file, attached or detached (``data file:``), raw, gzip or bzip2 encoded.
 
     The affine comes from ``space directions`` and ``space origin`` converted to RAS+ (an LPS
     space flips the x and y rows); without them, ``spacings`` (default 1 mm) on the diagonal.
+    ``downsample``: every n-th voxel (pynrrd reads the whole file first).
     """
     import nrrd
 
@@ -76,11 +78,12 @@ def read_nrrd(path: Path) -> Volume:
         itemsize = ITEMSIZE.get(str(header["type"]).strip().lower())
         if itemsize is None:
             raise LoadError(path, f"unsupported NRRD voxel type '{header['type']}'")
-        check_memory(path, shape, itemsize)
+        check_memory(path, [shape[a] for a in axes], itemsize, downsample=downsample)
+        check_read_whole(path, shape, itemsize, downsample)
         data = nrrd.read_data(header, fh, str(path), index_order="F")
 
     affine = nrrd_affine(path, header, axes)
-    return make_volume(path, take_axes(data, axes).T, affine)
+    return make_volume(path, take_axes(data, axes).T, affine, downsample=downsample)
 
 
 def spatial_axes(header: dict, ndim: int) -> list[int]:

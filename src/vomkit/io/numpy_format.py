@@ -13,10 +13,13 @@ from ..volume import Volume
 from ._common import check_memory, check_voxel_type, make_volume, one_line, reader_errors
 
 
-def read_npy(path: Path, *, spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> Volume:
+def read_npy(
+    path: Path, *, spacing: Sequence[float] = (1.0, 1.0, 1.0), downsample: int = 1
+) -> Volume:
     """Read a ``.npy`` array indexed ``(z, y, x)``; ``spacing`` is the (x, y, z) voxel size in mm.
 
     A ``.npy`` file has no geometry: the affine is ``diag(spacing)``, origin at voxel 0.
+    ``downsample``: every n-th voxel, copied out of a memory map of the file.
     """
     sx, sy, sz = (float(v) for v in spacing)
     if not (np.isfinite([sx, sy, sz]).all() and min(sx, sy, sz) > 0):
@@ -40,8 +43,14 @@ def read_npy(path: Path, *, spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> Volum
     check_voxel_type(path, dtype)
     if len(shape) != 3:
         raise LoadError(path, f"expected a 3-D volume indexed (z, y, x), got shape {shape}")
-    check_memory(path, shape, dtype.itemsize)
+    check_memory(path, shape, dtype.itemsize, downsample=downsample)
 
     with reader_errors(path, "NumPy .npy"):
-        data = np.load(path, allow_pickle=False)
-    return make_volume(path, data, np.diag([sx, sy, sz, 1.0]))
+        if downsample > 1:
+            mapped = np.load(path, mmap_mode="r", allow_pickle=False)
+            data = np.array(mapped[::downsample, ::downsample, ::downsample])
+            del mapped
+        else:
+            data = np.load(path, allow_pickle=False)
+    affine = np.diag([sx, sy, sz, 1.0])
+    return make_volume(path, data, affine, downsample=downsample, strided=True)

@@ -26,6 +26,7 @@ def read_raw(
     endian: str = "little",
     spacing: Sequence[float] | None = None,
     offset: int = 0,
+    downsample: int = 1,
 ) -> Volume:
     """Read a raw file of ``shape`` = (x, y, z) voxels of ``dtype``.
 
@@ -35,6 +36,7 @@ def read_raw(
         endian: ``"little"`` or ``"big"`` byte order of multi-byte voxels.
         spacing: (x, y, z) voxel size in mm (default 1 mm); the affine is ``diag(spacing)``.
         offset: bytes to skip at the start of the file (a header).
+        downsample: keep every n-th voxel, copied out of a memory map of the file.
 
     Raises:
         LoadError: an option is missing or malformed, or the file size is not
@@ -74,7 +76,14 @@ def read_raw(
             f"the file has {size:,} bytes but {nx}x{ny}x{nz} {voxel.name} voxels after "
             f"{offset} header bytes need {expected:,}",
         )
-    check_memory(path, (nx, ny, nz), voxel.itemsize)
+    check_memory(path, (nx, ny, nz), voxel.itemsize, downsample=downsample)
     with reader_errors(path, "raw"):
-        data = np.fromfile(path, dtype=voxel, count=nx * ny * nz, offset=offset)
-    return make_volume(path, data.reshape(nz, ny, nx), np.diag([sx, sy, sz, 1.0]))
+        if downsample > 1:
+            mapped = np.memmap(path, dtype=voxel, mode="r", offset=offset, shape=(nz, ny, nx))
+            data = np.array(mapped[::downsample, ::downsample, ::downsample])
+            del mapped
+        else:
+            data = np.fromfile(path, dtype=voxel, count=nx * ny * nz, offset=offset)
+            data = data.reshape(nz, ny, nx)
+    affine = np.diag([sx, sy, sz, 1.0])
+    return make_volume(path, data, affine, downsample=downsample, strided=True)

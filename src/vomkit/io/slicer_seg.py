@@ -15,20 +15,20 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from ._common import check_memory, make_volume, reader_errors
-from .nrrd_format import ITEMSIZE, nrrd_affine, spatial_axes, read_header
+from ._common import check_memory, check_read_whole, make_volume, reader_errors
+from .nrrd_format import ITEMSIZE, nrrd_affine, read_header, spatial_axes
 
 SUFFIXES = (".seg.nrrd",)
 _SEGMENT_FIELD = re.compile(r"^segment(\d+)_(name|color|labelvalue|layer)$", re.IGNORECASE)
 
 
-def read_seg_nrrd(path: Path) -> Volume:
+def read_seg_nrrd(path: Path, *, downsample: int = 1) -> Volume:
     """Read a Slicer ``.seg.nrrd`` as a Volume whose data and labels are the label map.
 
     With one layer, the ids are the segments' ``LabelValue``. With several layers they are
     combined into one map and renumbered 1..N in segment order; where layers overlap, the
     later segment wins and a warning says how many voxels were given up.
-    ``structures`` carries each segment's name and color.
+    ``structures`` carries each segment's name and color. ``downsample``: every n-th voxel.
     """
     import nrrd
 
@@ -40,7 +40,9 @@ def read_seg_nrrd(path: Path) -> Volume:
         itemsize = ITEMSIZE.get(str(header["type"]).strip().lower())
         if itemsize is None or str(header["type"]).strip().lower() in ("float", "double"):
             raise LoadError(path, f"segment layers must hold integers, not '{header['type']}'")
-        check_memory(path, shape, itemsize if len(shape) == 3 else max(itemsize, 4))
+        volume_shape = [shape[a] for a in spatial]
+        check_memory(path, volume_shape, max(itemsize, 2), downsample=downsample)
+        check_read_whole(path, shape, itemsize, downsample)
         data = nrrd.read_data(header, fh, str(path), index_order="F")
 
     axes = (spatial[0], spatial[1], spatial[2])
@@ -74,7 +76,7 @@ def read_seg_nrrd(path: Path) -> Volume:
         structures = tuple(
             Structure(i, s["name"], s["color"]) for i, s in enumerate(segments, start=1)
         )
-    volume = make_volume(path, labels, affine)
+    volume = make_volume(path, labels, affine, downsample=downsample)
     return Volume(
         data=volume.data,
         affine=volume.affine,

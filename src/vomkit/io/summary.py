@@ -29,6 +29,8 @@ def describe(volume: Volume, *, format_name: str, labels_source: str | None = No
         "dtype": str(volume.data.dtype),
         "value_range": [_number(lo), _number(hi)],
         "modality": getattr(volume, "modality", None),
+        # None when the file gave the geometry; else what the reader assumed (one line).
+        "geometry_assumed": getattr(volume, "geometry_assumed", None),
     }
     if volume.labels is not None:
         counts = np.bincount(volume.labels.ravel().astype(np.intp, copy=False))
@@ -71,6 +73,8 @@ def format_text(info: dict) -> str:
     ]
     if info.get("modality"):
         lines.append(f"modality     {info['modality']}")
+    if info.get("geometry_assumed"):
+        lines.append(f"geometry     assumed ({info['geometry_assumed']})")
     labels = info.get("labels")
     if labels is not None:
         structures = labels["structures"]

@@ -19,7 +19,14 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Volume
-from ._common import check_memory, check_voxel_type, make_volume, one_line, reader_errors
+from ._common import (
+    check_memory,
+    check_read_whole,
+    check_voxel_type,
+    make_volume,
+    one_line,
+    reader_errors,
+)
 
 SUFFIXES = (".tif", ".tiff")
 
@@ -82,16 +89,17 @@ def is_tiff_folder(path: Path) -> bool:
     return len(visible) >= 2 and all(p.name.lower().endswith(SUFFIXES) for p in visible)
 
 
-def read_tiff(path: Path, *, spacing: Sequence[float] | None = None) -> Volume:
+def read_tiff(path: Path, *, spacing: Sequence[float] | None = None, downsample: int = 1) -> Volume:
     """Read a multi-page TIFF (or a folder of single-page TIFFs) as a ``(z, y, x)`` volume.
 
     ``spacing`` is the (x, y, z) voxel size in mm; it replaces what the file says.
+    ``downsample``: every n-th voxel (a folder skips files; a multi-page file is read whole).
     """
     import tifffile
 
     given = _checked_spacing(path, spacing)
     if path.is_dir():
-        return _read_folder(path, given)
+        return _read_folder(path, given, downsample)
     with _tiff_errors(path), tifffile.TiffFile(path) as tif:
         series = tif.series[0]
         shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
@@ -102,18 +110,20 @@ def read_tiff(path: Path, *, spacing: Sequence[float] | None = None) -> Volume:
                 path, f"expected a 3-D stack of 2-D pages, got shape {shape} (axes {axes})"
             )
         check_voxel_type(path, dtype)
-        check_memory(path, shape, dtype.itemsize)
+        check_memory(path, shape, dtype.itemsize, downsample=downsample)
+        check_read_whole(path, shape, dtype.itemsize, downsample)
         found = _file_spacing(tif)
         data = series.asarray().reshape(shape)
-    return make_volume(path, data, _affine(given or found))
+    return make_volume(path, data, _affine(given or found), downsample=downsample)
 
 
-def _read_folder(folder: Path, given: tuple[float, float, float] | None) -> Volume:
+def _read_folder(folder: Path, given: tuple[float, float, float] | None, downsample: int) -> Volume:
     import tifffile
 
     files = tiff_files(folder)
     if len(files) < 2:
         raise LoadError(folder, "a TIFF folder needs at least two single-page TIFF files")
+    kept = files[::downsample]
     with _tiff_errors(files[0]), tifffile.TiffFile(files[0]) as tif:
         page_shape = tuple(int(n) for n in tif.series[0].shape)
         dtype = np.dtype(tif.series[0].dtype)
@@ -121,9 +131,10 @@ def _read_folder(folder: Path, given: tuple[float, float, float] | None) -> Volu
     if len(page_shape) != 2:
         raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
     check_voxel_type(files[0], dtype)
-    check_memory(folder, (len(files), *page_shape), dtype.itemsize)
-    data = np.empty((len(files), *page_shape), dtype=dtype)
-    for k, file in enumerate(files):
+    check_memory(folder, (len(files), *page_shape), dtype.itemsize, downsample=downsample)
+    step = slice(None, None, downsample)
+    data = np.empty((len(kept), *(len(range(n)[step]) for n in page_shape)), dtype=dtype)
+    for k, file in enumerate(kept):
         with _tiff_errors(file):
             page = tifffile.imread(file)
         if page.shape != page_shape or page.dtype != dtype:
@@ -132,8 +143,9 @@ def _read_folder(folder: Path, given: tuple[float, float, float] | None) -> Volu
                 f"page of shape {page.shape} and type {page.dtype} does not match the first "
                 f"page {files[0].name} ({page_shape}, {dtype})",
             )
-        data[k] = page
-    return make_volume(folder, data, _affine(given or (found[0], found[1], 1.0)))
+        data[k] = page[step, step]
+    affine = _affine(given or (found[0], found[1], 1.0))
+    return make_volume(folder, data, affine, downsample=downsample, strided=True)
 
 
 def _checked_spacing(path: Path, spacing: Sequence[float] | None):
