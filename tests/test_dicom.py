@@ -729,3 +729,14 @@ def test_memory_limit_keyword_and_environment_variable(tmp_path, monkeypatch):
     with pytest.raises(LoadError, match=r"\(VOMKIT_MEMORY_LIMIT\)"):
         load(tmp_path)
     assert load(tmp_path, memory_limit="1MB").shape == (8, 16, 16)  # the keyword wins
+
+
+@pytest.mark.data
+def test_real_mr_head_series_downsampled(shared_data):
+    folder = shared_data / "mr-head-dicom"
+    full = read_dicom(folder)
+    quarter = load(folder, downsample=4)
+    assert quarter.shape == (30, 128, 128)
+    np.testing.assert_array_equal(quarter.data, full.data[::4, ::4, ::4])
+    np.testing.assert_allclose(quarter.spacing, np.array(full.spacing) * 4)
+    np.testing.assert_allclose(quarter.affine @ [1, 1, 1, 1], full.affine @ [4, 4, 4, 1])

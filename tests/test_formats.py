@@ -53,7 +53,7 @@ def test_metaimage_huge_header_is_refused_before_reading(tmp_path):
         b"NDims = 3\nDimSize = 100000 100000 100000\nElementType = MET_FLOAT\n"
         b"ElementDataFile = LOCAL\n\x00\x00"
     )
-    with pytest.raises(LoadError, match="does not fit"):
+    with pytest.raises(LoadError, match="over the memory limit.*--downsample"):
         load(path)
 
 

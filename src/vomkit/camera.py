@@ -62,7 +62,11 @@ class Camera:
     def __post_init__(self) -> None:
         for name in ("azimuth", "elevation", "roll", "zoom", "view_angle"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v):
+            try:
+                finite = isinstance(v, (int, float)) and bool(np.isfinite(float(v)))
+            except OverflowError:  # an integer beyond the float range
+                finite = False
+            if not finite or isinstance(v, bool):
                 raise ParameterError(f"camera {name} must be a finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
         if not -90.0 <= self.elevation <= 90.0:
@@ -71,14 +75,14 @@ class Camera:
             raise ParameterError(f"camera zoom must be positive, got {self.zoom}")
         if not 1.0 <= self.view_angle <= 120.0:
             raise ParameterError(f"camera view_angle must be in [1, 120], got {self.view_angle}")
-        if self.projection not in PROJECTIONS:
+        if not isinstance(self.projection, str) or self.projection not in PROJECTIONS:
             raise ParameterError(
                 f"camera projection must be one of {', '.join(PROJECTIONS)}, "
                 f"got {self.projection!r}"
             )
         try:
             pan = tuple(float(v) for v in self.pan)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(
                 f"camera pan must be two finite numbers (right, up) in mm, got {self.pan!r}"
             ) from None

@@ -55,7 +55,10 @@ def _number(obj: Any, name: str, lo: float, hi: float, *, lo_open: bool = False)
     v = getattr(obj, name)
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise ParameterError(f"{name} must be a number, got {v!r}")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:  # an integer beyond the float range (JSON allows any)
+        raise ParameterError(f"{name} must be in [{lo}, {hi}], got {v}") from None
     ok = (v > lo if lo_open else v >= lo) and v <= hi
     if not (np.isfinite(v) and ok):
         left = "(" if lo_open else "["
@@ -77,6 +80,14 @@ def _size(obj: Any, name: str, lo: int = 1, hi: int = 256) -> None:
     object.__setattr__(obj, name, v)
 
 
+def _flag(obj: Any, name: str) -> None:
+    """A true/false field: a bool (or 0/1); anything else is an error naming the field."""
+    v = getattr(obj, name)
+    if not isinstance(v, (bool, np.bool_)) and not (isinstance(v, int) and v in (0, 1)):
+        raise ParameterError(f"{name} must be true or false, got {v!r}")
+    object.__setattr__(obj, name, bool(v))
+
+
 def _structures(value: Any, what: str) -> tuple[int, ...] | None:
     if value is None:
         return None
@@ -84,6 +95,8 @@ def _structures(value: Any, what: str) -> tuple[int, ...] | None:
         ids = tuple(sorted({int(v) for v in value}))
     except (TypeError, ValueError):
         raise ParameterError(f"{what} must be a list of integer label ids, got {value!r}") from None
+    except OverflowError:
+        raise ParameterError(f"{what}: label ids must be whole numbers") from None
     if any(i <= 0 for i in ids):
         raise ParameterError(f"{what}: label ids must be positive (0 is background)")
     if not ids:
@@ -145,8 +158,8 @@ class RaycastParams(_Serializable):
         _number(self, "opacity_threshold", 0.0, 1.0, lo_open=True)
         _number(self, "termination", 0.0, 1.0, lo_open=True)
         _number(self, "id_search", 0.0, 8.0)
-        object.__setattr__(self, "jitter", bool(self.jitter))
-        object.__setattr__(self, "skip_empty", bool(self.skip_empty))
+        _flag(self, "jitter")
+        _flag(self, "skip_empty")
         if self.termination < self.opacity_threshold:
             object.__setattr__(self, "termination", self.opacity_threshold)
 
@@ -174,7 +187,7 @@ class LightingParams(_Serializable):
     light_elevation: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "enabled", bool(self.enabled))
+        _flag(self, "enabled")
         for name in ("ambient", "diffuse", "specular"):
             _number(self, name, 0.0, 2.0)
         _number(self, "shininess", 1.0, 256.0)
@@ -213,13 +226,13 @@ class VicinityParams(_Serializable):
     size_mm: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "enabled", bool(self.enabled))
+        _flag(self, "enabled")
         _size(self, "size_px")
         _number(self, "factor", 0.0, 100.0)
         _number(self, "power", 0.0, 8.0, lo_open=True)
         object.__setattr__(self, "color", parse_color(self.color, "vicinity color"))
         object.__setattr__(self, "structures", _structures(self.structures, "vicinity structures"))
-        if self.operator not in OPERATOR_NAMES:
+        if not isinstance(self.operator, str) or self.operator not in OPERATOR_NAMES:
             raise ParameterError(
                 f"vicinity operator must be one of {', '.join(OPERATOR_NAMES)}, "
                 f"got {self.operator!r}"
@@ -257,11 +270,11 @@ class HaloParams(_Serializable):
     structure_colors: dict[int, Color] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "enabled", bool(self.enabled))
+        _flag(self, "enabled")
         _size(self, "size_px")
         _number(self, "weight", 0.0, 100.0)
         object.__setattr__(self, "color", parse_color(self.color, "halo color"))
-        if self.mode not in HALO_MODES:
+        if not isinstance(self.mode, str) or self.mode not in HALO_MODES:
             raise ParameterError(
                 f"halo mode must be one of {', '.join(HALO_MODES)}, got {self.mode!r}"
             )
@@ -272,11 +285,11 @@ class HaloParams(_Serializable):
         for k, v in self.structure_colors.items():
             try:
                 sid = int(k)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise ParameterError(f"halo structure_colors: bad label id {k!r}") from None
             if sid <= 0:
                 raise ParameterError("halo structure_colors: label ids must be positive")
-            colors[sid] = parse_color(v, f"halo color of structure {sid}")
+            colors[sid] = parse_color(v, f"halo structure_colors[{sid}]")
         object.__setattr__(self, "structure_colors", colors)
 
     def __hash__(self) -> int:  # dict field: hash by value for caching

@@ -7,7 +7,8 @@ The same JSON is written by ``vomkit render --save-scene`` and the viewer, and r
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -77,9 +78,15 @@ class Scene:
         object.__setattr__(self, "size", parse_size(self.size))
         object.__setattr__(self, "background", parse_color(self.background, "background"))
         try:
-            object.__setattr__(self, "shift", float(self.shift))
-        except (TypeError, ValueError):
-            raise ParameterError(f"shift must be a number, got {self.shift!r}") from None
+            shift = float(self.shift)
+        except (TypeError, ValueError, OverflowError):
+            shift = float("nan")
+        if isinstance(self.shift, bool) or not math.isfinite(shift):
+            raise ParameterError(f"shift must be a finite number, got {self.shift!r}")
+        object.__setattr__(self, "shift", shift)
+        for key in ("volume", "labels"):
+            if getattr(self, key) is not None and not isinstance(getattr(self, key), str):
+                raise ParameterError(f"{key} must be a path or null, got {getattr(self, key)!r}")
 
     def resolve_tf(self, data) -> TransferFunction:
         tf = resolve_transfer_function(self.transfer_function, data)
@@ -104,13 +111,21 @@ class Scene:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, source: str = "scene") -> Scene:
+        """A Scene from its JSON object; every key is optional (missing: the default).
+
+        Raises:
+            VomkitError: one line, ``"<source>: <key>.<field> <problem>"`` (or
+                ``"<source>: <key>: <problem>"``), for any wrong type, value or key.
+        """
         if not isinstance(d, dict):
             raise VomkitError(f"{source}: a scene must be a JSON object")
         d = dict(d)
         version = d.pop("vomkit_scene", None)
-        if version not in (None, 1, SCENE_VERSION):
-            raise VomkitError(f"{source}: unsupported scene version {version!r}")
+        if isinstance(version, bool) or version not in (None, 1, SCENE_VERSION):
+            raise VomkitError(f"{source}: unsupported scene version (vomkit_scene) {version!r}")
+        written = {k: k for k in d}  # each key as the file spells it, for messages
         if version != SCENE_VERSION:  # version 1, or unversioned: its keys may be the old ones
+            written = {_V1_KEYS.get(k, k): k for k in d}
             d = {_V1_KEYS.get(k, k): v for k, v in d.items()}
         known = {
             "volume", "labels", "transfer_function", "shift", "size", "camera",
@@ -120,32 +135,36 @@ class Scene:
         if unknown:
             raise VomkitError(f"{source}: unknown scene keys {sorted(unknown)}")
         kw: dict[str, Any] = {}
+        if "transfer_function" in d:
+            tf = d["transfer_function"]
+            if isinstance(tf, dict):
+                where = f"{source}: {written['transfer_function']}"
+                kw["transfer_function"] = TransferFunction.from_dict(tf, source=where)
+            elif isinstance(tf, str):
+                kw["transfer_function"] = tf
+            else:
+                raise VomkitError(
+                    f"{source}: transfer_function must be a preset name or a transfer function "
+                    f"object, got {tf!r}"
+                )
+        groups = (
+            ("camera", Camera, _camera),
+            ("raycast_params", RaycastParams, RaycastParams.from_dict),
+            ("lighting", LightingParams, LightingParams.from_dict),
+            ("vicinity", VicinityParams, VicinityParams.from_dict),
+            ("halo", HaloParams, HaloParams.from_dict),
+        )
+        for key, klass, build in groups:
+            if key in d:
+                try:
+                    kw[key] = build(d[key])
+                except (ParameterError, TypeError, ValueError) as e:
+                    message = _in_group(written[key], str(e), {f.name for f in fields(klass)})
+                    raise VomkitError(f"{source}: {message}") from None
         try:
             for key in ("volume", "labels", "shift", "size", "background"):
                 if key in d:
                     kw[key] = d[key]
-            if "transfer_function" in d:
-                tf = d["transfer_function"]
-                kw["transfer_function"] = (
-                    TransferFunction.from_dict(tf, source=source)
-                    if isinstance(tf, dict)
-                    else str(tf)
-                )
-            if "camera" in d:
-                if not isinstance(d["camera"], dict):
-                    raise ParameterError("camera must be a JSON object")
-                cam = dict(d["camera"])
-                if isinstance(cam.get("pan"), list):
-                    cam["pan"] = tuple(cam["pan"])
-                kw["camera"] = Camera(**cam)
-            for key, klass in (
-                ("raycast_params", RaycastParams),
-                ("lighting", LightingParams),
-                ("vicinity", VicinityParams),
-                ("halo", HaloParams),
-            ):
-                if key in d:
-                    kw[key] = klass.from_dict(d[key])
             return cls(**kw)
         except (ParameterError, TypeError, ValueError) as e:
             raise VomkitError(f"{source}: {e}") from None
@@ -170,6 +189,33 @@ class Scene:
         """Deprecated name of :attr:`lighting`."""
         _deprecated("Scene.shading", "Scene.lighting")
         return self.lighting
+
+
+def _camera(d: Any) -> Camera:
+    if not isinstance(d, dict):
+        raise ParameterError(f"must be a JSON object, got {d!r}")
+    unknown = set(d) - {f.name for f in fields(Camera)}
+    if unknown:
+        raise ParameterError(f"unknown keys {sorted(unknown)}")
+    cam = dict(d)
+    if isinstance(cam.get("pan"), list):
+        cam["pan"] = tuple(cam["pan"])
+    return Camera(**cam)
+
+
+def _in_group(key: str, message: str, names: set[str]) -> str:
+    """A parameter group's message naming the group: ``size_px must`` -> ``halo.size_px must``.
+
+    ``key``: the group's key as the file spells it; ``names``: the group's fields. Messages
+    that already start with the group's name (``halo color: ...``, ``camera zoom must ...``)
+    are kept; others get ``key: `` in front.
+    """
+    first = message.split(" ", 1)[0]
+    if first in names:
+        return f"{key}.{message}"
+    if first in (key, key.split("_")[0]):
+        return message
+    return f"{key}: {message}"
 
 
 def _deprecated(old: str, new: str) -> None:

@@ -24,7 +24,7 @@ Point2 = tuple[float, float]
 def _as_points(points, width: int, what: str) -> tuple:
     try:
         arr = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ParameterError(f"{what}: expected a list of {width}-number points") from None
     if arr.ndim != 2 or arr.shape[1] != width or arr.shape[0] < 1:
         raise ParameterError(f"{what}: expected a list of {width}-number points, got {arr.shape}")
@@ -61,9 +61,16 @@ class TransferFunction:
         object.__setattr__(
             self, "opacity_points", _as_points(self.opacity_points, 2, "opacity_points")
         )
-        if not np.isfinite(self.shift):
-            raise ParameterError("shift must be a finite number")
-        object.__setattr__(self, "shift", float(self.shift))
+        try:
+            shift = float(self.shift)
+        except (TypeError, ValueError, OverflowError):
+            shift = float("nan")
+        if isinstance(self.shift, bool) or not np.isfinite(shift):
+            raise ParameterError(f"shift must be a finite number, got {self.shift!r}")
+        object.__setattr__(self, "shift", shift)
+        for name in ("name", "description"):
+            if not isinstance(getattr(self, name), str):
+                raise ParameterError(f"{name} must be a string, got {getattr(self, name)!r}")
 
     def evaluate(self, values: np.ndarray) -> np.ndarray:
         """RGBA (..., 4) float64 at data ``values`` (opacity per unit distance, uncorrected)."""
@@ -135,7 +142,7 @@ class TransferFunction:
             raise VomkitError(f"{source}: missing keys {sorted(missing)}")
         try:
             return cls(**d)
-        except (ParameterError, TypeError) as e:
+        except (ParameterError, TypeError, ValueError) as e:
             raise VomkitError(f"{source}: {e}") from None
 
 

@@ -6,6 +6,8 @@ with a ``read_...(path) -> Volume`` function and one ``Reader`` entry below; a f
 is a folder (a DICOM series) gives its own ``matches`` predicate instead of suffixes.
 Reader options (``spacing``, ``shape``, ``series``, ...) are keywords of ``load`` passed to the
 reader that declares them in ``Reader.options``; an option the format does not take is an error.
+Every reader takes ``downsample`` (:data:`COMMON_OPTIONS`) and checks, from the header, the
+memory the volume needs as rendered against the limit (:mod:`._memory`).
 
 Every reader returns ``data`` indexed ``(z, y, x)`` in the file's dtype (native byte order)
 and an affine from voxel index ``(i, j, k)`` to RAS+ millimetres, and raises
