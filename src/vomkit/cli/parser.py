@@ -10,7 +10,7 @@ import argparse
 
 from ..backends import ALIASES, CHOICES
 from ..occlusion import OPERATOR_NAMES
-from . import commands, compare
+from . import batch, commands, compare
 
 EXIT_USAGE = 2
 # The older names stay accepted (``numba`` for cpu); the help lists the current ones.
@@ -168,4 +168,5 @@ def build_parser() -> argparse.ArgumentParser:
                    help="auto (GPU when a hardware OpenGL device is present, else cpu), "
                    "cpu, gl or reference")  # fmt: skip
     v.set_defaults(func=commands.cmd_view, sample=False)
+    batch.add_parsers(sub, add_scene_options)
     return parser

@@ -1,0 +1,253 @@
+"""What a worker runs: load a case's volume (once per process), render its views, write them.
+
+Tasks carry paths and scene dicts, never volumes; results carry the written paths and
+timings (``run_case``) or the frames as PNG bytes (``render_frames``), never ray buffers.
+Every function here runs as well in the calling process as on a Dask worker.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from ..errors import ParameterError, VomkitError
+from ..scene import Scene
+from .views import View
+
+# The volumes a worker process keeps: the last few, keyed by path, labels, size+mtime and
+# reader options, so a worker's frames of one turntable or views of one case load it once.
+_VOLUMES: OrderedDict = OrderedDict()
+_KEEP = 1
+_STATS = {"loads": 0, "renders": 0}
+
+
+@dataclass(frozen=True, kw_only=True)
+class CaseJob:
+    """One case as a task: what to read, the scene (a dict), the views, where to write."""
+
+    case: str
+    scan: str
+    labels: str | None
+    options: tuple[tuple[str, object], ...]
+    scene: dict
+    structures: str | None
+    views: tuple[View, ...]
+    figure: bool
+    caption: str | None
+    outdir: str
+    backend: str = "cpu"
+
+
+def one_line(error: BaseException) -> str:
+    """An exception as the one line a user reads (no traceback, no newline)."""
+    if isinstance(error, VomkitError):
+        text = str(error)
+    elif isinstance(error, OSError) and error.strerror:
+        text = f"{error.filename}: {error.strerror}" if error.filename else error.strerror
+    elif isinstance(error, MemoryError):
+        text = "out of memory"
+    else:
+        text = f"{error.__class__.__name__}: {error}"
+    return " ".join(text.split()) or error.__class__.__name__
+
+
+def load_volume(scan: str, labels: str | None, options=()):
+    """The case's Volume (with labels), from this process's cache when the files are unchanged.
+
+    Returns ``(volume, seconds)``; 0 seconds when it came from the cache.
+    """
+    from .manifest import _file_stamp
+
+    key = (scan, labels, _file_stamp(scan), labels and _file_stamp(labels), tuple(options))
+    if key in _VOLUMES:
+        _VOLUMES.move_to_end(key)
+        return _VOLUMES[key], 0.0
+    from .. import io  # the readers, imported where a file is read
+
+    t0 = time.perf_counter()
+    volume = io.load(scan, **dict(options))
+    if labels:
+        volume = io.load_labels(labels, volume)
+    _STATS["loads"] += 1
+    _VOLUMES[key] = volume
+    while len(_VOLUMES) > _KEEP:
+        _VOLUMES.popitem(last=False)
+    return volume, time.perf_counter() - t0
+
+
+def worker_stats() -> dict:
+    """How many volumes this process has read and frames it has rendered (for tests)."""
+    return {"pid": os.getpid(), **_STATS}
+
+
+def resolve_structures(text: str, volume) -> tuple[int, ...]:
+    """``ID[,ID...]`` (label ids or structure names) checked against the volume's labels."""
+    if volume.labels is None:
+        raise ParameterError("structures need a label volume: give the case's labels")
+    present = set(volume.label_ids())
+    names = {s.name.lower(): s.id for s in volume.structures}
+    ids = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        if item.lstrip("-").isdigit():
+            sid = int(item)
+        elif item.lower() in names:
+            sid = names[item.lower()]
+        else:
+            known = ", ".join(sorted(names)) or "none"
+            raise ParameterError(f"structures: unknown structure {item!r} (names: {known})")
+        if sid not in present:
+            raise ParameterError(f"structures: {sid} is not in the label volume")
+        ids.append(sid)
+    if not ids:
+        raise ParameterError("structures: none given")
+    return tuple(ids)
+
+
+def case_scene(scene: Scene, volume, structures: str | None) -> Scene:
+    """The scene with ``structures`` (if any) restricting both vicinity shading and halos."""
+    if not structures:
+        return scene
+    ids = resolve_structures(structures, volume)
+    return scene.replace(
+        vicinity=replace(scene.vicinity, structures=ids), halo=replace(scene.halo, structures=ids)
+    )
+
+
+def output_names(case: str, views: tuple[View, ...], figure: bool) -> list[str]:
+    """The file names a case writes, in order: per view its image, then its figure."""
+    names = []
+    for view in views:
+        stem = case if len(views) == 1 and view.name == "view" else f"{case}-{view.name}"
+        names.append(f"{stem}.png")
+        if figure:
+            names.append(f"{stem}-figure.png")
+    return names
+
+
+def _where() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def run_case(job: CaseJob) -> dict:
+    """Render and write one case; a failure is a row with status ``error``, never a raise.
+
+    Returns the row of ``results.csv`` (without the hashes, which the caller adds).
+    """
+    from ..figure import compose_figure, figure_panels
+    from ..outputs import write_png
+    from ..render import render
+
+    t0 = time.perf_counter()
+    row: dict = {"case": job.case, "worker": _where()}
+    try:
+        volume, load_s = load_volume(job.scan, job.labels, job.options)
+        base = case_scene(Scene.from_dict(job.scene, source=job.case), volume, job.structures)
+        base = base.replace(volume=job.scan, labels=job.labels)
+        names = iter(output_names(job.case, job.views, job.figure))
+        written, raycast_s, vom_s = [], 0.0, 0.0
+        for view in job.views:
+            frame = render(volume, view.apply(base), backend=job.backend)
+            _STATS["renders"] += 1
+            raycast_s += frame.timings["raycast"]
+            vom_s += frame.timings["vom"]
+            name = next(names)
+            write_png(Path(job.outdir) / name, frame.image)
+            written.append(name)
+            if job.figure:
+                name = next(names)
+                figure = compose_figure(figure_panels(frame), caption=job.caption)
+                write_png(Path(job.outdir) / name, figure)
+                written.append(name)
+    except Exception as e:  # one bad case is a row, the others go on
+        row.update(status="error", message=one_line(e), outputs="")
+        row["seconds"] = round(time.perf_counter() - t0, 4)
+        return row
+    row.update(
+        status="ok",
+        message="",
+        outputs=";".join(written),
+        load_s=round(load_s, 4),
+        raycast_s=round(raycast_s, 4),
+        vom_s=round(vom_s, 4),
+        seconds=round(time.perf_counter() - t0, 4),
+    )
+    return row
+
+
+@dataclass(frozen=True, kw_only=True)
+class FramesJob:
+    """Frames ``indices`` of a turntable of one scan (each frame a camera azimuth)."""
+
+    scan: str | None
+    labels: str | None
+    options: tuple[tuple[str, object], ...]
+    scene: dict
+    structures: str | None
+    azimuths: tuple[float, ...]
+    indices: tuple[int, ...]
+    elevation: float | None
+    folder: str | None = None  # write the PNGs here instead of returning them
+    backend: str = "cpu"
+
+
+def _scan_volume(scan, labels, options):
+    if scan is None:
+        from ..phantom import cached_phantom
+
+        volume = cached_phantom()
+        if labels:
+            from .. import io
+
+            volume = io.load_labels(labels, volume)
+        return volume, 0.0
+    return load_volume(scan, labels, options)
+
+
+def render_frames(job: FramesJob) -> list[tuple[int, bytes | str, float]]:
+    """Render the job's frames; returns ``(index, PNG bytes or written name, seconds)``."""
+    from ..outputs import png_bytes, write_png
+    from ..render import render
+
+    volume, _ = _scan_volume(job.scan, job.labels, job.options)
+    scene = case_scene(Scene.from_dict(job.scene, source="turntable"), volume, job.structures)
+    out = []
+    for index, azimuth in zip(job.indices, job.azimuths, strict=True):
+        t0 = time.perf_counter()
+        view = View(name=f"frame{index}", azimuth=azimuth, elevation=job.elevation)
+        frame = render(volume, view.apply(scene), backend=job.backend)
+        _STATS["renders"] += 1
+        if job.folder is not None:
+            name = f"frame-{index:05d}.png"
+            write_png(Path(job.folder) / name, frame.image)
+            out.append((index, name, time.perf_counter() - t0))
+        else:
+            out.append((index, png_bytes(frame.image), time.perf_counter() - t0))
+    return out
+
+
+WARM_UP_SIZE = (16, 16)
+
+
+def warm_up(scan: str | None, labels: str | None, options, scene: dict, backend="cpu") -> float:
+    """Compile (or load from numba's cache) the kernels for this scan's voxel type: a tiny
+    render of the scan itself, which also leaves the volume in this process's cache.
+
+    Returns the seconds it took, or -1.0 when the scan could not be read (its case will
+    report why).
+    """
+    from ..render import render
+
+    try:
+        volume, _ = _scan_volume(scan, labels, options)
+    except Exception:
+        return -1.0
+    small = Scene.from_dict(scene, source="warm-up").replace(size=WARM_UP_SIZE)
+    t0 = time.perf_counter()
+    render(volume, small, backend=backend)
+    return time.perf_counter() - t0

@@ -1,0 +1,156 @@
+"""``render_turntable``: N frames around the up axis, spread over the workers.
+
+Frames go out in chunks; a worker reads the volume once (``tasks.load_volume`` keeps it per
+process) and renders all the frames of its chunks. The frames come back as PNG bytes and are
+encoded in order as they arrive (a folder of PNGs is written by the workers themselves).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..scene import Scene
+from .cluster import worker_count
+from .movie import check_movie_size, movie_kind, write_animation, write_video
+from .progress import Progress
+from .tasks import FramesJob, render_frames, warm_up
+
+
+@dataclass(kw_only=True)
+class TurntableResult:
+    """The written output, its frame count, the seconds and the workers' warm-up seconds."""
+
+    out: Path
+    frames: int
+    seconds: float
+    render_seconds: float
+    warm_up_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def frames_per_second(self) -> float:
+        return self.frames / self.render_seconds if self.render_seconds > 0 else math.inf
+
+
+def turntable_azimuths(start: float, frames: int) -> tuple[float, ...]:
+    """``frames`` azimuths a full turn apart, from ``start`` (degrees)."""
+    return tuple(start + 360.0 * i / frames for i in range(frames))
+
+
+def frame_chunks(frames: int, workers: int, per_worker: int = 4) -> list[tuple[int, ...]]:
+    """Frame indices in about ``per_worker`` chunks a worker (balance vs. task count)."""
+    n = max(1, min(frames, workers * per_worker))
+    size = math.ceil(frames / n)
+    return [tuple(range(i, min(i + size, frames))) for i in range(0, frames, size)]
+
+
+def _decode(data: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def render_turntable(
+    scan: str | None,
+    scene: Scene,
+    out: str | Path,
+    *,
+    frames: int = 360,
+    elevation: float | None = None,
+    labels: str | None = None,
+    structures: str | None = None,
+    reader_options: dict | None = None,
+    client=None,
+    fps: float = 30.0,
+    backend: str = "cpu",
+    progress: bool = False,
+) -> TurntableResult:
+    """Render a turntable of ``scan`` (None: the built-in phantom) and write it to ``out``.
+
+    Args:
+        out: ``.mp4``/``.webm`` (PyAV), ``.gif``/``.webp`` (Pillow) or a folder (a trailing
+            slash or no suffix) of ``frame-00000.png``...
+        frames: the number of frames of the full turn; ``elevation`` the camera's (degrees,
+            None: the scene's). The azimuth starts at the scene's.
+        structures: ids or names whose halo (and vicinity shading) stays on for the movie.
+        client: a ``distributed.Client``; None renders in this process.
+    """
+    t0 = time.perf_counter()
+    if not 1 <= frames <= 100_000:
+        raise ParameterError(f"--frames must be in [1, 100000], got {frames}")
+    if not 0 < fps <= 240:
+        raise ParameterError(f"--fps must be in (0, 240], got {fps}")
+    out_text = str(out)
+    kind = movie_kind(out_text)
+    check_movie_size(out_text, scene.size)
+    out = Path(out)
+    folder = None
+    if kind == "folder":
+        out.mkdir(parents=True, exist_ok=True)
+        folder = str(out)
+    elif not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise ParameterError(f"output {out_text!r}: the folder {out.parent} does not exist")
+    options = tuple(sorted((reader_options or {}).items()))
+    azimuths = turntable_azimuths(scene.camera.azimuth, frames)
+    d = scene.to_dict()
+    jobs = [
+        FramesJob(
+            scan=scan,
+            labels=labels,
+            options=options,
+            scene=d,
+            structures=structures,
+            azimuths=tuple(azimuths[i] for i in chunk),
+            indices=chunk,
+            elevation=elevation,
+            folder=folder,
+            backend=backend,
+        )  # fmt: skip
+        for chunk in frame_chunks(frames, worker_count(client))
+    ]
+    args = (scan, labels, options, d, backend)
+    warm = {"local": warm_up(*args)} if client is None else client.run(warm_up, *args)
+    t1 = time.perf_counter()
+    with Progress(frames, "frame", enabled=progress) as bar:
+        ordered = _in_order(client, jobs, bar)
+        if kind == "folder":
+            written = sum(1 for _ in ordered)
+        elif kind == "video":
+            written = write_video(out, (_decode(b) for b in ordered), fps)
+        else:
+            written = write_animation(out, (_decode(b) for b in ordered), fps)
+    return TurntableResult(
+        out=out, frames=written, seconds=time.perf_counter() - t0,
+        render_seconds=time.perf_counter() - t1, warm_up_s=warm,
+    )  # fmt: skip
+
+
+def _in_order(client, jobs: list[FramesJob], bar: Progress):
+    """Yield each frame's result (PNG bytes or written name) in frame order."""
+    if client is None:
+        for job in jobs:
+            for _, data, _ in render_frames(job):
+                bar.update()
+                yield data
+        return
+    from distributed import as_completed
+
+    futures = [client.submit(render_frames, job, pure=False) for job in jobs]
+    pending: dict[int, bytes | str] = {}
+    following = 0
+    try:
+        for future in as_completed(futures):
+            for index, data, _ in future.result():
+                pending[index] = data
+                bar.update()
+            while following in pending:
+                yield pending.pop(following)
+                following += 1
+    finally:
+        client.cancel(futures)
