@@ -155,10 +155,7 @@ def render_batch(
             result.skipped += 1
             continue
         todo.append((job, hashes))
-    # This batch's cases in its order, then those only an earlier run had.
     order = [job.case for job, _ in jobs]
-    rows = {**{c: rows[c] for c in order if c in rows}, **rows}
-    result.rows = rows
     if todo:
         result.warm_up_s = _warm_up(client, todo[0][0])
     last_save = time.perf_counter()
@@ -171,13 +168,19 @@ def render_batch(
                 result.failed += not ok
                 bar.update(ok=ok)
                 if time.perf_counter() - last_save > SAVE_EVERY_S:
-                    write_results(outdir, rows)
+                    write_results(outdir, _ordered(rows, order))
                     last_save = time.perf_counter()
         finally:  # an interrupted run keeps what it finished
-            result.results = write_results(outdir, rows)
-            result.index = write_contact_sheet(outdir, rows)
+            result.rows = _ordered(rows, order)
+            result.results = write_results(outdir, result.rows)
+            result.index = write_contact_sheet(outdir, result.rows)
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def _ordered(rows: dict[str, dict], order: list[str]) -> dict[str, dict]:
+    """This batch's cases in its order, then those only an earlier run had."""
+    return {**{c: rows[c] for c in order if c in rows}, **rows}
 
 
 def _warm_up(client, job: CaseJob) -> dict[str, float]:

@@ -1,0 +1,307 @@
+"""vomkit.batch and the batch / turntable commands: a 2-process LocalCluster renders the
+same images as ``vomkit.render``, bad scans are rows, a dying worker loses nothing,
+``--resume`` renders only what is missing, movies decode."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import vomkit
+from vomkit.batch import (
+    Case,
+    parse_views,
+    read_manifest,
+    render_batch,
+    render_turntable,
+    runner,
+    tasks,
+)
+from vomkit.batch.movie import read_video
+from vomkit.batch.report import COLUMNS
+from vomkit.cli import main
+from vomkit.scene import Scene
+
+distributed = pytest.importorskip("distributed")
+
+SIZE = (48, 48)
+SCENE = Scene(size=SIZE)
+
+
+def as_uint8(image: np.ndarray) -> np.ndarray:
+    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def results(folder: Path) -> list[dict]:
+    return list(csv.DictReader(io.StringIO((folder / "results.csv").read_text())))
+
+
+def png(path: Path) -> np.ndarray:
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory) -> Path:
+    """Phantom variants: two .npy, one NIfTI, a label map, a corrupt file."""
+    import nibabel as nib
+
+    folder = tmp_path_factory.mktemp("scans")
+    v = vomkit.sample(64)
+    np.save(folder / "a.npy", v.data)
+    np.save(folder / "b.npy", np.ascontiguousarray(v.data[:, ::-1]))
+    np.save(folder / "a_labels.npy", v.labels)
+    img = nib.Nifti1Image(np.ascontiguousarray(v.data.transpose(2, 1, 0)), np.diag([2, 2, 2, 1]))
+    nib.save(img, folder / "c.nii.gz")
+    (folder / "corrupt.npy").write_bytes(b"\x93NUMPY not really")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def client():
+    """Two worker processes, one thread each, on 127.0.0.1; closed after the module."""
+    from vomkit.batch import local_cluster
+
+    with local_cluster(2) as cluster, distributed.Client(cluster) as c:
+        yield c
+
+
+def reference(scan: Path, scene: Scene, labels: Path | None = None, structures=None):
+    """What ``vomkit.render`` makes of the scan in this process."""
+    volume = vomkit.load(scan, labels=labels) if labels else vomkit.load(scan)
+    scene = tasks.case_scene(scene, volume, structures)
+    return as_uint8(vomkit.render(volume, scene, backend="cpu").image)
+
+
+def write_manifest(path: Path, rows: list[str]) -> Path:
+    path.write_text("scan,labels,structures,out\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_batch_on_two_workers_matches_render(client, scans, tmp_path):
+    manifest = write_manifest(
+        scans / "ok.csv", ["a.npy,,,", "b.npy,,,bee", "c.nii.gz,,,", "a.npy,a_labels.npy,5,halo"]
+    )
+    cases = read_manifest(manifest)
+    views = parse_views("front,90")
+    result = render_batch(cases, SCENE, tmp_path, client=client, views=views)
+    assert result.failed == 0 and result.rendered == 4
+    assert set(result.warm_up_s) == set(client.scheduler_info()["workers"])
+    assert all(s >= 0 for s in result.warm_up_s.values())
+    rows = results(tmp_path)
+    assert tuple(rows[0]) == COLUMNS
+    assert [r["case"] for r in rows] == ["a", "bee", "c", "halo"]
+    for row, case in zip(rows, cases, strict=True):
+        assert row["status"] == "ok", row["message"]
+        outputs = row["outputs"].split(";")
+        assert outputs == [f"{case.name}-front.png", f"{case.name}-az90.png"]
+        for name, view in zip(outputs, views, strict=True):
+            want = reference(Path(case.scan), view.apply(SCENE), case.labels and Path(case.labels),
+                             case.structures)  # fmt: skip
+            np.testing.assert_array_equal(png(tmp_path / name), want)  # byte for byte
+    halo, plain = png(tmp_path / "halo-front.png"), png(tmp_path / "a-front.png")
+    assert (halo != plain).any()  # the structure's halo changed the image
+    page = (tmp_path / "index.html").read_text()
+    assert 'src="bee-az90.png"' in page and str(tmp_path) not in page
+    assert not list(tmp_path.glob(".*part*"))
+
+
+def test_bad_scans_are_error_rows_and_exit_1(client, scans, tmp_path, capsys):
+    manifest = write_manifest(
+        tmp_path / "m.csv",
+        [f"{scans / 'a.npy'},,,", f"{scans / 'corrupt.npy'},,,", "missing.npy,,,", ],
+    )  # fmt: skip
+    out = tmp_path / "out"
+    address = client.scheduler.address
+    argv = ["batch", str(manifest), "-o", str(out), "--size", "48x48", "--scheduler", address]
+    assert main(argv + ["-q"]) == 1
+    rows = {r["case"]: r for r in results(out)}
+    assert rows["a"]["status"] == "ok" and (out / "a.png").is_file()
+    for case, words in (("corrupt", "corrupt.npy"), ("missing", "missing.npy")):
+        assert rows[case]["status"] == "error"
+        assert words in rows[case]["message"] and "\n" not in rows[case]["message"]
+        assert rows[case]["outputs"] == ""
+    assert 'class="case error"' in (out / "index.html").read_text()
+
+
+def test_a_worker_dying_in_its_first_task_loses_nothing(client, scans, tmp_path):
+    marker = tmp_path / "died"
+
+    def die_once(marker: str):  # runs in each worker process; one of them dies, once
+        import os
+
+        from vomkit.batch import tasks
+
+        original = tasks.output_names
+
+        def dying(*args, **kwargs):
+            try:
+                fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                return original(*args, **kwargs)
+            os.close(fd)
+            os._exit(1)
+
+        tasks.output_names = dying
+
+    client.run(die_once, str(marker))
+    cases = [Case(name=f"k{i}", scan=str(scans / "a.npy")) for i in range(4)]
+    out = tmp_path / "out"
+    result = render_batch(cases, SCENE, out, client=client, views=parse_views("front,left"))
+    assert marker.exists()  # a worker did die
+    assert result.failed == 0, [r["message"] for r in result.rows.values()]
+    want = reference(scans / "a.npy", SCENE.replace(camera=vomkit.Camera()))
+    names = sorted(p.name for p in out.iterdir())
+    expected = sorted(f"k{i}-{v}.png" for i in range(4) for v in ("front", "left"))
+    assert names == sorted([*expected, "index.html", "results.csv"])  # once each, no .part
+    for i in range(4):
+        np.testing.assert_array_equal(png(out / f"k{i}-front.png"), want)
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_resume_renders_only_what_is_missing(scans, tmp_path, monkeypatch):
+    cases = [Case(name=n, scan=str(scans / "a.npy")) for n in ("p", "q", "r")]
+    calls, interrupt = [], ["q"]
+    real = runner.run_case
+
+    def interrupted(job):
+        calls.append(job.case)
+        if job.case in interrupt:
+            interrupt.clear()
+            raise RuntimeError("interrupted")  # as a Ctrl-C or a lost client would
+        return real(job)
+
+    monkeypatch.setattr(runner, "run_case", interrupted)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        render_batch(cases, SCENE, tmp_path)  # in this process
+    done = {r["case"]: r for r in results(tmp_path)}
+    assert list(done) == ["p"] and done["p"]["status"] == "ok"  # kept what it had finished
+
+    calls.clear()
+    result = render_batch(cases, SCENE, tmp_path, resume=True)
+    assert calls == ["q", "r"] and result.skipped == 1 and result.rendered == 2
+    (tmp_path / "r.png").unlink()
+    calls.clear()
+    render_batch(cases, SCENE, tmp_path, resume=True)
+    assert calls == ["r"]  # its output was gone
+    calls.clear()
+    render_batch(cases, SCENE.replace(shift=50.0), tmp_path, resume=True)
+    assert calls == ["p", "q", "r"]  # another scene: everything again
+    calls.clear()
+    os.utime(scans / "b.npy")
+    render_batch([*cases, Case(name="s", scan=str(scans / "b.npy"))], SCENE.replace(shift=50.0),
+                 tmp_path, resume=True)  # fmt: skip
+    assert calls == ["s"]
+    rows = results(tmp_path)
+    assert [r["case"] for r in rows] == ["p", "q", "r", "s"]
+    assert all(r["status"] == "ok" for r in rows)
+
+
+def test_turntable_on_two_workers(client, scans, tmp_path):
+    scan = tmp_path / "spin.npy"
+    np.save(scan, np.load(scans / "a.npy"))
+    before = dict(client.run(tasks.worker_stats))
+    frames = tmp_path / "frames"
+    result = render_turntable(
+        str(scan), SCENE, str(frames) + "/", frames=24, elevation=20.0, client=client
+    )
+    assert result.frames == 24 and set(result.warm_up_s) == set(before)
+    after = client.run(tasks.worker_stats)
+    for worker, stats in after.items():  # each worker read the volume once for all its frames
+        assert stats["loads"] - before[worker]["loads"] <= 1
+    assert sum(s["renders"] - before[w]["renders"] for w, s in after.items()) == 24
+    names = sorted(p.name for p in frames.iterdir())
+    assert names == [f"frame-{i:05d}.png" for i in range(24)]
+    for i in (0, 5, 23):
+        cam = vomkit.Camera(azimuth=15.0 * i, elevation=20.0)
+        np.testing.assert_array_equal(
+            png(frames / names[i]), reference(scan, SCENE.replace(camera=cam))
+        )
+
+    mp4 = tmp_path / "spin.mp4"
+    render_turntable(str(scan), SCENE, mp4, frames=24, client=client)
+    assert read_video(mp4) == (24, SIZE)  # decoded with PyAV, which wrote it
+    gif = tmp_path / "spin.gif"
+    assert main(["turntable", str(scan), "-o", str(gif), "--frames", "24", "--size", "48x48",
+                 "--scheduler", client.scheduler.address, "-q"]) == 0  # fmt: skip
+    with Image.open(gif) as im:
+        assert im.n_frames == 24 and im.size == SIZE
+
+
+def test_turntable_in_process_keeps_a_halo_and_writes_webm(tmp_path):
+    out = tmp_path / "spin.webm"
+    argv = ["turntable", "--sample", "--structures", "vessels", "--frames", "4", "--size",
+            "48x48", "--workers", "0", "-o", str(out), "-q"]  # fmt: skip
+    assert main(argv) == 0
+    assert read_video(out) == (4, SIZE)
+
+
+def one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+@pytest.mark.parametrize(
+    ("header", "words"),
+    [("scan,colour\n", "unknown column 'colour'"), ("labels\n", "no 'scan' column")],
+)
+def test_cli_bad_manifest_is_one_line(tmp_path, capsys, header, words):
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(header + "a.npy,x\n")
+    assert main(["batch", str(manifest), "-o", str(tmp_path / "out"), "--workers", "0"]) == 1
+    line = one_error_line(capsys)
+    assert line.startswith("vomkit batch: error: ") and words in line and "m.csv" in line
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["batch", "{tmp}/nothing.csv", "-o", "{tmp}/o"], "no such manifest"),
+        (["batch", "{tmp}/*.nii.gz", "-o", "{tmp}/o"], "no scan matches"),
+        (["batch", "{tmp}/*.npy", "-o", "{tmp}/o"], "no scan matches"),
+        (["turntable", "--sample", "-o", "{tmp}/spin.avi"], "expected .mp4"),
+        (["turntable", "--sample", "-o", "{tmp}/spin.mp4", "--size", "47x48"], "even width"),
+        (["turntable", "--sample", "-o", "{tmp}/nope/spin.gif"], "does not exist"),
+        (["turntable", "-o", "{tmp}/spin.gif"], "give a SCAN"),
+    ],
+)
+def test_cli_errors_are_one_line(tmp_path, capsys, argv, words):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv] + ["--workers", "0"]
+    assert main(argv) == 1
+    assert words in one_error_line(capsys)
+
+
+def test_cli_names_the_extra_when_dask_is_missing(tmp_path, capsys, monkeypatch, scans):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    argv = ["batch", str(scans / "a.npy"), "-o", str(tmp_path / "o"), "--workers", "2"]
+    assert main(argv) == 1
+    assert 'pip install "vomkit[batch]"' in one_error_line(capsys)
+
+
+def test_bad_views_name_the_option():
+    for text in ("front,sideways", "10:95", "front,front"):
+        with pytest.raises(vomkit.errors.ParameterError, match="view"):
+            parse_views(text)
+    assert [v.name for v in parse_views("top,30,120:20,-45")] == [
+        "top", "az30", "az120-el20", "azm45",
+    ]  # fmt: skip
+
+
+def test_vomkit_imports_without_dask_and_batch_stays_on_top():
+    code = (
+        "import sys, vomkit, vomkit.batch, vomkit.batch.runner, vomkit.batch.turntable;"
+        "assert 'distributed' not in sys.modules and 'dask' not in sys.modules;"
+        "assert not [m for m in sys.modules if m.startswith(('vomkit.cli', 'vomkit.viewer'))]"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(vomkit.__file__).parents[1])}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=60)
