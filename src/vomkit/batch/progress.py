@@ -12,18 +12,26 @@ class Progress:
     def __init__(self, total: int, unit: str, *, enabled: bool = True) -> None:
         self.failed = 0
         self.done = 0
+        self._total, self._unit = total, unit
+        self._enabled = enabled and total > 0
         self._bar = None
-        if enabled and total:
-            try:
-                from tqdm import tqdm
-            except ImportError:
-                return
-            self._bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True)
+
+    def _open(self):
+        # Drawn at the first finished item, so a run that fails before it prints one line.
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            self._enabled = False
+            return None
+        bar = tqdm(total=self._total, unit=self._unit, file=sys.stderr, dynamic_ncols=True)
+        return bar
 
     def update(self, n: int = 1, *, ok: bool = True) -> None:
         self.done += n
         if not ok:
             self.failed += n
+        if self._bar is None and self._enabled:
+            self._bar = self._open()
         if self._bar is not None:
             self._bar.update(n)
             if self.failed:

@@ -189,7 +189,7 @@ def _warm_up(client, job: CaseJob) -> dict[str, float]:
     args = (job.scan, job.labels, job.options, job.scene, job.backend)
     if client is None:
         return {"local": warm_up(*args)}
-    return client.run(warm_up, *args)
+    return client.run(warm_up, *args, on_error="ignore")  # a worker lost meanwhile: skipped
 
 
 def _run(client, todo):

@@ -238,16 +238,16 @@ def warm_up(scan: str | None, labels: str | None, options, scene: dict, backend=
     """Compile (or load from numba's cache) the kernels for this scan's voxel type: a tiny
     render of the scan itself, which also leaves the volume in this process's cache.
 
-    Returns the seconds it took, or -1.0 when the scan could not be read (its case will
-    report why).
+    Returns the seconds it took, or -1.0 when the scan could not be read or rendered (its
+    case will report why).
     """
     from ..render import render
 
     try:
         volume, _ = _scan_volume(scan, labels, options)
-    except Exception:
+        small = Scene.from_dict(scene, source="warm-up").replace(size=WARM_UP_SIZE)
+        t0 = time.perf_counter()
+        render(volume, small, backend=backend)
+    except Exception:  # the case's own task reports what is wrong, in its row
         return -1.0
-    small = Scene.from_dict(scene, source="warm-up").replace(size=WARM_UP_SIZE)
-    t0 = time.perf_counter()
-    render(volume, small, backend=backend)
     return time.perf_counter() - t0

@@ -115,7 +115,11 @@ def render_turntable(
         for chunk in frame_chunks(frames, worker_count(client))
     ]
     args = (scan, labels, options, d, backend)
-    warm = {"local": warm_up(*args)} if client is None else client.run(warm_up, *args)
+    warm = (
+        {"local": warm_up(*args)}
+        if client is None
+        else client.run(warm_up, *args, on_error="ignore")
+    )
     t1 = time.perf_counter()
     with Progress(frames, "frame", enabled=progress) as bar:
         ordered = _in_order(client, jobs, bar)

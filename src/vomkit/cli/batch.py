@@ -8,6 +8,7 @@ local cluster, ``--scheduler ADDRESS`` (or ``$DASK_SCHEDULER_ADDRESS``) joins on
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from copy import copy
 
@@ -145,6 +146,9 @@ def cmd_turntable(args) -> int:
     labels = args.labels or (base.labels if not args.scan and not args.sample else None)
     if scan is None and not args.sample:
         raise ParameterError("give a SCAN (or --sample for the built-in phantom)")
+    for path, what in ((scan, "scan"), (labels, "--labels")):
+        if path and "://" not in path and not os.path.exists(path):
+            raise ParameterError(f"{path}: no such file or folder ({what})")
     scene = base.replace(volume=scan, labels=labels)
     if args.save_scene:
         save_scene(scene, args.save_scene)
