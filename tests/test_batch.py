@@ -306,3 +306,32 @@ def test_vomkit_imports_without_dask_and_batch_stays_on_top():
     )
     env = {**os.environ, "PYTHONPATH": str(Path(vomkit.__file__).parents[1])}
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=60)
+
+
+@pytest.mark.data
+def test_real_scans_through_the_cli(shared_data, tmp_path):
+    """ct-head from a glob and cta-aorta with its labels from a manifest, in this process."""
+    head = shared_data / "ct-head" / "CThead.nhdr"
+    out = tmp_path / "head"
+    argv = ["batch", str(shared_data / "ct-head" / "*.nhdr"), "-o", str(out), "--preset",
+            "ct-bone", "--shift", "1024", "--size", "48x48", "--views", "left", "--workers", "0",
+            "-q"]  # fmt: skip
+    assert main(argv) == 0
+    scene = Scene(transfer_function="ct-bone", shift=1024.0, size=SIZE)
+    want = reference(head, parse_views("left")[0].apply(scene))
+    np.testing.assert_array_equal(png(out / "CThead-left.png"), want)
+
+    aorta = shared_data / "cta-aorta"
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(
+        f"scan,labels,structures\n{aorta / 'ct.nii.gz'},{aorta / 'labels' / 'aorta.nii.gz'},aorta\n"
+    )
+    out = tmp_path / "aorta"
+    argv = ["batch", str(manifest), "-o", str(out), "--preset", "ct-vessels", "--size", "48x48",
+            "--workers", "0", "-q"]  # fmt: skip
+    assert main(argv) == 0
+    (row,) = results(out)
+    assert row["status"] == "ok" and row["outputs"] == "ct.png"
+    want = reference(aorta / "ct.nii.gz", Scene(transfer_function="ct-vessels", size=SIZE),
+                     aorta / "labels" / "aorta.nii.gz", "aorta")  # fmt: skip
+    np.testing.assert_array_equal(png(out / "ct.png"), want)

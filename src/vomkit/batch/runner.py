@@ -17,10 +17,11 @@ from ..scene import Scene, load_scene
 from .manifest import Case, scan_fingerprint
 from .progress import Progress
 from .report import read_results, scene_hash, write_contact_sheet, write_results
-from .tasks import CaseJob, one_line, output_names, run_case, warm_up
+from .tasks import CaseJob, one_line, output_names, run_case, warm_up_first
 from .views import SCENE_VIEW, View
 
 SAVE_EVERY_S = 2.0  # results.csv is rewritten at most this often while cases finish
+WARM_UP_TRIES = 3  # scans tried for the warm-up render before giving up on it
 
 
 @dataclass(kw_only=True)
@@ -157,7 +158,7 @@ def render_batch(
         todo.append((job, hashes))
     order = [job.case for job, _ in jobs]
     if todo:
-        result.warm_up_s = _warm_up(client, todo[0][0])
+        result.warm_up_s = _warm_up(client, [job for job, _ in todo[:WARM_UP_TRIES]])
     last_save = time.perf_counter()
     with Progress(len(todo), "case", enabled=progress) as bar:
         try:
@@ -183,13 +184,14 @@ def _ordered(rows: dict[str, dict], order: list[str]) -> dict[str, dict]:
     return {**{c: rows[c] for c in order if c in rows}, **rows}
 
 
-def _warm_up(client, job: CaseJob) -> dict[str, float]:
+def _warm_up(client, jobs: list[CaseJob]) -> dict[str, float]:
     """Each worker compiles (or loads from numba's cache) the kernels before its first timed
-    case, on the first case's scan; seconds per worker (-1: the scan could not be read)."""
-    args = (job.scan, job.labels, job.options, job.scene, job.backend)
+    case, on the first readable scan of ``jobs``; seconds per worker (-1: none could be read)."""
+    candidates = [(j.scan, j.labels) for j in jobs]
+    args = (candidates, jobs[0].options, jobs[0].scene, jobs[0].backend)
     if client is None:
-        return {"local": warm_up(*args)}
-    return client.run(warm_up, *args, on_error="ignore")  # a worker lost meanwhile: skipped
+        return {"local": warm_up_first(*args)}
+    return client.run(warm_up_first, *args, on_error="ignore")  # a worker lost meanwhile: skipped
 
 
 def _run(client, todo):

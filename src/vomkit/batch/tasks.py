@@ -251,3 +251,13 @@ def warm_up(scan: str | None, labels: str | None, options, scene: dict, backend=
     except Exception:  # the case's own task reports what is wrong, in its row
         return -1.0
     return time.perf_counter() - t0
+
+
+def warm_up_first(candidates, options, scene: dict, backend="cpu") -> float:
+    """:func:`warm_up` on the first of ``candidates`` (``(scan, labels)`` pairs) that can be
+    read and rendered; -1.0 when none can."""
+    for scan, labels in candidates:
+        seconds = warm_up(scan, labels, options, scene, backend)
+        if seconds >= 0:
+            return seconds
+    return -1.0
