@@ -114,15 +114,14 @@ def test_batch_on_two_workers_matches_render(client, scans, tmp_path):
     assert not list(tmp_path.glob(".*part*"))
 
 
-def test_bad_scans_are_error_rows_and_exit_1(client, scans, tmp_path, capsys):
+def test_bad_scans_are_error_rows_and_exit_1(client, scans, tmp_path, monkeypatch):
     manifest = write_manifest(
         tmp_path / "m.csv",
         [f"{scans / 'a.npy'},,,", f"{scans / 'corrupt.npy'},,,", "missing.npy,,,", ],
     )  # fmt: skip
     out = tmp_path / "out"
-    address = client.scheduler.address
-    argv = ["batch", str(manifest), "-o", str(out), "--size", "48x48", "--scheduler", address]
-    assert main(argv + ["-q"]) == 1
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", client.scheduler.address)
+    assert main(["batch", str(manifest), "-o", str(out), "--size", "48x48", "-q"]) == 1
     rows = {r["case"]: r for r in results(out)}
     assert rows["a"]["status"] == "ok" and (out / "a.png").is_file()
     for case, words in (("corrupt", "corrupt.npy"), ("missing", "missing.npy")):
@@ -335,3 +334,16 @@ def test_real_scans_through_the_cli(shared_data, tmp_path):
     want = reference(aorta / "ct.nii.gz", Scene(transfer_function="ct-vessels", size=SIZE),
                      aorta / "labels" / "aorta.nii.gz", "aorta")  # fmt: skip
     np.testing.assert_array_equal(png(out / "ct.png"), want)
+
+
+def test_figure_per_view_is_the_papers_triptych(scans, tmp_path):
+    from vomkit.figure import compose_figure, figure_panels
+
+    case = Case(name="f", scan=str(scans / "a.npy"))
+    result = render_batch([case], SCENE, tmp_path, views=parse_views("top"), figure=True)
+    assert result.rows["f"]["outputs"] == "f-top.png;f-top-figure.png"
+    scene = parse_views("top")[0].apply(SCENE)
+    frame = vomkit.render(vomkit.load(scans / "a.npy"), scene, backend="cpu")
+    np.testing.assert_array_equal(
+        png(tmp_path / "f-top-figure.png"), compose_figure(figure_panels(frame))
+    )
