@@ -546,7 +546,7 @@ ERRORS = {
     "scan and sample": (
         ["render", "IN/scan.npy", "--sample"],
         "OUT/o.png",
-        ["--sample", "phantom"],
+        ["--sample"],
     ),
     "size 0x10": (["render", "--sample", "phantom", "--size", "0x10"], "OUT/o.png", ["0x10"]),
     "size without x": (["render", "--sample", "phantom", "--size", "10"], "OUT/o.png", ["10"]),

@@ -1,4 +1,12 @@
-"""Whether numba's worker threads are likely awake: the VOM runs serially when they are not.
+"""The kernels' threads: chunks of one kernel run on a small pool, and whether it is awake.
+
+The ray caster and the VOM are serial ``nogil`` numba kernels over a range of tiles or rows;
+:func:`run_chunks` runs their chunks on :func:`threads` threads (the calling one and a pool),
+as a ``prange`` loop would. A kernel compiled without ``parallel=True`` compiles about three
+times faster (the ray caster: 4 s against 12.5-15.8 s on the 2-core development machine,
+``benchmarks/README.md``), and the frames are the same.
+
+Whether the workers are likely awake: the VOM runs serially when they are not.
 
 A parallel region ends at a barrier that waits for every worker. A worker that has been idle
 for more than about 10-20 ms sleeps, and on the virtual machines vomkit is developed on, waking
@@ -12,7 +20,11 @@ second call wakes the workers and the later ones find them awake.
 
 from __future__ import annotations
 
+import os
+import threading
 import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, wait
 
 IDLE_S = 0.010  # a parallel region this long after the last one finds the workers awake
 
@@ -29,3 +41,48 @@ def recently_busy(idle_s: float | None = None) -> bool:
     """Did a kernel run within the last ``idle_s`` seconds (default :data:`IDLE_S`), so that
     the workers are awake?"""
     return time.perf_counter() - _last_busy < (IDLE_S if idle_s is None else idle_s)
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_SIZE = 0
+_POOL_LOCK = threading.Lock()
+
+
+def threads() -> int:
+    """How many threads the kernels use: numba's thread count (``NUMBA_NUM_THREADS``, or
+    ``numba.set_num_threads`` in this thread), at least 1."""
+    import numba
+
+    try:
+        return max(1, int(numba.get_num_threads()))
+    except (RuntimeError, ValueError):  # no threading layer: the machine's cores
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(size: int) -> ThreadPoolExecutor:
+    global _POOL, _POOL_SIZE
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_SIZE < size:
+            old = _POOL
+            _POOL = ThreadPoolExecutor(max_workers=size, thread_name_prefix="vomkit-kernel")
+            _POOL_SIZE = size
+            if old is not None:
+                old.shutdown(wait=False)
+        return _POOL
+
+
+def run_chunks(chunk: Callable[[int], None], n: int) -> None:
+    """``chunk(i)`` for ``i`` in ``range(n)``: ``0`` on the calling thread, the others on the
+    pool at the same time (the kernels release the GIL); returns when all are done and
+    re-raises the first error."""
+    if n <= 1:
+        if n == 1:
+            chunk(0)
+        return
+    futures = [_pool(n - 1).submit(chunk, i) for i in range(1, n)]
+    try:
+        chunk(0)
+    finally:
+        wait(futures)  # no chunk outlives the call, even when chunk 0 failed
+    for f in futures:
+        f.result()

@@ -12,7 +12,7 @@ from ..backends import ALIASES, CHOICES
 from ..data import DEFAULT, names
 from ..occlusion import OPERATOR_NAMES
 from ..warmup import DTYPES
-from . import commands, compare
+from . import batch, commands, compare
 
 EXIT_USAGE = 2
 # The older names stay accepted (``numba`` for cpu); the help lists the current ones.
@@ -186,4 +186,5 @@ def build_parser() -> argparse.ArgumentParser:
                    help="auto (GPU when a hardware OpenGL device is present, else cpu), "
                    "cpu, gl or reference")  # fmt: skip
     v.set_defaults(func=commands.cmd_view)
+    batch.add_parsers(sub, add_scene_options)
     return parser

@@ -1,13 +1,16 @@
 """The numba CPU ray caster.
 
-One ray per pixel, 8x8-pixel tiles in parallel. The per-ray loop steps sample by sample from
-the box entry to its exit; sample positions are fixed-point integers (a sample's cell is a
-shift away) whose end points are fitted inside the volume, so no sample needs a clamp.
-Empty-space skipping advances past boxes, blocks and cells the transfer function makes
-transparent, without changing the compositing. Integer volumes are sampled as they are (numba
-specialises the kernel per dtype), so no float copy of the volume is ever made. The optional
-inputs (labels, lighting, the block grids, the normal buffer) are None or arrays, and numba
-compiles one kernel per combination, each without the code of what it lacks.
+One ray per pixel, 8x8-pixel tiles in parallel: the kernel is serial and ``nogil``, and each
+thread of ``vomkit.pool`` runs it over its chunk of tiles (with ``parallel=True`` and
+``prange`` instead, the kernel took three times longer to compile). The per-ray loop steps
+sample by sample from the box entry to its exit; sample positions are fixed-point integers
+(a sample's cell is a shift away) whose end points are fitted inside the volume, so no
+sample needs a clamp. Empty-space skipping advances past boxes, blocks and cells the
+transfer function makes transparent, without changing the compositing. Integer volumes are
+sampled as they are (numba specialises the kernel per dtype), so no float copy of the volume
+is ever made. The optional inputs (labels, lighting, the block grids, the normal buffer) are
+None or arrays, and numba compiles one kernel per combination, each without the code of what
+it lacks.
 """
 
 from __future__ import annotations
@@ -15,10 +18,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..params import LightingParams, RaycastParams
-from ..pool import mark_busy
+from ..pool import mark_busy, run_chunks
+from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
 from .setup import RaySetup
@@ -186,13 +190,14 @@ def _nearest(labels, x, y, z):
     return labels[k, j, i]
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _raycast_kernel(
     data, labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
-    lighting, gmat, light, occupancy, coarse, cells, block, tile, tile_order,
+    lighting, gmat, light, occupancy, coarse, cells, block, tile, tile_order, k0, k1,
     color, depth, ids, normal,
 ):  # fmt: skip
+    """The rays of tiles ``tile_order[k0:k1]`` (one thread's chunk, see ``raycast_numba``)."""
     # ``labels``, ``lighting``, ``occupancy``, ``cells`` and ``normal`` may each be None:
     # numba then compiles a kernel without that code (a flat kernel keeps its state in
     # registers: 5-10% faster than one general kernel with runtime flags).
@@ -227,10 +232,10 @@ def _raycast_kernel(
     pylim = ((ny - 1) << FIXED_BITS) - 1
     pzlim = ((nz - 1) << FIXED_BITS) - 1
     tiles_x = (width + tile - 1) // tile
-    # Tiles in ``tile_order``: prange hands each thread one contiguous chunk of it, which
-    # holds every T-th row of tiles, left to right (balanced work, and each ray finds most of
-    # the cache lines it needs left there by the rays of the tile before).
-    for k in prange(tile_order.shape[0]):
+    # Tiles in ``tile_order``: each thread takes one contiguous chunk of it, which holds
+    # every T-th row of tiles, left to right (balanced work, and each ray finds most of the
+    # cache lines it needs left there by the rays of the tile before).
+    for k in range(k0, k1):
         tid = tile_order[k]
         row0 = (tid // tiles_x) * tile
         col0 = (tid % tiles_x) * tile
@@ -468,17 +473,15 @@ TILE = 8
 
 
 def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = None):
-    """The order the kernel takes its tiles in: thread ``t`` of ``T`` (prange's static
-    schedule gives each one contiguous chunk) gets tile rows ``t, t + T, t + 2T, ...``, each
+    """The order the kernel takes its tiles in: thread ``t`` of ``T`` (each takes one
+    contiguous chunk of it, ``raycast_numba``) gets tile rows ``t, t + T, t + 2T, ...``, each
     left to right.
 
     Interleaved rows balance the threads whatever the image holds. Within a chunk, each tile
     is next to the one before, so its rays find the cache lines of the volume that the last
     tile's rays loaded: 13-18% faster than the shuffled tiles used before (benchmarks/README).
     """
-    import numba
-
-    threads = numba.get_num_threads() if threads is None else int(threads)
+    threads = pool_threads() if threads is None else int(threads)
     rows, cols = -(-height // tile), -(-width // tile)
     ids = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
     return np.concatenate([ids[t::threads].ravel() for t in range(max(threads, 1))])
@@ -520,15 +523,25 @@ def raycast_numba(
             float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
             float(lighting.shininess), whole_exponent(lighting.shininess),
         )  # fmt: skip
-    _raycast_kernel(
+    nthreads = pool_threads()
+    order = tile_order(height, width, threads=nthreads)
+    n = order.shape[0]
+    args = (
         np.ascontiguousarray(data), None if labels is None else np.ascontiguousarray(labels),
         lut.table, lut.lo, lut.inv_step, rays.origin, rays.direction, rays.view_dir,
         rays.t_enter, rays.t_exit, rays.z0, rays.dz, rays.step_mm,
         raycast_params.opacity_threshold, raycast_params.termination,
         id_search_steps(raycast_params), shading_terms, rays.gradient_to_world,
         rays.light, occupancy, None if occupancy is None else coarse_occupancy(occupancy),
-        cells if occupancy is not None else None, block, TILE, tile_order(height, width),
-        color, depth, ids, normal,
+        cells if occupancy is not None else None, block, TILE, order,
     )  # fmt: skip
+
+    parts = nthreads if n >= nthreads else 1
+
+    def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
+        _raycast_kernel(*args, t * n // parts, (t + 1) * n // parts,
+                        color, depth, ids, normal)  # fmt: skip
+
+    run_chunks(chunk, parts)
     mark_busy()
     return RayBuffers(color=color, depth=depth, ids=ids, normal=normal)

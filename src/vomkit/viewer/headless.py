@@ -46,7 +46,9 @@ def serving(folder: Path, size: int = 256, *, timeout_s: float = 60.0) -> Iterat
     ``folder`` (its log is ``folder / "server.log"``); yield its URL once it answers, and
     stop it afterwards. RuntimeError, with the log, if it exits or does not answer."""
     folder = Path(folder)
-    (folder / "start.json").write_text(json.dumps({"size": [size, size]}))
+    (folder / "start.json").write_text(
+        json.dumps({"size": [size, size], "volume": "vomkit:phantom"})
+    )
     port = free_port()
     url = f"http://127.0.0.1:{port}/"
     cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]

@@ -32,12 +32,12 @@ the float32 depth it comes from. Per-structure halo colors add three int64 table
 
 from __future__ import annotations
 
-import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..params import Color, HaloParams, VicinityParams
-from ..pool import mark_busy, recently_busy
+from ..pool import mark_busy, recently_busy, run_chunks
+from ..pool import threads as pool_threads
 
 NEAR_BITS = 24
 COUNT_SHIFT = 44
@@ -343,26 +343,6 @@ def _shade_band(
         _compose_row(color[y], excess, strength, hcol, h_use_colors, h_blend, k, out[y])
 
 
-@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _vom_kernel(
-    color, depth, ids, background,
-    v_on, v_sel, v_size, v_factor, v_power, v_color, v_given, v_term,
-    h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
-    h_blend, ring_v, ring_h, ring_c, out,
-):  # fmt: skip
-    """Vicinity shading and halos of every pixel, one band of rows per thread (see the module
-    docstring); ``ring_*[k]`` are band k's rings."""
-    h = depth.shape[0]
-    nbands = ring_v.shape[0]
-    for k in prange(nbands):
-        _shade_band(
-            k * h // nbands, (k + 1) * h // nbands, color, depth, ids, background,
-            v_on, v_sel, v_size, v_factor, v_power, v_color, v_given, v_term,
-            h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
-            h_blend, ring_v[k], ring_h[k] if h_separate else ring_v[k], ring_c[k], out,
-        )  # fmt: skip
-
-
 def _selection_bits(structures: tuple[int, ...] | None) -> np.ndarray:
     """The selection as a bitset over label ids, int64 words (bit i of word k: id 64 k + i);
     empty means "every foreground pixel"."""
@@ -386,12 +366,12 @@ def _color_table(halo: HaloParams) -> tuple[np.ndarray, np.ndarray]:
 def band_count(height: int, s_max: int) -> int:
     """Bands of image rows, one per thread; none thinner than the window (its overlap).
 
-    One band, on the calling thread, when numba's workers have been idle (``vomkit.pool``):
+    One band, on the calling thread, when the kernel threads have been idle (``vomkit.pool``):
     waking them would cost more than they save.
     """
     if not recently_busy():
         return 1
-    return max(1, min(numba.get_num_threads(), height // max(2 * s_max + 1, 16)))
+    return max(1, min(pool_threads(), height // max(2 * s_max + 1, 16)))
 
 
 def shade_numba(
@@ -441,21 +421,23 @@ def shade_numba(
     ring_h = np.empty((nb, rows if h_separate else 1, width), dtype=np.int64)
     ring_c = np.empty((nb, rows, 3, width) if use_colors else (nb, 1, 3, 1), dtype=np.int64)
     out = np.empty((h, w, 3), dtype=np.float32)
-    # One band runs with one thread: the parallel region then waits for no worker.
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1 if nb == 1 else threads)
-    try:
-        _vom_kernel(
-            color.reshape(h, 4 * w), depth, ids, np.asarray(background, dtype=np.float64),
-            v_on, _selection_bits(vicinity.structures), vicinity.size_px,
-            1.0 if v_given else vicinity.factor, vicinity.power,
-            np.asarray(vicinity.color, dtype=np.float64), v_given, v_term,
-            h_on, _selection_bits(halo.structures), h_separate,
-            color_ids, colors, use_colors,
-            halo.size_px, halo.weight, np.asarray(halo.color, dtype=np.float64),
-            halo.mode == "blend", ring_v, ring_h, ring_c, out.reshape(h, 3 * w),
-        )  # fmt: skip
-    finally:
-        numba.set_num_threads(threads)
+    c = color.reshape(h, 4 * w)
+    o = out.reshape(h, 3 * w)
+    args = (
+        c, depth, ids, np.asarray(background, dtype=np.float64),
+        v_on, _selection_bits(vicinity.structures), vicinity.size_px,
+        1.0 if v_given else vicinity.factor, vicinity.power,
+        np.asarray(vicinity.color, dtype=np.float64), v_given, v_term,
+        h_on, _selection_bits(halo.structures), h_separate,
+        color_ids, colors, use_colors,
+        halo.size_px, halo.weight, np.asarray(halo.color, dtype=np.float64),
+        halo.mode == "blend",
+    )  # fmt: skip
+
+    def band(k: int) -> None:  # band k's rows, with its own rings
+        _shade_band(k * h // nb, (k + 1) * h // nb, *args, ring_v[k],
+                    ring_h[k] if h_separate else ring_v[k], ring_c[k], o)  # fmt: skip
+
+    run_chunks(band, nb)
     mark_busy()  # the next call soon after is part of a burst: worth waking the workers
     return out
