@@ -86,3 +86,10 @@ def run_chunks(chunk: Callable[[int], None], n: int) -> None:
         wait(futures)  # no chunk outlives the call, even when chunk 0 failed
     for f in futures:
         f.result()
+
+
+def split(n: int, kernel: Callable[[int, int], None]) -> None:
+    """``kernel(start, stop)`` over ``range(n)`` cut into one contiguous part per thread
+    (as ``prange``'s static schedule cuts it), the parts run at the same time."""
+    parts = max(1, min(threads(), n))
+    run_chunks(lambda t: kernel(t * n // parts, (t + 1) * n // parts), parts)

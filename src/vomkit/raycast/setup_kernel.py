@@ -6,22 +6,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..camera import Camera, view_frame
 from ..params import LightingParams, RaycastParams
+from ..pool import split
 from ..volume import Volume
 from .rays import RaySetup, light_direction
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _setup_kernel(
     center, forward, right, up, distance, half_height, perspective, inv3, inv_t, hi,
-    zmin, extent, jitter, step, origin, direction, view_dir, t_enter, t_exit, z0, dz,
+    zmin, extent, jitter, step, origin, direction, view_dir, t_enter, t_exit, z0, dz, r0, r1,
 ):  # fmt: skip
     height, width = t_enter.shape
     aspect = width / height
-    for row in prange(height):
+    for row in range(r0, r1):  # image rows r0..r1-1
         ys = (1.0 - (row + 0.5) / height * 2.0) * half_height
         for col in range(width):
             xs = ((col + 0.5) / width * 2.0 - 1.0) * aspect * half_height
@@ -100,12 +101,13 @@ def setup_rays_numba(
     shape2, shape3 = (height, width), (height, width, 3)
     origin, direction, view_dir = (np.empty(shape3) for _ in range(3))
     t_enter, t_exit, z0, dz = (np.empty(shape2) for _ in range(4))
-    _setup_kernel(
+    args = (
         frame.center, frame.forward, frame.right, frame.up, frame.distance, frame.half_height,
         frame.perspective, np.ascontiguousarray(inv[:3, :3]), np.ascontiguousarray(inv[:3, 3]),
         hi, zmin, extent, raycast_params.jitter, step_mm, origin, direction, view_dir, t_enter,
         t_exit, z0, dz,
     )  # fmt: skip
+    split(height, lambda r0, r1: _setup_kernel(*args, r0, r1))
     return RaySetup(
         origin=origin,
         direction=direction,

@@ -12,18 +12,19 @@ the samples it skips would all have had zero opacity, so the image is bit-identi
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from ..pool import split
 from ..transfer import LookupTable
 
 BLOCK = 8  # a power of two: the kernel finds a sample's block with shifts
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _block_ranges_kernel(data, block, lo, hi):
+@njit(cache=True, nogil=True)
+def _block_ranges_kernel(data, block, lo, hi, b0, b1):
     nz, ny, nx = data.shape
     bz, by, bx = lo.shape
-    for b in prange(bz * by * bx):
+    for b in range(b0, b1):  # blocks b0..b1-1 of the grid, in C order
         k0 = (b // (by * bx)) * block
         j0 = ((b // bx) % by) * block
         i0 = (b % bx) * block
@@ -51,7 +52,8 @@ def block_ranges(data: np.ndarray, block: int = BLOCK) -> tuple[np.ndarray, np.n
     grid = block_grid_shape(data.shape, block)
     lo = np.empty(grid)
     hi = np.empty(grid)
-    _block_ranges_kernel(np.ascontiguousarray(data), block, lo, hi)
+    data = np.ascontiguousarray(data)
+    split(lo.size, lambda b0, b1: _block_ranges_kernel(data, block, lo, hi, b0, b1))
     return lo, hi
 
 
@@ -68,12 +70,13 @@ def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndar
     return (count[last + 1] - count[first] > 0).astype(np.uint8)
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out):
+@njit(cache=True, nogil=True)
+def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, k0, k1):
     """out[k, j, i] = 1 when the cell between voxels (i..i+1, j..j+1, k..k+1) can sample a
-    non-zero opacity: some lookup entry its value range reaches has alpha > 0."""
+    non-zero opacity: some lookup entry its value range reaches has alpha > 0; for the cell
+    slices k0..k1-1."""
     nz, ny, nx = data.shape
-    for k in prange(nz - 1):
+    for k in range(k0, k1):
         for j in range(ny - 1):
             for i in range(nx - 1):
                 lo = data[k, j, i]
@@ -104,5 +107,10 @@ def cell_occupancy(data: np.ndarray, lut: LookupTable) -> np.ndarray:
     count = np.concatenate([[0], np.cumsum(alpha > 0)]).astype(np.int64)
     nz, ny, nx = data.shape
     out = np.empty((nz - 1, ny - 1, nx - 1), dtype=np.uint8)
-    _cell_occupancy_kernel(data, count, lut.lo, lut.inv_step, alpha.shape[0], out)
+    split(
+        nz - 1,
+        lambda k0, k1: _cell_occupancy_kernel(
+            data, count, lut.lo, lut.inv_step, alpha.shape[0], out, k0, k1
+        ),
+    )
     return out
