@@ -129,5 +129,6 @@ def cmd_view(args) -> int:
     backend = check_backend(args.backend)
     return run_viewer(
         volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser,
-        backend=backend,
+        backend=backend, token=args.token, allow_origin=tuple(args.allow_origin),
+        output_dir=args.output_dir,
     )  # fmt: skip

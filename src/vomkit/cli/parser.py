@@ -161,9 +161,18 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
     v.add_argument("--host", default="127.0.0.1",
-                   help="interface to listen on (127.0.0.1: local connections only)")  # fmt: skip
+                   help="interface to listen on (127.0.0.1: local connections only; any "
+                   "other needs a token, see SECURITY.md)")  # fmt: skip
     v.add_argument("--port", type=int, default=8080, help="port to listen on (8080)")
     v.add_argument("--no-browser", action="store_true", help="print the URL only")
+    v.add_argument("--token", metavar="TOKEN",
+                   help="require this token (?token=... in the URL); beyond loopback a "
+                   "random one is made when not given")  # fmt: skip
+    v.add_argument("--allow-origin", action="append", default=[], metavar="HOST[:PORT]",
+                   help="another name the page is reached under, e.g. a proxy or a tunnel's "
+                   "local port (repeatable)")  # fmt: skip
+    v.add_argument("--output-dir", default=".", metavar="DIR",
+                   help="folder that save PNG / save scene write into (default: .)")  # fmt: skip
     v.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
                    help="auto (GPU when a hardware OpenGL device is present, else cpu), "
                    "cpu, gl or reference")  # fmt: skip

@@ -14,6 +14,11 @@ trame-rca pitfalls with a CPU renderer, and what this module does about each:
 - the first frame is 300x300 until the resize event: frames are rendered at the chosen
   viewport size, whatever size the area last reported, and the area is sized to it.
 
+Access: every HTTP request and the WebSocket upgrade pass :mod:`~vomkit.viewer.access`
+(Host, Origin, token) first; "save PNG" / "save scene" write only plain file names into
+the output folder fixed at launch (:mod:`~vomkit.viewer.saving`); every UI value is checked
+by :func:`~vomkit.viewer.state.scene_from_ui` before a scene reaches the worker.
+
 Downloads use trame's client helper ``utils.download(name, content, type)``: the button calls
 a server trigger that returns the PNG bytes or the scene JSON, and the browser saves them.
 """
@@ -26,21 +31,23 @@ import io
 import sys
 import time
 import webbrowser
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError, VomkitError
+from ..errors import VomkitError
 from ..outputs import png_bytes, write_png
 from ..scene import Scene, save_scene, scene_json
 from ..volume import Volume
-from .interaction import CameraController
+from .access import TOKEN_PARAM, exposure_warning, is_loopback, make_policy, mount
+from .interaction import CameraController, check_event
 from .layout import AREA_NAME, DOWNLOAD_PNG, DOWNLOAD_SCENE, build_layout
+from .saving import OutputFolder
 from .state import (
     DISPLAY_MODES,
     OPERATOR_TITLES,
     VIEWPORT_SIZES,
+    check_display,
     scene_from_ui,
     structure_items,
     tf_items,
@@ -85,7 +92,10 @@ class _Area:
         return img, img.shape[1], img.shape[0]
 
     def process_resize_event(self, width: int, height: int) -> None:
-        self._app.area_size = (int(width), int(height))
+        try:  # only reported: frames are rendered at the chosen viewport size
+            self._app.area_size = (int(width), int(height))
+        except (TypeError, ValueError, OverflowError):
+            pass
 
     def process_interaction_event(self, event: dict) -> None:
         self._app.on_interaction(event)
@@ -140,13 +150,15 @@ class ViewerApp:
         *,
         server=None,
         backend: str = "numba",
-        png_path: str = "vomkit-view.png",
-        scene_path: str = "vomkit-view.json",
+        output_dir: str = ".",
+        png_name: str = "vomkit-view.png",
+        scene_name: str = "vomkit-view.json",
     ):
         from trame.app import get_server
         from trame_rca.view_adapter import RcaViewAdapter
 
         self.volume = volume
+        self.output = OutputFolder(output_dir)
         self.base = scene or Scene()
         self.structures = structure_items(volume)
         self.camera = self.base.camera
@@ -181,8 +193,10 @@ class ViewerApp:
                 "display_items": [{"title": t, "value": k} for k, t in DISPLAY_MODES.items()],
                 "operator_items": [{"title": t, "value": k} for k, t in OPERATOR_TITLES.items()],
                 "viewport_items": list(VIEWPORT_SIZES),
-                "png_path": png_path,
-                "scene_path": scene_path,
+                "png_path": png_name,
+                "scene_path": scene_name,
+                "output_dir": str(self.output.path),
+                "queued": 0,
                 "message": "",
                 "error": "",
                 "stats": "",
@@ -209,12 +223,14 @@ class ViewerApp:
     def request(self, *, interactive: bool = False) -> None:
         try:
             scene = self.current_scene()
-        except (ParameterError, VomkitError, ValueError, TypeError) as e:
+            display = check_display(self.state.display)
+        except VomkitError as e:
             self.state.error = str(e)
             return
         if self.state.error:
             self.state.error = ""
-        self.worker.submit(scene, self.state.display, interactive=interactive)
+        self.worker.submit(scene, display, interactive=interactive)
+        self.state.queued = self.worker.queued()
 
     def _on_ui_change(self, **_):
         self.request()
@@ -222,7 +238,12 @@ class ViewerApp:
     # -- interaction -------------------------------------------------------------------------
 
     def on_interaction(self, event: dict) -> None:
-        camera, phase = self.controller.handle(event, self.camera)
+        try:
+            camera, phase = self.controller.handle(check_event(event), self.camera)
+        except VomkitError as e:
+            with self.state:
+                self.state.error = str(e)
+            return
         if phase is None:
             return  # key events, presses, moves without a button: no render
         self.camera = camera
@@ -278,6 +299,7 @@ class ViewerApp:
             )
             self.state.frames = self.pushed
             self.state.settled = result.scale == 1.0 and self.worker.idle()
+            self.state.queued = self.worker.queued()
 
     def _push(self, result: RenderResult) -> None:
         if result.payload is None:
@@ -309,20 +331,21 @@ class ViewerApp:
         """The current view at full resolution, (h, w, 3) uint8, rendered off the loop (kept
         buffers reused). Raises VomkitError."""
         scene = self.current_scene()
+        display = check_display(self.state.display)
         loop = asyncio.get_running_loop()
-        result = await loop.run_in_executor(None, self.worker.render_now, scene, self.state.display)
+        result = await loop.run_in_executor(None, self.worker.render_now, scene, display)
         if result.error:
             raise VomkitError(result.error)
         return result.image
 
     async def _save_png(self) -> None:
         try:
-            path = Path(str(self.state.png_path)).expanduser()
-            if path.suffix.lower() != ".png":
-                raise VomkitError(f"{path}: the image file must end in .png")
+            path = self.output.target(self.state.png_path, ".png")
             image = await self._still_image()
+            path = self.output.target(self.state.png_path, ".png")  # as it is now
             await asyncio.get_running_loop().run_in_executor(None, write_png, path, image)
-            msg, err = f"wrote {path.resolve()}", ""
+            self.output.wrote(path)
+            msg, err = f"wrote {path}", ""
         except (VomkitError, OSError) as e:
             msg, err = "", str(e)
         with self.state:
@@ -330,11 +353,10 @@ class ViewerApp:
 
     def save_scene(self) -> None:
         try:
-            path = Path(str(self.state.scene_path)).expanduser()
-            if path.suffix.lower() != ".json":
-                raise VomkitError(f"{path}: the scene file must end in .json")
+            path = self.output.target(self.state.scene_path, ".json")
             save_scene(self.current_scene(), path)
-            self.state.message, self.state.error = f"wrote {path.resolve()}", ""
+            self.output.wrote(path)
+            self.state.message, self.state.error = f"wrote {path}", ""
         except (VomkitError, OSError) as e:
             self.state.message, self.state.error = "", str(e)
 
@@ -370,17 +392,35 @@ def run_viewer(
     port: int = 8080,
     open_browser: bool = True,
     backend: str = "numba",
+    token: str | None = None,
+    allow_origin: tuple[str, ...] = (),
+    output_dir: str = ".",
 ) -> int:
-    """Serve the viewer on ``http://host:port/`` until interrupted. Blocks."""
-    app = ViewerApp(volume, scene, backend=backend)
-    url = f"http://{'127.0.0.1' if host in ('', '0.0.0.0') else host}:{{port}}/"
+    """Serve the viewer on ``http://host:port/`` until interrupted. Blocks.
+
+    Requests pass :mod:`~vomkit.viewer.access`: Host and Origin must be an address of this
+    viewer (the loopback names, the bound host, ``allow_origin``), and beyond loopback a
+    token (``token``, or a random one printed in the URL) is required. Saved files go into
+    ``output_dir``. Raises VomkitError on a bad option."""
+    if port == 0:
+        from .headless import free_port
+
+        port = free_port()
+    policy = make_policy(host, port, allow_origin, token)
+    app = ViewerApp(volume, scene, backend=backend, output_dir=output_dir)
+    shown = "127.0.0.1" if host in ("", "0.0.0.0", "::") else host
+    shown = f"[{shown}]" if ":" in shown else shown
+    query = f"?{TOKEN_PARAM}={policy.token}" if policy.token else ""
+    url = f"http://{shown}:{port}/{query}"
+    if not is_loopback(host):
+        print(exposure_warning(host, str(app.output.path)), file=sys.stderr, flush=True)
 
     def announce(**_):
-        real = url.format(port=app.server.port)
-        print(f"vomkit view: serving {volume.source} at {real} (Ctrl+C to stop)", flush=True)
+        print(f"vomkit view: serving {volume.source} at {url} (Ctrl+C to stop)", flush=True)
         if open_browser:
-            webbrowser.open(real)
+            webbrowser.open(url)
 
+    app.ctrl.on_server_bind.add(lambda web_server, **_: mount(web_server, policy))
     app.ctrl.on_server_ready.add(announce)
     argv = sys.argv
     sys.argv = argv[:1]  # trame parses sys.argv for its own options: give it none
@@ -392,6 +432,7 @@ def run_viewer(
             show_connection_info=False,
             timeout=0,
             disable_logging=True,
+            backend="aiohttp",
         )
     finally:
         sys.argv = argv

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -17,8 +18,9 @@ import sys
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 CHROMIUM = os.environ.get("VOMKIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -40,42 +42,84 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@dataclass
+class ViewerProcess:
+    """A running ``vomkit view``: its URL (with ``?token=`` when it printed one) and
+    process."""
+
+    url: str
+    proc: subprocess.Popen
+    folder: Path
+
+
 @contextmanager
-def serving(folder: Path, size: int = 256, *, timeout_s: float = 60.0) -> Iterator[str]:
-    """Run ``vomkit view`` on the phantom at ``size`` px in a subprocess, working in
-    ``folder`` (its log is ``folder / "server.log"``); yield its URL once it answers, and
-    stop it afterwards. RuntimeError, with the log, if it exits or does not answer."""
+def viewer_process(
+    folder: Path,
+    size: int = 256,
+    *,
+    timeout_s: float = 60.0,
+    args: Sequence[str] = (),
+    host: str = "127.0.0.1",
+) -> Iterator[ViewerProcess]:
+    """Run ``vomkit view`` on the phantom at ``size`` px in a subprocess bound to ``host``
+    (extra command-line ``args``), working in ``folder`` (its log is
+    ``folder / "server.log"``); yield it once it has printed its URL and answers, and stop
+    it afterwards (SIGTERM, then SIGKILL after 10 s). RuntimeError, with the log, if it
+    exits or does not answer."""
     folder = Path(folder)
     (folder / "start.json").write_text(json.dumps({"size": [size, size]}))
     port = free_port()
-    url = f"http://127.0.0.1:{port}/"
     cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
+    cmd += ["--host", host, "--scene", "start.json", *args]
     with open(folder / "server.log", "wb") as log:
-        proc = subprocess.Popen(
-            [*cmd, "--scene", "start.json"], cwd=folder, stdout=log, stderr=subprocess.STDOUT
-        )
+        proc = subprocess.Popen(cmd, cwd=folder, stdout=log, stderr=subprocess.STDOUT)
         try:
-            deadline = time.monotonic() + timeout_s
-            while True:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"vomkit view exited: {_log(folder)}")
-                try:
-                    with urllib.request.urlopen(url, timeout=2):
-                        break
-                except (urllib.error.URLError, OSError):
-                    if time.monotonic() > deadline:
-                        raise RuntimeError(
-                            f"vomkit view did not answer within {timeout_s} s: {_log(folder)}"
-                        ) from None
-                    time.sleep(0.25)
-            yield url
+            url = _wait(proc, folder, timeout_s)
+            yield ViewerProcess(url, proc, folder)
         finally:
-            proc.terminate()
+            stop(proc)
+
+
+def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
+    """SIGTERM ``proc``, SIGKILL it if it is still running ``timeout_s`` later; its exit
+    status."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+def _wait(proc: subprocess.Popen, folder: Path, timeout_s: float) -> str:
+    """The URL the server printed, once it answers HTTP (any status)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"vomkit view exited: {_log(folder)}")
+        text = (folder / "server.log").read_text(errors="replace")
+        found = re.search(r" at (http://\S+) \(Ctrl", text)
+        if found:
             try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+                with urllib.request.urlopen(found.group(1), timeout=2):
+                    return found.group(1)
+            except urllib.error.HTTPError:
+                return found.group(1)
+            except (urllib.error.URLError, OSError):
+                pass
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"vomkit view did not answer within {timeout_s} s: {_log(folder)}")
+        time.sleep(0.25)
+
+
+@contextmanager
+def serving(folder: Path, size: int = 256, *, timeout_s: float = 60.0) -> Iterator[str]:
+    """Run ``vomkit view`` on the phantom at ``size`` px on 127.0.0.1 (see
+    :func:`viewer_process`); yield its URL."""
+    with viewer_process(folder, size, timeout_s=timeout_s) as server:
+        yield server.url
 
 
 def _log(folder: Path) -> str:

@@ -9,11 +9,14 @@ camera. Pure functions and one small state machine, no GUI import.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from ..camera import Camera, view_frame
+from ..errors import ParameterError
 
 #: Degrees of azimuth (elevation) per viewport width (height) of drag.
 ORBIT_DEGREES = 180.0
@@ -54,6 +57,32 @@ def mm_per_pixel(camera: Camera, corners: np.ndarray, height: float) -> float:
     """Millimetres at the focal plane per pixel of a ``height``-pixel-high view."""
     frame = view_frame(camera, corners)
     return 2.0 * frame.half_height / max(height, 1.0)
+
+
+#: Event fields that must be numbers when present, and their largest magnitude.
+_NUMERIC_FIELDS = {"x": 1e5, "y": 1e5, "w": 1e5, "h": 1e5, "spinY": 100.0}
+
+
+def check_event(event: Any) -> dict:
+    """An interaction event from the page, if it is an object whose position, size and
+    wheel fields are finite numbers; ParameterError (one line) otherwise."""
+    if not isinstance(event, dict):
+        raise ParameterError("interaction event must be an object")
+    for key, limit in _NUMERIC_FIELDS.items():
+        v = event.get(key, 0.0)
+        if v is None and key in ("w", "h", "spinY"):
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ParameterError(f"interaction event: {key} must be a number")
+        try:
+            ok = math.isfinite(v) and abs(v) <= limit
+        except OverflowError:
+            ok = False
+        if not ok:
+            raise ParameterError(f"interaction event: {key} out of range")
+    if not isinstance(event.get("type", ""), str):
+        raise ParameterError("interaction event: type must be text")
+    return event
 
 
 @dataclass

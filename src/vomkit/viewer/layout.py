@@ -16,16 +16,18 @@ DOWNLOAD_SCENE = "vomkit-view.json"
 
 
 def _file_row(app, key, label, what, icon, save, download, filename, mime):
-    """A path field with "save <what>" (to that path, on the server) and "download <what>"
-    (to the browser) buttons; ``key`` names the state variable and the CSS classes."""
+    """A file-name field with "save <what>" (that name in the server's output folder) and
+    "download <what>" (to the browser) buttons; ``key`` names the state variable and the
+    CSS classes."""
     from trame.widgets import html
     from trame.widgets import vuetify3 as v3
 
     v3.VTextField(
         v_model=(f"{key}_path",),
         label=label,
+        hint=("'saved in ' + output_dir",),
+        persistent_hint=True,
         density="compact",
-        hide_details=True,
         classes=f"vk-{key}-path mb-1",
     )
     with html.Div(classes="d-flex ga-2 mb-2"):
@@ -213,11 +215,11 @@ def build_layout(app) -> None:
                             classes="vk-display mb-2",
                         )
                         _file_row(
-                            app, "png", "PNG file", "PNG", "mdi-image",
+                            app, "png", "PNG file name", "PNG", "mdi-image",
                             app.save_png, app.download_png, DOWNLOAD_PNG, "image/png",
                         )  # fmt: skip
                         _file_row(
-                            app, "scene", "scene file (vomkit render --scene)", "scene",
+                            app, "scene", "scene file name (vomkit render --scene)", "scene",
                             "mdi-content-save", app.save_scene, app.download_scene,
                             DOWNLOAD_SCENE, "application/json",
                         )  # fmt: skip
@@ -245,6 +247,7 @@ def build_layout(app) -> None:
                     classes="vk-frames",
                     style="display: none",
                 )
+                html.Div("{{ queued }}", classes="vk-queued", style="display: none")
                 html.Div(
                     "drag: orbit · shift-drag or right-drag: pan · wheel: zoom",
                     classes="text-caption text-medium-emphasis",

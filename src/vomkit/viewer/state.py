@@ -21,10 +21,11 @@ from typing import Any
 
 from ..errors import ParameterError
 from ..occlusion import OPERATORS, needs_volume
-from ..params import Color, HaloParams, VicinityParams, parse_color
+from ..params import HALO_MODES, Color, HaloParams, VicinityParams, parse_color
 from ..scene import Scene
 from ..transfer import TransferFunction, preset_names
 from ..volume import Volume
+from .values import choice, flag, number, required, shown, whole
 
 #: Viewport edge lengths offered, in pixels (square viewports).
 VIEWPORT_SIZES = (256, 512, 768, 1024)
@@ -75,8 +76,22 @@ def hex_color(rgb: Color) -> str:
 
 def rgb_color(text: str | Color | dict, what: str = "color") -> Color:
     """A color from the page (``#rrggbb``, ``#rrggbbaa``, a picker's ``{"r", "g", "b"}`` in
-    0..255, or a triple): :func:`vomkit.params.parse_color`, the one color parser."""
-    return parse_color(text, what)
+    0..255, or a triple): :func:`vomkit.params.parse_color`, the one color parser, after a
+    check of its shape (so that a huge or deeply nested value never reaches it)."""
+    shaped = (
+        (isinstance(text, str) and len(text) <= 64)
+        or (isinstance(text, dict) and set(text) <= set("rgba"))
+        or (isinstance(text, (list, tuple)) and len(text) == 3)
+    )
+    if shaped and isinstance(text, (dict, list, tuple)):
+        parts = text.values() if isinstance(text, dict) else text
+        shaped = all(not isinstance(v, bool) and isinstance(v, (int, float)) for v in parts)
+    if not shaped:
+        raise ParameterError(f"{what}: bad color {shown(text)}: expected #rrggbb")
+    try:
+        return parse_color(text, what)
+    except OverflowError:
+        raise ParameterError(f"{what}: bad color {shown(text)}: expected #rrggbb") from None
 
 
 @dataclass(frozen=True)
@@ -176,16 +191,26 @@ def _selection(
     return True, checked
 
 
-def _size_mm(value: Any) -> float | None:
+def _size_mm(ui: dict[str, Any]) -> float | None:
     """The mm widget's value -> ``VicinityParams.size_mm``: 0 or empty is None (pixels);
     anything else is checked by VicinityParams (a negative radius is an error)."""
+    value = ui.get("vicinity_size_mm")
     if value is None or value == "":
         return None
-    try:
-        mm = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"vicinity size in mm must be a number, got {value!r}") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"vicinity size in mm must be a number, got {shown(value)}")
+    mm = number(ui, "vicinity_size_mm")
     return None if mm == 0 else mm
+
+
+def ui_keys(structures: list[StructureItem]) -> frozenset[str]:
+    """Every key of the UI state that :func:`scene_from_ui` reads."""
+    return frozenset(ui_from_scene(Scene(), structures))
+
+
+def check_display(value: Any) -> str:
+    """The display mode the page chose, if it is one of :data:`DISPLAY_MODES`."""
+    return choice({"display": value}, "display", tuple(DISPLAY_MODES))
 
 
 def scene_from_ui(
@@ -197,16 +222,28 @@ def scene_from_ui(
 ) -> Scene:
     """The scene the UI state shows. ``base`` supplies what the UI does not edit (paths, the
     transfer function when ``preset`` is ``custom``, ray-casting and shading details), and
-    ``camera`` the current camera (``base.camera`` when None). Raises ParameterError on a
-    value out of range."""
-    preset = str(ui.get("preset", "auto"))
+    ``camera`` the current camera (``base.camera`` when None).
+
+    ``ui`` comes from the browser and is not trusted: every value is checked for its type
+    (:mod:`~vomkit.viewer.values`), then for its range by the parameters' dataclasses, as
+    the command line's are. Raises ParameterError (one line) on an unknown key, a value of
+    the wrong type, NaN, out of range, or an unknown preset, operator or mode."""
+    if not isinstance(ui, dict):
+        raise ParameterError(f"the UI state must be an object, got {shown(ui)}")
+    unknown = sorted(map(str, set(ui) - ui_keys(structures)))
+    if unknown:
+        raise ParameterError(f"unknown setting {shown(unknown[0])}")
+    custom = isinstance(base.transfer_function, TransferFunction)
+    own = (base.transfer_function,) if isinstance(base.transfer_function, str) else ()
+    presets = ("auto", *preset_names(), *own, *((CUSTOM_TF,) if custom else ()))
+    preset = choice(ui, "preset", presets, "auto")
     tf = base.transfer_function if preset == CUSTOM_TF else preset
-    if preset == CUSTOM_TF and not isinstance(tf, TransferFunction):
-        tf = "auto"
-    threshold = float(ui["opacity_threshold"])
-    edge = int(ui["viewport"])
-    if edge not in VIEWPORT_SIZES:
-        raise ParameterError(f"viewport must be one of {VIEWPORT_SIZES}, got {edge}")
+    threshold = number(ui, "opacity_threshold")
+    edge = choice(ui, "viewport", VIEWPORT_SIZES)
+    choice(ui, "display", tuple(DISPLAY_MODES), "final")
+    for s in structures:
+        flag(ui, s.halo_key, True)
+        flag(ui, s.vicinity_key, True)
 
     vic_on, vic_sel = _selection(ui, structures, "vicinity_key")
     halo_on, halo_sel = _selection(ui, structures, "halo_key")
@@ -214,31 +251,31 @@ def scene_from_ui(
     colors = {
         s.id: rgb_color(ui[s.color_key], f"halo color of {s.name}")
         for s in structures
-        if ui.get(s.color_key)
+        if ui.get(s.color_key, "") != ""
     }
     colors.update({k: v for k, v in base.halo.structure_colors.items() if k not in known})
     vicinity = VicinityParams(
-        enabled=bool(ui["vicinity_on"]) and vic_on,
-        size_px=int(ui["vicinity_size"]),
-        factor=float(ui["vicinity_factor"]),
-        power=float(ui["vicinity_power"]),
-        color=rgb_color(ui["vicinity_color"], "vicinity color"),
+        enabled=flag(ui, "vicinity_on") and vic_on,
+        size_px=whole(ui, "vicinity_size"),
+        factor=number(ui, "vicinity_factor"),
+        power=number(ui, "vicinity_power"),
+        color=rgb_color(required(ui, "vicinity_color"), "vicinity color"),
         structures=vic_sel,
-        operator=str(ui.get("vicinity_operator", "vom")),
-        size_mm=_size_mm(ui.get("vicinity_size_mm")),
+        operator=choice(ui, "vicinity_operator", tuple(OPERATORS), "vom"),
+        size_mm=_size_mm(ui),
     )
     halo = HaloParams(
-        enabled=bool(ui["halo_on"]) and halo_on,
-        size_px=int(ui["halo_size"]),
-        weight=float(ui["halo_weight"]),
-        color=rgb_color(ui["halo_color"], "halo color"),
-        mode=str(ui["halo_mode"]),
+        enabled=flag(ui, "halo_on") and halo_on,
+        size_px=whole(ui, "halo_size"),
+        weight=number(ui, "halo_weight"),
+        color=rgb_color(required(ui, "halo_color"), "halo color"),
+        mode=choice(ui, "halo_mode", HALO_MODES),
         structures=halo_sel,
         structure_colors=colors,
     )
     return base.replace(
         transfer_function=tf,
-        shift=float(ui["shift"]),
+        shift=number(ui, "shift"),
         size=(edge, edge),
         camera=base.camera if camera is None else camera,
         raycast_params=replace(
@@ -246,10 +283,10 @@ def scene_from_ui(
             opacity_threshold=threshold,
             termination=max(base.raycast_params.termination, threshold),
         ),
-        lighting=replace(base.lighting, enabled=bool(ui["shading"])),
+        lighting=replace(base.lighting, enabled=flag(ui, "shading")),
         vicinity=vicinity,
         halo=halo,
-        background=rgb_color(ui["background"], "background"),
+        background=rgb_color(required(ui, "background"), "background"),
     )
 
 

@@ -173,6 +173,11 @@ class RenderWorker:
         with self._cond:
             return self._pending is None and self._refine is None and not self._busy
 
+    def queued(self) -> int:
+        """Requests waiting to be rendered: 0 or 1 (a new request replaces a waiting one)."""
+        with self._cond:
+            return int(self._pending is not None)
+
     def render_now(self, scene: Scene, display: str = "final") -> RenderResult:
         """Render ``scene`` at full resolution on the calling thread (kept buffers reused)."""
         return self._render(RenderRequest(scene, display, False, 0), encode=False)

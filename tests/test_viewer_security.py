@@ -1,0 +1,468 @@
+"""``vomkit view`` trusts no browser: Host/Origin checks, the token, the output folder, and
+the validation of every UI value (pure functions first, then a real server on loopback).
+
+The server tests run ``vomkit view`` in a subprocess on 127.0.0.1 (and 127.0.0.2 for the
+token rule) and stop it; the browser tests need Debian's chromium and the ``playwright``
+package and skip cleanly without them. The load test is in ``test_viewer_load.py``.
+"""
+
+from __future__ import annotations
+
+import base64
+import http.client
+import math
+import os
+import time
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import vomkit
+from vomkit.errors import ParameterError, VomkitError
+from vomkit.scene import Scene
+from vomkit.viewer.access import (
+    AccessPolicy,
+    allowed,
+    check_request,
+    is_loopback,
+    make_policy,
+    origin_address,
+    token_ok,
+)
+from vomkit.viewer.interaction import check_event
+from vomkit.viewer.saving import OutputFolder, check_name
+from vomkit.viewer.state import StructureItem, scene_from_ui, ui_from_scene
+
+ITEMS = [StructureItem(i, n, "#ffffff") for i, n in ((1, "a"), (2, "b"), (3, "c"))]
+PORT = 8123
+SMALL = vomkit.sample(16)
+LOCAL = make_policy("127.0.0.1", PORT)
+
+# -- Host and Origin ------------------------------------------------------------------------
+
+
+def test_loopback_policy_allows_the_served_addresses_only():
+    for host in ("127.0.0.1:8123", "localhost:8123", "LOCALHOST:8123", "[::1]:8123"):
+        assert allowed(None, host, LOCAL), host
+        assert allowed("http://127.0.0.1:8123", host, LOCAL), host
+    assert allowed("http://localhost:8123", "127.0.0.1:8123", LOCAL)
+    for host in (None, "", "evil.example:8123", "127.0.0.1:8124", "127.0.0.1", "a@b:8123",
+                 "127.0.0.1:8123/x", "127.0.0.1:99999", "evil.example"):  # fmt: skip
+        assert not allowed(None, host, LOCAL), host
+    for origin in ("http://evil.example", "http://evil.example:8123", "null", "",
+                   "http://127.0.0.1:8124", "file://", "http://127.0.0.1:8123/path",
+                   "chrome-extension://abc", "http://127.0.0.1.evil.example:8123"):  # fmt: skip
+        assert not allowed(origin, "127.0.0.1:8123", LOCAL), origin
+
+
+def test_dns_rebinding_is_refused_by_the_host_check():
+    # evil.example re-pointed at 127.0.0.1: same-origin for the browser, but Host says so.
+    assert not allowed("http://evil.example:8123", "evil.example:8123", LOCAL)
+
+
+def test_bound_host_and_allow_origin_names():
+    p = make_policy("10.1.2.3", 8123, ("viewer.lab:443", "tunnel"), token="t")
+    assert allowed("http://10.1.2.3:8123", "10.1.2.3:8123", p)
+    assert allowed("https://viewer.lab", "viewer.lab:443", p)
+    assert allowed("http://tunnel:8123", "tunnel:8123", p)  # no port: the served one
+    assert not allowed("http://tunnel:9000", "tunnel:8123", p)
+    assert not allowed(None, "10.1.2.4:8123", p)
+    with pytest.raises(ParameterError, match="allow-origin"):
+        make_policy("127.0.0.1", 8123, ("http://x/y",))
+    assert origin_address("https://[::1]:8443") == ("::1", 8443)
+
+
+def test_a_token_is_needed_beyond_loopback_and_random_per_launch():
+    assert LOCAL.token is None and make_policy("localhost", 1).token is None
+    a, b = make_policy("0.0.0.0", 1), make_policy("0.0.0.0", 1)
+    assert a.token and b.token and a.token != b.token and len(a.token) >= 32
+    assert make_policy("127.0.0.2", 1).token  # only the loopback names go without
+    assert make_policy("127.0.0.1", 1, token="abc").token == "abc"  # --token on loopback
+    assert make_policy("192.168.1.5", 1, token="abc").token == "abc"
+    with pytest.raises(ParameterError, match="token"):
+        make_policy("0.0.0.0", 1, token=" ")
+    assert is_loopback("127.0.0.1") and is_loopback("[::1]") and not is_loopback("0.0.0.0")
+
+
+def test_token_by_query_header_or_cookie():
+    p = AccessPolicy(addresses=frozenset({("127.0.0.1", 1)}), port=1, token="s3cret")
+    assert token_ok(p, "s3cret", None, None)
+    assert token_ok(p, None, "token s3cret", None)
+    assert token_ok(p, None, None, f"a=b; {p.cookie_name}={p.cookie_value}")
+    for q, auth, cookie in ((None, None, None), ("s3cre", None, None), (None, "Bearer s3cret",
+            None), (None, None, f"{p.cookie_name}=s3cret"), ("", "", "")):  # fmt: skip
+        assert not token_ok(p, q, auth, cookie)
+    assert token_ok(LOCAL, None, None, None)  # no token asked
+    headers = {"Host": "127.0.0.1:1", "Origin": "http://127.0.0.1:1"}
+    assert check_request(p, headers, "s3cret") is None
+    assert "token" in check_request(p, headers, None)
+    assert "Host/Origin" in check_request(p, {**headers, "Origin": "http://evil.example"}, "s3cret")
+
+
+# -- the output folder ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "../x.png",
+        "/tmp/x.png",
+        "a/b.png",
+        "x.txt",
+        "..png",
+        ".png",
+        "x.png/",
+        "a\\b.png",
+        "x.png\x00",
+        "~/x.png",
+        ".hidden.png",
+        "x" * 200 + ".png",
+        3,
+        None,
+        "x.json",
+    ],  # fmt: skip
+)
+def test_bad_png_names_are_refused(name):
+    with pytest.raises(VomkitError) as e:
+        check_name(name, ".png")
+    assert "\n" not in str(e.value)
+
+
+def test_output_folder_refuses_links_and_foreign_files(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "theirs.png").write_bytes(b"not ours")
+    (out / "link.png").symlink_to(tmp_path / "outside.png")
+    (out / "dangling.json").symlink_to(tmp_path / "nowhere.json")
+    folder = OutputFolder(out)
+    assert check_name("view-1_a.B.png", ".png") == "view-1_a.B.png"
+    for name, suffix, why in (("theirs.png", ".png", "exists"), ("link.png", ".png", "link"),
+                              ("dangling.json", ".json", "link")):  # fmt: skip
+        with pytest.raises(VomkitError, match=why):
+            folder.target(name, suffix)
+    mine = folder.target("mine.png", ".png")
+    assert mine == out.resolve() / "mine.png"
+    mine.write_bytes(b"png")
+    folder.wrote(mine)
+    assert folder.target("mine.png", ".png") == mine  # ours: may be written again
+    with pytest.raises(VomkitError, match="not a folder"):
+        OutputFolder(tmp_path / "missing")
+
+
+# -- every value the browser sends ------------------------------------------------------------
+
+ANY_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=3), inner, max_size=4)
+    ),  # fmt: skip
+    max_leaves=8,
+)
+BASE_UI = ui_from_scene(Scene(), ITEMS)
+
+
+def _valid_or_one_line_error(ui) -> None:
+    try:
+        scene = scene_from_ui(ui, Scene(), ITEMS)
+    except VomkitError as e:  # ParameterError is one
+        assert "\n" not in str(e) and len(str(e)) < 300, str(e)
+        return
+    assert isinstance(scene, Scene)
+    assert scene == Scene.from_dict(scene.to_dict())  # the dataclasses accepted it
+    assert all(math.isfinite(v) for v in (scene.shift, scene.halo.weight,
+                                          scene.vicinity.factor, scene.vicinity.power))  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(key=st.sampled_from(sorted(BASE_UI)), value=ANY_JSON)
+def test_any_value_for_any_key_is_a_scene_or_a_one_line_error(key, value):
+    _valid_or_one_line_error({**BASE_UI, key: value})
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    changes=st.dictionaries(
+        st.sampled_from(sorted(BASE_UI)) | st.text(max_size=8),
+        ANY_JSON | st.sampled_from([math.nan, math.inf, -math.inf, 10**400, -1e308, 1e308]),
+        max_size=6,
+    ),
+    drop=st.lists(st.sampled_from(sorted(BASE_UI)), max_size=3),
+)
+def test_random_ui_states_are_scenes_or_one_line_errors(changes, drop):
+    ui = {k: v for k, v in {**BASE_UI, **changes}.items() if k not in drop}
+    _valid_or_one_line_error(ui)
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("shift", math.nan),
+        ("shift", math.inf),
+        ("shift", "10"),
+        ("opacity_threshold", True),
+        ("halo_size", 10**12),
+        ("halo_size", 2.5),
+        ("vicinity_factor", -1.0),
+        ("viewport", 300),
+        ("viewport", "512"),
+        ("preset", "nope"),
+        ("preset", "custom"),
+        ("vicinity_operator", 3),
+        ("halo_mode", "glow"),
+        ("display", "raw"),
+        ("s9_halo", True),
+        ("s1_halo", 1),
+        ("background", "#zzzzzz"),
+        ("halo_color", [10**400, 0, 0]),
+        ("halo_color", "#" * 10**6),
+        ("s2_halo_color", {"r": 1e309, "g": 0, "b": 0}),
+        ("shading", "yes"),
+    ],  # fmt: skip
+)
+def test_known_bad_values_are_refused(key, value):
+    with pytest.raises(ParameterError) as e:
+        scene_from_ui({**BASE_UI, key: value}, Scene(), ITEMS)
+    assert "\n" not in str(e.value) and len(str(e.value)) < 300
+
+
+@given(event=st.dictionaries(st.sampled_from(["type", "x", "y", "w", "h", "spinY"]), ANY_JSON))
+@settings(max_examples=200, deadline=None)
+def test_interaction_events_are_checked(event):
+    from vomkit.camera import Camera
+    from vomkit.viewer.interaction import CameraController
+
+    try:
+        checked = check_event(event)
+    except ParameterError:
+        return
+    ctl = CameraController(SMALL.bounds_world())
+    for kind in ("LeftButtonPress", "MouseMove", "MouseWheel"):
+        ctl.handle({**checked, "type": kind}, Camera())
+
+
+def test_the_worker_keeps_only_the_latest_request():
+    from vomkit.viewer.worker import RenderWorker
+
+    worker = RenderWorker(SMALL, lambda r: None)  # not started: nothing drains
+    for i in range(500):
+        worker.submit(Scene(shift=float(i)))
+        assert worker.queued() == 1
+
+
+# -- a real server ----------------------------------------------------------------------------
+
+
+def _request(url: str, headers: dict, *, websocket: bool = False, path: str | None = None):
+    """Status of a GET (or a WebSocket upgrade of /ws) to ``url``'s server."""
+    parts = urlsplit(url)
+    conn = http.client.HTTPConnection(parts.hostname, parts.port, timeout=10)
+    h = dict(headers)
+    if websocket:
+        h |= {"Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Version": "13",
+              "Sec-WebSocket-Key": base64.b64encode(os.urandom(16)).decode()}  # fmt: skip
+    query = f"?{parts.query}" if parts.query else ""
+    target = path or ("/ws" if websocket else "/index.html") + query
+    try:
+        conn.putrequest("GET", target, skip_host="Host" in h)
+        for k, v in h.items():
+            conn.putheader(k, v)
+        conn.endheaders()
+        return conn.getresponse().status
+    finally:
+        conn.close()
+
+
+def _viewer_stack() -> str | None:
+    from importlib.util import find_spec
+
+    from vomkit.viewer import VIEWER_PACKAGES
+
+    for mod, pip in VIEWER_PACKAGES.items():
+        if find_spec(mod) is None:
+            return f"{pip} is not installed"
+    return None
+
+
+def _browser_missing() -> str | None:
+    from importlib.util import find_spec
+
+    from vomkit.viewer.headless import CHROMIUM
+
+    if find_spec("playwright") is None:
+        return "playwright is not installed"
+    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
+
+
+needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
+needs_browser = pytest.mark.skipif(
+    _viewer_stack() is not None or _browser_missing() is not None,
+    reason=str(_viewer_stack() or _browser_missing()),
+)
+
+
+@pytest.fixture(scope="module")
+def local(tmp_path_factory):
+    """``vomkit view`` on 127.0.0.1 with ``--output-dir out``, where a foreign file and a
+    link pointing out of the folder already sit."""
+    from vomkit.viewer.headless import viewer_process
+
+    folder = tmp_path_factory.mktemp("local")
+    out = folder / "out"
+    out.mkdir()
+    (out / "theirs.png").write_bytes(b"someone else's")
+    (out / "link.png").symlink_to(folder / "escaped.png")
+    with viewer_process(folder, 64, args=["--output-dir", "out"]) as server:
+        yield server
+
+
+@needs_server
+def test_evil_origin_and_bad_host_are_refused(local):
+    port = urlsplit(local.url).port
+    own = {"Host": f"127.0.0.1:{port}", "Origin": f"http://127.0.0.1:{port}"}
+    for ws in (False, True):
+        assert _request(local.url, {**own, "Origin": "http://evil.example"}, websocket=ws) == 403
+        assert _request(local.url, {**own, "Host": f"evil.example:{port}"}, websocket=ws) == 403
+        assert _request(local.url, {**own, "Host": "evil.example", "Origin":
+                        "http://evil.example"}, websocket=ws) == 403  # fmt: skip
+    assert _request(local.url, own) == 200
+    assert _request(local.url, {**own, "Origin": f"http://localhost:{port}"}) == 200
+    assert _request(local.url, own, websocket=True) == 101
+    assert _request(local.url, {"Host": f"localhost:{port}"}, websocket=True) == 101
+
+
+@needs_server
+def test_token_beyond_loopback(tmp_path):
+    from vomkit.viewer.headless import viewer_process
+
+    with viewer_process(tmp_path, 64, host="127.0.0.2") as server:
+        log = (tmp_path / "server.log").read_text()
+        assert "warning: listening on 127.0.0.2" in log and "ssh -L" in log
+        parts = urlsplit(server.url)
+        token = parts.query.removeprefix("token=")
+        assert parts.hostname == "127.0.0.2" and len(token) >= 32
+        bare = server.url.split("?")[0]
+        own = {"Host": parts.netloc, "Origin": f"http://{parts.netloc}"}
+        assert _request(bare, own) == 403
+        assert _request(bare, own, websocket=True) == 403
+        assert _request(bare, {**own, "Authorization": "token wrong"}) == 403
+        assert _request(bare + "?token=wrong", own, websocket=True) == 403
+        assert _request(server.url, own) == 200
+        assert _request(server.url, own, websocket=True) == 101
+        assert _request(bare, {**own, "Authorization": f"token {token}"}) == 200
+        assert _request(server.url, {**own, "Origin": "http://evil.example"}) == 403
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def _open(browser, url):
+    ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
+    page = ctx.new_page()
+    page.set_default_timeout(20_000)
+    page.goto(url)
+    page.wait_for_selector(".vk-area img", state="attached")
+    deadline = time.monotonic() + 30
+    while "settled" not in (page.locator(".vk-frames").text_content() or ""):
+        assert time.monotonic() < deadline, "no settled frame"
+        page.wait_for_timeout(100)
+    return ctx, page
+
+
+def _save(page, kind: str, name: str) -> tuple[str, str]:
+    """Type ``name`` in the PNG or scene field, click save; (message, error) shown."""
+    page.evaluate("async () => { await window.trame.state.update({message: '', error: ''}) }")
+    page.wait_for_function("() => !document.querySelector('.vk-message').textContent")
+    page.locator(f".vk-{kind}-path input").fill(name)
+    page.wait_for_timeout(150)  # the field's value reaches the server
+    page.locator(f".vk-save-{kind}").click()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        msg = page.locator(".vk-message").inner_text()
+        err = page.locator(".vk-error").inner_text()
+        if msg or err:
+            return msg, err
+        page.wait_for_timeout(50)
+    pytest.fail(f"no message after saving {name!r}")
+
+
+@needs_browser
+def test_save_names_in_the_page(browser, local):
+    out = local.folder / "out"
+    ctx, page = _open(browser, local.url)
+    try:
+        for kind, name in (("png", "../x.png"), ("png", "/tmp/x.png"), ("png", "a/b.png"),
+                           ("png", "x.txt"), ("png", "link.png"), ("png", "theirs.png"),
+                           ("scene", "../s.json"), ("scene", "s.png")):  # fmt: skip
+            msg, err = _save(page, kind, name)
+            assert err and not msg, (name, msg, err)
+        assert not (local.folder / "escaped.png").exists() and not Path("/tmp/x.png").exists()
+        assert (out / "theirs.png").read_bytes() == b"someone else's"
+        for kind, name in (("png", "good.png"), ("png", "good.png"), ("scene", "good.json")):
+            msg, err = _save(page, kind, name)
+            assert msg.startswith("wrote ") and not err, (name, msg, err)
+            assert str(out.resolve() / name) in msg
+        assert (out / "good.png").read_bytes()[:4] == b"\x89PNG"
+        assert Scene.from_dict(__import__("json").loads((out / "good.json").read_text()))
+        assert sorted(p.name for p in out.iterdir()) == [
+            "good.json", "good.png", "link.png", "theirs.png"]  # fmt: skip
+    finally:
+        ctx.close()
+
+
+@needs_browser
+def test_a_bad_value_from_the_page_is_shown_and_not_rendered(browser, local):
+    ctx, page = _open(browser, local.url)
+    try:
+        n = int((page.locator(".vk-frames").text_content() or "0").split()[0])
+        page.evaluate("() => { window.trame.state.set('halo_size', 1e9) }")
+        page.wait_for_function(
+            "() => document.querySelector('.vk-error').textContent.includes('size_px')",
+            timeout=10_000,
+        )
+        page.evaluate("() => { window.trame.state.set('halo_size', 5) }")
+        page.wait_for_function(
+            "() => document.querySelector('.vk-error').textContent === ''", timeout=10_000
+        )
+        page.evaluate("() => { window.trame.state.set('display', 'raw') }")
+        page.wait_for_function(
+            "() => document.querySelector('.vk-error').textContent.includes('display')",
+            timeout=10_000,
+        )
+        page.evaluate("() => { window.trame.state.set('display', 'final') }")
+        assert int((page.locator(".vk-frames").text_content() or "0").split()[0]) >= n
+    finally:
+        ctx.close()
+
+
+@needs_browser
+def test_the_page_works_through_the_token_url(browser, tmp_path):
+    from vomkit.viewer.headless import viewer_process
+
+    with viewer_process(tmp_path, 64, host="127.0.0.2") as server:
+        ctx, page = _open(browser, server.url)  # scripts and socket: the cookie
+        try:
+            assert "ray casting" in page.locator(".vk-stats").inner_text()
+            page.reload()
+            page.wait_for_selector(".vk-area img", state="attached")
+        finally:
+            ctx.close()
+        ctx = browser.new_context()
+        try:
+            response = ctx.new_page().goto(server.url.split("?")[0])
+            assert response.status == 403
+        finally:
+            ctx.close()
