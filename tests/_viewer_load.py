@@ -1,10 +1,10 @@
-"""``vomkit view`` under load, on 127.0.0.1 only: browser pages moving a slider without
-pause while a raw WebSocket client sends malformed messages.
+"""The load on ``vomkit view`` of ``test_viewer_security``'s load test, on 127.0.0.1 only:
+browser pages moving a slider without pause while a raw WebSocket client sends malformed
+messages (:func:`run_load`).
 
-Figures (frame latency, RSS) are printed (``pytest -s``) and written to
-``load-report.json`` in the test's temporary folder. Bounded in time:
-``VOMKIT_LOAD_SECONDS`` (default 20; the full check is 8 pages for 60 s:
-``VOMKIT_LOAD_SECONDS=60``), ``VOMKIT_LOAD_PAGES`` (default 8), all in one Chromium.
+Bounded in time: ``VOMKIT_LOAD_SECONDS`` (default 20, for a 2-core CI; the full check is
+8 pages for 60 s: ``VOMKIT_LOAD_SECONDS=60``), ``VOMKIT_LOAD_PAGES`` (default 8), all
+pages in one Chromium.
 """
 
 from __future__ import annotations
@@ -12,16 +12,10 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import signal
-import statistics
 import time
-import urllib.request
 from pathlib import Path
 
-import pytest
-
-from vomkit.viewer import VIEWER_PACKAGES
-from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, stop, viewer_process
+from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS
 
 LOAD_SECONDS = float(os.environ.get("VOMKIT_LOAD_SECONDS", "20"))
 PAGES = int(os.environ.get("VOMKIT_LOAD_PAGES", "8"))
@@ -31,18 +25,6 @@ RSS_GROWTH_MIB = 150.0
 #: The slowest frame (seconds) after a slider move, with every page and the bad client busy.
 MAX_LATENCY_S = 10.0
 SHUTDOWN_S = 10.0
-
-
-def _missing() -> str | None:
-    from importlib.util import find_spec
-
-    for mod, pip in {**VIEWER_PACKAGES, "playwright": "playwright", "aiohttp": "aiohttp"}.items():
-        if find_spec(mod) is None:
-            return f"{pip} is not installed"
-    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
-
-
-pytestmark = pytest.mark.skipif(_missing() is not None, reason=str(_missing()))
 
 
 def rss_mib(pid: int) -> float:
@@ -133,7 +115,10 @@ async def _bad_client(port: int, deadline: float, out: dict) -> None:
                 await asyncio.sleep(0.2)
 
 
-async def _load(url: str, port: int, pid: int) -> dict:
+async def run_load(url: str, port: int, pid: int) -> dict:
+    """Load the viewer at ``url`` (server process ``pid``) for :data:`LOAD_SECONDS` once its
+    pages are loaded; the raw figures (latencies, queued samples, RSS at the start, the bad
+    client's counts, seconds)."""
     from playwright.async_api import async_playwright
 
     out = {"latency": [], "queued": [], "ready": 0, "connects": 0, "sent": 0, "closed": 0}
@@ -155,40 +140,3 @@ async def _load(url: str, port: int, pid: int) -> dict:
         finally:
             await browser.close()
     return out
-
-
-def test_pages_and_a_bad_client_under_load(tmp_path):
-    with viewer_process(tmp_path, 256) as server:
-        port = int(server.url.split(":")[2].split("/")[0])
-        out = asyncio.run(_load(server.url, port, server.proc.pid))
-        out["rss_end"] = rss_mib(server.proc.pid)
-        with urllib.request.urlopen(server.url, timeout=10) as r:  # still answering
-            assert r.status == 200
-        t = time.monotonic()
-        code = stop(server.proc, SHUTDOWN_S)
-        out["shutdown_s"] = time.monotonic() - t
-        out["exit"] = code
-    lat = sorted(out["latency"])
-    report = {
-        "pages": PAGES,
-        "seconds": round(out["seconds"], 1),
-        "slider_moves": len(lat),
-        "latency_median_s": round(statistics.median(lat), 3),
-        "latency_p95_s": round(lat[int(0.95 * (len(lat) - 1))], 3),
-        "latency_max_s": round(lat[-1], 3),
-        "bad_client": {k: out[k] for k in ("connects", "sent", "closed")},
-        "rss_start_mib": round(out["rss_start"], 1),
-        "rss_end_mib": round(out["rss_end"], 1),
-        "rss_growth_mib": round(out["rss_end"] - out["rss_start"], 1),
-        "max_queued": max(out["queued"]),
-        "shutdown_s": round(out["shutdown_s"], 2),
-        "exit": out["exit"],
-    }
-    (tmp_path / "load-report.json").write_text(json.dumps(report, indent=1))
-    print(f"\nviewer load: {json.dumps(report)}")
-    assert len(lat) >= PAGES, report  # every page moved its slider and got frames
-    assert report["latency_max_s"] < MAX_LATENCY_S, report
-    assert out["sent"] > 0 and out["connects"] > 0, report
-    assert report["rss_growth_mib"] < RSS_GROWTH_MIB, report
-    assert report["max_queued"] <= 1, report  # the worker keeps the latest request only
-    assert out["exit"] in (0, -signal.SIGTERM) and out["shutdown_s"] < SHUTDOWN_S, report

@@ -3,7 +3,8 @@ the validation of every UI value (pure functions first, then a real server on lo
 
 The server tests run ``vomkit view`` in a subprocess on 127.0.0.1 (and 127.0.0.2 for the
 token rule) and stop it; the browser tests need Debian's chromium and the ``playwright``
-package and skip cleanly without them. The load test is in ``test_viewer_load.py``.
+package and skip cleanly without them. The load test (last) drives the load of
+``_viewer_load.py`` for ``VOMKIT_LOAD_SECONDS`` (default 20).
 """
 
 from __future__ import annotations
@@ -41,6 +42,35 @@ PORT = 8123
 SMALL = vomkit.sample(16)
 LOCAL = make_policy("127.0.0.1", PORT)
 
+
+def _viewer_stack() -> str | None:
+    from importlib.util import find_spec
+
+    from vomkit.viewer import VIEWER_PACKAGES
+
+    for mod, pip in VIEWER_PACKAGES.items():
+        if find_spec(mod) is None:
+            return f"{pip} is not installed"
+    return None
+
+
+def _browser_missing() -> str | None:
+    from importlib.util import find_spec
+
+    from vomkit.viewer.headless import CHROMIUM
+
+    if find_spec("playwright") is None:
+        return "playwright is not installed"
+    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
+
+
+needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
+needs_browser = pytest.mark.skipif(
+    _viewer_stack() is not None or _browser_missing() is not None,
+    reason=str(_viewer_stack() or _browser_missing()),
+)
+
+
 # -- Host and Origin ------------------------------------------------------------------------
 
 
@@ -70,8 +100,10 @@ def test_bound_host_and_allow_origin_names():
     assert allowed("http://tunnel:8123", "tunnel:8123", p)  # no port: the served one
     assert not allowed("http://tunnel:9000", "tunnel:8123", p)
     assert not allowed(None, "10.1.2.4:8123", p)
-    with pytest.raises(ParameterError, match="allow-origin"):
-        make_policy("127.0.0.1", 8123, ("http://x/y",))
+    for bad in ("http://x/y", "a b", "x:y", "-x", "a_b:80", "[zz]:80", ""):
+        with pytest.raises(ParameterError, match="allow-origin"):
+            make_policy("127.0.0.1", 8123, (bad,))
+    assert allowed(None, "[::1]:8123", make_policy("::1", 8123))
     assert origin_address("https://[::1]:8443") == ("::1", 8443)
 
 
@@ -252,6 +284,99 @@ def test_the_worker_keeps_only_the_latest_request():
         assert worker.queued() == 1
 
 
+# -- the app, without a browser ---------------------------------------------------------------
+
+
+@needs_server
+def test_the_app_saves_by_name_into_the_output_folder(tmp_path):
+    import asyncio
+
+    from vomkit.viewer.app import ViewerApp
+
+    (tmp_path / "theirs.json").write_text("{}")
+    app = ViewerApp(SMALL, Scene(size=(256, 256)), output_dir=str(tmp_path))
+    try:
+        for name in ("../x.json", "/tmp/x.json", "a/b.json", "theirs.json", "x.png"):
+            app.state.scene_path = name
+            app.save_scene()
+            assert app.state.error and not app.state.message, name
+        app.state.png_path = "../x.png"
+        asyncio.run(app._save_png())
+        assert "file name only" in app.state.error
+        app.state.scene_path = "mine.json"
+        app.save_scene()
+        assert app.state.message == f"wrote {tmp_path.resolve() / 'mine.json'}"
+        assert (tmp_path / "theirs.json").read_text() == "{}"
+        app.state.halo_size = math.nan  # refused before it reaches the worker
+        submitted = []
+        app.worker.submit = lambda *a, **k: submitted.append(a)
+        app.request()
+        assert submitted == [] and "halo_size" in app.state.error
+        app.state.halo_size, app.state.display = 5, "raw"
+        app.request()
+        assert submitted == [] and "display" in app.state.error
+        app.on_interaction({"type": "MouseWheel", "spinY": math.inf})
+        assert "spinY" in app.state.error and submitted == []
+    finally:
+        app.worker.close()
+
+
+@needs_server
+def test_run_viewer_refuses_bad_options_before_serving(tmp_path, monkeypatch):
+    from trame_server.core import Server
+
+    from vomkit.viewer.app import run_viewer
+
+    def never(*_, **__):
+        raise AssertionError("run_viewer started serving")
+
+    monkeypatch.setattr(Server, "start", never)
+
+    with pytest.raises(VomkitError, match="not a folder"):
+        run_viewer(SMALL, output_dir=str(tmp_path / "missing"), open_browser=False)
+    with pytest.raises(ParameterError, match="allow-origin"):
+        run_viewer(SMALL, allow_origin=("a b",), open_browser=False)
+    with pytest.raises(ParameterError, match="token"):
+        run_viewer(SMALL, token="", open_browser=False)
+
+
+def test_the_view_command_has_the_access_options():
+    from vomkit.cli.parser import build_parser
+
+    args = build_parser().parse_args(["view"])
+    assert (args.host, args.token, args.allow_origin, args.output_dir) == (
+        "127.0.0.1", None, [], ".")  # fmt: skip
+    args = build_parser().parse_args(
+        [
+            "view",
+            "--token",
+            "t",
+            "--allow-origin",
+            "a:1",
+            "--allow-origin",
+            "b",
+            "--output-dir",
+            "out",
+        ]  # fmt: skip
+    )
+    assert (args.token, args.allow_origin, args.output_dir) == ("t", ["a:1", "b"], "out")
+
+
+@needs_server
+def test_the_middleware_goes_first_on_aiohttp_only():
+    from aiohttp import web
+
+    from vomkit.viewer.access import mount
+
+    class Server:
+        app = web.Application(middlewares=[web.normalize_path_middleware()])
+
+    mount(Server, LOCAL)
+    assert Server.app.middlewares[0].__name__ == "vomkit_access"
+    with pytest.raises(RuntimeError, match="aiohttp"):
+        mount(object(), LOCAL)
+
+
 # -- a real server ----------------------------------------------------------------------------
 
 
@@ -273,34 +398,6 @@ def _request(url: str, headers: dict, *, websocket: bool = False, path: str | No
         return conn.getresponse().status
     finally:
         conn.close()
-
-
-def _viewer_stack() -> str | None:
-    from importlib.util import find_spec
-
-    from vomkit.viewer import VIEWER_PACKAGES
-
-    for mod, pip in VIEWER_PACKAGES.items():
-        if find_spec(mod) is None:
-            return f"{pip} is not installed"
-    return None
-
-
-def _browser_missing() -> str | None:
-    from importlib.util import find_spec
-
-    from vomkit.viewer.headless import CHROMIUM
-
-    if find_spec("playwright") is None:
-        return "playwright is not installed"
-    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
-
-
-needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
-needs_browser = pytest.mark.skipif(
-    _viewer_stack() is not None or _browser_missing() is not None,
-    reason=str(_viewer_stack() or _browser_missing()),
-)
 
 
 @pytest.fixture(scope="module")
@@ -466,3 +563,74 @@ def test_the_page_works_through_the_token_url(browser, tmp_path):
             assert response.status == 403
         finally:
             ctx.close()
+
+
+# -- under load -------------------------------------------------------------------------------
+
+
+@needs_browser
+def test_pages_and_a_bad_client_under_load(tmp_path):
+    """Every page's slider moves get frames, the bad client gets no crash, RSS stays within
+    RSS_GROWTH_MIB, the worker never holds more than one request, and SIGTERM stops the
+    server cleanly. Figures: printed (``-s``) and in ``load-report.json``."""
+    import asyncio
+    import json
+    import signal
+    import statistics
+    import threading
+    import urllib.request
+
+    from _viewer_load import (
+        LOAD_SECONDS,
+        MAX_LATENCY_S,
+        PAGES,
+        RSS_GROWTH_MIB,
+        SHUTDOWN_S,
+        rss_mib,
+        run_load,
+    )
+
+    from vomkit.viewer.headless import stop, viewer_process
+
+    print(f"\nviewer load: {PAGES} pages for {LOAD_SECONDS} s (VOMKIT_LOAD_SECONDS)")
+    with viewer_process(tmp_path, 256) as server:
+        port = int(server.url.split(":")[2].split("/")[0])
+        out: dict = {}  # a thread of its own: the sync Playwright of the tests above runs
+        # an event loop on this one
+        worker = threading.Thread(
+            target=lambda: out.update(asyncio.run(run_load(server.url, port, server.proc.pid)))
+        )
+        worker.start()
+        worker.join(LOAD_SECONDS + 200)
+        assert not worker.is_alive() and "seconds" in out, "the load did not finish"
+        out["rss_end"] = rss_mib(server.proc.pid)
+        with urllib.request.urlopen(server.url, timeout=10) as r:  # still answering
+            assert r.status == 200
+        t = time.monotonic()
+        code = stop(server.proc, SHUTDOWN_S)
+        out["shutdown_s"] = time.monotonic() - t
+        out["exit"] = code
+    lat = sorted(out["latency"])
+    report = {
+        "pages": PAGES,
+        "seconds": round(out["seconds"], 1),
+        "slider_moves": len(lat),
+        "latency_median_s": round(statistics.median(lat), 3),
+        "latency_p95_s": round(lat[int(0.95 * (len(lat) - 1))], 3),
+        "latency_max_s": round(lat[-1], 3),
+        "bad_client": {k: out[k] for k in ("connects", "sent", "closed")},
+        "rss_start_mib": round(out["rss_start"], 1),
+        "rss_end_mib": round(out["rss_end"], 1),
+        "rss_growth_mib": round(out["rss_end"] - out["rss_start"], 1),
+        "max_queued": max(out["queued"]),
+        "shutdown_s": round(out["shutdown_s"], 2),
+        "exit": out["exit"],
+    }
+    (tmp_path / "load-report.json").write_text(json.dumps(report, indent=1))
+    print(f"\nviewer load: {json.dumps(report)}")
+    assert len(lat) >= PAGES, report  # every page moved its slider and got frames
+    assert report["latency_max_s"] < MAX_LATENCY_S, report
+    assert out["sent"] > 0 and out["connects"] > 0, report
+    assert report["rss_growth_mib"] < RSS_GROWTH_MIB, report
+    assert report["max_queued"] <= 1, report  # the worker keeps the latest request only
+    assert out["exit"] in (0, -signal.SIGTERM) and out["shutdown_s"] < SHUTDOWN_S, report

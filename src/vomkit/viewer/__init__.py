@@ -10,6 +10,10 @@ GUI library and are tested without a browser:
   VOM average depth);
 - :mod:`vomkit.viewer.worker`: the render thread (latest request wins, kept buffers re-shaded
   without re-casting, reduced resolution while dragging).
+- :mod:`vomkit.viewer.values`: the type checks every value from the page passes;
+- :mod:`vomkit.viewer.access`: who may connect (Host and Origin checks, the token beyond
+  loopback; SECURITY.md);
+- :mod:`vomkit.viewer.saving`: "save" writes plain file names into one output folder.
 
 :mod:`vomkit.viewer.app` is the trame layer; it is imported only by :func:`run_viewer`, so the
 rest of vomkit works without the ``viewer`` extra installed.

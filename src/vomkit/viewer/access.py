@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import ipaddress
+import re
 import secrets
 import socket
 from collections.abc import Iterable
@@ -39,6 +41,15 @@ WILDCARD_HOSTS = ("", "0.0.0.0", "::")
 TOKEN_PARAM = "token"
 COOKIE_PREFIX = "vomkit-view-"
 _DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
+_HOSTNAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,252}[A-Za-z0-9])?")
+
+
+def _is_ip(text: str) -> bool:
+    try:
+        ipaddress.ip_address(text)
+    except ValueError:
+        return False
+    return True
 
 
 def is_loopback(host: str) -> bool:
@@ -79,6 +90,8 @@ def split_address(text: str, default_port: int | None) -> tuple[str, int] | None
     except ValueError:
         return None
     if not host or parts.path or parts.query or parts.fragment or parts.username is not None:
+        return None
+    if not (_HOSTNAME.fullmatch(host) or (":" in host and _is_ip(host))):
         return None
     port = default_port if port is None else port
     return None if port is None else (host.lower(), port)
