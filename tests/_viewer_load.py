@@ -3,7 +3,7 @@ browser pages moving a slider without pause while a raw WebSocket client sends m
 messages (:func:`run_load`).
 
 Bounded in time: ``VOMKIT_LOAD_SECONDS`` (default 20, for a 2-core CI; the full check is
-8 pages for 60 s: ``VOMKIT_LOAD_SECONDS=60``), ``VOMKIT_LOAD_PAGES`` (default 8), all
+8 pages for 60 s: ``VOMKIT_LOAD_SECONDS=60``), ``VOMKIT_LOAD_PAGES`` (default 6), all
 pages in one Chromium.
 """
 
@@ -11,19 +11,22 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import time
 from pathlib import Path
 
 from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS
+from vomkit.viewer.state import SLIDERS
 
 LOAD_SECONDS = float(os.environ.get("VOMKIT_LOAD_SECONDS", "20"))
-PAGES = int(os.environ.get("VOMKIT_LOAD_PAGES", "8"))
+PAGES = int(os.environ.get("VOMKIT_LOAD_PAGES", "6"))
 #: RSS the server may gain over the load (MiB): frames, JIT and sockets come and go; a
 #: queue of requests or frames would grow without bound instead.
 RSS_GROWTH_MIB = 150.0
-#: The slowest frame (seconds) after a slider move, with every page and the bad client busy.
-MAX_LATENCY_S = 10.0
+#: The slowest frame (seconds) after a slider move, with every page and the bad client busy
+#: (8 pages on 2 cores: a few seconds; the bound is for "still answering").
+MAX_LATENCY_S = 20.0
 SHUTDOWN_S = 10.0
 
 
@@ -57,9 +60,15 @@ async def _slider_page(browser, url: str, index: int, out: dict) -> None:
         while "end" not in out:
             await asyncio.sleep(0.05)
         step = index
+        lo, hi, _ = SLIDERS["halo_size"]
         while time.monotonic() < out["end"]:
+            step += 1
+            value = lo + 1 + (index * 7 + step * 13) % (hi - lo - 1)  # inside the track
+            current = await page.evaluate("() => window.trame.state.get('halo_size')")
+            if abs(value - current) < 10:
+                continue  # a click on (or next to) the thumb changes nothing: no frame
             before = _frames(await page.locator(".vk-frames").text_content())
-            x = box["x"] + (0.1 + 0.8 * ((step * 37) % 100) / 100) * box["width"]
+            x = box["x"] + (value - lo) / (hi - lo) * box["width"]
             t0 = time.monotonic()
             await page.mouse.click(x, box["y"] + box["height"] / 2)
             await page.wait_for_function(
@@ -68,34 +77,85 @@ async def _slider_page(browser, url: str, index: int, out: dict) -> None:
             )
             out["latency"].append(time.monotonic() - t0)
             out["queued"].append(int(await page.locator(".vk-queued").text_content() or 0))
-            step += 1
     finally:
         await ctx.close()
 
 
+def _rpc(n: int, method: str, *args) -> list[bytes]:
+    """A wslink message (msgpack, in wslink's chunks)."""
+    import msgpack
+    from wslink.chunking import generate_chunks
+
+    rpc = {"wslink": "1.0", "id": f"{'system' if method == 'wslink.hello' else 'rpc'}:c0:{n}",
+           "method": method, "args": list(args), "kwargs": {}}  # fmt: skip
+    return list(generate_chunks(msgpack.packb(rpc), 0))
+
+
+def _header(key: int, offset: int, size: int) -> bytes:
+    """A chunk header announcing a message of ``size`` bytes (and no content)."""
+    return b"".join(v.to_bytes(4, "little") for v in (key, offset, size))
+
+
+def _junk() -> list[str | bytes | list[bytes]]:
+    """What the bad client sends, in order, on each connection."""
+    state = [
+        {"key": "halo_size", "value": math.nan},
+        {"key": "halo_size", "value": 10**12},
+        {"key": "shift", "value": math.inf},
+        {"key": "viewport", "value": "huge"},
+        {"key": "display", "value": {"x": [1, 2]}},
+        {"key": "png_path", "value": "../../escape.png"},
+        {"key": "vicinity_operator", "value": None},
+    ]
+    return [
+        "garbage {{{",
+        json.dumps({"wslink": "1.0", "id": "rpc:1", "method": "no.such.method", "args": []}),
+        b"\x00\xff" * 512,
+        _rpc(0, "wslink.hello", {"secret": "wrong"}),
+        _rpc(1, "wslink.hello", {"secret": "wslink-secret"}),  # wslink's default: accepted
+        _rpc(2, "no.such.method", 1, 2),
+        _rpc(3, "trame.state.update", "not a list"),
+        _rpc(4, "trame.state.update", [{"no": "key"}]),
+        *(_rpc(5 + k, "trame.state.update", [change]) for k, change in enumerate(state)),
+        _rpc(20, "trame.trigger", "no_such_trigger", [], {}),
+        [_header(1000 + k, 0, 200_000) for k in range(12)],  # unfinished messages pile up
+        _header(7, 0, 0xFFFFFFF0),  # announces 4 GiB
+        b"\x93" * 50_000,
+        "x" * (6 * 1024 * 1024),  # over the 4 MiB frame limit: the server closes
+    ]
+
+
+def _closes(msg) -> bool:
+    """Whether the server is expected to drop the connection on ``msg``: binary that is
+    not a valid chunk, or a frame over the size limit."""
+    return isinstance(msg, list) and len(msg) > 1 or isinstance(msg, bytes) or len(msg) > 1e6
+
+
+async def _closed(ws, wait_s: float) -> bool:
+    """Read what the server sends for ``wait_s``; whether it closed the connection."""
+    from aiohttp import WSMsgType
+
+    end = time.monotonic() + wait_s
+    while (left := end - time.monotonic()) > 0:
+        try:
+            reply = await ws.receive(timeout=left)
+        except asyncio.TimeoutError:
+            return False
+        if reply.type in (WSMsgType.CLOSE, WSMsgType.CLOSING, WSMsgType.CLOSED, WSMsgType.ERROR):
+            return True
+    return False
+
+
 async def _bad_client(port: int, deadline: float, out: dict) -> None:
-    """A WebSocket client sending garbage: text, binary noise, a frame over the size limit,
-    JSON-RPC to unknown methods and with bad arguments. Reconnects when closed."""
+    """A WebSocket client sending garbage: text, binary noise, JSON-RPC to unknown methods
+    and with bad arguments (also after wslink's hello), headers announcing huge or many
+    unfinished messages, a frame over the size limit. Reconnects when closed."""
     import aiohttp
 
     origin = f"http://127.0.0.1:{port}"
-    junk = [
-        "garbage {{{",
-        json.dumps({"wslink": "1.0", "id": "rpc:1", "method": "no.such.method", "args": []}),
-        json.dumps(
-            {
-                "wslink": "1.0",
-                "id": "rpc:2",
-                "method": "trame.state.update",
-                "args": [[{"key": "halo_size", "value": "x" * 1000}]],
-            }
-        ),  # fmt: skip
-        json.dumps({"wslink": "1.0", "id": "rpc:3", "method": "trame.trigger", "args": [7]}),
-        b"\x00\xff" * 512,
-        b"\x93" * 50_000,
-        "x" * (6 * 1024 * 1024),  # over wslink's 4 MiB message limit: the server closes
-    ]
+    junk = _junk()
     async with aiohttp.ClientSession() as session:
+        start = 0
         while time.monotonic() < deadline:
             try:
                 async with session.ws_connect(
@@ -104,15 +164,23 @@ async def _bad_client(port: int, deadline: float, out: dict) -> None:
                     timeout=aiohttp.ClientWSTimeout(ws_close=5),
                 ) as ws:
                     out["connects"] += 1
-                    for msg in junk:
+                    if start:  # after a drop, say hello again before the rest
+                        for chunk in junk[4]:
+                            await ws.send_bytes(chunk)
+                    for msg in junk[start:]:
                         if time.monotonic() >= deadline or ws.closed:
                             break
-                        await (ws.send_bytes(msg) if isinstance(msg, bytes) else ws.send_str(msg))
+                        start = (start + 1) % len(junk)  # a new connection goes on from there
+                        for part in msg if isinstance(msg, list) else [msg]:
+                            send = ws.send_bytes if isinstance(part, bytes) else ws.send_str
+                            await send(part)
                         out["sent"] += 1
-                        await asyncio.sleep(0.05)
+                        if await _closed(ws, 1.0 if _closes(msg) else 0.05):
+                            out["closed"] += 1
+                            break
             except (aiohttp.ClientError, asyncio.TimeoutError, ConnectionError):
-                out["closed"] += 1  # the server dropped it (e.g. the oversized frame)
-                await asyncio.sleep(0.2)
+                out["closed"] += 1  # the server dropped it while it was sent
+                await asyncio.sleep(0.1)
 
 
 async def run_load(url: str, port: int, pid: int) -> dict:

@@ -307,11 +307,13 @@ def test_the_app_saves_by_name_into_the_output_folder(tmp_path):
         app.save_scene()
         assert app.state.message == f"wrote {tmp_path.resolve() / 'mine.json'}"
         assert (tmp_path / "theirs.json").read_text() == "{}"
+        good = app.state.halo_size
         app.state.halo_size = math.nan  # refused before it reaches the worker
         submitted = []
         app.worker.submit = lambda *a, **k: submitted.append(a)
         app.request()
         assert submitted == [] and "halo_size" in app.state.error
+        assert app.state.halo_size == good  # the last good value is put back
         app.state.halo_size, app.state.display = 5, "raw"
         app.request()
         assert submitted == [] and "display" in app.state.error
@@ -530,6 +532,7 @@ def test_a_bad_value_from_the_page_is_shown_and_not_rendered(browser, local):
             "() => document.querySelector('.vk-error').textContent.includes('size_px')",
             timeout=10_000,
         )
+        page.wait_for_function("() => window.trame.state.get('halo_size') < 1e9")  # put back
         page.evaluate("() => { window.trame.state.set('halo_size', 5) }")
         page.wait_for_function(
             "() => document.querySelector('.vk-error').textContent === ''", timeout=10_000

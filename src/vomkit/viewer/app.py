@@ -42,6 +42,7 @@ from ..volume import Volume
 from .access import TOKEN_PARAM, exposure_warning, is_loopback, make_policy, mount
 from .interaction import CameraController, check_event
 from .layout import AREA_NAME, DOWNLOAD_PNG, DOWNLOAD_SCENE, build_layout
+from .messages import bound_messages
 from .saving import OutputFolder
 from .state import (
     DISPLAY_MODES,
@@ -130,6 +131,14 @@ class _Bridge:
         pass
 
 
+def _valid(ui: dict[str, Any], app: ViewerApp) -> bool:
+    try:
+        scene_from_ui(ui, app.base, app.structures)
+    except VomkitError:
+        return False
+    return True
+
+
 def _backend_label(backend: str) -> str:
     """What the frames are rendered on, for the toolbar (never fails the viewer)."""
     try:
@@ -206,6 +215,8 @@ class ViewerApp:
                 "source": volume.source,
             }
         )
+        self._good_ui = dict(ui)  # the last UI state that made a valid scene
+        self._keep_error = False
         self.state.change(*self.ui_keys)(self._on_ui_change)
         self.ctrl.on_server_ready.add(self._on_ready)
         build_layout(self)
@@ -221,16 +232,32 @@ class ViewerApp:
         return scene_from_ui(self.ui(), self.base, self.structures, camera=self.camera)
 
     def request(self, *, interactive: bool = False) -> None:
+        ui = self.ui()
         try:
-            scene = self.current_scene()
+            scene = scene_from_ui(ui, self.base, self.structures, camera=self.camera)
             display = check_display(self.state.display)
         except VomkitError as e:
             self.state.error = str(e)
+            self._revert(ui)
             return
-        if self.state.error:
+        self._good_ui = ui
+        if self._keep_error:
+            self._keep_error = False  # the render after a revert keeps its message
+        elif self.state.error:
             self.state.error = ""
         self.worker.submit(scene, display, interactive=interactive)
         self.state.queued = self.worker.queued()
+
+    def _revert(self, ui: dict[str, Any]) -> None:
+        """Put back the last good value of each key whose new value is refused (all changed
+        keys when none is refused alone), so one bad value never leaves the viewer stuck."""
+        good = self._good_ui
+        changed = [k for k in ui if k in good and ui[k] != good[k]]
+        bad = [k for k in changed if not _valid({**good, k: ui[k]}, self)]
+        restore = {k: good[k] for k in (bad or changed)}
+        if restore:
+            self._keep_error = True
+            self.state.update(restore)
 
     def _on_ui_change(self, **_):
         self.request()
@@ -407,6 +434,7 @@ def run_viewer(
 
         port = free_port()
     policy = make_policy(host, port, allow_origin, token)
+    bound_messages()
     app = ViewerApp(volume, scene, backend=backend, output_dir=output_dir)
     shown = "127.0.0.1" if host in ("", "0.0.0.0", "::") else host
     shown = f"[{shown}]" if ":" in shown else shown

@@ -15,6 +15,8 @@ from typing import Any
 from ..errors import ParameterError
 
 _MISSING = object()
+#: Whole numbers beyond this are refused here, before a range check prints them whole.
+MAX_WHOLE = 2**31
 
 
 def required(ui: Mapping[str, Any], key: str, default: Any = _MISSING) -> Any:
@@ -51,9 +53,11 @@ def whole(ui: Mapping[str, Any], key: str, default: Any = _MISSING) -> int:
     """A whole number (an integral float such as 3.0 too)."""
     value = required(ui, key, default)
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
-        return int(value)
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int):
         raise ParameterError(f"{key} must be a whole number, got {shown(value)}")
+    if abs(value) > MAX_WHOLE:
+        raise ParameterError(f"{key} is out of range, got {shown(value)}")
     return value
 
 
