@@ -2,9 +2,9 @@
 browser pages moving a slider without pause while a raw WebSocket client sends malformed
 messages (:func:`run_load`).
 
-Bounded in time: ``VOMKIT_LOAD_SECONDS`` (default 20, for a 2-core CI; the full check is
-8 pages for 60 s: ``VOMKIT_LOAD_SECONDS=60``), ``VOMKIT_LOAD_PAGES`` (default 6), all
-pages in one Chromium.
+Bounded in time: ``VOMKIT_LOAD_SECONDS`` (default 20) and ``VOMKIT_LOAD_PAGES`` (default
+6), sized for a 2-core CI; the full check is ``VOMKIT_LOAD_PAGES=8 VOMKIT_LOAD_SECONDS=60``.
+All pages share one Chromium.
 """
 
 from __future__ import annotations
@@ -74,6 +74,7 @@ async def _slider_page(browser, url: str, index: int, out: dict) -> None:
             await page.wait_for_function(
                 f"() => parseInt(document.querySelector('.vk-frames').textContent) > {before}",
                 timeout=MAX_LATENCY_S * 1000,
+                polling=20,  # not requestAnimationFrame: throttled for pages in the back
             )
             out["latency"].append(time.monotonic() - t0)
             out["queued"].append(int(await page.locator(".vk-queued").text_content() or 0))

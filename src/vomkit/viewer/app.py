@@ -132,6 +132,7 @@ class _Bridge:
 
 
 def _valid(ui: dict[str, Any], app: ViewerApp) -> bool:
+    """Whether ``ui`` makes a valid scene for ``app``."""
     try:
         scene_from_ui(ui, app.base, app.structures)
     except VomkitError:
