@@ -12,7 +12,7 @@ from vomkit import jit
 
 def test_notice_names_the_group_and_its_time():
     line = jit.notice("vomkit.raycast")
-    assert line.startswith("compiling the ray caster for first use") and "about 12 s" in line
+    assert line.startswith("compiling the ray caster for first use") and "about 6 s" in line
 
 
 def test_groups_are_found_by_module():
@@ -49,7 +49,7 @@ def test_a_compile_is_announced_once_and_a_foreign_one_not(monkeypatch):
 
 
 def test_the_cli_says_it_compiles_on_a_cold_cache_and_is_quiet_on_a_warm_one(tmp_path):
-    env_cold = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VOMKIT_CACHE_DIR": "none"}
+    env_cold = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "VOMKIT_CACHE_DIR": str(tmp_path)}
     cmd = [sys.executable, "-c",
            "from vomkit.cli import main; import sys; sys.exit(main(sys.argv[1:]))",
            "render", "--sample", "phantom", "--size", "16x16", "--no-halo", "--no-vicinity",
@@ -60,5 +60,22 @@ def test_the_cli_says_it_compiles_on_a_cold_cache_and_is_quiet_on_a_warm_one(tmp
     cold = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert cold.returncode == 0, cold.stderr
     assert "compiling the ray caster for first use" in cold.stderr
+    # The effects compiled in a second process, beside the ray caster, and are marked so.
+    assert "compiling the VOM effects for first use" in cold.stderr
+    assert "in a second process" in cold.stderr
+    assert list(tmp_path.glob("compiled-vomkit.vom-*"))
     warm = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert warm.returncode == 0 and "compiling" not in warm.stderr
+
+
+def test_ahead_of_time_compile_is_skipped_without_a_cache_folder_or_when_marked(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", "none")
+    assert jit.compile_ahead("vomkit.vom") is False and "vomkit.vom" not in jit._AHEAD
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(jit, "_MARKED", set())
+    assert not jit.compiled("vomkit.vom")
+    jit.mark_compiled("vomkit.vom")
+    assert jit.compiled("vomkit.vom") and jit.compile_ahead("vomkit.vom") is False
+    jit.wait_ahead("vomkit.vom")  # nothing running: returns at once

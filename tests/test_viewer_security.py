@@ -320,7 +320,7 @@ def test_the_app_saves_by_name_into_the_output_folder(tmp_path):
         app.on_interaction({"type": "MouseWheel", "spinY": math.inf})
         assert "spinY" in app.state.error and submitted == []
     finally:
-        app.worker.close()
+        app.close()
 
 
 @needs_server

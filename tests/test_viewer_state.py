@@ -515,7 +515,7 @@ def test_app_requests_renders_for_drags_but_not_for_keys(small):
         app.reset_camera()
         assert app.camera == Camera()
     finally:
-        app.worker.close()
+        app.close()
 
 
 def test_app_downloads_the_png_and_the_scene(small):
@@ -545,4 +545,34 @@ def test_app_downloads_the_png_and_the_scene(small):
         app.state.vicinity_size_mm = -1  # not a radius: no download, the error shown
         assert app.download_scene() is None and "size_mm" in app.state.error
     finally:
-        app.worker.close()
+        app.close()
+
+
+def test_app_shows_a_compile_in_the_page_and_clears_it_with_the_first_frame(small, monkeypatch):
+    pytest.importorskip("trame", reason="the viewer extra is not installed")
+    pytest.importorskip("trame_rca", reason="the viewer extra is not installed")
+    from numba import njit
+
+    from vomkit import jit
+    from vomkit.viewer.app import ViewerApp
+
+    def fresh(x):
+        return x - 1
+
+    def later(x):
+        return x + 7
+
+    monkeypatch.setitem(jit.GROUPS, "tests", ("a test kernel", 1))
+    monkeypatch.setattr(fresh, "__module__", "tests.viewer")
+    monkeypatch.setattr(later, "__module__", "tests.viewer")
+    app = ViewerApp(small, Scene(size=(64, 64)))
+    try:
+        app.worker.close()  # no frame arrives by itself: this test delivers them
+        assert njit(fresh)(3) == 2  # a real compile: numba's event reaches the app
+        assert app.state.message.startswith("compiling a test kernel for first use")
+        app._deliver(app.worker.render_now(app.current_scene()))
+        assert app.state.message == ""
+    finally:
+        app.close()
+    assert njit(later)(1) == 8  # compiled after close: the app's listener is gone
+    assert app.state.message == ""

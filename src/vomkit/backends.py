@@ -29,9 +29,13 @@ from .vom import shade_numpy
 
 
 def _shade_cpu(color, depth, ids, vicinity, halo, background, *, vicinity_term=None):
+    from . import jit
     from .vom.numba_backend import shade_numba
 
-    return shade_numba(color, depth, ids, vicinity, halo, background, vicinity_term=vicinity_term)
+    jit.wait_ahead("vomkit.vom")  # a second process may be compiling these kernels
+    image = shade_numba(color, depth, ids, vicinity, halo, background, vicinity_term=vicinity_term)
+    jit.mark_compiled("vomkit.vom")
+    return image
 
 
 def _cast_gl(*args, **kw) -> RayBuffers:

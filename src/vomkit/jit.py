@@ -5,19 +5,30 @@ numba compiles vomkit's kernels on their first use and keeps them in its cache
 kernel and voxel type. A load from that cache is silent; a real compile fires numba's
 ``numba:compile`` event, which :func:`compile_notices` turns into one line such as
 ``compiling the ray caster for first use (once per machine and voxel type): about 12 s``.
+
+The effects' kernels take one set of argument types whatever the scan, so on a machine that
+has not compiled them yet, :func:`compile_ahead` compiles them in a second process while this
+one compiles the ray caster (numba compiles one function at a time per process), and
+:func:`wait_ahead` waits for it before the effects run: the first picture costs about the
+longer of the two compiles instead of their sum. A marker in vomkit's cache folder, keyed by
+the kernels' source, numba's version and the cache location, says they are compiled.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 #: Module prefix -> (what it compiles, its typical first compile in seconds on the 2-core
 #: development machine, ``benchmarks/bench_startup.py``).
 GROUPS = {
-    "vomkit.raycast": ("the ray caster", 12),
-    "vomkit.vom": ("the VOM effects", 10),
-    "vomkit.occlusion": ("the occlusion operator", 3),
+    "vomkit.raycast": ("the ray caster", 6),
+    "vomkit.vom": ("the VOM effects", 9),
+    "vomkit.occlusion": ("the occlusion operator", 12),
     "vomkit.study": ("the ground-truth renderer", 5),
 }
 
@@ -34,6 +45,9 @@ def notice(group: str) -> str:
     """The line said when ``group``'s kernels compile."""
     what, seconds = GROUPS[group]
     return f"compiling {what} for first use (once per machine and voxel type): about {seconds} s"
+
+
+_SAYERS: list[Callable[[str], None]] = []  # the open compile_notices blocks, innermost last
 
 
 @contextmanager
@@ -58,7 +72,81 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
 
     listener = _Listener()
     event.register("numba:compile", listener)
+    _SAYERS.append(say)
     try:
         yield announced
     finally:
+        _SAYERS.remove(say)
         event.unregister("numba:compile", listener)
+
+
+#: The groups a second process can compile ahead, with the code it runs.
+_AHEAD_CODE = {"vomkit.vom": "from vomkit.vom.numba_backend import compile_now; compile_now()"}
+_AHEAD: dict[str, subprocess.Popen] = {}
+_MARKED: set[str] = set()
+
+
+def _marker(group: str) -> Path | None:
+    from .cache import cache_dir, source_digest
+
+    folder = cache_dir()
+    if folder is None:
+        return None
+    import numba
+
+    here = Path(__file__).resolve().parent
+    sources = sorted((here / group.split(".", 1)[1]).glob("*.py"))
+    digest = source_digest(
+        numba.__version__, os.environ.get("NUMBA_CACHE_DIR", ""), str(here),
+        *(p.read_bytes() for p in sources),
+    )  # fmt: skip
+    return folder / f"compiled-{group}-{digest}"
+
+
+def compiled(group: str) -> bool:
+    """Whether ``group``'s kernels are known to be in numba's cache (its marker exists)."""
+    marker = _marker(group)
+    return marker is not None and marker.exists()
+
+
+def mark_compiled(group: str) -> None:
+    """Record that ``group``'s kernels are in numba's cache (once per process)."""
+    if group in _MARKED:
+        return
+    _MARKED.add(group)
+    marker = _marker(group)
+    if marker is not None:
+        try:
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.touch()
+        except OSError:  # an unwritable cache only costs the ahead-of-time compile
+            pass
+
+
+def compile_ahead(group: str, say: Callable[[str], None] | None = None) -> bool:
+    """Compile ``group``'s kernels in a second process, unless they are compiled; True when
+    one was started (``say`` gets the compile notice)."""
+    marker = _marker(group)
+    if group in _AHEAD or group in _MARKED or marker is None or marker.exists():
+        return False  # running, done, or no cache folder to keep the marker in
+    _AHEAD[group] = subprocess.Popen(
+        [sys.executable, "-c", _AHEAD_CODE[group]],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    say = say or (_SAYERS[-1] if _SAYERS else None)
+    if say is not None:
+        say(notice(group) + ", in a second process")
+    return True
+
+
+def wait_ahead(group: str, timeout: float = 900.0) -> None:
+    """Wait for ``group``'s ahead-of-time compile, if one runs (its failure only means this
+    process compiles the kernels itself)."""
+    proc = _AHEAD.pop(group, None)
+    if proc is None:
+        return
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -226,11 +226,15 @@ def check_backend(name: str) -> str:
 
 def render_frame(args):
     """Load the scan the options name, build their scene and render it."""
+    from ..jit import compile_ahead
     from ..render import render
 
+    backend = check_backend(args.backend)
+    if backend == "cpu":
+        compile_ahead("vomkit.vom")  # the effects compile beside the ray caster
     volume, path, labels = load_volume(args, base_scene(args))
     scene = scene_from_args(args, volume, path, labels)
-    frame = render(volume, scene, backend=check_backend(args.backend))
+    frame = render(volume, scene, backend=backend)
     return volume, scene, frame
 
 

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import VomkitError
+from ..jit import compile_notices
 from ..outputs import png_bytes, write_png
 from ..scene import Scene, save_scene, scene_json
 from ..volume import Volume
@@ -221,6 +222,10 @@ class ViewerApp:
         self.state.change(*self.ui_keys)(self._on_ui_change)
         self.ctrl.on_server_ready.add(self._on_ready)
         build_layout(self)
+        # numba compiling on first use says so in the page (one line per kernel group).
+        self._compiling = ""
+        self._notices = contextlib.ExitStack()
+        self._notices.enter_context(compile_notices(self._on_compile))
         self.worker.start()
         self.request()  # the first frame (and the JIT warm-up) while the page loads
 
@@ -297,6 +302,25 @@ class ViewerApp:
     def last_image(self) -> np.ndarray | None:
         return None if self.last is None else self.last.image
 
+    def close(self) -> None:
+        """Stop the render worker and the compile notices."""
+        self.worker.close()
+        self._notices.close()
+
+    def _on_compile(self, line: str) -> None:
+        """A kernel group started compiling (on the worker's thread): show it in the page."""
+        self._compiling = line
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            self.state.message = line  # before the server runs: shown on the first load
+            return
+        with contextlib.suppress(RuntimeError):
+            loop.call_soon_threadsafe(self._show_message, line)
+
+    def _show_message(self, line: str) -> None:
+        with self.state:
+            self.state.message = line
+
     def _on_result_thread(self, result: RenderResult) -> None:
         loop = self.loop
         if loop is None or loop.is_closed():
@@ -313,6 +337,10 @@ class ViewerApp:
             return
         self.last = result
         self._push(result)
+        if self._compiling:  # the kernels are ready: the compile notice is done
+            if self.state.message == self._compiling:
+                self.state.message = ""
+            self._compiling = ""
         now = time.perf_counter()
         dt = now - self._last_push
         self._last_push = now
@@ -465,7 +493,7 @@ def run_viewer(
         )
     finally:
         sys.argv = argv
-        app.worker.close()
+        app.close()
     return 0
 
 

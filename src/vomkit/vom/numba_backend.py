@@ -441,3 +441,20 @@ def shade_numba(
     run_chunks(band, nb)
     mark_busy()  # the next call soon after is part of a burst: worth waking the workers
     return out
+
+
+def compile_now() -> None:
+    """Compile (or load from numba's cache) the kernels of :func:`shade_numba`: its argument
+    types are the same for every frame, so tiny buffers compile what any frame needs."""
+    from ..params import HaloParams, VicinityParams
+
+    color = np.zeros((4, 4, 4), np.float32)
+    depth = np.ones((4, 4), np.float32)
+    depth[1:3, 1:3] = 0.5
+    ids = np.zeros((4, 4), np.int32)
+    ids[1:3, 1:3] = 1
+    halo = HaloParams(structures=(1,), structure_colors={1: (1.0, 0.0, 0.0)})
+    shade_numba(color, depth, ids, VicinityParams(size_px=1), halo, (1.0, 1.0, 1.0))
+    term = np.zeros((4, 4), np.float32)
+    shade_numba(color, depth, ids, VicinityParams(), HaloParams(size_px=1), (1.0, 1.0, 1.0),
+                vicinity_term=term)  # fmt: skip
