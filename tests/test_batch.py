@@ -271,7 +271,7 @@ def test_cli_bad_manifest_is_one_line(tmp_path, capsys, header, words):
         (["turntable", "--sample", "-o", "{tmp}/spin.avi"], "expected .mp4"),
         (["turntable", "--sample", "-o", "{tmp}/spin.mp4", "--size", "47x48"], "even width"),
         (["turntable", "--sample", "-o", "{tmp}/nope/spin.gif"], "does not exist"),
-        (["turntable", "-o", "{tmp}/spin.gif"], "give a SCAN"),
+        (["turntable", "vomkit:liver", "-o", "{tmp}/spin.gif"], "unknown sample"),
         (["turntable", "{tmp}/gone.nii.gz", "-o", "{tmp}/spin.gif"], "gone.nii.gz"),
     ],
 )
