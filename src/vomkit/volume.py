@@ -178,3 +178,34 @@ def volume_from_array(
     if min(sx, sy, sz) <= 0 or not np.isfinite([sx, sy, sz]).all():
         raise VomkitError(f"{source}: voxel spacing must be positive, got {spacing}")
     return Volume(data=data, affine=np.diag([sx, sy, sz, 1.0]), labels=labels, source=source)
+
+
+def parse_structures(volume: Volume, text: str, what: str, *, missing: str) -> tuple[int, ...]:
+    """``ID[,ID...]`` (label ids or structure names, any case) as ids present in ``volume``'s
+    labels; a :class:`ParameterError` names ``what`` (``missing``: how to give labels)."""
+    from .errors import ParameterError
+
+    if volume.labels is None:
+        raise ParameterError(f"{what} needs a label volume: {missing}")
+    present = volume.label_ids()
+    names = {s.name.lower(): s.id for s in volume.structures}
+    ids = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        if item.lstrip("-").isdigit():
+            sid = int(item)
+        elif item.lower() in names:
+            sid = names[item.lower()]
+        else:
+            known = ", ".join(sorted(names)) or "none"
+            raise ParameterError(f"{what}: unknown structure {item!r} (names: {known})")
+        if sid not in present:
+            shown = ", ".join(str(i) for i in present[:20]) or "none"
+            raise ParameterError(
+                f"{what}: structure {sid} is not in the label volume (ids present: {shown})"
+            )
+        ids.append(sid)
+    if not ids:
+        raise ParameterError(f"{what}: no structure given")
+    return tuple(ids)

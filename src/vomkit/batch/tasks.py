@@ -14,8 +14,9 @@ from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..errors import ParameterError, VomkitError
+from ..errors import VomkitError
 from ..scene import Scene
+from ..volume import parse_structures
 from .views import View
 
 # The volumes a worker process keeps: the last few, keyed by path, labels, size+mtime and
@@ -86,27 +87,7 @@ def worker_stats() -> dict:
 
 def resolve_structures(text: str, volume) -> tuple[int, ...]:
     """``ID[,ID...]`` (label ids or structure names) checked against the volume's labels."""
-    if volume.labels is None:
-        raise ParameterError("structures need a label volume: give the case's labels")
-    present = set(volume.label_ids())
-    names = {s.name.lower(): s.id for s in volume.structures}
-    ids = []
-    for item in (t.strip() for t in text.split(",")):
-        if not item:
-            continue
-        if item.lstrip("-").isdigit():
-            sid = int(item)
-        elif item.lower() in names:
-            sid = names[item.lower()]
-        else:
-            known = ", ".join(sorted(names)) or "none"
-            raise ParameterError(f"structures: unknown structure {item!r} (names: {known})")
-        if sid not in present:
-            raise ParameterError(f"structures: {sid} is not in the label volume")
-        ids.append(sid)
-    if not ids:
-        raise ParameterError("structures: none given")
-    return tuple(ids)
+    return parse_structures(volume, text, "structures", missing="give the case's labels")
 
 
 def case_scene(scene: Scene, volume, structures: str | None) -> Scene:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..errors import ParameterError
 from ..params import parse_color
+from ..volume import parse_structures
 
 
 def load_options(args) -> dict:
@@ -27,30 +28,7 @@ def pair(text: str, what: str) -> tuple[float, float]:
 
 def structure_ids(text: str, volume, what: str) -> tuple[int, ...]:
     """Parse ``ID[,ID...]`` (ids or structure names) and check them against the labels."""
-    if volume.labels is None:
-        raise ParameterError(f"{what} needs a label volume: give --labels FILE")
-    present = volume.label_ids()
-    names = {s.name.lower(): s.id for s in volume.structures}
-    ids = []
-    for item in (t.strip() for t in text.split(",")):
-        if not item:
-            continue
-        if item.lstrip("-").isdigit():
-            sid = int(item)
-        elif item.lower() in names:
-            sid = names[item.lower()]
-        else:
-            known = ", ".join(sorted(names)) or "none"
-            raise ParameterError(f"{what}: unknown structure {item!r} (names: {known})")
-        if sid not in present:
-            shown = ", ".join(str(i) for i in present[:20]) or "none"
-            raise ParameterError(
-                f"{what}: structure {sid} is not in the label volume (ids present: {shown})"
-            )
-        ids.append(sid)
-    if not ids:
-        raise ParameterError(f"{what}: no structure given")
-    return tuple(ids)
+    return parse_structures(volume, text, what, missing="give --labels FILE")
 
 
 def load_volume(args, scene):
