@@ -30,20 +30,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..camera import ViewGeometry
+from ..pool import split
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, blur_kernel
 
 OFFSET_MM = 0.5
 NORMAL_BLUR = 2  # half-size of the normal-smoothing window, pixels (5x5)
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
-def _positions_kernel(depth, xs, ys, z_off, extent, focal, persp, pos):
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _positions_kernel(depth, xs, ys, z_off, extent, focal, persp, pos, r0, r1):
     """View-space mm position of every pixel's depth sample (background too: unused)."""
     h, w = depth.shape
-    for r in prange(h):
+    for r in range(r0, r1):  # image rows r0..r1-1
         for c in range(w):
             z = z_off + depth[r, c] * extent
             s = z / focal if persp else 1.0
@@ -52,12 +53,12 @@ def _positions_kernel(depth, xs, ys, z_off, extent, focal, persp, pos):
             pos[r, c, 2] = z
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
-def _normals_kernel(depth, pos, persp, normal):
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _normals_kernel(depth, pos, persp, normal, r0, r1):
     """One-pixel normals as ``screen_space._normal`` (the neighbour with the smaller depth
     jump on each axis, facing the eye); 0 on background."""
     h, w = depth.shape
-    for r in prange(h):
+    for r in range(r0, r1):  # image rows r0..r1-1
         for c in range(w):
             normal[r, c, 0] = 0.0
             normal[r, c, 1] = 0.0
@@ -104,12 +105,12 @@ def _normals_kernel(depth, pos, persp, normal):
             normal[r, c, 2] = nz / nl
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _normal_blur_kernel(normal, size, tmp, out):
     """Sum of the unit normals over each pixel's (2 size + 1)^2 window (background holds 0),
     renormalized; separable: rows into ``tmp``, then columns."""
     h, w = normal.shape[:2]
-    for r in prange(h):
+    for r in range(h):
         for k in range(3):
             acc = 0.0
             for c in range(min(size, w)):
@@ -120,7 +121,7 @@ def _normal_blur_kernel(normal, size, tmp, out):
                 tmp[r, c, k] = acc
                 if c - size >= 0:
                     acc -= normal[r, c - size, k]
-    for r in prange(h):
+    for r in range(h):
         r0 = max(r - size, 0)
         r1 = min(r + size + 1, h)
         for c in range(w):
@@ -143,17 +144,17 @@ def _normal_blur_kernel(normal, size, tmp, out):
                 out[r, c, 2] = normal[r, c, 2]
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _horizon_kernel(
     depth, mask, pos, normal, focal, persp, pixel_mm, radius, offset, directions, jitter,
-    n_steps, out,
+    n_steps, out, r0, r1,
 ):  # fmt: skip
     """Mean over directions of the cosine-weighted slice occlusion ``sin^2 h``."""
     h, w = depth.shape
     r2 = radius * radius
     pat = jitter.shape[0]
     n_dirs = directions.shape[2]
-    for r in prange(h):
+    for r in range(r0, r1):  # image rows r0..r1-1
         for c in range(w):
             out[r, c] = 0.0
             if not mask[r, c]:
@@ -234,10 +235,14 @@ def hbao_smooth_term(
     h, w = depth.shape
     g = geometry
     pos = np.empty((h, w, 3), dtype=np.float32)
-    _positions_kernel(depth, g.xs, g.ys, g.z_offset_mm, g.extent_mm, g.focal_mm,
-                      g.perspective, pos)  # fmt: skip
+    split(
+        h,
+        lambda r0, r1: _positions_kernel(
+            depth, g.xs, g.ys, g.z_offset_mm, g.extent_mm, g.focal_mm, g.perspective, pos, r0, r1
+        ),
+    )
     normal = np.empty((h, w, 3), dtype=np.float32)
-    _normals_kernel(depth, pos, g.perspective, normal)
+    split(h, lambda r0, r1: _normals_kernel(depth, pos, g.perspective, normal, r0, r1))
     if normal_blur > 0:
         tmp = np.empty_like(normal)
         smooth = np.empty_like(normal)
@@ -245,10 +250,9 @@ def hbao_smooth_term(
         normal = smooth
     dirs, jitter = direction_table(n_dirs)
     raw = np.empty((h, w))
-    _horizon_kernel(
-        depth, mask, pos, normal, g.focal_mm, g.perspective, g.pixel_mm, float(radius_mm),
-        float(offset_mm), dirs, jitter, int(n_steps), raw,
-    )  # fmt: skip
+    args = (depth, mask, pos, normal, g.focal_mm, g.perspective, g.pixel_mm, float(radius_mm),
+            float(offset_mm), dirs, jitter, int(n_steps), raw)  # fmt: skip
+    split(h, lambda r0, r1: _horizon_kernel(*args, r0, r1))
     out = np.empty((h, w))
-    blur_kernel(raw, mask, out)
+    split(h, lambda r0, r1: blur_kernel(raw, mask, out, r0, r1))
     return out

@@ -18,20 +18,23 @@ cost is independent of its radius.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from ..pool import split
 
 MEAN_TABLES = 2
 PLANE_TABLES = 9
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _tables_kernel(depth, mask, sat):
-    """Padded SATs ``sat[c, y + 1, x + 1]`` of each channel; row/col 0 hold zeros."""
+@njit(cache=True, nogil=True)
+def _row_sums_kernel(depth, mask, sat, r0, r1):
+    """Rows r0..r1-1 of the padded tables ``sat[c, y + 1, x + 1]``: each channel's running sum
+    along the row (the columns are summed by ``_column_sums_kernel``)."""
     nchan = sat.shape[0]
     h, w = depth.shape
     cx = 0.5 * (w - 1)
     cy = 0.5 * (h - 1)
-    for y in prange(h):
+    for y in range(r0, r1):
         for c in range(nchan):
             sat[c, y + 1, 0] = 0.0
         acc = np.zeros(PLANE_TABLES)
@@ -52,12 +55,14 @@ def _tables_kernel(depth, mask, sat):
                     acc[8] += yy * d
             for c in range(nchan):
                 sat[c, y + 1, x + 1] = acc[c]
-    for c in range(nchan):
-        for x in range(w + 1):
-            sat[c, 0, x] = 0.0
-    # Column sums in bands of contiguous columns (one parallel region; see vom.numba_backend).
-    band = 64
-    for xb in prange((w + band - 1) // band):
+
+
+@njit(cache=True, nogil=True)
+def _column_sums_kernel(sat, band, b0, b1):
+    """The running sums down the columns of bands b0..b1-1 of ``band`` contiguous columns."""
+    nchan, hp, wp = sat.shape
+    h, w = hp - 1, wp - 1
+    for xb in range(b0, b1):
         xa = 1 + xb * band
         xe = min(xa + band, w + 1)
         for c in range(nchan):
@@ -71,13 +76,13 @@ def _box(sat, c, y0, x0, y1, x1):
     return sat[c, y1, x1] - sat[c, y0, x1] - sat[c, y1, x0] + sat[c, y0, x0]
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _term_kernel(depth, mask, sat, size, plane, clamp, out):
+@njit(cache=True, nogil=True)
+def _term_kernel(depth, mask, sat, size, plane, clamp, out, r0, r1):
     """Per pixel: reference nearness (window mean, or the plane fit at the pixel) minus d."""
     h, w = depth.shape
     cx = 0.5 * (w - 1)
     cy = 0.5 * (h - 1)
-    for y in prange(h):
+    for y in range(r0, r1):  # image rows r0..r1-1
         for x in range(w):
             out[y, x] = 0.0
             if not mask[y, x]:
@@ -128,7 +133,11 @@ def sat_term(
     mask = np.ascontiguousarray(mask, dtype=np.bool_)
     h, w = depth.shape
     sat = np.empty((PLANE_TABLES if plane else MEAN_TABLES, h + 1, w + 1))
-    _tables_kernel(depth, mask, sat)
+    split(h, lambda r0, r1: _row_sums_kernel(depth, mask, sat, r0, r1))
+    sat[:, 0, :] = 0.0  # the padding row; the padding column is written by the row sums
+    band = 64  # contiguous columns per band
+    split((w + band - 1) // band, lambda b0, b1: _column_sums_kernel(sat, band, b0, b1))
     out = np.empty((h, w))
-    _term_kernel(depth, mask, sat, int(size_px), bool(plane), float(clamp), out)
+    size, plane, clamp = int(size_px), bool(plane), float(clamp)
+    split(h, lambda r0, r1: _term_kernel(depth, mask, sat, size, plane, clamp, out, r0, r1))
     return out

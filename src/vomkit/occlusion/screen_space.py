@@ -30,9 +30,10 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..camera import ViewGeometry
+from ..pool import split
 
 SSAO_SAMPLES = 8
 HBAO_DIRECTIONS = 4
@@ -91,15 +92,15 @@ def _normal(depth, r, c, xs, ys, z_off, extent, focal, persp):
 # fastmath and numpy's error model (no zero-division checks) took hbao from 24 to 12 ms at
 # 512x512 on one thread. Sampling only a checkerboard (the blur filling the rest) halved that
 # again but cost 0.02 of mean r at R = 20 mm (0.628 -> 0.607): rejected for now.
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _screen_space_kernel(
     depth, mask, xs, ys, z_off, extent, focal, persp, pixel_mm, radius, rotation, jitter,
-    hbao, offsets, n_dirs, n_steps, bias, out,
+    hbao, offsets, n_dirs, n_steps, bias, out, r0, r1,
 ):  # fmt: skip
     h, w = depth.shape
     r2 = radius * radius
     pat = rotation.shape[0]
-    for r in prange(h):
+    for r in range(r0, r1):  # image rows r0..r1-1
         for c in range(w):
             out[r, c] = 0.0
             if not mask[r, c]:
@@ -157,11 +158,11 @@ def _screen_space_kernel(
                 out[r, c] = total / n
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def blur_kernel(term, mask, out):
+@njit(cache=True, nogil=True)
+def blur_kernel(term, mask, out, r0, r1):
     """Mean of ``term`` over the receivers of each receiver's 3x3 window."""
     h, w = term.shape
-    for r in prange(h):
+    for r in range(r0, r1):  # image rows r0..r1-1
         for c in range(w):
             out[r, c] = 0.0
             if not mask[r, c]:
@@ -228,11 +229,12 @@ def screen_space_term(
     rotation, jitter = sampling_pattern(span)
     raw = np.empty((h, w))
     g = geometry
-    _screen_space_kernel(
+    args = (
         depth, mask, g.xs, g.ys, g.z_offset_mm, g.extent_mm, g.focal_mm, g.perspective,
         g.pixel_mm, float(radius_mm), rotation, jitter, bool(hbao), offsets,
         len(offsets), HBAO_STEPS, BIAS, raw,
     )  # fmt: skip
+    split(h, lambda r0, r1: _screen_space_kernel(*args, r0, r1))
     out = np.empty((h, w))
-    blur_kernel(raw, mask, out)
+    split(h, lambda r0, r1: blur_kernel(raw, mask, out, r0, r1))
     return out

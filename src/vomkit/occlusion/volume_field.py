@@ -33,9 +33,10 @@ import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..camera import ViewGeometry
+from ..pool import split
 from ..transfer import TransferFunction
 from ..volume import Volume
 
@@ -81,14 +82,14 @@ class ExtinctionField:
         return grid
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _block_means(data, table, lo, inv_step, block, out):
+@njit(cache=True, nogil=True)
+def _block_means(data, table, lo, inv_step, block, out, r0, r1):
     """Mean of ``table[value]`` (linear between entries) over each block (outside = 0)."""
     nz, ny, nx = data.shape
     bz, by, bx = out.shape
     n = table.shape[0]
     norm = 1.0 / (block * block * block)
-    for kb in prange(bz):
+    for kb in range(r0, r1):  # block slices r0..r1-1
         for jb in range(by):
             for ib in range(bx):
                 total = 0.0
@@ -135,8 +136,11 @@ def extinction_field(
     if block in fields:
         return fields[block]
     grid = np.empty(tuple(-(-n // block) for n in volume.shape), dtype=np.float32)
-    _block_means(np.ascontiguousarray(volume.data), sigma_table, lut.lo, lut.inv_step, block,
-                 grid)  # fmt: skip
+    data = np.ascontiguousarray(volume.data)
+    split(
+        grid.shape[0],
+        lambda r0, r1: _block_means(data, sigma_table, lut.lo, lut.inv_step, block, grid, r0, r1),
+    )
     # world -> voxel index -> block coordinates (block i's centre is voxel i*b + (b-1)/2).
     inv = np.linalg.inv(volume.affine)[:3]
     world_to_block = (inv - np.array([0.0, 0.0, 0.0, (block - 1) / 2.0])) / block
@@ -177,7 +181,7 @@ def _ends(t, half, n):
     return a, lo - a, b, hi - b
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _box_axis(src, dst, axis, half):
     """``dst``: the mean of ``src`` over ``[u - half, u + half]`` along ``axis`` around every
     cell centre ``u``, outside counting as 0: running sums (float64) read at fractional
@@ -187,7 +191,7 @@ def _box_axis(src, dst, axis, half):
     if axis == 0 or axis == 1:
         outer = ny if axis == 0 else nz
         n = nz if axis == 0 else ny
-        for o in prange(outer):
+        for o in range(outer):
             cum = np.zeros((n + 1, nx))
             for t in range(n):
                 for i in range(nx):
@@ -203,7 +207,7 @@ def _box_axis(src, dst, axis, half):
                     else:
                         dst[o, t, i] = (s_hi - s_lo) / width
     else:
-        for k in prange(nz):
+        for k in range(nz):
             cum = np.zeros(nx + 1)
             for j in range(ny):
                 for i in range(nx):
@@ -227,17 +231,17 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     return a
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
     depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_block,
-    world_dir_to_block, grid, radius, offset, out,
+    world_dir_to_block, grid, radius, offset, out, r0, r1,
 ):  # fmt: skip
     height, width = depth.shape
     gz, gy, gx = grid.shape
     push = 0.5 * radius + offset
     m = view_to_block
     d = world_dir_to_block
-    for row in prange(height):
+    for row in range(r0, r1):  # rows r0..r1-1 of the image
         for col in range(width):
             if not mask[row, col]:
                 out[row, col] = 0.0
@@ -291,11 +295,12 @@ def volume_term(
     w2b = extinction.world_to_block
     view_to_block = w2b[:, :3] @ geometry.to_world
     view_to_block[:, 3] += w2b[:, 3] + 1.0
-    _term_kernel(
+    args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
         np.ascontiguousarray(view_to_block), np.ascontiguousarray(w2b[:, :3]),
         extinction.filtered(radius), radius, min(OFFSET_MM, 0.5 * radius), out,
     )  # fmt: skip
+    split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
     return out
