@@ -106,11 +106,11 @@ def _normals_kernel(depth, pos, persp, normal, r0, r1):
 
 
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _normal_blur_kernel(normal, size, tmp, out):
-    """Sum of the unit normals over each pixel's (2 size + 1)^2 window (background holds 0),
-    renormalized; separable: rows into ``tmp``, then columns."""
+def _normal_rows_kernel(normal, size, tmp, a, b):
+    """Rows a..b-1 of the normal blur's first pass: each row's running window sums into
+    ``tmp`` (``_normal_columns_kernel`` sums them down the columns)."""
     h, w = normal.shape[:2]
-    for r in range(h):
+    for r in range(a, b):
         for k in range(3):
             acc = 0.0
             for c in range(min(size, w)):
@@ -121,7 +121,14 @@ def _normal_blur_kernel(normal, size, tmp, out):
                 tmp[r, c, k] = acc
                 if c - size >= 0:
                     acc -= normal[r, c - size, k]
-    for r in range(h):
+
+
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _normal_columns_kernel(normal, size, tmp, out, a, b):
+    """Rows a..b-1 of the normal blur's second pass: the (2 size + 1)^2 window sums of the
+    unit normals (background holds 0), renormalized into ``out``."""
+    h, w = normal.shape[:2]
+    for r in range(a, b):
         r0 = max(r - size, 0)
         r1 = min(r + size + 1, h)
         for c in range(w):
@@ -246,7 +253,9 @@ def hbao_smooth_term(
     if normal_blur > 0:
         tmp = np.empty_like(normal)
         smooth = np.empty_like(normal)
-        _normal_blur_kernel(normal, int(normal_blur), tmp, smooth)
+        size = int(normal_blur)
+        split(h, lambda a, b: _normal_rows_kernel(normal, size, tmp, a, b))
+        split(h, lambda a, b: _normal_columns_kernel(normal, size, tmp, smooth, a, b))
         normal = smooth
     dirs, jitter = direction_table(n_dirs)
     raw = np.empty((h, w))
