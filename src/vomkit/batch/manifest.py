@@ -151,11 +151,11 @@ def scan_fingerprint(case: Case) -> str:
     for path in (case.scan, case.labels):
         if path is None:
             continue
-        parts.append(_file_stamp(path))
+        parts.append(file_stamp(path))
     return "|".join(parts)
 
 
-def _file_stamp(path: str) -> str:
+def file_stamp(path: str) -> str:
     try:
         st = os.stat(path)
     except OSError:

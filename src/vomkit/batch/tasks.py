@@ -61,9 +61,9 @@ def load_volume(scan: str, labels: str | None, options=()):
 
     Returns ``(volume, seconds)``; 0 seconds when it came from the cache.
     """
-    from .manifest import _file_stamp
+    from .manifest import file_stamp
 
-    key = (scan, labels, _file_stamp(scan), labels and _file_stamp(labels), tuple(options))
+    key = (scan, labels, file_stamp(scan), labels and file_stamp(labels), tuple(options))
     if key in _VOLUMES:
         _VOLUMES.move_to_end(key)
         return _VOLUMES[key], 0.0
