@@ -13,7 +13,7 @@ import sys
 from copy import copy
 
 from ..errors import ParameterError
-from .scene_args import load_options, scene_from_args
+from .scene_args import load_options, scan_paths, scene_from_args
 
 
 def add_cluster_options(p: argparse.ArgumentParser) -> None:
@@ -136,17 +136,14 @@ def cmd_batch(args) -> int:
 
 
 def cmd_turntable(args) -> int:
+    from .. import data
     from ..batch import open_client, render_turntable
     from ..scene import save_scene
 
     if args.scan and args.sample:
         raise ParameterError("give either a SCAN or --sample, not both")
     base = _scene(args, args.scene)
-    from .. import data
-
-    scan = args.scan or (data.PREFIX + args.sample if args.sample else base.volume)
-    scan = scan or data.PREFIX + data.DEFAULT
-    labels = args.labels or (base.labels if not args.scan and not args.sample else None)
+    scan, labels = scan_paths(args, base)
     for path, what in ((scan, "scan"), (labels, "--labels")):
         if data.sample_name(path) is not None:
             continue

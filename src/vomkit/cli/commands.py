@@ -18,6 +18,7 @@ from .scene_args import (
     load_options,
     load_volume,
     render_frame,
+    starting_scene,
 )
 
 
@@ -139,12 +140,9 @@ def cmd_view(args) -> int:
     require_viewer()
     from .. import data
 
-    scene = base_scene(args)
-    volume, path, labels = load_volume(args, scene)
+    volume, path, labels = load_volume(args, base_scene(args))
     name = data.sample_name(path)
-    if name is not None and not args.scene and not labels:
-        scene = data.scene(name)
-    scene = scene.replace(
+    scene = starting_scene(args, path, labels).replace(
         volume=path if name is not None else str(Path(path).resolve()),
         labels=str(Path(labels).resolve()) if labels else None,
     )

@@ -31,6 +31,32 @@ def structure_ids(text: str, volume, what: str) -> tuple[int, ...]:
     return parse_structures(volume, text, what, missing="give --labels FILE")
 
 
+def scan_paths(args, scene) -> tuple[str, str | None]:
+    """``(scan, labels)`` the options name, else the scene's, else the default built-in scan
+    (``vomkit:NAME``); ``--sample NAME`` names a built-in one."""
+    from .. import data
+
+    if args.scan and args.sample:
+        raise ParameterError("give either a SCAN or --sample, not both")
+    path = args.scan or (data.PREFIX + args.sample if args.sample else scene.volume)
+    labels = args.labels or (scene.labels if not args.scan and not args.sample else None)
+    return path or data.PREFIX + data.DEFAULT, labels
+
+
+def starting_scene(args, volume_path, labels_path):
+    """The scene the options apply over: ``--scene FILE``, else a built-in scan's own view
+    of it (when no other labels are given), else the defaults."""
+    from .. import data
+    from ..scene import Scene, load_scene
+
+    name = data.sample_name(volume_path)
+    if args.scene:
+        return load_scene(args.scene)
+    if name is not None and not labels_path:
+        return data.scene(name)
+    return Scene()
+
+
 def load_volume(args, scene):
     """The scan the options (or the scene) name: ``(volume, path, labels path)``.
 
@@ -39,11 +65,7 @@ def load_volume(args, scene):
     """
     from .. import data
 
-    if args.scan and args.sample:
-        raise ParameterError("give either a SCAN or --sample, not both")
-    path = args.scan or (data.PREFIX + args.sample if args.sample else scene.volume)
-    path = path or data.PREFIX + data.DEFAULT
-    labels = args.labels or (scene.labels if not args.scan and not args.sample else None)
+    path, labels = scan_paths(args, scene)
     name = data.sample_name(path)
     if name is not None:
         volume = data.load(name)
@@ -76,18 +98,11 @@ def replace_option(params, changes: dict, *, option: str = "--", prefix: str = "
 
 
 def scene_from_args(args, volume, volume_path, labels_path):
-    from .. import data
-    from ..scene import Scene, load_scene, parse_size
+    from ..scene import parse_size
     from ..transfer import preset
     from ..transfer_files import load_transfer_function
 
-    name = data.sample_name(volume_path)
-    if args.scene:
-        scene = load_scene(args.scene)
-    elif name is not None and not labels_path:
-        scene = data.scene(name)  # the built-in scan's own view of it
-    else:
-        scene = Scene()
+    scene = starting_scene(args, volume_path, labels_path)
     ch: dict = {"volume": str(volume_path) if volume_path else None, "labels": labels_path}
     if args.size:
         ch["size"] = parse_size(args.size)
