@@ -82,12 +82,8 @@ _DEPRECATED = {"ShadingParams": "LightingParams", "shade": "reshade"}
 def __getattr__(name: str):
     """The names of the previous release, for one release, with a DeprecationWarning."""
     if name in _DEPRECATED:
-        import warnings
+        from .errors import renamed
 
-        warnings.warn(
-            f"vomkit.{name} is deprecated; use vomkit.{_DEPRECATED[name]}",
-            DeprecationWarning,
-            stacklevel=2,
-        )
+        renamed(f"vomkit.{name}", f"vomkit.{_DEPRECATED[name]}")
         return globals()[_DEPRECATED[name]]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,14 +13,13 @@ this one: adding a backend is one :class:`Backend` entry in :data:`BACKENDS` plu
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from .camera import Camera
-from .errors import ParameterError
+from .errors import ParameterError, rename_keywords
 from .params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from .raycast import RayBuffers, cast_cpu, cast_reference
 from .transfer import TransferFunction
@@ -119,16 +118,6 @@ def backend_name(name: str) -> str:
     return f"{backend.name} ({backend.description})"
 
 
-def _renamed(kw: dict, old: str, new: str, where: str) -> None:
-    if old in kw:
-        warnings.warn(
-            f"{where}({old}=...) is deprecated; use {new}=...", DeprecationWarning, stacklevel=3
-        )
-        if kw.get(new) is not None:
-            raise ParameterError(f"{where}: give {new}= or {old}=, not both")
-        kw[new] = kw.pop(old)
-
-
 def raycast(
     volume: Volume,
     tf: TransferFunction,
@@ -160,8 +149,7 @@ def raycast(
         The color, the normalized depth ``z`` (0 near, 1 far side of the bounding box,
         background exactly 1.0) and the structure ids (``docs/method.md``, step 1).
     """
-    _renamed(deprecated, "params", "raycast_params", "raycast")
-    _renamed(deprecated, "shading", "lighting", "raycast")
+    rename_keywords(deprecated, {"params": "raycast_params", "shading": "lighting"}, "raycast")
     raycast_params = deprecated.pop("raycast_params", raycast_params)
     lighting = deprecated.pop("lighting", lighting)
     if deprecated:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ParameterError, renamed
 from .occlusion.operators import OPERATOR_NAMES
 
 Color = tuple[float, float, float]
@@ -320,11 +320,7 @@ _DEPRECATED = {
 def __getattr__(name: str):
     """The names of the previous release, for one release, with a DeprecationWarning."""
     if name in _DEPRECATED:
-        import warnings
-
         new, value = _DEPRECATED[name]
-        warnings.warn(
-            f"vomkit.params.{name} is deprecated; use {new}", DeprecationWarning, stacklevel=2
-        )
+        renamed(f"vomkit.params.{name}", new)
         return value()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,7 +14,6 @@ Changing an effect's parameters never casts rays again: :func:`reshade` runs ste
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -22,7 +21,7 @@ import numpy as np
 
 from . import backends
 from .camera import ViewGeometry, default_geometry, view_geometry
-from .errors import ParameterError
+from .errors import ParameterError, rename_keywords, renamed
 from .occlusion import darkening, needs_volume, occlusion_term, operator_sizes
 from .occlusion.volume_field import VolumeSource
 from .params import Color, HaloParams, VicinityParams, parse_color
@@ -208,13 +207,7 @@ def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", 
     >>> frame.image.shape
     (64, 64, 3)
     """
-    for old, new in _LEGACY_KEYWORDS.items():
-        if old in changes:
-            warnings.warn(
-                f"render({old}=...) is deprecated; use {new}=...", DeprecationWarning,
-                stacklevel=2,
-            )  # fmt: skip
-            changes[new] = changes.pop(old)
+    rename_keywords(changes, _LEGACY_KEYWORDS, "render")
     scene = scene if scene is not None else Scene()
     if not isinstance(scene, Scene):
         raise ParameterError(f"render: scene must be a vomkit.Scene, got {type(scene).__name__}")
@@ -254,16 +247,12 @@ def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", 
 
 def shade(frame: Frame, **kw) -> np.ndarray:
     """Deprecated name of :func:`reshade`."""
-    warnings.warn("vomkit.shade is deprecated; use vomkit.reshade", DeprecationWarning, 2)
+    renamed("vomkit.shade", "vomkit.reshade")
     return reshade(frame, **kw)
 
 
 def shade_buffers(buffers: RayBuffers, vicinity, halo, background=(1.0, 1.0, 1.0), **kw):
     """Deprecated name of :func:`apply_effects`."""
-    warnings.warn(
-        "vomkit.render.shade_buffers is deprecated; use vomkit.apply_effects",
-        DeprecationWarning,
-        2,
-    )
+    renamed("vomkit.render.shade_buffers", "vomkit.apply_effects")
     kw.setdefault("backend", "cpu")
     return apply_effects(buffers, vicinity, halo, background, **kw)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from .camera import Camera
-from .errors import ParameterError, VomkitError
+from .errors import ParameterError, VomkitError, renamed
 from .params import (
     Color,
     HaloParams,
@@ -174,20 +174,20 @@ class Scene:
         previous release, are read as ``raycast_params`` and ``lighting`` with a warning)."""
         for old, new in _V1_KEYS.items():
             if old in changes:
-                _deprecated(f"Scene.replace({old}=...)", f"{new}=...")
+                renamed(f"Scene.replace({old}=...)", f"{new}=...")
                 changes[new] = changes.pop(old)
         return replace(self, **changes)
 
     @property
     def raycast(self) -> RaycastParams:
         """Deprecated name of :attr:`raycast_params`."""
-        _deprecated("Scene.raycast", "Scene.raycast_params")
+        renamed("Scene.raycast", "Scene.raycast_params")
         return self.raycast_params
 
     @property
     def shading(self) -> LightingParams:
         """Deprecated name of :attr:`lighting`."""
-        _deprecated("Scene.shading", "Scene.lighting")
+        renamed("Scene.shading", "Scene.lighting")
         return self.lighting
 
 
@@ -216,12 +216,6 @@ def _in_group(key: str, message: str, names: set[str]) -> str:
     if first in (key, key.split("_")[0]):
         return message
     return f"{key}: {message}"
-
-
-def _deprecated(old: str, new: str) -> None:
-    import warnings
-
-    warnings.warn(f"{old} is deprecated; use {new}", DeprecationWarning, stacklevel=3)
 
 
 def load_scene(path: str | Path) -> Scene:
