@@ -41,3 +41,19 @@ def shared_data() -> Path:
     if not path.is_dir():
         pytest.skip(f"real data not found at {path} (set VOMKIT_DATA to its folder)")
     return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's chromium driven by Playwright (the viewer's browser tests; they skip when it
+    or playwright is missing)."""
+    from playwright.sync_api import sync_playwright
+
+    from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
+        try:
+            yield b
+        finally:
+            b.close()

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from vomkit.viewer import VIEWER_PACKAGES
-from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
+from vomkit.viewer.headless import CHROMIUM, serving
 from vomkit.viewer.state import OPERATOR_TITLES
 
 START_TIMEOUT_S = 60.0
@@ -53,18 +53,6 @@ def server(tmp_path_factory):
             yield {"url": url, "folder": folder, "port": urlsplit(url).port}
     except RuntimeError as e:
         pytest.fail(str(e))
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 @pytest.fixture(scope="module")

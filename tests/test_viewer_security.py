@@ -454,20 +454,6 @@ def test_token_beyond_loopback(tmp_path):
         assert _request(server.url, {**own, "Origin": "http://evil.example"}) == 403
 
 
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=30_000)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
 def _open(browser, url):
     ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
     page = ctx.new_page()
