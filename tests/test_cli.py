@@ -300,6 +300,7 @@ RAY_OPTIONS = [
     ("--view-angle", "20"),
     ("--sample-distance", "1"),
     ("--opacity-threshold", "0.5"),
+    ("--no-lighting",),
     ("--no-shading",),
     ("--ambient", "0.5"),
     ("--diffuse", "0.3"),
@@ -714,3 +715,9 @@ def test_no_jitter_renders_the_unjittered_rays(render, baseline, tmp_path):
     assert scene["raycast_params"]["jitter"] is False
     again = render("--scene", tmp_path / "s.json")
     assert np.array_equal(again["color"], still["color"])
+
+
+def test_no_lighting_is_the_older_no_shading(render):
+    lit_off = render("--no-lighting")
+    assert np.array_equal(lit_off["image"], render("--no-shading")["image"])
+    assert not np.array_equal(lit_off["color"], render()["color"])

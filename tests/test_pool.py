@@ -1,0 +1,68 @@
+"""The kernels' thread pool: every chunk runs once, in parallel, and errors come back."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from vomkit import pool
+
+
+def test_run_chunks_runs_each_chunk_once_on_several_threads(monkeypatch):
+    seen: list[tuple[int, str]] = []
+    lock = threading.Lock()
+
+    def chunk(i: int) -> None:
+        time.sleep(0.02)
+        with lock:
+            seen.append((i, threading.current_thread().name))
+
+    pool.run_chunks(chunk, 3)
+    assert sorted(i for i, _ in seen) == [0, 1, 2]
+    threads = {name for i, name in seen}
+    assert threading.current_thread().name in threads and len(threads) >= 2
+    pool.run_chunks(chunk, 0)  # nothing to do
+    assert len(seen) == 3
+
+
+def test_run_chunks_waits_for_all_and_reraises():
+    done = []
+
+    def chunk(i: int) -> None:
+        if i == 1:
+            raise ValueError("chunk 1 failed")
+        time.sleep(0.05)
+        done.append(i)
+
+    with pytest.raises(ValueError, match="chunk 1 failed"):
+        pool.run_chunks(chunk, 3)
+    assert sorted(done) == [0, 2]  # the others finished before the error came back
+
+    def first(i: int) -> None:
+        if i == 0:
+            raise KeyError("zero")
+        time.sleep(0.05)
+        done.append(10 + i)
+
+    with pytest.raises(KeyError):
+        pool.run_chunks(first, 2)
+    assert 11 in done  # chunk 1 was waited for, even though chunk 0 failed
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 100])
+def test_split_covers_the_range_once_in_contiguous_parts(n, monkeypatch):
+    monkeypatch.setattr(pool, "threads", lambda: 3)
+    parts: list[tuple[int, int]] = []
+    lock = threading.Lock()
+
+    def kernel(a: int, b: int) -> None:
+        with lock:
+            parts.append((a, b))
+
+    pool.split(n, kernel)
+    parts.sort()
+    assert parts[0][0] == 0 and parts[-1][1] == n
+    assert all(b0 == a1 for (_, b0), (a1, _) in zip(parts, parts[1:], strict=False))
+    assert len(parts) == max(1, min(3, n))
