@@ -4,16 +4,19 @@
 
 The turntable is ct-head (``--preset ct-bone --shift 1024``) around the up axis, written as
 MP4; the batch is ``--cases`` copies of ct-head (each its own files, so each case reads and
-decompresses its scan) rendered to PNG. Rates are frames or cases per second of the steady
-state: every side has compiled (or loaded from numba's cache) its kernels first, and that
-warm-up is reported apart. The plain loop runs in this process on one numba thread, as each
-worker does, so the ratios measure what Dask costs and what a second worker gives. All runs
-are in one process, one after the other, on the same machine; each side runs ``--repeat``
-rounds, the sides alternating within each, and its best run counts (this VM's speed drifts
-by up to half from one minute to the next). The machine's own ceiling is measured too: how
-much two processes of pure Python arithmetic get done against one. The
-batch's seconds include its own warm-up call (cheap once compiled) and its first scan read on
-every worker; the turntable's frames are PNG-decoded and encoded by this process.
+decompresses its scan) rendered to PNG. Four sides: a plain loop (``vomkit.load``,
+``vomkit.render``, PNG), the same ``render_turntable`` / ``render_batch`` in this process
+without Dask (``--workers 0``: the same outputs, ``results.csv`` and contact sheet, so against
+1 worker it isolates what Dask costs), and a LocalCluster of 1 and of 2 worker processes. Rates
+are frames or cases per second of the steady state: every side has compiled (or loaded from
+numba's cache) its kernels first, and that warm-up is reported apart. The plain loop runs in
+this process on one numba thread, as each worker does, so the ratios measure what Dask costs
+and what a second worker gives. All runs are in one process, one after the other, on the same
+machine; each side runs ``--repeat`` rounds, the sides alternating within each, and its best
+run counts (this VM's speed drifts by up to half from one minute to the next). The machine's
+own ceiling is measured too: how much two processes of pure Python arithmetic get done against
+one. The batch's seconds include its own warm-up call (cheap once compiled) and its first scan
+read on every worker; the turntable's frames are PNG-decoded and encoded by this process.
 """
 
 from __future__ import annotations
@@ -157,6 +160,10 @@ def main(argv=None) -> int:
                     tt = plain_turntable(scene, args.frames, tmp / "plain.mp4")
                     b = plain_batch(cases, scene, tmp / f"plain-batch-{r}")
                     keep("plain loop", tt, b)
+                    # The same functions without Dask (``--workers 0``): what Dask itself costs.
+                    t = render_turntable(str(SCAN), scene, tmp / "inproc.mp4", frames=args.frames)
+                    res = render_batch(cases, scene, tmp / f"inproc-batch-{r}", client=None)
+                    keep("in process (--workers 0)", t.render_seconds, res.seconds)
                     for n, client in ((1, one), (2, two)):
                         out = tmp / f"w{n}.mp4"
                         t = render_turntable(
@@ -175,7 +182,7 @@ def main(argv=None) -> int:
     print(f"{os.cpu_count()} CPU cores; one numba thread per worker and in the plain loop\n")
     print("| run | turntable frames/s | vs 1 worker | batch cases/s | vs 1 worker |")
     print("|---|---:|---:|---:|---:|")
-    one = rows[1]
+    one = next(r for r in rows if r[0] == "1 worker(s)")
     for name, fps, cps in rows:
         print(f"| {name} | {fps:.2f} | {fps / one[1]:.2f}x | {cps:.2f} | {cps / one[2]:.2f}x |")
     print("\nkernel warm-up before the timed frames (compile, or load from numba's cache):")
@@ -183,7 +190,7 @@ def main(argv=None) -> int:
         print(f"- {name}: {s:.2f} s")
     shown = ", ".join(f"{c:.2f}x" for c in ceilings)
     print(f"- machine ceiling, each round: 2 processes of pure Python compute {shown} one")
-    per_case = 1.0 / rows[1][2]
+    per_case = 1.0 / one[2]
     print(f"\none case (read + 1 view + PNG) on one worker: {per_case:.3f} s, of which (medians)")
     for col in ("load_s", "raycast_s", "vom_s", "seconds"):
         print(f"- {col}: {statistics.median(float(r[col]) for r in one_rows):.3f} s")

@@ -87,24 +87,27 @@ def write_manifest(path: Path, rows: list[str]) -> Path:
 
 
 def test_batch_on_two_workers_matches_render(client, scans, tmp_path):
+    url = (scans / "c.nii.gz").as_uri()  # a URL reaches the workers as it is, read by fsspec
     manifest = write_manifest(
-        scans / "ok.csv", ["a.npy,,,", "b.npy,,,bee", "c.nii.gz,,,", "a.npy,a_labels.npy,5,halo"]
+        scans / "ok.csv",
+        ["a.npy,,,", "b.npy,,,bee", "c.nii.gz,,,", "a.npy,a_labels.npy,5,halo", f"{url},,,curl"],
     )
     cases = read_manifest(manifest)
     views = parse_views("front,90")
     result = render_batch(cases, SCENE, tmp_path, client=client, views=views)
-    assert result.failed == 0 and result.rendered == 4
+    assert result.failed == 0 and result.rendered == 5
     assert set(result.warm_up_s) == set(client.scheduler_info()["workers"])
     assert all(s >= 0 for s in result.warm_up_s.values())
     rows = results(tmp_path)
     assert tuple(rows[0]) == COLUMNS
-    assert [r["case"] for r in rows] == ["a", "bee", "c", "halo"]
+    assert [r["case"] for r in rows] == ["a", "bee", "c", "halo", "curl"]
     for row, case in zip(rows, cases, strict=True):
         assert row["status"] == "ok", row["message"]
         outputs = row["outputs"].split(";")
         assert outputs == [f"{case.name}-front.png", f"{case.name}-az90.png"]
         for name, view in zip(outputs, views, strict=True):
-            want = reference(Path(case.scan), view.apply(SCENE), case.labels and Path(case.labels),
+            scan = Path(case.scan) if "://" not in case.scan else scans / "c.nii.gz"
+            want = reference(scan, view.apply(SCENE), case.labels and Path(case.labels),
                              case.structures)  # fmt: skip
             np.testing.assert_array_equal(png(tmp_path / name), want)  # byte for byte
     halo, plain = png(tmp_path / "halo-front.png"), png(tmp_path / "a-front.png")

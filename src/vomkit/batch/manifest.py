@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ParameterError
+from ..io import remote
 
 COLUMNS = ("scan", "labels", "scene", "structures", "out")
 _SAFE = re.compile(r"[^A-Za-z0-9._-]+")
@@ -127,8 +128,10 @@ def read_manifest(path: str | Path) -> list[Case]:
 
 
 def glob_cases(pattern: str) -> list[Case]:
-    """One case per file (or folder) matching ``pattern``, sorted by path."""
-    paths = sorted(glob.glob(pattern, recursive=True))
+    """One case per file (or folder) matching ``pattern`` (a path or a URL), sorted."""
+    paths = sorted(
+        remote.glob(pattern) if remote.is_url(pattern) else glob.glob(pattern, recursive=True)
+    )
     if not paths:
         raise ParameterError(f"{pattern!r}: no scan matches")
     names = _unique([case_name(s) for s in paths])
@@ -156,6 +159,9 @@ def scan_fingerprint(case: Case) -> str:
 
 
 def file_stamp(path: str) -> str:
+    """``size:mtime`` of a file or folder; a URL's size and version (``remote.stamp``)."""
+    if remote.is_url(path):
+        return remote.stamp(path)
     try:
         st = os.stat(path)
     except OSError:

@@ -16,6 +16,7 @@ and an affine from voxel index ``(i, j, k)`` to RAS+ millimetres, and raises
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from . import tiff
+from . import remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
 from .dicom import looks_like_dicom, read_dicom
@@ -119,7 +120,8 @@ def load(
     """Read a volume file, and optionally a label volume on the same grid.
 
     Args:
-        path: a file in one of the :func:`supported_formats`.
+        path: a file in one of the :func:`supported_formats`, or a URL (``s3://...``,
+            ``https://...``; :mod:`vomkit.io.remote`) of one.
         labels: an optional label map or binary mask, read with :func:`load_labels`.
         options: reader options, e.g. ``spacing=(sx, sy, sz)`` for ``.npy``/TIFF/raw,
             ``shape=(x, y, z), dtype="uint16"`` for raw files (which they select whatever
@@ -140,6 +142,12 @@ def load(
             to the file's format. NaN and infinite voxels are replaced with a
             :class:`~vomkit.errors.VomkitWarning` (the lowest/highest finite value).
     """
+    if remote.is_url(path):
+        local = remote.fetch(path)
+        with remote.named_as(path, local):
+            volume = load(local, memory_limit=memory_limit, **options)
+        volume = dataclasses.replace(volume, source=path)
+        return volume if labels is None else load_labels(labels, volume)
     p = Path(path)
     options = {k: v for k, v in options.items() if v is not None}
     reader = reader_for(p, **options)
@@ -173,6 +181,10 @@ def load_labels(path: PathLike, image: Volume) -> Volume:
         LoadError: unreadable file, non-integer or negative ids, another shape (files
             without geometry), or label and image boxes that do not overlap in the world.
     """
+    if remote.is_url(path):
+        local = remote.fetch(path)
+        with remote.named_as(path, local):
+            return load_labels(local, image)
     p = Path(path)
     if p.is_dir() and not any(r.accepts(p) for r in READERS):
         return _mask_folder(p, image)
