@@ -310,6 +310,7 @@ RAY_OPTIONS = [
     ("--preset", "ct-vessels"),
     ("--preset", "mr-default"),
     ("--shift", "300"),
+    ("--crop", "-50,50,-200,200,-200,200"),
 ]
 
 

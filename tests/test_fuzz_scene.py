@@ -22,7 +22,7 @@ FUZZ = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 GROUPS = ("camera", "raycast_params", "lighting", "vicinity", "halo")
-TOP = ("volume", "labels", "transfer_function", "shift", "size", "background")
+TOP = ("volume", "labels", "transfer_function", "shift", "size", "background", "crop")
 # Fields holding text: a number is their wrong type; every other field refuses a string.
 TEXT_FIELDS = {"volume", "labels", "projection", "operator", "mode", "name", "description"}
 
@@ -148,6 +148,7 @@ OUT_OF_RANGE = {
     ("transfer_function", "description"): ["a", "b"],
     ("volume",): ["a.nii"],
     ("labels",): {"path": "l.nii"},
+    ("crop",): [0, 10, 5, 5, 0, 1],
     ("transfer_function",): 3,
 }
 

@@ -371,6 +371,53 @@ def test_render_gl_matches_numba_and_reshades_on_the_gpu(phantom):
     assert_images_close(vomkit.reshade(got, halo=halo), vomkit.reshade(want, halo=halo))
 
 
+# -- the crop box ---------------------------------------------------------------------------
+
+
+def _crop_of(vol):
+    from vomkit.crop import crop_bounds
+
+    b = crop_bounds(vol)
+    return (b[0] - 5, 0.5 * (b[0] + b[1]), b[2] - 5, b[3] + 5, b[4] + 0.3 * (b[5] - b[4]), b[5] + 5)
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_crop_matches_numba_with_rays_from_the_shader_and_from_the_cpu(phantom, projection):
+    tf = resolve_transfer_function("auto", phantom.data)
+    crop = _crop_of(phantom)
+    cam = Camera(azimuth=30, elevation=10, projection=projection)
+    params, shading = RaycastParams(), LightingParams()
+    want = raycast(phantom, tf, cam, (64, 64), backend="numba", crop=crop)
+    whole = raycast(phantom, tf, cam, (64, 64), backend="numba")
+    assert 0.05 < want.foreground.mean() < whole.foreground.mean() - 0.03
+    assert_buffers_close(raycast(phantom, tf, cam, (64, 64), backend="gl", crop=crop), want)
+    rays = setup_rays(phantom, cam, 64, 64, params, shading, crop=crop)
+    lut = tf.lookup_table(*phantom.value_range, params.sample_distance)
+    occ = classify_blocks(*_block_ranges(phantom), lut)
+    got = raycast_gl(phantom.data, phantom.labels, lut, rays, params, shading, occ, BLOCK)
+    assert_buffers_close(got, want)
+
+
+def test_crop_leaves_the_cut_away_half_empty_on_the_gpu(phantom):
+    from test_crop import CAMERAS, _beyond_only, _half
+
+    tf = resolve_transfer_function("auto", phantom.data)
+    crop, middle = _half(phantom)
+    beyond = _beyond_only(phantom, middle)
+    for cam in CAMERAS:
+        assert raycast(beyond, tf, cam, (32, 32), backend="gl").foreground.mean() > 0.05
+        cut = raycast(beyond, tf, cam, (32, 32), backend="gl", crop=crop)
+        assert (cut.color == 0).all() and (cut.depth == 1).all() and (cut.ids == 0).all()
+
+
+def test_cropped_render_gl_matches_numba(phantom):
+    kw = dict(size=(64, 64), camera=Camera(azimuth=200, elevation=20), crop=_crop_of(phantom))
+    want = vomkit.render(phantom, backend="cpu", **kw)
+    got = vomkit.render(phantom, backend="gl", **kw)
+    assert_buffers_close(got.buffers, want.buffers)
+    assert_images_close(got.image, want.image)
+
+
 def test_renderer_runs_from_another_thread(phantom):
     import threading
 

@@ -230,6 +230,7 @@ def test_only_ray_casting_inputs_change_the_cast_key():
         scene.replace(size=(256, 256)),
         scene.replace(raycast_params=replace(scene.raycast_params, opacity_threshold=0.5)),
         scene.replace(transfer_function=preset("ct-bone")),
+        scene.replace(crop=(-50.0, 50.0, -50.0, 50.0, -50.0, 50.0)),
     ):
         assert cast_key(changed) != key
 

@@ -13,12 +13,13 @@ this one: adding a backend is one :class:`Backend` entry in :data:`BACKENDS` plu
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .camera import Camera
+from .crop import parse_crop
 from .errors import ParameterError, rename_keywords
 from .params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from .raycast import RayBuffers, cast_cpu, cast_reference
@@ -55,8 +56,8 @@ class Backend:
 
     Attributes:
         name: its name on the command line and in the API.
-        raycast: ``raycast(volume, tf, camera, size, *, raycast_params, lighting, normals)
-            -> RayBuffers``.
+        raycast: ``raycast(volume, tf, camera, size, *, raycast_params, lighting, normals,
+            crop) -> RayBuffers``.
         shade: ``shade(color, depth, ids, vicinity, halo, background) -> image`` (H, W, 3).
         takes_term: whether ``shade`` also takes ``vicinity_term=`` (an occlusion operator's
             darkening); a backend without it has such frames shaded on the CPU.
@@ -128,6 +129,7 @@ def raycast(
     lighting: LightingParams | None = None,
     backend: str = "cpu",
     normals: bool = False,
+    crop: Sequence[float] | None = None,
     **deprecated,
 ) -> RayBuffers:
     """Cast one ray per pixel of a ``size = (width, height)`` image through ``volume``.
@@ -142,6 +144,9 @@ def raycast(
         A name of :data:`CHOICES` (``cpu``, ``gl``, ``reference`` or ``auto``).
     normals : bool
         Also write ``RayBuffers.normal`` (for the object-space occlusion operators).
+    crop : (x0, x1, y0, y1, z0, z1), optional
+        A box in world mm (``vomkit.crop``): only its inside is sampled; outside it, space is
+        empty (checked: a :class:`ParameterError` for a malformed box). None: no crop.
 
     Returns
     -------
@@ -156,7 +161,7 @@ def raycast(
         raise TypeError(f"raycast() got unexpected keyword arguments {sorted(deprecated)}")
     return resolve_backend(backend).raycast(
         volume, tf, camera, size, raycast_params=raycast_params, lighting=lighting,
-        normals=normals,
+        normals=normals, crop=parse_crop(crop),
     )  # fmt: skip
 
 

@@ -161,7 +161,8 @@ def reshade(
 def cast_scene(
     volume: Volume, scene: Scene, *, backend: str = "cpu", normals: bool | None = None
 ) -> tuple[RayBuffers, VolumeSource]:
-    """Step 1 for ``scene``: the buffers, and the volume source the effects may read.
+    """Step 1 for ``scene``: the buffers, and the volume source the effects may read (both
+    empty outside ``scene.crop``).
 
     ``normals`` (default: whether the scene's occlusion operator reads them) also casts the
     normal buffer.
@@ -170,9 +171,9 @@ def cast_scene(
     buffers = backends.raycast(
         volume, tf, scene.camera, scene.size, raycast_params=scene.raycast_params,
         lighting=scene.lighting, backend=backend,
-        normals=needs_normals(scene.vicinity) if normals is None else normals,
+        normals=needs_normals(scene.vicinity) if normals is None else normals, crop=scene.crop,
     )  # fmt: skip
-    return buffers, VolumeSource(volume, tf)
+    return buffers, VolumeSource(volume, tf, crop=scene.crop)
 
 
 _LEGACY_KEYWORDS = {"tf": "transfer_function", "shading": "lighting"}

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from .camera import Camera
+from .crop import Crop, parse_crop
 from .errors import ParameterError, VomkitError, renamed
 from .params import (
     Color,
@@ -60,6 +61,10 @@ class Scene:
         vicinity: vicinity shading (eq. 5-7) and its occlusion operator.
         halo: halos (eq. 9-10).
         background: R,G,B in [0, 1].
+        crop: None (the whole volume) or the crop box ``(x0, x1, y0, y1, z0, z1)`` in the
+            volume's world frame (RAS+ mm, as 3D Slicer's ROI; ``vomkit.crop`` says why and
+            gives the full extent, ``crop_bounds``): outside it, space is empty for the ray
+            caster and every effect. JSON: ``"crop"``, six numbers or null (absent: null).
     """
 
     volume: str | None = None
@@ -73,9 +78,11 @@ class Scene:
     vicinity: VicinityParams = field(default_factory=VicinityParams)
     halo: HaloParams = field(default_factory=HaloParams)
     background: Color = (1.0, 1.0, 1.0)
+    crop: Crop | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "size", parse_size(self.size))
+        object.__setattr__(self, "crop", parse_crop(self.crop))
         object.__setattr__(self, "background", parse_color(self.background, "background"))
         try:
             shift = float(self.shift)
@@ -107,6 +114,7 @@ class Scene:
             "vicinity": self.vicinity.to_dict(),
             "halo": self.halo.to_dict(),
             "background": list(self.background),
+            "crop": None if self.crop is None else list(self.crop),
         }
 
     @classmethod
@@ -129,7 +137,7 @@ class Scene:
             d = {_V1_KEYS.get(k, k): v for k, v in d.items()}
         known = {
             "volume", "labels", "transfer_function", "shift", "size", "camera",
-            "raycast_params", "lighting", "vicinity", "halo", "background",
+            "raycast_params", "lighting", "vicinity", "halo", "background", "crop",
         }  # fmt: skip
         unknown = set(d) - known
         if unknown:
@@ -161,8 +169,13 @@ class Scene:
                 except (ParameterError, TypeError, ValueError) as e:
                     message = _in_group(written[key], str(e), {f.name for f in fields(klass)})
                     raise VomkitError(f"{source}: {message}") from None
+        if d.get("crop") is not None and not isinstance(d["crop"], list):
+            raise VomkitError(
+                f"{source}: crop must be a list of six numbers [x0, x1, y0, y1, z0, z1] (mm) "
+                f"or null, got {d['crop']!r}"
+            )
         try:
-            for key in ("volume", "labels", "shift", "size", "background"):
+            for key in ("volume", "labels", "shift", "size", "background", "crop"):
                 if key in d:
                     kw[key] = d[key]
             return cls(**kw)

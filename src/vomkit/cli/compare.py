@@ -40,6 +40,11 @@ def cmd_compare(args) -> int:
     timing = None if args.timing_size.lower() == "none" else parse_size(args.timing_size)
     volume, path, labels = load_volume(args, base_scene(args))
     scene = scene_from_args(args, volume, path, labels)
+    if scene.crop is not None:
+        raise ParameterError(
+            "--crop: compare scores the operators against a ground truth of the whole volume; "
+            "give no crop (--crop none clears a --scene's)"
+        )
     size = parse_size(args.size) if args.size else (256, 256)
     comp = compare_operators(
         volume, scene.resolve_tf(volume.data), scene.camera, size,

@@ -19,11 +19,38 @@ EXIT_USAGE = 2
 BACKEND_CHOICES = CHOICES + tuple(ALIASES)
 
 
+# Options whose value is a list of numbers that may start with a minus sign (world mm):
+# ``--crop -120,0,...`` is read as ``--crop=-120,0,...``, not as an unknown option.
+NUMBER_LIST_OPTIONS = ("--crop", "--pan")
+
+
+def join_number_lists(args: list[str]) -> list[str]:
+    """``[..., "--crop", "-1,2,..."]`` -> ``[..., "--crop=-1,2,..."]`` (see above)."""
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        a = args[i]
+        nxt = args[i + 1] if i + 1 < len(args) else ""
+        if a in NUMBER_LIST_OPTIONS and nxt[:1] == "-" and nxt[1:2] in "0123456789." and nxt[1:]:
+            out.append(f"{a}={nxt}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with a one-line error instead of usage + message."""
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        import sys
+
+        args = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(join_number_lists(args), namespace)
 
 
 def triple(kind):
@@ -88,6 +115,9 @@ def add_scene_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sample-distance", type=float, help="step in voxels (default 0.5)")
     g.add_argument("--opacity-threshold", type=float, help="opacity of the depth sample (0.95)")
     g.add_argument("--no-jitter", action="store_true", help="no per-pixel ray-start jitter")
+    g.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1",
+                   help="crop box in world (RAS) mm: outside it, space is empty; none: no "
+                   "crop (clears a --scene's)")  # fmt: skip
     g.add_argument("--no-lighting", "--no-shading", dest="no_shading", action="store_true",
                    help="no Phong lighting")  # fmt: skip
     g.add_argument("--ambient", type=float)

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+from ..crop import parse_crop
 from ..errors import ParameterError
 from ..params import parse_color
 from ..volume import parse_structures
@@ -120,6 +121,9 @@ def scene_from_args(args, volume, volume_path, labels_path):
         ch["shift"] = args.shift
     if args.background:
         ch["background"] = parse_color(args.background)
+    if args.crop:
+        none = args.crop.strip().lower() == "none"
+        ch["crop"] = None if none else parse_crop(args.crop, "--crop")
 
     cam = {}
     for key in ("azimuth", "elevation", "roll", "zoom", "projection", "view_angle"):
@@ -227,8 +231,30 @@ def render_frame(args):
         compile_ahead("vomkit.vom")  # the effects compile beside the ray caster
     volume, path, labels = load_volume(args, base_scene(args))
     scene = scene_from_args(args, volume, path, labels)
+    warn_empty_crop(volume, scene)
     frame = render(volume, scene, backend=backend)
     return volume, scene, frame
+
+
+def warn_empty_crop(volume, scene) -> None:
+    """A :class:`~vomkit.errors.VomkitWarning` when the scene's crop box holds no voxel of
+    ``volume`` (the picture is then empty), naming the box and the volume's extent."""
+    from ..crop import crop_bounds, crop_overlaps
+
+    if not crop_overlaps(volume, scene.crop):
+        import warnings
+
+        from ..errors import VomkitWarning
+
+        def mm(box):
+            return ",".join(f"{v:g}" for v in box)
+
+        warnings.warn(
+            f"the crop box {mm(scene.crop)} (mm) holds no voxel of {volume.source}, whose "
+            f"extent is {mm(crop_bounds(volume))}: the picture is empty",
+            VomkitWarning,
+            stacklevel=2,
+        )
 
 
 def base_scene(args):

@@ -85,15 +85,19 @@ def cast_gl(
     raycast_params: RaycastParams | None = None,
     lighting: LightingParams | None = None,
     normals: bool = False,
+    crop=None,
 ) -> RayBuffers:
     """``raycast.cast_cpu`` on the GPU: the same arguments, the same buffers.
 
-    Rays are generated in the shader (the formulas of ``raycast.setup``, in float32); the
-    buffers also stay on the GPU, so that :func:`shade_gl` right after does not upload them.
+    Rays are generated in the shader (the formulas of ``raycast.setup``, in float32, the crop
+    box's slabs included); the buffers also stay on the GPU, so that :func:`shade_gl` right
+    after does not upload them.
     """
+    from ..crop import parse_crop
     from ..raycast import block_occupancy, check_size, lookup_table
     from ..raycast.skipping import BLOCK
 
+    crop = parse_crop(crop)
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
     width, height = check_size(size)
@@ -101,7 +105,7 @@ def cast_gl(
     occupancy = block_occupancy(volume, lut) if raycast_params.skip_empty else None
     renderer = default_renderer()
     renderer.raycast_camera(volume, camera, (width, height), lut, raycast_params, lighting,
-                            occupancy, BLOCK, normals=normals)  # fmt: skip
+                            occupancy, BLOCK, normals=normals, crop=crop)  # fmt: skip
     return renderer.read_buffers()
 
 

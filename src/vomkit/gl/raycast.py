@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import Camera, view_frame
+from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..raycast.numba_backend import id_search_steps, whole_exponent
 from ..raycast.rays import RaySetup, light_direction
@@ -83,14 +84,16 @@ def vec3(v) -> tuple:
 
 def frame_uniforms(
     volume: Volume, camera: Camera, width: int, height: int, raycast_params: RaycastParams,
-    lighting: LightingParams,
+    lighting: LightingParams, crop=None,
 ) -> dict:  # fmt: skip
-    """What the shader needs to generate the rays ``setup_rays`` would (RAYS_FROM_FRAME)."""
+    """What the shader needs to generate the rays ``setup_rays`` would (RAYS_FROM_FRAME),
+    ``crop`` (None or the box in world mm) included."""
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     inv = np.linalg.inv(volume.affine)
     proj = corners @ frame.forward
     zmin, zmax = float(proj.min()), float(proj.max())
+    crop_lo, crop_hi = crop_arrays(crop) if crop is not None else (np.zeros(3), np.zeros(3))
     return {
         "u_center": vec3(frame.center),
         "u_forward": vec3(frame.forward),
@@ -101,6 +104,9 @@ def frame_uniforms(
         "u_perspective": bool(frame.perspective),
         "u_inv3": _mat3(inv[:3, :3]),
         "u_inv_t": vec3(inv[:3, 3]),
+        "u_crop_on": crop is not None,
+        "u_crop_lo": vec3(crop_lo),
+        "u_crop_hi": vec3(crop_hi),
         "u_zmin": zmin,
         "u_extent": max(zmax - zmin, 1e-9),
         "u_jitter_on": bool(raycast_params.jitter),

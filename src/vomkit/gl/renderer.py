@@ -126,11 +126,12 @@ class GlRenderer:
         self, volume: Volume, camera: Camera, size: tuple[int, int], lut: LookupTable,
         raycast_params: RaycastParams, lighting: LightingParams,
         occupancy: np.ndarray | None = None, block: int = 8, normals: bool = False,
+        crop=None,
     ) -> None:  # fmt: skip
         """Cast with the rays generated in the shader (no per-pixel set-up on the CPU).
-        ``normals`` also writes the normal buffer."""
+        ``normals`` also writes the normal buffer; ``crop``: None or the box in world mm."""
         width, height = (int(v) for v in size)
-        frame = frame_uniforms(volume, camera, width, height, raycast_params, lighting)
+        frame = frame_uniforms(volume, camera, width, height, raycast_params, lighting, crop)
         targets = self._ensure_targets(width, height)
         normal = self._normal_target(normals)
         vol = self._volume.get(volume.data, lambda a: volume_texture(self.ctx, a))

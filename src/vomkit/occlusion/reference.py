@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import ViewGeometry
+from ..crop import crop_mask
 from .hbao_smooth import NORMAL_BLUR, OFFSET_MM, direction_table
 from .screen_space import BIAS, HBAO_STEPS, hbao_offsets, sampling_pattern, ssao_offsets
 
@@ -201,6 +202,8 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
     spacing = np.asarray(volume.spacing)
     alpha = tf.evaluate(volume.data.astype(np.float64).ravel())[:, 3].reshape(volume.shape)
     sigma = -np.log1p(-np.clip(alpha, 0.0, MAX_ALPHA)) / spacing.min()
+    if source.crop is not None:  # outside the crop box: empty
+        sigma = np.where(crop_mask(volume, source.crop), sigma, 0.0)
     pad = [(0, -n % block) for n in sigma.shape]
     sigma = np.pad(sigma, pad)
     bz, by, bx = (n // block for n in sigma.shape)

@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 
 from ..camera import ViewGeometry
+from ..crop import crop_arrays
 from ..pool import split
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -52,7 +53,7 @@ class ExtinctionField:
 
     Attributes:
         sigma: (bz, by, bx) float32, mean extinction (1/mm) over each block of ``block``³
-            voxels; voxels outside the volume count as empty.
+            voxels; voxels outside the volume (or the crop box) count as empty.
         block: voxels per block side.
         world_to_block: (3, 4) float64, world mm -> block coordinates (x, y, z), block
             centres at integers.
@@ -83,8 +84,11 @@ class ExtinctionField:
 
 
 @njit(cache=True, nogil=True)
-def _block_means(data, table, lo, inv_step, block, out, r0, r1):
-    """Mean of ``table[value]`` (linear between entries) over each block (outside = 0)."""
+def _block_means(data, table, lo, inv_step, block, out, r0, r1, box, affine):
+    """Mean of ``table[value]`` (linear between entries) over each block (outside = 0).
+
+    ``box``: None, or the crop box ``[[x0, y0, z0], [x1, y1, z1]]`` in world mm; a voxel
+    whose centre (``affine``, (3, 4) voxel -> world) lies outside it counts as empty."""
     nz, ny, nx = data.shape
     bz, by, bx = out.shape
     n = table.shape[0]
@@ -96,6 +100,15 @@ def _block_means(data, table, lo, inv_step, block, out, r0, r1):
                 for k in range(kb * block, min((kb + 1) * block, nz)):
                     for j in range(jb * block, min((jb + 1) * block, ny)):
                         for i in range(ib * block, min((ib + 1) * block, nx)):
+                            if box is not None:
+                                outside = False
+                                for a in range(3):
+                                    w = affine[a, 0] * i + affine[a, 1] * j
+                                    w += affine[a, 2] * k + affine[a, 3]
+                                    if w < box[0, a] or w > box[1, a]:
+                                        outside = True
+                                if outside:
+                                    continue
                             u = min(max((data[k, j, i] - lo) * inv_step, 0.0), n - 1.0)
                             li = min(int(u), n - 2)
                             f = u - li
@@ -115,18 +128,19 @@ def field_block(volume: Volume, radius_mm: float) -> int:
 
 
 def extinction_field(
-    volume: Volume, tf: TransferFunction, block: int = 2, *, cache: bool = True
+    volume: Volume, tf: TransferFunction, block: int = 2, *, cache: bool = True, crop=None
 ) -> ExtinctionField:
     """The extinction field of ``volume`` under ``tf`` in blocks of ``block``³ voxels (cached
-    per block size for the last transfer function of each volume; ``cache=False`` builds a
-    new one and keeps nothing)."""
+    per block size for the last transfer function and crop of each volume; ``cache=False``
+    builds a new one and keeps nothing). ``crop``: None, or the crop box in world mm
+    (``vomkit.crop``): the voxels whose centres lie outside it count as empty."""
     lo, hi = volume.value_range
     integers = bool(np.issubdtype(volume.data.dtype, np.integer))
     lut = tf.lookup_table(lo, hi, 1.0, integers=integers)  # opacity per voxel of travel
     alpha = np.clip(lut.table[:, 3].astype(np.float64), 0.0, MAX_ALPHA)
     spacing = np.asarray(volume.spacing)  # mm per index step, x y z
     sigma_table = -np.log1p(-alpha) / float(spacing.min())
-    key = (lut.lo, lut.inv_step, sigma_table.tobytes())
+    key = (lut.lo, lut.inv_step, sigma_table.tobytes(), None if crop is None else tuple(crop))
     cached = _FIELDS.get(volume) if cache else None
     if cached is None or cached[0] != key:
         cached = (key, {})
@@ -137,10 +151,10 @@ def extinction_field(
         return fields[block]
     grid = np.empty(tuple(-(-n // block) for n in volume.shape), dtype=np.float32)
     data = np.ascontiguousarray(volume.data)
-    split(
-        grid.shape[0],
-        lambda r0, r1: _block_means(data, sigma_table, lut.lo, lut.inv_step, block, grid, r0, r1),
-    )
+    box = None if crop is None else np.stack(crop_arrays(crop))
+    affine = np.ascontiguousarray(volume.affine[:3])
+    args = (data, sigma_table, lut.lo, lut.inv_step, block, grid)
+    split(grid.shape[0], lambda r0, r1: _block_means(*args, r0, r1, box, affine))
     # world -> voxel index -> block coordinates (block i's centre is voxel i*b + (b-1)/2).
     inv = np.linalg.inv(volume.affine)[:3]
     world_to_block = (inv - np.array([0.0, 0.0, 0.0, (block - 1) / 2.0])) / block
@@ -154,18 +168,21 @@ _FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 @dataclass(frozen=True, eq=False)
 class VolumeSource:
     """What the object-space operators read beside the buffers: the volume and the transfer
-    function of the frame (``Frame.source``). It keeps the fields it was given, so a
-    re-shade does not tabulate the transfer function again to find them in the cache."""
+    function of the frame (``Frame.source``), and its crop box (None, or world mm: outside
+    it the volume counts as empty). It keeps the fields it was given, so a re-shade does not
+    tabulate the transfer function again to find them in the cache."""
 
     volume: Volume
     tf: TransferFunction
+    crop: tuple[float, ...] | None = None
     _fields: dict = field(default_factory=dict, repr=False)
 
     def field(self, radius_mm: float) -> ExtinctionField:
         block = field_block(self.volume, radius_mm)
         found = self._fields.get(block)
         if found is None:
-            found = self._fields[block] = extinction_field(self.volume, self.tf, block)
+            found = extinction_field(self.volume, self.tf, block, crop=self.crop)
+            self._fields[block] = found
         return found
 
 

@@ -11,6 +11,7 @@ import weakref
 import numpy as np
 
 from ..camera import Camera
+from ..crop import Crop, parse_crop
 from ..errors import ParameterError
 from ..params import LightingParams, RaycastParams
 from ..transfer import TransferFunction
@@ -74,9 +75,10 @@ def block_occupancy(volume: Volume, lut):
     return classify_blocks(*_block_ranges(volume), lut)
 
 
-def _rays_and_table(volume, tf, camera, size, raycast_params, lighting):
+def _rays_and_table(volume, tf, camera, size, raycast_params, lighting, crop):
     width, height = check_size(size)
-    rays = setup_rays(volume, camera, width, height, raycast_params, lighting)
+    crop = parse_crop(crop)
+    rays = setup_rays(volume, camera, width, height, raycast_params, lighting, crop=crop)
     return rays, lookup_table(volume, tf, raycast_params)
 
 
@@ -89,6 +91,7 @@ def cast_cpu(
     raycast_params: RaycastParams | None = None,
     lighting: LightingParams | None = None,
     normals: bool = False,
+    crop: Crop | None = None,
 ) -> RayBuffers:
     """The ray-casting pass (``docs/method.md``, step 1) on the CPU with numba.
 
@@ -106,6 +109,9 @@ def cast_cpu(
         Sampling and early termination; Phong lighting (defaults when None).
     normals : bool
         Also write ``RayBuffers.normal`` (for the object-space occlusion operators).
+    crop : (x0, x1, y0, y1, z0, z1), optional
+        A box in world mm (``vomkit.crop``): the rays sample only inside it; outside it,
+        space is empty. None: the whole volume.
 
     Returns
     -------
@@ -123,7 +129,7 @@ def cast_cpu(
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
-    rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting)
+    rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting, crop)
     if not raycast_params.skip_empty:
         return raycast_numba(
             volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
@@ -147,13 +153,14 @@ def cast_reference(
     raycast_params: RaycastParams | None = None,
     lighting: LightingParams | None = None,
     normals: bool = False,
+    crop: Crop | None = None,
 ) -> RayBuffers:
     """:func:`cast_cpu` in plain numpy, sample by sample: the slow, obvious test oracle."""
     from .reference import raycast_reference
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
-    rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting)
+    rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting, crop)
     return raycast_reference(
         volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
     )

@@ -5,6 +5,11 @@ the inverse of the volume's affine, so anisotropic or oblique grids look right. 
 parametrised by ``t``, the distance travelled in world mm; its voxel position is
 ``origin + t * direction`` (``direction`` in voxels per mm). The normalized depth of a sample
 is affine in ``t``: ``z = z0 + t * dz``.
+
+A crop box (``vomkit.crop``, world mm) narrows each ray's interval ``[t_enter, t_exit]`` to
+where the ray is inside both the volume's box and the crop box: every backend samples only
+there, so cropped space costs nothing and holds nothing. The depth normalization (``z0``,
+``dz``) and the camera's framing stay those of the whole volume.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import Camera, generate_rays, view_frame
+from ..crop import clip_interval
 from ..params import LightingParams, RaycastParams
 from ..volume import Volume
 from .rays import RaySetup, light_direction
@@ -36,13 +42,15 @@ def setup_rays(
     lighting: LightingParams,
     *,
     fast: bool = True,
+    crop=None,
 ) -> RaySetup:
     """Every ray of the frame; ``fast`` runs the numba kernel, else this numpy code (the
-    reference the tests hold the kernel to)."""
+    reference the tests hold the kernel to). ``crop``: None or ``(x0, x1, y0, y1, z0, z1)``
+    in world mm (``vomkit.crop``), the only part of the volume the rays sample."""
     if fast:
         from .setup_kernel import setup_rays_numba
 
-        return setup_rays_numba(volume, camera, width, height, raycast_params, lighting)
+        return setup_rays_numba(volume, camera, width, height, raycast_params, lighting, crop)
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     origins, dirs = generate_rays(frame, width, height)
@@ -68,6 +76,10 @@ def setup_rays(
     tmax = np.where(parallel, np.where(inside, np.inf, -np.inf), tmax)
     t_enter = np.maximum(tmin.max(axis=-1), 0.0)
     t_exit = tmax.min(axis=-1)
+    if crop is not None:  # the same slabs in world mm, for the crop box
+        t_in, t_out = clip_interval(origins, dirs, crop)
+        t_enter = np.maximum(t_enter, t_in)
+        t_exit = np.minimum(t_exit, t_out)
 
     # Normalized depth along the view direction, 0..1 over the bounding box.
     proj = corners @ frame.forward

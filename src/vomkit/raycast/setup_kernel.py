@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from ..camera import Camera, view_frame
+from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..pool import split
 from ..volume import Volume
@@ -18,7 +19,8 @@ from .rays import RaySetup, light_direction
 @njit(cache=True, nogil=True)
 def _setup_kernel(
     center, forward, right, up, distance, half_height, perspective, inv3, inv_t, hi,
-    zmin, extent, jitter, step, origin, direction, view_dir, t_enter, t_exit, z0, dz, r0, r1,
+    crop_on, crop_lo, crop_hi, zmin, extent, jitter, step, origin, direction, view_dir,
+    t_enter, t_exit, z0, dz, r0, r1,
 ):  # fmt: skip
     height, width = t_enter.shape
     aspect = width / height
@@ -64,6 +66,19 @@ def _setup_kernel(
                     tb = (hi[a] - ov) / dv
                     t0 = max(t0, min(ta, tb))
                     t1 = min(t1, max(ta, tb))
+            if crop_on:  # the crop box's slabs, in world mm (vomkit.crop.clip_interval)
+                w = (ox, oy, oz)
+                v = (dx, dy, dz_)
+                for a in range(3):
+                    if v[a] == 0.0:
+                        if w[a] < crop_lo[a] or w[a] > crop_hi[a]:
+                            t0 = np.inf
+                            t1 = -np.inf
+                    else:
+                        ta = (crop_lo[a] - w[a]) / v[a]
+                        tb = (crop_hi[a] - w[a]) / v[a]
+                        t0 = max(t0, min(ta, tb))
+                        t1 = min(t1, max(ta, tb))
             view_dir[row, col, 0] = dx
             view_dir[row, col, 1] = dy
             view_dir[row, col, 2] = dz_
@@ -88,12 +103,16 @@ def setup_rays_numba(
     height: int,
     raycast_params: RaycastParams,
     lighting: LightingParams,
+    crop=None,
 ):
+    """:func:`~vomkit.raycast.setup.setup_rays` in one numba pass (``crop``: None or the
+    box in world mm)."""
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     inv = np.linalg.inv(volume.affine)
     nz, ny, nx = volume.shape
     hi = np.array([nx - 1, ny - 1, nz - 1], dtype=np.float64)
+    crop_lo, crop_hi = crop_arrays(crop) if crop is not None else (np.zeros(3), np.zeros(3))
     proj = corners @ frame.forward
     zmin, zmax = float(proj.min()), float(proj.max())
     extent = max(zmax - zmin, 1e-9)
@@ -104,8 +123,8 @@ def setup_rays_numba(
     args = (
         frame.center, frame.forward, frame.right, frame.up, frame.distance, frame.half_height,
         frame.perspective, np.ascontiguousarray(inv[:3, :3]), np.ascontiguousarray(inv[:3, 3]),
-        hi, zmin, extent, raycast_params.jitter, step_mm, origin, direction, view_dir, t_enter,
-        t_exit, z0, dz,
+        hi, crop is not None, crop_lo, crop_hi, zmin, extent, raycast_params.jitter, step_mm,
+        origin, direction, view_dir, t_enter, t_exit, z0, dz,
     )  # fmt: skip
     split(height, lambda r0, r1: _setup_kernel(*args, r0, r1))
     return RaySetup(

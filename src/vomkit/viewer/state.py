@@ -313,4 +313,5 @@ def cast_key(scene: Scene) -> tuple:
         scene.camera,
         scene.raycast_params,
         scene.lighting,
+        scene.crop,
     )

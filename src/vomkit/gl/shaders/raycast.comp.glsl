@@ -53,6 +53,9 @@ uniform float u_half_height;
 uniform bool u_perspective;
 uniform mat3 u_inv3;  // world -> voxel index (x, y, z)
 uniform vec3 u_inv_t;
+uniform bool u_crop_on;  // clip the rays to the crop box [u_crop_lo, u_crop_hi] (world mm)
+uniform vec3 u_crop_lo;
+uniform vec3 u_crop_hi;
 uniform float u_zmin;
 uniform float u_extent;
 uniform bool u_jitter_on;
@@ -164,6 +167,20 @@ void main() {
             float tb = (hi[a] - o[a]) * inv_d;
             tmin = max(tmin, min(ta, tb));
             tmax = min(tmax, max(ta, tb));
+        }
+    }
+    if (u_crop_on) {
+        // The crop box's slabs in world mm (vomkit.crop.clip_interval, raycast/setup.py).
+        for (int a = 0; a < 3; a++) {
+            if (view_dir[a] == 0.0) {
+                miss = miss || origin_w[a] < u_crop_lo[a] || origin_w[a] > u_crop_hi[a];
+            } else {
+                float inv_d = 1.0 / view_dir[a];
+                float ta = (u_crop_lo[a] - origin_w[a]) * inv_d;
+                float tb = (u_crop_hi[a] - origin_w[a]) * inv_d;
+                tmin = max(tmin, min(ta, tb));
+                tmax = min(tmax, max(ta, tb));
+            }
         }
     }
     t0 = tmin;
