@@ -1,7 +1,7 @@
 """vomkit's speed, measured: the paper's Table 1, VTK side by side, VOM cost, latency, memory.
 
     python benchmarks/bench_render.py all --json benchmarks/results/render.json
-    python benchmarks/bench_render.py table1 | vtk | vom | latency | memory [--quick]
+    python benchmarks/bench_render.py table1 | crop | vtk | vom | latency | memory [--quick]
 
 Every figure is a median over several frames after a warm-up frame (JIT compile time is
 reported apart, by ``latency``). Ratios compare runs made in the same process, alternating,
@@ -298,8 +298,61 @@ def bench_memory(quick: bool) -> dict:
     return out
 
 
+def bench_crop(quick: bool) -> list[dict]:
+    """Ray casting with a crop box against none, on the same scan and camera, alternating
+    frame by frame (medians of wall and of process CPU time: on a shared machine the CPU
+    time moves less): the box that removes nothing (the volume's own extent), the half
+    x <= middle, and the middle eighth. Cropped space is skipped by the rays' intervals, so
+    a smaller box should cost less, and the whole box as much as none."""
+    import vomkit
+    from vomkit import raycast
+    from vomkit.crop import crop_bounds
+
+    name = "ct-head" if (DATA / SCANS["ct-head"][0]).exists() else None
+    if name is not None:
+        vol, tf, cam = load_scan(name)
+    else:
+        vol, name = vomkit.sample(160), "phantom-160"
+        tf, cam = vomkit.Scene().resolve_tf(vol.data), vomkit.Camera()
+    b = crop_bounds(vol)
+    mid = [0.5 * (b[2 * a] + b[2 * a + 1]) for a in range(3)]
+    quarter = [0.25 * (b[2 * a + 1] - b[2 * a]) for a in range(3)]
+    boxes = {
+        "none": None,
+        "whole extent": b,
+        "half (x <= middle)": (b[0], mid[0], b[2], b[3], b[4], b[5]),
+        "middle eighth": tuple(
+            v for a in range(3) for v in (mid[a] - quarter[a], mid[a] + quarter[a])
+        ),
+    }
+    repeats = 3 if quick else 7
+    rows = []
+    for size in (256,) if quick else (256, 512):
+        kw = dict(lighting=vomkit.LightingParams(enabled=True))
+        for crop in boxes.values():
+            raycast(vol, tf, cam, (size, size), crop=crop, **kw)  # warm-up (JIT, caches)
+        wall: dict[str, list[float]] = {k: [] for k in boxes}
+        cpu: dict[str, list[float]] = {k: [] for k in boxes}
+        for _ in range(repeats):
+            for label, crop in boxes.items():
+                t, c = time.perf_counter(), time.process_time()
+                raycast(vol, tf, cam, (size, size), crop=crop, **kw)
+                wall[label].append(time.perf_counter() - t)
+                cpu[label].append(time.process_time() - c)
+        base, base_cpu = float(np.median(wall["none"])), float(np.median(cpu["none"]))
+        for label in boxes:
+            ms, cpu_ms = float(np.median(wall[label])) * 1e3, float(np.median(cpu[label])) * 1e3
+            rows.append(dict(scan=name, size=size, crop=label, ms=ms, ratio=ms / (base * 1e3),
+                             cpu_ms=cpu_ms, cpu_ratio=cpu_ms / (base_cpu * 1e3)))  # fmt: skip
+            print(f"{name} {size}x{size} crop {label:20s} {ms:7.1f} ms wall "
+                  f"({ms / (base * 1e3):.2f}x of no crop), {cpu_ms:7.1f} ms CPU "
+                  f"({cpu_ms / (base_cpu * 1e3):.2f}x)", flush=True)  # fmt: skip
+    return rows
+
+
 SECTIONS = {
     "table1": bench_table1,
+    "crop": bench_crop,
     "vtk": bench_vtk,
     "vom": bench_vom,
     "latency": bench_latency,
