@@ -6,7 +6,6 @@ with shuffled file names and InstanceNumbers, so only the positions can order th
 
 from __future__ import annotations
 
-import io
 import json
 import random
 import tempfile
@@ -35,7 +34,6 @@ from pydicom.uid import (  # noqa: E402
 from vomkit.errors import LoadError, VomkitWarning  # noqa: E402
 from vomkit.io import load, load_labels, reader_for  # noqa: E402
 from vomkit.io.dicom import looks_like_dicom, read_dicom  # noqa: E402
-from vomkit.io.progress import ProgressLine  # noqa: E402
 from vomkit.volume import Volume  # noqa: E402
 
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -394,18 +392,6 @@ def test_enhanced_multiframe_round_trip(tmp_path):
     np.testing.assert_array_equal(volume.data, stored.astype(np.int32) - 1024)
     want = expected_affine(r, c, (1.0, 2.0, 3.0), (0.7, 0.8, 2.5))
     np.testing.assert_allclose(volume.affine, want, atol=1e-6)
-
-
-def test_progress_line():
-    out = io.StringIO()
-    with ProgressLine("reading", 3, enabled=True, stream=out) as bar:
-        for _ in range(3):
-            bar.advance()
-    assert "reading: 3/3" in out.getvalue() and out.getvalue().endswith("\033[K")
-    quiet = io.StringIO()  # not a terminal: nothing
-    with ProgressLine("reading", 300, stream=quiet) as bar:
-        bar.advance()
-    assert quiet.getvalue() == ""
 
 
 # --- property-based: corrupt headers and truncated files -------------------------------------

@@ -13,6 +13,7 @@ from __future__ import annotations
 from .backends import raycast
 from .camera import Camera
 from .errors import LoadError, ParameterError, VomkitError
+from .figure import Figure, make_figure
 from .params import HaloParams, LightingParams, RaycastParams, VicinityParams, parse_color
 from .raycast import RayBuffers
 from .render import Frame, apply_effects, render, reshade
@@ -49,6 +50,7 @@ def sample(size: int = 160, *, seed: int = 0) -> Volume:
 
 __all__ = [
     "Camera",
+    "Figure",
     "Frame",
     "HaloParams",
     "LoadError",
@@ -65,6 +67,7 @@ __all__ = [
     "apply_effects",
     "load",
     "load_scene",
+    "make_figure",
     "parse_color",
     "preset",
     "preset_names",

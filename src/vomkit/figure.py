@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
-from .render import Frame, reshade
+from .errors import ParameterError
+from .inline import mimebundle
+from .outputs import write_png
+from .render import Frame, describe_frame, reshade
 
 PANEL_TITLES = ("(a) Ray casting", "(b) Vicinity shading", "(c) Vicinity shading and halos")
 
@@ -58,3 +62,58 @@ def compose_figure(
         small = ImageFont.load_default(size=max(10, int(font_px * 0.7)))
         draw.text((gap, title_h + h + gap / 2), caption, fill=(90, 90, 90), font=small)
     return np.asarray(canvas)
+
+
+@dataclass(frozen=True, eq=False)
+class Figure:
+    """A composed picture: shown inline in Jupyter with ``alt`` as its alt text and caption,
+    written with :meth:`save`.
+
+    Attributes:
+        image: (H, W, 3) uint8.
+        alt: one line saying what it shows and how it was made.
+    """
+
+    image: np.ndarray
+    alt: str
+
+    def save(self, path: str | Path) -> None:
+        """Write the PNG (whole or not at all)."""
+        write_png(Path(path), self.image)
+
+    def _repr_png_(self) -> bytes:
+        return self._repr_mimebundle_()[0]["image/png"]
+
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        return mimebundle(self.image, self.alt)
+
+
+def make_figure(frame: Frame, *, caption: str | None = None) -> Figure:
+    """The paper's Figure 1 from ``frame``'s buffers: ray casting, + vicinity shading,
+    + vicinity shading and halos, side by side (no ray is cast again)."""
+    image = compose_figure(figure_panels(frame), caption=caption)
+    alt = "Figure 1 (ray casting | vicinity shading | vicinity shading and halos): "
+    alt += describe_frame(frame).removeprefix("vomkit ")
+    if caption:
+        alt += f"; {caption}"
+    return Figure(image=image, alt=alt)
+
+
+def strip(images, titles, *, caption: str | None = None, alt: str | None = None) -> Figure:
+    """Images of one size side by side with a title above each (e.g. turntable frames, or
+    operators compared): a :class:`Figure`."""
+    images = list(images)
+    titles = tuple(titles)
+    if not images or len(titles) != len(images):
+        raise ParameterError(f"strip: {len(images)} image(s) and {len(titles)} title(s)")
+    shapes = {np.asarray(im).shape[:2] for im in images}
+    if len(shapes) != 1:
+        raise ParameterError(f"strip: the images differ in size: {sorted(shapes)}")
+    panels = [_unit(im) for im in images]
+    image = compose_figure(panels, titles, caption=caption)
+    return Figure(image=image, alt=alt or " | ".join(titles))
+
+
+def _unit(image) -> np.ndarray:
+    arr = np.asarray(image)
+    return arr.astype(np.float32) / 255.0 if arr.dtype == np.uint8 else arr

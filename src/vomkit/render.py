@@ -22,6 +22,7 @@ import numpy as np
 from . import backends
 from .camera import ViewGeometry, default_geometry, view_geometry
 from .errors import ParameterError, rename_keywords, renamed
+from .inline import mimebundle
 from .occlusion import darkening, needs_volume, occlusion_term, operator_sizes
 from .occlusion.volume_field import VolumeSource
 from .params import Color, HaloParams, VicinityParams, parse_color
@@ -70,6 +71,63 @@ class Frame:
     @property
     def buffers(self) -> RayBuffers:
         return RayBuffers(color=self.color, depth=self.depth, ids=self.ids, normal=self.normal)
+
+    def describe(self) -> str:
+        """One line of the key parameters: size, transfer function, camera and effects
+        (the alt text and caption of the inline picture)."""
+        return describe_frame(self)
+
+    def _repr_png_(self) -> bytes:
+        return self._repr_mimebundle_()[0]["image/png"]
+
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        """Jupyter shows the frame as its image, with :meth:`describe` as alt text."""
+        return mimebundle(self.image, self.describe())
+
+
+def _hex(rgb: Color) -> str:
+    return "#" + "".join(f"{round(min(max(float(c), 0.0), 1.0) * 255):02x}" for c in rgb)
+
+
+def _selection(structures: tuple[int, ...] | None) -> str:
+    return "" if structures is None else ", structures " + ",".join(map(str, structures))
+
+
+def _effects_text(vicinity: VicinityParams, halo: HaloParams) -> list[str]:
+    parts = []
+    if vicinity.enabled:
+        size = f"{vicinity.size_mm:g} mm" if vicinity.size_mm else f"{vicinity.size_px} px"
+        parts.append(
+            f"vicinity shading {vicinity.operator} size {size} factor {vicinity.factor:g}"
+            + _selection(vicinity.structures)
+        )
+    else:
+        parts.append("no vicinity shading")
+    if halo.enabled:
+        colors = "".join(f", {k}: {_hex(c)}" for k, c in sorted(halo.structure_colors.items()))
+        parts.append(
+            f"halos {halo.mode} size {halo.size_px} px weight {halo.weight:g} "
+            f"color {_hex(halo.color)}{colors}" + _selection(halo.structures)
+        )
+    else:
+        parts.append("no halos")
+    return parts
+
+
+def describe_frame(frame: Frame) -> str:
+    """The key parameters of ``frame`` in one line (see :meth:`Frame.describe`)."""
+    h, w = frame.image.shape[:2]
+    parts = [f"vomkit frame {w}x{h} ({frame.backend})"]
+    scene = frame.scene
+    if scene is not None:
+        tf = scene.transfer_function
+        name = tf if isinstance(tf, str) else getattr(tf, "name", "custom")
+        shift = f" shift {scene.shift:g}" if scene.shift else ""
+        parts.append(f"transfer function {name}{shift}")
+        c = scene.camera
+        parts.append(f"azimuth {c.azimuth:g}, elevation {c.elevation:g}, zoom {c.zoom:g}")
+    parts += _effects_text(frame.vicinity, frame.halo)
+    return "; ".join(parts)
 
 
 def needs_normals(vicinity: VicinityParams) -> bool:

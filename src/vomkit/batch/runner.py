@@ -110,7 +110,7 @@ def render_batch(
     reader_options: dict | None = None,
     scene_of: Callable[[str], Scene] = load_scene,
     backend: str = "cpu",
-    progress: bool = False,
+    progress: bool | None = False,
 ) -> BatchResult:
     """Render every case's views into ``outdir``; write ``results.csv`` and ``index.html``.
 
@@ -126,7 +126,8 @@ def render_batch(
         scene_of: reads a case's own scene file (the CLI applies its options on top).
 
     A case that fails is a row with status ``error`` and a one-line message; the others
-    complete. The bar (``progress``) counts cases done and failed.
+    complete. The bar (``progress``: True draws it, None only on a terminal or in a notebook)
+    counts cases done and failed.
     """
     t0 = time.perf_counter()
     outdir = Path(outdir)

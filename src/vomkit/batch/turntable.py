@@ -69,7 +69,7 @@ def render_turntable(
     client=None,
     fps: float = 30.0,
     backend: str = "cpu",
-    progress: bool = False,
+    progress: bool | None = False,
 ) -> TurntableResult:
     """Render a turntable of ``scan`` (a path, ``vomkit:NAME`` for a built-in scan, or None:
     the default built-in scan) and write it to ``out``.
@@ -81,6 +81,8 @@ def render_turntable(
             None: the scene's). The azimuth starts at the scene's.
         structures: ids or names whose halo (and vicinity shading) stays on for the movie.
         client: a ``distributed.Client``; None renders in this process.
+        progress: a bar of frames done: True draws it, None only on a terminal or in a
+            notebook, False never.
     """
     t0 = time.perf_counter()
     if not 1 <= frames <= 100_000:

@@ -119,7 +119,8 @@ def cmd_batch(args) -> int:
         result = render_batch(
             cases, scene, args.output, client=client, views=views, figure=args.figure,
             caption=args.caption, resume=args.resume, reader_options=load_options(args),
-            scene_of=lambda path: _scene(args, path), backend=backend, progress=not args.quiet,
+            scene_of=lambda path: _scene(args, path), backend=backend,
+            progress=False if args.quiet else None,
         )  # fmt: skip
     if result.warm_up_s:
         _say(args, _warm_up_line(result.warm_up_s))
@@ -157,7 +158,8 @@ def cmd_turntable(args) -> int:
         result = render_turntable(
             scan, scene, args.output, frames=args.frames, labels=labels,
             structures=args.structures, reader_options=load_options(args), client=client,
-            fps=args.fps, backend=_backend(args.backend), progress=not args.quiet,
+            fps=args.fps, backend=_backend(args.backend),
+            progress=False if args.quiet else None,
         )  # fmt: skip
     _say(args, _warm_up_line(result.warm_up_s))
     w, h = scene.size

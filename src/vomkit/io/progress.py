@@ -1,26 +1,27 @@
-"""A one-line progress counter on stderr, for long loads on a terminal.
+"""The progress of a long load (a DICOM series file by file): a tqdm bar, erased when done.
 
-Shown only when stderr is a TTY and the job is long (``total >= min_total``), so pipes,
-logs and tests stay clean; redrawn at most ten times a second. Not thread-safe: advance it
-from one thread (the one collecting the workers' results).
+Drawn only where someone watches (stderr is a terminal, or a Jupyter notebook) and the job
+is long (``total >= min_total``), so pipes, logs and tests stay clean
+(:func:`vomkit.progress.progress_bar`). Not thread-safe: advance it from one thread (the one
+collecting the workers' results).
 """
 
 from __future__ import annotations
 
-import sys
-import time
 from typing import TextIO
+
+from ..progress import NullBar, progress_bar
 
 
 class ProgressLine:
-    """``label: done/total`` redrawn in place on stderr, erased when closed.
+    """A bar of ``label: done/total`` on stderr (or in the notebook), erased when closed.
 
     Args:
         label: what is being done, e.g. ``"reading DICOM series"``.
         total: the number of steps.
         min_total: show nothing for jobs shorter than this.
-        enabled: force on or off; None = only when ``stream`` is a terminal.
-        stream: where to draw (default ``sys.stderr``).
+        enabled: force on or off; None = only where it is seen (a terminal, a notebook).
+        stream: where to draw on a terminal (default ``sys.stderr``).
     """
 
     def __init__(
@@ -33,26 +34,22 @@ class ProgressLine:
         stream: TextIO | None = None,
     ) -> None:
         self.label, self.total, self.done = label, int(total), 0
-        self.stream = sys.stderr if stream is None else stream
-        if enabled is None:
-            isatty = getattr(self.stream, "isatty", None)
-            enabled = bool(isatty and isatty()) and self.total >= min_total
-        self.enabled = enabled
-        self._last = 0.0
+        self._bar = progress_bar(
+            self.total, label, unit="file", enabled=enabled, min_total=min_total,
+            stream=stream, leave=False,
+        )  # fmt: skip
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a bar is drawn."""
+        return not isinstance(self._bar, NullBar)
 
     def advance(self, steps: int = 1) -> None:
         self.done += steps
-        now = time.monotonic()
-        if self.enabled and (now - self._last >= 0.1 or self.done >= self.total):
-            self._last = now
-            self.stream.write(f"\r{self.label}: {self.done}/{self.total}")
-            self.stream.flush()
+        self._bar.update(steps)
 
     def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\r\033[K")
-            self.stream.flush()
-            self.enabled = False
+        self._bar.close()
 
     def __enter__(self) -> ProgressLine:
         return self
