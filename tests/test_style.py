@@ -17,6 +17,9 @@ def test_ruff(args):
     if ruff is None:
         pytest.skip("ruff is not installed (pip install -e '.[test]')")
     run = subprocess.run(
-        [ruff, *args, "src", "tests", "benchmarks"], cwd=ROOT, capture_output=True, text=True
+        [ruff, *args, "src", "tests", "benchmarks", "examples", "docs"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
     assert run.returncode == 0, run.stdout + run.stderr
