@@ -48,6 +48,15 @@ def sample(size: int = 160, *, seed: int = 0) -> Volume:
     return cached_phantom(size, seed=seed)
 
 
+def show(volume_or_path, scene=None, **options):
+    """The interactive viewer in a Jupyter notebook's output cell; ``viewer.scene`` is the
+    scene it shows, readable and settable (:func:`vomkit.viewer.notebook.show`). Needs
+    ``pip install 'vomkit[notebook]'``; elsewhere it shows the still picture and says why."""
+    from .viewer.notebook import show as _show
+
+    return _show(volume_or_path, scene, **options)
+
+
 __all__ = [
     "Camera",
     "Figure",
@@ -76,6 +85,7 @@ __all__ = [
     "reshade",
     "sample",
     "save_scene",
+    "show",
     "volume_from_array",
 ]
 
