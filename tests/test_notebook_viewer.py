@@ -208,7 +208,8 @@ def test_show_in_jupyterlab_slider_updates_picture_and_scene(browser, lab):
         with contextlib.suppress(PlaywrightTimeout):
             choose.wait_for(timeout=5000)
             choose.click()
-        pg.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", state="attached")
+        idle = ".jp-Notebook-ExecutionIndicator[data-status='idle']"
+        pg.wait_for_selector(idle, state="attached")
         _run_cell(pg, 0)
         try:
             pg.wait_for_selector("iframe.vomkit-viewer")
