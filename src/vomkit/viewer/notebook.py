@@ -197,9 +197,9 @@ class Viewer:
 
 def _set_scene(app, scene: Scene) -> None:
     """Move every control of ``app`` to ``scene`` (on the server's loop) and render it."""
-    from .state import structure_items, tf_items, ui_from_scene
+    from .state import tf_items, ui_from_scene
 
-    ui = ui_from_scene(scene, structure_items(app.volume))
+    ui = ui_from_scene(scene, app.structures)
     app.base = scene
     app.camera = app.home_camera = scene.camera
     with app.state:
