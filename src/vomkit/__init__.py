@@ -13,6 +13,7 @@ from __future__ import annotations
 from .backends import raycast
 from .camera import Camera
 from .errors import LoadError, ParameterError, VomkitError
+from .figure import Figure, make_figure
 from .params import HaloParams, LightingParams, RaycastParams, VicinityParams, parse_color
 from .raycast import RayBuffers
 from .render import Frame, apply_effects, render, reshade
@@ -47,8 +48,18 @@ def sample(size: int = 160, *, seed: int = 0) -> Volume:
     return cached_phantom(size, seed=seed)
 
 
+def show(volume_or_path, scene=None, **options):
+    """The interactive viewer in a Jupyter notebook's output cell; ``viewer.scene`` is the
+    scene it shows, readable and settable (:func:`vomkit.viewer.notebook.show`). Needs
+    ``pip install 'vomkit[notebook]'``; elsewhere it shows the still picture and says why."""
+    from .viewer.notebook import show as _show
+
+    return _show(volume_or_path, scene, **options)
+
+
 __all__ = [
     "Camera",
+    "Figure",
     "Frame",
     "HaloParams",
     "LoadError",
@@ -65,6 +76,7 @@ __all__ = [
     "apply_effects",
     "load",
     "load_scene",
+    "make_figure",
     "parse_color",
     "preset",
     "preset_names",
@@ -73,6 +85,7 @@ __all__ = [
     "reshade",
     "sample",
     "save_scene",
+    "show",
     "volume_from_array",
 ]
 
