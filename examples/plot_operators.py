@@ -7,8 +7,9 @@ Vicinity shading darkens a pixel by an occlusion term. ``vom`` is the paper's,
 ``vom-volume`` reads the volume's extinction in a box in front of the surface. Halos are off
 here so that only the darkening differs.
 
-The scan is the foot of ``../shared/data/ct-foot`` (volvis.org, Philips Research Hamburg)
-when it is there, else the built-in CT phantom.
+The scan is the Stanford CT head of ``../shared/data/ct-head`` (North Carolina Memorial
+Hospital) when it is there, else the built-in CT phantom: the orbits and the sinuses are
+where the operators differ.
 """
 
 import os
@@ -18,11 +19,12 @@ import vomkit
 from vomkit.figure import strip
 
 data = Path(os.environ.get("VOMKIT_DATA", "../../shared/data"))
-foot = data / "ct-foot" / "foot.nhdr"
-if foot.exists():
-    volume = vomkit.load(foot)
-    scene = vomkit.Scene(transfer_function="auto", camera=vomkit.Camera(azimuth=30, elevation=20))
-    source = "ct-foot (volvis.org, Philips Research Hamburg)"
+head = data / "ct-head" / "CThead.nhdr"
+if head.exists():
+    volume = vomkit.load(head)
+    camera = vomkit.Camera(azimuth=150, roll=180, elevation=-10)
+    scene = vomkit.Scene(transfer_function="ct-bone", shift=1024, camera=camera)
+    source = "CThead (Stanford volume archive, North Carolina Memorial Hospital)"
 else:
     volume = vomkit.sample(128)
     scene = vomkit.Scene(transfer_function="ct-bone", camera=vomkit.Camera(azimuth=30))
