@@ -1,10 +1,12 @@
 """Viewer responsiveness at 512x512: slider-to-frame latency and drag frame rate.
 
-Two ways to measure, both on the built-in phantom:
+Two ways to measure, on the built-in phantom or a scan (``--scan``, e.g. ct-head):
 
 - ``server`` (default): the server-side path the viewer runs for every change, without a
-  browser: UI state -> Scene -> render worker (re-shade or re-cast) -> JPEG frame ready to
-  push. No trame needed.
+  browser: UI state -> Scene -> render worker (re-shade or re-cast) -> frame encoded and
+  ready to push (JPEG at the reduced level of detail, PNG at full quality). No trame
+  needed. The drag is measured twice in the same run: with the interactive level of detail
+  (what the viewer does) and with every frame at full quality, and their ratio is given.
 - ``--browser``: the whole loop through a real ``vomkit view`` in a subprocess driven by
   headless Chromium (Debian's ``chromium`` + the ``playwright`` package): from the mouse
   event in the page to the frame the server pushed, and frames decoded by the page per
@@ -12,7 +14,7 @@ Two ways to measure, both on the built-in phantom:
 
 JIT compile / kernel-cache load time is reported apart from the steady-state numbers.
 
-    python benchmarks/bench_viewer.py [--browser] [--size 512] [--json out.json]
+    python benchmarks/bench_viewer.py [--browser] [--scan FILE] [--size 512] [--json out.json]
 """
 
 from __future__ import annotations
@@ -61,16 +63,49 @@ class _Results:
             return self.items[n - 1]
 
 
-def bench_server(size: int, repeats: int, drag_s: float) -> dict:
-    from vomkit.viewer.app import encode_jpeg  # PIL only; trame is imported lazily there
+def _drag(worker, out, ui, base, items, volume, size, drag_s, interactive: bool) -> dict:
+    """Mouse events at 60 Hz through the camera controller for ``drag_s``, as the app
+    handles them: frames per second, per-frame latency, the scales, and the time from the
+    last move (the button held) to the full-quality frame."""
+    ctl, camera = CameraController(volume.bounds_world()), Camera()
+    camera, _ = ctl.handle({"type": "LeftButtonPress", "x": 0, "y": 0}, camera)
+    n0, t0, x = len(out.items), time.perf_counter(), 0
+    submit_at: dict[int, float] = {}
+    while time.perf_counter() - t0 < drag_s:
+        x += 4
+        camera, _ = ctl.handle({"type": "MouseMove", "x": x, "y": 0, "w": size, "h": size}, camera)
+        scene = scene_from_ui(ui, base, items, camera=camera)
+        submit_at[worker.submit(scene, interactive=interactive)] = time.perf_counter()
+        time.sleep(1 / 60)
+    t_last = time.perf_counter()
+    span = t_last - t0
+    dragged = out.items[n0:]
+    lat = [(r.finished - submit_at[r.request.seq]) * 1000 for r in dragged]
+    # The button is still held: the full-quality frame follows by itself.
+    deadline = time.perf_counter() + 60
+    while time.perf_counter() < deadline:
+        done = [r for r in out.items[n0:] if not r.reduced and r.request.seq == max(submit_at)]
+        if done:
+            break
+        time.sleep(0.002)
+    return {
+        "fps": len(dragged) / span,
+        "frame_latency_ms": _stats(lat) if lat else None,
+        "scale": sorted({round(r.scale, 3) for r in dragged}),
+        "last_move_to_full_frame_ms": (done[0].finished - t_last) * 1000 if done else None,
+    }
 
-    volume = vomkit.sample()
+
+def bench_server(size: int, repeats: int, drag_s: float, scan: str | None = None) -> dict:
+    from vomkit.viewer.area import encode_frame  # PIL only
+
+    volume = vomkit.load(scan) if scan else vomkit.sample()
     items = structure_items(volume)
     base = Scene(size=(size, size))
     ui = ui_from_scene(base, items)
     out = _Results()
-    worker = RenderWorker(volume, out, encode=encode_jpeg).start()
-    res: dict = {"mode": "server", "size": size}
+    worker = RenderWorker(volume, out, encode=encode_frame).start()
+    res: dict = {"mode": "server", "size": size, "volume": volume.source}
     try:
         t0 = time.perf_counter()
         worker.submit(base)
@@ -97,35 +132,11 @@ def bench_server(size: int, repeats: int, drag_s: float) -> dict:
             "shift", [float(10 * (i + 1)) for i in range(max(3, repeats // 4))]
         )
 
-        # Drag: mouse events at 60 Hz through the camera controller, as the app does.
-        ctl, camera = CameraController(volume.bounds_world()), Camera()
-        camera, _ = ctl.handle({"type": "LeftButtonPress", "x": 0, "y": 0}, camera)
-        n0, t0, x = len(out.items), time.perf_counter(), 0
-        submit_at: dict[int, float] = {}
-        while time.perf_counter() - t0 < drag_s:
-            x += 4
-            camera, _ = ctl.handle(
-                {"type": "MouseMove", "x": x, "y": 0, "w": size, "h": size}, camera
-            )
-            seq = worker.submit(scene_from_ui(ui, base, items, camera=camera), interactive=True)
-            submit_at[seq] = time.perf_counter()
-            time.sleep(1 / 60)
-        dragged = out.items[n0:]
-        span = time.perf_counter() - t0
-        lat = [(r.finished - submit_at[r.request.seq]) * 1000 for r in dragged]
-        t_release = time.perf_counter()
-        n = len(out.items)
-        worker.submit(scene_from_ui(ui, base, items, camera=camera))
-        refined = out.wait(n + 1)
-        while refined.scale != 1.0:
-            n += 1
-            refined = out.wait(n + 1)
-        res["drag"] = {
-            "fps": len(dragged) / span,
-            "frame_latency_ms": _stats(lat) if lat else None,
-            "scale": sorted({round(r.scale, 3) for r in dragged}),
-            "release_to_full_frame_ms": (refined.finished - t_release) * 1000,
-        }
+        lod = _drag(worker, out, ui, base, items, volume, size, drag_s, True)
+        full = _drag(worker, out, ui, base, items, volume, size, drag_s, False)
+        res["drag (level of detail)"] = lod
+        res["drag (every frame full quality)"] = full
+        res["drag fps ratio, level of detail / full"] = lod["fps"] / max(full["fps"], 1e-9)
     finally:
         worker.close()
     return res
@@ -156,6 +167,7 @@ def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
                 raise TimeoutError(f"no settled frame after {before}: {frames()}")
 
             wait_settled(0)
+            page.locator(".vk-halo-size .v-slider-track").scroll_into_view_if_needed()
             track = page.locator(".vk-halo-size .v-slider-track").bounding_box()
             ms = []
             for i in range(repeats):
@@ -206,8 +218,10 @@ def _fmt(v) -> str:
 
 
 def _table(res: dict) -> str:
-    lines = [f"vomkit view benchmark ({res['mode']}, {res['size']}x{res['size']})"]
-    lines += [f"  {k:<44} {_fmt(v)}" for k, v in res.items() if k not in ("mode", "size")]
+    where = f", {res['volume']}" if "volume" in res else ""
+    lines = [f"vomkit view benchmark ({res['mode']}, {res['size']}x{res['size']}{where})"]
+    skip = ("mode", "size", "volume")
+    lines += [f"  {k:<44} {_fmt(v)}" for k, v in res.items() if k not in skip]
     return "\n".join(lines)
 
 
@@ -217,10 +231,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=int, default=512, help="viewport edge in pixels (512)")
     ap.add_argument("--repeats", type=int, default=20, help="slider moves to time (20)")
     ap.add_argument("--drag-seconds", type=float, default=3.0, help="drag duration (3 s)")
+    ap.add_argument("--scan", metavar="FILE", help="a scan instead of the phantom (server mode)")
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = ap.parse_args(argv)
-    run = bench_browser if args.browser else bench_server
-    res = run(args.size, args.repeats, args.drag_seconds)
+    if args.browser:
+        res = bench_browser(args.size, args.repeats, args.drag_seconds)
+    else:
+        res = bench_server(args.size, args.repeats, args.drag_seconds, args.scan)
     print(_table(res))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")

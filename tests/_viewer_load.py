@@ -55,6 +55,7 @@ async def _slider_page(browser, url: str, index: int, out: dict) -> None:
             "() => (document.querySelector('.vk-frames')?.textContent || '').includes('settled')"
         )
         track = page.locator(".vk-halo-size .v-slider-track")
+        await track.scroll_into_view_if_needed()
         box = await track.bounding_box()
         out["ready"] += 1
         while "end" not in out:

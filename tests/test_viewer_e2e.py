@@ -122,6 +122,7 @@ def test_page_loads_with_no_request_leaving_localhost(page, server):
 def test_halo_size_slider_changes_the_picture_without_recasting(page):
     before_img, n = picture(page), frames(page)[0]
     track = page.locator(".vk-halo-size .v-slider-track")
+    track.scroll_into_view_if_needed()
     box = track.bounding_box()
     page.mouse.click(box["x"] + 0.6 * box["width"], box["y"] + box["height"] / 2)
     settle(page, n)
@@ -171,6 +172,7 @@ def test_occlusion_operator_and_size_mm_reshade_without_recasting(page):
     assert np.abs(hbao - before_img).mean() > 0.5
     assert "ray casting kept" in page.locator(".vk-stats").inner_text()
     track = page.locator(".vk-vicinity-size-mm .v-slider-track")  # 0..100 mm: about 20 mm
+    track.scroll_into_view_if_needed()
     box = track.bounding_box()
     page.mouse.click(box["x"] + 0.2 * box["width"], box["y"] + box["height"] / 2)
     settle(page, n)

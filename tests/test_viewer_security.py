@@ -515,7 +515,8 @@ def test_a_bad_value_from_the_page_is_shown_and_not_rendered(browser, local):
         n = int((page.locator(".vk-frames").text_content() or "0").split()[0])
         page.evaluate("() => { window.trame.state.set('halo_size', 1e9) }")
         page.wait_for_function(
-            "() => document.querySelector('.vk-error').textContent.includes('size_px')",
+            "() => document.querySelector('.vk-error').textContent"
+            ".includes('halo_size must be in [1, 64]')",
             timeout=10_000,
         )
         page.wait_for_function("() => window.trame.state.get('halo_size') < 1e9")  # put back

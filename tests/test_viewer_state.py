@@ -21,10 +21,14 @@ from vomkit.viewer import display, require_viewer
 from vomkit.viewer.interaction import CameraController, orbit, pan, zoom
 from vomkit.viewer.state import (
     CUSTOM_TF,
+    FIT,
     OPERATOR_TITLES,
+    PIXEL_RATIO_CAPS,
     VIEWPORT_SIZES,
     StructureItem,
     cast_key,
+    check_pixel_ratio_cap,
+    fit_size,
     hex_color,
     rgb_color,
     scene_from_ui,
@@ -176,13 +180,34 @@ def test_a_scene_transfer_function_shows_as_custom_and_is_kept():
     assert CUSTOM_TF not in tf_items(Scene()) and "ct-bone" in tf_items(Scene())
 
 
-def test_viewport_snaps_to_an_offered_size_and_rejects_others():
-    assert ui_for(Scene(size=(700, 500)))["viewport"] == 768
-    ui = ui_for()
-    ui["viewport"] = 300
-    with pytest.raises(ParameterError, match="viewport"):
-        scene_from_ui(ui, Scene(), ITEMS)
+def test_viewport_keeps_the_scene_size_fits_the_window_and_rejects_others():
+    own = Scene(size=(700, 500))
+    ui = ui_for(own)
+    assert ui["viewport"] == "700x500"
+    assert scene_from_ui(ui, own, ITEMS).size == (700, 500)
+    assert ui_for(Scene(size=(512, 512)))["viewport"] == 512
+    fit = ui_from_scene(own, ITEMS, fit=True)
+    assert fit["viewport"] == FIT
+    assert scene_from_ui(fit, own, ITEMS, fitted=(333, 222)).size == (333, 222)
+    assert scene_from_ui(fit, own, ITEMS).size == (700, 500)  # until the page reports
+    for bad in (300, "512", "700x501", True):
+        with pytest.raises(ParameterError, match="viewport"):
+            scene_from_ui({**ui, "viewport": bad}, own, ITEMS)
     assert VIEWPORT_SIZES == (256, 512, 768, 1024)
+
+
+def test_fit_size_follows_the_area_and_caps_the_pixel_ratio():
+    assert fit_size(400, 300, 1.0, 2.0) == (400, 300)
+    assert fit_size(400, 300, 2.0, 2.0) == (800, 600)  # HiDPI: device pixels
+    assert fit_size(400, 300, 3.0, 1.5) == (600, 450)  # the cap wins
+    w, h = fit_size(5000, 2500, 2.0, 2.0)
+    assert (w, h) == (4096, 2048)  # longest side capped, aspect kept
+    assert fit_size(3, 2, 1.0, 1.0) == (16, 16)
+    for cap in PIXEL_RATIO_CAPS:
+        assert check_pixel_ratio_cap(cap) == cap
+    for bad in (0.5, 5, "2", True, float("nan")):
+        with pytest.raises(ParameterError, match="pixel_ratio_cap"):
+            check_pixel_ratio_cap(bad)
 
 
 def test_out_of_range_values_raise_parameter_errors():

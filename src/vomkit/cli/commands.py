@@ -18,7 +18,7 @@ from .scene_args import (
     load_options,
     load_volume,
     render_frame,
-    starting_scene,
+    scene_from_args,
 )
 
 
@@ -134,23 +134,32 @@ def cmd_convert(args) -> int:
     return 0
 
 
+def view_scene(args):
+    """The scan and the first scene of ``vomkit view``: what ``vomkit render`` with the same
+    options renders (:func:`~vomkit.cli.scene_args.scene_from_args`), with the scan's path
+    made absolute so that a saved scene names it from anywhere."""
+    from .. import data
+
+    volume, path, labels = load_volume(args, base_scene(args))
+    scene = scene_from_args(args, volume, path, labels)
+    name = data.sample_name(path)
+    scene = scene.replace(
+        volume=path if name is not None else str(Path(path).resolve()),
+        labels=str(Path(labels).resolve()) if labels else None,
+    )
+    return volume, scene
+
+
 def cmd_view(args) -> int:
     from ..viewer import require_viewer, run_viewer
 
     require_viewer()
-    from .. import data
-
-    volume, path, labels = load_volume(args, base_scene(args))
-    name = data.sample_name(path)
-    scene = starting_scene(args, path, labels).replace(
-        volume=path if name is not None else str(Path(path).resolve()),
-        labels=str(Path(labels).resolve()) if labels else None,
-    )
+    volume, scene = view_scene(args)
     backend = check_backend(args.backend)
     return run_viewer(
         volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser,
         backend=backend, token=args.token, allow_origin=tuple(args.allow_origin),
-        output_dir=args.output_dir,
+        output_dir=args.output_dir, fit=args.size is None,
     )  # fmt: skip
 
 

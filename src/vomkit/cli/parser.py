@@ -64,13 +64,24 @@ def add_sample_option(p: argparse.ArgumentParser) -> None:
 
 
 def add_scene_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``render``, ``figure``, ``compare`` and the batches: the scan, a saved
+    scene to start from and to write, every scene parameter, ``-q``."""
     p.add_argument("scan", nargs="?", help=f"volume file or folder; none: --sample {DEFAULT}")
     add_input_options(p)
     add_sample_option(p)
     p.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     p.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
     p.add_argument("--save-scene", metavar="FILE", help="write every parameter as JSON")
-    p.add_argument("--size", metavar="WxH", help="image size in pixels (default 512x512)")
+    add_scene_parameters(p)
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+
+def add_scene_parameters(p: argparse.ArgumentParser) -> None:
+    """Every option that sets a scene parameter (size, transfer function, camera, ray
+    casting, lighting, effects, structures, backend): one definition for ``render`` and
+    ``view``, so that a command line moves from one to the other by changing the verb."""
+    p.add_argument("--size", metavar="WxH",
+                   help="image size in pixels (512x512; view: fit the window)")  # fmt: skip
     g = p.add_argument_group("transfer function")
     g.add_argument("--preset", help="ct-bone, ct-skin-bone, ct-vessels, mr-default, auto")
     g.add_argument("--tf", metavar="FILE", help="transfer function: JSON, Slicer .vp or .xml")
@@ -121,7 +132,6 @@ def add_scene_options(p: argparse.ArgumentParser) -> None:
                    help="halo color of one structure (repeatable)")  # fmt: skip
     p.add_argument("--structures", metavar="ID[,ID...]",
                    help="restrict both effects to these label ids or names")  # fmt: skip
-    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -178,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_input_options(v)
     v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
     v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
+    add_scene_parameters(v)
     v.add_argument("--host", default="127.0.0.1",
                    help="interface to listen on (127.0.0.1: local connections only; any "
                    "other needs a token, see SECURITY.md)")  # fmt: skip
@@ -191,9 +202,6 @@ def build_parser() -> argparse.ArgumentParser:
                    "local port (repeatable)")  # fmt: skip
     v.add_argument("--output-dir", default=".", metavar="DIR",
                    help="folder that save PNG / save scene write into (default: .)")  # fmt: skip
-    v.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
-                   help="auto (GPU when a hardware OpenGL device is present, else cpu), "
-                   "cpu, gl or reference")  # fmt: skip
     v.set_defaults(func=commands.cmd_view)
     batch.add_parsers(sub, add_scene_options)
     return parser

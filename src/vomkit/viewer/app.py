@@ -1,33 +1,29 @@
-"""The trame layer of ``vomkit view``: widgets, state sync, and the remote-controlled area.
+"""The trame layer of ``vomkit view``: the controller between the page and the render worker.
 
-trame-rca pitfalls with a CPU renderer, and what this module does about each:
+:class:`ViewerApp` holds the state the page shows, turns every change into a
+:class:`~vomkit.scene.Scene` (:func:`~vomkit.viewer.state.scene_from_ui`) for the
+:class:`~vomkit.viewer.worker.RenderWorker`, and pushes the finished frames to the page's
+remote-controlled area (:mod:`~vomkit.viewer.area`, where trame-rca's pitfalls are listed).
 
-- its scheduler calls the window's render *on the server's event loop*: here the RCA window
-  only hands over the last finished frame; :class:`~vomkit.viewer.worker.RenderWorker`
-  renders on its own thread and the encoded frame is pushed back on the loop with
-  ``call_soon_threadsafe``; the latest request wins, nothing queues up;
-- it forwards page-wide key events to the view and renders after every event: the adapter is
-  told not to render on interaction, key events are ignored, and renders are requested
-  explicitly when the camera or a parameter changes;
-- its default event throttle (25 ms) and target fps (30) cap the frame rate: the scheduler is
-  replaced by :class:`_Bridge` (no fps cap) and the client's throttle is set to 10 ms;
-- the first frame is 300x300 until the resize event: frames are rendered at the chosen
-  viewport size, whatever size the area last reported, and the area is sized to it.
+- The picture fills its area: the page reports the area's size and ``devicePixelRatio``,
+  and with ``viewport`` :data:`~vomkit.viewer.state.FIT` frames are rendered at that size
+  times the ratio (capped by ``pixel_ratio_cap``), so the camera's aspect is the area's.
+- While the camera is dragged, a slider's thumb or a curve point is moved (state
+  ``dragging``), frames are requested at a reduced level of detail; the full-quality frame
+  follows when the motion stops.
+- The orientation letters (:mod:`~vomkit.viewer.orientation`) follow every camera change.
 
 Access: every HTTP request and the WebSocket upgrade pass :mod:`~vomkit.viewer.access`
-(Host, Origin, token) first; "save PNG" / "save scene" write only plain file names into
-the output folder fixed at launch (:mod:`~vomkit.viewer.saving`); every UI value is checked
-by :func:`~vomkit.viewer.state.scene_from_ui` before a scene reaches the worker.
-
-Downloads use trame's client helper ``utils.download(name, content, type)``: the button calls
-a server trigger that returns the PNG bytes or the scene JSON, and the browser saves them.
+(Host, Origin, token) first; "save" writes only plain file names into the output folder
+fixed at launch (:mod:`~vomkit.viewer.saving`, :mod:`~vomkit.viewer.exports`); every UI
+value is checked by :func:`~vomkit.viewer.state.scene_from_ui` (and
+:mod:`~vomkit.viewer.values`) before a scene reaches the worker.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import io
 import sys
 import time
 import webbrowser
@@ -35,110 +31,38 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import VomkitError
+from ..errors import ParameterError, VomkitError
 from ..jit import compile_notices
-from ..outputs import png_bytes, write_png
-from ..scene import Scene, save_scene, scene_json
+from ..scene import Scene
+from ..transfer import looks_like_hu
 from ..volume import Volume
 from .access import TOKEN_PARAM, exposure_warning, is_loopback, make_policy, mount
+from .area import encode_frame, encode_jpeg, make_adapter
+from .curve import histogram
+from .exports import DOWNLOAD_PNG, DOWNLOAD_SCENE, DOWNLOAD_SNAPSHOT, Exports
 from .interaction import CameraController, check_event
-from .layout import AREA_NAME, DOWNLOAD_PNG, DOWNLOAD_SCENE, build_layout
+from .layout import AREA_NAME, build_layout
 from .messages import bound_messages
+from .orientation import AXIS_VIEWS, axis_view, edge_letters
 from .saving import OutputFolder
 from .state import (
     DISPLAY_MODES,
+    FIT,
     OPERATOR_TITLES,
-    VIEWPORT_SIZES,
+    PIXEL_RATIO_CAPS,
     check_display,
+    check_pixel_ratio_cap,
+    fit_size,
+    resolved_transfer_functions,
     scene_from_ui,
+    shift_unit,
+    slider_ranges,
     structure_items,
     tf_items,
     ui_from_scene,
+    viewport_items,
 )
 from .worker import RenderResult, RenderWorker
-
-JPEG_QUALITY = {True: 75, False: 95}  # interactive, still
-
-
-def encode_jpeg(image: np.ndarray, interactive: bool) -> tuple[bytes, dict]:
-    """(h, w, 3) uint8 -> JPEG bytes and the meta trame-rca's image display expects."""
-    from PIL import Image
-
-    quality = JPEG_QUALITY[bool(interactive)]
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="JPEG", quality=quality)
-    h, w = image.shape[:2]
-    meta = {
-        "type": "image/jpeg",
-        "codec": "",
-        "w": w,
-        "h": h,
-        "st": int(time.time() * 1000),
-        "key": "key",
-        "quality": quality,
-    }
-    return buf.getvalue(), meta
-
-
-class _Area:
-    """The window trame-rca's adapter talks to (``RemoteControlledAreaProtocol``)."""
-
-    def __init__(self, app: ViewerApp):
-        self._app = app
-
-    @property
-    def img_cols_rows(self):
-        img = self._app.last_image
-        if img is None:
-            img = np.zeros((1, 1, 3), np.uint8)
-        return img, img.shape[1], img.shape[0]
-
-    def process_resize_event(self, width: int, height: int) -> None:
-        try:  # only reported: frames are rendered at the chosen viewport size
-            self._app.area_size = (int(width), int(height))
-        except (TypeError, ValueError, OverflowError):
-            pass
-
-    def process_interaction_event(self, event: dict) -> None:
-        self._app.on_interaction(event)
-
-
-class _Bridge:
-    """Stands in for trame-rca's image scheduler: no render on the loop, no fps cap.
-
-    ``schedule_render`` (called by the adapter after a resize, i.e. when a client connects
-    or the area changes size) re-sends the last frame, or asks for one.
-    """
-
-    def __init__(self, area: _Area, app: ViewerApp):
-        self.rca = area
-        self._app = app
-        self.push = None
-        self.target_fps = 0.0
-
-    def set_push_callback(self, callback) -> None:
-        self.push = callback
-
-    def schedule_render(self) -> None:
-        self._app.on_client_size()
-
-    def update_quality(self, interactive=None, still=None) -> None:
-        pass
-
-    def reset(self) -> None:
-        pass
-
-    async def close(self) -> None:
-        pass
-
-
-def _valid(ui: dict[str, Any], app: ViewerApp) -> bool:
-    """Whether ``ui`` makes a valid scene for ``app``."""
-    try:
-        scene_from_ui(ui, app.base, app.structures)
-    except VomkitError:
-        return False
-    return True
 
 
 def _backend_label(backend: str) -> str:
@@ -151,8 +75,16 @@ def _backend_label(backend: str) -> str:
         return f"{backend} ({e.__class__.__name__})"
 
 
-class ViewerApp:
-    """One viewer: a volume, a starting scene, a trame server and a render worker."""
+def _points(tf) -> list[list[float]]:
+    return [list(p) for p in tf.opacity_points]
+
+
+class ViewerApp(Exports):
+    """One viewer: a volume, a starting scene, a trame server and a render worker.
+
+    ``fit``: frames fill the page's picture area (``vomkit view`` without ``--size``);
+    otherwise they have the scene's size.
+    """
 
     def __init__(
         self,
@@ -164,9 +96,10 @@ class ViewerApp:
         output_dir: str = ".",
         png_name: str = "vomkit-view.png",
         scene_name: str = "vomkit-view.json",
+        snapshot_name: str = "vomkit-snapshot.png",
+        fit: bool = False,
     ):
         from trame.app import get_server
-        from trame_rca.view_adapter import RcaViewAdapter
 
         self.volume = volume
         self.output = OutputFolder(output_dir)
@@ -174,27 +107,31 @@ class ViewerApp:
         self.structures = structure_items(volume)
         self.camera = self.base.camera
         self.home_camera = self.base.camera
-        self.controller = CameraController(volume.bounds_world())
+        self.corners = volume.bounds_world()
+        self.controller = CameraController(self.corners)
         self.server = server or get_server(f"vomkit-view-{id(self)}", client_type="vue3")
         self.state, self.ctrl = self.server.state, self.server.controller
         self.loop: asyncio.AbstractEventLoop | None = None
         self.last: RenderResult | None = None
-        self.area_size: tuple[int, int] | None = None
+        #: The picture area as the page last reported it: CSS width, height, pixel ratio.
+        self.area: tuple[float, float, float] | None = None
         self._last_push = 0.0
         self._fps = 0.0
         self.pushed = 0
 
         self.worker = RenderWorker(
-            volume, self._on_result_thread, encode=encode_jpeg, backend=backend
+            volume, self._on_result_thread, encode=encode_frame, backend=backend
         )
-        self._area = _Area(self)
-        self._bridge = _Bridge(self._area, self)
-        self.adapter = RcaViewAdapter(
-            self._area, AREA_NAME, scheduler=self._bridge, do_schedule_render_on_interaction=False
-        )
+        self.adapter = make_adapter(self, AREA_NAME)
+        self.transfer_functions = resolved_transfer_functions(self.base, volume.data)
+        self.ranges = slider_ranges(self.base)
+        self.shift_unit = shift_unit(looks_like_hu(volume.data))
 
-        ui = ui_from_scene(self.base, self.structures)
+        ui = ui_from_scene(
+            self.base, self.structures, fit=fit, transfer_functions=self.transfer_functions
+        )
         self.ui_keys = tuple(ui)
+        self._preset = ui["preset"]
         self.state.update(ui)
         self.state.update(
             {
@@ -203,23 +140,33 @@ class ViewerApp:
                 "tf_items": tf_items(self.base),
                 "display_items": [{"title": t, "value": k} for k, t in DISPLAY_MODES.items()],
                 "operator_items": [{"title": t, "value": k} for k, t in OPERATOR_TITLES.items()],
-                "viewport_items": list(VIEWPORT_SIZES),
+                "viewport_items": viewport_items(self.base),
+                "pixel_ratio_items": list(PIXEL_RATIO_CAPS),
                 "png_path": png_name,
                 "scene_path": scene_name,
+                "snapshot_path": snapshot_name,
+                "snapshot_edge": 2048,
                 "output_dir": str(self.output.path),
                 "queued": 0,
                 "message": "",
                 "error": "",
                 "stats": "",
                 "camera_text": self._camera_text(),
+                "orient": edge_letters(self.camera, self.corners),
+                "frame_size": list(self.base.size),
                 "frames": 0,
                 "settled": False,
+                "dragging": False,
                 "source": volume.source,
+                "tf_shift": self.transfer_functions[self._preset].shift,
+                "curve_histogram": histogram(volume),
+                "curve_edited": False,
             }
         )
         self._good_ui = dict(ui)  # the last UI state that made a valid scene
         self._keep_error = False
         self.state.change(*self.ui_keys)(self._on_ui_change)
+        self.state.change("dragging")(self._on_dragging)
         self.ctrl.on_server_ready.add(self._on_ready)
         build_layout(self)
         # numba compiling on first use says so in the page (one line per kernel group).
@@ -234,13 +181,35 @@ class ViewerApp:
     def ui(self) -> dict[str, Any]:
         return {k: self.state[k] for k in self.ui_keys}
 
+    def fitted_size(self) -> tuple[int, int] | None:
+        """The frame size that fills the picture area (None until the page reports it)."""
+        if self.area is None:
+            return None
+        w, h, ratio = self.area
+        try:
+            cap = check_pixel_ratio_cap(self.state.pixel_ratio_cap)
+        except ParameterError:
+            cap = 1.0
+        return fit_size(w, h, ratio, cap)
+
+    def scene_for(self, ui: dict[str, Any]) -> Scene:
+        """The scene ``ui`` shows with the current camera and area; ParameterError."""
+        return scene_from_ui(
+            ui, self.base, self.structures, camera=self.camera, fitted=self.fitted_size(),
+            transfer_functions=self.transfer_functions,
+        )  # fmt: skip
+
     def current_scene(self) -> Scene:
-        return scene_from_ui(self.ui(), self.base, self.structures, camera=self.camera)
+        return self.scene_for(self.ui())
+
+    def dragging(self) -> bool:
+        """Whether the page says a slider thumb or a curve point is being moved."""
+        return self.state.dragging is True
 
     def request(self, *, interactive: bool = False) -> None:
         ui = self.ui()
         try:
-            scene = scene_from_ui(ui, self.base, self.structures, camera=self.camera)
+            scene = self.scene_for(ui)
             display = check_display(self.state.display)
         except VomkitError as e:
             self.state.error = str(e)
@@ -251,22 +220,63 @@ class ViewerApp:
             self._keep_error = False  # the render after a revert keeps its message
         elif self.state.error:
             self.state.error = ""
+        shown = self.transfer_functions.get(ui["preset"])
+        self.state.curve_edited = shown is not None and ui["opacity_points"] != _points(shown)
+        self.state.frame_size = list(scene.size)
         self.worker.submit(scene, display, interactive=interactive)
         self.state.queued = self.worker.queued()
+
+    def _valid(self, ui: dict[str, Any]) -> bool:
+        try:
+            self.scene_for(ui)
+        except VomkitError:
+            return False
+        return True
 
     def _revert(self, ui: dict[str, Any]) -> None:
         """Put back the last good value of each key whose new value is refused (all changed
         keys when none is refused alone), so one bad value never leaves the viewer stuck."""
         good = self._good_ui
         changed = [k for k in ui if k in good and ui[k] != good[k]]
-        bad = [k for k in changed if not _valid({**good, k: ui[k]}, self)]
+        bad = [k for k in changed if not self._valid({**good, k: ui[k]})]
         restore = {k: good[k] for k in (bad or changed)}
         if restore:
             self._keep_error = True
             self.state.update(restore)
 
     def _on_ui_change(self, **_):
-        self.request()
+        preset = self.state.preset
+        if preset != self._preset and preset in self.transfer_functions:
+            # Another transfer function: the curve editor shows its own points.
+            self._preset = preset
+            tf = self.transfer_functions[preset]
+            self.state.opacity_points = _points(tf)
+            self.state.tf_shift = tf.shift
+        self.request(interactive=self.dragging())
+
+    def _on_dragging(self, **_):
+        if not self.dragging():
+            self.request()  # let go: the full-quality frame now
+
+    def reset_curve(self) -> None:
+        """Put back the opacity points of the chosen transfer function."""
+        tf = self.transfer_functions.get(self.state.preset)
+        if tf is not None:
+            self.state.opacity_points = _points(tf)
+
+    # -- the picture area --------------------------------------------------------------------
+
+    def on_area_size(self, width: float, height: float, ratio: float) -> None:
+        """The page reported the picture area (checked by ``area.check_area_size``): CSS
+        pixels and ``devicePixelRatio``. A fitted frame of another size is rendered (at a
+        reduced level of detail first while the window is being resized)."""
+        before = self.fitted_size()
+        self.area = (width, height, ratio)
+        if self.state.viewport == FIT and self.fitted_size() != before:
+            with self.state:
+                self.request(interactive=before is not None)
+        else:
+            self.on_client_size()
 
     # -- interaction -------------------------------------------------------------------------
 
@@ -279,15 +289,24 @@ class ViewerApp:
             return
         if phase is None:
             return  # key events, presses, moves without a button: no render
-        self.camera = camera
-        self.request(interactive=phase == "move")
         with self.state:
-            self.state.camera_text = self._camera_text()
+            self._set_camera(camera, interactive=phase == "move")
+
+    def _set_camera(self, camera, *, interactive: bool = False) -> None:
+        self.camera = camera
+        self.request(interactive=interactive)
+        self.state.camera_text = self._camera_text()
+        self.state.orient = edge_letters(camera, self.corners)
 
     def reset_camera(self) -> None:
-        self.camera = self.home_camera
-        self.state.camera_text = self._camera_text()
-        self.request()
+        self._set_camera(self.home_camera)
+
+    def view_from(self, side: str) -> None:
+        """Look from one of the six sides of :data:`~vomkit.viewer.orientation.AXIS_VIEWS`."""
+        if not isinstance(side, str) or side not in AXIS_VIEWS:
+            self.state.error = f"no axis view {str(side)[:40]!r}"
+            return
+        self._set_camera(axis_view(self.camera, side))
 
     def _camera_text(self) -> str:
         c = self.camera
@@ -348,24 +367,25 @@ class ViewerApp:
             self._fps = 1.0 / dt if self._fps == 0 else 0.7 * self._fps + 0.3 / dt
         h, w = result.image.shape[:2]
         cast = f"{result.raycast_s * 1000:.0f} ms" if result.recast else "kept"
+        detail = " (reduced)" if result.reduced else ""
         with self.state:
             self.state.stats = (
                 f"ray casting {cast} · VOM {result.vom_s * 1000:.1f} ms · "
-                f"{self._fps:.1f} fps · {w}x{h}"
+                f"{self._fps:.1f} fps · {w}x{h}{detail}"
             )
             self.state.frames = self.pushed
-            self.state.settled = result.scale == 1.0 and self.worker.idle()
+            self.state.settled = not result.reduced and self.worker.idle()
             self.state.queued = self.worker.queued()
 
     def _push(self, result: RenderResult) -> None:
         if result.payload is None:
-            result.payload, result.meta = encode_jpeg(result.image, result.request.interactive)
+            result.payload, result.meta = encode_frame(result.image, result.reduced)
         if self.adapter.streamer is not None:
             self.adapter.push(result.payload, result.meta)
             self.pushed += 1
 
     def on_client_size(self) -> None:
-        """A client (re)connected or resized: give it the current frame."""
+        """A client (re)connected: give it the current frame."""
         if self.last is not None and self.worker.idle():
             self._push(self.last)
         else:
@@ -375,69 +395,6 @@ class ViewerApp:
         self.loop = asyncio.get_event_loop()
         if self.last is not None:
             self._push(self.last)
-
-    # -- saving -------------------------------------------------------------------------------
-
-    def save_png(self) -> None:
-        from trame.app import asynchronous
-
-        asynchronous.create_task(self._save_png())
-
-    async def _still_image(self) -> np.ndarray:
-        """The current view at full resolution, (h, w, 3) uint8, rendered off the loop (kept
-        buffers reused). Raises VomkitError."""
-        scene = self.current_scene()
-        display = check_display(self.state.display)
-        loop = asyncio.get_running_loop()
-        result = await loop.run_in_executor(None, self.worker.render_now, scene, display)
-        if result.error:
-            raise VomkitError(result.error)
-        return result.image
-
-    async def _save_png(self) -> None:
-        try:
-            path = self.output.target(self.state.png_path, ".png")
-            image = await self._still_image()
-            path = self.output.target(self.state.png_path, ".png")  # as it is now
-            await asyncio.get_running_loop().run_in_executor(None, write_png, path, image)
-            self.output.wrote(path)
-            msg, err = f"wrote {path}", ""
-        except (VomkitError, OSError) as e:
-            msg, err = "", str(e)
-        with self.state:
-            self.state.message, self.state.error = msg, err
-
-    def save_scene(self) -> None:
-        try:
-            path = self.output.target(self.state.scene_path, ".json")
-            save_scene(self.current_scene(), path)
-            self.output.wrote(path)
-            self.state.message, self.state.error = f"wrote {path}", ""
-        except (VomkitError, OSError) as e:
-            self.state.message, self.state.error = "", str(e)
-
-    async def download_png(self) -> bytes | None:
-        """Trigger: the current view as PNG bytes for the browser (None, and the error shown,
-        when it cannot be rendered)."""
-        try:
-            image = await self._still_image()
-        except VomkitError as e:
-            self.state.message, self.state.error = "", str(e)
-            return None
-        data = await asyncio.get_running_loop().run_in_executor(None, png_bytes, image)
-        h, w = image.shape[:2]
-        self.state.message, self.state.error = f"downloading {DOWNLOAD_PNG} ({w}x{h})", ""
-        return data
-
-    def download_scene(self) -> str | None:
-        """Trigger: the current scene's JSON (what "save scene" writes) for the browser."""
-        try:
-            text = scene_json(self.current_scene())
-        except VomkitError as e:
-            self.state.message, self.state.error = "", str(e)
-            return None
-        self.state.message, self.state.error = f"downloading {DOWNLOAD_SCENE}", ""
-        return text
 
 
 def run_viewer(
@@ -451,20 +408,22 @@ def run_viewer(
     token: str | None = None,
     allow_origin: tuple[str, ...] = (),
     output_dir: str = ".",
+    fit: bool = True,
 ) -> int:
     """Serve the viewer on ``http://host:port/`` until interrupted. Blocks.
 
     Requests pass :mod:`~vomkit.viewer.access`: Host and Origin must be an address of this
     viewer (the loopback names, the bound host, ``allow_origin``), and beyond loopback a
     token (``token``, or a random one printed in the URL) is required. Saved files go into
-    ``output_dir``. Raises VomkitError on a bad option."""
+    ``output_dir``. ``fit``: frames fill the page's picture area (else the scene's size).
+    Raises VomkitError on a bad option."""
     if port == 0:
         from .headless import free_port
 
         port = free_port()
     policy = make_policy(host, port, allow_origin, token)
     bound_messages()
-    app = ViewerApp(volume, scene, backend=backend, output_dir=output_dir)
+    app = ViewerApp(volume, scene, backend=backend, output_dir=output_dir, fit=fit)
     shown = "127.0.0.1" if host in ("", "0.0.0.0", "::") else host
     shown = f"[{shown}]" if ":" in shown else shown
     query = f"?{TOKEN_PARAM}={policy.token}" if policy.token else ""
@@ -497,4 +456,12 @@ def run_viewer(
     return 0
 
 
-__all__ = ["DOWNLOAD_PNG", "DOWNLOAD_SCENE", "ViewerApp", "encode_jpeg", "run_viewer"]
+__all__ = [
+    "DOWNLOAD_PNG",
+    "DOWNLOAD_SCENE",
+    "DOWNLOAD_SNAPSHOT",
+    "ViewerApp",
+    "encode_frame",
+    "encode_jpeg",
+    "run_viewer",
+]

@@ -55,24 +55,26 @@ class ViewerProcess:
 @contextmanager
 def viewer_process(
     folder: Path,
-    size: int = 256,
+    size: int | None = 256,
     *,
     timeout_s: float = 60.0,
     args: Sequence[str] = (),
     host: str = "127.0.0.1",
+    volume: str = "vomkit:phantom",
 ) -> Iterator[ViewerProcess]:
-    """Run ``vomkit view`` on the phantom at ``size`` px in a subprocess bound to ``host``
+    """Run ``vomkit view`` on ``volume`` (the phantom) with frames of ``size`` x ``size`` px
+    (``--size``; None: frames fit the page's picture area) in a subprocess bound to ``host``
     (extra command-line ``args``), working in ``folder`` (its log is
     ``folder / "server.log"``); yield it once it has printed its URL and answers, and stop
     it afterwards (SIGTERM, then SIGKILL after 10 s). RuntimeError, with the log, if it
     exits or does not answer."""
     folder = Path(folder)
-    (folder / "start.json").write_text(
-        json.dumps({"size": [size, size], "volume": "vomkit:phantom"})
-    )
+    (folder / "start.json").write_text(json.dumps({"volume": volume}))
     port = free_port()
     cmd = [sys.executable, "-m", "vomkit", "view", "--no-browser", "--port", str(port)]
     cmd += ["--host", host, "--scene", "start.json", *args]
+    if size is not None:
+        cmd += ["--size", f"{size}x{size}"]
     with open(folder / "server.log", "wb") as log:
         proc = subprocess.Popen(cmd, cwd=folder, stdout=log, stderr=subprocess.STDOUT)
         try:
@@ -117,10 +119,17 @@ def _wait(proc: subprocess.Popen, folder: Path, timeout_s: float) -> str:
 
 
 @contextmanager
-def serving(folder: Path, size: int = 256, *, timeout_s: float = 60.0) -> Iterator[str]:
-    """Run ``vomkit view`` on the phantom at ``size`` px on 127.0.0.1 (see
-    :func:`viewer_process`); yield its URL."""
-    with viewer_process(folder, size, timeout_s=timeout_s) as server:
+def serving(
+    folder: Path,
+    size: int | None = 256,
+    *,
+    timeout_s: float = 60.0,
+    args: Sequence[str] = (),
+    volume: str = "vomkit:phantom",
+) -> Iterator[str]:
+    """Run ``vomkit view`` on ``volume`` (the phantom) with ``size`` px frames on 127.0.0.1
+    (see :func:`viewer_process`); yield its URL."""
+    with viewer_process(folder, size, timeout_s=timeout_s, args=args, volume=volume) as server:
         yield server.url
 
 

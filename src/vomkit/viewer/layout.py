@@ -1,56 +1,36 @@
 """The viewer page's widget tree (trame, Vuetify 3): the controls and where they sit.
 
 The behaviour behind them is :class:`~vomkit.viewer.app.ViewerApp` (the controller); this
-module only lays the widgets out and binds them to the app's state keys and methods.
+module only lays the widgets out (:mod:`~vomkit.viewer.widgets`) and binds them to the app's
+state keys and methods. The picture fills the page beside the drawer; the orientation
+letters sit at its edges, the six axis-view buttons above it.
 """
 
 from __future__ import annotations
 
-from .state import SLIDERS
+from .exports import (
+    DOWNLOAD_PNG,
+    DOWNLOAD_SCENE,
+    DOWNLOAD_SNAPSHOT,
+    MAX_SNAPSHOT_EDGE,
+    MIN_SNAPSHOT_EDGE,
+)
+from .orientation import AXIS_VIEWS
+from .state import FIT, SLIDER_UNITS
+from .widgets import color_button, curve_editor, download_click, enable, file_row, slider
 
 AREA_NAME = "vomkit_view"
 EVENT_THROTTLE_MS = 10
-#: The names the browser saves downloads under.
-DOWNLOAD_PNG = "vomkit-view.png"
-DOWNLOAD_SCENE = "vomkit-view.json"
+#: Deprecated name of :func:`vomkit.viewer.widgets.download_click`.
+_download_click = download_click
 
-
-def _file_row(app, key, label, what, icon, save, download, filename, mime):
-    """A file-name field with "save <what>" (that name in the server's output folder) and
-    "download <what>" (to the browser) buttons; ``key`` names the state variable and the
-    CSS classes."""
-    from trame.widgets import html
-    from trame.widgets import vuetify3 as v3
-
-    v3.VTextField(
-        v_model=(f"{key}_path",),
-        label=label,
-        hint=("'saved in ' + output_dir",),
-        persistent_hint=True,
-        density="compact",
-        classes=f"vk-{key}-path mb-1",
-    )
-    with html.Div(classes="d-flex ga-2 mb-2"):
-        v3.VBtn(
-            f"save {what}",
-            click=save,
-            size="small",
-            prepend_icon=icon,
-            classes=f"vk-save-{key}",
-        )
-        v3.VBtn(
-            f"download {what}",
-            click=_download_click(app, download, filename, mime),
-            size="small",
-            prepend_icon="mdi-download",
-            classes=f"vk-download-{key}",
-        )
-
-
-def _download_click(app, trigger, name: str, mime: str) -> str:
-    """A click handler that fetches ``trigger``'s content and has the browser save it."""
-    t = app.ctrl.trigger_name(trigger)
-    return f"trigger('{t}').then((data) => data && utils.download('{name}', data, '{mime}'))"
+_EDGE = "position: absolute; pointer-events: none; font-weight: 600; color: #e53935; "
+_LETTERS = {
+    "left": _EDGE + "left: 6px; top: 50%; transform: translateY(-50%)",
+    "right": _EDGE + "right: 6px; top: 50%; transform: translateY(-50%)",
+    "top": _EDGE + "top: 4px; left: 50%; transform: translateX(-50%)",
+    "bottom": _EDGE + "bottom: 4px; left: 50%; transform: translateX(-50%)",
+}
 
 
 def build_layout(app) -> None:
@@ -60,50 +40,11 @@ def build_layout(app) -> None:
     from trame.widgets import html, rca
     from trame.widgets import vuetify3 as v3
 
-    def slider(key: str, label: str, **kw):
-        lo, hi, step = SLIDERS[key]
-        v3.VSlider(
-            v_model=(key,),
-            label=label,
-            min=lo,
-            max=hi,
-            step=step,
-            thumb_label=True,
-            hide_details=True,
-            density="compact",
-            classes=f"vk-{key.replace('_', '-')} my-1",
-            **kw,
-        )
+    enable(app.server)
+    units = {**SLIDER_UNITS, "shift": app.shift_unit}
 
-    def color_button(key: str, label: str, model=None, update=None, clear=None):
-        model = model or key
-        with v3.VMenu(close_on_content_click=False, location="end"):
-            with v3.Template(v_slot_activator="{ props }"):
-                with v3.VBtn(
-                    v_bind="props",
-                    size="small",
-                    variant="outlined",
-                    classes=f"vk-{key.replace('_', '-')}-btn text-none",
-                ):
-                    html.Span(
-                        style=(
-                            f"{{ background: {model}, width: '14px', height: '14px', "
-                            "border: '1px solid #8888', borderRadius: '2px', "
-                            f"marginRight: '{6 if label else 0}px' }}",
-                        )
-                    )
-                    if label:
-                        html.Span(label)
-            with v3.VCard():
-                v3.VColorPicker(
-                    model_value=(model,),
-                    update_modelValue=update or f"{key} = $event",
-                    modes=("['hex', 'rgb']",),
-                    mode="hex",
-                    show_swatches=True,
-                )
-                if clear:
-                    v3.VBtn("use the halo color", click=clear, size="small", variant="text")
+    def number_slider(key: str, label: str, **kw):
+        slider(key, label, app.ranges[key], units.get(key, ""), **kw)
 
     with SinglePageWithDrawerLayout(app.server, full_height=True) as layout:
         layout.title.set_text("vomkit view")
@@ -135,8 +76,9 @@ def build_layout(app) -> None:
                             hide_details=True,
                             classes="vk-preset mb-2",
                         )
-                        slider("shift", "shift")
-                        slider("opacity_threshold", "opacity threshold")
+                        _curve_panel(app, html, v3)
+                        number_slider("shift", "shift")
+                        number_slider("opacity_threshold", "opacity threshold")
                         v3.VSwitch(
                             v_model=("shading",),
                             label="shading",
@@ -164,10 +106,12 @@ def build_layout(app) -> None:
                             hide_details=True,
                             classes="vk-vicinity-operator my-2",
                         )
-                        slider("vicinity_size", "size (px)", disabled=("vicinity_size_mm > 0",))
-                        slider("vicinity_size_mm", "size (mm, 0: use px)")
-                        slider("vicinity_factor", "factor")
-                        slider("vicinity_power", "power")
+                        number_slider(
+                            "vicinity_size", "size (px)", disabled=("vicinity_size_mm > 0",)
+                        )
+                        number_slider("vicinity_size_mm", "size (mm, 0: use px)")
+                        number_slider("vicinity_factor", "factor")
+                        number_slider("vicinity_power", "power")
                         color_button("vicinity_color", "color")
                 with v3.VExpansionPanel(value="p2", title="Halos"):
                     with v3.VExpansionPanelText():
@@ -179,8 +123,8 @@ def build_layout(app) -> None:
                             color="primary",
                             classes="vk-halo-on",
                         )
-                        slider("halo_size", "size")
-                        slider("halo_weight", "weight")
+                        number_slider("halo_size", "size")
+                        number_slider("halo_weight", "weight")
                         with html.Div(classes="d-flex align-center ga-2 mt-1"):
                             color_button("halo_color", "color")
                             with v3.VBtnToggle(
@@ -198,60 +142,158 @@ def build_layout(app) -> None:
                         _structures_panel(app, html, v3, color_button)
                 with v3.VExpansionPanel(value="p4", title="View and saving"):
                     with v3.VExpansionPanelText():
-                        v3.VSelect(
-                            v_model=("viewport",),
-                            items=("viewport_items",),
-                            label="viewport size (px)",
-                            density="compact",
-                            hide_details=True,
-                            classes="vk-viewport mb-2",
-                        )
-                        v3.VSelect(
-                            v_model=("display",),
-                            items=("display_items",),
-                            label="display",
-                            density="compact",
-                            hide_details=True,
-                            classes="vk-display mb-2",
-                        )
-                        _file_row(
-                            app, "png", "PNG file name", "PNG", "mdi-image",
-                            app.save_png, app.download_png, DOWNLOAD_PNG, "image/png",
-                        )  # fmt: skip
-                        _file_row(
-                            app, "scene", "scene file name (vomkit render --scene)", "scene",
-                            "mdi-content-save", app.save_scene, app.download_scene,
-                            DOWNLOAD_SCENE, "application/json",
-                        )  # fmt: skip
+                        _view_panel(app, html, v3)
         with layout.content:
-            with html.Div(classes="pa-4 d-flex flex-column align-start ga-2"):
-                area = rca.RemoteControlledArea(
-                    name=AREA_NAME,
-                    display="image",
-                    event_throttle_ms=EVENT_THROTTLE_MS,
-                    send_mouse_move=False,
-                    image_style=("{ width: viewport + 'px', height: viewport + 'px' }",),
-                    style=(
-                        "{ width: viewport + 'px', height: viewport + 'px', "
-                        "outline: '1px solid #8884', cursor: 'grab' }",
-                    ),
-                    classes="vk-area",
+            _picture(app, html, v3, rca)
+
+
+def _curve_panel(app, html, v3) -> None:
+    """The opacity curve over the histogram, and a button that undoes the edits."""
+    html.Div(
+        "opacity curve: drag a point, double-click to add or remove one",
+        classes="text-caption text-medium-emphasis",
+    )
+    curve_editor(
+        points=("opacity_points",),
+        offset=("tf_shift + shift",),
+        histogram=("curve_histogram",),
+        update_points="opacity_points = $event",
+        start="dragging = true",
+        end="dragging = false",
+        classes="vk-curve-editor",
+    )
+    with html.Div(classes="d-flex align-center ga-2 mb-1"):
+        v3.VBtn(
+            "reset curve",
+            click=app.reset_curve,
+            size="x-small",
+            variant="outlined",
+            disabled=("!curve_edited",),
+            classes="vk-reset-curve",
+        )
+        html.Span(
+            "edited",
+            v_show=("curve_edited",),
+            classes="text-caption text-warning vk-curve-edited",
+        )
+
+
+def _view_panel(app, html, v3) -> None:
+    v3.VSelect(
+        v_model=("viewport",),
+        items=("viewport_items",),
+        label="frame size (fit: fill the window)",
+        density="compact",
+        hide_details=True,
+        classes="vk-viewport mb-2",
+    )
+    v3.VSelect(
+        v_model=("pixel_ratio_cap",),
+        items=("pixel_ratio_items",),
+        label="pixel ratio cap (HiDPI screens; fit only)",
+        density="compact",
+        hide_details=True,
+        disabled=(f"viewport !== '{FIT}'",),
+        classes="vk-pixel-ratio-cap mb-2",
+    )
+    v3.VSelect(
+        v_model=("display",),
+        items=("display_items",),
+        label="display",
+        density="compact",
+        hide_details=True,
+        classes="vk-display mb-2",
+    )
+    file_row(
+        app, "png", "PNG file name", "PNG", "mdi-image",
+        app.save_png, app.download_png, DOWNLOAD_PNG, "image/png",
+    )  # fmt: skip
+    file_row(
+        app, "scene", "scene file name (vomkit render --scene)", "scene",
+        "mdi-content-save", app.save_scene, app.download_scene,
+        DOWNLOAD_SCENE, "application/json",
+    )  # fmt: skip
+    with html.Div(classes="d-flex align-center ga-2 mt-2"):
+        html.Span("snapshot, longest side", classes="text-body-2")
+        _snapshot_edge()
+    file_row(
+        app, "snapshot", "snapshot file name (the view at that size)", "snapshot",
+        "mdi-camera", app.save_snapshot, app.download_snapshot,
+        DOWNLOAD_SNAPSHOT, "image/png",
+    )  # fmt: skip
+
+
+def _snapshot_edge():
+    from .widgets import number
+
+    number("snapshot_edge", (MIN_SNAPSHOT_EDGE, MAX_SNAPSHOT_EDGE, 1), "px")
+
+
+def _picture(app, html, v3, rca) -> None:
+    """The axis-view buttons, the picture with its orientation letters, the readouts."""
+    fit = f"viewport === '{FIT}'"
+    with html.Div(
+        classes="d-flex flex-column pa-2 ga-1",
+        style=(  # the main area beside the drawer (VMain's layout variables)
+            "position: fixed; top: var(--v-layout-top, 64px); left: var(--v-layout-left, 0px); "
+            "right: var(--v-layout-right, 0px); bottom: var(--v-layout-bottom, 0px); "
+            "min-height: 240px; overflow: hidden"
+        ),
+    ):
+        with html.Div(classes="d-flex align-center ga-1 flex-wrap vk-axis-views"):
+            html.Span("view from", classes="text-caption mr-1")
+            for side in AXIS_VIEWS:
+                v3.VBtn(
+                    side,
+                    click=(app.view_from, f"['{side}']"),
+                    size="x-small",
+                    variant="tonal",
+                    classes=f"vk-view-{side}",
                 )
-                area.add_view_handler(app.adapter)
-                html.Div("{{ stats }}", classes="vk-stats text-body-2")
-                html.Div("{{ camera_text }}", classes="vk-camera text-body-2")
-                html.Div("{{ message }}", classes="vk-message text-body-2 text-success")
-                html.Div("{{ error }}", classes="vk-error text-body-2 text-error")
-                html.Div(  # for tests and scripts: frames pushed, and whether all is done
-                    "{{ frames }} {{ settled ? 'settled' : 'busy' }}",
-                    classes="vk-frames",
-                    style="display: none",
-                )
-                html.Div("{{ queued }}", classes="vk-queued", style="display: none")
-                html.Div(
-                    "drag: orbit · shift-drag or right-drag: pan · wheel: zoom",
-                    classes="text-caption text-medium-emphasis",
-                )
+        with html.Div(
+            style=(
+                f"{fit} ? {{ flex: '1 1 auto', minHeight: 0, position: 'relative' }} : "
+                "{ position: 'relative', width: frame_size[0] + 'px', "
+                "height: frame_size[1] + 'px', flex: '0 0 auto' }",
+            ),
+            classes="vk-picture",
+        ):
+            with html.Div(  # its own layout box: the letters never resize the area
+                style="position: absolute; inset: 0; pointer-events: none; overflow: hidden; "
+                "contain: strict; z-index: 1",
+                classes="vk-orient",
+            ):
+                for edge, style in _LETTERS.items():
+                    html.Div(f"{{{{ orient.{edge} }}}}", classes=f"vk-orient-{edge}", style=style)
+            area = rca.RemoteControlledArea(
+                name=AREA_NAME,
+                display="image",
+                event_throttle_ms=EVENT_THROTTLE_MS,
+                send_mouse_move=False,
+                image_style=("{ width: '100%', height: '100%', display: 'block' }",),
+                style="position: absolute; inset: 0; outline: 1px solid #8884; cursor: grab",
+                classes="vk-area",
+            )
+            area.add_view_handler(app.adapter)
+        # The readouts keep one height, so that a message never resizes the picture.
+        line = "white-space: nowrap; overflow: hidden; text-overflow: ellipsis; height: 1.4em"
+        with html.Div(style="flex: 0 0 auto; height: 7.2em; overflow: hidden"):
+            html.Div("{{ stats }}", classes="vk-stats text-body-2", style=line)
+            html.Div("{{ camera_text }}", classes="vk-camera text-body-2", style=line)
+            html.Div("{{ message }}", classes="vk-message text-body-2 text-success", style=line)
+            html.Div("{{ error }}", classes="vk-error text-body-2 text-error", style=line,
+                     title=("error",))  # fmt: skip
+            html.Div(
+                "drag: orbit · shift-drag or right-drag: pan · wheel: zoom",
+                classes="text-caption text-medium-emphasis",
+                style=line,
+            )
+        html.Div(  # for tests and scripts: frames pushed, and whether all is done
+            "{{ frames }} {{ settled ? 'settled' : 'busy' }}",
+            classes="vk-frames",
+            style="display: none",
+        )
+        html.Div("{{ queued }}", classes="vk-queued", style="display: none")
 
 
 def _structures_panel(app, html, v3, color_button) -> None:

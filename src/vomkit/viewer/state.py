@@ -16,6 +16,7 @@ means "the halo color".
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -23,12 +24,22 @@ from ..errors import ParameterError
 from ..occlusion import OPERATORS, needs_volume
 from ..params import HALO_MODES, Color, HaloParams, VicinityParams, parse_color
 from ..scene import Scene
-from ..transfer import TransferFunction, preset_names
+from ..transfer import TransferFunction, preset, preset_names
 from ..volume import Volume
-from .values import choice, flag, number, required, shown, whole
+from .curve import check_points, edited
+from .values import bounded, choice, flag, number, required, shown, whole
 
-#: Viewport edge lengths offered, in pixels (square viewports).
+#: Fixed frame sizes offered, in pixels (square); ``FIT`` is the default.
 VIEWPORT_SIZES = (256, 512, 768, 1024)
+#: The frame fits the picture's area: its size in CSS pixels times the screen's pixel ratio,
+#: the ratio capped by ``pixel_ratio_cap`` (one of :data:`PIXEL_RATIO_CAPS`).
+FIT = "fit"
+PIXEL_RATIO_CAPS = (1.0, 1.5, 2.0, 3.0)
+DEFAULT_PIXEL_RATIO_CAP = 2.0
+#: The longest side of a frame fitted to the window, pixels (larger areas are scaled down).
+MAX_FIT_EDGE = 4096
+#: The shortest side of a fitted frame, pixels.
+MIN_FIT_EDGE = 16
 
 #: Display modes: key -> title shown in the UI.
 DISPLAY_MODES = {
@@ -58,6 +69,63 @@ SLIDERS = {
     "halo_size": (1, 64, 1),
     "halo_weight": (0.0, 20.0, 0.1),
 }
+
+#: The unit shown beside each slider's number ("" for a plain factor); the shift's is
+#: :func:`shift_unit`.
+SLIDER_UNITS = {
+    "opacity_threshold": "",
+    "vicinity_size": "px",
+    "vicinity_size_mm": "mm",
+    "vicinity_factor": "",
+    "vicinity_power": "",
+    "halo_size": "px",
+    "halo_weight": "",
+}
+
+
+def shift_unit(hu: bool) -> str:
+    """The shift slider's unit: HU for CT in Hounsfield units, else the data's own units."""
+    return "HU" if hu else "data units"
+
+
+def slider_ranges(base: Scene) -> dict[str, tuple[float, float, float]]:
+    """:data:`SLIDERS`, each range widened to hold ``base``'s own value (a scene from the
+    command line or a file may lie outside the usual range). The page refuses a typed value
+    outside these ranges, and so does :func:`scene_from_ui`."""
+    values = ui_from_scene(base, [])
+    ranges = {}
+    for key, (lo, hi, step) in SLIDERS.items():
+        v = values[key]
+        ranges[key] = (min(lo, v), max(hi, v), step)
+    return ranges
+
+
+def size_text(size: tuple[int, int]) -> str:
+    return f"{size[0]}x{size[1]}"
+
+
+def viewport_items(base: Scene) -> list:
+    """The frame sizes offered: :data:`FIT`, the square sizes, and ``base``'s own size as
+    ``"WxH"`` when it is not one of them."""
+    items: list = [FIT, *VIEWPORT_SIZES]
+    w, h = base.size
+    if not (w == h and w in VIEWPORT_SIZES):
+        items.append(size_text(base.size))
+    return items
+
+
+def fit_size(css_w: float, css_h: float, device_ratio: float, cap: float) -> tuple[int, int]:
+    """The frame size that fills an area of ``css_w`` x ``css_h`` CSS pixels on a screen of
+    ``device_ratio`` device pixels per CSS pixel, the ratio capped at ``cap``; the aspect is
+    kept, the longest side at most :data:`MAX_FIT_EDGE`, each at least :data:`MIN_FIT_EDGE`."""
+    r = min(float(device_ratio), float(cap))
+    w, h = max(css_w * r, 1.0), max(css_h * r, 1.0)
+    shrink = min(1.0, MAX_FIT_EDGE / max(w, h))
+    return (
+        max(MIN_FIT_EDGE, min(MAX_FIT_EDGE, round(w * shrink))),
+        max(MIN_FIT_EDGE, min(MAX_FIT_EDGE, round(h * shrink))),
+    )
+
 
 _PALETTE = (
     (0.90, 0.30, 0.25),
@@ -139,11 +207,26 @@ def _checked(selection: tuple[int, ...] | None, sid: int) -> bool:
     return selection is None or sid in selection
 
 
-def ui_from_scene(scene: Scene, structures: list[StructureItem]) -> dict[str, Any]:
-    """The UI state that shows ``scene``: widget key -> JSON value."""
+def ui_from_scene(
+    scene: Scene,
+    structures: list[StructureItem],
+    *,
+    fit: bool = False,
+    transfer_functions: Mapping[str, TransferFunction] | None = None,
+) -> dict[str, Any]:
+    """The UI state that shows ``scene``: widget key -> JSON value. ``fit``: the frame fits
+    the window (``viewport`` is :data:`FIT`); ``transfer_functions``: each transfer-function
+    item resolved for the volume (:func:`resolved_transfer_functions`), whose opacity points
+    the curve editor shows (without it, only a scene's own transfer function shows its
+    points)."""
     tf = scene.transfer_function
+    chosen = CUSTOM_TF if isinstance(tf, TransferFunction) else str(tf)
+    shown_tf = (transfer_functions or {}).get(chosen)
+    if shown_tf is None and isinstance(tf, TransferFunction):
+        shown_tf = tf
     ui: dict[str, Any] = {
-        "preset": CUSTOM_TF if isinstance(tf, TransferFunction) else str(tf),
+        "preset": chosen,
+        "opacity_points": [] if shown_tf is None else [list(p) for p in shown_tf.opacity_points],
         "shift": scene.shift,
         "opacity_threshold": scene.raycast_params.opacity_threshold,
         "shading": scene.lighting.enabled,
@@ -160,7 +243,8 @@ def ui_from_scene(scene: Scene, structures: list[StructureItem]) -> dict[str, An
         "halo_weight": scene.halo.weight,
         "halo_color": hex_color(scene.halo.color),
         "halo_mode": scene.halo.mode,
-        "viewport": _viewport(scene.size),
+        "viewport": FIT if fit else _viewport(scene.size),
+        "pixel_ratio_cap": DEFAULT_PIXEL_RATIO_CAP,
         "display": "final",
     }
     for s in structures:
@@ -171,10 +255,47 @@ def ui_from_scene(scene: Scene, structures: list[StructureItem]) -> dict[str, An
     return ui
 
 
-def _viewport(size: tuple[int, int]) -> int:
-    """The offered viewport size nearest to a scene's (the viewer's viewports are square)."""
-    edge = max(size)
-    return min(VIEWPORT_SIZES, key=lambda v: abs(v - edge))
+def _viewport(size: tuple[int, int]) -> int | str:
+    """A scene's size as a ``viewport`` value: the square edge when it is offered, else
+    ``"WxH"``."""
+    w, h = size
+    return w if w == h and w in VIEWPORT_SIZES else size_text(size)
+
+
+def resolved_transfer_functions(base: Scene, data) -> dict[str, TransferFunction]:
+    """Each item of :func:`tf_items` resolved for the volume's ``data`` (``auto`` picks by
+    the data; ``custom`` is ``base``'s own): what the curve editor starts from."""
+    out = {}
+    for name in tf_items(base):
+        if name == CUSTOM_TF:
+            out[name] = base.transfer_function
+        else:
+            out[name] = Scene(transfer_function=name).resolve_tf(data)
+    return out
+
+
+def frame_size(ui: dict[str, Any], base: Scene, fitted: tuple[int, int] | None) -> tuple[int, int]:
+    """The frame size ``ui``'s ``viewport`` asks for: ``fitted`` (the area's, from
+    :func:`fit_size`; ``base.size`` until the page reports it) for :data:`FIT`, a square
+    edge of :data:`VIEWPORT_SIZES`, or ``base``'s own ``"WxH"``."""
+    value = required(ui, "viewport")
+    if value == FIT:
+        return fitted or base.size
+    if not isinstance(value, bool) and isinstance(value, int) and value in VIEWPORT_SIZES:
+        return (value, value)
+    if isinstance(value, str) and value == size_text(base.size):
+        return base.size
+    items = ", ".join(map(str, viewport_items(base)))
+    raise ParameterError(f"viewport must be one of {items}, got {shown(value)}")
+
+
+def check_pixel_ratio_cap(value: Any) -> float:
+    """The pixel-ratio cap the page chose: one of :data:`PIXEL_RATIO_CAPS`."""
+    cap = number({"pixel_ratio_cap": value}, "pixel_ratio_cap")
+    if cap not in PIXEL_RATIO_CAPS:
+        caps = ", ".join(f"{c:g}" for c in PIXEL_RATIO_CAPS)
+        raise ParameterError(f"pixel_ratio_cap must be one of {caps}, got {shown(value)}")
+    return cap
 
 
 def _selection(
@@ -191,7 +312,7 @@ def _selection(
     return True, checked
 
 
-def _size_mm(ui: dict[str, Any]) -> float | None:
+def _size_mm(ui: dict[str, Any], bounds: tuple[float, float, float]) -> float | None:
     """The mm widget's value -> ``VicinityParams.size_mm``: 0 or empty is None (pixels);
     anything else is checked by VicinityParams (a negative radius is an error)."""
     value = ui.get("vicinity_size_mm")
@@ -200,7 +321,33 @@ def _size_mm(ui: dict[str, Any]) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"vicinity size in mm must be a number, got {shown(value)}")
     mm = number(ui, "vicinity_size_mm")
+    if mm < 0:
+        return mm  # VicinityParams names the problem
+    mm = bounded(mm, "vicinity_size_mm", bounds[0], bounds[1])
     return None if mm == 0 else mm
+
+
+def _kept_color(value: Any, what: str, own: Color | None) -> Color:
+    """The color the page shows as ``value``: ``own`` (the starting scene's, exactly) while
+    the page shows it unchanged (the page holds 8-bit ``#rrggbb``), else ``value`` read by
+    :func:`rgb_color`."""
+    if own is not None and isinstance(value, str) and value == hex_color(own):
+        return own
+    return rgb_color(value, what)
+
+
+def _resolved(
+    name: str, base: Scene, transfer_functions: Mapping[str, TransferFunction] | None
+) -> TransferFunction:
+    """The transfer function item ``name`` stands for, resolved: from
+    ``transfer_functions`` when given, else ``base``'s own (``custom``) or the preset."""
+    if transfer_functions is not None and name in transfer_functions:
+        return transfer_functions[name]
+    if name == CUSTOM_TF:
+        return base.transfer_function
+    if name == "auto":
+        raise ParameterError("the auto transfer function's curve can only be edited in the viewer")
+    return preset(name)
 
 
 def ui_keys(structures: list[StructureItem]) -> frozenset[str]:
@@ -219,10 +366,16 @@ def scene_from_ui(
     structures: list[StructureItem],
     *,
     camera=None,
+    fitted: tuple[int, int] | None = None,
+    transfer_functions: Mapping[str, TransferFunction] | None = None,
 ) -> Scene:
     """The scene the UI state shows. ``base`` supplies what the UI does not edit (paths, the
     transfer function when ``preset`` is ``custom``, ray-casting and shading details), and
-    ``camera`` the current camera (``base.camera`` when None).
+    ``camera`` the current camera (``base.camera`` when None). ``fitted`` is the frame size
+    of a ``viewport`` of :data:`FIT` (:func:`frame_size`). An ``opacity_points`` list that
+    differs from the chosen transfer function's makes an edited copy of it
+    (:func:`~vomkit.viewer.curve.edited`); ``transfer_functions`` gives each item resolved
+    for the volume (needed to edit ``auto``'s curve).
 
     ``ui`` comes from the browser and is not trusted: every value is checked for its type
     (:mod:`~vomkit.viewer.values`), then for its range by the parameters' dataclasses, as
@@ -236,10 +389,23 @@ def scene_from_ui(
     custom = isinstance(base.transfer_function, TransferFunction)
     own = (base.transfer_function,) if isinstance(base.transfer_function, str) else ()
     presets = ("auto", *preset_names(), *own, *((CUSTOM_TF,) if custom else ()))
-    preset = choice(ui, "preset", presets, "auto")
-    tf = base.transfer_function if preset == CUSTOM_TF else preset
-    threshold = number(ui, "opacity_threshold")
-    edge = choice(ui, "viewport", VIEWPORT_SIZES)
+    preset_name = choice(ui, "preset", presets, "auto")
+    tf = base.transfer_function if preset_name == CUSTOM_TF else preset_name
+    points = required(ui, "opacity_points", [])
+    if points != []:
+        curve = check_points(points)
+        start = _resolved(preset_name, base, transfer_functions)
+        if curve != start.opacity_points:
+            tf = edited(start, curve)
+    ranges = slider_ranges(base)
+
+    def slider(key: str, read=number) -> float:
+        lo, hi, _ = ranges[key]
+        return bounded(read(ui, key), key, lo, hi)
+
+    threshold = slider("opacity_threshold")
+    size = frame_size(ui, base, fitted)
+    check_pixel_ratio_cap(required(ui, "pixel_ratio_cap", DEFAULT_PIXEL_RATIO_CAP))
     choice(ui, "display", tuple(DISPLAY_MODES), "final")
     for s in structures:
         flag(ui, s.halo_key, True)
@@ -249,34 +415,36 @@ def scene_from_ui(
     halo_on, halo_sel = _selection(ui, structures, "halo_key")
     known = {s.id for s in structures}
     colors = {
-        s.id: rgb_color(ui[s.color_key], f"halo color of {s.name}")
+        s.id: _kept_color(
+            ui[s.color_key], f"halo color of {s.name}", base.halo.structure_colors.get(s.id)
+        )
         for s in structures
         if ui.get(s.color_key, "") != ""
     }
     colors.update({k: v for k, v in base.halo.structure_colors.items() if k not in known})
     vicinity = VicinityParams(
         enabled=flag(ui, "vicinity_on") and vic_on,
-        size_px=whole(ui, "vicinity_size"),
-        factor=number(ui, "vicinity_factor"),
-        power=number(ui, "vicinity_power"),
-        color=rgb_color(required(ui, "vicinity_color"), "vicinity color"),
+        size_px=int(slider("vicinity_size", whole)),
+        factor=slider("vicinity_factor"),
+        power=slider("vicinity_power"),
+        color=_kept_color(required(ui, "vicinity_color"), "vicinity color", base.vicinity.color),
         structures=vic_sel,
         operator=choice(ui, "vicinity_operator", tuple(OPERATORS), "vom"),
-        size_mm=_size_mm(ui),
+        size_mm=_size_mm(ui, ranges["vicinity_size_mm"]),
     )
     halo = HaloParams(
         enabled=flag(ui, "halo_on") and halo_on,
-        size_px=whole(ui, "halo_size"),
-        weight=number(ui, "halo_weight"),
-        color=rgb_color(required(ui, "halo_color"), "halo color"),
+        size_px=int(slider("halo_size", whole)),
+        weight=slider("halo_weight"),
+        color=_kept_color(required(ui, "halo_color"), "halo color", base.halo.color),
         mode=choice(ui, "halo_mode", HALO_MODES),
         structures=halo_sel,
         structure_colors=colors,
     )
     return base.replace(
         transfer_function=tf,
-        shift=number(ui, "shift"),
-        size=(edge, edge),
+        shift=slider("shift"),
+        size=size,
         camera=base.camera if camera is None else camera,
         raycast_params=replace(
             base.raycast_params,
@@ -286,7 +454,7 @@ def scene_from_ui(
         lighting=replace(base.lighting, enabled=flag(ui, "shading")),
         vicinity=vicinity,
         halo=halo,
-        background=rgb_color(required(ui, "background"), "background"),
+        background=_kept_color(required(ui, "background"), "background", base.background),
     )
 
 

@@ -73,6 +73,13 @@ def choice(
     return value
 
 
+def bounded(value: float, key: str, lo: float, hi: float) -> float:
+    """``value`` if it lies in [lo, hi] (a slider's range); ParameterError otherwise."""
+    if not lo <= value <= hi:
+        raise ParameterError(f"{key} must be in [{lo:g}, {hi:g}], got {value:g}")
+    return value
+
+
 def shown(value: Any, limit: int = 60) -> str:
     """A value in an error message: its repr, cut to one short line."""
     text = repr(value).replace("\n", " ")

@@ -11,11 +11,15 @@ being rendered replaces any request still waiting.
 - Re-shading passes the frame's view geometry (``camera.view_geometry`` of the volume,
   camera and frame size, as :func:`~vomkit.render.render` does), so an occlusion operator
   and a size in mm shade exactly as ``vomkit render`` shades them.
-- An *interactive* request (a drag, a wheel turn) renders at a reduced resolution chosen so
-  that the ray casting fits ``interactive_budget_s``, with the VOM window sizes scaled along
-  (a size in mm needs no scaling: the geometry of the smaller frame converts it).
-  When no newer request has come ``refine_delay_s`` later, the same view is rendered again
-  at full resolution.
+- An *interactive* request (a drag, a wheel turn, a slider or a curve point being moved)
+  renders at a reduced level of detail, as VTK's and Slicer's interactive rendering does: a
+  resolution chosen so that the ray casting fits ``interactive_budget_s``, with the VOM
+  window sizes scaled along (a size in mm needs no scaling: the geometry of the smaller
+  frame converts it), and :data:`INTERACTIVE_SAMPLING` times the ray step (opacity is
+  corrected for the step, so the picture keeps its density). A change that only re-shades
+  kept buffers stays at full resolution: it casts no ray. When no newer request has come
+  ``refine_delay_s`` later, the same view is rendered again at full quality; that frame is
+  the one ``vomkit render`` makes of the same scene.
 
 The kernels release the GIL (``nogil``), so the server's event loop stays responsive.
 """
@@ -41,7 +45,11 @@ from .state import cast_key, cast_normals
 
 #: Reduced resolutions tried while dragging, largest first.
 INTERACTIVE_SCALES = (1.0, 1 / 2, 1 / 3, 1 / 4, 1 / 6, 1 / 8)
+#: The ray step of an interactive frame, times the scene's (at most the largest step).
+INTERACTIVE_SAMPLING = 2.0
+MAX_SAMPLE_DISTANCE = 4.0
 
+#: ``encode(image, reduced)`` -> the bytes pushed to the page and their description.
 Encoder = Callable[[np.ndarray, bool], tuple[bytes, dict]]
 
 
@@ -61,19 +69,36 @@ def interactive_scale(
     return chosen
 
 
+#: The largest VOM window half-size (HaloParams / VicinityParams ``size_px``).
+MAX_WINDOW_PX = 256
+
+
 def scaled_scene(scene: Scene, scale: float) -> Scene:
     """``scene`` at ``scale`` times its resolution, VOM windows scaled to look the same (a
-    vicinity ``size_mm`` stays: it is converted at the frame's own pixel size)."""
+    vicinity ``size_mm`` stays: it is converted at the frame's own pixel size; a window is
+    at most :data:`MAX_WINDOW_PX`)."""
     if scale == 1.0:
         return scene
     w, h = scene.size
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     vic, halo = scene.vicinity, scene.halo
+
+    def window(px: int) -> int:
+        return min(MAX_WINDOW_PX, max(1, round(px * scale)))
+
     return scene.replace(
         size=size,
-        vicinity=replace(vic, size_px=max(1, round(vic.size_px * scale))),
-        halo=replace(halo, size_px=max(1, round(halo.size_px * scale))),
+        vicinity=replace(vic, size_px=window(vic.size_px)),
+        halo=replace(halo, size_px=window(halo.size_px)),
     )
+
+
+def coarse_scene(scene: Scene, sampling: float = INTERACTIVE_SAMPLING) -> Scene:
+    """``scene`` with ``sampling`` times its ray step (at most :data:`MAX_SAMPLE_DISTANCE`),
+    for interactive frames."""
+    rc = scene.raycast_params
+    step = min(MAX_SAMPLE_DISTANCE, rc.sample_distance * sampling)
+    return scene.replace(raycast_params=replace(rc, sample_distance=step))
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,6 +117,8 @@ class RenderResult:
         request: what was asked for.
         image: (h, w, 3) uint8, what the viewport shows (at ``scale`` times the resolution).
         scale: 1.0, or the reduced scale of an interactive frame.
+        reduced: whether the frame is at a reduced level of detail (resolution, ray step);
+            a full-quality frame of the same request follows.
         recast: whether rays were cast (False: kept buffers were re-shaded).
         raycast_s, vom_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
         payload, meta: the encoded image and its description, when an encoder was given.
@@ -101,6 +128,7 @@ class RenderResult:
     request: RenderRequest
     image: np.ndarray | None = None
     scale: float = 1.0
+    reduced: bool = False
     recast: bool = False
     raycast_s: float = 0.0
     vom_s: float = 0.0
@@ -141,7 +169,9 @@ class RenderWorker:
         self._busy = False
         self._closing = False
         self._seq = 0
-        self.seconds_per_ray = 2e-6  # updated from every ray casting
+        #: Seconds per ray at a step of one voxel (a ray's cost goes as 1 / step), updated
+        #: from every ray casting.
+        self.seconds_per_ray = 1e-6
         self.frames = 0
         self.casts = 0
         self._thread = threading.Thread(target=self._run, name="vomkit-render", daemon=True)
@@ -178,9 +208,12 @@ class RenderWorker:
         with self._cond:
             return int(self._pending is not None)
 
-    def render_now(self, scene: Scene, display: str = "final") -> RenderResult:
-        """Render ``scene`` at full resolution on the calling thread (kept buffers reused)."""
-        return self._render(RenderRequest(scene, display, False, 0), encode=False)
+    def render_now(
+        self, scene: Scene, display: str = "final", *, keep: bool = True
+    ) -> RenderResult:
+        """Render ``scene`` at full quality on the calling thread (kept buffers reused;
+        ``keep=False``: a one-off frame, e.g. a large snapshot, whose buffers are not kept)."""
+        return self._render(RenderRequest(scene, display, False, 0), encode=False, keep=keep)
 
     # -- the thread -------------------------------------------------------------------------
 
@@ -207,7 +240,7 @@ class RenderWorker:
             result = self._render(req, encode=True)
             with self._cond:
                 self._busy = False
-                if req.interactive and self._pending is None and result.error is None:
+                if result.reduced and self._pending is None:
                     self._refine = replace(req, interactive=False)
                     self._refine_at = time.perf_counter() + self.refine_delay_s
             try:
@@ -217,7 +250,7 @@ class RenderWorker:
 
                 traceback.print_exc()
 
-    def _buffers(self, scene: Scene) -> tuple[RayBuffers, VolumeSource, float]:
+    def _buffers(self, scene: Scene, keep: bool = True) -> tuple[RayBuffers, VolumeSource, float]:
         key = cast_key(scene)
         kept = self._cache.get(key)
         if kept is not None:
@@ -229,23 +262,31 @@ class RenderWorker:
         )
         dt = time.perf_counter() - t0
         self.casts += 1
+        if not keep:
+            return buffers, source, dt
         rays = scene.size[0] * scene.size[1]
-        self.seconds_per_ray = 0.5 * self.seconds_per_ray + 0.5 * dt / max(rays, 1)
+        per_ray = dt / max(rays, 1) * scene.raycast_params.sample_distance  # at a 1-voxel step
+        self.seconds_per_ray = 0.5 * self.seconds_per_ray + 0.5 * per_ray
         self._cache[key] = (buffers, source)
         while len(self._cache) > self._keep:
             self._cache.popitem(last=False)
         return buffers, source, dt
 
-    def _render(self, req: RenderRequest, *, encode: bool) -> RenderResult:
-        scale = 1.0
-        if req.interactive:
-            scale = interactive_scale(
-                self.seconds_per_ray, req.scene.size, self.interactive_budget_s
-            )
-        scene = scaled_scene(req.scene, scale)
+    def _detail(self, req: RenderRequest) -> tuple[Scene, float]:
+        """The scene to render for ``req`` and its scale: the request's own, or for an
+        interactive request whose rays are not kept, the reduced level of detail."""
+        if not req.interactive or cast_key(req.scene) in self._cache:
+            return req.scene, 1.0
+        coarse = coarse_scene(req.scene)
+        per_ray = self.seconds_per_ray / coarse.raycast_params.sample_distance
+        scale = interactive_scale(per_ray, req.scene.size, self.interactive_budget_s)
+        return scaled_scene(coarse, scale), scale
+
+    def _render(self, req: RenderRequest, *, encode: bool, keep: bool = True) -> RenderResult:
         try:
             with self._render_lock:
-                buffers, source, raycast_s = self._buffers(scene)
+                scene, scale = self._detail(req)
+                buffers, source, raycast_s = self._buffers(scene, keep)
                 t1 = time.perf_counter()
                 final = None
                 if req.display == "final":
@@ -264,13 +305,14 @@ class RenderWorker:
         encode_s = 0.0
         if encode and self.encode is not None:
             t2 = time.perf_counter()
-            payload, meta = self.encode(image, req.interactive)
+            payload, meta = self.encode(image, scene is not req.scene)
             encode_s = time.perf_counter() - t2
         self.frames += 1
         return RenderResult(
             request=req,
             image=image,
             scale=scale,
+            reduced=scene is not req.scene,
             recast=raycast_s > 0,
             raycast_s=raycast_s,
             vom_s=vom_s,

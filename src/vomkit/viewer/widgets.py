@@ -1,0 +1,164 @@
+"""The page's building blocks: a slider with its number and unit, a color button, a file
+row, the opacity curve editor; and the web module that serves the page's own components
+(``web/vk-viewer.js``: ``<vk-number>``, ``<vk-curve-editor>``; ``web/vk-viewer.css``).
+
+Only widget construction: the behaviour is :class:`~vomkit.viewer.app.ViewerApp`'s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+#: Served at ``/vomkit_viewer/``: the page's own Vue components.
+WEB = {
+    "serve": {"vomkit_viewer": str(Path(__file__).with_name("web"))},
+    "scripts": ["vomkit_viewer/vk-viewer.js"],
+    "styles": ["vomkit_viewer/vk-viewer.css"],
+    "vue_use": ["vomkit_viewer"],
+}
+
+
+def css_name(key: str) -> str:
+    return key.replace("_", "-")
+
+
+def enable(server) -> None:
+    """Serve the page's own components from ``server``."""
+    server.enable_module(WEB)
+
+
+def slider(key: str, label: str, bounds: tuple[float, float, float], unit: str = "", **kw):
+    """A slider over ``bounds`` (min, max, step) for the state key ``key``, with the value as
+    a number with its ``unit`` beside it, typed into (checked in the page by ``vk-number``,
+    and again on the server). Moving the thumb marks the state ``dragging`` (reduced level
+    of detail until it is let go)."""
+    from trame.widgets import html
+    from trame.widgets import vuetify3 as v3
+
+    lo, hi, step = bounds
+    name = css_name(key)
+    html.Div(label, classes=f"text-caption text-medium-emphasis mt-1 vk-{name}-label")
+    with v3.VSlider(
+        v_model=(key,),
+        min=lo,
+        max=hi,
+        step=step,
+        hide_details=True,
+        density="compact",
+        classes=f"vk-{name} mb-1",
+        start="dragging = true",
+        end="dragging = false",
+        **kw,
+    ):
+        with v3.Template(v_slot_append=True):
+            number(key, bounds, unit)
+
+
+def number(key: str, bounds: tuple[float, float, float], unit: str):
+    """``<vk-number>`` for the state key ``key``: typed numbers in ``bounds`` (min, max,
+    step) are committed, others refused in the page."""
+    from trame_client.widgets.core import AbstractElement
+
+    lo, hi, step = bounds
+
+    class Number(AbstractElement):
+        def __init__(self, **kwargs):
+            super().__init__("vk-number", **kwargs)
+            self._attr_names += ["min", "max", "step", "unit", ("model_value", "modelValue")]
+            self._event_names += [("update_modelValue", "update:modelValue")]
+
+    return Number(
+        model_value=(key,),
+        min=(repr(lo),),
+        max=(repr(hi),),
+        step=(repr(step),),
+        unit=unit,
+        update_modelValue=f"{key} = $event",
+        classes=f"vk-{css_name(key)}-value",
+    )
+
+
+def curve_editor(**kwargs):
+    """``<vk-curve-editor>``: the opacity points over the histogram (``web/vk-viewer.js``)."""
+    from trame_client.widgets.core import AbstractElement
+
+    class CurveEditor(AbstractElement):
+        def __init__(self, **kw):
+            super().__init__("vk-curve-editor", **kw)
+            self._attr_names += ["points", "offset", "histogram"]
+            self._event_names += [("update_points", "update:points"), "start", "end"]
+
+    return CurveEditor(**kwargs)
+
+
+def color_button(key: str, label: str, model=None, update=None, clear=None):
+    """A swatch button opening a color picker for the state key ``key``."""
+    from trame.widgets import html
+    from trame.widgets import vuetify3 as v3
+
+    model = model or key
+    with v3.VMenu(close_on_content_click=False, location="end"):
+        with v3.Template(v_slot_activator="{ props }"):
+            with v3.VBtn(
+                v_bind="props",
+                size="small",
+                variant="outlined",
+                classes=f"vk-{css_name(key)}-btn text-none",
+            ):
+                html.Span(
+                    style=(
+                        f"{{ background: {model}, width: '14px', height: '14px', "
+                        "border: '1px solid #8888', borderRadius: '2px', "
+                        f"marginRight: '{6 if label else 0}px' }}",
+                    )
+                )
+                if label:
+                    html.Span(label)
+        with v3.VCard():
+            v3.VColorPicker(
+                model_value=(model,),
+                update_modelValue=update or f"{key} = $event",
+                modes=("['hex', 'rgb']",),
+                mode="hex",
+                show_swatches=True,
+            )
+            if clear:
+                v3.VBtn("use the halo color", click=clear, size="small", variant="text")
+
+
+def file_row(app, key, label, what, icon, save, download, filename, mime):
+    """A file-name field with "save <what>" (that name in the server's output folder) and
+    "download <what>" (to the browser) buttons; ``key`` names the state variable and the
+    CSS classes."""
+    from trame.widgets import html
+    from trame.widgets import vuetify3 as v3
+
+    v3.VTextField(
+        v_model=(f"{key}_path",),
+        label=label,
+        hint=("'saved in ' + output_dir",),
+        persistent_hint=True,
+        density="compact",
+        classes=f"vk-{key}-path mb-1",
+    )
+    with html.Div(classes="d-flex ga-2 mb-2"):
+        v3.VBtn(
+            f"save {what}",
+            click=save,
+            size="small",
+            prepend_icon=icon,
+            classes=f"vk-save-{key}",
+        )
+        v3.VBtn(
+            f"download {what}",
+            click=download_click(app, download, filename, mime),
+            size="small",
+            prepend_icon="mdi-download",
+            classes=f"vk-download-{key}",
+        )
+
+
+def download_click(app, trigger, name: str, mime: str) -> str:
+    """A click handler that fetches ``trigger``'s content and has the browser save it."""
+    t = app.ctrl.trigger_name(trigger)
+    return f"trigger('{t}').then((data) => data && utils.download('{name}', data, '{mime}'))"
