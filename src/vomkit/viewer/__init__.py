@@ -9,11 +9,18 @@ GUI library and are tested without a browser:
 - :mod:`vomkit.viewer.display`: what the viewport shows (final image, color map, depth map,
   VOM average depth);
 - :mod:`vomkit.viewer.worker`: the render thread (latest request wins, kept buffers re-shaded
-  without re-casting, reduced resolution while dragging).
+  without re-casting, reduced level of detail while dragging);
 - :mod:`vomkit.viewer.values`: the type checks every value from the page passes;
 - :mod:`vomkit.viewer.access`: who may connect (Host and Origin checks, the token beyond
   loopback; SECURITY.md);
-- :mod:`vomkit.viewer.saving`: "save" writes plain file names into one output folder.
+- :mod:`vomkit.viewer.saving`: "save" writes plain file names into one output folder;
+- :mod:`vomkit.viewer.orientation`: the patient-direction letters at the picture's edges and
+  the six axis views;
+- :mod:`vomkit.viewer.curve`: the opacity curve editor's model (points, histogram);
+- :mod:`vomkit.viewer.exports`: save and download (PNG, scene, snapshot);
+- :mod:`vomkit.viewer.area`: frames to bytes, trame-rca's remote area;
+- :mod:`vomkit.viewer.widgets` and ``web/``: the page's building blocks and its own Vue
+  components.
 
 :mod:`vomkit.viewer.app` is the trame layer; it is imported only by :func:`run_viewer`, so the
 rest of vomkit works without the ``viewer`` extra installed.

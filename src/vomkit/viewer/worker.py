@@ -150,7 +150,7 @@ class RenderWorker:
         encode: Encoder | None = None,
         backend: str = "numba",
         refine_delay_s: float = 0.15,
-        interactive_budget_s: float = 0.07,
+        interactive_budget_s: float = 0.04,
         keep: int = 3,
     ):
         self.volume = volume
