@@ -87,7 +87,7 @@ SCENE_ARGS = [
     "--vicinity-color", "1,0.9,0.9", "--occlusion", "hbao", "--occlusion-size-mm", "12",
     "--halo-size", "9", "--halo-weight", "2", "--halo-color", "0.2,0,0", "--halo-mode",
     "additive", "--halo-structures", "2,3", "--vicinity-structures", "1,2,3",
-    "--structure-color", "2:1,0,0", "--backend", "cpu",
+    "--structure-color", "2:1,0,0", "--backend", "cpu", "--crop", "-900,900,-900,900,-900,900",
 ]  # fmt: skip
 
 
