@@ -118,7 +118,8 @@ def test_render_writes_an_rgb_png_of_the_requested_size(tmp_path, capsys):
     assert image.shape == (48, 64, 3) and image.dtype == np.uint8
     assert image.min() < 128 and image.max() == 255, "a head on a white background"
     captured = capsys.readouterr()
-    assert captured.err == ""
+    # stderr holds nothing but, on a machine that has not compiled the kernels, their notices
+    assert [line for line in captured.err.splitlines() if " for first use " not in line] == []
     assert captured.out.count("\n") == 1 and "out.png" in captured.out and "64x48" in captured.out
     assert [p.name for p in tmp_path.iterdir()] == ["out.png"], "no stray temporary file"
 
