@@ -225,7 +225,7 @@ AXIS_LETTERS = {  # left, right, top, bottom of the picture, as test_viewer_feat
     "posterior": "L R S I",
     "left": "A P S I",
     "right": "P A S I",
-    "superior": "R L P A",
+    "superior": "L R A P",
     "inferior": "R L A P",
 }
 

@@ -230,14 +230,14 @@ def test_coarse_scene_doubles_the_ray_step_within_range():
 # -- orientation letters ----------------------------------------------------------------------
 
 #: What a radiologist reads at the picture's edges (left, right, top, bottom) looking from
-#: each side of the patient, with this camera's up vectors (superior up, except looking
-#: from above / below, where the up vector is posterior / anterior).
+#: each side of the patient, with 3D Slicer's up vectors (superior up, except looking from
+#: above or below, where the up vector is anterior).
 AXIS_LETTERS = {
     "anterior": ("R", "L", "S", "I"),  # facing the patient: their right on our left
     "posterior": ("L", "R", "S", "I"),
     "left": ("A", "P", "S", "I"),  # their left side: the nose points to our left
     "right": ("P", "A", "S", "I"),
-    "superior": ("R", "L", "P", "A"),
+    "superior": ("L", "R", "A", "P"),  # from above: their right on our right
     "inferior": ("R", "L", "A", "P"),
 }
 

@@ -26,13 +26,16 @@ AXIS_LETTERS = (("L", "R"), ("P", "A"), ("I", "S"))
 LEAN = math.sin(math.radians(22.5))
 
 #: The six axis views: name -> (azimuth, elevation) of the camera looking *from* that side
-#: (anterior: the base view, facing the patient).
+#: (anterior: the base view, facing the patient), with 3D Slicer's up vectors (its 3D view's
+#: axis buttons): superior up from the four sides, anterior up from above and from below.
+#: So the superior view shows the patient's right on the picture's right (L R A P at the
+#: left, right, top and bottom edges) and the inferior view on its left (R L A P).
 AXIS_VIEWS = {
     "anterior": (0.0, 0.0),
     "posterior": (180.0, 0.0),
     "left": (90.0, 0.0),
     "right": (-90.0, 0.0),
-    "superior": (0.0, 90.0),
+    "superior": (180.0, 90.0),
     "inferior": (0.0, -90.0),
 }
 
