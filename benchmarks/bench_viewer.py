@@ -7,20 +7,26 @@ Two ways to measure, on the built-in phantom or a scan (``--scan``, e.g. ct-head
   ready to push (JPEG at the reduced level of detail, PNG at full quality). No trame
   needed. The drag is measured twice in the same run: with the interactive level of detail
   (what the viewer does) and with every frame at full quality, and their ratio is given.
-- ``--browser``: the whole loop through a real ``vomkit view`` in a subprocess driven by
-  headless Chromium (Debian's ``chromium`` + the ``playwright`` package): from the mouse
-  event in the page to the frame the server pushed, and frames decoded by the page per
-  second while dragging.
+  ``--refine-delays 0.15,0.08`` repeats the level-of-detail drag once per refinement delay
+  (the idle time before the full-quality frame starts), in the same run.
+- ``--browser``: the whole loop through a real ``vomkit view`` (``--size`` square frames)
+  in a subprocess driven by headless Chromium (Debian's ``chromium`` + the ``playwright``
+  package): from the mouse event in the page to the frame the server pushed, and the
+  frames per second the page shows (images decoded) during a scripted drag, once with the
+  level of detail and once with it switched off in the page (every frame at full quality),
+  and their ratio.
 
 JIT compile / kernel-cache load time is reported apart from the steady-state numbers.
 
-    python benchmarks/bench_viewer.py [--browser] [--scan FILE] [--size 512] [--json out.json]
+    python benchmarks/bench_viewer.py [--browser] [--scan FILE] [--preset NAME] [--shift HU]
+        [--size 512] [--refine-delays 0.15,0.08] [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import sys
@@ -92,20 +98,31 @@ def _drag(worker, out, ui, base, items, volume, size, drag_s, interactive: bool)
         "fps": len(dragged) / span,
         "frame_latency_ms": _stats(lat) if lat else None,
         "scale": sorted({round(r.scale, 3) for r in dragged}),
+        "full frames during the drag": sum(not r.reduced for r in dragged),
+        "last_move_to_refine_start_ms": (done[0].started - t_last) * 1000 if done else None,
         "last_move_to_full_frame_ms": (done[0].finished - t_last) * 1000 if done else None,
     }
 
 
-def bench_server(size: int, repeats: int, drag_s: float, scan: str | None = None) -> dict:
+def bench_server(
+    size: int,
+    repeats: int,
+    drag_s: float,
+    scan: str | None = None,
+    tf: str = "auto",
+    shift: float = 0.0,
+    refine_delays: tuple[float, ...] = (),
+) -> dict:
     from vomkit.viewer.area import encode_frame  # PIL only
 
     volume = vomkit.load(scan) if scan else vomkit.sample()
     items = structure_items(volume)
-    base = Scene(size=(size, size))
+    base = Scene(size=(size, size), transfer_function=tf, shift=shift)
     ui = ui_from_scene(base, items)
     out = _Results()
     worker = RenderWorker(volume, out, encode=encode_frame).start()
     res: dict = {"mode": "server", "size": size, "volume": volume.source}
+    res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
         t0 = time.perf_counter()
         worker.submit(base)
@@ -137,18 +154,67 @@ def bench_server(size: int, repeats: int, drag_s: float, scan: str | None = None
         res["drag (level of detail)"] = lod
         res["drag (every frame full quality)"] = full
         res["drag fps ratio, level of detail / full"] = lod["fps"] / max(full["fps"], 1e-9)
+        for delay in refine_delays:
+            worker.refine_delay_s = delay
+            run = _drag(worker, out, ui, base, items, volume, size, drag_s, True)
+            res[f"drag (level of detail, refine delay {delay * 1000:.0f} ms)"] = run
+        res["load average (1, 5, 15 min) at end"] = [round(x, 2) for x in os.getloadavg()]
     finally:
         worker.close()
     return res
 
 
-def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
+def _browser_drag(page, frames, wait_settled, drag_s: float) -> dict:
+    """A scripted drag across the picture (mouse moves every 16 ms, the button held), then
+    the release: frames pushed by the server and shown by the page (images decoded) per
+    second, and the time from the release to the settled full-quality frame."""
+    page.evaluate(
+        "window.__loads = 0; document.querySelectorAll('.vk-area img')"
+        ".forEach(i => i.onload = () => window.__loads++)"
+    )
+    box = page.locator(".vk-area").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    n0 = frames()[0]
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.evaluate("window.__loads = 0")
+    t0, k = time.perf_counter(), 0
+    while time.perf_counter() - t0 < drag_s:
+        k += 1
+        page.mouse.move(cx + 150 * ((k % 60) / 60 - 0.5), cy + 20 * ((k % 10) / 10))
+        page.wait_for_timeout(16)
+    span = time.perf_counter() - t0
+    pushed, shown = frames()[0] - n0, page.evaluate("window.__loads")
+    t_up = time.perf_counter()
+    page.mouse.up()
+    refine_ms = (wait_settled(frames()[0]) - t_up) * 1000
+    return {
+        "pushed_fps": pushed / span,
+        "shown_fps": shown / span,
+        "release_to_full_frame_ms": refine_ms,
+    }
+
+
+def bench_browser(
+    size: int,
+    repeats: int,
+    drag_s: float,
+    scan: str | None = None,
+    tf: str = "auto",
+    shift: float = 0.0,
+) -> dict:
     from playwright.sync_api import sync_playwright
 
     folder = Path(tempfile.mkdtemp(prefix="vomkit-bench-"))
-    res: dict = {"mode": "browser", "size": size}
+    volume = str(Path(scan).resolve()) if scan else "vomkit:phantom"
+    args = ["--preset", tf, "--shift", str(shift)] if tf != "auto" or shift else []
+    res: dict = {"mode": "browser", "size": size, "volume": volume}
+    res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
-        with serving(folder, size) as url, sync_playwright() as p:
+        with (
+            serving(folder, size, timeout_s=120, args=args, volume=volume) as url,
+            sync_playwright() as p,
+        ):
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 1100})
             page.goto(url)
@@ -166,7 +232,11 @@ def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
                     time.sleep(0.005)
                 raise TimeoutError(f"no settled frame after {before}: {frames()}")
 
-            wait_settled(0)
+            t = time.perf_counter()
+            wait_settled(0, timeout=180)
+            res["page load to first settled frame_ms (JIT/cache load included)"] = (
+                time.perf_counter() - t
+            ) * 1000
             page.locator(".vk-halo-size .v-slider-track").scroll_into_view_if_needed()
             track = page.locator(".vk-halo-size .v-slider-track").bounding_box()
             ms = []
@@ -178,30 +248,18 @@ def bench_browser(size: int, repeats: int, drag_s: float) -> dict:
                 ms.append((wait_settled(n) - t) * 1000)
             res["halo_size slider (click -> frame pushed)"] = _stats(ms)
 
-            page.evaluate(
-                "window.__loads = 0; document.querySelectorAll('.vk-area img')"
-                ".forEach(i => i.addEventListener('load', () => window.__loads++))"
+            lod = _browser_drag(page, frames, wait_settled, drag_s)
+            switch = page.locator(".vk-level-of-detail input")
+            switch.scroll_into_view_if_needed()
+            switch.click()  # off: every frame at full quality
+            page.wait_for_timeout(300)
+            full = _browser_drag(page, frames, wait_settled, drag_s)
+            res["drag (level of detail)"] = lod
+            res["drag (every frame full quality)"] = full
+            res["shown fps ratio, level of detail / full"] = lod["shown_fps"] / max(
+                full["shown_fps"], 1e-9
             )
-            box = page.locator(".vk-area").bounding_box()
-            cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-            n0 = frames()[0]
-            page.mouse.move(cx, cy)
-            page.mouse.down()
-            t0, k = time.perf_counter(), 0
-            while time.perf_counter() - t0 < drag_s:
-                k += 1
-                page.mouse.move(cx + 150 * ((k % 60) / 60 - 0.5), cy + 20 * ((k % 10) / 10))
-                page.wait_for_timeout(16)
-            span = time.perf_counter() - t0
-            pushed, decoded = frames()[0] - n0, page.evaluate("window.__loads")
-            t_up = time.perf_counter()
-            page.mouse.up()
-            refine_ms = (wait_settled(frames()[0]) - t_up) * 1000
-            res["drag"] = {
-                "pushed_fps": pushed / span,
-                "decoded_fps": decoded / span,
-                "release_to_full_frame_ms": refine_ms,
-            }
+            res["load average (1, 5, 15 min) at end"] = [round(x, 2) for x in os.getloadavg()]
             browser.close()
     finally:
         shutil.rmtree(folder, ignore_errors=True)
@@ -231,13 +289,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=int, default=512, help="viewport edge in pixels (512)")
     ap.add_argument("--repeats", type=int, default=20, help="slider moves to time (20)")
     ap.add_argument("--drag-seconds", type=float, default=3.0, help="drag duration (3 s)")
-    ap.add_argument("--scan", metavar="FILE", help="a scan instead of the phantom (server mode)")
+    ap.add_argument("--scan", metavar="FILE", help="a scan instead of the phantom")
+    ap.add_argument("--preset", default="auto", help="transfer function (auto)")
+    ap.add_argument("--shift", type=float, default=0.0, help="transfer-function shift (0)")
+    ap.add_argument(
+        "--refine-delays", metavar="S,S", default="",
+        help="server mode: repeat the level-of-detail drag with each refinement delay (s)",
+    )  # fmt: skip
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = ap.parse_args(argv)
+    scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift}
     if args.browser:
-        res = bench_browser(args.size, args.repeats, args.drag_seconds)
+        res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene)
     else:
-        res = bench_server(args.size, args.repeats, args.drag_seconds, args.scan)
+        delays = tuple(float(d) for d in args.refine_delays.split(",") if d.strip())
+        res = bench_server(args.size, args.repeats, args.drag_seconds, **scene,
+                           refine_delays=delays)  # fmt: skip
     print(_table(res))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")

@@ -1,8 +1,8 @@
 """``vomkit view`` as users of 3D Slicer and VolView know it, end to end in headless Chromium:
 render's options on the command line, typed slider values, a picture that fits the window
 (and the screen's pixel ratio), level of detail while dragging with a still frame equal to
-``vomkit render``'s, the orientation letters of the six axis views, an edited opacity curve
-and a snapshot, each checked against ``vomkit render``.
+``vomkit render``'s, the orientation letters of the six axis views, an edited opacity curve,
+a snapshot and the crop box, each checked against ``vomkit render``.
 
 One server on 127.0.0.1 for the module, on the phantom, frames fitted to a small window so
 that numba and the browser share two cores; stopped at the end of the module. Skips as
@@ -23,9 +23,12 @@ from test_viewer_e2e import HARMLESS_CONSOLE, START_TIMEOUT_S, STEP_TIMEOUT_S, p
 
 from vomkit.viewer.headless import serving
 
+#: A crop box (world mm) that cuts the phantom's right side off (its extent is +-111.3 mm).
+CROP = "-111,60,-111,111,-111,111"
 #: Render's options given to view: they must reach the first frame.
 VIEW_ARGS = ["--azimuth", "30", "--elevation", "10", "--halo-size", "7", "--shift", "40",
-             "--vicinity-factor", "5", "--background", "0.9,0.95,1"]  # fmt: skip
+             "--vicinity-factor", "5", "--background", "0.9,0.95,1",
+             "--crop", CROP]  # fmt: skip
 WINDOW = {"width": 900, "height": 620}
 
 
@@ -290,3 +293,60 @@ def test_snapshot_at_a_chosen_size_leaves_the_view_alone(page, server):
     scene = load_scene(Path(server["folder"] / "vomkit-view.json"))
     expected = vomkit.render(data.load("phantom"), snapshot_scene(scene, 320)).image
     assert np.array_equal(snap, to_uint8(expected))
+
+
+def test_a_crop_slider_changes_the_picture_and_the_saved_scene_renders_the_same(
+    page, server, tmp_path
+):
+    # view --crop reached the first frame (compared with render in the first test): the
+    # sliders show it
+    assert page.locator(".vk-crop-x-high-value input").input_value() == "60.0"
+    assert page.locator(".vk-crop-x-low-value input").input_value() == "-111.0"
+    page.evaluate(
+        "window.__sizes = []; document.querySelectorAll('.vk-area img').forEach(i => "
+        "i.addEventListener('load', () => window.__sizes.push([i.naturalWidth, i.naturalHeight])))"
+    )
+    full = frame_size(page)
+    track = page.locator(".vk-crop-z .v-slider-track")
+    track.scroll_into_view_if_needed()
+    thumb = page.locator(".vk-crop-z .v-slider-thumb").first.bounding_box()
+    width = track.bounding_box()["width"]
+    before, n = shown_frame(page), frames(page)[0]
+    x, y = thumb["x"] + thumb["width"] / 2, thumb["y"] + thumb["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for k in range(8):  # the low end of z (inferior) moves up: the bottom is cut away
+        page.mouse.move(x + width * 0.05 * (k + 1), y)
+        page.wait_for_timeout(60)
+    page.mouse.up()
+    settle(page, n)
+    sizes = page.evaluate("window.__sizes")
+    assert any(w < full[0] and h < full[1] for w, h in sizes), sizes  # reduced while dragging
+    assert np.abs(shown_frame(page).astype(int) - before).mean() > 0.3
+    scene = save_scene(page, server)
+    crop = scene["crop"]
+    low_z = float(page.locator(".vk-crop-z-low-value input").input_value())
+    assert crop[:5] == [-111.0, 60.0, -111.0, 111.0, crop[4]] and crop[5] == 111.0
+    assert crop[4] == pytest.approx(low_z, abs=0.05) and crop[4] > -60.0
+    cli = cli_render(["--scene", str(server["folder"] / "vomkit-view.json")], tmp_path / "d.png")
+    assert np.array_equal(shown_frame(page), cli)
+    # a typed low end above the high end is refused in the page
+    n = frames(page)[0]
+    field = page.locator(".vk-crop-x-low-value input")
+    field.fill("70")
+    field.press("Enter")
+    page.wait_for_selector(".vk-crop-x-low-value.vk-number-refused")
+    assert "70 is not in [-111.5, 60]" in page.locator(".vk-crop-x-low-value").inner_text()
+    page.wait_for_timeout(300)
+    assert frames(page)[0] == n and field.input_value() == "-111.0"
+    # reset crop: each slider at its two ends, nothing cropped
+    page.locator(".vk-reset-crop").click()
+    settle(page, n)
+    assert page.locator(".vk-crop-x-high-value input").input_value() == "111.5"
+    saved = server["folder"] / "vomkit-view.json"
+    saved.unlink()  # the message of the last save is still shown: wait for the file
+    page.locator(".vk-save-scene").click()
+    deadline = time.monotonic() + STEP_TIMEOUT_S
+    while not saved.exists() and time.monotonic() < deadline:
+        page.wait_for_timeout(50)
+    assert json.loads(saved.read_text())["crop"] is None

@@ -11,7 +11,10 @@ remote-controlled area (:mod:`~vomkit.viewer.area`, where trame-rca's pitfalls a
 - While the camera is dragged, a slider's thumb or a curve point is moved (state
   ``dragging``), frames are requested at a reduced level of detail; the full-quality frame
   follows when the motion stops.
+  "level of detail" off renders every frame at full quality.
 - The orientation letters (:mod:`~vomkit.viewer.orientation`) follow every camera change.
+- The crop box: three range sliders (:mod:`~vomkit.viewer.cropping`) over the volume's
+  extent, starting from the scene's crop; "reset crop" crops nothing.
 
 Access: every HTTP request and the WebSocket upgrade pass :mod:`~vomkit.viewer.access`
 (Host, Origin, token) first; "save" writes only plain file names into the output folder
@@ -31,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from ..crop import crop_bounds
 from ..errors import ParameterError, VomkitError
 from ..jit import compile_notices
 from ..scene import Scene
@@ -38,6 +42,7 @@ from ..transfer import looks_like_hu
 from ..volume import Volume
 from .access import TOKEN_PARAM, exposure_warning, is_loopback, make_policy, mount
 from .area import encode_frame, encode_jpeg, make_adapter
+from .cropping import crop_sliders
 from .curve import histogram
 from .exports import DOWNLOAD_PNG, DOWNLOAD_SCENE, DOWNLOAD_SNAPSHOT, Exports
 from .interaction import CameraController, check_event
@@ -62,6 +67,7 @@ from .state import (
     ui_from_scene,
     viewport_items,
 )
+from .values import flag
 from .worker import RenderResult, RenderWorker
 
 
@@ -126,10 +132,12 @@ class ViewerApp(Exports):
         self.transfer_functions = resolved_transfer_functions(self.base, volume.data)
         self.ranges = slider_ranges(self.base)
         self.shift_unit = shift_unit(looks_like_hu(volume.data))
+        self.crop_sliders = crop_sliders(crop_bounds(volume), self.base.crop)
 
         ui = ui_from_scene(
-            self.base, self.structures, fit=fit, transfer_functions=self.transfer_functions
-        )
+            self.base, self.structures, fit=fit, transfer_functions=self.transfer_functions,
+            crop=self.crop_sliders,
+        )  # fmt: skip
         self.ui_keys = tuple(ui)
         self._preset = ui["preset"]
         self.state.update(ui)
@@ -161,6 +169,8 @@ class ViewerApp(Exports):
                 "tf_shift": self.transfer_functions[self._preset].shift,
                 "curve_histogram": histogram(volume),
                 "curve_edited": False,
+                "crop_ranges": self.crop_sliders.state(),
+                "level_of_detail": True,
             }
         )
         self._good_ui = dict(ui)  # the last UI state that made a valid scene
@@ -196,7 +206,7 @@ class ViewerApp(Exports):
         """The scene ``ui`` shows with the current camera and area; ParameterError."""
         return scene_from_ui(
             ui, self.base, self.structures, camera=self.camera, fitted=self.fitted_size(),
-            transfer_functions=self.transfer_functions,
+            transfer_functions=self.transfer_functions, crop=self.crop_sliders,
         )  # fmt: skip
 
     def current_scene(self) -> Scene:
@@ -206,11 +216,16 @@ class ViewerApp(Exports):
         """Whether the page says a slider thumb or a curve point is being moved."""
         return self.state.dragging is True
 
+    def level_of_detail(self) -> bool:
+        """Whether frames are reduced while moving (the page's switch, a boolean)."""
+        return flag({"level_of_detail": self.state.level_of_detail}, "level_of_detail")
+
     def request(self, *, interactive: bool = False) -> None:
         ui = self.ui()
         try:
             scene = self.scene_for(ui)
             display = check_display(self.state.display)
+            interactive = interactive and self.level_of_detail()
         except VomkitError as e:
             self.state.error = str(e)
             self._revert(ui)
@@ -263,6 +278,10 @@ class ViewerApp(Exports):
         tf = self.transfer_functions.get(self.state.preset)
         if tf is not None:
             self.state.opacity_points = _points(tf)
+
+    def reset_crop(self) -> None:
+        """Crop nothing: each crop slider back to its two ends."""
+        self.state.update(self.crop_sliders.full())
 
     # -- the picture area --------------------------------------------------------------------
 

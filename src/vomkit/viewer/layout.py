@@ -8,6 +8,7 @@ letters sit at its edges, the six axis-view buttons above it.
 
 from __future__ import annotations
 
+from .cropping import CROP_KEYS, CROP_LABELS
 from .exports import (
     DOWNLOAD_PNG,
     DOWNLOAD_SCENE,
@@ -17,7 +18,15 @@ from .exports import (
 )
 from .orientation import AXIS_VIEWS
 from .state import FIT, SLIDER_UNITS
-from .widgets import color_button, curve_editor, download_click, enable, file_row, slider
+from .widgets import (
+    color_button,
+    curve_editor,
+    download_click,
+    enable,
+    file_row,
+    range_slider,
+    slider,
+)
 
 AREA_NAME = "vomkit_view"
 EVENT_THROTTLE_MS = 10
@@ -64,7 +73,7 @@ def build_layout(app) -> None:
             with v3.VExpansionPanels(
                 multiple=True,
                 variant="accordion",
-                v_model=("panels", ["p0", "p1", "p2", "p3", "p4"]),
+                v_model=("panels", ["p0", "p1", "p2", "p3", "p4", "p5"]),
             ):
                 with v3.VExpansionPanel(value="p0", title="Transfer function and ray casting"):
                     with v3.VExpansionPanelText():
@@ -140,6 +149,9 @@ def build_layout(app) -> None:
                 with v3.VExpansionPanel(value="p3", title="Structures"):
                     with v3.VExpansionPanelText():
                         _structures_panel(app, html, v3, color_button)
+                with v3.VExpansionPanel(value="p5", title="Crop box (world mm)"):
+                    with v3.VExpansionPanelText():
+                        _crop_panel(app, v3)
                 with v3.VExpansionPanel(value="p4", title="View and saving"):
                     with v3.VExpansionPanelText():
                         _view_panel(app, html, v3)
@@ -178,6 +190,19 @@ def _curve_panel(app, html, v3) -> None:
         )
 
 
+def _crop_panel(app, v3) -> None:
+    """A range slider per world axis (RAS mm): outside the box, space is empty."""
+    for key in CROP_KEYS:
+        range_slider(key, CROP_LABELS[key], f"crop_ranges.{key}", "mm")
+    v3.VBtn(
+        "reset crop",
+        click=app.reset_crop,
+        size="x-small",
+        variant="outlined",
+        classes="vk-reset-crop mt-1",
+    )
+
+
 def _view_panel(app, html, v3) -> None:
     v3.VSelect(
         v_model=("viewport",),
@@ -195,6 +220,14 @@ def _view_panel(app, html, v3) -> None:
         hide_details=True,
         disabled=(f"viewport !== '{FIT}'",),
         classes="vk-pixel-ratio-cap mb-2",
+    )
+    v3.VSwitch(
+        v_model=("level_of_detail",),
+        label="level of detail (reduced frames while moving)",
+        density="compact",
+        hide_details=True,
+        color="primary",
+        classes="vk-level-of-detail",
     )
     v3.VSelect(
         v_model=("display",),

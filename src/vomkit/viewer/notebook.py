@@ -197,13 +197,16 @@ class Viewer:
 
 def _set_scene(app, scene: Scene) -> None:
     """Move every control of ``app`` to ``scene`` (on the server's loop) and render it."""
+    from .cropping import crop_sliders
     from .state import tf_items, ui_from_scene
 
-    ui = ui_from_scene(scene, app.structures)
+    app.crop_sliders = crop_sliders(app.crop_sliders.extent, scene.crop)
+    ui = ui_from_scene(scene, app.structures, crop=app.crop_sliders)
     app.base = scene
     app.camera = app.home_camera = scene.camera
     with app.state:
         app.state.tf_items = tf_items(scene)
+        app.state.crop_ranges = app.crop_sliders.state()
         app.state.update(ui)
         app.state.camera_text = app._camera_text()
     app.request()

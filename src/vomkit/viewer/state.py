@@ -26,6 +26,7 @@ from ..params import HALO_MODES, Color, HaloParams, VicinityParams, parse_color
 from ..scene import Scene
 from ..transfer import TransferFunction, preset, preset_names
 from ..volume import Volume
+from .cropping import CropSliders, crop_from_ui, crop_ui
 from .curve import check_points, edited
 from .values import bounded, choice, flag, number, required, shown, whole
 
@@ -213,12 +214,14 @@ def ui_from_scene(
     *,
     fit: bool = False,
     transfer_functions: Mapping[str, TransferFunction] | None = None,
+    crop: CropSliders | None = None,
 ) -> dict[str, Any]:
     """The UI state that shows ``scene``: widget key -> JSON value. ``fit``: the frame fits
     the window (``viewport`` is :data:`FIT`); ``transfer_functions``: each transfer-function
     item resolved for the volume (:func:`resolved_transfer_functions`), whose opacity points
     the curve editor shows (without it, only a scene's own transfer function shows its
-    points)."""
+    points); ``crop``: the volume's crop sliders (:mod:`~vomkit.viewer.cropping`), whose
+    ends show a scene without a crop."""
     tf = scene.transfer_function
     chosen = CUSTOM_TF if isinstance(tf, TransferFunction) else str(tf)
     shown_tf = (transfer_functions or {}).get(chosen)
@@ -246,6 +249,7 @@ def ui_from_scene(
         "viewport": FIT if fit else _viewport(scene.size),
         "pixel_ratio_cap": DEFAULT_PIXEL_RATIO_CAP,
         "display": "final",
+        **crop_ui(scene.crop, crop),
     }
     for s in structures:
         ui[s.halo_key] = _checked(scene.halo.structures, s.id)
@@ -368,6 +372,7 @@ def scene_from_ui(
     camera=None,
     fitted: tuple[int, int] | None = None,
     transfer_functions: Mapping[str, TransferFunction] | None = None,
+    crop: CropSliders | None = None,
 ) -> Scene:
     """The scene the UI state shows. ``base`` supplies what the UI does not edit (paths, the
     transfer function when ``preset`` is ``custom``, ray-casting and shading details), and
@@ -375,7 +380,8 @@ def scene_from_ui(
     of a ``viewport`` of :data:`FIT` (:func:`frame_size`). An ``opacity_points`` list that
     differs from the chosen transfer function's makes an edited copy of it
     (:func:`~vomkit.viewer.curve.edited`); ``transfer_functions`` gives each item resolved
-    for the volume (needed to edit ``auto``'s curve).
+    for the volume (needed to edit ``auto``'s curve). The crop box is read from its three
+    pairs (:func:`~vomkit.viewer.cropping.crop_from_ui`, within ``crop``'s slider ranges).
 
     ``ui`` comes from the browser and is not trusted: every value is checked for its type
     (:mod:`~vomkit.viewer.values`), then for its range by the parameters' dataclasses, as
@@ -455,6 +461,7 @@ def scene_from_ui(
         vicinity=vicinity,
         halo=halo,
         background=_kept_color(required(ui, "background"), "background", base.background),
+        crop=crop_from_ui(ui, crop),
     )
 
 

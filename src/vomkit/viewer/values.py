@@ -84,3 +84,18 @@ def shown(value: Any, limit: int = 60) -> str:
     """A value in an error message: its repr, cut to one short line."""
     text = repr(value).replace("\n", " ")
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def ordered_pair(
+    ui: Mapping[str, Any], key: str, lo: float = -math.inf, hi: float = math.inf
+) -> tuple[float, float]:
+    """A range slider's two ends ``[low, high]``: finite numbers in [lo, hi], the low one
+    below the high one (a pair out of order, or two equal ends, is refused)."""
+    value = required(ui, key)
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ParameterError(f"{key} must be two numbers [low, high], got {shown(value)}")
+    low = bounded(number({key: value[0]}, key), key, lo, hi)
+    high = bounded(number({key: value[1]}, key), key, lo, hi)
+    if not low < high:
+        raise ParameterError(f"{key}: the low end {low:g} must be below the high end {high:g}")
+    return low, high

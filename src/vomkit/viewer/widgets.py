@@ -54,12 +54,14 @@ def slider(key: str, label: str, bounds: tuple[float, float, float], unit: str =
             number(key, bounds, unit)
 
 
-def number(key: str, bounds: tuple[float, float, float], unit: str):
+def number(key: str, bounds: tuple, unit: str, *, model=None, update=None, name=None):
     """``<vk-number>`` for the state key ``key``: typed numbers in ``bounds`` (min, max,
-    step) are committed, others refused in the page."""
+    step; each a number or a JavaScript expression) are committed, others refused in the
+    page. ``model`` and ``update``: the expression shown and the assignment made (one end
+    of a pair); ``name``: the CSS class ``vk-<name>-value`` (``key``'s by default)."""
     from trame_client.widgets.core import AbstractElement
 
-    lo, hi, step = bounds
+    lo, hi, step = (v if isinstance(v, str) else repr(v) for v in bounds)
 
     class Number(AbstractElement):
         def __init__(self, **kwargs):
@@ -68,14 +70,45 @@ def number(key: str, bounds: tuple[float, float, float], unit: str):
             self._event_names += [("update_modelValue", "update:modelValue")]
 
     return Number(
-        model_value=(key,),
-        min=(repr(lo),),
-        max=(repr(hi),),
-        step=(repr(step),),
+        model_value=(model or key,),
+        min=(lo,),
+        max=(hi,),
+        step=(step,),
         unit=unit,
-        update_modelValue=f"{key} = $event",
-        classes=f"vk-{css_name(key)}-value",
+        update_modelValue=update or f"{key} = $event",
+        classes=f"vk-{css_name(name or key)}-value",
     )
+
+
+def range_slider(key: str, label: str, ranges: str, unit: str = ""):
+    """A range slider for the pair ``[low, high]`` of the state key ``key`` over
+    ``ranges`` (a JavaScript expression of [min, max, step]), its thumbs kept in order,
+    with both ends as typed numbers (a low end above the high end, or a high end below the
+    low end, is refused in the page; the server checks the pair again). Moving a thumb
+    marks the state ``dragging``, as :func:`slider` does."""
+    from trame.widgets import html
+    from trame.widgets import vuetify3 as v3
+
+    name = css_name(key)
+    lo, hi, step = f"{ranges}[0]", f"{ranges}[1]", f"{ranges}[2]"
+    html.Div(label, classes=f"text-caption text-medium-emphasis mt-1 vk-{name}-label")
+    with v3.VRangeSlider(
+        v_model=(key,),
+        min=(lo,),
+        max=(hi,),
+        step=(step,),
+        hide_details=True,
+        density="compact",
+        classes=f"vk-{name} mb-1",
+        start="dragging = true",
+        end="dragging = false",
+    ):
+        with v3.Template(v_slot_prepend=True):
+            number(key, (lo, f"{key}[1]", step), "", model=f"{key}[0]",
+                   update=f"{key} = [$event, {key}[1]]", name=f"{key}_low")  # fmt: skip
+        with v3.Template(v_slot_append=True):
+            number(key, (f"{key}[0]", hi, step), unit, model=f"{key}[1]",
+                   update=f"{key} = [{key}[0], $event]", name=f"{key}_high")  # fmt: skip
 
 
 def curve_editor(**kwargs):

@@ -18,8 +18,9 @@ being rendered replaces any request still waiting.
   frame converts it), and :data:`INTERACTIVE_SAMPLING` times the ray step (opacity is
   corrected for the step, so the picture keeps its density). A change that only re-shades
   kept buffers stays at full resolution: it casts no ray. When no newer request has come
-  ``refine_delay_s`` later, the same view is rendered again at full quality; that frame is
-  the one ``vomkit render`` makes of the same scene.
+  ``refine_delay_s`` (:data:`REFINE_DELAY_S`) after a reduced frame, the same view is
+  rendered again at full quality; that frame is the one ``vomkit render`` makes of the
+  same scene.
 
 The kernels release the GIL (``nogil``), so the server's event loop stays responsive.
 """
@@ -48,6 +49,11 @@ INTERACTIVE_SCALES = (1.0, 1 / 2, 1 / 3, 1 / 4, 1 / 6, 1 / 8)
 #: The ray step of an interactive frame, times the scene's (at most the largest step).
 INTERACTIVE_SAMPLING = 2.0
 MAX_SAMPLE_DISTANCE = 4.0
+
+#: Seconds without a newer request after a reduced frame before the full-quality frame of
+#: the same view starts (a drag sends a move every 10 to 20 ms, so a steady drag never
+#: waits this long; benchmarks/bench_viewer.py --refine-delays measures it).
+REFINE_DELAY_S = 0.08
 
 #: ``encode(image, reduced)`` -> the bytes pushed to the page and their description.
 Encoder = Callable[[np.ndarray, bool], tuple[bytes, dict]]
@@ -123,6 +129,7 @@ class RenderResult:
         raycast_s, vom_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
         payload, meta: the encoded image and its description, when an encoder was given.
         error: a message instead of a frame when rendering failed.
+        started, finished: ``time.perf_counter()`` when its rendering began and ended.
     """
 
     request: RenderRequest
@@ -136,6 +143,7 @@ class RenderResult:
     payload: bytes | None = None
     meta: dict | None = None
     error: str | None = None
+    started: float = 0.0
     finished: float = field(default_factory=time.perf_counter)
 
 
@@ -149,7 +157,7 @@ class RenderWorker:
         *,
         encode: Encoder | None = None,
         backend: str = "numba",
-        refine_delay_s: float = 0.15,
+        refine_delay_s: float = REFINE_DELAY_S,
         interactive_budget_s: float = 0.04,
         keep: int = 3,
     ):
@@ -283,6 +291,7 @@ class RenderWorker:
         return scaled_scene(coarse, scale), scale
 
     def _render(self, req: RenderRequest, *, encode: bool, keep: bool = True) -> RenderResult:
+        started = time.perf_counter()
         try:
             with self._render_lock:
                 scene, scale = self._detail(req)
@@ -300,7 +309,7 @@ class RenderWorker:
                 image = to_uint8(shown)
                 vom_s = time.perf_counter() - t1
         except Exception as e:  # noqa: BLE001 - reported in the UI, the viewer goes on
-            return RenderResult(request=req, error=f"{e.__class__.__name__}: {e}")
+            return RenderResult(request=req, error=f"{e.__class__.__name__}: {e}", started=started)
         payload = meta = None
         encode_s = 0.0
         if encode and self.encode is not None:
@@ -319,4 +328,5 @@ class RenderWorker:
             encode_s=encode_s,
             payload=payload,
             meta=meta,
+            started=started,
         )
