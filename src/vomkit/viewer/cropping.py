@@ -23,7 +23,7 @@ from .values import ordered_pair, required
 CROP_KEYS = ("crop_x", "crop_y", "crop_z")
 #: The slider labels: each world axis with the patient directions at its ends (RAS+).
 CROP_LABELS = {
-    "crop_x": "x: right to left (R+)",
+    "crop_x": "x: left to right (R+)",
     "crop_y": "y: posterior to anterior (A+)",
     "crop_z": "z: inferior to superior (S+)",
 }
