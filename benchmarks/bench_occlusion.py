@@ -2,9 +2,10 @@
 
     python benchmarks/bench_occlusion.py [--size 256] [--radii 8,20] [--write-readme]
 
-Runs ``vomkit.study.compare`` over the real scans in ``../shared/data`` (ct-head with
-ct-bone and ``--shift 1024``, ct-foot with ``auto``, cta-aorta with ct-vessels) and the built-in
-phantom, at each radius: Pearson r and Spearman rho against the ground truth over foreground
+Runs ``vomkit.study.compare`` over every real scan in ``../shared/data`` that shows a surface
+(``SCANS``: each one's transfer function and camera, chosen from its rendered picture) and the
+built-in phantom, at each radius (the ground truth read from the vomkit cache when computed
+before): Pearson r and Spearman rho against the ground truth over foreground
 pixels, the best-fit RMSE beside the "no occlusion" predictor's, and each operator's median
 milliseconds at 512x512 (after a warm-up call, so JIT compile time is excluded) with one
 numba thread and with all of them; for ``vom-volume`` also its set-up, apart: the extinction
@@ -31,14 +32,34 @@ README = ROOT / "benchmarks" / "README.md"
 BEGIN = "<!-- occlusion-benchmark:begin -->"
 END = "<!-- occlusion-benchmark:end -->"
 
-# name -> (file, preset, shift, camera keywords); the cameras of README's figures.
+# name -> (file, preset, shift, camera keywords). Each transfer function and camera was chosen
+# from the plain ray-cast picture, before any score: the preset (or shift) that shows the scan's
+# surface, the view that shows the most of it. ct-head, ct-foot, cta-aorta: the README's figures.
 SCANS = {
     "ct-head": ("ct-head/CThead.nhdr", "ct-bone", 1024.0,
                 dict(azimuth=150, roll=180, elevation=-10)),
+    "ct-head-quarter": ("ct-head-quarter/headsq.nhdr", "ct-skin-bone", 1024.0, {}),
     "ct-foot": ("ct-foot/foot.nhdr", "auto", 0.0, {}),
+    "ct-aneurism": ("ct-aneurism/aneurism.nhdr", "auto", 0.0, dict(azimuth=30, elevation=20)),
     "cta-aorta": ("cta-aorta/ct.nii.gz", "ct-vessels", 0.0, {}),
+    "ct-abdomen-dicom": ("ct-abdomen-dicom/series", "ct-skin-bone", 0.0, dict(elevation=60)),
+    "ct-abdomen-small": ("ct-abdomen-small/ct.nii.gz", "ct-skin-bone", 0.0, {}),
+    "mr-head": ("mr-head/mr.nii.gz", "mr-default", 0.0, {}),
+    "mr-head-dicom": ("mr-head-dicom", "auto", 0.0, dict(azimuth=180)),
+    "cta-head-avm": ("cta-head-avm/avm.nii.gz", "auto", 0.0, {}),
+    "ct-engine": ("ct-engine/engine.nii.gz", "auto", -20.0, dict(azimuth=30, elevation=20)),
+    "ct-bonsai": ("ct-bonsai/bonsai.nii.gz", "auto", 0.0, {}),
+    "ct-tooth": ("ct-tooth/tooth.nhdr", "auto", 0.0, {}),
     "phantom": (None, "auto", 0.0, {}),
 }  # fmt: skip
+
+
+def describe(name: str) -> str:
+    """The scan's transfer function and camera, for the table."""
+    _, preset, shift, cam = SCANS[name]
+    tf = preset + (f" {shift:+g}" if shift else "")
+    view = ", ".join(f"{k} {v:g}" for k, v in cam.items()) or "default"
+    return f"{tf}; {view}"
 
 
 def load(name: str):
@@ -60,9 +81,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rays", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--write-readme", action="store_true")
+    ap.add_argument("--scans", default=None, help="comma-separated subset of SCANS")
+    ap.add_argument("--no-timing", action="store_true", help="scores only")
     args = ap.parse_args(argv)
     radii = [float(r) for r in args.radii.split(",")]
     names = [n for n in SCANS if SCANS[n][0] is None or (DATA / SCANS[n][0]).exists()]
+    if args.scans:
+        names = [n for n in names if n in args.scans.split(",")]
     threads = numba.config.NUMBA_NUM_THREADS
     rows, per_op, setup_rows = [], {}, []
     t_start = time.perf_counter()
@@ -71,15 +96,15 @@ def main(argv: list[str] | None = None) -> int:
         for radius in radii:
             comp = compare_operators(vol, tf, cam, (args.size, args.size), radius_mm=radius,
                                      rays=args.rays, timing_size=None)  # fmt: skip
-            ms = {}
-            for n in (1, threads):
+            ms = {n: {op: float("nan") for op in OPERATORS} for n in (1, threads)}
+            for n in () if args.no_timing else (1, threads):
                 numba.set_num_threads(n)
                 ms[n] = time_operators(vol, tf, cam, OPERATORS, radius, repeats=args.repeats)
                 if "vom-volume" in OPERATORS:
                     f = time_field(vol, tf, radius)
                     ms[n]["field"], ms[n]["filter"] = f["field"], f["filter"]
             numba.set_num_threads(threads)
-            if "field" in ms[1]:
+            if "field" in ms[1] and not args.no_timing:
                 from vomkit.occlusion.volume_field import field_block
 
                 setup_rows.append(
@@ -89,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
                 )
             for s in comp.scores:
                 m1, mn = ms[1][s.operator], ms[threads][s.operator]
-                per_op.setdefault((radius, s.operator), []).append((s.pearson, s.spearman, m1, mn))
+                data = SCANS[name][0] is not None
+                per_op.setdefault((radius, s.operator), []).append(
+                    (s.pearson, s.spearman, m1, mn, data)
+                )
                 rows.append(
                     f"| {name} | {radius:g} | {s.operator} | {s.pearson:.3f} | {s.spearman:.3f} "
                     f"| {s.rmse:.4f} | {s.rmse_none:.4f} | {s.rmse_ratio:.3f} | {m1:.2f} "
@@ -99,11 +127,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name} R={radius:g}: ground truth {gt_s:.1f} s", file=sys.stderr, flush=True)
     summary = []
     for (radius, op), vals in per_op.items():
-        v = np.asarray(vals)
+        v = np.asarray(vals, dtype=np.float64)
+        scans = v[v[:, 4] > 0]  # the real scans, without the phantom
         summary.append(
-            f"| {radius:g} | {op} | {v[:, 0].mean():.3f} | {v[:, 1].mean():.3f} "
-            f"| {np.median(v[:, 2]):.2f} | {np.median(v[:, 3]):.2f} |"
+            f"| {radius:g} | {op} | {scans[:, 0].mean():.3f} | {scans[:, 1].mean():.3f} "
+            f"| {v[:, 0].mean():.3f} | {np.median(v[:, 2]):.2f} | {np.median(v[:, 3]):.2f} |"
         )
+    choices = [f"| {n} | {describe(n)} |" for n in names]
     machine = f"{platform.machine()}, {os.cpu_count()} cores, numba {numba.__version__}"
     text = "\n".join(
         [
@@ -111,11 +141,17 @@ def main(argv: list[str] | None = None) -> int:
             f"timings at 512x512 on {machine}, medians of {args.repeats} after a warm-up "
             f"(1 thread | {threads} threads). Run took {time.perf_counter() - t_start:.0f} s.",
             "",
-            "Mean over the scans (" + ", ".join(names) + "):",
+            "Each scan's transfer function and camera (chosen from the picture, before any score):",
             "",
-            f"| R (mm) | operator | mean Pearson r | mean Spearman rho | ms 1 thread "
-            f"| ms {threads} threads |",
-            "|---|---|---|---|---|---|",
+            "| scan | transfer function; camera |",
+            "|---|---|",
+            *choices,
+            "",
+            "Mean over the real scans (all but the phantom), and with the phantom:",
+            "",
+            f"| R (mm) | operator | mean Pearson r | mean Spearman rho | mean r with phantom "
+            f"| ms 1 thread | ms {threads} threads |",
+            "|---|---|---|---|---|---|---|",
             *summary,
             "",
             "`vom-volume`'s set-up, apart from its per-frame time above (ms, 1 thread | "

@@ -15,14 +15,17 @@ from vomkit.occlusion import lookups_per_pixel, occlusion_term, occlusion_term_r
 from vomkit.occlusion.reference import box_weights
 from vomkit.occlusion.volume_field import (
     BOX,
+    MARCH_STEPS,
     MAX_BLOCKS,
-    OFFSET_MM,
+    NESTED,
+    WEIGHTS,
     VolumeSource,
     box_mean,
     extinction_field,
     field_block,
 )
 from vomkit.render import render, reshade
+from vomkit.study import ground_truth_occlusion
 from vomkit.study.compare import compare_operators, pearson
 from vomkit.transfer import TransferFunction
 from vomkit.volume import volume_from_array
@@ -97,11 +100,18 @@ def test_block_means_are_the_extinction_of_the_transfer_function():
     alpha = np.clip(TF.evaluate(data.astype(float).ravel())[:, 3], 0, 0.999).reshape(data.shape)
     sigma = np.pad(-np.log1p(-alpha) / 0.5, [(0, 1), (0, 1), (0, 0)])  # outside counts as 0
     want = sigma.reshape(4, 2, 5, 2, 5, 2).mean(axis=(1, 3, 5))
-    np.testing.assert_allclose(field.sigma, want, rtol=1e-5, atol=1e-6)
-    # Block centres: voxel i*b + (b-1)/2 is block coordinate i.
+    np.testing.assert_allclose(field.blocks, want, rtol=1e-5, atol=1e-6)
+    assert field.sigma.shape == (6, 7, 7) and field.sigma[0].max() == field.sigma[-1].max() == 0
+    # Block centres: voxel i*b + (b-1)/2 is block coordinate i, i + 1 in the padded grid.
     world = vol.affine @ np.array([2 * 3 + 0.5, 2 * 1 + 0.5, 2 * 2 + 0.5, 1.0])
-    np.testing.assert_allclose(field.world_to_block @ world, [3, 1, 2], atol=1e-12)
+    np.testing.assert_allclose(field.world_to_block @ world, [4, 2, 3], atol=1e-12)
     np.testing.assert_allclose(field.block_mm, [1.0, 1.0, 4.0])
+    # Blocks per axis: 2 x 1 x 3 voxels.
+    flat = extinction_field(vol, TF, (2, 1, 3), cache=False)
+    sig = np.pad(-np.log1p(-alpha) / 0.5, [(0, 2), (0, 0), (0, 0)])
+    np.testing.assert_allclose(flat.blocks, sig.reshape(3, 3, 9, 1, 5, 2).mean(axis=(1, 3, 5)),
+                               rtol=1e-5, atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(flat.block_mm, [1.0, 0.5, 6.0])
     # Cached per transfer function; a new one rebuilds.
     assert extinction_field(vol, TF, 2) is extinction_field(vol, TF, 2)
     other = replace(TF, opacity_points=((0, 0), (100, 0), (700, 1), (1000, 1)))
@@ -122,14 +132,23 @@ def test_box_mean_is_the_exact_box_integral():
 
 def test_block_size_follows_the_radius_and_the_memory_cap():
     vol = volume_from_array(np.zeros((16, 16, 16), np.int16))  # 1 mm voxels
-    assert field_block(vol, 8.0) == 1  # box half-size 2.8 mm: blocks of 1 mm
-    assert field_block(vol, 20.0) == 2  # 6.9 mm: 2 mm
-    assert field_block(vol, 60.0) == 8
+    # The smaller box's half-size 0.173 R: at least two blocks in it.
+    assert field_block(vol, 8.0) == (1, 1, 1)  # 1.4 mm: blocks of 1 mm
+    assert field_block(vol, 20.0) == (1, 1, 1)  # 3.5 mm
+    assert field_block(vol, 60.0) == (4, 4, 4)  # 10.4 mm: 4 mm
+    # Anisotropic voxels (0.4 x 0.4 x 1.5 mm): blocks near cubic in mm.
+    mr = volume_from_array(np.zeros((16, 16, 16), np.int16), spacing=(0.4, 0.4, 1.5))
+    assert field_block(mr, 20.0) == (4, 4, 1)
     big = np.lib.stride_tricks.as_strided(np.zeros(1, np.int16), (600, 512, 512), (0, 0, 0))
     huge = volume_from_array(big)
     b = field_block(huge, 8.0)
-    blocks = [np.prod([-(-n // m) for n in big.shape]) for m in (b // 2, b)]
-    assert b == 4 and blocks[0] > MAX_BLOCKS >= blocks[1]  # 2 would exceed 64 MB
+
+    def count(block):
+        return np.prod([-(-n // m) for n, m in zip(big.shape, block[::-1], strict=True)])
+
+    assert count(b) <= MAX_BLOCKS  # 64 MB
+    assert all(count(tuple(v // 2 if a == i else v for a, v in enumerate(b))) > MAX_BLOCKS
+               for i in range(3) if b[i] > 1)  # fmt: skip
 
 
 # -- the operator ----------------------------------------------------------------------------
@@ -145,7 +164,7 @@ def _term(vol, tf, cam, size, radius):
     return term, b, g, src, mask
 
 
-@pytest.mark.parametrize("radius", [5.0, 12.0])
+@pytest.mark.parametrize("radius", [5.0, 40.0])  # 40: box blocks of 2, march blocks of 1
 @pytest.mark.parametrize("perspective", [False, True], ids=["ortho", "persp"])
 def test_operator_matches_its_numpy_reference(radius, perspective):
     i, j, k = _grid((24, 22, 20))
@@ -179,6 +198,63 @@ def test_a_plane_is_not_occluded_and_a_corner_is():
     assert near.min() > 0.3 and far.max() < 1e-3
 
 
+# Semi-transparent: 0.35 opacity per voxel, so the depth sample lies several voxels inside.
+SOFT = TransferFunction(
+    color_points=[(0, 1, 1, 1), (1000, 1, 1, 1)],
+    opacity_points=[(0, 0), (300, 0), (700, 0.35), (1000, 0.35)],
+)
+ANGLES = [(0.0, 0.0), (20.0, 0.0), (45.0, 0.0), (20.0, 20.0), (45.0, 35.26)]  # to (1, 1, 1)
+OPEN_BOUND = 0.03  # the ground truth's own level on these surfaces (64 rays)
+
+
+def _soft(signed_distance, width):
+    """Material where the signed distance (voxels) is negative, a ramp ``width`` voxels wide."""
+    data = np.rint(np.clip(0.5 - signed_distance / width, 0.0, 1.0) * 1000).astype(np.int16)
+    return volume_from_array(data)
+
+
+@pytest.mark.parametrize("tf,width", [(TF, 1.0), (SOFT, 3.0)], ids=["opaque", "soft"])
+def test_an_open_slab_is_not_occluded_at_any_angle_to_the_grid(tf, width):
+    # A slab 18 voxels thick facing the camera, turned from the grid's axes to its diagonal.
+    n = 48
+    i, j, k = _grid((n, n, n))
+    c = (n - 1) / 2.0
+    worst = []
+    for azimuth, elevation in ANGLES:
+        cam = Camera(projection="orthographic", azimuth=azimuth, elevation=elevation)
+        forward = view_geometry(_soft(i, 1.0), cam, (8, 8)).to_world[:, 2]
+        distance = (i - c) * forward[0] + (j - c) * forward[1] + (k - c) * forward[2]
+        vol = _soft(np.abs(distance) - 9.0, width)
+        term, b, *_ = _term(vol, tf, cam, (24, 24), 10.0)
+        centre = (slice(8, 16), slice(8, 16))
+        assert (b.depth[centre] < 1).all()
+        assert ((b.normal[centre] * -forward).sum(-1) > 0.95).all()  # the slab's face
+        worst.append(term[centre].max())
+    assert max(worst) < OPEN_BOUND, worst
+
+
+def test_a_soft_sphere_is_not_occluded_from_any_side():
+    # Every normal direction against the grid, semi-transparent, a 3-voxel soft edge.
+    i, j, k = _grid((44, 44, 44))
+    c = 21.5
+    vol = _soft(np.sqrt((i - c) ** 2 + (j - c) ** 2 + (k - c) ** 2) - 13.0, 3.0)
+    for azimuth, elevation in ANGLES:
+        cam = Camera(projection="orthographic", azimuth=azimuth, elevation=elevation)
+        term, b, g, *_ = _term(vol, SOFT, cam, (32, 32), 10.0)
+        fg = b.depth < 1
+        assert fg.sum() > 150
+        assert term[fg].max() < OPEN_BOUND, (azimuth, elevation, term[fg].max())
+
+
+def test_the_open_bound_is_the_ground_truths_level():
+    # The bound above is what the reference itself gives there: the surfaces are open.
+    i, j, k = _grid((44, 44, 44))
+    vol = _soft(np.sqrt((i - 21.5) ** 2 + (j - 21.5) ** 2 + (k - 21.5) ** 2) - 13.0, 3.0)
+    cam = Camera(projection="orthographic", azimuth=20.0, elevation=20.0)
+    gt = ground_truth_occlusion(vol, SOFT, cam, (16, 16), radius_mm=10.0, rays=64)
+    assert gt.foreground.sum() > 40 and np.nanmax(gt.occlusion) < OPEN_BOUND
+
+
 def test_uniform_fog_gives_beer_lambert():
     # Semi-transparent material everywhere in front of an opaque floor: the box holds fog only.
     sigma_voxel = 0.02
@@ -195,8 +271,9 @@ def test_uniform_fog_gives_beer_lambert():
     radius = 12.0
     n = np.zeros((24, 24, 3), np.float32)
     n[..., 1] = 1.0  # given, facing up: the fog would blur the ray caster's normal
-    # Receivers on the plane y = 25 mm, inside the fog: the box (and its trilinear blur) lies
-    # between y = 30 and 38, all fog, below the volume's top at 47.
+    # Receivers on the plane y = 25 mm, inside the fog (below the opacity that counts as
+    # material: the start point stays there): the boxes (and their trilinear blur) lie between
+    # y = 24 and 40, all fog, below the volume's top at 47.
     y_plane = 25.0
     top = g.world_positions(np.zeros((24, 24), np.float32))  # depth 0: the box's near side
     depth = np.clip((top[..., 1] - y_plane) / g.extent_mm, 0, 1).astype(np.float32)
@@ -240,8 +317,9 @@ def test_render_and_reshade_with_vom_volume():
 
 
 def test_constant_cost_and_constants():
-    assert lookups_per_pixel("vom-volume") == 12  # depth, normal, 8 corners: any radius
-    assert 0 < BOX < 0.5 and OFFSET_MM == 3.0
+    # depth, normal, the march (at most twice MARCH_STEPS + 1 trilinear lookups), the boxes
+    assert lookups_per_pixel("vom-volume") == 4 + 8 * (2 * (MARCH_STEPS + 1) + len(NESTED))
+    assert 0 < BOX < 0.5 and NESTED[0] == BOX and sum(WEIGHTS) == pytest.approx(1.0)
 
 
 def test_follows_ground_truth_better_than_the_screen_space_operators():

@@ -12,7 +12,7 @@ An operator gives the term that vicinity shading puts where the paper has ``max(
 | ``ssao`` | normal-oriented hemisphere sampling | occlusion in [0, 1] |
 | ``hbao`` | horizon-based, cosine-weighted | occlusion in [0, 1] |
 | ``hbao-smooth`` | ``hbao`` with 5x5-smoothed normals, receiver 0.5 mm off | occlusion in [0, 1] |
-| ``vom-volume`` | ``1 - exp(-R * mean extinction)`` of a box in front of the surface | [0, 1] |
+| ``vom-volume`` | ``1 - exp(-R * mean extinction)`` of nested boxes off the surface | [0, 1] |
 
 The radius ``R`` is ``size_mm`` when given, else ``size_px`` pixels at the focal plane (the
 volume's centre). The SAT operators use a window of half-size ``size_px`` (or ``size_mm``
@@ -36,7 +36,7 @@ from . import reference as ref
 from .hbao_smooth import NORMAL_BLUR, hbao_smooth_term
 from .sat_operators import MEAN_TABLES, PLANE_TABLES, sat_term
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES, screen_space_term
-from .volume_field import VolumeSource, volume_term
+from .volume_field import MARCH_STEPS, NESTED, VolumeSource, volume_term
 
 #: Term functions take ``(depth, mask, geometry, window, radius, normal, source)``: the
 #: depth buffer, the receivers, the view geometry, the window half-size in pixels, the radius
@@ -60,7 +60,8 @@ class Operator:
             buffer) and ``"volume"`` (the volume and transfer function).
         fraction: whether the term is an occlusion fraction in [0, 1] (its factor is read as
             ``factor / 4``) rather than a nearness difference in depth-extent units.
-        lookups: depth or table reads per receiving pixel, fixed whatever the radius.
+        lookups: depth or table reads per receiving pixel (at most), fixed whatever the
+            radius.
         note: a few words for the viewer's menu and the docs.
     """
 
@@ -136,7 +137,9 @@ OPERATORS: dict[str, Operator] = {
             lambda d, m, g, win, r, n, s: ref.vom_volume_reference(d, m, n, g, s, r),
             reads=frozenset({"normal", "volume"}),
             fraction=True,
-            lookups=1 + 3 + 8,  # depth, normal, one trilinear lookup of the box-filtered field
+            # depth, normal, at most 2 (MARCH_STEPS + 1) trilinear lookups of the field (the
+            # march out of the material) and one of each nested box's filtered field
+            lookups=1 + 3 + 8 * (2 * (MARCH_STEPS + 1) + len(NESTED)),
             note="in the volume, closest to ground truth",
         ),
     )

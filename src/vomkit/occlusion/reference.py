@@ -191,36 +191,79 @@ def box_weights(n: int, half: float) -> np.ndarray:
     return w
 
 
+def _trilinear_reference(grid, q):
+    """``grid`` (z, y, x) at the point q = (x, y, z); 0 beyond its outer cell centres."""
+    base = np.floor(q).astype(int)
+    if (base < 0).any() or (base + 1 >= np.array(grid.shape[::-1])).any():
+        return 0.0
+    f = q - base
+    total = 0.0
+    for corner in np.ndindex(2, 2, 2):  # (dx, dy, dz)
+        i, j, k = base + corner
+        total += np.prod(np.where(corner, f, 1.0 - f)) * grid[k, j, i]
+    return total
+
+
 def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, radius_mm):
     """``vom-volume`` from its definition: the transfer function evaluated at every voxel,
-    block means by reshaping, the box as explicit per-axis weights, a plain trilinear."""
-    from .volume_field import BOX, MAX_ALPHA, OFFSET_MM, field_block
+    block means by reshaping, each box as explicit per-axis weights, the march out of the
+    material and the boxes' trilinear lookups in plain Python."""
+    from . import volume_field as vf
 
     volume, tf = source.volume, source.tf
-    block = field_block(volume, radius_mm)
     spacing = np.asarray(volume.spacing)
     alpha = tf.evaluate(volume.data.astype(np.float64).ravel())[:, 3].reshape(volume.shape)
-    sigma = -np.log1p(-np.clip(alpha, 0.0, MAX_ALPHA)) / spacing.min()
-    pad = [(0, -n % block) for n in sigma.shape]
-    sigma = np.pad(sigma, pad)
-    bz, by, bx = (n // block for n in sigma.shape)
-    means = sigma.reshape(bz, block, by, block, bx, block).mean(axis=(1, 3, 5))
-    half = BOX * radius_mm / (spacing * block)
-    wx, wy, wz = (box_weights(n, h) for n, h in zip((bx, by, bz), half, strict=True))
-    grid = np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means)
+    sigma = -np.log1p(-np.clip(alpha, 0.0, vf.MAX_ALPHA)) / spacing.min()
     inv = np.linalg.inv(volume.affine)
-    push = 0.5 * radius_mm + min(OFFSET_MM, 0.5 * radius_mm)
-    centres = geometry.world_positions(depth) + push * normal.astype(np.float64)
+
+    def blocks(block):  # (means, padded means, world -> padded block coordinates)
+        bx, by, bz = block
+        s = np.pad(sigma, [(0, -n % b) for n, b in zip(sigma.shape, (bz, by, bx), strict=True)])
+        nz, ny, nx = (n // b for n, b in zip(s.shape, (bz, by, bx), strict=True))
+        means = s.reshape(nz, bz, ny, by, nx, bx).mean(axis=(1, 3, 5))
+        b = np.array(block, dtype=np.float64)
+        offset = inv[:3, 3] - (b - 1) / 2
+        return means, np.pad(means, 1), lambda w: (inv[:3, :3] @ w + offset) / b + 1
+
+    box_block = vf.field_block(volume, radius_mm)
+    means, _, box_coords = blocks(box_block)
+    _, march, march_coords = blocks(vf.field_block(volume, 0.0))
+    block_mm = spacing * np.array(box_block)
+    grids = []
+    for box in vf.NESTED:
+        half = box * radius_mm / block_mm
+        nz, ny, nx = means.shape
+        wx, wy, wz = (box_weights(n, h) for n, h in zip((nx, ny, nz), half, strict=True))
+        grids.append(np.pad(np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means), 1))
+    step = vf.MAX_PUSH_MM / vf.MARCH_STEPS
+    sigma_out = -np.log1p(-vf.OUT_OF_MATERIAL) / spacing.min()
+
+    def leave(p, n):
+        for s in range(vf.MARCH_STEPS + 1):
+            if _trilinear_reference(march, march_coords(p + s * step * n)) < sigma_out:
+                return s * step
+        return None
+
+    to_world = geometry.to_world
+    points = geometry.world_positions(depth)
     out = np.zeros(depth.shape)
     for r, c in zip(*np.nonzero(mask), strict=True):
-        q = (inv[:3, :3] @ centres[r, c] + inv[:3, 3] - (block - 1) / 2.0) / block
-        base = np.floor(q).astype(int)
-        f = q - base
-        total = 0.0
-        for corner in np.ndindex(2, 2, 2):  # (dx, dy, dz); outside the grid counts as 0
-            i, j, k = base + corner
-            if 0 <= i < bx and 0 <= j < by and 0 <= k < bz:
-                w = np.prod(np.where(corner, f, 1.0 - f))
-                total += w * grid[k, j, i]
+        p = points[r, c]
+        n = normal[r, c].astype(np.float64)
+        t = leave(p, n)
+        if t is None:  # towards the viewer, back along the ray
+            ray = p - to_world[:, 3] if geometry.perspective else to_world[:, 2]
+            n = -ray / np.linalg.norm(ray)
+            t = leave(p, n)
+            t = vf.MARCH_STEPS * step if t is None else t
+        q = p + t * n
+        # |n|_1 over the grid's axes and vf.REACH of the block the trilinear lookup reaches: the
+        # grown box touches the plane through q.
+        axes = np.abs(inv[:3, :3] @ n * spacing)
+        reach = vf.REACH * (axes * block_mm).sum()
+        total = sum(
+            w * _trilinear_reference(g, box_coords(q + (box * radius_mm * axes.sum() + reach) * n))
+            for box, w, g in zip(vf.NESTED, vf.WEIGHTS, grids, strict=True)
+        )
         out[r, c] = 1.0 - np.exp(-radius_mm * total)
     return out

@@ -3,27 +3,46 @@
 The paper's VOM averages *depth* over a screen-space window; the ground truth it stands in for
 is the obscurance of the volume around the surface point. This operator reads the volume
 instead, after Schlegel, Makhinya and Pajarola (2011, extinction-based shading from a 3-D
-summed-area table), reduced to one lookup a pixel:
+summed-area table), at a fixed number of lookups a pixel:
 
 1. **Extinction field** (once per volume and transfer function): the transfer function's
    opacity per voxel ``alpha`` becomes extinction per mm, ``sigma = -ln(1 - alpha) / s``
    (``s`` the finest voxel spacing, the opacities' unit), averaged over blocks of
-   ``block``³ voxels: the largest power of two that leaves the box (below) at least two
-   blocks in half-size, doubled while the grid has more than ``MAX_BLOCKS`` blocks.
-2. **Box filter** (once per radius ``R``): the mean of ``sigma`` over a cube of half-size
-   ``BOX * R`` around every block centre, separable running sums with fractional ends: a 3-D
-   summed-area table read at fractional corners. Its cost does not depend on ``R``.
+   ``bx * by * bz`` voxels: per axis the largest power of two that leaves the smallest box
+   (below) at least two blocks in half-size, so blocks stay near cubic in mm on anisotropic
+   grids; the finest axis doubled while the grid has more than ``MAX_BLOCKS`` blocks.
+2. **Box filters** (once per radius ``R``): the mean of ``sigma`` over cubes of half-size
+   ``h_i = NESTED[i] * R`` around every block centre (separable running sums with fractional
+   ends: a 3-D summed-area table read at fractional corners). Their cost does not depend on
+   ``R``.
 3. **Per pixel** (every re-shade): the depth sample's world point ``p`` (from the depth and
-   the view geometry) and normal ``n`` (the ray caster's normal buffer); the box centre
-   ``c = p + n (R / 2 + offset)`` lies in front of the surface, where the hemisphere the
-   ground truth samples is; ``term = 1 - exp(-R * mean_sigma(c))``: the transmittance of a
-   path of length ``R`` through the box's mean extinction, one trilinear lookup.
+   the view geometry) and normal ``n`` (the ray caster's normal buffer).
+
+   a. **Leave the material.** With a semi-transparent transfer function the depth sample lies
+      millimetres inside the material. The start point ``q`` moves from ``p`` along ``n``, in
+      ``MARCH_STEPS`` steps over ``MAX_PUSH_MM``, to the first point where the extinction (of
+      the finest field within ``MAX_BLOCKS``) falls below that of ``OUT_OF_MATERIAL`` opacity
+      per voxel, as the ground truth lifts its start point.
+      Where that fails within ``MAX_PUSH_MM``, ``n`` becomes the viewer-facing direction and
+      ``q`` moves back along the ray instead (the ground truth's fallback).
+   b. **Nested boxes in front of it.** Box ``i``'s centre is ``q + n (h_i |n|_1 + REACH
+      sum_a |n_a| b_a)`` (``n_a`` over the grid's axes, ``b_a`` the block's sides in mm): the
+      axis-aligned cube then touches the plane through ``q`` normal to ``n`` with one corner
+      or face and lies wholly in front of it, whatever the normal's direction against the
+      grid. The trilinear lookup of its filtered field reaches one block further; the march
+      stops about half a block beyond the material's last block, so ``REACH`` adds the other
+      half.
+   c. ``term = 1 - exp(-R * sum_i w_i mean_i)``: the transmittance of a path of length ``R``
+      through a distance-weighted mean extinction; the smaller box, nearer the surface, counts
+      as much as the larger one (near occluders cover more of the hemisphere). In uniform fog
+      every mean is ``sigma`` and the term is Beer-Lambert's ``1 - exp(-R sigma)``.
+
+   The march costs at most ``2 (MARCH_STEPS + 1)`` trilinear lookups (one or two on an
+   opaque surface), the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
 
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
-ground truth over the benchmark scans): a box of half-size ``0.9 * (R / 2) / 1.3`` (it fits
-in the half space in front of a surface of any orientation but the most diagonal), the box
-moved ``offset = min(3 mm, R / 2)`` off the depth sample (which lies inside the material, as
-the ray caster's threshold crossing does), one box rather than several along the normal.
+ground truth over the benchmark scans): two nested boxes of half-sizes ``0.9 * (R / 2) / 1.3``
+and half that, weighted equally; the threshold and the push limit are the ground truth's.
 """
 
 from __future__ import annotations
@@ -40,8 +59,13 @@ from ..pool import split
 from ..transfer import TransferFunction
 from ..volume import Volume
 
-BOX = 0.9 * 0.5 / 1.3  # box half-size / R
-OFFSET_MM = 3.0
+BOX = 0.9 * 0.5 / 1.3  # the outer box's half-size / R
+NESTED = (BOX, 0.5 * BOX)  # the boxes' half-sizes / R, outer first
+WEIGHTS = (0.5, 0.5)  # their weights in the mean extinction (sum 1: Beer-Lambert in fog)
+OUT_OF_MATERIAL = 0.05  # opacity per voxel below which a point counts as outside
+MAX_PUSH_MM = 10.0  # how far the start point may move off the depth sample
+MARCH_STEPS = 20  # the march's steps over MAX_PUSH_MM (0.5 mm each)
+REACH = 0.5  # the boxes' clearance from the start point, in blocks along each axis
 MAX_ALPHA = 0.999  # opacity clamp before -ln(1 - alpha): an opaque voxel has finite extinction
 MAX_BLOCKS = 1 << 24  # blocks of a field (float32: 64 MB); larger volumes use larger blocks
 
@@ -51,51 +75,60 @@ class ExtinctionField:
     """Mean extinction per mm over blocks of the volume, and how to find a world point in it.
 
     Attributes:
-        sigma: (bz, by, bx) float32, mean extinction (1/mm) over each block of ``block``³
-            voxels; voxels outside the volume count as empty.
-        block: voxels per block side.
-        world_to_block: (3, 4) float64, world mm -> block coordinates (x, y, z), block
-            centres at integers.
-        block_mm: (3,) float64, a block's size in mm along x, y, z (for the box's half-size).
+        sigma: (bz + 2, by + 2, bx + 2) float32, mean extinction (1/mm) over each block of
+            voxels, padded with one empty block on every side; voxels outside the volume count
+            as empty.
+        block: (3,) voxels per block along x, y, z.
+        world_to_block: (3, 4) float64, world mm -> padded block coordinates (x, y, z),
+            block centres at integers (the first block of the volume at 1).
+        block_mm: (3,) float64, a block's size in mm along x, y, z.
     """
 
     sigma: np.ndarray
-    block: int
+    block: tuple[int, int, int]
     world_to_block: np.ndarray
     block_mm: np.ndarray
     _filtered: dict = field(default_factory=dict, repr=False)
 
-    def half_blocks(self, radius_mm: float) -> np.ndarray:
-        """The box's half-size for radius ``radius_mm``, in blocks along x, y, z."""
-        return BOX * float(radius_mm) / self.block_mm
+    @property
+    def blocks(self) -> np.ndarray:
+        """The block means without the padding: (bz, by, bx)."""
+        return self.sigma[1:-1, 1:-1, 1:-1]
+
+    def half_blocks(self, radius_mm: float, box: float = BOX) -> np.ndarray:
+        """Half-size ``box * radius_mm`` of a box, in blocks along x, y, z."""
+        return box * float(radius_mm) / self.block_mm
 
     def filtered(self, radius_mm: float) -> np.ndarray:
-        """The box-filtered field for radius ``radius_mm`` (kept for the last two radii),
-        padded with one empty block on every side."""
+        """(len(NESTED), bz + 2, by + 2, bx + 2) float32: the field's mean over each nested
+        box for radius ``radius_mm``, padded like ``sigma`` (kept for the last two radii)."""
         key = round(float(radius_mm), 6)
-        grid = self._filtered.get(key)
-        if grid is None:
-            grid = np.pad(box_mean(self.sigma, self.half_blocks(radius_mm)), 1)
+        grids = self._filtered.get(key)
+        if grids is None:
+            inner = np.ascontiguousarray(self.blocks)
+            grids = np.zeros((len(NESTED), *self.sigma.shape), np.float32)
+            for i, box in enumerate(NESTED):
+                grids[i, 1:-1, 1:-1, 1:-1] = box_mean(inner, self.half_blocks(radius_mm, box))
             if len(self._filtered) >= 2:  # a slider drag makes many radii: keep two
                 self._filtered.pop(next(iter(self._filtered)))
-            self._filtered[key] = grid
-        return grid
+            self._filtered[key] = grids
+        return grids
 
 
 @njit(cache=True, nogil=True)
-def _block_means(data, table, lo, inv_step, block, out, r0, r1):
+def _block_means(data, table, lo, inv_step, bx_, by_, bz_, out, r0, r1):
     """Mean of ``table[value]`` (linear between entries) over each block (outside = 0)."""
     nz, ny, nx = data.shape
     bz, by, bx = out.shape
     n = table.shape[0]
-    norm = 1.0 / (block * block * block)
+    norm = 1.0 / (bx_ * by_ * bz_)
     for kb in range(r0, r1):  # block slices r0..r1-1
         for jb in range(by):
             for ib in range(bx):
                 total = 0.0
-                for k in range(kb * block, min((kb + 1) * block, nz)):
-                    for j in range(jb * block, min((jb + 1) * block, ny)):
-                        for i in range(ib * block, min((ib + 1) * block, nx)):
+                for k in range(kb * bz_, min((kb + 1) * bz_, nz)):
+                    for j in range(jb * by_, min((jb + 1) * by_, ny)):
+                        for i in range(ib * bx_, min((ib + 1) * bx_, nx)):
                             u = min(max((data[k, j, i] - lo) * inv_step, 0.0), n - 1.0)
                             li = min(int(u), n - 2)
                             f = u - li
@@ -103,23 +136,36 @@ def _block_means(data, table, lo, inv_step, block, out, r0, r1):
                 out[kb, jb, ib] = total * norm
 
 
-def field_block(volume: Volume, radius_mm: float) -> int:
-    """Voxels per block side of the field for radius ``radius_mm`` (see the module doc)."""
-    finest = min(volume.spacing)
-    block = 1
-    while 2 * block * finest <= BOX * float(radius_mm) / 2.0:
-        block *= 2
-    while math.prod(-(-n // block) for n in volume.shape) > MAX_BLOCKS:
-        block *= 2
-    return block
+def _as_block(block) -> tuple[int, int, int]:
+    b = (int(block),) * 3 if np.ndim(block) == 0 else tuple(int(v) for v in block)
+    if len(b) != 3 or min(b) < 1:
+        raise ValueError(f"block must be a positive voxel count or three of them, got {block!r}")
+    return b  # type: ignore[return-value]
+
+
+def field_block(volume: Volume, radius_mm: float) -> tuple[int, int, int]:
+    """Voxels per block along x, y, z of the field for radius ``radius_mm`` (module doc)."""
+    limit = min(NESTED) * float(radius_mm) / 2.0
+    block = []
+    for s in volume.spacing:  # x, y, z
+        b = 1
+        while 2 * b * s <= limit:
+            b *= 2
+        block.append(b)
+    nz, ny, nx = volume.shape
+    while math.prod(-(-n // b) for n, b in zip((nx, ny, nz), block, strict=True)) > MAX_BLOCKS:
+        finest = min(range(3), key=lambda a: block[a] * volume.spacing[a])
+        block[finest] *= 2
+    return tuple(block)  # type: ignore[return-value]
 
 
 def extinction_field(
-    volume: Volume, tf: TransferFunction, block: int = 2, *, cache: bool = True
+    volume: Volume, tf: TransferFunction, block=(2, 2, 2), *, cache: bool = True
 ) -> ExtinctionField:
-    """The extinction field of ``volume`` under ``tf`` in blocks of ``block``³ voxels (cached
-    per block size for the last transfer function of each volume; ``cache=False`` builds a
-    new one and keeps nothing)."""
+    """The extinction field of ``volume`` under ``tf`` in blocks of ``block`` voxels (x, y,
+    z; one number: cubes), cached per block for the last transfer function of each volume
+    (``cache=False`` builds a new one and keeps nothing)."""
+    bx, by, bz = block = _as_block(block)
     lo, hi = volume.value_range
     integers = bool(np.issubdtype(volume.data.dtype, np.integer))
     lut = tf.lookup_table(lo, hi, 1.0, integers=integers)  # opacity per voxel of travel
@@ -135,16 +181,22 @@ def extinction_field(
     fields = cached[1]
     if block in fields:
         return fields[block]
-    grid = np.empty(tuple(-(-n // block) for n in volume.shape), dtype=np.float32)
+    nz, ny, nx = volume.shape
+    grid = np.zeros((-(-nz // bz) + 2, -(-ny // by) + 2, -(-nx // bx) + 2), dtype=np.float32)
+    inner = grid[1:-1, 1:-1, 1:-1]
     data = np.ascontiguousarray(volume.data)
-    split(
-        grid.shape[0],
-        lambda r0, r1: _block_means(data, sigma_table, lut.lo, lut.inv_step, block, grid, r0, r1),
-    )
-    # world -> voxel index -> block coordinates (block i's centre is voxel i*b + (b-1)/2).
+
+    def means(r0: int, r1: int) -> None:
+        _block_means(data, sigma_table, lut.lo, lut.inv_step, bx, by, bz, inner, r0, r1)
+
+    split(inner.shape[0], means)
+    # world -> voxel index -> padded block coordinates (block i's centre is voxel
+    # i*b + (b-1)/2, at padded coordinate i + 1).
     inv = np.linalg.inv(volume.affine)[:3]
-    world_to_block = (inv - np.array([0.0, 0.0, 0.0, (block - 1) / 2.0])) / block
-    fields[block] = ExtinctionField(grid, block, world_to_block, spacing * block)
+    b = np.array(block, dtype=np.float64)[:, None]
+    world_to_block = (inv - np.concatenate([np.zeros((3, 3)), (b - 1) / 2.0], axis=1)) / b
+    world_to_block[:, 3] += 1.0
+    fields[block] = ExtinctionField(grid, block, world_to_block, spacing * b[:, 0])
     return fields[block]
 
 
@@ -162,7 +214,14 @@ class VolumeSource:
     _fields: dict = field(default_factory=dict, repr=False)
 
     def field(self, radius_mm: float) -> ExtinctionField:
-        block = field_block(self.volume, radius_mm)
+        """The field whose box filters serve radius ``radius_mm``."""
+        return self._field(field_block(self.volume, radius_mm))
+
+    def march_field(self) -> ExtinctionField:
+        """The finest field within ``MAX_BLOCKS``: the march out of the material reads it."""
+        return self._field(field_block(self.volume, 0.0))
+
+    def _field(self, block: tuple[int, int, int]) -> ExtinctionField:
         found = self._fields.get(block)
         if found is None:
             found = self._fields[block] = extinction_field(self.volume, self.tf, block)
@@ -231,16 +290,59 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     return a
 
 
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _trilinear(grid, bx, by, bz):
+    """``grid`` (z, y, x) at the point (bx, by, bz); 0 beyond its outer cell centres (the
+    padding is empty, so the field falls to 0 across it)."""
+    gz, gy, gx = grid.shape
+    if not (0.0 <= bx < gx - 1.0 and 0.0 <= by < gy - 1.0 and 0.0 <= bz < gz - 1.0):
+        return 0.0
+    i = int(bx)
+    j = int(by)
+    k = int(bz)
+    fx = bx - i
+    fy = by - j
+    fz = bz - k
+    c00 = grid[k, j, i] * (1.0 - fx) + grid[k, j, i + 1] * fx
+    c01 = grid[k, j + 1, i] * (1.0 - fx) + grid[k, j + 1, i + 1] * fx
+    c10 = grid[k + 1, j, i] * (1.0 - fx) + grid[k + 1, j, i + 1] * fx
+    c11 = grid[k + 1, j + 1, i] * (1.0 - fx) + grid[k + 1, j + 1, i + 1] * fx
+    return (c00 * (1.0 - fy) + c01 * fy) * (1.0 - fz) + (c10 * (1.0 - fy) + c11 * fy) * fz
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _leave(sigma, px, py, pz, ex, ey, ez, step, n_steps, sigma_out):
+    """The distance (mm) from p along e (block coordinates per mm) to the first sample where
+    ``sigma`` falls below ``sigma_out``, or -1 when none does within ``n_steps`` steps."""
+    for s in range(n_steps + 1):
+        t = s * step
+        if _trilinear(sigma, px + t * ex, py + t * ey, pz + t * ez) < sigma_out:
+            return t
+    return -1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _apply(m, x, y, z):
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3])  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _turn(m, x, y, z):
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z)  # fmt: skip
+
+
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
-    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_block,
-    world_dir_to_block, grid, radius, offset, out, r0, r1,
+    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
+    march_view, march_dir, sigma, box_view, box_dir, block_mm, grids, halves, weights,
+    step, n_steps, sigma_out, reach_blocks, radius, out, r0, r1,
 ):  # fmt: skip
     height, width = depth.shape
-    gz, gy, gx = grid.shape
-    push = 0.5 * radius + offset
-    m = view_to_block
-    d = world_dir_to_block
+    n_boxes = grids.shape[0]
     for row in range(r0, r1):  # rows r0..r1-1 of the image
         for col in range(width):
             if not mask[row, col]:
@@ -250,31 +352,47 @@ def _term_kernel(
             scale = z / focal if perspective else 1.0
             vx = xs[col] * scale
             vy = ys[row] * scale
-            # The box centre in (padded) block coordinates: the point moved along the normal.
-            nx_ = push * normal[row, col, 0]
-            ny_ = push * normal[row, col, 1]
-            nz_ = push * normal[row, col, 2]
-            bx = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
-            by = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
-            bz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
-            bx += d[0, 0] * nx_ + d[0, 1] * ny_ + d[0, 2] * nz_
-            by += d[1, 0] * nx_ + d[1, 1] * ny_ + d[1, 2] * nz_
-            bz += d[2, 0] * nx_ + d[2, 1] * ny_ + d[2, 2] * nz_
-            if not (0.0 <= bx < gx - 1.0 and 0.0 <= by < gy - 1.0 and 0.0 <= bz < gz - 1.0):
-                out[row, col] = 0.0  # beyond the padding: nothing there
-                continue
-            i = int(bx)
-            j = int(by)
-            k = int(bz)
-            fx = bx - i
-            fy = by - j
-            fz = bz - k
-            c00 = grid[k, j, i] * (1.0 - fx) + grid[k, j, i + 1] * fx
-            c01 = grid[k, j + 1, i] * (1.0 - fx) + grid[k, j + 1, i + 1] * fx
-            c10 = grid[k + 1, j, i] * (1.0 - fx) + grid[k + 1, j, i + 1] * fx
-            c11 = grid[k + 1, j + 1, i] * (1.0 - fx) + grid[k + 1, j + 1, i + 1] * fx
-            mean = (c00 * (1.0 - fy) + c01 * fy) * (1.0 - fz) + (c10 * (1.0 - fy) + c11 * fy) * fz
-            out[row, col] = 1.0 - math.exp(-radius * mean)
+            nx_ = normal[row, col, 0]
+            ny_ = normal[row, col, 1]
+            nz_ = normal[row, col, 2]
+            # a. leave the material along the normal, else towards the viewer (march field).
+            px, py, pz = _apply(march_view, vx, vy, z)
+            ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+            t = _leave(sigma, px, py, pz, ex, ey, ez, step, n_steps, sigma_out)
+            if t < 0.0:
+                if perspective:  # the ray's direction: from the eye (view origin) to p
+                    wx, wy, wz = _turn(view_to_world, vx, vy, z)
+                else:
+                    wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
+                wl = math.sqrt(wx * wx + wy * wy + wz * wz)
+                nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
+                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+                t = _leave(sigma, px, py, pz, ex, ey, ez, step, n_steps, sigma_out)
+                if t < 0.0:
+                    t = n_steps * step
+            # b. the nested boxes (box field), each touching the plane through q from in front.
+            qx, qy, qz = _apply(box_view, vx, vy, z)
+            ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
+            qx += t * ex
+            qy += t * ey
+            qz += t * ez
+            # |n|_1 over the grid's axes, and the reach of the trilinear lookup's box centres
+            ax = abs(ex) * block_mm[0]
+            ay = abs(ey) * block_mm[1]
+            az = abs(ez) * block_mm[2]
+            l1 = ax + ay + az
+            reach = reach_blocks * (ax * block_mm[0] + ay * block_mm[1] + az * block_mm[2])
+            total = 0.0
+            for b in range(n_boxes):
+                c = halves[b] * l1 + reach
+                total += weights[b] * _trilinear(grids[b], qx + c * ex, qy + c * ey, qz + c * ez)
+            out[row, col] = 1.0 - math.exp(-radius * total)  # c.
+
+
+def march_settings(volume: Volume) -> tuple[float, int, float]:
+    """(step in mm, steps, extinction threshold per mm) of the march out of the material."""
+    sigma_out = -math.log1p(-OUT_OF_MATERIAL) / float(min(volume.spacing))
+    return MAX_PUSH_MM / MARCH_STEPS, MARCH_STEPS, sigma_out
 
 
 def volume_term(
@@ -290,17 +408,24 @@ def volume_term(
         raise ValueError("vom-volume needs the view geometry of the volume and camera")
     out = np.empty(depth.shape, dtype=np.float64)
     radius = float(radius_mm)
-    extinction = source.field(radius)
-    # view mm -> world mm -> block coordinates of the grid padded by one block (+1).
-    w2b = extinction.world_to_block
-    view_to_block = w2b[:, :3] @ geometry.to_world
-    view_to_block[:, 3] += w2b[:, 3] + 1.0
+    boxes = source.field(radius)
+    march = source.march_field()
+
+    def view_to(f: ExtinctionField) -> tuple[np.ndarray, np.ndarray]:
+        """view mm -> world mm -> padded block coordinates; world directions -> blocks."""
+        w2b = f.world_to_block
+        m = w2b[:, :3] @ geometry.to_world
+        m[:, 3] += w2b[:, 3]
+        return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
+
+    step, n_steps, sigma_out = march_settings(source.volume)
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
-        np.ascontiguousarray(view_to_block), np.ascontiguousarray(w2b[:, :3]),
-        extinction.filtered(radius), radius, min(OFFSET_MM, 0.5 * radius), out,
+        np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march), march.sigma,
+        *view_to(boxes), boxes.block_mm, boxes.filtered(radius), np.asarray(NESTED) * radius,
+        np.asarray(WEIGHTS), step, n_steps, sigma_out, REACH, radius, out,
     )  # fmt: skip
     split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
     return out

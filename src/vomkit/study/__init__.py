@@ -8,12 +8,13 @@ Spearman rho, the RMSE of an affine fit, the time per frame), with the figure an
 """
 
 from .compare import Comparison, Score, compare_operators, pearson, spearman
-from .groundtruth import GroundTruth, ground_truth_occlusion
+from .groundtruth import GroundTruth, cached_ground_truth, ground_truth_occlusion
 
 __all__ = [
     "Comparison",
     "GroundTruth",
     "Score",
+    "cached_ground_truth",
     "compare_operators",
     "ground_truth_occlusion",
     "pearson",

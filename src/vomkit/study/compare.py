@@ -26,7 +26,7 @@ from ..raycast import RayBuffers
 from ..transfer import TransferFunction
 from ..volume import Volume
 from ..vom import over_background
-from .groundtruth import GroundTruth, ground_truth_occlusion
+from .groundtruth import GroundTruth, cached_ground_truth, ground_truth_occlusion
 
 
 def _ranks(a: np.ndarray) -> np.ndarray:
@@ -153,9 +153,9 @@ def time_field(
     volume: Volume, tf: TransferFunction, radius_mm: float, *, repeats: int = 5
 ) -> dict[str, float]:
     """``vom-volume``'s set-up, median milliseconds: ``field`` (the block extinction grid,
-    once per transfer function) and ``filter`` (its box filter, once per radius), both built
+    once per transfer function) and ``filter`` (its box filters, once per radius), both built
     from scratch each time (JIT compile time excluded by a warm-up)."""
-    from ..occlusion.volume_field import box_mean, extinction_field, field_block
+    from ..occlusion.volume_field import NESTED, box_mean, extinction_field, field_block
 
     block = field_block(volume, radius_mm)
     fields, filters = [], []
@@ -163,7 +163,9 @@ def time_field(
         t0 = time.perf_counter()
         extinction = extinction_field(volume, tf, block, cache=False)
         t1 = time.perf_counter()
-        box_mean(extinction.sigma, extinction.half_blocks(radius_mm))
+        inner = np.ascontiguousarray(extinction.blocks)
+        for box in NESTED:
+            box_mean(inner, extinction.half_blocks(radius_mm, box))
         t2 = time.perf_counter()
         if i:  # the first is the warm-up
             fields.append(t1 - t0)
@@ -184,13 +186,15 @@ def compare_operators(
     params: RaycastParams | None = None,
     timing_size: tuple[int, int] | None = (512, 512),
     repeats: int = 15,
+    cache: bool = True,
 ) -> Comparison:
-    """Ground truth and every operator (sized ``radius_mm``) on one ``size`` frame."""
+    """Ground truth and every operator (sized ``radius_mm``) on one ``size`` frame (the ground
+    truth read from the vomkit cache when ``cache`` and the same frame was computed before)."""
     seconds = {}
     t0 = time.perf_counter()
     inputs = _inputs(volume, tf, camera, size, operators, params)
     t1 = time.perf_counter()
-    truth = ground_truth_occlusion(
+    truth = (cached_ground_truth if cache else ground_truth_occlusion)(
         volume, tf, camera, size, radius_mm=radius_mm, rays=rays, params=params
     )
     t2 = time.perf_counter()

@@ -15,16 +15,23 @@ For every foreground pixel (docs/method.md: its ray reaches the opacity threshol
    function's opacity (corrected for the step) to the radius ``R`` mm; the box's outside is
    empty;
 5. occlusion = 1 - mean transmittance, in [0, 1]; NaN on background pixels.
+
+``cached_ground_truth`` keeps each frame's result in the vomkit cache (``vomkit.cache``),
+keyed by the volume's voxels and geometry, the transfer function, the camera, the settings
+and this module's source: a study re-run on the same scenes reads it instead of re-marching.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 
+from ..cache import cached_arrays, source_digest
 from ..camera import Camera
 from ..params import LightingParams, RaycastParams
 from ..raycast.numba_backend import cell_value
@@ -305,3 +312,47 @@ def ground_truth_occlusion(
         cosine_disk(int(rays)), pixel_angles(height, width, seed), occlusion, normal, point,
     )  # fmt: skip
     return GroundTruth(occlusion, normal, point, float(radius_mm), int(rays))
+
+
+def _scene_key(volume, tf, camera, size, radius_mm, rays, params, seed) -> str:
+    data = np.ascontiguousarray(volume.data)
+    settings = {"tf": tf.to_dict(), "camera": camera.to_dict(), "size": list(size),
+                "radius_mm": float(radius_mm), "rays": int(rays), "params": params.to_dict(),
+                "seed": int(seed)}  # fmt: skip
+    return source_digest(
+        str(data.dtype), repr(data.shape), data.tobytes(), volume.affine.tobytes(),
+        json.dumps(settings, sort_keys=True),
+    )  # fmt: skip
+
+
+def cached_ground_truth(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    size: tuple[int, int] = (256, 256),
+    *,
+    radius_mm: float = 20.0,
+    rays: int = 256,
+    params: RaycastParams | None = None,
+    seed: int = 0,
+) -> GroundTruth:
+    """:func:`ground_truth_occlusion`, read from the vomkit cache when the same frame was
+    computed before by the same code (``VOMKIT_CACHE_DIR=none``: always computed)."""
+    params = params or RaycastParams()
+    width, height = (int(v) for v in size)
+    key = _scene_key(volume, tf, camera, (width, height), radius_mm, rays, params, seed)
+    code = source_digest(Path(__file__).read_bytes(), np.__version__)
+
+    def compute() -> dict[str, np.ndarray]:
+        gt = ground_truth_occlusion(volume, tf, camera, (width, height), radius_mm=radius_mm,
+                                    rays=rays, params=params, seed=seed)  # fmt: skip
+        return {"occlusion": gt.occlusion, "normal": gt.normal, "point": gt.point}
+
+    def valid(a: dict[str, np.ndarray]) -> bool:
+        shapes = {"occlusion": (height, width), "normal": (height, width, 3),
+                  "point": (height, width, 3)}  # fmt: skip
+        return all(k in a and a[k].shape == s for k, s in shapes.items())
+
+    arrays = cached_arrays(f"groundtruth-{key}", code, compute, valid)
+    return GroundTruth(arrays["occlusion"], arrays["normal"], arrays["point"],
+                       float(radius_mm), int(rays))  # fmt: skip
