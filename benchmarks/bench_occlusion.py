@@ -138,8 +138,13 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(
         [
             f"Ground truth at {args.size}x{args.size}, {args.rays} rays; operator sizes = R; "
-            f"timings at 512x512 on {machine}, medians of {args.repeats} after a warm-up "
-            f"(1 thread | {threads} threads). Run took {time.perf_counter() - t_start:.0f} s.",
+            + (
+                "no timings in this run (`--no-timing`: nan). "
+                if args.no_timing
+                else f"timings at 512x512 on {machine}, medians of {args.repeats} after a "
+                f"warm-up (1 thread | {threads} threads). "
+            )
+            + f"Run took {time.perf_counter() - t_start:.0f} s.",
             "",
             "Each scan's transfer function and camera (chosen from the picture, before any score):",
             "",
