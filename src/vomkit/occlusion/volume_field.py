@@ -55,6 +55,7 @@ import numpy as np
 from numba import njit
 
 from ..camera import ViewGeometry
+from ..crop import crop_arrays
 from ..pool import split
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -76,8 +77,8 @@ class ExtinctionField:
 
     Attributes:
         sigma: (bz + 2, by + 2, bx + 2) float32, mean extinction (1/mm) over each block of
-            voxels, padded with one empty block on every side; voxels outside the volume count
-            as empty.
+            voxels, padded with one empty block on every side; voxels outside the volume (or
+            the crop box) count as empty.
         block: (3,) voxels per block along x, y, z.
         world_to_block: (3, 4) float64, world mm -> padded block coordinates (x, y, z),
             block centres at integers (the first block of the volume at 1).
@@ -116,8 +117,11 @@ class ExtinctionField:
 
 
 @njit(cache=True, nogil=True)
-def _block_means(data, table, lo, inv_step, bx_, by_, bz_, out, r0, r1):
-    """Mean of ``table[value]`` (linear between entries) over each block (outside = 0)."""
+def _block_means(data, table, lo, inv_step, bx_, by_, bz_, out, r0, r1, box, affine):
+    """Mean of ``table[value]`` (linear between entries) over each block (outside = 0).
+
+    ``box``: None, or the crop box ``[[x0, y0, z0], [x1, y1, z1]]`` in world mm; a voxel
+    whose centre (``affine``, (3, 4) voxel -> world) lies outside it counts as empty."""
     nz, ny, nx = data.shape
     bz, by, bx = out.shape
     n = table.shape[0]
@@ -129,6 +133,15 @@ def _block_means(data, table, lo, inv_step, bx_, by_, bz_, out, r0, r1):
                 for k in range(kb * bz_, min((kb + 1) * bz_, nz)):
                     for j in range(jb * by_, min((jb + 1) * by_, ny)):
                         for i in range(ib * bx_, min((ib + 1) * bx_, nx)):
+                            if box is not None:
+                                outside = False
+                                for a in range(3):
+                                    w = affine[a, 0] * i + affine[a, 1] * j
+                                    w += affine[a, 2] * k + affine[a, 3]
+                                    if w < box[0, a] or w > box[1, a]:
+                                        outside = True
+                                if outside:
+                                    continue
                             u = min(max((data[k, j, i] - lo) * inv_step, 0.0), n - 1.0)
                             li = min(int(u), n - 2)
                             f = u - li
@@ -160,11 +173,13 @@ def field_block(volume: Volume, radius_mm: float) -> tuple[int, int, int]:
 
 
 def extinction_field(
-    volume: Volume, tf: TransferFunction, block=(2, 2, 2), *, cache: bool = True
+    volume: Volume, tf: TransferFunction, block=(2, 2, 2), *, cache: bool = True, crop=None
 ) -> ExtinctionField:
     """The extinction field of ``volume`` under ``tf`` in blocks of ``block`` voxels (x, y,
-    z; one number: cubes), cached per block for the last transfer function of each volume
-    (``cache=False`` builds a new one and keeps nothing)."""
+    z; one number: cubes), cached per block for the last transfer function and crop of each
+    volume (``cache=False`` builds a new one and keeps nothing). ``crop``: None, or the crop
+    box in world mm (``vomkit.crop``): the voxels whose centres lie outside it count as
+    empty."""
     bx, by, bz = block = _as_block(block)
     lo, hi = volume.value_range
     integers = bool(np.issubdtype(volume.data.dtype, np.integer))
@@ -172,7 +187,7 @@ def extinction_field(
     alpha = np.clip(lut.table[:, 3].astype(np.float64), 0.0, MAX_ALPHA)
     spacing = np.asarray(volume.spacing)  # mm per index step, x y z
     sigma_table = -np.log1p(-alpha) / float(spacing.min())
-    key = (lut.lo, lut.inv_step, sigma_table.tobytes())
+    key = (lut.lo, lut.inv_step, sigma_table.tobytes(), None if crop is None else tuple(crop))
     cached = _FIELDS.get(volume) if cache else None
     if cached is None or cached[0] != key:
         cached = (key, {})
@@ -185,9 +200,12 @@ def extinction_field(
     grid = np.zeros((-(-nz // bz) + 2, -(-ny // by) + 2, -(-nx // bx) + 2), dtype=np.float32)
     inner = grid[1:-1, 1:-1, 1:-1]
     data = np.ascontiguousarray(volume.data)
+    box = None if crop is None else np.stack(crop_arrays(crop))
+    affine = np.ascontiguousarray(volume.affine[:3])
 
     def means(r0: int, r1: int) -> None:
-        _block_means(data, sigma_table, lut.lo, lut.inv_step, bx, by, bz, inner, r0, r1)
+        args = (data, sigma_table, lut.lo, lut.inv_step, bx, by, bz, inner, r0, r1)
+        _block_means(*args, box, affine)
 
     split(inner.shape[0], means)
     # world -> voxel index -> padded block coordinates (block i's centre is voxel
@@ -206,11 +224,13 @@ _FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 @dataclass(frozen=True, eq=False)
 class VolumeSource:
     """What the object-space operators read beside the buffers: the volume and the transfer
-    function of the frame (``Frame.source``). It keeps the fields it was given, so a
-    re-shade does not tabulate the transfer function again to find them in the cache."""
+    function of the frame (``Frame.source``), and its crop box (None, or world mm: outside
+    it the volume counts as empty). It keeps the fields it was given, so a re-shade does not
+    tabulate the transfer function again to find them in the cache."""
 
     volume: Volume
     tf: TransferFunction
+    crop: tuple[float, ...] | None = None
     _fields: dict = field(default_factory=dict, repr=False)
 
     def field(self, radius_mm: float) -> ExtinctionField:
@@ -224,7 +244,8 @@ class VolumeSource:
     def _field(self, block: tuple[int, int, int]) -> ExtinctionField:
         found = self._fields.get(block)
         if found is None:
-            found = self._fields[block] = extinction_field(self.volume, self.tf, block)
+            found = extinction_field(self.volume, self.tf, block, crop=self.crop)
+            self._fields[block] = found
         return found
 
 
