@@ -9,7 +9,8 @@ before): Pearson r and Spearman rho against the ground truth over foreground
 pixels, the best-fit RMSE beside the "no occlusion" predictor's, and each operator's median
 milliseconds at 512x512 (after a warm-up call, so JIT compile time is excluded) with one
 numba thread and with all of them; for ``vom-volume`` also its set-up, apart: the extinction
-field (once per transfer function) and its box filter (once per radius).
+field (once per transfer function), its box filters (once per radius) and its distance to
+the outside (once per transfer function).
 ``--write-readme`` replaces the section between the ``occlusion-benchmark`` markers of
 ``benchmarks/README.md``.
 """
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
                 ms[n] = time_operators(vol, tf, cam, OPERATORS, radius, repeats=args.repeats)
                 if "vom-volume" in OPERATORS:
                     f = time_field(vol, tf, radius)
-                    ms[n]["field"], ms[n]["filter"] = f["field"], f["filter"]
+                    ms[n].update(f)
             numba.set_num_threads(threads)
             if "field" in ms[1] and not args.no_timing:
                 from vomkit.occlusion.volume_field import field_block
@@ -110,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
                 setup_rows.append(
                     f"| {name} | {radius:g} | {field_block(vol, radius)} "
                     f"| {ms[1]['field']:.1f} | {ms[threads]['field']:.1f} "
-                    f"| {ms[1]['filter']:.1f} | {ms[threads]['filter']:.1f} |"
+                    f"| {ms[1]['filter']:.1f} | {ms[threads]['filter']:.1f} "
+                    f"| {ms[1]['distance']:.1f} | {ms[threads]['distance']:.1f} |"
                 )
             for s in comp.scores:
                 m1, mn = ms[1][s.operator], ms[threads][s.operator]
@@ -161,11 +163,12 @@ def main(argv: list[str] | None = None) -> int:
             "",
             "`vom-volume`'s set-up, apart from its per-frame time above (ms, 1 thread | "
             f"{threads} threads): the extinction field, built when the transfer function "
-            "changes, and its box filter, built when the radius changes:",
+            "changes, its box filters, built when the radius changes, and the distance to the "
+            "outside (on the finest field), built when the transfer function changes:",
             "",
             f"| scan | R (mm) | block | field, 1 | field, {threads} | filter, 1 "
-            f"| filter, {threads} |",
-            "|---|---|---|---|---|---|---|",
+            f"| filter, {threads} | distance, 1 | distance, {threads} |",
+            "|---|---|---|---|---|---|---|---|---|",
             *setup_rows,
             "",
             "Per scan:",

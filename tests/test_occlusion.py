@@ -183,8 +183,9 @@ def test_operator_cost_does_not_grow_with_radius():
     # The algorithmic property behind the timings: a fixed number of reads per pixel.
     for name in SCREEN_OPERATORS:
         assert lookups_per_pixel(name) <= 40
-    # vom-volume: a march of a fixed number of steps and a fixed number of boxes
-    assert lookups_per_pixel("vom-volume") <= 400
+    # vom-volume: depth and normal, at most 12 lookups of the distance table each way out of
+    # the material (8 reads each), one lookup per box (two boxes)
+    assert lookups_per_pixel("vom-volume") <= 4 + 8 * (2 * 12 + 2)
     depth = _tiny_buffers()
     g = default_geometry(depth.shape)
     for name in SCREEN_OPERATORS:  # and the radius changes the result, not the work

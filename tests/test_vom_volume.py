@@ -15,12 +15,15 @@ from vomkit.occlusion import lookups_per_pixel, occlusion_term, occlusion_term_r
 from vomkit.occlusion.reference import box_weights
 from vomkit.occlusion.volume_field import (
     BOX,
-    MARCH_STEPS,
+    DIST_UNIT_MM,
     MAX_BLOCKS,
     NESTED,
+    TRACE_STEPS,
     WEIGHTS,
     VolumeSource,
     box_mean,
+    bricked,
+    distance_to_outside,
     extinction_field,
     field_block,
 )
@@ -128,6 +131,33 @@ def test_box_mean_is_the_exact_box_integral():
     np.testing.assert_allclose(box_mean(a, half), want, atol=1e-6)
     ones = np.ones((9, 9, 9), np.float32)
     assert box_mean(ones, np.array([2.0, 2.0, 2.0]))[4, 4, 4] == pytest.approx(1.0)
+
+
+def test_distance_to_outside_is_the_exact_euclidean_distance():
+    from vomkit.occlusion.reference import _distance_reference
+
+    # A solid with a cavity and random holes, on anisotropic cells: distances up to ~8 mm.
+    rng = np.random.default_rng(3)
+    i, j, k = _grid((14, 18, 22))
+    solid = (np.hypot(i - 7.0, j - 10.0) > 2.5) & (rng.random(i.shape) > 0.01)
+    sigma = np.pad(solid.astype(np.float32), 1)  # the padding is outside
+    cell_mm = (1.2, 0.7, 2.0)
+    got = distance_to_outside(sigma, 0.5, cell_mm)
+    want = _distance_reference(sigma < 0.5, cell_mm)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+    assert want.max() > 5.0 and (got[sigma < 0.5] == 0).all()
+    # The field kept per transfer function: uint8 units of DIST_UNIT_MM, in bricks.
+    vol = _scene(np.hypot(i - 7.0, j - 10.0) - 4.0)
+    field = extinction_field(vol, TF, 1, cache=False)
+    bricks = field.distance(0.05)
+    assert bricks.dtype == np.uint8 and bricks is field.distance(0.05)
+    plain = distance_to_outside(field.sigma, 0.05, field.block_mm)
+    units = np.minimum(np.rint(plain / DIST_UNIT_MM), 255)
+    nz, ny, nx = field.sigma.shape
+    np.testing.assert_array_equal(bricked(units[None].astype(np.uint8)), bricks)
+    b = bricks[0].reshape(*bricks.shape[1:4], 4, 4, 4).transpose(0, 3, 1, 4, 2, 5)
+    np.testing.assert_array_equal(b.reshape(b.shape[0] * 4, b.shape[2] * 4, -1)[:nz, :ny, :nx],
+                                  units)  # fmt: skip
 
 
 def test_block_size_follows_the_radius_and_the_memory_cap():
@@ -317,8 +347,9 @@ def test_render_and_reshade_with_vom_volume():
 
 
 def test_constant_cost_and_constants():
-    # depth, normal, the march (at most twice MARCH_STEPS + 1 trilinear lookups), the boxes
-    assert lookups_per_pixel("vom-volume") == 4 + 8 * (2 * (MARCH_STEPS + 1) + len(NESTED))
+    # depth, normal, the way out (at most TRACE_STEPS trilinear lookups along the normal and
+    # as many along the fallback), the boxes
+    assert lookups_per_pixel("vom-volume") == 4 + 8 * (2 * TRACE_STEPS + len(NESTED))
     assert 0 < BOX < 0.5 and NESTED[0] == BOX and sum(WEIGHTS) == pytest.approx(1.0)
 
 

@@ -36,7 +36,7 @@ from . import reference as ref
 from .hbao_smooth import NORMAL_BLUR, hbao_smooth_term
 from .sat_operators import MEAN_TABLES, PLANE_TABLES, sat_term
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES, screen_space_term
-from .volume_field import MARCH_STEPS, NESTED, VolumeSource, volume_term
+from .volume_field import NESTED, TRACE_STEPS, VolumeSource, volume_term
 
 #: Term functions take ``(depth, mask, geometry, window, radius, normal, source)``: the
 #: depth buffer, the receivers, the view geometry, the window half-size in pixels, the radius
@@ -137,9 +137,10 @@ OPERATORS: dict[str, Operator] = {
             lambda d, m, g, win, r, n, s: ref.vom_volume_reference(d, m, n, g, s, r),
             reads=frozenset({"normal", "volume"}),
             fraction=True,
-            # depth, normal, at most 2 (MARCH_STEPS + 1) trilinear lookups of the field (the
-            # march out of the material) and one of each nested box's filtered field
-            lookups=1 + 3 + 8 * (2 * (MARCH_STEPS + 1) + len(NESTED)),
+            # depth, normal, at most 2 TRACE_STEPS trilinear lookups of the distance field (out
+            # of the material, along the normal and the fallback) and one of each nested box's
+            # filtered field
+            lookups=1 + 3 + 8 * (2 * TRACE_STEPS + len(NESTED)),
             note="in the volume, closest to ground truth",
         ),
     )

@@ -205,10 +205,30 @@ def _trilinear_reference(grid, q):
     return total
 
 
+def _distance_reference(outside: np.ndarray, cell_mm) -> np.ndarray:
+    """(z, y, x): each cell centre's distance (mm; cells ``cell_mm`` x y z apart) to the
+    nearest ``outside`` one, by brute force over the outside cells with a cell of the material
+    beside them (the nearest outside cell always has one: its neighbour towards the point
+    would be nearer otherwise)."""
+    inside = ~outside
+    beside = np.zeros_like(outside)
+    for axis in range(3):
+        for shift in (1, -1):
+            beside |= np.roll(inside, shift, axis=axis)  # the grid's rim is outside (padding)
+    sites = np.argwhere(outside & beside) * np.asarray(cell_mm, dtype=np.float64)[::-1]
+    dist = np.zeros(outside.shape)
+    cells = np.argwhere(inside)
+    for part in np.array_split(cells, max(1, len(cells) // 256)):
+        d2 = ((part[:, None, :] * np.asarray(cell_mm)[::-1] - sites[None]) ** 2).sum(-1)
+        dist[tuple(part.T)] = np.sqrt(d2.min(axis=1)) if len(sites) else np.inf
+    return dist
+
+
 def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, radius_mm):
     """``vom-volume`` from its definition: the transfer function evaluated at every voxel,
-    block means by reshaping, each box as explicit per-axis weights, the march out of the
-    material and the boxes' trilinear lookups in plain Python."""
+    block means by reshaping, each box as explicit per-axis weights, the distance to the
+    outside by brute force, the way out of the material and the boxes' trilinear lookups in
+    plain Python."""
     from . import volume_field as vf
 
     volume, tf = source.volume, source.tf
@@ -238,13 +258,19 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
         nz, ny, nx = means.shape
         wx, wy, wz = (box_weights(n, h) for n, h in zip((nx, ny, nz), half, strict=True))
         grids.append(np.pad(np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means), 1))
-    step = vf.MAX_PUSH_MM / vf.MARCH_STEPS
     sigma_out = -np.log1p(-vf.OUT_OF_MATERIAL) / spacing.min()
+    dist = _distance_reference(march < sigma_out, spacing * np.array(vf.field_block(volume, 0.0)))
+    dist = np.minimum(np.rint(dist / vf.DIST_UNIT_MM), 255) * vf.DIST_UNIT_MM  # as stored
 
-    def leave(p, n):
-        for s in range(vf.MARCH_STEPS + 1):
-            if _trilinear_reference(march, march_coords(p + s * step * n)) < sigma_out:
-                return s * step
+    def leave(p, n):  # sphere tracing on the distance field
+        t = 0.0
+        for _ in range(vf.TRACE_STEPS):
+            d = _trilinear_reference(dist, march_coords(p + t * n))
+            t += d
+            if t > vf.MAX_PUSH_MM:
+                return None
+            if d <= vf.TRACE_TOLERANCE_MM:
+                return t
         return None
 
     to_world = geometry.to_world
@@ -258,7 +284,7 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
             ray = p - to_world[:, 3] if geometry.perspective else to_world[:, 2]
             n = -ray / np.linalg.norm(ray)
             t = leave(p, n)
-            t = vf.MARCH_STEPS * step if t is None else t
+            t = vf.MAX_PUSH_MM if t is None else t
         q = p + t * n
         # |n|_1 over the grid's axes and vf.REACH of the block the trilinear lookup reaches: the
         # grown box touches the plane through q.

@@ -10,39 +10,50 @@ summed-area table), at a fixed number of lookups a pixel:
    (``s`` the finest voxel spacing, the opacities' unit), averaged over blocks of
    ``bx * by * bz`` voxels: per axis the largest power of two that leaves the smallest box
    (below) at least two blocks in half-size, so blocks stay near cubic in mm on anisotropic
-   grids; the finest axis doubled while the grid has more than ``MAX_BLOCKS`` blocks.
-2. **Box filters** (once per radius ``R``): the mean of ``sigma`` over cubes of half-size
+   grids (``BLOCKS_PER_HALF``); the finest axis doubled while the grid has more than
+   ``MAX_BLOCKS`` blocks.
+2. **Distance to the outside** (once per volume and transfer function, with the field): on
+   the finest field within ``MAX_BLOCKS`` (the one the way out reads), the Euclidean
+   distance in mm from every block centre to the nearest block whose extinction is below
+   that of ``OUT_OF_MATERIAL`` opacity per voxel (the padding, outside the volume, counts as
+   outside): three separable passes of the exact 1-D squared distance transform
+   (Felzenszwalb and Huttenlocher). Kept as uint8 in ``DIST_UNIT_MM``.
+3. **Box filters** (once per radius ``R``): the mean of ``sigma`` over cubes of half-size
    ``h_i = NESTED[i] * R`` around every block centre (separable running sums with fractional
    ends: a 3-D summed-area table read at fractional corners). Their cost does not depend on
-   ``R``.
-3. **Per pixel** (every re-shade): the depth sample's world point ``p`` (from the depth and
+   ``R``. The per-frame tables (these and the distance) are stored in bricks of ``BRICK``
+   cubed cells, so a trilinear lookup reads one or two cache lines a plane.
+4. **Per pixel** (every re-shade): the depth sample's world point ``p`` (from the depth and
    the view geometry) and normal ``n`` (the ray caster's normal buffer).
 
    a. **Leave the material.** With a semi-transparent transfer function the depth sample lies
-      millimetres inside the material. The start point ``q`` moves from ``p`` along ``n``, in
-      ``MARCH_STEPS`` steps over ``MAX_PUSH_MM``, to the first point where the extinction (of
-      the finest field within ``MAX_BLOCKS``) falls below that of ``OUT_OF_MATERIAL`` opacity
-      per voxel, as the ground truth lifts its start point.
-      Where that fails within ``MAX_PUSH_MM``, ``n`` becomes the viewer-facing direction and
-      ``q`` moves back along the ray instead (the ground truth's fallback).
+      millimetres inside the material. The start point ``q`` moves from ``p`` along ``n`` to
+      where the material ends, as the ground truth lifts its start point: sphere tracing on
+      the distance (each step as long as the distance to the outside there, which cannot
+      pass the material's end), at most ``TRACE_STEPS`` lookups, until the distance is
+      within ``TRACE_TOLERANCE_MM`` (that last step taken too). Where that fails within
+      ``TRACE_STEPS`` lookups or ``MAX_PUSH_MM``, ``n`` becomes the viewer-facing direction
+      and ``q`` moves back along the ray the same way (the ground truth's fallback), or
+      ``MAX_PUSH_MM`` along it.
    b. **Nested boxes in front of it.** Box ``i``'s centre is ``q + n (h_i |n|_1 + REACH
       sum_a |n_a| b_a)`` (``n_a`` over the grid's axes, ``b_a`` the block's sides in mm): the
       axis-aligned cube then touches the plane through ``q`` normal to ``n`` with one corner
       or face and lies wholly in front of it, whatever the normal's direction against the
-      grid. The trilinear lookup of its filtered field reaches one block further; the march
-      stops about half a block beyond the material's last block, so ``REACH`` adds the other
-      half.
+      grid. The trilinear lookup of its filtered field reaches one block further; the way
+      out ends at the centre of the first outside block, half a block beyond the material's
+      last block, so ``REACH`` adds the other half.
    c. ``term = 1 - exp(-R * sum_i w_i mean_i)``: the transmittance of a path of length ``R``
       through a distance-weighted mean extinction; the smaller box, nearer the surface, counts
       as much as the larger one (near occluders cover more of the hemisphere). In uniform fog
       every mean is ``sigma`` and the term is Beer-Lambert's ``1 - exp(-R sigma)``.
 
-   The march costs at most ``2 (MARCH_STEPS + 1)`` trilinear lookups (one or two on an
-   opaque surface), the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
+   The way out costs at most ``2 TRACE_STEPS`` trilinear lookups (two on an opaque surface),
+   the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
 
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
 ground truth over the benchmark scans): two nested boxes of half-sizes ``0.9 * (R / 2) / 1.3``
-and half that, weighted equally; the threshold and the push limit are the ground truth's.
+and half that, weighted equally; the threshold and the push limit are the ground truth's; the
+trace's lookups and tolerance from the same study.
 """
 
 from __future__ import annotations
@@ -65,9 +76,13 @@ NESTED = (BOX, 0.5 * BOX)  # the boxes' half-sizes / R, outer first
 WEIGHTS = (0.5, 0.5)  # their weights in the mean extinction (sum 1: Beer-Lambert in fog)
 OUT_OF_MATERIAL = 0.05  # opacity per voxel below which a point counts as outside
 MAX_PUSH_MM = 10.0  # how far the start point may move off the depth sample
-MARCH_STEPS = 20  # the march's steps over MAX_PUSH_MM (0.5 mm each)
+TRACE_STEPS = 12  # lookups of the distance field along each direction out of the material
+TRACE_TOLERANCE_MM = 0.5  # within this of the outside, the start point counts as outside
 REACH = 0.5  # the boxes' clearance from the start point, in blocks along each axis
 MAX_ALPHA = 0.999  # opacity clamp before -ln(1 - alpha): an opaque voxel has finite extinction
+BLOCKS_PER_HALF = 2  # blocks (at least) in the smaller box's half-size
+DIST_UNIT_MM = 0.05  # the distance field's unit: uint8, up to 12.75 mm (beyond MAX_PUSH_MM)
+BRICK = 4  # cells per brick side of the per-frame tables (``bricked``)
 MAX_BLOCKS = 1 << 24  # blocks of a field (float32: 64 MB); larger volumes use larger blocks
 
 
@@ -90,6 +105,7 @@ class ExtinctionField:
     world_to_block: np.ndarray
     block_mm: np.ndarray
     _filtered: dict = field(default_factory=dict, repr=False)
+    _distance: dict = field(default_factory=dict, repr=False)
 
     @property
     def blocks(self) -> np.ndarray:
@@ -101,19 +117,35 @@ class ExtinctionField:
         return box * float(radius_mm) / self.block_mm
 
     def filtered(self, radius_mm: float) -> np.ndarray:
-        """(len(NESTED), bz + 2, by + 2, bx + 2) float32: the field's mean over each nested
-        box for radius ``radius_mm``, padded like ``sigma`` (kept for the last two radii)."""
+        """(len(NESTED), ...) float32, ``bricked``: the field's mean over each nested box for
+        radius ``radius_mm`` at every block centre, padded like ``sigma`` (kept for the last
+        two radii)."""
         key = round(float(radius_mm), 6)
         grids = self._filtered.get(key)
         if grids is None:
             inner = np.ascontiguousarray(self.blocks)
-            grids = np.zeros((len(NESTED), *self.sigma.shape), np.float32)
+            plain = np.zeros((len(NESTED), *self.sigma.shape), np.float32)
             for i, box in enumerate(NESTED):
-                grids[i, 1:-1, 1:-1, 1:-1] = box_mean(inner, self.half_blocks(radius_mm, box))
+                plain[i, 1:-1, 1:-1, 1:-1] = box_mean(inner, self.half_blocks(radius_mm, box))
+            grids = bricked(plain)
             if len(self._filtered) >= 2:  # a slider drag makes many radii: keep two
                 self._filtered.pop(next(iter(self._filtered)))
             self._filtered[key] = grids
         return grids
+
+    def distance(self, sigma_out: float) -> np.ndarray:
+        """(1, ...) uint8, ``bricked``: each block centre's distance to the nearest one whose
+        extinction is below ``sigma_out`` (the padding, outside the volume, counts as below),
+        in ``DIST_UNIT_MM`` (255: that far or farther, beyond ``MAX_PUSH_MM``); built once
+        and kept."""
+        key = float(sigma_out)
+        found = self._distance.get(key)
+        if found is None:
+            mm = distance_to_outside(self.sigma, key, self.block_mm)
+            units = np.minimum(np.rint(mm / np.float32(DIST_UNIT_MM)), 255).astype(np.uint8)
+            self._distance.clear()
+            found = self._distance[key] = bricked(units[None])
+        return found
 
 
 @njit(cache=True, nogil=True)
@@ -149,6 +181,86 @@ def _block_means(data, table, lo, inv_step, bx_, by_, bz_, out, r0, r1, box, aff
                 out[kb, jb, ib] = total * norm
 
 
+@njit(cache=True, nogil=True)
+def _distance_line(f, w2, v, z, out):
+    """``out[q] = min_p w2 (q - p)^2 + f[p]``: the 1-D squared distance transform of ``f``
+    (Felzenszwalb and Huttenlocher's lower envelope of parabolas; ``inf`` entries hold no
+    site)."""
+    n = f.shape[0]
+    k = -1
+    for q in range(n):
+        fq = f[q]
+        if not fq < np.inf:
+            continue
+        s = -np.inf
+        while k >= 0:
+            p = v[k]
+            s = ((fq + w2 * q * q) - (f[p] + w2 * p * p)) / (2.0 * w2 * (q - p))
+            if s <= z[k]:
+                k -= 1
+                s = -np.inf
+            else:
+                break
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = np.inf
+    if k < 0:
+        out[:] = np.inf
+        return
+    j = 0
+    for q in range(n):
+        while z[j + 1] < q:
+            j += 1
+        d = q - v[j]
+        out[q] = w2 * d * d + f[v[j]]
+
+
+@njit(cache=True, nogil=True)
+def _distance_axis(g, axis, w2, r0, r1):
+    """``g`` (squared distances, z y x) transformed along ``axis`` in place, for the lines
+    whose outer index (z for the x and y axes, y for the z axis) is in r0..r1-1."""
+    nz, ny, nx = g.shape
+    n = g.shape[axis]
+    f = np.empty(n)
+    out = np.empty(n)
+    v = np.empty(n, np.int64)
+    z = np.empty(n + 1)
+    for o in range(r0, r1):
+        for m in range(nx if axis != 2 else ny):
+            for t in range(n):
+                if axis == 2:
+                    f[t] = g[o, m, t]
+                elif axis == 1:
+                    f[t] = g[o, t, m]
+                else:
+                    f[t] = g[t, o, m]
+            _distance_line(f, w2, v, z, out)
+            for t in range(n):
+                if axis == 2:
+                    g[o, m, t] = out[t]
+                elif axis == 1:
+                    g[o, t, m] = out[t]
+                else:
+                    g[t, o, m] = out[t]
+
+
+def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.ndarray:
+    """(z, y, x) float32: the Euclidean distance (mm; cells ``block_mm`` x y z apart) from
+    every cell centre of ``sigma`` to the nearest one whose extinction is below
+    ``sigma_out`` (0 there; ``inf`` where there is none), by three separable passes of the
+    exact 1-D transform."""
+    g = np.where(np.asarray(sigma) < sigma_out, 0.0, np.inf).astype(np.float32)
+    for axis, mm in zip((2, 1, 0), block_mm, strict=True):
+        rows = g.shape[1] if axis == 0 else g.shape[0]
+
+        def along(r0: int, r1: int, axis=axis, w2=float(mm) ** 2) -> None:
+            _distance_axis(g, axis, w2, r0, r1)
+
+        split(rows, along)
+    return np.sqrt(g, out=g)
+
+
 def _as_block(block) -> tuple[int, int, int]:
     b = (int(block),) * 3 if np.ndim(block) == 0 else tuple(int(v) for v in block)
     if len(b) != 3 or min(b) < 1:
@@ -158,7 +270,7 @@ def _as_block(block) -> tuple[int, int, int]:
 
 def field_block(volume: Volume, radius_mm: float) -> tuple[int, int, int]:
     """Voxels per block along x, y, z of the field for radius ``radius_mm`` (module doc)."""
-    limit = min(NESTED) * float(radius_mm) / 2.0
+    limit = min(NESTED) * float(radius_mm) / BLOCKS_PER_HALF
     block = []
     for s in volume.spacing:  # x, y, z
         b = 1
@@ -238,7 +350,8 @@ class VolumeSource:
         return self._field(field_block(self.volume, radius_mm))
 
     def march_field(self) -> ExtinctionField:
-        """The finest field within ``MAX_BLOCKS``: the march out of the material reads it."""
+        """The finest field within ``MAX_BLOCKS``: the way out of the material reads its distance
+        to the outside."""
         return self._field(field_block(self.volume, 0.0))
 
     def _field(self, block: tuple[int, int, int]) -> ExtinctionField:
@@ -311,33 +424,59 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     return a
 
 
+def bricked(grids: np.ndarray) -> np.ndarray:
+    """(c, z, y, x) -> (c, z / 4, y / 4, x / 4, 64): the grids in bricks of 4 x 4 x 4 cells,
+    each brick contiguous ((z, y, x) order within it), zeros beyond the grids' ends. A
+    trilinear lookup then reads one or two bricks' planes of 4 x 4 cells (one cache line each
+    in uint8 or float32 per plane) instead of four rows of x."""
+    c, gz, gy, gx = grids.shape
+    g = np.pad(grids, [(0, 0)] + [(0, -n % BRICK) for n in (gz, gy, gx)])
+    _, nz, ny, nx = g.shape
+    b = BRICK
+    g = g.reshape(c, nz // b, b, ny // b, b, nx // b, b).transpose(0, 1, 3, 5, 2, 4, 6)
+    return np.ascontiguousarray(g).reshape(c, nz // b, ny // b, nx // b, b**3)
+
+
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _trilinear(grid, bx, by, bz):
-    """``grid`` (z, y, x) at the point (bx, by, bz); 0 beyond its outer cell centres (the
-    padding is empty, so the field falls to 0 across it)."""
-    gz, gy, gx = grid.shape
+def _trilinear(grids, c, gz, gy, gx, bx, by, bz):
+    """Grid ``c`` of ``bricked`` grids (``gz, gy, gx`` cells before the bricks) at the point
+    (bx, by, bz); 0 beyond its outer cell centres (the padding is empty, so the field falls
+    to 0 across it)."""
     if not (0.0 <= bx < gx - 1.0 and 0.0 <= by < gy - 1.0 and 0.0 <= bz < gz - 1.0):
         return 0.0
-    i = int(bx)
-    j = int(by)
-    k = int(bz)
+    i = max(int(bx), 0)  # >= 0: lets LLVM drop the negative-index wraparound
+    j = max(int(by), 0)
+    k = max(int(bz), 0)
     fx = bx - i
     fy = by - j
     fz = bz - k
-    c00 = grid[k, j, i] * (1.0 - fx) + grid[k, j, i + 1] * fx
-    c01 = grid[k, j + 1, i] * (1.0 - fx) + grid[k, j + 1, i + 1] * fx
-    c10 = grid[k + 1, j, i] * (1.0 - fx) + grid[k + 1, j, i + 1] * fx
-    c11 = grid[k + 1, j + 1, i] * (1.0 - fx) + grid[k + 1, j + 1, i + 1] * fx
+    i0, i1 = i >> 2, (i + 1) >> 2  # bricks and offsets within them (4 cells a side)
+    j0, j1 = j >> 2, (j + 1) >> 2
+    k0, k1 = k >> 2, (k + 1) >> 2
+    a0, a1 = i & 3, (i + 1) & 3
+    b0, b1 = (j & 3) << 2, ((j + 1) & 3) << 2
+    d0, d1 = (k & 3) << 4, ((k + 1) & 3) << 4
+    c00 = grids[c, k0, j0, i0, d0 + b0 + a0] * (1.0 - fx) + grids[c, k0, j0, i1, d0 + b0 + a1] * fx
+    c01 = grids[c, k0, j1, i0, d0 + b1 + a0] * (1.0 - fx) + grids[c, k0, j1, i1, d0 + b1 + a1] * fx
+    c10 = grids[c, k1, j0, i0, d1 + b0 + a0] * (1.0 - fx) + grids[c, k1, j0, i1, d1 + b0 + a1] * fx
+    c11 = grids[c, k1, j1, i0, d1 + b1 + a0] * (1.0 - fx) + grids[c, k1, j1, i1, d1 + b1 + a1] * fx
     return (c00 * (1.0 - fy) + c01 * fy) * (1.0 - fz) + (c10 * (1.0 - fy) + c11 * fy) * fz
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _leave(sigma, px, py, pz, ex, ey, ez, step, n_steps, sigma_out):
-    """The distance (mm) from p along e (block coordinates per mm) to the first sample where
-    ``sigma`` falls below ``sigma_out``, or -1 when none does within ``n_steps`` steps."""
-    for s in range(n_steps + 1):
-        t = s * step
-        if _trilinear(sigma, px + t * ex, py + t * ey, pz + t * ez) < sigma_out:
+def _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push):
+    """The distance (mm) from p along e (block coordinates per mm) to the material's end:
+    sphere tracing on ``dist`` (``unit`` mm to the nearest outside block centre; bricked, ``dz,
+    dy, dx`` cells), each step as long
+    as the distance there. It ends where that distance is within ``tolerance`` (the step
+    then taken as well); -1 when it does not within ``steps`` lookups or ``max_push`` mm."""
+    t = 0.0
+    for _ in range(steps):
+        d = unit * _trilinear(dist, 0, dz, dy, dx, px + t * ex, py + t * ey, pz + t * ez)
+        t += d
+        if t > max_push:
+            return -1.0
+        if d <= tolerance:
             return t
     return -1.0
 
@@ -359,8 +498,9 @@ def _turn(m, x, y, z):
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
     depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
-    march_view, march_dir, sigma, box_view, box_dir, block_mm, grids, halves, weights,
-    step, n_steps, sigma_out, reach_blocks, radius, out, r0, r1,
+    march_view, march_dir, dist, dz, dy, dx, unit, box_view, box_dir, block_mm, grids, gz, gy,
+    gx, halves, weights,
+    steps, tolerance, max_push, reach_blocks, radius, out, r0, r1,
 ):  # fmt: skip
     height, width = depth.shape
     n_boxes = grids.shape[0]
@@ -376,10 +516,10 @@ def _term_kernel(
             nx_ = normal[row, col, 0]
             ny_ = normal[row, col, 1]
             nz_ = normal[row, col, 2]
-            # a. leave the material along the normal, else towards the viewer (march field).
+            # a. leave the material along the normal, else towards the viewer (distance field).
             px, py, pz = _apply(march_view, vx, vy, z)
             ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
-            t = _leave(sigma, px, py, pz, ex, ey, ez, step, n_steps, sigma_out)
+            t = _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push)
             if t < 0.0:
                 if perspective:  # the ray's direction: from the eye (view origin) to p
                     wx, wy, wz = _turn(view_to_world, vx, vy, z)
@@ -388,9 +528,11 @@ def _term_kernel(
                 wl = math.sqrt(wx * wx + wy * wy + wz * wz)
                 nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
                 ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
-                t = _leave(sigma, px, py, pz, ex, ey, ez, step, n_steps, sigma_out)
+                t = _leave(
+                    dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
+                )
                 if t < 0.0:
-                    t = n_steps * step
+                    t = max_push
             # b. the nested boxes (box field), each touching the plane through q from in front.
             qx, qy, qz = _apply(box_view, vx, vy, z)
             ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
@@ -406,14 +548,17 @@ def _term_kernel(
             total = 0.0
             for b in range(n_boxes):
                 c = halves[b] * l1 + reach
-                total += weights[b] * _trilinear(grids[b], qx + c * ex, qy + c * ey, qz + c * ez)
+                total += weights[b] * _trilinear(
+                    grids, b, gz, gy, gx, qx + c * ex, qy + c * ey, qz + c * ez
+                )
             out[row, col] = 1.0 - math.exp(-radius * total)  # c.
 
 
-def march_settings(volume: Volume) -> tuple[float, int, float]:
-    """(step in mm, steps, extinction threshold per mm) of the march out of the material."""
+def march_settings(volume: Volume) -> tuple[int, float, float, float]:
+    """(lookups, tolerance mm, push limit mm, extinction threshold per mm) of the way out of
+    the material."""
     sigma_out = -math.log1p(-OUT_OF_MATERIAL) / float(min(volume.spacing))
-    return MAX_PUSH_MM / MARCH_STEPS, MARCH_STEPS, sigma_out
+    return TRACE_STEPS, TRACE_TOLERANCE_MM, MAX_PUSH_MM, sigma_out
 
 
 def volume_term(
@@ -439,14 +584,16 @@ def volume_term(
         m[:, 3] += w2b[:, 3]
         return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
 
-    step, n_steps, sigma_out = march_settings(source.volume)
+    steps, tolerance, max_push, sigma_out = march_settings(source.volume)
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
-        np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march), march.sigma,
-        *view_to(boxes), boxes.block_mm, boxes.filtered(radius), np.asarray(NESTED) * radius,
-        np.asarray(WEIGHTS), step, n_steps, sigma_out, REACH, radius, out,
+        np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march),
+        march.distance(sigma_out), *march.sigma.shape, DIST_UNIT_MM,
+        *view_to(boxes), boxes.block_mm, boxes.filtered(radius), *boxes.sigma.shape,
+        np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
+        radius, out,
     )  # fmt: skip
     split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
     return out

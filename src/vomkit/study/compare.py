@@ -153,25 +153,30 @@ def time_field(
     volume: Volume, tf: TransferFunction, radius_mm: float, *, repeats: int = 5
 ) -> dict[str, float]:
     """``vom-volume``'s set-up, median milliseconds: ``field`` (the block extinction grid,
-    once per transfer function) and ``filter`` (its box filters, once per radius), both built
-    from scratch each time (JIT compile time excluded by a warm-up)."""
-    from ..occlusion.volume_field import NESTED, box_mean, extinction_field, field_block
+    once per transfer function), ``distance`` (its distance to the outside on the finest
+    field, also once per transfer function) and ``filter`` (its box filters, once per
+    radius), each built from scratch each time (JIT compile time excluded by a warm-up)."""
+    from ..occlusion.volume_field import extinction_field, field_block, march_settings
 
     block = field_block(volume, radius_mm)
-    fields, filters = [], []
+    finest = field_block(volume, 0.0)
+    sigma_out = march_settings(volume)[3]
+    times: dict[str, list[float]] = {"field": [], "distance": [], "filter": []}
     for i in range(repeats + 1):
         t0 = time.perf_counter()
         extinction = extinction_field(volume, tf, block, cache=False)
         t1 = time.perf_counter()
-        inner = np.ascontiguousarray(extinction.blocks)
-        for box in NESTED:
-            box_mean(inner, extinction.half_blocks(radius_mm, box))
+        extinction.filtered(radius_mm)
         t2 = time.perf_counter()
+        march = extinction if finest == block else extinction_field(volume, tf, finest, cache=False)
+        t3 = time.perf_counter()
+        march.distance(sigma_out)
+        t4 = time.perf_counter()
         if i:  # the first is the warm-up
-            fields.append(t1 - t0)
-            filters.append(t2 - t1)
-    return {"field": 1000.0 * float(np.median(fields)),
-            "filter": 1000.0 * float(np.median(filters))}  # fmt: skip
+            times["field"].append(t1 - t0)
+            times["filter"].append(t2 - t1)
+            times["distance"].append(t4 - t3)
+    return {k: 1000.0 * float(np.median(v)) for k, v in times.items()}
 
 
 def compare_operators(
