@@ -82,7 +82,7 @@ REACH = 0.5  # the boxes' clearance from the start point, in blocks along each a
 MAX_ALPHA = 0.999  # opacity clamp before -ln(1 - alpha): an opaque voxel has finite extinction
 BLOCKS_PER_HALF = 2  # blocks (at least) in the smaller box's half-size
 DIST_UNIT_MM = 0.05  # the distance field's unit: uint8, up to 12.75 mm (beyond MAX_PUSH_MM)
-BRICK = 4  # cells per brick side of the per-frame tables (``bricked``)
+BRICK = 4  # cells per brick side of the per-frame tables (``bricked``; the shifts assume 4)
 MAX_BLOCKS = 1 << 24  # blocks of a field (float32: 64 MB); larger volumes use larger blocks
 
 
@@ -217,41 +217,61 @@ def _distance_line(f, w2, v, z, out):
 
 
 @njit(cache=True, nogil=True)
+def _distance_x(g, w2, r0, r1):
+    """``g`` (0 on outside cells, ``inf`` elsewhere; z y x) becomes the squared distance to
+    the nearest outside cell of the same row of x (cells ``sqrt(w2)`` mm apart), for the z
+    slices r0..r1-1: two sweeps."""
+    nz, ny, nx = g.shape
+    for k in range(r0, r1):
+        for j in range(ny):
+            last = -1
+            for i in range(nx):
+                if g[k, j, i] == 0.0:
+                    last = i
+                elif last >= 0:
+                    g[k, j, i] = w2 * (i - last) * (i - last)
+            last = -1
+            for i in range(nx - 1, -1, -1):
+                if g[k, j, i] == 0.0:
+                    last = i
+                elif last >= 0:
+                    g[k, j, i] = min(g[k, j, i], w2 * (last - i) * (last - i))
+
+
+@njit(cache=True, nogil=True)
 def _distance_axis(g, axis, w2, r0, r1):
-    """``g`` (squared distances, z y x) transformed along ``axis`` in place, for the lines
-    whose outer index (z for the x and y axes, y for the z axis) is in r0..r1-1."""
+    """``g`` (squared distances, z y x) transformed along ``axis`` (1: y, 0: z) in place, for
+    the planes whose other outer index (z for y, y for z) is in r0..r1-1: each plane copied
+    transposed into a buffer that stays in cache, so every read of ``g`` runs along x."""
     nz, ny, nx = g.shape
     n = g.shape[axis]
-    f = np.empty(n)
+    buf = np.empty((nx, n))
     out = np.empty(n)
     v = np.empty(n, np.int64)
     z = np.empty(n + 1)
     for o in range(r0, r1):
-        for m in range(nx if axis != 2 else ny):
-            for t in range(n):
-                if axis == 2:
-                    f[t] = g[o, m, t]
-                elif axis == 1:
-                    f[t] = g[o, t, m]
+        for t in range(n):
+            for m in range(nx):
+                buf[m, t] = g[o, t, m] if axis == 1 else g[t, o, m]
+        for m in range(nx):
+            _distance_line(buf[m], w2, v, z, out)
+            buf[m, :] = out
+        for t in range(n):
+            for m in range(nx):
+                if axis == 1:
+                    g[o, t, m] = buf[m, t]
                 else:
-                    f[t] = g[t, o, m]
-            _distance_line(f, w2, v, z, out)
-            for t in range(n):
-                if axis == 2:
-                    g[o, m, t] = out[t]
-                elif axis == 1:
-                    g[o, t, m] = out[t]
-                else:
-                    g[t, o, m] = out[t]
+                    g[t, o, m] = buf[m, t]
 
 
 def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.ndarray:
     """(z, y, x) float32: the Euclidean distance (mm; cells ``block_mm`` x y z apart) from
     every cell centre of ``sigma`` to the nearest one whose extinction is below
-    ``sigma_out`` (0 there; ``inf`` where there is none), by three separable passes of the
-    exact 1-D transform."""
+    ``sigma_out`` (0 there; ``inf`` where there is none): the distance along x by two sweeps,
+    then along y and z the exact 1-D transform of the squared distances."""
     g = np.where(np.asarray(sigma) < sigma_out, 0.0, np.inf).astype(np.float32)
-    for axis, mm in zip((2, 1, 0), block_mm, strict=True):
+    split(g.shape[0], lambda r0, r1: _distance_x(g, float(block_mm[0]) ** 2, r0, r1))
+    for axis, mm in ((1, block_mm[1]), (0, block_mm[2])):
         rows = g.shape[1] if axis == 0 else g.shape[0]
 
         def along(r0: int, r1: int, axis=axis, w2=float(mm) ** 2) -> None:
@@ -259,6 +279,18 @@ def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.nda
 
         split(rows, along)
     return np.sqrt(g, out=g)
+
+
+@njit(cache=True, nogil=True)
+def _brick(src, dst, r0, r1):
+    """``dst`` (c, z / 4, y / 4, x / 4, 64) = ``src`` (c, z, y, x) in bricks, z cells r0..r1-1."""
+    nc, gz, gy, gx = src.shape
+    for c in range(nc):
+        for k in range(r0, r1):
+            for j in range(gy):
+                for i in range(gx):
+                    cell = ((k & 3) << 4) | ((j & 3) << 2) | (i & 3)
+                    dst[c, k >> 2, j >> 2, i >> 2, cell] = src[c, k, j, i]
 
 
 def _as_block(block) -> tuple[int, int, int]:
@@ -430,11 +462,11 @@ def bricked(grids: np.ndarray) -> np.ndarray:
     trilinear lookup then reads one or two bricks' planes of 4 x 4 cells (one cache line each
     in uint8 or float32 per plane) instead of four rows of x."""
     c, gz, gy, gx = grids.shape
-    g = np.pad(grids, [(0, 0)] + [(0, -n % BRICK) for n in (gz, gy, gx)])
-    _, nz, ny, nx = g.shape
     b = BRICK
-    g = g.reshape(c, nz // b, b, ny // b, b, nx // b, b).transpose(0, 1, 3, 5, 2, 4, 6)
-    return np.ascontiguousarray(g).reshape(c, nz // b, ny // b, nx // b, b**3)
+    out = np.zeros((c, -(-gz // b), -(-gy // b), -(-gx // b), b**3), grids.dtype)
+    src = np.ascontiguousarray(grids)
+    split(gz, lambda r0, r1: _brick(src, out, r0, r1))
+    return out
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
