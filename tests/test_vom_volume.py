@@ -160,6 +160,14 @@ def test_distance_to_outside_is_the_exact_euclidean_distance():
                                   units)  # fmt: skip
 
 
+def test_time_field_times_each_table_apart():
+    from vomkit.study.compare import time_field
+
+    vol, _ = _sphere(24, 8.0)
+    ms = time_field(vol, TF, 10.0, repeats=1)
+    assert set(ms) == {"field", "distance", "filter"} and min(ms.values()) > 0
+
+
 def test_block_size_follows_the_radius_and_the_memory_cap():
     vol = volume_from_array(np.zeros((16, 16, 16), np.int16))  # 1 mm voxels
     # The smaller box's half-size 0.173 R: at least two blocks in it.
