@@ -192,38 +192,107 @@ def box_weights(n: int, half: float) -> np.ndarray:
     return w
 
 
+def _trilinear_reference(grid, q):
+    """``grid`` (z, y, x) at the point q = (x, y, z); 0 beyond its outer cell centres."""
+    base = np.floor(q).astype(int)
+    if (base < 0).any() or (base + 1 >= np.array(grid.shape[::-1])).any():
+        return 0.0
+    f = q - base
+    total = 0.0
+    for corner in np.ndindex(2, 2, 2):  # (dx, dy, dz)
+        i, j, k = base + corner
+        total += np.prod(np.where(corner, f, 1.0 - f)) * grid[k, j, i]
+    return total
+
+
+def _distance_reference(outside: np.ndarray, cell_mm) -> np.ndarray:
+    """(z, y, x): each cell centre's distance (mm; cells ``cell_mm`` x y z apart) to the
+    nearest ``outside`` one, by brute force over the outside cells with a cell of the material
+    beside them (the nearest outside cell always has one: its neighbour towards the point
+    would be nearer otherwise)."""
+    inside = ~outside
+    beside = np.zeros_like(outside)
+    for axis in range(3):
+        for shift in (1, -1):
+            beside |= np.roll(inside, shift, axis=axis)  # the grid's rim is outside (padding)
+    sites = np.argwhere(outside & beside) * np.asarray(cell_mm, dtype=np.float64)[::-1]
+    dist = np.zeros(outside.shape)
+    cells = np.argwhere(inside)
+    for part in np.array_split(cells, max(1, len(cells) // 256)):
+        d2 = ((part[:, None, :] * np.asarray(cell_mm)[::-1] - sites[None]) ** 2).sum(-1)
+        dist[tuple(part.T)] = np.sqrt(d2.min(axis=1)) if len(sites) else np.inf
+    return dist
+
+
 def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, radius_mm):
     """``vom-volume`` from its definition: the transfer function evaluated at every voxel,
-    block means by reshaping, the box as explicit per-axis weights, a plain trilinear."""
-    from .volume_field import BOX, MAX_ALPHA, OFFSET_MM, field_block
+    block means by reshaping, each box as explicit per-axis weights, the distance to the
+    outside by brute force, the way out of the material and the boxes' trilinear lookups in
+    plain Python."""
+    from . import volume_field as vf
 
     volume, tf = source.volume, source.tf
-    block = field_block(volume, radius_mm)
     spacing = np.asarray(volume.spacing)
     alpha = tf.evaluate(volume.data.astype(np.float64).ravel())[:, 3].reshape(volume.shape)
-    sigma = -np.log1p(-np.clip(alpha, 0.0, MAX_ALPHA)) / spacing.min()
+    sigma = -np.log1p(-np.clip(alpha, 0.0, vf.MAX_ALPHA)) / spacing.min()
     if source.crop is not None:  # outside the crop box: empty
         sigma = np.where(crop_mask(volume, source.crop), sigma, 0.0)
-    pad = [(0, -n % block) for n in sigma.shape]
-    sigma = np.pad(sigma, pad)
-    bz, by, bx = (n // block for n in sigma.shape)
-    means = sigma.reshape(bz, block, by, block, bx, block).mean(axis=(1, 3, 5))
-    half = BOX * radius_mm / (spacing * block)
-    wx, wy, wz = (box_weights(n, h) for n, h in zip((bx, by, bz), half, strict=True))
-    grid = np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means)
     inv = np.linalg.inv(volume.affine)
-    push = 0.5 * radius_mm + min(OFFSET_MM, 0.5 * radius_mm)
-    centres = geometry.world_positions(depth) + push * normal.astype(np.float64)
+
+    def blocks(block):  # (means, padded means, world -> padded block coordinates)
+        bx, by, bz = block
+        s = np.pad(sigma, [(0, -n % b) for n, b in zip(sigma.shape, (bz, by, bx), strict=True)])
+        nz, ny, nx = (n // b for n, b in zip(s.shape, (bz, by, bx), strict=True))
+        means = s.reshape(nz, bz, ny, by, nx, bx).mean(axis=(1, 3, 5))
+        b = np.array(block, dtype=np.float64)
+        offset = inv[:3, 3] - (b - 1) / 2
+        return means, np.pad(means, 1), lambda w: (inv[:3, :3] @ w + offset) / b + 1
+
+    box_block = vf.field_block(volume, radius_mm)
+    means, _, box_coords = blocks(box_block)
+    _, march, march_coords = blocks(vf.field_block(volume, 0.0))
+    block_mm = spacing * np.array(box_block)
+    grids = []
+    for box in vf.NESTED:
+        half = box * radius_mm / block_mm
+        nz, ny, nx = means.shape
+        wx, wy, wz = (box_weights(n, h) for n, h in zip((nx, ny, nz), half, strict=True))
+        grids.append(np.pad(np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means), 1))
+    sigma_out = -np.log1p(-vf.OUT_OF_MATERIAL) / spacing.min()
+    dist = _distance_reference(march < sigma_out, spacing * np.array(vf.field_block(volume, 0.0)))
+    dist = np.minimum(np.rint(dist / vf.DIST_UNIT_MM), 255) * vf.DIST_UNIT_MM  # as stored
+
+    def leave(p, n):  # sphere tracing on the distance field
+        t = 0.0
+        for _ in range(vf.TRACE_STEPS):
+            d = _trilinear_reference(dist, march_coords(p + t * n))
+            t += d
+            if t > vf.MAX_PUSH_MM:
+                return None
+            if d <= vf.TRACE_TOLERANCE_MM:
+                return t
+        return None
+
+    to_world = geometry.to_world
+    points = geometry.world_positions(depth)
     out = np.zeros(depth.shape)
     for r, c in zip(*np.nonzero(mask), strict=True):
-        q = (inv[:3, :3] @ centres[r, c] + inv[:3, 3] - (block - 1) / 2.0) / block
-        base = np.floor(q).astype(int)
-        f = q - base
-        total = 0.0
-        for corner in np.ndindex(2, 2, 2):  # (dx, dy, dz); outside the grid counts as 0
-            i, j, k = base + corner
-            if 0 <= i < bx and 0 <= j < by and 0 <= k < bz:
-                w = np.prod(np.where(corner, f, 1.0 - f))
-                total += w * grid[k, j, i]
+        p = points[r, c]
+        n = normal[r, c].astype(np.float64)
+        t = leave(p, n)
+        if t is None:  # towards the viewer, back along the ray
+            ray = p - to_world[:, 3] if geometry.perspective else to_world[:, 2]
+            n = -ray / np.linalg.norm(ray)
+            t = leave(p, n)
+            t = vf.MAX_PUSH_MM if t is None else t
+        q = p + t * n
+        # |n|_1 over the grid's axes and vf.REACH of the block the trilinear lookup reaches: the
+        # grown box touches the plane through q.
+        axes = np.abs(inv[:3, :3] @ n * spacing)
+        reach = vf.REACH * (axes * block_mm).sum()
+        total = sum(
+            w * _trilinear_reference(g, box_coords(q + (box * radius_mm * axes.sum() + reach) * n))
+            for box, w, g in zip(vf.NESTED, vf.WEIGHTS, grids, strict=True)
+        )
         out[r, c] = 1.0 - np.exp(-radius_mm * total)
     return out

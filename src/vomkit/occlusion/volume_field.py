@@ -3,27 +3,57 @@
 The paper's VOM averages *depth* over a screen-space window; the ground truth it stands in for
 is the obscurance of the volume around the surface point. This operator reads the volume
 instead, after Schlegel, Makhinya and Pajarola (2011, extinction-based shading from a 3-D
-summed-area table), reduced to one lookup a pixel:
+summed-area table), at a fixed number of lookups a pixel:
 
 1. **Extinction field** (once per volume and transfer function): the transfer function's
    opacity per voxel ``alpha`` becomes extinction per mm, ``sigma = -ln(1 - alpha) / s``
    (``s`` the finest voxel spacing, the opacities' unit), averaged over blocks of
-   ``block``³ voxels: the largest power of two that leaves the box (below) at least two
-   blocks in half-size, doubled while the grid has more than ``MAX_BLOCKS`` blocks.
-2. **Box filter** (once per radius ``R``): the mean of ``sigma`` over a cube of half-size
-   ``BOX * R`` around every block centre, separable running sums with fractional ends: a 3-D
-   summed-area table read at fractional corners. Its cost does not depend on ``R``.
-3. **Per pixel** (every re-shade): the depth sample's world point ``p`` (from the depth and
-   the view geometry) and normal ``n`` (the ray caster's normal buffer); the box centre
-   ``c = p + n (R / 2 + offset)`` lies in front of the surface, where the hemisphere the
-   ground truth samples is; ``term = 1 - exp(-R * mean_sigma(c))``: the transmittance of a
-   path of length ``R`` through the box's mean extinction, one trilinear lookup.
+   ``bx * by * bz`` voxels: per axis the largest power of two that leaves the smallest box
+   (below) at least two blocks in half-size, so blocks stay near cubic in mm on anisotropic
+   grids (``BLOCKS_PER_HALF``); the finest axis doubled while the grid has more than
+   ``MAX_BLOCKS`` blocks.
+2. **Distance to the outside** (once per volume and transfer function, with the field): on
+   the finest field within ``MAX_BLOCKS`` (the one the way out reads), the Euclidean
+   distance in mm from every block centre to the nearest block whose extinction is below
+   that of ``OUT_OF_MATERIAL`` opacity per voxel (the padding, outside the volume, counts as
+   outside): three separable passes of the exact 1-D squared distance transform
+   (Felzenszwalb and Huttenlocher). Kept as uint8 in ``DIST_UNIT_MM``.
+3. **Box filters** (once per radius ``R``): the mean of ``sigma`` over cubes of half-size
+   ``h_i = NESTED[i] * R`` around every block centre (separable running sums with fractional
+   ends: a 3-D summed-area table read at fractional corners). Their cost does not depend on
+   ``R``. The per-frame tables (these and the distance) are stored in bricks of ``BRICK``
+   cubed cells, so a trilinear lookup reads one or two cache lines a plane.
+4. **Per pixel** (every re-shade): the depth sample's world point ``p`` (from the depth and
+   the view geometry) and normal ``n`` (the ray caster's normal buffer).
+
+   a. **Leave the material.** With a semi-transparent transfer function the depth sample lies
+      millimetres inside the material. The start point ``q`` moves from ``p`` along ``n`` to
+      where the material ends, as the ground truth lifts its start point: sphere tracing on
+      the distance (each step as long as the distance to the outside there, which cannot
+      pass the material's end), at most ``TRACE_STEPS`` lookups, until the distance is
+      within ``TRACE_TOLERANCE_MM`` (that last step taken too). Where that fails within
+      ``TRACE_STEPS`` lookups or ``MAX_PUSH_MM``, ``n`` becomes the viewer-facing direction
+      and ``q`` moves back along the ray the same way (the ground truth's fallback), or
+      ``MAX_PUSH_MM`` along it.
+   b. **Nested boxes in front of it.** Box ``i``'s centre is ``q + n (h_i |n|_1 + REACH
+      sum_a |n_a| b_a)`` (``n_a`` over the grid's axes, ``b_a`` the block's sides in mm): the
+      axis-aligned cube then touches the plane through ``q`` normal to ``n`` with one corner
+      or face and lies wholly in front of it, whatever the normal's direction against the
+      grid. The trilinear lookup of its filtered field reaches one block further; the way
+      out ends at the centre of the first outside block, half a block beyond the material's
+      last block, so ``REACH`` adds the other half.
+   c. ``term = 1 - exp(-R * sum_i w_i mean_i)``: the transmittance of a path of length ``R``
+      through a distance-weighted mean extinction; the smaller box, nearer the surface, counts
+      as much as the larger one (near occluders cover more of the hemisphere). In uniform fog
+      every mean is ``sigma`` and the term is Beer-Lambert's ``1 - exp(-R sigma)``.
+
+   The way out costs at most ``2 TRACE_STEPS`` trilinear lookups (two on an opaque surface),
+   the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
 
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
-ground truth over the benchmark scans): a box of half-size ``0.9 * (R / 2) / 1.3`` (it fits
-in the half space in front of a surface of any orientation but the most diagonal), the box
-moved ``offset = min(3 mm, R / 2)`` off the depth sample (which lies inside the material, as
-the ray caster's threshold crossing does), one box rather than several along the normal.
+ground truth over the benchmark scans): two nested boxes of half-sizes ``0.9 * (R / 2) / 1.3``
+and half that, weighted equally; the threshold and the push limit are the ground truth's; the
+trace's lookups and tolerance from the same study.
 """
 
 from __future__ import annotations
@@ -41,9 +71,18 @@ from ..pool import split
 from ..transfer import TransferFunction
 from ..volume import Volume
 
-BOX = 0.9 * 0.5 / 1.3  # box half-size / R
-OFFSET_MM = 3.0
+BOX = 0.9 * 0.5 / 1.3  # the outer box's half-size / R
+NESTED = (BOX, 0.5 * BOX)  # the boxes' half-sizes / R, outer first
+WEIGHTS = (0.5, 0.5)  # their weights in the mean extinction (sum 1: Beer-Lambert in fog)
+OUT_OF_MATERIAL = 0.05  # opacity per voxel below which a point counts as outside
+MAX_PUSH_MM = 10.0  # how far the start point may move off the depth sample
+TRACE_STEPS = 12  # lookups of the distance field along each direction out of the material
+TRACE_TOLERANCE_MM = 0.5  # within this of the outside, the start point counts as outside
+REACH = 0.5  # the boxes' clearance from the start point, in blocks along each axis
 MAX_ALPHA = 0.999  # opacity clamp before -ln(1 - alpha): an opaque voxel has finite extinction
+BLOCKS_PER_HALF = 2  # blocks (at least) in the smaller box's half-size
+DIST_UNIT_MM = 0.05  # the distance field's unit: uint8, up to 12.75 mm (beyond MAX_PUSH_MM)
+BRICK = 4  # cells per brick side of the per-frame tables (``bricked``; the shifts assume 4)
 MAX_BLOCKS = 1 << 24  # blocks of a field (float32: 64 MB); larger volumes use larger blocks
 
 
@@ -52,39 +91,65 @@ class ExtinctionField:
     """Mean extinction per mm over blocks of the volume, and how to find a world point in it.
 
     Attributes:
-        sigma: (bz, by, bx) float32, mean extinction (1/mm) over each block of ``block``³
-            voxels; voxels outside the volume (or the crop box) count as empty.
-        block: voxels per block side.
-        world_to_block: (3, 4) float64, world mm -> block coordinates (x, y, z), block
-            centres at integers.
-        block_mm: (3,) float64, a block's size in mm along x, y, z (for the box's half-size).
+        sigma: (bz + 2, by + 2, bx + 2) float32, mean extinction (1/mm) over each block of
+            voxels, padded with one empty block on every side; voxels outside the volume (or
+            the crop box) count as empty.
+        block: (3,) voxels per block along x, y, z.
+        world_to_block: (3, 4) float64, world mm -> padded block coordinates (x, y, z),
+            block centres at integers (the first block of the volume at 1).
+        block_mm: (3,) float64, a block's size in mm along x, y, z.
     """
 
     sigma: np.ndarray
-    block: int
+    block: tuple[int, int, int]
     world_to_block: np.ndarray
     block_mm: np.ndarray
     _filtered: dict = field(default_factory=dict, repr=False)
+    _distance: dict = field(default_factory=dict, repr=False)
 
-    def half_blocks(self, radius_mm: float) -> np.ndarray:
-        """The box's half-size for radius ``radius_mm``, in blocks along x, y, z."""
-        return BOX * float(radius_mm) / self.block_mm
+    @property
+    def blocks(self) -> np.ndarray:
+        """The block means without the padding: (bz, by, bx)."""
+        return self.sigma[1:-1, 1:-1, 1:-1]
+
+    def half_blocks(self, radius_mm: float, box: float = BOX) -> np.ndarray:
+        """Half-size ``box * radius_mm`` of a box, in blocks along x, y, z."""
+        return box * float(radius_mm) / self.block_mm
 
     def filtered(self, radius_mm: float) -> np.ndarray:
-        """The box-filtered field for radius ``radius_mm`` (kept for the last two radii),
-        padded with one empty block on every side."""
+        """(len(NESTED), ...) float32, ``bricked``: the field's mean over each nested box for
+        radius ``radius_mm`` at every block centre, padded like ``sigma`` (kept for the last
+        two radii)."""
         key = round(float(radius_mm), 6)
-        grid = self._filtered.get(key)
-        if grid is None:
-            grid = np.pad(box_mean(self.sigma, self.half_blocks(radius_mm)), 1)
+        grids = self._filtered.get(key)
+        if grids is None:
+            inner = np.ascontiguousarray(self.blocks)
+            plain = np.zeros((len(NESTED), *self.sigma.shape), np.float32)
+            for i, box in enumerate(NESTED):
+                plain[i, 1:-1, 1:-1, 1:-1] = box_mean(inner, self.half_blocks(radius_mm, box))
+            grids = bricked(plain)
             if len(self._filtered) >= 2:  # a slider drag makes many radii: keep two
                 self._filtered.pop(next(iter(self._filtered)))
-            self._filtered[key] = grid
-        return grid
+            self._filtered[key] = grids
+        return grids
+
+    def distance(self, sigma_out: float) -> np.ndarray:
+        """(1, ...) uint8, ``bricked``: each block centre's distance to the nearest one whose
+        extinction is below ``sigma_out`` (the padding, outside the volume, counts as below),
+        in ``DIST_UNIT_MM`` (255: that far or farther, beyond ``MAX_PUSH_MM``); built once
+        and kept."""
+        key = float(sigma_out)
+        found = self._distance.get(key)
+        if found is None:
+            mm = distance_to_outside(self.sigma, key, self.block_mm)
+            units = np.minimum(np.rint(mm / np.float32(DIST_UNIT_MM)), 255).astype(np.uint8)
+            self._distance.clear()
+            found = self._distance[key] = bricked(units[None])
+        return found
 
 
 @njit(cache=True, nogil=True)
-def _block_means(data, table, lo, inv_step, block, out, r0, r1, box, affine):
+def _block_means(data, table, lo, inv_step, bx_, by_, bz_, out, r0, r1, box, affine):
     """Mean of ``table[value]`` (linear between entries) over each block (outside = 0).
 
     ``box``: None, or the crop box ``[[x0, y0, z0], [x1, y1, z1]]`` in world mm; a voxel
@@ -92,14 +157,14 @@ def _block_means(data, table, lo, inv_step, block, out, r0, r1, box, affine):
     nz, ny, nx = data.shape
     bz, by, bx = out.shape
     n = table.shape[0]
-    norm = 1.0 / (block * block * block)
+    norm = 1.0 / (bx_ * by_ * bz_)
     for kb in range(r0, r1):  # block slices r0..r1-1
         for jb in range(by):
             for ib in range(bx):
                 total = 0.0
-                for k in range(kb * block, min((kb + 1) * block, nz)):
-                    for j in range(jb * block, min((jb + 1) * block, ny)):
-                        for i in range(ib * block, min((ib + 1) * block, nx)):
+                for k in range(kb * bz_, min((kb + 1) * bz_, nz)):
+                    for j in range(jb * by_, min((jb + 1) * by_, ny)):
+                        for i in range(ib * bx_, min((ib + 1) * bx_, nx)):
                             if box is not None:
                                 outside = False
                                 for a in range(3):
@@ -116,24 +181,150 @@ def _block_means(data, table, lo, inv_step, block, out, r0, r1, box, affine):
                 out[kb, jb, ib] = total * norm
 
 
-def field_block(volume: Volume, radius_mm: float) -> int:
-    """Voxels per block side of the field for radius ``radius_mm`` (see the module doc)."""
-    finest = min(volume.spacing)
-    block = 1
-    while 2 * block * finest <= BOX * float(radius_mm) / 2.0:
-        block *= 2
-    while math.prod(-(-n // block) for n in volume.shape) > MAX_BLOCKS:
-        block *= 2
-    return block
+@njit(cache=True, nogil=True)
+def _distance_line(f, w2, v, z, out):
+    """``out[q] = min_p w2 (q - p)^2 + f[p]``: the 1-D squared distance transform of ``f``
+    (Felzenszwalb and Huttenlocher's lower envelope of parabolas; ``inf`` entries hold no
+    site)."""
+    n = f.shape[0]
+    k = -1
+    for q in range(n):
+        fq = f[q]
+        if not fq < np.inf:
+            continue
+        s = -np.inf
+        while k >= 0:
+            p = v[k]
+            s = ((fq + w2 * q * q) - (f[p] + w2 * p * p)) / (2.0 * w2 * (q - p))
+            if s <= z[k]:
+                k -= 1
+                s = -np.inf
+            else:
+                break
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = np.inf
+    if k < 0:
+        out[:] = np.inf
+        return
+    j = 0
+    for q in range(n):
+        while z[j + 1] < q:
+            j += 1
+        d = q - v[j]
+        out[q] = w2 * d * d + f[v[j]]
+
+
+@njit(cache=True, nogil=True)
+def _distance_x(g, w2, r0, r1):
+    """``g`` (0 on outside cells, ``inf`` elsewhere; z y x) becomes the squared distance to
+    the nearest outside cell of the same row of x (cells ``sqrt(w2)`` mm apart), for the z
+    slices r0..r1-1: two sweeps."""
+    nz, ny, nx = g.shape
+    for k in range(r0, r1):
+        for j in range(ny):
+            last = -1
+            for i in range(nx):
+                if g[k, j, i] == 0.0:
+                    last = i
+                elif last >= 0:
+                    g[k, j, i] = w2 * (i - last) * (i - last)
+            last = -1
+            for i in range(nx - 1, -1, -1):
+                if g[k, j, i] == 0.0:
+                    last = i
+                elif last >= 0:
+                    g[k, j, i] = min(g[k, j, i], w2 * (last - i) * (last - i))
+
+
+@njit(cache=True, nogil=True)
+def _distance_axis(g, axis, w2, r0, r1):
+    """``g`` (squared distances, z y x) transformed along ``axis`` (1: y, 0: z) in place, for
+    the planes whose other outer index (z for y, y for z) is in r0..r1-1: each plane copied
+    transposed into a buffer that stays in cache, so every read of ``g`` runs along x."""
+    nz, ny, nx = g.shape
+    n = g.shape[axis]
+    buf = np.empty((nx, n))
+    out = np.empty(n)
+    v = np.empty(n, np.int64)
+    z = np.empty(n + 1)
+    for o in range(r0, r1):
+        for t in range(n):
+            for m in range(nx):
+                buf[m, t] = g[o, t, m] if axis == 1 else g[t, o, m]
+        for m in range(nx):
+            _distance_line(buf[m], w2, v, z, out)
+            buf[m, :] = out
+        for t in range(n):
+            for m in range(nx):
+                if axis == 1:
+                    g[o, t, m] = buf[m, t]
+                else:
+                    g[t, o, m] = buf[m, t]
+
+
+def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.ndarray:
+    """(z, y, x) float32: the Euclidean distance (mm; cells ``block_mm`` x y z apart) from
+    every cell centre of ``sigma`` to the nearest one whose extinction is below
+    ``sigma_out`` (0 there; ``inf`` where there is none): the distance along x by two sweeps,
+    then along y and z the exact 1-D transform of the squared distances."""
+    g = np.where(np.asarray(sigma) < sigma_out, 0.0, np.inf).astype(np.float32)
+    split(g.shape[0], lambda r0, r1: _distance_x(g, float(block_mm[0]) ** 2, r0, r1))
+    for axis, mm in ((1, block_mm[1]), (0, block_mm[2])):
+        rows = g.shape[1] if axis == 0 else g.shape[0]
+
+        def along(r0: int, r1: int, axis=axis, w2=float(mm) ** 2) -> None:
+            _distance_axis(g, axis, w2, r0, r1)
+
+        split(rows, along)
+    return np.sqrt(g, out=g)
+
+
+@njit(cache=True, nogil=True)
+def _brick(src, dst, r0, r1):
+    """``dst`` (c, z / 4, y / 4, x / 4, 64) = ``src`` (c, z, y, x) in bricks, z cells r0..r1-1."""
+    nc, gz, gy, gx = src.shape
+    for c in range(nc):
+        for k in range(r0, r1):
+            for j in range(gy):
+                for i in range(gx):
+                    cell = ((k & 3) << 4) | ((j & 3) << 2) | (i & 3)
+                    dst[c, k >> 2, j >> 2, i >> 2, cell] = src[c, k, j, i]
+
+
+def _as_block(block) -> tuple[int, int, int]:
+    b = (int(block),) * 3 if np.ndim(block) == 0 else tuple(int(v) for v in block)
+    if len(b) != 3 or min(b) < 1:
+        raise ValueError(f"block must be a positive voxel count or three of them, got {block!r}")
+    return b  # type: ignore[return-value]
+
+
+def field_block(volume: Volume, radius_mm: float) -> tuple[int, int, int]:
+    """Voxels per block along x, y, z of the field for radius ``radius_mm`` (module doc)."""
+    limit = min(NESTED) * float(radius_mm) / BLOCKS_PER_HALF
+    block = []
+    for s in volume.spacing:  # x, y, z
+        b = 1
+        while 2 * b * s <= limit:
+            b *= 2
+        block.append(b)
+    nz, ny, nx = volume.shape
+    while math.prod(-(-n // b) for n, b in zip((nx, ny, nz), block, strict=True)) > MAX_BLOCKS:
+        finest = min(range(3), key=lambda a: block[a] * volume.spacing[a])
+        block[finest] *= 2
+    return tuple(block)  # type: ignore[return-value]
 
 
 def extinction_field(
-    volume: Volume, tf: TransferFunction, block: int = 2, *, cache: bool = True, crop=None
+    volume: Volume, tf: TransferFunction, block=(2, 2, 2), *, cache: bool = True, crop=None
 ) -> ExtinctionField:
-    """The extinction field of ``volume`` under ``tf`` in blocks of ``block``³ voxels (cached
-    per block size for the last transfer function and crop of each volume; ``cache=False``
-    builds a new one and keeps nothing). ``crop``: None, or the crop box in world mm
-    (``vomkit.crop``): the voxels whose centres lie outside it count as empty."""
+    """The extinction field of ``volume`` under ``tf`` in blocks of ``block`` voxels (x, y,
+    z; one number: cubes), cached per block for the last transfer function and crop of each
+    volume (``cache=False`` builds a new one and keeps nothing). ``crop``: None, or the crop
+    box in world mm (``vomkit.crop``): the voxels whose centres lie outside it count as
+    empty."""
+    bx, by, bz = block = _as_block(block)
     lo, hi = volume.value_range
     integers = bool(np.issubdtype(volume.data.dtype, np.integer))
     lut = tf.lookup_table(lo, hi, 1.0, integers=integers)  # opacity per voxel of travel
@@ -149,16 +340,25 @@ def extinction_field(
     fields = cached[1]
     if block in fields:
         return fields[block]
-    grid = np.empty(tuple(-(-n // block) for n in volume.shape), dtype=np.float32)
+    nz, ny, nx = volume.shape
+    grid = np.zeros((-(-nz // bz) + 2, -(-ny // by) + 2, -(-nx // bx) + 2), dtype=np.float32)
+    inner = grid[1:-1, 1:-1, 1:-1]
     data = np.ascontiguousarray(volume.data)
     box = None if crop is None else np.stack(crop_arrays(crop))
     affine = np.ascontiguousarray(volume.affine[:3])
-    args = (data, sigma_table, lut.lo, lut.inv_step, block, grid)
-    split(grid.shape[0], lambda r0, r1: _block_means(*args, r0, r1, box, affine))
-    # world -> voxel index -> block coordinates (block i's centre is voxel i*b + (b-1)/2).
+
+    def means(r0: int, r1: int) -> None:
+        args = (data, sigma_table, lut.lo, lut.inv_step, bx, by, bz, inner, r0, r1)
+        _block_means(*args, box, affine)
+
+    split(inner.shape[0], means)
+    # world -> voxel index -> padded block coordinates (block i's centre is voxel
+    # i*b + (b-1)/2, at padded coordinate i + 1).
     inv = np.linalg.inv(volume.affine)[:3]
-    world_to_block = (inv - np.array([0.0, 0.0, 0.0, (block - 1) / 2.0])) / block
-    fields[block] = ExtinctionField(grid, block, world_to_block, spacing * block)
+    b = np.array(block, dtype=np.float64)[:, None]
+    world_to_block = (inv - np.concatenate([np.zeros((3, 3)), (b - 1) / 2.0], axis=1)) / b
+    world_to_block[:, 3] += 1.0
+    fields[block] = ExtinctionField(grid, block, world_to_block, spacing * b[:, 0])
     return fields[block]
 
 
@@ -178,7 +378,15 @@ class VolumeSource:
     _fields: dict = field(default_factory=dict, repr=False)
 
     def field(self, radius_mm: float) -> ExtinctionField:
-        block = field_block(self.volume, radius_mm)
+        """The field whose box filters serve radius ``radius_mm``."""
+        return self._field(field_block(self.volume, radius_mm))
+
+    def march_field(self) -> ExtinctionField:
+        """The finest field within ``MAX_BLOCKS``: the way out of the material reads its distance
+        to the outside."""
+        return self._field(field_block(self.volume, 0.0))
+
+    def _field(self, block: tuple[int, int, int]) -> ExtinctionField:
         found = self._fields.get(block)
         if found is None:
             found = extinction_field(self.volume, self.tf, block, crop=self.crop)
@@ -248,16 +456,86 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     return a
 
 
+def bricked(grids: np.ndarray) -> np.ndarray:
+    """(c, z, y, x) -> (c, z / 4, y / 4, x / 4, 64): the grids in bricks of 4 x 4 x 4 cells,
+    each brick contiguous ((z, y, x) order within it), zeros beyond the grids' ends. A
+    trilinear lookup then reads one or two bricks' planes of 4 x 4 cells (one cache line each
+    in uint8 or float32 per plane) instead of four rows of x."""
+    c, gz, gy, gx = grids.shape
+    b = BRICK
+    out = np.zeros((c, -(-gz // b), -(-gy // b), -(-gx // b), b**3), grids.dtype)
+    src = np.ascontiguousarray(grids)
+    split(gz, lambda r0, r1: _brick(src, out, r0, r1))
+    return out
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _trilinear(grids, c, gz, gy, gx, bx, by, bz):
+    """Grid ``c`` of ``bricked`` grids (``gz, gy, gx`` cells before the bricks) at the point
+    (bx, by, bz); 0 beyond its outer cell centres (the padding is empty, so the field falls
+    to 0 across it)."""
+    if not (0.0 <= bx < gx - 1.0 and 0.0 <= by < gy - 1.0 and 0.0 <= bz < gz - 1.0):
+        return 0.0
+    i = max(int(bx), 0)  # >= 0: lets LLVM drop the negative-index wraparound
+    j = max(int(by), 0)
+    k = max(int(bz), 0)
+    fx = bx - i
+    fy = by - j
+    fz = bz - k
+    i0, i1 = i >> 2, (i + 1) >> 2  # bricks and offsets within them (4 cells a side)
+    j0, j1 = j >> 2, (j + 1) >> 2
+    k0, k1 = k >> 2, (k + 1) >> 2
+    a0, a1 = i & 3, (i + 1) & 3
+    b0, b1 = (j & 3) << 2, ((j + 1) & 3) << 2
+    d0, d1 = (k & 3) << 4, ((k + 1) & 3) << 4
+    c00 = grids[c, k0, j0, i0, d0 + b0 + a0] * (1.0 - fx) + grids[c, k0, j0, i1, d0 + b0 + a1] * fx
+    c01 = grids[c, k0, j1, i0, d0 + b1 + a0] * (1.0 - fx) + grids[c, k0, j1, i1, d0 + b1 + a1] * fx
+    c10 = grids[c, k1, j0, i0, d1 + b0 + a0] * (1.0 - fx) + grids[c, k1, j0, i1, d1 + b0 + a1] * fx
+    c11 = grids[c, k1, j1, i0, d1 + b1 + a0] * (1.0 - fx) + grids[c, k1, j1, i1, d1 + b1 + a1] * fx
+    return (c00 * (1.0 - fy) + c01 * fy) * (1.0 - fz) + (c10 * (1.0 - fy) + c11 * fy) * fz
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push):
+    """The distance (mm) from p along e (block coordinates per mm) to the material's end:
+    sphere tracing on ``dist`` (``unit`` mm to the nearest outside block centre; bricked, ``dz,
+    dy, dx`` cells), each step as long
+    as the distance there. It ends where that distance is within ``tolerance`` (the step
+    then taken as well); -1 when it does not within ``steps`` lookups or ``max_push`` mm."""
+    t = 0.0
+    for _ in range(steps):
+        d = unit * _trilinear(dist, 0, dz, dy, dx, px + t * ex, py + t * ey, pz + t * ez)
+        t += d
+        if t > max_push:
+            return -1.0
+        if d <= tolerance:
+            return t
+    return -1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _apply(m, x, y, z):
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3])  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _turn(m, x, y, z):
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z)  # fmt: skip
+
+
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
-    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_block,
-    world_dir_to_block, grid, radius, offset, out, r0, r1,
+    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
+    march_view, march_dir, dist, dz, dy, dx, unit, box_view, box_dir, block_mm, grids, gz, gy,
+    gx, halves, weights,
+    steps, tolerance, max_push, reach_blocks, radius, out, r0, r1,
 ):  # fmt: skip
     height, width = depth.shape
-    gz, gy, gx = grid.shape
-    push = 0.5 * radius + offset
-    m = view_to_block
-    d = world_dir_to_block
+    n_boxes = grids.shape[0]
     for row in range(r0, r1):  # rows r0..r1-1 of the image
         for col in range(width):
             if not mask[row, col]:
@@ -267,31 +545,52 @@ def _term_kernel(
             scale = z / focal if perspective else 1.0
             vx = xs[col] * scale
             vy = ys[row] * scale
-            # The box centre in (padded) block coordinates: the point moved along the normal.
-            nx_ = push * normal[row, col, 0]
-            ny_ = push * normal[row, col, 1]
-            nz_ = push * normal[row, col, 2]
-            bx = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
-            by = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
-            bz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
-            bx += d[0, 0] * nx_ + d[0, 1] * ny_ + d[0, 2] * nz_
-            by += d[1, 0] * nx_ + d[1, 1] * ny_ + d[1, 2] * nz_
-            bz += d[2, 0] * nx_ + d[2, 1] * ny_ + d[2, 2] * nz_
-            if not (0.0 <= bx < gx - 1.0 and 0.0 <= by < gy - 1.0 and 0.0 <= bz < gz - 1.0):
-                out[row, col] = 0.0  # beyond the padding: nothing there
-                continue
-            i = int(bx)
-            j = int(by)
-            k = int(bz)
-            fx = bx - i
-            fy = by - j
-            fz = bz - k
-            c00 = grid[k, j, i] * (1.0 - fx) + grid[k, j, i + 1] * fx
-            c01 = grid[k, j + 1, i] * (1.0 - fx) + grid[k, j + 1, i + 1] * fx
-            c10 = grid[k + 1, j, i] * (1.0 - fx) + grid[k + 1, j, i + 1] * fx
-            c11 = grid[k + 1, j + 1, i] * (1.0 - fx) + grid[k + 1, j + 1, i + 1] * fx
-            mean = (c00 * (1.0 - fy) + c01 * fy) * (1.0 - fz) + (c10 * (1.0 - fy) + c11 * fy) * fz
-            out[row, col] = 1.0 - math.exp(-radius * mean)
+            nx_ = normal[row, col, 0]
+            ny_ = normal[row, col, 1]
+            nz_ = normal[row, col, 2]
+            # a. leave the material along the normal, else towards the viewer (distance field).
+            px, py, pz = _apply(march_view, vx, vy, z)
+            ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+            t = _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push)
+            if t < 0.0:
+                if perspective:  # the ray's direction: from the eye (view origin) to p
+                    wx, wy, wz = _turn(view_to_world, vx, vy, z)
+                else:
+                    wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
+                wl = math.sqrt(wx * wx + wy * wy + wz * wz)
+                nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
+                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+                t = _leave(
+                    dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
+                )
+                if t < 0.0:
+                    t = max_push
+            # b. the nested boxes (box field), each touching the plane through q from in front.
+            qx, qy, qz = _apply(box_view, vx, vy, z)
+            ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
+            qx += t * ex
+            qy += t * ey
+            qz += t * ez
+            # |n|_1 over the grid's axes, and the reach of the trilinear lookup's box centres
+            ax = abs(ex) * block_mm[0]
+            ay = abs(ey) * block_mm[1]
+            az = abs(ez) * block_mm[2]
+            l1 = ax + ay + az
+            reach = reach_blocks * (ax * block_mm[0] + ay * block_mm[1] + az * block_mm[2])
+            total = 0.0
+            for b in range(n_boxes):
+                c = halves[b] * l1 + reach
+                total += weights[b] * _trilinear(
+                    grids, b, gz, gy, gx, qx + c * ex, qy + c * ey, qz + c * ez
+                )
+            out[row, col] = 1.0 - math.exp(-radius * total)  # c.
+
+
+def march_settings(volume: Volume) -> tuple[int, float, float, float]:
+    """(lookups, tolerance mm, push limit mm, extinction threshold per mm) of the way out of
+    the material."""
+    sigma_out = -math.log1p(-OUT_OF_MATERIAL) / float(min(volume.spacing))
+    return TRACE_STEPS, TRACE_TOLERANCE_MM, MAX_PUSH_MM, sigma_out
 
 
 def volume_term(
@@ -307,17 +606,26 @@ def volume_term(
         raise ValueError("vom-volume needs the view geometry of the volume and camera")
     out = np.empty(depth.shape, dtype=np.float64)
     radius = float(radius_mm)
-    extinction = source.field(radius)
-    # view mm -> world mm -> block coordinates of the grid padded by one block (+1).
-    w2b = extinction.world_to_block
-    view_to_block = w2b[:, :3] @ geometry.to_world
-    view_to_block[:, 3] += w2b[:, 3] + 1.0
+    boxes = source.field(radius)
+    march = source.march_field()
+
+    def view_to(f: ExtinctionField) -> tuple[np.ndarray, np.ndarray]:
+        """view mm -> world mm -> padded block coordinates; world directions -> blocks."""
+        w2b = f.world_to_block
+        m = w2b[:, :3] @ geometry.to_world
+        m[:, 3] += w2b[:, 3]
+        return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
+
+    steps, tolerance, max_push, sigma_out = march_settings(source.volume)
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
-        np.ascontiguousarray(view_to_block), np.ascontiguousarray(w2b[:, :3]),
-        extinction.filtered(radius), radius, min(OFFSET_MM, 0.5 * radius), out,
+        np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march),
+        march.distance(sigma_out), *march.sigma.shape, DIST_UNIT_MM,
+        *view_to(boxes), boxes.block_mm, boxes.filtered(radius), *boxes.sigma.shape,
+        np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
+        radius, out,
     )  # fmt: skip
     split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
     return out
