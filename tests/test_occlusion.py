@@ -184,8 +184,8 @@ def test_operator_cost_does_not_grow_with_radius():
     for name in SCREEN_OPERATORS:
         assert lookups_per_pixel(name) <= 40
     # vom-volume: depth and normal, at most 12 lookups of the distance table each way out of
-    # the material (8 reads each), one lookup per box (two boxes)
-    assert lookups_per_pixel("vom-volume") <= 4 + 8 * (2 * 12 + 2)
+    # the material (8 reads each), one lookup per box (three boxes)
+    assert lookups_per_pixel("vom-volume") <= 4 + 8 * (2 * 12 + 3)
     depth = _tiny_buffers()
     g = default_geometry(depth.shape)
     for name in SCREEN_OPERATORS:  # and the radius changes the result, not the work

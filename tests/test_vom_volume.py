@@ -170,13 +170,14 @@ def test_time_field_times_each_table_apart():
 
 def test_block_size_follows_the_radius_and_the_memory_cap():
     vol = volume_from_array(np.zeros((16, 16, 16), np.int16))  # 1 mm voxels
-    # The smaller box's half-size 0.173 R: at least two blocks in it.
-    assert field_block(vol, 8.0) == (1, 1, 1)  # 1.4 mm: blocks of 1 mm
-    assert field_block(vol, 20.0) == (1, 1, 1)  # 3.5 mm
-    assert field_block(vol, 60.0) == (4, 4, 4)  # 10.4 mm: 4 mm
+    # The smallest box's half-size 0.0865 R: at least two blocks in it.
+    assert field_block(vol, 8.0) == (1, 1, 1)  # 0.7 mm: blocks of 1 mm
+    assert field_block(vol, 20.0) == (1, 1, 1)  # 1.7 mm
+    assert field_block(vol, 60.0) == (2, 2, 2)  # 5.2 mm: 2 mm
+    assert field_block(vol, 120.0) == (4, 4, 4)  # 10.4 mm: 4 mm
     # Anisotropic voxels (0.4 x 0.4 x 1.5 mm): blocks near cubic in mm.
     mr = volume_from_array(np.zeros((16, 16, 16), np.int16), spacing=(0.4, 0.4, 1.5))
-    assert field_block(mr, 20.0) == (4, 4, 1)
+    assert field_block(mr, 40.0) == (4, 4, 1)
     big = np.lib.stride_tricks.as_strided(np.zeros(1, np.int16), (600, 512, 512), (0, 0, 0))
     huge = volume_from_array(big)
     b = field_block(huge, 8.0)

@@ -43,17 +43,18 @@ summed-area table), at a fixed number of lookups a pixel:
       out ends at the centre of the first outside block, half a block beyond the material's
       last block, so ``REACH`` adds the other half.
    c. ``term = 1 - exp(-R * sum_i w_i mean_i)``: the transmittance of a path of length ``R``
-      through a distance-weighted mean extinction; the smaller box, nearer the surface, counts
-      as much as the larger one (near occluders cover more of the hemisphere). In uniform fog
+      through a distance-weighted mean extinction; three boxes an octave apart count alike,
+      so the smaller ones, nearer the surface, weigh more per unit of volume (near occluders
+      cover more of the hemisphere: its share goes with the angle an occluder fills). In uniform fog
       every mean is ``sigma`` and the term is Beer-Lambert's ``1 - exp(-R sigma)``.
 
    The way out costs at most ``2 TRACE_STEPS`` trilinear lookups (two on an opaque surface),
    the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
 
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
-ground truth over the benchmark scans): two nested boxes of half-sizes ``0.9 * (R / 2) / 1.3``
-and half that, weighted equally; the threshold and the push limit are the ground truth's; the
-trace's lookups and tolerance from the same study.
+ground truth over the benchmark scans): three nested boxes of half-sizes
+``0.9 * (R / 2) / 1.3``, half and a quarter of that, weighted equally; the threshold and the
+push limit are the ground truth's; the trace's lookups and tolerance from the same study.
 """
 
 from __future__ import annotations
@@ -72,15 +73,17 @@ from ..transfer import TransferFunction
 from ..volume import Volume
 
 BOX = 0.9 * 0.5 / 1.3  # the outer box's half-size / R
-NESTED = (BOX, 0.5 * BOX)  # the boxes' half-sizes / R, outer first
-WEIGHTS = (0.5, 0.5)  # their weights in the mean extinction (sum 1: Beer-Lambert in fog)
+# Three boxes an octave apart, weighted equally: an occluder's share of the hemisphere
+# depends on the angle it fills, not on its distance, so each octave of distance counts alike.
+NESTED = (BOX, 0.5 * BOX, 0.25 * BOX)  # the boxes' half-sizes / R, outer first
+WEIGHTS = (1 / 3, 1 / 3, 1 / 3)  # their weights in the mean extinction (sum 1: Beer-Lambert)
 OUT_OF_MATERIAL = 0.05  # opacity per voxel below which a point counts as outside
 MAX_PUSH_MM = 10.0  # how far the start point may move off the depth sample
 TRACE_STEPS = 12  # lookups of the distance field along each direction out of the material
 TRACE_TOLERANCE_MM = 0.5  # within this of the outside, the start point counts as outside
 REACH = 0.5  # the boxes' clearance from the start point, in blocks along each axis
 MAX_ALPHA = 0.999  # opacity clamp before -ln(1 - alpha): an opaque voxel has finite extinction
-BLOCKS_PER_HALF = 2  # blocks (at least) in the smaller box's half-size
+BLOCKS_PER_HALF = 2  # blocks (at least) in the smallest box's half-size
 DIST_UNIT_MM = 0.05  # the distance field's unit: uint8, up to 12.75 mm (beyond MAX_PUSH_MM)
 BRICK = 4  # cells per brick side of the per-frame tables (``bricked``; the shifts assume 4)
 MAX_BLOCKS = 1 << 24  # blocks of a field (float32: 64 MB); larger volumes use larger blocks
