@@ -9,7 +9,8 @@ fresh machine after ``pip install .``, and ``VOMKIT_CACHE_DIR`` at a new folder 
 - ``first render``: the README's first command, ``vomkit render -o vomkit.png`` (the built-in
   ``cta-aorta``, int16 with labels, 512x512), cold; then the same command warm;
 - ``voxel types``: after that, the extra seconds of the first render of each new voxel type
-  (uint8, uint16, float32), with labels and lighting, and of one without labels or lighting;
+  (uint8, uint16, float32), with labels and lighting, and of an int16 scan without labels,
+  then without lighting;
 - ``operators``: the extra seconds of the first render with each occlusion operator;
 - ``warmup``: ``vomkit warmup`` from an empty cache, and a first render after it.
 
@@ -85,9 +86,12 @@ def main() -> None:
                 results[f"new voxel type {dtype}"] = extra
                 print(f"first {dtype} scan (labels, lighting): +{extra:.1f} s")
             args = scan_of_type(tmp, "int16", False)
+            extra = run([*args, *small], env, tmp) - base
+            results["int16 without labels"] = extra
+            print(f"first int16 scan without labels: +{extra:.1f} s")
             extra = run([*args, "--no-lighting", *small], env, tmp) - base
-            results["int16 without labels or lighting"] = extra
-            print(f"first int16 scan without labels or lighting: +{extra:.1f} s")
+            results["int16 without lighting"] = extra
+            print(f"first int16 scan without lighting: +{extra:.1f} s")
         if not opts.skip_operators:
             base = run(["render", *small], env, tmp)
             for name in OPERATOR_NAMES[1:]:

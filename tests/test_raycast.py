@@ -310,3 +310,108 @@ def test_rays_along_the_faces_of_the_volume_match_the_reference(azimuth):
     assert got.color[..., 3].max() > 0.5  # the faces are seen
     np.testing.assert_allclose(got.color, want.color, atol=2e-5)
     np.testing.assert_allclose(got.depth, want.depth, atol=2e-5)
+
+
+def _typed_scan(dtype):
+    """The blob scan as ``dtype``: int16 as HU with negative values (air at -1000), float32
+    as an MR-like float range, uint8 and uint16 as unsigned integers; its transfer function
+    follows the values."""
+    blob = blob_volume()
+    v = blob.data.astype(np.float64)  # 0 .. ~200
+    if dtype == "int16":
+        data, scale, shift = np.rint(v * 8 - 1000), 8.0, -1000.0
+    elif dtype == "uint16":
+        data, scale, shift = np.rint(v * 100 + 1000), 100.0, 1000.0
+    elif dtype == "uint8":
+        data, scale, shift = np.rint(v), 1.0, 0.0
+    elif dtype == "int8":
+        data, scale, shift = np.rint(v * 0.6 - 60), 0.6, -60.0
+    elif dtype == "int32":  # wider than 16 bits: read as float32
+        data, scale, shift = np.rint(v * 1000 - 50000), 1000.0, -50000.0
+    else:  # float32, float64
+        data, scale, shift = v * 3.7 + 0.25, 3.7, 0.25
+    tf = TransferFunction(
+        color_points=[(p * scale + shift, *c) for p, *c in BLOB_TF.color_points],
+        opacity_points=[(p * scale + shift, a) for p, a in BLOB_TF.opacity_points],
+    )
+    vol = Volume(data=data.astype(dtype), affine=blob.affine, labels=blob.labels)
+    return vol, tf
+
+
+VOXEL_TYPES = ("uint8", "int16", "uint16", "float32")
+
+
+@pytest.mark.parametrize("dtype", [*VOXEL_TYPES, "int8", "int32", "float64"])
+@pytest.mark.parametrize("shaded", [True, False], ids=["shaded", "flat"])
+def test_every_voxel_type_matches_the_reference(dtype, shaded):
+    # Each type reaches the kernel as uint8 / uint16 bits or float32 (raycast.voxels), with
+    # the table shifted by the offset: the picture is the numpy reference's on the raw data.
+    vol, tf = _typed_scan(dtype)
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
+    kw = dict(raycast_params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
+              lighting=LightingParams(enabled=shaded), normals=True)  # fmt: skip
+    got = raycast(vol, tf, cam, (40, 32), **kw)
+    want = raycast(vol, tf, cam, (40, 32), backend="reference", **kw)
+    fg = got.depth < 1
+    assert 0.05 < fg.mean() < 0.95 and np.mean(got.ids[fg] > 0) > 0.8
+    np.testing.assert_allclose(got.color, want.color, atol=2e-5)
+    np.testing.assert_allclose(got.depth, want.depth, atol=2e-5)
+    np.testing.assert_allclose(got.normal, want.normal, atol=2e-5)
+    assert np.mean(got.ids != want.ids) < 0.005
+
+
+def test_scans_reach_the_kernels_as_views_or_once_converted():
+    from vomkit.raycast.voxels import kernel_voxels, to_kernel_voxels
+
+    data = np.array([[[-1000, -1], [0, 3071]]] * 2, dtype=np.int16)
+    vox = to_kernel_voxels(data)
+    assert np.shares_memory(vox.data, data) and not vox.data.flags.writeable
+    assert vox.offset == 0
+    wide = to_kernel_voxels(np.array([[[70000, 70005]] * 2] * 2, dtype=np.int64))
+    assert wide.data.dtype == np.uint16 and wide.offset == -70000
+    assert (wide.data.astype(np.float64) - wide.offset == [[[70000, 70005]] * 2] * 2).all()
+    beyond_16_bits = np.zeros((2, 2, 2), np.int32) + 2**20 * np.arange(2)
+    assert to_kernel_voxels(beyond_16_bits).data.dtype == np.float32
+    vol = blob_volume()
+    assert kernel_voxels(vol) is kernel_voxels(vol)  # once per volume
+
+
+def _signature_index(kernel, name):
+    import inspect
+
+    return list(inspect.signature(kernel.py_func).parameters).index(name)
+
+
+def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
+    # Per voxel type, the ray caster compiles at most three variants (shaded, with or
+    # without normals; flat; flat with normals), whatever the labels' type or presence,
+    # the arrays' layout and writeable flag, and skipping on or off. A further argument
+    # type would cost 5-8 s on first use.
+    from vomkit.raycast import numba_backend, skipping
+
+    cam = Camera(azimuth=20)
+    for dtype in VOXEL_TYPES:
+        vol, tf = _typed_scan(dtype)
+        readonly = np.array(vol.data[:, ::-1, :])
+        readonly.flags.writeable = False
+        variants = (
+            vol,
+            Volume(data=vol.data, affine=vol.affine),
+            Volume(data=readonly, affine=vol.affine, labels=vol.labels.astype(np.int64)),
+            Volume(data=vol.data, affine=vol.affine, labels=vol.labels.astype(np.uint16)),
+        )
+        for v in variants:
+            for shaded in (True, False):
+                raycast(v, tf, cam, (9, 7), lighting=LightingParams(enabled=shaded))
+            raycast(v, tf, cam, (9, 7), normals=True)
+        raycast(vol, tf, cam, (9, 7), raycast_params=RaycastParams(skip_empty=False))
+    kernel = numba_backend._raycast_kernel
+    data, lighting = (_signature_index(kernel, n) for n in ("data", "lighting"))
+    for dtype in VOXEL_TYPES:
+        mine = [s for s in kernel.signatures if str(s[data].dtype) == dtype]
+        shaded = [s for s in mine if str(s[lighting]) != "none"]
+        assert len(shaded) == 1, shaded
+        assert len(mine) <= 3, mine
+    for kernel in (skipping._block_ranges_kernel, skipping._cell_occupancy_kernel):
+        for dtype in VOXEL_TYPES:
+            assert sum(str(s[0].dtype) == dtype for s in kernel.signatures) == 1

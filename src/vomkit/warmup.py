@@ -1,7 +1,8 @@
 """``vomkit warmup``: compile the kernels of the standard variants once, in parallel processes.
 
-numba compiles a kernel for each combination of voxel type and optional inputs on its first
-use, and keeps it in its cache for every later process on the machine. A container image, a
+numba compiles the ray caster once per voxel type and lighting mode (shaded, flat; labels,
+the normal buffer with lighting and empty-space skipping are runtime flags) on its first use,
+and keeps it in its cache for every later process on the machine. A container image, a
 batch worker or CI can pay that once, up front: :func:`warmup` renders tiny volumes of each
 standard variant. The ray caster's variants and the effects' kernels are different functions,
 so their families compile in separate processes side by side without writing the same cache
@@ -28,7 +29,7 @@ class Family:
 
 
 FAMILIES = (
-    Family("raycast", "the ray caster: each voxel type, with and without labels and lighting"),
+    Family("raycast", "the ray caster: each voxel type, with and without lighting"),
     Family("effects", "the VOM effects and the occlusion operators"),
 )
 
@@ -57,9 +58,8 @@ def compile_family(name: str, dtypes: tuple[str, ...] = DTYPES) -> float:
     if name == "raycast":
         off = dict(vicinity=VicinityParams(enabled=False), halo=HaloParams(enabled=False))
         for dtype in dtypes:
-            for labels in (True, False):
-                render(_tiny_volume(dtype, labels), size=(8, 8), transfer_function=tf, **off)
-            render(_tiny_volume(dtype, True), size=(8, 8), transfer_function=tf,
+            render(_tiny_volume(dtype, True), size=(8, 8), transfer_function=tf, **off)
+            render(_tiny_volume(dtype, False), size=(8, 8), transfer_function=tf,
                    lighting=LightingParams(enabled=False), **off)  # fmt: skip
     elif name == "effects":
         from .occlusion import OPERATOR_NAMES

@@ -25,10 +25,11 @@ _BLOCK_RANGES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _block_ranges(volume: Volume):
     from .skipping import block_ranges
+    from .voxels import kernel_voxels
 
     ranges = _BLOCK_RANGES.get(volume)
     if ranges is None:
-        ranges = _BLOCK_RANGES[volume] = block_ranges(volume.data)
+        ranges = _BLOCK_RANGES[volume] = block_ranges(kernel_voxels(volume)[0])
     return ranges
 
 
@@ -44,11 +45,12 @@ def _cells(volume: Volume, lut):
     """The per-cell occupancy of ``volume`` under ``lut``, rebuilt only when the set of
     transparent lookup entries changes (not on a camera move or an opacity scaling)."""
     from .skipping import cell_occupancy
+    from .voxels import kernel_voxels
 
     key = (lut.lo, lut.inv_step, (lut.table[:, 3] > 0).tobytes())
     cached = _CELLS.get(volume)
     if cached is None or cached[0] != key:
-        cached = _CELLS[volume] = (key, cell_occupancy(volume.data, lut))
+        cached = _CELLS[volume] = (key, cell_occupancy(kernel_voxels(volume)[0], lut))
     return cached[1]
 
 
@@ -120,21 +122,21 @@ def cast_cpu(
     structure-id maps); ``docs/method.md``.
     """
     from .numba_backend import raycast_numba
+    from .voxels import kernel_voxels
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
     rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting)
+    voxels, labels = kernel_voxels(volume)  # one array type per input, built once
     if not raycast_params.skip_empty:
-        return raycast_numba(
-            volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
-        )
+        return raycast_numba(voxels, labels, lut, rays, raycast_params, lighting, normals=normals)
     from .skipping import BLOCK
 
     occupancy = block_occupancy(volume, lut)
     cells = _cells(volume, lut)
     return raycast_numba(
-        volume.data, volume.labels, lut, rays, raycast_params, lighting, occupancy, BLOCK,
-        cells, normals=normals,
+        voxels, labels, lut, rays, raycast_params, lighting, occupancy, BLOCK, cells,
+        normals=normals,
     )  # fmt: skip
 
 

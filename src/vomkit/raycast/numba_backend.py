@@ -6,11 +6,14 @@ thread of ``vomkit.pool`` runs it over its chunk of tiles (with ``parallel=True`
 sample by sample from the box entry to its exit; sample positions are fixed-point integers
 (a sample's cell is a shift away) whose end points are fitted inside the volume, so no
 sample needs a clamp. Empty-space skipping advances past boxes, blocks and cells the
-transfer function makes transparent, without changing the compositing. Integer volumes are
-sampled as they are (numba specialises the kernel per dtype), so no float copy of the volume
-is ever made. The optional inputs (labels, lighting, the block grids, the normal buffer) are
-None or arrays, and numba compiles one kernel per combination, each without the code of what
-it lacks.
+transfer function makes transparent, without changing the compositing.
+
+Integer volumes are sampled as they are (no float copy of the volume is ever made), and
+every compiled variant costs 5-8 s on first use, so what reaches the kernel is normalised
+(``voxels``): five voxel types (uint8, int8, uint16, int16, float32; others converted once
+per volume), every array read-only and C-contiguous, labels in one of three fixed types
+and, like the skipping grids, chosen by a runtime flag. Per voxel type that leaves three
+variants: shaded (with or without the normal buffer), flat, and flat with normals.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
 from .setup import RaySetup
+from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
@@ -40,17 +44,28 @@ def cell_value(data, i, j, k, fx, fy, fz):
     return c0 * (1.0 - fz) + c1 * fz
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _octet(data, i0, i1, j0, j1, k0, k1):
+    """The 8 voxels at x index i0 or i1, y j0 or j1, z k0 or k1 as floats, in the order
+    (k, j, i bits) 000, 001, ..., 111."""
+    return (
+        float(data[k0, j0, i0]), float(data[k0, j0, i1]),
+        float(data[k0, j1, i0]), float(data[k0, j1, i1]),
+        float(data[k1, j0, i0]), float(data[k1, j0, i1]),
+        float(data[k1, j1, i0]), float(data[k1, j1, i1]),
+    )  # fmt: skip
+
+
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _cell_differences(
-    data, i, j, k, a000, a001, a010, a011, a100, a101, a110, a111
-):  # fmt: skip
+def _cell_differences(data, i, j, k, a):
     """The central differences (times 2) at the 8 corners of cell (i, j, k), given its corner
-    values: 24 reads of the neighbours around the cell (edges clamped).
+    values ``a`` (``_octet``): 24 reads of the neighbours around the cell (edges clamped).
 
     In the order of ``_cell_gradient``: the x differences of corners 000, 001, ..., 111
     (bits k, j, i), then the y and the z differences. A corner's difference along an axis
-    is (the voxel after - the voxel before), one of which is the other corner on that edge.
-    A ray keeps them while it stays in the cell (about half its visible samples).
+    is (the voxel after - the voxel before), one of which is the other corner on that edge,
+    the other a voxel of the octet beside the cell on that axis. A ray keeps them while it
+    stays in the cell (about half its visible samples).
     """
     nz, ny, nx = data.shape
     im = max(i - 1, 0)
@@ -59,19 +74,16 @@ def _cell_differences(
     jp = max(min(j + 2, ny - 1), 0)
     km = max(k - 1, 0)
     kp = max(min(k + 2, nz - 1), 0)
+    x = _octet(data, im, ip, j, j + 1, k, k + 1)
+    y = _octet(data, i, i + 1, jm, jp, k, k + 1)
+    z = _octet(data, i, i + 1, j, j + 1, km, kp)
     return (
-        a001 - data[k, j, im], data[k, j, ip] - a000,
-        a011 - data[k, j + 1, im], data[k, j + 1, ip] - a010,
-        a101 - data[k + 1, j, im], data[k + 1, j, ip] - a100,
-        a111 - data[k + 1, j + 1, im], data[k + 1, j + 1, ip] - a110,
-        a010 - data[k, jm, i], a011 - data[k, jm, i + 1],
-        data[k, jp, i] - a000, data[k, jp, i + 1] - a001,
-        a110 - data[k + 1, jm, i], a111 - data[k + 1, jm, i + 1],
-        data[k + 1, jp, i] - a100, data[k + 1, jp, i + 1] - a101,
-        a100 - data[km, j, i], a101 - data[km, j, i + 1],
-        a110 - data[km, j + 1, i], a111 - data[km, j + 1, i + 1],
-        data[kp, j, i] - a000, data[kp, j, i + 1] - a001,
-        data[kp, j + 1, i] - a010, data[kp, j + 1, i + 1] - a011,
+        a[1] - x[0], x[1] - a[0], a[3] - x[2], x[3] - a[2],
+        a[5] - x[4], x[5] - a[4], a[7] - x[6], x[7] - a[6],
+        a[2] - y[0], a[3] - y[1], y[2] - a[0], y[3] - a[1],
+        a[6] - y[4], a[7] - y[5], y[6] - a[4], y[7] - a[5],
+        a[4] - z[0], a[5] - z[1], a[6] - z[2], a[7] - z[3],
+        z[4] - a[0], z[5] - a[1], z[6] - a[2], z[7] - a[3],
     )  # fmt: skip
 
 
@@ -128,6 +140,8 @@ def _box_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bi, bj, bk, size):
 
 
 _NO_DIFFERENCES = (0.0,) * 24
+_NO_GRID = empty(np.uint8)  # the block grids and cells when skipping is off
+_NO_NORMALS = np.zeros((0, 0, 3), dtype=np.float32)  # written to only when asked for
 COARSE_SHIFT = 2  # a coarse box is 4 blocks a side
 FIXED_BITS = 32  # fractional bits of the fixed-point sample positions (2**-32 voxel)
 FIXED_MASK = (1 << FIXED_BITS) - 1
@@ -187,20 +201,38 @@ def _nearest(labels, x, y, z):
     i = min(max(int(math.floor(x + 0.5)), 0), nx - 1)
     j = min(max(int(math.floor(y + 0.5)), 0), ny - 1)
     k = min(max(int(math.floor(z + 0.5)), 0), nz - 1)
-    return labels[k, j, i]
+    return int(labels[k, j, i])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _label_at(l8, l16, l32, label_kind, x, y, z):
+    """The label id nearest to voxel point (x, y, z), from the array ``label_kind`` names
+    (``voxels.KernelLabels``); called at the depth sample only."""
+    if label_kind == 1:
+        return _nearest(l8, x, y, z)
+    if label_kind == 2:
+        return _nearest(l16, x, y, z)
+    return _nearest(l32, x, y, z)
 
 
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _raycast_kernel(
-    data, labels, lut, lut_lo, lut_inv, origin, direction, view_dir,
+    data, l8, l16, l32, label_kind,
+    lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
-    lighting, gmat, light, occupancy, coarse, cells, block, tile, tile_order, k0, k1,
-    color, depth, ids, normal,
+    lighting, gmat, light, skip, occupancy, coarse, cells, block, tile, tile_order,
+    k0, k1, color, depth, ids, normal_wanted, normal,
 ):  # fmt: skip
-    """The rays of tiles ``tile_order[k0:k1]`` (one thread's chunk, see ``raycast_numba``)."""
-    # ``labels``, ``lighting``, ``occupancy``, ``cells`` and ``normal`` may each be None:
-    # numba then compiles a kernel without that code (a flat kernel keeps its state in
-    # registers: 5-10% faster than one general kernel with runtime flags).
+    """The rays of tiles ``tile_order[k0:k1]`` (one thread's chunk, see ``raycast_numba``).
+
+    ``data`` holds the voxels as ``voxels.KernelVoxels`` does (``lut_lo`` carries its offset);
+    the labels come from ``l8``, ``l16`` or ``l32`` as ``label_kind`` says (0: none), and
+    ``skip`` says which grids to test (0 none, 1 the block grids, 2 also ``cells``): runtime
+    flags, the arrays they leave unused 0-size. ``lighting`` (None: flat) and ``normal``
+    (None: no normal buffer) are the two inputs numba specialises on, so that a flat frame
+    has no gradient code in its loop; with lighting, ``normal`` is always an array (0-size
+    where ``normal_wanted`` is false) and one kernel serves both.
+    """
     height, width = t_enter.shape
     nz, ny, nx = data.shape
     nlut = lut.shape[0]
@@ -211,7 +243,8 @@ def _raycast_kernel(
     else:
         shade = True
         ka, kd, ks, shininess, shininess_int = lighting
-    want_normal = normal is not None
+    want_normal = normal is not None and normal_wanted
+    need_gradient = shade or want_normal
     inv_step = 1.0 / step
     # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
     # zero-opacity entries: the sample is transparent before any table read.
@@ -248,9 +281,6 @@ def _raycast_kernel(
                 hit_z = 1.0
                 hit_id = 0
                 hit = False
-                nsx = 0.0  # the normal's compositing-weighted sum (want_normal)
-                nsy = 0.0
-                nsz = 0.0
                 t0 = t_enter[row, col]
                 t1 = t_exit[row, col]
                 ox = origin[row, col, 0]
@@ -302,7 +332,7 @@ def _raycast_kernel(
                     ci = max(px >> FIXED_BITS, 0)
                     cj = max(py >> FIXED_BITS, 0)
                     ck = max(pz >> FIXED_BITS, 0)
-                    if occupancy is not None and coarse is not None:
+                    if skip != 0:
                         # Shifts, not //: an integer division by a runtime block size cost
                         # ~25 cycles each, three per sample (measured: a third of the frame).
                         # Still in the occupied block of an earlier sample when no cell
@@ -339,7 +369,7 @@ def _raycast_kernel(
                                 py = py0 + s * dpy
                                 pz = pz0 + s * dpz
                                 continue
-                        if cells is not None and cells[ck, cj, ci] == 0:  # an empty cell
+                        if skip == 2 and cells[ck, cj, ci] == 0:  # an empty cell
                             s += 1
                             px += dpx
                             py += dpy
@@ -354,14 +384,9 @@ def _raycast_kernel(
                         li_ = ci
                         lj_ = cj
                         lk_ = ck
-                        a000 = float(data[ck, cj, ci])
-                        a001 = float(data[ck, cj, ci + 1])
-                        a010 = float(data[ck, cj + 1, ci])
-                        a011 = float(data[ck, cj + 1, ci + 1])
-                        a100 = float(data[ck + 1, cj, ci])
-                        a101 = float(data[ck + 1, cj, ci + 1])
-                        a110 = float(data[ck + 1, cj + 1, ci])
-                        a111 = float(data[ck + 1, cj + 1, ci + 1])
+                        a000, a001, a010, a011, a100, a101, a110, a111 = _octet(
+                            data, ci, ci + 1, cj, cj + 1, ck, ck + 1
+                        )
                     ux = 1.0 - fx
                     uy = 1.0 - fy
                     v = ((a000 * ux + a001 * fx) * uy + (a010 * ux + a011 * fx) * fy) * (
@@ -387,7 +412,7 @@ def _raycast_kernel(
                     cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
                     w = (1.0 - acc_a) * a
                     wx = wy = wz = 0.0
-                    if shade or (want_normal and not hit):
+                    if need_gradient and (shade or not hit):
                         # The gradient only where the sample is visible.
                         if (ci ^ gi_) | (cj ^ gj_) | (ck ^ gk_) != 0:
                             gi_ = ci
@@ -395,22 +420,20 @@ def _raycast_kernel(
                             gk_ = ck
                             diffs = _cell_differences(
                                 data, ci, cj, ck,
-                                a000, a001, a010, a011, a100, a101, a110, a111,
+                                (a000, a001, a010, a011, a100, a101, a110, a111),
                             )  # fmt: skip
                         gx, gy, gz = _cell_gradient(diffs, fx, fy, fz)
                         wx = gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz
                         wy = gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz
                         wz = gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz
                         if want_normal and not hit:
-                            # Each sample's gradient turned to face the viewer, weighted.
-                            if wx * vdx + wy * vdy + wz * vdz > 0.0:
-                                nsx -= w * wx
-                                nsy -= w * wy
-                                nsz -= w * wz
-                            else:
-                                nsx += w * wx
-                                nsy += w * wy
-                                nsz += w * wz
+                            # Each sample's gradient turned to face the viewer, weighted,
+                            # summed in the buffer itself (summed in registers, it cost every
+                            # shaded frame 6-10%, normals or not; in the buffer 4-6%).
+                            ws = -w if wx * vdx + wy * vdy + wz * vdz > 0.0 else w
+                            normal[row, col, 0] += ws * wx
+                            normal[row, col, 1] += ws * wy
+                            normal[row, col, 2] += ws * wz
                     if shade:
                         gl = math.sqrt(wx * wx + wy * wy + wz * wz)
                         if gl > 1e-12:
@@ -438,13 +461,16 @@ def _raycast_kernel(
                         hit = True
                         t = t0 + s * step
                         hit_z = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
-                        if labels is not None:
-                            hit_id = _nearest(labels, ci + fx, cj + fy, ck + fz)
-                            m = 1
-                            while hit_id == 0 and m <= id_steps:
+                        # The label at the depth sample, else at up to id_steps further
+                        # samples (one call site: each is a compile of the lookup).
+                        lx, ly, lz = ci + fx, cj + fy, ck + fz
+                        m = 0
+                        while label_kind != 0 and hit_id == 0 and m <= id_steps:
+                            if m > 0:
                                 tm = t + m * step
-                                hit_id = _nearest(labels, ox + tm * dx, oy + tm * dy, oz + tm * dzv)
-                                m += 1
+                                lx, ly, lz = ox + tm * dx, oy + tm * dy, oz + tm * dzv
+                            hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz)
+                            m += 1
                     if acc_a >= termination:
                         break
                     s += 1
@@ -457,9 +483,14 @@ def _raycast_kernel(
                 color[row, col, 3] = min(acc_a, 1.0)
                 depth[row, col] = hit_z
                 ids[row, col] = hit_id
-                if normal is not None and hit:
+                if want_normal:
+                    nsx = float(normal[row, col, 0])
+                    nsy = float(normal[row, col, 1])
+                    nsz = float(normal[row, col, 2])
                     nl = math.sqrt(nsx * nsx + nsy * nsy + nsz * nsz)
-                    if nl > 1e-12:
+                    if not hit:  # background: zeros
+                        normal[row, col, 0] = normal[row, col, 1] = normal[row, col, 2] = 0.0
+                    elif nl > 1e-12:
                         normal[row, col, 0] = nsx / nl
                         normal[row, col, 1] = nsy / nl
                         normal[row, col, 2] = nsz / nl
@@ -493,8 +524,8 @@ def id_search_steps(raycast_params: RaycastParams) -> int:
 
 
 def raycast_numba(
-    data: np.ndarray,
-    labels: np.ndarray | None,
+    data: np.ndarray | KernelVoxels,
+    labels: np.ndarray | KernelLabels | None,
     lut: LookupTable,
     rays: RaySetup,
     raycast_params: RaycastParams,
@@ -504,44 +535,63 @@ def raycast_numba(
     cells: np.ndarray | None = None,
     normals: bool = False,
 ) -> RayBuffers:
-    """Run the kernel; ``data`` (z, y, x) C-contiguous, any real dtype.
+    """Run the kernel; ``data`` (z, y, x) of any real dtype, or already as the kernel reads
+    it (``voxels.kernel_voxels``, built once per volume; an array is converted per call),
+    ``labels`` likewise.
 
     ``normals`` also writes ``RayBuffers.normal`` (the gradient is then computed for the
     visible samples up to the depth sample even without lighting).
 
     ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
-    skipping; None samples every step.
+    skipping, ``cells`` (``skipping.cell_occupancy``, with it) its per-cell level; None
+    samples every step.
     """
+    voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
+    if not isinstance(labels, KernelLabels):
+        labels = to_kernel_labels(labels)
     height, width = rays.t_enter.shape
     color = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.ones((height, width), dtype=np.float32)
     ids = np.zeros((height, width), dtype=np.int32)
+    # Three compiled variants per voxel type: shaded (with or without normals: a runtime
+    # flag, 4-6% of a shaded frame), flat, and flat with normals. Lighting as a runtime flag
+    # too made flat frames 9-17% slower (the gradient's code in their loop).
     normal = np.zeros((height, width, 3), dtype=np.float32) if normals else None
     shading_terms = None
     if lighting.enabled:
         shading_terms = (
             float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
-            float(lighting.shininess), whole_exponent(lighting.shininess),
+            float(lighting.shininess), int(whole_exponent(lighting.shininess)),
         )  # fmt: skip
+        normal = _NO_NORMALS if normal is None else normal
+    skip = 0 if occupancy is None else (1 if cells is None else 2)
+    grids = (_NO_GRID, _NO_GRID, _NO_GRID)
+    if skip:
+        occupancy = fixed(occupancy, np.uint8)
+        grids = (occupancy, fixed(coarse_occupancy(occupancy), np.uint8),
+                 _NO_GRID if cells is None else fixed(cells, np.uint8))  # fmt: skip
     nthreads = pool_threads()
     order = tile_order(height, width, threads=nthreads)
     n = order.shape[0]
+    f64 = np.float64
     args = (
-        np.ascontiguousarray(data), None if labels is None else np.ascontiguousarray(labels),
-        lut.table, lut.lo, lut.inv_step, rays.origin, rays.direction, rays.view_dir,
-        rays.t_enter, rays.t_exit, rays.z0, rays.dz, rays.step_mm,
-        raycast_params.opacity_threshold, raycast_params.termination,
-        id_search_steps(raycast_params), shading_terms, rays.gradient_to_world,
-        rays.light, occupancy, None if occupancy is None else coarse_occupancy(occupancy),
-        cells if occupancy is not None else None, block, TILE, order,
+        voxels.data, *labels.arrays,
+        fixed(lut.table, np.float32), float(lut.lo + voxels.offset), float(lut.inv_step),
+        fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.view_dir, f64),
+        fixed(rays.t_enter, f64), fixed(rays.t_exit, f64), fixed(rays.z0, f64),
+        fixed(rays.dz, f64), float(rays.step_mm),
+        float(raycast_params.opacity_threshold), float(raycast_params.termination),
+        int(id_search_steps(raycast_params)), shading_terms,
+        fixed(rays.gradient_to_world, f64), fixed(rays.light, f64),
+        skip, *grids, int(block), TILE, fixed(order, np.int64),
     )  # fmt: skip
 
     parts = nthreads if n >= nthreads else 1
 
     def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
         _raycast_kernel(*args, t * n // parts, (t + 1) * n // parts,
-                        color, depth, ids, normal)  # fmt: skip
+                        color, depth, ids, normals, normal)  # fmt: skip
 
     run_chunks(chunk, parts)
     mark_busy()
-    return RayBuffers(color=color, depth=depth, ids=ids, normal=normal)
+    return RayBuffers(color=color, depth=depth, ids=ids, normal=normal if normals else None)

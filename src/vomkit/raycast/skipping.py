@@ -16,6 +16,7 @@ from numba import njit
 
 from ..pool import split
 from ..transfer import LookupTable
+from .voxels import KernelVoxels, to_kernel_voxels
 
 BLOCK = 8  # a power of two: the kernel finds a sample's block with shifts
 
@@ -47,13 +48,20 @@ def block_grid_shape(shape: tuple[int, int, int], block: int = BLOCK) -> tuple[i
     return tuple(max(1, -(-(n - 1) // block)) for n in shape)  # type: ignore[return-value]
 
 
-def block_ranges(data: np.ndarray, block: int = BLOCK) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) float64 arrays of shape ``block_grid_shape`` (callers cache them)."""
+def block_ranges(
+    data: np.ndarray | KernelVoxels, block: int = BLOCK
+) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) float64 arrays of shape ``block_grid_shape``, in the data's values
+    (callers cache them); ``data`` as an array or as the kernels read it."""
+    voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
+    data = voxels.data
     grid = block_grid_shape(data.shape, block)
     lo = np.empty(grid)
     hi = np.empty(grid)
-    data = np.ascontiguousarray(data)
-    split(lo.size, lambda b0, b1: _block_ranges_kernel(data, block, lo, hi, b0, b1))
+    split(lo.size, lambda b0, b1: _block_ranges_kernel(data, int(block), lo, hi, b0, b1))
+    if voxels.offset:
+        lo -= voxels.offset  # exact: the offset of integer voxels is a whole number
+        hi -= voxels.offset
     return lo, hi
 
 
@@ -74,7 +82,7 @@ def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndar
 def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, k0, k1):
     """out[k, j, i] = 1 when the cell between voxels (i..i+1, j..j+1, k..k+1) can sample a
     non-zero opacity: some lookup entry its value range reaches has alpha > 0; for the cell
-    slices k0..k1-1."""
+    slices k0..k1-1 (``lut_lo`` with the offset of ``voxels.KernelVoxels``)."""
     nz, ny, nx = data.shape
     for k in range(k0, k1):
         for j in range(ny - 1):
@@ -96,21 +104,24 @@ def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, k0, k1):
                 out[k, j, i] = 1 if count[last + 1] - count[first] > 0 else 0
 
 
-def cell_occupancy(data: np.ndarray, lut: LookupTable) -> np.ndarray:
+def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndarray:
     """uint8 (nz-1, ny-1, nx-1): cells whose samples may be visible under ``lut``.
 
     The finer level under the block grid: a sample in an occupied block but an empty cell is
     skipped with one byte read instead of a trilinear fetch and a lookup. Rebuilt per
     transfer function (one pass over the volume); one byte per voxel.
     """
+    voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
+    data = voxels.data
     alpha = lut.table[:, 3]
     count = np.concatenate([[0], np.cumsum(alpha > 0)]).astype(np.int64)
     nz, ny, nx = data.shape
     out = np.empty((nz - 1, ny - 1, nx - 1), dtype=np.uint8)
+    lut_lo, lut_inv = float(lut.lo + voxels.offset), float(lut.inv_step)
     split(
         nz - 1,
         lambda k0, k1: _cell_occupancy_kernel(
-            data, count, lut.lo, lut.inv_step, alpha.shape[0], out, k0, k1
+            data, count, lut_lo, lut_inv, int(alpha.shape[0]), out, k0, k1
         ),
     )
     return out
