@@ -56,6 +56,7 @@ sphinx_gallery_conf = {
     "gallery_dirs": "auto_examples",
     "filename_pattern": r"/plot_",
     "image_scrapers": ("vomkit_docs.scraper",),
+    "reset_modules": (),  # nothing to reset between examples, and no matplotlib to import
     "capture_repr": (),
     "download_all_examples": False,
     "plot_gallery": "True",
