@@ -74,6 +74,20 @@ def client():
         yield c
 
 
+def test_local_workers_run_one_thread_each_with_glibcs_own_malloc(client):
+    def environ():
+        import os
+
+        return {k: os.environ.get(k) for k in ("NUMBA_NUM_THREADS", "MALLOC_TRIM_THRESHOLD_")}
+
+    found = client.run(environ)
+    assert len(found) == 2
+    # Dask's default MALLOC_TRIM_THRESHOLD_ makes every scan-sized array a fresh mapping
+    assert all(
+        e == {"NUMBA_NUM_THREADS": "1", "MALLOC_TRIM_THRESHOLD_": None} for e in found.values()
+    )
+
+
 def reference(scan: Path, scene: Scene, labels: Path | None = None, structures=None):
     """What ``vomkit.render`` makes of the scan in this process."""
     volume = vomkit.load(scan, labels=labels) if labels else vomkit.load(scan)

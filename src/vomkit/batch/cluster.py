@@ -13,7 +13,12 @@ from ..errors import VomkitError
 
 INSTALL_HINT = 'pip install "vomkit[batch]"'
 # One numba thread per worker process: the workers are the parallelism.
-WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+WORKER_ENV = {
+    "NUMBA_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+}
 
 
 def require_distributed():
@@ -29,15 +34,22 @@ def local_cluster(n_workers: int):
     """A LocalCluster of ``n_workers`` processes (one thread, one numba thread each) on
     127.0.0.1; its HTTP server (the dashboard, when bokeh is installed) on a free port."""
     distributed = require_distributed()
-    # None would still serve on 8787 and warn when that port is taken: a free port instead.
-    return distributed.LocalCluster(
-        n_workers=n_workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",
-        env=dict(WORKER_ENV),
-    )
+    import dask
+
+    # Dask starts its workers with MALLOC_TRIM_THRESHOLD_ set, which turns off glibc's
+    # adaptive mmap threshold: every scan-sized array is then mapped and faulted in afresh,
+    # and a case read 40% slower than in a plain process (benchmarks/README.md). A case
+    # allocates and frees the same sizes again and again, so the workers keep glibc's default.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):
+        # None would still serve on 8787 and warn when that port is taken: a free port instead.
+        return distributed.LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            env=dict(WORKER_ENV),
+        )
 
 
 @contextmanager
