@@ -40,7 +40,7 @@ def local_cluster(n_workers: int):
     # adaptive mmap threshold: every scan-sized array is then mapped and faulted in afresh,
     # and a case read 40% slower than in a plain process (benchmarks/README.md). A case
     # allocates and frees the same sizes again and again, so the workers keep glibc's default.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         # None would still serve on 8787 and warn when that port is taken: a free port instead.
         return distributed.LocalCluster(
             n_workers=n_workers,
