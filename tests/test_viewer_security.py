@@ -13,7 +13,9 @@ import base64
 import http.client
 import math
 import os
+import tempfile
 import time
+import uuid
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -487,14 +489,15 @@ def _save(page, kind: str, name: str) -> tuple[str, str]:
 @needs_browser
 def test_save_names_in_the_page(browser, local):
     out = local.folder / "out"
+    absolute = Path(tempfile.gettempdir()) / f"vomkit-escape-{uuid.uuid4().hex}.png"
     ctx, page = _open(browser, local.url)
     try:
-        for kind, name in (("png", "../x.png"), ("png", "/tmp/x.png"), ("png", "a/b.png"),
+        for kind, name in (("png", "../x.png"), ("png", str(absolute)), ("png", "a/b.png"),
                            ("png", "x.txt"), ("png", "link.png"), ("png", "theirs.png"),
                            ("scene", "../s.json"), ("scene", "s.png")):  # fmt: skip
             msg, err = _save(page, kind, name)
             assert err and not msg, (name, msg, err)
-        assert not (local.folder / "escaped.png").exists() and not Path("/tmp/x.png").exists()
+        assert not (local.folder / "escaped.png").exists() and not absolute.exists()
         assert (out / "theirs.png").read_bytes() == b"someone else's"
         for kind, name in (("png", "good.png"), ("png", "good.png"), ("scene", "good.json")):
             msg, err = _save(page, kind, name)
