@@ -123,5 +123,13 @@ def test_the_app_crops_refuses_a_bad_pair_resets_and_saves_the_crop(small, tmp_p
         app.state.level_of_detail = "yes"
         app.request(interactive=True)
         assert "level_of_detail must be true or false" in app.state.error
+        assert app.state.level_of_detail is False  # put back: the next change renders again
+        app.state.display = "nonsense"
+        app.request()
+        assert "display" in app.state.error and app.state.display == "final"
+        n = len(submitted)
+        app.state.halo_size = 20
+        app.request()
+        assert len(submitted) == n + 1
     finally:
         app.close()

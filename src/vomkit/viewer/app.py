@@ -174,6 +174,7 @@ class ViewerApp(Exports):
             }
         )
         self._good_ui = dict(ui)  # the last UI state that made a valid scene
+        self._good_view = {"display": self.state.display, "level_of_detail": True}
         self._keep_error = False
         self.state.change(*self.ui_keys)(self._on_ui_change)
         self.state.change("dragging")(self._on_dragging)
@@ -225,12 +226,14 @@ class ViewerApp(Exports):
         try:
             scene = self.scene_for(ui)
             display = check_display(self.state.display)
-            interactive = interactive and self.level_of_detail()
+            lod = self.level_of_detail()
         except VomkitError as e:
             self.state.error = str(e)
             self._revert(ui)
             return
+        interactive = interactive and lod
         self._good_ui = ui
+        self._good_view = {"display": display, "level_of_detail": lod}
         if self._keep_error:
             self._keep_error = False  # the render after a revert keeps its message
         elif self.state.error:
@@ -255,6 +258,14 @@ class ViewerApp(Exports):
         changed = [k for k in ui if k in good and ui[k] != good[k]]
         bad = [k for k in changed if not self._valid({**good, k: ui[k]})]
         restore = {k: good[k] for k in (bad or changed)}
+        # the display and the level-of-detail switch are not scene values: checked apart
+        view = self._good_view
+        if self.state.level_of_detail is not True and self.state.level_of_detail is not False:
+            restore["level_of_detail"] = view["level_of_detail"]
+        try:
+            check_display(self.state.display)
+        except VomkitError:
+            restore["display"] = view["display"]
         if restore:
             self._keep_error = True
             self.state.update(restore)
