@@ -25,7 +25,9 @@ from .widgets import (
     enable,
     file_row,
     range_slider,
+    select,
     slider,
+    switch,
 )
 
 AREA_NAME = "vomkit_view"
@@ -77,43 +79,20 @@ def build_layout(app) -> None:
             ):
                 with v3.VExpansionPanel(value="p0", title="Transfer function and ray casting"):
                     with v3.VExpansionPanelText():
-                        v3.VSelect(
-                            v_model=("preset",),
-                            items=("tf_items",),
-                            label="preset",
-                            density="compact",
-                            hide_details=True,
-                            classes="vk-preset mb-2",
-                        )
+                        select("preset", "tf_items", "preset")
                         _curve_panel(app, html, v3)
                         number_slider("shift", "shift")
                         number_slider("opacity_threshold", "opacity threshold")
-                        v3.VSwitch(
-                            v_model=("shading",),
-                            label="shading",
-                            density="compact",
-                            hide_details=True,
-                            color="primary",
-                            classes="vk-shading",
-                        )
+                        switch("shading", "shading")
                         color_button("background", "background")
                 with v3.VExpansionPanel(value="p1", title="Vicinity shading"):
                     with v3.VExpansionPanelText():
-                        v3.VSwitch(
-                            v_model=("vicinity_on",),
-                            label="vicinity shading",
-                            density="compact",
-                            hide_details=True,
-                            color="primary",
-                            classes="vk-vicinity-on",
-                        )
-                        v3.VSelect(
-                            v_model=("vicinity_operator",),
-                            items=("operator_items",),
-                            label="occlusion operator",
-                            density="compact",
-                            hide_details=True,
-                            classes="vk-vicinity-operator my-2",
+                        switch("vicinity_on", "vicinity shading")
+                        select(
+                            "vicinity_operator",
+                            "operator_items",
+                            "occlusion operator",
+                            classes="my-2",
                         )
                         number_slider(
                             "vicinity_size", "size (px)", disabled=("vicinity_size_mm > 0",)
@@ -124,14 +103,7 @@ def build_layout(app) -> None:
                         color_button("vicinity_color", "color")
                 with v3.VExpansionPanel(value="p2", title="Halos"):
                     with v3.VExpansionPanelText():
-                        v3.VSwitch(
-                            v_model=("halo_on",),
-                            label="halos",
-                            density="compact",
-                            hide_details=True,
-                            color="primary",
-                            classes="vk-halo-on",
-                        )
+                        switch("halo_on", "halos")
                         number_slider("halo_size", "size")
                         number_slider("halo_weight", "weight")
                         with html.Div(classes="d-flex align-center ga-2 mt-1"):
@@ -204,39 +176,15 @@ def _crop_panel(app, v3) -> None:
 
 
 def _view_panel(app, html, v3) -> None:
-    v3.VSelect(
-        v_model=("viewport",),
-        items=("viewport_items",),
-        label="frame size (fit: fill the window)",
-        density="compact",
-        hide_details=True,
-        classes="vk-viewport mb-2",
-    )
-    v3.VSelect(
-        v_model=("pixel_ratio_cap",),
-        items=("pixel_ratio_items",),
-        label="pixel ratio cap (HiDPI screens; fit only)",
-        density="compact",
-        hide_details=True,
+    select("viewport", "viewport_items", "frame size (fit: fill the window)")
+    select(
+        "pixel_ratio_cap",
+        "pixel_ratio_items",
+        "pixel ratio cap (HiDPI screens; fit only)",
         disabled=(f"viewport !== '{FIT}'",),
-        classes="vk-pixel-ratio-cap mb-2",
     )
-    v3.VSwitch(
-        v_model=("level_of_detail",),
-        label="level of detail (reduced frames while moving)",
-        density="compact",
-        hide_details=True,
-        color="primary",
-        classes="vk-level-of-detail",
-    )
-    v3.VSelect(
-        v_model=("display",),
-        items=("display_items",),
-        label="display",
-        density="compact",
-        hide_details=True,
-        classes="vk-display mb-2",
-    )
+    switch("level_of_detail", "level of detail (reduced frames while moving)")
+    select("display", "display_items", "display")
     file_row(
         app, "png", "PNG file name", "PNG", "mdi-image",
         app.save_png, app.download_png, DOWNLOAD_PNG, "image/png",

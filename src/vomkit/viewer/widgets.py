@@ -27,6 +27,34 @@ def enable(server) -> None:
     server.enable_module(WEB)
 
 
+# What every slider of the page shares: compact, no hint line, and the ``dragging`` mark
+# while a thumb moves (the app renders at a reduced level of detail until it is let go).
+_SLIDER = {
+    "hide_details": True,
+    "density": "compact",
+    "start": "dragging = true",
+    "end": "dragging = false",
+}
+
+
+def switch(key: str, label: str, **kw):
+    """A compact switch for the boolean state key ``key`` (CSS class ``vk-<key>``)."""
+    from trame.widgets import vuetify3 as v3
+
+    classes = f"vk-{css_name(key)} {kw.pop('classes', '')}".strip()
+    return v3.VSwitch(v_model=(key,), label=label, density="compact", hide_details=True,
+                      color="primary", classes=classes, **kw)  # fmt: skip
+
+
+def select(key: str, items: str, label: str, **kw):
+    """A compact select of the state key ``key`` among the state list ``items``."""
+    from trame.widgets import vuetify3 as v3
+
+    classes = f"vk-{css_name(key)} {kw.pop('classes', 'mb-2')}".strip()
+    return v3.VSelect(v_model=(key,), items=(items,), label=label, density="compact",
+                      hide_details=True, classes=classes, **kw)  # fmt: skip
+
+
 def slider(key: str, label: str, bounds: tuple[float, float, float], unit: str = "", **kw):
     """A slider over ``bounds`` (min, max, step) for the state key ``key``, with the value as
     a number with its ``unit`` beside it, typed into (checked in the page by ``vk-number``,
@@ -39,16 +67,7 @@ def slider(key: str, label: str, bounds: tuple[float, float, float], unit: str =
     name = css_name(key)
     html.Div(label, classes=f"text-caption text-medium-emphasis mt-1 vk-{name}-label")
     with v3.VSlider(
-        v_model=(key,),
-        min=lo,
-        max=hi,
-        step=step,
-        hide_details=True,
-        density="compact",
-        classes=f"vk-{name} mb-1",
-        start="dragging = true",
-        end="dragging = false",
-        **kw,
+        v_model=(key,), min=lo, max=hi, step=step, classes=f"vk-{name} mb-1", **_SLIDER, **kw
     ):
         with v3.Template(v_slot_append=True):
             number(key, bounds, unit)
@@ -93,15 +112,7 @@ def range_slider(key: str, label: str, ranges: str, unit: str = ""):
     lo, hi, step = f"{ranges}[0]", f"{ranges}[1]", f"{ranges}[2]"
     html.Div(label, classes=f"text-caption text-medium-emphasis mt-1 vk-{name}-label")
     with v3.VRangeSlider(
-        v_model=(key,),
-        min=(lo,),
-        max=(hi,),
-        step=(step,),
-        hide_details=True,
-        density="compact",
-        classes=f"vk-{name} mb-1",
-        start="dragging = true",
-        end="dragging = false",
+        v_model=(key,), min=(lo,), max=(hi,), step=(step,), classes=f"vk-{name} mb-1", **_SLIDER
     ):
         with v3.Template(v_slot_prepend=True):
             number(key, (lo, f"{key}[1]", step), "", model=f"{key}[0]",
