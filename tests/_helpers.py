@@ -19,3 +19,25 @@ def within(mask: np.ndarray, s: int) -> np.ndarray:
         for dx in range(2 * s + 1):
             out |= pad[dy : dy + h, dx : dx + w]
     return out
+
+
+def record_console_errors(pg) -> None:
+    """Collect the page's console errors and uncaught exceptions in ``pg.console_errors``."""
+    pg.console_errors = []
+
+    def on_console(m) -> None:
+        if m.type == "error":
+            pg.console_errors.append(f"{m.text} at {m.location.get('url', '')}")
+
+    pg.on("console", on_console)
+    pg.on("pageerror", lambda e: pg.console_errors.append(f"page error: {e}"))
+
+
+def screenshot_rgb(locator) -> np.ndarray:
+    """The element's pixels as an (H, W, 3) int16 array (for differences)."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    png = locator.screenshot()
+    return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(np.int16)

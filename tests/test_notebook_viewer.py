@@ -19,11 +19,11 @@ import time
 import urllib.error
 import urllib.request
 from importlib.util import find_spec
-from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import screenshot_rgb
 
 import vomkit
 from vomkit.viewer.headless import CHROMIUM, free_port, stop
@@ -189,10 +189,7 @@ def _settle(pg, viewer, before: int) -> int:
 
 
 def _picture(viewer) -> np.ndarray:
-    from PIL import Image
-
-    png = viewer.locator(".vk-area").screenshot()
-    return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(np.int16)
+    return screenshot_rgb(viewer.locator(".vk-area"))
 
 
 def test_show_in_jupyterlab_slider_updates_picture_and_scene(browser, lab):

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import json
 import time
-from io import BytesIO
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
+from _helpers import record_console_errors, screenshot_rgb
 
 from vomkit.viewer import VIEWER_PACKAGES
 from vomkit.viewer.headless import CHROMIUM, serving
@@ -61,17 +61,9 @@ def page(browser, server):
     ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
     pg = ctx.new_page()
     pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
-    pg.requests, pg.console_errors = [], []
+    pg.requests = []
     pg.on("request", lambda r: pg.requests.append(r.url))
-    pg.on(
-        "console",
-        lambda m: (
-            pg.console_errors.append(f"{m.text} at {m.location.get('url', '')}")
-            if m.type == "error"
-            else None
-        ),
-    )
-    pg.on("pageerror", lambda e: pg.console_errors.append(f"page error: {e}"))
+    record_console_errors(pg)
     pg.goto(server["url"])
     pg.wait_for_selector(".vk-area img", state="attached")
     settle(pg, 0)
@@ -99,10 +91,7 @@ def settle(pg, before: int) -> int:
 
 
 def picture(pg) -> np.ndarray:
-    from PIL import Image
-
-    png = pg.locator(".vk-area").screenshot()
-    return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(np.int16)
+    return screenshot_rgb(pg.locator(".vk-area"))
 
 
 def test_page_loads_with_no_request_leaving_localhost(page, server):

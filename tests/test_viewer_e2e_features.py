@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import record_console_errors
 from test_viewer_e2e import HARMLESS_CONSOLE, START_TIMEOUT_S, STEP_TIMEOUT_S, pytestmark  # noqa: F401
 
 from vomkit.viewer.headless import serving
@@ -46,16 +47,7 @@ def _page(browser, url, **context):
     ctx = browser.new_context(viewport=WINDOW, **context)
     pg = ctx.new_page()
     pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
-    pg.console_errors = []
-    pg.on(
-        "console",
-        lambda m: (
-            pg.console_errors.append(f"{m.text} at {m.location.get('url', '')}")
-            if m.type == "error"
-            else None
-        ),
-    )
-    pg.on("pageerror", lambda e: pg.console_errors.append(f"page error: {e}"))
+    record_console_errors(pg)
     pg.goto(url)
     pg.wait_for_selector(".vk-area img", state="attached")
     return ctx, pg
