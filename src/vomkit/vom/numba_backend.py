@@ -327,7 +327,8 @@ def _shade_band(
                     if excess[x] > 0.0:
                         excess[x] = excess[x] ** p32
         elif v_given:  # an occlusion operator's darkening, computed before (v_factor 1)
-            excess[:] = v_term[y]
+            for x in range(w):  # a loop: an array-to-slice copy compiles numba's shape
+                excess[x] = v_term[y, x]  # check with its error message, 2 s of compile
         if h_on:
             if h_separate:
                 _foreground_row(z, ids[y], h_sel, mask_h)
