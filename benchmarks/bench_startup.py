@@ -49,7 +49,8 @@ def scan_of_type(folder: Path, dtype: str, labels: bool) -> list[str]:
     """A 96^3 ball scan of ``dtype`` (and its labels) in ``folder``; the CLI arguments."""
     z, y, x = np.mgrid[:96, :96, :96]
     r = np.sqrt((x - 47.5) ** 2 + (y - 47.5) ** 2 + (z - 47.5) ** 2)
-    data = np.where(r < 30, 200, 10).astype(dtype)
+    data = np.where(r < 30, 200, 10) + 0.37 * np.sin(r)  # floats: not whole numbers
+    data = data.astype(dtype) if dtype.startswith("float") else np.rint(data).astype(dtype)
     path = folder / f"{dtype}.npy"
     np.save(path, data)
     args = ["render", str(path), "--preset", "auto"]

@@ -5,6 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def as_read(volume):
+    """``volume`` with the values the ray-cast kernels read (``raycast.voxels``: floats in
+    16-bit levels), for the numpy reference: the kernel's oracle on its own input."""
+    from vomkit.raycast.voxels import kernel_voxels
+    from vomkit.volume import Volume
+
+    vox = kernel_voxels(volume)[0]
+    values = vox.values(vox.data.astype(np.float64))
+    return Volume(data=values, affine=volume.affine, labels=volume.labels)
+
+
 def changed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(H, W) bool: pixels where two (H, W, 3) images differ."""
     return np.any(a != b, axis=-1)

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from _helpers import as_read
 from PIL import Image
 from test_raycast import BLOB_TF, blob_volume
 
@@ -212,7 +213,8 @@ def test_cropped_numba_matches_the_reference(projection):
     )
     whole = raycast(vol, BLOB_TF, cam, (40, 32), **kw)
     got = raycast(vol, BLOB_TF, cam, (40, 32), crop=crop, **kw)
-    want = raycast(vol, BLOB_TF, cam, (40, 32), backend="reference", crop=crop, **kw)
+    # the reference reads the kernel's 16-bit levels of the float blob (raycast.voxels)
+    want = raycast(as_read(vol), BLOB_TF, cam, (40, 32), backend="reference", crop=crop, **kw)
     np.testing.assert_allclose(got.color, want.color, atol=2e-5)
     np.testing.assert_allclose(got.depth, want.depth, atol=2e-5)
     np.testing.assert_allclose(got.normal, want.normal, atol=2e-5)

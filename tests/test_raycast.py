@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from _helpers import as_read
 
 from vomkit import raycast
 from vomkit.camera import Camera, generate_rays, view_frame
@@ -63,7 +64,9 @@ def test_numba_matches_reference(projection, shaded):
         lighting=LightingParams(enabled=shaded, light_azimuth=15),
     )
     got = raycast(vol, BLOB_TF, cam, (40, 32), **kw)
-    want = raycast(vol, BLOB_TF, cam, (40, 32), backend="reference", **kw)
+    # float voxels reach the kernel in 16-bit levels (raycast.voxels): the reference reads
+    # those values (the quantisation's own bound: test_float_levels_...)
+    want = raycast(as_read(vol), BLOB_TF, cam, (40, 32), backend="reference", **kw)
     assert got.color.shape == (32, 40, 4) and got.depth.dtype == np.float32
     assert got.ids.dtype == np.int32
     np.testing.assert_allclose(got.color, want.color, atol=2e-5)
@@ -344,14 +347,16 @@ VOXEL_TYPES = ("uint8", "int16", "uint16", "float32")
 @pytest.mark.parametrize("dtype", [*VOXEL_TYPES, "int8", "int32", "float64"])
 @pytest.mark.parametrize("shaded", [True, False], ids=["shaded", "flat"])
 def test_every_voxel_type_matches_the_reference(dtype, shaded):
-    # Each type reaches the kernel as uint8 / uint16 bits or float32 (raycast.voxels), with
-    # the table shifted by the offset: the picture is the numpy reference's on the raw data.
+    # Each type reaches the kernel as int16 (raycast.voxels), with the table's ends moved
+    # instead: integers exactly, so the picture is the numpy reference's on the raw data;
+    # floats (and int32 beyond 16 bits) in 16-bit levels, the reference then reading those.
     vol, tf = _typed_scan(dtype)
     cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
     kw = dict(raycast_params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
               lighting=LightingParams(enabled=shaded), normals=True)  # fmt: skip
     got = raycast(vol, tf, cam, (40, 32), **kw)
-    want = raycast(vol, tf, cam, (40, 32), backend="reference", **kw)
+    exact = np.issubdtype(vol.data.dtype, np.integer) and dtype != "int32"
+    want = raycast(vol if exact else as_read(vol), tf, cam, (40, 32), backend="reference", **kw)
     fg = got.depth < 1
     assert 0.05 < fg.mean() < 0.95 and np.mean(got.ids[fg] > 0) > 0.8
     np.testing.assert_allclose(got.color, want.color, atol=2e-5)
@@ -360,18 +365,51 @@ def test_every_voxel_type_matches_the_reference(dtype, shaded):
     assert np.mean(got.ids != want.ids) < 0.005
 
 
+@pytest.mark.parametrize("dtype", ["float32", "float64", "int32"])
+@pytest.mark.parametrize("shaded", [True, False], ids=["shaded", "flat"])
+def test_float_levels_stay_within_a_fraction_of_an_output_level(dtype, shaded):
+    # The 16-bit levels of float voxels: every value within half a level, and the picture
+    # within 1/8 of an 8-bit output level (1/255) of the reference on the raw values.
+    from vomkit.raycast.voxels import kernel_voxels
+
+    vol, tf = _typed_scan(dtype)
+    vox = kernel_voxels(vol)[0]
+    assert not vox.exact and vox.data.dtype == np.int16
+    lo, hi = vol.value_range
+    assert vox.step == pytest.approx((hi - lo) / 65535)
+    err = np.abs(vox.values(vox.data.astype(np.float64)) - vol.data)
+    assert err.max() <= 0.5001 * vox.step
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
+    kw = dict(raycast_params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
+              lighting=LightingParams(enabled=shaded), normals=True)  # fmt: skip
+    got = raycast(vol, tf, cam, (40, 32), **kw)
+    raw = raycast(vol, tf, cam, (40, 32), backend="reference", **kw)
+    assert np.abs(got.color - raw.color).max() < 1 / 255 / 8
+    assert np.abs(got.depth - raw.depth).max() < 1e-3
+
+
 def test_scans_reach_the_kernels_as_views_or_once_converted():
     from vomkit.raycast.voxels import kernel_voxels, to_kernel_voxels
 
     data = np.array([[[-1000, -1], [0, 3071]]] * 2, dtype=np.int16)
     vox = to_kernel_voxels(data)
     assert np.shares_memory(vox.data, data) and not vox.data.flags.writeable
-    assert vox.offset == 0
-    wide = to_kernel_voxels(np.array([[[70000, 70005]] * 2] * 2, dtype=np.int64))
-    assert wide.data.dtype == np.uint16 and wide.offset == -70000
-    assert (wide.data.astype(np.float64) - wide.offset == [[[70000, 70005]] * 2] * 2).all()
+    assert (vox.base, vox.step, vox.exact) == (0.0, 1.0, True)
+    ct12 = np.array([[[0, 4095]]] * 2, dtype=np.uint16)  # 12-bit CT in uint16: the same bits
+    vox = to_kernel_voxels(ct12)
+    assert np.shares_memory(vox.data, ct12) and vox.data.dtype == np.int16
+    full = np.array([[[0, 40000, 65535]]], dtype=np.uint16)
+    for values, dtype in (([0, 40000, 65535], np.uint16), ([-128, 0, 127], np.int8),
+                          ([0, 200, 255], np.uint8), ([70000, 70005, 135535], np.int64),
+                          ([-3.0, 7.0, 600.0], np.float32)):  # fmt: skip
+        arr = np.array([[values]], dtype=dtype)
+        vox = to_kernel_voxels(arr)
+        assert vox.data.dtype == np.int16 and vox.exact, dtype
+        assert (vox.values(vox.data.astype(np.float64)) == arr).all(), dtype
+    assert not np.shares_memory(to_kernel_voxels(full).data, full)
     beyond_16_bits = np.zeros((2, 2, 2), np.int32) + 2**20 * np.arange(2)
-    assert to_kernel_voxels(beyond_16_bits).data.dtype == np.float32
+    vox = to_kernel_voxels(beyond_16_bits)
+    assert not vox.exact and vox.values(vox.data.astype(np.float64)).max() == 2**20
     vol = blob_volume()
     assert kernel_voxels(vol) is kernel_voxels(vol)  # once per volume
 
@@ -383,10 +421,10 @@ def _signature_index(kernel, name):
 
 
 def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
-    # Per voxel type, the ray caster compiles at most three variants (shaded, with or
-    # without normals; flat; flat with normals), whatever the labels' type or presence,
-    # the arrays' layout and writeable flag, and skipping on or off. A further argument
-    # type would cost 5-8 s on first use.
+    # The ray caster compiles at most three variants in all (shaded, with or without
+    # normals; flat; flat with normals), whatever the voxel type, the labels' type or
+    # presence, the arrays' layout and writeable flag, and skipping on or off. A further
+    # argument type would cost about 5 s on first use.
     from vomkit.raycast import numba_backend, skipping
 
     cam = Camera(azimuth=20)
@@ -407,11 +445,8 @@ def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
         raycast(vol, tf, cam, (9, 7), raycast_params=RaycastParams(skip_empty=False))
     kernel = numba_backend._raycast_kernel
     data, lighting = (_signature_index(kernel, n) for n in ("data", "lighting"))
-    for dtype in VOXEL_TYPES:
-        mine = [s for s in kernel.signatures if str(s[data].dtype) == dtype]
-        shaded = [s for s in mine if str(s[lighting]) != "none"]
-        assert len(shaded) == 1, shaded
-        assert len(mine) <= 3, mine
+    assert {str(s[data].dtype) for s in kernel.signatures} == {"int16"}
+    assert sum(str(s[lighting]) != "none" for s in kernel.signatures) == 1
+    assert len(kernel.signatures) <= 3, kernel.signatures
     for kernel in (skipping._block_ranges_kernel, skipping._cell_occupancy_kernel):
-        for dtype in VOXEL_TYPES:
-            assert sum(str(s[0].dtype) == dtype for s in kernel.signatures) == 1
+        assert [str(s[0].dtype) for s in kernel.signatures] == ["int16"]

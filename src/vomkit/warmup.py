@@ -1,7 +1,8 @@
 """``vomkit warmup``: compile the kernels of the standard variants once, in parallel processes.
 
-numba compiles the ray caster once per voxel type and lighting mode (shaded, flat; labels,
-the normal buffer with lighting and empty-space skipping are runtime flags) on its first use,
+numba compiles the ray caster once per lighting mode (shaded, flat; every voxel type reaches
+it as int16, and labels, the normal buffer with lighting and empty-space skipping are
+runtime flags) on its first use,
 and keeps it in its cache for every later process on the machine. A container image, a
 batch worker or CI can pay that once, up front: :func:`warmup` renders tiny volumes of each
 standard variant. The ray caster's variants and the effects' kernels are different functions,
@@ -16,7 +17,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
-#: The voxel types of the standard variants (the readers' common types).
+#: The readers' common voxel types (one compiled kernel serves them all; rendering each
+#: checks that on the machine).
 DTYPES = ("uint8", "int16", "uint16", "float32")
 
 
@@ -29,7 +31,7 @@ class Family:
 
 
 FAMILIES = (
-    Family("raycast", "the ray caster: each voxel type, with and without lighting"),
+    Family("raycast", "the ray caster, with and without lighting"),
     Family("effects", "the VOM effects and the occlusion operators"),
 )
 

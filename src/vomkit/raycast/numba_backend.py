@@ -8,12 +8,12 @@ sample by sample from the box entry to its exit; sample positions are fixed-poin
 sample needs a clamp. Empty-space skipping advances past boxes, blocks and cells the
 transfer function makes transparent, without changing the compositing.
 
-Integer volumes are sampled as they are (no float copy of the volume is ever made), and
-every compiled variant costs 5-8 s on first use, so what reaches the kernel is normalised
-(``voxels``): five voxel types (uint8, int8, uint16, int16, float32; others converted once
-per volume), every array read-only and C-contiguous, labels in one of three fixed types
-and, like the skipping grids, chosen by a runtime flag. Per voxel type that leaves three
-variants: shaded (with or without the normal buffer), flat, and flat with normals.
+Every compiled variant costs about 5 s on first use, so what reaches the kernel is
+normalised (``voxels``): one voxel type (int16, the scan's values or their 16-bit levels,
+converted once per volume where they are not int16 already), every array read-only and
+C-contiguous, labels in one of three fixed types and, like the skipping grids, chosen by a
+runtime flag. That leaves three variants in all: shaded (with or without the normal buffer),
+flat, and flat with normals.
 """
 
 from __future__ import annotations
@@ -225,7 +225,8 @@ def _raycast_kernel(
 ):  # fmt: skip
     """The rays of tiles ``tile_order[k0:k1]`` (one thread's chunk, see ``raycast_numba``).
 
-    ``data`` holds the voxels as ``voxels.KernelVoxels`` does (``lut_lo`` carries its offset);
+    ``data`` holds the voxels as ``voxels.KernelVoxels`` does (``lut_lo``, ``lut_inv`` over its
+    values);
     the labels come from ``l8``, ``l16`` or ``l32`` as ``label_kind`` says (0: none), and
     ``skip`` says which grids to test (0 none, 1 the block grids, 2 also ``cells``): runtime
     flags, the arrays they leave unused 0-size. ``lighting`` (None: flat) and ``normal``
@@ -553,7 +554,7 @@ def raycast_numba(
     color = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.ones((height, width), dtype=np.float32)
     ids = np.zeros((height, width), dtype=np.int32)
-    # Three compiled variants per voxel type: shaded (with or without normals: a runtime
+    # Three compiled variants: shaded (with or without normals: a runtime
     # flag, 4-6% of a shaded frame), flat, and flat with normals. Lighting as a runtime flag
     # too made flat frames 9-17% slower (the gradient's code in their loop).
     normal = np.zeros((height, width, 3), dtype=np.float32) if normals else None
@@ -576,7 +577,7 @@ def raycast_numba(
     f64 = np.float64
     args = (
         voxels.data, *labels.arrays,
-        fixed(lut.table, np.float32), float(lut.lo + voxels.offset), float(lut.inv_step),
+        fixed(lut.table, np.float32), *voxels.table(lut),
         fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.view_dir, f64),
         fixed(rays.t_enter, f64), fixed(rays.t_exit, f64), fixed(rays.z0, f64),
         fixed(rays.dz, f64), float(rays.step_mm),

@@ -59,10 +59,7 @@ def block_ranges(
     lo = np.empty(grid)
     hi = np.empty(grid)
     split(lo.size, lambda b0, b1: _block_ranges_kernel(data, int(block), lo, hi, b0, b1))
-    if voxels.offset:
-        lo -= voxels.offset  # exact: the offset of integer voxels is a whole number
-        hi -= voxels.offset
-    return lo, hi
+    return voxels.values(lo), voxels.values(hi)
 
 
 def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndarray:
@@ -82,7 +79,7 @@ def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndar
 def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, k0, k1):
     """out[k, j, i] = 1 when the cell between voxels (i..i+1, j..j+1, k..k+1) can sample a
     non-zero opacity: some lookup entry its value range reaches has alpha > 0; for the cell
-    slices k0..k1-1 (``lut_lo`` with the offset of ``voxels.KernelVoxels``)."""
+    slices k0..k1-1 (``lut_lo``, ``lut_inv`` over the kernel values, ``KernelVoxels.table``)."""
     nz, ny, nx = data.shape
     for k in range(k0, k1):
         for j in range(ny - 1):
@@ -117,7 +114,7 @@ def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndar
     count = np.concatenate([[0], np.cumsum(alpha > 0)]).astype(np.int64)
     nz, ny, nx = data.shape
     out = np.empty((nz - 1, ny - 1, nx - 1), dtype=np.uint8)
-    lut_lo, lut_inv = float(lut.lo + voxels.offset), float(lut.inv_step)
+    lut_lo, lut_inv = voxels.table(lut)
     split(
         nz - 1,
         lambda k0, k1: _cell_occupancy_kernel(

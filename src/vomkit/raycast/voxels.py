@@ -1,31 +1,39 @@
-"""What reaches the ray-cast kernels: one array type per voxel type, runtime flags for the rest.
+"""What reaches the ray-cast kernels: one voxel type, runtime flags for the rest.
 
 numba compiles a kernel once per combination of argument types, and an array's type holds
-its dtype, its layout and whether it is writeable or aligned. So that scans and options share
-compiled kernels, a volume reaches them as :class:`KernelVoxels`: one read-only, C-contiguous,
-aligned array of one of five types (uint8, int8, uint16, int16, float32), read as it is (a
-view, no copy), with ``offset`` added to every value (the lookup table's lower end moves by
-it instead). Other voxel types are converted once per volume (``kernel_voxels``):
+its dtype, its layout and whether it is writeable or aligned; each ray-cast variant costs
+about 5 s to compile on first use. So that every scan shares the compiled kernels, a volume
+reaches them as :class:`KernelVoxels`: one read-only, C-contiguous, aligned **int16** array
+whose value ``s`` stands for the scan value ``s * step + base``. The kernels never convert
+back: the lookup table's ends move instead (:meth:`KernelVoxels.table`), so a sample costs the
+same. As VTK's fixed-point mapper does (it casts every scalar type to 16 bits with a shift
+and a scale), the conversion is made once per volume (``kernel_voxels``):
 
-=================  =========================================================
-voxel type          what the kernels read
-=================  =========================================================
-uint8, int8,        the data (a view)
-uint16, int16,
-float32
-other integers      ``value - min`` as uint16 (exact) when the range spans at most
-                    65535, else float32
-float64             float32 (as the GPU backend's texture holds them)
-=================  =========================================================
+=======================  ============================================================
+voxel type               what the kernels read
+=======================  ============================================================
+int16                    the data (a view)
+uint16 up to 32767       the data (a view of the same bits)
+uint8, int8              the values, widened (exact)
+other integers, and      ``value - (min + 32768)`` (exact) when the values span at most
+integer-valued floats    65535
+other floats (and        the values quantised to 65536 levels over their range:
+integers beyond 16 bits) ``step = (max - min) / 65535``, rounding error at most ``step / 2``
+=======================  ============================================================
+
+Quantising the floats is the one change of value: the lookup table the kernel reads them
+through spans the same range with about 4096 entries (``TransferFunction.lookup_table``), so
+a sample's error is at most 1/32 of a table step. On the float scans of the benchmark set
+(mr-head, cta-head-avm) the 8-bit images differ from those of float32 voxels by at most a
+few levels in a few pixels (benchmarks/README.md, start-up). The numpy reference reads the
+scan's own values; the tests bound the difference.
+
+Memory: int16 scans and uint16 scans up to 32767 (CT and most MR) are read in place; uint8
+scans hold an int16 copy (twice their size), other types one int16 copy (half of float32).
 
 The labels go to one of three fixed types (:class:`KernelLabels`: uint8, uint16 or int32;
 label ids are never negative, so a signed type's bits are its values) and the ray caster
 tests ``kind`` at the depth sample, so labels or none are the same compiled kernel.
-
-Measured and rejected (benchmarks/README.md, start-up): one kernel for every voxel type,
-the type a runtime ``kind`` choosing among three fixed-type arrays, with int16 read as uint16
-bits plus an XOR. Inlined per array type at each read it took 11-12.5 s to compile (a single
-type 4.5 s); with the reads in one shared function 5.5 s, but frames ran 20-50% slower.
 """
 
 from __future__ import annotations
@@ -37,9 +45,10 @@ import numpy as np
 
 from ..volume import Volume
 
-#: The voxel types the kernels read as they are (one compiled variant each).
-NATIVE = (np.dtype(np.uint8), np.dtype(np.int8), np.dtype(np.uint16), np.dtype(np.int16),
-          np.dtype(np.float32))  # fmt: skip
+#: The one voxel type the kernels read.
+VOXEL_DTYPE = np.dtype(np.int16)
+LEVELS = 65536  # int16 values: -32768 .. 32767
+SLAB_VOXELS = 1 << 22  # voxels converted at a time (bounds the float64 temporaries)
 LABELS_NONE = 0
 LABELS_U8 = 1
 LABELS_U16 = 2
@@ -64,11 +73,22 @@ def empty(dtype, ndim: int = 3) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class KernelVoxels:
-    """A volume's voxels as the kernels read them: ``data`` (one of ``NATIVE``) holds
-    ``value + offset``."""
+    """A volume's voxels as the kernels read them: ``data`` (int16) holds ``s`` for the value
+    ``s * step + base``; ``exact`` says every value is represented exactly."""
 
     data: np.ndarray
-    offset: float = 0.0
+    base: float = 0.0
+    step: float = 1.0
+    exact: bool = True
+
+    def values(self, stored):
+        """Scan values of kernel values ``stored`` (scalars or arrays)."""
+        return stored * self.step + self.base if (self.base or self.step != 1.0) else stored
+
+    def table(self, lut) -> tuple[float, float]:
+        """(lo, inv_step) of ``lut`` over the kernel values: entry ``(s - lo) * inv_step``
+        for the kernel value ``s`` is entry ``(value - lut.lo) * lut.inv_step``."""
+        return float((lut.lo - self.base) / self.step), float(lut.inv_step * self.step)
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,17 +106,51 @@ class KernelLabels:
         return self.u8, self.u16, self.i32, self.kind
 
 
+def _slabs(data: np.ndarray, convert) -> np.ndarray:
+    """``convert(slab)`` of every run of z slices into one new int16 array."""
+    out = np.empty(data.shape, VOXEL_DTYPE)
+    per = max(1, SLAB_VOXELS // max(1, data[0].size))
+    for k in range(0, data.shape[0], per):
+        out[k : k + per] = convert(data[k : k + per])
+    return out
+
+
+def _integral(data: np.ndarray) -> bool:
+    """Whether float ``data`` holds only whole numbers (checked slab by slab)."""
+    per = max(1, SLAB_VOXELS // max(1, data[0].size))
+    return all(
+        bool(np.all(np.rint(data[k : k + per]) == data[k : k + per]))
+        for k in range(0, data.shape[0], per)
+    )
+
+
 def to_kernel_voxels(data: np.ndarray) -> KernelVoxels:
-    """``data`` (z, y, x), any real dtype, as :class:`KernelVoxels` (see the module's table)."""
+    """``data`` (z, y, x), any real dtype with finite values, as :class:`KernelVoxels` (see
+    the module's table)."""
     data = np.asarray(data)
-    dt = data.dtype.newbyteorder("=") if data.dtype.byteorder not in ("=", "|") else data.dtype
-    if dt in NATIVE:
-        return KernelVoxels(fixed(data, dt))
-    if dt.kind in "iu":
-        lo, hi = int(data.min()), int(data.max())
-        if hi - lo <= 0xFFFF:
-            return KernelVoxels(fixed(data - lo, np.uint16), float(-lo))
-    return KernelVoxels(fixed(data, np.float32))
+    if data.dtype.byteorder not in ("=", "|"):
+        data = data.astype(data.dtype.newbyteorder("="))
+    dt = data.dtype
+    if dt == VOXEL_DTYPE:
+        return KernelVoxels(fixed(data, VOXEL_DTYPE))
+    if dt in (np.dtype(np.uint8), np.dtype(np.int8)):
+        return KernelVoxels(fixed(data.astype(VOXEL_DTYPE), VOXEL_DTYPE))
+    if data.size == 0:
+        return KernelVoxels(fixed(data.astype(VOXEL_DTYPE), VOXEL_DTYPE))
+    if dt == np.dtype(np.uint16) and int(data.max()) <= 32767:
+        return KernelVoxels(fixed(np.ascontiguousarray(data).view(VOXEL_DTYPE), VOXEL_DTYPE))
+    lo, hi = data.min(), data.max()
+    whole = dt.kind in "iu" or _integral(data)
+    if whole and float(hi) - float(lo) < LEVELS:
+        shift = int(lo) + LEVELS // 2  # value - shift lies in -32768 .. 32767
+        stored = _slabs(data, lambda d: d.astype(np.float64) - shift if dt.kind == "f"
+                        else d.astype(np.int64) - shift)  # fmt: skip
+        return KernelVoxels(fixed(stored, VOXEL_DTYPE), float(shift))
+    lo, hi = float(lo), float(hi)
+    step = (hi - lo) / (LEVELS - 1)
+    stored = _slabs(data, lambda d: np.rint((d.astype(np.float64) - lo) / step) - LEVELS // 2)
+    base = lo + (LEVELS // 2) * step  # s = -32768 stands for lo, s = 32767 for hi
+    return KernelVoxels(fixed(stored, VOXEL_DTYPE), base, step, exact=False)
 
 
 def to_kernel_labels(labels: np.ndarray | None) -> KernelLabels:
@@ -128,7 +182,8 @@ def kernel_voxels(volume: Volume) -> tuple[KernelVoxels, KernelLabels]:
 
 
 __all__ = [
-    "NATIVE",
+    "LEVELS",
+    "VOXEL_DTYPE",
     "KernelLabels",
     "KernelVoxels",
     "empty",
