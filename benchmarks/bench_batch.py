@@ -15,7 +15,10 @@ and what a second worker gives. All runs are in one process, one after the other
 machine; each side runs ``--repeat`` rounds, the sides alternating within each, and its best
 run counts (this VM's speed drifts by up to half from one minute to the next). The machine's
 own ceiling is measured too: how much two processes of pure Python arithmetic get done against
-one. The batch's seconds include its own warm-up call (cheap once compiled) and its first scan
+one, and the workload's: two plain processes, each rendering half the frames or half the
+cases, started together, against one process rendering all (no scheduler, no client: what a
+second worker could give at best on this machine).
+The batch's seconds include its own warm-up call (cheap once compiled) and its first scan
 read on every worker; the turntable's frames are PNG-decoded and encoded by this process.
 """
 
@@ -99,6 +102,59 @@ def machine_ceiling(n: int = 10_000_000) -> float:
     return 2 * one / two
 
 
+def _plain_part(kind: str, items: list, scene_dict: dict, barrier, results) -> None:
+    """One process of the workload ceiling: warm up, wait for the others, then render
+    ``items`` (turntable azimuths, or batch scan paths) as the plain loop does, PNG-encoded;
+    puts its seconds on ``results``."""
+    import vomkit
+    from vomkit.batch.turntable import _decode
+    from vomkit.batch.views import View
+    from vomkit.outputs import png_bytes
+    from vomkit.scene import Scene
+
+    scene = Scene.from_dict(scene_dict, source="bench")
+    volume = vomkit.load(SCAN)
+    vomkit.render(volume, scene.replace(size=(16, 16)), backend="cpu")
+    barrier.wait()
+    t0 = time.perf_counter()
+    for item in items:
+        if kind == "turntable":
+            frame = vomkit.render(volume, View(name="f", azimuth=item).apply(scene), backend="cpu")
+            _decode(png_bytes(frame.image))
+        else:
+            png_bytes(vomkit.render(vomkit.load(item), scene, backend="cpu").image)
+    results.put(time.perf_counter() - t0)
+
+
+def workload_ceiling(scene, frames: int, cases) -> tuple[float, float]:
+    """What a second process gives this workload on this machine, with no scheduler at all:
+    the throughput of 2 plain processes (each half the frames, then half the cases, started
+    together) over that of 1 process doing all of them (turntable, batch). The frames are
+    PNG-encoded and decoded as the workers' are; no MP4 is written (one stream, one writer)."""
+    import multiprocessing
+
+    from vomkit.batch.turntable import turntable_azimuths
+
+    ctx = multiprocessing.get_context("spawn")
+    work = {"turntable": list(turntable_azimuths(scene.camera.azimuth, frames)),
+            "batch": [c.scan for c in cases]}  # fmt: skip
+    ratios = []
+    for kind, items in work.items():
+        seconds = {}
+        for n in (1, 2):
+            barrier, results = ctx.Barrier(n), ctx.Queue()
+            procs = [ctx.Process(target=_plain_part,
+                                 args=(kind, items[i::n], scene.to_dict(), barrier, results))
+                     for i in range(n)]  # fmt: skip
+            for p in procs:
+                p.start()
+            seconds[n] = max(results.get(timeout=900) for _ in procs)
+            for p in procs:
+                p.join()
+        ratios.append(seconds[1] / seconds[2])
+    return ratios[0], ratios[1]
+
+
 def copies(n: int, folder: Path):
     from vomkit.batch import Case
 
@@ -138,6 +194,7 @@ def main(argv=None) -> int:
     compile_s = {}
     one_rows: list[dict] = []
     ceilings: list[float] = []
+    workload: list[tuple[float, float]] = []
 
     def keep(side: str, tt: float, b: float) -> None:
         old = best.get(side, [math.inf, math.inf])
@@ -157,6 +214,7 @@ def main(argv=None) -> int:
                     compile_s[f"{n} worker(s), slowest"] = max(warm.values())
                 for r in range(args.repeat):
                     ceilings.append(machine_ceiling())
+                    workload.append(workload_ceiling(scene, args.frames, cases))
                     tt = plain_turntable(scene, args.frames, tmp / "plain.mp4")
                     b = plain_batch(cases, scene, tmp / f"plain-batch-{r}")
                     keep("plain loop", tt, b)
@@ -190,6 +248,8 @@ def main(argv=None) -> int:
         print(f"- {name}: {s:.2f} s")
     shown = ", ".join(f"{c:.2f}x" for c in ceilings)
     print(f"- machine ceiling, each round: 2 processes of pure Python compute {shown} one")
+    shown = ", ".join(f"{a:.2f}x / {b:.2f}x" for a, b in workload)
+    print(f"- workload ceiling, each round: 2 plain processes (turntable / batch) {shown} one")
     per_case = 1.0 / one[2]
     print(f"\none case (read + 1 view + PNG) on one worker: {per_case:.3f} s, of which (medians)")
     for col in ("load_s", "raycast_s", "vom_s", "seconds"):

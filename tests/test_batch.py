@@ -252,6 +252,19 @@ def test_turntable_on_two_workers(client, scans, tmp_path):
         assert im.n_frames == 24 and im.size == SIZE
 
 
+@pytest.mark.parametrize(("frames", "workers"), [(120, 1), (120, 2), (24, 2), (360, 16), (3, 8)])
+def test_turntable_chunks_shrink_to_single_frames(frames, workers):
+    from vomkit.batch.turntable import frame_chunks
+
+    chunks = frame_chunks(frames, workers)
+    assert [i for c in chunks for i in c] == list(range(frames))  # every frame once, in order
+    sizes = [len(c) for c in chunks]
+    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
+    # workers end within about a frame of each other; the task count stays logarithmic
+    assert sizes[0] == -(-frames // (2 * workers))
+    assert len(chunks) <= 2 * workers * (np.log(frames) + 1) + 1
+
+
 def test_turntable_in_process_keeps_a_halo_and_writes_webm(tmp_path):
     out = tmp_path / "spin.webm"
     argv = ["turntable", "--sample", "phantom", "--structures", "vessels", "--frames", "4",

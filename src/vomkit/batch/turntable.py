@@ -43,11 +43,18 @@ def turntable_azimuths(start: float, frames: int) -> tuple[float, ...]:
     return tuple(start + 360.0 * i / frames for i in range(frames))
 
 
-def frame_chunks(frames: int, workers: int, per_worker: int = 4) -> list[tuple[int, ...]]:
-    """Frame indices in about ``per_worker`` chunks a worker (balance vs. task count)."""
-    n = max(1, min(frames, workers * per_worker))
-    size = math.ceil(frames / n)
-    return [tuple(range(i, min(i + size, frames))) for i in range(0, frames, size)]
+def frame_chunks(frames: int, workers: int) -> list[tuple[int, ...]]:
+    """Frame indices in chunks that shrink towards the end of the turn (guided scheduling):
+    each chunk holds ``1 / (2 workers)`` of the frames still left, at least one. The first,
+    large chunks keep the task count near ``2 workers ln(frames)``; the last ones are single
+    frames, so workers finish within about one frame of each other (with equal chunks, four a
+    worker, the last worker ran up to a whole chunk after the others)."""
+    chunks, start = [], 0
+    while start < frames:
+        size = max(1, math.ceil((frames - start) / (2 * max(1, workers))))
+        chunks.append(tuple(range(start, min(start + size, frames))))
+        start += size
+    return chunks
 
 
 def _decode(data: bytes) -> np.ndarray:
