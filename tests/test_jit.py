@@ -66,6 +66,23 @@ def test_the_cli_says_it_compiles_on_a_cold_cache_and_is_quiet_on_a_warm_one(tmp
     assert list(tmp_path.glob("compiled-vomkit.vom-*"))
     warm = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert warm.returncode == 0 and "compiling" not in warm.stderr
+    # The first flat frame: the shaded kernel under a neutral light, no compile here, while
+    # a second process compiles the flat variant; once marked, the flat kernel gives the
+    # same picture.
+    flat = [*cmd[:-2], "--no-lighting", "-o"]
+    first = subprocess.run([*flat, str(tmp_path / "f1.png")], capture_output=True, text=True,
+                           env=env, timeout=600)  # fmt: skip
+    assert first.returncode == 0 and "compiling" not in first.stderr, first.stderr
+    import time
+
+    deadline = time.monotonic() + 300
+    while not list(tmp_path.glob("compiled-vomkit.raycast.flat-*")):
+        assert time.monotonic() < deadline, "the flat variant was not compiled ahead"
+        time.sleep(0.5)
+    later = subprocess.run([*flat, str(tmp_path / "f2.png")], capture_output=True, text=True,
+                           env=env, timeout=600)  # fmt: skip
+    assert later.returncode == 0 and "compiling" not in later.stderr, later.stderr
+    assert (tmp_path / "f1.png").read_bytes() == (tmp_path / "f2.png").read_bytes()
 
 
 def test_ahead_of_time_compile_is_skipped_without_a_cache_folder_or_when_marked(

@@ -450,3 +450,21 @@ def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
     assert len(kernel.signatures) <= 3, kernel.signatures
     for kernel in (skipping._block_ranges_kernel, skipping._cell_occupancy_kernel):
         assert [str(s[0].dtype) for s in kernel.signatures] == ["int16"]
+
+
+@pytest.mark.parametrize("normals", [False, True])
+def test_a_neutral_light_gives_the_flat_picture_exactly(normals):
+    # While the flat variant compiles ahead, flat frames come from the shaded kernel under
+    # a light that changes nothing (backends.NEUTRAL_LIGHT): bit for bit the same buffers.
+    from vomkit.backends import NEUTRAL_LIGHT
+    from vomkit.raycast import cast_cpu  # the kernels themselves, whatever is compiled
+
+    vol, tf = _typed_scan("int16")
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
+    flat = cast_cpu(vol, tf, cam, (40, 32), lighting=LightingParams(enabled=False),
+                    normals=normals)  # fmt: skip
+    neutral = cast_cpu(vol, tf, cam, (40, 32), lighting=NEUTRAL_LIGHT, normals=normals)
+    shaded = cast_cpu(vol, tf, cam, (40, 32), normals=normals)
+    assert not np.array_equal(shaded.color, flat.color)  # the light does change a lit frame
+    for name in ("color", "depth", "ids", *(("normal",) if normals else ())):
+        np.testing.assert_array_equal(getattr(neutral, name), getattr(flat, name), name)

@@ -38,6 +38,52 @@ def _shade_cpu(color, depth, ids, vicinity, halo, background, *, vicinity_term=N
     return image
 
 
+#: A light that changes nothing (ambient 1, no diffuse or specular term): the shaded ray
+#: caster then writes exactly the flat one's picture (``c * 1 + 0``), only slower.
+NEUTRAL_LIGHT = LightingParams(enabled=True, ambient=1.0, diffuse=0.0, specular=0.0)
+SHADED = "vomkit.raycast.shaded"  # jit markers of the ray caster's compiled variants
+
+
+def ray_variant(lighting: LightingParams, normals: bool) -> str:
+    """The jit marker of the ray-cast variant ``lighting`` and ``normals`` compile."""
+    if lighting.enabled:
+        return SHADED
+    return "vomkit.raycast.flat-normals" if normals else "vomkit.raycast.flat"
+
+
+def _cast_cpu(volume, tf, camera, size=(512, 512), *, raycast_params=None, lighting=None,
+              normals=False, crop=None) -> RayBuffers:  # fmt: skip
+    """``cast_cpu``; a flat frame whose variant this machine has not compiled yet, where the
+    shaded one is, is cast by the shaded kernel under ``NEUTRAL_LIGHT`` (the same picture,
+    no compile) while a second process compiles the flat variant for later frames."""
+    from . import jit
+
+    lighting = lighting or LightingParams()
+    variant = ray_variant(lighting, normals)
+    kw = dict(raycast_params=raycast_params, normals=normals, crop=crop)
+    if variant != SHADED and not jit.compiled(variant) and jit.compiled(SHADED):
+        jit.compile_ahead(variant, say=lambda line: None)
+        return cast_cpu(volume, tf, camera, size, lighting=NEUTRAL_LIGHT, **kw)
+    buffers = cast_cpu(volume, tf, camera, size, lighting=lighting, **kw)
+    jit.mark_compiled(variant)
+    return buffers
+
+
+def compile_ray_variant(variant: str) -> None:
+    """Compile (or load from numba's cache) the ray-cast ``variant`` (``ray_variant``) on a
+    tiny volume, and mark it compiled: what ``jit.compile_ahead`` runs in a second process."""
+    from . import jit
+    from .volume import volume_from_array
+
+    z, y, x = np.mgrid[:6, :6, :6]
+    ball = ((x - 2.5) ** 2 + (y - 2.5) ** 2 + (z - 2.5) ** 2 < 5).astype(np.int16) * 100
+    volume = volume_from_array(ball, labels=(ball > 0).astype(np.uint8), source="warm-up")
+    tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0), (100, 0.8)])
+    lighting = LightingParams(enabled=variant == SHADED)
+    cast_cpu(volume, tf, Camera(), (4, 4), lighting=lighting, normals=variant.endswith("normals"))
+    jit.mark_compiled(variant)
+
+
 def _cast_gl(*args, **kw) -> RayBuffers:
     from .gl import cast_gl
 
@@ -74,7 +120,7 @@ class Backend:
 BACKENDS: dict[str, Backend] = {
     b.name: b
     for b in (
-        Backend("cpu", cast_cpu, _shade_cpu, True, "numba on the CPU"),
+        Backend("cpu", _cast_cpu, _shade_cpu, True, "numba on the CPU"),
         Backend("gl", _cast_gl, _shade_gl, False, "OpenGL compute shaders (headless EGL)"),
         Backend("reference", cast_reference, shade_numpy, True, "the slow numpy oracle"),
     )

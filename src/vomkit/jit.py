@@ -43,7 +43,7 @@ def _group(dispatcher) -> str | None:
 
 def notice(group: str) -> str:
     """The line said when ``group``'s kernels compile."""
-    what, seconds = GROUPS[group]
+    what, seconds = GROUPS[".".join(group.split(".")[:2])]  # a variant: its package's
     return f"compiling {what} for first use (once per machine and voxel type): about {seconds} s"
 
 
@@ -82,6 +82,8 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
 
 #: The groups a second process can compile ahead, with the code it runs.
 _AHEAD_CODE = {"vomkit.vom": "from vomkit.vom.numba_backend import compile_now; compile_now()"}
+for _variant in ("vomkit.raycast.flat", "vomkit.raycast.flat-normals"):
+    _AHEAD_CODE[_variant] = f"from vomkit.backends import compile_ray_variant as c; c({_variant!r})"
 _AHEAD: dict[str, subprocess.Popen] = {}
 _MARKED: set[str] = set()
 
@@ -95,7 +97,7 @@ def _marker(group: str) -> Path | None:
     import numba
 
     here = Path(__file__).resolve().parent
-    sources = sorted((here / group.split(".", 1)[1]).glob("*.py"))
+    sources = sorted((here / group.split(".")[1]).glob("*.py"))  # the group's package
     digest = source_digest(
         numba.__version__, os.environ.get("NUMBA_CACHE_DIR", ""), str(here),
         *(p.read_bytes() for p in sources),
