@@ -62,7 +62,7 @@ def _cast_cpu(volume, tf, camera, size=(512, 512), *, raycast_params=None, light
     variant = ray_variant(lighting, normals)
     kw = dict(raycast_params=raycast_params, normals=normals, crop=crop)
     if variant != SHADED and not jit.compiled(variant) and jit.compiled(SHADED):
-        jit.compile_ahead(variant, say=lambda line: None)
+        jit.compile_ahead(variant)
         return cast_cpu(volume, tf, camera, size, lighting=NEUTRAL_LIGHT, **kw)
     buffers = cast_cpu(volume, tf, camera, size, lighting=lighting, **kw)
     jit.mark_compiled(variant)

@@ -82,9 +82,12 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
 
 #: The groups a second process can compile ahead, with the code it runs.
 _AHEAD_CODE = {"vomkit.vom": "from vomkit.vom.numba_backend import compile_now; compile_now()"}
-for _variant in ("vomkit.raycast.flat", "vomkit.raycast.flat-normals"):
+#: Groups compiled ahead for later frames, which no one waits for (``vomkit.backends``: a
+#: flat frame meanwhile comes from the shaded kernel).
+_UNAWAITED = ("vomkit.raycast.flat", "vomkit.raycast.flat-normals")
+for _variant in _UNAWAITED:
     _AHEAD_CODE[_variant] = f"from vomkit.backends import compile_ray_variant as c; c({_variant!r})"
-_AHEAD: dict[str, subprocess.Popen] = {}
+_AHEAD: dict[str, subprocess.Popen | None] = {}  # None: started, not awaited
 _MARKED: set[str] = set()
 
 
@@ -131,10 +134,17 @@ def compile_ahead(group: str, say: Callable[[str], None] | None = None) -> bool:
     marker = _marker(group)
     if group in _AHEAD or group in _MARKED or marker is None or marker.exists():
         return False  # running, done, or no cache folder to keep the marker in
-    _AHEAD[group] = subprocess.Popen(
-        [sys.executable, "-c", _AHEAD_CODE[group]],
-        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+    quiet = dict(stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    command = [sys.executable, "-c", _AHEAD_CODE[group]]
+    if group in _UNAWAITED:
+        # Nobody waits for it, and it may outlive this process: started by a launcher that
+        # exits at once, in a session of its own, so no child of ours is left running.
+        launch = f"import subprocess as s; s.Popen({command!r}, start_new_session=True, " \
+                 "stdin=s.DEVNULL, stdout=s.DEVNULL, stderr=s.DEVNULL)"  # fmt: skip
+        subprocess.run([sys.executable, "-c", launch], **quiet, timeout=60, check=False)
+        _AHEAD[group] = None
+        return True
+    _AHEAD[group] = subprocess.Popen(command, **quiet)
     say = say or (_SAYERS[-1] if _SAYERS else None)
     if say is not None:
         say(notice(group) + ", in a second process")
