@@ -81,7 +81,12 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
 
 
 #: The groups a second process can compile ahead, with the code it runs.
-_AHEAD_CODE = {"vomkit.vom": "from vomkit.vom.numba_backend import compile_now; compile_now()"}
+_AHEAD_CODE = {
+    # the ray caster's two grid kernels first (the first process needs them after the ray
+    # set-up; else it compiles them itself), then the effects: the two compiles even out
+    "vomkit.vom": "from vomkit.raycast.skipping import compile_now as grids; grids(); "
+                  "from vomkit.vom.numba_backend import compile_now; compile_now()",
+}  # fmt: skip
 #: Groups compiled ahead for later frames, which no one waits for (``vomkit.backends``: a
 #: flat frame meanwhile comes from the shaded kernel).
 _UNAWAITED = ("vomkit.raycast.flat", "vomkit.raycast.flat-normals")

@@ -122,3 +122,15 @@ def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndar
         ),
     )
     return out
+
+
+def compile_now() -> None:
+    """Compile (or load from numba's cache) the two grid kernels: every scan reaches them
+    as int16 (``voxels``), so tiny arrays compile what any volume needs."""
+    from ..transfer import TransferFunction
+
+    data = np.zeros((3, 3, 3), np.int16)
+    block_ranges(data)
+    tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0), (1, 1.0)])
+    cell_occupancy(data, tf.lookup_table(0.0, 1.0, 1.0))
+
