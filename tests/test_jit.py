@@ -38,7 +38,7 @@ def test_a_compile_is_announced_once_and_a_foreign_one_not(monkeypatch):
     with jit.compile_notices(said.append) as announced:
         assert kernel(1) == 2
         assert kernel(1.5) == 2.5  # a second compile of the same group: no second line
-    assert said == ["compiling a test kernel for first use (once per machine and voxel type): "
+    assert said == ["compiling a test kernel for first use (once per machine): "
                     "about 1 s"] and announced == {"tests"}  # fmt: skip
     other = njit(lambda x: x * 2)
     with jit.compile_notices(said.append):

@@ -4,7 +4,7 @@ numba compiles vomkit's kernels on their first use and keeps them in its cache
 (``__pycache__`` beside the sources, or ``NUMBA_CACHE_DIR``), so a machine pays once per
 kernel and voxel type. A load from that cache is silent; a real compile fires numba's
 ``numba:compile`` event, which :func:`compile_notices` turns into one line such as
-``compiling the ray caster for first use (once per machine and voxel type): about 12 s``.
+``compiling the ray caster for first use (once per machine): about 6 s``.
 
 The effects' kernels take one set of argument types whatever the scan, so on a machine that
 has not compiled them yet, :func:`compile_ahead` compiles them in a second process while this
@@ -44,7 +44,7 @@ def _group(dispatcher) -> str | None:
 def notice(group: str) -> str:
     """The line said when ``group``'s kernels compile."""
     what, seconds = GROUPS[".".join(group.split(".")[:2])]  # a variant: its package's
-    return f"compiling {what} for first use (once per machine and voxel type): about {seconds} s"
+    return f"compiling {what} for first use (once per machine): about {seconds} s"
 
 
 _SAYERS: list[Callable[[str], None]] = []  # the open compile_notices blocks, innermost last
