@@ -2,11 +2,12 @@
 
 numba compiles vomkit's kernels on their first use and keeps them in its cache
 (``__pycache__`` beside the sources, or ``NUMBA_CACHE_DIR``), so a machine pays once per
-kernel and voxel type. A load from that cache is silent; a real compile fires numba's
+kernel (every scan reaches the ray caster as int16: one kernel for all voxel types). A load from that cache is silent; a real compile fires numba's
 ``numba:compile`` event, which :func:`compile_notices` turns into one line such as
 ``compiling the ray caster for first use (once per machine): about 6 s``.
 
-The effects' kernels take one set of argument types whatever the scan, so on a machine that
+The effects' kernels (and the ray caster's grid kernels) take one set of argument types
+whatever the scan, so on a machine that
 has not compiled them yet, :func:`compile_ahead` compiles them in a second process while this
 one compiles the ray caster (numba compiles one function at a time per process), and
 :func:`wait_ahead` waits for it before the effects run: the first picture costs about the

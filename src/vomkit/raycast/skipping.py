@@ -133,4 +133,3 @@ def compile_now() -> None:
     block_ranges(data)
     tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0), (1, 1.0)])
     cell_occupancy(data, tf.lookup_table(0.0, 1.0, 1.0))
-
