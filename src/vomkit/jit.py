@@ -2,17 +2,20 @@
 
 numba compiles vomkit's kernels on their first use and keeps them in its cache
 (``__pycache__`` beside the sources, or ``NUMBA_CACHE_DIR``), so a machine pays once per
-kernel (every scan reaches the ray caster as int16: one kernel for all voxel types). A load from that cache is silent; a real compile fires numba's
-``numba:compile`` event, which :func:`compile_notices` turns into one line such as
+kernel (every scan reaches the ray caster as int16: one kernel for all voxel types). A load
+from that cache is silent; a real compile fires numba's ``numba:compile`` event, which
+:func:`compile_notices` turns into one line such as
 ``compiling the ray caster for first use (once per machine): about 6 s``.
 
 The effects' kernels (and the ray caster's grid kernels) take one set of argument types
-whatever the scan, so on a machine that
-has not compiled them yet, :func:`compile_ahead` compiles them in a second process while this
-one compiles the ray caster (numba compiles one function at a time per process), and
-:func:`wait_ahead` waits for it before the effects run: the first picture costs about the
-longer of the two compiles instead of their sum. A marker in vomkit's cache folder, keyed by
-the kernels' source, numba's version and the cache location, says they are compiled.
+whatever the scan, so on a machine that has not compiled them yet, :func:`compile_ahead`
+compiles them in a second process while this one compiles the ray caster (numba compiles one
+function at a time per process), and :func:`wait_ahead` waits for it before the effects run:
+the first picture costs about the longer of the two compiles instead of their sum. A marker
+in vomkit's cache folder, keyed by the kernels' source, numba's version and the cache
+location, says they are compiled. A flat frame whose ray-cast variant is not compiled yet is
+cast by the shaded kernel meanwhile (``vomkit.backends``), and its variant compiles in a
+second process that no one waits for.
 """
 
 from __future__ import annotations
