@@ -69,10 +69,13 @@ class _Results:
             return self.items[n - 1]
 
 
-def _drag(worker, out, ui, base, items, volume, size, drag_s, interactive: bool) -> dict:
+def _drag(
+    worker, out, ui, base, items, volume, size, drag_s, interactive: bool, release: bool = False
+) -> dict:
     """Mouse events at 60 Hz through the camera controller for ``drag_s``, as the app
     handles them: frames per second, per-frame latency, the scales, and the time from the
-    last move (the button held) to the full-quality frame."""
+    last move to the full-quality frame: the button held (the refinement), or ``release``d
+    right after the last move (the app asks for the full-quality frame at once)."""
     ctl, camera = CameraController(volume.bounds_world()), Camera()
     camera, _ = ctl.handle({"type": "LeftButtonPress", "x": 0, "y": 0}, camera)
     n0, t0, x = len(out.items), time.perf_counter(), 0
@@ -87,13 +90,28 @@ def _drag(worker, out, ui, base, items, volume, size, drag_s, interactive: bool)
     span = t_last - t0
     dragged = out.items[n0:]
     lat = [(r.finished - submit_at[r.request.seq]) * 1000 for r in dragged]
-    # The button is still held: the full-quality frame follows by itself.
+    last = max(submit_at)
+    if release:  # the app's request on the release: the same view at full quality
+        last = worker.submit(scene)
+        t_last = time.perf_counter()
+    # Otherwise the button is still held: the full-quality frame follows by itself.
     deadline = time.perf_counter() + 60
     while time.perf_counter() < deadline:
-        done = [r for r in out.items[n0:] if not r.reduced and r.request.seq == max(submit_at)]
+        done = [r for r in out.items[n0:] if not r.reduced and r.request.seq == last]
         if done:
             break
         time.sleep(0.002)
+    if release and done:
+        r = done[0]
+        return {
+            "fps": len(dragged) / span,
+            "release_to_full_frame_ms": (r.finished - t_last) * 1000,
+            "waiting for the frame in flight_ms": (r.started - r.request.submitted) * 1000,
+            "ray casting_ms": r.raycast_s * 1000,
+            "effects_ms": r.vom_s * 1000,
+            "encoding (PNG)_ms": r.encode_s * 1000,
+            "renders interrupted so far": worker.interrupted,
+        }
     return {
         "fps": len(dragged) / span,
         "frame_latency_ms": _stats(lat) if lat else None,
@@ -112,6 +130,7 @@ def bench_server(
     tf: str = "auto",
     shift: float = 0.0,
     refine_delays: tuple[float, ...] = (),
+    releases: int = 3,
 ) -> dict:
     from vomkit.viewer.area import encode_frame  # PIL only
 
@@ -131,7 +150,9 @@ def bench_server(
         res["first_raycast_ms (JIT/cache load included)"] = first.raycast_s * 1000
 
         def latency(key: str, values) -> dict:
-            ms, casts = [], worker.casts
+            """Each value in turn, then the scene's own again (the drags render the scene
+            asked for)."""
+            ms, casts, own = [], worker.casts, ui[key]
             for v in values:
                 ui[key] = v
                 n = len(out.items)
@@ -139,7 +160,12 @@ def bench_server(
                 worker.submit(scene_from_ui(ui, base, items))
                 r = out.wait(n + 1)
                 ms.append((r.finished - t) * 1000)
-            return {**_stats(ms), "recasts": worker.casts - casts}
+            recasts = worker.casts - casts
+            ui[key] = own
+            n = len(out.items)
+            worker.submit(scene_from_ui(ui, base, items))
+            out.wait(n + 1)
+            return {**_stats(ms), "recasts": recasts}
 
         res["halo_size slider"] = latency("halo_size", [8 + (i * 7) % 40 for i in range(repeats)])
         res["vicinity_factor slider"] = latency(
@@ -154,6 +180,9 @@ def bench_server(
         res["drag (level of detail)"] = lod
         res["drag (every frame full quality)"] = full
         res["drag fps ratio, level of detail / full"] = lod["fps"] / max(full["fps"], 1e-9)
+        for i in range(releases):
+            run = _drag(worker, out, ui, base, items, volume, size, drag_s, True, release=True)
+            res[f"drag (level of detail), then released {i + 1}"] = run
         for delay in refine_delays:
             worker.refine_delay_s = delay
             run = _drag(worker, out, ui, base, items, volume, size, drag_s, True)
@@ -164,35 +193,111 @@ def bench_server(
     return res
 
 
-def _browser_drag(page, frames, wait_settled, drag_s: float) -> dict:
-    """A scripted drag across the picture (mouse moves every 16 ms, the button held), then
-    the release: frames pushed by the server and shown by the page (images decoded) per
-    second, and the time from the release to the settled full-quality frame."""
-    page.evaluate(
-        "window.__loads = 0; document.querySelectorAll('.vk-area img')"
-        ".forEach(i => i.onload = () => window.__loads++)"
+#: Installed before the page's scripts: the arrival (wall-clock ms) and size of every
+#: websocket message, and the picture's loads, pointer releases and moves.
+PAGE_CLOCKS = """
+(() => {
+  const now = () => performance.timeOrigin + performance.now();
+  window.__ws = []; window.__loads = []; window.__ups = []; window.__moves = [];
+  const Native = window.WebSocket;
+  class Timed extends Native {
+    constructor(...args) {
+      super(...args);
+      this.addEventListener('message', (e) => {
+        const d = e.data;
+        window.__ws.push([now(), d.byteLength ?? d.size ?? d.length ?? 0]);
+      });
+    }
+  }
+  window.WebSocket = Timed;
+  addEventListener('pointerup', () => window.__ups.push(now()), true);
+  addEventListener('pointermove', () => window.__moves.push(now()), true);
+  document.addEventListener('load', (e) => {
+    const t = e.target;
+    if (t.tagName === 'IMG' && t.closest('.vk-area'))
+      window.__loads.push([now(), t.naturalWidth, t.naturalHeight]);
+  }, true);
+})();
+"""
+
+
+def _shown_breakdown(page, since_ms: float, size: int) -> dict:
+    """Where the time of the last full-quality frame went, from ``since_ms`` (the release, or
+    the last move: the page's wall clock) to the page's ``load`` of the picture: the server's
+    own record (``frame_timing``: asked, started, ray casting, effects, encoding, pushed) and
+    the page's (the websocket message of the frame, the picture's load)."""
+    timing = json.loads(page.locator(".vk-timing").text_content() or "{}")
+    clocks = page.evaluate("[window.__ws, window.__loads]")
+    ws, loads = clocks
+    load = next(
+        (t for t, w, h in loads if t >= timing["pushed"] - 1 and (w, h) == (size, size)), None
     )
+    msg = next((t for t, n in ws if t >= timing["pushed"] - 1 and n >= timing["bytes"]), None)
+    out = {
+        "cause": timing["cause"],
+        "event to the server_ms": timing["asked"] - since_ms,
+        "waiting for the frame in flight_ms": timing["wait_ms"],
+        "ray casting_ms": timing["raycast_ms"],
+        "effects_ms": timing["effects_ms"],
+        "encoding (PNG)_ms": timing["encode_ms"],
+        "frame bytes": timing["bytes"],
+        "onto the event loop and pushed_ms": timing["push_ms"],
+    }
+    if msg is not None:
+        out["websocket to the page_ms"] = msg - timing["pushed"]
+    if msg is not None and load is not None:
+        out["decode and show_ms"] = load - msg
+    if load is not None:
+        out["total, to the picture shown_ms"] = load - since_ms
+    out["renders interrupted so far"] = timing["interrupted"]
+    return out
+
+
+def _settle(frames, before: int, timeout: float = 60.0, quiet_s: float = 0.5) -> None:
+    """Until a frame newer than ``before`` is pushed with nothing left to render, or nothing
+    is left to render for ``quiet_s`` (the release asked for the frame already shown)."""
+    end, calm = time.monotonic() + timeout, None
+    while time.monotonic() < end:
+        n, done = frames()
+        if done and n > before:
+            return
+        calm = (calm or time.monotonic()) if done else None
+        if calm is not None and time.monotonic() - calm > quiet_s:
+            return
+        time.sleep(0.005)
+    raise TimeoutError(f"no settled frame after {before}: {frames()}")
+
+
+def _browser_drag(page, frames, drag_s: float, size: int, hold_s: float = 0.0) -> dict:
+    """A scripted drag across the picture (mouse moves every 16 ms, the button held), then
+    (``hold_s``) the button held still that long, then the release: frames pushed by the
+    server and shown by the page (images decoded) per second, the time from the release (or
+    from the last move, when held) to the full-quality frame shown, and its breakdown."""
     box = page.locator(".vk-area").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     n0 = frames()[0]
     page.mouse.move(cx, cy)
     page.mouse.down()
-    page.evaluate("window.__loads = 0")
+    loads0 = page.evaluate("window.__loads.length")
     t0, k = time.perf_counter(), 0
     while time.perf_counter() - t0 < drag_s:
         k += 1
         page.mouse.move(cx + 150 * ((k % 60) / 60 - 0.5), cy + 20 * ((k % 10) / 10))
         page.wait_for_timeout(16)
     span = time.perf_counter() - t0
-    pushed, shown = frames()[0] - n0, page.evaluate("window.__loads")
-    t_up = time.perf_counter()
+    pushed, shown = frames()[0] - n0, page.evaluate("window.__loads.length") - loads0
+    res = {"pushed_fps": pushed / span, "shown_fps": shown / span}
+    if hold_s:
+        last_move = page.evaluate("window.__moves[window.__moves.length - 1]")
+        page.wait_for_timeout(hold_s * 1000)
+        res["held still: last move to the full frame"] = _shown_breakdown(page, last_move, size)
+    n = frames()[0]
     page.mouse.up()
-    refine_ms = (wait_settled(frames()[0]) - t_up) * 1000
-    return {
-        "pushed_fps": pushed / span,
-        "shown_fps": shown / span,
-        "release_to_full_frame_ms": refine_ms,
-    }
+    _settle(frames, n)
+    if not hold_s:
+        up = page.evaluate("window.__ups[window.__ups.length - 1]")
+        res["release to the full frame"] = _shown_breakdown(page, up, size)
+    return res
 
 
 def bench_browser(
@@ -202,6 +307,7 @@ def bench_browser(
     scan: str | None = None,
     tf: str = "auto",
     shift: float = 0.0,
+    releases: int = 3,
 ) -> dict:
     from playwright.sync_api import sync_playwright
 
@@ -217,6 +323,7 @@ def bench_browser(
         ):
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 1100})
+            page.add_init_script(PAGE_CLOCKS)
             page.goto(url)
 
             def frames() -> tuple[int, bool]:
@@ -248,15 +355,25 @@ def bench_browser(
                 ms.append((wait_settled(n) - t) * 1000)
             res["halo_size slider (click -> frame pushed)"] = _stats(ms)
 
-            lod = _browser_drag(page, frames, wait_settled, drag_s)
+            lod = [_browser_drag(page, frames, drag_s, size) for _ in range(releases)]
+            held = _browser_drag(page, frames, drag_s, size, hold_s=1.5)
             switch = page.locator(".vk-level-of-detail input")
             switch.scroll_into_view_if_needed()
             switch.click()  # off: every frame at full quality
             page.wait_for_timeout(300)
-            full = _browser_drag(page, frames, wait_settled, drag_s)
-            res["drag (level of detail)"] = lod
+            full = _browser_drag(page, frames, drag_s, size)
+            res["drag (level of detail)"] = lod[0]
+            for i, run in enumerate(lod[1:], 2):
+                res[f"drag (level of detail) {i}"] = run
+            res["release to the full frame, median of the drags_ms"] = statistics.median(
+                r["release to the full frame"].get("total, to the picture shown_ms", float("nan"))
+                for r in lod
+            )
+            res["drag (level of detail), then held still"] = held
             res["drag (every frame full quality)"] = full
-            res["shown fps ratio, level of detail / full"] = lod["shown_fps"] / max(
+            shown_fps = statistics.median(r["shown_fps"] for r in lod)
+            res["shown fps while dragging (level of detail), median of the drags"] = shown_fps
+            res["shown fps ratio, level of detail / full"] = shown_fps / max(
                 full["shown_fps"], 1e-9
             )
             res["load average (1, 5, 15 min) at end"] = [round(x, 2) for x in os.getloadavg()]
@@ -296,9 +413,11 @@ def main(argv: list[str] | None = None) -> int:
         "--refine-delays", metavar="S,S", default="",
         help="server mode: repeat the level-of-detail drag with each refinement delay (s)",
     )  # fmt: skip
+    ap.add_argument("--releases", type=int, default=3, help="drags ended by a release (3)")
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = ap.parse_args(argv)
-    scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift}
+    scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift,
+             "releases": args.releases}  # fmt: skip
     if args.browser:
         res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene)
     else:

@@ -66,3 +66,25 @@ def test_split_covers_the_range_once_in_contiguous_parts(n, monkeypatch):
     assert parts[0][0] == 0 and parts[-1][1] == n
     assert all(b0 == a1 for (_, b0), (a1, _) in zip(parts, parts[1:], strict=False))
     assert len(parts) == max(1, min(3, n))
+
+
+def test_interruptible_casts_in_rounds_the_same_image_and_stops_when_asked():
+    import numpy as np
+
+    import vomkit
+    from vomkit.render import cast_scene
+    from vomkit.scene import Scene
+
+    volume = vomkit.sample(64)
+    scene = Scene(size=(96, 96))  # 144 tiles: rounds on every thread
+    plain, _ = cast_scene(volume, scene)
+    asked: list[int] = []
+    with pool.interruptible(lambda: asked.append(1) is not None):  # never stops, counts
+        rounds, _ = cast_scene(volume, scene, normals=True)
+    assert len(asked) == pool.threads() * (pool.ROUNDS - 1)  # between the rounds
+    for name in ("color", "depth", "ids"):
+        assert np.array_equal(getattr(rounds, name), getattr(plain, name)), name
+    with pytest.raises(pool.Interrupted), pool.interruptible(lambda: True):
+        cast_scene(volume, scene)
+    assert pool.interrupt_check() is None  # the block is over: no check
+    pool.check_interrupt()  # and nothing to raise

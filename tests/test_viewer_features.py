@@ -178,6 +178,32 @@ def test_full_quality_frames_are_lossless_png_and_reduced_ones_jpeg():
     assert meta["type"] == "image/jpeg" and Image.open(io.BytesIO(data)).format == "JPEG"
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (1, 300), (7, 5), (256, 256), (300, 129)])
+def test_the_viewers_png_holds_exactly_the_frames_pixels(shape):
+    from PIL import Image
+
+    from vomkit.viewer.png import png_bytes
+
+    rng = np.random.default_rng(sum(shape))
+    image = rng.integers(0, 256, (*shape, 3), dtype=np.uint8)
+    image[: shape[0] // 2] = image[: shape[0] // 2, :1]  # flat rows as well as noise
+    for parts in (None, 1, 3):
+        decoded = Image.open(io.BytesIO(png_bytes(image, parts=parts)))
+        assert decoded.format == "PNG" and decoded.mode == "RGB"
+        assert np.array_equal(np.asarray(decoded), image), parts
+    with pytest.raises(ValueError, match="uint8"):
+        png_bytes(image.astype(np.float32))
+
+
+def test_view_refuses_a_bad_refine_delay_in_one_line(capsys):
+    from vomkit.cli import main
+
+    for bad in ("-1", "nan", "1e9"):
+        assert main(["view", "--no-browser", "--refine-delay", bad]) != 0
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--refine-delay" in err, err
+
+
 # -- level of detail --------------------------------------------------------------------------
 
 

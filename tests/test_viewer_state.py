@@ -36,7 +36,13 @@ from vomkit.viewer.state import (
     tf_items,
     ui_from_scene,
 )
-from vomkit.viewer.worker import RenderWorker, interactive_scale, scaled_scene
+from vomkit.viewer.worker import (
+    RenderRequest,
+    RenderWorker,
+    interactive_scale,
+    scaled_scene,
+    superseded,
+)
 from vomkit.volume import volume_from_array
 
 ITEMS = [StructureItem(i, n, "#ffffff") for i, n in ((1, "a"), (2, "b"), (3, "c"))]
@@ -474,6 +480,102 @@ def test_interactive_frames_are_smaller_and_refined(worker):
     assert fast.scale == 1 / 8 and fast.image.shape == (32, 32, 3)
     assert refined.scale == 1.0 and refined.image.shape == (256, 256, 3)
     assert refined.request.scene is scene and not refined.request.interactive
+
+
+def _wait_until(condition, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.005)
+
+
+def test_the_end_of_an_interaction_renders_the_full_frame_without_the_refine_delay(small):
+    out = Collector()
+    w = RenderWorker(small, out, refine_delay_s=3600.0).start()  # the timer never fires here
+    try:
+        w.seconds_per_ray = 1.0  # the smallest scale
+        scene = Scene(size=(128, 128))
+        w.submit(scene, interactive=True)
+        (reduced,) = out.wait(1)
+        assert reduced.reduced and not w.idle()  # a refinement is due, in an hour
+        seq = w.submit(scene)  # the button or the slider let go
+        full = out.wait(2)[1]
+        assert not full.reduced and full.request.seq == seq and not full.request.refine
+        assert full.image.shape == (128, 128, 3) and w.idle()
+    finally:
+        w.close()
+
+
+def test_a_reduced_frame_in_flight_stops_for_the_full_frame_of_the_end(worker):
+    worker.seconds_per_ray = 1.0
+    scene = Scene(size=(128, 128))
+    with worker._render_lock:  # hold the worker inside its reduced frame
+        worker.submit(scene, interactive=True)
+        _wait_until(lambda: worker._busy)
+        seq = worker.submit(scene)  # the end: a full-quality request waits
+    (full,) = worker.out.wait(1)
+    _wait_until(worker.idle)
+    assert worker.interrupted == 1 and len(worker.out.results) == 1  # the reduced one: not sent
+    assert not full.reduced and full.request.seq == seq
+
+
+def test_a_refinement_stops_for_a_newer_move_and_follows_it():
+    gate, reached = threading.Event(), threading.Event()
+
+    class Gated(Collector):
+        def __call__(self, r):
+            super().__call__(r)
+            if len(self.results) == 1:  # hold the worker after the first reduced frame
+                reached.set()
+                assert gate.wait(10)
+
+    out = Gated()
+    volume = vomkit.sample(64)
+    w = RenderWorker(volume, out, refine_delay_s=0.0).start()
+    try:
+        w.seconds_per_ray = 1.0
+        scene = Scene(size=(128, 128))
+        w.submit(scene, interactive=True)
+        assert reached.wait(30)
+        with w._render_lock:  # the refinement starts and waits here
+            gate.set()
+            _wait_until(lambda: w._current is not None and w._current.refine)
+            moved = scene.replace(camera=Camera(azimuth=10.0))
+            w.submit(moved, interactive=True)
+        results = out.wait(3)
+        assert w.interrupted == 1
+        assert results[1].reduced and results[1].request.scene is moved  # not the refinement
+        assert results[2].request.refine and results[2].request.scene is moved
+    finally:
+        w.close()
+
+
+def test_which_newer_request_stops_a_render():
+    scene = Scene(size=(32, 32))
+    move, end = RenderRequest(scene, interactive=True), RenderRequest(scene)
+    refine = RenderRequest(scene, refine=True)
+    assert superseded(refine, False, move) and superseded(refine, False, end)
+    assert superseded(move, True, end) and not superseded(move, True, move)  # drags go on
+    assert not superseded(end, False, end) and not superseded(end, False, move)
+    assert not superseded(refine, False, None)
+
+
+def test_a_full_request_for_the_frame_shown_or_in_flight_is_not_rendered_again(worker):
+    scene = Scene(size=(48, 48))
+    first = worker.submit(scene)
+    worker.out.wait(1)
+    assert worker.submit(scene) == first and worker.skipped == 1  # the frame shown
+    assert worker.idle() and worker.frames == 1
+    other = scene.replace(shift=5.0)
+    with worker._render_lock:
+        second = worker.submit(other)
+        _wait_until(lambda: worker._busy)
+        assert worker.submit(other) == second  # the frame in flight
+        assert worker.submit(other, interactive=True) != second  # a move is a new request
+        assert worker.submit(other) == second and worker.queued() == 0  # the move dropped
+    worker.out.wait(2)
+    _wait_until(worker.idle)
+    assert worker.frames == 2 and worker.skipped == 3
 
 
 def test_worker_reports_errors_and_goes_on(worker):

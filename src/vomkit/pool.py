@@ -16,6 +16,12 @@ busy (the ray cast) or that come in bursts (the VOM) call :func:`mark_busy`; the
 :func:`recently_busy` and takes one band on the calling thread when nothing ran for
 :data:`IDLE_S`. In a burst (a drag, a render's ray cast then VOM, a benchmark's repeats) the
 second call wakes the workers and the later ones find them awake.
+
+A render that a newer request may supersede (the viewer's level-of-detail frames and
+refinements, ``vomkit.viewer.worker``) runs under :func:`interruptible`: a kernel that can
+stop between parts of its work (the ray caster, in :data:`ROUNDS` rounds of tiles) asks
+:func:`check_interrupt` between them, which raises :class:`Interrupted` once the check says
+so. Outside :func:`interruptible` nothing changes: one round, no check.
 """
 
 from __future__ import annotations
@@ -23,8 +29,9 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, wait
+from contextlib import contextmanager
 
 IDLE_S = 0.010  # a parallel region this long after the last one finds the workers awake
 
@@ -41,6 +48,42 @@ def recently_busy(idle_s: float | None = None) -> bool:
     """Did a kernel run within the last ``idle_s`` seconds (default :data:`IDLE_S`), so that
     the workers are awake?"""
     return time.perf_counter() - _last_busy < (IDLE_S if idle_s is None else idle_s)
+
+
+#: The parts an interruptible kernel splits its work into (the ray caster: 512x512 frames
+#: in rounds of about 20 ms on two cores; a round costs about 0.1 ms of hand-over).
+ROUNDS = 8
+
+
+class Interrupted(Exception):
+    """A kernel stopped between rounds because its :func:`interruptible` check said so."""
+
+
+_local = threading.local()
+
+
+@contextmanager
+def interruptible(check: Callable[[], bool]) -> Iterator[None]:
+    """Within the block, kernels on this thread that can stop between rounds call ``check``
+    between them and raise :class:`Interrupted` when it returns True."""
+    before = getattr(_local, "check", None)
+    _local.check = check
+    try:
+        yield
+    finally:
+        _local.check = before
+
+
+def interrupt_check() -> Callable[[], bool] | None:
+    """The :func:`interruptible` check of this thread, or None (run in one round)."""
+    return getattr(_local, "check", None)
+
+
+def check_interrupt() -> None:
+    """Raise :class:`Interrupted` if this thread's :func:`interruptible` check says so."""
+    check = getattr(_local, "check", None)
+    if check is not None and check():
+        raise Interrupted
 
 
 _POOL: ThreadPoolExecutor | None = None

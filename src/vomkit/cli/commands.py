@@ -152,14 +152,16 @@ def view_scene(args):
 
 def cmd_view(args) -> int:
     from ..viewer import require_viewer, run_viewer
+    from ..viewer.refine import check_refine_delay
 
+    refine_delay_s = check_refine_delay(args.refine_delay)
     require_viewer()
     volume, scene = view_scene(args)
     backend = check_backend(args.backend)
     return run_viewer(
         volume, scene, host=args.host, port=args.port, open_browser=not args.no_browser,
         backend=backend, token=args.token, allow_origin=tuple(args.allow_origin),
-        output_dir=args.output_dir, fit=args.size is None,
+        output_dir=args.output_dir, fit=args.size is None, refine_delay_s=refine_delay_s,
     )  # fmt: skip
 
 

@@ -11,6 +11,7 @@ import argparse
 from ..backends import ALIASES, CHOICES
 from ..data import DEFAULT, names
 from ..occlusion import OPERATOR_NAMES
+from ..viewer.refine import REFINE_DELAY_S
 from ..warmup import DTYPES
 from . import batch, commands, compare
 
@@ -232,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "local port (repeatable)")  # fmt: skip
     v.add_argument("--output-dir", default=".", metavar="DIR",
                    help="folder that save PNG / save scene write into (default: .)")  # fmt: skip
+    v.add_argument("--refine-delay", type=float, default=REFINE_DELAY_S, metavar="S",
+                   help="seconds a view held still (button down) waits for its full-quality "
+                   f"frame ({REFINE_DELAY_S}; letting go asks for it at once)")  # fmt: skip
     v.set_defaults(func=commands.cmd_view)
     batch.add_parsers(sub, add_scene_options)
     return parser

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from ..params import LightingParams, RaycastParams
-from ..pool import mark_busy, run_chunks
+from ..pool import ROUNDS, Interrupted, interrupt_check, mark_busy, run_chunks
 from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
@@ -587,10 +587,18 @@ def raycast_numba(
     )  # fmt: skip
 
     parts = nthreads if n >= nthreads else 1
+    # Under pool.interruptible each thread casts its part in rounds, and asks the check
+    # between them (the same image: each tile is cast alone; no barrier between rounds).
+    check = interrupt_check()
+    rounds = ROUNDS if check is not None and n >= ROUNDS * parts else 1
 
     def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
-        _raycast_kernel(*args, t * n // parts, (t + 1) * n // parts,
-                        color, depth, ids, normals, normal)  # fmt: skip
+        lo, hi = t * n // parts, (t + 1) * n // parts
+        for r in range(rounds):
+            if r and check():
+                raise Interrupted
+            k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
+            _raycast_kernel(*args, k0, k1, color, depth, ids, normals, normal)
 
     run_chunks(chunk, parts)
     mark_busy()

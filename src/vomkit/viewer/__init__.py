@@ -11,6 +11,7 @@ GUI library and are tested without a browser:
 - :mod:`vomkit.viewer.worker`: the render thread (latest request wins, kept buffers re-shaded
   without re-casting, reduced level of detail while dragging);
 - :mod:`vomkit.viewer.values`: the type checks every value from the page passes;
+- :mod:`vomkit.viewer.refine`: how long a view held still waits for its full-quality frame;
 - :mod:`vomkit.viewer.access`: who may connect (Host and Origin checks, the token beyond
   loopback; SECURITY.md);
 - :mod:`vomkit.viewer.saving`: "save" writes plain file names into one output folder;

@@ -10,8 +10,14 @@ remote-controlled area (:mod:`~vomkit.viewer.area`, where trame-rca's pitfalls a
   times the ratio (capped by ``pixel_ratio_cap``), so the camera's aspect is the area's.
 - While the camera is dragged, a slider's thumb or a curve point is moved (state
   ``dragging``), frames are requested at a reduced level of detail; the full-quality frame
-  follows when the motion stops.
-  "level of detail" off renders every frame at full quality.
+  is asked for as soon as the interaction ends (the button released, the thumb or point let
+  go: the page says so), and follows by itself when the view is held still
+  (``refine_delay_s``). "level of detail" off renders every frame at full quality.
+- Each full-quality frame's timing is in state ``frame_timing`` (JSON, shown hidden in
+  ``.vk-timing`` for scripts and benchmarks/bench_viewer.py): what asked for it (``end``:
+  the interaction's end; ``refine``: the view held still; ``move``: a move that only
+  re-shades kept buffers; ``change``: any other change), when (wall-clock ms) it was asked
+  for, started and pushed, and its ray casting, effects, encoding and push in ms.
 - The orientation letters (:mod:`~vomkit.viewer.orientation`) follow every camera change.
 - The crop box: three range sliders (:mod:`~vomkit.viewer.cropping`) over the volume's
   extent, starting from the scene's crop; "reset crop" crops nothing.
@@ -27,6 +33,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import sys
 import time
 import webbrowser
@@ -68,7 +75,7 @@ from .state import (
     viewport_items,
 )
 from .values import flag
-from .worker import RenderResult, RenderWorker
+from .worker import REFINE_DELAY_S, RenderResult, RenderWorker
 
 
 def _backend_label(backend: str) -> str:
@@ -104,6 +111,7 @@ class ViewerApp(Exports):
         scene_name: str = "vomkit-view.json",
         snapshot_name: str = "vomkit-snapshot.png",
         fit: bool = False,
+        refine_delay_s: float = REFINE_DELAY_S,
     ):
         from trame.app import get_server
 
@@ -124,10 +132,14 @@ class ViewerApp(Exports):
         self._last_push = 0.0
         self._fps = 0.0
         self.pushed = 0
+        #: What asked for each recent request (its sequence number -> "end" or "change").
+        self._causes: dict[int, str] = {}
+        self._epoch = time.time() - time.perf_counter()  # perf_counter -> wall clock
 
         self.worker = RenderWorker(
-            volume, self._on_result_thread, encode=encode_frame, backend=backend
-        )
+            volume, self._on_result_thread, encode=encode_frame, backend=backend,
+            refine_delay_s=refine_delay_s,
+        )  # fmt: skip
         self.adapter = make_adapter(self, AREA_NAME)
         self.transfer_functions = resolved_transfer_functions(self.base, volume.data)
         self.ranges = slider_ranges(self.base)
@@ -164,6 +176,7 @@ class ViewerApp(Exports):
                 "frame_size": list(self.base.size),
                 "frames": 0,
                 "settled": False,
+                "frame_timing": "",
                 "dragging": False,
                 "source": volume.source,
                 "tf_shift": self.transfer_functions[self._preset].shift,
@@ -221,7 +234,9 @@ class ViewerApp(Exports):
         """Whether frames are reduced while moving (the page's switch, a boolean)."""
         return flag({"level_of_detail": self.state.level_of_detail}, "level_of_detail")
 
-    def request(self, *, interactive: bool = False) -> None:
+    def request(self, *, interactive: bool = False, cause: str = "change") -> None:
+        """Ask the worker for the frame of the current UI state (``cause``: ``"end"`` when
+        an interaction ended, for ``frame_timing``)."""
         ui = self.ui()
         try:
             scene = self.scene_for(ui)
@@ -241,7 +256,11 @@ class ViewerApp(Exports):
         shown = self.transfer_functions.get(ui["preset"])
         self.state.curve_edited = shown is not None and ui["opacity_points"] != _points(shown)
         self.state.frame_size = list(scene.size)
-        self.worker.submit(scene, display, interactive=interactive)
+        seq = self.worker.submit(scene, display, interactive=interactive)
+        if seq not in self._causes:  # a request for the frame in flight keeps its cause
+            self._causes[seq] = cause
+            while len(self._causes) > 16:
+                del self._causes[next(iter(self._causes))]
         self.state.queued = self.worker.queued()
 
     def _valid(self, ui: dict[str, Any]) -> bool:
@@ -282,7 +301,7 @@ class ViewerApp(Exports):
 
     def _on_dragging(self, **_):
         if not self.dragging():
-            self.request()  # let go: the full-quality frame now
+            self.request(cause="end")  # let go: the full-quality frame now
 
     def reset_curve(self) -> None:
         """Put back the opacity points of the chosen transfer function."""
@@ -320,11 +339,11 @@ class ViewerApp(Exports):
         if phase is None:
             return  # key events, presses, moves without a button: no render
         with self.state:
-            self._set_camera(camera, interactive=phase == "move")
+            self._set_camera(camera, interactive=phase == "move", cause=phase)
 
-    def _set_camera(self, camera, *, interactive: bool = False) -> None:
+    def _set_camera(self, camera, *, interactive: bool = False, cause: str = "change") -> None:
         self.camera = camera
-        self.request(interactive=interactive)
+        self.request(interactive=interactive, cause=cause)
         self.state.camera_text = self._camera_text()
         self.state.orient = edge_letters(camera, self.corners)
 
@@ -386,6 +405,8 @@ class ViewerApp(Exports):
             return
         self.last = result
         self._push(result)
+        if not result.reduced:
+            self.state.frame_timing = json.dumps(self.frame_timing(result, time.perf_counter()))
         if self._compiling:  # the kernels are ready: the compile notice is done
             if self.state.message == self._compiling:
                 self.state.message = ""
@@ -406,6 +427,32 @@ class ViewerApp(Exports):
             self.state.frames = self.pushed
             self.state.settled = not result.reduced and self.worker.idle()
             self.state.queued = self.worker.queued()
+
+    def frame_timing(self, result: RenderResult, pushed: float) -> dict[str, Any]:
+        """When a frame was asked for, started and pushed (wall-clock ms, comparable with a
+        browser's ``performance.timeOrigin + performance.now()`` on the same machine), what
+        asked for it, and the ms of each step."""
+        req = result.request
+        cause = "refine" if req.refine else self._causes.get(req.seq, "change")
+
+        def wall_ms(t: float) -> float:
+            return round((t + self._epoch) * 1000.0, 2)
+
+        return {
+            "seq": req.seq,
+            "cause": cause,
+            "asked": wall_ms(req.submitted),
+            "started": wall_ms(result.started),
+            "pushed": wall_ms(pushed),
+            "wait_ms": round((result.started - req.submitted) * 1000.0, 2),
+            "raycast_ms": round(result.raycast_s * 1000.0, 2),
+            "effects_ms": round(result.vom_s * 1000.0, 2),
+            "encode_ms": round(result.encode_s * 1000.0, 2),
+            "push_ms": round((pushed - result.finished) * 1000.0, 2),
+            "bytes": len(result.payload or b""),
+            "frames": self.pushed,
+            "interrupted": self.worker.interrupted,
+        }
 
     def _push(self, result: RenderResult) -> None:
         if result.payload is None:
@@ -439,6 +486,7 @@ def run_viewer(
     allow_origin: tuple[str, ...] = (),
     output_dir: str = ".",
     fit: bool = True,
+    refine_delay_s: float = REFINE_DELAY_S,
 ) -> int:
     """Serve the viewer on ``http://host:port/`` until interrupted. Blocks.
 
@@ -446,14 +494,18 @@ def run_viewer(
     viewer (the loopback names, the bound host, ``allow_origin``), and beyond loopback a
     token (``token``, or a random one printed in the URL) is required. Saved files go into
     ``output_dir``. ``fit``: frames fill the page's picture area (else the scene's size).
-    Raises VomkitError on a bad option."""
+    ``refine_delay_s``: how long a view held still (button down) waits for its full-quality
+    frame. Raises VomkitError on a bad option."""
     if port == 0:
         from .headless import free_port
 
         port = free_port()
     policy = make_policy(host, port, allow_origin, token)
     bound_messages()
-    app = ViewerApp(volume, scene, backend=backend, output_dir=output_dir, fit=fit)
+    app = ViewerApp(
+        volume, scene, backend=backend, output_dir=output_dir, fit=fit,
+        refine_delay_s=refine_delay_s,
+    )  # fmt: skip
     shown = "127.0.0.1" if host in ("", "0.0.0.0", "::") else host
     shown = f"[{shown}]" if ":" in shown else shown
     query = f"?{TOKEN_PARAM}={policy.token}" if policy.token else ""

@@ -15,8 +15,9 @@ trame-rca pitfalls with a CPU renderer, and what this module does about each:
   :class:`Adapter` checks both (:func:`check_area_size`) and hands them to the app, which
   renders a frame that fills the area (``state.fit_size``).
 
-Frames: a reduced (interactive) frame is a JPEG; a full-quality frame is a PNG, so the
-picture on screen is exactly the one ``vomkit render`` writes for the same scene.
+Frames: a reduced (interactive) frame is a JPEG; a full-quality frame is a PNG
+(:func:`~vomkit.viewer.png.png_bytes`, about 3 ms at 512x512), so the picture on screen is
+exactly the one ``vomkit render`` writes for the same scene.
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from .png import png_bytes
 
 JPEG_QUALITY = 75  # reduced frames
-PNG_COMPRESS_LEVEL = 1  # full-quality frames: fast to encode, a few MB at most
 #: The area's size the page may report: CSS pixels per side, and the pixel ratio.
 MAX_CSS_EDGE = 20000
 PIXEL_RATIO_RANGE = (0.25, 8.0)
@@ -40,13 +41,14 @@ PIXEL_RATIO_RANGE = (0.25, 8.0)
 def encode_frame(image: np.ndarray, reduced: bool) -> tuple[bytes, dict]:
     """(h, w, 3) uint8 -> the bytes pushed to the page and the meta trame-rca's image
     display expects: JPEG for a ``reduced`` frame, PNG (lossless) for a full-quality one."""
-    from PIL import Image
-
-    buf = io.BytesIO()
     if reduced:
+        from PIL import Image
+
+        buf = io.BytesIO()
         Image.fromarray(image).save(buf, format="JPEG", quality=JPEG_QUALITY)
+        data = buf.getvalue()
     else:
-        Image.fromarray(image).save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+        data = png_bytes(image)
     h, w = image.shape[:2]
     meta = {
         "type": "image/jpeg" if reduced else "image/png",
@@ -57,7 +59,7 @@ def encode_frame(image: np.ndarray, reduced: bool) -> tuple[bytes, dict]:
         "key": "key",
         "quality": JPEG_QUALITY if reduced else 100,
     }
-    return buf.getvalue(), meta
+    return data, meta
 
 
 def encode_jpeg(image: np.ndarray, interactive: bool) -> tuple[bytes, dict]:

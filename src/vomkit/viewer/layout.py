@@ -275,6 +275,7 @@ def _picture(app, html, v3, rca) -> None:
             style="display: none",
         )
         html.Div("{{ queued }}", classes="vk-queued", style="display: none")
+        html.Div("{{ frame_timing }}", classes="vk-timing", style="display: none")
 
 
 def _structures_panel(app, html, v3, color_button) -> None:

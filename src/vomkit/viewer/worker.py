@@ -17,10 +17,17 @@ being rendered replaces any request still waiting.
   window sizes scaled along (a size in mm needs no scaling: the geometry of the smaller
   frame converts it), and :data:`INTERACTIVE_SAMPLING` times the ray step (opacity is
   corrected for the step, so the picture keeps its density). A change that only re-shades
-  kept buffers stays at full resolution: it casts no ray. When no newer request has come
-  ``refine_delay_s`` (:data:`REFINE_DELAY_S`) after a reduced frame, the same view is
-  rendered again at full quality; that frame is the one ``vomkit render`` makes of the
-  same scene.
+  kept buffers stays at full resolution: it casts no ray.
+- The full-quality frame of a view that stopped changing: the app asks for it at once when
+  the interaction ends (the button or the slider let go, a typed value); while a button is
+  held still, it starts by itself when no newer request has come ``refine_delay_s``
+  (:data:`REFINE_DELAY_S`) after a reduced frame (a *refinement*). Either is the frame
+  ``vomkit render`` makes of the same scene.
+- A render a newer request supersedes stops (:func:`vomkit.pool.interruptible`: the ray
+  caster asks between rounds of tiles): a reduced frame when the full-quality frame of the
+  interaction's end is waiting, a refinement when any newer request is. Its frame is neither
+  finished nor sent. A full-quality request for the frame in flight, or for the last frame
+  when nothing else is waiting, is not rendered again.
 
 The kernels release the GIL (``nogil``), so the server's event loop stays responsive.
 """
@@ -37,11 +44,14 @@ import numpy as np
 
 from ..camera import view_geometry
 from ..occlusion.volume_field import VolumeSource
+from ..pool import Interrupted, check_interrupt
+from ..pool import interruptible as _interruptible
 from ..raycast import RayBuffers
 from ..render import apply_effects, cast_scene
 from ..scene import Scene
 from ..volume import Volume
 from .display import display_image, to_uint8
+from .refine import REFINE_DELAY_S
 from .state import cast_key, cast_normals
 
 #: Reduced resolutions tried while dragging, largest first.
@@ -50,10 +60,6 @@ INTERACTIVE_SCALES = (1.0, 1 / 2, 1 / 3, 1 / 4, 1 / 6, 1 / 8)
 INTERACTIVE_SAMPLING = 2.0
 MAX_SAMPLE_DISTANCE = 4.0
 
-#: Seconds without a newer request after a reduced frame before the full-quality frame of
-#: the same view starts (a drag sends a move every 10 to 20 ms, so a steady drag never
-#: waits this long; benchmarks/bench_viewer.py --refine-delays measures it).
-REFINE_DELAY_S = 0.08
 
 #: ``encode(image, reduced)`` -> the bytes pushed to the page and their description.
 Encoder = Callable[[np.ndarray, bool], tuple[bytes, dict]]
@@ -109,10 +115,30 @@ def coarse_scene(scene: Scene, sampling: float = INTERACTIVE_SAMPLING) -> Scene:
 
 @dataclass(frozen=True, eq=False)
 class RenderRequest:
+    """What to render. ``refine``: the worker's own full-quality frame of a view held still;
+    ``submitted``: ``time.perf_counter()`` when it was asked for."""
+
     scene: Scene
     display: str = "final"
     interactive: bool = False
     seq: int = 0
+    refine: bool = False
+    submitted: float = 0.0
+
+    def same_picture(self, scene: Scene, display: str) -> bool:
+        """Whether a full-quality frame of this request is the one of ``scene``, ``display``."""
+        return self.display == display and self.scene == scene
+
+
+def superseded(req: RenderRequest, reduced: bool, pending: RenderRequest | None) -> bool:
+    """Whether the ``pending`` request makes the render of ``req`` (``reduced``: at a
+    reduced level of detail) useless, so that it stops: any newer request supersedes a
+    refinement; a full-quality one (the interaction ended) supersedes a reduced frame. A
+    full-quality frame asked for is never stopped: while every frame is a full-quality one
+    (level of detail off), some must be finished."""
+    if pending is None:
+        return False
+    return req.refine or (reduced and not pending.interactive)
 
 
 @dataclass(eq=False)
@@ -129,7 +155,8 @@ class RenderResult:
         raycast_s, vom_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
         payload, meta: the encoded image and its description, when an encoder was given.
         error: a message instead of a frame when rendering failed.
-        started, finished: ``time.perf_counter()`` when its rendering began and ended.
+        started, finished: ``time.perf_counter()`` when its rendering began and ended
+            (``request.submitted``: when it was asked for).
     """
 
     request: RenderRequest
@@ -175,6 +202,8 @@ class RenderWorker:
         self._refine: RenderRequest | None = None
         self._refine_at = 0.0
         self._busy = False
+        self._current: RenderRequest | None = None  # the request being rendered
+        self._shown: RenderResult | None = None  # the last frame handed to on_result
         self._closing = False
         self._seq = 0
         #: Seconds per ray at a step of one voxel (a ray's cost goes as 1 / step), updated
@@ -182,6 +211,10 @@ class RenderWorker:
         self.seconds_per_ray = 1e-6
         self.frames = 0
         self.casts = 0
+        #: Renders stopped because a newer request superseded them; requests not rendered
+        #: because their frame was in flight or already shown.
+        self.interrupted = 0
+        self.skipped = 0
         self._thread = threading.Thread(target=self._run, name="vomkit-render", daemon=True)
 
     # -- public API (any thread) ------------------------------------------------------------
@@ -191,13 +224,40 @@ class RenderWorker:
         return self
 
     def submit(self, scene: Scene, display: str = "final", *, interactive: bool = False) -> int:
-        """Ask for a frame; replaces any request still waiting. Returns its sequence number."""
+        """Ask for a frame; replaces any request still waiting. Returns its sequence number
+        (a full-quality request for the frame being rendered at full quality, or for the
+        last frame when nothing is rendered or waiting, returns that frame's number and
+        leaves it be)."""
         with self._cond:
+            if not interactive:
+                same = self._same_as_current(scene, display)
+                if same is not None:
+                    self._pending = None
+                    self._refine = None
+                    self.skipped += 1
+                    return same
             self._seq += 1
-            self._pending = RenderRequest(scene, display, interactive, self._seq)
+            self._pending = RenderRequest(
+                scene, display, interactive, self._seq, submitted=time.perf_counter()
+            )
             self._refine = None
             self._cond.notify()
             return self._seq
+
+    def _same_as_current(self, scene: Scene, display: str) -> int | None:
+        """The number of the full-quality frame of ``scene`` in flight (or, with nothing in
+        flight or waiting, the last one shown), if there is one. Called holding the lock."""
+        cur = self._current
+        if self._busy and cur is not None:
+            full = not cur.interactive or cast_key(cur.scene) in self._cache
+            if full and cur.same_picture(scene, display):
+                return cur.seq
+            return None
+        shown = self._shown
+        if self._pending is None and shown is not None and not shown.reduced:
+            if shown.request.same_picture(scene, display):
+                return shown.request.seq
+        return None
 
     def close(self, timeout: float = 5.0) -> None:
         with self._cond:
@@ -230,26 +290,36 @@ class RenderWorker:
             while not self._closing:
                 if self._pending is not None:
                     req, self._pending = self._pending, None
-                    self._busy = True
+                    self._busy, self._current = True, req
                     return req
                 if self._refine is not None:
                     left = self._refine_at - time.perf_counter()
                     if left <= 0:
                         req, self._refine = self._refine, None
-                        self._busy = True
+                        req = replace(req, submitted=time.perf_counter())
+                        self._busy, self._current = True, req
                         return req
                     self._cond.wait(left)
                 else:
                     self._cond.wait()
             return None
 
+    def _superseded(self, req: RenderRequest, reduced: bool) -> bool:
+        return superseded(req, reduced, self._pending)  # one read of the slot: it is
+        # replaced, never changed in place
+
     def _run(self) -> None:
         while (req := self._next()) is not None:
-            result = self._render(req, encode=True)
+            result = self._render(req, encode=True, interruptible=True)
             with self._cond:
-                self._busy = False
+                self._busy, self._current = False, None
+                if result is None:  # superseded: the newer request is waiting
+                    self.interrupted += 1
+                    continue
+                if result.error is None:
+                    self._shown = result
                 if result.reduced and self._pending is None:
-                    self._refine = replace(req, interactive=False)
+                    self._refine = replace(req, interactive=False, refine=True)
                     self._refine_at = time.perf_counter() + self.refine_delay_s
             try:
                 self.on_result(result)
@@ -290,33 +360,53 @@ class RenderWorker:
         scale = interactive_scale(per_ray, req.scene.size, self.interactive_budget_s)
         return scaled_scene(coarse, scale), scale
 
-    def _render(self, req: RenderRequest, *, encode: bool, keep: bool = True) -> RenderResult:
+    def _render(
+        self, req: RenderRequest, *, encode: bool, keep: bool = True, interruptible: bool = False
+    ) -> RenderResult | None:
+        """The frame of ``req``; None when ``interruptible`` and a newer request superseded
+        it (:meth:`_superseded`) before it was sent."""
         started = time.perf_counter()
         try:
             with self._render_lock:
                 scene, scale = self._detail(req)
-                buffers, source, raycast_s = self._buffers(scene, keep)
-                t1 = time.perf_counter()
-                final = None
-                if req.display == "final":
-                    final = apply_effects(
-                        buffers, scene.vicinity, scene.halo, scene.background,
-                        backend=self.backend,
-                        geometry=view_geometry(self.volume, scene.camera, scene.size),
-                        source=source,
-                    )  # fmt: skip
-                shown = display_image(req.display, buffers, final, scene.halo, scene.background)
-                image = to_uint8(shown)
-                vom_s = time.perf_counter() - t1
+                reduced = scene is not req.scene
+                if interruptible and (req.refine or reduced):
+                    with _interruptible(lambda: self._superseded(req, reduced)):
+                        result = self._frame(req, scene, scale, started, keep)
+                else:
+                    result = self._frame(req, scene, scale, started, keep)
+        except Interrupted:
+            return None
         except Exception as e:  # noqa: BLE001 - reported in the UI, the viewer goes on
             return RenderResult(request=req, error=f"{e.__class__.__name__}: {e}", started=started)
-        payload = meta = None
-        encode_s = 0.0
+        if interruptible and (req.refine or reduced) and self._superseded(req, reduced):
+            return None
+        self.frames += 1
         if encode and self.encode is not None:
             t2 = time.perf_counter()
-            payload, meta = self.encode(image, scene is not req.scene)
-            encode_s = time.perf_counter() - t2
-        self.frames += 1
+            result.payload, result.meta = self.encode(result.image, reduced)
+            result.encode_s = time.perf_counter() - t2
+        result.finished = time.perf_counter()
+        return result
+
+    def _frame(
+        self, req: RenderRequest, scene: Scene, scale: float, started: float, keep: bool
+    ) -> RenderResult:
+        """Ray casting (or kept buffers), effects and display of ``scene`` for ``req``."""
+        buffers, source, raycast_s = self._buffers(scene, keep)
+        check_interrupt()
+        t1 = time.perf_counter()
+        final = None
+        if req.display == "final":
+            final = apply_effects(
+                buffers, scene.vicinity, scene.halo, scene.background,
+                backend=self.backend,
+                geometry=view_geometry(self.volume, scene.camera, scene.size),
+                source=source,
+            )  # fmt: skip
+        shown = display_image(req.display, buffers, final, scene.halo, scene.background)
+        image = to_uint8(shown)
+        vom_s = time.perf_counter() - t1
         return RenderResult(
             request=req,
             image=image,
@@ -325,8 +415,5 @@ class RenderWorker:
             recast=raycast_s > 0,
             raycast_s=raycast_s,
             vom_s=vom_s,
-            encode_s=encode_s,
-            payload=payload,
-            meta=meta,
             started=started,
         )
