@@ -110,7 +110,7 @@ def _drag(
             "ray casting_ms": r.raycast_s * 1000,
             "effects_ms": r.vom_s * 1000,
             "encoding (PNG)_ms": r.encode_s * 1000,
-            "renders interrupted so far": worker.interrupted,
+            "renders interrupted so far": getattr(worker, "interrupted", None),
         }
     return {
         "fps": len(dragged) / span,
@@ -120,6 +120,60 @@ def _drag(
         "last_move_to_refine_start_ms": (done[0].started - t_last) * 1000 if done else None,
         "last_move_to_full_frame_ms": (done[0].finished - t_last) * 1000 if done else None,
     }
+
+
+def _encoders() -> dict:
+    """The still frame's encodings compared: the viewer's PNG and the others."""
+    import io
+
+    from PIL import Image
+
+    from vomkit.viewer.png import png_bytes
+
+    def pil(fmt: str, **kw):
+        def encode(image):
+            buf = io.BytesIO()
+            Image.fromarray(image).save(buf, format=fmt, **kw)
+            return buf.getvalue()
+
+        return encode
+
+    return {
+        "PNG, the viewer's (vomkit.viewer.png)": png_bytes,
+        "PNG, PIL compress_level 1": pil("PNG", compress_level=1),
+        "WebP lossless, method 0": pil("WEBP", lossless=True, quality=0, method=0),
+        "JPEG quality 95 (lossy)": pil("JPEG", quality=95),
+    }
+
+
+def still_pieces(volume, scene, repeats: int = 5) -> dict:
+    """A full-quality frame of ``scene`` step by step, as the render worker makes it (median
+    ms of ``repeats``, the steps alternating): the ray casting (both kernel threads), the
+    effects and display, and each encoding (with its size)."""
+    from vomkit.camera import view_geometry
+    from vomkit.render import apply_effects, cast_scene
+    from vomkit.viewer.display import display_image, to_uint8
+    from vomkit.viewer.state import cast_normals
+
+    times: dict[str, list[float]] = {}
+    sizes: dict[str, int] = {}
+    geometry = view_geometry(volume, scene.camera, scene.size)
+    for _ in range(repeats):
+        t = time.perf_counter()
+        buffers, source = cast_scene(volume, scene, backend="numba", normals=cast_normals(scene))
+        times.setdefault("ray casting_ms", []).append(time.perf_counter() - t)
+        t = time.perf_counter()
+        final = apply_effects(buffers, scene.vicinity, scene.halo, scene.background,
+                              backend="numba", geometry=geometry, source=source)  # fmt: skip
+        image = to_uint8(display_image("final", buffers, final, scene.halo, scene.background))
+        times.setdefault("effects and display_ms", []).append(time.perf_counter() - t)
+        for name, encode in _encoders().items():
+            t = time.perf_counter()
+            sizes[name] = len(encode(image))
+            times.setdefault(f"{name}_ms", []).append(time.perf_counter() - t)
+    out = {k: statistics.median(v) * 1000 for k, v in times.items()}
+    out.update({f"{k} bytes": n for k, n in sizes.items()})
+    return out
 
 
 def bench_server(
@@ -183,6 +237,14 @@ def bench_server(
         for i in range(releases):
             run = _drag(worker, out, ui, base, items, volume, size, drag_s, True, release=True)
             res[f"drag (level of detail), then released {i + 1}"] = run
+        last = out.items[-1].request.scene
+        res["still frame pieces (the view the last drag ended on)"] = still_pieces(volume, last)
+        res["still frame pieces (the starting view)"] = still_pieces(volume, base)
+        if scan and Path(scan).name == "CThead.nhdr" and tf == "ct-bone":
+            render_view = Camera(azimuth=150, roll=180, elevation=-10)  # bench_render.py's
+            res["still frame pieces (bench_render.py's ct-head view)"] = still_pieces(
+                volume, base.replace(camera=render_view)
+            )
         for delay in refine_delays:
             worker.refine_delay_s = delay
             run = _drag(worker, out, ui, base, items, volume, size, drag_s, True)
@@ -226,9 +288,11 @@ def _shown_breakdown(page, since_ms: float, size: int) -> dict:
     the last move: the page's wall clock) to the page's ``load`` of the picture: the server's
     own record (``frame_timing``: asked, started, ray casting, effects, encoding, pushed) and
     the page's (the websocket message of the frame, the picture's load)."""
+    ws, loads = page.evaluate("[window.__ws, window.__loads]")
+    if not page.locator(".vk-timing").count():  # a viewer without the record: the total only
+        load = next((t for t, w, h in loads if t >= since_ms and (w, h) == (size, size)), None)
+        return {"total, to the picture shown_ms": None if load is None else load - since_ms}
     timing = json.loads(page.locator(".vk-timing").text_content() or "{}")
-    clocks = page.evaluate("[window.__ws, window.__loads]")
-    ws, loads = clocks
     load = next(
         (t for t, w, h in loads if t >= timing["pushed"] - 1 and (w, h) == (size, size)), None
     )
