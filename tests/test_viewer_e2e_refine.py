@@ -6,7 +6,8 @@ The server runs with ``--refine-delay 600``: while a button is held still, no fu
 frame may come for ten minutes, so a full-quality frame after the release can only be the
 release's. Which request a frame answers is read from the server's own record
 (``frame_timing``, shown hidden in ``.vk-timing``), the order of events from the page's
-clock. One server on 127.0.0.1 for the module, on the phantom at 256x256, stopped at the
+clock. The frames, PNG and JPEG already, are not deflated again on the websocket. One
+server on 127.0.0.1 for the module, on the phantom at 256x256, stopped at the
 end. Skips as ``test_viewer_e2e`` does when chromium, playwright or the viewer's stack is
 missing.
 """
@@ -31,6 +32,14 @@ document.addEventListener('load', (e) => {
     window.__loads.push([performance.now(), t.naturalWidth, t.naturalHeight]);
 }, true);
 addEventListener('pointerup', () => window.__ups.push(performance.now()), true);
+window.__extensions = [];
+const Native = window.WebSocket;
+window.WebSocket = class extends Native {
+  constructor(...args) {
+    super(...args);
+    this.addEventListener('open', () => window.__extensions.push(this.extensions));
+  }
+};
 """
 
 
@@ -124,3 +133,7 @@ def test_a_typed_value_renders_the_full_frame_at_once(page):
     assert frames(page)[0] == n + 1  # that frame only: no reduced one before it
     errors = [e for e in page.console_errors if "/paraview/" not in e]
     assert errors == []
+
+
+def test_the_websocket_does_not_deflate_the_frames_again(page):
+    assert page.evaluate("window.__extensions") == [""]  # no permessage-deflate

@@ -56,6 +56,7 @@ from .interaction import CameraController, check_event
 from .layout import AREA_NAME, build_layout
 from .messages import bound_messages
 from .orientation import AXIS_VIEWS, axis_view, edge_letters
+from .refine import REFINE_DELAY_S
 from .saving import OutputFolder
 from .state import (
     DISPLAY_MODES,
@@ -75,7 +76,13 @@ from .state import (
     viewport_items,
 )
 from .values import flag
-from .worker import REFINE_DELAY_S, RenderResult, RenderWorker
+from .worker import RenderResult, RenderWorker
+
+#: What trame's server is started with in place of the command line (it parses
+#: ``sys.argv``): no permessage-deflate on the websocket, whose frames are PNG and JPEG
+#: already (deflating each again cost the server's loop and the page 3 to 4 ms a 512x512
+#: still frame, benchmarks/README.md).
+TRAME_ARGS = ("--no-ws-compress",)
 
 
 def _backend_label(backend: str) -> str:
@@ -521,7 +528,7 @@ def run_viewer(
     app.ctrl.on_server_bind.add(lambda web_server, **_: mount(web_server, policy))
     app.ctrl.on_server_ready.add(announce)
     argv = sys.argv
-    sys.argv = argv[:1]  # trame parses sys.argv for its own options: give it none
+    sys.argv = [*argv[:1], *TRAME_ARGS]  # trame parses sys.argv for its own options
     try:
         app.server.start(
             port=port,

@@ -75,7 +75,7 @@ class Viewer:
         """Serve the page on 127.0.0.1 (a free port); returns once it listens. Raises
         VomkitError when it does not start within :data:`START_TIMEOUT_S`."""
         from .access import make_policy, mount
-        from .app import ViewerApp
+        from .app import TRAME_ARGS, ViewerApp
         from .headless import free_port
         from .messages import bound_messages
 
@@ -109,7 +109,7 @@ class Viewer:
                 loop.close()
 
         argv = sys.argv
-        sys.argv = argv[:1]  # trame parses sys.argv for its own options: give it none
+        sys.argv = [*argv[:1], *TRAME_ARGS]  # trame parses sys.argv for its own options
         try:
             thread = threading.Thread(target=serve, name=f"vomkit-show-{port}", daemon=True)
             thread.start()
