@@ -299,7 +299,7 @@ def _shown_breakdown(page, since_ms: float, size: int) -> dict:
     msg = next((t for t, n in ws if t >= timing["pushed"] - 1 and n >= timing["bytes"]), None)
     out = {
         "cause": timing["cause"],
-        "event to the server_ms": timing["asked"] - since_ms,
+        "to the request (the release's trip, or the refine timer)_ms": timing["asked"] - since_ms,
         "waiting for the frame in flight_ms": timing["wait_ms"],
         "ray casting_ms": timing["raycast_ms"],
         "effects_ms": timing["effects_ms"],
