@@ -87,9 +87,6 @@ BLOCKS_PER_HALF = 2  # blocks (at least) in the smallest box's half-size
 DIST_UNIT_MM = 0.05  # the distance field's unit: uint8, up to 12.75 mm (beyond MAX_PUSH_MM)
 BRICK = 4  # cells per brick side of the per-frame tables (``bricked``; the shifts assume 4)
 MAX_BLOCKS = 1 << 24  # blocks of a field (float32: 64 MB); larger volumes use larger blocks
-SAMPLES_PER_HALF = 2  # coarse samples (at least) across the smallest box's half-size
-MAX_STEP = 4  # pixels between coarse samples, at most
-AGREE = 0.5  # a coarse sample agrees with a pixel: each box's centre moves < AGREE of its size
 
 
 @dataclass(frozen=True, eq=False)
@@ -537,132 +534,61 @@ def _turn(m, x, y, z):
 
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
-    depth, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
+    depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
     march_view, march_dir, dist, dz, dy, dx, unit, box_view, box_dir, block_mm, grids, gz, gy,
     gx, halves, weights,
-    steps, tolerance, max_push, reach_blocks, radius, pixels, out, push, fell, i0, i1,
+    steps, tolerance, max_push, reach_blocks, radius, out, r0, r1,
 ):  # fmt: skip
-    """The exact term of the pixels ``pixels[i0:i1]`` (flat indices into the image): ``out``
-    the term, ``push`` the distance ``t`` (mm) the start point moved off the depth sample,
-    ``fell`` 1 where it moved along the fallback direction (flat arrays of the image)."""
     height, width = depth.shape
     n_boxes = grids.shape[0]
-    for i in range(i0, i1):
-        flat = pixels[i]
-        row = flat // width
-        col = flat - row * width
-        z = z_offset + depth[row, col] * extent
-        scale = z / focal if perspective else 1.0
-        vx = xs[col] * scale
-        vy = ys[row] * scale
-        nx_ = normal[row, col, 0]
-        ny_ = normal[row, col, 1]
-        nz_ = normal[row, col, 2]
-        # a. leave the material along the normal, else towards the viewer (distance field).
-        px, py, pz = _apply(march_view, vx, vy, z)
-        ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
-        t = _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push)
-        fell[flat] = 0
-        if t < 0.0:
-            fell[flat] = 1
-            if perspective:  # the ray's direction: from the eye (view origin) to p
-                wx, wy, wz = _turn(view_to_world, vx, vy, z)
-            else:
-                wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
-            wl = math.sqrt(wx * wx + wy * wy + wz * wz)
-            nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
+    for row in range(r0, r1):  # rows r0..r1-1 of the image
+        for col in range(width):
+            if not mask[row, col]:
+                out[row, col] = 0.0
+                continue
+            z = z_offset + depth[row, col] * extent
+            scale = z / focal if perspective else 1.0
+            vx = xs[col] * scale
+            vy = ys[row] * scale
+            nx_ = normal[row, col, 0]
+            ny_ = normal[row, col, 1]
+            nz_ = normal[row, col, 2]
+            # a. leave the material along the normal, else towards the viewer (distance field).
+            px, py, pz = _apply(march_view, vx, vy, z)
             ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
             t = _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push)
             if t < 0.0:
-                t = max_push
-        push[flat] = t
-        # b. the nested boxes (box field), each touching the plane through q from in front.
-        qx, qy, qz = _apply(box_view, vx, vy, z)
-        ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
-        qx += t * ex
-        qy += t * ey
-        qz += t * ez
-        # |n|_1 over the grid's axes, and the reach of the trilinear lookup's box centres
-        ax = abs(ex) * block_mm[0]
-        ay = abs(ey) * block_mm[1]
-        az = abs(ez) * block_mm[2]
-        l1 = ax + ay + az
-        reach = reach_blocks * (ax * block_mm[0] + ay * block_mm[1] + az * block_mm[2])
-        total = 0.0
-        for b in range(n_boxes):
-            c = halves[b] * l1 + reach
-            total += weights[b] * _trilinear(
-                grids, b, gz, gy, gx, qx + c * ex, qy + c * ey, qz + c * ez
-            )
-        out[flat] = 1.0 - math.exp(-radius * total)  # c.
-
-
-@njit(cache=True, nogil=True, fastmath=True)
-def _upsample_kernel(depth, mask, normal, extent, step, out, push, fell, bounds, need, r0, r1):
-    """Rows r0..r1-1 of the term between the coarse samples (every ``step``-th row and column,
-    already exact in ``out``): bilinear in the samples around each masked pixel where each
-    one with a weight is masked and agrees with it (depth within ``bounds[0]`` mm, normals'
-    cosine at least ``bounds[1]``, pushes within ``bounds[2]`` mm of each other and along the
-    same direction); ``need[pixel] = 1`` where they do not (the pixel takes the exact term).
-    ``out``, ``push``, ``fell``, ``need``: flat arrays of the image."""
-    height, width = depth.shape
-    z_bound, cos_bound, push_bound = bounds[0], bounds[1], bounds[2]
-    for row in range(r0, r1):
-        ra = (row // step) * step
-        fy = (row - ra) / step
-        rb = ra + step if row > ra else ra
-        for col in range(width):
-            flat = row * width + col
-            need[flat] = 0
-            if not mask[row, col]:
-                out[flat] = 0.0
-                continue
-            ca = (col // step) * step
-            if row == ra and col == ca:
-                continue  # a coarse sample
-            cb = ca + step if col > ca else ca
-            if rb >= height or cb >= width:
-                need[flat] = 1
-                continue
-            fx = (col - ca) / step
-            d = depth[row, col]
-            n0 = normal[row, col, 0]
-            n1 = normal[row, col, 1]
-            n2 = normal[row, col, 2]
-            ok = True
+                if perspective:  # the ray's direction: from the eye (view origin) to p
+                    wx, wy, wz = _turn(view_to_world, vx, vy, z)
+                else:
+                    wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
+                wl = math.sqrt(wx * wx + wy * wy + wz * wz)
+                nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
+                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+                t = _leave(
+                    dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
+                )
+                if t < 0.0:
+                    t = max_push
+            # b. the nested boxes (box field), each touching the plane through q from in front.
+            qx, qy, qz = _apply(box_view, vx, vy, z)
+            ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
+            qx += t * ex
+            qy += t * ey
+            qz += t * ez
+            # |n|_1 over the grid's axes, and the reach of the trilinear lookup's box centres
+            ax = abs(ex) * block_mm[0]
+            ay = abs(ey) * block_mm[1]
+            az = abs(ez) * block_mm[2]
+            l1 = ax + ay + az
+            reach = reach_blocks * (ax * block_mm[0] + ay * block_mm[1] + az * block_mm[2])
             total = 0.0
-            plane = 0.0
-            t_lo = np.inf
-            t_hi = -np.inf
-            first = -1
-            for k in range(4):
-                r = ra if k < 2 else rb
-                c = ca if k % 2 == 0 else cb
-                w = (1.0 - fy if k < 2 else fy) * (1.0 - fx if k % 2 == 0 else fx)
-                if w == 0.0:
-                    continue
-                s = r * width + c
-                if not mask[r, c]:
-                    ok = False
-                    break
-                cos = n0 * normal[r, c, 0] + n1 * normal[r, c, 1] + n2 * normal[r, c, 2]
-                if cos < cos_bound:
-                    ok = False
-                    break
-                if first < 0:
-                    first = fell[s]
-                elif fell[s] != first:
-                    ok = False
-                    break
-                t_lo = min(t_lo, push[s])
-                t_hi = max(t_hi, push[s])
-                plane += w * depth[r, c]
-                total += w * out[s]
-            ok = ok and abs(plane - d) * extent <= z_bound
-            if ok and t_hi - t_lo <= push_bound:
-                out[flat] = total
-            else:
-                need[flat] = 1
+            for b in range(n_boxes):
+                c = halves[b] * l1 + reach
+                total += weights[b] * _trilinear(
+                    grids, b, gz, gy, gx, qx + c * ex, qy + c * ey, qz + c * ez
+                )
+            out[row, col] = 1.0 - math.exp(-radius * total)  # c.
 
 
 def march_settings(volume: Volume) -> tuple[int, float, float, float]:
@@ -672,28 +598,6 @@ def march_settings(volume: Volume) -> tuple[int, float, float, float]:
     return TRACE_STEPS, TRACE_TOLERANCE_MM, MAX_PUSH_MM, sigma_out
 
 
-_DEBUG = {}
-
-
-def pixel_step(geometry: ViewGeometry, radius_mm: float) -> int:
-    """Pixels between the coarse samples of the term for radius ``radius_mm``: at least
-    ``SAMPLES_PER_HALF`` samples across the smallest box's half-size at the focal plane's
-    pixel pitch, at most ``MAX_STEP`` (1: every pixel exact)."""
-    half = min(NESTED) * float(radius_mm)
-    step = int(half / (SAMPLES_PER_HALF * geometry.pixel_mm))
-    return max(1, min(step, MAX_STEP))
-
-
-def agreement_bounds(radius_mm: float) -> np.ndarray:
-    """(depth mm, normals' cosine, push mm): how far a coarse sample may lie from a pixel for
-    the pixel to take the interpolated term. Each box's centre may move by at most
-    ``AGREE`` times its own half-size: the depth and the push by ``AGREE`` times the
-    smallest half-size, the normal by ``AGREE / sqrt(3)`` radians (a box's centre is at most
-    ``sqrt(3)`` half-sizes off the start point: ``h |n|_1``)."""
-    half = min(NESTED) * float(radius_mm)
-    return np.array([AGREE * half, math.cos(AGREE / math.sqrt(3.0)), AGREE * half])
-
-
 def volume_term(
     depth: np.ndarray,
     mask: np.ndarray,
@@ -701,19 +605,12 @@ def volume_term(
     geometry: ViewGeometry,
     source: VolumeSource,
     radius_mm: float,
-    step: int | None = None,
 ) -> np.ndarray:
-    """``vom-volume``'s term: the estimated occlusion in [0, 1] of each masked pixel.
-
-    ``step``: pixels between the coarse samples (None: ``pixel_step``; 1: every pixel
-    exact). Between them the term is interpolated where the samples agree with the pixel
-    (``agreement_bounds``), else exact: on silhouettes, creases and depth steps."""
+    """``vom-volume``'s term: the estimated occlusion in [0, 1] of each masked pixel."""
     if geometry.to_world is None:
         raise ValueError("vom-volume needs the view geometry of the volume and camera")
+    out = np.empty(depth.shape, dtype=np.float64)
     radius = float(radius_mm)
-    step = pixel_step(geometry, radius) if step is None else int(step)
-    if step < 1:
-        raise ValueError(f"vom-volume's pixel step must be at least 1, got {step}")
     boxes = source.field(radius)
     march = source.march_field()
 
@@ -725,42 +622,15 @@ def volume_term(
         return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
 
     steps, tolerance, max_push, sigma_out = march_settings(source.volume)
-    depth = np.ascontiguousarray(depth, dtype=np.float32)
-    mask = np.ascontiguousarray(mask, dtype=np.bool_)
-    normal = np.ascontiguousarray(normal, dtype=np.float32)
-    height, width = depth.shape
-    out = np.zeros(height * width, dtype=np.float64)
-    push = np.zeros(height * width, dtype=np.float32)
-    fell = np.zeros(height * width, dtype=np.uint8)
     args = (
-        depth, normal, geometry.xs, geometry.ys,
+        np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
+        np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
         np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march),
         march.distance(sigma_out), *march.sigma.shape, DIST_UNIT_MM,
         *view_to(boxes), boxes.block_mm, boxes.filtered(radius), *boxes.sigma.shape,
         np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
-        radius,
+        radius, out,
     )  # fmt: skip
-
-    def exact(pixels: np.ndarray) -> None:
-        pixels = pixels.astype(np.int64)
-        split(pixels.size, lambda i0, i1: _term_kernel(*args, pixels, out, push, fell, i0, i1))
-
-    if step == 1:
-        exact(np.flatnonzero(mask))
-        _DEBUG.update(push1=push.copy(), fell1=fell.copy())
-        return out.reshape(height, width)
-    coarse = np.zeros_like(mask)
-    coarse[::step, ::step] = mask[::step, ::step]
-    exact(np.flatnonzero(coarse))
-    need = np.zeros(height * width, dtype=np.uint8)
-    bounds = agreement_bounds(radius)
-
-    def between(r0: int, r1: int) -> None:
-        _upsample_kernel(depth, mask, normal, geometry.extent_mm, step, out, push, fell, bounds,
-                         need, r0, r1)  # fmt: skip
-
-    split(height, between)
-    _DEBUG.update(need=need.copy(), push=push.copy(), fell=fell.copy())
-    exact(np.flatnonzero(need))
-    return out.reshape(height, width)
+    split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
+    return out
