@@ -12,6 +12,10 @@ one compiles the ray caster (numba compiles one function at a time per process),
 :func:`wait_ahead` waits for it before the effects run: the first picture costs about the
 longer of the two compiles instead of their sum. A marker in vomkit's cache folder, keyed by
 the kernels' source, numba's version and the cache location, says they are compiled.
+``vom-volume``'s box filters and term kernel (``vomkit.occlusion.volume_field``) compile the
+same way, once the command line knows the operator: in a second process while this one
+loads the scan, casts the rays and compiles the operator's other kernels (its extinction
+field and distance table, whose argument types follow the scan's).
 """
 
 from __future__ import annotations
@@ -29,16 +33,16 @@ GROUPS = {
     "vomkit.raycast": ("the ray caster", 6),
     "vomkit.vom": ("the VOM effects", 9),
     "vomkit.occlusion": ("the occlusion operator", 12),
+    "vomkit.occlusion.volume_field": ("vom-volume's tables and term", 5),
     "vomkit.study": ("the ground-truth renderer", 5),
 }
 
 
 def _group(dispatcher) -> str | None:
+    """The group of ``dispatcher``'s module: the longest prefix in ``GROUPS`` that holds it."""
     module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
-    for prefix in GROUPS:
-        if module == prefix or module.startswith(prefix + "."):
-            return prefix
-    return None
+    found = [p for p in GROUPS if module == p or module.startswith(p + ".")]
+    return max(found, key=len) if found else None
 
 
 def notice(group: str) -> str:
@@ -47,7 +51,8 @@ def notice(group: str) -> str:
     return f"compiling {what} for first use (once per machine and voxel type): about {seconds} s"
 
 
-_SAYERS: list[Callable[[str], None]] = []  # the open compile_notices blocks, innermost last
+# The open compile_notices blocks, innermost last: what each says with, what it announced.
+_SAYERS: list[tuple[Callable[[str], None], set[str]]] = []
 
 
 @contextmanager
@@ -72,16 +77,22 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
 
     listener = _Listener()
     event.register("numba:compile", listener)
-    _SAYERS.append(say)
+    entry = (say, announced)
+    _SAYERS.append(entry)
     try:
         yield announced
     finally:
-        _SAYERS.remove(say)
+        _SAYERS.remove(entry)
         event.unregister("numba:compile", listener)
 
 
 #: The groups a second process can compile ahead, with the code it runs.
-_AHEAD_CODE = {"vomkit.vom": "from vomkit.vom.numba_backend import compile_now; compile_now()"}
+_AHEAD_CODE = {
+    "vomkit.vom": "from vomkit.vom.numba_backend import compile_now; compile_now()",
+    "vomkit.occlusion.volume_field": (
+        "from vomkit.occlusion.volume_field import compile_now; compile_now()"
+    ),
+}
 _AHEAD: dict[str, subprocess.Popen] = {}
 _MARKED: set[str] = set()
 
@@ -95,7 +106,8 @@ def _marker(group: str) -> Path | None:
     import numba
 
     here = Path(__file__).resolve().parent
-    sources = sorted((here / group.split(".", 1)[1]).glob("*.py"))
+    part = here.joinpath(*group.split(".")[1:])  # a package's folder, or a module's file
+    sources = sorted(part.glob("*.py")) if part.is_dir() else [part.with_suffix(".py")]
     digest = source_digest(
         numba.__version__, os.environ.get("NUMBA_CACHE_DIR", ""), str(here),
         *(p.read_bytes() for p in sources),
@@ -133,7 +145,9 @@ def compile_ahead(group: str, say: Callable[[str], None] | None = None) -> bool:
         [sys.executable, "-c", _AHEAD_CODE[group]],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
-    say = say or (_SAYERS[-1] if _SAYERS else None)
+    if say is None and _SAYERS:
+        say, announced = _SAYERS[-1]
+        announced.add(group)  # this process's own compiles of the group say nothing more
     if say is not None:
         say(notice(group) + ", in a second process")
     return True

@@ -227,9 +227,13 @@ def render_frame(args):
     from ..render import render
 
     backend = check_backend(args.backend)
+    base = base_scene(args)
     if backend == "cpu":
         compile_ahead("vomkit.vom")  # the effects compile beside the ray caster
-    volume, path, labels = load_volume(args, base_scene(args))
+        operator = getattr(args, "occlusion", None) or base.vicinity.operator
+        if operator == "vom-volume":
+            compile_ahead("vomkit.occlusion.volume_field")  # beside the load and the cast
+    volume, path, labels = load_volume(args, base)
     scene = scene_from_args(args, volume, path, labels)
     warn_empty_crop(volume, scene)
     frame = render(volume, scene, backend=backend)

@@ -66,6 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .. import jit
 from ..camera import ViewGeometry
 from ..crop import crop_arrays
 from ..pool import split
@@ -243,16 +244,14 @@ def _distance_x(g, w2, r0, r1):
 
 
 @njit(cache=True, nogil=True)
-def _distance_axis(g, axis, w2, r0, r1):
+def _distance_axis(g, axis, w2, r0, r1, buf, out, v, z):
     """``g`` (squared distances, z y x) transformed along ``axis`` (1: y, 0: z) in place, for
     the planes whose other outer index (z for y, y for z) is in r0..r1-1: each plane copied
-    transposed into a buffer that stays in cache, so every read of ``g`` runs along x."""
+    transposed into ``buf`` ((x, n) float64, n = g.shape[axis]), which stays in cache, so every
+    read of ``g`` runs along x. ``out``, ``v``, ``z``: (n,) float64, (n,) int64, (n + 1,) float64
+    scratch (given: an allocation in the kernel costs compile time)."""
     nz, ny, nx = g.shape
     n = g.shape[axis]
-    buf = np.empty((nx, n))
-    out = np.empty(n)
-    v = np.empty(n, np.int64)
-    z = np.empty(n + 1)
     for o in range(r0, r1):
         for t in range(n):
             for m in range(nx):
@@ -280,7 +279,10 @@ def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.nda
         rows = g.shape[1] if axis == 0 else g.shape[0]
 
         def along(r0: int, r1: int, axis=axis, w2=float(mm) ** 2) -> None:
-            _distance_axis(g, axis, w2, r0, r1)
+            n = g.shape[axis]
+            scratch = (np.empty((g.shape[2], n)), np.empty(n), np.empty(n, np.int64),
+                       np.empty(n + 1))  # fmt: skip
+            _distance_axis(g, axis, w2, r0, r1, *scratch)
 
         split(rows, along)
     return np.sqrt(g, out=g)
@@ -412,17 +414,20 @@ def _ends(t, half, n):
 
 
 @njit(cache=True, nogil=True)
-def _box_axis(src, dst, axis, half):
+def _box_axis(src, dst, axis, half, cum):
     """``dst``: the mean of ``src`` over ``[u - half, u + half]`` along ``axis`` around every
-    cell centre ``u``, outside counting as 0: running sums (float64) read at fractional
-    positions. The loops run over whole rows of x, so every inner loop is contiguous."""
+    cell centre ``u``, outside counting as 0: running sums (float64, in ``cum``: (n + 1, nx)
+    along z or y, (1, nx + 1) along x; given, as an allocation in the kernel costs compile
+    time) read at fractional positions. The loops run over whole rows of x, so every inner
+    loop is contiguous."""
     nz, ny, nx = src.shape
     width = max(2.0 * half, 1e-9)
     if axis == 0 or axis == 1:
         outer = ny if axis == 0 else nz
         n = nz if axis == 0 else ny
         for o in range(outer):
-            cum = np.zeros((n + 1, nx))
+            for i in range(nx):
+                cum[0, i] = 0.0
             for t in range(n):
                 for i in range(nx):
                     v = src[t, o, i] if axis == 0 else src[o, t, i]
@@ -437,15 +442,16 @@ def _box_axis(src, dst, axis, half):
                     else:
                         dst[o, t, i] = (s_hi - s_lo) / width
     else:
+        row = cum[0]
+        row[0] = 0.0
         for k in range(nz):
-            cum = np.zeros(nx + 1)
             for j in range(ny):
                 for i in range(nx):
-                    cum[i + 1] = cum[i] + src[k, j, i]
+                    row[i + 1] = row[i] + src[k, j, i]
                 for t in range(nx):
                     a, fa, b, fb = _ends(t, half, nx)
-                    s_lo = cum[a] + (cum[a + 1] - cum[a]) * fa
-                    s_hi = cum[b] + (cum[b + 1] - cum[b]) * fb
+                    s_lo = row[a] + (row[a + 1] - row[a]) * fa
+                    s_hi = row[b] + (row[b + 1] - row[b]) * fb
                     dst[k, j, t] = (s_hi - s_lo) / width
 
 
@@ -455,8 +461,10 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     summed-area table read at fractional corners). float32."""
     a = np.ascontiguousarray(sigma, dtype=np.float32)
     b = np.empty_like(a)
+    nz, ny, nx = a.shape
     for axis, half in zip((2, 1, 0), half_xyz, strict=True):
-        _box_axis(a, b, axis, float(half))
+        cum = np.empty((1, nx + 1) if axis == 2 else ((nz if axis == 0 else ny) + 1, nx))
+        _box_axis(a, b, axis, float(half), cum)
         a, b = (b, a) if a is not sigma else (b, np.empty_like(a))
     return a
 
@@ -622,15 +630,51 @@ def volume_term(
         return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
 
     steps, tolerance, max_push, sigma_out = march_settings(source.volume)
+    dist = march.distance(sigma_out)
+    grids = boxes.filtered(radius)
+    jit.wait_ahead(AHEAD)  # a second process may be compiling the term kernel
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
         np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march),
-        march.distance(sigma_out), *march.sigma.shape, DIST_UNIT_MM,
-        *view_to(boxes), boxes.block_mm, boxes.filtered(radius), *boxes.sigma.shape,
+        dist, *march.sigma.shape, DIST_UNIT_MM,
+        *view_to(boxes), boxes.block_mm, grids, *boxes.sigma.shape,
         np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
         radius, out,
     )  # fmt: skip
     split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
+    jit.mark_compiled(AHEAD)
     return out
+
+
+#: The kernel group whose per-frame kernel (``_term_kernel``) a second process compiles while
+#: this one loads, casts and compiles the tables' kernels (``vomkit.jit.compile_ahead``).
+AHEAD = "vomkit.occlusion.volume_field"
+
+
+def compile_now() -> None:
+    """Compile (or load from numba's cache) the term kernel, and only that: a tiny frame
+    whose tables are made here without the kernels that build them (the first frame of a
+    process compiles those itself meanwhile). Its argument types are those of every frame."""
+    from ..camera import Camera, view_geometry
+    from ..transfer import TransferFunction
+    from ..volume import volume_from_array
+
+    volume = volume_from_array(np.zeros((4, 4, 4), np.int16))
+    tf = TransferFunction(color_points=[(0, 1, 1, 1), (1, 1, 1, 1)],
+                          opacity_points=[(0, 0), (1, 1)])  # fmt: skip
+    source = VolumeSource(volume, tf)
+    radius = 10.0
+    sigma = np.zeros((6, 6, 6), np.float32)
+    w2b = np.concatenate([np.eye(3), np.ones((3, 1))], axis=1)
+    field = ExtinctionField(sigma, (1, 1, 1), w2b, np.ones(3))
+    field._distance[march_settings(volume)[3]] = np.zeros((1, 2, 2, 2, BRICK**3), np.uint8)
+    field._filtered[round(radius, 6)] = np.zeros((len(NESTED), 2, 2, 2, BRICK**3), np.float32)
+    for block in {field_block(volume, radius), field_block(volume, 0.0)}:
+        source._fields[block] = field
+    geometry = view_geometry(volume, Camera(), (4, 4))
+    depth = np.full((4, 4), 0.5, np.float32)
+    normal = np.zeros((4, 4, 3), np.float32)
+    normal[..., 2] = -1.0
+    volume_term(depth, depth < 1.0, normal, geometry, source, radius)
