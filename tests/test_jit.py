@@ -79,3 +79,52 @@ def test_ahead_of_time_compile_is_skipped_without_a_cache_folder_or_when_marked(
     jit.mark_compiled("vomkit.vom")
     assert jit.compiled("vomkit.vom") and jit.compile_ahead("vomkit.vom") is False
     jit.wait_ahead("vomkit.vom")  # nothing running: returns at once
+
+
+def test_a_module_group_wins_over_its_package_and_has_its_own_marker(tmp_path, monkeypatch):
+    class Fake:
+        def __init__(self, module):
+            self.py_func = type("F", (), {"__module__": module})
+
+    group = "vomkit.occlusion.volume_field"
+    assert jit._group(Fake(group)) == group
+    assert jit._group(Fake("vomkit.occlusion.screen_space")) == "vomkit.occlusion"
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", str(tmp_path))
+    assert jit._marker(group) != jit._marker("vomkit.occlusion")
+    assert jit._marker(group).parent == tmp_path and group in jit._marker(group).name
+
+
+def test_an_ahead_compile_is_said_once_in_the_open_notices(tmp_path, monkeypatch):
+    group = "vomkit.occlusion.volume_field"
+    started = []
+
+    class Proc:
+        def __init__(self, cmd, **kw):
+            started.append(cmd)
+
+        def wait(self, timeout=None):
+            return 0
+
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(jit, "_MARKED", set())
+    monkeypatch.setattr(jit.subprocess, "Popen", Proc)
+    said = []
+    with jit.compile_notices(said.append) as announced:
+        assert jit.compile_ahead(group) is True and jit.compile_ahead(group) is False
+    jit.wait_ahead(group)
+    assert group not in jit._AHEAD
+    assert said == [jit.notice(group) + ", in a second process"] and group in announced
+    assert len(started) == 1 and "vomkit.occlusion.volume_field import compile_now" in started[0][-1]
+
+
+def test_the_cli_starts_vom_volumes_compile_only_for_that_operator(tmp_path, monkeypatch):
+    from vomkit.cli import main
+
+    asked = []
+    monkeypatch.setattr(jit, "compile_ahead", lambda group, say=None: asked.append(group))
+    args = ["render", "--sample", "phantom", "--size", "16x16", "-q"]
+    assert main([*args, "--occlusion", "vom-volume", "-o", str(tmp_path / "a.png")]) == 0
+    assert asked == ["vomkit.vom", "vomkit.occlusion.volume_field"]
+    asked.clear()
+    assert main([*args, "--occlusion", "hbao", "-o", str(tmp_path / "b.png")]) == 0
+    assert asked == ["vomkit.vom"]

@@ -414,3 +414,16 @@ def test_cli_render_and_figure_with_vom_volume(tmp_path):
     assert main(["figure", "--sample", "phantom", "--size", "32x32", "--occlusion", "vom-volume",
                  "-o", str(fig), "-q"]) == 0  # fmt: skip
     assert out.stat().st_size > 0 and fig.stat().st_size > 0
+
+
+def test_the_ahead_compile_makes_the_term_kernel_of_every_frame():
+    # compile_now (run by a second process on a cold cache) must compile the one signature a
+    # real frame uses, or the first frame would compile the kernel again.
+    from vomkit.occlusion import volume_field
+
+    volume_field.compile_now()
+    vol, _ = _sphere(24, 8.0)
+    for projection in ("orthographic", "perspective"):
+        term, *_ = _term(vol, TF, Camera(projection=projection), (12, 12), 10.0)
+        assert term.max() > 0
+    assert len(volume_field._term_kernel.signatures) == 1

@@ -222,37 +222,24 @@ def _distance_line(f, w2, v, z, out):
 
 
 @njit(cache=True, nogil=True)
-def _distance_x(g, w2, r0, r1):
-    """``g`` (0 on outside cells, ``inf`` elsewhere; z y x) becomes the squared distance to
-    the nearest outside cell of the same row of x (cells ``sqrt(w2)`` mm apart), for the z
-    slices r0..r1-1: two sweeps."""
-    nz, ny, nx = g.shape
-    for k in range(r0, r1):
-        for j in range(ny):
-            last = -1
-            for i in range(nx):
-                if g[k, j, i] == 0.0:
-                    last = i
-                elif last >= 0:
-                    g[k, j, i] = w2 * (i - last) * (i - last)
-            last = -1
-            for i in range(nx - 1, -1, -1):
-                if g[k, j, i] == 0.0:
-                    last = i
-                elif last >= 0:
-                    g[k, j, i] = min(g[k, j, i], w2 * (last - i) * (last - i))
-
-
-@njit(cache=True, nogil=True)
 def _distance_axis(g, axis, w2, r0, r1, buf, out, v, z):
-    """``g`` (squared distances, z y x) transformed along ``axis`` (1: y, 0: z) in place, for
-    the planes whose other outer index (z for y, y for z) is in r0..r1-1: each plane copied
-    transposed into ``buf`` ((x, n) float64, n = g.shape[axis]), which stays in cache, so every
-    read of ``g`` runs along x. ``out``, ``v``, ``z``: (n,) float64, (n,) int64, (n + 1,) float64
-    scratch (given: an allocation in the kernel costs compile time)."""
+    """``g`` (squared distances, z y x) transformed along ``axis`` (2: x, 1: y, 0: z) in
+    place, for the planes whose outer index (z for x and y, y for z) is in r0..r1-1: rows of
+    x one at a time, planes for y and z copied transposed into ``buf`` ((x, n) float64, n =
+    g.shape[axis]; (1, n) for x), which stays in cache, so every read of ``g`` runs along x.
+    ``out``, ``v``, ``z``: (n,) float64, (n,) int64, (n + 1,) float64 scratch (given: an
+    allocation in the kernel costs compile time)."""
     nz, ny, nx = g.shape
     n = g.shape[axis]
     for o in range(r0, r1):
+        if axis == 2:
+            for j in range(ny):
+                for t in range(n):
+                    buf[0, t] = g[o, j, t]
+                _distance_line(buf[0], w2, v, z, out)
+                for t in range(n):
+                    g[o, j, t] = out[t]
+            continue
         for t in range(n):
             for m in range(nx):
                 buf[m, t] = g[o, t, m] if axis == 1 else g[t, o, m]
@@ -271,17 +258,16 @@ def _distance_axis(g, axis, w2, r0, r1, buf, out, v, z):
 def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.ndarray:
     """(z, y, x) float32: the Euclidean distance (mm; cells ``block_mm`` x y z apart) from
     every cell centre of ``sigma`` to the nearest one whose extinction is below
-    ``sigma_out`` (0 there; ``inf`` where there is none): the distance along x by two sweeps,
-    then along y and z the exact 1-D transform of the squared distances."""
+    ``sigma_out`` (0 there; ``inf`` where there is none): the exact 1-D transform of the
+    squared distances along x, y and z in turn (one kernel for the three)."""
     g = np.where(np.asarray(sigma) < sigma_out, 0.0, np.inf).astype(np.float32)
-    split(g.shape[0], lambda r0, r1: _distance_x(g, float(block_mm[0]) ** 2, r0, r1))
-    for axis, mm in ((1, block_mm[1]), (0, block_mm[2])):
+    for axis, mm in ((2, block_mm[0]), (1, block_mm[1]), (0, block_mm[2])):
         rows = g.shape[1] if axis == 0 else g.shape[0]
 
         def along(r0: int, r1: int, axis=axis, w2=float(mm) ** 2) -> None:
             n = g.shape[axis]
-            scratch = (np.empty((g.shape[2], n)), np.empty(n), np.empty(n, np.int64),
-                       np.empty(n + 1))  # fmt: skip
+            scratch = (np.empty((1 if axis == 2 else g.shape[2], n)), np.empty(n),
+                       np.empty(n, np.int64), np.empty(n + 1))  # fmt: skip
             _distance_axis(g, axis, w2, r0, r1, *scratch)
 
         split(rows, along)
@@ -562,22 +548,24 @@ def _term_kernel(
             ny_ = normal[row, col, 1]
             nz_ = normal[row, col, 2]
             # a. leave the material along the normal, else towards the viewer (distance field).
+            # One loop for both directions: the trace is inlined once (half the compile).
             px, py, pz = _apply(march_view, vx, vy, z)
-            ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
-            t = _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push)
-            if t < 0.0:
+            t = -1.0
+            for attempt in range(2):
+                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+                t = _leave(
+                    dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
+                )
+                if t >= 0.0 or attempt == 1:
+                    break
                 if perspective:  # the ray's direction: from the eye (view origin) to p
                     wx, wy, wz = _turn(view_to_world, vx, vy, z)
                 else:
                     wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
                 wl = math.sqrt(wx * wx + wy * wy + wz * wz)
                 nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
-                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
-                t = _leave(
-                    dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
-                )
-                if t < 0.0:
-                    t = max_push
+            if t < 0.0:
+                t = max_push
             # b. the nested boxes (box field), each touching the plane through q from in front.
             qx, qy, qz = _apply(box_view, vx, vy, z)
             ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
