@@ -114,7 +114,7 @@ def test_an_ahead_compile_is_said_once_in_the_open_notices(tmp_path, monkeypatch
     jit.wait_ahead(group)
     assert group not in jit._AHEAD
     assert said == [jit.notice(group) + ", in a second process"] and group in announced
-    assert len(started) == 1 and "vomkit.occlusion.volume_field import compile_now" in started[0][-1]
+    assert len(started) == 1 and "volume_field import compile_now" in started[0][-1]
 
 
 def test_the_cli_starts_vom_volumes_compile_only_for_that_operator(tmp_path, monkeypatch):

@@ -427,3 +427,21 @@ def test_the_ahead_compile_makes_the_term_kernel_of_every_frame():
         term, *_ = _term(vol, TF, Camera(projection=projection), (12, 12), 10.0)
         assert term.max() > 0
     assert len(volume_field._term_kernel.signatures) == 1
+
+
+def test_the_ahead_compile_compiles_the_term_kernel_alone(tmp_path):
+    # The second process must not compile the tables' kernels: this process compiles those
+    # meanwhile, and two processes adding to one kernel's cache index overwrite each other.
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from vomkit.occlusion import volume_field as v; v.compile_now(); "
+        "print(sorted(n for n, f in vars(v).items() if getattr(f, 'signatures', None)))"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["['_term_kernel']"]

@@ -16,8 +16,8 @@ summed-area table), at a fixed number of lookups a pixel:
    the finest field within ``MAX_BLOCKS`` (the one the way out reads), the Euclidean
    distance in mm from every block centre to the nearest block whose extinction is below
    that of ``OUT_OF_MATERIAL`` opacity per voxel (the padding, outside the volume, counts as
-   outside): three separable passes of the exact 1-D squared distance transform
-   (Felzenszwalb and Huttenlocher). Kept as uint8 in ``DIST_UNIT_MM``.
+   outside): three separable passes (one kernel) of the exact 1-D squared distance
+   transform (Felzenszwalb and Huttenlocher). Kept as uint8 in ``DIST_UNIT_MM``.
 3. **Box filters** (once per radius ``R``): the mean of ``sigma`` over cubes of half-size
    ``h_i = NESTED[i] * R`` around every block centre (separable running sums with fractional
    ends: a 3-D summed-area table read at fractional corners). Their cost does not depend on
@@ -50,6 +50,11 @@ summed-area table), at a fixed number of lookups a pixel:
 
    The way out costs at most ``2 TRACE_STEPS`` trilinear lookups (two on an opaque surface),
    the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
+
+Compiling (once per machine): the tables' kernels take the scan's types; the term kernel
+takes one set of types whatever the scan, so the command line compiles it in a second
+process while it loads and casts (``compile_now``, ``vomkit.jit.compile_ahead`` with
+``AHEAD``), and ``volume_term`` waits for that before the term.
 
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
 ground truth over the benchmark scans): three nested boxes of half-sizes
