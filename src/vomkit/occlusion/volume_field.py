@@ -392,27 +392,29 @@ class VolumeSource:
         return found
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _ends(t, half, n):
-    """The box [t - half, t + half] around cell centre t, as running-sum positions (cell i
-    spans [i - 0.5, i + 0.5], so its left edge is position i), clamped to [0, n]: each end's
-    cell and fraction."""
-    lo = min(max(t - half + 0.5, 0.0), float(n))
-    hi = min(max(t + half + 0.5, 0.0), float(n))
-    a = min(int(lo), n - 1)
-    b = min(int(hi), n - 1)
-    return a, lo - a, b, hi - b
+def _ends(n: int, half: float) -> tuple[np.ndarray, ...]:
+    """For every cell centre t of n, the box [t - half, t + half] as running-sum positions
+    (cell i spans [i - 0.5, i + 0.5], so its left edge is position i), clamped to [0, n]:
+    each end's cell (int64) and fraction (float64), computed here rather than in the kernel
+    (each inlined call there costs compile time)."""
+    t = np.arange(n, dtype=np.float64)
+    ends = []
+    for pos in (t - half + 0.5, t + half + 0.5):
+        pos = np.minimum(np.maximum(pos, 0.0), float(n))
+        cell = np.minimum(pos.astype(np.int64), n - 1)
+        ends += [cell, pos - cell]
+    return tuple(ends)
 
 
 @njit(cache=True, nogil=True)
-def _box_axis(src, dst, axis, half, cum):
-    """``dst``: the mean of ``src`` over ``[u - half, u + half]`` along ``axis`` around every
-    cell centre ``u``, outside counting as 0: running sums (float64, in ``cum``: (n + 1, nx)
-    along z or y, (1, nx + 1) along x; given, as an allocation in the kernel costs compile
-    time) read at fractional positions. The loops run over whole rows of x, so every inner
-    loop is contiguous."""
+def _box_axis(src, dst, axis, width, cum, a, fa, b, fb):
+    """``dst``: the mean of ``src`` over a box of ``width`` cells along ``axis`` around every
+    cell centre, outside counting as 0: running sums (float64, in ``cum``: (n + 1, nx) along
+    z or y, (1, nx + 1) along x; given, as an allocation in the kernel costs compile time)
+    read at fractional positions, the box's ends at cell ``a[t]`` + ``fa[t]`` and ``b[t]`` +
+    ``fb[t]`` (``_ends``). The loops run over whole rows of x, so every inner loop is
+    contiguous."""
     nz, ny, nx = src.shape
-    width = max(2.0 * half, 1e-9)
     if axis == 0 or axis == 1:
         outer = ny if axis == 0 else nz
         n = nz if axis == 0 else ny
@@ -424,10 +426,10 @@ def _box_axis(src, dst, axis, half, cum):
                     v = src[t, o, i] if axis == 0 else src[o, t, i]
                     cum[t + 1, i] = cum[t, i] + v
             for t in range(n):
-                a, fa, b, fb = _ends(t, half, n)
+                lo, flo, hi, fhi = a[t], fa[t], b[t], fb[t]
                 for i in range(nx):
-                    s_lo = cum[a, i] + (cum[a + 1, i] - cum[a, i]) * fa
-                    s_hi = cum[b, i] + (cum[b + 1, i] - cum[b, i]) * fb
+                    s_lo = cum[lo, i] + (cum[lo + 1, i] - cum[lo, i]) * flo
+                    s_hi = cum[hi, i] + (cum[hi + 1, i] - cum[hi, i]) * fhi
                     if axis == 0:
                         dst[t, o, i] = (s_hi - s_lo) / width
                     else:
@@ -440,9 +442,8 @@ def _box_axis(src, dst, axis, half, cum):
                 for i in range(nx):
                     row[i + 1] = row[i] + src[k, j, i]
                 for t in range(nx):
-                    a, fa, b, fb = _ends(t, half, nx)
-                    s_lo = row[a] + (row[a + 1] - row[a]) * fa
-                    s_hi = row[b] + (row[b + 1] - row[b]) * fb
+                    s_lo = row[a[t]] + (row[a[t] + 1] - row[a[t]]) * fa[t]
+                    s_hi = row[b[t]] + (row[b[t] + 1] - row[b[t]]) * fb[t]
                     dst[k, j, t] = (s_hi - s_lo) / width
 
 
@@ -454,8 +455,10 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     b = np.empty_like(a)
     nz, ny, nx = a.shape
     for axis, half in zip((2, 1, 0), half_xyz, strict=True):
-        cum = np.empty((1, nx + 1) if axis == 2 else ((nz if axis == 0 else ny) + 1, nx))
-        _box_axis(a, b, axis, float(half), cum)
+        n = a.shape[axis]
+        cum = np.empty((1, nx + 1) if axis == 2 else (n + 1, nx))
+        width = max(2.0 * float(half), 1e-9)
+        _box_axis(a, b, axis, width, cum, *_ends(n, float(half)))
         a, b = (b, a) if a is not sigma else (b, np.empty_like(a))
     return a
 
@@ -517,20 +520,6 @@ def _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max
     return -1.0
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _apply(m, x, y, z):
-    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
-            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
-            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3])  # fmt: skip
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _turn(m, x, y, z):
-    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
-            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
-            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z)  # fmt: skip
-
-
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
     depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
@@ -553,27 +542,43 @@ def _term_kernel(
             ny_ = normal[row, col, 1]
             nz_ = normal[row, col, 2]
             # a. leave the material along the normal, else towards the viewer (distance field).
-            # One loop for both directions: the trace is inlined once (half the compile).
-            px, py, pz = _apply(march_view, vx, vy, z)
+            # The 3x4 maps written out, and one loop for both directions (the trace inlined
+            # once): each inlined call costs numba's typing and lowering again (compile time).
+            m = march_view
+            px = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
+            py = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
+            pz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
+            m = march_dir
             t = -1.0
             for attempt in range(2):
-                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+                ex = m[0, 0] * nx_ + m[0, 1] * ny_ + m[0, 2] * nz_
+                ey = m[1, 0] * nx_ + m[1, 1] * ny_ + m[1, 2] * nz_
+                ez = m[2, 0] * nx_ + m[2, 1] * ny_ + m[2, 2] * nz_
                 t = _leave(
                     dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
                 )
                 if t >= 0.0 or attempt == 1:
                     break
+                w = view_to_world
                 if perspective:  # the ray's direction: from the eye (view origin) to p
-                    wx, wy, wz = _turn(view_to_world, vx, vy, z)
+                    wx = w[0, 0] * vx + w[0, 1] * vy + w[0, 2] * z
+                    wy = w[1, 0] * vx + w[1, 1] * vy + w[1, 2] * z
+                    wz = w[2, 0] * vx + w[2, 1] * vy + w[2, 2] * z
                 else:
-                    wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
+                    wx, wy, wz = w[0, 2], w[1, 2], w[2, 2]
                 wl = math.sqrt(wx * wx + wy * wy + wz * wz)
                 nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
             if t < 0.0:
                 t = max_push
             # b. the nested boxes (box field), each touching the plane through q from in front.
-            qx, qy, qz = _apply(box_view, vx, vy, z)
-            ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
+            m = box_view
+            qx = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
+            qy = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
+            qz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
+            m = box_dir
+            ex = m[0, 0] * nx_ + m[0, 1] * ny_ + m[0, 2] * nz_
+            ey = m[1, 0] * nx_ + m[1, 1] * ny_ + m[1, 2] * nz_
+            ez = m[2, 0] * nx_ + m[2, 1] * ny_ + m[2, 2] * nz_
             qx += t * ex
             qy += t * ey
             qz += t * ez
