@@ -530,6 +530,8 @@ def _term_kernel(
 ):  # fmt: skip
     height, width = depth.shape
     n_boxes = grids.shape[0]
+    # Short names, bound once (an array assigned inside the loop costs a reference count).
+    mv, md, vw, bv, bd = march_view, march_dir, view_to_world, box_view, box_dir
     for row in range(r0, r1):  # rows r0..r1-1 of the image
         for col in range(width):
             if not mask[row, col]:
@@ -545,41 +547,36 @@ def _term_kernel(
             # a. leave the material along the normal, else towards the viewer (distance field).
             # The 3x4 maps written out, and one loop for both directions (the trace inlined
             # once): each inlined call costs numba's typing and lowering again (compile time).
-            m = march_view
-            px = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
-            py = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
-            pz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
-            m = march_dir
+            px = mv[0, 0] * vx + mv[0, 1] * vy + mv[0, 2] * z + mv[0, 3]
+            py = mv[1, 0] * vx + mv[1, 1] * vy + mv[1, 2] * z + mv[1, 3]
+            pz = mv[2, 0] * vx + mv[2, 1] * vy + mv[2, 2] * z + mv[2, 3]
             t = -1.0
             for attempt in range(2):
-                ex = m[0, 0] * nx_ + m[0, 1] * ny_ + m[0, 2] * nz_
-                ey = m[1, 0] * nx_ + m[1, 1] * ny_ + m[1, 2] * nz_
-                ez = m[2, 0] * nx_ + m[2, 1] * ny_ + m[2, 2] * nz_
+                ex = md[0, 0] * nx_ + md[0, 1] * ny_ + md[0, 2] * nz_
+                ey = md[1, 0] * nx_ + md[1, 1] * ny_ + md[1, 2] * nz_
+                ez = md[2, 0] * nx_ + md[2, 1] * ny_ + md[2, 2] * nz_
                 t = _leave(
                     dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
                 )
                 if t >= 0.0 or attempt == 1:
                     break
-                w = view_to_world
                 if perspective:  # the ray's direction: from the eye (view origin) to p
-                    wx = w[0, 0] * vx + w[0, 1] * vy + w[0, 2] * z
-                    wy = w[1, 0] * vx + w[1, 1] * vy + w[1, 2] * z
-                    wz = w[2, 0] * vx + w[2, 1] * vy + w[2, 2] * z
+                    wx = vw[0, 0] * vx + vw[0, 1] * vy + vw[0, 2] * z
+                    wy = vw[1, 0] * vx + vw[1, 1] * vy + vw[1, 2] * z
+                    wz = vw[2, 0] * vx + vw[2, 1] * vy + vw[2, 2] * z
                 else:
-                    wx, wy, wz = w[0, 2], w[1, 2], w[2, 2]
+                    wx, wy, wz = vw[0, 2], vw[1, 2], vw[2, 2]
                 wl = math.sqrt(wx * wx + wy * wy + wz * wz)
                 nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
             if t < 0.0:
                 t = max_push
             # b. the nested boxes (box field), each touching the plane through q from in front.
-            m = box_view
-            qx = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * z + m[0, 3]
-            qy = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * z + m[1, 3]
-            qz = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * z + m[2, 3]
-            m = box_dir
-            ex = m[0, 0] * nx_ + m[0, 1] * ny_ + m[0, 2] * nz_
-            ey = m[1, 0] * nx_ + m[1, 1] * ny_ + m[1, 2] * nz_
-            ez = m[2, 0] * nx_ + m[2, 1] * ny_ + m[2, 2] * nz_
+            qx = bv[0, 0] * vx + bv[0, 1] * vy + bv[0, 2] * z + bv[0, 3]
+            qy = bv[1, 0] * vx + bv[1, 1] * vy + bv[1, 2] * z + bv[1, 3]
+            qz = bv[2, 0] * vx + bv[2, 1] * vy + bv[2, 2] * z + bv[2, 3]
+            ex = bd[0, 0] * nx_ + bd[0, 1] * ny_ + bd[0, 2] * nz_
+            ey = bd[1, 0] * nx_ + bd[1, 1] * ny_ + bd[1, 2] * nz_
+            ez = bd[2, 0] * nx_ + bd[2, 1] * ny_ + bd[2, 2] * nz_
             qx += t * ex
             qy += t * ey
             qz += t * ez
