@@ -416,7 +416,7 @@ def test_cli_render_and_figure_with_vom_volume(tmp_path):
     assert out.stat().st_size > 0 and fig.stat().st_size > 0
 
 
-def test_the_ahead_compile_makes_the_kernels_of_every_frame():
+def test_the_ahead_compile_makes_the_term_kernel_of_every_frame():
     # compile_now (run by a second process on a cold cache) must compile the one signature a
     # real frame uses, or the first frame would compile the kernel again.
     from vomkit.occlusion import volume_field
@@ -427,13 +427,11 @@ def test_the_ahead_compile_makes_the_kernels_of_every_frame():
         term, *_ = _term(vol, TF, Camera(projection=projection), (12, 12), 10.0)
         assert term.max() > 0
     assert len(volume_field._term_kernel.signatures) == 1
-    assert len(volume_field._box_axis.signatures) == 1
 
 
-def test_the_ahead_compile_compiles_the_box_pass_and_the_term_kernel_alone(tmp_path):
-    # The second process must not compile the other tables' kernels: this process compiles
-    # those meanwhile, and two processes adding to one kernel's cache index overwrite each
-    # other.
+def test_the_ahead_compile_compiles_the_term_kernel_alone(tmp_path):
+    # The second process must not compile the tables' kernels: this process compiles those
+    # meanwhile, and two processes adding to one kernel's cache index overwrite each other.
     import os
     import subprocess
     import sys
@@ -446,4 +444,4 @@ def test_the_ahead_compile_compiles_the_box_pass_and_the_term_kernel_alone(tmp_p
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=env, timeout=600)  # fmt: skip
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "['_box_axis', '_term_kernel']"
+    assert done.stdout.strip() == "['_term_kernel']"

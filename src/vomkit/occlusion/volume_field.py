@@ -53,9 +53,9 @@ summed-area table), at a fixed number of lookups a pixel:
 
 Compiling (once per machine): the field's kernel takes the scan's types; the term kernel
 takes one set of types whatever the scan, so the command line compiles it in a second
-process while it loads and casts, with the box pass (``compile_now``,
+process while it loads, casts and compiles the tables' kernels (``compile_now``,
 ``vomkit.jit.compile_ahead`` with ``AHEAD``), and ``volume_term`` waits for that before the
-box filters.
+term.
 
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
 ground truth over the benchmark scans): three nested boxes of half-sizes
@@ -627,8 +627,8 @@ def volume_term(
 
     steps, tolerance, max_push, sigma_out = march_settings(source.volume)
     dist = march.distance(sigma_out)
-    jit.wait_ahead(AHEAD)  # a second process may be compiling the box pass and the term
     grids = boxes.filtered(radius)
+    jit.wait_ahead(AHEAD)  # a second process may be compiling the term kernel
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
@@ -644,18 +644,16 @@ def volume_term(
     return out
 
 
-#: The kernel group whose box pass and per-frame kernel (``_box_axis``, ``_term_kernel``) a
-#: second process compiles while this one loads, casts and compiles the other tables' kernels
-#: (``vomkit.jit.compile_ahead``).
+#: The kernel group whose per-frame kernel (``_term_kernel``) a second process compiles while
+#: this one loads, casts and compiles the tables' kernels (``vomkit.jit.compile_ahead``).
 AHEAD = "vomkit.occlusion.volume_field"
 
 
 def compile_now() -> None:
-    """Compile (or load from numba's cache) the box pass and the term kernel, and only those:
-    a tiny frame whose tables are made here without the other kernels that build them (the
-    first frame of a process compiles those itself meanwhile; two processes adding to one
-    kernel's cache index would overwrite each other). Their argument types are those of
-    every frame."""
+    """Compile (or load from numba's cache) the term kernel, and only that: a tiny frame
+    whose tables are made here without the kernels that build them (the first frame of a
+    process compiles those itself meanwhile; two processes adding to one kernel's cache index
+    would overwrite each other). Its argument types are those of every frame."""
     from ..camera import Camera, view_geometry
     from ..transfer import TransferFunction
     from ..volume import volume_from_array
@@ -672,7 +670,6 @@ def compile_now() -> None:
     field._filtered[round(radius, 6)] = np.zeros((len(NESTED), 2, 2, 2, BRICK**3), np.float32)
     for block in {field_block(volume, radius), field_block(volume, 0.0)}:
         source._fields[block] = field
-    box_mean(sigma, np.ones(3))  # ``filtered`` without its bricks (``_brick``: this process's)
     geometry = view_geometry(volume, Camera(), (4, 4))
     depth = np.full((4, 4), 0.5, np.float32)
     normal = np.zeros((4, 4, 3), np.float32)
