@@ -12,10 +12,10 @@ one compiles the ray caster (numba compiles one function at a time per process),
 :func:`wait_ahead` waits for it before the effects run: the first picture costs about the
 longer of the two compiles instead of their sum. A marker in vomkit's cache folder, keyed by
 the kernels' source, numba's version and the cache location, says they are compiled.
-``vom-volume``'s box filters and term kernel (``vomkit.occlusion.volume_field``) compile the
-same way, once the command line knows the operator: in a second process while this one
-loads the scan, casts the rays and compiles the operator's other kernels (its extinction
-field and distance table, whose argument types follow the scan's).
+``vom-volume``'s term kernel (``vomkit.occlusion.volume_field``) compiles the same way, once
+the command line knows the operator: in a second process while this one loads the scan,
+casts the rays and compiles the operator's table kernels (the extinction field's argument
+types follow the scan's).
 """
 
 from __future__ import annotations
