@@ -41,14 +41,14 @@ def _shade_cpu(color, depth, ids, vicinity, halo, background, *, vicinity_term=N
 #: A light that changes nothing (ambient 1, no diffuse or specular term): the shaded ray
 #: caster then writes exactly the flat one's picture (``c * 1 + 0``), only slower.
 NEUTRAL_LIGHT = LightingParams(enabled=True, ambient=1.0, diffuse=0.0, specular=0.0)
-SHADED = "vomkit.raycast.shaded"  # jit markers of the ray caster's compiled variants
+SHADED = "vomkit.raycast:shaded"  # jit markers of the ray caster's compiled variants
 
 
 def ray_variant(lighting: LightingParams, normals: bool) -> str:
     """The jit marker of the ray-cast variant ``lighting`` and ``normals`` compile."""
     if lighting.enabled:
         return SHADED
-    return "vomkit.raycast.flat-normals" if normals else "vomkit.raycast.flat"
+    return "vomkit.raycast:flat-normals" if normals else "vomkit.raycast:flat"
 
 
 def _cast_cpu(volume, tf, camera, size=(512, 512), *, raycast_params=None, lighting=None,

@@ -13,9 +13,13 @@ compiles them in a second process while this one compiles the ray caster (numba 
 function at a time per process), and :func:`wait_ahead` waits for it before the effects run:
 the first picture costs about the longer of the two compiles instead of their sum. A marker
 in vomkit's cache folder, keyed by the kernels' source, numba's version and the cache
-location, says they are compiled. A flat frame whose ray-cast variant is not compiled yet is
-cast by the shaded kernel meanwhile (``vomkit.backends``), and its variant compiles in a
-second process that no one waits for.
+location, says they are compiled.
+``vom-volume``'s term kernel (``vomkit.occlusion.volume_field``) compiles the same way, once
+the command line knows the operator: in a second process while this one loads the scan,
+casts the rays and compiles the operator's table kernels (the extinction field's argument
+types follow the scan's). A flat frame whose ray-cast variant is not compiled yet is cast by
+the shaded kernel meanwhile (``vomkit.backends``), and its variant compiles in a second
+process that no one waits for.
 """
 
 from __future__ import annotations
@@ -31,27 +35,28 @@ from pathlib import Path
 #: development machine, ``benchmarks/bench_startup.py``).
 GROUPS = {
     "vomkit.raycast": ("the ray caster", 6),
-    "vomkit.vom": ("the VOM effects", 9),
-    "vomkit.occlusion": ("the occlusion operator", 12),
+    "vomkit.vom": ("the VOM effects", 7),
+    "vomkit.occlusion": ("the occlusion operator", 2),
+    "vomkit.occlusion.volume_field": ("vom-volume's tables and term", 5),
     "vomkit.study": ("the ground-truth renderer", 5),
 }
 
 
 def _group(dispatcher) -> str | None:
+    """The group of ``dispatcher``'s module: the longest prefix in ``GROUPS`` that holds it."""
     module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
-    for prefix in GROUPS:
-        if module == prefix or module.startswith(prefix + "."):
-            return prefix
-    return None
+    found = [p for p in GROUPS if module == p or module.startswith(p + ".")]
+    return max(found, key=len) if found else None
 
 
 def notice(group: str) -> str:
     """The line said when ``group``'s kernels compile."""
-    what, seconds = GROUPS[".".join(group.split(".")[:2])]  # a variant: its package's
+    what, seconds = GROUPS[group.split(":")[0]]  # MODULE:VARIANT: the module's
     return f"compiling {what} for first use (once per machine): about {seconds} s"
 
 
-_SAYERS: list[Callable[[str], None]] = []  # the open compile_notices blocks, innermost last
+# The open compile_notices blocks, innermost last: what each says with, what it announced.
+_SAYERS: list[tuple[Callable[[str], None], set[str]]] = []
 
 
 @contextmanager
@@ -76,11 +81,12 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
 
     listener = _Listener()
     event.register("numba:compile", listener)
-    _SAYERS.append(say)
+    entry = (say, announced)
+    _SAYERS.append(entry)
     try:
         yield announced
     finally:
-        _SAYERS.remove(say)
+        _SAYERS.remove(entry)
         event.unregister("numba:compile", listener)
 
 
@@ -90,10 +96,14 @@ _AHEAD_CODE = {
     # set-up; else it compiles them itself), then the effects: the two compiles even out
     "vomkit.vom": "from vomkit.raycast.skipping import compile_now as grids; grids(); "
                   "from vomkit.vom.numba_backend import compile_now; compile_now()",
+    "vomkit.occlusion.volume_field": (
+        "from vomkit.occlusion.volume_field import compile_now; compile_now()"
+    ),
 }  # fmt: skip
 #: Groups compiled ahead for later frames, which no one waits for (``vomkit.backends``: a
-#: flat frame meanwhile comes from the shaded kernel).
-_UNAWAITED = ("vomkit.raycast.flat", "vomkit.raycast.flat-normals")
+#: flat frame meanwhile comes from the shaded kernel). ``MODULE:VARIANT`` names one
+#: variant of a module's kernels (its marker keyed by the module's source).
+_UNAWAITED = ("vomkit.raycast:flat", "vomkit.raycast:flat-normals")
 for _variant in _UNAWAITED:
     _AHEAD_CODE[_variant] = f"from vomkit.backends import compile_ray_variant as c; c({_variant!r})"
 _AHEAD: dict[str, subprocess.Popen | None] = {}  # None: started, not awaited
@@ -109,12 +119,14 @@ def _marker(group: str) -> Path | None:
     import numba
 
     here = Path(__file__).resolve().parent
-    sources = sorted((here / group.split(".")[1]).glob("*.py"))  # the group's package
+    module = group.split(":")[0]  # MODULE:VARIANT: the module's source
+    part = here.joinpath(*module.split(".")[1:])  # a package's folder, or a module's file
+    sources = sorted(part.glob("*.py")) if part.is_dir() else [part.with_suffix(".py")]
     digest = source_digest(
         numba.__version__, os.environ.get("NUMBA_CACHE_DIR", ""), str(here),
         *(p.read_bytes() for p in sources),
     )  # fmt: skip
-    return folder / f"compiled-{group}-{digest}"
+    return folder / f"compiled-{group.replace(':', '.')}-{digest}"
 
 
 def compiled(group: str) -> bool:
@@ -154,7 +166,9 @@ def compile_ahead(group: str, say: Callable[[str], None] | None = None) -> bool:
         _AHEAD[group] = None
         return True
     _AHEAD[group] = subprocess.Popen(command, **quiet)
-    say = say or (_SAYERS[-1] if _SAYERS else None)
+    if say is None and _SAYERS:
+        say, announced = _SAYERS[-1]
+        announced.add(group)  # this process's own compiles of the group say nothing more
     if say is not None:
         say(notice(group) + ", in a second process")
     return True

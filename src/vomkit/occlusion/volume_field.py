@@ -16,8 +16,8 @@ summed-area table), at a fixed number of lookups a pixel:
    the finest field within ``MAX_BLOCKS`` (the one the way out reads), the Euclidean
    distance in mm from every block centre to the nearest block whose extinction is below
    that of ``OUT_OF_MATERIAL`` opacity per voxel (the padding, outside the volume, counts as
-   outside): three separable passes of the exact 1-D squared distance transform
-   (Felzenszwalb and Huttenlocher). Kept as uint8 in ``DIST_UNIT_MM``.
+   outside): three separable passes (one kernel) of the exact 1-D squared distance
+   transform (Felzenszwalb and Huttenlocher). Kept as uint8 in ``DIST_UNIT_MM``.
 3. **Box filters** (once per radius ``R``): the mean of ``sigma`` over cubes of half-size
    ``h_i = NESTED[i] * R`` around every block centre (separable running sums with fractional
    ends: a 3-D summed-area table read at fractional corners). Their cost does not depend on
@@ -51,6 +51,12 @@ summed-area table), at a fixed number of lookups a pixel:
    The way out costs at most ``2 TRACE_STEPS`` trilinear lookups (two on an opaque surface),
    the boxes ``len(NESTED)``: a fixed bound, whatever ``R``.
 
+Compiling (once per machine): the field's kernel takes the scan's types; the term kernel
+takes one set of types whatever the scan, so the command line compiles it in a second
+process while it loads, casts and compiles the tables' kernels (``compile_now``,
+``vomkit.jit.compile_ahead`` with ``AHEAD``), and ``volume_term`` waits for that before the
+term.
+
 The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
 ground truth over the benchmark scans): three nested boxes of half-sizes
 ``0.9 * (R / 2) / 1.3``, half and a quarter of that, weighted equally; the threshold and the
@@ -66,6 +72,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .. import jit
 from ..camera import ViewGeometry
 from ..crop import crop_arrays
 from ..pool import split
@@ -209,7 +216,8 @@ def _distance_line(f, w2, v, z, out):
         z[k] = s
         z[k + 1] = np.inf
     if k < 0:
-        out[:] = np.inf
+        for q in range(n):
+            out[q] = np.inf
         return
     j = 0
     for q in range(n):
@@ -220,45 +228,31 @@ def _distance_line(f, w2, v, z, out):
 
 
 @njit(cache=True, nogil=True)
-def _distance_x(g, w2, r0, r1):
-    """``g`` (0 on outside cells, ``inf`` elsewhere; z y x) becomes the squared distance to
-    the nearest outside cell of the same row of x (cells ``sqrt(w2)`` mm apart), for the z
-    slices r0..r1-1: two sweeps."""
-    nz, ny, nx = g.shape
-    for k in range(r0, r1):
-        for j in range(ny):
-            last = -1
-            for i in range(nx):
-                if g[k, j, i] == 0.0:
-                    last = i
-                elif last >= 0:
-                    g[k, j, i] = w2 * (i - last) * (i - last)
-            last = -1
-            for i in range(nx - 1, -1, -1):
-                if g[k, j, i] == 0.0:
-                    last = i
-                elif last >= 0:
-                    g[k, j, i] = min(g[k, j, i], w2 * (last - i) * (last - i))
-
-
-@njit(cache=True, nogil=True)
-def _distance_axis(g, axis, w2, r0, r1):
-    """``g`` (squared distances, z y x) transformed along ``axis`` (1: y, 0: z) in place, for
-    the planes whose other outer index (z for y, y for z) is in r0..r1-1: each plane copied
-    transposed into a buffer that stays in cache, so every read of ``g`` runs along x."""
+def _distance_axis(g, axis, w2, r0, r1, buf, out, v, z):
+    """``g`` (squared distances, z y x) transformed along ``axis`` (2: x, 1: y, 0: z) in
+    place, for the planes whose outer index (z for x and y, y for z) is in r0..r1-1: rows of
+    x one at a time, planes for y and z copied transposed into ``buf`` ((x, n) float64, n =
+    g.shape[axis]; (1, n) for x), which stays in cache, so every read of ``g`` runs along x.
+    ``out``, ``v``, ``z``: (n,) float64, (n,) int64, (n + 1,) float64 scratch (given: an
+    allocation in the kernel costs compile time)."""
     nz, ny, nx = g.shape
     n = g.shape[axis]
-    buf = np.empty((nx, n))
-    out = np.empty(n)
-    v = np.empty(n, np.int64)
-    z = np.empty(n + 1)
     for o in range(r0, r1):
+        if axis == 2:
+            for j in range(ny):
+                for t in range(n):
+                    buf[0, t] = g[o, j, t]
+                _distance_line(buf[0], w2, v, z, out)
+                for t in range(n):
+                    g[o, j, t] = out[t]
+            continue
         for t in range(n):
             for m in range(nx):
                 buf[m, t] = g[o, t, m] if axis == 1 else g[t, o, m]
         for m in range(nx):
             _distance_line(buf[m], w2, v, z, out)
-            buf[m, :] = out
+            for t in range(n):  # a loop: a slice copy compiles a shape check (2.4 s)
+                buf[m, t] = out[t]
         for t in range(n):
             for m in range(nx):
                 if axis == 1:
@@ -270,15 +264,17 @@ def _distance_axis(g, axis, w2, r0, r1):
 def distance_to_outside(sigma: np.ndarray, sigma_out: float, block_mm) -> np.ndarray:
     """(z, y, x) float32: the Euclidean distance (mm; cells ``block_mm`` x y z apart) from
     every cell centre of ``sigma`` to the nearest one whose extinction is below
-    ``sigma_out`` (0 there; ``inf`` where there is none): the distance along x by two sweeps,
-    then along y and z the exact 1-D transform of the squared distances."""
+    ``sigma_out`` (0 there; ``inf`` where there is none): the exact 1-D transform of the
+    squared distances along x, y and z in turn (one kernel for the three)."""
     g = np.where(np.asarray(sigma) < sigma_out, 0.0, np.inf).astype(np.float32)
-    split(g.shape[0], lambda r0, r1: _distance_x(g, float(block_mm[0]) ** 2, r0, r1))
-    for axis, mm in ((1, block_mm[1]), (0, block_mm[2])):
+    for axis, mm in ((2, block_mm[0]), (1, block_mm[1]), (0, block_mm[2])):
         rows = g.shape[1] if axis == 0 else g.shape[0]
 
         def along(r0: int, r1: int, axis=axis, w2=float(mm) ** 2) -> None:
-            _distance_axis(g, axis, w2, r0, r1)
+            n = g.shape[axis]
+            scratch = (np.empty((1 if axis == 2 else g.shape[2], n)), np.empty(n),
+                       np.empty(n, np.int64), np.empty(n + 1))  # fmt: skip
+            _distance_axis(g, axis, w2, r0, r1, *scratch)
 
         split(rows, along)
     return np.sqrt(g, out=g)
@@ -397,53 +393,58 @@ class VolumeSource:
         return found
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _ends(t, half, n):
-    """The box [t - half, t + half] around cell centre t, as running-sum positions (cell i
-    spans [i - 0.5, i + 0.5], so its left edge is position i), clamped to [0, n]: each end's
-    cell and fraction."""
-    lo = min(max(t - half + 0.5, 0.0), float(n))
-    hi = min(max(t + half + 0.5, 0.0), float(n))
-    a = min(int(lo), n - 1)
-    b = min(int(hi), n - 1)
-    return a, lo - a, b, hi - b
+def _ends(n: int, half: float) -> tuple[np.ndarray, ...]:
+    """For every cell centre t of n, the box [t - half, t + half] as running-sum positions
+    (cell i spans [i - 0.5, i + 0.5], so its left edge is position i), clamped to [0, n]:
+    each end's cell (int64) and fraction (float64), computed here rather than in the kernel
+    (each inlined call there costs compile time)."""
+    t = np.arange(n, dtype=np.float64)
+    ends = []
+    for pos in (t - half + 0.5, t + half + 0.5):
+        pos = np.minimum(np.maximum(pos, 0.0), float(n))
+        cell = np.minimum(pos.astype(np.int64), n - 1)
+        ends += [cell, pos - cell]
+    return tuple(ends)
 
 
 @njit(cache=True, nogil=True)
-def _box_axis(src, dst, axis, half):
-    """``dst``: the mean of ``src`` over ``[u - half, u + half]`` along ``axis`` around every
-    cell centre ``u``, outside counting as 0: running sums (float64) read at fractional
-    positions. The loops run over whole rows of x, so every inner loop is contiguous."""
+def _box_axis(src, dst, axis, width, cum, a, fa, b, fb):
+    """``dst``: the mean of ``src`` over a box of ``width`` cells along ``axis`` around every
+    cell centre, outside counting as 0: running sums (float64, in ``cum``: (n + 1, nx) along
+    z or y, (1, nx + 1) along x; given, as an allocation in the kernel costs compile time)
+    read at fractional positions, the box's ends at cell ``a[t]`` + ``fa[t]`` and ``b[t]`` +
+    ``fb[t]`` (``_ends``). The loops run over whole rows of x, so every inner loop is
+    contiguous."""
     nz, ny, nx = src.shape
-    width = max(2.0 * half, 1e-9)
     if axis == 0 or axis == 1:
         outer = ny if axis == 0 else nz
         n = nz if axis == 0 else ny
         for o in range(outer):
-            cum = np.zeros((n + 1, nx))
+            for i in range(nx):
+                cum[0, i] = 0.0
             for t in range(n):
                 for i in range(nx):
                     v = src[t, o, i] if axis == 0 else src[o, t, i]
                     cum[t + 1, i] = cum[t, i] + v
             for t in range(n):
-                a, fa, b, fb = _ends(t, half, n)
+                lo, flo, hi, fhi = a[t], fa[t], b[t], fb[t]
                 for i in range(nx):
-                    s_lo = cum[a, i] + (cum[a + 1, i] - cum[a, i]) * fa
-                    s_hi = cum[b, i] + (cum[b + 1, i] - cum[b, i]) * fb
+                    s_lo = cum[lo, i] + (cum[lo + 1, i] - cum[lo, i]) * flo
+                    s_hi = cum[hi, i] + (cum[hi + 1, i] - cum[hi, i]) * fhi
                     if axis == 0:
                         dst[t, o, i] = (s_hi - s_lo) / width
                     else:
                         dst[o, t, i] = (s_hi - s_lo) / width
     else:
+        row = cum[0]
+        row[0] = 0.0
         for k in range(nz):
-            cum = np.zeros(nx + 1)
             for j in range(ny):
                 for i in range(nx):
-                    cum[i + 1] = cum[i] + src[k, j, i]
+                    row[i + 1] = row[i] + src[k, j, i]
                 for t in range(nx):
-                    a, fa, b, fb = _ends(t, half, nx)
-                    s_lo = cum[a] + (cum[a + 1] - cum[a]) * fa
-                    s_hi = cum[b] + (cum[b + 1] - cum[b]) * fb
+                    s_lo = row[a[t]] + (row[a[t] + 1] - row[a[t]]) * fa[t]
+                    s_hi = row[b[t]] + (row[b[t] + 1] - row[b[t]]) * fb[t]
                     dst[k, j, t] = (s_hi - s_lo) / width
 
 
@@ -453,8 +454,12 @@ def box_mean(sigma: np.ndarray, half_xyz: np.ndarray) -> np.ndarray:
     summed-area table read at fractional corners). float32."""
     a = np.ascontiguousarray(sigma, dtype=np.float32)
     b = np.empty_like(a)
+    nz, ny, nx = a.shape
     for axis, half in zip((2, 1, 0), half_xyz, strict=True):
-        _box_axis(a, b, axis, float(half))
+        n = a.shape[axis]
+        cum = np.empty((1, nx + 1) if axis == 2 else (n + 1, nx))
+        width = max(2.0 * float(half), 1e-9)
+        _box_axis(a, b, axis, width, cum, *_ends(n, float(half)))
         a, b = (b, a) if a is not sigma else (b, np.empty_like(a))
     return a
 
@@ -516,20 +521,6 @@ def _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max
     return -1.0
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _apply(m, x, y, z):
-    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
-            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
-            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3])  # fmt: skip
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _turn(m, x, y, z):
-    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
-            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
-            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z)  # fmt: skip
-
-
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _term_kernel(
     depth, mask, normal, xs, ys, z_offset, extent, focal, perspective, view_to_world,
@@ -539,6 +530,8 @@ def _term_kernel(
 ):  # fmt: skip
     height, width = depth.shape
     n_boxes = grids.shape[0]
+    # Short names, bound once (an array assigned inside the loop costs a reference count).
+    mv, md, vw, bv, bd = march_view, march_dir, view_to_world, box_view, box_dir
     for row in range(r0, r1):  # rows r0..r1-1 of the image
         for col in range(width):
             if not mask[row, col]:
@@ -552,25 +545,38 @@ def _term_kernel(
             ny_ = normal[row, col, 1]
             nz_ = normal[row, col, 2]
             # a. leave the material along the normal, else towards the viewer (distance field).
-            px, py, pz = _apply(march_view, vx, vy, z)
-            ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
-            t = _leave(dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push)
-            if t < 0.0:
-                if perspective:  # the ray's direction: from the eye (view origin) to p
-                    wx, wy, wz = _turn(view_to_world, vx, vy, z)
-                else:
-                    wx, wy, wz = view_to_world[0, 2], view_to_world[1, 2], view_to_world[2, 2]
-                wl = math.sqrt(wx * wx + wy * wy + wz * wz)
-                nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
-                ex, ey, ez = _turn(march_dir, nx_, ny_, nz_)
+            # The 3x4 maps written out, and one loop for both directions (the trace inlined
+            # once): each inlined call costs numba's typing and lowering again (compile time).
+            px = mv[0, 0] * vx + mv[0, 1] * vy + mv[0, 2] * z + mv[0, 3]
+            py = mv[1, 0] * vx + mv[1, 1] * vy + mv[1, 2] * z + mv[1, 3]
+            pz = mv[2, 0] * vx + mv[2, 1] * vy + mv[2, 2] * z + mv[2, 3]
+            t = -1.0
+            for attempt in range(2):
+                ex = md[0, 0] * nx_ + md[0, 1] * ny_ + md[0, 2] * nz_
+                ey = md[1, 0] * nx_ + md[1, 1] * ny_ + md[1, 2] * nz_
+                ez = md[2, 0] * nx_ + md[2, 1] * ny_ + md[2, 2] * nz_
                 t = _leave(
                     dist, dz, dy, dx, unit, px, py, pz, ex, ey, ez, steps, tolerance, max_push
                 )
-                if t < 0.0:
-                    t = max_push
+                if t >= 0.0 or attempt == 1:
+                    break
+                if perspective:  # the ray's direction: from the eye (view origin) to p
+                    wx = vw[0, 0] * vx + vw[0, 1] * vy + vw[0, 2] * z
+                    wy = vw[1, 0] * vx + vw[1, 1] * vy + vw[1, 2] * z
+                    wz = vw[2, 0] * vx + vw[2, 1] * vy + vw[2, 2] * z
+                else:
+                    wx, wy, wz = vw[0, 2], vw[1, 2], vw[2, 2]
+                wl = math.sqrt(wx * wx + wy * wy + wz * wz)
+                nx_, ny_, nz_ = -wx / wl, -wy / wl, -wz / wl
+            if t < 0.0:
+                t = max_push
             # b. the nested boxes (box field), each touching the plane through q from in front.
-            qx, qy, qz = _apply(box_view, vx, vy, z)
-            ex, ey, ez = _turn(box_dir, nx_, ny_, nz_)
+            qx = bv[0, 0] * vx + bv[0, 1] * vy + bv[0, 2] * z + bv[0, 3]
+            qy = bv[1, 0] * vx + bv[1, 1] * vy + bv[1, 2] * z + bv[1, 3]
+            qz = bv[2, 0] * vx + bv[2, 1] * vy + bv[2, 2] * z + bv[2, 3]
+            ex = bd[0, 0] * nx_ + bd[0, 1] * ny_ + bd[0, 2] * nz_
+            ey = bd[1, 0] * nx_ + bd[1, 1] * ny_ + bd[1, 2] * nz_
+            ez = bd[2, 0] * nx_ + bd[2, 1] * ny_ + bd[2, 2] * nz_
             qx += t * ex
             qy += t * ey
             qz += t * ez
@@ -620,15 +626,52 @@ def volume_term(
         return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
 
     steps, tolerance, max_push, sigma_out = march_settings(source.volume)
+    dist = march.distance(sigma_out)
+    grids = boxes.filtered(radius)
+    jit.wait_ahead(AHEAD)  # a second process may be compiling the term kernel
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
         np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march),
-        march.distance(sigma_out), *march.sigma.shape, DIST_UNIT_MM,
-        *view_to(boxes), boxes.block_mm, boxes.filtered(radius), *boxes.sigma.shape,
+        dist, *march.sigma.shape, DIST_UNIT_MM,
+        *view_to(boxes), boxes.block_mm, grids, *boxes.sigma.shape,
         np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
         radius, out,
     )  # fmt: skip
     split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
+    jit.mark_compiled(AHEAD)
     return out
+
+
+#: The kernel group whose per-frame kernel (``_term_kernel``) a second process compiles while
+#: this one loads, casts and compiles the tables' kernels (``vomkit.jit.compile_ahead``).
+AHEAD = "vomkit.occlusion.volume_field"
+
+
+def compile_now() -> None:
+    """Compile (or load from numba's cache) the term kernel, and only that: a tiny frame
+    whose tables are made here without the kernels that build them (the first frame of a
+    process compiles those itself meanwhile; two processes adding to one kernel's cache index
+    would overwrite each other). Its argument types are those of every frame."""
+    from ..camera import Camera, view_geometry
+    from ..transfer import TransferFunction
+    from ..volume import volume_from_array
+
+    volume = volume_from_array(np.zeros((4, 4, 4), np.int16))
+    tf = TransferFunction(color_points=[(0, 1, 1, 1), (1, 1, 1, 1)],
+                          opacity_points=[(0, 0), (1, 1)])  # fmt: skip
+    source = VolumeSource(volume, tf)
+    radius = 10.0
+    sigma = np.zeros((6, 6, 6), np.float32)
+    w2b = np.concatenate([np.eye(3), np.ones((3, 1))], axis=1)
+    field = ExtinctionField(sigma, (1, 1, 1), w2b, np.ones(3))
+    field._distance[march_settings(volume)[3]] = np.zeros((1, 2, 2, 2, BRICK**3), np.uint8)
+    field._filtered[round(radius, 6)] = np.zeros((len(NESTED), 2, 2, 2, BRICK**3), np.float32)
+    for block in {field_block(volume, radius), field_block(volume, 0.0)}:
+        source._fields[block] = field
+    geometry = view_geometry(volume, Camera(), (4, 4))
+    depth = np.full((4, 4), 0.5, np.float32)
+    normal = np.zeros((4, 4, 3), np.float32)
+    normal[..., 2] = -1.0
+    volume_term(depth, depth < 1.0, normal, geometry, source, radius)
