@@ -55,17 +55,37 @@ def server(tmp_path_factory):
         pytest.fail(str(e))
 
 
+def open_page(browser, url, *, viewport=None, init_script=None, requests=False, **context):
+    """A page of its own context at ``url``, its console errors recorded (``requests``: every
+    request's URL too, in ``pg.requests``), once the picture is there; (context, page)."""
+    ctx = browser.new_context(viewport=viewport or {"width": 1280, "height": 1000}, **context)
+    pg = ctx.new_page()
+    pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
+    if requests:
+        pg.requests = []
+        pg.on("request", lambda r: pg.requests.append(r.url))
+    record_console_errors(pg)
+    if init_script is not None:
+        pg.add_init_script(init_script)
+    pg.goto(url)
+    pg.wait_for_selector(".vk-area img", state="attached")
+    return ctx, pg
+
+
+def type_value(pg, field: str, text: str):
+    """Type ``text`` into the page's number field ``field`` (a class: ``vk-shift``) and press
+    Enter; the field's input."""
+    box = pg.locator(f".{field}-value input")
+    box.scroll_into_view_if_needed()
+    box.fill(text)
+    box.press("Enter")
+    return box
+
+
 @pytest.fixture(scope="module")
 def page(browser, server):
     """One page for the module, with every request and console message recorded."""
-    ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
-    pg = ctx.new_page()
-    pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
-    pg.requests = []
-    pg.on("request", lambda r: pg.requests.append(r.url))
-    record_console_errors(pg)
-    pg.goto(server["url"])
-    pg.wait_for_selector(".vk-area img", state="attached")
+    ctx, pg = open_page(browser, server["url"], requests=True)
     settle(pg, 0)
     yield pg
     ctx.close()

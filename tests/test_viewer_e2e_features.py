@@ -19,8 +19,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _helpers import record_console_errors
-from test_viewer_e2e import HARMLESS_CONSOLE, START_TIMEOUT_S, STEP_TIMEOUT_S, pytestmark  # noqa: F401
+from test_viewer_e2e import (  # noqa: F401,E501
+    HARMLESS_CONSOLE,
+    START_TIMEOUT_S,
+    STEP_TIMEOUT_S,
+    open_page,
+    pytestmark,
+    type_value,
+)
 
 from vomkit.viewer.headless import serving
 
@@ -44,13 +50,7 @@ def server(tmp_path_factory):
 
 
 def _page(browser, url, **context):
-    ctx = browser.new_context(viewport=WINDOW, **context)
-    pg = ctx.new_page()
-    pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
-    record_console_errors(pg)
-    pg.goto(url)
-    pg.wait_for_selector(".vk-area img", state="attached")
-    return ctx, pg
+    return open_page(browser, url, viewport=WINDOW, **context)
 
 
 @pytest.fixture(scope="module")
@@ -145,10 +145,7 @@ def test_renders_options_reach_the_first_frame_and_it_fills_the_area(page, serve
 
 def test_typed_slider_value_changes_the_picture_and_out_of_range_is_refused(page):
     before, n = shown_frame(page), frames(page)[0]
-    field = page.locator(".vk-halo-size-value input")
-    field.scroll_into_view_if_needed()
-    field.fill("15")
-    field.press("Enter")
+    field = type_value(page, "vk-halo-size", "15")
     n = settle(page, n)
     assert np.abs(shown_frame(page).astype(int) - before).mean() > 0.3
     assert "ray casting kept" in page.locator(".vk-stats").inner_text()
@@ -268,10 +265,7 @@ def test_snapshot_at_a_chosen_size_leaves_the_view_alone(page, server):
 
     save_scene(page, server)
     n, size, shown = frames(page)[0], frame_size(page), shown_frame(page)
-    field = page.locator(".vk-snapshot-edge-value input")
-    field.scroll_into_view_if_needed()
-    field.fill("320")
-    field.press("Enter")
+    type_value(page, "vk-snapshot-edge", "320")
     page.locator(".vk-save-snapshot").click()
     page.wait_for_function(
         "document.querySelector('.vk-message').innerText.includes('vomkit-snapshot.png')"

@@ -17,8 +17,15 @@ from __future__ import annotations
 import json
 
 import pytest
-from _helpers import record_console_errors
-from test_viewer_e2e import START_TIMEOUT_S, STEP_TIMEOUT_S, frames, pytestmark, settle  # noqa: F401
+from test_viewer_e2e import (  # noqa: F401,E501
+    START_TIMEOUT_S,
+    STEP_TIMEOUT_S,
+    frames,
+    open_page,
+    pytestmark,
+    settle,
+    type_value,
+)
 
 from vomkit.viewer.headless import serving
 
@@ -56,13 +63,7 @@ def server(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def page(browser, server):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
-    pg = ctx.new_page()
-    pg.set_default_timeout(STEP_TIMEOUT_S * 1000)
-    record_console_errors(pg)
-    pg.add_init_script(PAGE_CLOCKS)
-    pg.goto(server)
-    pg.wait_for_selector(".vk-area img", state="attached")
+    ctx, pg = open_page(browser, server, init_script=PAGE_CLOCKS)
     settle(pg, 0)
     yield pg
     ctx.close()
@@ -123,10 +124,7 @@ def test_letting_go_of_a_slider_asks_for_the_full_frame_without_the_refine_delay
 
 def test_a_typed_value_renders_the_full_frame_at_once(page):
     before, n = timing(page), frames(page)[0]
-    field = page.locator(".vk-shift-value input")
-    field.scroll_into_view_if_needed()
-    field.fill("35")
-    field.press("Enter")
+    type_value(page, "vk-shift", "35")
     settle(page, n)
     after = timing(page)
     assert after["cause"] == "change" and after["seq"] > before["seq"]
