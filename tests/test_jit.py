@@ -141,7 +141,28 @@ def test_the_cli_starts_vom_volumes_compile_only_for_that_operator(tmp_path, mon
     monkeypatch.setattr(jit, "compile_ahead", lambda group, say=None: asked.append(group))
     args = ["render", "--sample", "phantom", "--size", "16x16", "-q"]
     assert main([*args, "--occlusion", "vom-volume", "-o", str(tmp_path / "a.png")]) == 0
-    assert asked == ["vomkit.vom", "vomkit.occlusion.volume_field"]
+    assert asked[:2] == ["vomkit.vom", "vomkit.occlusion.volume_field"]  # before the load
+    assert set(asked) == {"vomkit.vom", "vomkit.occlusion.volume_field"}
     asked.clear()
     assert main([*args, "--occlusion", "hbao", "-o", str(tmp_path / "b.png")]) == 0
     assert asked == ["vomkit.vom"]
+
+
+def test_the_api_and_the_viewer_start_vom_volumes_compile_at_the_cast(monkeypatch):
+    # render() and the viewer's worker both cast through cast_scene, which asks for the
+    # term kernel's ahead compile before the rays are cast, for vom-volume only.
+    import vomkit
+    from vomkit.params import VicinityParams
+
+    asked = []
+    monkeypatch.setattr(jit, "compile_ahead", lambda group, say=None: asked.append(group))
+    vol = vomkit.sample(32)
+    vomkit.render(vol, size=(16, 16), vicinity=VicinityParams(operator="vom-volume"))
+    assert asked == ["vomkit.occlusion.volume_field"]
+    asked.clear()
+    vomkit.render(vol, size=(16, 16), vicinity=VicinityParams(operator="hbao"))
+    vomkit.render(vol, size=(16, 16),
+                  vicinity=VicinityParams(operator="vom-volume", enabled=False))  # fmt: skip
+    vomkit.render(vol, size=(16, 16), vicinity=VicinityParams(operator="vom-volume"),
+                  backend="reference")  # fmt: skip
+    assert asked == []
