@@ -110,23 +110,36 @@ _AHEAD: dict[str, subprocess.Popen | None] = {}  # None: started, not awaited
 _MARKED: set[str] = set()
 
 
+_DIGESTS: dict[tuple[str, str], str] = {}  # (group, NUMBA_CACHE_DIR) -> its sources' key
+
+
+def _digest(group: str) -> str:
+    """The key of ``group``'s kernels: their source, numba's version and the cache location
+    (read once per process: a flat frame asks for it each time it is cast)."""
+    numba_cache = os.environ.get("NUMBA_CACHE_DIR", "")
+    key = (group, numba_cache)
+    if key not in _DIGESTS:
+        import numba
+
+        from .cache import source_digest
+
+        here = Path(__file__).resolve().parent
+        module = group.split(":")[0]  # MODULE:VARIANT: the module's source
+        part = here.joinpath(*module.split(".")[1:])  # a package's folder, or a module's file
+        sources = sorted(part.glob("*.py")) if part.is_dir() else [part.with_suffix(".py")]
+        _DIGESTS[key] = source_digest(
+            numba.__version__, numba_cache, str(here), *(p.read_bytes() for p in sources)
+        )
+    return _DIGESTS[key]
+
+
 def _marker(group: str) -> Path | None:
-    from .cache import cache_dir, source_digest
+    from .cache import cache_dir
 
     folder = cache_dir()
     if folder is None:
         return None
-    import numba
-
-    here = Path(__file__).resolve().parent
-    module = group.split(":")[0]  # MODULE:VARIANT: the module's source
-    part = here.joinpath(*module.split(".")[1:])  # a package's folder, or a module's file
-    sources = sorted(part.glob("*.py")) if part.is_dir() else [part.with_suffix(".py")]
-    digest = source_digest(
-        numba.__version__, os.environ.get("NUMBA_CACHE_DIR", ""), str(here),
-        *(p.read_bytes() for p in sources),
-    )  # fmt: skip
-    return folder / f"compiled-{group.replace(':', '.')}-{digest}"
+    return folder / f"compiled-{group.replace(':', '.')}-{_digest(group)}"
 
 
 def compiled(group: str) -> bool:
