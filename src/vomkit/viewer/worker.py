@@ -305,8 +305,8 @@ class RenderWorker:
             return None
 
     def _superseded(self, req: RenderRequest, reduced: bool) -> bool:
-        return superseded(req, reduced, self._pending)  # one read of the slot: it is
-        # replaced, never changed in place
+        # one read of the slot, without the lock: it is replaced, never changed in place
+        return superseded(req, reduced, self._pending)
 
     def _run(self) -> None:
         while (req := self._next()) is not None:
