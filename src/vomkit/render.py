@@ -23,8 +23,7 @@ from . import backends
 from .camera import ViewGeometry, default_geometry, view_geometry
 from .errors import ParameterError, rename_keywords, renamed
 from .inline import mimebundle
-from .occlusion import darkening, needs_volume, occlusion_term, operator_sizes
-from .occlusion.volume_field import AHEAD as VOLUME_TERM
+from .occlusion import OPERATORS, darkening, needs_volume, occlusion_term, operator_sizes
 from .occlusion.volume_field import VolumeSource
 from .params import Color, HaloParams, VicinityParams, parse_color
 from .raycast import RayBuffers
@@ -227,10 +226,11 @@ def cast_scene(
     normal buffer.
     """
     tf = scene.resolve_tf(volume.data)
-    if backend == "cpu" and scene.vicinity.enabled and scene.vicinity.operator == "vom-volume":
+    ahead = OPERATORS[scene.vicinity.operator].ahead if scene.vicinity.enabled else None
+    if backend == "cpu" and ahead is not None:
         from . import jit
 
-        jit.compile_ahead(VOLUME_TERM)  # on first use, its term kernel compiles beside the cast
+        jit.compile_ahead(ahead)  # on first use, the operator's kernels compile beside the cast
     buffers = backends.raycast(
         volume, tf, scene.camera, scene.size, raycast_params=scene.raycast_params,
         lighting=scene.lighting, backend=backend,

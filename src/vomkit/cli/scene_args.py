@@ -224,15 +224,16 @@ def check_backend(name: str) -> str:
 def render_frame(args):
     """Load the scan the options name, build their scene and render it."""
     from ..jit import compile_ahead
+    from ..occlusion import OPERATORS
     from ..render import render
 
     backend = check_backend(args.backend)
     base = base_scene(args)
     if backend == "cpu":
         compile_ahead("vomkit.vom")  # the effects compile beside the ray caster
-        operator = getattr(args, "occlusion", None) or base.vicinity.operator
-        if operator == "vom-volume":
-            compile_ahead("vomkit.occlusion.volume_field")  # beside the load and the cast
+        operator = OPERATORS.get(getattr(args, "occlusion", None) or base.vicinity.operator)
+        if operator is not None and operator.ahead is not None:
+            compile_ahead(operator.ahead)  # beside the load and the cast
     volume, path, labels = load_volume(args, base)
     scene = scene_from_args(args, volume, path, labels)
     warn_empty_crop(volume, scene)

@@ -36,6 +36,7 @@ from . import reference as ref
 from .hbao_smooth import NORMAL_BLUR, hbao_smooth_term
 from .sat_operators import MEAN_TABLES, PLANE_TABLES, sat_term
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES, screen_space_term
+from .volume_field import AHEAD as VOLUME_AHEAD
 from .volume_field import NESTED, TRACE_STEPS, VolumeSource, volume_term
 
 #: Term functions take ``(depth, mask, geometry, window, radius, normal, source)``: the
@@ -63,6 +64,8 @@ class Operator:
         lookups: depth or table reads per receiving pixel (at most), fixed whatever the
             radius.
         note: a few words for the viewer's menu and the docs.
+        ahead: the ``vomkit.jit`` group of kernels a second process can compile ahead of the
+            operator's first use (beside the load and the ray cast), or None.
     """
 
     name: str
@@ -72,6 +75,7 @@ class Operator:
     fraction: bool = False
     lookups: int = 0
     note: str = ""
+    ahead: str | None = None
 
 
 def _clamp(geometry: ViewGeometry, radius: float) -> float:
@@ -142,6 +146,7 @@ OPERATORS: dict[str, Operator] = {
             # filtered field
             lookups=1 + 3 + 8 * (2 * TRACE_STEPS + len(NESTED)),
             note="in the volume, closest to ground truth",
+            ahead=VOLUME_AHEAD,
         ),
     )
 }
