@@ -468,3 +468,85 @@ def test_a_neutral_light_gives_the_flat_picture_exactly(normals):
     assert not np.array_equal(shaded.color, flat.color)  # the light does change a lit frame
     for name in ("color", "depth", "ids", *(("normal",) if normals else ())):
         np.testing.assert_array_equal(getattr(neutral, name), getattr(flat, name), name)
+
+
+def test_brick_steps_never_pass_a_sample_outside_the_brick():
+    from vomkit.raycast.numba_backend import FIXED_BITS, _brick_steps
+    from vomkit.raycast.skipping import BRICK_SHIFT
+
+    rng = np.random.default_rng(11)
+    shift = FIXED_BITS + BRICK_SHIFT
+    one = 1 << FIXED_BITS
+    for _ in range(3000):
+        p = [int(v) for v in rng.integers(0, 60 * one, 3)]
+        if rng.random() < 0.3:  # on a brick's face
+            p[0] = (p[0] >> shift) << shift
+        # steps as _fixed_line leaves them: any size, either sign, some axes still
+        dp = [int(rng.choice([0, rng.integers(-one, one), rng.integers(-99, 99)])) for _ in p]
+        if not any(dp):
+            dp[2] = 1
+        r = [1.0 / d if d else 0.0 for d in dp]
+        m = _brick_steps.py_func(*p, *dp, *r)
+        assert m >= 1
+        # the first sample outside the brick, in exact integers
+        first = min(
+            -((v - (((v >> shift) + 1) << shift)) // d) if d > 0
+            else (v - ((v >> shift) << shift)) // -d + 1 if d < 0
+            else 1 << 60
+            for v, d in zip(p, dp, strict=True)
+        )  # fmt: skip
+        brick = [v >> shift for v in p]
+
+        def cell(k, p=p, dp=dp):
+            return [(v + k * d) >> shift for v, d in zip(p, dp, strict=True)]
+
+        assert cell(first - 1) == brick and cell(first) != brick
+        assert first - 1 <= m <= first or first == 1  # never past it, at most one short
+        assert cell(m - 1) == brick
+
+
+def test_brick_occupancy_marks_bricks_with_an_occupied_cell():
+    from vomkit.raycast.skipping import BRICK_SHIFT, brick_occupancy
+
+    rng = np.random.default_rng(2)
+    cells = (rng.random((9, 14, 23)) < 0.01).astype(np.uint8)
+    f = 1 << BRICK_SHIFT
+    bricks = brick_occupancy(cells)
+    assert bricks.shape == (3, 4, 6)
+    for (k, j, i), b in np.ndenumerate(bricks):
+        assert b == cells[k * f : (k + 1) * f, j * f : (j + 1) * f, i * f : (i + 1) * f].max()
+    assert 0 < bricks.sum() < bricks.size
+
+
+@pytest.mark.parametrize(
+    "camera",
+    [Camera(azimuth=40, elevation=25), Camera(azimuth=90), Camera(elevation=90),
+     Camera(azimuth=-130, elevation=-35, projection="orthographic", zoom=1.5)],
+)  # fmt: skip
+def test_brick_level_leaves_every_buffer_bit_identical(camera):
+    import vomkit
+    from vomkit.raycast import block_occupancy, lookup_table, setup_rays
+    from vomkit.raycast.numba_backend import raycast_numba
+    from vomkit.raycast.skipping import BLOCK, brick_occupancy, cell_occupancy
+    from vomkit.raycast.voxels import kernel_voxels
+
+    vol = vomkit.sample(64)
+    tf = vomkit.preset("ct-bone")
+    p, sh = RaycastParams(), LightingParams()
+    rays = setup_rays(vol, camera, 56, 48, p, sh)
+    lut = lookup_table(vol, tf, p)
+    voxels, labels = kernel_voxels(vol)
+    occupancy, cells = block_occupancy(vol, lut), cell_occupancy(voxels, lut)
+    bricks = brick_occupancy(cells)
+    # empty bricks inside occupied blocks: the jump is taken
+    f = BLOCK >> 2
+    blocks_of_bricks = np.repeat(np.repeat(np.repeat(occupancy, f, 0), f, 1), f, 2)
+    assert (bricks == 0)[tuple(slice(0, n) for n in bricks.shape)].any()
+    assert ((bricks == 0) & (blocks_of_bricks[: bricks.shape[0], : bricks.shape[1],
+                                               : bricks.shape[2]] == 1)).any()  # fmt: skip
+    args = (voxels, labels, lut, rays, p, sh, occupancy, BLOCK, cells)
+    jumped = raycast_numba(*args, normals=True, bricks=bricks)
+    stepped = raycast_numba(*args, normals=True, bricks=np.ones_like(bricks))
+    assert (jumped.color[..., 3] > 0).mean() > 0.1
+    for name in ("color", "depth", "ids", "normal"):
+        np.testing.assert_array_equal(getattr(jumped, name), getattr(stepped, name))

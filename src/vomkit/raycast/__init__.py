@@ -43,16 +43,18 @@ _CELLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _cells(volume: Volume, lut):
-    """The per-cell occupancy of ``volume`` under ``lut``, rebuilt only when the set of
-    transparent lookup entries changes (not on a camera move or an opacity scaling)."""
-    from .skipping import cell_occupancy
+    """The per-cell occupancy of ``volume`` under ``lut`` and its bricks
+    (``skipping.brick_occupancy``), rebuilt only when the set of transparent lookup entries
+    changes (not on a camera move or an opacity scaling)."""
+    from .skipping import brick_occupancy, cell_occupancy
     from .voxels import kernel_voxels
 
     key = (lut.lo, lut.inv_step, (lut.table[:, 3] > 0).tobytes())
     cached = _CELLS.get(volume)
     if cached is None or cached[0] != key:
-        cached = _CELLS[volume] = (key, cell_occupancy(kernel_voxels(volume)[0], lut))
-    return cached[1]
+        cells = cell_occupancy(kernel_voxels(volume)[0], lut)
+        cached = _CELLS[volume] = (key, cells, brick_occupancy(cells))
+    return cached[1], cached[2]
 
 
 def check_size(size) -> tuple[int, int]:
@@ -139,10 +141,10 @@ def cast_cpu(
     from .skipping import BLOCK
 
     occupancy = block_occupancy(volume, lut)
-    cells = _cells(volume, lut)
+    cells, bricks = _cells(volume, lut)
     return raycast_numba(
         voxels, labels, lut, rays, raycast_params, lighting, occupancy, BLOCK, cells,
-        normals=normals,
+        normals=normals, bricks=bricks,
     )  # fmt: skip
 
 

@@ -5,7 +5,7 @@ thread of ``vomkit.pool`` runs it over its chunk of tiles (with ``parallel=True`
 ``prange`` instead, the kernel took three times longer to compile). The per-ray loop steps
 sample by sample from the box entry to its exit; sample positions are fixed-point integers
 (a sample's cell is a shift away) whose end points are fitted inside the volume, so no
-sample needs a clamp. Empty-space skipping advances past boxes, blocks and cells the
+sample needs a clamp. Empty-space skipping advances past boxes, blocks, bricks and cells the
 transfer function makes transparent, without changing the compositing.
 
 Every compiled variant costs about 5 s on first use, so what reaches the kernel is
@@ -29,6 +29,7 @@ from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
 from .setup import RaySetup
+from .skipping import BRICK_SHIFT, brick_occupancy
 from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
 
 
@@ -147,6 +148,7 @@ FIXED_BITS = 32  # fractional bits of the fixed-point sample positions (2**-32 v
 FIXED_MASK = (1 << FIXED_BITS) - 1
 FIXED_ONE = float(1 << FIXED_BITS)
 FIXED_STEP = 1.0 / FIXED_ONE
+BRICK_SAFE = 1.0 - 2.0**-40  # below 1 by far more than a quotient's rounding (2**-52)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -163,6 +165,32 @@ def _fixed_line(p0, dp, n_steps, lim):
         elif start + n1 * step < 0:
             step = -(start // n1)
     return start, step
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _axis_steps(p, dp, r):
+    """Samples from fixed-point position ``p`` (step ``dp``, ``r`` = 1 / dp) to the first one
+    outside its brick along this axis, or at most that many (never more: a sample the jump
+    passes over is inside the brick). A large number when ``dp`` is 0."""
+    if dp > 0:
+        end = ((p >> (FIXED_BITS + BRICK_SHIFT)) + 1) << (FIXED_BITS + BRICK_SHIFT)
+        q = (end - p) * r  # the first m with p + m dp >= end is ceil of it
+        return int(math.ceil(q * BRICK_SAFE))
+    if dp < 0:
+        start = (p >> (FIXED_BITS + BRICK_SHIFT)) << (FIXED_BITS + BRICK_SHIFT)
+        q = (start - p) * r  # >= 0; the first m with p + m dp < start is floor of it + 1
+        return int(math.floor(q * BRICK_SAFE)) + 1
+    return 1 << 40
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz):
+    """How many samples to advance from an empty brick: to the first whose fixed-point
+    position leaves it along some axis (at least 1). The positions are integers below 2**41,
+    exact as floats; ``BRICK_SAFE`` takes the rounding of the quotient down, so a jump
+    never passes a sample outside the brick."""
+    m = min(_axis_steps(px, dpx, rdx), _axis_steps(py, dpy, rdy), _axis_steps(pz, dpz, rdz))
+    return max(m, 1)
 
 
 def coarse_occupancy(occupancy: np.ndarray) -> np.ndarray:
@@ -220,7 +248,7 @@ def _raycast_kernel(
     data, l8, l16, l32, label_kind,
     lut, lut_lo, lut_inv, origin, direction, view_dir,
     t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
-    lighting, gmat, light, skip, occupancy, coarse, cells, block, tile, tile_order,
+    lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
     k0, k1, color, depth, ids, normal_wanted, normal,
 ):  # fmt: skip
     """The rays of tiles ``tile_order[k0:k1]`` (one thread's chunk, see ``raycast_numba``).
@@ -312,6 +340,11 @@ def _raycast_kernel(
                 px0, dpx = _fixed_line(ox + t0 * dx, step * dx, n_steps, pxlim)
                 py0, dpy = _fixed_line(oy + t0 * dy, step * dy, n_steps, pylim)
                 pz0, dpz = _fixed_line(oz + t0 * dzv, step * dzv, n_steps, pzlim)
+                # Samples per fixed-point unit along each axis, for the jump out of an
+                # empty brick (``_brick_steps``).
+                rdx = 1.0 / dpx if dpx != 0 else 0.0
+                rdy = 1.0 / dpy if dpy != 0 else 0.0
+                rdz = 1.0 / dpz if dpz != 0 else 0.0
                 s = 0
                 oi_ = -(1 << 40)  # a cell of the occupied block an earlier sample was in
                 oj_ = -(1 << 40)
@@ -371,6 +404,17 @@ def _raycast_kernel(
                                 pz = pz0 + s * dpz
                                 continue
                         if skip == 2 and cells[ck, cj, ci] == 0:  # an empty cell
+                            bri = ci >> BRICK_SHIFT
+                            brj = cj >> BRICK_SHIFT
+                            brk = ck >> BRICK_SHIFT
+                            if bricks[brk, brj, bri] == 0:
+                                # An empty brick (4^3 cells): on to the first sample outside
+                                # it in one step instead of one cell test a sample.
+                                s += _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz)
+                                px = px0 + s * dpx
+                                py = py0 + s * dpy
+                                pz = pz0 + s * dpz
+                                continue
                             s += 1
                             px += dpx
                             py += dpy
@@ -535,6 +579,7 @@ def raycast_numba(
     block: int = 8,
     cells: np.ndarray | None = None,
     normals: bool = False,
+    bricks: np.ndarray | None = None,
 ) -> RayBuffers:
     """Run the kernel; ``data`` (z, y, x) of any real dtype, or already as the kernel reads
     it (``voxels.kernel_voxels``, built once per volume; an array is converted per call),
@@ -544,8 +589,9 @@ def raycast_numba(
     visible samples up to the depth sample even without lighting).
 
     ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
-    skipping, ``cells`` (``skipping.cell_occupancy``, with it) its per-cell level; None
-    samples every step.
+    skipping, ``cells`` (``skipping.cell_occupancy``, with it) its per-cell level, and
+    ``bricks`` (``skipping.brick_occupancy`` of ``cells``; None: made from them) the level
+    between them; None samples every step.
     """
     voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
     if not isinstance(labels, KernelLabels):
@@ -566,11 +612,15 @@ def raycast_numba(
         )  # fmt: skip
         normal = _NO_NORMALS if normal is None else normal
     skip = 0 if occupancy is None else (1 if cells is None else 2)
-    grids = (_NO_GRID, _NO_GRID, _NO_GRID)
+    grids = (_NO_GRID, _NO_GRID, _NO_GRID, _NO_GRID)
     if skip:
         occupancy = fixed(occupancy, np.uint8)
+        if cells is not None:
+            bricks = fixed(brick_occupancy(cells) if bricks is None else bricks, np.uint8)
+            cells = fixed(cells, np.uint8)
         grids = (occupancy, fixed(coarse_occupancy(occupancy), np.uint8),
-                 _NO_GRID if cells is None else fixed(cells, np.uint8))  # fmt: skip
+                 _NO_GRID if cells is None else cells,
+                 _NO_GRID if cells is None else bricks)  # fmt: skip
     nthreads = pool_threads()
     order = tile_order(height, width, threads=nthreads)
     n = order.shape[0]

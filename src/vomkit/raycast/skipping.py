@@ -5,8 +5,11 @@ maximum of the voxels its trilinear samples can touch (its own and the first vox
 next block), computed once per volume. A transfer function then marks a block *empty* when
 its lookup table has zero opacity over the block's whole value range, which costs one
 prefix-count lookup per block (milliseconds for a 512^3 grid), so a changed transfer function
-re-classifies at once. The ray caster steps over empty blocks on its regular sample grid:
-the samples it skips would all have had zero opacity, so the image is bit-identical.
+re-classifies at once. Below the blocks, each cell between voxel centres is marked by the
+value range of its 8 corners (``cell_occupancy``), and bricks of 4^3 cells by their cells
+(``brick_occupancy``), per transfer function. The ray caster steps over empty blocks,
+bricks and cells on its regular sample grid: the samples it skips would all have had zero
+opacity, so the image is bit-identical.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from ..transfer import LookupTable
 from .voxels import KernelVoxels, to_kernel_voxels
 
 BLOCK = 8  # a power of two: the kernel finds a sample's block with shifts
+BRICK_SHIFT = 2  # a brick of the cell level is 2**BRICK_SHIFT = 4 cells a side
 
 
 @njit(cache=True, nogil=True)
@@ -124,12 +128,41 @@ def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndar
     return out
 
 
+@njit(cache=True, nogil=True)
+def _brick_kernel(cells, shift, out, b0, b1):
+    """out[bk, bj, bi] = 1 where a cell of brick (bi, bj, bk) is occupied, for the brick
+    slices b0..b1-1 (``out`` zeroed)."""
+    nz, ny, nx = cells.shape
+    for bk in range(b0, b1):
+        for k in range(bk << shift, min((bk + 1) << shift, nz)):
+            for j in range(ny):
+                for i in range(nx):
+                    if cells[k, j, i] != 0:
+                        out[bk, j >> shift, i >> shift] = 1
+
+
+def brick_occupancy(cells: np.ndarray) -> np.ndarray:
+    """uint8 grid of bricks of 2**BRICK_SHIFT cells a side (``cell_occupancy``'s cells): 1
+    where a cell of the brick is occupied.
+
+    The level between the blocks and the cells: a sample in an empty cell of an empty brick
+    moves on to the first sample outside the brick at once, instead of cell by cell. Made
+    with the cells (one pass over them, a few ms for 7M cells on two threads).
+    """
+    f = 1 << BRICK_SHIFT
+    cells = np.ascontiguousarray(cells, dtype=np.uint8)
+    out = np.zeros(tuple(max(1, -(-n // f)) for n in cells.shape), dtype=np.uint8)
+    if cells.size:
+        split(out.shape[0], lambda b0, b1: _brick_kernel(cells, BRICK_SHIFT, out, b0, b1))
+    return out
+
+
 def compile_now() -> None:
-    """Compile (or load from numba's cache) the two grid kernels: every scan reaches them
+    """Compile (or load from numba's cache) the three grid kernels: every scan reaches them
     as int16 (``voxels``), so tiny arrays compile what any volume needs."""
     from ..transfer import TransferFunction
 
     data = np.zeros((3, 3, 3), np.int16)
     block_ranges(data)
     tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0), (1, 1.0)])
-    cell_occupancy(data, tf.lookup_table(0.0, 1.0, 1.0))
+    brick_occupancy(cell_occupancy(data, tf.lookup_table(0.0, 1.0, 1.0)))
