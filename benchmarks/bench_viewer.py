@@ -14,11 +14,14 @@ Two ways to measure, on the built-in phantom or a scan (``--scan``, e.g. ct-head
   package): from the mouse event in the page to the frame the server pushed, and the
   frames per second the page shows (images decoded) during a scripted drag, once with the
   level of detail and once with it switched off in the page (every frame at full quality),
-  and their ratio.
+  and their ratio. It waits for frames inside the page (a MutationObserver on the frame
+  counter), so that nothing polls while the server casts; ``--poll`` reads the counter from
+  the driver every 5 ms instead (100 to 200 ms of CPU per still frame on the same cores).
 
 JIT compile / kernel-cache load time is reported apart from the steady-state numbers.
 
-    python benchmarks/bench_viewer.py [--browser] [--scan FILE] [--preset NAME] [--shift HU]
+    python benchmarks/bench_viewer.py [--browser [--poll]] [--scan FILE] [--preset NAME]
+        [--shift HU]
         [--size 512] [--refine-delays 0.15,0.08] [--json out.json]
 """
 
@@ -319,7 +322,12 @@ def _shown_breakdown(page, since_ms: float, size: int) -> dict:
 
 def _settle(frames, before: int, timeout: float = 60.0, quiet_s: float = 0.5) -> None:
     """Until a frame newer than ``before`` is pushed with nothing left to render, or nothing
-    is left to render for ``quiet_s`` (the release asked for the frame already shown)."""
+    is left to render for ``quiet_s`` (the release asked for the frame already shown).
+    ``frames`` is the page's ``.vk-frames`` reader (polled every 5 ms from here) or a
+    :class:`_PageWait` (waits inside the page)."""
+    if isinstance(frames, _PageWait):
+        frames.wait(before, timeout, quiet_s)
+        return
     end, calm = time.monotonic() + timeout, None
     while time.monotonic() < end:
         n, done = frames()
@@ -330,6 +338,48 @@ def _settle(frames, before: int, timeout: float = 60.0, quiet_s: float = 0.5) ->
             return
         time.sleep(0.005)
     raise TimeoutError(f"no settled frame after {before}: {frames()}")
+
+
+#: Resolves when ``.vk-frames`` reads more than ``before`` frames, settled (or settled for
+#: ``quiet`` ms): a MutationObserver in the page, so nothing polls while the frame renders.
+PAGE_WAIT = """
+([before, quiet, timeout]) => new Promise((resolve) => {
+  const el = document.querySelector('.vk-frames');
+  let calm = null;
+  const obs = new MutationObserver(() => check());
+  const limit = setTimeout(() => finish(false), timeout);
+  function finish(ok) { obs.disconnect(); clearTimeout(limit); clearTimeout(calm); resolve(ok); }
+  function check() {
+    const [n, state] = (el.textContent || '0 busy').trim().split(/\\s+/);
+    const done = state === 'settled';
+    if (done && Number(n) > before) return finish(true);
+    if (done && quiet >= 0 && calm === null) calm = setTimeout(() => finish(true), quiet);
+    if (!done && calm !== null) { clearTimeout(calm); calm = null; }
+  }
+  obs.observe(el, { childList: true, characterData: true, subtree: true });
+  check();
+})
+"""
+
+
+class _PageWait:
+    """The page's frame counter, read once per call (``frames()``), and waited on inside the
+    page (:data:`PAGE_WAIT`): a driver polling every 5 ms (a Playwright call each, through
+    the driver to Chromium) took 100 to 200 ms of CPU per still frame from the two cores the
+    server casts on."""
+
+    def __init__(self, page):
+        self.page = page
+
+    def __call__(self) -> tuple[int, bool]:
+        n, state = (self.page.locator(".vk-frames").text_content() or "0 busy").split()
+        return int(n), state == "settled"
+
+    def wait(self, before: int, timeout: float = 60.0, quiet_s: float | None = 0.5) -> None:
+        quiet = -1 if quiet_s is None else quiet_s * 1000
+        self.page.wait_for_selector(".vk-frames", state="attached", timeout=timeout * 1000)
+        if not self.page.evaluate(PAGE_WAIT, [before, quiet, timeout * 1000]):
+            raise TimeoutError(f"no settled frame after {before}: {self()}")
 
 
 def _browser_drag(page, frames, drag_s: float, size: int, hold_s: float = 0.0) -> dict:
@@ -372,13 +422,15 @@ def bench_browser(
     tf: str = "auto",
     shift: float = 0.0,
     releases: int = 3,
+    poll: bool = False,
 ) -> dict:
     from playwright.sync_api import sync_playwright
 
     folder = Path(tempfile.mkdtemp(prefix="vomkit-bench-"))
     volume = str(Path(scan).resolve()) if scan else "vomkit:phantom"
     args = ["--preset", tf, "--shift", str(shift)] if tf != "auto" or shift else []
-    res: dict = {"mode": "browser", "size": size, "volume": volume}
+    res: dict = {"mode": "browser", "size": size, "volume": volume,
+                 "waiting": "driver polls every 5 ms" if poll else "in the page"}  # fmt: skip
     res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
         with (
@@ -390,11 +442,15 @@ def bench_browser(
             page.add_init_script(PAGE_CLOCKS)
             page.goto(url)
 
+            page_wait = _PageWait(page)
+
             def frames() -> tuple[int, bool]:
-                n, state = (page.locator(".vk-frames").text_content() or "0 busy").split()
-                return int(n), state == "settled"
+                return page_wait()
 
             def wait_settled(before: int, timeout: float = 60.0) -> float:
+                if not poll:
+                    page_wait.wait(before, timeout, quiet_s=None)
+                    return time.perf_counter()
                 end = time.monotonic() + timeout
                 while time.monotonic() < end:
                     n, done = frames()
@@ -402,6 +458,8 @@ def bench_browser(
                         return time.perf_counter()
                     time.sleep(0.005)
                 raise TimeoutError(f"no settled frame after {before}: {frames()}")
+
+            waiter = frames if poll else page_wait
 
             t = time.perf_counter()
             wait_settled(0, timeout=180)
@@ -419,13 +477,13 @@ def bench_browser(
                 ms.append((wait_settled(n) - t) * 1000)
             res["halo_size slider (click -> frame pushed)"] = _stats(ms)
 
-            lod = [_browser_drag(page, frames, drag_s, size) for _ in range(releases)]
-            held = _browser_drag(page, frames, drag_s, size, hold_s=1.5)
+            lod = [_browser_drag(page, waiter, drag_s, size) for _ in range(releases)]
+            held = _browser_drag(page, waiter, drag_s, size, hold_s=1.5)
             switch = page.locator(".vk-level-of-detail input")
             switch.scroll_into_view_if_needed()
             switch.click()  # off: every frame at full quality
             page.wait_for_timeout(300)
-            full = _browser_drag(page, frames, drag_s, size)
+            full = _browser_drag(page, waiter, drag_s, size)
             res["drag (level of detail)"] = lod[0]
             for i, run in enumerate(lod[1:], 2):
                 res[f"drag (level of detail) {i}"] = run
@@ -479,11 +537,16 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     ap.add_argument("--releases", type=int, default=3, help="drags ended by a release (3)")
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    ap.add_argument(
+        "--poll", action="store_true",
+        help="--browser: wait for frames by reading the page every 5 ms from the driver "
+        "(CPU the server's cast shares) instead of waiting inside the page",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift,
              "releases": args.releases}  # fmt: skip
     if args.browser:
-        res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene)
+        res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene, poll=args.poll)
     else:
         delays = tuple(float(d) for d in args.refine_delays.split(",") if d.strip())
         res = bench_server(args.size, args.repeats, args.drag_seconds, **scene,
