@@ -527,7 +527,7 @@ def test_brick_level_leaves_every_buffer_bit_identical(camera):
     import vomkit
     from vomkit.raycast import block_occupancy, lookup_table, setup_rays
     from vomkit.raycast.numba_backend import raycast_numba
-    from vomkit.raycast.skipping import BLOCK, brick_occupancy, cell_occupancy
+    from vomkit.raycast.skipping import BLOCK, brick_occupancy, cell_levels
     from vomkit.raycast.voxels import kernel_voxels
 
     vol = vomkit.sample(64)
@@ -536,8 +536,9 @@ def test_brick_level_leaves_every_buffer_bit_identical(camera):
     rays = setup_rays(vol, camera, 56, 48, p, sh)
     lut = lookup_table(vol, tf, p)
     voxels, labels = kernel_voxels(vol)
-    occupancy, cells = block_occupancy(vol, lut), cell_occupancy(voxels, lut)
-    bricks = brick_occupancy(cells)
+    occupancy = block_occupancy(vol, lut)
+    cells, bricks = cell_levels(voxels, lut)  # the bricks made with the cells (two threads)
+    np.testing.assert_array_equal(bricks, brick_occupancy(cells))
     # empty bricks inside occupied blocks: the jump is taken
     f = BLOCK >> 2
     blocks_of_bricks = np.repeat(np.repeat(np.repeat(occupancy, f, 0), f, 1), f, 2)

@@ -44,16 +44,15 @@ _CELLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _cells(volume: Volume, lut):
     """The per-cell occupancy of ``volume`` under ``lut`` and its bricks
-    (``skipping.brick_occupancy``), rebuilt only when the set of transparent lookup entries
+    (``skipping.cell_levels``), rebuilt only when the set of transparent lookup entries
     changes (not on a camera move or an opacity scaling)."""
-    from .skipping import brick_occupancy, cell_occupancy
+    from .skipping import cell_levels
     from .voxels import kernel_voxels
 
     key = (lut.lo, lut.inv_step, (lut.table[:, 3] > 0).tobytes())
     cached = _CELLS.get(volume)
     if cached is None or cached[0] != key:
-        cells = cell_occupancy(kernel_voxels(volume)[0], lut)
-        cached = _CELLS[volume] = (key, cells, brick_occupancy(cells))
+        cached = _CELLS[volume] = (key, *cell_levels(kernel_voxels(volume)[0], lut))
     return cached[1], cached[2]
 
 

@@ -6,8 +6,8 @@ next block), computed once per volume. A transfer function then marks a block *e
 its lookup table has zero opacity over the block's whole value range, which costs one
 prefix-count lookup per block (milliseconds for a 512^3 grid), so a changed transfer function
 re-classifies at once. Below the blocks, each cell between voxel centres is marked by the
-value range of its 8 corners (``cell_occupancy``), and bricks of 4^3 cells by their cells
-(``brick_occupancy``), per transfer function. The ray caster steps over empty blocks,
+value range of its 8 corners, and bricks of 4^3 cells by their cells, in one pass per
+transfer function (``cell_levels``). The ray caster steps over empty blocks,
 bricks and cells on its regular sample grid: the samples it skips would all have had zero
 opacity, so the image is bit-identical.
 """
@@ -80,10 +80,12 @@ def classify_blocks(lo: np.ndarray, hi: np.ndarray, lut: LookupTable) -> np.ndar
 
 
 @njit(cache=True, nogil=True)
-def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, k0, k1):
+def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, bricks, shift, k0, k1):
     """out[k, j, i] = 1 when the cell between voxels (i..i+1, j..j+1, k..k+1) can sample a
     non-zero opacity: some lookup entry its value range reaches has alpha > 0; for the cell
-    slices k0..k1-1 (``lut_lo``, ``lut_inv`` over the kernel values, ``KernelVoxels.table``)."""
+    slices k0..k1-1 (``lut_lo``, ``lut_inv`` over the kernel values, ``KernelVoxels.table``).
+    The brick of 2**shift cells a side holding an occupied cell gets 1 in ``bricks`` (zeroed;
+    k0 a multiple of 2**shift, so no brick is written by two threads)."""
     nz, ny, nx = data.shape
     for k in range(k0, k1):
         for j in range(ny - 1):
@@ -102,15 +104,27 @@ def _cell_occupancy_kernel(data, count, lut_lo, lut_inv, nlut, out, k0, k1):
                 u1 = min(max((hi - lut_lo) * lut_inv, 0.0), nlut - 1.0)
                 first = min(int(u0), nlut - 2)
                 last = min(int(u1), nlut - 2) + 1
-                out[k, j, i] = 1 if count[last + 1] - count[first] > 0 else 0
+                if count[last + 1] - count[first] > 0:
+                    out[k, j, i] = 1
+                    bricks[k >> shift, j >> shift, i >> shift] = 1
+                else:
+                    out[k, j, i] = 0
 
 
-def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndarray:
-    """uint8 (nz-1, ny-1, nx-1): cells whose samples may be visible under ``lut``.
+def _brick_shape(cells_shape: tuple[int, ...]) -> tuple[int, int, int]:
+    f = 1 << BRICK_SHIFT
+    return tuple(max(1, -(-n // f)) for n in cells_shape)  # type: ignore[return-value]
 
-    The finer level under the block grid: a sample in an occupied block but an empty cell is
-    skipped with one byte read instead of a trilinear fetch and a lookup. Rebuilt per
-    transfer function (one pass over the volume); one byte per voxel.
+
+def cell_levels(data: np.ndarray | KernelVoxels, lut: LookupTable) -> tuple[np.ndarray, np.ndarray]:
+    """uint8 (nz-1, ny-1, nx-1): cells whose samples may be visible under ``lut``, and the
+    bricks of 2**BRICK_SHIFT = 4 cells a side that hold such a cell (``brick_occupancy``),
+    made in the same pass.
+
+    The finer levels under the block grid: a sample in an occupied block but an empty cell
+    is skipped with one byte read instead of a trilinear fetch and a lookup, and a sample in
+    an empty brick goes on to the first sample outside it at once. Rebuilt per transfer
+    function (one pass over the volume); a byte per voxel and one per brick.
     """
     voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
     data = voxels.data
@@ -118,51 +132,43 @@ def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndar
     count = np.concatenate([[0], np.cumsum(alpha > 0)]).astype(np.int64)
     nz, ny, nx = data.shape
     out = np.empty((nz - 1, ny - 1, nx - 1), dtype=np.uint8)
+    bricks = np.zeros(_brick_shape(out.shape), dtype=np.uint8)
     lut_lo, lut_inv = voxels.table(lut)
+    f = 1 << BRICK_SHIFT
     split(
-        nz - 1,
-        lambda k0, k1: _cell_occupancy_kernel(
-            data, count, lut_lo, lut_inv, int(alpha.shape[0]), out, k0, k1
+        bricks.shape[0],
+        lambda b0, b1: _cell_occupancy_kernel(
+            data, count, lut_lo, lut_inv, int(alpha.shape[0]), out, bricks, BRICK_SHIFT,
+            min(b0 * f, nz - 1), min(b1 * f, nz - 1),
         ),
-    )
-    return out
+    )  # fmt: skip
+    return out, bricks
 
 
-@njit(cache=True, nogil=True)
-def _brick_kernel(cells, shift, out, b0, b1):
-    """out[bk, bj, bi] = 1 where a cell of brick (bi, bj, bk) is occupied, for the brick
-    slices b0..b1-1 (``out`` zeroed)."""
-    nz, ny, nx = cells.shape
-    for bk in range(b0, b1):
-        for k in range(bk << shift, min((bk + 1) << shift, nz)):
-            for j in range(ny):
-                for i in range(nx):
-                    if cells[k, j, i] != 0:
-                        out[bk, j >> shift, i >> shift] = 1
+def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndarray:
+    """The cells of :func:`cell_levels`: uint8 (nz-1, ny-1, nx-1), 1 where a sample in the
+    cell may be visible under ``lut``."""
+    return cell_levels(data, lut)[0]
 
 
 def brick_occupancy(cells: np.ndarray) -> np.ndarray:
-    """uint8 grid of bricks of 2**BRICK_SHIFT cells a side (``cell_occupancy``'s cells): 1
-    where a cell of the brick is occupied.
-
-    The level between the blocks and the cells: a sample in an empty cell of an empty brick
-    moves on to the first sample outside the brick at once, instead of cell by cell. Made
-    with the cells (one pass over them, a few ms for 7M cells on two threads).
-    """
+    """The bricks of :func:`cell_levels` from ``cells`` alone (a max-pool by 2**BRICK_SHIFT
+    per axis): 1 where a cell of the brick is occupied."""
     f = 1 << BRICK_SHIFT
-    cells = np.ascontiguousarray(cells, dtype=np.uint8)
-    out = np.zeros(tuple(max(1, -(-n // f)) for n in cells.shape), dtype=np.uint8)
-    if cells.size:
-        split(out.shape[0], lambda b0, b1: _brick_kernel(cells, BRICK_SHIFT, out, b0, b1))
-    return out
+    cells = np.asarray(cells, dtype=np.uint8)
+    shape = tuple(n * f for n in _brick_shape(cells.shape))
+    padded = np.zeros(shape, dtype=np.uint8)
+    padded[tuple(slice(0, n) for n in cells.shape)] = cells
+    nz, ny, nx = (n // f for n in shape)
+    return padded.reshape(nz, f, ny, f, nx, f).max(axis=5).max(axis=3).max(axis=1)
 
 
 def compile_now() -> None:
-    """Compile (or load from numba's cache) the three grid kernels: every scan reaches them
+    """Compile (or load from numba's cache) the two grid kernels: every scan reaches them
     as int16 (``voxels``), so tiny arrays compile what any volume needs."""
     from ..transfer import TransferFunction
 
     data = np.zeros((3, 3, 3), np.int16)
     block_ranges(data)
     tf = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0), (1, 1.0)])
-    brick_occupancy(cell_occupancy(data, tf.lookup_table(0.0, 1.0, 1.0)))
+    cell_occupancy(data, tf.lookup_table(0.0, 1.0, 1.0))
