@@ -542,7 +542,7 @@ def test_brick_level_leaves_every_buffer_bit_identical(camera):
     # empty bricks inside occupied blocks: the jump is taken
     f = BLOCK >> 2
     blocks_of_bricks = np.repeat(np.repeat(np.repeat(occupancy, f, 0), f, 1), f, 2)
-    assert (bricks == 0)[tuple(slice(0, n) for n in bricks.shape)].any()
+    assert (bricks == 0).any()
     assert ((bricks == 0) & (blocks_of_bricks[: bricks.shape[0], : bricks.shape[1],
                                                : bricks.shape[2]] == 1)).any()  # fmt: skip
     args = (voxels, labels, lut, rays, p, sh, occupancy, BLOCK, cells)
