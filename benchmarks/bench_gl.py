@@ -1,14 +1,18 @@
 """The gl backend's speed beside the numba one: fps with and without the VOM, VOM share.
 
     python benchmarks/bench_gl.py [--scan ct-head] [--size 512] [--frames 20] [--cpu]
-        [--json OUT.json]
+        [--vom-volume] [--json OUT.json]
 
 Each figure is a median over ``--frames`` frames after a warm-up frame (shader compile and
 texture upload are reported apart, as ``first_frame_s``). GPU times wait for the GPU
 (``finish``), and count no read-back: the viewer shows the image from the GPU. ``raycast``
 is a camera change (rays generated in the shader), ``vom`` a VOM parameter change (tables
 and effects, buffers kept on the GPU). ``--cpu`` adds the numba backend, measured in the
-same run. A missing scan falls back to the built-in phantom (said in the output).
+same run. ``--vom-volume`` times the ``vom-volume`` operator's per-frame term (20 mm) on the
+GPU (``term``: one dispatch over the kept buffers; ``shade``: the term and the effects), its
+tables (steps 1-3, on the CPU, once per volume, transfer function and radius) apart, and with
+``--cpu`` the numba term on the same buffers. A missing scan falls back to the built-in
+phantom (said in the output).
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ def _scene(name: str):
 
 
 def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
-    from vomkit.gl import backend_name, default_renderer
+    from vomkit.backends import backend_name
+    from vomkit.gl import default_renderer
     from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams
     from vomkit.raycast import _block_ranges  # noqa: PLC2701
     from vomkit.raycast.skipping import BLOCK, classify_blocks
@@ -83,9 +88,71 @@ def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
     }
 
 
+VOLUME_RADIUS_MM = 20.0  # vom-volume's radius in the per-frame figures
+
+
+def bench_volume(vol, tf, cam, size: int, frames: int, cpu: bool) -> dict:
+    """``vom-volume``'s per-frame cost at ``size`` x ``size``: the GPU term and shade, and with
+    ``cpu`` the numba term on the same frame."""
+    from vomkit.camera import view_geometry
+    from vomkit.gl import default_renderer
+    from vomkit.occlusion.operators import FRACTION_FACTOR_UNIT
+    from vomkit.occlusion.volume_field import VolumeSource, term_inputs, volume_term
+    from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams
+    from vomkit.raycast import _block_ranges  # noqa: PLC2701
+    from vomkit.raycast.skipping import BLOCK, classify_blocks
+    from vomkit.vom.sat import selection_mask
+
+    r = default_renderer()
+    params, shading = RaycastParams(), LightingParams()
+    lut = tf.lookup_table(*vol.value_range, params.sample_distance)
+    occ = classify_blocks(*_block_ranges(vol), lut)
+    r.raycast_camera(vol, cam, (size, size), lut, params, shading, occ, BLOCK, normals=True)
+    geometry = view_geometry(vol, cam, (size, size))
+    source = VolumeSource(vol, tf)
+    radius = VOLUME_RADIUS_MM
+    t = time.perf_counter()
+    term_inputs(geometry, source, radius)
+    tables = time.perf_counter() - t
+    vic = VicinityParams(operator="vom-volume", size_mm=radius)
+    halo = HaloParams()
+    factor = vic.factor / FRACTION_FACTOR_UNIT
+
+    def term():
+        r.volume_darkening(geometry, source, radius, None, factor, vic.power, read=False)
+        r.finish()
+
+    def shade():
+        r.shade_volume(vic, halo, (1.0, 1.0, 1.0), geometry, source, radius, factor, read=False)
+        r.finish()
+
+    t = time.perf_counter()
+    term()
+    first = time.perf_counter() - t
+    out = {
+        "radius_mm": radius,
+        "tables_s": tables,
+        "first_term_s": first,
+        "term_ms": median_time(term, frames) * 1e3,
+        "shade_ms": median_time(shade, frames) * 1e3,
+    }
+    if cpu:
+        b = r.read_buffers()
+        mask = selection_mask(b.depth, b.ids, None)
+        out["foreground_px"] = int(mask.sum())
+        want = volume_term(b.depth, mask, b.normal, geometry, source, radius)  # compiles once
+        got = r.volume_darkening(geometry, source, radius, None, 1.0, 1.0)
+        out["term_max_abs_diff"] = float(np.abs(got - want)[mask].max()) if mask.any() else 0.0
+        out["cpu_term_ms"] = median_time(
+            lambda: volume_term(b.depth, mask, b.normal, geometry, source, radius),
+            max(3, frames // 4),
+        ) * 1e3  # fmt: skip
+    return out
+
+
 def bench_cpu(vol, tf, cam, size: int, frames: int) -> dict:
     import vomkit
-    from vomkit.gl import backend_name
+    from vomkit.backends import backend_name
     from vomkit.render import apply_effects
 
     def cast():
@@ -133,6 +200,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--cpu", action="store_true", help="also time the numba backend")
     ap.add_argument("--agreement", action="store_true", help="also compare gl with numba")
+    ap.add_argument("--vom-volume", action="store_true", help="also time vom-volume's term")
     ap.add_argument("--json", metavar="OUT.json")
     args = ap.parse_args(argv)
     from vomkit.gl import GlUnavailableError, gl_context
@@ -147,6 +215,8 @@ def main(argv=None) -> int:
     result["gl"] = bench_gl(vol, tf, cam, args.size, args.frames)
     if args.cpu:
         result["cpu"] = bench_cpu(vol, tf, cam, args.size, args.frames)
+    if args.vom_volume:
+        result["vom_volume"] = bench_volume(vol, tf, cam, args.size, args.frames, args.cpu)
     if args.agreement:
         result["agreement"] = agreement(vol, tf, cam, min(args.size, 256))
     g = result["gl"]
@@ -159,6 +229,17 @@ def main(argv=None) -> int:
         c = result["cpu"]
         print(f"  cpu ({c['backend']}): ray casting {c['raycast_ms']:.1f} ms, VOM "
               f"{c['vom_ms']:.2f} ms, {c['fps_raycast_vom']:.1f} fps")  # fmt: skip
+    if "vom_volume" in result:
+        v = result["vom_volume"]
+        cpu = ""
+        if "cpu_term_ms" in v:
+            cpu = (f", numba term {v['cpu_term_ms']:.1f} ms (gl - numba at most "
+                   f"{v['term_max_abs_diff']:.1e})")  # fmt: skip
+        print(
+            f"  vom-volume ({v['radius_mm']:g} mm): gl term {v['term_ms']:.3f} ms, term and "
+            f"effects {v['shade_ms']:.3f} ms{cpu}; tables {v['tables_s']:.2f} s and first "
+            f"term {v['first_term_s']:.2f} s, once per volume, transfer function and radius"
+        )
     if "agreement" in result:
         print("  gl vs numba:", json.dumps(result["agreement"]))
     if args.json:

@@ -26,6 +26,7 @@ from vomkit.occlusion.volume_field import (
     distance_to_outside,
     extinction_field,
     field_block,
+    unbricked,
 )
 from vomkit.render import render, reshade
 from vomkit.study import ground_truth_occlusion
@@ -158,6 +159,10 @@ def test_distance_to_outside_is_the_exact_euclidean_distance():
     b = bricks[0].reshape(*bricks.shape[1:4], 4, 4, 4).transpose(0, 3, 1, 4, 2, 5)
     np.testing.assert_array_equal(b.reshape(b.shape[0] * 4, b.shape[2] * 4, -1)[:nz, :ny, :nx],
                                   units)  # fmt: skip
+    # unbricked (the GPU's textures) undoes bricked, on a shape that is not a multiple of 4
+    np.testing.assert_array_equal(unbricked(bricks, (nz, ny, nx))[0], units)
+    grids = rng.random((3, 5, 6, 9)).astype(np.float32)
+    np.testing.assert_array_equal(unbricked(bricked(grids), grids.shape[1:]), grids)
 
 
 def test_time_field_times_each_table_apart():

@@ -6,6 +6,9 @@
 | ``gl`` | ``gl.cast_gl`` (OpenGL compute shaders) | ``gl.shade_gl`` |
 | ``reference`` | ``raycast.cast_reference`` (numpy) | ``vom.shade_numpy`` (numpy) |
 
+The ``gl`` backend also computes ``vom-volume``'s term itself (``gl.shade_volume_gl``); the
+other operators' terms come from the CPU, and every backend applies them.
+
 ``auto`` resolves to ``gl`` on a hardware OpenGL device and to ``cpu`` otherwise;
 ``numba`` and ``numpy`` are older names of ``cpu`` and ``reference``. Every other module asks
 this one: adding a backend is one :class:`Backend` entry in :data:`BACKENDS` plus its test.
@@ -90,10 +93,16 @@ def _cast_gl(*args, **kw) -> RayBuffers:
     return cast_gl(*args, **kw)
 
 
-def _shade_gl(color, depth, ids, vicinity, halo, background):
+def _shade_gl(color, depth, ids, vicinity, halo, background, *, vicinity_term=None):
     from .gl import shade_gl
 
-    return shade_gl(color, depth, ids, vicinity, halo, background)
+    return shade_gl(color, depth, ids, vicinity, halo, background, vicinity_term=vicinity_term)
+
+
+def _shade_volume_gl(*args):
+    from .gl import shade_volume_gl
+
+    return shade_volume_gl(*args)
 
 
 @dataclass(frozen=True)
@@ -108,6 +117,9 @@ class Backend:
         takes_term: whether ``shade`` also takes ``vicinity_term=`` (an occlusion operator's
             darkening); a backend without it has such frames shaded on the CPU.
         description: what it runs on, in a few words.
+        shade_volume: None, or ``shade_volume(buffers, vicinity, halo, background,
+            geometry, source, radius_mm) -> image``: the frame shaded with ``vom-volume``'s
+            term computed by the backend itself (else the term is the CPU's).
     """
 
     name: str
@@ -115,13 +127,21 @@ class Backend:
     shade: Callable[..., np.ndarray]
     takes_term: bool
     description: str
+    shade_volume: Callable[..., np.ndarray] | None = None
 
 
 BACKENDS: dict[str, Backend] = {
     b.name: b
     for b in (
         Backend("cpu", _cast_cpu, _shade_cpu, True, "numba on the CPU"),
-        Backend("gl", _cast_gl, _shade_gl, False, "OpenGL compute shaders (headless EGL)"),
+        Backend(
+            "gl",
+            _cast_gl,
+            _shade_gl,
+            True,
+            "OpenGL compute shaders (headless EGL)",
+            _shade_volume_gl,
+        ),  # fmt: skip
         Backend("reference", cast_reference, shade_numpy, True, "the slow numpy oracle"),
     )
 }
@@ -235,6 +255,25 @@ def shade(
     return chosen.shade(*args)
 
 
+def shade_volume(
+    backend: str,
+    buffers: RayBuffers,
+    vicinity: VicinityParams,
+    halo: HaloParams,
+    background: Color,
+    geometry,
+    source,
+    radius_mm: float,
+) -> np.ndarray | None:
+    """The frame shaded with ``vom-volume``'s term computed by ``backend`` itself (the whole
+    effects pass on its device), or None when the backend has no term of its own."""
+    chosen = resolve_backend(backend)
+    if chosen.shade_volume is None:
+        return None
+    args = (buffers, vicinity, halo, background, geometry, source, float(radius_mm))
+    return chosen.shade_volume(*args)
+
+
 __all__ = [
     "ALIASES",
     "BACKENDS",
@@ -244,4 +283,5 @@ __all__ = [
     "raycast",
     "resolve_backend",
     "shade",
+    "shade_volume",
 ]

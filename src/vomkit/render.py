@@ -158,8 +158,9 @@ def apply_effects(
         The background color in [0, 1].
     backend : str
         ``cpu``, ``gl``, ``reference`` or ``auto`` (``vomkit.backends``); a ``gl`` backend
-        does not upload the buffers its own cast left on the GPU. Frames whose vicinity term
-        comes from another operator than ``vom`` are shaded on the CPU (``reference``: numpy).
+        does not upload the buffers its own cast left on the GPU, and computes ``vom-volume``'s
+        term there too; the other operators' terms come from the CPU (``reference``: numpy)
+        and are applied by the backend.
     geometry : ViewGeometry, optional
         Pixels to mm, for operators sized in mm (a stand-in of 1 mm pixels when None).
     source : VolumeSource, optional
@@ -181,6 +182,17 @@ def apply_effects(
             window, _ = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
             vom = replace(vicinity, size_px=min(window, 256), size_mm=None)
             return backends.shade(backend, buffers, vom, halo, background)
+        if (
+            vicinity.operator == "vom-volume"
+            and buffers.normal is not None
+            and source is not None
+            and geometry.to_world is not None
+        ):  # a backend with its own term (gl) keeps the frame on its device
+            _, radius = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
+            args = (buffers, vicinity, halo, background, geometry, source, radius)
+            image = backends.shade_volume(backend, *args)
+            if image is not None:
+                return image
         mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)
         term = occlusion_term(
             vicinity.operator, buffers.depth, mask, geometry,

@@ -68,12 +68,40 @@ def shade_gl(
     vicinity: VicinityParams,
     halo: HaloParams,
     background: Color,
+    *,
+    vicinity_term: np.ndarray | None = None,
 ) -> np.ndarray:
     """steps 2-6 of docs/method.md on the GPU: the final (H, W, 3) float32 image. Buffers the GPU
-    already holds (the last cast's, read back) are not uploaded again."""
+    already holds (the last cast's, read back) are not uploaded again. ``vicinity_term``: an
+    occlusion operator's darkening (H, W), applied in place of eq. 6-7."""
     r = default_renderer()
     r.upload_buffers(RayBuffers(color=color, depth=depth, ids=ids))
+    if vicinity_term is not None:
+        return r.shade_given(vicinity, halo, background, vicinity_term)
     return r.shade(vicinity, halo, background)
+
+
+def shade_volume_gl(
+    buffers: RayBuffers,
+    vicinity: VicinityParams,
+    halo: HaloParams,
+    background: Color,
+    geometry,
+    source,
+    radius_mm: float,
+) -> np.ndarray:
+    """steps 2-6 with ``vom-volume``'s term computed on the GPU too
+    (``occlusion/volume_field.py``, step 4, in ``shaders/volume_term.comp.glsl``): the final
+    (H, W, 3) float32 image. ``buffers`` need their normal buffer; buffers the GPU already
+    holds are not uploaded again."""
+    from ..occlusion.operators import FRACTION_FACTOR_UNIT
+
+    if buffers.normal is None:
+        raise ValueError("vom-volume reads the ray caster's normal buffer: cast with normals")
+    r = default_renderer()
+    r.upload_buffers(buffers)
+    factor = vicinity.factor / FRACTION_FACTOR_UNIT
+    return r.shade_volume(vicinity, halo, background, geometry, source, radius_mm, factor)
 
 
 def cast_gl(
@@ -120,4 +148,5 @@ __all__ = [
     "hardware_gl",
     "raycast_gl",
     "shade_gl",
+    "shade_volume_gl",
 ]

@@ -22,6 +22,7 @@ from ..transfer import LookupTable
 from ..volume import Volume
 from .context import gl_context, gl_info, gl_thread
 from .raycast import RaycastPass, frame_uniforms, volume_texture
+from .volume_term import VolumeTermPass
 from .vom import VomPass
 
 
@@ -62,6 +63,7 @@ class GlRenderer:
         self.info = gl_info()
         self._raycast = RaycastPass(self.ctx)
         self._vom = VomPass(self.ctx)
+        self._volume_term = VolumeTermPass(self.ctx)
         self._volume = _Cached()
         self._labels = _Cached()
         self._lut = _Cached()
@@ -163,15 +165,33 @@ class GlRenderer:
 
     @gl_thread
     def upload_buffers(self, buffers: RayBuffers) -> None:
-        """Put kept buffers (from any backend) on the GPU for ``shade``."""
+        """Put kept buffers (from any backend) on the GPU for ``shade``, their normal buffer
+        too where they have one and the GPU does not."""
         if self.holds(buffers):
+            if buffers.normal is not None and not self._has_normal:
+                self._upload_normal(buffers.normal)
             return
         height, width = buffers.depth.shape
         color, depth, ids = self._ensure_targets(width, height)
         color.write(np.ascontiguousarray(buffers.color, np.float32).tobytes())
         depth.write(np.ascontiguousarray(buffers.depth, np.float32).tobytes())
         ids.write(np.ascontiguousarray(buffers.ids, np.int32).tobytes())
+        if buffers.normal is not None:
+            self._upload_normal(buffers.normal)
         self._remember(buffers)
+
+    def _upload_normal(self, normal: np.ndarray) -> None:
+        height, width = self._size[1], self._size[0]  # type: ignore[index]
+        rgba = np.zeros((height, width, 4), np.float32)
+        rgba[..., :3] = normal
+        self._normal_target(True).write(rgba.tobytes())
+
+    def _dark_target(self):
+        """The R32F texture of an occlusion operator's darkening (made on first use)."""
+        tex = self._targets.get("dark")
+        if tex is None:
+            tex = self._targets["dark"] = self.ctx.texture(self._size, 1, dtype="f4")
+        return tex
 
     def _remember(self, buffers: RayBuffers) -> None:
         try:
@@ -204,6 +224,59 @@ class GlRenderer:
         if not read:
             return None
         return self._read_image()
+
+    @gl_thread
+    def shade_given(
+        self, vicinity: VicinityParams, halo: HaloParams, background: Color,
+        dark: np.ndarray, *, read: bool = True,
+    ) -> np.ndarray | None:  # fmt: skip
+        """``shade`` with vicinity shading's darkening given (an occlusion operator's, (H, W),
+        computed on the CPU): eq. 5 with ``dark`` in place of eq. 6-7."""
+        if self._size is None:
+            raise RuntimeError("nothing has been cast or uploaded yet")
+        width, height = self._size
+        dark = np.ascontiguousarray(dark, np.float32)
+        if dark.shape != (height, width):
+            raise ValueError(f"vicinity_term is {dark.shape}, the buffers {(height, width)}")
+        given = self._dark_target()
+        given.write(dark.tobytes())
+        t = self._targets
+        self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
+                        background, given=given)  # fmt: skip
+        return self._read_image() if read else None
+
+    @gl_thread
+    def volume_darkening(
+        self, geometry, source, radius_mm: float, structures, factor: float, power: float,
+        *, read: bool = True,
+    ) -> np.ndarray | None:  # fmt: skip
+        """``vom-volume``'s ``factor * term ** power`` on the GPU buffers (the cast's normal
+        buffer included) into the darkening texture; (H, W) float32 when ``read``."""
+        if self._size is None or not self._has_normal:
+            raise RuntimeError("vom-volume on the GPU needs a cast with its normal buffer")
+        t = self._targets
+        dark = self._dark_target()
+        self._volume_term.run(t["depth"], t["ids"], t["normal"], dark, geometry, source,
+                              radius_mm, structures, factor, power)  # fmt: skip
+        if not read:
+            return None
+        width, height = self._size
+        return np.frombuffer(dark.read(), np.float32).reshape(height, width).copy()
+
+    @gl_thread
+    def shade_volume(
+        self, vicinity: VicinityParams, halo: HaloParams, background: Color, geometry,
+        source, radius_mm: float, factor: float, *, read: bool = True,
+    ) -> np.ndarray | None:  # fmt: skip
+        """``shade`` with ``vom-volume``'s term, computed and applied on the GPU: two passes
+        more than ``shade`` and nothing through the CPU but the final image. ``factor``: the
+        darkening's factor as the term takes it (``vicinity.factor / 4``)."""
+        self.volume_darkening(geometry, source, radius_mm, vicinity.structures, factor,
+                              vicinity.power, read=False)  # fmt: skip
+        t = self._targets
+        self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
+                        background, given=t["dark"])  # fmt: skip
+        return self._read_image() if read else None
 
     @gl_thread
     def read_image(self) -> np.ndarray:

@@ -125,11 +125,14 @@ class VomPass:
 
     def shade(
         self, color, depth, ids, out, vicinity: VicinityParams, halo: HaloParams,
-        background: Color,
+        background: Color, given=None,
     ) -> None:  # fmt: skip
-        """Write the final image (RGBA32F, alpha 1) into ``out``."""
+        """Write the final image (RGBA32F, alpha 1) into ``out``. ``given``: None, or an R32F
+        texture of an occlusion operator's darkening, which vicinity shading then applies
+        in place of eq. 6-7 (no vicinity tables are built)."""
         width, height = depth.size
-        v = self.build_tables("v", depth, ids, vicinity.structures) if vicinity.enabled else None
+        v_tables = vicinity.enabled and given is None
+        v = self.build_tables("v", depth, ids, vicinity.structures) if v_tables else None
         hv = None
         if halo.enabled:
             if (
@@ -150,7 +153,11 @@ class VomPass:
         self._small_buffer(
             "h-sel-fx", hv[2] if hv else np.zeros(0, np.uint32)
         ).bind_to_storage_buffer(6)
-        prog = self._program("effects.comp.glsl", V_C=v[1] if v else 2, H_C=hv[1] if hv else 2)
+        extra = {"GIVEN_DARK": 1} if given is not None else {}
+        prog = self._program("effects.comp.glsl", V_C=v[1] if v else 2, H_C=hv[1] if hv else 2,
+                             **extra)  # fmt: skip
+        if given is not None:
+            given.bind_to_image(4, read=True, write=False)
         color.bind_to_image(0, read=True, write=False)
         depth.bind_to_image(1, read=True, write=False)
         ids.bind_to_image(2, read=True, write=False)

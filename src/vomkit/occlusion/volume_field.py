@@ -477,6 +477,16 @@ def bricked(grids: np.ndarray) -> np.ndarray:
     return out
 
 
+def unbricked(grids: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """The inverse of :func:`bricked`: (c, z / 4, y / 4, x / 4, 64) -> (c, z, y, x) for the
+    grids' ``shape`` (z, y, x) cells (the bricks' zeros beyond it dropped)."""
+    c, kz, ky, kx, _ = grids.shape
+    b = BRICK
+    cells = grids.reshape(c, kz, ky, kx, b, b, b).transpose(0, 1, 4, 2, 5, 3, 6)
+    gz, gy, gx = shape
+    return np.ascontiguousarray(cells.reshape(c, kz * b, ky * b, kx * b)[:, :gz, :gy, :gx])
+
+
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _trilinear(grids, c, gz, gy, gx, bx, by, bz):
     """Grid ``c`` of ``bricked`` grids (``gz, gy, gx`` cells before the bricks) at the point
@@ -602,18 +612,49 @@ def march_settings(volume: Volume) -> tuple[int, float, float, float]:
     return TRACE_STEPS, TRACE_TOLERANCE_MM, MAX_PUSH_MM, sigma_out
 
 
-def volume_term(
-    depth: np.ndarray,
-    mask: np.ndarray,
-    normal: np.ndarray,
-    geometry: ViewGeometry,
-    source: VolumeSource,
-    radius_mm: float,
-) -> np.ndarray:
-    """``vom-volume``'s term: the estimated occlusion in [0, 1] of each masked pixel."""
+@dataclass(frozen=True, eq=False)
+class TermInputs:
+    """What the per-pixel term (step 4) reads for one frame and radius, whichever device runs
+    it: the two fields' maps from the frame's view space, their bricked tables and the
+    constants of the way out and the boxes.
+
+    Attributes:
+        march_view, box_view: (3, 4) float64, view mm -> padded block coordinates (x, y, z)
+            of the march field and of the box field.
+        march_dir, box_dir: (3, 3) float64, world directions -> the same block coordinates.
+        dist: (1, ...) uint8 ``bricked``, the march field's distance to the outside in
+            ``DIST_UNIT_MM``; ``dist_shape`` its (z, y, x) cells before the bricks.
+        grids: (len(NESTED), ...) float32 ``bricked``, the box field's nested means;
+            ``grid_shape`` their (z, y, x) cells before the bricks.
+        block_mm: (3,) float64, the box field's block sides in mm (x, y, z).
+        halves: (len(NESTED),) float64, the boxes' half-sizes in mm.
+        weights, steps, tolerance, max_push, reach, radius: ``WEIGHTS``, the trace's lookups,
+            tolerance and push limit (mm), ``REACH`` and the radius (mm).
+    """
+
+    march_view: np.ndarray
+    march_dir: np.ndarray
+    dist: np.ndarray
+    dist_shape: tuple[int, int, int]
+    box_view: np.ndarray
+    box_dir: np.ndarray
+    block_mm: np.ndarray
+    grids: np.ndarray
+    grid_shape: tuple[int, int, int]
+    halves: np.ndarray
+    weights: np.ndarray
+    steps: int
+    tolerance: float
+    max_push: float
+    reach: float
+    radius: float
+
+
+def term_inputs(geometry: ViewGeometry, source: VolumeSource, radius_mm: float) -> TermInputs:
+    """The fields, tables and maps of ``vom-volume``'s term for this frame (steps 1-3 run
+    here where the source has not kept them)."""
     if geometry.to_world is None:
         raise ValueError("vom-volume needs the view geometry of the volume and camera")
-    out = np.empty(depth.shape, dtype=np.float64)
     radius = float(radius_mm)
     boxes = source.field(radius)
     march = source.march_field()
@@ -626,18 +667,36 @@ def volume_term(
         return np.ascontiguousarray(m), np.ascontiguousarray(w2b[:, :3])
 
     steps, tolerance, max_push, sigma_out = march_settings(source.volume)
-    dist = march.distance(sigma_out)
-    grids = boxes.filtered(radius)
+    march_view, march_dir = view_to(march)
+    box_view, box_dir = view_to(boxes)
+    return TermInputs(
+        march_view, march_dir, march.distance(sigma_out), march.sigma.shape,
+        box_view, box_dir, boxes.block_mm, boxes.filtered(radius), boxes.sigma.shape,
+        np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
+        radius,
+    )  # fmt: skip
+
+
+def volume_term(
+    depth: np.ndarray,
+    mask: np.ndarray,
+    normal: np.ndarray,
+    geometry: ViewGeometry,
+    source: VolumeSource,
+    radius_mm: float,
+) -> np.ndarray:
+    """``vom-volume``'s term: the estimated occlusion in [0, 1] of each masked pixel."""
+    t = term_inputs(geometry, source, radius_mm)
+    out = np.empty(depth.shape, dtype=np.float64)
     jit.wait_ahead(AHEAD)  # a second process may be compiling the term kernel
     args = (
         np.ascontiguousarray(depth, dtype=np.float32), np.ascontiguousarray(mask),
         np.ascontiguousarray(normal, dtype=np.float32), geometry.xs, geometry.ys,
         geometry.z_offset_mm, geometry.extent_mm, geometry.focal_mm, geometry.perspective,
-        np.ascontiguousarray(geometry.to_world[:, :3]), *view_to(march),
-        dist, *march.sigma.shape, DIST_UNIT_MM,
-        *view_to(boxes), boxes.block_mm, grids, *boxes.sigma.shape,
-        np.asarray(NESTED) * radius, np.asarray(WEIGHTS), steps, tolerance, max_push, REACH,
-        radius, out,
+        np.ascontiguousarray(geometry.to_world[:, :3]), t.march_view, t.march_dir,
+        t.dist, *t.dist_shape, DIST_UNIT_MM,
+        t.box_view, t.box_dir, t.block_mm, t.grids, *t.grid_shape,
+        t.halves, t.weights, t.steps, t.tolerance, t.max_push, t.reach, t.radius, out,
     )  # fmt: skip
     split(depth.shape[0], lambda r0, r1: _term_kernel(*args, r0, r1))
     jit.mark_compiled(AHEAD)

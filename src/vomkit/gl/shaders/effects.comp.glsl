@@ -2,6 +2,8 @@
 // Vicinity shading (docs/method.md, step 4) and halos (step 5) over RC (step 6), one invocation per
 // pixel: vom/numba_backend.py's _shade_band with the window sums taken from the exact
 // integer tables of sat_scan.comp.glsl. V_C / H_C: channels of the vicinity / halo tables.
+// GIVEN_DARK: vicinity shading takes an occlusion operator's darkening from u_given (eq. 5
+// with dark given, in place of eq. 6-7), as vom/numba_backend.py does with vicinity_term.
 #include "uint64.glsl"
 
 layout(local_size_x = 16, local_size_y = 16) in;
@@ -10,6 +12,9 @@ layout(rgba32f, binding = 0) readonly uniform image2D u_color;
 layout(r32f, binding = 1) readonly uniform image2D u_depth;
 layout(r32i, binding = 2) readonly uniform iimage2D u_ids;
 layout(rgba32f, binding = 3) writeonly uniform image2D u_out;
+#ifdef GIVEN_DARK
+layout(r32f, binding = 4) readonly uniform image2D u_given;
+#endif
 layout(std430, binding = 3) readonly buffer SatV { uvec2 sat_v[]; };
 layout(std430, binding = 4) readonly buffer SatH { uvec2 sat_h[]; };
 layout(std430, binding = 5) readonly buffer SelV { uint sel_v[]; };
@@ -50,6 +55,10 @@ void main() {
     int i = imageLoad(u_ids, pix).r;
     bool in_v = z < 1.0 && (v_nsel == 0 || (i >= 0 && i < v_nsel && sel_v[i] != 0u));
     bool in_h = z < 1.0 && (h_nsel == 0 || (i >= 0 && i < h_nsel && sel_h[i] != 0u));
+#ifdef GIVEN_DARK
+    float given = imageLoad(u_given, pix).r;
+    if (given > 0.0) f = clamp(f - given * v_color, 0.0, 1.0);
+#endif
     if (v_on && in_v) {
         int y0 = max(y - v_size, 0), y1 = min(y + v_size, hgt - 1) + 1;
         int x0 = max(x - v_size, 0), x1 = min(x + v_size, w - 1) + 1;
