@@ -222,3 +222,50 @@ def test_hbao_smooth_sees_no_occlusion_on_a_plane_and_some_in_a_groove():
     assert term[12, 12] > 0.05 and term[12, 12] > term[12, 3]
     # Constant cost: a fixed number of reads whatever the radius.
     assert lookups_per_pixel("hbao-smooth") == lookups_per_pixel("hbao") + 10
+
+
+def test_reshade_keeps_the_term_while_only_its_use_changes(monkeypatch):
+    import vomkit
+    from vomkit.occlusion import memo, operators
+    from vomkit.render import reshade
+
+    memo.forget()
+    calls = []
+    real = operators.get_operator
+
+    def counting(name):
+        op = real(name)
+
+        def term(*a, **k):
+            calls.append(name)
+            return op.term(*a, **k)
+
+        return replace(op, term=term)
+
+    monkeypatch.setattr(operators, "get_operator", counting)
+    vol = vomkit.sample(48)
+    vic = VicinityParams(operator="vom-volume", size_mm=12.0)
+    frame = vomkit.render(vol, size=(48, 48), vicinity=vic)
+    assert calls == ["vom-volume"]
+    # factor, power, color and the halos act after the term: it is not computed again
+    changed = replace(vic, factor=9.0, power=1.7, color=(0.2, 0.0, 0.4))
+    kept = reshade(frame, vicinity=changed, halo=HaloParams(size_px=3))
+    assert calls == ["vom-volume"]
+    memo.forget()
+    fresh = reshade(frame, vicinity=changed, halo=HaloParams(size_px=3))
+    assert calls == ["vom-volume"] * 2 and np.array_equal(kept, fresh)
+    assert not np.array_equal(kept, frame.image)
+    # a new radius, a new selection, an equal geometry built anew, other buffers
+    reshade(frame, vicinity=replace(vic, size_mm=6.0))
+    assert len(calls) == 3
+    reshade(frame, vicinity=replace(vic, size_mm=6.0, structures=(1,)))
+    assert len(calls) == 4
+    same = replace(frame, geometry=view_geometry(vol, Camera(), (48, 48)))
+    reshade(same, vicinity=replace(vic, size_mm=6.0, structures=(1,), factor=2.0))
+    assert len(calls) == 4
+    other = vomkit.render(vol, size=(48, 48), vicinity=vic)
+    assert len(calls) == 5 and np.array_equal(other.image, frame.image)
+    turned = replace(frame, geometry=view_geometry(vol, Camera(azimuth=10), (48, 48)))
+    reshade(turned)
+    assert len(calls) == 6
+    memo.forget()

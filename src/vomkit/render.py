@@ -24,6 +24,7 @@ from .camera import ViewGeometry, default_geometry, view_geometry
 from .errors import ParameterError, rename_keywords, renamed
 from .inline import mimebundle
 from .occlusion import OPERATORS, darkening, needs_volume, occlusion_term, operator_sizes
+from .occlusion.memo import memoized_term
 from .occlusion.volume_field import VolumeSource
 from .params import Color, HaloParams, VicinityParams, parse_color
 from .raycast import RayBuffers
@@ -193,11 +194,20 @@ def apply_effects(
             image = backends.shade_volume(backend, *args)
             if image is not None:
                 return image
-        mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)
-        term = occlusion_term(
-            vicinity.operator, buffers.depth, mask, geometry,
-            size_px=vicinity.size_px, size_mm=vicinity.size_mm,
-            normal=buffers.normal, source=source,
+
+        def compute() -> np.ndarray:
+            mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)
+            return occlusion_term(
+                vicinity.operator, buffers.depth, mask, geometry,
+                size_px=vicinity.size_px, size_mm=vicinity.size_mm,
+                normal=buffers.normal, source=source,
+            )  # fmt: skip
+
+        mm = vicinity.size_mm
+        size = ("mm", mm) if mm is not None else ("px", vicinity.size_px)
+        term = memoized_term(
+            compute, vicinity.operator, buffers.depth, buffers.ids, buffers.normal, geometry,
+            source, size, vicinity.structures,
         )  # fmt: skip
         dark = darkening(term, vicinity.operator, vicinity.factor, vicinity.power)
         return backends.shade(backend, buffers, vicinity, halo, background, vicinity_term=dark)
