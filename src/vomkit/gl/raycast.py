@@ -161,7 +161,9 @@ class RaycastPass:
             j = pixel_jitter(height, width).astype(np.float32)
             tex = self.ctx.texture((width, height), 1, j.tobytes(), dtype="f4")
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            self._jitter = {(width, height): tex}  # keep one size only
+            for old in self._jitter.values():  # keep one size only; GL frees nothing by itself
+                old.release()
+            self._jitter = {(width, height): tex}
         return tex
 
     def _dummies(self):
