@@ -8,7 +8,8 @@ Two ways to measure, on the built-in phantom or a scan (``--scan``, e.g. ct-head
   needed. The drag is measured twice in the same run: with the interactive level of detail
   (what the viewer does) and with every frame at full quality, and their ratio is given.
   ``--refine-delays 0.15,0.08`` repeats the level-of-detail drag once per refinement delay
-  (the idle time before the full-quality frame starts), in the same run.
+  (the idle time before the full-quality frame starts), in the same run. It imports neither
+  Playwright nor trame, so it runs where no browser is installed (a GPU machine).
 - ``--browser``: the whole loop through a real ``vomkit view`` (``--size`` square frames)
   in a subprocess driven by headless Chromium (Debian's ``chromium`` + the ``playwright``
   package): from the mouse event in the page to the frame the server pushed, and the
@@ -18,10 +19,13 @@ Two ways to measure, on the built-in phantom or a scan (``--scan``, e.g. ct-head
   counter), so that nothing polls while the server casts; ``--poll`` reads the counter from
   the driver every 5 ms instead (100 to 200 ms of CPU per still frame on the same cores).
 
-JIT compile / kernel-cache load time is reported apart from the steady-state numbers.
+``--backend`` (``auto``, as ``vomkit view``; ``cpu``, ``gl``) is the backend the viewer casts
+and shades with; the summary and the JSON name it in words (``vomkit.backends.backend_name``).
+JIT compile / kernel-cache load time (and on ``gl`` the shaders' compilation) is reported
+apart from the steady-state numbers.
 
-    python benchmarks/bench_viewer.py [--browser [--poll]] [--scan FILE] [--preset NAME]
-        [--shift HU]
+    python benchmarks/bench_viewer.py [--browser [--poll]] [--backend NAME] [--scan FILE]
+        [--preset NAME] [--shift HU]
         [--size 512] [--refine-delays 0.15,0.08] [--json out.json]
 """
 
@@ -39,6 +43,7 @@ import time
 from pathlib import Path
 
 import vomkit
+from vomkit.backends import CHOICES, backend_name, resolve_backend
 from vomkit.camera import Camera
 from vomkit.scene import Scene
 from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
@@ -149,10 +154,11 @@ def _encoders() -> dict:
     }
 
 
-def still_pieces(volume, scene, repeats: int = 5) -> dict:
-    """A full-quality frame of ``scene`` step by step, as the render worker makes it (median
-    ms of ``repeats``, the steps alternating): the ray casting (both kernel threads), the
-    effects and display, and each encoding (with its size)."""
+def still_pieces(volume, scene, repeats: int = 5, backend: str = "cpu") -> dict:
+    """A full-quality frame of ``scene`` step by step, as the render worker makes it on
+    ``backend`` (median ms of ``repeats``, the steps alternating): the ray casting (on
+    ``cpu`` both kernel threads; on ``gl`` the dispatch and the read-back), the effects and
+    display, and each encoding (with its size)."""
     from vomkit.camera import view_geometry
     from vomkit.render import apply_effects, cast_scene
     from vomkit.viewer.display import display_image, to_uint8
@@ -163,11 +169,11 @@ def still_pieces(volume, scene, repeats: int = 5) -> dict:
     geometry = view_geometry(volume, scene.camera, scene.size)
     for _ in range(repeats):
         t = time.perf_counter()
-        buffers, source = cast_scene(volume, scene, backend="numba", normals=cast_normals(scene))
+        buffers, source = cast_scene(volume, scene, backend=backend, normals=cast_normals(scene))
         times.setdefault("ray casting_ms", []).append(time.perf_counter() - t)
         t = time.perf_counter()
         final = apply_effects(buffers, scene.vicinity, scene.halo, scene.background,
-                              backend="numba", geometry=geometry, source=source)  # fmt: skip
+                              backend=backend, geometry=geometry, source=source)  # fmt: skip
         image = to_uint8(display_image("final", buffers, final, scene.halo, scene.background))
         times.setdefault("effects and display_ms", []).append(time.perf_counter() - t)
         for name, encode in _encoders().items():
@@ -179,6 +185,17 @@ def still_pieces(volume, scene, repeats: int = 5) -> dict:
     return out
 
 
+def check_backend(name: str) -> str:
+    """``name`` resolved (``auto``: ``gl`` on a hardware GPU, else ``cpu``), as ``vomkit view``
+    does; ``gl`` without an EGL device stops here, saying what is missing."""
+    backend = resolve_backend(name).name
+    if backend == "gl":
+        from vomkit.gl import gl_context
+
+        gl_context()  # GlUnavailableError, one line
+    return backend
+
+
 def bench_server(
     size: int,
     repeats: int,
@@ -188,16 +205,19 @@ def bench_server(
     shift: float = 0.0,
     refine_delays: tuple[float, ...] = (),
     releases: int = 3,
+    backend: str = "auto",
 ) -> dict:
     from vomkit.viewer.area import encode_frame  # PIL only
 
+    chosen = check_backend(backend)
     volume = vomkit.load(scan) if scan else vomkit.sample()
     items = structure_items(volume)
     base = Scene(size=(size, size), transfer_function=tf, shift=shift)
     ui = ui_from_scene(base, items)
     out = _Results()
-    worker = RenderWorker(volume, out, encode=encode_frame).start()
-    res: dict = {"mode": "server", "size": size, "volume": volume.source}
+    worker = RenderWorker(volume, out, encode=encode_frame, backend=chosen).start()
+    res: dict = {"mode": "server", "size": size, "volume": volume.source,
+                 "backend": backend_name(chosen)}  # fmt: skip
     res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
         t0 = time.perf_counter()
@@ -236,17 +256,31 @@ def bench_server(
         full = _drag(worker, out, ui, base, items, volume, size, drag_s, False)
         res["drag (level of detail)"] = lod
         res["drag (every frame full quality)"] = full
-        res["drag fps ratio, level of detail / full"] = lod["fps"] / max(full["fps"], 1e-9)
+        # None: no full-quality frame finished during the drag (a slow backend)
+        res["drag fps ratio, level of detail / full"] = (
+            lod["fps"] / full["fps"] if full["fps"] else None
+        )
+        released = []
         for i in range(releases):
             run = _drag(worker, out, ui, base, items, volume, size, drag_s, True, release=True)
             res[f"drag (level of detail), then released {i + 1}"] = run
+            released.append(run)
+        if released:
+            res["release to full frame, median of the releases_ms"] = statistics.median(
+                r.get("release_to_full_frame_ms", float("nan")) for r in released
+            )
+            res["drag fps (level of detail), median of the released drags"] = statistics.median(
+                r["fps"] for r in released
+            )
         last = out.items[-1].request.scene
-        res["still frame pieces (the view the last drag ended on)"] = still_pieces(volume, last)
-        res["still frame pieces (the starting view)"] = still_pieces(volume, base)
+        res["still frame pieces (the view the last drag ended on)"] = still_pieces(
+            volume, last, backend=chosen
+        )
+        res["still frame pieces (the starting view)"] = still_pieces(volume, base, backend=chosen)
         if scan and Path(scan).name == "CThead.nhdr" and tf == "ct-bone":
             render_view = Camera(azimuth=150, roll=180, elevation=-10)  # bench_render.py's
             res["still frame pieces (bench_render.py's ct-head view)"] = still_pieces(
-                volume, base.replace(camera=render_view)
+                volume, base.replace(camera=render_view), backend=chosen
             )
         for delay in refine_delays:
             worker.refine_delay_s = delay
@@ -423,13 +457,15 @@ def bench_browser(
     shift: float = 0.0,
     releases: int = 3,
     poll: bool = False,
+    backend: str = "auto",
 ) -> dict:
     from playwright.sync_api import sync_playwright
 
     folder = Path(tempfile.mkdtemp(prefix="vomkit-bench-"))
     volume = str(Path(scan).resolve()) if scan else "vomkit:phantom"
     args = ["--preset", tf, "--shift", str(shift)] if tf != "auto" or shift else []
-    res: dict = {"mode": "browser", "size": size, "volume": volume,
+    args += ["--backend", backend]
+    res: dict = {"mode": "browser", "size": size, "volume": volume, "backend": backend,
                  "waiting": "driver polls every 5 ms" if poll else "in the page"}  # fmt: skip
     res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
@@ -466,6 +502,9 @@ def bench_browser(
             res["page load to first settled frame_ms (JIT/cache load included)"] = (
                 time.perf_counter() - t
             ) * 1000
+            label = page.locator(".vk-backend")  # the server's own words for its backend
+            if label.count():
+                res["backend"] = (label.text_content() or "").strip() or backend
             page.locator(".vk-halo-size .v-slider-track").scroll_into_view_if_needed()
             track = page.locator(".vk-halo-size .v-slider-track").bounding_box()
             ms = []
@@ -516,8 +555,9 @@ def _fmt(v) -> str:
 
 def _table(res: dict) -> str:
     where = f", {res['volume']}" if "volume" in res else ""
-    lines = [f"vomkit view benchmark ({res['mode']}, {res['size']}x{res['size']}{where})"]
-    skip = ("mode", "size", "volume")
+    on = f", backend {res['backend']}" if "backend" in res else ""
+    lines = [f"vomkit view benchmark ({res['mode']}, {res['size']}x{res['size']}{where}{on})"]
+    skip = ("mode", "size", "volume", "backend")
     lines += [f"  {k:<44} {_fmt(v)}" for k, v in res.items() if k not in skip]
     return "\n".join(lines)
 
@@ -532,6 +572,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="auto", help="transfer function (auto)")
     ap.add_argument("--shift", type=float, default=0.0, help="transfer-function shift (0)")
     ap.add_argument(
+        "--backend", choices=CHOICES, default="auto",
+        help="the viewer's backend (auto, as vomkit view: gl on a hardware GPU, else cpu)",
+    )  # fmt: skip
+    ap.add_argument(
         "--refine-delays", metavar="S,S", default="",
         help="server mode: repeat the level-of-detail drag with each refinement delay (s)",
     )  # fmt: skip
@@ -544,7 +588,7 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     args = ap.parse_args(argv)
     scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift,
-             "releases": args.releases}  # fmt: skip
+             "releases": args.releases, "backend": args.backend}  # fmt: skip
     if args.browser:
         res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene, poll=args.poll)
     else:
