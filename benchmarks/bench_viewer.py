@@ -45,6 +45,8 @@ from pathlib import Path
 import vomkit
 from vomkit.backends import CHOICES, backend_name, resolve_backend
 from vomkit.camera import Camera
+from vomkit.errors import VomkitError
+from vomkit.outputs import write_text_atomic
 from vomkit.scene import Scene
 from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
 from vomkit.viewer.interaction import CameraController
@@ -589,15 +591,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift,
              "releases": args.releases, "backend": args.backend}  # fmt: skip
-    if args.browser:
-        res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene, poll=args.poll)
-    else:
-        delays = tuple(float(d) for d in args.refine_delays.split(",") if d.strip())
-        res = bench_server(args.size, args.repeats, args.drag_seconds, **scene,
-                           refine_delays=delays)  # fmt: skip
+    try:
+        if args.browser:
+            res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene,
+                                poll=args.poll)  # fmt: skip
+        else:
+            delays = tuple(float(d) for d in args.refine_delays.split(",") if d.strip())
+            res = bench_server(args.size, args.repeats, args.drag_seconds, **scene,
+                               refine_delays=delays)  # fmt: skip
+    except VomkitError as e:  # e.g. --backend gl without an EGL device: one line
+        print(f"bench_viewer: {e}", file=sys.stderr)
+        return 1
     print(_table(res))
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+        write_text_atomic(Path(args.json), json.dumps(res, indent=1) + "\n")
     return 0
 
 
