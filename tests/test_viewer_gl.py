@@ -141,3 +141,28 @@ def test_the_jitter_texture_of_a_former_frame_size_is_released():
     kept, first, other = on_gl_thread(sizes)
     assert kept  # the same size: the same texture
     assert first == "InvalidObject" and other != "InvalidObject"
+
+
+def test_vom_volume_in_the_viewer_on_gl_is_renders_frame_with_the_gpus_term(
+    small, worker, monkeypatch
+):
+    from vomkit.occlusion import volume_field
+
+    w, out = worker
+    w.submit(SCENE)
+    assert out.wait(1)[0].error is None
+    # choosing vom-volume re-shades (the normal buffer was cast with the lighting), and its
+    # term comes from the GPU: the CPU's term kernel never runs
+    calls = []
+    monkeypatch.setattr(volume_field, "_term_kernel", lambda *a: calls.append(a))
+    volume = SCENE.replace(vicinity=VicinityParams(operator="vom-volume", size_mm=6.0))
+    w.submit(volume, interactive=True)
+    got = out.wait(2)[1]
+    assert got.error is None and not got.recast and w.casts == 1
+    assert calls == []
+    monkeypatch.undo()
+    want = rendered(small, volume)
+    assert np.array_equal(got.image, want)
+    cpu = to_uint8(vomkit.render(small, volume, backend="cpu").image)
+    assert np.abs(got.image.astype(int) - cpu).max() <= 2
+    assert not np.array_equal(got.image, out.results[0].image)
