@@ -1,7 +1,7 @@
 """The gl backend's speed beside the numba one: fps with and without the VOM, VOM share.
 
     python benchmarks/bench_gl.py [--scan ct-head] [--size 512] [--frames 20] [--cpu]
-        [--vom-volume] [--json OUT.json]
+        [--vom-volume] [--volume-agreement] [--json OUT.json]
 
 Each figure is a median over ``--frames`` frames after a warm-up frame (shader compile and
 texture upload are reported apart, as ``first_frame_s``). GPU times wait for the GPU
@@ -11,7 +11,9 @@ and effects, buffers kept on the GPU). ``--cpu`` adds the numba backend, measure
 same run. ``--vom-volume`` times the ``vom-volume`` operator's per-frame term (20 mm) on the
 GPU (``term``: one dispatch over the kept buffers; ``shade``: the term and the effects), its
 tables (steps 1-3, on the CPU, once per volume, transfer function and radius) apart, and with
-``--cpu`` the numba term on the same buffers. A missing scan falls back to the built-in
+``--cpu`` the numba term on the same buffers. ``--volume-agreement`` compares the gl term with
+the numba term on the same buffers for every scan of ``bench_occlusion.py`` (its transfer
+functions and cameras, 256x256, R = 8 and 20 mm). A missing scan falls back to the built-in
 phantom (said in the output).
 """
 
@@ -150,6 +152,45 @@ def bench_volume(vol, tf, cam, size: int, frames: int, cpu: bool) -> dict:
     return out
 
 
+def volume_agreement(size: int = 256, radii=(8.0, 20.0)) -> dict:
+    """The gl term against the numba term on the numba cast's buffers, per scan and radius:
+    mean and largest |difference| over the selected pixels, and their correlation."""
+    from bench_occlusion import DATA as OCC_DATA
+    from bench_occlusion import SCANS as OCC_SCANS
+    from bench_occlusion import load as occ_load
+
+    import vomkit
+    from vomkit.gl import default_renderer
+    from vomkit.occlusion import operator_sizes
+    from vomkit.occlusion.volume_field import volume_term
+    from vomkit.raycast import RayBuffers
+    from vomkit.vom.sat import selection_mask
+
+    r = default_renderer()
+    out = {}
+    for name, (rel, *_) in OCC_SCANS.items():
+        if rel is not None and not (OCC_DATA / rel).exists():
+            continue
+        vol, tf, cam = occ_load(name)
+        for radius in radii:
+            vic = vomkit.VicinityParams(operator="vom-volume", size_mm=radius)
+            f = vomkit.render(vol, size=(size, size), camera=cam, transfer_function=tf,
+                              vicinity=vic, backend="cpu")  # fmt: skip
+            mask = selection_mask(f.depth, f.ids, None)
+            _, mm = operator_sizes(f.geometry, vic.size_px, vic.size_mm)
+            want = volume_term(f.depth, mask, f.normal, f.geometry, f.source, mm)
+            r.upload_buffers(RayBuffers(color=f.color, depth=f.depth, ids=f.ids, normal=f.normal))
+            got = r.volume_darkening(f.geometry, f.source, mm, None, 1.0, 1.0)
+            d = np.abs(got - want)[mask]
+            out[f"{name} {radius:g} mm"] = {
+                "pixels": int(mask.sum()),
+                "mean_abs": float(d.mean()),
+                "max_abs": float(d.max()),
+                "r": float(np.corrcoef(got[mask], want[mask])[0, 1]),
+            }
+    return out
+
+
 def bench_cpu(vol, tf, cam, size: int, frames: int) -> dict:
     import vomkit
     from vomkit.backends import backend_name
@@ -201,6 +242,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cpu", action="store_true", help="also time the numba backend")
     ap.add_argument("--agreement", action="store_true", help="also compare gl with numba")
     ap.add_argument("--vom-volume", action="store_true", help="also time vom-volume's term")
+    ap.add_argument(
+        "--volume-agreement", action="store_true",
+        help="also compare the gl and numba vom-volume terms on every scan of bench_occlusion",
+    )  # fmt: skip
     ap.add_argument("--json", metavar="OUT.json")
     args = ap.parse_args(argv)
     from vomkit.gl import GlUnavailableError, gl_context
@@ -217,6 +262,8 @@ def main(argv=None) -> int:
         result["cpu"] = bench_cpu(vol, tf, cam, args.size, args.frames)
     if args.vom_volume:
         result["vom_volume"] = bench_volume(vol, tf, cam, args.size, args.frames, args.cpu)
+    if args.volume_agreement:
+        result["volume_agreement"] = volume_agreement()
     if args.agreement:
         result["agreement"] = agreement(vol, tf, cam, min(args.size, 256))
     g = result["gl"]
@@ -239,6 +286,11 @@ def main(argv=None) -> int:
             f"  vom-volume ({v['radius_mm']:g} mm): gl term {v['term_ms']:.3f} ms, term and "
             f"effects {v['shade_ms']:.3f} ms{cpu}; tables {v['tables_s']:.2f} s and first "
             f"term {v['first_term_s']:.2f} s, once per volume, transfer function and radius"
+        )
+    for key, a in result.get("volume_agreement", {}).items():
+        print(
+            f"  vom-volume gl vs numba, {key:24s} {a['pixels']:6d} px: mean |d| "
+            f"{a['mean_abs']:.1e}, max {a['max_abs']:.1e}, r {a['r']:.5f}"
         )
     if "agreement" in result:
         print("  gl vs numba:", json.dumps(result["agreement"]))
