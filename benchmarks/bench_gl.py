@@ -152,9 +152,10 @@ def bench_volume(vol, tf, cam, size: int, frames: int, cpu: bool) -> dict:
     return out
 
 
-def volume_agreement(size: int = 256, radii=(8.0, 20.0)) -> dict:
-    """The gl term against the numba term on the numba cast's buffers, per scan and radius:
-    mean and largest |difference| over the selected pixels, and their correlation."""
+def volume_agreement(size: int = 256, radii=(8.0, 20.0), names=None) -> dict:
+    """The gl term against the numba term on the numba cast's buffers, per scan (``names``:
+    of ``bench_occlusion.SCANS``, all by default) and radius: mean and largest |difference|
+    over the selected pixels, and their correlation."""
     from bench_occlusion import DATA as OCC_DATA
     from bench_occlusion import SCANS as OCC_SCANS
     from bench_occlusion import load as occ_load
@@ -169,6 +170,8 @@ def volume_agreement(size: int = 256, radii=(8.0, 20.0)) -> dict:
     r = default_renderer()
     out = {}
     for name, (rel, *_) in OCC_SCANS.items():
+        if names is not None and name not in names:
+            continue
         if rel is not None and not (OCC_DATA / rel).exists():
             continue
         vol, tf, cam = occ_load(name)

@@ -574,3 +574,17 @@ def test_bench_gl_runs_with_every_part(tmp_path):
     assert v["foreground_px"] > 0 and "vom-volume (20 mm): gl term" in done.stdout
     assert v["term_max_abs_diff"] < TERM_TOL
     assert result["agreement"]["image_frac_over_2/255"] <= MAX_BAD
+
+
+def test_bench_gl_volume_agreement_on_the_phantom():
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        import bench_gl
+    finally:
+        sys.path.pop(0)
+    got = bench_gl.volume_agreement(size=48, radii=(10.0,), names=("phantom",))
+    assert list(got) == ["phantom 10 mm"]
+    a = got["phantom 10 mm"]
+    assert a["pixels"] > 100 and a["max_abs"] < TERM_TOL and a["r"] > 0.999
