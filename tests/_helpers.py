@@ -1,8 +1,29 @@
-"""Small image helpers shared by the test modules."""
+"""Small helpers shared by the test modules: images, and the viewer's render results."""
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
+
+
+class Collector:
+    """A render worker's ``on_result``: keeps the results in order; ``wait(n)`` blocks until
+    there are ``n`` of them (failing after ``timeout`` seconds) and returns them all."""
+
+    def __init__(self):
+        self.results, self.cond = [], threading.Condition()
+
+    def __call__(self, result):
+        with self.cond:
+            self.results.append(result)
+            self.cond.notify_all()
+
+    def wait(self, n: int, timeout: float = 60.0) -> list:
+        with self.cond:
+            done = self.cond.wait_for(lambda: len(self.results) >= n, timeout)
+            assert done, f"{len(self.results)} of {n} results"
+        return self.results
 
 
 def as_read(volume):

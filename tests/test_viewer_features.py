@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from _helpers import Collector
 
 import vomkit
 from vomkit.camera import Camera, view_geometry
@@ -205,23 +206,6 @@ def test_view_refuses_a_bad_refine_delay_in_one_line(capsys):
 
 
 # -- level of detail --------------------------------------------------------------------------
-
-
-class Collector:
-    def __init__(self):
-        import threading
-
-        self.results, self.cond = [], threading.Condition()
-
-    def __call__(self, r):
-        with self.cond:
-            self.results.append(r)
-            self.cond.notify_all()
-
-    def wait(self, n, timeout=60.0):
-        with self.cond:
-            assert self.cond.wait_for(lambda: len(self.results) >= n, timeout), len(self.results)
-        return self.results
 
 
 def test_interactive_frames_are_coarser_and_the_still_frame_is_renders(small):

@@ -9,12 +9,12 @@ here, at tiny sizes) and skips with the reason where none is.
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import pytest
 
 pytest.importorskip("moderngl", reason="moderngl is not installed (pip install 'vomkit[gl]')")
+
+from _helpers import Collector  # noqa: E402
 
 import vomkit  # noqa: E402
 from vomkit.camera import Camera  # noqa: E402
@@ -31,22 +31,6 @@ except GlUnavailableError as e:  # pragma: no cover - depends on the machine
     pytest.skip(f"no EGL device: {e}", allow_module_level=True)
 
 TIMEOUT_S = 60.0
-
-
-class Collector:
-    def __init__(self):
-        self.results, self.cond = [], threading.Condition()
-
-    def __call__(self, r):
-        with self.cond:
-            self.results.append(r)
-            self.cond.notify_all()
-
-    def wait(self, n: int) -> list:
-        with self.cond:
-            done = self.cond.wait_for(lambda: len(self.results) >= n, TIMEOUT_S)
-            assert done, f"{len(self.results)} of {n} frames"
-        return list(self.results)
 
 
 @pytest.fixture(scope="module")

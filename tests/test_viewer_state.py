@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _helpers import Collector
 
 import vomkit
 from vomkit.camera import Camera, view_geometry
@@ -353,25 +354,6 @@ def test_display_modes(small):
 
 
 # -- the render worker ---------------------------------------------------------------------
-
-
-class Collector:
-    def __init__(self):
-        self.results, self.cond = [], threading.Condition()
-
-    def __call__(self, result):
-        with self.cond:
-            self.results.append(result)
-            self.cond.notify_all()
-
-    def wait(self, n, timeout=30.0):
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while len(self.results) < n:
-                left = deadline - time.monotonic()
-                assert left > 0, f"{len(self.results)} of {n} results"
-                self.cond.wait(left)
-        return self.results
 
 
 @pytest.fixture()

@@ -23,7 +23,7 @@ from ..camera import ViewGeometry
 from ..occlusion.volume_field import DIST_UNIT_MM, NESTED, VolumeSource, term_inputs, unbricked
 from .context import shader_source
 from .raycast import set_uniform, vec3
-from .vom import selection_table
+from .vom import selection_table, small_buffer
 
 LOCAL = 16  # volume_term.comp.glsl's workgroup side
 BOXES = 3  # the shader's box textures: one per nested box
@@ -72,15 +72,7 @@ class VolumeTermPass:
         return textures
 
     def _buffer(self, role: str, data: np.ndarray):
-        raw = np.ascontiguousarray(data).tobytes() or bytes(16)
-        buf = self._small.get(role)
-        if buf is None or buf.size != len(raw):
-            if buf is not None:
-                buf.release()
-            buf = self._small[role] = self.ctx.buffer(raw)
-        else:
-            buf.write(raw)
-        return buf
+        return small_buffer(self.ctx, self._small, role, data)
 
     def run(
         self, depth, ids, normal, out, geometry: ViewGeometry, source: VolumeSource,

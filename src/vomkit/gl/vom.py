@@ -46,6 +46,20 @@ def color_table(halo: HaloParams) -> np.ndarray:
     return table
 
 
+def small_buffer(ctx, kept: dict, role: str, data: np.ndarray):
+    """A small SSBO (a selection, color or axis table) kept in ``kept`` by role and rewritten
+    in place while its size stays; never empty (GL needs one element)."""
+    raw = np.ascontiguousarray(data).tobytes() or bytes(16)
+    buf = kept.get(role)
+    if buf is None or buf.size != len(raw):
+        if buf is not None:
+            buf.release()
+        buf = kept[role] = ctx.buffer(raw)
+    else:
+        buf.write(raw)
+    return buf
+
+
 class VomPass:
     """Programs and buffers of the GPU VOM; tables are kept per role ("v", "h")."""
 
@@ -73,16 +87,7 @@ class VomPass:
         return buf
 
     def _small_buffer(self, role: str, data: np.ndarray):
-        """A small SSBO (selection or color table); never empty (GL needs one element)."""
-        raw = data.tobytes() or bytes(16)
-        buf = self._small.get(role)
-        if buf is None or buf.size != len(raw):
-            if buf is not None:
-                buf.release()
-            buf = self._small[role] = self.ctx.buffer(raw)
-        else:
-            buf.write(raw)
-        return buf
+        return small_buffer(self.ctx, self._small, role, data)
 
     def build_tables(self, role: str, depth, ids, structures, halo: HaloParams | None = None):
         """Padded (H+1) x (W+1) x C uint64 tables of the selection (C = 2, or 5 with the
