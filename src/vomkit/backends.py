@@ -6,8 +6,9 @@
 | ``gl`` | ``gl.cast_gl`` (OpenGL compute shaders) | ``gl.shade_gl`` |
 | ``reference`` | ``raycast.cast_reference`` (numpy) | ``vom.shade_numpy`` (numpy) |
 
-The ``gl`` backend also computes ``vom-volume``'s term itself (``gl.shade_volume_gl``); the
-other operators' terms come from the CPU, and every backend applies them.
+The ``gl`` backend also computes ``vom-volume``'s term itself (``Backend.own_terms``:
+``gl.shade_volume_gl``); the other operators' terms come from the CPU, and every backend
+applies them.
 
 ``auto`` resolves to ``gl`` on a hardware OpenGL device and to ``cpu`` otherwise;
 ``numba`` and ``numpy`` are older names of ``cpu`` and ``reference``. Every other module asks
@@ -16,8 +17,8 @@ this one: adding a backend is one :class:`Backend` entry in :data:`BACKENDS` plu
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -117,9 +118,10 @@ class Backend:
         takes_term: whether ``shade`` also takes ``vicinity_term=`` (an occlusion operator's
             darkening); a backend without it has such frames shaded on the CPU.
         description: what it runs on, in a few words.
-        shade_volume: None, or ``shade_volume(buffers, vicinity, halo, background,
-            geometry, source, radius_mm) -> image``: the frame shaded with ``vom-volume``'s
-            term computed by the backend itself (else the term is the CPU's).
+        own_terms: occlusion operator name -> ``shade(buffers, vicinity, halo, background,
+            geometry, source, radius_mm) -> image or None``: the frame shaded with that
+            operator's term computed by the backend itself (None: what it needs is missing,
+            and the term comes from the CPU as for every other operator).
     """
 
     name: str
@@ -127,7 +129,7 @@ class Backend:
     shade: Callable[..., np.ndarray]
     takes_term: bool
     description: str
-    shade_volume: Callable[..., np.ndarray] | None = None
+    own_terms: Mapping[str, Callable[..., np.ndarray | None]] = field(default_factory=dict)
 
 
 BACKENDS: dict[str, Backend] = {
@@ -140,7 +142,7 @@ BACKENDS: dict[str, Backend] = {
             _shade_gl,
             True,
             "OpenGL compute shaders (headless EGL)",
-            _shade_volume_gl,
+            {"vom-volume": _shade_volume_gl},
         ),  # fmt: skip
         Backend("reference", cast_reference, shade_numpy, True, "the slow numpy oracle"),
     )
@@ -255,7 +257,7 @@ def shade(
     return chosen.shade(*args)
 
 
-def shade_volume(
+def shade_own_term(
     backend: str,
     buffers: RayBuffers,
     vicinity: VicinityParams,
@@ -265,13 +267,13 @@ def shade_volume(
     source,
     radius_mm: float,
 ) -> np.ndarray | None:
-    """The frame shaded with ``vom-volume``'s term computed by ``backend`` itself (the whole
-    effects pass on its device), or None when the backend has no term of its own."""
-    chosen = resolve_backend(backend)
-    if chosen.shade_volume is None:
+    """The frame shaded with ``vicinity.operator``'s term computed by ``backend`` itself (the
+    whole effects pass on its device, ``Backend.own_terms``), or None when the backend does
+    not compute that term."""
+    own = resolve_backend(backend).own_terms.get(vicinity.operator)
+    if own is None:
         return None
-    args = (buffers, vicinity, halo, background, geometry, source, float(radius_mm))
-    return chosen.shade_volume(*args)
+    return own(buffers, vicinity, halo, background, geometry, source, float(radius_mm))
 
 
 __all__ = [
@@ -283,5 +285,5 @@ __all__ = [
     "raycast",
     "resolve_backend",
     "shade",
-    "shade_volume",
+    "shade_own_term",
 ]

@@ -183,17 +183,11 @@ def apply_effects(
             window, _ = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
             vom = replace(vicinity, size_px=min(window, 256), size_mm=None)
             return backends.shade(backend, buffers, vom, halo, background)
-        if (
-            vicinity.operator == "vom-volume"
-            and buffers.normal is not None
-            and source is not None
-            and geometry.to_world is not None
-        ):  # a backend with its own term (gl) keeps the frame on its device
-            _, radius = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
-            args = (buffers, vicinity, halo, background, geometry, source, radius)
-            image = backends.shade_volume(backend, *args)
-            if image is not None:
-                return image
+        _, radius = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
+        args = (buffers, vicinity, halo, background, geometry, source, radius)
+        image = backends.shade_own_term(backend, *args)  # gl: vom-volume on the GPU
+        if image is not None:
+            return image
 
         def compute() -> np.ndarray:
             mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)

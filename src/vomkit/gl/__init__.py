@@ -89,15 +89,16 @@ def shade_volume_gl(
     geometry,
     source,
     radius_mm: float,
-) -> np.ndarray:
+) -> np.ndarray | None:
     """steps 2-6 with ``vom-volume``'s term computed on the GPU too
     (``occlusion/volume_field.py``, step 4, in ``shaders/volume_term.comp.glsl``): the final
-    (H, W, 3) float32 image. ``buffers`` need their normal buffer; buffers the GPU already
-    holds are not uploaded again."""
+    (H, W, 3) float32 image; None without the normal buffer, the source or the view geometry
+    the term reads (the CPU's term then says what is missing). Buffers the GPU already holds
+    are not uploaded again."""
     from ..occlusion.operators import FRACTION_FACTOR_UNIT
 
-    if buffers.normal is None:
-        raise ValueError("vom-volume reads the ray caster's normal buffer: cast with normals")
+    if buffers.normal is None or source is None or geometry.to_world is None:
+        return None
     r = default_renderer()
     r.upload_buffers(buffers)
     factor = vicinity.factor / FRACTION_FACTOR_UNIT

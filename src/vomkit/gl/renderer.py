@@ -181,7 +181,7 @@ class GlRenderer:
         self._remember(buffers)
 
     def _upload_normal(self, normal: np.ndarray) -> None:
-        height, width = self._size[1], self._size[0]  # type: ignore[index]
+        width, height = self._size  # type: ignore[misc]
         rgba = np.zeros((height, width, 4), np.float32)
         rgba[..., :3] = normal
         self._normal_target(True).write(rgba.tobytes())
@@ -218,12 +218,15 @@ class GlRenderer:
         (``read=False``: leave it in ``image_texture``)."""
         if self._size is None:
             raise RuntimeError("nothing has been cast or uploaded yet")
+        return self._shade(vicinity, halo, background, None, read)
+
+    def _shade(self, vicinity, halo, background, given, read: bool) -> np.ndarray | None:
+        """The effects pass into the image texture (``given``: a darkening texture applied
+        in place of eq. 6-7, or None); the image when ``read``."""
         t = self._targets
         self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
-                        background)  # fmt: skip
-        if not read:
-            return None
-        return self._read_image()
+                        background, given=given)  # fmt: skip
+        return self._read_image() if read else None
 
     @gl_thread
     def shade_given(
@@ -240,10 +243,7 @@ class GlRenderer:
             raise ValueError(f"vicinity_term is {dark.shape}, the buffers {(height, width)}")
         given = self._dark_target()
         given.write(dark.tobytes())
-        t = self._targets
-        self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
-                        background, given=given)  # fmt: skip
-        return self._read_image() if read else None
+        return self._shade(vicinity, halo, background, given, read)
 
     @gl_thread
     def volume_darkening(
@@ -268,15 +268,13 @@ class GlRenderer:
         self, vicinity: VicinityParams, halo: HaloParams, background: Color, geometry,
         source, radius_mm: float, factor: float, *, read: bool = True,
     ) -> np.ndarray | None:  # fmt: skip
-        """``shade`` with ``vom-volume``'s term, computed and applied on the GPU: two passes
-        more than ``shade`` and nothing through the CPU but the final image. ``factor``: the
-        darkening's factor as the term takes it (``vicinity.factor / 4``)."""
+        """``shade`` with ``vom-volume``'s term, computed and applied on the GPU: the term's
+        pass instead of the vicinity's tables, and nothing through the CPU but the final
+        image. ``factor``: the darkening's factor as the term takes it
+        (``vicinity.factor / 4``)."""
         self.volume_darkening(geometry, source, radius_mm, vicinity.structures, factor,
                               vicinity.power, read=False)  # fmt: skip
-        t = self._targets
-        self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
-                        background, given=t["dark"])  # fmt: skip
-        return self._read_image() if read else None
+        return self._shade(vicinity, halo, background, self._targets["dark"], read)
 
     @gl_thread
     def read_image(self) -> np.ndarray:
