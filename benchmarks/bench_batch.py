@@ -252,7 +252,7 @@ def main(argv=None) -> int:
     print(f"- workload ceiling, each round: 2 plain processes (turntable / batch) {shown} one")
     per_case = 1.0 / one[2]
     print(f"\none case (read + 1 view + PNG) on one worker: {per_case:.3f} s, of which (medians)")
-    for col in ("load_s", "raycast_s", "vom_s", "seconds"):
+    for col in ("load_s", "raycast_s", "effects_s", "seconds"):
         print(f"- {col}: {statistics.median(float(r[col]) for r in one_rows):.3f} s")
     return 0
 

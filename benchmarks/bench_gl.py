@@ -45,8 +45,8 @@ def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
     from vomkit.backends import backend_name
     from vomkit.gl import default_renderer
     from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams
-    from vomkit.raycast import _block_ranges  # noqa: PLC2701
-    from vomkit.raycast.skipping import BLOCK, classify_blocks
+    from vomkit.raycaster import _block_ranges  # noqa: PLC2701
+    from vomkit.raycaster.skipping import BLOCK, classify_blocks
 
     r = default_renderer()
     params, shading = RaycastParams(), LightingParams()
@@ -59,7 +59,7 @@ def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
         r.finish()
 
     def vom():
-        r.shade(vicinity, halo, (1.0, 1.0, 1.0), read=False)
+        r.effects(vicinity, halo, (1.0, 1.0, 1.0), read=False)
         r.finish()
 
     t = time.perf_counter()
@@ -67,8 +67,8 @@ def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
     vom()
     first = time.perf_counter() - t
     ray_s = median_time(cast, frames)
-    vom_s = median_time(vom, frames)
-    big = median_time(lambda: (r.shade(vicinity, HaloParams(size_px=64), read=False),
+    effects_s = median_time(vom, frames)
+    big = median_time(lambda: (r.effects(vicinity, HaloParams(size_px=64), read=False),
                                r.finish()), frames)  # fmt: skip
 
     def read():
@@ -76,17 +76,17 @@ def bench_gl(vol, tf, cam, size: int, frames: int) -> dict:
         r.read_image()
 
     read_s = median_time(read, max(3, frames // 4))
-    frame_s = ray_s + vom_s
+    frame_s = ray_s + effects_s
     return {
         "backend": backend_name("gl"),
         "first_frame_s": first,
         "raycast_ms": ray_s * 1e3,
-        "vom_ms": vom_s * 1e3,
+        "effects_ms": effects_s * 1e3,
         "vom_halo64_ms": big * 1e3,
         "readback_ms": read_s * 1e3,
         "fps_raycast": 1.0 / ray_s,
         "fps_raycast_vom": 1.0 / frame_s,
-        "vom_share": vom_s / frame_s,
+        "effects_share": effects_s / frame_s,
     }
 
 
@@ -97,13 +97,13 @@ def bench_volume(vol, tf, cam, size: int, frames: int, cpu: bool) -> dict:
     """``vom-volume``'s per-frame cost at ``size`` x ``size``: the GPU term and shade, and with
     ``cpu`` the numba term on the same frame."""
     from vomkit.camera import view_geometry
+    from vomkit.effects.sat import selection_mask
     from vomkit.gl import default_renderer
     from vomkit.occlusion.operators import FRACTION_FACTOR_UNIT
     from vomkit.occlusion.volume_field import VolumeSource, term_inputs, volume_term
     from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams
-    from vomkit.raycast import _block_ranges  # noqa: PLC2701
-    from vomkit.raycast.skipping import BLOCK, classify_blocks
-    from vomkit.vom.sat import selection_mask
+    from vomkit.raycaster import _block_ranges  # noqa: PLC2701
+    from vomkit.raycaster.skipping import BLOCK, classify_blocks
 
     r = default_renderer()
     params, shading = RaycastParams(), LightingParams()
@@ -125,7 +125,7 @@ def bench_volume(vol, tf, cam, size: int, frames: int, cpu: bool) -> dict:
         r.finish()
 
     def shade():
-        r.shade_volume(vic, halo, (1.0, 1.0, 1.0), geometry, source, radius, factor, read=False)
+        r.effects_volume(vic, halo, (1.0, 1.0, 1.0), geometry, source, radius, factor, read=False)
         r.finish()
 
     t = time.perf_counter()
@@ -161,11 +161,11 @@ def volume_agreement(size: int = 256, radii=(8.0, 20.0), names=None) -> dict:
     from bench_occlusion import load as occ_load
 
     import vomkit
+    from vomkit.effects.sat import selection_mask
     from vomkit.gl import default_renderer
     from vomkit.occlusion import operator_sizes
     from vomkit.occlusion.volume_field import volume_term
-    from vomkit.raycast import RayBuffers
-    from vomkit.vom.sat import selection_mask
+    from vomkit.raycaster import RayBuffers
 
     r = default_renderer()
     out = {}
@@ -200,22 +200,20 @@ def bench_cpu(vol, tf, cam, size: int, frames: int) -> dict:
     from vomkit.render import apply_effects
 
     def cast():
-        return vomkit.raycast(vol, tf, cam, (size, size), backend="numba")
+        return vomkit.raycast(vol, tf, cam, (size, size), backend="cpu")
 
     buffers = cast()
     ray_s = median_time(cast, max(2, frames // 5))
-    vom_s = median_time(
-        lambda: apply_effects(
-            buffers, vomkit.VicinityParams(), vomkit.HaloParams(), backend="numba"
-        ),
+    effects_s = median_time(
+        lambda: apply_effects(buffers, vomkit.VicinityParams(), vomkit.HaloParams(), backend="cpu"),
         max(2, frames // 5),
     )
     return {
         "backend": backend_name("cpu"),
         "raycast_ms": ray_s * 1e3,
-        "vom_ms": vom_s * 1e3,
-        "fps_raycast_vom": 1.0 / (ray_s + vom_s),
-        "vom_share": vom_s / (ray_s + vom_s),
+        "effects_ms": effects_s * 1e3,
+        "fps_raycast_vom": 1.0 / (ray_s + effects_s),
+        "effects_share": effects_s / (ray_s + effects_s),
     }
 
 
@@ -225,7 +223,7 @@ def agreement(vol, tf, cam, size: int) -> dict:
 
     kw = dict(size=(size, size), camera=cam, transfer_function=tf)
     a = vomkit.render(vol, backend="gl", **kw)
-    b = vomkit.render(vol, backend="numba", **kw)
+    b = vomkit.render(vol, backend="cpu", **kw)
     dd = np.abs(a.depth - b.depth)
     di = np.abs(a.image - b.image).max(axis=-1)
     return {
@@ -271,14 +269,15 @@ def main(argv=None) -> int:
         result["agreement"] = agreement(vol, tf, cam, min(args.size, 256))
     g = result["gl"]
     print(f"{name} {vol.shape} at {args.size}x{args.size} on {g['backend']}")
-    print(f"  gl: ray casting {g['raycast_ms']:.2f} ms, VOM {g['vom_ms']:.3f} ms "
+    print(f"  gl: ray casting {g['raycast_ms']:.2f} ms, effects {g['effects_ms']:.3f} ms "
           f"(halo 64 px: {g['vom_halo64_ms']:.3f} ms), {g['fps_raycast_vom']:.1f} fps with "
-          f"vicinity + halos, VOM share {g['vom_share']:.1%}, read-back {g['readback_ms']:.1f} ms, "
+          f"vicinity + halos, effects share {g['effects_share']:.1%}, "
+          f"read-back {g['readback_ms']:.1f} ms, "
           f"first frame {g['first_frame_s']:.2f} s")  # fmt: skip
     if "cpu" in result:
         c = result["cpu"]
         print(f"  cpu ({c['backend']}): ray casting {c['raycast_ms']:.1f} ms, VOM "
-              f"{c['vom_ms']:.2f} ms, {c['fps_raycast_vom']:.1f} fps")  # fmt: skip
+              f"{c['effects_ms']:.2f} ms, {c['fps_raycast_vom']:.1f} fps")  # fmt: skip
     if "vom_volume" in result:
         v = result["vom_volume"]
         cpu = ""

@@ -1,7 +1,7 @@
 """vomkit's speed, measured: the paper's Table 1, VTK side by side, VOM cost, latency, memory.
 
     python benchmarks/bench_render.py all --json benchmarks/results/render.json
-    python benchmarks/bench_render.py table1 | crop | vtk | vom | latency | memory [--quick]
+    python benchmarks/bench_render.py table1 | crop | vtk | effects | latency | memory [--quick]
 
 Every figure is a median over several frames after a warm-up frame (JIT compile time is
 reported apart, by ``latency``). Ratios compare runs made in the same process, alternating,
@@ -99,20 +99,22 @@ def bench_table1(quick: bool) -> list[dict]:
                     buf = raycast(*args, **kw)
                     t_rc = median_time(lambda a=args, k=kw: raycast(*a, **k), repeats)
                     effects = (buf, vomkit.VicinityParams(), vomkit.HaloParams())
-                    t_vom = median_time(lambda e=effects: apply_effects(*e), 10)
+                    t_effects = median_time(lambda e=effects: apply_effects(*e), 10)
                     rows.append(
                         dict(
                             scan=name, slices=vol.shape[0], size=size, sample_distance=sd,
-                            lighting=shaded, raycast_fps=1 / t_rc, vom_ms=t_vom * 1e3,
-                            full_fps=1 / (t_rc + t_vom), vom_share=t_vom / (t_rc + t_vom),
+                            lighting=shaded, raycast_fps=1 / t_rc, effects_ms=t_effects * 1e3,
+                            full_fps=1 / (t_rc + t_effects),
+                            effects_share=t_effects / (t_rc + t_effects),
                         )
                     )  # fmt: skip
                     r = rows[-1]
                     print(
                         f"{name:13s} {r['slices']:4d} {size:4d} sd={sd:.2f} "
                         f"{'shaded' if shaded else 'flat  '}  ray casting {r['raycast_fps']:6.2f} "
-                        f"fps  +VOM {r['full_fps']:6.2f} fps  VOM {r['vom_ms']:5.2f} ms "
-                        f"({100 * r['vom_share']:.1f}%)",
+                        f"fps  +effects {r['full_fps']:6.2f} fps  "
+                        f"effects {r['effects_ms']:5.2f} ms "
+                        f"({100 * r['effects_share']:.1f}%)",
                         flush=True,
                     )
     return rows
@@ -128,7 +130,7 @@ def bench_vtk(quick: bool) -> list[dict]:
 
     import vomkit
     from vomkit import raycast
-    from vomkit.vom import over_background
+    from vomkit.effects import over_background
 
     rows = []
     repeats = 3 if quick else 9  # pairs with the fixed-point mapper; its times drift by 30%
@@ -175,7 +177,7 @@ def bench_vtk(quick: bool) -> list[dict]:
     return rows
 
 
-def bench_vom(quick: bool) -> dict:
+def bench_effects(quick: bool) -> dict:
     import vomkit
     from vomkit.render import apply_effects
 
@@ -224,18 +226,18 @@ def bench_latency(quick: bool) -> dict:
     vol = vomkit.sample()
     frame = vomkit.render(vol, size=(512, 512))
     halo = vomkit.HaloParams(size_px=15)
-    reshade = median_time(lambda: vomkit.reshade(frame, halo=halo), 20)
+    reapply_effects = median_time(lambda: vomkit.reapply_effects(frame, halo=halo), 20)
     idle = []  # a slider moved once: each re-shade after 0.2 s of nothing
     for _ in range(10):
         time.sleep(0.2)
         t = time.perf_counter()
-        vomkit.reshade(frame, halo=halo)
+        vomkit.reapply_effects(frame, halo=halo)
         idle.append(time.perf_counter() - t)
     camera_move = median_time(
         lambda: vomkit.render(vol, size=(512, 512), camera=vomkit.Camera(azimuth=10)), 3
     )
     out = dict(
-        reshade_ms=reshade * 1e3,
+        reshade_ms=reapply_effects * 1e3,
         reshade_after_idle_ms=float(np.median(idle)) * 1e3,
         reshade_after_idle_max_ms=max(idle) * 1e3,
         camera_move_ms=camera_move * 1e3,
@@ -354,7 +356,7 @@ SECTIONS = {
     "table1": bench_table1,
     "crop": bench_crop,
     "vtk": bench_vtk,
-    "vom": bench_vom,
+    "effects": bench_effects,
     "latency": bench_latency,
     "memory": bench_memory,
 }

@@ -66,7 +66,7 @@ def main() -> None:
     ap.add_argument("--skip-types", action="store_true", help="no new-voxel-type figures")
     ap.add_argument("--skip-operators", action="store_true", help="no operator figures")
     opts = ap.parse_args()
-    from vomkit.occlusion import OPERATOR_NAMES
+    from vomkit.occlusion import operator_names
 
     results: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -95,7 +95,7 @@ def main() -> None:
             print(f"first int16 scan without lighting: +{extra:.1f} s")
         if not opts.skip_operators:
             base = run(["render", *small], env, tmp)
-            for name in OPERATOR_NAMES[1:]:
+            for name in operator_names()[1:]:
                 extra = run(["render", "--occlusion", name, *small], env, tmp) - base
                 results[f"operator {name}"] = extra
                 print(f"first --occlusion {name}: +{extra:.1f} s")

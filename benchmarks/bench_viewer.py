@@ -118,7 +118,7 @@ def _drag(
             "release_to_full_frame_ms": (r.finished - t_last) * 1000,
             "waiting for the frame in flight_ms": (r.started - r.request.submitted) * 1000,
             "ray casting_ms": r.raycast_s * 1000,
-            "effects_ms": r.vom_s * 1000,
+            "effects_ms": r.effects_s * 1000,
             "encoding (PNG)_ms": r.encode_s * 1000,
             "renders interrupted so far": getattr(worker, "interrupted", None),
         }

@@ -3,7 +3,7 @@
     python benchmarks/bench_vom_ab.py REV [--threads N] [--calls N]
 
 Loads ``src/vomkit/vom/numba_backend.py`` as it was at REV (``git show``) beside the current
-one and times ``shade_numba`` on 512x512 ray-cast buffers of ct-bonsai, mr-head and ct-head
+one and times ``effects_numba`` on 512x512 ray-cast buffers of ct-bonsai, mr-head and ct-head
 (the phantom where ``../shared/data`` is absent), for the default effects, a structure
 selection, per-structure halo colors and a vicinity power. The calls alternate, so a busy
 machine slows both alike; medians and the largest image difference are printed. The scans'
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     import numba
 
     import vomkit
-    from vomkit.vom import numba_backend as new
+    from vomkit.effects import numba_backend as new
 
     if args.threads:
         numba.set_num_threads(args.threads)
@@ -86,11 +86,11 @@ def main(argv=None) -> int:
     }
     with tempfile.TemporaryDirectory() as tmp:
         old = load_revision(args.rev, Path(tmp))
-        print(f"shade_numba at 512x512, {numba.get_num_threads()} threads: {args.rev} -> tree")
+        print(f"effects_numba at 512x512, {numba.get_num_threads()} threads: {args.rev} -> tree")
         for name, (c, d, i) in buffers():
             for label, (v, h) in settings.items():
                 call = (c, d, i, v, h, (1.0, 1.0, 1.0))
-                run = [lambda m=m, a=call: m.shade_numba(*a) for m in (old, new)]
+                run = [lambda m=m, a=call: m.effects_numba(*a) for m in (old, new)]
                 diff = float(np.abs(run[0]() - run[1]()).max())  # also the compile
                 times: list[list[float]] = [[], []]
                 for _ in range(args.calls):

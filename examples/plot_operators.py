@@ -34,7 +34,7 @@ scene = scene.replace(size=(256, 256), halo=vomkit.HaloParams(enabled=False))
 frame = vomkit.render(volume, scene, vicinity=vomkit.VicinityParams(operator="vom-volume"))
 operators = ("vom", "hbao-smooth", "vom-volume")
 images = [
-    vomkit.reshade(frame, vicinity=vomkit.VicinityParams(operator=name, size_mm=20))
+    vomkit.reapply_effects(frame, vicinity=vomkit.VicinityParams(operator=name, size_mm=20))
     for name in operators
 ]
 side_by_side = strip(

@@ -31,4 +31,4 @@ halo = replace(
     size_px=14,
     structure_colors={ids["aorta"]: (0.85, 0.1, 0.1), ids["vertebrae_T12"]: (0.1, 0.3, 0.9)},
 )
-colored = replace(frame, image=vomkit.reshade(frame, halo=halo), halo=halo)
+colored = replace(frame, image=vomkit.reapply_effects(frame, halo=halo), halo=halo)

@@ -1,4 +1,4 @@
-"""The backend table: names, aliases, ``auto``, and each backend's pair of passes."""
+"""The backend table: names, ``auto``, and each backend's pair of passes."""
 
 from __future__ import annotations
 
@@ -7,10 +7,19 @@ import pytest
 
 import vomkit
 from vomkit import backends
-from vomkit.backends import BACKENDS, CHOICES, backend_name, resolve_backend
+from vomkit.backends import (
+    BACKENDS,
+    Backend,
+    backend_name,
+    choices,
+    register_backend,
+    resolve_backend,
+)
 from vomkit.camera import Camera
+from vomkit.effects.inputs import EffectsInput
 from vomkit.errors import ParameterError
 from vomkit.params import HaloParams, VicinityParams
+from vomkit.render import apply_effects
 
 
 @pytest.fixture(scope="module")
@@ -18,14 +27,15 @@ def phantom() -> vomkit.Volume:
     return vomkit.sample(48)
 
 
-def test_table_names_and_aliases():
-    assert CHOICES == ("auto", "cpu", "gl", "reference")
+def test_table_names_and_choices():
+    assert choices() == ("auto", "cpu", "gl", "reference")
     assert resolve_backend("cpu") is BACKENDS["cpu"]
-    assert resolve_backend("numba") is BACKENDS["cpu"]  # the older names
-    assert resolve_backend("numpy") is BACKENDS["reference"]
     assert resolve_backend("auto").name in ("cpu", "gl")
-    with pytest.raises(ParameterError, match="unknown backend 'metal'; choose one of auto, cpu"):
-        resolve_backend("metal")
+    for gone in ("numba", "numpy", "metal"):
+        with pytest.raises(ParameterError, match=f"unknown backend '{gone}'; choose one of auto"):
+            resolve_backend(gone)
+    assert BACKENDS["gl"].own_terms == {"vom", "vom-volume"}
+    assert BACKENDS["cpu"].own_terms == BACKENDS["reference"].own_terms == {"vom"}
 
 
 def test_auto_is_cpu_without_hardware_gl(monkeypatch):
@@ -49,38 +59,58 @@ def test_cpu_and_reference_pairs_agree(phantom):
     ref = vomkit.raycast(phantom, tf, cam, (24, 20), backend="reference")
     np.testing.assert_allclose(cpu.depth, ref.depth, atol=1e-5)
     vicinity, halo = VicinityParams(size_px=3), HaloParams(size_px=4)
-    a = backends.shade("cpu", cpu, vicinity, halo, (1.0, 1.0, 1.0))
-    b = backends.shade("reference", cpu, vicinity, halo, (1.0, 1.0, 1.0))
+    a = apply_effects(cpu, vicinity, halo, backend="cpu")
+    b = apply_effects(cpu, vicinity, halo, backend="reference")
     np.testing.assert_allclose(a, b, atol=2e-6)
     assert a.shape == (20, 24, 3) and a.dtype == np.float32
 
 
-def test_a_term_goes_to_a_backend_that_takes_it(phantom, monkeypatch):
-    """A backend whose effects pass takes no operator term has such frames shaded on the CPU."""
+def _recording_backend(own_terms: frozenset[str]):
+    """A backend whose effects pass records its input and hands it to the reference."""
+    seen = []
+
+    def effects(inp: EffectsInput) -> np.ndarray:
+        seen.append(inp)
+        return BACKENDS["reference"].effects(inp)
+
+    backend = Backend("recording", BACKENDS["cpu"].raycast, effects, "test", own_terms)
+    return backend, seen
+
+
+@pytest.mark.parametrize("operator", ["vom", "hbao", "vom-clamped"])
+def test_an_operator_term_is_the_backends_own_or_comes_as_a_darkening(
+    phantom, monkeypatch, operator
+):
+    """The pipeline names no operator: a backend's own terms reach its effects pass without a
+    darkening; every other operator's term arrives as one."""
     buffers = vomkit.raycast(phantom, vomkit.preset("ct-bone"), Camera(), (16, 16))
-    term = np.full((16, 16), 0.5, dtype=np.float32)
-    calls = []
-
-    def no_term(*args):
-        calls.append(len(args))
-        return np.zeros((16, 16, 3), np.float32)
-
-    fake = backends.Backend("fake", BACKENDS["cpu"].raycast, no_term, False, "test")
-    monkeypatch.setitem(BACKENDS, "fake", fake)
-    v, h = VicinityParams(), HaloParams(enabled=False)
-    with_term = backends.shade("fake", buffers, v, h, (1.0, 1.0, 1.0), vicinity_term=term)
-    assert calls == [] and with_term.max() > 0  # ran on the CPU, not the fake
-    backends.shade("fake", buffers, v, h, (1.0, 1.0, 1.0))
-    assert calls == [6]
+    v, h = VicinityParams(operator=operator, size_mm=4.0), HaloParams(enabled=False)
+    for own in (frozenset({"vom"}), frozenset({"vom", "hbao", "vom-clamped"})):
+        backend, seen = _recording_backend(own)
+        monkeypatch.setitem(BACKENDS, backend.name, backend)
+        image = apply_effects(buffers, v, h, backend=backend.name)
+        (inp,) = seen
+        assert (inp.darkening is None) == (operator in own)
+        assert inp.vicinity.size_mm is None and inp.vicinity.size_px >= 1  # mm -> window
+        assert inp.radius_mm == 4.0
+        if operator not in own:
+            assert np.array_equal(image, apply_effects(buffers, v, h, backend="reference"))
 
 
-def test_old_keyword_names_warn(phantom):
+def test_register_backend_refuses_a_taken_name(monkeypatch):
+    backend, _ = _recording_backend(frozenset({"vom"}))
+    monkeypatch.setattr(backends, "BACKENDS", dict(BACKENDS))
+    register_backend(backend)
+    assert "recording" in backends.choices()
+    with pytest.raises(ParameterError, match="exists already"):
+        register_backend(backend)
+    with pytest.raises(ParameterError, match="exists already"):
+        register_backend(Backend("auto", backend.raycast, backend.effects, "x"))
+
+
+def test_old_keyword_names_are_refused(phantom):
     tf = vomkit.preset("ct-bone")
-    with pytest.warns(DeprecationWarning, match="raycast_params"):
-        old = vomkit.raycast(phantom, tf, Camera(), (8, 8), params=vomkit.RaycastParams())
-    with pytest.warns(DeprecationWarning, match="lighting"):
+    with pytest.raises(TypeError, match="params"):
+        vomkit.raycast(phantom, tf, Camera(), (8, 8), params=vomkit.RaycastParams())
+    with pytest.raises(TypeError, match="shading"):
         vomkit.raycast(phantom, tf, Camera(), (8, 8), shading=vomkit.LightingParams())
-    new = vomkit.raycast(phantom, tf, Camera(), (8, 8), raycast_params=vomkit.RaycastParams())
-    np.testing.assert_array_equal(old.depth, new.depth)
-    with pytest.raises(TypeError, match="unexpected keyword"):
-        vomkit.raycast(phantom, tf, Camera(), (8, 8), colour=1)

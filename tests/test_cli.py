@@ -20,11 +20,11 @@ from _helpers import changed, within
 from PIL import Image
 
 import vomkit.phantom
-from vomkit.cli import main
+from vomkit.cli import build_parser, main
+from vomkit.effects import over_background
 from vomkit.phantom import VESSELS
 from vomkit.transfer import preset
 from vomkit.transfer_files import save_transfer_function
-from vomkit.vom import over_background
 
 SIZE = "48x48"
 BUFFERS = {
@@ -269,7 +269,7 @@ def test_outputs_get_the_usual_file_permissions(tmp_path):
 
 # --- render: every option is accepted and has its effect ---------------------------------------
 
-# Options that only change the VOM effects: the ray-cast buffers stay as they were.
+# Options that only change the effects: the ray-cast buffers stay as they were.
 EFFECT_OPTIONS = [
     ("--no-vicinity",),
     ("--no-halo",),
@@ -302,7 +302,6 @@ RAY_OPTIONS = [
     ("--sample-distance", "1"),
     ("--opacity-threshold", "0.5"),
     ("--no-lighting",),
-    ("--no-shading",),
     ("--ambient", "0.5"),
     ("--diffuse", "0.3"),
     ("--specular", "1"),
@@ -428,7 +427,7 @@ def test_tf_file_is_used(tmp_path, render, baseline):
     assert np.array_equal(render("--tf", tmp_path / "bone.json")["image"], baseline["image"])
     green = replace(preset("ct-bone"), color_points=((-1000, 0.1, 0.8, 0.1), (3000, 0.1, 0.8, 0.1)))
     save_transfer_function(green, tmp_path / "green.json")
-    out = render("--tf", tmp_path / "green.json", "--no-vicinity", "--no-halo", "--no-shading")
+    out = render("--tf", tmp_path / "green.json", "--no-vicinity", "--no-halo", "--no-lighting")
     fg = out["color"][..., 3] > 0.5
     assert fg.any()
     rgb = out["color"][fg][:, :3] / out["color"][fg][:, 3:4]
@@ -719,7 +718,9 @@ def test_no_jitter_renders_the_unjittered_rays(render, baseline, tmp_path):
     assert np.array_equal(again["color"], still["color"])
 
 
-def test_no_lighting_is_the_older_no_shading(render):
+def test_no_lighting_turns_phong_off_and_the_old_spelling_is_refused(render, capsys):
     lit_off = render("--no-lighting")
-    assert np.array_equal(lit_off["image"], render("--no-shading")["image"])
     assert not np.array_equal(lit_off["color"], render()["color"])
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["render", "--no-shading"])
+    assert "--no-shading" in capsys.readouterr().err

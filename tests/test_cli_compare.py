@@ -7,7 +7,9 @@ import json
 import pytest
 
 from vomkit.cli import main
-from vomkit.occlusion import OPERATOR_NAMES as OPERATORS
+from vomkit.occlusion import operator_names
+
+OPERATORS = operator_names()
 
 
 def test_cli_render_and_figure_with_occlusion(tmp_path, capsys):

@@ -7,9 +7,8 @@ import json
 
 import numpy as np
 import pytest
-from _helpers import as_read
+from _helpers import BLOB_TF, CROP_CAMERAS, as_read, beyond_only, blob_volume, half_crop
 from PIL import Image
-from test_raycast import BLOB_TF, blob_volume
 
 import vomkit
 from vomkit import Camera, VicinityParams, raycast
@@ -26,31 +25,16 @@ from vomkit.errors import ParameterError, VomkitError
 from vomkit.occlusion import occlusion_term, occlusion_term_reference
 from vomkit.occlusion.volume_field import VolumeSource
 from vomkit.params import LightingParams, RaycastParams
-from vomkit.raycast import setup_rays
+from vomkit.raycaster import setup_rays
 from vomkit.render import render
 from vomkit.scene import Scene, load_scene, save_scene
 from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume, volume_from_array
 
-CAMERAS = [
-    Camera(azimuth=0.0),
-    Camera(azimuth=90.0, elevation=10.0),
-    Camera(azimuth=270.0, elevation=-10.0),
-    Camera(azimuth=35.0, elevation=40.0, projection="orthographic"),
-]
-
 
 @pytest.fixture(scope="module")
 def phantom() -> Volume:
     return vomkit.sample(48)
-
-
-def _half(volume: Volume) -> tuple[tuple[float, ...], float]:
-    """A crop keeping the half x <= the volume's middle (the box reaches past the volume on
-    every other side), and that middle."""
-    b = crop_bounds(volume)
-    middle = 0.5 * (b[0] + b[1])
-    return (b[0] - 5, middle, b[2] - 5, b[3] + 5, b[4] - 5, b[5] + 5), middle
 
 
 # -- parsing, the helpers ------------------------------------------------------------------
@@ -160,22 +144,13 @@ def test_scene_refuses_a_bad_crop():
 # -- the ray caster -------------------------------------------------------------------------
 
 
-def _beyond_only(volume: Volume, middle: float) -> Volume:
-    """``volume`` with everything up to 1.5 voxels past x = ``middle`` made air: what is left
-    lies where the crop of :func:`_half` removes it, farther than any interpolation reads."""
-    x = volume.affine[0, 0] * np.arange(volume.shape[2]) + volume.affine[0, 3]
-    data = volume.data.copy()
-    data[:, :, x <= middle + 1.5 * volume.spacing[0]] = volume.data.min()
-    return Volume(data=data, affine=volume.affine, labels=volume.labels)
-
-
 @pytest.mark.parametrize("backend", ["cpu", "reference"])
 def test_the_cut_away_half_holds_no_sample(phantom, backend):
     """Material only beyond the plane: cropped, nothing of it is seen from any side."""
     tf = Scene().resolve_tf(phantom.data)
-    crop, middle = _half(phantom)
-    beyond = _beyond_only(phantom, middle)
-    for cam in CAMERAS:
+    crop, middle = half_crop(phantom)
+    beyond = beyond_only(phantom, middle)
+    for cam in CROP_CAMERAS:
         whole = raycast(beyond, tf, cam, (32, 32), backend=backend)
         assert whole.foreground.mean() > 0.05  # it is there without the crop
         cut = raycast(beyond, tf, cam, (32, 32), backend=backend, crop=crop)
@@ -184,8 +159,8 @@ def test_the_cut_away_half_holds_no_sample(phantom, backend):
 
 def test_the_kept_half_renders_and_its_depth_samples_stay_inside(phantom):
     tf = Scene().resolve_tf(phantom.data)
-    crop, middle = _half(phantom)
-    for cam in CAMERAS:
+    crop, middle = half_crop(phantom)
+    for cam in CROP_CAMERAS:
         whole = raycast(phantom, tf, cam, (40, 40))
         cut = raycast(phantom, tf, cam, (40, 40), crop=crop)
         g = view_geometry(phantom, cam, (40, 40))

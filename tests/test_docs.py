@@ -69,7 +69,12 @@ def test_the_pages_hold_the_method_and_the_api(site):
     method = (site / "method.html").read_text()
     assert "eq. 5" in method and "SAT_d" in method
     api = (site / "api.html").read_text()
-    for name in ("vomkit.render", "vomkit.reshade", "vomkit.make_figure", "vomkit.vom.build_vom"):
+    for name in (
+        "vomkit.render",
+        "vomkit.reapply_effects",
+        "vomkit.make_figure",
+        "vomkit.effects.build_vom",
+    ):
         assert f'id="{name}"' in api, name
     start = re.sub(r"<[^>]+>", "", (site / "getting-started.html").read_text())
     assert "pip install -q -e" in start and "vomkit render -o vomkit.png" in start

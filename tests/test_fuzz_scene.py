@@ -207,17 +207,16 @@ def test_an_unknown_key_is_named(tmp_path, where):
     assert_names(info.value, file, *where, "colour")
 
 
-def test_version_1_keys_are_named_as_the_file_spells_them(tmp_path):
-    d = {"vomkit_scene": 1, "raycast": {"sample_distance": 9}}
-    file = write(tmp_path, d)
+def test_a_group_s_bad_field_is_named_with_its_group(tmp_path):
+    file = write(tmp_path, {"raycast_params": {"sample_distance": 9}})
     with pytest.raises(VomkitError) as info:
         load_scene(file)
-    assert_names(info.value, file, "raycast.sample_distance")
-    file = write(tmp_path, {"shading": {"ambient": "x"}})
+    assert_names(info.value, file, "raycast_params.sample_distance")
+    file = write(tmp_path, {"lighting": {"ambient": "x"}})
     with pytest.raises(VomkitError) as info:
         load_scene(file)
-    assert_names(info.value, file, "shading.ambient")
-    assert load_scene(write(tmp_path, {"shading": {"ambient": 0.3}})).lighting.ambient == 0.3
+    assert_names(info.value, file, "lighting.ambient")
+    assert load_scene(write(tmp_path, {"lighting": {"ambient": 0.3}})).lighting.ambient == 0.3
 
 
 @pytest.mark.parametrize(
@@ -277,7 +276,7 @@ def test_any_value_in_any_scene_field(tmp_path_factory, path, value):
 @FUZZ
 @given(
     dropped=st.sets(st.sampled_from(SCENE_LEAVES), max_size=6),
-    version=st.sampled_from([None, 1, 2]),
+    version=st.sampled_from([None, 2]),
 )
 def test_any_keys_missing(tmp_path_factory, dropped, version):
     d = valid_scene()

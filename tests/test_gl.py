@@ -27,11 +27,10 @@ from vomkit.gl import (  # noqa: E402
     default_renderer,
     gl_context,
     raycast_gl,
-    shade_gl,
 )
 from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams  # noqa: E402
-from vomkit.raycast import RayBuffers, _block_ranges, setup_rays  # noqa: E402
-from vomkit.raycast.skipping import BLOCK, classify_blocks  # noqa: E402
+from vomkit.raycaster import RayBuffers, _block_ranges, setup_rays  # noqa: E402
+from vomkit.raycaster.skipping import BLOCK, classify_blocks  # noqa: E402
 from vomkit.render import apply_effects  # noqa: E402
 from vomkit.transfer import resolve_transfer_function  # noqa: E402
 
@@ -40,7 +39,7 @@ try:
 except GlUnavailableError as e:  # pragma: no cover - depends on the machine
     pytest.skip(f"no EGL device: {e}", allow_module_level=True)
 
-from test_raycast import BLOB_TF, STEP_TF, blob_volume, sphere_volume  # noqa: E402
+from _helpers import BLOB_TF, STEP_TF, blob_volume, sphere_volume  # noqa: E402
 
 DEPTH_TOL, COLOR_TOL, MAX_BAD = 1e-4, 2 / 255, 0.005
 NORMAL_TOL_DEG = 0.05
@@ -78,7 +77,7 @@ def _cast_both(vol, tf, cam, size, params=None, shading=None):
     rays = setup_rays(vol, cam, *size, params, shading)
     lut = tf.lookup_table(*vol.value_range, params.sample_distance)
     occ = classify_blocks(*_block_ranges(vol), lut) if params.skip_empty else None
-    cam_size = dict(raycast_params=params, lighting=shading, backend="numba")
+    cam_size = dict(raycast_params=params, lighting=shading, backend="cpu")
     want = raycast(vol, tf, cam, size, **cam_size)
     got = raycast_gl(vol.data, vol.labels, lut, rays, params, shading, occ, BLOCK)
     return got, want
@@ -138,7 +137,7 @@ def test_rays_generated_in_the_shader_match_setup_rays(phantom):
     """The fast path (rays from the view frame, in the shader) = the uploaded CPU rays."""
     tf = resolve_transfer_function("auto", phantom.data)
     for cam in (Camera(azimuth=-50, elevation=30, roll=20), Camera(projection="orthographic")):
-        want = raycast(phantom, tf, cam, (56, 48), backend="numba")
+        want = raycast(phantom, tf, cam, (56, 48), backend="cpu")
         got = raycast(phantom, tf, cam, (56, 48), backend="gl")
         assert_buffers_close(got, want)
 
@@ -198,7 +197,7 @@ def test_normals_match_numba(scene, shaded):
     vol, tf, cam, size, params = _normal_scene(scene)
     shading = LightingParams(enabled=shaded)
     kw = dict(raycast_params=params, lighting=shading)
-    want = raycast(vol, tf, cam, size, backend="numba", normals=True, **kw)
+    want = raycast(vol, tf, cam, size, backend="cpu", normals=True, **kw)
     assert want.foreground.mean() > 0.05
     plain = raycast(vol, tf, cam, size, backend="gl", **kw)
     got = raycast(vol, tf, cam, size, backend="gl", normals=True, **kw)
@@ -226,7 +225,7 @@ def test_normals_without_a_gradient_face_the_viewer(projection):
     flat = vomkit.Volume(data=np.full_like(vol.data, 100.0), affine=vol.affine)
     cam = Camera(azimuth=40, elevation=25, projection=projection)
     kw = dict(raycast_params=RaycastParams(jitter=False), normals=True)
-    want = raycast(flat, STEP_TF, cam, (32, 24), backend="numba", **kw)
+    want = raycast(flat, STEP_TF, cam, (32, 24), backend="cpu", **kw)
     got = raycast(flat, STEP_TF, cam, (32, 24), backend="gl", **kw)
     assert want.foreground.mean() > 0.3
     assert np.array_equal(got.foreground, want.foreground)
@@ -244,7 +243,7 @@ def test_normals_keep_the_gpu_buffers_for_reshading(phantom):
     assert buf.normal is not None and default_renderer().holds(buf)
     halo = HaloParams(size_px=6, color=(0.8, 0.1, 0.1))
     got = apply_effects(buf, VicinityParams(), halo, (1, 1, 1), backend="gl")
-    want = apply_effects(buf, VicinityParams(), halo, (1, 1, 1), backend="numpy")
+    want = apply_effects(buf, VicinityParams(), halo, (1, 1, 1), backend="reference")
     np.testing.assert_allclose(got, want, atol=1e-5)
     again = raycast(phantom, tf, Camera(azimuth=20), (40, 40), backend="gl")
     assert again.normal is None and np.array_equal(again.color, buf.color)
@@ -279,8 +278,8 @@ def test_integer_tables_are_exact_and_window_sums_match_numpy():
 
     def build():
         t = r._targets
-        r._vom.build_tables("h", t["depth"], t["ids"], halo.structures, halo)
-        return r._vom.read_tables("h", (w, h), 5)
+        r._pass.build_tables("h", t["depth"], t["ids"], halo.structures, halo)
+        return r._pass.read_tables("h", (w, h), 5)
 
     sat = on_gl_thread(build)
     mask = (buf.depth < 1) & np.isin(buf.ids, halo.structures)
@@ -293,7 +292,7 @@ def test_integer_tables_are_exact_and_window_sums_match_numpy():
         want[1:, 1:] = np.cumsum(np.cumsum(values.astype(np.uint64), axis=0), axis=1)
         assert np.array_equal(sat[..., c], want), f"channel {c}"
     # A window sum from the exact table agrees with float64 numpy to float64 precision
-    from vomkit.vom import summed_area_table, window_sum
+    from vomkit.effects import summed_area_table, window_sum
 
     s = 7
     pad = sat[..., 0]
@@ -307,21 +306,21 @@ def test_integer_tables_are_exact_and_window_sums_match_numpy():
 def test_large_map_keeps_precision_where_float32_would_not():
     """512x512: the integer VOM's window sums stay within 1e-6 of float64; a float32 SAT
     of the same map is off by more than 1e-4 (why the tables are integers)."""
-    from vomkit.vom import summed_area_table, window_stats
+    from vomkit.effects import summed_area_table, window_stats
 
     h = w = 512
     buf = _random_buffers(h, w, seed=1)
     buf.depth[:] = np.where(buf.depth < 1, buf.depth, 0.3)  # every pixel foreground
     vicinity = VicinityParams(size_px=20)
     halo = HaloParams(enabled=False)
-    got = shade_gl(buf.color, buf.depth, buf.ids, vicinity, halo, (1, 1, 1))
-    want = apply_effects(buf, vicinity, halo, (1, 1, 1), backend="numpy")
+    got = apply_effects(buf, vicinity, halo, (1, 1, 1), backend="gl")
+    want = apply_effects(buf, vicinity, halo, (1, 1, 1), backend="reference")
     np.testing.assert_allclose(got, want, atol=2e-5)
     d = (1.0 - buf.depth).astype(np.float64)
     sat64 = summed_area_table(d)
     sat32 = np.cumsum(np.cumsum(d.astype(np.float32), axis=0, dtype=np.float32), axis=1,
                       dtype=np.float32)  # fmt: skip
-    from vomkit.vom import Vom
+    from vomkit.effects import Vom
 
     m = np.ones_like(d)
     avg64 = window_stats(Vom(sat64, summed_area_table(m)), 20).average
@@ -351,7 +350,7 @@ def test_effects_match_numpy(case):
     buf = _random_buffers(61, 47, seed=2)
     bg = (0.1, 0.2, 0.3)
     got = apply_effects(buf, vicinity, halo, bg, backend="gl")
-    want = apply_effects(buf, vicinity, halo, bg, backend="numpy")
+    want = apply_effects(buf, vicinity, halo, bg, backend="reference")
     np.testing.assert_allclose(got, want, atol=1e-5)
 
 
@@ -368,7 +367,9 @@ def test_render_gl_matches_numba_and_reshades_on_the_gpu(phantom):
     r = default_renderer()
     assert r.holds(got.buffers)  # the kept buffers are the GPU's: no upload to re-shade
     halo = HaloParams(size_px=20, color=(0.8, 0.1, 0.1))
-    assert_images_close(vomkit.reshade(got, halo=halo), vomkit.reshade(want, halo=halo))
+    assert_images_close(
+        vomkit.reapply_effects(got, halo=halo), vomkit.reapply_effects(want, halo=halo)
+    )
 
 
 # -- the crop box ---------------------------------------------------------------------------
@@ -387,8 +388,8 @@ def test_crop_matches_numba_with_rays_from_the_shader_and_from_the_cpu(phantom, 
     crop = _crop_of(phantom)
     cam = Camera(azimuth=30, elevation=10, projection=projection)
     params, shading = RaycastParams(), LightingParams()
-    want = raycast(phantom, tf, cam, (64, 64), backend="numba", crop=crop)
-    whole = raycast(phantom, tf, cam, (64, 64), backend="numba")
+    want = raycast(phantom, tf, cam, (64, 64), backend="cpu", crop=crop)
+    whole = raycast(phantom, tf, cam, (64, 64), backend="cpu")
     assert 0.05 < want.foreground.mean() < whole.foreground.mean() - 0.03
     assert_buffers_close(raycast(phantom, tf, cam, (64, 64), backend="gl", crop=crop), want)
     rays = setup_rays(phantom, cam, 64, 64, params, shading, crop=crop)
@@ -399,12 +400,12 @@ def test_crop_matches_numba_with_rays_from_the_shader_and_from_the_cpu(phantom, 
 
 
 def test_crop_leaves_the_cut_away_half_empty_on_the_gpu(phantom):
-    from test_crop import CAMERAS, _beyond_only, _half
+    from _helpers import CROP_CAMERAS, beyond_only, half_crop
 
     tf = resolve_transfer_function("auto", phantom.data)
-    crop, middle = _half(phantom)
-    beyond = _beyond_only(phantom, middle)
-    for cam in CAMERAS:
+    crop, middle = half_crop(phantom)
+    beyond = beyond_only(phantom, middle)
+    for cam in CROP_CAMERAS:
         assert raycast(beyond, tf, cam, (32, 32), backend="gl").foreground.mean() > 0.05
         cut = raycast(beyond, tf, cam, (32, 32), backend="gl", crop=crop)
         assert (cut.color == 0).all() and (cut.depth == 1).all() and (cut.ids == 0).all()
@@ -491,9 +492,9 @@ def _volume_frame(phantom, camera, structures=None):
     ],
 )
 def test_volume_term_matches_numba(phantom, camera, structures):
+    from vomkit.effects.sat import selection_mask
     from vomkit.occlusion import operator_sizes
     from vomkit.occlusion.volume_field import volume_term
-    from vomkit.vom.sat import selection_mask
 
     f = _volume_frame(phantom, camera, structures)
     mask = selection_mask(f.depth, f.ids, structures)
@@ -529,9 +530,9 @@ def test_vom_volume_renders_and_reshades_on_the_gpu(phantom, monkeypatch):
 
     monkeypatch.setattr(volume_field, "_term_kernel", no_cpu_term)
     vic2 = VicinityParams(operator="vom-volume", size_mm=20.0, factor=8.0, power=1.5)
-    gpu = vomkit.reshade(got, vicinity=vic2)
+    gpu = vomkit.reapply_effects(got, vicinity=vic2)
     monkeypatch.undo()
-    assert_images_close(gpu, vomkit.reshade(want, vicinity=vic2))
+    assert_images_close(gpu, vomkit.reapply_effects(want, vicinity=vic2))
     assert not np.allclose(gpu, got.image, atol=COLOR_TOL)
 
 
@@ -546,14 +547,14 @@ def test_other_operators_terms_are_applied_on_the_gpu(phantom):
     r = default_renderer()
     term = np.zeros(got.depth.shape, np.float32)
     term[20:40, 30:60] = 0.5
-    image = r.shade_given(VicinityParams(color=(1.0, 0.0, 0.0)), HaloParams(enabled=False),
+    image = r.effects_given(VicinityParams(color=(1.0, 0.0, 0.0)), HaloParams(enabled=False),
                           (1.0, 1.0, 1.0), term)  # fmt: skip
-    plain = r.shade(VicinityParams(enabled=False), HaloParams(enabled=False), (1.0, 1.0, 1.0))
+    plain = r.effects(VicinityParams(enabled=False), HaloParams(enabled=False), (1.0, 1.0, 1.0))
     want_red = np.clip(plain[..., 0] - term, 0.0, 1.0)
     np.testing.assert_allclose(image[..., 0], want_red, atol=1e-6)
     np.testing.assert_allclose(image[..., 1:], plain[..., 1:], atol=1e-6)
-    with pytest.raises(ValueError, match="vicinity_term"):
-        r.shade_given(VicinityParams(), HaloParams(), (1.0, 1.0, 1.0), term[:10])
+    with pytest.raises(ValueError, match="darkening"):
+        r.effects_given(VicinityParams(), HaloParams(), (1.0, 1.0, 1.0), term[:10])
 
 
 def test_bench_gl_runs_with_every_part(tmp_path):

@@ -10,24 +10,30 @@ import pytest
 
 from vomkit import Camera, HaloParams, VicinityParams
 from vomkit.camera import default_geometry, view_geometry
+from vomkit.effects import build_vom, vicinity_darkening
 from vomkit.errors import ParameterError
-from vomkit.occlusion import OPERATOR_NAMES as OPERATORS
-from vomkit.occlusion import lookups_per_pixel, occlusion_term, occlusion_term_reference
-from vomkit.occlusion.operators import needs_volume
-from vomkit.raycast import RayBuffers
+from vomkit.occlusion import (
+    lookups_per_pixel,
+    occlusion_term,
+    occlusion_term_reference,
+    operator_names,
+)
+from vomkit.occlusion.operators import reads
+from vomkit.raycaster import RayBuffers
 from vomkit.render import apply_effects
 from vomkit.scene import Scene
 from vomkit.study import ground_truth_occlusion
 from vomkit.study.compare import pearson, spearman
 from vomkit.transfer import TransferFunction
 from vomkit.volume import volume_from_array
-from vomkit.vom import build_vom, vicinity_darkening
 
 # Integer data: an exact lookup table (one entry per value), opaque above 700.
 TF = TransferFunction(
     color_points=[(0, 1, 1, 1), (1000, 1, 1, 1)],
     opacity_points=[(0, 0), (300, 0), (700, 1), (1000, 1)],
 )
+
+OPERATORS = operator_names()
 ORTHO = Camera(projection="orthographic")  # looks along -y, image right = world -x
 MC_TOL = 0.03  # 256 stratified rays; measured errors are below 0.02 away from edges
 
@@ -121,7 +127,7 @@ def _tiny_buffers(seed=0, shape=(13, 15)):
 
 
 # The operators that read only the depth buffer (vom-volume: tests/test_vom_volume.py).
-SCREEN_OPERATORS = tuple(n for n in OPERATORS if not needs_volume(n))
+SCREEN_OPERATORS = tuple(n for n in OPERATORS if "volume" not in reads(n))
 
 
 @pytest.mark.parametrize("name", SCREEN_OPERATORS)
@@ -227,7 +233,7 @@ def test_hbao_smooth_sees_no_occlusion_on_a_plane_and_some_in_a_groove():
 def test_reshade_keeps_the_term_while_only_its_use_changes(monkeypatch):
     import vomkit
     from vomkit.occlusion import memo, operators
-    from vomkit.render import reshade
+    from vomkit.render import reapply_effects
 
     memo.forget()
     calls = []
@@ -249,23 +255,23 @@ def test_reshade_keeps_the_term_while_only_its_use_changes(monkeypatch):
     assert calls == ["vom-volume"]
     # factor, power, color and the halos act after the term: it is not computed again
     changed = replace(vic, factor=9.0, power=1.7, color=(0.2, 0.0, 0.4))
-    kept = reshade(frame, vicinity=changed, halo=HaloParams(size_px=3))
+    kept = reapply_effects(frame, vicinity=changed, halo=HaloParams(size_px=3))
     assert calls == ["vom-volume"]
     memo.forget()
-    fresh = reshade(frame, vicinity=changed, halo=HaloParams(size_px=3))
+    fresh = reapply_effects(frame, vicinity=changed, halo=HaloParams(size_px=3))
     assert calls == ["vom-volume"] * 2 and np.array_equal(kept, fresh)
     assert not np.array_equal(kept, frame.image)
     # a new radius, a new selection, an equal geometry built anew, other buffers
-    reshade(frame, vicinity=replace(vic, size_mm=6.0))
+    reapply_effects(frame, vicinity=replace(vic, size_mm=6.0))
     assert len(calls) == 3
-    reshade(frame, vicinity=replace(vic, size_mm=6.0, structures=(1,)))
+    reapply_effects(frame, vicinity=replace(vic, size_mm=6.0, structures=(1,)))
     assert len(calls) == 4
     same = replace(frame, geometry=view_geometry(vol, Camera(), (48, 48)))
-    reshade(same, vicinity=replace(vic, size_mm=6.0, structures=(1,), factor=2.0))
+    reapply_effects(same, vicinity=replace(vic, size_mm=6.0, structures=(1,), factor=2.0))
     assert len(calls) == 4
     other = vomkit.render(vol, size=(48, 48), vicinity=vic)
     assert len(calls) == 5 and np.array_equal(other.image, frame.image)
     turned = replace(frame, geometry=view_geometry(vol, Camera(azimuth=10), (48, 48)))
-    reshade(turned)
+    reapply_effects(turned)
     assert len(calls) == 6
     memo.forget()

@@ -1,4 +1,4 @@
-"""The Python API: ``render`` chains the stages, ``reshade`` re-applies the effects only.
+"""The Python API: ``render`` chains the stages, ``reapply_effects`` re-applies the effects only.
 
 Everything runs on the small built-in phantom (``vomkit.sample(64)``) at 64 x 64 pixels or less.
 """
@@ -21,9 +21,9 @@ from vomkit import (
     VicinityParams,
     VomkitError,
 )
+from vomkit.effects import over_background
 from vomkit.phantom import BRAIN, SKIN, SKULL, VENTRICLES, VESSELS
 from vomkit.transfer import preset
-from vomkit.vom import over_background
 
 SIZE = (64, 64)
 NO_VICINITY = VicinityParams(enabled=False)
@@ -65,7 +65,7 @@ def test_frame_buffers_have_documented_shapes_dtypes_and_ranges(frame):
     assert np.all(frame.ids[~fg] == 0), "background pixels carry id 0"
     assert set(np.unique(frame.ids)) <= {0, 1, 2, 3, 4, 5}
     assert VESSELS in frame.ids, "some vessels should be visible from the front"
-    assert set(frame.timings) >= {"raycast", "vom"}
+    assert set(frame.timings) >= {"raycast", "effects"}
     assert frame.vicinity == VicinityParams() and frame.halo == HaloParams()
     assert frame.background == (1.0, 1.0, 1.0)
 
@@ -111,8 +111,10 @@ def test_render_rejects_unknown_preset_and_bad_size(phantom):
 
 
 def test_shade_with_the_frames_own_parameters_reproduces_its_image(frame):
-    assert np.array_equal(vomkit.reshade(frame), frame.image)
-    again = vomkit.reshade(frame, vicinity=frame.vicinity, halo=frame.halo, background=(1, 1, 1))
+    assert np.array_equal(vomkit.reapply_effects(frame), frame.image)
+    again = vomkit.reapply_effects(
+        frame, vicinity=frame.vicinity, halo=frame.halo, background=(1, 1, 1)
+    )
     assert np.array_equal(again, frame.image)
 
 
@@ -124,10 +126,10 @@ def test_shade_with_new_parameters_changes_the_image_without_casting_rays(
 
     # ``vomkit.render`` and ``vomkit.raycast`` are the functions; patch the modules
     monkeypatch.setattr(
-        importlib.import_module("vomkit.raycast.numba_backend"), "raycast_numba", no_rays
+        importlib.import_module("vomkit.raycaster.numba_backend"), "raycast_numba", no_rays
     )
     monkeypatch.setattr(
-        importlib.import_module("vomkit.raycast.reference"), "raycast_reference", no_rays
+        importlib.import_module("vomkit.raycaster.reference"), "raycast_reference", no_rays
     )
     monkeypatch.setattr(importlib.import_module("vomkit.backends"), "raycast", no_rays)
     monkeypatch.setattr(vomkit, "raycast", no_rays)
@@ -146,17 +148,17 @@ def test_shade_with_new_parameters_changes_the_image_without_casting_rays(
         "background": dict(background=(0.0, 0.0, 0.0)),
     }
     for what, kw in variants.items():
-        image = vomkit.reshade(frame, **kw)
+        image = vomkit.reapply_effects(frame, **kw)
         assert image.shape == frame.image.shape and image.dtype == np.float32, what
         assert 0.0 <= image.min() and image.max() <= 1.0, what
         assert not np.array_equal(image, frame.image), f"{what} should change the image"
     # and the frame's own parameters still give its image back
-    assert np.array_equal(vomkit.reshade(frame), frame.image)
+    assert np.array_equal(vomkit.reapply_effects(frame), frame.image)
 
 
 def test_both_effects_off_is_the_color_over_the_background(frame):
     for bg in ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0), (0.2, 0.4, 0.6)):
-        image = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=bg)
+        image = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=bg)
         expected = over_background(frame.color, bg).astype(np.float32)
         assert np.array_equal(image, expected)
         assert np.allclose(image[frame.color[..., 3] == 0], bg)
@@ -170,8 +172,8 @@ def test_render_with_both_effects_off_is_the_color_over_the_background(phantom):
 
 
 def test_vicinity_shading_darkens_foreground_only(frame):
-    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    shaded = vomkit.reshade(frame, halo=NO_HALO)
+    plain = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    shaded = vomkit.reapply_effects(frame, halo=NO_HALO)
     diff = changed(plain, shaded)
     assert diff.any()
     assert np.all(frame.depth[diff] < 1.0), "vicinity shading acts on foreground pixels"
@@ -179,9 +181,9 @@ def test_vicinity_shading_darkens_foreground_only(frame):
 
 
 def test_halos_change_background_only_and_stay_near_the_object(frame):
-    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    plain = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO)
     halo = HaloParams(size_px=5)
-    haloed = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=halo)
+    haloed = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=halo)
     diff = changed(plain, haloed)
     assert diff.any()
     assert np.all(frame.depth[diff] == 1.0), "halos act on background pixels"
@@ -190,15 +192,17 @@ def test_halos_change_background_only_and_stay_near_the_object(frame):
 
 
 def test_zero_weight_halo_and_zero_factor_vicinity_change_nothing(frame):
-    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    zero = vomkit.reshade(frame, vicinity=VicinityParams(factor=0.0), halo=HaloParams(weight=0.0))
+    plain = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    zero = vomkit.reapply_effects(
+        frame, vicinity=VicinityParams(factor=0.0), halo=HaloParams(weight=0.0)
+    )
     assert np.array_equal(zero, plain)
 
 
 def test_halos_restricted_to_a_structure_change_fewer_pixels(frame):
-    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    everywhere = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=HaloParams(size_px=6))
-    vessels = vomkit.reshade(
+    plain = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    everywhere = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=HaloParams(size_px=6))
+    vessels = vomkit.reapply_effects(
         frame, vicinity=NO_VICINITY, halo=HaloParams(size_px=6, structures=(VESSELS,))
     )
     all_changed, vessel_changed = changed(plain, everywhere), changed(plain, vessels)
@@ -220,17 +224,19 @@ def test_structure_selection_through_render(phantom):
 
 
 def test_vicinity_restricted_to_a_structure_changes_only_that_structure(frame):
-    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
-    skull = vomkit.reshade(frame, vicinity=VicinityParams(structures=(SKULL,)), halo=NO_HALO)
+    plain = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    skull = vomkit.reapply_effects(
+        frame, vicinity=VicinityParams(structures=(SKULL,)), halo=NO_HALO
+    )
     diff = changed(plain, skull)
     assert diff.any()
     assert np.all(frame.ids[diff] == SKULL)
 
 
 def test_structure_halo_color_tints_the_halo(frame):
-    plain = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO)
+    plain = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO)
     red = HaloParams(structures=(VESSELS,), structure_colors={VESSELS: (1.0, 0.0, 0.0)})
-    image = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=red)
+    image = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=red)
     diff = changed(plain, image)
     assert diff.any()
     # blending towards red never lowers the red channel and lowers green and blue
@@ -240,9 +246,9 @@ def test_structure_halo_color_tints_the_halo(frame):
 
 
 def test_additive_halos_add_the_halo_color(frame):
-    black = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=(0, 0, 0))
+    black = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=NO_HALO, background=(0, 0, 0))
     blue = HaloParams(mode="additive", color=(0.0, 0.0, 1.0))
-    image = vomkit.reshade(frame, vicinity=NO_VICINITY, halo=blue, background=(0, 0, 0))
+    image = vomkit.reapply_effects(frame, vicinity=NO_VICINITY, halo=blue, background=(0, 0, 0))
     diff = changed(black, image)
     assert diff.any()
     assert np.all(image[diff][:, 2] > black[diff][:, 2])
@@ -263,19 +269,12 @@ def test_render_takes_a_scene_and_field_overrides(phantom):
         vomkit.render(phantom, {"size": (8, 8)})
 
 
-def test_the_names_of_the_previous_release_warn_and_still_work(phantom, frame):
-    with pytest.warns(DeprecationWarning, match="reshade"):
-        img = vomkit.shade(frame, halo=NO_HALO)
-    assert np.array_equal(img, vomkit.reshade(frame, halo=NO_HALO))
-    with pytest.warns(DeprecationWarning, match="LightingParams"):
-        assert vomkit.ShadingParams is LightingParams
-    with pytest.warns(DeprecationWarning, match="LightingParams"):
-        from vomkit.params import ShadingParams  # noqa: F401
-    with pytest.warns(DeprecationWarning, match="transfer_function"):
-        old = vomkit.render(phantom, size=(16, 16), tf="ct-bone")
-    new = vomkit.render(phantom, size=(16, 16), transfer_function="ct-bone")
-    assert np.array_equal(old.image, new.image)
-    with pytest.warns(DeprecationWarning, match="apply_effects"):
-        from vomkit.render import shade_buffers
+def test_no_deprecated_names_are_left(phantom):
+    for gone in ("shade", "reshade", "ShadingParams"):
+        assert not hasattr(vomkit, gone), gone
+    from vomkit import params, render
 
-        assert np.array_equal(shade_buffers(frame.buffers, frame.vicinity, frame.halo), frame.image)
+    assert not hasattr(params, "ShadingParams")
+    assert not hasattr(render, "shade_buffers")
+    with pytest.raises(TypeError, match="tf"):
+        vomkit.render(phantom, size=(16, 16), tf="ct-bone")

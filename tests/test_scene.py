@@ -140,23 +140,14 @@ def test_scene_from_dict_rejects_unknown_keys_and_versions():
         Scene.from_dict({"vicinity": {"unknown_key": 1}})
 
 
-def test_version_1_scene_files_read_with_their_old_keys():
-    new = full_scene()
-    old = new.to_dict()
+def test_scenes_of_another_version_or_with_old_keys_are_refused():
+    old = full_scene().to_dict()
     old["vomkit_scene"] = 1
-    old["raycast"] = old.pop("raycast_params")
+    with pytest.raises(VomkitError, match="unsupported scene version"):
+        Scene.from_dict(old)
+    del old["vomkit_scene"]
     old["shading"] = old.pop("lighting")
-    back = Scene.from_dict(old)
-    assert back == new
-    assert new.to_dict()["vomkit_scene"] == 2 and "raycast_params" in new.to_dict()
-
-
-def test_old_scene_attribute_names_warn_and_still_work():
-    scene = full_scene()
-    with pytest.warns(DeprecationWarning, match="raycast_params"):
-        assert scene.raycast == scene.raycast_params
-    with pytest.warns(DeprecationWarning, match="lighting"):
-        assert scene.shading == scene.lighting
-    with pytest.warns(DeprecationWarning, match="lighting"):
-        changed = scene.replace(shading=LightingParams(enabled=True))
-    assert changed.lighting.enabled and not scene.lighting.enabled
+    with pytest.raises(VomkitError, match="unknown scene keys.*shading"):
+        Scene.from_dict(old)
+    assert not hasattr(full_scene(), "shading") and not hasattr(full_scene(), "raycast")
+    assert full_scene().to_dict()["vomkit_scene"] == 2

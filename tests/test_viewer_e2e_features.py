@@ -19,16 +19,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_viewer_e2e import (  # noqa: F401,E501
+from _viewer_page import (
     HARMLESS_CONSOLE,
     START_TIMEOUT_S,
     STEP_TIMEOUT_S,
+    needs_browser,
     open_page,
-    pytestmark,
     type_value,
 )
 
 from vomkit.viewer.headless import serving
+
+pytestmark = needs_browser
 
 #: A crop box (world mm) that cuts the phantom's right side off (its extent is +-111.3 mm).
 CROP = "-111,60,-111,111,-111,111"

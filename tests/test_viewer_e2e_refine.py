@@ -17,17 +17,18 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_viewer_e2e import (  # noqa: F401,E501
+from _viewer_page import (
     START_TIMEOUT_S,
-    STEP_TIMEOUT_S,
     frames,
+    needs_browser,
     open_page,
-    pytestmark,
     settle,
     type_value,
 )
 
 from vomkit.viewer.headless import serving
+
+pytestmark = needs_browser
 
 HOLD_MS = 1500
 #: The page's clock for the picture's loads and the pointer's releases.

@@ -114,7 +114,6 @@ def test_view_starts_from_the_scene_render_renders():
             "--no-vicinity",
             "--no-halo",
             "--no-lighting",
-            "--no-shading",
         }
     )
     assert {o for o in left if not o.startswith(("--series", "--allow-gaps", "--spacing",

@@ -253,7 +253,7 @@ def test_random_ui_states_are_scenes_or_one_line_errors(changes, drop):
         ("halo_color", [10**400, 0, 0]),
         ("halo_color", "#" * 10**6),
         ("s2_halo_color", {"r": 1e309, "g": 0, "b": 0}),
-        ("shading", "yes"),
+        ("lighting", "yes"),
     ],  # fmt: skip
 )
 def test_known_bad_values_are_refused(key, value):

@@ -13,7 +13,7 @@ from _helpers import Collector
 import vomkit
 from vomkit.camera import Camera, view_geometry
 from vomkit.errors import ParameterError, VomkitError
-from vomkit.occlusion import OPERATOR_NAMES as OCCLUSION_OPERATORS
+from vomkit.occlusion import operator_names
 from vomkit.params import HaloParams, VicinityParams
 from vomkit.render import apply_effects
 from vomkit.scene import Scene, load_scene, save_scene
@@ -45,6 +45,8 @@ from vomkit.viewer.worker import (
     superseded,
 )
 from vomkit.volume import volume_from_array
+
+OCCLUSION_OPERATORS = operator_names()
 
 ITEMS = [StructureItem(i, n, "#ffffff") for i, n in ((1, "a"), (2, "b"), (3, "c"))]
 
@@ -94,7 +96,7 @@ def test_widgets_map_onto_the_parameters():
         preset="ct-bone",
         shift=-200,
         opacity_threshold=0.5,
-        shading=False,
+        lighting=False,
         vicinity_on=False,
         halo_size=30,
         halo_weight=7.5,

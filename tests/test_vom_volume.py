@@ -28,7 +28,7 @@ from vomkit.occlusion.volume_field import (
     field_block,
     unbricked,
 )
-from vomkit.render import render, reshade
+from vomkit.render import reapply_effects, render
 from vomkit.study import ground_truth_occlusion
 from vomkit.study.compare import compare_operators, pearson
 from vomkit.transfer import TransferFunction
@@ -330,7 +330,7 @@ def test_frames_without_normals_say_what_is_missing():
     vol = vomkit.sample(40)
     frame = render(vol, size=(24, 24))
     with pytest.raises(ParameterError, match="vom-volume.*normal buffer"):
-        reshade(frame, vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
+        reapply_effects(frame, vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
     depth = np.full((8, 8), 0.5, np.float32)
     with pytest.raises(ParameterError, match="vom-volume"):
         occlusion_term("vom-volume", depth, depth < 1, view_geometry(vol, Camera(), (8, 8)))
@@ -354,9 +354,9 @@ def test_render_and_reshade_with_vom_volume():
     darker = flat.image[fg].mean() - frame.image[fg].mean()
     assert darker > 0.01 and (frame.image <= flat.image + 1e-6).all()
     # A new radius re-shades the kept buffers (no ray is cast) and changes the picture.
-    wider = reshade(frame, vicinity=replace(vic, size_mm=30.0))
+    wider = reapply_effects(frame, vicinity=replace(vic, size_mm=30.0))
     assert np.abs(wider - frame.image).max() > 0.01
-    again = reshade(frame)
+    again = reapply_effects(frame)
     np.testing.assert_array_equal(again, frame.image)
 
 
@@ -395,9 +395,9 @@ def test_composes_with_halos_like_the_other_operators():
     halo = HaloParams(size_px=3)
     zero = VicinityParams(operator="vom-volume", size_mm=10.0, factor=0.0)
     frame = render(vol, size=(32, 32), vicinity=zero, halo=halo)
-    halo_only = reshade(frame, vicinity=replace(zero, enabled=False))
+    halo_only = reapply_effects(frame, vicinity=replace(zero, enabled=False))
     np.testing.assert_allclose(frame.image, halo_only, atol=2e-6)  # no darkening: halos only
-    dark = reshade(frame, vicinity=replace(zero, factor=4.0))
+    dark = reapply_effects(frame, vicinity=replace(zero, factor=4.0))
     bg = frame.depth == 1.0
     np.testing.assert_allclose(dark[bg], frame.image[bg], atol=2e-6)  # halos unchanged
     assert (dark[~bg] <= frame.image[~bg] + 1e-6).all() and (dark < frame.image - 1e-3).any()
@@ -410,7 +410,7 @@ def test_cli_render_and_figure_with_vom_volume(tmp_path):
 
     scene = tmp_path / "s.json"
     out = tmp_path / "r.png"
-    assert main(["render", "--sample", "phantom", "--size", "40x40", "--no-shading", "--occlusion",
+    assert main(["render", "--sample", "phantom", "--size", "40x40", "--no-lighting", "--occlusion",
                  "vom-volume", "--occlusion-size-mm", "12", "-o", str(out),
                  "--save-scene", str(scene), "-q"]) == 0  # fmt: skip
     saved = json.loads(scene.read_text())["vicinity"]

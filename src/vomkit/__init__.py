@@ -5,7 +5,7 @@
 >>> frame = vomkit.render(vol, size=(256, 256))
 >>> frame.image.shape
 (256, 256, 3)
->>> img = vomkit.reshade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
+>>> img = vomkit.reapply_effects(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from .camera import Camera
 from .errors import LoadError, ParameterError, VomkitError
 from .figure import Figure, make_figure
 from .params import HaloParams, LightingParams, RaycastParams, VicinityParams, parse_color
-from .raycast import RayBuffers
-from .render import Frame, apply_effects, render, reshade
+from .raycaster import RayBuffers
+from .render import Frame, apply_effects, reapply_effects, render
 from .scene import Scene, load_scene, save_scene
 from .transfer import TransferFunction, preset, preset_names
 from .volume import Structure, Volume, volume_from_array
@@ -82,21 +82,9 @@ __all__ = [
     "preset_names",
     "raycast",
     "render",
-    "reshade",
+    "reapply_effects",
     "sample",
     "save_scene",
     "show",
     "volume_from_array",
 ]
-
-_DEPRECATED = {"ShadingParams": "LightingParams", "shade": "reshade"}
-
-
-def __getattr__(name: str):
-    """The names of the previous release, for one release, with a DeprecationWarning."""
-    if name in _DEPRECATED:
-        from .errors import renamed
-
-        renamed(f"vomkit.{name}", f"vomkit.{_DEPRECATED[name]}")
-        return globals()[_DEPRECATED[name]]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -152,7 +152,7 @@ def clip_interval(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where rays ``origin + t * direction`` (world mm, (..., 3)) are inside the box: the
     slab intersection ``(t_in, t_out)``, each (...); ``t_in > t_out`` where a ray misses it.
-    The numpy form (the reference); ``raycast/setup_kernel.py`` does the same per pixel."""
+    The numpy form (the reference); ``raycaster/setup_kernel.py`` does the same per pixel."""
     lo, hi = crop_arrays(crop)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_d = 1.0 / direction

@@ -30,24 +30,3 @@ class VomkitWarning(UserWarning):
 
     E.g. a DICOM series with uneven slice spacing, resampled onto a regular grid.
     """
-
-
-def renamed(old: str, new: str, stacklevel: int = 2) -> None:
-    """Warn that ``old``, a name of the previous release, is deprecated for ``new``.
-
-    ``stacklevel`` counts from the caller of this function, as :func:`warnings.warn` does.
-    """
-    import warnings
-
-    warnings.warn(f"{old} is deprecated; use {new}", DeprecationWarning, stacklevel=stacklevel + 1)
-
-
-def rename_keywords(kw: dict, names: dict[str, str], where: str, stacklevel: int = 2) -> None:
-    """Move each old keyword in ``kw`` (``names``: old -> new) to its new name, with the
-    warning of :func:`renamed`; both names given is a :class:`ParameterError`."""
-    for old, new in names.items():
-        if old in kw:
-            renamed(f"{where}({old}=...)", f"{new}=...", stacklevel + 1)
-            if kw.get(new) is not None:
-                raise ParameterError(f"{where}: give {new}= or {old}=, not both")
-            kw[new] = kw.pop(old)

@@ -10,7 +10,7 @@ import numpy as np
 from .errors import ParameterError
 from .inline import mimebundle
 from .outputs import write_png
-from .render import Frame, describe_frame, reshade
+from .render import Frame, describe_frame, reapply_effects
 
 PANEL_TITLES = ("(a) Ray casting", "(b) Vicinity shading", "(c) Vicinity shading and halos")
 
@@ -22,9 +22,9 @@ def figure_panels(frame: Frame) -> list[np.ndarray]:
     on_v = replace(frame.vicinity, enabled=True)
     on_h = replace(frame.halo, enabled=True)
     return [
-        reshade(frame, vicinity=off_v, halo=off_h),
-        reshade(frame, vicinity=on_v, halo=off_h),
-        reshade(frame, vicinity=on_v, halo=on_h),
+        reapply_effects(frame, vicinity=off_v, halo=off_h),
+        reapply_effects(frame, vicinity=on_v, halo=off_h),
+        reapply_effects(frame, vicinity=on_v, halo=on_h),
     ]
 
 

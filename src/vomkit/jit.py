@@ -7,39 +7,39 @@ from that cache is silent; a real compile fires numba's ``numba:compile`` event,
 :func:`compile_notices` turns into one line such as
 ``compiling the ray caster for first use (once per machine): about 6 s``.
 
-The effects' kernels (and the ray caster's grid kernels) take one set of argument types
-whatever the scan, so on a machine that has not compiled them yet, :func:`compile_ahead`
-compiles them in a second process while this one compiles the ray caster (numba compiles one
-function at a time per process), and :func:`wait_ahead` waits for it before the effects run:
-the first picture costs about the longer of the two compiles instead of their sum. A marker
-in vomkit's cache folder, keyed by the kernels' source, numba's version and the cache
-location, says they are compiled.
-``vom-volume``'s term kernel (``vomkit.occlusion.volume_field``) compiles the same way, once
-the command line knows the operator: in a second process while this one loads the scan,
-casts the rays and compiles the operator's table kernels (the extinction field's argument
-types follow the scan's). A flat frame whose ray-cast variant is not compiled yet is cast by
-the shaded kernel meanwhile (``vomkit.backends``), and its variant compiles in a second
-process that no one waits for.
+A marker in vomkit's cache folder, keyed by the kernels' source, numba's version and the cache
+location, says a group is compiled (:func:`compiled`, :func:`mark_compiled`).
+
+This module starts no process. Compiling a group in a second process, beside this one's own
+compiles, is the policy of the command line, the viewer and batch workers
+(``vomkit.precompile``): it installs a starter here (:func:`set_starter`) that the stages ask
+through :func:`request_ahead`, and a waiter per group that :func:`wait_ahead` runs before
+the group's kernels are used. A library call (``vomkit.render``) installs nothing: it
+compiles what it uses, in its own process.
 """
 
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-#: Module prefix -> (what it compiles, its typical first compile in seconds on the 2-core
-#: development machine, ``benchmarks/bench_startup.py``).
+#: Module prefix -> (what it compiles, its typical first compile in seconds on 2 cores,
+#: ``benchmarks/bench_startup.py``).
 GROUPS = {
-    "vomkit.raycast": ("the ray caster", 6),
-    "vomkit.vom": ("the VOM effects", 7),
+    "vomkit.raycaster": ("the ray caster", 6),
+    "vomkit.effects": ("the effects", 7),
     "vomkit.occlusion": ("the occlusion operator", 2),
     "vomkit.occlusion.volume_field": ("vom-volume's tables and term", 5),
     "vomkit.study": ("the ground-truth renderer", 5),
 }
+
+#: The markers of the ray caster's compiled variants (``MODULE:VARIANT``: one variant of a
+#: module's kernels, its marker keyed by the module's source).
+LIT = "vomkit.raycaster:lit"
+FLAT = "vomkit.raycaster:flat"
+FLAT_NORMALS = "vomkit.raycaster:flat-normals"
 
 
 def _group(dispatcher) -> str | None:
@@ -90,24 +90,39 @@ def compile_notices(say: Callable[[str], None]) -> Iterator[set[str]]:
         event.unregister("numba:compile", listener)
 
 
-#: The groups a second process can compile ahead, with the code it runs.
-_AHEAD_CODE = {
-    # the ray caster's two grid kernels first (the first process needs them after the ray
-    # set-up; else it compiles them itself), then the effects: the two compiles even out
-    "vomkit.vom": "from vomkit.raycast.skipping import compile_now as grids; grids(); "
-                  "from vomkit.vom.numba_backend import compile_now; compile_now()",
-    "vomkit.occlusion.volume_field": (
-        "from vomkit.occlusion.volume_field import compile_now; compile_now()"
-    ),
-}  # fmt: skip
-#: Groups compiled ahead for later frames, which no one waits for (``vomkit.backends``: a
-#: flat frame meanwhile comes from the shaded kernel). ``MODULE:VARIANT`` names one
-#: variant of a module's kernels (its marker keyed by the module's source).
-_UNAWAITED = ("vomkit.raycast:flat", "vomkit.raycast:flat-normals")
-for _variant in _UNAWAITED:
-    _AHEAD_CODE[_variant] = f"from vomkit.backends import compile_ray_variant as c; c({_variant!r})"
-_AHEAD: dict[str, subprocess.Popen | None] = {}  # None: started, not awaited
+# What a layer above may install (``vomkit.precompile``, for the command line, the viewer
+# and batch workers; a library call installs nothing, so it starts no process): a starter
+# that compiles a group in a second process, and a waiter per group it started.
+_STARTER: list[Callable[[str], bool]] = []
+_WAITERS: dict[str, Callable[[], None]] = {}
 _MARKED: set[str] = set()
+
+
+def set_starter(starter: Callable[[str], bool] | None) -> None:
+    """Install (or, with None, remove) what :func:`request_ahead` calls."""
+    _STARTER[:] = [] if starter is None else [starter]
+
+
+def starter() -> Callable[[str], bool] | None:
+    """The installed starter, or None."""
+    return _STARTER[0] if _STARTER else None
+
+
+def request_ahead(group: str) -> bool:
+    """Ask for ``group``'s kernels to compile in a second process: True when the installed
+    starter compiles them there (now or already); False when none is installed (a library
+    call: this process compiles what it uses)."""
+    return bool(_STARTER) and _STARTER[0](group)
+
+
+def add_waiter(group: str, wait: Callable[[], None]) -> None:
+    """What :func:`wait_ahead` runs for ``group`` (once)."""
+    _WAITERS[group] = wait
+
+
+def current_sayer() -> tuple[Callable[[str], None], set[str]] | None:
+    """The innermost open :func:`compile_notices` block's ``say`` and its announced groups."""
+    return _SAYERS[-1] if _SAYERS else None
 
 
 _DIGESTS: dict[tuple[str, str], str] = {}  # (group, NUMBA_CACHE_DIR) -> its sources' key
@@ -133,7 +148,8 @@ def _digest(group: str) -> str:
     return _DIGESTS[key]
 
 
-def _marker(group: str) -> Path | None:
+def marker_path(group: str) -> Path | None:
+    """The file in vomkit's cache folder that says ``group`` is compiled (None: no cache)."""
     from .cache import cache_dir
 
     folder = cache_dir()
@@ -144,7 +160,7 @@ def _marker(group: str) -> Path | None:
 
 def compiled(group: str) -> bool:
     """Whether ``group``'s kernels are known to be in numba's cache (its marker exists)."""
-    marker = _marker(group)
+    marker = marker_path(group)
     return marker is not None and marker.exists()
 
 
@@ -153,7 +169,7 @@ def mark_compiled(group: str) -> None:
     if group in _MARKED:
         return
     _MARKED.add(group)
-    marker = _marker(group)
+    marker = marker_path(group)
     if marker is not None:
         try:
             marker.parent.mkdir(parents=True, exist_ok=True)
@@ -162,39 +178,9 @@ def mark_compiled(group: str) -> None:
             pass
 
 
-def compile_ahead(group: str, say: Callable[[str], None] | None = None) -> bool:
-    """Compile ``group``'s kernels in a second process, unless they are compiled; True when
-    one was started (``say`` gets the compile notice)."""
-    marker = _marker(group)
-    if group in _AHEAD or group in _MARKED or marker is None or marker.exists():
-        return False  # running, done, or no cache folder to keep the marker in
-    quiet = dict(stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    command = [sys.executable, "-c", _AHEAD_CODE[group]]
-    if group in _UNAWAITED:
-        # Nobody waits for it, and it may outlive this process: started by a launcher that
-        # exits at once, in a session of its own, so no child of ours is left running.
-        launch = f"import subprocess as s; s.Popen({command!r}, start_new_session=True, " \
-                 "stdin=s.DEVNULL, stdout=s.DEVNULL, stderr=s.DEVNULL)"  # fmt: skip
-        subprocess.run([sys.executable, "-c", launch], **quiet, timeout=60, check=False)
-        _AHEAD[group] = None
-        return True
-    _AHEAD[group] = subprocess.Popen(command, **quiet)
-    if say is None and _SAYERS:
-        say, announced = _SAYERS[-1]
-        announced.add(group)  # this process's own compiles of the group say nothing more
-    if say is not None:
-        say(notice(group) + ", in a second process")
-    return True
-
-
-def wait_ahead(group: str, timeout: float = 900.0) -> None:
-    """Wait for ``group``'s ahead-of-time compile, if one runs (its failure only means this
-    process compiles the kernels itself)."""
-    proc = _AHEAD.pop(group, None)
-    if proc is None:
-        return
-    try:
-        proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+def wait_ahead(group: str) -> None:
+    """Wait for ``group``'s compile in a second process, if one was started (its failure only
+    means this process compiles the kernels itself)."""
+    wait = _WAITERS.pop(group, None)
+    if wait is not None:
+        wait()

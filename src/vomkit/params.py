@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError, renamed
-from .occlusion.operators import OPERATOR_NAMES
+from .errors import ParameterError
+from .occlusion.operators import OPERATORS
 
 Color = tuple[float, float, float]
 HALO_MODES = ("additive", "blend")
@@ -209,7 +209,7 @@ class VicinityParams(_Serializable):
         power: exponent on the depth difference, (0, 8] (1 = the paper's linear form).
         color: vicinity color R,G,B in [0, 1]; white darkens, another color tints.
         structures: label ids the shading is restricted to (None: every foreground pixel).
-        operator: the occlusion operator that gives the darkening term (``vom``, the
+        operator: the occlusion operator that gives the term (``vom``, the
             default, is the paper's ``max(avg - d, 0)``; ``vom-clamped``, ``vom-plane``,
             ``ssao``, ``hbao``, ``hbao-smooth``, ``vom-volume``: see ``vomkit.occlusion``).
         size_mm: the operator's radius in mm, (0, 1000]; None uses ``size_px`` (pixels at the
@@ -232,10 +232,9 @@ class VicinityParams(_Serializable):
         _number(self, "power", 0.0, 8.0, lo_open=True)
         object.__setattr__(self, "color", parse_color(self.color, "vicinity color"))
         object.__setattr__(self, "structures", _structures(self.structures, "vicinity structures"))
-        if not isinstance(self.operator, str) or self.operator not in OPERATOR_NAMES:
+        if not isinstance(self.operator, str) or self.operator not in OPERATORS:
             raise ParameterError(
-                f"vicinity operator must be one of {', '.join(OPERATOR_NAMES)}, "
-                f"got {self.operator!r}"
+                f"vicinity operator must be one of {', '.join(OPERATORS)}, got {self.operator!r}"
             )
         if self.size_mm is not None:
             _number(self, "size_mm", 0.0, 1000.0, lo_open=True)
@@ -309,18 +308,3 @@ class HaloParams(_Serializable):
         d = asdict(self)
         d["structure_colors"] = {str(k): list(v) for k, v in self.structure_colors.items()}
         return d
-
-
-_DEPRECATED = {
-    "ShadingParams": ("LightingParams", lambda: LightingParams),
-    "OCCLUSION_OPERATORS": ("occlusion.OPERATOR_NAMES", lambda: OPERATOR_NAMES),
-}
-
-
-def __getattr__(name: str):
-    """The names of the previous release, for one release, with a DeprecationWarning."""
-    if name in _DEPRECATED:
-        new, value = _DEPRECATED[name]
-        renamed(f"vomkit.params.{name}", new)
-        return value()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

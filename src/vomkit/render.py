@@ -1,4 +1,4 @@
-"""``render(volume, scene)`` chains the stages; ``reshade`` re-applies the effects to a frame.
+"""``render(volume, scene)`` chains the stages; ``reapply_effects`` applies new effects to a frame.
 
 The flow, each step a pure function of arrays (``docs/method.md``):
 
@@ -7,7 +7,7 @@ The flow, each step a pure function of arrays (``docs/method.md``):
    (eq. 5-7) with the chosen occlusion operator's term, halos (eq. 9-10) and the
    composition over the background.
 
-Changing an effect's parameters never casts rays again: :func:`reshade` runs steps 2-6 on a
+Changing an effect's parameters never casts rays again: :func:`reapply_effects` runs steps 2-6 on a
 :class:`Frame`'s kept buffers.
 """
 
@@ -21,16 +21,18 @@ import numpy as np
 
 from . import backends
 from .camera import ViewGeometry, default_geometry, view_geometry
-from .errors import ParameterError, rename_keywords, renamed
+from .effects import selection_mask
+from .effects.inputs import EffectsInput
+from .errors import ParameterError
 from .inline import mimebundle
-from .occlusion import OPERATORS, darkening, needs_volume, occlusion_term, operator_sizes
+from .occlusion import occlusion_term, operator_sizes, reads, term_darkening
+from .occlusion.inputs import check_reads
 from .occlusion.memo import memoized_term
 from .occlusion.volume_field import VolumeSource
 from .params import Color, HaloParams, VicinityParams, parse_color
-from .raycast import RayBuffers
+from .raycaster import RayBuffers
 from .scene import Scene
 from .volume import Volume
-from .vom import selection_mask
 
 
 @dataclass(eq=False)
@@ -44,8 +46,8 @@ class Frame:
         ids: (H, W) int32 structure ids at the depth sample; 0 background or unlabeled.
         image: (H, W, 3) float32 in [0, 1], the final picture.
         vicinity, halo, background: the effect parameters that made ``image``.
-        timings: seconds per stage (``raycast``, ``vom``).
-        backend: the backend that made ``image`` (``reshade`` re-uses it).
+        timings: seconds per stage (``raycast``, ``effects``).
+        backend: the backend that made ``image`` (``reapply_effects`` re-uses it).
         geometry: the view geometry (``camera.ViewGeometry``: depth extent, pixel size in
             mm) for occlusion operators sized in mm; None if unknown.
         normal: (H, W, 3) float32 normal buffer (``RayBuffers.normal``), or None when the
@@ -132,8 +134,61 @@ def describe_frame(frame: Frame) -> str:
 
 
 def needs_normals(vicinity: VicinityParams) -> bool:
-    """Whether a frame with these vicinity parameters must cast the normal buffer."""
-    return vicinity.enabled and needs_volume(vicinity.operator)
+    """Whether a frame with these vicinity parameters must cast the normal buffer (its
+    occlusion operator reads it)."""
+    return vicinity.enabled and "normal" in reads(vicinity.operator)
+
+
+def effects_input(
+    buffers: RayBuffers,
+    vicinity: VicinityParams,
+    halo: HaloParams,
+    background: Color,
+    geometry: ViewGeometry,
+    source: VolumeSource | None = None,
+) -> EffectsInput:
+    """What a backend's effects pass reads for these buffers and parameters: the vicinity's
+    size in pixels and the radius in mm for this view (``occlusion.operator_sizes``), no
+    darkening yet. The inputs the operator declares (``Operator.reads``) are checked here, for
+    every backend: one that the frame lacks is a :class:`ParameterError`."""
+    window, radius = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
+    if vicinity.enabled:
+        check_reads(vicinity.operator, reads(vicinity.operator), normal=buffers.normal,
+                    source=source, geometry=geometry)  # fmt: skip
+    if vicinity.size_mm is not None:  # the window the SAT passes apply, converted from mm
+        vicinity = replace(vicinity, size_px=min(window, 256), size_mm=None)
+    return EffectsInput(
+        color=buffers.color, depth=buffers.depth, ids=buffers.ids, vicinity=vicinity,
+        halo=halo, background=background, geometry=geometry, radius_mm=radius,
+        normal=buffers.normal, source=source,
+    )  # fmt: skip
+
+
+def operator_darkening(
+    buffers: RayBuffers,
+    vicinity: VicinityParams,
+    geometry: ViewGeometry,
+    source: VolumeSource | None = None,
+) -> np.ndarray:
+    """Vicinity shading's darkening ``factor * term ** power`` (eq. 7) from the operator's
+    term (eq. 6's place), on the CPU; the term is kept for the next call with the same inputs
+    (``occlusion.memo``: a change of factor, power or color, or of the halos, reuses it)."""
+
+    def compute() -> np.ndarray:
+        mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)
+        return occlusion_term(
+            vicinity.operator, buffers.depth, mask, geometry,
+            size_px=vicinity.size_px, size_mm=vicinity.size_mm,
+            normal=buffers.normal, source=source,
+        )  # fmt: skip
+
+    mm = vicinity.size_mm
+    size = ("mm", mm) if mm is not None else ("px", vicinity.size_px)
+    term = memoized_term(
+        compute, vicinity.operator, buffers.depth, buffers.ids, buffers.normal, geometry,
+        source, size, vicinity.structures,
+    )  # fmt: skip
+    return term_darkening(term, vicinity.operator, vicinity.factor, vicinity.power)
 
 
 def apply_effects(
@@ -158,14 +213,15 @@ def apply_effects(
     background : (r, g, b)
         The background color in [0, 1].
     backend : str
-        ``cpu``, ``gl``, ``reference`` or ``auto`` (``vomkit.backends``); a ``gl`` backend
-        does not upload the buffers its own cast left on the GPU, and computes ``vom-volume``'s
-        term there too; the other operators' terms come from the CPU (``reference``: numpy)
-        and are applied by the backend.
+        ``cpu``, ``gl``, ``reference`` or ``auto`` (``vomkit.backends``). The backend's
+        effects pass computes the terms of its own operators (``Backend.own_terms``); for the
+        others the term comes from the CPU (:func:`operator_darkening`) and the pass applies
+        its darkening. A ``gl`` backend does not upload the buffers its own cast left on the
+        GPU.
     geometry : ViewGeometry, optional
         Pixels to mm, for operators sized in mm (a stand-in of 1 mm pixels when None).
     source : VolumeSource, optional
-        The volume and transfer function, for ``vom-volume``.
+        The volume and transfer function, for the operators that read the volume.
 
     Returns
     -------
@@ -177,38 +233,16 @@ def apply_effects(
     Díaz, Yela and Vázquez, *Vicinity Occlusion Maps*, eq. 5-7 and 9-10.
     """
     background = parse_color(background, "background")
-    if vicinity.enabled and (vicinity.operator != "vom" or vicinity.size_mm is not None):
-        geometry = geometry or default_geometry(buffers.shape)
-        if vicinity.operator == "vom":  # the paper's term, its window converted from mm
-            window, _ = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
-            vom = replace(vicinity, size_px=min(window, 256), size_mm=None)
-            return backends.shade(backend, buffers, vom, halo, background)
-        _, radius = operator_sizes(geometry, vicinity.size_px, vicinity.size_mm)
-        args = (buffers, vicinity, halo, background, geometry, source, radius)
-        image = backends.shade_own_term(backend, *args)  # gl: vom-volume on the GPU
-        if image is not None:
-            return image
-
-        def compute() -> np.ndarray:
-            mask = selection_mask(buffers.depth, buffers.ids, vicinity.structures)
-            return occlusion_term(
-                vicinity.operator, buffers.depth, mask, geometry,
-                size_px=vicinity.size_px, size_mm=vicinity.size_mm,
-                normal=buffers.normal, source=source,
-            )  # fmt: skip
-
-        mm = vicinity.size_mm
-        size = ("mm", mm) if mm is not None else ("px", vicinity.size_px)
-        term = memoized_term(
-            compute, vicinity.operator, buffers.depth, buffers.ids, buffers.normal, geometry,
-            source, size, vicinity.structures,
-        )  # fmt: skip
-        dark = darkening(term, vicinity.operator, vicinity.factor, vicinity.power)
-        return backends.shade(backend, buffers, vicinity, halo, background, vicinity_term=dark)
-    return backends.shade(backend, buffers, vicinity, halo, background)
+    chosen = backends.resolve_backend(backend)
+    geometry = geometry or default_geometry(buffers.shape)
+    inp = effects_input(buffers, vicinity, halo, background, geometry, source)
+    if vicinity.enabled and vicinity.operator not in chosen.own_terms:
+        dark = operator_darkening(buffers, vicinity, geometry, source)
+        inp = replace(inp, darkening=dark)
+    return chosen.effects(inp)
 
 
-def reshade(
+def reapply_effects(
     frame: Frame,
     *,
     vicinity: VicinityParams | None = None,
@@ -242,20 +276,12 @@ def cast_scene(
     normal buffer.
     """
     tf = scene.resolve_tf(volume.data)
-    ahead = OPERATORS[scene.vicinity.operator].ahead if scene.vicinity.enabled else None
-    if backend == "cpu" and ahead is not None:
-        from . import jit
-
-        jit.compile_ahead(ahead)  # on first use, the operator's kernels compile beside the cast
     buffers = backends.raycast(
         volume, tf, scene.camera, scene.size, raycast_params=scene.raycast_params,
         lighting=scene.lighting, backend=backend,
         normals=needs_normals(scene.vicinity) if normals is None else normals, crop=scene.crop,
     )  # fmt: skip
     return buffers, VolumeSource(volume, tf, crop=scene.crop)
-
-
-_LEGACY_KEYWORDS = {"tf": "transfer_function", "shading": "lighting"}
 
 
 def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", **changes):
@@ -287,7 +313,6 @@ def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", 
     >>> frame.image.shape
     (64, 64, 3)
     """
-    rename_keywords(changes, _LEGACY_KEYWORDS, "render")
     scene = scene if scene is not None else Scene()
     if not isinstance(scene, Scene):
         raise ParameterError(f"render: scene must be a vomkit.Scene, got {type(scene).__name__}")
@@ -316,23 +341,10 @@ def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", 
         vicinity=scene.vicinity,
         halo=scene.halo,
         background=scene.background,
-        timings={"raycast": t1 - t0, "vom": t2 - t1},
+        timings={"raycast": t1 - t0, "effects": t2 - t1},
         backend=chosen.name,
         geometry=geometry,
         normal=buffers.normal,
         source=source,
         scene=scene,
     )
-
-
-def shade(frame: Frame, **kw) -> np.ndarray:
-    """Deprecated name of :func:`reshade`."""
-    renamed("vomkit.shade", "vomkit.reshade")
-    return reshade(frame, **kw)
-
-
-def shade_buffers(buffers: RayBuffers, vicinity, halo, background=(1.0, 1.0, 1.0), **kw):
-    """Deprecated name of :func:`apply_effects`."""
-    renamed("vomkit.render.shade_buffers", "vomkit.apply_effects")
-    kw.setdefault("backend", "cpu")
-    return apply_effects(buffers, vicinity, halo, background, **kw)

@@ -14,7 +14,7 @@ from typing import Any
 
 from .camera import Camera
 from .crop import Crop, parse_crop
-from .errors import ParameterError, VomkitError, renamed
+from .errors import ParameterError, VomkitError
 from .params import (
     Color,
     HaloParams,
@@ -26,8 +26,6 @@ from .params import (
 from .transfer import TransferFunction, resolve_transfer_function
 
 SCENE_VERSION = 2
-#: Keys of version 1 scene files, read as their version 2 names.
-_V1_KEYS = {"raycast": "raycast_params", "shading": "lighting"}
 
 
 def parse_size(text: str | tuple | list) -> tuple[int, int]:
@@ -129,12 +127,9 @@ class Scene:
             raise VomkitError(f"{source}: a scene must be a JSON object")
         d = dict(d)
         version = d.pop("vomkit_scene", None)
-        if isinstance(version, bool) or version not in (None, 1, SCENE_VERSION):
+        if isinstance(version, bool) or version not in (None, SCENE_VERSION):
             raise VomkitError(f"{source}: unsupported scene version (vomkit_scene) {version!r}")
         written = {k: k for k in d}  # each key as the file spells it, for messages
-        if version != SCENE_VERSION:  # version 1, or unversioned: its keys may be the old ones
-            written = {_V1_KEYS.get(k, k): k for k in d}
-            d = {_V1_KEYS.get(k, k): v for k, v in d.items()}
         known = {
             "volume", "labels", "transfer_function", "shift", "size", "camera",
             "raycast_params", "lighting", "vicinity", "halo", "background", "crop",
@@ -183,25 +178,8 @@ class Scene:
             raise VomkitError(f"{source}: {e}") from None
 
     def replace(self, **changes: Any) -> Scene:
-        """A copy with ``changes`` (field names; ``raycast`` and ``shading``, the names of the
-        previous release, are read as ``raycast_params`` and ``lighting`` with a warning)."""
-        for old, new in _V1_KEYS.items():
-            if old in changes:
-                renamed(f"Scene.replace({old}=...)", f"{new}=...")
-                changes[new] = changes.pop(old)
+        """A copy with ``changes`` (field names)."""
         return replace(self, **changes)
-
-    @property
-    def raycast(self) -> RaycastParams:
-        """Deprecated name of :attr:`raycast_params`."""
-        renamed("Scene.raycast", "Scene.raycast_params")
-        return self.raycast_params
-
-    @property
-    def shading(self) -> LightingParams:
-        """Deprecated name of :attr:`lighting`."""
-        renamed("Scene.shading", "Scene.lighting")
-        return self.lighting
 
 
 def _camera(d: Any) -> Camera:

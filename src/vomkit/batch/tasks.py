@@ -131,12 +131,12 @@ def run_case(job: CaseJob) -> dict:
         base = case_scene(Scene.from_dict(job.scene, source=job.case), volume, job.structures)
         base = base.replace(volume=job.scan, labels=job.labels)
         names = iter(output_names(job.case, job.views, job.figure))
-        written, raycast_s, vom_s = [], 0.0, 0.0
+        written, raycast_s, effects_s = [], 0.0, 0.0
         for view in job.views:
             frame = render(volume, view.apply(base), backend=job.backend)
             _STATS["renders"] += 1
             raycast_s += frame.timings["raycast"]
-            vom_s += frame.timings["vom"]
+            effects_s += frame.timings["effects"]
             name = next(names)
             write_png(Path(job.outdir) / name, frame.image)
             written.append(name)
@@ -155,7 +155,7 @@ def run_case(job: CaseJob) -> dict:
         outputs=";".join(written),
         load_s=round(load_s, 4),
         raycast_s=round(raycast_s, 4),
-        vom_s=round(vom_s, 4),
+        effects_s=round(effects_s, 4),
         seconds=round(time.perf_counter() - t0, 4),
     )
     return row

@@ -13,6 +13,7 @@ import warnings
 
 from ..errors import VomkitError, VomkitWarning
 from ..jit import compile_notices
+from ..precompile import ahead_enabled
 from .parser import build_parser
 from .scene_args import scene_from_args
 
@@ -31,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"vomkit {args.command}: {line}", file=sys.stderr, flush=True)
 
     try:
-        with warnings.catch_warnings(), compile_notices(say):
+        with warnings.catch_warnings(), compile_notices(say), ahead_enabled():
             warnings.simplefilter("always", VomkitWarning)
             warnings.showwarning = one_line_warning  # restored when the block ends
             return args.func(args)

@@ -30,7 +30,7 @@ def report(args, frame, written: list[Path]) -> None:
     files = ", ".join(str(p) for p in written)
     print(
         f"wrote {files} ({w}x{h}; ray casting {t['raycast'] * 1000:.0f} ms, "
-        f"VOM {t['vom'] * 1000:.1f} ms)"
+        f"effects {t['effects'] * 1000:.1f} ms)"
     )
 
 
@@ -169,7 +169,7 @@ def cmd_warmup(args) -> int:
     """``vomkit warmup``: compile the standard variants' kernels into numba's cache."""
     import time
 
-    from ..warmup import DTYPES, FAMILIES, warmup
+    from ..precompile import DTYPES, FAMILIES, warmup
 
     dtypes = tuple(t.strip() for t in args.dtypes.split(",") if t.strip())
     unknown = sorted(set(dtypes) - set(DTYPES))

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 
 from ..errors import ParameterError
-from ..occlusion import OPERATOR_NAMES, check_operator
+from ..occlusion import check_operator, operator_names
 from .scene_args import base_scene, check_output, load_volume, scene_from_args
 
 
 def _operators(text: str | None) -> tuple[str, ...]:
     if not text:
-        return OPERATOR_NAMES
+        return operator_names()
     names = tuple(t.strip() for t in text.split(",") if t.strip())
     try:
         for n in names:

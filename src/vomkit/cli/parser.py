@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import argparse
 
-from ..backends import ALIASES, CHOICES
+from ..backends import choices
 from ..data import DEFAULT, names
-from ..occlusion import OPERATOR_NAMES
+from ..occlusion import operator_names
+from ..precompile import DTYPES
 from ..viewer.refine import REFINE_DELAY_S
-from ..warmup import DTYPES
 from . import batch, commands, compare
 
 EXIT_USAGE = 2
 # The older names stay accepted (``numba`` for cpu); the help lists the current ones.
-BACKEND_CHOICES = CHOICES + tuple(ALIASES)
 
 
 # Options whose value is a list of numbers that may start with a minus sign (world mm):
@@ -130,14 +129,14 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1",
                    help="crop box in world (RAS) mm: outside it, space is empty; none: no "
                    "crop (clears a --scene's)")  # fmt: skip
-    g.add_argument("--no-lighting", "--no-shading", dest="no_shading", action="store_true",
+    g.add_argument("--no-lighting", dest="no_lighting", action="store_true",
                    help="no Phong lighting")  # fmt: skip
     g.add_argument("--ambient", type=float)
     g.add_argument("--diffuse", type=float)
     g.add_argument("--specular", type=float)
     g.add_argument("--shininess", type=float)
     g.add_argument("--background", metavar="R,G,B", help="background color (default white)")
-    g.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
+    g.add_argument("--backend", choices=choices(), default="auto",
                    help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
                    "gl (OpenGL compute shaders) or reference (slow numpy oracle)")  # fmt: skip
     g = p.add_argument_group("vicinity shading")
@@ -147,9 +146,9 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g.add_argument("--vicinity-power", type=float, help="exponent on the depth difference")
     g.add_argument("--vicinity-color", metavar="R,G,B", help="white darkens; a color tints")
     g.add_argument("--vicinity-structures", metavar="ID[,ID...]", help="restrict shading")
-    g.add_argument("--occlusion", choices=OPERATOR_NAMES, metavar="NAME",
+    g.add_argument("--occlusion", choices=operator_names(), metavar="NAME",
                    help="occlusion operator for the vicinity term: "
-                   f"{', '.join(OPERATOR_NAMES)} (default vom, the paper's)")  # fmt: skip
+                   f"{', '.join(operator_names())} (default vom, the paper's)")  # fmt: skip
     g.add_argument("--occlusion-size-mm", type=float, metavar="MM",
                    help="the operator's radius in mm (default: --vicinity-size px)")  # fmt: skip
     g = p.add_argument_group("halos")

@@ -148,7 +148,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
 
     sh = {k: getattr(args, k) for k in ("ambient", "diffuse", "specular", "shininess")}
     sh = {k: v for k, v in sh.items() if v is not None}
-    if args.no_shading:
+    if args.no_lighting:
         sh["enabled"] = False
     if sh:
         ch["lighting"] = replace_option(scene.lighting, sh)
@@ -223,14 +223,14 @@ def check_backend(name: str) -> str:
 
 def render_frame(args):
     """Load the scan the options name, build their scene and render it."""
-    from ..jit import compile_ahead
     from ..occlusion import OPERATORS
+    from ..precompile import compile_ahead
     from ..render import render
 
     backend = check_backend(args.backend)
     base = base_scene(args)
     if backend == "cpu":
-        compile_ahead("vomkit.vom")  # the effects compile beside the ray caster
+        compile_ahead("vomkit.effects")  # the effects compile beside the ray caster
         operator = OPERATORS.get(getattr(args, "occlusion", None) or base.vicinity.operator)
         if operator is not None and operator.ahead is not None:
             compile_ahead(operator.ahead)  # beside the load and the cast

@@ -1,13 +1,13 @@
-"""The OpenGL backend: ray casting and the VOM in compute shaders (moderngl, headless EGL).
+"""The OpenGL backend: ray casting and the effects in compute shaders (moderngl, headless EGL).
 
 Same functions, same signatures and same buffers as the numba backends:
 
 - :func:`raycast_gl` ``(data, labels, lut, rays, raycast_params, lighting, occupancy, block,
-  normals=False)`` -> :class:`~vomkit.raycast.RayBuffers`, like
-  ``raycast.numba_backend.raycast_numba``;
-- :func:`shade_gl` ``(color, depth, ids, vicinity, halo, background)`` -> image, like
-  ``vom.numba_backend.shade_numba``;
-- :class:`GlRenderer` keeps textures and buffers on the GPU between re-shades.
+  normals=False)`` -> :class:`~vomkit.raycaster.RayBuffers`, like
+  ``raycaster.numba_backend.raycast_numba``;
+- :func:`effects_gl` ``(EffectsInput)`` -> image, the effects entry of every backend
+  (``vomkit.backends``);
+- :class:`GlRenderer` keeps textures and buffers on the GPU between effects passes.
 
 Shaders are ``shaders/*.glsl``. ``vomkit.backends`` names this backend beside the others.
 """
@@ -17,9 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import Camera
-from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
-from ..raycast.buffers import RayBuffers
-from ..raycast.rays import RaySetup
+from ..effects.inputs import EffectsInput
+from ..params import LightingParams, RaycastParams
+from ..raycaster.buffers import RayBuffers
+from ..raycaster.rays import RaySetup
 from ..transfer import LookupTable, TransferFunction
 from ..volume import Volume
 from .context import (
@@ -61,48 +62,34 @@ def raycast_gl(
     return r.read_buffers()
 
 
-def shade_gl(
-    color: np.ndarray,
-    depth: np.ndarray,
-    ids: np.ndarray,
-    vicinity: VicinityParams,
-    halo: HaloParams,
-    background: Color,
-    *,
-    vicinity_term: np.ndarray | None = None,
-) -> np.ndarray:
-    """steps 2-6 of docs/method.md on the GPU: the final (H, W, 3) float32 image. Buffers the GPU
-    already holds (the last cast's, read back) are not uploaded again. ``vicinity_term``: an
-    occlusion operator's darkening (H, W), applied in place of eq. 6-7."""
-    r = default_renderer()
-    r.upload_buffers(RayBuffers(color=color, depth=depth, ids=ids))
-    if vicinity_term is not None:
-        return r.shade_given(vicinity, halo, background, vicinity_term)
-    return r.shade(vicinity, halo, background)
+def effects_gl(inp: EffectsInput) -> np.ndarray:
+    """Steps 2-6 of docs/method.md on the GPU: the final (H, W, 3) float32 image. Buffers the
+    GPU already holds (the last cast's, read back) are not uploaded again.
 
-
-def shade_volume_gl(
-    buffers: RayBuffers,
-    vicinity: VicinityParams,
-    halo: HaloParams,
-    background: Color,
-    geometry,
-    source,
-    radius_mm: float,
-) -> np.ndarray | None:
-    """steps 2-6 with ``vom-volume``'s term computed on the GPU too
-    (``occlusion/volume_field.py``, step 4, in ``shaders/volume_term.comp.glsl``): the final
-    (H, W, 3) float32 image; None without the normal buffer, the source or the view geometry
-    the term reads (the CPU's term then says what is missing). Buffers the GPU already holds
-    are not uploaded again."""
+    With ``inp.darkening`` (an occlusion operator's, (H, W)), vicinity shading applies it in
+    place of eq. 6-7. Without it, the pass computes the term of ``inp.vicinity.operator``
+    itself: the paper's ``vom`` from the summed-area tables, or ``vom-volume``'s in
+    ``shaders/volume_term.comp.glsl`` (``occlusion/volume_field.py``, step 4), nothing
+    through the CPU but the final image (:data:`OWN_TERMS`).
+    """
     from ..occlusion.operators import FRACTION_FACTOR_UNIT
 
-    if buffers.normal is None or source is None or geometry.to_world is None:
-        return None
     r = default_renderer()
-    r.upload_buffers(buffers)
-    factor = vicinity.factor / FRACTION_FACTOR_UNIT
-    return r.shade_volume(vicinity, halo, background, geometry, source, radius_mm, factor)
+    vicinity, halo, background = inp.vicinity, inp.halo, inp.background
+    own_volume = inp.darkening is None and vicinity.enabled and vicinity.operator == "vom-volume"
+    normal = inp.normal if own_volume else None  # only the volume's term reads it
+    r.upload_buffers(RayBuffers(color=inp.color, depth=inp.depth, ids=inp.ids, normal=normal))
+    if inp.darkening is not None:
+        return r.effects_given(vicinity, halo, background, inp.darkening)
+    if own_volume:
+        factor = vicinity.factor / FRACTION_FACTOR_UNIT
+        return r.effects_volume(vicinity, halo, background, inp.geometry, inp.source,
+                                inp.radius_mm, factor)  # fmt: skip
+    return r.effects(vicinity, halo, background)
+
+
+#: The occlusion operators whose term :func:`effects_gl` computes on the GPU.
+OWN_TERMS = frozenset({"vom", "vom-volume"})
 
 
 def cast_gl(
@@ -116,15 +103,15 @@ def cast_gl(
     normals: bool = False,
     crop=None,
 ) -> RayBuffers:
-    """``raycast.cast_cpu`` on the GPU: the same arguments, the same buffers.
+    """``raycaster.cast_cpu`` on the GPU: the same arguments, the same buffers.
 
-    Rays are generated in the shader (the formulas of ``raycast.setup``, in float32, the crop
-    box's slabs included); the buffers also stay on the GPU, so that :func:`shade_gl` right
+    Rays are generated in the shader (the formulas of ``raycaster.setup``, in float32, the crop
+    box's slabs included); the buffers also stay on the GPU, so that :func:`effects_gl` right
     after does not upload them.
     """
     from ..crop import parse_crop
-    from ..raycast import block_occupancy, check_size, lookup_table
-    from ..raycast.skipping import BLOCK
+    from ..raycaster import block_occupancy, check_size, lookup_table
+    from ..raycaster.skipping import BLOCK
 
     crop = parse_crop(crop)
     raycast_params = raycast_params or RaycastParams()
@@ -148,6 +135,6 @@ __all__ = [
     "gl_info",
     "hardware_gl",
     "raycast_gl",
-    "shade_gl",
-    "shade_volume_gl",
+    "effects_gl",
+    "OWN_TERMS",
 ]

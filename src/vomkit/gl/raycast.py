@@ -8,7 +8,7 @@ is an SSBO of vec4 (65536 entries for 16-bit data: more than a 1D texture may ho
 
 Rays come either from a :class:`RaySetup` (uploaded per pixel: the CPU's rays exactly, in
 float32) or, on the fast path, are generated in the shader from the view frame with the
-formulas of ``camera.generate_rays`` / ``raycast/setup.py`` (``RAYS_FROM_FRAME``), which
+formulas of ``camera.generate_rays`` / ``raycaster/setup.py`` (``RAYS_FROM_FRAME``), which
 saves the ~100 ms that ``setup_rays`` costs in numpy at 512x512.
 """
 
@@ -19,9 +19,9 @@ import numpy as np
 from ..camera import Camera, view_frame
 from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
-from ..raycast.numba_backend import id_search_steps, whole_exponent
-from ..raycast.rays import RaySetup, light_direction
-from ..raycast.setup import pixel_jitter
+from ..raycaster.numba_backend import id_search_steps, whole_exponent
+from ..raycaster.rays import RaySetup, light_direction
+from ..raycaster.setup import pixel_jitter
 from ..transfer import LookupTable
 from ..volume import Volume
 from .context import shader_source

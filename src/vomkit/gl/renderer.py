@@ -16,14 +16,14 @@ import numpy as np
 
 from ..camera import Camera
 from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
-from ..raycast.buffers import RayBuffers
-from ..raycast.setup import RaySetup
+from ..raycaster.buffers import RayBuffers
+from ..raycaster.setup import RaySetup
 from ..transfer import LookupTable
 from ..volume import Volume
 from .context import gl_context, gl_info, gl_thread
+from .effects import EffectsPass
 from .raycast import RaycastPass, frame_uniforms, volume_texture
 from .volume_term import VolumeTermPass
-from .vom import VomPass
 
 
 class _Cached:
@@ -62,7 +62,7 @@ class GlRenderer:
         self.ctx = gl_context()
         self.info = gl_info()
         self._raycast = RaycastPass(self.ctx)
-        self._vom = VomPass(self.ctx)
+        self._pass = EffectsPass(self.ctx)
         self._volume_term = VolumeTermPass(self.ctx)
         self._volume = _Cached()
         self._labels = _Cached()
@@ -165,7 +165,7 @@ class GlRenderer:
 
     @gl_thread
     def upload_buffers(self, buffers: RayBuffers) -> None:
-        """Put kept buffers (from any backend) on the GPU for ``shade``, their normal buffer
+        """Put kept buffers (from any backend) on the GPU for ``effects``, their normal buffer
         too where they have one and the GPU does not."""
         if self.holds(buffers):
             if buffers.normal is not None and not self._has_normal:
@@ -210,7 +210,7 @@ class GlRenderer:
 
     # -- VOM ---------------------------------------------------------------------------
     @gl_thread
-    def shade(
+    def effects(
         self, vicinity: VicinityParams, halo: HaloParams, background: Color = (1.0, 1.0, 1.0),
         *, read: bool = True,
     ) -> np.ndarray | None:  # fmt: skip
@@ -218,32 +218,32 @@ class GlRenderer:
         (``read=False``: leave it in ``image_texture``)."""
         if self._size is None:
             raise RuntimeError("nothing has been cast or uploaded yet")
-        return self._shade(vicinity, halo, background, None, read)
+        return self._effects(vicinity, halo, background, None, read)
 
-    def _shade(self, vicinity, halo, background, given, read: bool) -> np.ndarray | None:
+    def _effects(self, vicinity, halo, background, given, read: bool) -> np.ndarray | None:
         """The effects pass into the image texture (``given``: a darkening texture applied
         in place of eq. 6-7, or None); the image when ``read``."""
         t = self._targets
-        self._vom.shade(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
+        self._pass.apply(t["color"], t["depth"], t["ids"], t["image"], vicinity, halo,
                         background, given=given)  # fmt: skip
         return self._read_image() if read else None
 
     @gl_thread
-    def shade_given(
+    def effects_given(
         self, vicinity: VicinityParams, halo: HaloParams, background: Color,
         dark: np.ndarray, *, read: bool = True,
     ) -> np.ndarray | None:  # fmt: skip
-        """``shade`` with vicinity shading's darkening given (an occlusion operator's, (H, W),
+        """``effects`` with vicinity shading's darkening given (an occlusion operator's, (H, W),
         computed on the CPU): eq. 5 with ``dark`` in place of eq. 6-7."""
         if self._size is None:
             raise RuntimeError("nothing has been cast or uploaded yet")
         width, height = self._size
         dark = np.ascontiguousarray(dark, np.float32)
         if dark.shape != (height, width):
-            raise ValueError(f"vicinity_term is {dark.shape}, the buffers {(height, width)}")
+            raise ValueError(f"darkening is {dark.shape}, the buffers {(height, width)}")
         given = self._dark_target()
         given.write(dark.tobytes())
-        return self._shade(vicinity, halo, background, given, read)
+        return self._effects(vicinity, halo, background, given, read)
 
     @gl_thread
     def volume_darkening(
@@ -264,17 +264,17 @@ class GlRenderer:
         return np.frombuffer(dark.read(), np.float32).reshape(height, width).copy()
 
     @gl_thread
-    def shade_volume(
+    def effects_volume(
         self, vicinity: VicinityParams, halo: HaloParams, background: Color, geometry,
         source, radius_mm: float, factor: float, *, read: bool = True,
     ) -> np.ndarray | None:  # fmt: skip
-        """``shade`` with ``vom-volume``'s term, computed and applied on the GPU: the term's
+        """``effects`` with ``vom-volume``'s term, computed and applied on the GPU: the term's
         pass instead of the vicinity's tables, and nothing through the CPU but the final
         image. ``factor``: the darkening's factor as the term takes it
         (``vicinity.factor / 4``)."""
         self.volume_darkening(geometry, source, radius_mm, vicinity.structures, factor,
                               vicinity.power, read=False)  # fmt: skip
-        return self._shade(vicinity, halo, background, self._targets["dark"], read)
+        return self._effects(vicinity, halo, background, self._targets["dark"], read)
 
     @gl_thread
     def read_image(self) -> np.ndarray:

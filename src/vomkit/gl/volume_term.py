@@ -22,8 +22,8 @@ import numpy as np
 from ..camera import ViewGeometry
 from ..occlusion.volume_field import DIST_UNIT_MM, NESTED, VolumeSource, term_inputs, unbricked
 from .context import shader_source
+from .effects import selection_table, small_buffer
 from .raycast import set_uniform, vec3
-from .vom import selection_table, small_buffer
 
 LOCAL = 16  # volume_term.comp.glsl's workgroup side
 BOXES = 3  # the shader's box textures: one per nested box

@@ -2,7 +2,7 @@
 
 The estimate is of the volume *as rendered*: the voxel array in the type it is loaded as,
 plus what the numba ray caster derives and keeps beside it, which is one byte a voxel (the
-``uint8`` cell-occupancy grid of empty-space skipping, ``raycast/skipping.py``); the block
+``uint8`` cell-occupancy grid of empty-space skipping, ``raycaster/skipping.py``); the block
 grids on top of it are under 1% and are not counted. A label map loaded later adds its own
 bytes and is checked by its own reader.
 

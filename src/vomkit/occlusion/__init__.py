@@ -9,29 +9,33 @@ numpy reference, what it reads, a note). ``vom`` is the paper's ``max(avg - d, 0
 them against ground truth lives in :mod:`vomkit.study`.
 """
 
+from .inputs import OperatorInput, operator_input, operator_sizes
 from .operators import (
-    OPERATOR_NAMES,
     OPERATORS,
     Operator,
     check_operator,
-    darkening,
     get_operator,
     lookups_per_pixel,
-    needs_volume,
     occlusion_term,
     occlusion_term_reference,
-    operator_sizes,
+    operator_names,
+    reads,
+    register_operator,
+    term_darkening,
 )
 
 __all__ = [
+    "OperatorInput",
+    "operator_input",
     "OPERATORS",
-    "OPERATOR_NAMES",
     "Operator",
     "check_operator",
-    "darkening",
+    "term_darkening",
     "get_operator",
     "lookups_per_pixel",
-    "needs_volume",
+    "operator_names",
+    "reads",
+    "register_operator",
     "occlusion_term",
     "occlusion_term_reference",
     "operator_sizes",

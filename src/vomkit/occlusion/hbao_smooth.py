@@ -34,6 +34,7 @@ from numba import njit
 
 from ..camera import ViewGeometry
 from ..pool import split
+from .inputs import OperatorInput
 from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, blur_kernel
 
 OFFSET_MM = 0.5
@@ -265,3 +266,8 @@ def hbao_smooth_term(
     out = np.empty((h, w))
     split(h, lambda r0, r1: blur_kernel(raw, mask, out, r0, r1))
     return out
+
+
+def hbao_smooth(i: OperatorInput) -> np.ndarray:
+    """``hbao-smooth``: ``hbao`` with smoothed normals and the receiver moved off the surface."""
+    return hbao_smooth_term(i.depth, i.mask, i.geometry, i.radius_mm)

@@ -32,17 +32,17 @@ import numpy as np
 
 from ..camera import ViewGeometry
 from ..errors import ParameterError
-from . import reference as ref
-from .hbao_smooth import NORMAL_BLUR, hbao_smooth_term
-from .sat_operators import MEAN_TABLES, PLANE_TABLES, sat_term
-from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES, screen_space_term
+from . import hbao_smooth, reference, sat_operators, screen_space, volume_field
+from .hbao_smooth import NORMAL_BLUR
+from .inputs import READS, OperatorInput, operator_input
+from .sat_operators import MEAN_TABLES, PLANE_TABLES
+from .screen_space import HBAO_DIRECTIONS, HBAO_STEPS, SSAO_SAMPLES
 from .volume_field import AHEAD as VOLUME_AHEAD
-from .volume_field import NESTED, TRACE_STEPS, VolumeSource, volume_term
+from .volume_field import NESTED, TRACE_STEPS, VolumeSource
 
-#: Term functions take ``(depth, mask, geometry, window, radius, normal, source)``: the
-#: depth buffer, the receivers, the view geometry, the window half-size in pixels, the radius
-#: in mm, the normal buffer and the volume source (None unless the operator reads them).
-TermFunction = Callable[..., np.ndarray]
+#: A term function: the operator's term, (H, W) float64 >= 0 and 0 off the mask, of one
+#: frame's :class:`~vomkit.occlusion.inputs.OperatorInput`.
+TermFunction = Callable[[OperatorInput], np.ndarray]
 #: The factor of the fraction operators is read as ``factor / 4``, so that the default factor
 #: (4) darkens by exactly the estimated occlusion.
 FRACTION_FACTOR_UNIT = 4.0
@@ -57,15 +57,18 @@ class Operator:
         name: its name on the command line, in scenes and in the viewer.
         term: the fast term (numba), a :data:`TermFunction`.
         reference: the slow, obvious numpy version of ``term``: the test oracle.
-        reads: the buffers it reads besides depth: ``"normal"`` (the ray caster's normal
-            buffer) and ``"volume"`` (the volume and transfer function).
+        reads: the inputs it reads besides depth and the receivers (:data:`inputs.READS`):
+            ``"normal"`` (the ray caster's normal buffer) and ``"volume"`` (the volume and
+            transfer function). Only those reach it; the ray caster casts the normal buffer
+            when the scene's operator reads it.
         fraction: whether the term is an occlusion fraction in [0, 1] (its factor is read as
             ``factor / 4``) rather than a nearness difference in depth-extent units.
         lookups: depth or table reads per receiving pixel (at most), fixed whatever the
             radius.
         note: a few words for the viewer's menu and the docs.
-        ahead: the ``vomkit.jit`` group of kernels a second process can compile ahead of the
-            operator's first use (beside the load and the ray cast), or None.
+        ahead: the kernel group (``vomkit.precompile.AHEAD``) that the command line and the
+            viewer compile in a second process ahead of the operator's first use (beside the
+            load and the ray cast), or None.
     """
 
     name: str
@@ -77,81 +80,57 @@ class Operator:
     note: str = ""
     ahead: str | None = None
 
-
-def _clamp(geometry: ViewGeometry, radius: float) -> float:
-    return radius / geometry.extent_mm
+    def __post_init__(self) -> None:
+        unknown = set(self.reads) - READS
+        if unknown:
+            raise ParameterError(f"operator {self.name}: unknown inputs {sorted(unknown)}")
 
 
 OPERATORS: dict[str, Operator] = {
     op.name: op
     for op in (
+        Operator("vom", sat_operators.vom, reference.vom, lookups=4 * MEAN_TABLES,
+                 note="the paper's"),
+        Operator("vom-clamped", sat_operators.vom_clamped, reference.vom_clamped,
+                 lookups=4 * MEAN_TABLES, note="bounded by the radius"),
+        Operator("vom-plane", sat_operators.vom_plane, reference.vom_plane,
+                 lookups=4 * PLANE_TABLES, note="local plane fit"),
+        Operator("ssao", screen_space.ssao, reference.ssao, fraction=True,
+                 lookups=_SCREEN_NORMAL_READS + SSAO_SAMPLES, note="hemisphere sampling"),
+        Operator("hbao", screen_space.hbao, reference.hbao, fraction=True,
+                 lookups=_SCREEN_NORMAL_READS + HBAO_DIRECTIONS * HBAO_STEPS,
+                 note="horizon-based"),
         Operator(
-            "vom",
-            lambda d, m, g, win, r, n, s: sat_term(d, m, win, plane=False),
-            lambda d, m, g, win, r, n, s: ref.sat_term_reference(d, m, win, plane=False),
-            lookups=4 * MEAN_TABLES,
-            note="the paper's",
-        ),
-        Operator(
-            "vom-clamped",
-            lambda d, m, g, win, r, n, s: sat_term(d, m, win, plane=False, clamp=_clamp(g, r)),
-            lambda d, m, g, win, r, n, s: ref.sat_term_reference(
-                d, m, win, plane=False, clamp=_clamp(g, r)
-            ),
-            lookups=4 * MEAN_TABLES,
-            note="bounded by the radius",
-        ),
-        Operator(
-            "vom-plane",
-            lambda d, m, g, win, r, n, s: sat_term(d, m, win, plane=True, clamp=_clamp(g, r)),
-            lambda d, m, g, win, r, n, s: ref.sat_term_reference(
-                d, m, win, plane=True, clamp=_clamp(g, r)
-            ),
-            lookups=4 * PLANE_TABLES,
-            note="local plane fit",
-        ),
-        Operator(
-            "ssao",
-            lambda d, m, g, win, r, n, s: screen_space_term(d, m, g, r, hbao=False),
-            lambda d, m, g, win, r, n, s: ref.screen_space_reference(d, m, g, r, hbao=False),
-            fraction=True,
-            lookups=_SCREEN_NORMAL_READS + SSAO_SAMPLES,
-            note="hemisphere sampling",
-        ),
-        Operator(
-            "hbao",
-            lambda d, m, g, win, r, n, s: screen_space_term(d, m, g, r, hbao=True),
-            lambda d, m, g, win, r, n, s: ref.screen_space_reference(d, m, g, r, hbao=True),
-            fraction=True,
-            lookups=_SCREEN_NORMAL_READS + HBAO_DIRECTIONS * HBAO_STEPS,
-            note="horizon-based",
-        ),
-        Operator(
-            "hbao-smooth",
-            lambda d, m, g, win, r, n, s: hbao_smooth_term(d, m, g, r),
-            lambda d, m, g, win, r, n, s: ref.hbao_smooth_reference(d, m, g, r),
-            fraction=True,
+            "hbao-smooth", hbao_smooth.hbao_smooth, reference.hbao_smooth, fraction=True,
             # + the normal window, separable (rows, then columns)
             lookups=_SCREEN_NORMAL_READS + 2 * (2 * NORMAL_BLUR + 1) + HBAO_DIRECTIONS * HBAO_STEPS,
             note="hbao, smoothed normals",
         ),
         Operator(
-            "vom-volume",
-            lambda d, m, g, win, r, n, s: volume_term(d, m, n, g, s, r),
-            lambda d, m, g, win, r, n, s: ref.vom_volume_reference(d, m, n, g, s, r),
-            reads=frozenset({"normal", "volume"}),
-            fraction=True,
+            "vom-volume", volume_field.vom_volume, reference.vom_volume,
+            reads=frozenset({"normal", "volume"}), fraction=True,
             # depth, normal, at most 2 TRACE_STEPS trilinear lookups of the distance field (out
             # of the material, along the normal and the fallback) and one of each nested box's
             # filtered field
             lookups=1 + 3 + 8 * (2 * TRACE_STEPS + len(NESTED)),
-            note="in the volume, closest to ground truth",
-            ahead=VOLUME_AHEAD,
+            note="in the volume, closest to ground truth", ahead=VOLUME_AHEAD,
         ),
     )
-}
-#: The operators' names, in their order (the first, ``vom``, is the paper's).
-OPERATOR_NAMES: tuple[str, ...] = tuple(OPERATORS)
+}  # fmt: skip
+
+
+def register_operator(operator: Operator) -> None:
+    """Add ``operator`` to :data:`OPERATORS` (a name already there is a
+    :class:`ParameterError`): the parameters, the command line, the viewer and
+    ``vomkit compare`` take their lists from the registry."""
+    if operator.name in OPERATORS:
+        raise ParameterError(f"an occlusion operator named {operator.name!r} exists already")
+    OPERATORS[operator.name] = operator
+
+
+def operator_names() -> tuple[str, ...]:
+    """The operators' names, in their order (the first, ``vom``, is the paper's)."""
+    return tuple(OPERATORS)
 
 
 def get_operator(name: str) -> Operator:
@@ -160,7 +139,7 @@ def get_operator(name: str) -> Operator:
         return OPERATORS[name]
     except (KeyError, TypeError):
         raise ParameterError(
-            f"unknown occlusion operator {name!r}; choose one of {', '.join(OPERATOR_NAMES)}"
+            f"unknown occlusion operator {name!r}; choose one of {', '.join(OPERATORS)}"
         ) from None
 
 
@@ -169,18 +148,9 @@ def check_operator(name: str) -> str:
     return get_operator(name).name
 
 
-def operator_sizes(
-    geometry: ViewGeometry, size_px: int, size_mm: float | None
-) -> tuple[int, float]:
-    """(window half-size in pixels at the focal plane, radius in mm) for one frame."""
-    if size_mm is None:
-        return int(size_px), float(size_px) * geometry.pixel_mm
-    return max(1, int(round(size_mm / geometry.pixel_mm))), float(size_mm)
-
-
-def needs_volume(name: str) -> bool:
-    """Whether operator ``name`` reads the normal buffer and the volume."""
-    return "volume" in get_operator(name).reads
+def reads(name: str) -> frozenset[str]:
+    """The inputs operator ``name`` reads besides depth (``Operator.reads``)."""
+    return get_operator(name).reads
 
 
 def lookups_per_pixel(name: str) -> int:
@@ -200,12 +170,12 @@ def occlusion_term(
     source: VolumeSource | None = None,
     reference: bool = False,
 ) -> np.ndarray:
-    """The operator's darkening term.
+    """The operator's term (eq. 6's place).
 
     Parameters
     ----------
     name : str
-        A registered operator (:data:`OPERATOR_NAMES`).
+        A registered operator (:data:`OPERATORS`).
     depth : (H, W) float array
         The normalized depth ``z`` (0 near, 1 far side of the bounding box; background 1.0).
     mask : (H, W) bool array
@@ -214,7 +184,7 @@ def occlusion_term(
         Pixels to millimetres for this frame (``camera.view_geometry``).
     size_px, size_mm : int, float or None
         The operator's size: ``size_mm`` when given, else ``size_px`` pixels at the focal
-        plane (see :func:`operator_sizes`).
+        plane (see :func:`~vomkit.occlusion.inputs.operator_sizes`).
     normal, source
         The ray caster's normal buffer and the volume source (``volume_field.VolumeSource``),
         for the operators that read them (``Operator.reads``).
@@ -227,14 +197,9 @@ def occlusion_term(
         The term, >= 0, 0 off ``mask``.
     """
     op = get_operator(name)
-    window, radius = operator_sizes(geometry, size_px, size_mm)
-    if "volume" in op.reads and (normal is None or source is None or geometry.to_world is None):
-        raise ParameterError(
-            f"occlusion operator {name} reads the volume and the ray caster's normal "
-            "buffer: render the frame with it (vomkit.render / raycast(normals=True))"
-        )
-    fn = op.reference if reference else op.term
-    return fn(depth, mask, geometry, window, radius, normal, source)
+    inp = operator_input(name, op.reads, depth, mask, geometry, size_px=size_px,
+                         size_mm=size_mm, normal=normal, source=source)  # fmt: skip
+    return (op.reference if reference else op.term)(inp)
 
 
 def occlusion_term_reference(name: str, depth, mask, geometry: ViewGeometry, **kw) -> np.ndarray:
@@ -242,7 +207,7 @@ def occlusion_term_reference(name: str, depth, mask, geometry: ViewGeometry, **k
     return occlusion_term(name, depth, mask, geometry, reference=True, **kw)
 
 
-def darkening(term: np.ndarray, name: str, factor: float, power: float) -> np.ndarray:
+def term_darkening(term: np.ndarray, name: str, factor: float, power: float) -> np.ndarray:
     """``dark = factor * term ** power`` (eq. 7; ``factor / 4`` for the fraction operators)."""
     if get_operator(name).fraction:
         factor = factor / FRACTION_FACTOR_UNIT

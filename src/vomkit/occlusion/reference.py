@@ -11,6 +11,7 @@ import numpy as np
 from ..camera import ViewGeometry
 from ..crop import crop_mask
 from .hbao_smooth import NORMAL_BLUR, OFFSET_MM, direction_table
+from .inputs import OperatorInput
 from .screen_space import BIAS, HBAO_STEPS, hbao_offsets, sampling_pattern, ssao_offsets
 
 
@@ -296,3 +297,31 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
         )
         out[r, c] = 1.0 - np.exp(-radius_mm * total)
     return out
+
+
+def vom(i: OperatorInput) -> np.ndarray:
+    return sat_term_reference(i.depth, i.mask, i.window_px, plane=False)
+
+
+def vom_clamped(i: OperatorInput) -> np.ndarray:
+    return sat_term_reference(i.depth, i.mask, i.window_px, plane=False, clamp=i.radius_depth)
+
+
+def vom_plane(i: OperatorInput) -> np.ndarray:
+    return sat_term_reference(i.depth, i.mask, i.window_px, plane=True, clamp=i.radius_depth)
+
+
+def ssao(i: OperatorInput) -> np.ndarray:
+    return screen_space_reference(i.depth, i.mask, i.geometry, i.radius_mm, hbao=False)
+
+
+def hbao(i: OperatorInput) -> np.ndarray:
+    return screen_space_reference(i.depth, i.mask, i.geometry, i.radius_mm, hbao=True)
+
+
+def hbao_smooth(i: OperatorInput) -> np.ndarray:
+    return hbao_smooth_reference(i.depth, i.mask, i.geometry, i.radius_mm)
+
+
+def vom_volume(i: OperatorInput) -> np.ndarray:
+    return vom_volume_reference(i.depth, i.mask, i.normal, i.geometry, i.source, i.radius_mm)

@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..pool import split
+from .inputs import OperatorInput
 
 MEAN_TABLES = 2
 PLANE_TABLES = 9
@@ -124,7 +125,7 @@ def _term_kernel(depth, mask, sat, size, plane, clamp, out, r0, r1):
 def sat_term(
     depth: np.ndarray, mask: np.ndarray, size_px: int, *, plane: bool, clamp: float = np.inf
 ) -> np.ndarray:
-    """The darkening term of the SAT operators, (H, W) float64, 0 off the mask.
+    """The term of the SAT operators, (H, W) float64, 0 off the mask.
 
     ``depth``: the normalized depth z (0 near, 1 far side of the box; background 1.0). ``clamp``:
     bound on the difference, in depth units (``np.inf``: none, i.e. ``vom``).
@@ -141,3 +142,18 @@ def sat_term(
     size, plane, clamp = int(size_px), bool(plane), float(clamp)
     split(h, lambda r0, r1: _term_kernel(depth, mask, sat, size, plane, clamp, out, r0, r1))
     return out
+
+
+def vom(i: OperatorInput) -> np.ndarray:
+    """``vom``: the paper's ``max(avg - d, 0)`` (eq. 6) over the window."""
+    return sat_term(i.depth, i.mask, i.window_px, plane=False)
+
+
+def vom_clamped(i: OperatorInput) -> np.ndarray:
+    """``vom-clamped``: eq. 6's difference, bounded by the radius."""
+    return sat_term(i.depth, i.mask, i.window_px, plane=False, clamp=i.radius_depth)
+
+
+def vom_plane(i: OperatorInput) -> np.ndarray:
+    """``vom-plane``: the difference to the window's local plane fit, bounded by the radius."""
+    return sat_term(i.depth, i.mask, i.window_px, plane=True, clamp=i.radius_depth)

@@ -34,6 +34,7 @@ from numba import njit
 
 from ..camera import ViewGeometry
 from ..pool import split
+from .inputs import OperatorInput
 
 SSAO_SAMPLES = 8
 HBAO_DIRECTIONS = 4
@@ -238,3 +239,13 @@ def screen_space_term(
     out = np.empty((h, w))
     split(h, lambda r0, r1: blur_kernel(raw, mask, out, r0, r1))
     return out
+
+
+def ssao(i: OperatorInput) -> np.ndarray:
+    """``ssao``: normal-oriented hemisphere sampling of the depth buffer."""
+    return screen_space_term(i.depth, i.mask, i.geometry, i.radius_mm, hbao=False)
+
+
+def hbao(i: OperatorInput) -> np.ndarray:
+    """``hbao``: horizon-based, cosine-weighted sampling of the depth buffer."""
+    return screen_space_term(i.depth, i.mask, i.geometry, i.radius_mm, hbao=True)

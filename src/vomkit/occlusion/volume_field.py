@@ -78,6 +78,7 @@ from ..crop import crop_arrays
 from ..pool import split
 from ..transfer import TransferFunction
 from ..volume import Volume
+from .inputs import OperatorInput
 
 BOX = 0.9 * 0.5 / 1.3  # the outer box's half-size / R
 # Three boxes an octave apart, weighted equally: an occluder's share of the hemisphere
@@ -734,3 +735,8 @@ def compile_now() -> None:
     normal = np.zeros((4, 4, 3), np.float32)
     normal[..., 2] = -1.0
     volume_term(depth, depth < 1.0, normal, geometry, source, radius)
+
+
+def vom_volume(i: OperatorInput) -> np.ndarray:
+    """``vom-volume``: the occlusion of the volume's own extinction off the surface."""
+    return volume_term(i.depth, i.mask, i.normal, i.geometry, i.source, i.radius_mm)

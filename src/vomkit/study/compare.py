@@ -19,13 +19,13 @@ import numpy as np
 
 from ..backends import raycast
 from ..camera import Camera, ViewGeometry, view_geometry
-from ..occlusion.operators import OPERATOR_NAMES, needs_volume, occlusion_term
+from ..effects import over_background
+from ..occlusion.operators import occlusion_term, operator_names, reads
 from ..occlusion.volume_field import VolumeSource
 from ..params import RaycastParams
-from ..raycast import RayBuffers
+from ..raycaster import RayBuffers
 from ..transfer import TransferFunction
 from ..volume import Volume
-from ..vom import over_background
 from .groundtruth import GroundTruth, cached_ground_truth, ground_truth_occlusion
 
 
@@ -112,7 +112,7 @@ class _Inputs:
 
 
 def _inputs(volume, tf, camera, size, operators, params) -> _Inputs:
-    normals = any(needs_volume(n) for n in operators)
+    normals = any("normal" in reads(n) for n in operators)
     buffers = raycast(volume, tf, camera, size, raycast_params=params, normals=normals)
     geometry = view_geometry(volume, camera, size)
     return _Inputs(buffers, buffers.foreground, geometry, VolumeSource(volume, tf))
@@ -187,7 +187,7 @@ def compare_operators(
     *,
     radius_mm: float = 20.0,
     rays: int = 256,
-    operators: tuple[str, ...] = OPERATOR_NAMES,
+    operators: tuple[str, ...] | None = None,
     params: RaycastParams | None = None,
     timing_size: tuple[int, int] | None = (512, 512),
     repeats: int = 15,
@@ -195,6 +195,7 @@ def compare_operators(
 ) -> Comparison:
     """Ground truth and every operator (sized ``radius_mm``) on one ``size`` frame (the ground
     truth read from the vomkit cache when ``cache`` and the same frame was computed before)."""
+    operators = operator_names() if operators is None else tuple(operators)
     seconds = {}
     t0 = time.perf_counter()
     inputs = _inputs(volume, tf, camera, size, operators, params)

@@ -34,8 +34,8 @@ from numba import njit, prange
 from ..cache import cached_arrays, source_digest
 from ..camera import Camera
 from ..params import LightingParams, RaycastParams
-from ..raycast.numba_backend import cell_value
-from ..raycast.setup import setup_rays
+from ..raycaster.numba_backend import cell_value
+from ..raycaster.setup import setup_rays
 from ..transfer import TransferFunction
 from ..volume import Volume
 

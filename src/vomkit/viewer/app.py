@@ -44,11 +44,12 @@ import numpy as np
 from ..crop import crop_bounds
 from ..errors import ParameterError, VomkitError
 from ..jit import compile_notices
+from ..precompile import ahead_enabled
 from ..scene import Scene
 from ..transfer import looks_like_hu
 from ..volume import Volume
 from .access import TOKEN_PARAM, exposure_warning, is_loopback, make_policy, mount
-from .area import encode_frame, encode_jpeg, make_adapter
+from .area import encode_frame, make_adapter
 from .cropping import crop_sliders
 from .curve import histogram
 from .exports import DOWNLOAD_PNG, DOWNLOAD_SCENE, DOWNLOAD_SNAPSHOT, Exports
@@ -112,7 +113,7 @@ class ViewerApp(Exports):
         scene: Scene | None = None,
         *,
         server=None,
-        backend: str = "numba",
+        backend: str = "cpu",
         output_dir: str = ".",
         png_name: str = "vomkit-view.png",
         scene_name: str = "vomkit-view.json",
@@ -204,6 +205,7 @@ class ViewerApp(Exports):
         self._compiling = ""
         self._notices = contextlib.ExitStack()
         self._notices.enter_context(compile_notices(self._on_compile))
+        self._notices.enter_context(ahead_enabled())  # kernels compile beside the first frames
         self.worker.start()
         self.request()  # the first frame (and the JIT warm-up) while the page loads
 
@@ -428,7 +430,7 @@ class ViewerApp(Exports):
         detail = " (reduced)" if result.reduced else ""
         with self.state:
             self.state.stats = (
-                f"ray casting {cast} · VOM {result.vom_s * 1000:.1f} ms · "
+                f"ray casting {cast} · effects {result.effects_s * 1000:.1f} ms · "
                 f"{self._fps:.1f} fps · {w}x{h}{detail}"
             )
             self.state.frames = self.pushed
@@ -453,7 +455,7 @@ class ViewerApp(Exports):
             "pushed": wall_ms(pushed),
             "wait_ms": round((result.started - req.submitted) * 1000.0, 2),
             "raycast_ms": round(result.raycast_s * 1000.0, 2),
-            "effects_ms": round(result.vom_s * 1000.0, 2),
+            "effects_ms": round(result.effects_s * 1000.0, 2),
             "encode_ms": round(result.encode_s * 1000.0, 2),
             "push_ms": round((pushed - result.finished) * 1000.0, 2),
             "bytes": len(result.payload or b""),
@@ -488,7 +490,7 @@ def run_viewer(
     host: str = "127.0.0.1",
     port: int = 8080,
     open_browser: bool = True,
-    backend: str = "numba",
+    backend: str = "cpu",
     token: str | None = None,
     allow_origin: tuple[str, ...] = (),
     output_dir: str = ".",
@@ -551,6 +553,5 @@ __all__ = [
     "DOWNLOAD_SNAPSHOT",
     "ViewerApp",
     "encode_frame",
-    "encode_jpeg",
     "run_viewer",
 ]

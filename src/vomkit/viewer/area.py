@@ -62,22 +62,6 @@ def encode_frame(image: np.ndarray, reduced: bool) -> tuple[bytes, dict]:
     return data, meta
 
 
-def encode_jpeg(image: np.ndarray, interactive: bool) -> tuple[bytes, dict]:
-    """Deprecated: a JPEG of every frame (quality 75 interactive, 95 still); the viewer
-    now uses :func:`encode_frame`, which sends full-quality frames as PNG."""
-    from PIL import Image
-
-    from ..errors import renamed
-
-    renamed("vomkit.viewer.app.encode_jpeg", "vomkit.viewer.area.encode_frame")
-    quality = 75 if interactive else 95
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="JPEG", quality=quality)
-    _, meta = encode_frame(image[:1, :1], True)
-    h, w = image.shape[:2]
-    return buf.getvalue(), {**meta, "w": w, "h": h, "quality": quality}
-
-
 def check_area_size(size: Any) -> tuple[float, float, float]:
     """The area's size the page reported, ``{"w", "h", "p"}`` (CSS pixels and the screen's
     ``devicePixelRatio``), as ``(w, h, p)``; ParameterError (one line) when it is not an

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..effects import build_vom, over_background, selection_mask, window_stats
 from ..params import Color, HaloParams
-from ..raycast import RayBuffers
-from ..vom import build_vom, over_background, selection_mask, window_stats
+from ..raycaster import RayBuffers
 
 
 def _gray(values: np.ndarray, valid: np.ndarray) -> np.ndarray:

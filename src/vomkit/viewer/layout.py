@@ -83,7 +83,7 @@ def build_layout(app) -> None:
                         _curve_panel(app, html, v3)
                         number_slider("shift", "shift")
                         number_slider("opacity_threshold", "opacity threshold")
-                        switch("shading", "shading")
+                        switch("lighting", "lighting")
                         color_button("background", "background")
                 with v3.VExpansionPanel(value="p1", title="Vicinity shading"):
                     with v3.VExpansionPanelText():

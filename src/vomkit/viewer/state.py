@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from ..errors import ParameterError
-from ..occlusion import OPERATORS, needs_volume
+from ..occlusion import OPERATORS, reads
 from ..params import HALO_MODES, Color, HaloParams, VicinityParams, parse_color
 from ..scene import Scene
 from ..transfer import TransferFunction, preset, preset_names
@@ -232,7 +232,7 @@ def ui_from_scene(
         "opacity_points": [] if shown_tf is None else [list(p) for p in shown_tf.opacity_points],
         "shift": scene.shift,
         "opacity_threshold": scene.raycast_params.opacity_threshold,
-        "shading": scene.lighting.enabled,
+        "lighting": scene.lighting.enabled,
         "background": hex_color(scene.background),
         "vicinity_on": scene.vicinity.enabled,
         "vicinity_size": scene.vicinity.size_px,
@@ -375,7 +375,7 @@ def scene_from_ui(
     crop: CropSliders | None = None,
 ) -> Scene:
     """The scene the UI state shows. ``base`` supplies what the UI does not edit (paths, the
-    transfer function when ``preset`` is ``custom``, ray-casting and shading details), and
+    transfer function when ``preset`` is ``custom``, ray-casting and lighting details), and
     ``camera`` the current camera (``base.camera`` when None). ``fitted`` is the frame size
     of a ``viewport`` of :data:`FIT` (:func:`frame_size`). An ``opacity_points`` list that
     differs from the chosen transfer function's makes an edited copy of it
@@ -457,7 +457,7 @@ def scene_from_ui(
             opacity_threshold=threshold,
             termination=max(base.raycast_params.termination, threshold),
         ),
-        lighting=replace(base.lighting, enabled=flag(ui, "shading")),
+        lighting=replace(base.lighting, enabled=flag(ui, "lighting")),
         vicinity=vicinity,
         halo=halo,
         background=_kept_color(required(ui, "background"), "background", base.background),
@@ -466,11 +466,11 @@ def scene_from_ui(
 
 
 def cast_normals(scene: Scene) -> bool:
-    """Whether the viewer casts the normal buffer: with shading on it costs nothing (the
+    """Whether the viewer casts the normal buffer: with lighting on it costs nothing (the
     gradient is computed anyway), so switching to ``vom-volume`` never re-casts; without
-    shading only while an operator reads it."""
+    lighting only while an operator reads it."""
     vicinity = scene.vicinity
-    return scene.lighting.enabled or (vicinity.enabled and needs_volume(vicinity.operator))
+    return scene.lighting.enabled or (vicinity.enabled and "normal" in reads(vicinity.operator))
 
 
 def cast_key(scene: Scene) -> tuple:

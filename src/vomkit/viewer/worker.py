@@ -43,10 +43,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..camera import view_geometry
+from ..occlusion import OPERATORS
 from ..occlusion.volume_field import VolumeSource
 from ..pool import Interrupted, check_interrupt
 from ..pool import interruptible as _interruptible
-from ..raycast import RayBuffers
+from ..precompile import compile_ahead
+from ..raycaster import RayBuffers
 from ..render import apply_effects, cast_scene
 from ..scene import Scene
 from ..volume import Volume
@@ -152,7 +154,7 @@ class RenderResult:
         reduced: whether the frame is at a reduced level of detail (resolution, ray step);
             a full-quality frame of the same request follows.
         recast: whether rays were cast (False: kept buffers were re-shaded).
-        raycast_s, vom_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
+        raycast_s, effects_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
         payload, meta: the encoded image and its description, when an encoder was given.
         error: a message instead of a frame when rendering failed.
         started, finished: ``time.perf_counter()`` when its rendering began and ended
@@ -165,7 +167,7 @@ class RenderResult:
     reduced: bool = False
     recast: bool = False
     raycast_s: float = 0.0
-    vom_s: float = 0.0
+    effects_s: float = 0.0
     encode_s: float = 0.0
     payload: bytes | None = None
     meta: dict | None = None
@@ -183,7 +185,7 @@ class RenderWorker:
         on_result: Callable[[RenderResult], None],
         *,
         encode: Encoder | None = None,
-        backend: str = "numba",
+        backend: str = "cpu",
         refine_delay_s: float = REFINE_DELAY_S,
         interactive_budget_s: float = 0.04,
         keep: int = 3,
@@ -335,6 +337,9 @@ class RenderWorker:
             self._cache.move_to_end(key)
             return kept[0], kept[1], 0.0
         t0 = time.perf_counter()
+        ahead = OPERATORS[scene.vicinity.operator].ahead if scene.vicinity.enabled else None
+        if self.backend == "cpu" and ahead is not None:
+            compile_ahead(ahead)  # on first use, the operator's kernels compile beside the cast
         buffers, source = cast_scene(
             self.volume, scene, backend=self.backend, normals=cast_normals(scene)
         )
@@ -406,7 +411,7 @@ class RenderWorker:
             )  # fmt: skip
         shown = display_image(req.display, buffers, final, scene.halo, scene.background)
         image = to_uint8(shown)
-        vom_s = time.perf_counter() - t1
+        effects_s = time.perf_counter() - t1
         return RenderResult(
             request=req,
             image=image,
@@ -414,6 +419,6 @@ class RenderWorker:
             reduced=scene is not req.scene,
             recast=raycast_s > 0,
             raycast_s=raycast_s,
-            vom_s=vom_s,
+            effects_s=effects_s,
             started=started,
         )

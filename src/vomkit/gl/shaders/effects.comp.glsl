@@ -1,9 +1,9 @@
 #version 430
 // Vicinity shading (docs/method.md, step 4) and halos (step 5) over RC (step 6), one invocation per
-// pixel: vom/numba_backend.py's _shade_band with the window sums taken from the exact
+// pixel: effects/numba_backend.py's _effects_band with the window sums taken from the exact
 // integer tables of sat_scan.comp.glsl. V_C / H_C: channels of the vicinity / halo tables.
 // GIVEN_DARK: vicinity shading takes an occlusion operator's darkening from u_given (eq. 5
-// with dark given, in place of eq. 6-7), as vom/numba_backend.py does with vicinity_term.
+// with dark given, in place of eq. 6-7), as effects/numba_backend.py does with darkening.
 #include "uint64.glsl"
 
 layout(local_size_x = 16, local_size_y = 16) in;

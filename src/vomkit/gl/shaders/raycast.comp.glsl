@@ -1,10 +1,10 @@
 #version 430
-// Ray casting, one invocation per pixel: the numba kernel (raycast/numba_backend.py) line for
+// Ray casting, one invocation per pixel: the numba kernel (raycaster/numba_backend.py) line for
 // line (gradient from one neighbourhood, integer specular power), so that the two backends
 // make the same buffers. Defines set by gl/raycast.py:
 //   VOLUME_SAMPLER, LABEL_SAMPLER: sampler3D / isampler3D / usampler3D for the voxel types;
 //   RAYS_FROM_FRAME: generate the rays here from the view frame (camera.generate_rays and
-//   raycast/setup.py in float32) instead of reading the per-pixel set-up from an SSBO.
+//   raycaster/setup.py in float32) instead of reading the per-pixel set-up from an SSBO.
 // Trilinear interpolation is done by hand from texelFetch (8 fetches), not by the texture
 // unit: hardware filtering weights have 8 fractional bits, which moves the threshold crossing
 // (depth) and the gradient away from the CPU's results.
@@ -59,7 +59,7 @@ uniform vec3 u_crop_hi;
 uniform float u_zmin;
 uniform float u_extent;
 uniform bool u_jitter_on;
-uniform sampler2D u_jitter;  // r32f, pixel_jitter() of raycast/setup.py
+uniform sampler2D u_jitter;  // r32f, pixel_jitter() of raycaster/setup.py
 #endif
 
 float voxel(int i, int j, int k) {
@@ -154,7 +154,7 @@ void main() {
     }
     o = u_inv3 * origin_w + u_inv_t;
     d = u_inv3 * view_dir;
-    // Slab intersection with the box of voxel centres [0, n-1] (raycast/setup.py).
+    // Slab intersection with the box of voxel centres [0, n-1] (raycaster/setup.py).
     vec3 hi = vec3(u_dims - 1);
     float tmin = 0.0, tmax = 3.0e38;
     bool miss = false;
@@ -170,7 +170,7 @@ void main() {
         }
     }
     if (u_crop_on) {
-        // The crop box's slabs in world mm (vomkit.crop.clip_interval, raycast/setup.py).
+        // The crop box's slabs in world mm (vomkit.crop.clip_interval, raycaster/setup.py).
         for (int a = 0; a < 3; a++) {
             if (view_dir[a] == 0.0) {
                 miss = miss || origin_w[a] < u_crop_lo[a] || origin_w[a] > u_crop_hi[a];

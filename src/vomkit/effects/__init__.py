@@ -1,18 +1,9 @@
 """The Vicinity Occlusion Map and the effects built on it (``docs/method.md``, steps 2-6).
 
-``shade_numba`` (the fused CPU kernel) and ``shade_numpy`` (array at a time, the oracle)
+``effects_numba`` (the fused CPU kernel) and ``effects_numpy`` (array at a time, the oracle)
 take the same arguments and give the same image to ~1e-6.
 """
 
-from .effects import (
-    halo_colors,
-    halo_strength,
-    halos,
-    over_background,
-    shade_numpy,
-    vicinity_darkening,
-    vicinity_shading,
-)
 from .sat import (
     Vom,
     WindowStats,
@@ -23,6 +14,15 @@ from .sat import (
     window_resolution,
     window_stats,
     window_sum,
+)
+from .stages import (
+    effects_numpy,
+    halo_colors,
+    halo_strength,
+    halos,
+    over_background,
+    vicinity_darkening,
+    vicinity_shading,
 )
 
 __all__ = [
@@ -35,7 +35,7 @@ __all__ = [
     "nearness",
     "over_background",
     "selection_mask",
-    "shade_numpy",
+    "effects_numpy",
     "summed_area_table",
     "vicinity_darkening",
     "vicinity_shading",

@@ -12,7 +12,7 @@ Every compiled variant costs about 5 s on first use, so what reaches the kernel 
 normalised (``voxels``): one voxel type (int16, the scan's values or their 16-bit levels,
 converted once per volume where they are not int16 already), every array read-only and
 C-contiguous, labels in one of three fixed types and, like the skipping grids, chosen by a
-runtime flag. That leaves three variants in all: shaded (with or without the normal buffer),
+runtime flag. That leaves three variants in all: lit (with or without the normal buffer),
 flat, and flat with normals.
 """
 
@@ -266,14 +266,14 @@ def _raycast_kernel(
     nz, ny, nx = data.shape
     nlut = lut.shape[0]
     if lighting is None:
-        shade = False
+        lit = False
         ka = kd = ks = shininess = 0.0
         shininess_int = -1
     else:
-        shade = True
+        lit = True
         ka, kd, ks, shininess, shininess_int = lighting
     want_normal = normal is not None and normal_wanted
-    need_gradient = shade or want_normal
+    need_gradient = lit or want_normal
     inv_step = 1.0 / step
     # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
     # zero-opacity entries: the sample is transparent before any table read.
@@ -457,7 +457,7 @@ def _raycast_kernel(
                     cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
                     w = (1.0 - acc_a) * a
                     wx = wy = wz = 0.0
-                    if need_gradient and (shade or not hit):
+                    if need_gradient and (lit or not hit):
                         # The gradient only where the sample is visible.
                         if (ci ^ gi_) | (cj ^ gj_) | (ck ^ gk_) != 0:
                             gi_ = ci
@@ -474,12 +474,12 @@ def _raycast_kernel(
                         if want_normal and not hit:
                             # Each sample's gradient turned to face the viewer, weighted,
                             # summed in the buffer itself (summed in registers, it cost every
-                            # shaded frame 6-10%, normals or not; in the buffer 4-6%).
+                            # lit frame 6-10%, normals or not; in the buffer 4-6%).
                             ws = -w if wx * vdx + wy * vdy + wz * vdz > 0.0 else w
                             normal[row, col, 0] += ws * wx
                             normal[row, col, 1] += ws * wy
                             normal[row, col, 2] += ws * wz
-                    if shade:
+                    if lit:
                         gl = math.sqrt(wx * wx + wy * wy + wz * wz)
                         if gl > 1e-12:
                             inv_gl = 1.0 / gl
@@ -600,13 +600,13 @@ def raycast_numba(
     color = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.ones((height, width), dtype=np.float32)
     ids = np.zeros((height, width), dtype=np.int32)
-    # Three compiled variants: shaded (with or without normals: a runtime
-    # flag, 4-6% of a shaded frame), flat, and flat with normals. Lighting as a runtime flag
+    # Three compiled variants: lit (with or without normals: a runtime
+    # flag, 4-6% of a lit frame), flat, and flat with normals. Lighting as a runtime flag
     # too made flat frames 9-17% slower (the gradient's code in their loop).
     normal = np.zeros((height, width, 3), dtype=np.float32) if normals else None
-    shading_terms = None
+    lighting_terms = None
     if lighting.enabled:
-        shading_terms = (
+        lighting_terms = (
             float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
             float(lighting.shininess), int(whole_exponent(lighting.shininess)),
         )  # fmt: skip
@@ -632,7 +632,7 @@ def raycast_numba(
         fixed(rays.t_enter, f64), fixed(rays.t_exit, f64), fixed(rays.z0, f64),
         fixed(rays.dz, f64), float(rays.step_mm),
         float(raycast_params.opacity_threshold), float(raycast_params.termination),
-        int(id_search_steps(raycast_params)), shading_terms,
+        int(id_search_steps(raycast_params)), lighting_terms,
         fixed(rays.gradient_to_world, f64), fixed(rays.light, f64),
         skip, *grids, int(block), TILE, fixed(order, np.int64),
     )  # fmt: skip

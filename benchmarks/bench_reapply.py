@@ -1,10 +1,10 @@
 """A re-shade that changes only how the occlusion term is used, with the term kept and without.
 
-    python benchmarks/bench_reshade.py [--scan ct-head] [--size 512] [--repeats 9]
+    python benchmarks/bench_reapply.py [--scan ct-head] [--size 512] [--repeats 9]
         [--operators vom-volume,hbao-smooth,ssao]
 
 Vicinity shading's factor (likewise its power, its color and every halo control) acts after
-the operator's term (eq. 5 and 7 of ``docs/method.md``), so ``vomkit.reshade`` applies the
+the operator's term (eq. 5 and 7 of ``docs/method.md``), so ``vomkit.reapply_effects`` applies the
 term it computed last (``vomkit.occlusion.memo``). For each operator at 20 mm: the median
 time of a factor change with the term kept, and of the same re-shade with the term
 computed again (the memo cleared first), alternating in one process after a warm-up (JIT
@@ -29,7 +29,7 @@ from bench_occlusion import DATA, SCANS, load  # noqa: E402
 def bench(vol, tf, cam, size: int, operator: str, repeats: int) -> dict:
     import vomkit
     from vomkit.occlusion import memo
-    from vomkit.render import reshade
+    from vomkit.render import reapply_effects
 
     vic = vomkit.VicinityParams(operator=operator, size_mm=20.0)
     frame = vomkit.render(vol, size=(size, size), camera=cam, transfer_function=tf, vicinity=vic)
@@ -37,13 +37,13 @@ def bench(vol, tf, cam, size: int, operator: str, repeats: int) -> dict:
     for i in range(repeats):
         v = replace(vic, factor=2.0 + 0.5 * i)
         memo.forget()
-        reshade(frame, vicinity=v)  # the term of this frame is kept
+        reapply_effects(frame, vicinity=v)  # the term of this frame is kept
         t = time.perf_counter()
-        reshade(frame, vicinity=replace(v, factor=v.factor + 0.1))
+        reapply_effects(frame, vicinity=replace(v, factor=v.factor + 0.1))
         kept.append(time.perf_counter() - t)
         memo.forget()
         t = time.perf_counter()
-        reshade(frame, vicinity=v)
+        reapply_effects(frame, vicinity=v)
         fresh.append(time.perf_counter() - t)
     return {"kept_ms": float(np.median(kept)) * 1e3, "computed_ms": float(np.median(fresh)) * 1e3}
 
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--scan: one of {', '.join(SCANS)}")
     name = args.scan
     if SCANS[name][0] is not None and not (DATA / SCANS[name][0]).exists():
-        print(f"bench_reshade: no {DATA / SCANS[name][0]}; the built-in phantom instead")
+        print(f"bench_reapply: no {DATA / SCANS[name][0]}; the built-in phantom instead")
         name = "phantom"
     vol, tf, cam = load(name)
     print(f"{name} at {args.size}x{args.size}, a factor change (medians of {args.repeats}):")

@@ -254,7 +254,7 @@ def _compose_row(crow, excess, strength, hcol, per_pixel, blend, k, orow):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=True)
-def _shade_band(
+def _effects_band(
     ys, ye, color, depth, ids, background,
     v_on, v_sel, v_size, v_factor, v_power, v_color, v_given, v_term,
     h_on, h_sel, h_separate, color_ids, colors, h_use_colors, h_size, h_weight, h_color,
@@ -375,7 +375,7 @@ def band_count(height: int, s_max: int) -> int:
     return max(1, min(pool_threads(), height // max(2 * s_max + 1, 16)))
 
 
-def shade_numba(
+def effects_numba(
     color: np.ndarray,
     depth: np.ndarray,
     ids: np.ndarray,
@@ -383,15 +383,15 @@ def shade_numba(
     halo: HaloParams,
     background: Color,
     *,
-    vicinity_term: np.ndarray | None = None,
+    darkening: np.ndarray | None = None,
 ) -> np.ndarray:
     """Steps 2-6 of ``docs/method.md`` on the buffers: the final (H, W, 3) float32 image.
 
-    The arguments are those of :func:`vomkit.vom.shade_numpy`, its oracle: ``color`` (H, W, 4)
+    The arguments are those of :func:`vomkit.effects.effects_numpy`, its oracle: ``color`` (H, W, 4)
     premultiplied, ``depth`` (H, W) the normalized depth (0 near, 1 far, background 1.0),
     ``ids`` (H, W) structure ids, the effects' parameters and the background;
-    ``vicinity_term`` an occlusion operator's darkening (H, W), which then takes the place
-    of eq. 6-7 in vicinity shading (eq. 5 with ``dark = vicinity_term``).
+    ``darkening`` an occlusion operator's darkening (H, W), which then takes the place
+    of eq. 6-7 in vicinity shading (eq. 5 with ``dark = darkening``).
 
     References
     ----------
@@ -402,12 +402,12 @@ def shade_numba(
     ids = np.ascontiguousarray(ids, dtype=np.int32)
     color = np.ascontiguousarray(color, dtype=np.float32)
     h, w = depth.shape
-    v_given = vicinity_term is not None
+    v_given = darkening is not None
     v_on, h_on = vicinity.enabled and not v_given, halo.enabled
     if v_given:
-        v_term = np.ascontiguousarray(vicinity_term, dtype=np.float32)
+        v_term = np.ascontiguousarray(darkening, dtype=np.float32)
         if v_term.shape != depth.shape:
-            raise ValueError(f"vicinity_term is {v_term.shape}, the depth {depth.shape}")
+            raise ValueError(f"darkening is {v_term.shape}, the depth {depth.shape}")
     else:
         v_term = np.zeros((1, 1), dtype=np.float32)
     use_colors = h_on and bool(halo.structure_colors)
@@ -436,7 +436,7 @@ def shade_numba(
     )  # fmt: skip
 
     def band(k: int) -> None:  # band k's rows, with its own rings
-        _shade_band(k * h // nb, (k + 1) * h // nb, *args, ring_v[k],
+        _effects_band(k * h // nb, (k + 1) * h // nb, *args, ring_v[k],
                     ring_h[k] if h_separate else ring_v[k], ring_c[k], o)  # fmt: skip
 
     run_chunks(band, nb)
@@ -445,7 +445,7 @@ def shade_numba(
 
 
 def compile_now() -> None:
-    """Compile (or load from numba's cache) the kernels of :func:`shade_numba`: its argument
+    """Compile (or load from numba's cache) the kernels of :func:`effects_numba`: its argument
     types are the same for every frame, so tiny buffers compile what any frame needs."""
     from ..params import HaloParams, VicinityParams
 
@@ -455,7 +455,7 @@ def compile_now() -> None:
     ids = np.zeros((4, 4), np.int32)
     ids[1:3, 1:3] = 1
     halo = HaloParams(structures=(1,), structure_colors={1: (1.0, 0.0, 0.0)})
-    shade_numba(color, depth, ids, VicinityParams(size_px=1), halo, (1.0, 1.0, 1.0))
+    effects_numba(color, depth, ids, VicinityParams(size_px=1), halo, (1.0, 1.0, 1.0))
     term = np.zeros((4, 4), np.float32)
-    shade_numba(color, depth, ids, VicinityParams(), HaloParams(size_px=1), (1.0, 1.0, 1.0),
-                vicinity_term=term)  # fmt: skip
+    effects_numba(color, depth, ids, VicinityParams(), HaloParams(size_px=1), (1.0, 1.0, 1.0),
+                darkening=term)  # fmt: skip

@@ -2,56 +2,13 @@
 
 import numpy as np
 import pytest
-from _helpers import as_read
+from _helpers import BLOB_TF, STEP_TF, as_read, blob_volume, sphere_volume
 
 from vomkit import raycast
 from vomkit.camera import Camera, generate_rays, view_frame
 from vomkit.params import LightingParams, RaycastParams
 from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume, volume_from_array
-
-STEP_TF = TransferFunction(
-    color_points=[(-1, 0.9, 0.8, 0.7), (1, 0.9, 0.8, 0.7)],
-    opacity_points=[(-1e-3, 0.0), (0.0, 1.0)],
-)
-
-
-def sphere_volume(radius_mm=10.0, spacing=(1.0, 1.0, 1.0), extent_mm=31.0):
-    sx, sy, sz = spacing
-    nx, ny, nz = (int(round(extent_mm / s)) + 1 for s in spacing)
-    k, j, i = np.mgrid[:nz, :ny, :nx].astype(np.float64)
-    x, y, z = i * sx, j * sy, k * sz
-    c = np.array([x.max(), y.max(), z.max()]) / 2
-    dist = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2)
-    data = (radius_mm - dist).astype(np.float32)  # signed distance, > 0 inside
-    labels = (dist <= radius_mm).astype(np.uint8) * 3
-    vol = Volume(data=data, affine=np.diag([sx, sy, sz, 1.0]), labels=labels)
-    return vol, c, radius_mm
-
-
-def blob_volume():
-    rng = np.random.default_rng(3)
-    shape = (14, 17, 19)
-    k, j, i = np.mgrid[: shape[0], : shape[1], : shape[2]].astype(np.float64)
-    data = np.zeros(shape)
-    for _ in range(5):
-        c = rng.uniform(3, 12, 3)
-        data += 100 * np.exp(-((i - c[0]) ** 2 + (j - c[1]) ** 2 + (k - c[2]) ** 2) / 9.0)
-    labels = (data > 40).astype(np.int32) + (data > 80)
-    theta = np.radians(20)
-    rot = np.array(
-        [[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0], [0, 0, 1]]
-    )
-    affine = np.eye(4)
-    affine[:3, :3] = rot @ np.diag([1.0, 1.3, 2.0])
-    affine[:3, 3] = (-5, 7, 11)
-    return Volume(data=data.astype(np.float32), affine=affine, labels=labels)
-
-
-BLOB_TF = TransferFunction(
-    color_points=[(0, 0.2, 0.4, 0.9), (50, 0.9, 0.6, 0.3), (120, 1, 1, 1)],
-    opacity_points=[(0, 0.0), (20, 0.0), (60, 0.3), (120, 0.9)],
-)
 
 
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
@@ -191,7 +148,7 @@ def test_empty_space_skipping_gives_the_same_image(shaded):
 
 
 def test_block_classification_follows_the_transfer_function():
-    from vomkit.raycast.skipping import BLOCK, block_ranges, classify_blocks
+    from vomkit.raycaster.skipping import BLOCK, block_ranges, classify_blocks
 
     data = np.zeros((2 * BLOCK + 1, 2 * BLOCK + 1, 2 * BLOCK + 1), dtype=np.int16)
     data[BLOCK + 3, 2, 2] = 500  # one bright voxel in block (1, 0, 0)
@@ -208,7 +165,7 @@ def test_block_classification_follows_the_transfer_function():
 
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
 def test_numba_ray_setup_matches_numpy(projection):
-    from vomkit.raycast.setup import setup_rays
+    from vomkit.raycaster.setup import setup_rays
 
     vol = blob_volume()
     cam = Camera(azimuth=90 if projection == "orthographic" else 33, elevation=20,
@@ -242,7 +199,7 @@ def test_float_volume_with_a_whole_number_range_keeps_its_transfer_function():
 
 @pytest.mark.parametrize("threads", [1, 2, 3])
 def test_tile_order_covers_every_tile_once_in_interleaved_rows(threads):
-    from vomkit.raycast.numba_backend import tile_order
+    from vomkit.raycaster.numba_backend import tile_order
 
     order = tile_order(45, 70, 8, threads)  # 6 x 9 tiles, partial ones at the edges
     assert sorted(order.tolist()) == list(range(54))
@@ -256,7 +213,7 @@ def test_tile_order_covers_every_tile_once_in_interleaved_rows(threads):
 def test_image_does_not_depend_on_the_tile_order_or_thread_count():
     import numba
 
-    from vomkit.raycast import numba_backend
+    from vomkit.raycaster import numba_backend
 
     vol = volume_from_array(np.pad(np.full((10, 12, 14), 800, np.int16), 4))
     tf = TransferFunction(color_points=[(0, 1, 1, 1), (1000, 1, 0.5, 0.2)],
@@ -276,7 +233,7 @@ def test_image_does_not_depend_on_the_tile_order_or_thread_count():
 
 
 def test_fixed_point_samples_stay_in_the_volume_and_on_the_float_line():
-    from vomkit.raycast.numba_backend import FIXED_BITS, _fixed_line
+    from vomkit.raycaster.numba_backend import FIXED_BITS, _fixed_line
 
     rng = np.random.default_rng(5)
     n = 40  # voxels along the axis: positions must lie in [0, n - 1)
@@ -370,7 +327,7 @@ def test_every_voxel_type_matches_the_reference(dtype, shaded):
 def test_float_levels_stay_within_a_fraction_of_an_output_level(dtype, shaded):
     # The 16-bit levels of float voxels: every value within half a level, and the picture
     # within 1/8 of an 8-bit output level (1/255) of the reference on the raw values.
-    from vomkit.raycast.voxels import kernel_voxels
+    from vomkit.raycaster.voxels import kernel_voxels
 
     vol, tf = _typed_scan(dtype)
     vox = kernel_voxels(vol)[0]
@@ -389,7 +346,7 @@ def test_float_levels_stay_within_a_fraction_of_an_output_level(dtype, shaded):
 
 
 def test_scans_reach_the_kernels_as_views_or_once_converted():
-    from vomkit.raycast.voxels import kernel_voxels, to_kernel_voxels
+    from vomkit.raycaster.voxels import kernel_voxels, to_kernel_voxels
 
     data = np.array([[[-1000, -1], [0, 3071]]] * 2, dtype=np.int16)
     vox = to_kernel_voxels(data)
@@ -425,7 +382,7 @@ def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
     # normals; flat; flat with normals), whatever the voxel type, the labels' type or
     # presence, the arrays' layout and writeable flag, and skipping on or off. A further
     # argument type would cost about 5 s on first use.
-    from vomkit.raycast import numba_backend, skipping
+    from vomkit.raycaster import numba_backend, skipping
 
     cam = Camera(azimuth=20)
     for dtype in VOXEL_TYPES:
@@ -457,7 +414,7 @@ def test_a_neutral_light_gives_the_flat_picture_exactly(normals):
     # While the flat variant compiles ahead, flat frames come from the shaded kernel under
     # a light that changes nothing (backends.NEUTRAL_LIGHT): bit for bit the same buffers.
     from vomkit.backends import NEUTRAL_LIGHT
-    from vomkit.raycast import cast_cpu  # the kernels themselves, whatever is compiled
+    from vomkit.raycaster import cast_cpu  # the kernels themselves, whatever is compiled
 
     vol, tf = _typed_scan("int16")
     cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
@@ -471,8 +428,8 @@ def test_a_neutral_light_gives_the_flat_picture_exactly(normals):
 
 
 def test_brick_steps_never_pass_a_sample_outside_the_brick():
-    from vomkit.raycast.numba_backend import FIXED_BITS, _brick_steps
-    from vomkit.raycast.skipping import BRICK_SHIFT
+    from vomkit.raycaster.numba_backend import FIXED_BITS, _brick_steps
+    from vomkit.raycaster.skipping import BRICK_SHIFT
 
     rng = np.random.default_rng(11)
     shift = FIXED_BITS + BRICK_SHIFT
@@ -506,7 +463,7 @@ def test_brick_steps_never_pass_a_sample_outside_the_brick():
 
 
 def test_brick_occupancy_marks_bricks_with_an_occupied_cell():
-    from vomkit.raycast.skipping import BRICK_SHIFT, brick_occupancy
+    from vomkit.raycaster.skipping import BRICK_SHIFT, brick_occupancy
 
     rng = np.random.default_rng(2)
     cells = (rng.random((9, 14, 23)) < 0.01).astype(np.uint8)
@@ -525,10 +482,10 @@ def test_brick_occupancy_marks_bricks_with_an_occupied_cell():
 )  # fmt: skip
 def test_brick_level_leaves_every_buffer_bit_identical(camera):
     import vomkit
-    from vomkit.raycast import block_occupancy, lookup_table, setup_rays
-    from vomkit.raycast.numba_backend import raycast_numba
-    from vomkit.raycast.skipping import BLOCK, brick_occupancy, cell_levels
-    from vomkit.raycast.voxels import kernel_voxels
+    from vomkit.raycaster import block_occupancy, lookup_table, setup_rays
+    from vomkit.raycaster.numba_backend import raycast_numba
+    from vomkit.raycaster.skipping import BLOCK, brick_occupancy, cell_levels
+    from vomkit.raycaster.voxels import kernel_voxels
 
     vol = vomkit.sample(64)
     tf = vomkit.preset("ct-bone")

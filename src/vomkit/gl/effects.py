@@ -60,7 +60,7 @@ def small_buffer(ctx, kept: dict, role: str, data: np.ndarray):
     return buf
 
 
-class VomPass:
+class EffectsPass:
     """Programs and buffers of the GPU VOM; tables are kept per role ("v", "h")."""
 
     def __init__(self, ctx):
@@ -128,7 +128,7 @@ class VomPass:
         raw = np.frombuffer(buf.read(), dtype=np.uint32).reshape(height + 1, width + 1, channels, 2)
         return raw[..., 0].astype(np.uint64) | (raw[..., 1].astype(np.uint64) << np.uint64(32))
 
-    def shade(
+    def apply(
         self, color, depth, ids, out, vicinity: VicinityParams, halo: HaloParams,
         background: Color, given=None,
     ) -> None:  # fmt: skip

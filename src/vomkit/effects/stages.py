@@ -134,7 +134,7 @@ def halo_colors(ids: np.ndarray, halo: HaloParams) -> np.ndarray | None:
     return table[np.clip(ids, 0, top)]
 
 
-def shade_numpy(
+def effects_numpy(
     color: np.ndarray,
     depth: np.ndarray,
     ids: np.ndarray,
@@ -142,9 +142,9 @@ def shade_numpy(
     halo: HaloParams,
     background: Color,
     *,
-    vicinity_term: np.ndarray | None = None,
+    darkening: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Steps 2-6 of ``docs/method.md`` array at a time: the numpy oracle of ``shade_numba``.
+    """Steps 2-6 of ``docs/method.md`` array at a time: the numpy oracle of ``effects_numba``.
 
     Parameters
     ----------
@@ -158,7 +158,7 @@ def shade_numpy(
         The effects (eq. 5-7 and 9-10).
     background : (r, g, b)
         The background color.
-    vicinity_term : (H, W) float array, optional
+    darkening : (H, W) float array, optional
         A darkening ``dark`` computed elsewhere (an occlusion operator's, already times its
         factor): vicinity shading is then ``F = RC - dark * vicinity.color`` (eq. 5) instead
         of the VOM's own eq. 6-7; ``vicinity.enabled`` is ignored.
@@ -170,8 +170,8 @@ def shade_numpy(
     """
     image = over_background(color, background)
     vom_v = None
-    if vicinity_term is not None:
-        dark = np.asarray(vicinity_term, dtype=np.float64)
+    if darkening is not None:
+        dark = np.asarray(darkening, dtype=np.float64)
         image = np.clip(image - dark[..., None] * np.asarray(vicinity.color), 0.0, 1.0)
     elif vicinity.enabled:
         mask_v = selection_mask(depth, ids, vicinity.structures)

@@ -105,7 +105,7 @@ def setup_rays_numba(
     lighting: LightingParams,
     crop=None,
 ):
-    """:func:`~vomkit.raycast.setup.setup_rays` in one numba pass (``crop``: None or the
+    """:func:`~vomkit.raycaster.setup.setup_rays` in one numba pass (``crop``: None or the
     box in world mm)."""
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)

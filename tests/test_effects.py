@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from vomkit.params import HaloParams, VicinityParams
-from vomkit.vom import (
+from vomkit.effects import (
     build_vom,
     halos,
     selection_mask,
@@ -14,7 +13,8 @@ from vomkit.vom import (
     window_stats,
     window_sum,
 )
-from vomkit.vom.reference import brute_halo, brute_vicinity, brute_window_stats
+from vomkit.effects.reference import brute_halo, brute_vicinity, brute_window_stats
+from vomkit.params import HaloParams, VicinityParams
 
 RNG = np.random.default_rng(7)
 
@@ -152,7 +152,7 @@ def test_structure_selection_limits_effects():
 
 
 def test_per_structure_halo_colors():
-    from vomkit.vom import halo_colors as _halo_colors
+    from vomkit.effects import halo_colors as _halo_colors
 
     depth, ids = two_squares()
     mask = selection_mask(depth, ids)
@@ -181,7 +181,7 @@ SHADE_CASES = {
 
 @pytest.mark.parametrize("case", SHADE_CASES)
 def test_numba_shading_matches_numpy_reference(case):
-    from vomkit.raycast import RayBuffers
+    from vomkit.raycaster import RayBuffers
     from vomkit.render import apply_effects
 
     h, w = 37, 53
@@ -193,8 +193,8 @@ def test_numba_shading_matches_numpy_reference(case):
     buffers = RayBuffers(color=color.astype(np.float32), depth=depth, ids=ids)
     vicinity, halo = SHADE_CASES[case]
     bg = (0.2, 0.3, 0.9)
-    got = apply_effects(buffers, vicinity, halo, bg, backend="numba")
-    want = apply_effects(buffers, vicinity, halo, bg, backend="numpy")
+    got = apply_effects(buffers, vicinity, halo, bg, backend="cpu")
+    want = apply_effects(buffers, vicinity, halo, bg, backend="reference")
     assert got.dtype == np.float32 and got.shape == (h, w, 3)
     np.testing.assert_allclose(got, want, atol=1e-6)
     plain = np.clip(color[..., :3] + (1 - color[..., 3:]) * np.asarray(bg), 0, 1)
@@ -203,7 +203,7 @@ def test_numba_shading_matches_numpy_reference(case):
 
 
 def _buffers(h, w, fg=0.5, seed=3):
-    from vomkit.raycast import RayBuffers
+    from vomkit.raycaster import RayBuffers
 
     rng = np.random.default_rng(seed)
     depth = rng.uniform(0.05, 0.95, (h, w)).astype(np.float32)
@@ -218,15 +218,15 @@ def _buffers(h, w, fg=0.5, seed=3):
 def test_packed_table_stays_exact_where_its_totals_wrap(monkeypatch):
     """800^2 of foreground at the largest windows, in one band: the packed int64 table's totals
     pass 2^63, so only modular differences keep the window sums right."""
+    from vomkit.effects import numba_backend
     from vomkit.render import apply_effects
-    from vomkit.vom import numba_backend
 
     monkeypatch.setattr(numba_backend, "band_count", lambda h, s: 1)
     buffers = _buffers(800, 800, fg=0.97)
     assert int((buffers.depth < 1).sum()) << numba_backend.COUNT_SHIFT > 2**63
     vicinity, halo = VicinityParams(size_px=256), HaloParams(size_px=256, weight=8.0)
-    got = apply_effects(buffers, vicinity, halo, (1, 1, 1), backend="numba")
-    want = apply_effects(buffers, vicinity, halo, (1, 1, 1), backend="numpy")
+    got = apply_effects(buffers, vicinity, halo, (1, 1, 1), backend="cpu")
+    want = apply_effects(buffers, vicinity, halo, (1, 1, 1), backend="reference")
     np.testing.assert_allclose(got, want, atol=1e-6)
     assert (
         np.abs(got - np.clip(buffers.color[..., :3] + 1 - buffers.color[..., 3:], 0, 1)).max()
@@ -238,16 +238,16 @@ def test_packed_table_stays_exact_where_its_totals_wrap(monkeypatch):
 @pytest.mark.parametrize("case", ["defaults", "selected", "colors"])
 def test_bands_of_rows_give_the_image_of_one_band(monkeypatch, shape, case):
     """Each thread's band starts its own tables; the image must not depend on the bands."""
+    from vomkit.effects import numba_backend
     from vomkit.render import apply_effects
-    from vomkit.vom import numba_backend
 
     buffers = _buffers(*shape)
     vicinity, halo = SHADE_CASES[case]
     images = {}
     for n in (1, 2, 5):
         monkeypatch.setattr(numba_backend, "band_count", lambda h, s, n=n: max(1, min(n, h)))
-        images[n] = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numba")
-    want = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numpy")
+        images[n] = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="cpu")
+    want = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="reference")
     np.testing.assert_allclose(images[1], want, atol=1e-6)
     for n in (2, 5):  # integer tables, the colors' too: bit for bit
         np.testing.assert_array_equal(images[n], images[1])
@@ -286,8 +286,8 @@ def test_numba_matches_numpy_with_large_and_negative_ids(case):
     ids = rng.choice(np.array([-7, 1, 3, 63, 64, 130, 200, 5000], dtype=np.int32), (41, 57))
     buffers = type(buffers)(color=buffers.color, depth=buffers.depth, ids=ids)
     vicinity, halo = WIDE_ID_CASES[case]
-    got = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numba")
-    want = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="numpy")
+    got = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="cpu")
+    want = apply_effects(buffers, vicinity, halo, (0.2, 0.3, 0.9), backend="reference")
     np.testing.assert_allclose(got, want, atol=1e-6)
     plain = apply_effects(
         buffers, VicinityParams(enabled=False), HaloParams(enabled=False), (0.2, 0.3, 0.9)
@@ -301,7 +301,7 @@ def test_the_vom_runs_on_the_calling_thread_after_the_workers_idle(monkeypatch):
     import numba
 
     from vomkit import pool
-    from vomkit.vom import numba_backend
+    from vomkit.effects import numba_backend
 
     monkeypatch.setattr(pool, "_last_busy", float("-inf"))
     assert not pool.recently_busy()
