@@ -73,3 +73,45 @@ def screenshot_rgb(locator) -> np.ndarray:
 
     png = locator.screenshot()
     return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(np.int16)
+
+
+def stand_in_write_ome_zarr(
+    path, source, *, labels=None, structures=(), chunks=(64, 64, 64), levels=None,
+    version="0.4", progress=None,
+):  # fmt: skip
+    """An OME-Zarr level 0 written from ``source.slabs`` with zarr: the layout (a group with
+    ``multiscales`` naming array ``"0"``) that vomkit's converted copies are read from, for
+    the tests of the code that streams into ``vomkit.io.omezarr.write_ome_zarr`` where that
+    writer is not installed. Records each call in ``stand_in_write_ome_zarr.calls``."""
+    import zarr
+
+    stand_in_write_ome_zarr.calls.append(str(path))
+    group = zarr.open_group(str(path), mode="w", zarr_format=2)
+    array = group.create_array("0", shape=source.shape, dtype=source.dtype, chunks=chunks)
+    for z0, slab in source.slabs(chunks[0]):
+        array[z0 : z0 + len(slab)] = slab
+    axes = [{"name": a, "type": "space", "unit": "millimeter"} for a in "zyx"]
+    scale = [{"type": "scale", "scale": [1.0, 1.0, 1.0]}]
+    datasets = [{"path": "0", "coordinateTransformations": scale}]
+    group.attrs["multiscales"] = [{"version": version, "axes": axes, "datasets": datasets}]
+
+
+stand_in_write_ome_zarr.calls = []
+
+
+def ome_zarr_writer(monkeypatch):
+    """``vomkit.io.omezarr.write_ome_zarr`` where it is installed, else the stand-in above
+    (put where vomkit looks for the writer)."""
+    import sys
+    import types
+
+    try:
+        from vomkit.io.omezarr import write_ome_zarr
+
+        return write_ome_zarr
+    except ImportError:
+        module = types.ModuleType("vomkit.io.omezarr")
+        module.write_ome_zarr = stand_in_write_ome_zarr
+        monkeypatch.setitem(sys.modules, "vomkit.io.omezarr", module)
+        stand_in_write_ome_zarr.calls.clear()
+        return stand_in_write_ome_zarr

@@ -307,7 +307,7 @@ def test_truncated_and_random_files(tmp_path):
 
 def test_memory_refused_before_decoding(tmp_path, monkeypatch):
     write_series(tmp_path, small_volume())
-    monkeypatch.setattr("vomkit.io._memory.available_memory", lambda: 100)
+    monkeypatch.setattr("vomkit.memory.available_memory", lambda: 100)
     with pytest.raises(LoadError, match="over the memory limit.*--downsample"):
         read_dicom(tmp_path)
 

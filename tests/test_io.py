@@ -438,7 +438,7 @@ def test_volume_too_large_for_memory_is_refused_before_reading(tmp_path, monkeyp
         nrrd.write(str(path), ARRAY_XYZ)
     else:
         save_nifti(path, ARRAY_XYZ)
-    monkeypatch.setattr(vio._memory, "available_memory", lambda: 100)
+    monkeypatch.setattr("vomkit.memory.available_memory", lambda: 100)
     with pytest.raises(
         LoadError, match="over the memory limit of 0 MiB .half of the 0 MiB"
     ) as info:

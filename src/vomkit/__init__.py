@@ -14,6 +14,7 @@ from .backends import raycast
 from .camera import Camera
 from .errors import LoadError, ParameterError, VomkitError
 from .figure import Figure, make_figure
+from .lazy import LazyVolume, from_array
 from .params import HaloParams, LightingParams, RaycastParams, VicinityParams, parse_color
 from .raycast import RayBuffers
 from .render import Frame, apply_effects, render, reshade
@@ -35,6 +36,20 @@ def load(path, *, labels=None, **options) -> Volume:
     from . import io
 
     return io.load(path, labels=labels, **options)
+
+
+def open(path, *, labels=None, memory_limit=None, **options) -> LazyVolume:
+    """Open a scan to be read by windows, as a :class:`~vomkit.lazy.LazyVolume`: any format
+    of :func:`load`, a local path or a URL. Nothing but headers is read for the formats read
+    at random (``.nii``, raw NRRD/MetaImage, raw, ``.npy``, TIFF); a compressed scan or a
+    DICOM series is read into memory when it fits ``memory_limit`` (default
+    ``VOMKIT_MEMORY_LIMIT``, else half the available memory), else converted once, streaming,
+    into an OME-Zarr in vomkit's cache folder. No scan is refused for its size: the limit is
+    the budget a renderer sizes its cache of bricks by. ``labels`` and ``options`` as for
+    :func:`load` (see :func:`vomkit.io.open_lazy`)."""
+    from . import io
+
+    return io.open_lazy(path, labels=labels, memory_limit=memory_limit, **options)
 
 
 def sample(size: int = 160, *, seed: int = 0) -> Volume:
@@ -62,6 +77,7 @@ __all__ = [
     "Figure",
     "Frame",
     "HaloParams",
+    "LazyVolume",
     "LoadError",
     "ParameterError",
     "RayBuffers",
@@ -74,9 +90,11 @@ __all__ = [
     "Volume",
     "VomkitError",
     "apply_effects",
+    "from_array",
     "load",
     "load_scene",
     "make_figure",
+    "open",
     "parse_color",
     "preset",
     "preset_names",

@@ -12,13 +12,15 @@ maps the column ``(i, j, k, 1)`` (x index first) to world millimetres ``(x, y, z
 
 from __future__ import annotations
 
+import threading
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import VomkitError
+from .errors import LoadError, VomkitError, VomkitWarning
 from .volume import Structure, Volume
 
 Box = tuple[slice, slice, slice]
@@ -114,6 +116,9 @@ class LazyVolume:
         world: what the world frame is, in words (``"RAS+ mm"``, or NGFF's physical space,
             which states no anatomical orientation).
         geometry_assumed: as :attr:`vomkit.volume.Volume.geometry_assumed`.
+        memory_limit: the memory budget given when it was opened (bytes; ``memory_limit=``
+            of :func:`vomkit.open`), None: the default of :func:`vomkit.memory.memory_budget`.
+            A renderer sizes its cache of bricks by ``memory_budget(volume.memory_limit)``.
     """
 
     levels: tuple[Level, ...]
@@ -122,6 +127,7 @@ class LazyVolume:
     key: str = ""
     world: str = "RAS+ mm"
     geometry_assumed: str | None = None
+    memory_limit: int | None = None
     _memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -163,6 +169,189 @@ def from_volume(volume: Volume) -> LazyVolume:
     )
 
 
+@dataclass(frozen=True, eq=False)
+class DaskStore:
+    """A :class:`Store` over a dask array: each window is computed on its own."""
+
+    array: Any
+    chunks: tuple[int, int, int] = (64, 64, 64)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(n) for n in self.array.shape)  # type: ignore[return-value]
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(self.array.dtype)
+
+    def read(self, box: Box) -> np.ndarray:
+        return np.ascontiguousarray(self.array[box].compute())
+
+
+@dataclass(frozen=True, eq=False)
+class StridedStore:
+    """Every ``step``-th voxel of ``store`` along each axis, starting at voxel 0."""
+
+    store: Store
+    step: int
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(-(-int(n) // self.step) for n in self.store.shape)  # type: ignore[return-value]
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.store.dtype
+
+    @property
+    def chunks(self) -> tuple[int, int, int]:
+        return tuple(max(1, int(c) // self.step) for c in self.store.chunks)  # type: ignore[return-value]
+
+    def read(self, box: Box) -> np.ndarray:
+        s = self.step
+        # The window of the fine grid that holds the kept voxels, then every s-th of it.
+        fine = tuple(slice(b.start * s, (b.stop - 1) * s + 1) for b in box)
+        return np.ascontiguousarray(self.store.read(fine)[::s, ::s, ::s])  # type: ignore[arg-type]
+
+
+class FiniteStore:
+    """A float :class:`Store` whose NaN and -inf read as the level's lowest finite value and
+    +inf as its highest, window by window (the rule of :func:`vomkit.io` readers).
+
+    ``finite_range``: the level's finite ``(lo, hi)`` where a pass over it has found them
+    (with ``nonfinite``, the count of voxels replaced); without it, the first window that
+    holds a non-finite voxel starts one streaming pass over the store that finds them. A
+    :class:`~vomkit.errors.VomkitWarning` says what is replaced, once; a level without any
+    finite value is a :class:`~vomkit.errors.LoadError`.
+    """
+
+    def __init__(
+        self,
+        store: Store,
+        source: str,
+        *,
+        finite_range: tuple[float, float] | None = None,
+        nonfinite: int | None = None,
+    ) -> None:
+        self.store, self.source = store, source
+        self._range = None if finite_range is None else (finite_range, nonfinite)
+        self._lock = threading.Lock()
+        self._warned = False
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.store.shape
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.store.dtype
+
+    @property
+    def chunks(self) -> tuple[int, int, int]:
+        return self.store.chunks
+
+    def read(self, box: Box) -> np.ndarray:
+        window = self.store.read(box)
+        if np.isfinite(window).all():
+            return window
+        lo, hi = self.finite_range()
+        return np.nan_to_num(window, nan=lo, posinf=hi, neginf=lo)
+
+    def finite_range(self) -> tuple[float, float]:
+        """The level's lowest and highest finite values (one pass the first time)."""
+        with self._lock:
+            if self._range is None:
+                self._range = finite_range(self.store, self.source)
+            (lo, hi), count = self._range
+            if not self._warned:
+                self._warned = True
+                what = (
+                    "NaN or infinite voxels"
+                    if count is None
+                    else f"{count:,} NaN or infinite voxel(s)"
+                )
+                warnings.warn(
+                    f"{self.source}: {what} of {int(np.prod(self.shape)):,} replaced (NaN and "
+                    f"-inf by the lowest finite value {lo:g}, +inf by the highest {hi:g})",
+                    VomkitWarning,
+                    stacklevel=4,
+                )
+        return lo, hi
+
+
+def finite_range(store: Store, source: str) -> tuple[tuple[float, float], int]:
+    """``((lo, hi), count)``: the finite min and max of a float store and how many voxels are
+    NaN or infinite, in one pass of z slabs of about 16 MiB."""
+    nz, ny, nx = store.shape
+    thickness = max(1, (16 << 20) // max(1, ny * nx * np.dtype(store.dtype).itemsize))
+    lo, hi, count = np.inf, -np.inf, 0
+    for _, slab in slabs(store, thickness):
+        finite = np.isfinite(slab)
+        count += slab.size - int(np.count_nonzero(finite))
+        if finite.any():
+            values = slab[finite]
+            lo, hi = min(lo, float(values.min())), max(hi, float(values.max()))
+    if lo > hi:
+        raise LoadError(
+            source, f"all {nz * ny * nx:,} voxels are NaN or infinite: nothing to render"
+        )
+    return (lo, hi), count
+
+
+def from_array(
+    array: Any,
+    *,
+    affine: Any = None,
+    labels: Any = None,
+    structures: tuple[Structure, ...] = (),
+    source: str = "<array>",
+    key: str = "",
+    chunks: tuple[int, int, int] | None = None,
+) -> LazyVolume:
+    """A one-level volume over a ``(z, y, x)`` array: numpy (or a memory map), dask or zarr.
+
+    Nothing is copied and nothing is read until a window is: a dask array computes each
+    window on its own (``array[box].compute()``), a zarr array reads the chunks a window
+    touches. ``affine``: voxel ``(i, j, k)`` to world mm (default: the identity, 1 mm voxels);
+    ``labels``: an array of the same shape (any of the same kinds), with ``structures``
+    naming its ids. A float array's NaN and infinite voxels read as its lowest and highest
+    finite values (:class:`FiniteStore`). ``chunks``: the natural unit of reading (default:
+    the array's own chunks, else 64 voxels a side).
+    """
+    data = _array_store(array, chunks, source)
+    if data.dtype.kind not in "biuf":
+        raise VomkitError(f"{source}: unsupported voxel type {data.dtype} (integers or floats)")
+    if data.dtype.kind == "f":
+        data = FiniteStore(data, source)
+    label_store = None if labels is None else _array_store(labels, chunks, source)
+    if label_store is not None and label_store.dtype.kind not in "biu":
+        raise VomkitError(f"{source}: labels must hold integer ids, got {label_store.dtype}")
+    level = Level(data, np.eye(4) if affine is None else affine, label_store)
+    return LazyVolume((level,), structures=tuple(structures), source=source, key=key)
+
+
+def _array_store(array: Any, chunks: tuple[int, int, int] | None, source: str) -> Store:
+    if len(getattr(array, "shape", ())) != 3:
+        shape = getattr(array, "shape", None)
+        raise VomkitError(f"{source}: a volume needs a 3-D (z, y, x) array, got shape {shape}")
+    own = getattr(array, "chunks", None)
+    if chunks is None:
+        chunks = _chunk_shape(own) or (64, 64, 64)
+    chunks = tuple(int(c) for c in chunks)  # type: ignore[assignment]
+    if hasattr(array, "dask") and hasattr(array, "compute"):  # a dask array, not imported
+        return DaskStore(array, chunks)
+    return ArrayStore(array, chunks)  # numpy, a memory map, zarr: sliced into numpy
+
+
+def _chunk_shape(chunks: Any) -> tuple[int, int, int] | None:
+    """A chunk shape from zarr's ``(cz, cy, cx)`` or dask's ``((cz0, cz1, ..), ...)``."""
+    if chunks is None or len(chunks) != 3:
+        return None
+    if all(isinstance(c, tuple) for c in chunks):
+        return tuple(int(max(c)) if c else 1 for c in chunks)  # type: ignore[return-value]
+    return tuple(int(c) for c in chunks)  # type: ignore[return-value]
+
+
 def slabs(store: Store, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
     """``(z0, voxels)`` of ``store`` in runs of ``thickness`` z slices, front to back."""
     nz, ny, nx = store.shape
@@ -171,4 +360,17 @@ def slabs(store: Store, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
         yield z0, store.read((slice(z0, z1), slice(0, ny), slice(0, nx)))
 
 
-__all__ = ["ArrayStore", "Box", "LazyVolume", "Level", "Store", "from_volume", "slabs"]
+__all__ = [
+    "ArrayStore",
+    "Box",
+    "DaskStore",
+    "FiniteStore",
+    "LazyVolume",
+    "Level",
+    "Store",
+    "StridedStore",
+    "finite_range",
+    "from_array",
+    "from_volume",
+    "slabs",
+]

@@ -110,6 +110,8 @@ def cmd_convert(args) -> int:
     from ..io.writers import output_format, write_volume
 
     out = Path(args.output)
+    if out.name.lower().endswith(OME_ZARR_SUFFIXES):
+        return _convert_ome_zarr(args, out)
     output_format(out)
     outputs = [out]
     if args.write_labels:
@@ -131,6 +133,26 @@ def cmd_convert(args) -> int:
     if not args.quiet:
         x, y, z = volume.shape[::-1]
         print(f"wrote {', '.join(str(o) for o in outputs)} ({x}x{y}x{z} voxels)")
+    return 0
+
+
+OME_ZARR_SUFFIXES = (".ome.zarr", ".zarr")
+
+
+def _convert_ome_zarr(args, out: Path) -> int:
+    """``convert SCAN OUT.ome.zarr``: streamed from the scan's windows or slabs, never whole."""
+    from .. import io
+
+    if args.write_labels:
+        raise ParameterError("--write-labels does not apply to OME-Zarr: --labels go inside it")
+    if out.exists():
+        raise ParameterError(f"output {str(out)!r} exists; it is never overwritten")
+    if not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise ParameterError(f"output {str(out)!r}: the folder {out.parent} does not exist")
+    shape = io.write_converted(args.scan, out, labels=args.labels, **load_options(args))
+    if not args.quiet:
+        x, y, z = shape[::-1]
+        print(f"wrote {out} ({x}x{y}x{z} voxels)")
     return 0
 
 

@@ -9,6 +9,11 @@ reader that declares them in ``Reader.options``; an option the format does not t
 Every reader takes ``downsample`` (:data:`COMMON_OPTIONS`) and checks, from the header, the
 memory the volume needs as rendered against the limit (:mod:`._memory`).
 
+A reader's optional ``open(path, **options)`` reads by windows (:func:`open_lazy`, behind
+:func:`vomkit.open`): it returns a :class:`~vomkit.lazy.LazyVolume` over a store (nothing but
+the header read), a :class:`~vomkit.io._stream.SlabSource` for a format read front to back,
+or None where the file's variant only reads whole.
+
 Every reader returns ``data`` indexed ``(z, y, x)`` in the file's dtype (native byte order)
 and an affine from voxel index ``(i, j, k)`` to RAS+ millimetres, and raises
 :class:`~vomkit.errors.LoadError` (one line naming the file) for anything it cannot read.
@@ -29,15 +34,26 @@ from ..volume import Structure, Volume
 from . import remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
-from .dicom import looks_like_dicom, read_dicom
-from .metaimage import read_metaimage
-from .nifti import read_nifti
-from .nrrd_format import read_nrrd
-from .numpy_format import read_npy
-from .raw import read_raw
+from .dicom import looks_like_dicom, open_dicom, read_dicom
+from .lazy_open import open_lazy, open_source, write_converted
+from .metaimage import open_metaimage, read_metaimage
+from .nifti import open_nifti, read_nifti
+from .nrrd_format import open_nrrd, read_nrrd
+from .numpy_format import open_npy, read_npy
+from .raw import open_raw, read_raw
 from .slicer_seg import read_seg_nrrd
 
-__all__ = ["READERS", "Reader", "load", "load_labels", "reader_for", "supported_formats"]
+__all__ = [
+    "READERS",
+    "Reader",
+    "load",
+    "load_labels",
+    "open_lazy",
+    "open_source",
+    "reader_for",
+    "supported_formats",
+    "write_converted",
+]
 
 PathLike = str | os.PathLike[str]
 
@@ -55,6 +71,8 @@ class Reader:
         options: the keyword options ``read`` takes (``"spacing"``, ``"series"``, ...).
         geometry: False for formats without world coordinates (``.npy``, raw, TIFF): their
             label maps pair with an image by voxel index, not through the affines.
+        open: optional ``open(path, **options)`` reading by windows (see the module
+            docstring); None: the format is read whole, by ``read``.
     """
 
     name: str
@@ -63,6 +81,7 @@ class Reader:
     matches: Callable[[Path], bool] | None = None
     options: tuple[str, ...] = ()
     geometry: bool = True
+    open: Callable[..., object] | None = None
 
     def accepts(self, path: Path) -> bool:
         if self.matches is not None:
@@ -71,14 +90,21 @@ class Reader:
 
 
 _RAW_OPTIONS = ("shape", "dtype", "endian", "spacing", "offset")
-RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False)
+RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False, open=open_raw)
 
 READERS: list[Reader] = [
-    Reader("NIfTI", (".nii", ".nii.gz"), read_nifti),
+    Reader("NIfTI", (".nii", ".nii.gz"), read_nifti, open=open_nifti),
     Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
-    Reader("NRRD", (".nrrd", ".nhdr"), read_nrrd),
-    Reader("MetaImage", (".mha", ".mhd"), read_metaimage),
-    Reader("TIFF", tiff.SUFFIXES, tiff.read_tiff, options=("spacing",), geometry=False),
+    Reader("NRRD", (".nrrd", ".nhdr"), read_nrrd, open=open_nrrd),
+    Reader("MetaImage", (".mha", ".mhd"), read_metaimage, open=open_metaimage),
+    Reader(
+        "TIFF",
+        tiff.SUFFIXES,
+        tiff.read_tiff,
+        options=("spacing",),
+        geometry=False,
+        open=tiff.open_tiff,
+    ),
     Reader(
         "TIFF folder",
         (),
@@ -86,14 +112,16 @@ READERS: list[Reader] = [
         matches=tiff.is_tiff_folder,
         options=("spacing",),
         geometry=False,
+        open=tiff.open_tiff,
     ),
-    Reader("NumPy", (".npy",), read_npy, options=("spacing",), geometry=False),
+    Reader("NumPy", (".npy",), read_npy, options=("spacing",), geometry=False, open=open_npy),
     Reader(
         "DICOM",
         (".dcm",),
         read_dicom,
         matches=looks_like_dicom,
         options=("series", "allow_gaps"),
+        open=open_dicom,
     ),
     RAW,
 ]

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import memory
 from ..errors import LoadError, VomkitError, VomkitWarning
 from ..volume import Volume
-from . import _memory
 from ._memory import check_memory
 
 __all__ = ["check_memory"]  # re-exported: every reader takes the guard from here
@@ -81,12 +81,12 @@ def check_read_whole(path: Path, shape: Sequence[int], itemsize: int, downsample
     if downsample <= 1:
         return
     nbytes = math.prod(int(n) for n in shape) * int(itemsize)
-    available = _memory.available_memory()
+    available = memory.available_memory()
     if available is not None and nbytes > available:
         raise LoadError(
             path,
-            f"this format is read whole before downsampling: {_memory.mebibytes(nbytes)}, "
-            f"more than the {_memory.mebibytes(available)} of memory available (convert it "
+            f"this format is read whole before downsampling: {memory.mebibytes(nbytes)}, "
+            f"more than the {memory.mebibytes(available)} of memory available (convert it "
             "to NIfTI or crop it first)",
         )
 

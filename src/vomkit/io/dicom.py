@@ -15,9 +15,10 @@ Slice spacing policy (see :func:`read_dicom`): duplicates and missing slices are
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ from ..volume import Volume
 from ._common import check_downsample, check_memory, downsample_affine, make_volume, one_line
 from ._dicom_assumed import assumed_stack, check_sizes, pixel_spacing, slice_step
 from ._dicom_geometry import plan_stack, resample_slices
+from ._stream import SlabSource
 from .progress import ProgressLine
 
 PathLike = str | os.PathLike[str]
@@ -163,6 +165,50 @@ def read_dicom(
             DICOM image, a missing decoder (naming the package to install), or a volume that
             would not fit in memory.
     """
+    series_plan = _plan_series(path, series=series, allow_gaps=allow_gaps, downsample=downsample)
+    source, plan, step = series_plan.source, series_plan.plan, series_plan.step
+    ordered = series_plan.ordered
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pydicom's warnings (see _plan_series)
+        rows, cols = ordered[0].size
+        itemsize = series_plan.itemsize
+        if plan.grid is None:
+            check_memory(source, (len(ordered), rows, cols), itemsize, downsample=step)
+            ordered = ordered[::step]  # skipped slices are never decoded
+        else:  # every slice is needed to interpolate; the output keeps every n-th
+            check_memory(source, (len(plan.grid), rows, cols), 4, downsample=step)
+            check_memory(source, (len(ordered) * step, rows, cols), 4, downsample=step)
+        data = _decode(series_plan.datasets, ordered, workers=workers, progress=progress, step=step)
+    if plan.grid is not None:
+        data = resample_slices(data, plan.positions, plan.grid[::step])
+    for note in series_plan.notes:
+        warnings.warn(note, VomkitWarning, stacklevel=2)
+    affine = downsample_affine(plan.affine, step)
+    return make_volume(source, data, affine, geometry_assumed=series_plan.assumed)
+
+
+@dataclass
+class _SeriesPlan:
+    """What the first pass decides: the series' slices in stacking order, and how to stack."""
+
+    source: Path
+    datasets: dict[Path, Any]  # each file's dataset, its pixel data not read yet
+    ordered: list[_Slice]  # sorted along the slice normal (every slice, before downsample)
+    plan: Any  # _dicom_geometry.StackPlan
+    step: int  # downsample
+    notes: list[str]
+    assumed: str | None
+    itemsize: int  # bytes a voxel after the rescale, for the memory guard
+
+
+def _plan_series(
+    path: PathLike | Sequence[PathLike],
+    *,
+    series: str | int | None,
+    allow_gaps: bool,
+    downsample: int,
+) -> _SeriesPlan:
+    """The first pass of :func:`read_dicom`: headers, series, sort, spacing, decoders."""
     pydicom = _import_pydicom(path)
     source, files, explicit = _gather_files(path)
     step = check_downsample(source, downsample)
@@ -195,27 +241,14 @@ def read_dicom(
             )
         notes.extend(plan.notes)
         ordered = [slices[i] for i in plan.order]
-        rows, cols = first.size
         _check_decoders(pydicom, ordered)
         itemsize = max(first.pixel_type[0] // 8, 1)
         if any(s.slope != 1 or s.intercept != int(s.intercept) for s in ordered):
             itemsize = 4
         elif any(s.intercept != 0 for s in ordered):
             itemsize = max(itemsize, 2)
-        if plan.grid is None:
-            check_memory(source, (len(ordered), rows, cols), itemsize, downsample=step)
-            ordered = ordered[::step]  # skipped slices are never decoded
-        else:  # every slice is needed to interpolate; the output keeps every n-th
-            check_memory(source, (len(plan.grid), rows, cols), 4, downsample=step)
-            check_memory(source, (len(ordered) * step, rows, cols), 4, downsample=step)
-        datasets = {h.path: h.ds for h in chosen}
-        data = _decode(datasets, ordered, workers=workers, progress=progress, step=step)
-    if plan.grid is not None:
-        data = resample_slices(data, plan.positions, plan.grid[::step])
-    for note in notes:
-        warnings.warn(note, VomkitWarning, stacklevel=2)
-    affine = downsample_affine(plan.affine, step)
-    return make_volume(source, data, affine, geometry_assumed=assumed)
+    datasets = {h.path: h.ds for h in chosen}
+    return _SeriesPlan(source, datasets, ordered, plan, step, notes, assumed, itemsize)
 
 
 def _import_pydicom(path: object) -> Any:
@@ -723,14 +756,16 @@ def _pixels(ds: Any, path: Path, slices: list[tuple[int, _Slice]]) -> np.ndarray
     return _check_pixels(_raw_pixels(ds, path), path, slices)
 
 
-def _raw_pixels(ds: Any, path: Path) -> np.ndarray:
-    """pydicom's pixel array of a dataset, decoding problems as LoadErrors."""
+def _raw_pixels(ds: Any, path: Path, index: int | None = None) -> np.ndarray:
+    """pydicom's pixel array of a dataset (or of the file ``ds``, only frame ``index`` of it
+    when given), decoding problems as LoadErrors."""
     from pydicom.pixels import pixel_array
 
     try:
-        pixels = pixel_array(ds)
-        for tag in _PIXEL_TAGS:  # the encoded bytes are not needed after decoding
-            ds.pop(tag, None)
+        pixels = pixel_array(ds, index=index)
+        if not isinstance(ds, str | os.PathLike):
+            for tag in _PIXEL_TAGS:  # the encoded bytes are not needed after decoding
+                ds.pop(tag, None)
     except MemoryError:
         raise LoadError(path, "not enough memory to decode the pixel data") from None
     except Exception as exc:
@@ -770,3 +805,84 @@ def _store(out: np.ndarray, k: int, pixels: np.ndarray, s: _Slice) -> None:
     else:
         np.multiply(pixels, s.slope, out=out[k], casting="unsafe")
         out[k] += out.dtype.type(s.intercept)
+
+
+def open_dicom(
+    path: PathLike | Sequence[PathLike],
+    *,
+    series: str | int | None = None,
+    allow_gaps: bool = False,
+    downsample: int = 1,
+) -> DicomSource:
+    """The series of :func:`read_dicom` (the same options, checks, order, rescale, geometry
+    and resampling) as a :class:`DicomSource`: headers are read here, and one slice decoded
+    to know the voxel type; the rest is decoded slab by slab."""
+    return DicomSource(
+        _plan_series(path, series=series, allow_gaps=allow_gaps, downsample=downsample)
+    )
+
+
+class DicomSource(SlabSource):
+    """A DICOM series decoded one slice (one file, or one frame) at a time, front to back.
+
+    Slabs hold the values :func:`read_dicom` returns: the rescaled slices in stacking
+    order, or, where the spacing is uneven (or gaps are allowed), the float32 slices
+    interpolated linearly from the two decoded slices around each; only those two are kept
+    between slabs. The reader's notes (resampling, repeated files) are warned once, here.
+    """
+
+    def __init__(self, series_plan: _SeriesPlan) -> None:
+        self._series = series_plan
+        plan, step = series_plan.plan, series_plan.step
+        ordered = series_plan.ordered
+        self.source = str(series_plan.source)
+        self.geometry_assumed = series_plan.assumed
+        self.affine = downsample_affine(plan.affine, step)
+        self._grid = None if plan.grid is None else plan.grid[::step]
+        # The slices the stack holds: every n-th, unless all are needed to interpolate.
+        self._stacked = ordered[::step] if plan.grid is None else ordered
+        first = self._raw(self._stacked[0])
+        self._stack_dtype = _output_dtype(first.dtype, self._stacked)
+        self.dtype = np.dtype(np.float32) if self._grid is not None else self._stack_dtype
+        rows, cols = (-(-n // step) for n in ordered[0].size)
+        nz = len(self._stacked) if self._grid is None else len(self._grid)
+        self.shape = (nz, rows, cols)
+        for note in series_plan.notes:
+            warnings.warn(note, VomkitWarning, stacklevel=3)
+
+    def _raw(self, s: _Slice) -> np.ndarray:
+        """The decoded pixels of one slice, ``(1, rows, cols)``, read from its file now."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pixels = _raw_pixels(s.path, s.path, index=s.frame)
+        return _check_pixels(pixels, s.path, [(0, dataclasses.replace(s, frame=None))])
+
+    def _slice(self, k: int) -> np.ndarray:
+        """Stacked slice ``k``, rescaled into the stack's type, rows and columns strided."""
+        s, step = self._stacked[k], self._series.step
+        out = np.empty((1, *self.shape[1:]), dtype=self._stack_dtype)
+        _store(out, 0, self._raw(s)[0, ::step, ::step], s)
+        return out[0]
+
+    def slabs(self, thickness: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
+        k = int(thickness or self.default_thickness())
+        nz = self.shape[0]
+        kept: dict[int, np.ndarray] = {}  # decoded slices around the grid position
+        positions = self._series.plan.positions
+        for z0 in range(0, nz, k):
+            out = np.empty((min(k, nz - z0), *self.shape[1:]), dtype=self.dtype)
+            for m in range(len(out)):
+                if self._grid is None:
+                    out[m] = self._slice(z0 + m)
+                    continue
+                z = self._grid[z0 + m]
+                hi = int(
+                    np.clip(np.searchsorted(positions, z, side="right"), 1, len(positions) - 1)
+                )
+                lo = hi - 1
+                for i in [i for i in kept if i < lo]:
+                    del kept[i]
+                pair = [kept[i] if i in kept else self._slice(i) for i in (lo, hi)]
+                kept[lo], kept[hi] = pair
+                out[m] = resample_slices(np.stack(pair), positions[[lo, hi]], np.array([z]))[0]
+            yield z0, out

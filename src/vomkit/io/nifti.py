@@ -1,20 +1,31 @@
-"""NIfTI-1/-2 (``.nii``, ``.nii.gz``) through nibabel."""
+"""NIfTI-1/-2 (``.nii``, ``.nii.gz``) through nibabel.
+
+:func:`read_nifti` reads the whole volume; :func:`open_nifti` reads the header only and gives
+a store of windows (``.nii``: a memory map of the file) or, for ``.nii.gz``, a source of z
+slabs inflated one after another (NIfTI stores voxels x fastest, z slowest).
+"""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import LoadError
+from ..lazy import LazyVolume, Level
 from ..volume import Volume
 from ._common import (
     check_memory,
     check_voxel_type,
+    downsample_affine,
     make_volume,
     reader_errors,
     take_axes,
     volume_axes,
 )
+from ._mapped import MappedStore
+from ._stream import Inflater, SlabSource, StreamSource, StridedSlabs, native, strided
 
 
 def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
@@ -51,3 +62,91 @@ def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
         else:
             data = take_axes(np.asanyarray(proxy), axes)
     return make_volume(path, data.T, affine, downsample=downsample, strided=True)
+
+
+def open_nifti(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource:
+    """The volume of a NIfTI file, read by windows: nothing but the header is read here.
+
+    A ``.nii`` is a :class:`~vomkit.io._mapped.MappedStore` over a memory map of the file;
+    a ``.nii.gz`` a :class:`~vomkit.io._stream.StreamSource` of z slabs. Values are those of
+    :func:`read_nifti`: the file's dtype, or with ``scl_slope``/``scl_inter`` the floats
+    nibabel's scaling gives (float32 for a float32 slope and 8- or 16-bit data, float64
+    where float32 would overflow), applied window by window.
+    """
+    import nibabel as nib
+    from nibabel.filebasedimages import ImageFileError
+    from nibabel.spatialimages import HeaderDataError
+    from nibabel.wrapstruct import WrapStructError
+
+    invalid = (ImageFileError, HeaderDataError, WrapStructError)
+    with reader_errors(path, "NIfTI", invalid=invalid):
+        img = nib.load(path, mmap=False)  # the header only: the data stay in the file
+        proxy = img.dataobj
+        shape = tuple(int(n) for n in img.shape)
+        file_dtype = np.dtype(proxy.dtype)
+        affine = np.asarray(img.affine, dtype=np.float64)
+        offset = int(proxy.offset)
+        order = getattr(proxy, "order", "F")
+    axes = volume_axes(path, shape)
+    check_voxel_type(path, file_dtype)
+    if order != "F":
+        raise LoadError(path, f"unexpected NIfTI array order {order!r}")
+    scaling = _Scaling(proxy.slope, proxy.inter)
+    nx, ny, nz = (shape[a] for a in axes)
+    dtype = scaling.dtype(file_dtype)
+    if not path.name.lower().endswith(".gz"):
+        store = MappedStore(
+            path, file_dtype, offset, shape, axes=axes, convert=scaling.apply, dtype=dtype,
+            format_name="NIfTI",
+        )  # fmt: skip
+        store.check_size()
+        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
+        return LazyVolume((level,), source=str(path))
+
+    @contextmanager
+    def open_stream():
+        with reader_errors(path, "NIfTI"):
+            fh = open(path, "rb")  # noqa: SIM115 - closed below, around the consumer's reads
+        with fh:
+            stream = Inflater(
+                fh, "gzip", path=path, limit=offset + nx * ny * nz * file_dtype.itemsize
+            )
+            skip = offset
+            while skip:
+                part = stream.read(min(skip, 1 << 20))
+                if not part:
+                    raise LoadError(path, "the gzip stream ends before the NIfTI data start")
+                skip -= len(part)
+            yield stream
+
+    source = StreamSource(
+        path=path,
+        shape=(nz, ny, nx),
+        file_dtype=file_dtype,
+        affine=affine,
+        open_stream=open_stream,
+        convert=lambda raw: native(scaling.apply(raw)),
+        dtype=dtype,
+    )
+    return StridedSlabs(source, downsample) if downsample > 1 else source
+
+
+class _Scaling:
+    """``scl_slope`` and ``scl_inter`` applied as nibabel's ``ArrayProxy`` applies them."""
+
+    def __init__(self, slope: object, inter: object) -> None:
+        self.slope, self.inter = slope, inter
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        from nibabel.volumeutils import apply_read_scaling
+
+        # As ArrayProxy._get_scaled: the factors in their own type, then nibabel's upcast.
+        slope, inter = np.asanyarray(self.slope), np.asanyarray(self.inter)
+        if np.can_cast(inter, slope.dtype):
+            inter = inter.astype(slope.dtype)
+        return apply_read_scaling(raw, slope, inter)
+
+    def dtype(self, file_dtype: np.dtype) -> np.dtype:
+        probe = self.apply(np.zeros((1, 1, 1), dtype=file_dtype))
+        out = np.dtype(probe.dtype)
+        return np.dtype(np.uint8) if out == np.bool_ else out.newbyteorder("=")

@@ -12,8 +12,17 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
+from ..lazy import LazyVolume, Level
 from ..volume import Volume
-from ._common import check_memory, check_voxel_type, make_volume, reader_errors
+from ._common import (
+    check_memory,
+    check_voxel_type,
+    downsample_affine,
+    make_volume,
+    reader_errors,
+)
+from ._mapped import MappedStore
+from ._stream import strided
 
 SUFFIXES = (".raw",)
 
@@ -42,6 +51,29 @@ def read_raw(
         LoadError: an option is missing or malformed, or the file size is not
             ``offset + x * y * z * itemsize``.
     """
+    (nx, ny, nz), voxel, affine = _layout(path, shape, dtype, endian, spacing, offset)
+    offset = int(offset)
+    check_memory(path, (nx, ny, nz), voxel.itemsize, downsample=downsample)
+    with reader_errors(path, "raw"):
+        if downsample > 1:
+            mapped = np.memmap(path, dtype=voxel, mode="r", offset=offset, shape=(nz, ny, nx))
+            data = np.array(mapped[::downsample, ::downsample, ::downsample])
+            del mapped
+        else:
+            data = np.fromfile(path, dtype=voxel, count=nx * ny * nz, offset=offset)
+            data = data.reshape(nz, ny, nx)
+    return make_volume(path, data, affine, downsample=downsample, strided=True)
+
+
+def _layout(
+    path: Path,
+    shape: Sequence[int] | None,
+    dtype: str | np.dtype | None,
+    endian: str,
+    spacing: Sequence[float] | None,
+    offset: int,
+) -> tuple[tuple[int, int, int], np.dtype, np.ndarray]:
+    """``((nx, ny, nz), voxel type with its byte order, affine)``, checked against the file."""
     if shape is None or dtype is None:
         raise LoadError(path, "a raw file needs --shape X,Y,Z and --dtype (e.g. uint16)")
     try:
@@ -76,14 +108,22 @@ def read_raw(
             f"the file has {size:,} bytes but {nx}x{ny}x{nz} {voxel.name} voxels after "
             f"{offset} header bytes need {expected:,}",
         )
-    check_memory(path, (nx, ny, nz), voxel.itemsize, downsample=downsample)
-    with reader_errors(path, "raw"):
-        if downsample > 1:
-            mapped = np.memmap(path, dtype=voxel, mode="r", offset=offset, shape=(nz, ny, nx))
-            data = np.array(mapped[::downsample, ::downsample, ::downsample])
-            del mapped
-        else:
-            data = np.fromfile(path, dtype=voxel, count=nx * ny * nz, offset=offset)
-            data = data.reshape(nz, ny, nx)
-    affine = np.diag([sx, sy, sz, 1.0])
-    return make_volume(path, data, affine, downsample=downsample, strided=True)
+    return (nx, ny, nz), voxel, np.diag([sx, sy, sz, 1.0])
+
+
+def open_raw(
+    path: Path,
+    *,
+    shape: Sequence[int] | None = None,
+    dtype: str | np.dtype | None = None,
+    endian: str = "little",
+    spacing: Sequence[float] | None = None,
+    offset: int = 0,
+    downsample: int = 1,
+) -> LazyVolume:
+    """The raw file of :func:`read_raw` (the same options and checks) as a store of windows
+    over a memory map of the file: nothing is read here."""
+    sizes, voxel, affine = _layout(path, shape, dtype, endian, spacing, offset)
+    store = MappedStore(path, voxel, int(offset), sizes, format_name="raw")
+    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
+    return LazyVolume((level,), source=str(path))

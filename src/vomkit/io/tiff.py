@@ -4,12 +4,20 @@ A TIFF stack holds no position or orientation: the affine is ``diag(spacing)`` w
 origin at voxel 0. The spacing comes from, in order: the ``spacing`` option, OME-XML
 ``PhysicalSize{X,Y,Z}``, ImageJ's resolution tags and ``spacing`` entry, else 1 mm.
 Pages are ``(y, x)`` rows; page ``k`` is slice ``z = k``.
+
+:func:`read_tiff` reads the whole stack; :func:`open_tiff` reads the tags only and gives a
+store of windows: an uncompressed stack stored in one run is a memory map of the file; any
+other multi-page file is read through tifffile's Zarr view of it (``aszarr``, which reads
+only the strips or tiles a window touches; needs the ``zarr`` extra); a folder of pages
+reads only the pages of a window.
 """
 
 from __future__ import annotations
 
 import re
 import struct
+import threading
+import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -18,15 +26,19 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
+from ..lazy import Box, LazyVolume, Level
 from ..volume import Volume
 from ._common import (
     check_memory,
     check_read_whole,
     check_voxel_type,
+    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
 )
+from ._mapped import MappedStore
+from ._stream import native, native_dtype, strided
 
 SUFFIXES = (".tif", ".tiff")
 
@@ -202,3 +214,123 @@ def _imagej_spacing(tif) -> tuple[float, float, float]:
         out.append(scale * den / num if num else 1.0)
     out.append(scale * float(meta.get("spacing", 1.0)))
     return tuple(v if np.isfinite(v) and v > 0 else 1.0 for v in out)  # type: ignore[return-value]
+
+
+ZARR_HINT = 'pip install "vomkit[zarr]"'
+
+
+def open_tiff(
+    path: Path, *, spacing: Sequence[float] | None = None, downsample: int = 1
+) -> LazyVolume:
+    """The stack of :func:`read_tiff` (the same spacing rules and checks) as a store of
+    windows; only the tags are read here."""
+    import tifffile
+
+    given = _checked_spacing(path, spacing)
+    if path.is_dir():
+        store, found = _folder_store(path)
+        affine = _affine(given or (found[0], found[1], 1.0))
+    else:
+        with _tiff_errors(path), tifffile.TiffFile(path) as tif:
+            series = tif.series[0]
+            shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
+            squeezed = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
+            if len(squeezed) != 3:
+                axes = getattr(series, "axes", "?")
+                raise LoadError(
+                    path, f"expected a 3-D stack of 2-D pages, got shape {squeezed} (axes {axes})"
+                )
+            check_voxel_type(path, dtype)
+            found = _file_spacing(tif)
+            offset = series.dataoffset
+            # tifffile gives the byte order of the file's data: a map reads it as it lies.
+            byteorder = tif.byteorder
+        affine = _affine(given or found)
+        if offset is not None:
+            sizes = squeezed[::-1]
+            store = MappedStore(
+                path, dtype.newbyteorder(byteorder), offset, sizes, format_name="TIFF"
+            )
+            store.check_size()
+        else:
+            store = TiffZarrStore(path, squeezed, dtype)
+    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
+    return LazyVolume((level,), source=str(path))
+
+
+class TiffZarrStore:
+    """Windows of a compressed or tiled multi-page TIFF through ``TiffFile.aszarr()``.
+
+    The file stays open while the store lives (closed when it is collected); windows are
+    read one at a time (tifffile's file handle is shared).
+    """
+
+    def __init__(self, path: Path, shape: tuple[int, int, int], dtype: np.dtype) -> None:
+        import tifffile
+
+        try:
+            import zarr
+        except ImportError:
+            raise LoadError(
+                path,
+                f"reading a compressed or tiled TIFF by windows needs zarr: {ZARR_HINT}",
+            ) from None
+        self.path, self.shape, self.dtype = path, shape, native_dtype(dtype)
+        self._lock = threading.Lock()
+        with _tiff_errors(path):
+            tif = tifffile.TiffFile(path)
+            weakref.finalize(self, tif.close)
+            self._array = zarr.open(tif.series[0].aszarr(), mode="r")
+        chunks = tuple(int(c) for c in self._array.chunks)
+        self.chunks = chunks[-3:] if len(chunks) >= 3 else (1, *shape[1:])
+        self._ndim = self._array.ndim
+
+    def read(self, box: Box) -> np.ndarray:
+        index = (0,) * (self._ndim - 3) + tuple(box)  # singleton axes before the stack's
+        with self._lock, _tiff_errors(self.path):
+            window = np.asarray(self._array[index])
+        return np.ascontiguousarray(native(window.reshape([b.stop - b.start for b in box])))
+
+
+def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, float]]:
+    import tifffile
+
+    files = tiff_files(folder)
+    if len(files) < 2:
+        raise LoadError(folder, "a TIFF folder needs at least two single-page TIFF files")
+    with _tiff_errors(files[0]), tifffile.TiffFile(files[0]) as tif:
+        page_shape = tuple(int(n) for n in tif.series[0].shape)
+        dtype = np.dtype(tif.series[0].dtype)
+        found = _file_spacing(tif)
+    if len(page_shape) != 2:
+        raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
+    check_voxel_type(files[0], dtype)
+    return TiffFolderStore(files, page_shape, dtype), found  # type: ignore[arg-type]
+
+
+class TiffFolderStore:
+    """Windows of a folder of single-page TIFFs: a window reads the pages of its z range."""
+
+    def __init__(self, files: list[Path], page_shape: tuple[int, int], dtype: np.dtype) -> None:
+        self.files, self.page_shape = files, page_shape
+        self.dtype = native_dtype(dtype)
+        self._file_dtype = np.dtype(dtype)
+        self.shape = (len(files), *page_shape)
+        self.chunks = (1, *page_shape)
+
+    def read(self, box: Box) -> np.ndarray:
+        import tifffile
+
+        zs, ys, xs = box
+        out = np.empty([b.stop - b.start for b in box], dtype=self.dtype)
+        for k, file in enumerate(self.files[zs]):
+            with _tiff_errors(file):
+                page = tifffile.imread(file)
+            if page.shape != self.page_shape or page.dtype != self._file_dtype:
+                raise LoadError(
+                    file,
+                    f"page of shape {page.shape} and type {page.dtype} does not match the "
+                    f"first page {self.files[0].name} ({self.page_shape}, {self._file_dtype})",
+                )
+            out[k] = page[ys, xs]
+        return out
