@@ -7,7 +7,6 @@ with shuffled file names and InstanceNumbers, so only the positions can order th
 from __future__ import annotations
 
 import json
-import random
 import tempfile
 import warnings
 from pathlib import Path
@@ -17,16 +16,22 @@ import pytest
 
 pydicom = pytest.importorskip("pydicom")
 
+from _helpers import (  # noqa: E402
+    expected_affine,
+    new_dataset,
+    oblique_axes,
+    slice_dataset,
+    small_volume,
+    write_series,
+)
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
-from pydicom.dataset import Dataset, FileDataset, FileMetaDataset  # noqa: E402
+from pydicom.dataset import Dataset, FileDataset  # noqa: E402
 from pydicom.sequence import Sequence  # noqa: E402
 from pydicom.uid import (  # noqa: E402
     BasicTextSRStorage,
-    CTImageStorage,
     EnhancedCTImageStorage,
     EnhancedMRImageStorage,
-    ExplicitVRLittleEndian,
     RLELossless,
     generate_uid,
 )
@@ -37,106 +42,6 @@ from vomkit.io.dicom import looks_like_dicom, read_dicom  # noqa: E402
 from vomkit.volume import Volume  # noqa: E402
 
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0, 1.0])
-
-
-def oblique_axes(angle_deg: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column cosines of a plane rotated about x then z."""
-    a = np.radians(angle_deg)
-    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-    rot = rz @ rx
-    return rot[:, 0], rot[:, 1]
-
-
-def expected_affine(r, c, origin, spacing) -> np.ndarray:
-    """RAS affine of voxel (i=column, j=row, k=slice), by the DICOM definition."""
-    dx, dy, dz = spacing
-    lps = np.eye(4)
-    lps[:3, 0], lps[:3, 1], lps[:3, 2] = r * dx, c * dy, np.cross(r, c) * dz
-    lps[:3, 3] = origin
-    return LPS_TO_RAS @ lps
-
-
-def new_dataset(sop_class: str, name: str) -> FileDataset:
-    """An empty Explicit VR Little Endian dataset of ``sop_class`` with a fresh instance UID."""
-    meta = FileMetaDataset()
-    meta.MediaStorageSOPClassUID = sop_class
-    meta.MediaStorageSOPInstanceUID = generate_uid()
-    meta.TransferSyntaxUID = ExplicitVRLittleEndian
-    ds = FileDataset(name, {}, file_meta=meta, preamble=b"\0" * 128)
-    ds.SOPClassUID = sop_class
-    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
-    return ds
-
-
-def slice_dataset(
-    pixels: np.ndarray,
-    position,
-    *,
-    r=(1.0, 0.0, 0.0),
-    c=(0.0, 1.0, 0.0),
-    pixel_spacing=(0.8, 0.7),
-    intercept: float = -1024.0,
-    slope: float = 1.0,
-    series_uid: str = "1.2.826.0.1.3680043.8.498.1",
-    series_number: int = 3,
-    instance: int = 1,
-) -> FileDataset:
-    ds = new_dataset(CTImageStorage, "slice")
-    ds.StudyInstanceUID = "1.2.826.0.1.3680043.8.498.100"
-    ds.SeriesInstanceUID = series_uid
-    ds.SeriesNumber = series_number
-    ds.SeriesDescription = f"test series {series_number}"
-    ds.Modality = "CT"
-    ds.InstanceNumber = instance
-    ds.ImageOrientationPatient = [round(float(v), 8) for v in (*r, *c)]
-    ds.ImagePositionPatient = [round(float(v), 6) for v in position]
-    ds.PixelSpacing = list(pixel_spacing)
-    ds.RescaleIntercept = intercept
-    ds.RescaleSlope = slope
-    ds.Rows, ds.Columns = pixels.shape
-    ds.SamplesPerPixel = 1
-    ds.PhotometricInterpretation = "MONOCHROME2"
-    ds.BitsAllocated, ds.BitsStored, ds.HighBit = 16, 12, 11  # 12-bit, like most CT
-    ds.PixelRepresentation = 0
-    ds.PixelData = pixels.astype("<u2").tobytes()
-    return ds
-
-
-def write_series(
-    folder: Path,
-    stored: np.ndarray,
-    *,
-    r=(1.0, 0.0, 0.0),
-    c=(0.0, 1.0, 0.0),
-    origin=(10.0, -20.0, 30.0),
-    positions=None,
-    seed: int = 0,
-    **kwargs,
-) -> list[Path]:
-    """Write ``stored`` (k, rows, cols) as one file per slice, names and numbers shuffled."""
-    folder.mkdir(parents=True, exist_ok=True)
-    r, c = np.asarray(r, float), np.asarray(c, float)
-    n = np.cross(r, c)
-    if positions is None:
-        positions = np.arange(len(stored)) * 1.5
-    rng = random.Random(seed)
-    labels = list(range(len(stored)))
-    rng.shuffle(labels)
-    paths = []
-    for k, (plane, along) in enumerate(zip(stored, positions, strict=True)):
-        ds = slice_dataset(
-            plane, np.asarray(origin) + along * n, r=r, c=c, instance=labels[k] + 1, **kwargs
-        )
-        path = folder / f"IM{labels[k]:04d}.dcm"
-        ds.save_as(path, enforce_file_format=True)
-        paths.append(path)
-    return paths
-
-
-def small_volume(shape=(5, 7, 6), seed: int = 1) -> np.ndarray:
-    """Stored values (uint16) of a (k, rows, cols) volume."""
-    return np.random.default_rng(seed).integers(0, 3000, size=shape).astype(np.uint16)
 
 
 def test_round_trip_oblique_shuffled_with_intercept(tmp_path):

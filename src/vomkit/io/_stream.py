@@ -28,7 +28,7 @@ from ..lazy import Box, Level, Store, StridedStore
 from ..lazy import slabs as store_slabs
 
 # Compressed bytes read from the file at a time.
-CHUNK_BYTES = 1 << 20
+CHUNK_BYTES = 256 << 10
 # Bytes of voxels a slab holds when the caller leaves the thickness to the source.
 SLAB_BYTES = 32 << 20
 

@@ -832,7 +832,8 @@ class DicomSource(SlabSource):
     """
 
     def __init__(self, series_plan: _SeriesPlan) -> None:
-        self._series = series_plan
+        # Slices are decoded from their files: the first pass's datasets are not kept.
+        self._series = series_plan = dataclasses.replace(series_plan, datasets={})
         plan, step = series_plan.plan, series_plan.step
         ordered = series_plan.ordered
         self.source = str(series_plan.source)

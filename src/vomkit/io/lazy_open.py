@@ -91,7 +91,7 @@ def open_lazy(
     if "downsample" in options:
         options["downsample"] = check_downsample(p, options["downsample"])
     key = content_key(p, options)
-    opened = reader.open(p, **options) if reader.open is not None else None
+    opened = _open(reader, p, options)
     if isinstance(opened, LazyVolume):
         lazy = _checked(p, opened)
     elif isinstance(opened, SlabSource) and not _fits(opened, budget):
@@ -127,7 +127,7 @@ def open_source(path: PathLike, **options: object) -> SlabSource | LevelSource:
     reader = reader_for(p, **options)
     if "downsample" in options:
         options["downsample"] = check_downsample(p, options["downsample"])
-    opened = reader.open(p, **options) if reader.open is not None else None
+    opened = _open(reader, p, options)
     if isinstance(opened, SlabSource):
         return opened
     if isinstance(opened, LazyVolume):
@@ -151,6 +151,18 @@ def write_converted(
         label_store, structures = labels_on_grid(labels, source.shape, source.affine, str(scan))
     write(Path(output), source, labels=label_store, structures=structures)
     return source.shape
+
+
+def _open(reader, path: Path, options: dict) -> LazyVolume | SlabSource | None:
+    """``reader.open``, a volume the model refuses (too thin) as a LoadError naming it."""
+    if reader.open is None:
+        return None
+    try:
+        return reader.open(path, **options)
+    except LoadError:
+        raise
+    except VomkitError as exc:
+        raise LoadError(path, str(exc).removeprefix(f"{path}: ")) from None
 
 
 def _checked(path: Path, lazy: LazyVolume) -> LazyVolume:
@@ -292,11 +304,11 @@ class _Tracked:
 
 def conversion_chunks(shape, dtype, budget: int | None) -> tuple[int, int, int]:
     """Chunks of the converted copy: 64 voxels a side, fewer slices where a run of chunk
-    rows (what a streaming writer holds) would pass a quarter of the memory budget."""
+    rows (what a streaming writer holds) would pass an eighth of the memory budget."""
     _, ny, nx = (int(n) for n in shape)
     cz = 64
     if budget is not None:
-        cz = max(1, min(64, budget // (4 * ny * nx * np.dtype(dtype).itemsize)))
+        cz = max(1, min(64, budget // (8 * ny * nx * np.dtype(dtype).itemsize)))
     return cz, min(64, ny), min(64, nx)
 
 
