@@ -202,7 +202,7 @@ def test_a_new_format_slots_in_with_one_registry_entry(tmp_path, monkeypatch):
         return Volume(data=data, source=str(path))
 
     raw = Reader("raw cube", (".cube",), read_raw_cube)
-    monkeypatch.setattr(vio, "READERS", [*vio.READERS, raw])
+    monkeypatch.setattr(vio.registry, "READERS", [*vio.READERS, raw])
     path = tmp_path / "v.cube"
     path.write_bytes(bytes(range(8)))
     assert_array_equal(load(path).data.ravel(), np.arange(8))

@@ -54,6 +54,13 @@ def check_ids(path: object, store: Store) -> tuple[list[int], bool]:
     return sorted(present), is_float
 
 
+def is_default_affine(affine: np.ndarray) -> bool:
+    """A positive diagonal with origin 0: what a file without geometry gets (an NRRD
+    without ``space directions``)."""
+    diagonal = np.diag(np.diag(affine))
+    return bool(np.allclose(affine, diagonal) and (np.diag(affine) > 0).all())
+
+
 class CastLabels:
     """A label store read as ``dtype`` (float ids as int32, 0/255 masks as 0/1)."""
 

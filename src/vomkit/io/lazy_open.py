@@ -31,11 +31,18 @@ from ..errors import LoadError, VomkitError
 from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume
 from ..memory import limit_memory, mebibytes, memory_budget
 from ..volume import Structure
-from . import remote
+from . import remote, tiff
 from ._common import check_downsample, make_volume
 from ._memory import rendered_bytes
 from ._stream import LevelSource, SlabSource
-from .label_windows import CastLabels, MaskStack, ResampledLabels, check_ids
+from .label_windows import (
+    CastLabels,
+    MaskStack,
+    ResampledLabels,
+    check_ids,
+    is_default_affine,
+)
+from .registry import READERS, _stem, reader_for, supported_formats
 
 PathLike = str | os.PathLike[str]
 
@@ -83,8 +90,6 @@ def open_lazy(
         key = source_digest("url", path, remote.stamp(path), _options_key(options))
         lazy = dataclasses.replace(lazy, source=path, key=key)
         return lazy if labels is None else with_labels(lazy, labels)
-    from . import reader_for
-
     p = Path(path)
     options = {k: v for k, v in options.items() if v is not None}
     reader = reader_for(p, **options)
@@ -116,8 +121,6 @@ def open_source(path: PathLike, **options: object) -> SlabSource | LevelSource:
     :class:`~vomkit.io._stream.SlabSource`, both with ``shape``, ``dtype``, ``affine`` and
     ``slabs(thickness)`` (a level also ``read(box)``); never the whole volume in memory,
     except for the formats that only read whole (a ``.seg.nrrd``)."""
-    from . import reader_for
-
     if remote.is_url(path):
         local = remote.fetch(path)
         with remote.named_as(path, local):
@@ -399,8 +402,6 @@ def labels_on_grid(
 ) -> tuple[Store, tuple[Structure, ...]]:
     """The label map in ``path`` as a store on the grid ``shape`` / ``affine`` (of the scan
     ``image``, for messages), with its structures: :func:`vomkit.io.load_labels`' rules."""
-    from . import READERS, _stem, reader_for, supported_formats, tiff
-
     if remote.is_url(path):
         local = remote.fetch(path)
         with remote.named_as(path, local):
@@ -464,14 +465,12 @@ def _label_level(path: Path) -> LazyVolume:
 
 def _on_grid(path: Path, target: _Grid, labels: LazyVolume, geometry: bool, *, checked=False):
     """The label store of ``labels`` on the image's grid ``target``."""
-    from . import _is_default_affine
-
     level = labels.levels[0]
     store = level.data
     if not checked and np.dtype(store.dtype).kind == "f":
         store = CastLabels(store, np.dtype(np.int32))
     same_shape = tuple(level.shape) == tuple(target.shape)
-    if not geometry or (_is_default_affine(level.affine) and same_shape):
+    if not geometry or (is_default_affine(level.affine) and same_shape):
         if not same_shape:
             raise LoadError(
                 path,
