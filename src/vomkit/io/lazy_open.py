@@ -180,7 +180,7 @@ def _checked(path: Path, lazy: LazyVolume) -> LazyVolume:
         )
     if np.dtype(level.data.dtype).kind == "f":
         level = dataclasses.replace(level, data=FiniteStore(level.data, str(path)))
-        lazy = dataclasses.replace(lazy, levels=(level,))
+        lazy = dataclasses.replace(lazy, levels=(level, *lazy.levels[1:]))
     return lazy
 
 
@@ -496,4 +496,4 @@ def _attach(lazy: LazyVolume, store, structures: tuple[Structure, ...]) -> LazyV
         level = Level(level.data, level.affine, store)
     except VomkitError as exc:
         raise LoadError(lazy.source, str(exc)) from None
-    return dataclasses.replace(lazy, levels=(level,), structures=structures)
+    return dataclasses.replace(lazy, levels=(level, *lazy.levels[1:]), structures=structures)
