@@ -637,3 +637,20 @@ def test_convert_streams_into_ome_zarr(tmp_path, monkeypatch):
     np.testing.assert_array_equal(group[path][:], load(tmp_path / "s").data)
     assert seen and sum(seen) == 6  # read slab by slab, never as one volume
     assert main(["convert", str(tmp_path / "s"), str(out), "-q"]) == 1  # never overwritten
+
+
+def test_open_labels_from_a_slicer_segmentation(tmp_path):
+    from vomkit.io.writers import write_volume
+    from vomkit.volume import Structure
+
+    image = RNG.integers(0, 999, (8, 9, 10)).astype(np.int16)
+    nib.save(nib.Nifti1Image(image.T, OBLIQUE), tmp_path / "ct.nii")
+    labels = RNG.integers(0, 3, (8, 9, 10)).astype(np.uint8)
+    structures = (Structure(id=1, name="liver", color=(0.8, 0.2, 0.2)),
+                  Structure(id=2, name="aorta", color=(0.9, 0.1, 0.1)))  # fmt: skip
+    write_volume(tmp_path / "seg.seg.nrrd", labels, OBLIQUE, structures)
+    ref = load(tmp_path / "ct.nii", labels=tmp_path / "seg.seg.nrrd")
+    opened = vomkit.open(tmp_path / "ct.nii", labels=tmp_path / "seg.seg.nrrd")
+    assert [s.name for s in opened.structures] == ["liver", "aorta"]
+    assert opened.structures == ref.structures
+    assert_store_matches(level0(opened).labels, ref.labels)
