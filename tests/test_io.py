@@ -202,7 +202,7 @@ def test_a_new_format_slots_in_with_one_registry_entry(tmp_path, monkeypatch):
         return Volume(data=data, source=str(path))
 
     raw = Reader("raw cube", (".cube",), read_raw_cube)
-    monkeypatch.setattr(vio, "READERS", [*vio.READERS, raw])
+    monkeypatch.setattr(vio.registry, "READERS", [*vio.READERS, raw])
     path = tmp_path / "v.cube"
     path.write_bytes(bytes(range(8)))
     assert_array_equal(load(path).data.ravel(), np.arange(8))
@@ -438,7 +438,7 @@ def test_volume_too_large_for_memory_is_refused_before_reading(tmp_path, monkeyp
         nrrd.write(str(path), ARRAY_XYZ)
     else:
         save_nifti(path, ARRAY_XYZ)
-    monkeypatch.setattr(vio._memory, "available_memory", lambda: 100)
+    monkeypatch.setattr("vomkit.memory.available_memory", lambda: 100)
     with pytest.raises(
         LoadError, match="over the memory limit of 0 MiB .half of the 0 MiB"
     ) as info:
