@@ -118,7 +118,7 @@ def test_convert_bad_input_writes_nothing(tmp_path, capsys):
 
 def test_convert_refuses_other_output_types(tmp_path, scan, capsys):
     assert main(["convert", str(scan), str(tmp_path / "out.png")]) == 1
-    assert "must end in .nii, .nii.gz or .nrrd" in capsys.readouterr().err
+    assert "must end in .nii, .nii.gz, .nrrd or .ome.zarr" in capsys.readouterr().err
 
 
 # Every dataset in ../shared/data: (path, (x, y, z) dimensions, spacing) from its README.

@@ -8,6 +8,10 @@ one-level case (:func:`from_volume`, an :class:`ArrayStore`).
 
 Conventions are those of :mod:`vomkit.volume`: arrays are indexed ``(z, y, x)``; the affine
 maps the column ``(i, j, k, 1)`` (x index first) to world millimetres ``(x, y, z, 1)``.
+
+A :class:`SlabSource` is what a writer of volumes takes: a grid with its affine, delivered
+front to back in runs of z slices, so that a sequential reader (a gzip stream) can feed it;
+:func:`slab_source` makes one from a store and an affine.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .bricks import level_value_range
 from .errors import VomkitError
 from .volume import Structure, Volume
 
@@ -33,6 +38,10 @@ class Store(Protocol):
         dtype: the voxel type, native byte order.
         chunks: ``(cz, cy, cx)``, the natural unit of reading (a Zarr chunk; for a memory
             map or an in-memory array, a fixed block): windows aligned to it read cheapest.
+        random_access: optional, True when absent: whether any window reads at the cost of
+            its chunks. False for a store that decompresses a stream from its start to reach
+            a window (a gzip file): passes over it read whole planes front to back, and
+            :func:`vomkit.io.pyramid.ensure_pyramid` copies it into the pyramid cache.
     """
 
     shape: tuple[int, int, int]
@@ -150,6 +159,13 @@ class LazyVolume:
     def has_labels(self) -> bool:
         return self.levels[0].labels is not None
 
+    @property
+    def value_range(self) -> tuple[float, float]:
+        """Level 0's finite (min, max), from the pass that computes its brick ranges
+        (:func:`vomkit.bricks.brick_ranges`): asked for first or after them, the data is
+        read once for both (and not at all when they are in the disk cache)."""
+        return level_value_range(self, 0)
+
 
 def from_volume(volume: Volume) -> LazyVolume:
     """``volume`` as the one-level case (its arrays are not copied)."""
@@ -163,6 +179,69 @@ def from_volume(volume: Volume) -> LazyVolume:
     )
 
 
+@runtime_checkable
+class SlabSource(Protocol):
+    """A grid delivered front to back: what :func:`vomkit.io.omezarr.write_ome_zarr` reads.
+
+    Attributes:
+        shape: ``(nz, ny, nx)``.
+        dtype: the voxel type, native byte order.
+        affine: the 4x4 voxel-to-world affine, as :attr:`Level.affine`.
+    """
+
+    shape: tuple[int, int, int]
+    dtype: np.dtype
+    affine: np.ndarray
+
+    def slabs(self, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
+        """``(z0, voxels)`` in runs of ``thickness`` z slices (the last may be thinner), in
+        order from ``z0 = 0``; each array ``(t, ny, nx)`` of ``dtype``."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class StoreSlabs:
+    """A :class:`SlabSource` over a :class:`Store` and its affine (see :func:`slab_source`)."""
+
+    store: Store
+    affine: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.store.shape)  # type: ignore[return-value]
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(self.store.dtype)
+
+    def slabs(self, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
+        return slabs(self.store, thickness)
+
+
+def slab_source(source: object) -> SlabSource:
+    """``source`` as a :class:`SlabSource`: one already, a :class:`LazyVolume` (level 0), a
+    :class:`Level`, a :class:`~vomkit.volume.Volume`, or anything with ``shape``, ``dtype``,
+    ``affine`` and a store's ``read(box)``.
+
+    Raises:
+        VomkitError: ``source`` is none of these.
+    """
+    if isinstance(source, LazyVolume):
+        source = source.levels[0]
+    if isinstance(source, Level):
+        return StoreSlabs(source.data, source.affine)
+    if isinstance(source, Volume):
+        return StoreSlabs(ArrayStore(source.data), source.affine)
+    if isinstance(source, SlabSource):
+        return source
+    if all(hasattr(source, a) for a in ("shape", "dtype", "affine", "read")):
+        return StoreSlabs(source, np.asarray(source.affine, dtype=np.float64))  # type: ignore[arg-type]
+    raise VomkitError(
+        f"{type(source).__name__} is not a volume source (expected shape, dtype, affine and "
+        "slabs(thickness) or read(box))"
+    )
+
+
 def slabs(store: Store, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
     """``(z0, voxels)`` of ``store`` in runs of ``thickness`` z slices, front to back."""
     nz, ny, nx = store.shape
@@ -171,4 +250,15 @@ def slabs(store: Store, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
         yield z0, store.read((slice(z0, z1), slice(0, ny), slice(0, nx)))
 
 
-__all__ = ["ArrayStore", "Box", "LazyVolume", "Level", "Store", "from_volume", "slabs"]
+__all__ = [
+    "ArrayStore",
+    "Box",
+    "LazyVolume",
+    "Level",
+    "SlabSource",
+    "Store",
+    "StoreSlabs",
+    "from_volume",
+    "slab_source",
+    "slabs",
+]

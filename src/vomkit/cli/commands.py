@@ -78,14 +78,20 @@ def cmd_info(args) -> int:
     import json
 
     from .. import data, io
+    from ..io.omezarr import describe_ome_zarr
     from ..io.summary import describe, format_text
 
     if args.scan and args.sample:
         raise ParameterError("give either a SCAN or --sample, not both")
+    zarr = None
     if args.scan:
         options = load_options(args)
         volume = io.load(args.scan, labels=args.labels, **options)
-        format_name, sample = io.reader_for(args.scan, **options).name, None
+        if is_ome_zarr(args.scan):
+            format_name, sample = io.OME_ZARR.name, None
+            zarr = describe_ome_zarr(args.scan, **options)
+        else:
+            format_name, sample = io.reader_for(args.scan, **options).name, None
     else:
         sample = data.get(args.sample or data.DEFAULT)
         volume = data.load(sample.name)
@@ -94,6 +100,10 @@ def cmd_info(args) -> int:
         format_name = "built-in scan"
     built_in = None if args.labels or sample is None else "built in"
     info = describe(volume, format_name=format_name, labels_source=args.labels or built_in)
+    if zarr is not None:
+        info.update(zarr)
+        if not args.labels and zarr["label_image"]:
+            info.get("labels", {})["source"] = f"label image {zarr['label_image']!r}"
     if sample is not None:
         info.update(sample=sample.name, attribution=sample.attribution, license=sample.license)
     if args.json:
@@ -105,12 +115,25 @@ def cmd_info(args) -> int:
     return 0
 
 
+def is_ome_zarr(scan: str) -> bool:
+    """Whether ``scan`` (a path or URL) is read as OME-Zarr."""
+    from ..io import OME_ZARR, omezarr, remote
+
+    if remote.is_url(scan):
+        return omezarr.is_zarr_url(scan)
+    return OME_ZARR.accepts(Path(scan))
+
+
 def cmd_convert(args) -> int:
     from .. import io
     from ..io.writers import output_format, write_volume
 
     out = Path(args.output)
-    output_format(out)
+    if output_format(out) == "ome-zarr":
+        return convert_ome_zarr(args, out)
+    given = [f"--{k}" for k in ("chunks", "ngff", "levels") if getattr(args, k) is not None]
+    if given:
+        raise ParameterError(f"{', '.join(given)}: only for an OME-Zarr output (.ome.zarr)")
     outputs = [out]
     if args.write_labels:
         if not args.labels:
@@ -131,6 +154,44 @@ def cmd_convert(args) -> int:
     if not args.quiet:
         x, y, z = volume.shape[::-1]
         print(f"wrote {', '.join(str(o) for o in outputs)} ({x}x{y}x{z} voxels)")
+    return 0
+
+
+def convert_ome_zarr(args, out: Path) -> int:
+    """``vomkit convert SCAN OUT.ome.zarr``: the pyramid with the labels inside it."""
+    from .. import io
+    from ..io.omezarr import open_ome_zarr, write_ome_zarr
+
+    if args.write_labels:
+        raise ParameterError(
+            "--write-labels: an OME-Zarr keeps its labels inside (labels/); give --labels FILE"
+        )
+    if not out.parent.is_dir():
+        raise ParameterError(f"output {str(out)!r}: the folder {out.parent} does not exist")
+    inputs = [Path(args.scan)] + ([Path(args.labels)] if args.labels else [])
+    if any(out.resolve() == i.resolve() for i in inputs if "://" not in str(i)):
+        raise ParameterError(f"output {str(out)!r} is an input; it is never overwritten")
+    options = load_options(args)
+    volume = io.load(args.scan, labels=args.labels, **options)
+    world = None
+    if is_ome_zarr(args.scan):  # keep the world statement of the NGFF space it came from
+        keys = ("image", "label", "channel", "time")
+        world = open_ome_zarr(args.scan, **{k: options[k] for k in keys if k in options}).world
+    chunks = 64 if args.chunks is None else args.chunks
+    version = args.ngff or "0.4"
+    write_ome_zarr(
+        out, volume, labels=volume.labels, structures=volume.structures, chunks=chunks,
+        levels=args.levels, version=version, progress=False if args.quiet else None,
+        world=world,
+    )  # fmt: skip
+    if not args.quiet:
+        from ..io.downsample import pyramid_shapes
+
+        x, y, z = volume.shape[::-1]
+        n = len(pyramid_shapes(volume.shape, args.levels))
+        labels = ", with its labels" if volume.labels is not None else ""
+        levels = f"{n} level{'s' if n > 1 else ''}"
+        print(f"wrote {out} ({x}x{y}x{z} voxels, {levels}, NGFF {version}{labels})")
     return 0
 
 

@@ -69,6 +69,11 @@ def triple(kind):
     return parse
 
 
+def image_choice(text: str) -> int | str:
+    """``--image``: an index when it is a number, else a name."""
+    return int(text) if text.isdigit() else text
+
+
 def add_input_options(p: argparse.ArgumentParser) -> None:
     """Options that tell ``io.load`` how to read the scan (passed on as reader options)."""
     g = p.add_argument_group("reading the scan")
@@ -83,6 +88,15 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
     g.add_argument("--downsample", type=int, metavar="N",
                    help="keep every N-th voxel along each axis (large scans)")  # fmt: skip
+    g.add_argument("--level", type=int, metavar="N",
+                   help="OME-Zarr: the pyramid level to read (default: the finest that fits "
+                   "the memory limit)")  # fmt: skip
+    g.add_argument("--label-image", metavar="NAME",
+                   help="OME-Zarr: the label image under labels/ (default the first)")  # fmt: skip
+    g.add_argument("--image", type=image_choice, metavar="NAME|N",
+                   help="OME-Zarr: the multiscale image (default the first)")  # fmt: skip
+    g.add_argument("--channel", type=int, metavar="N", help="OME-Zarr: the channel of a c axis")
+    g.add_argument("--time", type=int, metavar="N", help="OME-Zarr: the time point of a t axis")
 
 
 def add_sample_option(p: argparse.ArgumentParser) -> None:
@@ -199,11 +213,17 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print one JSON object")
     add_input_options(i)
     i.set_defaults(func=commands.cmd_info)
-    c = sub.add_parser("convert", help="write a scan (or its labels) as NIfTI or NRRD")
+    c = sub.add_parser("convert", help="write a scan (or its labels) as NIfTI, NRRD or OME-Zarr")
     c.add_argument("scan", help="volume file or folder")
-    c.add_argument("output", help="OUT.nii, OUT.nii.gz or OUT.nrrd")
+    c.add_argument("output", help="OUT.nii, OUT.nii.gz, OUT.nrrd or OUT.ome.zarr")
     c.add_argument("--labels", metavar="FILE", help="label map to pair with the scan")
     c.add_argument("--write-labels", metavar="OUT", help="also write the labels on its grid")
+    g = c.add_argument_group("OME-Zarr output (the pyramid, with the labels inside)")
+    g.add_argument("--chunks", type=int, metavar="N", help="chunks of N^3 voxels (64)")
+    g.add_argument("--ngff", choices=("0.4", "0.5"), help="NGFF version: 0.4 (Zarr v2, the "
+                   "default) or 0.5 (Zarr v3)")  # fmt: skip
+    g.add_argument("--levels", type=int, metavar="N",
+                   help="pyramid levels (default: down to 64 voxels on the longest axis)")  # fmt: skip
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     add_input_options(c)
     c.set_defaults(func=commands.cmd_convert)

@@ -15,8 +15,12 @@ from ..volume import parse_structures
 
 
 def load_options(args) -> dict:
-    keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset", "downsample")
-    return {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
+    keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset", "downsample",
+            "level", "image", "channel", "time")  # fmt: skip
+    options = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
+    if getattr(args, "label_image", None) is not None:
+        options["label"] = args.label_image  # the OME-Zarr reader's label image
+    return options
 
 
 def pair(text: str, what: str) -> tuple[float, float]:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from . import remote, tiff
+from . import omezarr, remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
 from .dicom import looks_like_dicom, read_dicom
@@ -73,7 +73,13 @@ class Reader:
 _RAW_OPTIONS = ("shape", "dtype", "endian", "spacing", "offset")
 RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False)
 
+OME_ZARR = Reader(
+    "OME-Zarr", omezarr.SUFFIXES, omezarr.read_ome_zarr, matches=omezarr.is_ome_zarr,
+    options=omezarr.OPTIONS,
+)  # fmt: skip
+
 READERS: list[Reader] = [
+    OME_ZARR,
     Reader("NIfTI", (".nii", ".nii.gz"), read_nifti),
     Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
     Reader("NRRD", (".nrrd", ".nhdr"), read_nrrd),
@@ -142,6 +148,14 @@ def load(
             to the file's format. NaN and infinite voxels are replaced with a
             :class:`~vomkit.errors.VomkitWarning` (the lowest/highest finite value).
     """
+    if remote.is_url(path) and omezarr.is_zarr_url(path):  # read in place, one level
+        options = {k: v for k, v in options.items() if v is not None}
+        _check_options(OME_ZARR, path, options)
+        if "downsample" in options:
+            options["downsample"] = check_downsample(path, options["downsample"])
+        with limit_memory(memory_limit):
+            volume = omezarr.read_ome_zarr(path, **options)
+        return volume if labels is None else load_labels(labels, volume)
     if remote.is_url(path):
         local = remote.fetch(path)
         with remote.named_as(path, local):
@@ -246,16 +260,20 @@ def reader_for(path: PathLike, **options: object) -> Reader:
         if not ({"shape", "dtype"} & set(given)) or p.is_dir() or not p.exists():
             raise
         reader = RAW
-    unknown = [k for k in given if k not in (*reader.options, *COMMON_OPTIONS)]
+    _check_options(reader, p, dict.fromkeys(given))
+    return reader
+
+
+def _check_options(reader: Reader, path: object, options: dict) -> None:
+    unknown = [k for k in sorted(options) if k not in (*reader.options, *COMMON_OPTIONS)]
     if unknown:
         takes = [f"{r.name}: {', '.join(r.options)}" for r in READERS if r.options]
         takes.append(f"all: {', '.join(COMMON_OPTIONS)}")
         raise LoadError(
-            p,
+            path,
             f"option {', '.join(unknown)} does not apply to {reader.name} files "
             f"(options by format: {'; '.join(takes)})",
         )
-    return reader
 
 
 def _reader_for(path: Path) -> Reader:

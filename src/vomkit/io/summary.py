@@ -56,21 +56,57 @@ def _number(v: float) -> float | int:
     return int(v) if float(v).is_integer() else float(v)
 
 
+def _size(nbytes: int) -> str:
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:,.1f} {unit}"
+    return f"{nbytes} bytes"
+
+
+def _levels_text(info: dict) -> list[str]:
+    """The lines of an OME-Zarr's NGFF version, levels and label images."""
+    if "levels" not in info:
+        return []
+    image = f", image {info['image']!r}" if info.get("image") else ""
+    lines = [f"ngff         {info['ngff_version']}{image}, {len(info['levels'])} levels"]
+    for n, lv in enumerate(info["levels"]):
+        x, y, z = lv["dimensions"]
+        sx, sy, sz = lv["spacing"]
+        cx, cy, cz = lv["chunks"]
+        lines.append(
+            f"  level {n:<3}  {x} x {y} x {z} voxels of {sx:g} x {sy:g} x {sz:g} mm, chunks "
+            f"{cx} x {cy} x {cz}, {_size(lv['bytes'])} {lv['dtype']}"
+        )
+    if info.get("label_images"):
+        others = ", ".join(info["label_images"])
+        lines.append(f"label image  {info['label_image']} (of {others})")
+    return lines
+
+
 def format_text(info: dict) -> str:
     """``describe``'s dict as aligned lines for people."""
     x, y, z = info["dimensions"]
     sx, sy, sz = info["spacing"]
     lo, hi = info["value_range"]
+    world = info.get("world")
+    ras = world is None or world.startswith("RAS")
     lines = [
         f"file         {info['source']}",
         f"format       {info['format']}",
         f"dimensions   {x} x {y} x {z} (x, y, z)",
         f"spacing      {sx:g} x {sy:g} x {sz:g} mm",
-        f"orientation  {info['orientation']} (voxel axes i, j, k towards)",
-        f"origin       {', '.join(f'{v:g}' for v in info['origin'])} mm (RAS)",
+    ]
+    if world is not None:
+        lines.append(f"world        {world}")
+    if ras:
+        lines.append(f"orientation  {info['orientation']} (voxel axes i, j, k towards)")
+    origin = ", ".join(f"{v:g}" for v in info["origin"])
+    lines += [
+        f"origin       {origin} mm ({'RAS' if ras else 'world'})",
         f"data type    {info['dtype']}",
         f"value range  {lo:g} .. {hi:g}",
     ]
+    lines += _levels_text(info)
     if info.get("modality"):
         lines.append(f"modality     {info['modality']}")
     if info.get("geometry_assumed"):

@@ -20,17 +20,21 @@ from ..volume import Structure
 
 NIFTI_SUFFIXES = (".nii", ".nii.gz")
 NRRD_SUFFIXES = (".nrrd",)
+OME_ZARR_SUFFIXES = (".ome.zarr", ".zarr")
 _RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 
 
 def output_format(path: Path) -> str:
-    """``"nifti"`` or ``"nrrd"`` from the file name; anything else is a ParameterError."""
+    """``"nifti"``, ``"nrrd"`` or ``"ome-zarr"`` from the file name; anything else is a
+    ParameterError. (:func:`vomkit.io.omezarr.write_ome_zarr` writes OME-Zarr.)"""
     name = path.name.lower()
     if name.endswith(NIFTI_SUFFIXES):
         return "nifti"
     if name.endswith(NRRD_SUFFIXES):
         return "nrrd"
-    raise ParameterError(f"output {str(path)!r} must end in .nii, .nii.gz or .nrrd")
+    if name.endswith(OME_ZARR_SUFFIXES):
+        return "ome-zarr"
+    raise ParameterError(f"output {str(path)!r} must end in .nii, .nii.gz, .nrrd or .ome.zarr")
 
 
 def write_volume(
@@ -42,6 +46,8 @@ def write_volume(
     """Write ``data_zyx`` with its RAS+ ``affine`` to ``path`` (.nii, .nii.gz or .nrrd)."""
     path = Path(path)
     kind = output_format(path)
+    if kind == "ome-zarr":
+        raise ParameterError(f"{path}: OME-Zarr is written by vomkit.io.omezarr.write_ome_zarr")
     data_xyz = np.asarray(data_zyx).T
     if kind == "nifti":
         write_atomic(path, lambda tmp: _write_nifti(tmp, path, data_xyz, affine))
