@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ngff", choices=("0.4", "0.5"), help="NGFF version: 0.4 (Zarr v2, the "
                    "default) or 0.5 (Zarr v3)")  # fmt: skip
     g.add_argument("--levels", type=int, metavar="N",
-                   help="pyramid levels (default: down to 64 voxels on the longest axis)")  # fmt: skip
+                   help="pyramid levels (default: to 64 voxels on the longest axis)")  # fmt: skip
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     add_input_options(c)
     c.set_defaults(func=commands.cmd_convert)
