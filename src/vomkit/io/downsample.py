@@ -63,10 +63,29 @@ def level_geometry(
     return scale * factor, np.asarray(translation, dtype=np.float64) + scale * (factor - 1) / 2
 
 
+def _pair_sums(a: np.ndarray, axis: int, dtype) -> np.ndarray:
+    """Sums of neighbouring pairs along ``axis`` (the last one alone for an odd length).
+    Slices added, not ``np.add.reduceat``: that measured 5x slower on 16-bit slabs."""
+    n = a.shape[axis]
+    even: list = [slice(None)] * a.ndim
+    odd: list = [slice(None)] * a.ndim
+    even[axis], odd[axis] = slice(0, n - 1, 2), slice(1, n, 2)  # n // 2 planes each
+    out = np.add(a[tuple(even)], a[tuple(odd)], dtype=dtype)
+    index = even
+    if n % 2:
+        index[axis] = slice(n - 1, n)
+        out = np.concatenate([out, a[tuple(index)].astype(dtype)], axis=axis)
+    return out
+
+
 def _block_sums(a: np.ndarray, dtype) -> np.ndarray:
     for axis in range(3):
-        a = np.add.reduceat(a, np.arange(0, a.shape[axis], 2), axis=axis, dtype=dtype)
+        a = _pair_sums(a, axis, dtype)
     return a
+
+
+# Planes of a slab reduced at a time: the float sums of 8 planes, not of the whole slab.
+_PLANES = 8
 
 
 def mean_2x2x2(block: np.ndarray) -> np.ndarray:
@@ -74,6 +93,16 @@ def mean_2x2x2(block: np.ndarray) -> np.ndarray:
     blocks at the far ends average what they have, and NaN voxels are left out of a mean
     (NaN only where a whole block is NaN)."""
     block = np.asarray(block)
+    if block.shape[0] <= _PLANES:
+        return _mean(block)
+    out = np.empty(half_shape(block.shape), dtype=block.dtype)
+    for z in range(0, block.shape[0], _PLANES):
+        part = _mean(block[z : z + _PLANES])
+        out[z // 2 : z // 2 + part.shape[0]] = part
+    return out
+
+
+def _mean(block: np.ndarray) -> np.ndarray:
     small = block.dtype.itemsize <= 2 and block.dtype.kind in "biu"
     acc = np.float32 if small else np.float64  # float32 sums of 8 16-bit values are exact
     if block.dtype.kind == "f":

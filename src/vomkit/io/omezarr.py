@@ -18,6 +18,7 @@ The path is a folder or an fsspec URL (``s3://``, ``https://``, ``memory://``, .
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import warnings
@@ -495,6 +496,7 @@ def read_ome_zarr(
     data = _read_all(lv.data, downsample)
     affine = downsample_affine(lv.affine, downsample) if downsample > 1 else lv.affine
     out = make_volume(Path(where), data, affine, geometry_assumed=volume.geometry_assumed)
+    out = dataclasses.replace(out, source=where)  # a URL as given (a Path folds its "//")
     if lv.labels is None:
         return out
     labels = _read_all(lv.labels, downsample)

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ParameterError, VomkitError, VomkitWarning
 from ..lazy import LazyVolume, SlabSource, slab_source
 from ..progress import progress_bar
-from ..volume import Structure
+from ..volume import Structure, Volume
 from . import ngff
 from .downsample import PyramidBuilder, level_geometry, pyramid_shapes
 
@@ -178,9 +178,9 @@ def write_ome_zarr(
         path: the folder to write (``.ome.zarr``); an OME-Zarr already there is replaced,
             anything else there is refused.
         source: a :class:`~vomkit.lazy.SlabSource`, a :class:`~vomkit.lazy.LazyVolume`
-            (level 0, with its labels and structures when ``labels`` is None), a
-            :class:`~vomkit.lazy.Level`, a :class:`~vomkit.volume.Volume`, or anything with
-            ``shape``, ``dtype``, ``affine`` and a store's ``read(box)``.
+            (level 0) or a :class:`~vomkit.volume.Volume` (both with their labels and
+            structures when ``labels`` is None), a :class:`~vomkit.lazy.Level`, or anything
+            with ``shape``, ``dtype``, ``affine`` and a store's ``read(box)``.
         labels: the label ids on the same grid: an array, a store, or a SlabSource (read in
             the data's slabs); written as the label image ``labels/<label_name>``.
         structures: names and colors of the ids (NGFF ``image-label`` properties, colors).
@@ -250,8 +250,10 @@ def write_pyramid(
     if first_level not in (0, 1):
         raise ParameterError(f"first_level must be 0 or 1, got {first_level!r}")
     chunks = _check_chunks(chunks)
-    if isinstance(source, LazyVolume) and labels is None and source.has_labels:
+    if labels is None and isinstance(source, LazyVolume) and source.has_labels:
         labels, structures = source.levels[0].labels, structures or source.structures
+    elif labels is None and isinstance(source, Volume) and source.labels is not None:
+        labels, structures = source.labels, structures or source.structures
     world = world or getattr(source, "world", RAS_WORLD)
     src: SlabSource = slab_source(source)
     shape = tuple(int(n) for n in src.shape)
@@ -299,6 +301,7 @@ def write_pyramid(
                 lab = None if read_labels is None else read_labels(z0, z0 + slab.shape[0])
                 builder.push(slab, lab)
                 bar.update(slab.shape[0])
+                del slab, lab  # before the next is read: one slab in memory, not two
             builder.finish()
         for sink in sinks.values():
             sink.close()
@@ -399,10 +402,12 @@ class _Sink:
         if self.labels is not None:
             parts = [p[1] for p in self.parts]
             labels = np.concatenate(parts) if len(parts) > 1 else parts[0]
-        z0 = self.start
-        self.data[z0 : z0 + count] = data[:count]
-        if self.labels is not None:
-            self.labels[z0 : z0 + count] = labels[:count]  # type: ignore[index]
+        z0, band = self.start, int(self.data.chunks[1])
+        for y0 in range(0, data.shape[1], band):  # a band of chunks at a time: Zarr's copies
+            y1 = y0 + band  # of what it encodes stay the size of a band, not of the slab
+            self.data[z0 : z0 + count, y0:y1] = data[:count, y0:y1]
+            if self.labels is not None:
+                self.labels[z0 : z0 + count, y0:y1] = labels[:count, y0:y1]  # type: ignore[index]
         self.start += count
         self.buffered -= count
         rest = data[count:].copy()
