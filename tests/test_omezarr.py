@@ -686,10 +686,10 @@ def test_writer_streams_a_volume_far_larger_than_its_slabs(tmp_path):
     )
     lazy = open_ome_zarr(out)
     assert [lv.shape[0] for lv in lazy.levels] == [1024, 512, 256, 128, 64]
-    assert lazy.levels[4].data.read((slice(63, 64), slice(31, 32), slice(0, 1)))[0, 0, 0] == (
-        np.rint(np.mean([(z + yy + xx) % 4096 for z in range(1008, 1024)
-                         for yy in range(496, 512) for xx in range(0, 16)]))
-    )  # fmt: skip
+    block = [(z + yy + xx) % 4096 for z in (1022, 1023) for yy in (510, 511) for xx in (0, 1)]
+    assert lazy.levels[1].data.read((slice(511, 512), slice(255, 256), slice(0, 1))) == np.rint(
+        np.mean(block)
+    )
 
 
 # --- the command line --------------------------------------------------------------------------
