@@ -79,12 +79,12 @@ OME_ZARR = Reader(
 )  # fmt: skip
 
 READERS: list[Reader] = [
-    OME_ZARR,
     Reader("NIfTI", (".nii", ".nii.gz"), read_nifti),
     Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
     Reader("NRRD", (".nrrd", ".nhdr"), read_nrrd),
     Reader("MetaImage", (".mha", ".mhd"), read_metaimage),
     Reader("TIFF", tiff.SUFFIXES, tiff.read_tiff, options=("spacing",), geometry=False),
+    OME_ZARR,  # a folder: before the other folder formats
     Reader(
         "TIFF folder",
         (),

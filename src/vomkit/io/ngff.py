@@ -1,6 +1,7 @@
 """The NGFF (OME-Zarr) metadata vomkit reads and writes: versions, axes, units, transforms.
 
-Pure functions on the JSON attributes (dicts), no Zarr I/O: :mod:`.omezarr` reads with them,
+Pure functions on the JSON attributes (dicts), no Zarr I/O (:func:`is_ome_zarr` reads a
+folder's metadata files only): :mod:`.omezarr` reads with them,
 :mod:`.omezarr_write` writes what they build. NGFF 0.4 keeps its metadata in a Zarr v2
 group's attributes (``multiscales``, each with its ``version``); 0.5 in a Zarr v3 group's
 attributes under ``ome`` (with one ``version``).
@@ -12,15 +13,18 @@ and nothing is flipped, since NGFF states no anatomical orientation.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import LoadError
 
 VERSIONS = ("0.4", "0.5")
+SUFFIXES = (".ome.zarr", ".zarr")
 ZARR_FORMAT = {"0.4": 2, "0.5": 3}
 NGFF_WORLD = (
     "NGFF physical space in mm: axes z, y, x are the volume's k, j, i with their scale and "
@@ -39,6 +43,32 @@ _PREFIXES = {
 UNITS_MM = {f"{p}meter": 10.0 ** (e + 3) for p, e in _PREFIXES.items()}
 UNITS_MM.update(angstrom=1e-7, inch=25.4, foot=304.8, yard=914.4, mile=1_609_344.0)
 UNITS_MM["parsec"] = 3.0856775814913673e19
+
+
+def _json(path: Path) -> dict | None:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            value = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def is_ome_zarr(path: Path, *, metadata_only: bool = False) -> bool:
+    """Whether the folder ``path`` is an OME-Zarr image: ``.zattrs`` with ``multiscales``
+    (or a bioformats2raw layout), or ``zarr.json`` with ``ome``, whatever its suffix; or,
+    unless ``metadata_only``, a folder named ``*.zarr`` (so that a broken one is read, and
+    its problem told, as OME-Zarr)."""
+    path = Path(path)
+    if not path.is_dir():
+        return False
+    attrs = _json(path / ".zattrs")
+    if attrs is not None and ("multiscales" in attrs or "bioformats2raw.layout" in attrs):
+        return True
+    meta = _json(path / "zarr.json")
+    if meta is not None and isinstance(meta.get("attributes", {}).get("ome"), dict):
+        return True
+    return not metadata_only and path.name.lower().endswith(SUFFIXES)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,6 @@ The path is a folder or an fsspec URL (``s3://``, ``https://``, ``memory://``, .
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import warnings
 from dataclasses import dataclass
@@ -33,39 +32,14 @@ from ..lazy import LazyVolume, Level
 from ..volume import Volume
 from . import _memory, ngff, remote
 from ._common import check_voxel_type, downsample_affine, make_volume, one_line
+from .ngff import is_ome_zarr
 from .omezarr_write import INSTALL_HINT, write_ome_zarr
 from .zarr_store import DEFAULT_CACHE_BYTES, ZarrStore
 
 __all__ = ["describe_ome_zarr", "is_ome_zarr", "open_ome_zarr", "read_ome_zarr", "write_ome_zarr"]
 
-SUFFIXES = (".ome.zarr", ".zarr")
+SUFFIXES = ngff.SUFFIXES
 OPTIONS = ("level", "label", "image", "channel", "time")
-
-
-def _json(path: Path) -> dict | None:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            value = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    return value if isinstance(value, dict) else None
-
-
-def is_ome_zarr(path: Path, *, metadata_only: bool = False) -> bool:
-    """Whether the folder ``path`` is an OME-Zarr image: ``.zattrs`` with ``multiscales``
-    (or a bioformats2raw layout), or ``zarr.json`` with ``ome``, whatever its suffix; or,
-    unless ``metadata_only``, a folder named ``*.zarr`` (so that a broken one is read, and
-    its problem told, as OME-Zarr)."""
-    path = Path(path)
-    if not path.is_dir():
-        return False
-    attrs = _json(path / ".zattrs")
-    if attrs is not None and ("multiscales" in attrs or "bioformats2raw.layout" in attrs):
-        return True
-    meta = _json(path / "zarr.json")
-    if meta is not None and isinstance(meta.get("attributes", {}).get("ome"), dict):
-        return True
-    return not metadata_only and path.name.lower().endswith(SUFFIXES)
 
 
 def is_zarr_url(url: str) -> bool:

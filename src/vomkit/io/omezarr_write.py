@@ -149,11 +149,9 @@ def _replace_dir(tmp: Path, path: Path) -> None:
 
 
 def _check_target(path: Path) -> None:
-    from .omezarr import is_ome_zarr
-
     if not path.parent.is_dir():
         raise VomkitError(f"{path}: the folder {path.parent} does not exist")
-    if path.exists() and not (path.is_dir() and is_ome_zarr(path, metadata_only=True)):
+    if path.exists() and not (path.is_dir() and ngff.is_ome_zarr(path, metadata_only=True)):
         raise VomkitError(f"{path}: exists and is not an OME-Zarr; it is not replaced")
 
 
