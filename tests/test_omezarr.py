@@ -350,6 +350,20 @@ def test_label_levels_must_match_the_image_grids(tmp_path):
     one_line_error(e, "labels/labels", "level 0", "does not match the image's grid")
 
 
+def test_a_bioformats2raw_layout_reads_its_series(tmp_path):
+    root = tmp_path / "plate.zarr"
+    zarr.open_group(str(root), mode="w", zarr_format=2).attrs.update({"bioformats2raw.layout": 3})
+    first, second = scan(seed=1), scan(seed=2)
+    write_ome_zarr(root / "0", Volume(first.data, first.affine), levels=1)
+    write_ome_zarr(root / "1", Volume(second.data, second.affine), levels=1)
+    assert io.reader_for(root).name == "OME-Zarr"
+    assert_array_equal(io.load(root).data, first.data)
+    assert_array_equal(io.load(root, image="1").data, second.data)
+    with pytest.raises(LoadError) as e:
+        io.load(root, image="7")
+    one_line_error(e, "no Zarr group '7' in it")
+
+
 # --- bad input: one line each ------------------------------------------------------------------
 
 

@@ -47,18 +47,17 @@ def is_zarr_url(url: str) -> bool:
     return url.rstrip("/").lower().endswith(SUFFIXES)
 
 
-def _zarr():
+def _zarr(where: str):
     try:
         import zarr
     except ImportError:
-        raise LoadError(
-            "OME-Zarr", f"reading OME-Zarr needs zarr-python 3: {INSTALL_HINT}"
-        ) from None
+        raise LoadError(where, f"reading OME-Zarr needs zarr-python 3: {INSTALL_HINT}") from None
     return zarr
 
 
 def _store(where: str, path: str | os.PathLike[str]):
     """``(zarr store, local folder or None)`` for a path or URL."""
+    _zarr(where)
     from zarr.storage import FsspecStore, LocalStore
 
     if remote.is_url(path):
@@ -80,13 +79,9 @@ def _store(where: str, path: str | os.PathLike[str]):
 
 
 def _open_group(where: str, store, path: str | None = None):
-    zarr = _zarr()
+    zarr = _zarr(where)
     try:
-        return (
-            zarr.open_group(store, mode="r", path=path)
-            if path
-            else zarr.open_group(store, mode="r")
-        )
+        return zarr.open_group(store, mode="r", path=path)
     except FileNotFoundError:
         what = f"no Zarr group {path!r} in it" if path else "no Zarr group there (not an OME-Zarr)"
         raise LoadError(where, what) from None
