@@ -338,6 +338,19 @@ def test_label_option_picks_a_label_image(tmp_path):
     one_line_error(e, "no label image 'bones'", "labels, organs")
 
 
+def test_a_label_image_read_on_its_own_brings_its_names(tmp_path):
+    vol = scan()
+    out = tmp_path / "scan.ome.zarr"
+    write_ome_zarr(out, vol, levels=2)
+    own = io.load(out / "labels" / "labels")
+    assert_array_equal(own.data, vol.labels)
+    assert_array_equal(own.labels, vol.labels)
+    assert [s.name for s in own.structures] == ["liver", "kidney"]
+    paired = io.load(out, labels=out / "labels" / "labels")
+    assert [s.name for s in paired.structures] == ["liver", "kidney"]
+    assert_array_equal(paired.labels, vol.labels)
+
+
 def test_label_levels_must_match_the_image_grids(tmp_path):
     vol = scan()
     out = tmp_path / "mismatch.ome.zarr"

@@ -301,6 +301,14 @@ def _open(
         where = f"{where}/{series}"
     img = _open_image(where, root, attrs, image=image, channel=channel, time=time)
     label_name, lab, structures, label_names = _labels(where, root, img, label, time=time)
+    _, own_body = ngff.ngff_version(where, attrs)
+    is_label_image = lab is None and isinstance(own_body.get("image-label"), dict)
+    if is_label_image:  # a label image opened itself: its ids are its labels too
+        if np.dtype(img.arrays[0].dtype).kind not in "biu":
+            raise LoadError(
+                where, f"label image of type {img.arrays[0].dtype}: ids must be integers"
+            )
+        structures = tuple(ngff.parse_image_label(where, own_body))
     own = attrs.get(ngff.VOMKIT_KEY) if isinstance(attrs.get(ngff.VOMKIT_KEY), dict) else {}
     world = own.get("world") if isinstance(own.get("world"), str) else ngff.NGFF_WORLD
     restore = None
@@ -319,7 +327,7 @@ def _open(
             affine = restore @ np.linalg.solve(first, affine)
         data = ZarrStore(array, img.spatial, img.fixed, cache_bytes=cache_bytes,
                          source=f"{where}/{img.multiscale.paths[n]}")  # fmt: skip
-        labels = None
+        labels = data if is_label_image else None
         if lab is not None:
             at = f"{where}/labels/{label_name}/{lab.multiscale.paths[n]}"
             labels = ZarrStore(
