@@ -3,7 +3,7 @@
 A level of ``n`` voxels along an axis has ``n - 1`` cells between voxel centres; a *brick* of
 ``brick`` cells covers voxels ``[b * brick, (b + 1) * brick]`` **inclusive** (the first plane
 of the next brick too: what the trilinear samples of the brick's cells touch), so an axis has
-``max(1, ceil((n - 1) / brick))`` bricks, as :func:`vomkit.raycast.skipping.block_grid_shape`
+``max(1, ceil((n - 1) / brick))`` bricks, as :func:`vomkit.raycaster.skipping.block_grid_shape`
 counts its blocks. :func:`brick_ranges` gives the min and max of each brick (float64), whether
 a float level holds only whole numbers, the count of its NaN and infinite voxels and its
 finite min and max, in one streaming pass over tiles of the level (never the whole grid).
