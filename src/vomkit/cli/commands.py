@@ -78,14 +78,20 @@ def cmd_info(args) -> int:
     import json
 
     from .. import data, io
+    from ..io.omezarr import describe_ome_zarr
     from ..io.summary import describe, format_text
 
     if args.scan and args.sample:
         raise ParameterError("give either a SCAN or --sample, not both")
+    zarr = None
     if args.scan:
         options = load_options(args)
         volume = io.load(args.scan, labels=args.labels, **options)
-        format_name, sample = io.reader_for(args.scan, **options).name, None
+        if is_ome_zarr(args.scan):
+            format_name, sample = io.OME_ZARR.name, None
+            zarr = describe_ome_zarr(args.scan, **options)
+        else:
+            format_name, sample = io.reader_for(args.scan, **options).name, None
     else:
         sample = data.get(args.sample or data.DEFAULT)
         volume = data.load(sample.name)
@@ -94,6 +100,10 @@ def cmd_info(args) -> int:
         format_name = "built-in scan"
     built_in = None if args.labels or sample is None else "built in"
     info = describe(volume, format_name=format_name, labels_source=args.labels or built_in)
+    if zarr is not None:
+        info.update(zarr)
+        if not args.labels and zarr["label_image"]:
+            info.get("labels", {})["source"] = f"label image {zarr['label_image']!r}"
     if sample is not None:
         info.update(sample=sample.name, attribution=sample.attribution, license=sample.license)
     if args.json:
@@ -105,14 +115,25 @@ def cmd_info(args) -> int:
     return 0
 
 
+def is_ome_zarr(scan: str) -> bool:
+    """Whether ``scan`` (a path or URL) is read as OME-Zarr."""
+    from ..io import OME_ZARR, omezarr, remote
+
+    if remote.is_url(scan):
+        return omezarr.is_zarr_url(scan)
+    return OME_ZARR.accepts(Path(scan))
+
+
 def cmd_convert(args) -> int:
     from .. import io
     from ..io.writers import output_format, write_volume
 
     out = Path(args.output)
-    if out.name.lower().endswith(OME_ZARR_SUFFIXES):
-        return _convert_ome_zarr(args, out)
-    output_format(out)
+    if output_format(out) == "ome-zarr":
+        return convert_ome_zarr(args, out)
+    given = [f"--{k}" for k in ("chunks", "ngff", "levels") if getattr(args, k) is not None]
+    if given:
+        raise ParameterError(f"{', '.join(given)}: only for an OME-Zarr output (.ome.zarr)")
     outputs = [out]
     if args.write_labels:
         if not args.labels:
@@ -136,23 +157,33 @@ def cmd_convert(args) -> int:
     return 0
 
 
-OME_ZARR_SUFFIXES = (".ome.zarr", ".zarr")
-
-
-def _convert_ome_zarr(args, out: Path) -> int:
-    """``convert SCAN OUT.ome.zarr``: streamed from the scan's windows or slabs, never whole."""
+def convert_ome_zarr(args, out: Path) -> int:
+    """``vomkit convert SCAN OUT.ome.zarr``: the pyramid with the labels inside it, streamed
+    from the scan's windows or slabs (a scan larger than memory is never held whole)."""
     from .. import io
+    from ..io.downsample import pyramid_shapes
 
     if args.write_labels:
-        raise ParameterError("--write-labels does not apply to OME-Zarr: --labels go inside it")
-    if out.exists():
-        raise ParameterError(f"output {str(out)!r} exists; it is never overwritten")
+        raise ParameterError(
+            "--write-labels: an OME-Zarr keeps its labels inside (labels/); give --labels FILE"
+        )
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise ParameterError(f"output {str(out)!r}: the folder {out.parent} does not exist")
-    shape = io.write_converted(args.scan, out, labels=args.labels, **load_options(args))
+    inputs = [Path(args.scan)] + ([Path(args.labels)] if args.labels else [])
+    if any(out.resolve() == i.resolve() for i in inputs if "://" not in str(i)):
+        raise ParameterError(f"output {str(out)!r} is an input; it is never overwritten")
+    chunks = 64 if args.chunks is None else args.chunks
+    version = args.ngff or "0.4"
+    shape, labelled = io.write_converted(
+        args.scan, out, labels=args.labels, chunks=chunks, levels=args.levels,
+        version=version, progress=False if args.quiet else None, **load_options(args),
+    )  # fmt: skip
     if not args.quiet:
         x, y, z = shape[::-1]
-        print(f"wrote {out} ({x}x{y}x{z} voxels)")
+        n = len(pyramid_shapes(shape, args.levels))
+        labels = ", with its labels" if labelled else ""
+        levels = f"{n} level{'s' if n > 1 else ''}"
+        print(f"wrote {out} ({x}x{y}x{z} voxels, {levels}, NGFF {version}{labels})")
     return 0
 
 
