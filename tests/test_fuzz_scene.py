@@ -119,6 +119,7 @@ OUT_OF_RANGE = {
     ("raycast_params", "id_search"): 99,
     ("raycast_params", "jitter"): 2,
     ("raycast_params", "skip_empty"): -1,
+    ("raycast_params", "level"): -1,
     ("lighting", "enabled"): 3,
     ("lighting", "ambient"): 2.5,
     ("lighting", "diffuse"): -1,

@@ -400,7 +400,7 @@ def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
                 raycast(v, tf, cam, (9, 7), lighting=LightingParams(enabled=shaded))
             raycast(v, tf, cam, (9, 7), normals=True)
         raycast(vol, tf, cam, (9, 7), raycast_params=RaycastParams(skip_empty=False))
-    kernel = numba_backend._raycast_kernel
+    kernel = numba_backend._brick_kernel
     data, lighting = (_signature_index(kernel, n) for n in ("data", "lighting"))
     assert {str(s[data].dtype) for s in kernel.signatures} == {"int16"}
     assert sum(str(s[lighting]) != "none" for s in kernel.signatures) == 1

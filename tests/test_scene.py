@@ -55,6 +55,7 @@ def full_scene() -> Scene:
             id_search=1.0,
             jitter=False,
             skip_empty=False,
+            level=2,
         ),
         lighting=LightingParams(
             enabled=False,

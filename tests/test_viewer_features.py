@@ -116,8 +116,10 @@ def test_view_starts_from_the_scene_render_renders():
             "--no-lighting",
         }
     )
-    assert {o for o in left if not o.startswith(("--series", "--allow-gaps", "--spacing",
-            "--shape", "--dtype", "--endian", "--offset", "--downsample"))} == set()  # fmt: skip
+    reader = ("--series", "--allow-gaps", "--spacing", "--shape", "--dtype", "--endian",
+              "--offset", "--downsample", "--level", "--label-image", "--image", "--channel",
+              "--time", "--workers", "--scheduler")  # fmt: skip
+    assert {o for o in left if not o.startswith(reader)} == set()
     volume, path, labels = load_volume(render_args, base_scene(render_args))
     expected = scene_from_args(render_args, volume, path, labels)
     _, scene = view_scene(view_args)

@@ -262,6 +262,11 @@ def remember(volume, level: int, ranges: BrickRanges) -> None:
         cached_arrays(name, digest, lambda: _to_arrays(ranges), _valid(store.shape, ranges.brick))
 
 
+def remember_ranges(volume, level: int, ranges: BrickRanges) -> None:
+    """Keep ``ranges`` (computed elsewhere: on a worker) in ``volume``'s memo only."""
+    volume._memo[("bricks", level, ranges.brick)] = ranges
+
+
 def _known(memo: dict) -> list[tuple[int, int]]:
     """(level, brick) of the brick ranges in a volume's memo."""
     return [(k[1], k[2]) for k in list(memo) if isinstance(k, tuple) and k[:1] == ("bricks",)]
@@ -326,5 +331,6 @@ __all__ = [
     "coarsen",
     "level_value_range",
     "remember",
+    "remember_ranges",
     "scan_ranges",
 ]

@@ -137,6 +137,11 @@ def crop_voxels(volume: Volume, crop: Sequence[float] | None) -> tuple[int, ...]
     nz, ny, nx = volume.shape
     if crop is None:
         return (0, nx, 0, ny, 0, nz)
+    a = np.asarray(volume.affine, dtype=np.float64)
+    m = a[:3, :3]
+    if np.count_nonzero(m) == 3 and (m != 0).sum(axis=0).max() == 1:
+        # Axes along the world's (any spacing, flips, permutation): exact, whatever the size.
+        return _axis_aligned_voxels(a, (nx, ny, nz), crop)
     mask = crop_mask(volume, crop)
     assert mask is not None
     out: list[int] = []
@@ -144,6 +149,20 @@ def crop_voxels(volume: Volume, crop: Sequence[float] | None) -> tuple[int, ...]
         others = tuple(a for a in range(3) if a != axis)
         hit = np.flatnonzero(mask.any(axis=others))
         out += [int(hit[0]), int(hit[-1]) + 1] if hit.size else [0, 0]
+    return tuple(out)
+
+
+def _axis_aligned_voxels(affine: np.ndarray, sizes, crop) -> tuple[int, ...]:
+    """:func:`crop_voxels` of a grid whose voxel axes map each onto one world axis."""
+    lo, hi = crop_arrays(crop)
+    out: list[int] = []
+    for v in range(3):  # voxel axis i, j, k
+        w = int(np.flatnonzero(affine[:3, v])[0])  # the world axis it runs along
+        scale, offset = affine[w, v], affine[w, 3]
+        a, b = (lo[w] - offset) / scale, (hi[w] - offset) / scale
+        first = max(int(np.ceil(min(a, b) - 1e-9)), 0)
+        last = min(int(np.floor(max(a, b) + 1e-9)), sizes[v] - 1)
+        out += [first, last + 1] if last >= first else [0, 0]
     return tuple(out)
 
 

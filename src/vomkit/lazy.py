@@ -111,6 +111,24 @@ class Level:
     def nbytes(self) -> int:
         return int(np.prod(self.shape)) * np.dtype(self.data.dtype).itemsize
 
+    @property
+    def nbytes_labels(self) -> int:
+        if self.labels is None:
+            return 0
+        return int(np.prod(self.shape)) * np.dtype(self.labels.dtype).itemsize
+
+    def bounds_world(self) -> np.ndarray:
+        """The 8 corners (8, 3) in world mm of the box spanned by the voxel centres."""
+        return _corners(self.shape, self.affine)
+
+
+def _corners(shape, affine) -> np.ndarray:
+    nz, ny, nx = shape
+    corners = np.array(
+        [[i, j, k, 1.0] for i in (0, nx - 1) for j in (0, ny - 1) for k in (0, nz - 1)]
+    )
+    return (affine @ corners.T).T[:, :3]
+
 
 @dataclass(frozen=True, eq=False)
 class LazyVolume:
@@ -166,11 +184,67 @@ class LazyVolume:
         return self.levels[0].labels is not None
 
     @property
+    def spacing(self) -> tuple[float, float, float]:
+        """Level 0's voxel size in mm along i, j, k."""
+        return self.levels[0].spacing
+
+    def bounds_world(self) -> np.ndarray:
+        """Level 0's box of voxel centres (8, 3), world mm: the box every level frames and
+        normalizes depth by, so that a picture does not move from one level to another."""
+        return self.levels[0].bounds_world()
+
+    def structure(self, sid: int) -> Structure | None:
+        for s in self.structures:
+            if s.id == sid:
+                return s
+        return None
+
+    def label_ids(self) -> list[int]:
+        """Label ids present (0 excluded), from the finest level whose labels fit 256 MiB
+        (read once): a structure smaller than a voxel of that level may be missed."""
+        found = self._memo.get("label-ids")
+        if found is None:
+            found = []
+            for lvl in self.levels:
+                if lvl.labels is not None and lvl.nbytes_labels <= 256 << 20:
+                    everything = tuple(slice(0, n) for n in lvl.shape)
+                    ids = np.unique(lvl.labels.read(everything))  # type: ignore[arg-type]
+                    found = [int(v) for v in ids if v != 0]
+                    break
+            self._memo["label-ids"] = found
+        return list(found)
+
+    @property
     def value_range(self) -> tuple[float, float]:
         """Level 0's finite (min, max), from the pass that computes its brick ranges
         (:func:`vomkit.bricks.brick_ranges`): asked for first or after them, the data is
         read once for both (and not at all when they are in the disk cache)."""
         return level_value_range(self, 0)
+
+
+def level_volume(volume: LazyVolume, level: int) -> Volume:
+    """``volume``'s ``level`` read whole into memory, as a :class:`~vomkit.volume.Volume`."""
+    lvl = volume.levels[level]
+    everything = tuple(slice(0, n) for n in lvl.shape)
+    labels = None if lvl.labels is None else lvl.labels.read(everything)  # type: ignore[arg-type]
+    return Volume(
+        data=lvl.data.read(everything),  # type: ignore[arg-type]
+        affine=lvl.affine,
+        labels=labels,
+        structures=volume.structures,
+        source=volume.source if level == 0 else f"{volume.source} (level {level})",
+        geometry_assumed=volume.geometry_assumed,
+    )
+
+
+def finest_fitting(volume: LazyVolume, budget: int) -> int:
+    """The finest level whose voxels (and labels) fit ``budget`` bytes (the coarsest when
+    none does)."""
+    for n, lvl in enumerate(volume.levels):
+        labels = 0 if lvl.labels is None else np.dtype(lvl.labels.dtype).itemsize
+        if int(np.prod(lvl.shape)) * (np.dtype(lvl.data.dtype).itemsize + labels) <= budget:
+            return n
+    return len(volume.levels) - 1
 
 
 def from_volume(volume: Volume) -> LazyVolume:
@@ -452,7 +526,9 @@ __all__ = [
     "StridedStore",
     "finite_range",
     "from_array",
+    "finest_fitting",
     "from_volume",
+    "level_volume",
     "slab_source",
     "slabs",
 ]

@@ -144,6 +144,11 @@ class RaycastParams(_Serializable):
             surfaces for a fine, deterministic noise (the same image on every run).
         skip_empty: step over blocks of voxels the transfer function makes fully transparent
             (empty-space skipping); the image is the same either way, only faster.
+        level: the level of a pyramid to cast (a volume read by windows,
+            :class:`vomkit.lazy.LazyVolume`): ``"auto"`` (the default), the coarsest level
+            whose voxel projects to at most about one pixel at the focal plane, or a level
+            number (0 the finest; a number beyond the coarsest is an error at render time).
+            A volume in memory has one level.
     """
 
     sample_distance: float = 0.5
@@ -152,6 +157,7 @@ class RaycastParams(_Serializable):
     id_search: float = 2.0
     jitter: bool = True
     skip_empty: bool = True
+    level: str | int = "auto"
 
     def __post_init__(self) -> None:
         _number(self, "sample_distance", 0.0, 4.0, lo_open=True)
@@ -160,6 +166,14 @@ class RaycastParams(_Serializable):
         _number(self, "id_search", 0.0, 8.0)
         _flag(self, "jitter")
         _flag(self, "skip_empty")
+        level = self.level
+        if isinstance(level, float) and level.is_integer():
+            level = int(level)
+        if level != "auto" and (
+            isinstance(level, bool) or not isinstance(level, int | np.integer) or level < 0
+        ):
+            raise ParameterError(f"level must be auto or a level number >= 0, got {self.level!r}")
+        object.__setattr__(self, "level", level if level == "auto" else int(level))
         if self.termination < self.opacity_threshold:
             object.__setattr__(self, "termination", self.opacity_threshold)
 

@@ -25,6 +25,8 @@ from .effects import selection_mask
 from .effects.inputs import EffectsInput
 from .errors import ParameterError
 from .inline import mimebundle
+from .lazy import LazyVolume, finest_fitting, level_volume
+from .memory import memory_budget
 from .occlusion import occlusion_term, operator_sizes, reads, term_darkening
 from .occlusion.inputs import check_reads
 from .occlusion.memo import memoized_term
@@ -266,25 +268,62 @@ def reapply_effects(
     )
 
 
+#: The share of the memory budget the in-memory level of a volume read by windows may take,
+#: for the operators that read the volume (``vom-volume``'s tables).
+SOURCE_SHARE = 0.25
+
+
+def tf_data(volume: Volume | LazyVolume) -> np.ndarray:
+    """The voxels a transfer function named ``auto`` looks at: the volume's own, or a volume
+    read by windows' coarsest level (read once)."""
+    if isinstance(volume, Volume):
+        return volume.data
+    found = volume._memo.get("tf-data")
+    if found is None:
+        found = volume._memo["tf-data"] = level_volume(volume, len(volume.levels) - 1).data
+    return found
+
+
+def volume_source(volume: Volume | LazyVolume, tf, crop) -> VolumeSource:
+    """What the object-space operators read: the volume in memory, or for a volume read by
+    windows its finest level that fits :data:`SOURCE_SHARE` of the memory budget, read when an
+    operator first asks."""
+    if isinstance(volume, Volume):
+        return VolumeSource(volume, tf, crop=crop)
+    budget = memory_budget(volume.memory_limit) or (2 << 30)
+
+    def load() -> Volume:
+        return level_volume(volume, finest_fitting(volume, int(SOURCE_SHARE * budget)))
+
+    return VolumeSource(None, tf, crop=crop, loader=load, identity=volume)
+
+
 def cast_scene(
-    volume: Volume, scene: Scene, *, backend: str = "cpu", normals: bool | None = None
+    volume: Volume | LazyVolume,
+    scene: Scene,
+    *,
+    backend: str = "cpu",
+    normals: bool | None = None,
 ) -> tuple[RayBuffers, VolumeSource]:
     """Step 1 for ``scene``: the buffers, and the volume source the effects may read (both
-    empty outside ``scene.crop``).
+    empty outside ``scene.crop``). ``volume``: in memory, or read by windows
+    (:class:`~vomkit.lazy.LazyVolume`: the level ``scene.raycast_params.level`` says).
 
     ``normals`` (default: whether the scene's occlusion operator reads them) also casts the
     normal buffer.
     """
-    tf = scene.resolve_tf(volume.data)
+    tf = scene.resolve_tf(tf_data(volume))
     buffers = backends.raycast(
         volume, tf, scene.camera, scene.size, raycast_params=scene.raycast_params,
         lighting=scene.lighting, backend=backend,
         normals=needs_normals(scene.vicinity) if normals is None else normals, crop=scene.crop,
     )  # fmt: skip
-    return buffers, VolumeSource(volume, tf, crop=scene.crop)
+    return buffers, volume_source(volume, tf, scene.crop)
 
 
-def render(volume: Volume, scene: Scene | None = None, *, backend: str = "cpu", **changes):
+def render(
+    volume: Volume | LazyVolume, scene: Scene | None = None, *, backend: str = "cpu", **changes
+):
     """Render ``volume`` as ``scene`` describes it: one :class:`Frame`.
 
     Parameters

@@ -185,7 +185,8 @@ def parse_structures(volume: Volume, text: str, what: str, *, missing: str) -> t
     labels; a :class:`ParameterError` names ``what`` (``missing``: how to give labels)."""
     from .errors import ParameterError
 
-    if volume.labels is None:
+    has_labels = getattr(volume, "has_labels", None)
+    if (volume.labels is None) if has_labels is None else not has_labels:
         raise ParameterError(f"{what} needs a label volume: {missing}")
     present = volume.label_ids()
     names = {s.name.lower(): s.id for s in volume.structures}

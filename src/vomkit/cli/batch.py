@@ -16,11 +16,14 @@ from ..errors import ParameterError
 from .scene_args import load_options, scan_paths, scene_from_args
 
 
-def add_cluster_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("where it runs (needs vomkit[batch])")
+def add_cluster_options(p: argparse.ArgumentParser, title: str | None = None) -> None:
+    """``--workers`` and ``--scheduler``; with ``title`` (``render``, ``figure``) they are
+    optional, and without either the scan is cast in this process."""
+    g = p.add_argument_group(title or "where it runs (needs vomkit[batch])")
+    default = "" if title else "default: one per CPU; "
     g.add_argument("--workers", type=int, metavar="N",
-                   help="start a local cluster of N worker processes (default: one per CPU; "
-                   "0: in this process, without Dask)")  # fmt: skip
+                   help=f"start a local cluster of N worker processes ({default}0: in this "
+                   "process, without Dask)")  # fmt: skip
     g.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="a running Dask scheduler (default: $DASK_SCHEDULER_ADDRESS)")  # fmt: skip
 

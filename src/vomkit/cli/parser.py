@@ -68,6 +68,15 @@ def triple(kind):
     return parse
 
 
+def level_choice(text: str) -> int | str:
+    """``--level``: ``auto`` or a level number >= 0."""
+    if text == "auto":
+        return text
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"expected auto or a level number >= 0, got {text!r}")
+    return int(text)
+
+
 def image_choice(text: str) -> int | str:
     """``--image``: an index when it is a number, else a name."""
     return int(text) if text.isdigit() else text
@@ -87,9 +96,11 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
     g.add_argument("--downsample", type=int, metavar="N",
                    help="keep every N-th voxel along each axis (large scans)")  # fmt: skip
-    g.add_argument("--level", type=int, metavar="N",
-                   help="OME-Zarr: the pyramid level to read (default: the finest that fits "
-                   "the memory limit)")  # fmt: skip
+    g.add_argument("--level", type=level_choice, metavar="auto|N",
+                   help="the pyramid level: to render, auto (default: the coarsest whose "
+                   "voxel projects to about one pixel) or N (0 the finest); info and convert "
+                   "read level N of an OME-Zarr (default: the finest that fits the memory "
+                   "limit)")  # fmt: skip
     g.add_argument("--label-image", metavar="NAME",
                    help="OME-Zarr: the label image under labels/ (default the first)")  # fmt: skip
     g.add_argument("--image", type=image_choice, metavar="NAME|N",
@@ -188,11 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_scene_options(r)
     r.add_argument("-o", "--output", default="vomkit.png", help="PNG to write")
     r.add_argument("--buffers", metavar="OUT.npz", help="also save color, depth, ids, image")
+    batch.add_cluster_options(r, "cast the scan's bricks on Dask workers (vomkit[batch])")
     r.set_defaults(func=commands.cmd_render)
     f = sub.add_parser("figure", help="the paper's Figure 1 triptych as one PNG")
     add_scene_options(f)
     f.add_argument("-o", "--output", default="vomkit-figure.png", help="PNG to write")
     f.add_argument("--caption", help="a line of text under the panels (e.g. attribution)")
+    batch.add_cluster_options(f, "cast the scan's bricks on Dask workers (vomkit[batch])")
     f.set_defaults(func=commands.cmd_figure)
     cmp = sub.add_parser("compare", help="score the occlusion operators against ground truth")
     add_scene_options(cmp)

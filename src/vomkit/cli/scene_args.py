@@ -18,6 +18,8 @@ def load_options(args) -> dict:
     keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset", "downsample",
             "level", "image", "channel", "time")  # fmt: skip
     options = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
+    if options.get("level") == "auto":  # read in memory: the reader's own default
+        del options["level"]
     if getattr(args, "label_image", None) is not None:
         options["label"] = args.label_image  # the OME-Zarr reader's label image
     return options
@@ -74,14 +76,17 @@ def load_volume(args, scene):
     name = data.sample_name(path)
     if name is not None:
         volume = data.load(name)
-    else:
-        from .. import io  # the readers, imported only when a file is read
+        if labels:
+            from .. import io
 
-        volume = io.load(path, **load_options(args))
-    if labels:
-        from .. import io
+            volume = io.load_labels(labels, volume)
+        return volume, path, labels
+    from .. import io  # the readers, imported only when a file is read
 
-        volume = io.load_labels(labels, volume)
+    # In memory when it fits the budget, else read by windows: never refused for its size.
+    # ``--level`` is the level the renderer casts (the scene's), not one the reader loads.
+    options = {k: v for k, v in load_options(args).items() if k != "level"}
+    volume = io.open_volume(path, labels=labels or None, **options)
     return volume, path, labels
 
 
@@ -147,6 +152,8 @@ def scene_from_args(args, volume, volume_path, labels_path):
         rc["termination"] = max(scene.raycast_params.termination, args.opacity_threshold)
     if args.no_jitter:
         rc["jitter"] = False
+    if getattr(args, "level", None) is not None:
+        rc["level"] = args.level
     if rc:
         ch["raycast_params"] = replace_option(scene.raycast_params, rc)
 
@@ -225,8 +232,36 @@ def check_backend(name: str) -> str:
     return backend
 
 
+def distributed_frame(args):
+    """``render``/``figure`` with ``--workers`` or ``--scheduler``: the scan's bricks cast on
+    Dask workers, each reading them from the file itself (``vomkit.batch.sortlast``)."""
+    from .. import data, io
+    from ..batch.cluster import open_client
+    from ..batch.sortlast import render_distributed
+
+    base = base_scene(args)
+    path, labels = scan_paths(args, base)
+    if data.sample_name(path) is not None:
+        raise ParameterError(
+            "--workers and --scheduler cast a scan file that every worker reads: give SCAN"
+        )
+    options = {k: v for k, v in load_options(args).items() if k != "level"}
+    volume = io.open_lazy(path, labels=labels or None, **options)  # headers: for the scene
+    scene = scene_from_args(args, volume, path, labels)
+    warn_empty_crop(volume, scene)
+    with open_client(args.workers, args.scheduler) as client:
+        if client is None:  # --workers 0: in this process
+            from ..render import render
+
+            return volume, scene, render(volume, scene, backend=check_backend(args.backend))
+        frame = render_distributed(path, scene, client, labels=labels or None, options=options)
+    return volume, scene, frame
+
+
 def render_frame(args):
     """Load the scan the options name, build their scene and render it."""
+    if getattr(args, "workers", None) is not None or getattr(args, "scheduler", None):
+        return distributed_frame(args)
     from ..occlusion import OPERATORS
     from ..precompile import compile_ahead
     from ..render import render

@@ -110,11 +110,12 @@ def cast_gl(
     after does not upload them.
     """
     from ..crop import parse_crop
-    from ..raycaster import block_occupancy, check_size, lookup_table
+    from ..raycaster import block_occupancy, check_size, in_memory_level, lookup_table
     from ..raycaster.skipping import BLOCK
 
     crop = parse_crop(crop)
     raycast_params = raycast_params or RaycastParams()
+    volume, raycast_params = in_memory_level(volume, camera, size, raycast_params)
     lighting = lighting or LightingParams()
     width, height = check_size(size)
     lut = lookup_table(volume, tf, raycast_params)

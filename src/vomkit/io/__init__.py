@@ -34,7 +34,7 @@ from . import omezarr, remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
 from .label_windows import is_default_affine as _is_default_affine
-from .lazy_open import open_lazy, open_source, write_converted
+from .lazy_open import open_lazy, open_source, open_volume, write_converted
 from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW, OME_ZARR: re-exported)
     COMMON_OPTIONS,
     OME_ZARR,
@@ -54,6 +54,7 @@ __all__ = [
     "load_labels",
     "open_lazy",
     "open_source",
+    "open_volume",
     "reader_for",
     "supported_formats",
     "write_converted",

@@ -28,9 +28,9 @@ import numpy as np
 
 from ..cache import cache_dir, source_digest
 from ..errors import LoadError, VomkitError, VomkitWarning
-from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume
+from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume, level_volume
 from ..memory import limit_memory, mebibytes, memory_budget
-from ..volume import Structure
+from ..volume import Structure, Volume
 from . import remote, tiff
 from ._common import check_downsample, make_volume
 from ._memory import rendered_bytes
@@ -118,6 +118,32 @@ def open_lazy(
         memory_limit=None if memory_limit is None else budget,
     )
     return lazy if labels is None else with_labels(lazy, labels)
+
+
+def open_volume(
+    path: PathLike,
+    *,
+    labels: PathLike | None = None,
+    memory_limit: str | int | None = None,
+    **options: object,
+) -> Volume | LazyVolume:
+    """The scan for rendering: a :class:`~vomkit.volume.Volume` in memory when it has one
+    level that fits the memory budget (what :func:`vomkit.io.load` gives), else the
+    :class:`~vomkit.lazy.LazyVolume` of :func:`open_lazy`, which the renderer casts brick by
+    brick from the level the view needs. Nothing is refused for its size."""
+    lazy = open_lazy(path, labels=labels, memory_limit=memory_limit, **options)
+    if len(lazy.levels) > 1:
+        return lazy
+    level = lazy.levels[0]
+    labels_bytes = 0 if level.labels is None else level.nbytes_labels
+    budget = memory_budget(memory_limit)
+    if isinstance(level.data, ArrayStore) or (
+        budget is not None
+        and rendered_bytes(level.shape, np.dtype(level.data.dtype).itemsize) + labels_bytes
+        <= budget
+    ):
+        return level_volume(lazy, 0)
+    return lazy
 
 
 def open_source(path: PathLike, **options: object) -> SlabSource | LevelSource:

@@ -70,7 +70,7 @@ def memoized_term(
     objs: tuple = (depth, ids, normal)
     if source is not None:
         source_key = (source.crop,)
-        objs += (source.volume, source.tf)
+        objs += (source.identity, source.tf)
     else:
         objs += (None, None)
     key = (name, size, structures, source_key)

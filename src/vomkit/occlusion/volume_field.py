@@ -66,7 +66,9 @@ push limit are the ground truth's; the trace's lookups and tolerance from the sa
 from __future__ import annotations
 
 import math
+import threading
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -365,17 +367,41 @@ def extinction_field(
 _FIELDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-@dataclass(frozen=True, eq=False)
 class VolumeSource:
     """What the object-space operators read beside the buffers: the volume and the transfer
     function of the frame (``Frame.source``), and its crop box (None, or world mm: outside
     it the volume counts as empty). It keeps the fields it was given, so a re-shade does not
-    tabulate the transfer function again to find them in the cache."""
+    tabulate the transfer function again to find them in the cache.
 
-    volume: Volume
-    tf: TransferFunction
-    crop: tuple[float, ...] | None = None
-    _fields: dict = field(default_factory=dict, repr=False)
+    ``volume`` may be given as a ``loader`` instead (a volume read by windows: its finest
+    level that fits the memory budget, read on first use, by the first frame that needs it);
+    ``identity`` is then the object it stands for, for the term's memo.
+    """
+
+    def __init__(
+        self,
+        volume: Volume | None,
+        tf: TransferFunction,
+        crop: tuple[float, ...] | None = None,
+        *,
+        loader: Callable[[], Volume] | None = None,
+        identity: object = None,
+    ) -> None:
+        if volume is None and loader is None:
+            raise ValueError("a volume source needs a volume or a loader")
+        self._volume, self._loader = volume, loader
+        self.tf, self.crop = tf, crop
+        self.identity = identity if identity is not None else volume
+        self._fields: dict = {}
+        self._lock = threading.Lock()
+
+    @property
+    def volume(self) -> Volume:
+        if self._volume is None:
+            with self._lock:
+                if self._volume is None:
+                    self._volume = self._loader()  # type: ignore[misc]
+        return self._volume
 
     def field(self, radius_mm: float) -> ExtinctionField:
         """The field whose box filters serve radius ``radius_mm``."""

@@ -13,6 +13,7 @@ import numpy as np
 from ..camera import Camera
 from ..crop import Crop, parse_crop
 from ..errors import ParameterError
+from ..lazy import LazyVolume
 from ..params import LightingParams, RaycastParams
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -54,6 +55,20 @@ def _cells(volume: Volume, lut):
     if cached is None or cached[0] != key:
         cached = _CELLS[volume] = (key, *cell_levels(kernel_voxels(volume)[0], lut))
     return cached[1], cached[2]
+
+
+def in_memory_level(volume, camera: Camera, size, raycast_params: RaycastParams):
+    """For the backends that cast a volume in memory (``reference``, ``gl``): a volume read by
+    windows as its level for this view (``streamed.choose_level``) read whole, a volume of its
+    own (framed by its own box, its opacities per voxel of that level); a
+    :class:`~vomkit.volume.Volume` as it is."""
+    if not isinstance(volume, LazyVolume):
+        return volume, raycast_params
+    from ..lazy import level_volume
+    from .streamed import choose_level
+
+    level = choose_level(volume, camera, size, raycast_params.level)
+    return level_volume(volume, level), raycast_params
 
 
 def check_size(size) -> tuple[int, int]:
@@ -133,6 +148,12 @@ def cast_cpu(
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
+    if isinstance(volume, LazyVolume):  # read by windows: its level, brick by brick
+        from .streamed import cast_level
+
+        check_size(size)
+        return cast_level(volume, tf, camera, size, raycast_params=raycast_params,
+                          lighting=lighting, normals=normals, crop=parse_crop(crop))  # fmt: skip
     rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting, crop)
     voxels, labels = kernel_voxels(volume)  # one array type per input, built once
     if not raycast_params.skip_empty:
@@ -158,11 +179,13 @@ def cast_reference(
     normals: bool = False,
     crop: Crop | None = None,
 ) -> RayBuffers:
-    """:func:`cast_cpu` in plain numpy, sample by sample: the slow, obvious test oracle."""
+    """:func:`cast_cpu` in plain numpy, sample by sample: the slow, obvious test oracle. A
+    volume read by windows is cast from its level (:func:`in_memory_level`) read whole."""
     from .reference import raycast_reference
 
     raycast_params = raycast_params or RaycastParams()
     lighting = lighting or LightingParams()
+    volume, raycast_params = in_memory_level(volume, camera, size, raycast_params)
     rays, lut = _rays_and_table(volume, tf, camera, size, raycast_params, lighting, crop)
     return raycast_reference(
         volume.data, volume.labels, lut, rays, raycast_params, lighting, normals=normals
@@ -170,12 +193,14 @@ def cast_reference(
 
 
 __all__ = [
+    "LazyVolume",
     "RayBuffers",
     "RaySetup",
     "block_occupancy",
     "cast_cpu",
     "cast_reference",
     "check_size",
+    "in_memory_level",
     "lookup_table",
     "setup_rays",
 ]

@@ -19,12 +19,13 @@ flat, and flat with normals.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from ..params import LightingParams, RaycastParams
-from ..pool import ROUNDS, Interrupted, interrupt_check, mark_busy, run_chunks
+from ..pool import ROUNDS, Interrupted, interrupt_check, mark_busy, run_chunks, split
 from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
@@ -224,46 +225,62 @@ def whole_exponent(value: float) -> int:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _nearest(labels, x, y, z):
+def _nearest(labels, x, y, z, gnx, gny, gnz, wi, wj, wk):
+    """The label of the voxel nearest to global voxel point (x, y, z), clamped to the volume
+    (``gn*``), from a window that starts at global voxel (wi, wj, wk)."""
     nz, ny, nx = labels.shape
-    i = min(max(int(math.floor(x + 0.5)), 0), nx - 1)
-    j = min(max(int(math.floor(y + 0.5)), 0), ny - 1)
-    k = min(max(int(math.floor(z + 0.5)), 0), nz - 1)
-    return int(labels[k, j, i])
+    i = min(max(int(math.floor(x + 0.5)), 0), gnx - 1) - wi
+    j = min(max(int(math.floor(y + 0.5)), 0), gny - 1) - wj
+    k = min(max(int(math.floor(z + 0.5)), 0), gnz - 1) - wk
+    return int(labels[min(max(k, 0), nz - 1), min(max(j, 0), ny - 1), min(max(i, 0), nx - 1)])
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _label_at(l8, l16, l32, label_kind, x, y, z):
+def _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk):
     """The label id nearest to voxel point (x, y, z), from the array ``label_kind`` names
     (``voxels.KernelLabels``); called at the depth sample only."""
     if label_kind == 1:
-        return _nearest(l8, x, y, z)
+        return _nearest(l8, x, y, z, gnx, gny, gnz, wi, wj, wk)
     if label_kind == 2:
-        return _nearest(l16, x, y, z)
-    return _nearest(l32, x, y, z)
+        return _nearest(l16, x, y, z, gnx, gny, gnz, wi, wj, wk)
+    return _nearest(l32, x, y, z, gnx, gny, gnz, wi, wj, wk)
 
 
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _raycast_kernel(
-    data, l8, l16, l32, label_kind,
-    lut, lut_lo, lut_inv, origin, direction, view_dir,
-    t_enter, t_exit, z0, dz, step, threshold, termination, id_steps,
+def _brick_kernel(
+    data, window, owned, gshape, l8, l16, l32, label_kind,
+    lut, lut_lo, lut_inv, origin, direction, view_dir, t_enter, z0, dz, lines, step,
+    threshold, termination, id_steps,
     lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
-    k0, k1, color, depth, ids, normal_wanted, normal,
+    k0, k1, acc, hit_state, depth, ids, normal_wanted, normal,
 ):  # fmt: skip
-    """The rays of tiles ``tile_order[k0:k1]`` (one thread's chunk, see ``raycast_numba``).
+    """One brick's samples of the rays of tiles ``tile_order[k0:k1]`` (one thread's chunk,
+    see :func:`cast_brick`), carried on from and back into the rays' state.
+
+    A brick owns the cells ``owned`` = ``(i0, j0, k0, i1, j1, k1)`` (global cell indices,
+    ``[i0, i1)`` ...); ``data`` and the labels hold the voxels of the window that starts at
+    global voxel ``window`` = ``(wi, wj, wk)`` and covers those cells, their far corners and the
+    apron the gradient and the label search read (``bricks.BrickGrid``). ``gshape`` is the
+    whole volume's ``(nz, ny, nx)``. A ray's samples are the global fixed-point ``lines``
+    (``fixed_lines``); the brick takes the run of them whose cell it owns, so every sample of
+    a ray is taken by exactly one brick and, the bricks being cast front to back, in the
+    order of one pass through the whole volume. The state (``acc``: premultiplied RGB and
+    accumulated alpha in float64; ``hit_state``; ``depth`` and ``ids`` at the depth sample;
+    the ``normal`` sums) is what a single pass keeps in registers.
 
     ``data`` holds the voxels as ``voxels.KernelVoxels`` does (``lut_lo``, ``lut_inv`` over its
-    values);
-    the labels come from ``l8``, ``l16`` or ``l32`` as ``label_kind`` says (0: none), and
-    ``skip`` says which grids to test (0 none, 1 the block grids, 2 also ``cells``): runtime
-    flags, the arrays they leave unused 0-size. ``lighting`` (None: flat) and ``normal``
-    (None: no normal buffer) are the two inputs numba specialises on, so that a flat frame
-    has no gradient code in its loop; with lighting, ``normal`` is always an array (0-size
-    where ``normal_wanted`` is false) and one kernel serves both.
+    values); the labels come from ``l8``, ``l16`` or ``l32`` as ``label_kind`` says (0: none),
+    and ``skip`` says which grids to test (0 none, 1 the block grids, 2 also ``cells``): runtime
+    flags, the arrays they leave unused 0-size. The grids are the brick's own, indexed from its
+    first owned cell. ``lighting`` (None: flat) and ``normal`` (None: no normal buffer) are
+    the two inputs numba specialises on, so that a flat frame has no gradient code in its
+    loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
+    false) and one kernel serves both.
     """
     height, width = t_enter.shape
-    nz, ny, nx = data.shape
+    gnz, gny, gnx = gshape
+    wi, wj, wk = window
+    lo_i, lo_j, lo_k, hi_i, hi_j, hi_k = owned
     nlut = lut.shape[0]
     if lighting is None:
         lit = False
@@ -290,9 +307,13 @@ def _raycast_kernel(
     block_shift = 0
     while (1 << block_shift) < block:
         block_shift += 1
-    pxlim = ((nx - 1) << FIXED_BITS) - 1  # the last fixed-point position in cell nx - 2
-    pylim = ((ny - 1) << FIXED_BITS) - 1
-    pzlim = ((nz - 1) << FIXED_BITS) - 1
+    # The brick's grids start at its first owned cell (a whole number of coarse boxes).
+    blo_i = lo_i >> block_shift
+    blo_j = lo_j >> block_shift
+    blo_k = lo_k >> block_shift
+    qlo_i = blo_i >> COARSE_SHIFT
+    qlo_j = blo_j >> COARSE_SHIFT
+    qlo_k = blo_k >> COARSE_SHIFT
     tiles_x = (width + tile - 1) // tile
     # Tiles in ``tile_order``: each thread takes one contiguous chunk of it, which holds
     # every T-th row of tiles, left to right (balanced work, and each ray finds most of the
@@ -303,15 +324,29 @@ def _raycast_kernel(
         col0 = (tid % tiles_x) * tile
         for row in range(row0, min(row0 + tile, height)):
             for col in range(col0, min(col0 + tile, width)):
-                acc_r = 0.0
-                acc_g = 0.0
-                acc_b = 0.0
-                acc_a = 0.0
-                hit_z = 1.0
-                hit_id = 0
-                hit = False
+                acc_a = acc[row, col, 3]
+                if acc_a >= termination:
+                    continue  # the ray ended in a brick before
+                n_steps = lines[row, col, 6]
+                px0 = lines[row, col, 0]
+                py0 = lines[row, col, 1]
+                pz0 = lines[row, col, 2]
+                dpx = lines[row, col, 3]
+                dpy = lines[row, col, 4]
+                dpz = lines[row, col, 5]
+                # The run of samples whose cell this brick owns: [s, s_end).
+                s = 0
+                s_end = n_steps
+                s, s_end = _owned_run(px0, dpx, lo_i, hi_i, s, s_end)
+                s, s_end = _owned_run(py0, dpy, lo_j, hi_j, s, s_end)
+                s, s_end = _owned_run(pz0, dpz, lo_k, hi_k, s, s_end)
+                if s >= s_end:
+                    continue
+                acc_r = acc[row, col, 0]
+                acc_g = acc[row, col, 1]
+                acc_b = acc[row, col, 2]
+                hit = hit_state[row, col] != 0
                 t0 = t_enter[row, col]
-                t1 = t_exit[row, col]
                 ox = origin[row, col, 0]
                 oy = origin[row, col, 1]
                 oz = origin[row, col, 2]
@@ -332,20 +367,11 @@ def _raycast_kernel(
                     hx /= hn
                     hy /= hn
                     hz /= hn
-                n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
-                # Sample positions in fixed point (FIXED_BITS fractional bits): sample s is at
-                # p0 + s * dp exactly, its cell a shift away. The end points are made to lie
-                # inside [0, n - 1) per axis (they do up to rounding), so no sample needs a
-                # clamp: 9 integer instructions from s to the cell instead of ~22.
-                px0, dpx = _fixed_line(ox + t0 * dx, step * dx, n_steps, pxlim)
-                py0, dpy = _fixed_line(oy + t0 * dy, step * dy, n_steps, pylim)
-                pz0, dpz = _fixed_line(oz + t0 * dzv, step * dzv, n_steps, pzlim)
                 # Samples per fixed-point unit along each axis, for the jump out of an
                 # empty brick (``_brick_steps``).
                 rdx = 1.0 / dpx if dpx != 0 else 0.0
                 rdy = 1.0 / dpy if dpy != 0 else 0.0
                 rdz = 1.0 / dpz if dpz != 0 else 0.0
-                s = 0
                 oi_ = -(1 << 40)  # a cell of the occupied block an earlier sample was in
                 oj_ = -(1 << 40)
                 ok_ = -(1 << 40)
@@ -357,10 +383,10 @@ def _raycast_kernel(
                 gj_ = -1
                 gk_ = -1
                 diffs = _NO_DIFFERENCES
-                px = px0  # sample s's position, stepped along with s
-                py = py0
-                pz = pz0
-                while s < n_steps:
+                px = px0 + s * dpx  # sample s's position, stepped along with s
+                py = py0 + s * dpy
+                pz = pz0 + s * dpz
+                while s < s_end:
                     # The cell the trilinear sample reads (computed once: the skip tests
                     # and the sampling share it).
                     ci = max(px >> FIXED_BITS, 0)
@@ -381,11 +407,11 @@ def _raycast_kernel(
                             qi = bi >> COARSE_SHIFT
                             qj = bj >> COARSE_SHIFT
                             qk = bk >> COARSE_SHIFT
-                            if coarse[qk, qj, qi] == 0:
+                            if coarse[qk - qlo_k, qj - qlo_j, qi - qlo_i] == 0:
                                 bi, bj, bk = qi, qj, qk
                             else:
                                 size = block
-                                if occupancy[bk, bj, bi] != 0:
+                                if occupancy[bk - blo_k, bj - blo_j, bi - blo_i] != 0:
                                     in_block = True
                                     oi_ = ci
                                     oj_ = cj
@@ -403,10 +429,10 @@ def _raycast_kernel(
                                 py = py0 + s * dpy
                                 pz = pz0 + s * dpz
                                 continue
-                        if skip == 2 and cells[ck, cj, ci] == 0:  # an empty cell
-                            bri = ci >> BRICK_SHIFT
-                            brj = cj >> BRICK_SHIFT
-                            brk = ck >> BRICK_SHIFT
+                        if skip == 2 and cells[ck - lo_k, cj - lo_j, ci - lo_i] == 0:  # empty
+                            bri = (ci - lo_i) >> BRICK_SHIFT
+                            brj = (cj - lo_j) >> BRICK_SHIFT
+                            brk = (ck - lo_k) >> BRICK_SHIFT
                             if bricks[brk, brj, bri] == 0:
                                 # An empty brick (4^3 cells): on to the first sample outside
                                 # it in one step instead of one cell test a sample.
@@ -429,8 +455,11 @@ def _raycast_kernel(
                         li_ = ci
                         lj_ = cj
                         lk_ = ck
+                        di = ci - wi  # the cell in the window's own indices
+                        dj = cj - wj
+                        dk = ck - wk
                         a000, a001, a010, a011, a100, a101, a110, a111 = _octet(
-                            data, ci, ci + 1, cj, cj + 1, ck, ck + 1
+                            data, di, di + 1, dj, dj + 1, dk, dk + 1
                         )
                     ux = 1.0 - fx
                     uy = 1.0 - fy
@@ -464,7 +493,7 @@ def _raycast_kernel(
                             gj_ = cj
                             gk_ = ck
                             diffs = _cell_differences(
-                                data, ci, cj, ck,
+                                data, ci - wi, cj - wj, ck - wk,
                                 (a000, a001, a010, a011, a100, a101, a110, a111),
                             )  # fmt: skip
                         gx, gy, gz = _cell_gradient(diffs, fx, fy, fz)
@@ -505,44 +534,100 @@ def _raycast_kernel(
                     if not hit and acc_a >= threshold:
                         hit = True
                         t = t0 + s * step
-                        hit_z = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
+                        depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
                         # The label at the depth sample, else at up to id_steps further
                         # samples (one call site: each is a compile of the lookup).
                         lx, ly, lz = ci + fx, cj + fy, ck + fz
                         m = 0
+                        hit_id = 0
                         while label_kind != 0 and hit_id == 0 and m <= id_steps:
                             if m > 0:
                                 tm = t + m * step
                                 lx, ly, lz = ox + tm * dx, oy + tm * dy, oz + tm * dzv
-                            hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz)
+                            hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz, gnx, gny,
+                                               gnz, wi, wj, wk)  # fmt: skip
                             m += 1
+                        ids[row, col] = hit_id
                     if acc_a >= termination:
                         break
                     s += 1
                     px += dpx
                     py += dpy
                     pz += dpz
-                color[row, col, 0] = min(acc_r, 1.0)
-                color[row, col, 1] = min(acc_g, 1.0)
-                color[row, col, 2] = min(acc_b, 1.0)
-                color[row, col, 3] = min(acc_a, 1.0)
-                depth[row, col] = hit_z
-                ids[row, col] = hit_id
-                if want_normal:
-                    nsx = float(normal[row, col, 0])
-                    nsy = float(normal[row, col, 1])
-                    nsz = float(normal[row, col, 2])
-                    nl = math.sqrt(nsx * nsx + nsy * nsy + nsz * nsz)
-                    if not hit:  # background: zeros
-                        normal[row, col, 0] = normal[row, col, 1] = normal[row, col, 2] = 0.0
-                    elif nl > 1e-12:
-                        normal[row, col, 0] = nsx / nl
-                        normal[row, col, 1] = nsy / nl
-                        normal[row, col, 2] = nsz / nl
-                    else:  # no gradient up to the depth sample: face the viewer
-                        normal[row, col, 0] = -vdx
-                        normal[row, col, 1] = -vdy
-                        normal[row, col, 2] = -vdz
+                acc[row, col, 0] = acc_r
+                acc[row, col, 1] = acc_g
+                acc[row, col, 2] = acc_b
+                acc[row, col, 3] = acc_a
+                hit_state[row, col] = 1 if hit else 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _owned_run(p0, dp, lo, hi, s0, s1):
+    """``[s0, s1)`` narrowed to the samples ``s`` whose cell ``(p0 + s dp) >> FIXED_BITS`` lies
+    in ``[lo, hi)``: exact integer arithmetic (the positions are below 2**48, their products
+    with a sample count below 2**62)."""
+    low = lo << FIXED_BITS
+    high = hi << FIXED_BITS
+    if dp > 0:
+        a = -((p0 - low) // dp)  # ceil((low - p0) / dp): the first s with p >= low
+        b = -((p0 - high) // dp)  # the first s with p >= high
+    elif dp < 0:
+        a = (p0 - high) // (-dp) + 1  # the first s with p < high
+        b = (p0 - low) // (-dp) + 1  # the first s with p < low
+    else:
+        if low <= p0 < high:
+            return s0, s1
+        return s0, s0
+    return max(s0, a), min(s1, b)
+
+
+@njit(cache=True, nogil=True)
+def _lines_kernel(origin, direction, t_enter, t_exit, step, lims, lines, r0, r1):
+    """Each ray's samples in fixed point (FIXED_BITS fractional bits) for rows r0..r1-1:
+    ``lines[row, col]`` = (px0, py0, pz0, dpx, dpy, dpz, n_steps); sample s is at p0 + s dp
+    exactly, its cell a shift away. The end points are made to lie inside [0, n - 1) per axis
+    (they do up to rounding), so no sample needs a clamp: 9 integer instructions from s to the
+    cell instead of ~22."""
+    height, width = t_enter.shape
+    for row in range(r0, r1):
+        for col in range(width):
+            t0 = t_enter[row, col]
+            t1 = t_exit[row, col]
+            n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
+            for a in range(3):
+                p0, dp = _fixed_line(origin[row, col, a] + t0 * direction[row, col, a],
+                                     step * direction[row, col, a], n_steps, lims[a])  # fmt: skip
+                lines[row, col, a] = p0
+                lines[row, col, 3 + a] = dp
+            lines[row, col, 6] = n_steps
+
+
+@njit(cache=True, nogil=True, fastmath=True)  # as the pass whose normals it finishes
+def _finish_kernel(acc, hit_state, view_dir, color, normal_wanted, normal, r0, r1):
+    """The buffers of rows r0..r1-1 from the rays' state: color clamped to [0, 1] as float32,
+    the normal sums made unit (``-view direction`` where they vanish, zeros on background)."""
+    height, width = hit_state.shape
+    for row in range(r0, r1):
+        for col in range(width):
+            color[row, col, 0] = min(acc[row, col, 0], 1.0)
+            color[row, col, 1] = min(acc[row, col, 1], 1.0)
+            color[row, col, 2] = min(acc[row, col, 2], 1.0)
+            color[row, col, 3] = min(acc[row, col, 3], 1.0)
+            if normal_wanted:
+                nsx = float(normal[row, col, 0])
+                nsy = float(normal[row, col, 1])
+                nsz = float(normal[row, col, 2])
+                nl = math.sqrt(nsx * nsx + nsy * nsy + nsz * nsz)
+                if hit_state[row, col] == 0:  # background: zeros
+                    normal[row, col, 0] = normal[row, col, 1] = normal[row, col, 2] = 0.0
+                elif nl > 1e-12:
+                    normal[row, col, 0] = nsx / nl
+                    normal[row, col, 1] = nsy / nl
+                    normal[row, col, 2] = nsz / nl
+                else:  # no gradient up to the depth sample: face the viewer
+                    normal[row, col, 0] = -view_dir[row, col, 0]
+                    normal[row, col, 1] = -view_dir[row, col, 1]
+                    normal[row, col, 2] = -view_dir[row, col, 2]
 
 
 TILE = 8
@@ -568,6 +653,172 @@ def id_search_steps(raycast_params: RaycastParams) -> int:
     return int(math.ceil(raycast_params.id_search / raycast_params.sample_distance - 1e-9))
 
 
+@dataclass(eq=False)
+class RayState:
+    """What the rays of one frame carry from brick to brick (:func:`cast_brick`): the
+    premultiplied RGB and accumulated alpha (float64, as a single pass keeps them), whether
+    the opacity threshold was reached, the depth and structure id taken there, and the
+    normal sums (:class:`RayBuffers.normal` before :func:`finish`)."""
+
+    acc: np.ndarray  # (H, W, 4) float64
+    hit: np.ndarray  # (H, W) uint8
+    depth: np.ndarray  # (H, W) float32, 1.0 until the threshold is reached
+    ids: np.ndarray  # (H, W) int32
+    normal: np.ndarray | None  # (H, W, 3) float32 sums, or None
+
+    @classmethod
+    def empty(cls, height: int, width: int, normals: bool) -> RayState:
+        return cls(
+            acc=np.zeros((height, width, 4)), hit=np.zeros((height, width), np.uint8),
+            depth=np.ones((height, width), np.float32), ids=np.zeros((height, width), np.int32),
+            normal=np.zeros((height, width, 3), np.float32) if normals else None,
+        )  # fmt: skip
+
+
+def fixed_lines(rays: RaySetup, shape: tuple[int, int, int]) -> np.ndarray:
+    """(H, W, 7) int64: each ray's samples in fixed point for a volume of ``shape`` (z, y, x)
+    (``_lines_kernel``); the same for every brick of the frame."""
+    nz, ny, nx = shape
+    lims = np.array([((n - 1) << FIXED_BITS) - 1 for n in (nx, ny, nz)], dtype=np.int64)
+    height, width = rays.t_enter.shape
+    lines = np.empty((height, width, 7), dtype=np.int64)
+    f64 = np.float64
+    args = (fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.t_enter, f64),
+            fixed(rays.t_exit, f64), float(rays.step_mm), lims, lines)  # fmt: skip
+    split(height, lambda r0, r1: _lines_kernel(*args, r0, r1))
+    return lines
+
+
+def lighting_terms(lighting: LightingParams):
+    """The kernel's lighting argument: None (flat) or its Phong terms."""
+    if not lighting.enabled:
+        return None
+    return (
+        float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
+        float(lighting.shininess), int(whole_exponent(lighting.shininess)),
+    )  # fmt: skip
+
+
+def skip_grids(occupancy, cells=None, bricks=None) -> tuple[int, tuple]:
+    """The kernel's ``skip`` flag and its four grids (0-size stand-ins where absent):
+    ``occupancy`` (a block grid, ``skipping.classify_blocks``), ``cells`` with it, ``bricks``
+    (None: made from ``cells``)."""
+    skip = 0 if occupancy is None else (1 if cells is None else 2)
+    grids = (_NO_GRID, _NO_GRID, _NO_GRID, _NO_GRID)
+    if skip:
+        occupancy = fixed(occupancy, np.uint8)
+        if cells is not None:
+            bricks = fixed(brick_occupancy(cells) if bricks is None else bricks, np.uint8)
+            cells = fixed(cells, np.uint8)
+        grids = (occupancy, fixed(coarse_occupancy(occupancy), np.uint8),
+                 _NO_GRID if cells is None else cells,
+                 _NO_GRID if cells is None else bricks)  # fmt: skip
+    return skip, grids
+
+
+@dataclass(frozen=True, eq=False)
+class FrameRays:
+    """The frame-wide inputs of every brick's pass: the rays as the kernel reads them."""
+
+    rays: RaySetup
+    lines: np.ndarray
+    lut: np.ndarray
+    lut_lo: float
+    lut_inv: float
+    raycast_params: RaycastParams
+    lighting: tuple | None
+    order: np.ndarray  # every tile, in the threads' order (``tile_order``)
+
+    @classmethod
+    def make(cls, rays, lut, table, shape, raycast_params, lighting) -> FrameRays:
+        """``table``: ``(lut_lo, lut_inv)`` over the kernel values (``KernelVoxels.table``)."""
+        height, width = rays.t_enter.shape
+        f64 = np.float64
+        rays = RaySetup(
+            origin=fixed(rays.origin, f64), direction=fixed(rays.direction, f64),
+            view_dir=fixed(rays.view_dir, f64), t_enter=fixed(rays.t_enter, f64),
+            t_exit=fixed(rays.t_exit, f64), z0=fixed(rays.z0, f64), dz=fixed(rays.dz, f64),
+            step_mm=float(rays.step_mm), gradient_to_world=fixed(rays.gradient_to_world, f64),
+            light=fixed(rays.light, f64),
+        )  # fmt: skip
+        return cls(
+            rays, fixed_lines(rays, shape), fixed(lut.table, np.float32), float(table[0]),
+            float(table[1]), raycast_params, lighting_terms(lighting),
+            fixed(tile_order(height, width), np.int64),
+        )  # fmt: skip
+
+
+def cast_brick(
+    voxels: KernelVoxels,
+    labels: KernelLabels,
+    window: tuple[int, int, int],
+    owned: tuple[int, int, int, int, int, int],
+    shape: tuple[int, int, int],
+    frame: FrameRays,
+    state: RayState,
+    grids: tuple[int, tuple] | None = None,
+    tiles: np.ndarray | None = None,
+    block: int = 8,
+) -> None:
+    """Carry the rays of ``tiles`` (a subset of ``frame.order``, in its order; None: every
+    tile) through one brick: ``voxels`` and ``labels`` hold the window starting at global
+    voxel ``window`` = ``(i, j, k)`` of a volume of ``shape`` (z, y, x), the brick owns the
+    cells ``owned`` = ``(i0, j0, k0, i1, j1, k1)``; ``grids`` are its own skipping grids
+    (:func:`skip_grids`, indexed from its first owned cell; None: no skipping). The threads of
+    ``vomkit.pool`` share the tiles; under ``pool.interruptible`` they cast in rounds and ask
+    the check between them."""
+    order = frame.order if tiles is None else tiles
+    n = order.shape[0]
+    if n == 0:
+        return
+    skip, grid_arrays = grids if grids is not None else (0, (_NO_GRID,) * 4)
+    rays = frame.rays
+    rp = frame.raycast_params
+    normals = state.normal is not None
+    normal = state.normal
+    if frame.lighting is not None and normal is None:
+        normal = _NO_NORMALS  # lit: one kernel with or without the normal buffer
+    args = (
+        voxels.data, np.asarray(window, np.int64), np.asarray(owned, np.int64),
+        np.asarray(shape, np.int64), *labels.arrays,
+        frame.lut, frame.lut_lo, frame.lut_inv, rays.origin, rays.direction, rays.view_dir,
+        rays.t_enter, rays.z0, rays.dz, frame.lines, float(rays.step_mm),
+        float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
+        frame.lighting, rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
+        TILE, order,
+    )  # fmt: skip
+    nthreads = pool_threads()
+    parts = nthreads if n >= nthreads else 1
+    # Under pool.interruptible each thread casts its part in rounds, and asks the check
+    # between them (the same image: each tile is cast alone; no barrier between rounds).
+    check = interrupt_check()
+    rounds = ROUNDS if check is not None and n >= ROUNDS * parts else 1
+
+    def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
+        lo, hi = t * n // parts, (t + 1) * n // parts
+        for r in range(rounds):
+            if r and check():
+                raise Interrupted
+            k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
+            _brick_kernel(*args, k0, k1, state.acc, state.hit, state.depth, state.ids,
+                          normals, normal)  # fmt: skip
+
+    run_chunks(chunk, parts)
+
+
+def finish(state: RayState, rays: RaySetup) -> RayBuffers:
+    """The frame's :class:`RayBuffers` from the rays' state once every brick is cast."""
+    height, width = state.hit.shape
+    color = np.empty((height, width, 4), dtype=np.float32)
+    normal = state.normal
+    wanted = normal is not None
+    args = (state.acc, state.hit, fixed(rays.view_dir, np.float64), color, wanted,
+            normal if wanted else _NO_NORMALS)  # fmt: skip
+    split(height, lambda r0, r1: _finish_kernel(*args, r0, r1))
+    mark_busy()
+    return RayBuffers(color=color, depth=state.depth, ids=state.ids, normal=normal)
+
+
 def raycast_numba(
     data: np.ndarray | KernelVoxels,
     labels: np.ndarray | KernelLabels | None,
@@ -581,8 +832,9 @@ def raycast_numba(
     normals: bool = False,
     bricks: np.ndarray | None = None,
 ) -> RayBuffers:
-    """Run the kernel; ``data`` (z, y, x) of any real dtype, or already as the kernel reads
-    it (``voxels.kernel_voxels``, built once per volume; an array is converted per call),
+    """A volume in memory as one brick: :func:`cast_brick` over the whole grid, then
+    :func:`finish`. ``data`` (z, y, x) of any real dtype, or already as the kernel reads it
+    (``voxels.kernel_voxels``, built once per volume; an array is converted per call),
     ``labels`` likewise.
 
     ``normals`` also writes ``RayBuffers.normal`` (the gradient is then computed for the
@@ -597,60 +849,11 @@ def raycast_numba(
     if not isinstance(labels, KernelLabels):
         labels = to_kernel_labels(labels)
     height, width = rays.t_enter.shape
-    color = np.zeros((height, width, 4), dtype=np.float32)
-    depth = np.ones((height, width), dtype=np.float32)
-    ids = np.zeros((height, width), dtype=np.int32)
-    # Three compiled variants: lit (with or without normals: a runtime
-    # flag, 4-6% of a lit frame), flat, and flat with normals. Lighting as a runtime flag
-    # too made flat frames 9-17% slower (the gradient's code in their loop).
-    normal = np.zeros((height, width, 3), dtype=np.float32) if normals else None
-    lighting_terms = None
-    if lighting.enabled:
-        lighting_terms = (
-            float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
-            float(lighting.shininess), int(whole_exponent(lighting.shininess)),
-        )  # fmt: skip
-        normal = _NO_NORMALS if normal is None else normal
-    skip = 0 if occupancy is None else (1 if cells is None else 2)
-    grids = (_NO_GRID, _NO_GRID, _NO_GRID, _NO_GRID)
-    if skip:
-        occupancy = fixed(occupancy, np.uint8)
-        if cells is not None:
-            bricks = fixed(brick_occupancy(cells) if bricks is None else bricks, np.uint8)
-            cells = fixed(cells, np.uint8)
-        grids = (occupancy, fixed(coarse_occupancy(occupancy), np.uint8),
-                 _NO_GRID if cells is None else cells,
-                 _NO_GRID if cells is None else bricks)  # fmt: skip
-    nthreads = pool_threads()
-    order = tile_order(height, width, threads=nthreads)
-    n = order.shape[0]
-    f64 = np.float64
-    args = (
-        voxels.data, *labels.arrays,
-        fixed(lut.table, np.float32), *voxels.table(lut),
-        fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.view_dir, f64),
-        fixed(rays.t_enter, f64), fixed(rays.t_exit, f64), fixed(rays.z0, f64),
-        fixed(rays.dz, f64), float(rays.step_mm),
-        float(raycast_params.opacity_threshold), float(raycast_params.termination),
-        int(id_search_steps(raycast_params)), lighting_terms,
-        fixed(rays.gradient_to_world, f64), fixed(rays.light, f64),
-        skip, *grids, int(block), TILE, fixed(order, np.int64),
-    )  # fmt: skip
-
-    parts = nthreads if n >= nthreads else 1
-    # Under pool.interruptible each thread casts its part in rounds, and asks the check
-    # between them (the same image: each tile is cast alone; no barrier between rounds).
-    check = interrupt_check()
-    rounds = ROUNDS if check is not None and n >= ROUNDS * parts else 1
-
-    def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
-        lo, hi = t * n // parts, (t + 1) * n // parts
-        for r in range(rounds):
-            if r and check():
-                raise Interrupted
-            k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
-            _raycast_kernel(*args, k0, k1, color, depth, ids, normals, normal)
-
-    run_chunks(chunk, parts)
-    mark_busy()
-    return RayBuffers(color=color, depth=depth, ids=ids, normal=normal if normals else None)
+    shape = voxels.data.shape
+    frame = FrameRays.make(rays, lut, voxels.table(lut), shape, raycast_params, lighting)
+    state = RayState.empty(height, width, normals)
+    nz, ny, nx = shape
+    owned = (0, 0, 0, nx - 1, ny - 1, nz - 1)
+    cast_brick(voxels, labels, (0, 0, 0), owned, shape, frame, state,
+               skip_grids(occupancy, cells, bricks), block=block)  # fmt: skip
+    return finish(state, rays)

@@ -43,15 +43,19 @@ def setup_rays(
     *,
     fast: bool = True,
     crop=None,
+    frame_corners: np.ndarray | None = None,
 ) -> RaySetup:
     """Every ray of the frame; ``fast`` runs the numba kernel, else this numpy code (the
     reference the tests hold the kernel to). ``crop``: None or ``(x0, x1, y0, y1, z0, z1)``
-    in world mm (``vomkit.crop``), the only part of the volume the rays sample."""
+    in world mm (``vomkit.crop``), the only part of the volume the rays sample.
+    ``frame_corners``: the box (8, 3) world mm the camera frames and the depth is normalized
+    by (default: ``volume``'s own; a level of a pyramid: level 0's)."""
     if fast:
         from .setup_kernel import setup_rays_numba
 
-        return setup_rays_numba(volume, camera, width, height, raycast_params, lighting, crop)
-    corners = volume.bounds_world()
+        return setup_rays_numba(volume, camera, width, height, raycast_params, lighting, crop,
+                                frame_corners)  # fmt: skip
+    corners = volume.bounds_world() if frame_corners is None else frame_corners
     frame = view_frame(camera, corners)
     origins, dirs = generate_rays(frame, width, height)
 

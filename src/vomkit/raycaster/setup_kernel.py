@@ -104,10 +104,11 @@ def setup_rays_numba(
     raycast_params: RaycastParams,
     lighting: LightingParams,
     crop=None,
+    frame_corners=None,
 ):
     """:func:`~vomkit.raycaster.setup.setup_rays` in one numba pass (``crop``: None or the
-    box in world mm)."""
-    corners = volume.bounds_world()
+    box in world mm; ``frame_corners``: the box the camera frames, default the volume's)."""
+    corners = volume.bounds_world() if frame_corners is None else frame_corners
     frame = view_frame(camera, corners)
     inv = np.linalg.inv(volume.affine)
     nz, ny, nx = volume.shape

@@ -124,33 +124,79 @@ def _integral(data: np.ndarray) -> bool:
     )
 
 
+@dataclass(frozen=True)
+class Conversion:
+    """How values of one voxel type and range become kernel values (the module's table):
+    ``kind`` is ``"view"`` (int16, or uint16 up to 32767: the same bits), ``"widen"``
+    (uint8, int8), ``"shift"`` (``value - base``, exact) or ``"levels"`` (65536 levels over the
+    range, ``step`` apart). Made once per volume (:func:`conversion_for`), applied to the
+    whole array or to each window of it alike (:func:`convert`)."""
+
+    kind: str
+    base: float = 0.0
+    step: float = 1.0
+
+    @property
+    def exact(self) -> bool:
+        return self.kind != "levels"
+
+    def table(self, lut) -> tuple[float, float]:
+        """(lo, inv_step) of ``lut`` over the kernel values (``KernelVoxels.table``)."""
+        return float((lut.lo - self.base) / self.step), float(lut.inv_step * self.step)
+
+    def kernel_voxels(self, data: np.ndarray) -> KernelVoxels:
+        """``data`` (any window of the volume) as :class:`KernelVoxels`."""
+        return KernelVoxels(fixed(convert(data, self), VOXEL_DTYPE), self.base, self.step,
+                            exact=self.exact)  # fmt: skip
+
+
+def conversion_for(dtype, lo: float, hi: float, whole: bool) -> Conversion:
+    """The :class:`Conversion` of voxels of ``dtype`` whose values span ``lo`` .. ``hi``
+    (``whole``: a float type holding only whole numbers)."""
+    dt = np.dtype(dtype)
+    if dt.kind in "iu" and dt.itemsize == 2 and (dt.kind == "i" or hi <= 32767):
+        return Conversion("view")
+    if dt.kind in "iu" and dt.itemsize == 1:
+        return Conversion("widen")
+    if (dt.kind in "iu" or whole) and float(hi) - float(lo) < LEVELS:
+        return Conversion("shift", float(int(lo) + LEVELS // 2))  # value - base: int16
+    lo, hi = float(lo), float(hi)
+    step = (hi - lo) / (LEVELS - 1) if hi > lo else 1.0
+    base = lo + (LEVELS // 2) * step  # s = -32768 stands for lo, s = 32767 for hi
+    return Conversion("levels", base, step)
+
+
+def convert(data: np.ndarray, conversion: Conversion) -> np.ndarray:
+    """``data`` as int16 kernel values under ``conversion`` (a view where the bits are
+    already those; one new array otherwise)."""
+    data = np.asarray(data)
+    if data.dtype.byteorder not in ("=", "|"):
+        data = data.astype(data.dtype.newbyteorder("="))
+    kind = conversion.kind
+    if kind == "view":
+        return np.ascontiguousarray(data).view(VOXEL_DTYPE)
+    if kind == "widen" or data.size == 0:
+        return data.astype(VOXEL_DTYPE)
+    if kind == "shift":
+        shift = conversion.base
+        if data.dtype.kind == "f":
+            return _slabs(data, lambda d: d.astype(np.float64) - shift)
+        return _slabs(data, lambda d: d.astype(np.int64) - int(shift))
+    lo = conversion.base - (LEVELS // 2) * conversion.step
+    step = conversion.step
+    return _slabs(data, lambda d: np.rint((d.astype(np.float64) - lo) / step) - LEVELS // 2)
+
+
 def to_kernel_voxels(data: np.ndarray) -> KernelVoxels:
     """``data`` (z, y, x), any real dtype with finite values, as :class:`KernelVoxels` (see
     the module's table)."""
     data = np.asarray(data)
-    if data.dtype.byteorder not in ("=", "|"):
-        data = data.astype(data.dtype.newbyteorder("="))
-    dt = data.dtype
-    if dt == VOXEL_DTYPE:
-        return KernelVoxels(fixed(data, VOXEL_DTYPE))
-    if dt in (np.dtype(np.uint8), np.dtype(np.int8)):
-        return KernelVoxels(fixed(data.astype(VOXEL_DTYPE), VOXEL_DTYPE))
     if data.size == 0:
-        return KernelVoxels(fixed(data.astype(VOXEL_DTYPE), VOXEL_DTYPE))
-    if dt == np.dtype(np.uint16) and int(data.max()) <= 32767:
-        return KernelVoxels(fixed(np.ascontiguousarray(data).view(VOXEL_DTYPE), VOXEL_DTYPE))
+        return Conversion("widen").kernel_voxels(data)
     lo, hi = data.min(), data.max()
-    whole = dt.kind in "iu" or _integral(data)
-    if whole and float(hi) - float(lo) < LEVELS:
-        shift = int(lo) + LEVELS // 2  # value - shift lies in -32768 .. 32767
-        stored = _slabs(data, lambda d: d.astype(np.float64) - shift if dt.kind == "f"
-                        else d.astype(np.int64) - shift)  # fmt: skip
-        return KernelVoxels(fixed(stored, VOXEL_DTYPE), float(shift))
-    lo, hi = float(lo), float(hi)
-    step = (hi - lo) / (LEVELS - 1)
-    stored = _slabs(data, lambda d: np.rint((d.astype(np.float64) - lo) / step) - LEVELS // 2)
-    base = lo + (LEVELS // 2) * step  # s = -32768 stands for lo, s = 32767 for hi
-    return KernelVoxels(fixed(stored, VOXEL_DTYPE), base, step, exact=False)
+    dt = data.dtype
+    whole = dt.kind == "f" and _integral(data)
+    return conversion_for(dt, float(lo), float(hi), whole).kernel_voxels(data)
 
 
 def to_kernel_labels(labels: np.ndarray | None) -> KernelLabels:
@@ -182,10 +228,13 @@ def kernel_voxels(volume: Volume) -> tuple[KernelVoxels, KernelLabels]:
 
 
 __all__ = [
+    "Conversion",
     "LEVELS",
     "VOXEL_DTYPE",
     "KernelLabels",
     "KernelVoxels",
+    "conversion_for",
+    "convert",
     "empty",
     "fixed",
     "kernel_voxels",
