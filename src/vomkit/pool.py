@@ -3,15 +3,15 @@
 The ray caster and the VOM are serial ``nogil`` numba kernels over a range of tiles or rows;
 :func:`run_chunks` runs their chunks on :func:`threads` threads (the calling one and a pool),
 as a ``prange`` loop would. A kernel compiled without ``parallel=True`` compiles about three
-times faster (the ray caster: 4 s against 12.5-15.8 s on the 2-core development machine,
-``benchmarks/README.md``), and the frames are the same.
+times faster (the ray caster: 4 s against 12.5-15.8 s on 2 cores, ``benchmarks/LOG.md``),
+and the frames are the same.
 
 Whether the workers are likely awake: the VOM runs serially when they are not.
 
 A parallel region ends at a barrier that waits for every worker. A worker that has been idle
 for more than about 10-20 ms sleeps, and on the virtual machines vomkit is developed on, waking
 it takes 4-6 ms: an isolated re-shade of 512x512 (a slider moved once) took 6-8 ms with two
-threads and 2.8-3.3 ms with one (``benchmarks/README.md``). The kernels that leave the workers
+threads and 2.8-3.3 ms with one (``benchmarks/LOG.md``). The kernels that leave the workers
 busy (the ray cast) or that come in bursts (the VOM) call :func:`mark_busy`; the VOM asks
 :func:`recently_busy` and takes one band on the calling thread when nothing ran for
 :data:`IDLE_S`. In a burst (a drag, a render's ray cast then VOM, a benchmark's repeats) the

@@ -38,7 +38,7 @@ def local_cluster(n_workers: int):
 
     # Dask starts its workers with MALLOC_TRIM_THRESHOLD_ set, which turns off glibc's
     # adaptive mmap threshold: every scan-sized array is then mapped and faulted in afresh,
-    # and a case read 40% slower than in a plain process (benchmarks/README.md). A case
+    # and a case read 40% slower than in a plain process (benchmarks/LOG.md). A case
     # allocates and frees the same sizes again and again, so the workers keep glibc's default.
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         # None would still serve on 8787 and warn when that port is taken: a free port instead.

@@ -13,10 +13,10 @@ is the buffers read once and the image written once; the tables never go through
 (built, summed down the columns and read back, they would cross it three times).
 
 No loop reads a table by label id: vectorised, that is a gather, and a gather measured several
-times a plain load on the 2-core development machine's x86 CPUs. A selection is a bitset over
-the ids (``_on``), per-structure colors are written into a row one structure at a time
-(``_color_row``). The row buffers of the effects hold float32, the image's precision; the
-composition computes in float64 like the reference, so with both effects off the image is
+times a plain load on the x86 CPUs of a 2-core virtual machine (benchmarks/LOG.md). A selection
+is a bitset over the ids (``_on``), per-structure colors are written into a row one structure
+at a time (``_color_row``). The row buffers of the effects hold float32, the image's precision;
+the composition computes in float64 like the reference, so with both effects off the image is
 exactly the plain color over the background. The row passes are functions of their own,
 compiled once each: inlined at their call sites they compiled 6 s longer for 1-3% of speed.
 

@@ -57,7 +57,7 @@ process while it loads, casts and compiles the tables' kernels (``compile_now``,
 ``vomkit.jit.compile_ahead`` with ``AHEAD``), and ``volume_term`` waits for that before the
 term.
 
-The constants come from the study in ``benchmarks/README.md`` (mean Pearson r against the
+The constants come from the study in ``benchmarks/LOG.md`` (mean Pearson r against the
 ground truth over the benchmark scans): three nested boxes of half-sizes
 ``0.9 * (R / 2) / 1.3``, half and a quarter of that, weighted equally; the threshold and the
 push limit are the ground truth's; the trace's lookups and tolerance from the same study.

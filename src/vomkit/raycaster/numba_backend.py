@@ -555,7 +555,7 @@ def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = 
 
     Interleaved rows balance the threads whatever the image holds. Within a chunk, each tile
     is next to the one before, so its rays find the cache lines of the volume that the last
-    tile's rays loaded: 13-18% faster than the shuffled tiles used before (benchmarks/README).
+    tile's rays loaded: 13-18% faster than shuffled tiles (benchmarks/LOG.md).
     """
     threads = pool_threads() if threads is None else int(threads)
     rows, cols = -(-height // tile), -(-width // tile)

@@ -25,7 +25,7 @@ Quantising the floats is the one change of value: the lookup table the kernel re
 through spans the same range with about 4096 entries (``TransferFunction.lookup_table``), so
 a sample's error is at most 1/32 of a table step. On the float scans of the benchmark set
 (mr-head, cta-head-avm) the 8-bit images differ from those of float32 voxels by at most a
-few levels in a few pixels (benchmarks/README.md, start-up). The numpy reference reads the
+few levels in a few pixels (benchmarks/LOG.md, start-up). The numpy reference reads the
 scan's own values; the tests bound the difference.
 
 Memory: int16 scans and uint16 scans up to 32767 (CT and most MR) are read in place; uint8

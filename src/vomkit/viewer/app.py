@@ -82,7 +82,7 @@ from .worker import RenderResult, RenderWorker
 #: What trame's server is started with in place of the command line (it parses
 #: ``sys.argv``): no permessage-deflate on the websocket, whose frames are PNG and JPEG
 #: already (deflating each again cost the server's loop and the page 3 to 4 ms a 512x512
-#: still frame, benchmarks/README.md).
+#: still frame, benchmarks/LOG.md).
 TRAME_ARGS = ("--no-ws-compress",)
 
 
