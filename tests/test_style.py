@@ -1,4 +1,5 @@
-"""Lint and format, as STYLE.md asks: ruff over the package and the tests."""
+"""Lint and format, as CONTRIBUTING.md asks: ruff over the package, the tests, the benchmarks,
+the examples and the documentation's code."""
 
 import shutil
 import subprocess

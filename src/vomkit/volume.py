@@ -1,6 +1,6 @@
 """The Volume model: a scalar grid that carries its own geometry (and, optionally, labels).
 
-Conventions (see STYLE.md):
+Conventions (CONTRIBUTING.md, "How the code should read"):
 
 - ``data`` is indexed ``(z, y, x)``: ``data[k, j, i]`` is the voxel with index ``(i, j, k)``.
 - ``affine`` is the 4x4 voxel-to-world matrix in the NIfTI sense: it maps the column vector
