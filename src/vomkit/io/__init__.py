@@ -4,7 +4,9 @@
 (:mod:`.registry`): the first :class:`Reader` whose ``accepts(path)`` is true reads the file.
 A new format is one module with a ``read_...(path) -> Volume`` function and one ``Reader``
 entry in the registry; a format that is a folder (a DICOM series) gives its own ``matches``
-predicate instead of suffixes.
+predicate instead of suffixes. A reader checks the memory the volume needs from its header
+(:func:`check_memory`) and hands its array to :func:`make_volume`, which every reader shares
+(``docs/extending.md`` shows one, as tested code).
 Reader options (``spacing``, ``shape``, ``series``, ...) are keywords of ``load`` passed to the
 reader that declares them in ``Reader.options``; an option the format does not take is an error.
 Every reader takes ``downsample`` (:data:`COMMON_OPTIONS`) and checks, from the header, the
@@ -31,7 +33,7 @@ import numpy as np
 from ..errors import LoadError
 from ..volume import Structure, Volume
 from . import remote, tiff
-from ._common import check_downsample
+from ._common import check_downsample, check_memory, make_volume
 from ._memory import limit_memory
 from .label_windows import is_default_affine as _is_default_affine
 from .lazy_open import open_lazy, open_source, write_converted
@@ -48,6 +50,8 @@ from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW: re-exported)
 __all__ = [
     "READERS",
     "Reader",
+    "check_memory",
+    "make_volume",
     "load",
     "load_labels",
     "open_lazy",
