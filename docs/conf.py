@@ -1,4 +1,4 @@
-"""Sphinx configuration of vomkit's documentation site (``docs/README.md`` says how to build).
+"""Sphinx configuration of vomkit's documentation site (``docs/building.md`` says how to build).
 
 Sphinx reads the docstrings (autodoc, napoleon), the Markdown pages (myst-parser: the method
 page is ``docs/method.md`` itself) and the command line's parser (``_ext/vomkit_docs.py``);
@@ -40,7 +40,8 @@ html_title = f"vomkit {release}"
 html_static_path: list[str] = []
 
 myst_heading_anchors = 3
-suppress_warnings = ["myst.xref_missing"]  # README links to repository files, not pages
+myst_enable_extensions = ["deflist"]  # the glossary of docs/method.md
+suppress_warnings = ["myst.xref_missing"]  # included files link to repository files, not pages
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"

@@ -1,6 +1,7 @@
 """The documentation site builds with warnings as errors, and every gallery example made its
-picture. The site is built from a copy of ``docs/``, ``examples/`` and the README in a
-temporary folder, so the build never writes into the repository."""
+picture. The site is built from a copy of ``docs/``, ``examples/`` and the files its pages
+include (the README, CONTRIBUTING.md, benchmarks/README.md) in a temporary folder, so the
+build never writes into the repository."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The repository's files that the pages include (``{include}``).
+INCLUDED = ("README.md", "CONTRIBUTING.md", "benchmarks/README.md")
 
 for _module in ("sphinx", "sphinx_gallery", "myst_parser", "furo"):
     pytest.importorskip(_module, reason="pip install -e '.[docs]'")
@@ -25,7 +28,9 @@ def site(tmp_path_factory, shared_data_optional) -> Path:
     ignore = shutil.ignore_patterns("_build", "auto_examples", "__pycache__")
     shutil.copytree(ROOT / "docs", work / "docs", ignore=ignore)
     shutil.copytree(ROOT / "examples", work / "examples", ignore=ignore)
-    shutil.copy(ROOT / "README.md", work / "README.md")
+    for name in INCLUDED:
+        (work / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / name, work / name)
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
     if shared_data_optional is not None:
@@ -78,3 +83,22 @@ def test_the_pages_hold_the_method_and_the_api(site):
         assert f'id="{name}"' in api, name
     start = re.sub(r"<[^>]+>", "", (site / "getting-started.html").read_text())
     assert "pip install -q -e" in start and "vomkit render -o vomkit.png" in start
+
+
+def test_the_pages_moved_out_of_the_readme_are_in_the_site(site):
+    """Every page of the toctree is built and linked from the index; the performance page
+    holds the benchmarks' current figures, the method page its glossary, and the contributing
+    page the project's conventions."""
+    index = (site / "index.html").read_text()
+    for page in (
+        "formats", "rendering", "occlusion", "viewer", "batch", "gpu", "cli", "api",
+        "method", "performance", "extending", "contributing",
+    ):  # fmt: skip
+        assert (site / f"{page}.html").stat().st_size > 1000, page
+        assert f'href="{page}.html"' in index, page
+    text = {p: re.sub(r"<[^>]+>", "", (site / f"{p}.html").read_text()) for p in
+            ("performance", "method", "contributing", "extending")}  # fmt: skip
+    assert "Table 1" in text["performance"] and "bench_startup.py" in text["performance"]
+    assert "Glossary" in text["method"] and "darkening" in text["method"]
+    assert "lint-imports" in text["contributing"]
+    assert "register_operator" in text["extending"] and "register_backend" in text["extending"]

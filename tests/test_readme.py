@@ -1,4 +1,8 @@
-"""The README's examples run, so they cannot rot."""
+"""The examples of the README and of the documentation pages run, so they cannot rot.
+
+Every ``vomkit ...`` line of a ``bash`` block (README.md, ``docs/*.md``) is run, with
+``../shared/data/...`` paths mapped to the shared data folder (skipped where it is absent);
+``sh`` blocks hold the lines that must not run here (``vomkit view``, a cluster)."""
 
 import json
 import os
@@ -14,19 +18,44 @@ from vomkit.transfer import TransferFunction
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+PAGES = {p.name: p.read_text() for p in sorted((ROOT / "docs").glob("*.md"))}
 
 
-def blocks(lang: str) -> list[str]:
-    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+def blocks(lang: str, text: str = README) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
 
 
-def vomkit_commands() -> list[str]:
+def vomkit_commands(text: str = README) -> list[str]:
     return [
         line.strip()
-        for block in blocks("bash")
+        for block in blocks("bash", text)
         for line in block.splitlines()
         if line.strip().startswith("vomkit ")
     ]
+
+
+def page_commands() -> list[tuple[str, str]]:
+    """(page, line) for every ``vomkit ...`` line of the pages' bash blocks that the README
+    does not run already."""
+    readme = set(vomkit_commands())
+    return [
+        (name, line)
+        for name, text in PAGES.items()
+        for line in vomkit_commands(text)
+        if line not in readme
+    ]
+
+
+def tiers(command: str) -> list[pytest.MarkDecorator]:
+    """The markers of an example: the real scans, the gl backend, the slow ground truth."""
+    marks = []
+    if "../shared/data/" in command:
+        marks.append(pytest.mark.data)
+    if "--backend gl" in command:
+        marks.append(pytest.mark.gl)
+    if command.startswith("vomkit compare"):
+        marks.append(pytest.mark.slow)
+    return marks
 
 
 def test_readme_has_the_two_setup_commands_and_ci_runs_the_test_one():
@@ -37,8 +66,7 @@ def test_readme_has_the_two_setup_commands_and_ci_runs_the_test_one():
     assert setup[1] in ci
 
 
-@pytest.mark.parametrize("command", vomkit_commands())
-def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional):
+def run_example(command: str, tmp_path: Path, monkeypatch, shared_data_optional) -> None:
     args = shlex.split(command)[1:]
     for i, a in enumerate(args):
         if a.startswith("../shared/data/"):
@@ -55,15 +83,38 @@ def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional
     assert Path(args[out]).stat().st_size > 0
 
 
+@pytest.mark.parametrize("command", [pytest.param(c, marks=tiers(c)) for c in vomkit_commands()])
+def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional):
+    run_example(command, tmp_path, monkeypatch, shared_data_optional)
+
+
+@pytest.mark.parametrize(
+    ("page", "command"), [pytest.param(p, c, marks=tiers(c)) for p, c in page_commands()]
+)
+def test_docs_cli_example(page, command, tmp_path, monkeypatch, shared_data_optional):
+    run_example(command, tmp_path, monkeypatch, shared_data_optional)
+
+
 def test_readme_python_example():
     (code,) = blocks("python")
     exec(compile(code, "README.md", "exec"), {"vomkit": vomkit})
 
 
-def test_readme_transfer_function_json_is_valid():
-    (text,) = blocks("json")
+def test_docs_transfer_function_json_is_valid():
+    (text,) = blocks("json", PAGES["rendering.md"])
     tf = TransferFunction.from_dict(json.loads(text))
     assert tf.name == "mine" and len(tf.opacity_points) == 2
+
+
+def test_the_readme_is_a_front_door():
+    """What vomkit is, the set-up, the fast test command, a few examples and the links: the
+    rest lives on the documentation site, and every page it links to exists."""
+    assert len(README.splitlines()) <= 200
+    tiers = " and not ".join(("slow", "browser", "gl", "cluster", "docs", "napari"))
+    assert any(f'pytest -m "not {tiers}"' in b for b in blocks("bash"))
+    for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", README):
+        if not target.startswith("http"):
+            assert (ROOT / target).exists(), target
 
 
 def test_default_main_job_renders_without_arguments(tmp_path, monkeypatch):
