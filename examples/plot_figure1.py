@@ -4,7 +4,7 @@ Figure 1: ray casting, vicinity shading, halos
 
 The paper's Figure 1 on one scan: (a) ray casting alone, (b) with vicinity shading
 (eq. 5-7), (c) with vicinity shading and halos (eq. 9-10). The three panels come from one
-ray-casting pass: :func:`vomkit.make_figure` re-shades the kept buffers.
+ray-casting pass: :func:`vomkit.make_figure` re-applies the effects to the kept buffers.
 
 The scan is CThead (Stanford volume archive, North Carolina Memorial Hospital) when
 ``../shared/data`` is there, else the built-in CT angiography ``cta-aorta``.

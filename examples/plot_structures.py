@@ -3,8 +3,8 @@ Structure selection with per-structure halo colors
 ==================================================
 
 A label map names the structures; ``HaloParams.structures`` restricts the halos to some of
-them and ``structure_colors`` gives each its own color. Selecting structures re-shades the
-kept buffers: the rays are cast once.
+them and ``structure_colors`` gives each its own color. Selecting structures re-applies the
+effects to the kept buffers: the rays are cast once.
 
 The scan is the built-in CT angiography ``cta-aorta`` (TotalSegmentator test data,
 Apache-2.0) with its seven labelled structures.

@@ -206,7 +206,7 @@ class VicinityParams(_Serializable):
         size_px: window half-size s in pixels, [1, 256]: the window is (2s+1)^2 (paper 5..12).
         factor: vicinityFactor, [0, 100]; nearness differences are in units of the volume's
             depth extent, so useful values are a few units (default 4).
-        power: exponent on the depth difference, (0, 8] (1 = the paper's linear form).
+        power: exponent on the operator's term, (0, 8] (1 = the paper's linear form).
         color: vicinity color R,G,B in [0, 1]; white darkens, another color tints.
         structures: label ids the shading is restricted to (None: every foreground pixel).
         operator: the occlusion operator that gives the term (``vom``, the

@@ -130,11 +130,11 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
                    help="crop box in world (RAS) mm: outside it, space is empty; none: no "
                    "crop (clears a --scene's)")  # fmt: skip
     g.add_argument("--no-lighting", dest="no_lighting", action="store_true",
-                   help="no Phong lighting")  # fmt: skip
-    g.add_argument("--ambient", type=float)
-    g.add_argument("--diffuse", type=float)
-    g.add_argument("--specular", type=float)
-    g.add_argument("--shininess", type=float)
+                   help="no Phong lighting of the samples (flat colors)")  # fmt: skip
+    g.add_argument("--ambient", type=float, help="lighting: ambient coefficient (0.1)")
+    g.add_argument("--diffuse", type=float, help="lighting: diffuse coefficient (0.9)")
+    g.add_argument("--specular", type=float, help="lighting: specular coefficient (0.2)")
+    g.add_argument("--shininess", type=float, help="lighting: specular exponent (10)")
     g.add_argument("--background", metavar="R,G,B", help="background color (default white)")
     g.add_argument("--backend", choices=choices(), default="auto",
                    help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
@@ -142,12 +142,15 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("vicinity shading")
     g.add_argument("--no-vicinity", action="store_true", help="turn vicinity shading off")
     g.add_argument("--vicinity-size", type=int, help="window half-size in pixels")
-    g.add_argument("--vicinity-factor", type=float, help="darkening factor")
-    g.add_argument("--vicinity-power", type=float, help="exponent on the depth difference")
+    g.add_argument("--vicinity-factor", type=float,
+                   help="factor of the darkening, factor * term ** power (4)")  # fmt: skip
+    g.add_argument("--vicinity-power", type=float,
+                   help="power of the darkening, factor * term ** power (1)")  # fmt: skip
     g.add_argument("--vicinity-color", metavar="R,G,B", help="white darkens; a color tints")
-    g.add_argument("--vicinity-structures", metavar="ID[,ID...]", help="restrict shading")
+    g.add_argument("--vicinity-structures", metavar="ID[,ID...]",
+                   help="restrict vicinity shading to these label ids or names")  # fmt: skip
     g.add_argument("--occlusion", choices=operator_names(), metavar="NAME",
-                   help="occlusion operator for the vicinity term: "
+                   help="the occlusion operator whose term vicinity shading darkens by: "
                    f"{', '.join(operator_names())} (default vom, the paper's)")  # fmt: skip
     g.add_argument("--occlusion-size-mm", type=float, metavar="MM",
                    help="the operator's radius in mm (default: --vicinity-size px)")  # fmt: skip
@@ -157,7 +160,8 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g.add_argument("--halo-weight", type=float, help="halo strength")
     g.add_argument("--halo-color", metavar="R,G,B", help="halo color (default black)")
     g.add_argument("--halo-mode", choices=("additive", "blend"))
-    g.add_argument("--halo-structures", metavar="ID[,ID...]", help="restrict halos")
+    g.add_argument("--halo-structures", metavar="ID[,ID...]",
+                   help="restrict halos to these label ids or names")  # fmt: skip
     g.add_argument("--structure-color", action="append", metavar="ID:R,G,B",
                    help="halo color of one structure (repeatable)")  # fmt: skip
     p.add_argument("--structures", metavar="ID[,ID...]",

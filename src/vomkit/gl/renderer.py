@@ -1,11 +1,11 @@
 """``GlRenderer``: the GPU state of one view (volume textures, ray buffers, VOM tables).
 
-The three ray buffers stay on the GPU after a cast, so ``shade`` (a VOM parameter change)
-is three dispatches and, with ``read=False``, moves nothing through the CPU. A cast with
-``normals=True`` also writes the normal buffer (an RGBA32F texture made on first use), which
-``read_buffers`` then returns as ``RayBuffers.normal``. Buffers read
-back with ``read_buffers`` (or uploaded with ``upload_buffers``) are remembered by identity,
-so ``shade_buffers(frame.buffers, ..., backend="gl")`` on them uploads nothing either.
+The three ray buffers stay on the GPU after a cast, so ``effects`` (a change of an effect's
+parameter) is three dispatches and, with ``read=False``, moves nothing through the CPU. A cast
+with ``normals=True`` also writes the normal buffer (an RGBA32F texture made on first use),
+which ``read_buffers`` then returns as ``RayBuffers.normal``. Buffers read back with
+``read_buffers`` (or uploaded with ``upload_buffers``) are remembered by identity, so
+``apply_effects(frame.buffers, ..., backend="gl")`` on them uploads nothing either.
 """
 
 from __future__ import annotations
