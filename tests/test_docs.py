@@ -91,7 +91,7 @@ def test_the_pages_moved_out_of_the_readme_are_in_the_site(site):
     page the project's conventions."""
     index = (site / "index.html").read_text()
     for page in (
-        "formats", "rendering", "occlusion", "viewer", "batch", "gpu", "cli", "api",
+        "formats", "omezarr", "rendering", "occlusion", "viewer", "batch", "gpu", "cli", "api",
         "method", "performance", "extending", "contributing",
     ):  # fmt: skip
         assert (site / f"{page}.html").stat().st_size > 1000, page
