@@ -18,6 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The repository's files that the pages include (``{include}``).
 INCLUDED = ("README.md", "CONTRIBUTING.md", "benchmarks/README.md")
 
+pytestmark = pytest.mark.docs  # a Sphinx build
+
 for _module in ("sphinx", "sphinx_gallery", "myst_parser", "furo"):
     pytest.importorskip(_module, reason="pip install -e '.[docs]'")
 

@@ -133,24 +133,33 @@ def test_the_operator_renders_and_reapplies_as_the_page_says(recipes):
     assert scene.vicinity.operator == "vom-two-scale"
 
 
-def test_the_operator_on_the_command_line(recipes, tmp_path):
+@pytest.mark.slow  # a process of its own: imports and kernels loaded again
+def test_the_page_command_line_runs_as_written(recipes):
     (command,) = page_commands()
-    out = tmp_path / "two-scale.png"
     run = subprocess.run(
         [sys.executable, *command[1:], "--size", "48x48", "-q"],
         cwd=recipes, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
-    assert (recipes / "two-scale.png").stat().st_size > 0
-    import two_scale  # noqa: F401  (in this process too: the parser lists it once imported)
+    import two_scale  # noqa: F401
 
+    out = recipes / "in-process.png"
+    assert main(["render", "--sample", "phantom", "--occlusion", "vom-two-scale",
+                 "--size", "48x48", "-q", "-o", str(out)]) == 0  # fmt: skip
+    written = np.asarray(Image.open(recipes / "two-scale.png"))
+    assert np.array_equal(written, np.asarray(Image.open(out)))
+
+
+def test_the_operator_on_the_command_line(recipes, tmp_path):
+    import two_scale  # noqa: F401  (the parser lists it once imported)
+
+    out = tmp_path / "two-scale.png"
     assert main(["render", "--sample", "phantom", "--occlusion", "vom-two-scale",
                  "--size", "48x48", "-q", "-o", str(out)]) == 0  # fmt: skip
     assert main(["render", "--sample", "phantom", "--size", "48x48", "-q",
                  "-o", str(tmp_path / "vom.png")]) == 0  # fmt: skip
     two, vom = (np.asarray(Image.open(p)) for p in (out, tmp_path / "vom.png"))
-    assert np.array_equal(two, np.asarray(Image.open(recipes / "two-scale.png")))
-    assert not np.array_equal(two, vom)
+    assert two.shape == (48, 48, 3) and not np.array_equal(two, vom)
     commands = next(
         a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction"
     )
