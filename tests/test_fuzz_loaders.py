@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import gzip
 import io
+import json
+import os
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -253,3 +257,213 @@ def test_label_ids_of_any_size_load_or_fail_in_one_line(tmp_path_factory, ids, d
         return
     assert 0 <= labels.min() and labels.max() <= 2**31 - 1
     _renders(paired)
+
+
+# --- ratio bombs: compressed data that expand far past what the header declares --------------
+
+# Every bomb's header declares 64 x 64 x 93 voxels (the ct-head-quarter recipe, 0.4 to 0.8 MB);
+# its data expand to BOMB bytes (bzip2, PackBits: less, to keep them quick to make).
+BOMB = 256 << 20
+BOMB_SHAPE = (64, 64, 93)  # x, y, z
+# What loading one may add to the peak memory of a fresh process that imported the readers.
+BOMB_MEMORY_MIB = 64
+
+_MEASURE = """
+import json, resource, sys, warnings
+import metaimageio, nibabel, nrrd, pydicom, pydicom.pixels, tifffile  # the readers' libraries
+import vomkit.io
+from vomkit.errors import VomkitError
+
+warnings.simplefilter("ignore")
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    vomkit.io.load(sys.argv[1])
+    outcome = "loaded"
+except VomkitError as e:
+    outcome = str(e)
+grew = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+print(json.dumps({"grew_mib": grew, "outcome": outcome}))
+"""
+
+
+def _repeated_stream(wbits: int, nbytes: int) -> bytes:
+    """A deflate stream (zlib, gzip or raw by ``wbits``) of ``nbytes`` zeros, made in a few
+    milliseconds: after a full flush each MiB of zeros compresses to the same block."""
+    import zlib
+
+    chunk = bytes(1 << 20)
+    c = zlib.compressobj(9, zlib.DEFLATED, wbits)
+    first = c.compress(chunk) + c.flush(zlib.Z_FULL_FLUSH)
+    block = c.compress(chunk) + c.flush(zlib.Z_FULL_FLUSH)
+    return first + block * (nbytes // len(chunk) - 2) + c.compress(chunk) + c.flush()
+
+
+def _nrrd_header(encoding: str, extra: str = "") -> bytes:
+    x, y, z = BOMB_SHAPE
+    return (
+        f"NRRD0004\ntype: ushort\ndimension: 3\nsizes: {x} {y} {z}\nendian: little\n"
+        f"encoding: {encoding}\n{extra}\n"
+    ).encode()
+
+
+def _bomb_nrrd_gzip_detached(folder: Path) -> Path:
+    (folder / "bomb.raw.gz").write_bytes(_repeated_stream(31, BOMB))
+    (folder / "bomb.nhdr").write_bytes(_nrrd_header("gzip", "data file: bomb.raw.gz\n"))
+    return folder / "bomb.nhdr"
+
+
+def _bomb_nrrd_gzip_attached(folder: Path) -> Path:
+    (folder / "bomb.nrrd").write_bytes(_nrrd_header("gzip") + _repeated_stream(31, BOMB))
+    return folder / "bomb.nrrd"
+
+
+def _bomb_nrrd_bzip2(folder: Path) -> Path:
+    import bz2
+
+    c = bz2.BZ2Compressor(9)
+    stream = b"".join(c.compress(bytes(1 << 20)) for _ in range(BOMB >> 21)) + c.flush()
+    (folder / "bomb.nrrd").write_bytes(_nrrd_header("bzip2") + stream)
+    return folder / "bomb.nrrd"
+
+
+def _bomb_nrrd_raw_oversized(folder: Path) -> Path:
+    """Not compressed: a data file far larger than declared (sparse: no disk used)."""
+    with open(folder / "bomb.raw", "wb") as fh:
+        fh.truncate(BOMB)
+    (folder / "bomb.nhdr").write_bytes(_nrrd_header("raw", "data file: bomb.raw\n"))
+    return folder / "bomb.nhdr"
+
+
+def _bomb_metaimage_zlib(folder: Path) -> Path:
+    stream = _repeated_stream(15, BOMB)
+    x, y, z = BOMB_SHAPE
+    header = (
+        f"ObjectType = Image\nNDims = 3\nCompressedData = True\nCompressedDataSize = "
+        f"{len(stream)}\nBinaryData = True\nBinaryDataByteOrderMSB = False\nDimSize = {x} {y} "
+        f"{z}\nElementType = MET_USHORT\nElementDataFile = LOCAL\n"
+    )
+    (folder / "bomb.mha").write_bytes(header.encode() + stream)
+    return folder / "bomb.mha"
+
+
+def _tiff_pages(strip: bytes, compression: int, pages: int = 2, size: int = 64) -> bytes:
+    """A little-endian TIFF of ``pages`` uint8 pages of size x size, every page one strip
+    pointing at the same ``strip`` bytes, compressed with ``compression``."""
+    import struct
+
+    tags = lambda offset, nbytes: [  # noqa: E731 - (tag, type, value): 3 SHORT, 4 LONG
+        (256, 4, size), (257, 4, size), (258, 3, 8), (259, 3, compression), (262, 3, 1),
+        (273, 4, offset), (277, 3, 1), (278, 4, size), (279, 4, nbytes),
+    ]  # fmt: skip
+    ifd_size = 2 + 9 * 12 + 4
+    strip_at = 8 + pages * ifd_size
+    out = bytearray(b"II*\x00" + struct.pack("<I", 8))
+    for page in range(pages):
+        entries = tags(strip_at, len(strip))
+        out += struct.pack("<H", len(entries))
+        for tag, kind, value in entries:
+            out += struct.pack("<HHI", tag, kind, 1) + struct.pack("<I", value)
+        last = page == pages - 1
+        out += struct.pack("<I", 0 if last else 8 + (page + 1) * ifd_size)
+    return bytes(out) + strip
+
+
+def _bomb_tiff_deflate(folder: Path) -> Path:
+    (folder / "bomb.tif").write_bytes(_tiff_pages(_repeated_stream(15, BOMB), 8))
+    return folder / "bomb.tif"
+
+
+def _bomb_tiff_lzma(folder: Path) -> Path:
+    import lzma
+
+    one = lzma.compress(bytes(1 << 20))  # lzma.decompress reads concatenated streams
+    (folder / "bomb.tif").write_bytes(_tiff_pages(one * (BOMB >> 20), 34925))
+    return folder / "bomb.tif"
+
+
+def _bomb_tiff_packbits(folder: Path) -> Path:
+    strip = b"\x81\x00" * ((32 << 20) // 128)  # each pair: 128 zeros; 32 MiB in all
+    (folder / "bomb.tif").write_bytes(_tiff_pages(strip, 32773))
+    return folder / "bomb.tif"
+
+
+def _bomb_dicom_deflate(folder: Path) -> Path:
+    """A deflated DICOM slice whose data set ends in a private element of BOMB zeros."""
+    import struct
+    import zlib
+
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, DeflatedExplicitVRLittleEndian, generate_uid
+
+    meta = FileMetaDataset()
+    meta.TransferSyntaxUID = DeflatedExplicitVRLittleEndian
+    meta.MediaStorageSOPClassUID = CTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+    ds.Rows = ds.Columns = 16
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+    ds.PixelData = bytes(16 * 16 * 2)
+    ds.save_as(folder / "small.dcm", enforce_file_format=True)
+    small = (folder / "small.dcm").read_bytes()
+    (folder / "small.dcm").unlink()
+    # After the preamble and DICM (132 bytes), (0002,0000) UL gives the meta group's length.
+    (group_length,) = struct.unpack("<I", small[140:144])
+    start = 144 + group_length
+    inflater = zlib.decompressobj(-15)
+    inflated = inflater.decompress(small[start:]) + inflater.flush()
+    element = struct.pack("<HH2sHI", 0x7FE1, 0x1010, b"OB", 0, BOMB)  # private, after pixels
+    c = zlib.compressobj(9, zlib.DEFLATED, -15)
+    head = c.compress(inflated + element) + c.flush(zlib.Z_FULL_FLUSH)
+    (folder / "bomb.dcm").write_bytes(small[:start] + head + _repeated_stream(-15, BOMB))
+    return folder / "bomb.dcm"
+
+
+def _bomb_nifti_gz(folder: Path) -> Path:
+    """nibabel reads the declared bytes from the stream: kept bounded."""
+    import struct
+
+    image = nib.Nifti1Image(np.zeros(BOMB_SHAPE, np.uint16), np.eye(4))
+    header = image.header.binaryblock + struct.pack("<I", 0)  # 348 bytes, extension flag
+    import zlib
+
+    c = zlib.compressobj(9, zlib.DEFLATED, 31)
+    head = c.compress(header) + c.flush(zlib.Z_FULL_FLUSH)
+    rest = _repeated_stream(-15, BOMB)  # raw deflate blocks continue the gzip member
+    (folder / "bomb.nii.gz").write_bytes(head + rest)
+    return folder / "bomb.nii.gz"
+
+
+BOMBS = {
+    "nrrd-gzip-detached": (_bomb_nrrd_gzip_detached, "decompress to more than"),
+    "nrrd-gzip-attached": (_bomb_nrrd_gzip_attached, "decompress to more than"),
+    "nrrd-bzip2": (_bomb_nrrd_bzip2, "decompress to more than"),
+    "nrrd-raw-oversized": (_bomb_nrrd_raw_oversized, "hold more than"),
+    "metaimage-zlib": (_bomb_metaimage_zlib, "decompress to more than"),
+    "tiff-deflate": (_bomb_tiff_deflate, None),  # tifffile keeps a strip's declared bytes
+    "tiff-lzma": (_bomb_tiff_lzma, None),
+    "tiff-packbits": (_bomb_tiff_packbits, None),
+    "dicom-deflate": (_bomb_dicom_deflate, "inflate to more than the memory limit"),
+    "nifti-gz": (_bomb_nifti_gz, None),
+}
+
+
+@pytest.mark.parametrize("bomb", sorted(BOMBS))
+def test_a_ratio_bomb_is_stopped_at_the_declared_size(tmp_path, bomb):
+    make, problem = BOMBS[bomb]
+    path = make(tmp_path)
+    assert path.stat().st_size < BOMB // 100 or bomb == "nrrd-raw-oversized"
+    env = {**os.environ, "VOMKIT_MEMORY_LIMIT": "64MB", "NUMBA_NUM_THREADS": "1"}
+    run = subprocess.run(
+        [sys.executable, "-c", _MEASURE, str(path)],
+        capture_output=True, text=True, timeout=120, env=env,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    found = json.loads(run.stdout)
+    assert found["grew_mib"] < BOMB_MEMORY_MIB, found
+    if problem is not None:
+        assert problem in found["outcome"] and found["outcome"].startswith(str(path)), found
+    else:  # loaded (the extra bytes unread) or refused in one line
+        assert found["outcome"] == "loaded" or str(path) in found["outcome"], found

@@ -389,7 +389,7 @@ BAD_INPUT = [
     (_thin, r"shape \(1, 5, 4\) \(z, y, x\) is too thin to render"),
     (_complex, "unsupported voxel type complex64"),
     (_detached_without_data_file, "its data file .*lost.raw does not exist"),
-    (_short_nrrd_data, "not a readable NRRD file: Size of the data"),
+    (_short_nrrd_data, "the data hold 230 bytes, fewer than the 240 the header declares"),
     (_truncated_npy, "not a readable NumPy .npy file"),
 ]
 
@@ -750,3 +750,222 @@ def test_largest_label_id_renders(tmp_path):
     labels = np.full(image.shape, 2**31 - 1, dtype=np.int64)
     frame = vomkit.render(image.with_labels(labels), size=(16, 16))
     assert set(np.unique(frame.ids)) <= {0, 2**31 - 1}
+
+
+# --- reading to the declared size; header problems said, not guessed ------------------------
+
+
+def _nrrd_bytes(encoding: str, data: bytes, extra: str = "") -> bytes:
+    x, y, z = SHAPE_XYZ
+    header = (
+        f"NRRD0004\ntype: short\ndimension: 3\nsizes: {x} {y} {z}\nendian: little\n"
+        f"encoding: {encoding}\n{extra}\n"
+    )
+    return header.encode() + data
+
+
+def _encoded(encoding: str, raw: bytes) -> bytes:
+    import bz2
+    import gzip
+
+    if encoding == "gzip":
+        return gzip.compress(raw)
+    if encoding == "bzip2":
+        return bz2.compress(raw)
+    if encoding == "ascii":
+        return " ".join(str(v) for v in np.frombuffer(raw, "<i2")).encode()
+    return raw
+
+
+_SKIPS = {
+    "plain": (b"", ""),
+    "byte-skip": (b"\x00" * 7, "byte skip: 7\n"),  # skipped after decompressing
+    "line-skip": (b"junk\nmore junk\n", "line skip: 2\n"),  # before decompressing
+    "byte-skip-1": (b"\x01" * 9, "byte skip: -1\n"),  # the data are the last bytes
+}
+
+
+@pytest.mark.parametrize(
+    ("encoding", "skip"),
+    [
+        (e, k)
+        for e in ("raw", "gzip", "bzip2", "ascii")
+        for k in _SKIPS
+        if not (e == "ascii" and k == "byte-skip-1")  # -1: raw and compressed data only
+    ],
+)
+def test_nrrd_encodings_and_skips_read_the_declared_voxels(tmp_path, encoding, skip):
+    prefix, fields = _SKIPS[skip]
+    raw = np.ascontiguousarray(ARRAY_XYZ.T).astype("<i2").tobytes()  # x fastest
+    if "line skip" in fields:
+        data = prefix + _encoded(encoding, raw)
+    elif encoding in ("gzip", "bzip2"):
+        data = _encoded(encoding, prefix + raw)
+    elif encoding == "ascii":
+        data = prefix.replace(b"\x00", b" ") + _encoded(encoding, raw)
+    else:
+        data = prefix + raw
+    (tmp_path / "v.raw").write_bytes(data)
+    (tmp_path / "v.nhdr").write_bytes(_nrrd_bytes(encoding, b"", fields + "data file: v.raw\n"))
+    (tmp_path / "v.nrrd").write_bytes(_nrrd_bytes(encoding, data, fields))
+    for name in ("v.nhdr", "v.nrrd"):
+        assert_same_grid_data(load(tmp_path / name), ARRAY_XYZ)
+
+
+@pytest.mark.parametrize(
+    ("fields", "words"),
+    [
+        ("data file: a.raw\ndatafile: b.raw\n", "names its data file twice"),
+        ("byte skip: 1\nbyteskip: 2\n", "gives its byte skip twice"),
+        ("data file: s%03d.raw 1 3 1\n", "in 3 files"),
+        ("data file: LIST\na.raw\nb.raw\n", "in 2 files"),
+        ("byte skip: 999999\n", "a byte skip of 999,999 into compressed data"),
+    ],
+)
+def test_nrrd_headers_that_name_their_data_ambiguously_are_refused(tmp_path, fields, words):
+    path = tmp_path / "v.nhdr"
+    path.write_bytes(_nrrd_bytes("gzip", b"", fields))
+    with pytest.raises(LoadError, match=words) as err:
+        load(path)
+    assert str(err.value).startswith(str(path))
+
+
+def test_nrrd_data_longer_or_shorter_than_declared_are_refused(tmp_path):
+    raw = np.ascontiguousarray(ARRAY_XYZ.T).astype("<i2").tobytes()
+    import gzip
+
+    for name, data, words in [
+        ("long.nrrd", gzip.compress(raw + b"\x00\x00"), "decompress to more than the 240"),
+        ("short.nrrd", gzip.compress(raw[:-2]), "decompress to 238 bytes, fewer than the 240"),
+    ]:
+        (tmp_path / name).write_bytes(_nrrd_bytes("gzip", data))
+        with pytest.raises(LoadError, match=words):
+            load(tmp_path / name)
+
+
+@pytest.mark.parametrize(
+    ("spacings", "words"),
+    [
+        ("0 1 1", r"spacings of the volume axes \(0 1 1\) hold 0 or inf"),
+        ("1 inf 1", r"spacings of the volume axes \(1 inf 1\) hold 0 or inf"),
+        ("1 1", "the NRRD spacings give 2 values for 3 axes"),
+        ("1 1 1 1", "the NRRD spacings give 4 values for 3 axes"),
+    ],
+)
+def test_nrrd_spacings_of_0_inf_or_the_wrong_count_are_refused(tmp_path, spacings, words):
+    raw = np.ascontiguousarray(ARRAY_XYZ.T).astype("<i2").tobytes()
+    path = tmp_path / "v.nrrd"
+    path.write_bytes(_nrrd_bytes("raw", raw, f"spacings: {spacings}\n"))
+    with pytest.raises(LoadError, match=words):
+        load(path)
+
+
+def test_nrrd_unknown_spacing_is_1mm_with_a_warning(tmp_path):
+    raw = np.ascontiguousarray(ARRAY_XYZ.T).astype("<i2").tobytes()
+    path = tmp_path / "v.nrrd"
+    path.write_bytes(_nrrd_bytes("raw", raw, "spacings: 2 nan 3\n"))
+    with pytest.warns(VomkitWarning, match=r"spacing of axis y is unknown \(nan\): 1 mm"):
+        volume = load(path)
+    assert volume.spacing == pytest.approx((2.0, 1.0, 3.0))
+
+
+def test_nrrd_space_origin_infinite_is_refused_and_without_directions_said_ignored(tmp_path):
+    raw = np.ascontiguousarray(ARRAY_XYZ.T).astype("<i2").tobytes()
+    bad, ignored = tmp_path / "inf.nrrd", tmp_path / "ignored.nrrd"
+    bad.write_bytes(_nrrd_bytes("raw", raw, "spacings: 1 1 1\nspace origin: (inf,0,0)\n"))
+    ignored.write_bytes(_nrrd_bytes("raw", raw, "spacings: 1 1 1\nspace origin: (5,6,7)\n"))
+    with pytest.raises(LoadError, match="space origin is not a finite 3-D point"):
+        load(bad)
+    with pytest.warns(VomkitWarning, match="space origin is ignored"):
+        assert_allclose(load(ignored).affine, np.eye(4))
+    directed = tmp_path / "directed.nrrd"
+    directed.write_bytes(
+        _nrrd_bytes(
+            "raw",
+            raw,
+            "space: RAS\nspace directions: (1,0,0) (0,1,0) (0,0,1)\nspace origin: (1,2,inf)\n",
+        )  # fmt: skip
+    )
+    with pytest.raises(LoadError, match="space origin is not a finite 3-D point"):
+        load(directed)
+
+
+def test_a_deflated_dicom_series_loads_within_the_memory_limit(tmp_path, monkeypatch):
+    pydicom = pytest.importorskip("pydicom")
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, DeflatedExplicitVRLittleEndian, generate_uid
+
+    for k in range(3):
+        meta = FileMetaDataset()
+        meta.TransferSyntaxUID = DeflatedExplicitVRLittleEndian
+        meta.MediaStorageSOPClassUID = CTImageStorage
+        meta.MediaStorageSOPInstanceUID = generate_uid()
+        ds = Dataset()
+        ds.file_meta = meta
+        ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+        ds.SeriesInstanceUID = "1.2.826.0.1.3680043.8.498.1"
+        ds.Rows, ds.Columns = 6, 5
+        ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+        ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+        ds.ImagePositionPatient, ds.ImageOrientationPatient = [0, 0, k], [1, 0, 0, 0, 1, 0]
+        ds.PixelSpacing = [1, 1]
+        ds.PixelData = (np.arange(30, dtype="<u2") + 100 * k).tobytes()
+        ds.save_as(tmp_path / f"{k}.dcm", enforce_file_format=True)
+    volume = load(tmp_path)
+    assert volume.shape == (3, 6, 5)
+    assert_array_equal(volume.data[2].ravel(), np.arange(30) + 200)
+    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", "1000")  # below the three slices' data sets
+    with pytest.raises(LoadError, match="inflate to more than the memory limit"):
+        load(tmp_path)
+    assert pydicom.dcmread(tmp_path / "0.dcm").Rows == 6  # the files are untouched
+
+
+def test_metaimage_data_files_are_those_metaimageio_opens(tmp_path, monkeypatch):
+    """vomkit parses the header as metaimageio does: the files it checks are those read."""
+    import metaimageio
+
+    from vomkit.io.metaimage import read_header
+
+    zyx = np.arange(24, dtype=np.int16).reshape(2, 3, 4)
+    for k in range(2):
+        (tmp_path / f"s{k}.raw").write_bytes(zyx[k].tobytes())
+    head = "NDims = 3\nDimSize = 4 3 2\nElementType = MET_SHORT\n"
+    headers = {
+        "list.mhd": head + "ElementDataFile = LIST\ns0.raw\ns1.raw\n",
+        "format.mhd": head + "ElementDataFile = s%d.raw 0 1 1\n",
+        "one.mhd": head + "ElementDataFile = both.raw\n",
+    }
+    (tmp_path / "both.raw").write_bytes(zyx.tobytes())
+    opened: list[str] = []
+    real_open = Path.open
+
+    def recording(self, *args, **kwargs):
+        opened.append(self.name)
+        return real_open(self, *args, **kwargs)
+
+    for name, text in headers.items():
+        (tmp_path / name).write_text(text)
+        monkeypatch.setattr(Path, "open", recording)
+        opened.clear()
+        image, _ = metaimageio.read(tmp_path / name)
+        monkeypatch.setattr(Path, "open", real_open)
+        assert read_header(tmp_path / name).data_files == [n for n in opened if n != name]
+        assert_array_equal(load(tmp_path / name).data, image)
+
+
+@pytest.mark.parametrize(
+    ("lines", "words"),
+    [
+        ("ElementDataFile = s0.raw\nDimSize = 99 99 99\n", "DimSize follows ElementDataFile"),
+        ("ElementDataFile = LIST\ns0.raw\nDimSize = 9 9 9\n", "DimSize follows ElementDataFile"),
+        ("ElementDataFile = LIST\ns0.raw\ns0.raw\ns0.raw\n", "names 3 data files for 2 slices"),
+        ("ElementDataFile = s%d.raw 1 100000 1\n", "over 65,536"),
+    ],
+)
+def test_metaimage_headers_that_metaimageio_would_read_otherwise_are_refused(
+    tmp_path, lines, words
+):
+    path = tmp_path / "v.mhd"
+    path.write_text("NDims = 3\nDimSize = 4 3 2\nElementType = MET_SHORT\n" + lines)
+    with pytest.raises(LoadError, match=words):
+        load(path)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import warnings
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,7 @@ import numpy as np
 
 from ..errors import LoadError, VomkitWarning
 from ..volume import Volume
+from . import _bounded, _memory
 from ._common import check_downsample, check_memory, downsample_affine, make_volume, one_line
 from ._dicom_assumed import assumed_stack, check_sizes, pixel_spacing, slice_step
 from ._dicom_geometry import plan_stack, resample_slices
@@ -167,10 +169,13 @@ def read_dicom(
     source, files, explicit = _gather_files(path)
     step = check_downsample(source, downsample)
     notes: list[str] = []
+    inflated = _InflateBudget(source)
     with warnings.catch_warnings():
         # pydicom warns about every oddity of real files; what matters is raised below.
         warnings.simplefilter("ignore")
-        headers = [h for f in files if (h := _read_header(pydicom, f, explicit)) is not None]
+        headers = [
+            h for f in files if (h := _read_header(pydicom, f, explicit, inflated)) is not None
+        ]
         chosen = _choose_series(source, headers, series, explicit)
         _refuse_broken_images(headers, chosen[0].series_uid)
         slices = [s for h in chosen for s in _slices_of(h)]
@@ -256,11 +261,86 @@ def _gather_files(path: PathLike | Sequence[PathLike]) -> tuple[Path, list[Path]
     return source, files, True
 
 
-def _read_header(pydicom: Any, path: Path, explicit: bool) -> _Header | None:
+class _InflateBudget:
+    """What the deflated files of one series may inflate to, together: the memory limit.
+
+    pydicom inflates a Deflated Explicit VR Little Endian file whole, in one call, before
+    parsing it; each such file is inflated here first, a chunk at a time and discarded,
+    and refused as soon as the series' deflated files pass the limit together.
+    """
+
+    def __init__(self, source: Path) -> None:
+        self.source = source
+        self.limit, self.origin = _memory.memory_limit()
+        self.used = 0
+
+    def check(self, path: Path, marked: bool) -> None:
+        if self.limit is None:
+            return
+        with open(path, "rb") as fh:
+            if not _skip_to_deflated_dataset(fh, marked):
+                return
+            left = self.limit - self.used
+            size = sum(len(c) for c in _bounded.iter_decompressed(fh, "deflate", left + 1))
+        if size > left:
+            raise LoadError(
+                path,
+                "the deflated DICOM data inflate to more than the memory limit of "
+                f"{_memory.mebibytes(self.limit)} ({self.origin}) for the series together",
+            )
+        self.used += size
+
+
+_DEFLATED = "1.2.840.10008.1.2.1.99"  # Deflated Explicit VR Little Endian
+# Explicit VRs whose length takes 4 bytes after 2 reserved ones (PS3.5 7.1.2).
+_LONG_VRS = {b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"SV", b"UC", b"UN", b"UR",
+             b"UT", b"UV"}  # fmt: skip
+
+
+def _skip_to_deflated_dataset(fh, marked: bool) -> bool:
+    """Whether the file's meta information (group 0002, explicit VR little endian) names the
+    deflated transfer syntax; ``fh`` is then at the start of the deflated data set."""
+    import struct
+
+    fh.seek(132 if marked else 0)
+    syntax = b""
+    while True:
+        start = fh.tell()
+        head = fh.read(8)
+        if len(head) < 8:
+            return False
+        group, element = struct.unpack("<HH", head[:4])
+        if group != 0x0002:
+            fh.seek(start)
+            return syntax.rstrip(b"\x00 ").decode("ascii", "replace") == _DEFLATED
+        vr = head[4:6]
+        if vr in _LONG_VRS:
+            more = fh.read(4)
+            if len(more) < 4:
+                return False
+            length = struct.unpack("<I", more)[0]
+        else:
+            length = struct.unpack("<H", head[6:8])[0]
+        if element == 0x0010:  # TransferSyntaxUID
+            syntax = fh.read(length)
+        else:
+            fh.seek(length, 1)
+
+
+def _read_header(
+    pydicom: Any, path: Path, explicit: bool, inflated: _InflateBudget | None = None
+) -> _Header | None:
     """The header of a DICOM file; None for a file (in a folder) that is not DICOM."""
     marked = _has_dicom_marker(path)
     if not marked and not explicit and not path.name.lower().endswith(".dcm"):
         return None
+    if inflated is not None:
+        try:
+            inflated.check(path, marked)
+        except (OSError, EOFError, zlib.error) as exc:
+            if not marked and not explicit:
+                return None
+            raise LoadError(path, f"corrupt deflated DICOM data ({one_line(exc)})") from None
     try:
         # A file without the marker may still be DICOM (no preamble): read it by force, and
         # trust the result only if it names an SOP class or an image size.

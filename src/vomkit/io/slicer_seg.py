@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import LoadError
 from ..volume import Structure, Volume
 from ._common import check_memory, check_read_whole, make_volume, reader_errors
-from .nrrd_format import ITEMSIZE, nrrd_affine, read_header, spatial_axes
+from .nrrd_format import ITEMSIZE, nrrd_affine, read_data, read_header, spatial_axes
 
 SUFFIXES = (".seg.nrrd",)
 _SEGMENT_FIELD = re.compile(r"^segment(\d+)_(name|color|labelvalue|layer)$", re.IGNORECASE)
@@ -42,8 +42,9 @@ def read_seg_nrrd(path: Path, *, downsample: int = 1) -> Volume:
             raise LoadError(path, f"segment layers must hold integers, not '{header['type']}'")
         volume_shape = [shape[a] for a in spatial]
         check_memory(path, volume_shape, max(itemsize, 2), downsample=downsample)
+        check_memory(path, shape, itemsize)  # every layer is read before they are combined
         check_read_whole(path, shape, itemsize, downsample)
-        data = nrrd.read_data(header, fh, str(path), index_order="F")
+        data = read_data(path, fh, header)
 
     axes = (spatial[0], spatial[1], spatial[2])
     affine = nrrd_affine(path, header, axes)

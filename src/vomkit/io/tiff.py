@@ -4,6 +4,12 @@ A TIFF stack holds no position or orientation: the affine is ``diag(spacing)`` w
 origin at voxel 0. The spacing comes from, in order: the ``spacing`` option, OME-XML
 ``PhysicalSize{X,Y,Z}``, ImageJ's resolution tags and ``spacing`` entry, else 1 mm.
 Pages are ``(y, x)`` rows; page ``k`` is slice ``z = k``.
+
+tifffile asks each decoder for the bytes of one strip or tile (its ``out`` size). Without
+the ``imagecodecs`` package, tifffile's own fallbacks for deflate, LZMA and PackBits ignore
+that size and decompress whatever a strip holds (a 13 MB strip can hold gigabytes of
+zeros); :func:`bounded_decoders` puts decoders that stop there in their place
+(:mod:`._bounded`). imagecodecs' decoders write into a buffer of that size already.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Volume
+from . import _bounded, _memory
 from ._common import (
     check_memory,
     check_read_whole,
@@ -63,6 +70,46 @@ def _tiff_errors(path: Path) -> Iterator[None]:
         raise LoadError(path, f"not a readable TIFF file: {one_line(exc)}") from None
 
 
+# TIFF compression codes whose tifffile fallback decoder ignores ``out``, and the codec.
+_FALLBACK_CODECS = {8: "zlib", 32946: "zlib", 50013: "zlib", 34925: "lzma", 32773: "packbits"}
+
+
+def _out_bytes(out) -> int:
+    """The bytes tifffile asks a decoder for: ``out`` as a size, a buffer, or None (then
+    the memory limit, the most any read may take)."""
+    if isinstance(out, int | np.integer):
+        return int(out)
+    if out is not None:
+        return memoryview(out).nbytes
+    limit, _ = _memory.memory_limit()
+    return limit if limit is not None else 1 << 40
+
+
+def _bounded_decoder(codec: str):
+    def decode(data, out=None, **_):
+        limit = _out_bytes(out)
+        if codec == "packbits":
+            return _bounded.packbits_decode(bytes(data), limit)
+        return _bounded.bounded_decode(codec, bytes(data), limit)
+
+    return decode
+
+
+def bounded_decoders(tifffile) -> None:
+    """Replace tifffile's pure-Python fallback decoders by ones that stop at ``out``
+    (nothing to do when tifffile decodes with imagecodecs)."""
+    from tifffile import tifffile as module
+
+    if getattr(module.imagecodecs, "__name__", "").rsplit(".", 1)[-1] != "_imagecodecs":
+        return
+    try:
+        table = tifffile.TIFF.DECOMPRESSORS._codecs
+    except AttributeError:  # another tifffile layout: its own decoders stay
+        return
+    for key, codec in _FALLBACK_CODECS.items():
+        table[key] = _bounded_decoder(codec)
+
+
 def natural_key(path: Path) -> list:
     """Sort key that orders ``slice2`` before ``slice10`` (digit runs compare as numbers)."""
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
@@ -97,6 +144,7 @@ def read_tiff(path: Path, *, spacing: Sequence[float] | None = None, downsample:
     """
     import tifffile
 
+    bounded_decoders(tifffile)
     given = _checked_spacing(path, spacing)
     if path.is_dir():
         return _read_folder(path, given, downsample)
