@@ -2,19 +2,27 @@
 
 from __future__ import annotations
 
+import json
 import sys
+import uuid
 from pathlib import Path
 
 import nibabel as nib
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import vomkit
 from vomkit.batch.manifest import file_stamp, glob_cases
+from vomkit.cli import main
 from vomkit.errors import LoadError
 from vomkit.io import remote
 
 fsspec = pytest.importorskip("fsspec")
+FUZZ = settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 
 
 def nifti_bytes(tmp_path: Path, data: np.ndarray, name: str) -> bytes:
@@ -143,3 +151,177 @@ def test_batches_glob_and_stamp_urls(memfs, tmp_path):
     folder = file_stamp("memory://vk/masks")
     fs.pipe("/vk/masks/more.nii.gz", b"x")
     assert file_stamp("memory://vk/masks") != folder
+
+
+# --- headers served by URL name only the files beside them ----------------------------------
+
+
+@pytest.fixture
+def served(tmp_path, monkeypatch):
+    """(folder, base URL): ``folder`` served over HTTP on 127.0.0.1 (a free port) until the
+    test ends, and a local "secret" beside it that no served header may read."""
+    import functools
+    import threading
+    from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+
+    pytest.importorskip("aiohttp")  # fsspec's HTTP file system
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", str(tmp_path / "cache"))
+    folder = tmp_path / "www"
+    folder.mkdir()
+
+    class Quiet(SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    handler = functools.partial(Quiet, directory=str(folder))
+    server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05})
+    thread.start()
+    try:
+        yield folder, f"http://127.0.0.1:{server.server_address[1]}"
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=10)
+
+
+SHAPE = (4, 3, 2)  # x, y, z of every served header; int16 little endian
+BESIDE = np.arange(24, dtype="<i2")  # the data file beside a header
+SECRET = np.full(24, 0x5EC, dtype="<i2")  # a local file a header may try to name
+
+
+def _secret(tmp_path: Path) -> Path:
+    path = tmp_path / "secret.raw"
+    path.write_bytes(SECRET.tobytes())
+    return path
+
+
+def _nrrd_header(lines: str) -> bytes:
+    head = "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 3 2\nendian: little\nencoding: raw\n"
+    return (head + lines + "\n").encode()
+
+
+def test_the_recipe_a_second_data_file_field_cannot_read_a_local_file(served, tmp_path, capsys):
+    folder, base = served
+    secret = _secret(tmp_path)
+    (folder / "beside.raw").write_bytes(BESIDE.tobytes())
+    (folder / "tail.nhdr").write_bytes(
+        _nrrd_header(f"data file: beside.raw\ndatafile: {secret}\nbyte skip: -1\n")
+    )
+    out = tmp_path / "out.nrrd"
+    assert main(["convert", f"{base}/tail.nhdr", str(out)]) == 1
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"vomkit convert: error: {base}/tail.nhdr:"), line
+    assert "twice" in line or "not beside" in line
+    assert not out.exists()
+
+
+# Headers naming the secret (``{secret}``: its absolute path) in every way a reader honours.
+HOSTILE = {
+    "nrrd data file": ("a.nhdr", "data file: {secret}\n"),
+    "nrrd datafile": ("a.nhdr", "datafile: {secret}\n"),
+    "nrrd datafile:=": ("a.nhdr", "datafile:= {secret}\n"),
+    "nrrd relative": ("a.nhdr", "data file: ../secret.raw\n"),
+    "nrrd attached with a data file": ("a.nrrd", "data file: {secret}\n"),
+    "nrrd LIST": ("a.nhdr", "data file: LIST\n{secret}\n"),
+    "nrrd format": ("a.nhdr", "data file: {secret_format} 1 1 1\n"),
+    "nrrd both spellings": ("a.nhdr", "data file: beside.raw\ndatafile: {secret}\n"),
+    "mhd": ("a.mhd", "ElementDataFile = {secret}\n"),
+    "mha": ("a.mha", "ElementDataFile = {secret}\n"),
+    "mhd relative": ("a.mhd", "ElementDataFile = ../secret.raw\n"),
+    "mhd second line": ("a.mhd", "ElementDataFile = beside.raw\nElementDataFile = {secret}\n"),
+    "mhd LIST": ("a.mhd", "ElementDataFile = LIST\n{secret}\n{secret}\n"),
+    "mhd format": ("a.mhd", "ElementDataFile = {secret_format} 1 2 1\n"),
+}
+
+
+def _hostile(folder: Path, name: str, lines: str, secret: Path) -> str:
+    fmt = str(secret.parent / "secret%d.raw")
+    lines = lines.format(secret=secret, secret_format=fmt)
+    for i in (1, 2):  # what a name format would expand to
+        (secret.parent / f"secret{i}.raw").write_bytes(SECRET[:12].tobytes())
+    (folder / "beside.raw").write_bytes(BESIDE.tobytes())
+    if name.endswith((".mhd", ".mha")):
+        head = "ObjectType = Image\nNDims = 3\nDimSize = 4 3 2\nElementType = MET_SHORT\n"
+        (folder / name).write_bytes((head + lines).encode())
+    else:
+        (folder / name).write_bytes(_nrrd_header(lines))
+    return name
+
+
+@pytest.mark.parametrize("hostile", sorted(HOSTILE))
+def test_a_served_header_naming_a_local_file_is_refused(served, tmp_path, hostile):
+    folder, base = served
+    name = _hostile(folder, *HOSTILE[hostile], _secret(tmp_path))
+    with pytest.raises(LoadError) as err:
+        vomkit.load(f"{base}/{name}")
+    message = str(err.value)
+    assert message.startswith(f"{base}/{name}:") and "\n" not in message
+    assert str(tmp_path / "cache") not in message
+
+
+def test_a_served_header_with_its_data_beside_it_loads(served):
+    folder, base = served
+    (folder / "beside.raw").write_bytes(BESIDE.tobytes())
+    (folder / "ok.nhdr").write_bytes(_nrrd_header("datafile: beside.raw\n"))
+    (folder / "ok.mhd").write_bytes(
+        b"NDims = 3\nDimSize = 4 3 2\nElementType = MET_SHORT\nElementDataFile = beside.raw\n"
+    )
+    for name in ("ok.nhdr", "ok.mhd"):
+        volume = vomkit.load(f"{base}/{name}")
+        np.testing.assert_array_equal(volume.data.ravel(), BESIDE)
+
+
+def test_a_header_in_a_served_folder_is_held_to_its_folder_too(memfs, tmp_path):
+    """A folder URL is fetched whole, unparsed: the reader checks each data file it opens."""
+    fs, data = memfs
+    secret = _secret(tmp_path)
+    fs.pipe("/vk/masks/evil.nhdr", _nrrd_header(f"data file: {secret}\n"))
+    with pytest.raises(LoadError, match="not beside the header"):
+        vomkit.load("memory://vk/scan.nii.gz", labels="memory://vk/masks")
+
+
+def test_info_reads_a_url_as_render_does(served, capsys):
+    folder, base = served
+    (folder / "s.nii.gz").write_bytes(nifti_bytes(folder, np.ones((6, 5, 4), np.int16), "x.nii.gz"))
+    assert main(["info", f"{base}/s.nii.gz", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["source"] == f"{base}/s.nii.gz" and info["format"] == "NIfTI"
+    assert info["dimensions"] == [6, 5, 4]
+
+
+_FIELD_NAMES = ["data file", "datafile", "Data File", "data  file", "datafile:"]
+_VALUES = ["beside.raw", "{secret}", "../secret.raw", "LIST", "./beside.raw", "sub/beside.raw",
+           "{secret_format} 1 1 1", "beside%d.raw 1 1 1", ""]  # fmt: skip
+
+
+@FUZZ
+@given(
+    fields=st.lists(
+        st.tuples(st.sampled_from(_FIELD_NAMES), st.sampled_from([":", ":="]),
+                  st.sampled_from(_VALUES)),
+        min_size=1, max_size=3,
+    ),
+    listed=st.lists(st.sampled_from(["beside.raw", "{secret}", "../secret.raw"]), max_size=2),
+    skip=st.sampled_from(["", "byte skip: -1\n", "byteskip: 0\n", "line skip: 0\n"]),
+)  # fmt: skip
+def test_remote_headers_with_any_data_file_spelling_never_read_the_secret(
+    memfs, tmp_path_factory, fields, listed, skip
+):
+    fs, _ = memfs
+    secret = _secret(tmp_path_factory.mktemp("local"))
+    fmt = str(secret.parent / "secret%d.raw")
+    (secret.parent / "secret1.raw").write_bytes(SECRET.tobytes())
+    lines = "".join(f"{k}{sep} {v}\n" for k, sep, v in fields) + "".join(f"{n}\n" for n in listed)
+    lines = skip + lines.format(secret=secret, secret_format=fmt)
+    folder = f"/vk/{uuid.uuid4().hex}"  # a new URL each time: no copy fetched before
+    fs.pipe(f"{folder}/beside.raw", BESIDE.tobytes())
+    fs.pipe(f"{folder}/beside1.raw", BESIDE.tobytes())
+    fs.pipe(f"{folder}/a.nhdr", _nrrd_header(lines))
+    url = f"memory:/{folder}/a.nhdr"
+    try:
+        volume = vomkit.load(url)
+    except LoadError as e:
+        assert "\n" not in str(e) and str(e).startswith(f"{url}:")
+        return
+    np.testing.assert_array_equal(volume.data.ravel(), BESIDE)  # never the secret

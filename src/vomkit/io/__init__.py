@@ -144,7 +144,7 @@ def load(
     """
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             volume = load(local, memory_limit=memory_limit, **options)
         volume = dataclasses.replace(volume, source=path)
         return volume if labels is None else load_labels(labels, volume)
@@ -183,7 +183,7 @@ def load_labels(path: PathLike, image: Volume) -> Volume:
     """
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             return load_labels(local, image)
     p = Path(path)
     if p.is_dir() and not any(r.accepts(p) for r in READERS):
@@ -232,12 +232,17 @@ def reader_for(path: PathLike, **options: object) -> Reader:
     """The :class:`Reader` for ``path`` that takes ``options`` (None values ignored).
 
     Raw options (``shape``, ``dtype``) select the raw reader for a file whose suffix no
-    other format claims.
+    other format claims. A URL is fetched (:mod:`.remote`: a copy fetched before is reused)
+    and its copy's reader returned.
 
     Raises:
         LoadError: missing or unreadable path, unknown format, or an option the format
             does not take.
     """
+    if remote.is_url(path):
+        local = remote.fetch(path)
+        with remote.named_as(path, local):
+            return reader_for(local, **options)
     p = Path(path)
     given = sorted(k for k, v in options.items() if v is not None)
     try:

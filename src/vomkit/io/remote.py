@@ -2,10 +2,14 @@
 
 A URL is fetched through fsspec (the file-system layer Dask reads with) into vomkit's cache
 folder, once per version of the remote file, and then read as a local file; ``file://`` URLs
-are read in place. A detached header (``.nhdr``, ``.mhd``) brings the data file it names; a
-folder URL (a DICOM series, a folder of masks) brings its files. Protocols beyond the local
-and HTTP ones need their fsspec driver (``s3fs``, ``gcsfs``, ``adlfs``, ...), with the
-credentials those drivers read from the environment.
+are read in place. A header (NRRD, MetaImage) brings the data files it names, which must be
+plain file names beside it: the header is parsed by the reader's own parser, every data-file
+field (each spelling, ``LIST`` and name formats) is checked before anything is downloaded,
+and the reader checks each file again as it opens it (:func:`reading`,
+:mod:`._datafiles`), so that a served header cannot make vomkit read a local file. A folder
+URL (a DICOM series, a folder of masks) brings its files. Protocols beyond the local and HTTP
+ones need their fsspec driver (``s3fs``, ``gcsfs``, ``adlfs``, ...), with the credentials
+those drivers read from the environment.
 """
 
 from __future__ import annotations
@@ -22,16 +26,12 @@ from pathlib import Path
 
 from ..cache import cache_dir, source_digest
 from ..errors import LoadError
+from ._datafiles import confined, refuse_unless_beside
 
 INSTALL_HINT = 'pip install "vomkit[remote]"'
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 # Keys of ``fs.info`` that change when the remote file changes, in the drivers' spellings.
 _VERSION_KEYS = ("ETag", "etag", "md5Hash", "generation", "version_id", "mtime", "LastModified")
-# The lines of a detached header that name its data file.
-_DATA_FILE = {
-    ".nhdr": re.compile(r"^data ?file:\s*(\S.*?)\s*$", re.IGNORECASE | re.MULTILINE),
-    ".mhd": re.compile(r"^ElementDataFile\s*=\s*(\S.*?)\s*$", re.IGNORECASE | re.MULTILINE),
-}
 _SCRATCH: list[str] = []  # download folders of this process when the cache is off
 
 
@@ -112,21 +112,38 @@ def _downloads() -> Path:
     return Path(_SCRATCH[0])
 
 
-def _companions(header: Path, fs, path: str) -> list[tuple[str, str]]:
-    """``(remote path, local name)`` of the data file a detached header names."""
-    pattern = _DATA_FILE.get(header.suffix.lower())
-    if pattern is None:
-        return []
+def _data_file_names(header: Path) -> list[str]:
+    """The data files a fetched header names, parsed as its reader parses it (NRRD and
+    MetaImage; other formats name none)."""
+    name = header.name.lower()
+    if name.endswith((".nhdr", ".nrrd")):
+        from .nrrd_format import data_files, read_header
+
+        with open(header, "rb") as fh:
+            return data_files(header, read_header(header, fh)[0]) or []
+    if name.endswith((".mhd", ".mha")):
+        from .metaimage import read_header as read_meta_header
+
+        return read_meta_header(header).data_files or []
+    return []
+
+
+def _companions(url: str, header: Path, path: str) -> list[tuple[str, str]]:
+    """``(remote path, local name)`` of the data files a fetched header names, each of them
+    a plain file name beside the header (else a LoadError naming ``url``). NRRD data in
+    several files are checked but not fetched: the reader refuses them."""
     try:
-        match = pattern.search(header.read_text(encoding="latin-1"))
-    except OSError:
+        names = _data_file_names(header)
+    except LoadError as e:
+        raise LoadError(url, e.problem.replace(str(header), url)) from None
+    except OSError as e:
+        raise LoadError(url, f"cannot read the header ({e.strerror or e})") from None
+    for name in names:
+        refuse_unless_beside(url, name)
+    if len(names) > 1 and not header.name.lower().endswith((".mhd", ".mha")):
         return []
-    name = match.group(1) if match else ""
-    if not name or name.upper() in ("LOCAL", "LIST") or " " in name or "%" in name:
-        return []  # data in the header itself, or a list the reader cannot take from here
-    if "/" in name.replace("\\", "/") or name.startswith("."):
-        raise LoadError(header.name, f"the data file {name!r} is not beside the header")
-    return [(posixpath.join(posixpath.dirname(path), name), name)]
+    folder = posixpath.dirname(path)
+    return [(posixpath.join(folder, name), name) for name in dict.fromkeys(names)]
 
 
 def fetch(url: str) -> Path:
@@ -153,8 +170,9 @@ def fetch(url: str) -> Path:
             fs.get(path.rstrip("/") + "/", str(part / name) + "/", recursive=True)
         else:
             fs.get_file(path, str(part / name))
-            for remote, local in _companions(part / name, fs, path):
-                fs.get_file(remote, str(part / local))
+            for remote, local in _companions(url, part / name, path):
+                if local != name:
+                    fs.get_file(remote, str(part / local))
         try:
             os.replace(part, final)  # whole, or not at all
         except OSError:  # another process put the same version there first
@@ -169,6 +187,19 @@ def fetch(url: str) -> Path:
     finally:
         shutil.rmtree(part, ignore_errors=True)
     return final / name
+
+
+@contextmanager
+def reading(url: str, local: Path) -> Iterator[None]:
+    """Reading ``local``, the copy of ``url``: errors name the URL (:func:`named_as`), and
+    unless the URL is a local one (``file://``), the headers in the copy may name only the
+    data files beside them (:func:`._datafiles.confined`)."""
+    with named_as(url, local):
+        if _is_local(_filesystem(url)[0]):
+            yield
+            return
+        with confined(local if local.is_dir() else local.parent):
+            yield
 
 
 @contextmanager
