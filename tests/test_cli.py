@@ -459,6 +459,8 @@ def folders(tmp_path) -> tuple[Path, Path]:
     (inp / "badtf.json").write_text('{"color_points": [[0, 2, 0, 0]], "opacity_points": [[0, 1]]}')
     (inp / "cam_text.json").write_text('{"camera": "abc"}')
     (inp / "pan_text.json").write_text('{"camera": {"pan": ["a", "b"]}}')
+    (inp / "deep.json").write_text("[" * 100_000 + "]" * 100_000)  # json recurses a level
+    (inp / "deep_halo.json").write_text('{"halo": {"color": ' + "[" * 40 + "]" * 40 + "}}")
     (out / "dir.png").mkdir()
     return inp, out
 
@@ -590,6 +592,21 @@ ERRORS = {
         ["render", "--scene", "IN/pan_text.json"],
         "OUT/o.png",
         ["pan_text.json", "pan"],
+    ),
+    "scene nested 100,000 deep": (
+        ["render", "--scene", "IN/deep.json"],
+        "OUT/o.png",
+        ["deep.json", "nested more than 32 levels"],
+    ),
+    "scene nested 40 deep": (
+        ["render", "--scene", "IN/deep_halo.json"],
+        "OUT/o.png",
+        ["deep_halo.json", "nested more than 32 levels"],
+    ),
+    "tf nested 100,000 deep": (
+        ["render", "--sample", "phantom", "--tf", "IN/deep.json"],
+        "OUT/o.png",
+        ["deep.json", "nested more than 32 levels"],
     ),
 }
 

@@ -890,6 +890,44 @@ def test_nrrd_space_origin_infinite_is_refused_and_without_directions_said_ignor
         load(directed)
 
 
+def test_nibabel_repairs_are_one_warning(tmp_path):
+    path = save_nifti(tmp_path / "odd.nii", ARRAY_XYZ)
+    header = bytearray(path.read_bytes())
+    header[252:254] = (99).to_bytes(2, "little")  # qform_code 99: nibabel sets it to 0
+    path.write_bytes(bytes(header))
+    with pytest.warns(VomkitWarning, match="nibabel repaired the header: qform_code 99"):
+        load(path)
+
+
+def test_a_repaired_nifti_that_fails_later_is_one_line_and_nothing_else(tmp_path):
+    """In a fresh process: nibabel's handler writes to the stderr of its import."""
+    import subprocess
+    import sys
+
+    path = save_nifti(tmp_path / "bad.nii", ARRAY_XYZ[:, :, :1])  # too thin to render
+    header = bytearray(path.read_bytes())
+    header[0:4] = (12).to_bytes(4, "little")  # sizeof_hdr 12: nibabel repairs it and says so
+    path.write_bytes(bytes(header))
+    code = "import sys; from vomkit.cli import main; sys.exit(main(sys.argv[1:]))"
+    run = subprocess.run(
+        [sys.executable, "-c", code, "info", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert run.returncode == 1
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"vomkit info: error: {path}: "), lines
+    assert "too thin" in run.stderr and "sizeof_hdr" not in run.stderr
+
+
+@pytest.mark.parametrize("value", ["0", "-1GB", "plenty"])
+def test_a_bad_memory_limit_is_said_as_such(tmp_path, monkeypatch, value):
+    path = tmp_path / "v.nrrd"
+    nrrd.write(str(path), ARRAY_XYZ)
+    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", value)
+    with pytest.raises(ParameterError, match=f"VOMKIT_MEMORY_LIMIT '{value}'") as err:
+        load(path)
+    assert "readable" not in str(err.value)
+
+
 def test_a_deflated_dicom_series_loads_within_the_memory_limit(tmp_path, monkeypatch):
     pydicom = pytest.importorskip("pydicom")
     from pydicom.dataset import Dataset, FileMetaDataset

@@ -29,6 +29,7 @@ from ..volume import Structure, Volume
 from . import remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
+from ._memory import memory_limit as memory_limit_in_force
 from .dicom import looks_like_dicom, read_dicom
 from .metaimage import read_metaimage
 from .nifti import read_nifti
@@ -154,6 +155,7 @@ def load(
     if "downsample" in options:
         options["downsample"] = check_downsample(p, options["downsample"])
     with limit_memory(memory_limit):
+        memory_limit_in_force()  # a malformed VOMKIT_MEMORY_LIMIT is refused as such, first
         volume = reader.read(p, **options)
         if labels is not None:
             volume = load_labels(labels, volume)

@@ -45,7 +45,7 @@ def reader_errors(
             # a bad file, not a warning to print and then crash on.
             warnings.simplefilter("error", RuntimeWarning)
             yield
-    except LoadError:
+    except VomkitError:  # ours, e.g. a malformed VOMKIT_MEMORY_LIMIT: not the file's fault
         raise
     except PermissionError:
         raise LoadError(path, "permission denied") from None

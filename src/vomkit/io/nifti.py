@@ -1,11 +1,24 @@
-"""NIfTI-1/-2 (``.nii``, ``.nii.gz``) through nibabel."""
+"""NIfTI-1/-2 (``.nii``, ``.nii.gz``) through nibabel.
+
+nibabel reports the header problems it repairs (``sizeof_hdr should be 348``, ``qform_code
+99 not valid; setting to 0``) on its own logger, printed to stderr. While vomkit reads a
+file those reports are collected instead (:func:`_nibabel_reports`): a file that loads
+brings them as one :class:`~vomkit.errors.VomkitWarning` naming it; a file that fails is
+one LoadError line, as every other.
+"""
 
 from __future__ import annotations
 
+import logging
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import VomkitWarning
 from ..volume import Volume
 from ._common import (
     check_memory,
@@ -16,6 +29,37 @@ from ._common import (
     volume_axes,
 )
 
+_reports: ContextVar[list[str] | None] = ContextVar("vomkit_nibabel_reports", default=None)
+
+
+class _Collect(logging.Filter):
+    """On nibabel's logger: a record logged while vomkit reads goes to its list, not stderr."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        found = _reports.get()
+        if found is None:
+            return True
+        found.append(" ".join(record.getMessage().split()))
+        return False
+
+
+_FILTER = _Collect()
+
+
+@contextmanager
+def _nibabel_reports() -> Iterator[list[str]]:
+    """Collect what nibabel logs within the block (this thread and context only)."""
+    from nibabel.imageglobals import logger
+
+    if _FILTER not in logger.filters:
+        logger.addFilter(_FILTER)
+    found: list[str] = []
+    token = _reports.set(found)
+    try:
+        yield found
+    finally:
+        _reports.reset(token)
+
 
 def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
     """Read a NIfTI file; the affine is nibabel's best one (sform, else qform), RAS+ in mm.
@@ -24,12 +68,25 @@ def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
     which case nibabel returns the scaled floats. ``downsample``: every n-th voxel, read
     through nibabel's strided slicing (the full array is never in memory).
     """
-    import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
     from nibabel.spatialimages import HeaderDataError
     from nibabel.wrapstruct import WrapStructError
 
     invalid = (ImageFileError, HeaderDataError, WrapStructError)
+    with _nibabel_reports() as reports:
+        volume = _read(path, downsample, invalid)
+    if reports:
+        warnings.warn(
+            f"{path}: nibabel repaired the header: {'; '.join(dict.fromkeys(reports))}",
+            VomkitWarning,
+            stacklevel=3,
+        )
+    return volume
+
+
+def _read(path: Path, downsample: int, invalid: tuple) -> Volume:
+    import nibabel as nib
+
     with reader_errors(path, "NIfTI", invalid=invalid):
         # mmap=False: read into memory, so the Volume never aliases (or locks) the file.
         img = nib.load(path, mmap=False)
