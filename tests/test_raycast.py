@@ -551,3 +551,45 @@ def test_brick_level_leaves_every_buffer_bit_identical(camera):
     assert (jumped.color[..., 3] > 0).mean() > 0.1
     for name in ("color", "depth", "ids", "normal"):
         np.testing.assert_array_equal(getattr(jumped, name), getattr(stepped, name))
+
+
+def test_a_sample_distance_far_below_a_voxel_is_refused_with_the_smallest_allowed():
+    from vomkit.errors import ParameterError
+    from vomkit.raycast.setup import MAX_SAMPLES_PER_RAY, check_samples_per_ray
+
+    vol = volume_from_array(np.zeros((40, 30, 20), np.float32), spacing=(0.5, 1.0, 2.0))
+    diagonal_voxels = np.linalg.norm([19 * 0.5, 29 * 1.0, 39 * 2.0]) / 0.5  # finest axis: x
+    smallest = diagonal_voxels / MAX_SAMPLES_PER_RAY
+    check_samples_per_ray(vol, RaycastParams(sample_distance=smallest * 1.01))
+    with pytest.raises(ParameterError, match=r"sample distance 1e-09 voxels puts .* at least"):
+        check_samples_per_ray(vol, RaycastParams(sample_distance=1e-9))
+    with pytest.raises(ParameterError, match=f"at least {smallest:.2g}"):
+        raycast(vol, STEP_TF, Camera(), (4, 4),
+                raycast_params=RaycastParams(sample_distance=smallest * 0.99))  # fmt: skip
+
+
+def test_the_gl_rays_take_the_same_bound():
+    from vomkit.errors import ParameterError
+    from vomkit.gl.raycast import frame_uniforms  # pure numpy: no GL context needed
+
+    vol = volume_from_array(np.zeros((8, 8, 8), np.float32))
+    frame_uniforms(vol, Camera(), 4, 4, RaycastParams(), LightingParams())
+    with pytest.raises(ParameterError, match="sample distance 1e-09"):
+        frame_uniforms(vol, Camera(), 4, 4, RaycastParams(sample_distance=1e-9), LightingParams())
+
+
+def test_the_recipe_render_with_sample_distance_1e_9_ends_in_one_line(tmp_path):
+    """In a subprocess, bounded: the unbounded step never ended."""
+    import subprocess
+    import sys
+
+    scan = tmp_path / "s.npy"
+    np.save(scan, np.random.default_rng(0).normal(size=(10, 12, 14)).astype(np.float32))
+    code = "import sys; from vomkit.cli import main; sys.exit(main(sys.argv[1:]))"
+    argv = ["render", str(scan), "--sample-distance", "1e-9", "--size", "16x16", "-q",
+            "-o", str(tmp_path / "o.png")]  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert run.returncode == 1
+    assert run.stderr.splitlines()[-1].startswith("vomkit render: error: sample distance 1e-09")
+    assert not (tmp_path / "o.png").exists()

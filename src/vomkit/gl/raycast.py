@@ -21,7 +21,7 @@ from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..raycast.numba_backend import id_search_steps, whole_exponent
 from ..raycast.rays import RaySetup, light_direction
-from ..raycast.setup import pixel_jitter
+from ..raycast.setup import check_samples_per_ray, pixel_jitter
 from ..transfer import LookupTable
 from ..volume import Volume
 from .context import shader_source
@@ -87,7 +87,9 @@ def frame_uniforms(
     lighting: LightingParams, crop=None,
 ) -> dict:  # fmt: skip
     """What the shader needs to generate the rays ``setup_rays`` would (RAYS_FROM_FRAME),
-    ``crop`` (None or the box in world mm) included."""
+    ``crop`` (None or the box in world mm) included; the sample distance is bounded as
+    there (``check_samples_per_ray``)."""
+    check_samples_per_ray(volume, raycast_params)
     corners = volume.bounds_world()
     frame = view_frame(camera, corners)
     inv = np.linalg.inv(volume.affine)

@@ -18,9 +18,34 @@ import numpy as np
 
 from ..camera import Camera, generate_rays, view_frame
 from ..crop import clip_interval
+from ..errors import ParameterError
 from ..params import LightingParams, RaycastParams
 from ..volume import Volume
 from .rays import RaySetup, light_direction
+
+# Samples along the longest ray through a volume, at most. The step is a fraction of a voxel
+# (RaycastParams.sample_distance): 1e-9 asks for 1e11 samples a ray and a frame that never
+# ends, while steps below a tenth of a voxel no longer change the picture. 65,536 samples
+# allow a step of 0.014 voxels through a 512^3 volume's diagonal, 0.0068 through 256^3.
+MAX_SAMPLES_PER_RAY = 1 << 16
+
+
+def check_samples_per_ray(volume: Volume, raycast_params: RaycastParams) -> None:
+    """Refuse a sample distance that puts more than :data:`MAX_SAMPLES_PER_RAY` samples on
+    the longest ray through ``volume`` (its box diagonal), with the smallest one allowed."""
+    corners = volume.bounds_world()
+    diagonal_mm = float(np.max(np.linalg.norm(corners[:, None] - corners[None], axis=-1)))
+    finest = min(volume.spacing)
+    samples = diagonal_mm / (raycast_params.sample_distance * finest)
+    if samples > MAX_SAMPLES_PER_RAY:
+        nz, ny, nx = volume.shape
+        smallest = diagonal_mm / finest / MAX_SAMPLES_PER_RAY
+        raise ParameterError(
+            f"sample distance {raycast_params.sample_distance:g} voxels puts {samples:,.0f} "
+            f"samples on the longest ray through this {nx}x{ny}x{nz} volume, over the "
+            f"{MAX_SAMPLES_PER_RAY:,} allowed: use a sample distance of at least "
+            f"{smallest:.2g}"
+        )
 
 
 def pixel_jitter(height: int, width: int) -> np.ndarray:
@@ -46,7 +71,13 @@ def setup_rays(
 ) -> RaySetup:
     """Every ray of the frame; ``fast`` runs the numba kernel, else this numpy code (the
     reference the tests hold the kernel to). ``crop``: None or ``(x0, x1, y0, y1, z0, z1)``
-    in world mm (``vomkit.crop``), the only part of the volume the rays sample."""
+    in world mm (``vomkit.crop``), the only part of the volume the rays sample.
+
+    Raises:
+        ParameterError: the sample distance puts more than :data:`MAX_SAMPLES_PER_RAY`
+            samples on a ray through the volume.
+    """
+    check_samples_per_ray(volume, raycast_params)
     if fast:
         from .setup_kernel import setup_rays_numba
 
