@@ -377,3 +377,118 @@ def test_figure_per_view_is_the_papers_triptych(scans, tmp_path):
     np.testing.assert_array_equal(
         png(tmp_path / "f-top-figure.png"), compose_figure(figure_panels(frame))
     )
+
+
+# --- cases that stall, workers killed mid-write, outputs cut short -----------------------------
+
+
+@pytest.fixture
+def stalling(tmp_path):
+    """A scan whose read never ends (a named pipe nobody writes); unblocked at the end."""
+    path = tmp_path / "stall.npy"
+    os.mkfifo(path)
+    yield path
+    try:  # a reader still blocked on it gets an empty file and fails
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+    except OSError:
+        pass
+
+
+def _cli_batch(argv: list[str], timeout: float = 240) -> subprocess.CompletedProcess:
+    """``vomkit batch`` in a subprocess, bounded: a run that stalls fails the test."""
+    code = "import sys; from vomkit.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.run(
+        [sys.executable, "-c", code, "batch", *argv],
+        capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+
+
+@pytest.mark.slow
+def test_a_case_past_its_timeout_is_an_error_row_in_this_process(scans, stalling, tmp_path):
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(f"scan,out\n{scans / 'a.npy'},a\n{stalling},stall\n{scans / 'b.npy'},b\n")
+    out = tmp_path / "out"
+    run = _cli_batch([str(manifest), "-o", str(out), "--size", "32x32", "--workers", "0",
+                      "--case-timeout", "5", "-q"])  # fmt: skip
+    assert run.returncode == 1, run.stderr
+    rows = {r["case"]: r for r in results(out)}
+    assert rows["stall"]["status"] == "error"
+    assert rows["stall"]["message"] == "stopped after 5 s (--case-timeout)"
+    assert rows["a"]["status"] == rows["b"]["status"] == "ok"  # the batch went on
+    assert sorted(p.name for p in out.iterdir()) == ["a.png", "b.png", "index.html", "results.csv"]
+
+
+@pytest.mark.slow
+def test_a_case_scene_with_a_tiny_sample_distance_is_an_error_row(scans, tmp_path):
+    (tmp_path / "fine.json").write_text('{"raycast_params": {"sample_distance": 1e-9}}')
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(f"scan,scene,out\n{scans / 'a.npy'},fine.json,fine\n{scans / 'b.npy'},,b\n")
+    out = tmp_path / "out"
+    run = _cli_batch([str(manifest), "-o", str(out), "--size", "32x32", "--workers", "0", "-q"])
+    assert run.returncode == 1, run.stderr
+    rows = {r["case"]: r for r in results(out)}
+    assert rows["fine"]["status"] == "error" and "sample distance 1e-09" in rows["fine"]["message"]
+    assert rows["b"]["status"] == "ok"
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_files_a_killed_writer_left_are_removed_on_the_next_run(scans, tmp_path, resume):
+    case = Case(name="a", scan=str(scans / "a.npy"))
+    render_batch([case], SCENE, tmp_path)
+    left = [".a.png.k1ll3d0x.part.png", ".results.csv.4bcd3fgh.part.csv"]
+    kept = [".other.png.k1ll3d0x.part.png", ".a.png.notes", "mine.part.png"]  # not this batch's
+    for name in left + kept:
+        (tmp_path / name).write_bytes(b"\x89PNG\r\n\x1a\n half")
+    render_batch([case], SCENE, tmp_path, resume=resume)
+    names = {p.name for p in tmp_path.iterdir()}
+    assert not names & set(left)
+    assert set(kept) <= names
+
+
+@pytest.mark.parametrize("cut", ["half", "empty", "not a png"])
+def test_resume_renders_again_an_output_cut_short(scans, tmp_path, cut):
+    cases = [Case(name=n, scan=str(scans / "a.npy")) for n in ("p", "q")]
+    render_batch(cases, SCENE, tmp_path)
+    whole = (tmp_path / "p.png").read_bytes()
+    broken = {"half": whole[: len(whole) // 2], "empty": b"", "not a png": b"x" * len(whole)}
+    (tmp_path / "p.png").write_bytes(broken[cut])
+    result = render_batch(cases, SCENE, tmp_path, resume=True)
+    assert result.rendered == 1 and result.skipped == 1
+    assert (tmp_path / "p.png").read_bytes() == whole
+
+
+def test_case_timeout_must_be_positive_seconds(scans, tmp_path):
+    for bad in (0, -1.0, float("nan"), float("inf"), "5"):
+        with pytest.raises(vomkit.errors.ParameterError, match="case-timeout"):
+            render_batch([], SCENE, tmp_path, case_timeout=bad)
+
+
+@pytest.mark.slow
+@pytest.mark.cluster
+def test_a_case_past_its_timeout_is_stopped_and_its_worker_restarted(
+    client, scans, stalling, tmp_path
+):
+    """Last in this module: it restarts one of the module's two workers."""
+    import threading
+
+    cases = [
+        Case(name="a", scan=str(scans / "a.npy")),
+        Case(name="stall", scan=str(stalling)),
+        Case(name="b", scan=str(scans / "b.npy")),
+        Case(name="c", scan=str(scans / "c.nii.gz")),
+    ]
+    done: dict = {}
+    batch = threading.Thread(
+        target=lambda: done.update(
+            result=render_batch(cases, SCENE, tmp_path, client=client, case_timeout=5)
+        )
+    )
+    batch.start()
+    batch.join(timeout=240)
+    assert not batch.is_alive(), "the batch did not finish"
+    rows = done["result"].rows
+    assert rows["stall"]["status"] == "error"
+    assert rows["stall"]["message"] == "stopped after 5 s (--case-timeout)"  # and restarted
+    assert all(rows[c]["status"] == "ok" for c in ("a", "b", "c")), rows
+    client.wait_for_workers(2, timeout=60)
+    assert not any(r.get("message") for r in results(tmp_path) if r["case"] != "stall")

@@ -2,26 +2,47 @@
 
 Each case is one task (its volume is read on the worker, once for all its views); results
 are rows of ``results.csv``. Outputs are written atomically under names fixed by the case and
-view, so a task that Dask re-runs after a worker died writes the same files again, whole.
+view, so a task that Dask re-runs after a worker died writes the same files again, whole;
+the temporary files a killed worker left are removed when the next run starts.
+
+``case_timeout`` bounds each case (its read and all its views). On Dask, each case logs its
+start on the scheduler (an event), the client times it from when it sees that event, and a
+case past its time is cancelled and its worker restarted by its nanny, which stops the
+thread no Python code can interrupt. In this process (``client=None``), the cases run one
+at a time in a child process, which is ended and replaced when a case runs past its time.
+Either way the case is an ``error`` row and the batch goes on.
 """
 
 from __future__ import annotations
 
+import math
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ParameterError
+from ..outputs import is_complete_png, remove_partial
 from ..scene import Scene, load_scene
 from .manifest import Case, scan_fingerprint
 from .progress import Progress
-from .report import read_results, scene_hash, write_contact_sheet, write_results
-from .tasks import CaseJob, one_line, output_names, run_case, warm_up_first
+from .report import INDEX, RESULTS, read_results, scene_hash, write_contact_sheet, write_results
+from .tasks import (
+    CaseJob,
+    one_line,
+    output_names,
+    run_case,
+    run_case_reporting,
+    timed_out_row,
+    warm_up_first,
+)
 from .views import SCENE_VIEW, View
 
 SAVE_EVERY_S = 2.0  # results.csv is rewritten at most this often while cases finish
 WARM_UP_TRIES = 3  # scans tried for the warm-up render before giving up on it
+POLL_S = 0.1  # with a case timeout: how often finished cases are collected
+LOOK_S = 1.0  # ... and how often the running cases' clocks are read, at most
 
 
 @dataclass(kw_only=True)
@@ -41,9 +62,21 @@ class BatchResult:
     index: Path | None = None
 
 
-def _outputs_exist(outdir: Path, row: dict) -> bool:
+def _outputs_complete(outdir: Path, row: dict) -> bool:
+    """Every output the row names is a whole PNG (not cut short, not replaced by a stub)."""
     names = [n for n in (row.get("outputs") or "").split(";") if n]
-    return bool(names) and all((outdir / n).is_file() for n in names)
+    return bool(names) and all(is_complete_png(outdir / n) for n in names)
+
+
+def check_case_timeout(seconds: float | None) -> float | None:
+    """``case_timeout`` as seconds > 0 (None: no limit), or a ParameterError."""
+    if seconds is None:
+        return None
+    if isinstance(seconds, bool) or not isinstance(seconds, int | float):
+        raise ParameterError(f"--case-timeout must be a number of seconds, got {seconds!r}")
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ParameterError(f"--case-timeout must be more than 0 seconds, got {seconds:g}")
+    return float(seconds)
 
 
 def plan(
@@ -111,6 +144,7 @@ def render_batch(
     scene_of: Callable[[str], Scene] = load_scene,
     backend: str = "cpu",
     progress: bool | None = False,
+    case_timeout: float | None = None,
 ) -> BatchResult:
     """Render every case's views into ``outdir``; write ``results.csv`` and ``index.html``.
 
@@ -124,12 +158,17 @@ def render_batch(
             same scan files (``scene_hash`` and ``scan_hash`` in ``results.csv``).
         reader_options: passed to ``vomkit.load`` for every scan.
         scene_of: reads a case's own scene file (the CLI applies its options on top).
+        case_timeout: the most seconds one case may take (see the module docstring); None:
+            no limit.
 
     A case that fails is a row with status ``error`` and a one-line message; the others
     complete. The bar (``progress``: True draws it, None only on a terminal or in a notebook)
-    counts cases done and failed.
+    counts cases done and failed. Temporary files that an earlier run's killed worker left
+    beside this batch's outputs are removed first; ``resume`` trusts an output only when it
+    is a whole PNG.
     """
     t0 = time.perf_counter()
+    case_timeout = check_case_timeout(case_timeout)
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise ParameterError(f"output folder {outdir} is a file")
@@ -140,6 +179,8 @@ def render_batch(
         cases, scene, outdir, views=tuple(views), figure=figure, caption=caption,
         reader_options=reader_options or {}, scene_of=scene_of, backend=backend,
     )  # fmt: skip
+    names = [n for job, _ in jobs for n in output_names(job.case, job.views, job.figure)]
+    remove_partial(outdir / n for n in (*names, RESULTS, INDEX))
     rows = read_results(outdir)
     todo = []
     result = BatchResult(rows=rows)
@@ -152,18 +193,18 @@ def render_batch(
             and old.get("scene_hash") == hashes["scene_hash"]
             and old.get("scan_hash") == hashes["scan_hash"]
             and old.get("outputs") == ";".join(output_names(job.case, job.views, job.figure))
-            and _outputs_exist(outdir, old)
+            and _outputs_complete(outdir, old)
         ):
             result.skipped += 1
             continue
         todo.append((job, hashes))
     order = [job.case for job, _ in jobs]
-    if todo:
-        result.warm_up_s = _warm_up(client, [job for job, _ in todo[:WARM_UP_TRIES]])
+    if todo and not (client is None and case_timeout is not None):  # the child warms up
+        result.warm_up_s = _warm_up(client, [job for job, _ in todo[:WARM_UP_TRIES]], case_timeout)
     last_save = time.perf_counter()
     with Progress(len(todo), "case", enabled=progress) as bar:
         try:
-            for job, hashes, row in _run(client, todo):
+            for job, hashes, row in _run(client, todo, case_timeout, result.warm_up_s):
                 rows[job.case] = {**row, **hashes}
                 ok = row["status"] == "ok"
                 result.rendered += 1
@@ -185,31 +226,51 @@ def _ordered(rows: dict[str, dict], order: list[str]) -> dict[str, dict]:
     return {**{c: rows[c] for c in order if c in rows}, **rows}
 
 
-def _warm_up(client, jobs: list[CaseJob]) -> dict[str, float]:
+def _warm_up(client, jobs: list[CaseJob], read_timeout: float | None) -> dict[str, float]:
     """Each worker compiles (or loads from numba's cache) the kernels before its first timed
-    case, on the first readable scan of ``jobs``; seconds per worker (-1: none could be read)."""
-    candidates = [(j.scan, j.labels) for j in jobs]
-    args = (candidates, jobs[0].options, jobs[0].scene, jobs[0].backend)
+    case, on the first readable scan of ``jobs``; seconds per worker (-1: none could be read,
+    each read given at most ``read_timeout`` seconds)."""
+    args = _warm_up_args(jobs, read_timeout)
     if client is None:
         return {"local": warm_up_first(*args)}
     return client.run(warm_up_first, *args, on_error="ignore")  # a worker lost meanwhile: skipped
 
 
-def _run(client, todo):
+def _warm_up_args(jobs: list[CaseJob], read_timeout: float | None) -> tuple:
+    candidates = [(j.scan, j.labels) for j in jobs]
+    return (candidates, jobs[0].options, jobs[0].scene, jobs[0].backend, read_timeout)
+
+
+def _run(client, todo, case_timeout: float | None = None, warm_up_s: dict | None = None):
     """Yield ``(job, hashes, row)`` as cases finish."""
     if client is None:
+        if case_timeout is not None:
+            yield from _run_in_child(todo, case_timeout, {} if warm_up_s is None else warm_up_s)
+            return
         for job, hashes in todo:
             yield job, hashes, run_case(job)
         return
     from distributed import as_completed
 
+    topic = f"vomkit-case-started-{uuid.uuid4().hex}"
     futures = {}
     for job, hashes in todo:
         key = f"vomkit-case-{job.case}-{hashes['scene_hash']}"
-        futures[client.submit(run_case, job, key=key, pure=False)] = (job, hashes)
+        if case_timeout is None:
+            future = client.submit(run_case, job, key=key, pure=False)
+        else:
+            future = client.submit(run_case_reporting, job, topic, key=key, pure=False)
+        futures[future] = (job, hashes)
     try:
-        for future in as_completed(futures):
+        if case_timeout is None:
+            finished = ((future, None) for future in as_completed(futures))
+        else:
+            finished = _watch(client, futures, topic, case_timeout)
+        for future, stopped in finished:
             job, hashes = futures[future]
+            if stopped is not None:
+                yield job, hashes, stopped
+                continue
             try:
                 row = future.result()
             except Exception as e:  # e.g. KilledWorker: the case's workers kept dying
@@ -217,3 +278,90 @@ def _run(client, todo):
             yield job, hashes, row
     finally:
         client.cancel(list(futures))
+
+
+def _watch(client, futures: dict, topic: str, timeout: float):
+    """Yield ``(future, None)`` as each case finishes, ``(future, row)`` for a case stopped
+    after running ``timeout`` seconds: timed from when the client first saw its start event
+    (the clocks of the client, the scheduler and the workers are never compared)."""
+    pending = set(futures)
+    by_case = {job.case: future for future, (job, _) in futures.items()}
+    started: dict[str, tuple[float, str]] = {}  # case -> (first seen, worker)
+    seen: set = set()
+    look_every = min(LOOK_S, timeout / 4)
+    next_look = 0.0
+    while pending:
+        done = [f for f in pending if f.done()]
+        for future in done:
+            pending.discard(future)
+            yield future, None
+        now = time.monotonic()
+        if now >= next_look:
+            next_look = now + look_every
+            for event in client.get_events(topic):
+                stamp, message = event
+                key = (stamp, message["case"], message["worker"])
+                if key not in seen:  # a case started (or started again, elsewhere)
+                    seen.add(key)
+                    started[message["case"]] = (now, message["worker"])
+            overdue = [
+                (case, worker)
+                for case, (since, worker) in started.items()
+                if now - since > timeout and by_case.get(case) in pending
+            ]
+            for case, worker in overdue:
+                future = by_case[case]
+                pending.discard(future)
+                client.cancel([future])
+                note = _restart(client, worker)
+                yield future, timed_out_row(case, timeout, note)
+        if not done:
+            time.sleep(POLL_S)
+
+
+def _restart(client, worker: str) -> str:
+    """Restart the worker running a stopped case (its nanny starts a fresh process); the
+    note for the case's message when that cannot be done."""
+    try:
+        status = client.restart_workers([worker], raise_for_error=False)
+    except Exception as e:  # noqa: BLE001 - e.g. no nanny: the worker stays busy
+        return f"; its worker could not be restarted ({one_line(e)})"
+    if status.get(worker) not in ("OK", "removed"):
+        return f"; its worker could not be restarted ({status.get(worker)})"
+    return ""
+
+
+def _ready() -> bool:
+    """A child's first task: the renderer imported, before any case's clock starts."""
+    import vomkit.render  # noqa: F401
+
+    return True
+
+
+def _run_in_child(todo, timeout: float, warm_up_s: dict):
+    """The cases one at a time in a child process (spawned, so without this process's
+    threads), ended and replaced when a case runs past ``timeout`` seconds."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    pool = None
+    try:
+        for job, hashes in todo:
+            if pool is None:
+                pool = ctx.Pool(1)
+                pool.apply(_ready)
+                args = _warm_up_args([j for j, _ in todo[:WARM_UP_TRIES]], timeout)
+                warm_up_s.setdefault("local", pool.apply(warm_up_first, args))
+            pending = pool.apply_async(run_case, (job,))
+            try:
+                row = pending.get(timeout)
+            except multiprocessing.TimeoutError:
+                pool.terminate()
+                pool.join()
+                pool = None
+                row = timed_out_row(job.case, timeout)
+            yield job, hashes, row
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()

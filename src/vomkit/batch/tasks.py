@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import socket
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
@@ -22,6 +23,7 @@ from .views import View
 # The volumes a worker process keeps: the last few, keyed by path, labels, size+mtime and
 # reader options, so a worker's frames of one turntable or views of one case load it once.
 _VOLUMES: OrderedDict = OrderedDict()
+_VOLUMES_LOCK = threading.Lock()  # a warm-up read may finish in its own thread
 _KEEP = 1
 _STATS = {"loads": 0, "renders": 0}
 
@@ -64,19 +66,21 @@ def load_volume(scan: str, labels: str | None, options=()):
     from .manifest import file_stamp
 
     key = (scan, labels, file_stamp(scan), labels and file_stamp(labels), tuple(options))
-    if key in _VOLUMES:
-        _VOLUMES.move_to_end(key)
-        return _VOLUMES[key], 0.0
+    with _VOLUMES_LOCK:
+        if key in _VOLUMES:
+            _VOLUMES.move_to_end(key)
+            return _VOLUMES[key], 0.0
     from .. import io  # the readers, imported where a file is read
 
     t0 = time.perf_counter()
     volume = io.load(scan, **dict(options))
     if labels:
         volume = io.load_labels(labels, volume)
-    _STATS["loads"] += 1
-    _VOLUMES[key] = volume
-    while len(_VOLUMES) > _KEEP:
-        _VOLUMES.popitem(last=False)
+    with _VOLUMES_LOCK:
+        _STATS["loads"] += 1
+        _VOLUMES[key] = volume
+        while len(_VOLUMES) > _KEEP:
+            _VOLUMES.popitem(last=False)
     return volume, time.perf_counter() - t0
 
 
@@ -113,6 +117,25 @@ def output_names(case: str, views: tuple[View, ...], figure: bool) -> list[str]:
 
 def _where() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def timed_out_row(case: str, seconds: float, note: str = "") -> dict:
+    """The row of a case stopped by ``--case-timeout``."""
+    message = f"stopped after {seconds:g} s (--case-timeout){note}"
+    return {"case": case, "status": "error", "message": message, "outputs": ""}
+
+
+def run_case_reporting(job: CaseJob, topic: str) -> dict:
+    """:func:`run_case` on a Dask worker, first logging ``{"case", "worker"}`` under
+    ``topic`` on the scheduler: the client's clock for ``--case-timeout`` starts there."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        worker.log_event(topic, {"case": job.case, "worker": worker.address})
+    except (ImportError, ValueError):  # not on a worker: nothing watches this case
+        pass
+    return run_case(job)
 
 
 def run_case(job: CaseJob) -> dict:
@@ -216,17 +239,51 @@ def render_frames(job: FramesJob) -> list[tuple[int, bytes | str, float]]:
 WARM_UP_SIZE = (16, 16)
 
 
-def warm_up(scan: str | None, labels: str | None, options, scene: dict, backend="cpu") -> float:
+def _scan_volume_within(seconds: float | None, scan, labels, options):
+    """:func:`_scan_volume`, given at most ``seconds`` (None: as long as it takes). The read
+    runs in a daemon thread; one that does not return in time (a scan that never ends, such
+    as a pipe) is left behind, and TimeoutError raised."""
+    if seconds is None:
+        return _scan_volume(scan, labels, options)
+    found: dict = {}
+
+    def read() -> None:
+        try:
+            found["volume"] = _scan_volume(scan, labels, options)
+        except BaseException as e:  # noqa: BLE001 - handed to the caller
+            found["error"] = e
+
+    thread = threading.Thread(target=read, name="vomkit-warm-up-read", daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        raise TimeoutError(f"{scan}: not read in {seconds:g} s")
+    if "error" in found:
+        raise found["error"]
+    return found["volume"]
+
+
+def warm_up(
+    scan: str | None,
+    labels: str | None,
+    options,
+    scene: dict,
+    backend="cpu",
+    read_timeout: float | None = None,
+) -> float:
     """Compile (or load from numba's cache) the kernels for this scan's voxel type: a tiny
     render of the scan itself, which also leaves the volume in this process's cache.
 
-    Returns the seconds it took, or -1.0 when the scan could not be read or rendered (its
-    case will report why).
+    ``read_timeout``: the most seconds reading the scan may take (the render is tiny, and its
+    sample count bounded, so it cannot stall).
+
+    Returns the seconds it took, or -1.0 when the scan could not be read (in time) or
+    rendered (its case will report why).
     """
     from ..render import render
 
     try:
-        volume, _ = _scan_volume(scan, labels, options)
+        volume, _ = _scan_volume_within(read_timeout, scan, labels, options)
         small = Scene.from_dict(scene, source="warm-up").replace(size=WARM_UP_SIZE)
         t0 = time.perf_counter()
         render(volume, small, backend=backend)
@@ -235,11 +292,13 @@ def warm_up(scan: str | None, labels: str | None, options, scene: dict, backend=
     return time.perf_counter() - t0
 
 
-def warm_up_first(candidates, options, scene: dict, backend="cpu") -> float:
+def warm_up_first(
+    candidates, options, scene: dict, backend="cpu", read_timeout: float | None = None
+) -> float:
     """:func:`warm_up` on the first of ``candidates`` (``(scan, labels)`` pairs) that can be
     read and rendered; -1.0 when none can."""
     for scan, labels in candidates:
-        seconds = warm_up(scan, labels, options, scene, backend)
+        seconds = warm_up(scan, labels, options, scene, backend, read_timeout)
         if seconds >= 0:
             return seconds
     return -1.0

@@ -40,6 +40,9 @@ def add_parsers(sub, add_scene_options) -> None:
     b.add_argument("--caption", help="a line of text under each figure")
     b.add_argument("--resume", action="store_true",
                    help="skip cases whose outputs exist, made with the same scene")  # fmt: skip
+    b.add_argument("--case-timeout", type=float, metavar="SECONDS",
+                   help="stop a case (its read and all its views) after SECONDS; it becomes "
+                   "an error row (default: no limit)")  # fmt: skip
     add_cluster_options(b)
     b.set_defaults(func=cmd_batch)
     t = sub.add_parser("turntable", help="a movie of a scan turning (Dask workers)")
@@ -97,6 +100,7 @@ def _announce(args, client) -> None:
 
 def cmd_batch(args) -> int:
     from ..batch import open_client, read_cases, render_batch
+    from ..batch.runner import check_case_timeout
     from ..batch.views import parse_views
     from ..scene import save_scene
 
@@ -110,6 +114,7 @@ def cmd_batch(args) -> int:
 
         cases = [c if c.structures else replace(c, structures=args.structures) for c in cases]
     views = parse_views(args.views)
+    check_case_timeout(args.case_timeout)
     scene = _scene(args, args.scene)
     backend = _backend(args.backend)
     if args.save_scene:
@@ -120,7 +125,7 @@ def cmd_batch(args) -> int:
             cases, scene, args.output, client=client, views=views, figure=args.figure,
             caption=args.caption, resume=args.resume, reader_options=load_options(args),
             scene_of=lambda path: _scene(args, path), backend=backend,
-            progress=False if args.quiet else None,
+            progress=False if args.quiet else None, case_timeout=args.case_timeout,
         )  # fmt: skip
     if result.warm_up_s:
         _say(args, _warm_up_line(result.warm_up_s))
