@@ -437,11 +437,11 @@ def _bomb_nifti_gz(folder: Path) -> Path:
 
 
 BOMBS = {
-    "nrrd-gzip-detached": (_bomb_nrrd_gzip_detached, "decompress to more than"),
-    "nrrd-gzip-attached": (_bomb_nrrd_gzip_attached, "decompress to more than"),
-    "nrrd-bzip2": (_bomb_nrrd_bzip2, "decompress to more than"),
+    "nrrd-gzip-detached": (_bomb_nrrd_gzip_detached, "stream expands beyond"),
+    "nrrd-gzip-attached": (_bomb_nrrd_gzip_attached, "stream expands beyond"),
+    "nrrd-bzip2": (_bomb_nrrd_bzip2, "stream expands beyond"),
     "nrrd-raw-oversized": (_bomb_nrrd_raw_oversized, "hold more than"),
-    "metaimage-zlib": (_bomb_metaimage_zlib, "decompress to more than"),
+    "metaimage-zlib": (_bomb_metaimage_zlib, "stream expands beyond"),
     "tiff-deflate": (_bomb_tiff_deflate, None),  # tifffile keeps a strip's declared bytes
     "tiff-lzma": (_bomb_tiff_lzma, None),
     "tiff-packbits": (_bomb_tiff_packbits, None),

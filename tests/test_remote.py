@@ -324,4 +324,5 @@ def test_remote_headers_with_any_data_file_spelling_never_read_the_secret(
     except LoadError as e:
         assert "\n" not in str(e) and str(e).startswith(f"{url}:")
         return
-    np.testing.assert_array_equal(volume.data.ravel(), BESIDE)  # never the secret
+    # beside.raw's bytes, or the header's own (attached, byte skip -1): never the secret's
+    assert not np.isin(volume.data.ravel(), SECRET).any()

@@ -5,7 +5,7 @@
 >>> frame = vomkit.render(vol, size=(256, 256))
 >>> frame.image.shape
 (256, 256, 3)
->>> img = vomkit.reshade(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
+>>> img = vomkit.reapply_effects(frame, halo=vomkit.HaloParams(size_px=20))  # no re-casting
 """
 
 from __future__ import annotations
@@ -14,9 +14,10 @@ from .backends import raycast
 from .camera import Camera
 from .errors import LoadError, ParameterError, VomkitError
 from .figure import Figure, make_figure
+from .lazy import LazyVolume, from_array
 from .params import HaloParams, LightingParams, RaycastParams, VicinityParams, parse_color
-from .raycast import RayBuffers
-from .render import Frame, apply_effects, render, reshade
+from .raycaster import RayBuffers
+from .render import Frame, apply_effects, reapply_effects, render
 from .scene import Scene, load_scene, save_scene
 from .transfer import TransferFunction, preset, preset_names
 from .volume import Structure, Volume, volume_from_array
@@ -35,6 +36,20 @@ def load(path, *, labels=None, **options) -> Volume:
     from . import io
 
     return io.load(path, labels=labels, **options)
+
+
+def open(path, *, labels=None, memory_limit=None, **options) -> LazyVolume:
+    """Open a scan to be read by windows, as a :class:`~vomkit.lazy.LazyVolume`: any format
+    of :func:`load`, a local path or a URL. Nothing but headers is read for the formats read
+    at random (``.nii``, raw NRRD/MetaImage, raw, ``.npy``, TIFF); a compressed scan or a
+    DICOM series is read into memory when it fits ``memory_limit`` (default
+    ``VOMKIT_MEMORY_LIMIT``, else half the available memory), else converted once, streaming,
+    into an OME-Zarr in vomkit's cache folder. No scan is refused for its size: the limit is
+    the budget a renderer sizes its cache of bricks by. ``labels`` and ``options`` as for
+    :func:`load` (see :func:`vomkit.io.open_lazy`)."""
+    from . import io
+
+    return io.open_lazy(path, labels=labels, memory_limit=memory_limit, **options)
 
 
 def sample(size: int = 160, *, seed: int = 0) -> Volume:
@@ -62,6 +77,7 @@ __all__ = [
     "Figure",
     "Frame",
     "HaloParams",
+    "LazyVolume",
     "LoadError",
     "ParameterError",
     "RayBuffers",
@@ -74,29 +90,19 @@ __all__ = [
     "Volume",
     "VomkitError",
     "apply_effects",
+    "from_array",
     "load",
     "load_scene",
     "make_figure",
+    "open",
     "parse_color",
     "preset",
     "preset_names",
     "raycast",
     "render",
-    "reshade",
+    "reapply_effects",
     "sample",
     "save_scene",
     "show",
     "volume_from_array",
 ]
-
-_DEPRECATED = {"ShadingParams": "LightingParams", "shade": "reshade"}
-
-
-def __getattr__(name: str):
-    """The names of the previous release, for one release, with a DeprecationWarning."""
-    if name in _DEPRECATED:
-        from .errors import renamed
-
-        renamed(f"vomkit.{name}", f"vomkit.{_DEPRECATED[name]}")
-        return globals()[_DEPRECATED[name]]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import argparse
 
-from ..backends import ALIASES, CHOICES
+from ..backends import choices
 from ..data import DEFAULT, names
-from ..occlusion import OPERATOR_NAMES
+from ..occlusion import operator_names
+from ..precompile import DTYPES
 from ..viewer.refine import REFINE_DELAY_S
-from ..warmup import DTYPES
 from . import batch, commands, compare
 
 EXIT_USAGE = 2
 # The older names stay accepted (``numba`` for cpu); the help lists the current ones.
-BACKEND_CHOICES = CHOICES + tuple(ALIASES)
 
 
 # Options whose value is a list of numbers that may start with a minus sign (world mm):
@@ -69,6 +68,11 @@ def triple(kind):
     return parse
 
 
+def image_choice(text: str) -> int | str:
+    """``--image``: an index when it is a number, else a name."""
+    return int(text) if text.isdigit() else text
+
+
 def add_input_options(p: argparse.ArgumentParser) -> None:
     """Options that tell ``io.load`` how to read the scan (passed on as reader options)."""
     g = p.add_argument_group("reading the scan")
@@ -83,6 +87,15 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
     g.add_argument("--downsample", type=int, metavar="N",
                    help="keep every N-th voxel along each axis (large scans)")  # fmt: skip
+    g.add_argument("--level", type=int, metavar="N",
+                   help="OME-Zarr: the pyramid level to read (default: the finest that fits "
+                   "the memory limit)")  # fmt: skip
+    g.add_argument("--label-image", metavar="NAME",
+                   help="OME-Zarr: the label image under labels/ (default the first)")  # fmt: skip
+    g.add_argument("--image", type=image_choice, metavar="NAME|N",
+                   help="OME-Zarr: the multiscale image (default the first)")  # fmt: skip
+    g.add_argument("--channel", type=int, metavar="N", help="OME-Zarr: the channel of a c axis")
+    g.add_argument("--time", type=int, metavar="N", help="OME-Zarr: the time point of a t axis")
 
 
 def add_sample_option(p: argparse.ArgumentParser) -> None:
@@ -130,14 +143,14 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1",
                    help="crop box in world (RAS) mm: outside it, space is empty; none: no "
                    "crop (clears a --scene's)")  # fmt: skip
-    g.add_argument("--no-lighting", "--no-shading", dest="no_shading", action="store_true",
+    g.add_argument("--no-lighting", dest="no_lighting", action="store_true",
                    help="no Phong lighting")  # fmt: skip
     g.add_argument("--ambient", type=float)
     g.add_argument("--diffuse", type=float)
     g.add_argument("--specular", type=float)
     g.add_argument("--shininess", type=float)
     g.add_argument("--background", metavar="R,G,B", help="background color (default white)")
-    g.add_argument("--backend", choices=BACKEND_CHOICES, default="auto",
+    g.add_argument("--backend", choices=choices(), default="auto",
                    help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
                    "gl (OpenGL compute shaders) or reference (slow numpy oracle)")  # fmt: skip
     g = p.add_argument_group("vicinity shading")
@@ -147,9 +160,9 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g.add_argument("--vicinity-power", type=float, help="exponent on the depth difference")
     g.add_argument("--vicinity-color", metavar="R,G,B", help="white darkens; a color tints")
     g.add_argument("--vicinity-structures", metavar="ID[,ID...]", help="restrict shading")
-    g.add_argument("--occlusion", choices=OPERATOR_NAMES, metavar="NAME",
+    g.add_argument("--occlusion", choices=operator_names(), metavar="NAME",
                    help="occlusion operator for the vicinity term: "
-                   f"{', '.join(OPERATOR_NAMES)} (default vom, the paper's)")  # fmt: skip
+                   f"{', '.join(operator_names())} (default vom, the paper's)")  # fmt: skip
     g.add_argument("--occlusion-size-mm", type=float, metavar="MM",
                    help="the operator's radius in mm (default: --vicinity-size px)")  # fmt: skip
     g = p.add_argument_group("halos")
@@ -199,11 +212,17 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print one JSON object")
     add_input_options(i)
     i.set_defaults(func=commands.cmd_info)
-    c = sub.add_parser("convert", help="write a scan (or its labels) as NIfTI or NRRD")
+    c = sub.add_parser("convert", help="write a scan (or its labels) as NIfTI, NRRD or OME-Zarr")
     c.add_argument("scan", help="volume file or folder")
-    c.add_argument("output", help="OUT.nii, OUT.nii.gz or OUT.nrrd")
+    c.add_argument("output", help="OUT.nii, OUT.nii.gz, OUT.nrrd or OUT.ome.zarr (streamed)")
     c.add_argument("--labels", metavar="FILE", help="label map to pair with the scan")
     c.add_argument("--write-labels", metavar="OUT", help="also write the labels on its grid")
+    g = c.add_argument_group("OME-Zarr output (the pyramid, with the labels inside)")
+    g.add_argument("--chunks", type=int, metavar="N", help="chunks of N^3 voxels (64)")
+    g.add_argument("--ngff", choices=("0.4", "0.5"), help="NGFF version: 0.4 (Zarr v2, the "
+                   "default) or 0.5 (Zarr v3)")  # fmt: skip
+    g.add_argument("--levels", type=int, metavar="N",
+                   help="pyramid levels (default: to 64 voxels on the longest axis)")  # fmt: skip
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     add_input_options(c)
     c.set_defaults(func=commands.cmd_convert)

@@ -1,13 +1,19 @@
 """File formats -> :class:`~vomkit.volume.Volume` (and label volumes on the same grid).
 
-``load`` picks a reader from :data:`READERS`, the registry of supported formats: the first
-:class:`Reader` whose ``accepts(path)`` is true reads the file. A new format is one module
-with a ``read_...(path) -> Volume`` function and one ``Reader`` entry below; a format that
-is a folder (a DICOM series) gives its own ``matches`` predicate instead of suffixes.
+``load`` picks a reader from :data:`READERS`, the registry of supported formats
+(:mod:`.registry`): the first :class:`Reader` whose ``accepts(path)`` is true reads the file.
+A new format is one module with a ``read_...(path) -> Volume`` function and one ``Reader``
+entry in the registry; a format that is a folder (a DICOM series) gives its own ``matches``
+predicate instead of suffixes.
 Reader options (``spacing``, ``shape``, ``series``, ...) are keywords of ``load`` passed to the
 reader that declares them in ``Reader.options``; an option the format does not take is an error.
 Every reader takes ``downsample`` (:data:`COMMON_OPTIONS`) and checks, from the header, the
 memory the volume needs as rendered against the limit (:mod:`._memory`).
+
+A reader's optional ``open(path, **options)`` reads by windows (:func:`open_lazy`, behind
+:func:`vomkit.open`): it returns a :class:`~vomkit.lazy.LazyVolume` over a store (nothing but
+the header read), a :class:`~vomkit.io._stream.SlabSource` for a format read front to back,
+or None where the file's variant only reads whole.
 
 Every reader returns ``data`` indexed ``(z, y, x)`` in the file's dtype (native byte order)
 and an affine from voxel index ``(i, j, k)`` to RAS+ millimetres, and raises
@@ -18,97 +24,43 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from . import remote, tiff
+from . import omezarr, remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
 from ._memory import memory_limit as memory_limit_in_force
-from .dicom import looks_like_dicom, read_dicom
-from .metaimage import read_metaimage
-from .nifti import read_nifti
-from .nrrd_format import read_nrrd
-from .numpy_format import read_npy
-from .raw import read_raw
-from .slicer_seg import read_seg_nrrd
-
-__all__ = ["READERS", "Reader", "load", "load_labels", "reader_for", "supported_formats"]
-
-PathLike = str | os.PathLike[str]
-
-
-@dataclass(frozen=True)
-class Reader:
-    """One supported file format.
-
-    Attributes:
-        name: the format's name in messages, e.g. ``"NIfTI"``.
-        suffixes: file-name endings, lower case, e.g. ``(".nii", ".nii.gz")``; shown in
-            messages and stripped from file names to name structures.
-        read: ``read(path, **options) -> Volume``.
-        matches: optional predicate on the path replacing the suffix test (for folders).
-        options: the keyword options ``read`` takes (``"spacing"``, ``"series"``, ...).
-        geometry: False for formats without world coordinates (``.npy``, raw, TIFF): their
-            label maps pair with an image by voxel index, not through the affines.
-    """
-
-    name: str
-    suffixes: tuple[str, ...]
-    read: Callable[..., Volume]
-    matches: Callable[[Path], bool] | None = None
-    options: tuple[str, ...] = ()
-    geometry: bool = True
-
-    def accepts(self, path: Path) -> bool:
-        if self.matches is not None:
-            return self.matches(path)
-        return not path.is_dir() and path.name.lower().endswith(self.suffixes)
-
-
-_RAW_OPTIONS = ("shape", "dtype", "endian", "spacing", "offset")
-RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False)
-
-READERS: list[Reader] = [
-    Reader("NIfTI", (".nii", ".nii.gz"), read_nifti),
-    Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
-    Reader("NRRD", (".nrrd", ".nhdr"), read_nrrd),
-    Reader("MetaImage", (".mha", ".mhd"), read_metaimage),
-    Reader("TIFF", tiff.SUFFIXES, tiff.read_tiff, options=("spacing",), geometry=False),
-    Reader(
-        "TIFF folder",
-        (),
-        tiff.read_tiff,
-        matches=tiff.is_tiff_folder,
-        options=("spacing",),
-        geometry=False,
-    ),
-    Reader("NumPy", (".npy",), read_npy, options=("spacing",), geometry=False),
-    Reader(
-        "DICOM",
-        (".dcm",),
-        read_dicom,
-        matches=looks_like_dicom,
-        options=("series", "allow_gaps"),
-    ),
+from .label_windows import is_default_affine as _is_default_affine
+from .lazy_open import open_lazy, open_source, write_converted
+from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW, OME_ZARR: re-exported)
+    COMMON_OPTIONS,
+    OME_ZARR,
     RAW,
+    READERS,
+    Reader,
+    _stem,
+    check_options,
+    reader_for,
+    supported_formats,
+)
+
+__all__ = [
+    "READERS",
+    "Reader",
+    "load",
+    "load_labels",
+    "open_lazy",
+    "open_source",
+    "reader_for",
+    "supported_formats",
+    "write_converted",
 ]
 
-
-def supported_formats() -> str:
-    """The supported formats for messages: ``"NIfTI (.nii, .nii.gz), NRRD (...), ..."``."""
-    return ", ".join(
-        f"{r.name} ({', '.join(r.suffixes)})" if r.suffixes else r.name for r in READERS
-    )
-
-
-# Options every reader takes (each read function has the keyword).
-COMMON_OPTIONS = ("downsample",)
+PathLike = str | os.PathLike[str]
 
 
 def load(
@@ -143,6 +95,14 @@ def load(
             to the file's format. NaN and infinite voxels are replaced with a
             :class:`~vomkit.errors.VomkitWarning` (the lowest/highest finite value).
     """
+    if remote.is_url(path) and omezarr.is_zarr_url(path):  # read in place, one level
+        options = {k: v for k, v in options.items() if v is not None}
+        check_options(OME_ZARR, path, options)
+        if "downsample" in options:
+            options["downsample"] = check_downsample(path, options["downsample"])
+        with limit_memory(memory_limit):
+            volume = omezarr.read_ome_zarr(path, **options)
+        return volume if labels is None else load_labels(labels, volume)
     if remote.is_url(path):
         local = remote.fetch(path)
         with remote.reading(path, local):
@@ -230,62 +190,6 @@ def _mask_folder(folder: Path, image: Volume) -> Volume:
     return image.with_labels(labels, structures)
 
 
-def reader_for(path: PathLike, **options: object) -> Reader:
-    """The :class:`Reader` for ``path`` that takes ``options`` (None values ignored).
-
-    Raw options (``shape``, ``dtype``) select the raw reader for a file whose suffix no
-    other format claims. A URL is fetched (:mod:`.remote`: a copy fetched before is reused)
-    and its copy's reader returned.
-
-    Raises:
-        LoadError: missing or unreadable path, unknown format, or an option the format
-            does not take.
-    """
-    if remote.is_url(path):
-        local = remote.fetch(path)
-        with remote.named_as(path, local):
-            return reader_for(local, **options)
-    p = Path(path)
-    given = sorted(k for k, v in options.items() if v is not None)
-    try:
-        reader = _reader_for(p)
-    except LoadError:
-        if not ({"shape", "dtype"} & set(given)) or p.is_dir() or not p.exists():
-            raise
-        reader = RAW
-    unknown = [k for k in given if k not in (*reader.options, *COMMON_OPTIONS)]
-    if unknown:
-        takes = [f"{r.name}: {', '.join(r.options)}" for r in READERS if r.options]
-        takes.append(f"all: {', '.join(COMMON_OPTIONS)}")
-        raise LoadError(
-            p,
-            f"option {', '.join(unknown)} does not apply to {reader.name} files "
-            f"(options by format: {'; '.join(takes)})",
-        )
-    return reader
-
-
-def _reader_for(path: Path) -> Reader:
-    try:
-        path.stat()
-    except (FileNotFoundError, NotADirectoryError):
-        raise LoadError(path, "no such file or directory") from None
-    except PermissionError:
-        raise LoadError(path, "permission denied") from None
-    except OSError as exc:
-        raise LoadError(path, f"cannot access the file ({exc.strerror or exc})") from None
-    for reader in READERS:
-        if reader.accepts(path):
-            return reader
-    if path.is_dir():
-        what = "is a directory, not a volume file"
-    elif path.suffix:
-        what = f"unsupported file type '{path.suffix}'"
-    else:
-        what = "unsupported file type (no suffix)"
-    raise LoadError(path, f"{what}; supported formats: {supported_formats()}")
-
-
 def _on_image_grid(
     path: Path, labels: np.ndarray, affine: np.ndarray, image: Volume, *, by_index: bool
 ) -> np.ndarray:
@@ -322,11 +226,6 @@ def _on_image_grid(
             "(check that both files come from the same scan)",
         )
     return resampled
-
-
-def _is_default_affine(affine: np.ndarray) -> bool:
-    diagonal = np.diag(np.diag(affine))
-    return bool(np.allclose(affine, diagonal) and (np.diag(affine) > 0).all())
 
 
 def _permuted_grid(
@@ -405,13 +304,3 @@ def _ids_present(labels: np.ndarray) -> list[int]:
         counts = np.bincount(labels.ravel().astype(np.intp, copy=False), minlength=top + 1)
         return [int(i) for i in np.flatnonzero(counts) if i != 0]
     return [int(i) for i in np.unique(labels) if i != 0]
-
-
-def _stem(path: Path) -> str:
-    """The file name without its format suffix: ``aorta.nii.gz`` -> ``aorta``."""
-    name = path.name
-    suffixes = sorted((s for r in READERS for s in r.suffixes), key=len, reverse=True)
-    for suffix in suffixes:
-        if name.lower().endswith(suffix) and len(name) > len(suffix):
-            return name[: -len(suffix)]
-    return path.stem

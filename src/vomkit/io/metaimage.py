@@ -10,21 +10,36 @@ give several data files): the memory guard, the data files (:mod:`._datafiles`) 
 geometry come from this parse. metaimageio reads uncompressed data, a slice size at a time
 to the declared size; compressed data are read here instead, decompressed to the declared
 size and one byte past it (:mod:`._bounded`), since metaimageio decompresses a whole stream.
+
+:func:`read_metaimage` reads the whole volume; :func:`open_metaimage` reads the header only
+and gives a store of windows (raw data in one file: a memory map) or, for zlib-compressed
+data, a source of z slabs inflated one after another.
 """
 
 from __future__ import annotations
 
 import shlex
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LoadError
+from ..lazy import LazyVolume, Level
 from ..volume import Volume
 from . import _bounded
-from ._common import check_memory, check_read_whole, make_volume, one_line, reader_errors
+from ._common import (
+    check_memory,
+    check_read_whole,
+    downsample_affine,
+    make_volume,
+    one_line,
+    reader_errors,
+)
 from ._datafiles import MAX_DATA_FILES, data_file
+from ._mapped import MappedStore
+from ._stream import Inflater, SlabSource, StreamSource, StridedSlabs, native, strided
 
 # ITK MetaIO element types (the memory guard reads their sizes first).
 _DTYPES = {
@@ -193,12 +208,12 @@ def read_metaimage(path: Path, *, downsample: int = 1) -> Volume:
 
 def _read_compressed(path: Path, header: MetaHeader, sources: list[Path]) -> np.ndarray:
     """zlib-compressed data, each data file decompressed to its declared size (metaimageio's
-    layout: ``HeaderSize`` and ``HeaderSizesPerDataFile`` skipped, ``CompressedDataSize``
-    bytes of each file)."""
+    layout: ``HeaderSize`` and ``HeaderSizesPerDataFile`` skipped; each zlib stream ends
+    itself, so ``CompressedDataSize`` is only required, as metaimageio requires it)."""
     fields = header.fields
     nx, ny, nz = header.shape
     try:
-        compressed = int(fields["CompressedDataSize"])
+        int(fields["CompressedDataSize"])
         skip = max(int(fields.get("HeaderSize", "0")), 0)
         per_file = [int(v) for v in fields.get("HeaderSizesPerDataFile", "").split()]
     except KeyError:
@@ -217,10 +232,7 @@ def _read_compressed(path: Path, header: MetaHeader, sources: list[Path]) -> np.
     for i, file in enumerate(files):
         with open(file, "rb") as fh:
             fh.seek(first + skip + starts[i])
-            flat[i * each : (i + 1) * each] = _bounded.decompress_declared(
-                path, fh, "zlib", each, compressed_bytes=max(compressed, 0),
-                what=f"the data of {file.name}",
-            )  # fmt: skip
+            flat[i * each : (i + 1) * each] = _bounded.decompress_declared(path, fh, "zlib", each)
     return flat.view(header.dtype).reshape(nz, ny, nx)
 
 
@@ -240,3 +252,55 @@ def _affine(path: Path, fields: dict[str, str]) -> np.ndarray:
     affine[:3, :3] = _LPS_TO_RAS[:, None] * direction * spacing[None, :]
     affine[:3, 3] = _LPS_TO_RAS * origin
     return affine + 0.0  # no -0.0 from the sign flips
+
+
+def open_metaimage(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource | None:
+    """The volume of a MetaImage, read by windows: nothing but the header is read here.
+
+    One raw data file (``LOCAL`` or a file): a :class:`~vomkit.io._mapped.MappedStore`;
+    ``CompressedData = True``: a :class:`~vomkit.io._stream.StreamSource` inflating the
+    zlib stream. Header, data file and geometry are :func:`read_header`'s, as
+    :func:`read_metaimage` reads them. None for what only :func:`read_metaimage` reads
+    (several data files, per-slice or per-file headers).
+    """
+    header = read_header(path)
+    fields = header.fields
+    files = header.data_files
+    if files is not None and len(files) != 1:
+        return None
+    if "HeaderSizePerSlice" in fields or "HeaderSizesPerDataFile" in fields:
+        return None
+    data_path = path if files is None else data_file(path, files[0])
+    try:
+        skip = max(int(fields.get("HeaderSize", "0")), 0)  # -1 reads as 0, as metaimageio does
+    except ValueError:
+        raise LoadError(path, f"malformed MetaImage HeaderSize {fields['HeaderSize']!r}") from None
+    start = (header.header_bytes if files is None else 0) + skip
+    affine = _affine(path, fields)
+    nx, ny, nz = header.shape
+    dtype = header.dtype
+    nbytes = nx * ny * nz * dtype.itemsize
+    if not header.compressed:
+        store = MappedStore(data_path, dtype, start, (nx, ny, nz), format_name="MetaImage")
+        store.check_size()
+        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
+        return LazyVolume((level,), source=str(path))
+
+    @contextmanager
+    def open_stream():
+        with reader_errors(data_path, "MetaImage"):
+            fh = open(data_path, "rb")  # noqa: SIM115 - closed below, around the reads
+        with fh:
+            fh.seek(start)
+            yield Inflater(fh, "zlib", path=path, limit=nbytes)
+
+    source = StreamSource(
+        path=path,
+        shape=(nz, ny, nx),
+        file_dtype=dtype,
+        affine=affine,
+        open_stream=open_stream,
+        convert=native,
+        dtype=dtype.newbyteorder("="),
+    )
+    return StridedSlabs(source, downsample) if downsample > 1 else source

@@ -2,8 +2,12 @@
 
 The data are read here rather than by ``nrrd.read_data``, which decompresses a whole gzip
 or bzip2 stream (or reads a whole raw file) before comparing its size with the header's:
-here every encoding is read to the size the header declares and one byte past it
+every encoding is read to the size the header declares and one byte past it
 (:mod:`._bounded`), and the data file is opened through :func:`._datafiles.data_file`.
+:func:`read_nrrd` reads the whole volume; :func:`open_nrrd` reads the header only and gives a
+store of windows (raw encoding: a memory map of the data) or, for gzip and bzip2, a source of
+z slabs inflated one after another, under the same rules.
+
 This module is not called ``nrrd.py`` so that ``import nrrd`` always finds pynrrd.
 """
 
@@ -13,17 +17,21 @@ import math
 import os
 import re
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
 
 from ..errors import LoadError, VomkitWarning
+from ..lazy import LazyVolume, Level
 from ..volume import Volume
 from . import _bounded
 from ._common import (
     check_memory,
     check_read_whole,
+    check_voxel_type,
+    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
@@ -31,6 +39,16 @@ from ._common import (
     volume_axes,
 )
 from ._datafiles import count_in_range, data_file
+from ._mapped import MappedStore
+from ._stream import (
+    CHUNK_BYTES,
+    Inflater,
+    SlabSource,
+    StreamSource,
+    StridedSlabs,
+    native,
+    strided,
+)
 
 # numpy type of each NRRD type name (NRRD spec, "type:" field).
 DTYPES = {
@@ -73,6 +91,8 @@ LISTED = "vomkit: listed data files"
 _MAX_LINE = 1 << 16
 _MAX_HEADER = 16 << 20
 _FIELD = re.compile(r":=?")
+# The compressed encodings (both spellings) and their codec.
+_CODECS = {"gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "bzip2"}
 
 
 def read_header(path: Path, fh: BinaryIO) -> tuple[dict, tuple[int, ...]]:
@@ -179,6 +199,29 @@ def _skip(path: Path, header: dict, name: str) -> int:
         raise LoadError(path, f"malformed NRRD {name} {header[given[0]]!r}") from None
 
 
+def _skips(path: Path, header: dict) -> tuple[int, int]:
+    """``(line skip, byte skip)``: each field in either spelling, checked."""
+    line_skip, byte_skip = _skip(path, header, "line skip"), _skip(path, header, "byte skip")
+    if line_skip < 0 or byte_skip < -1:
+        raise LoadError(path, f"invalid NRRD line skip {line_skip} or byte skip {byte_skip}")
+    return line_skip, byte_skip
+
+
+def _data_path(path: Path, header: dict) -> Path | None:
+    """The one data file the header names, through :func:`._datafiles.data_file`; None when
+    the data follow the header. Data in several files are refused."""
+    files = data_files(path, header)
+    if files is None:
+        return None
+    if len(files) != 1:
+        raise LoadError(
+            path,
+            f"NRRD data in {len(files)} files (data file: LIST or a name format) are not "
+            "supported: convert the scan to one file",
+        )
+    return data_file(path, files[0])
+
+
 def voxel_dtype(path: Path, header: dict) -> np.dtype:
     """The numpy type of the voxels, in the byte order the header gives."""
     name = str(header["type"]).strip().lower()
@@ -215,17 +258,9 @@ def read_data(path: Path, fh: BinaryIO, header: dict) -> np.ndarray:
         )
     count = math.prod(sizes)
     encoding = _encoding(header)
-    files = data_files(path, header)
-    line_skip, byte_skip = _skip(path, header, "line skip"), _skip(path, header, "byte skip")
-    if line_skip < 0 or byte_skip < -1:
-        raise LoadError(path, f"invalid NRRD line skip {line_skip} or byte skip {byte_skip}")
-    if files is not None and len(files) != 1:
-        raise LoadError(
-            path,
-            f"NRRD data in {len(files)} files (data file: LIST or a name format) are not "
-            "supported: convert the scan to one file",
-        )
-    source = open(data_file(path, files[0]), "rb") if files is not None else fh  # noqa: SIM115
+    line_skip, byte_skip = _skips(path, header)
+    data_path = _data_path(path, header)
+    source = open(data_path, "rb") if data_path is not None else fh  # noqa: SIM115
     try:
         _bounded.skip_lines(source, line_skip)
         flat = _read_encoded(path, source, encoding, dtype, count, byte_skip)
@@ -250,7 +285,7 @@ def _read_encoded(
         else:
             fh.seek(byte_skip, os.SEEK_CUR)
         return _bounded.read_declared(path, fh, nbytes).view(dtype)
-    codec = {"gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "bzip2"}.get(encoding)
+    codec = _CODECS.get(encoding)
     if codec is not None:
         raw = _bounded.decompress_declared(path, fh, codec, nbytes, skip=byte_skip)
         return raw.view(dtype)
@@ -267,7 +302,7 @@ def _read_text(path: Path, fh: BinaryIO, dtype: np.dtype, count: int) -> np.ndar
     out = np.empty(count, dtype=dtype)
     got, rest = 0, b""
     while True:
-        chunk = fh.read(_bounded.CHUNK)
+        chunk = fh.read(CHUNK_BYTES)
         text = rest + chunk
         words = text.split()
         if chunk and words and not text[-1:].isspace():
@@ -386,3 +421,68 @@ def _origin(path: Path, header: dict) -> np.ndarray | None:
     if origin.shape != (3,) or not np.isfinite(origin).all():
         raise LoadError(path, "the NRRD space origin is not a finite 3-D point")
     return origin
+
+
+def open_nrrd(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource | None:
+    """The volume of an NRRD file, read by windows: nothing but the header is read here.
+
+    Raw encoding (attached or detached): a :class:`~vomkit.io._mapped.MappedStore` over
+    the data; gzip or bzip2: a :class:`~vomkit.io._stream.StreamSource` of z slabs; values
+    and geometry as :func:`read_nrrd`'s (big-endian data are swapped window by window), the
+    data file, line skip and byte skip read by the same rules (:func:`data_files`).
+    None for what only :func:`read_nrrd` reads (text encodings, and a compressed stream
+    whose ``byte skip: -1`` puts the data at its unknown end).
+    """
+    with reader_errors(path, "NRRD"), open(path, "rb") as fh:
+        header, shape = read_header(path, fh)
+        header_end = fh.tell()
+    axes = volume_axes(path, shape, spatial_axes(header, len(shape)))
+    encoding = _encoding(header)
+    dtype = voxel_dtype(path, header)
+    check_voxel_type(path, dtype)
+    affine = nrrd_affine(path, header, axes)
+    line_skip, byte_skip = _skips(path, header)
+    named = _data_path(path, header)
+    data_path, start = (path, header_end) if named is None else (named, 0)
+    if line_skip:
+        with reader_errors(data_path, "NRRD"), open(data_path, "rb") as fh:
+            fh.seek(start)
+            _bounded.skip_lines(fh, line_skip)
+            start = fh.tell()
+    nbytes = math.prod(shape) * dtype.itemsize
+    if encoding == "raw":
+        if byte_skip == -1:
+            with reader_errors(data_path, "NRRD"):
+                start = data_path.stat().st_size - nbytes
+        else:
+            start += byte_skip
+        store = MappedStore(data_path, dtype, max(start, 0), shape, axes=axes, format_name="NRRD")
+        store.check_size(exact=True)  # every byte a voxel, as read_nrrd reads them
+        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
+        return LazyVolume((level,), source=str(path))
+    if encoding not in _CODECS or byte_skip == -1:
+        return None
+    _bounded.check_compressed_skip(path, byte_skip, nbytes)
+    nx, ny, nz = (shape[a] for a in axes)
+
+    @contextmanager
+    def open_stream():
+        with reader_errors(data_path, "NRRD"):
+            fh = open(data_path, "rb")  # noqa: SIM115 - closed below, around the reads
+        with fh:
+            fh.seek(start, os.SEEK_SET)
+            stream = Inflater(fh, _CODECS[encoding], path=path, limit=byte_skip + nbytes)
+            if byte_skip and len(stream.read(byte_skip)) != byte_skip:
+                raise LoadError(path, "the compressed stream ends before the NRRD byte skip")
+            yield stream
+
+    source = StreamSource(
+        path=path,
+        shape=(nz, ny, nx),
+        file_dtype=dtype,
+        affine=affine,
+        open_stream=open_stream,
+        convert=native,
+        dtype=dtype.newbyteorder("="),
+    )
+    return StridedSlabs(source, downsample) if downsample > 1 else source

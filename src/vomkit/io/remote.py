@@ -112,7 +112,7 @@ def _downloads() -> Path:
     return Path(_SCRATCH[0])
 
 
-def _data_file_names(header: Path) -> list[str]:
+def data_file_names(header: Path) -> list[str]:
     """The data files a fetched header names, parsed as its reader parses it (NRRD and
     MetaImage; other formats name none)."""
     name = header.name.lower()
@@ -133,7 +133,7 @@ def _companions(url: str, header: Path, path: str) -> list[tuple[str, str]]:
     a plain file name beside the header (else a LoadError naming ``url``). NRRD data in
     several files are checked but not fetched: the reader refuses them."""
     try:
-        names = _data_file_names(header)
+        names = data_file_names(header)
     except LoadError as e:
         raise LoadError(url, e.problem.replace(str(header), url)) from None
     except OSError as e:
