@@ -1007,3 +1007,23 @@ def test_metaimage_headers_that_metaimageio_would_read_otherwise_are_refused(
     path.write_text("NDims = 3\nDimSize = 4 3 2\nElementType = MET_SHORT\n" + lines)
     with pytest.raises(LoadError, match=words):
         load(path)
+
+
+@pytest.mark.parametrize("encoding", ["raw", "gzip"])
+def test_vomkit_open_reads_nrrd_data_files_and_skips_by_the_same_rules(tmp_path, encoding):
+    import gzip
+
+    import vomkit
+
+    raw = np.ascontiguousarray(ARRAY_XYZ.T).astype("<i2").tobytes()
+    data = gzip.compress(b"\x00" * 6 + raw) if encoding == "gzip" else b"\x00" * 6 + raw
+    (tmp_path / "v.raw").write_bytes(data)
+    (tmp_path / "ok.nhdr").write_bytes(_nrrd_bytes(encoding, b"", "datafile: v.raw\nbyteskip: 6\n"))
+    level = vomkit.open(tmp_path / "ok.nhdr").levels[0]
+    whole = tuple(slice(0, n) for n in level.shape)
+    assert_array_equal(level.data.read(whole), ARRAY_XYZ.T)
+    (tmp_path / "two.nhdr").write_bytes(
+        _nrrd_bytes(encoding, b"", "data file: v.raw\ndatafile: other.raw\n")
+    )
+    with pytest.raises(LoadError, match="names its data file twice"):
+        vomkit.open(tmp_path / "two.nhdr")

@@ -326,3 +326,13 @@ def test_remote_headers_with_any_data_file_spelling_never_read_the_secret(
         return
     # beside.raw's bytes, or the header's own (attached, byte skip -1): never the secret's
     assert not np.isin(volume.data.ravel(), SECRET).any()
+
+
+@pytest.mark.parametrize("hostile", sorted(HOSTILE))
+def test_vomkit_open_holds_a_served_header_to_the_same_rule(served, tmp_path, hostile):
+    """``vomkit.open`` reads by windows: its sources take the same parsers and rule."""
+    folder, base = served
+    name = _hostile(folder, *HOSTILE[hostile], _secret(tmp_path))
+    with pytest.raises(LoadError) as err:
+        vomkit.open(f"{base}/{name}")
+    assert str(err.value).startswith(f"{base}/{name}:") and "\n" not in str(err.value)
