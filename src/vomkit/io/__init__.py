@@ -35,6 +35,7 @@ from ..volume import Structure, Volume
 from . import omezarr, remote, tiff
 from ._common import check_downsample, check_memory, make_volume
 from ._memory import limit_memory
+from ._memory import memory_limit as memory_limit_in_force
 from .label_windows import is_default_affine as _is_default_affine
 from .lazy_open import open_lazy, open_source, open_volume, write_converted
 from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW, OME_ZARR: re-exported)
@@ -109,7 +110,7 @@ def load(
         return volume if labels is None else load_labels(labels, volume)
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             volume = load(local, memory_limit=memory_limit, **options)
         volume = dataclasses.replace(volume, source=path)
         return volume if labels is None else load_labels(labels, volume)
@@ -119,6 +120,7 @@ def load(
     if "downsample" in options:
         options["downsample"] = check_downsample(p, options["downsample"])
     with limit_memory(memory_limit):
+        memory_limit_in_force()  # a malformed VOMKIT_MEMORY_LIMIT is refused as such, first
         volume = reader.read(p, **options)
         if labels is not None:
             volume = load_labels(labels, volume)
@@ -148,7 +150,7 @@ def load_labels(path: PathLike, image: Volume) -> Volume:
     """
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             return load_labels(local, image)
     p = Path(path)
     if p.is_dir() and not any(r.accepts(p) for r in READERS):

@@ -90,7 +90,7 @@ def open_lazy(
         return lazy if labels is None else with_labels(lazy, labels)
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             lazy = open_lazy(local, memory_limit=memory_limit, **options)
         key = source_digest("url", path, remote.stamp(path), _options_key(options))
         lazy = dataclasses.replace(lazy, source=path, key=key)
@@ -159,7 +159,7 @@ def _source(path: PathLike, options: dict) -> tuple[SlabSource | LevelSource, La
     """:func:`open_source`'s source, and the volume it is level 0 of (None for a stream)."""
     if remote.is_url(path) and not _zarr_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             return _source(local, options)
     p = Path(path) if not remote.is_url(path) else path
     options = {k: v for k, v in options.items() if v is not None}
@@ -273,22 +273,18 @@ def content_key(path: Path, options: dict) -> str:
             for sibling in sorted(resolved.parent.iterdir()):
                 if sibling != resolved and sibling.stem == resolved.stem:
                     parts.append(_stat(sibling, resolved.parent))
-            named = _named_data_file(resolved)
-            if named is not None:
+            for named in _named_data_files(resolved):
                 parts.append(_stat(named, resolved.parent))
     return source_digest(*parts)
 
 
-def _named_data_file(header: Path) -> Path | None:
-    pattern = remote._DATA_FILE.get(header.suffix.lower())
+def _named_data_files(header: Path) -> list[Path]:
+    """The data files a detached header names, parsed as its reader parses them."""
     try:
-        match = pattern.search(header.read_text(encoding="latin-1")) if pattern else None
-    except (OSError, ValueError):
-        return None
-    name = match.group(1) if match else ""
-    if not name or name.upper() in ("LOCAL", "LIST") or "%" in name:
-        return None
-    return header.parent / name
+        names = remote.data_file_names(header)
+    except (LoadError, OSError):
+        return []
+    return [header.parent / name for name in dict.fromkeys(names)]
 
 
 def _stat(path: Path, base: Path) -> str:
@@ -463,7 +459,7 @@ def labels_on_grid(
     ``image``, for messages), with its structures: :func:`vomkit.io.load_labels`' rules."""
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             return labels_on_grid(local, shape, affine, image)
     p = Path(path)
     grid = _Grid(tuple(int(n) for n in shape), np.asarray(affine, dtype=np.float64), image)

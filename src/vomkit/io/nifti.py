@@ -1,5 +1,11 @@
 """NIfTI-1/-2 (``.nii``, ``.nii.gz``) through nibabel.
 
+nibabel reports the header problems it repairs (``sizeof_hdr should be 348``, ``qform_code
+99 not valid; setting to 0``) on its own logger, printed to stderr. While vomkit reads a
+file those reports are collected instead (:func:`_nibabel_reports`): a file that loads
+brings them as one :class:`~vomkit.errors.VomkitWarning` naming it; a file that fails is
+one LoadError line, as every other.
+
 :func:`read_nifti` reads the whole volume; :func:`open_nifti` reads the header only and gives
 a store of windows (``.nii``: a memory map of the file) or, for ``.nii.gz``, a source of z
 slabs inflated one after another (NIfTI stores voxels x fastest, z slowest).
@@ -7,12 +13,16 @@ slabs inflated one after another (NIfTI stores voxels x fastest, z slowest).
 
 from __future__ import annotations
 
+import logging
+import warnings
+from collections.abc import Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import LoadError
+from ..errors import LoadError, VomkitWarning
 from ..lazy import LazyVolume, Level
 from ..volume import Volume
 from ._common import (
@@ -27,6 +37,37 @@ from ._common import (
 from ._mapped import MappedStore
 from ._stream import Inflater, SlabSource, StreamSource, StridedSlabs, native, strided
 
+_reports: ContextVar[list[str] | None] = ContextVar("vomkit_nibabel_reports", default=None)
+
+
+class _Collect(logging.Filter):
+    """On nibabel's logger: a record logged while vomkit reads goes to its list, not stderr."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        found = _reports.get()
+        if found is None:
+            return True
+        found.append(" ".join(record.getMessage().split()))
+        return False
+
+
+_FILTER = _Collect()
+
+
+@contextmanager
+def _nibabel_reports() -> Iterator[list[str]]:
+    """Collect what nibabel logs within the block (this thread and context only)."""
+    from nibabel.imageglobals import logger
+
+    if _FILTER not in logger.filters:
+        logger.addFilter(_FILTER)
+    found: list[str] = []
+    token = _reports.set(found)
+    try:
+        yield found
+    finally:
+        _reports.reset(token)
+
 
 def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
     """Read a NIfTI file; the affine is nibabel's best one (sform, else qform), RAS+ in mm.
@@ -35,12 +76,25 @@ def read_nifti(path: Path, *, downsample: int = 1) -> Volume:
     which case nibabel returns the scaled floats. ``downsample``: every n-th voxel, read
     through nibabel's strided slicing (the full array is never in memory).
     """
-    import nibabel as nib
     from nibabel.filebasedimages import ImageFileError
     from nibabel.spatialimages import HeaderDataError
     from nibabel.wrapstruct import WrapStructError
 
     invalid = (ImageFileError, HeaderDataError, WrapStructError)
+    with _nibabel_reports() as reports:
+        volume = _read(path, downsample, invalid)
+    if reports:
+        warnings.warn(
+            f"{path}: nibabel repaired the header: {'; '.join(dict.fromkeys(reports))}",
+            VomkitWarning,
+            stacklevel=3,
+        )
+    return volume
+
+
+def _read(path: Path, downsample: int, invalid: tuple) -> Volume:
+    import nibabel as nib
+
     with reader_errors(path, "NIfTI", invalid=invalid):
         # mmap=False: read into memory, so the Volume never aliases (or locks) the file.
         img = nib.load(path, mmap=False)
