@@ -309,7 +309,7 @@ def test_the_budget_picks_the_brick_size():
     shape = (600, 600, 600)
     assert brick_size(shape, 6, None) == 608  # no budget: one brick
     assert brick_size(shape, 6, 10 << 30) == 608  # the whole level fits
-    sizes = [brick_size(shape, 6, b) for b in (4 << 20, 64 << 20, 512 << 20, 2 << 30)]
+    sizes = [brick_size(shape, 6, b) for b in (4 << 20, 64 << 20, 512 << 20, 3 << 30)]
     assert sizes == sorted(sizes) and sizes[0] == ALIGN and sizes[-1] == 256
     assert all(s % ALIGN == 0 for s in sizes)
 
@@ -378,3 +378,49 @@ def test_render_takes_a_level_from_the_scene(phantom):
         RaycastParams(level=-1)
     with pytest.raises(ParameterError, match="level must be auto"):
         RaycastParams(level="finest")
+
+
+_PEAK = """
+import os, sys, numpy as np
+import vomkit
+from vomkit.lazy import LazyVolume
+vomkit.render(vomkit.sample(24), size=(16, 16))  # the kernels compiled: not counted
+def rss(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
+open("/proc/self/clear_refs", "w").write("5")  # the peak from here on
+base = rss("VmRSS:")
+volume = vomkit.open(sys.argv[1])
+assert isinstance(volume, LazyVolume)
+scene = vomkit.Scene(size=(192, 192), transfer_function="ct-bone",
+                     camera=vomkit.Camera(azimuth=30, elevation=20))
+frame = vomkit.render(volume, scene)
+print(rss("VmHWM:") - base, frame.buffers.foreground.mean())
+"""
+
+
+@pytest.mark.slow
+def test_peak_memory_stays_under_the_budget(tmp_path):
+    """A 320 MB scan under a 96 MB budget: read by windows, its peak resident growth (the
+    value-range pass and the cast, after the kernels are compiled) stays under the budget."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "big.npy"
+    shape = (640, 512, 512)
+    data = np.lib.format.open_memmap(path, mode="w+", dtype=np.int16, shape=shape)
+    j, i = np.mgrid[:512, :512]
+    for k in range(0, shape[0], 64):
+        r = np.sqrt((i - 256.0) ** 2 + (j - 256.0) ** 2)
+        data[k : k + 64] = np.where(r < 200, 1200, -1000).astype(np.int16)[None]
+    data.flush()
+    del data
+    budget = 96_000_000
+    env = {**__import__("os").environ, "VOMKIT_MEMORY_LIMIT": str(budget)}
+    done = subprocess.run([sys.executable, "-c", _PEAK, str(path)], capture_output=True,
+                          text=True, env=env, timeout=900)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    grown, covered = (float(v) for v in done.stdout.split())
+    assert covered > 0.3  # the cylinder is there
+    assert grown < budget, f"peak grew by {grown / 1e6:.0f} MB over a {budget / 1e6:.0f} MB budget"

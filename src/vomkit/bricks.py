@@ -181,8 +181,15 @@ class RangeAccumulator:
         )
 
 
-def _tile_rows(store, budget: int = TILE_BYTES) -> tuple[int, int]:
-    """(z planes, y rows) of the tiles the pass reads: chunk rows, as many y chunks as fit."""
+def _tile_rows(store, budget: int | None = None) -> tuple[int, int]:
+    """(z planes, y rows) of the tiles the pass reads: chunk rows, as many y chunks as fit
+    ``budget`` bytes (default :data:`TILE_BYTES`, or a 16th of the memory budget when that is
+    less)."""
+    if budget is None:
+        from .memory import memory_budget
+
+        known = memory_budget()
+        budget = TILE_BYTES if known is None else min(TILE_BYTES, known // 16)
     nz, ny, nx = store.shape
     cz, cy, _ = (max(1, int(c)) for c in store.chunks)
     if not getattr(store, "random_access", True):

@@ -273,14 +273,30 @@ def reapply_effects(
 SOURCE_SHARE = 0.25
 
 
+#: The most bytes of voxels :func:`tf_data` reads of a volume read by windows.
+TF_SAMPLE_BYTES = 8 << 20
+
+
 def tf_data(volume: Volume | LazyVolume) -> np.ndarray:
     """The voxels a transfer function named ``auto`` looks at: the volume's own, or a volume
-    read by windows' coarsest level (read once)."""
+    read by windows' coarsest level, or evenly spaced slices of it where it is larger than
+    :data:`TF_SAMPLE_BYTES` (read once)."""
     if isinstance(volume, Volume):
         return volume.data
     found = volume._memo.get("tf-data")
     if found is None:
-        found = volume._memo["tf-data"] = level_volume(volume, len(volume.levels) - 1).data
+        level = volume.levels[-1]
+        nz, ny, nx = level.shape
+        per_slice = ny * nx * np.dtype(level.data.dtype).itemsize
+        budget = memory_budget(volume.memory_limit) or (2 << 30)
+        k = max(1, min(nz, min(TF_SAMPLE_BYTES, budget // 16) // per_slice))
+        if k >= nz:
+            found = level_volume(volume, len(volume.levels) - 1).data
+        else:
+            zs = np.unique(np.linspace(0, nz - 1, k).round().astype(int))
+            slices = [level.data.read((slice(z, z + 1), slice(0, ny), slice(0, nx))) for z in zs]
+            found = np.concatenate(slices, axis=0)
+        volume._memo["tf-data"] = found
     return found
 
 

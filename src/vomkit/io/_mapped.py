@@ -9,15 +9,24 @@ is: only the pages of the window are) and returns each window ``(z, y, x)``, con
 
 from __future__ import annotations
 
+import mmap
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
+try:  # numpy >= 2
+    from numpy.lib.array_utils import byte_bounds
+except ImportError:  # numpy 1.x
+    byte_bounds = np.byte_bounds  # noqa: NPY201
+
 from ..errors import LoadError
 from ..lazy import Box
 from ._common import reader_errors
 from ._stream import native, native_dtype
+
+#: Bytes of the file a window read touches before its pages are let go.
+_RUN_BYTES = 1 << 18
 
 
 class MappedStore:
@@ -85,7 +94,33 @@ class MappedStore:
         index: list[object] = [0] * len(self._c_shape)
         for axis, part in zip(self._c_axes, box, strict=True):
             index[axis] = part
-        window = np.asarray(self._mapped()[tuple(index)]).transpose(self._order)
-        if self._convert is not None:
-            window = self._convert(window)
-        return np.ascontiguousarray(native(window))
+        mapped = self._mapped()
+        view = np.asarray(mapped[tuple(index)])
+        window = view.transpose(self._order)
+        out = np.empty(window.shape, dtype=self.dtype)
+        # A run of the outermost file axis at a time, its pages let go after each: a window
+        # touches a page (and the kernel faults in its neighbours) for every row it crosses.
+        outer = self._order.index(0) if view.ndim else 0
+        rows = max(1, _RUN_BYTES // max(1, view[0].nbytes if view.ndim else 1))
+        for r0 in range(0, view.shape[0] if view.ndim else 1, rows):
+            run = [slice(None)] * out.ndim
+            run[outer] = slice(r0, min(r0 + rows, view.shape[0]))
+            part = window[tuple(run)]  # slicing: no copy of the window
+            out[tuple(run)] = native(part if self._convert is None else self._convert(part))
+            self._release(mapped, view[r0 : r0 + rows])
+        return out
+
+    def _release(self, mapped: np.ndarray, view: np.ndarray) -> None:
+        """Let the pages the window touched go from this process (they stay in the page
+        cache): a pass over a file larger than memory keeps only what the renderer keeps,
+        and its resident size stays under the budget."""
+        mm = getattr(mapped, "_mmap", None)
+        if mm is None or view.size == 0 or not hasattr(mm, "madvise"):
+            return
+        base = byte_bounds(mapped)[0] - self.offset % mmap.ALLOCATIONGRANULARITY
+        low, high = byte_bounds(view)
+        start = (low - base) // mmap.PAGESIZE * mmap.PAGESIZE
+        try:
+            mm.madvise(mmap.MADV_DONTNEED, start, high - base - start)
+        except (OSError, ValueError):  # a system without it: the pages stay until evicted
+            pass

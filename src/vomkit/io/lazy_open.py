@@ -130,7 +130,9 @@ def open_volume(
     """The scan for rendering: a :class:`~vomkit.volume.Volume` in memory when it has one
     level that fits the memory budget (what :func:`vomkit.io.load` gives), else the
     :class:`~vomkit.lazy.LazyVolume` of :func:`open_lazy`, which the renderer casts brick by
-    brick from the level the view needs. Nothing is refused for its size."""
+    brick from the level the view needs; one level larger than memory gets a pyramid, built
+    in the cache folder the first time (``io.pyramid.ensure_pyramid``, with a progress bar
+    where someone watches). Nothing is refused for its size."""
     lazy = open_lazy(path, labels=labels, memory_limit=memory_limit, **options)
     if len(lazy.levels) > 1:
         return lazy
@@ -143,7 +145,9 @@ def open_volume(
         <= budget
     ):
         return level_volume(lazy, 0)
-    return lazy
+    from .pyramid import ensure_pyramid
+
+    return ensure_pyramid(lazy)
 
 
 def open_source(path: PathLike, **options: object) -> SlabSource | LevelSource:

@@ -61,7 +61,14 @@ RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False, o
 
 
 def _open_ome_zarr(path, *, level=None, **options):
-    """Every level of an OME-Zarr (``level`` picks the one ``read`` loads: all are kept)."""
+    """Every level of an OME-Zarr (``level`` picks the one ``read`` loads: all are kept); the
+    chunk cache of each level's store takes a 32nd of the memory budget at most (a frame reads
+    one level; its data and labels)."""
+    from ..memory import memory_budget
+
+    budget = memory_budget()
+    if budget is not None and "cache_bytes" not in options:
+        options["cache_bytes"] = int(min(omezarr.DEFAULT_CACHE_BYTES, budget // 32))
     return omezarr.open_ome_zarr(path, **options)
 
 

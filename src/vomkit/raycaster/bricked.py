@@ -45,7 +45,7 @@ ALIGN = 4 * BLOCK
 MAX_SIZE = 256
 #: The share of the memory budget the brick cache may hold (the rest: the frame's buffers
 #: and rays, the window being read, the store's own cache).
-CACHE_SHARE = 0.5
+CACHE_SHARE = 0.4
 #: Bricks the cache holds at least: a frame's front of bricks, read again by the next frame.
 MIN_CACHED = 8
 

@@ -202,6 +202,19 @@ def visible_bricks(lf: LevelFrame, crop: Crop | None) -> tuple[np.ndarray, np.nd
     return order, rects[order], occupied
 
 
+#: Bytes a pixel of a frame takes while it is cast: the rays, their fixed-point lines, the
+#: state, the buffers (``numba_backend``).
+FRAME_BYTES_PER_PIXEL = 240
+
+
+def cache_budget(lf: LevelFrame) -> int:
+    """The brick cache's bytes for a frame: :data:`~.bricked.CACHE_SHARE` of the budget less
+    the frame's own buffers, an eighth of the budget at least."""
+    width, height = lf.size
+    frame = width * height * FRAME_BYTES_PER_PIXEL
+    return int(max(CACHE_SHARE * lf.budget - frame, lf.budget / 8))
+
+
 def cast_bricks(
     volume: LazyVolume,
     lf: LevelFrame,
@@ -214,7 +227,7 @@ def cast_bricks(
     rectangles), read from the level's stores or found in the volume's brick cache; the
     number of bricks read from the stores."""
     lvl = volume.levels[lf.level]
-    cache = brick_cache(volume, CACHE_SHARE * lf.budget)
+    cache = brick_cache(volume, cache_budget(lf))
     reads_before = cache.reads
     check = interrupt_check()
     width, height = lf.size
