@@ -38,6 +38,27 @@ def test_table_names_and_choices():
     assert BACKENDS["cpu"].own_terms == BACKENDS["reference"].own_terms == {"vom"}
 
 
+def test_the_viewer_defaults_to_a_backend_of_the_table_and_offers_its_choices():
+    import inspect
+
+    from vomkit.cli import build_parser
+    from vomkit.viewer.worker import RenderWorker
+
+    worker_default = inspect.signature(RenderWorker).parameters["backend"].default
+    assert worker_default == "cpu" and worker_default in BACKENDS
+    view = build_parser().parse_args(["view"])
+    assert view.backend == "auto"
+    for name in choices():
+        assert build_parser().parse_args(["view", "--backend", name]).backend == name
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["view", "--backend", "numba"])  # not a backend
+    pytest.importorskip("trame", reason="the viewer extra is not installed")
+    from vomkit.viewer.app import ViewerApp, run_viewer
+
+    for entry in (ViewerApp, run_viewer):
+        assert inspect.signature(entry).parameters["backend"].default == "cpu"
+
+
 def test_auto_is_cpu_without_hardware_gl(monkeypatch):
     import vomkit.gl
 

@@ -89,3 +89,6 @@ def test_bad_sample_is_one_line(capsys):
 
 def test_python_api_keeps_the_phantom_as_sample():
     assert vomkit.sample(32).source != "vomkit:cta-aorta"
+    # what its docstring says: the built-in scan "phantom", labels 1..5
+    assert np.array_equal(vomkit.sample().data, data.load("phantom").data)
+    assert vomkit.sample(32).label_ids() == [1, 2, 3, 4, 5]

@@ -40,6 +40,8 @@ BAD_PARAMETERS = {
     "vicinity color out of range": lambda: VicinityParams(color=(0, -0.1, 0)),
     "vicinity color nan": lambda: VicinityParams(color=(0, float("nan"), 0)),
     "vicinity structures text": lambda: VicinityParams(structures=("a",)),
+    "vicinity size_mm 0": lambda: VicinityParams(size_mm=0),
+    "vicinity size_mm beyond 1000": lambda: VicinityParams(size_mm=1000.5),
     "camera zoom 0": lambda: Camera(zoom=0),
     "camera zoom negative": lambda: Camera(zoom=-1),
     "camera elevation": lambda: Camera(elevation=95),
@@ -93,3 +95,14 @@ def test_good_parameters_are_normalised():
     h = HaloParams(structure_colors={"5": [0, 1, 0]})
     assert h.structure_colors == {5: (0.0, 1.0, 0.0)}
     assert RaycastParams(opacity_threshold=0.995, termination=0.99).termination == 0.995
+
+
+def test_termination_is_never_below_the_opacity_threshold():
+    # The one place this invariant lives: the command line and the viewer only replace
+    # opacity_threshold and rely on it.
+    base = RaycastParams()
+    assert base.termination == 0.99
+    raised = replace(base, opacity_threshold=1.0)
+    assert raised.opacity_threshold == raised.termination == 1.0
+    assert replace(base, opacity_threshold=0.5).termination == 0.99  # above it: kept
+    assert replace(raised, opacity_threshold=0.5).termination == 1.0  # never lowered

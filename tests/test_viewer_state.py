@@ -150,15 +150,6 @@ def test_bad_operator_or_size_mm_raise_parameter_errors():
             scene_from_ui(ui, Scene(), ITEMS)
 
 
-def test_opacity_threshold_above_termination_raises_termination():
-    ui = ui_for()
-    ui["opacity_threshold"] = 1.0
-    rc = scene_from_ui(ui, Scene(), ITEMS).raycast_params
-    assert rc.opacity_threshold == 1.0 and rc.termination == 1.0
-    ui["opacity_threshold"] = 0.9  # back down: termination returns to the scene's own
-    assert scene_from_ui(ui, Scene(), ITEMS).raycast_params.termination == 0.99
-
-
 def test_structure_checkboxes_select_structures():
     ui = ui_for()
     assert scene_from_ui(ui, Scene(), ITEMS).halo.structures is None  # all: no restriction

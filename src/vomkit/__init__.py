@@ -1,7 +1,7 @@
 """vomkit: volume rendering with Vicinity Occlusion Maps.
 
 >>> import vomkit
->>> vol = vomkit.sample()                      # the built-in CT phantom
+>>> vol = vomkit.sample()                      # the procedural CT head phantom
 >>> frame = vomkit.render(vol, size=(256, 256))
 >>> frame.image.shape
 (256, 256, 3)
@@ -53,10 +53,16 @@ def open(path, *, labels=None, memory_limit=None, **options) -> LazyVolume:
 
 
 def sample(size: int = 160, *, seed: int = 0) -> Volume:
-    """The built-in default scan: a procedural CT head phantom (HU) with labels.
+    """The procedural CT head phantom (:func:`vomkit.phantom.make_phantom`): ``size`` voxels
+    along each axis of a 224 mm cube, int16 HU, with labels (1 skin and soft tissue, 2 bone,
+    3 brain, 4 ventricles, 5 vessels). It is the built-in scan ``phantom`` (``sample()`` is
+    ``vomkit.data.load("phantom")``), made in code at any size: the volume of the examples
+    and the tests. The command line's default scan is another one, a real CT angiography:
+    ``vomkit.data.load()`` (``cta-aorta``, :mod:`vomkit.data`).
 
-    Built once and kept in vomkit's disk cache (``~/.cache/vomkit``; ``VOMKIT_CACHE_DIR``
-    moves it, ``VOMKIT_CACHE_DIR=none`` turns it off): see :mod:`vomkit.cache`.
+    Built once per size and seed and kept in vomkit's disk cache (``~/.cache/vomkit``;
+    ``VOMKIT_CACHE_DIR`` moves it, ``VOMKIT_CACHE_DIR=none`` turns it off): see
+    :mod:`vomkit.cache`.
     """
     from .phantom import cached_phantom
 

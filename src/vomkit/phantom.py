@@ -1,4 +1,4 @@
-"""A procedural CT head phantom: the renderer's built-in default scan.
+"""A procedural CT head phantom: the built-in scan ``phantom`` (``vomkit.sample()``).
 
 :func:`make_phantom` builds, in well under a second at the default size, a CT-like head in
 Hounsfield units with a label volume and named, coloured structures. Every structure is

@@ -48,8 +48,10 @@ class Scene:
     """Everything but the data: what to render and how.
 
     Attributes:
-        volume, labels: paths of the scan and its label map (None: the built-in phantom /
-            no labels); informative, a path given on the command line wins.
+        volume, labels: paths of the scan and its label map, or a built-in scan as
+            ``vomkit:NAME`` (None: none recorded, and the command line shows its default
+            scan, ``vomkit:cta-aorta``; no labels); informative, a path given on the
+            command line wins.
         transfer_function: a preset name, ``"auto"``, or a TransferFunction.
         shift: window/level shift in data units added to the transfer function's own.
         size: (width, height) in pixels.

@@ -7,16 +7,31 @@ The commands themselves are in ``commands.py`` (``render``, ``figure``, ``info``
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from ..backends import choices
 from ..data import DEFAULT, names
-from ..occlusion import operator_names
+from ..options import (
+    CHOICE,
+    FLAG,
+    HALOS,
+    NUMBER,
+    RAYS,
+    TF,
+    VICINITY,
+    WHOLE,
+    Option,
+    command_line_options,
+)
 from ..precompile import DTYPES
 from ..viewer.refine import REFINE_DELAY_S
 from . import batch, commands, compare
 
 EXIT_USAGE = 2
-# The older names stay accepted (``numba`` for cpu); the help lists the current ones.
+SCENE_HELP = (
+    "start from a saved scene (JSON); without it a built-in scan starts from its own view "
+    "(vomkit.data.scene), a file from the defaults listed below"
+)
 
 
 # Options whose value is a list of numbers that may start with a minus sign (world mm):
@@ -97,66 +112,53 @@ def add_scene_options(p: argparse.ArgumentParser) -> None:
     add_input_options(p)
     add_sample_option(p)
     p.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
-    p.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
+    p.add_argument("--scene", metavar="FILE", help=SCENE_HELP)
     p.add_argument("--save-scene", metavar="FILE", help="write every parameter as JSON")
     add_scene_parameters(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
 
+def add_option(p, option: Option) -> None:
+    """One row of :data:`vomkit.options.OPTIONS` as an argparse option: numbers typed, a
+    switch's ``--no-...`` stored as true, a choice's names offered; the help ends with the
+    dataclass's default."""
+    kw: dict = {"help": option.help.format(choices=", ".join(option.options())) or None}
+    default = option.default_text()
+    if default is not None:
+        kw["help"] = f"{kw['help']} (default {default})" if kw["help"] else f"default {default}"
+    if option.kind == FLAG:
+        kw["action"] = "store_true"
+    elif option.kind in (NUMBER, WHOLE):
+        kw["type"] = float if option.kind == NUMBER else int
+    elif option.kind == CHOICE:
+        kw["choices"] = option.options()
+    if option.metavar:
+        kw["metavar"] = option.metavar
+    p.add_argument(option.flag, **kw)
+
+
 def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     """Every option that sets a scene parameter (size, transfer function, camera, ray
     casting, lighting, effects, structures, backend): one definition for ``render`` and
-    ``view``, so that a command line moves from one to the other by changing the verb."""
-    p.add_argument("--size", metavar="WxH",
-                   help="image size in pixels (512x512; view: fit the window)")  # fmt: skip
-    g = p.add_argument_group("transfer function")
-    g.add_argument("--preset", help="ct-bone, ct-skin-bone, ct-vessels, mr-default, auto")
+    ``view``, so that a command line moves from one to the other by changing the verb.
+
+    The scene fields' options are the rows of :data:`vomkit.options.OPTIONS`; the ones by
+    hand here are files (``--tf``), structures (checked against the labels) and the
+    backend (not a scene field)."""
+    groups: dict[str, Any] = {"": p}
+    for option in command_line_options():
+        if option.section not in groups:
+            groups[option.section] = p.add_argument_group(option.section)
+        add_option(groups[option.section], option)
+    g = groups[TF]
     g.add_argument("--tf", metavar="FILE", help="transfer function: JSON, Slicer .vp or .xml")
     g.add_argument("--tf-name", metavar="NAME", help="preset in a Slicer presets .xml")
-    g.add_argument("--shift", type=float, help="window/level shift in data units")
-    g = p.add_argument_group("camera")
-    g.add_argument("--azimuth", type=float, help="degrees about the up axis")
-    g.add_argument("--elevation", type=float, help="degrees above the horizon, -90..90")
-    g.add_argument("--roll", type=float, help="degrees about the view direction")
-    g.add_argument("--zoom", type=float, help="magnification (1 fits the volume)")
-    g.add_argument("--pan", metavar="X,Y", help="view centre offset in mm (right, up)")
-    g.add_argument("--projection", choices=("perspective", "orthographic"))
-    g.add_argument("--view-angle", type=float, help="perspective field of view, degrees")
-    g = p.add_argument_group("ray casting")
-    g.add_argument("--sample-distance", type=float, help="step in voxels (default 0.5)")
-    g.add_argument("--opacity-threshold", type=float, help="opacity of the depth sample (0.95)")
-    g.add_argument("--no-jitter", action="store_true", help="no per-pixel ray-start jitter")
-    g.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1",
-                   help="crop box in world (RAS) mm: outside it, space is empty; none: no "
-                   "crop (clears a --scene's)")  # fmt: skip
-    g.add_argument("--no-lighting", dest="no_lighting", action="store_true",
-                   help="no Phong lighting")  # fmt: skip
-    g.add_argument("--ambient", type=float)
-    g.add_argument("--diffuse", type=float)
-    g.add_argument("--specular", type=float)
-    g.add_argument("--shininess", type=float)
-    g.add_argument("--background", metavar="R,G,B", help="background color (default white)")
-    g.add_argument("--backend", choices=choices(), default="auto",
+    groups[RAYS].add_argument("--backend", choices=choices(), default="auto",
                    help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
                    "gl (OpenGL compute shaders) or reference (slow numpy oracle)")  # fmt: skip
-    g = p.add_argument_group("vicinity shading")
-    g.add_argument("--no-vicinity", action="store_true", help="turn vicinity shading off")
-    g.add_argument("--vicinity-size", type=int, help="window half-size in pixels")
-    g.add_argument("--vicinity-factor", type=float, help="darkening factor")
-    g.add_argument("--vicinity-power", type=float, help="exponent on the depth difference")
-    g.add_argument("--vicinity-color", metavar="R,G,B", help="white darkens; a color tints")
-    g.add_argument("--vicinity-structures", metavar="ID[,ID...]", help="restrict shading")
-    g.add_argument("--occlusion", choices=operator_names(), metavar="NAME",
-                   help="occlusion operator for the vicinity term: "
-                   f"{', '.join(operator_names())} (default vom, the paper's)")  # fmt: skip
-    g.add_argument("--occlusion-size-mm", type=float, metavar="MM",
-                   help="the operator's radius in mm (default: --vicinity-size px)")  # fmt: skip
-    g = p.add_argument_group("halos")
-    g.add_argument("--no-halo", action="store_true", help="turn halos off")
-    g.add_argument("--halo-size", type=int, help="window half-size in pixels")
-    g.add_argument("--halo-weight", type=float, help="halo strength")
-    g.add_argument("--halo-color", metavar="R,G,B", help="halo color (default black)")
-    g.add_argument("--halo-mode", choices=("additive", "blend"))
+    groups[VICINITY].add_argument("--vicinity-structures", metavar="ID[,ID...]",
+                                  help="restrict shading")  # fmt: skip
+    g = groups[HALOS]
     g.add_argument("--halo-structures", metavar="ID[,ID...]", help="restrict halos")
     g.add_argument("--structure-color", action="append", metavar="ID:R,G,B",
                    help="halo color of one structure (repeatable)")  # fmt: skip
@@ -217,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sample_option(v)
     add_input_options(v)
     v.add_argument("--labels", metavar="FILE", help="label volume on the same grid")
-    v.add_argument("--scene", metavar="FILE", help="start from a saved scene (JSON)")
+    v.add_argument("--scene", metavar="FILE", help=SCENE_HELP)
     add_scene_parameters(v)
     v.add_argument("--host", default="127.0.0.1",
                    help="interface to listen on (127.0.0.1: local connections only; any "

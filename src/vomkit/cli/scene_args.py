@@ -1,6 +1,7 @@
 """Command-line options -> the scan and the :class:`~vomkit.scene.Scene` they describe.
 
-Every value goes through the parameters' own validation; an error names the option.
+Every scene option is a row of :data:`vomkit.options.OPTIONS`; its value goes through the
+parameters' own validation, and an error names the option.
 """
 
 from __future__ import annotations
@@ -8,8 +9,8 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from ..crop import parse_crop
-from ..errors import ParameterError
+from ..errors import ParameterError, VomkitError
+from ..options import COLOR, FLAG, TEXT, Option, command_line_options, named, with_options
 from ..params import parse_color
 from ..volume import parse_structures
 
@@ -17,14 +18,6 @@ from ..volume import parse_structures
 def load_options(args) -> dict:
     keys = ("series", "allow_gaps", "spacing", "shape", "dtype", "endian", "offset", "downsample")
     return {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
-
-
-def pair(text: str, what: str) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ParameterError(f"bad {what} {text!r}: expected two numbers X,Y") from None
-    return a, b
 
 
 def structure_ids(text: str, volume, what: str) -> tuple[int, ...]:
@@ -81,109 +74,53 @@ def load_volume(args, scene):
     return volume, path, labels
 
 
-OPTION_NAMES = {"size_px": "size", "opacity_threshold": "opacity-threshold",
-                 "sample_distance": "sample-distance", "view_angle": "view-angle"}  # fmt: skip
-
-
-def replace_option(params, changes: dict, *, option: str = "--", prefix: str = ""):
-    """``dataclasses.replace`` whose errors name the command-line option that was wrong."""
+def option_value(option: Option, raw):
+    """The value ``option``'s flag gave (argparse's ``raw``), as its scene field takes it:
+    a switch's ``--no-...`` is False, a color and a text are parsed here (their errors,
+    :class:`~vomkit.errors.VomkitError`, name the flag)."""
     try:
-        return replace(params, **changes)
-    except ParameterError as e:
-        message = str(e)
-        for key in changes:
-            if message.startswith(f"{prefix}{key} "):
-                name = option + OPTION_NAMES.get(key, key.replace("_", "-"))
-                raise ParameterError(f"{name}: {message}") from None
-        raise
+        if option.kind == FLAG:
+            return False
+        if option.kind == COLOR:
+            return parse_color(raw, option.flag)
+        if option.kind == TEXT:
+            return option.parse(raw, option.flag)
+    except VomkitError as e:
+        raise ParameterError(named(option.flag, str(e))) from None
+    return raw
 
 
 def scene_from_args(args, volume, volume_path, labels_path):
-    from ..scene import parse_size
-    from ..transfer import preset
+    """The scene the options describe, over :func:`starting_scene`: every row of
+    :data:`vomkit.options.OPTIONS` whose flag was given, then the transfer function file and
+    the structures (checked against ``volume``'s labels). An error names the option."""
     from ..transfer_files import load_transfer_function
 
     scene = starting_scene(args, volume_path, labels_path)
-    ch: dict = {"volume": str(volume_path) if volume_path else None, "labels": labels_path}
-    if args.size:
-        ch["size"] = parse_size(args.size)
     if args.preset and args.tf:
         raise ParameterError("give either --preset or --tf, not both")
-    if args.preset:
-        if args.preset != "auto":
-            preset(args.preset)  # validates the name
-        ch["transfer_function"] = args.preset
+    if args.tf_name and not args.tf:
+        raise ParameterError("--tf-name needs --tf FILE.xml (a 3D Slicer presets file)")
+    given = []
+    for option in command_line_options():
+        raw = getattr(args, option.dest)
+        if raw is not None and raw is not False:
+            given.append((option, option_value(option, raw)))
+    scene = with_options(scene, given, lambda o: o.flag)
+    ch: dict = {"volume": str(volume_path) if volume_path else None, "labels": labels_path}
     if args.tf:
         ch["transfer_function"] = load_transfer_function(args.tf, args.tf_name)
-    elif args.tf_name:
-        raise ParameterError("--tf-name needs --tf FILE.xml (a 3D Slicer presets file)")
-    if args.shift is not None:
-        ch["shift"] = args.shift
-    if args.background:
-        ch["background"] = parse_color(args.background)
-    if args.crop:
-        none = args.crop.strip().lower() == "none"
-        ch["crop"] = None if none else parse_crop(args.crop, "--crop")
-
-    cam = {}
-    for key in ("azimuth", "elevation", "roll", "zoom", "projection", "view_angle"):
-        v = getattr(args, key)
-        if v is not None:
-            cam[key] = v
-    if args.pan:
-        cam["pan"] = pair(args.pan, "pan")
-    if cam:
-        ch["camera"] = replace_option(scene.camera, cam, prefix="camera ")
-
-    rc = {}
-    if args.sample_distance is not None:
-        rc["sample_distance"] = args.sample_distance
-    if args.opacity_threshold is not None:
-        rc["opacity_threshold"] = args.opacity_threshold
-        rc["termination"] = max(scene.raycast_params.termination, args.opacity_threshold)
-    if args.no_jitter:
-        rc["jitter"] = False
-    if rc:
-        ch["raycast_params"] = replace_option(scene.raycast_params, rc)
-
-    sh = {k: getattr(args, k) for k in ("ambient", "diffuse", "specular", "shininess")}
-    sh = {k: v for k, v in sh.items() if v is not None}
-    if args.no_lighting:
-        sh["enabled"] = False
-    if sh:
-        ch["lighting"] = replace_option(scene.lighting, sh)
 
     both = structure_ids(args.structures, volume, "--structures") if args.structures else None
     vi = {}
-    if args.no_vicinity:
-        vi["enabled"] = False
-    for key, arg in (("size_px", "vicinity_size"), ("factor", "vicinity_factor"),
-                     ("power", "vicinity_power")):  # fmt: skip
-        if getattr(args, arg) is not None:
-            vi[key] = getattr(args, arg)
-    if args.vicinity_color:
-        vi["color"] = parse_color(args.vicinity_color)
-    if args.occlusion:
-        vi["operator"] = args.occlusion
-    if args.occlusion_size_mm is not None:
-        if not 0 < args.occlusion_size_mm <= 1000:
-            raise ParameterError("--occlusion-size-mm must be in (0, 1000] mm")
-        vi["size_mm"] = args.occlusion_size_mm
     if both:
         vi["structures"] = both
     if args.vicinity_structures:
         vi["structures"] = structure_ids(args.vicinity_structures, volume, "--vicinity-structures")
     if vi:
-        ch["vicinity"] = replace_option(scene.vicinity, vi, option="--vicinity-")
+        ch["vicinity"] = replace(scene.vicinity, **vi)
 
     ha = {}
-    if args.no_halo:
-        ha["enabled"] = False
-    for key, arg in (("size_px", "halo_size"), ("weight", "halo_weight"), ("mode", "halo_mode")):
-        if getattr(args, arg) is not None:
-            ha[key] = getattr(args, arg)
-    if args.halo_color:
-        ha["color"] = parse_color(args.halo_color)
     if both:
         ha["structures"] = both
     if args.halo_structures:
@@ -194,7 +131,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
             sid_text, sep, col = item.partition(":")
             (sid,) = structure_ids(sid_text, volume, "--structure-color")
             if sep:
-                colors[sid] = parse_color(col)
+                colors[sid] = parse_color(col, "--structure-color")
                 continue
             own = volume.structure(sid)  # NAME alone: the color the label file gives it
             if own is None or own.color is None:
@@ -205,7 +142,7 @@ def scene_from_args(args, volume, volume_path, labels_path):
             colors[sid] = own.color
         ha["structure_colors"] = colors
     if ha:
-        ch["halo"] = replace_option(scene.halo, ha, option="--halo-")
+        ch["halo"] = replace(scene.halo, **ha)
     return scene.replace(**ch)
 
 

@@ -3,6 +3,8 @@
 The UI state is a flat dict of JSON values, one key per widget (trame syncs exactly such
 keys with the browser). :func:`ui_from_scene` fills it from a scene, :func:`scene_from_ui`
 turns it back into the scene that is rendered and saved. Neither imports a GUI library.
+The widgets of scene fields are the rows of :data:`vomkit.options.OPTIONS` that have a
+viewer key (:data:`OPTIONS` here): their keys, slider ranges and units, and their defaults.
 
 The vicinity term's operator is a select (``vicinity_operator``) and its radius in mm a
 slider (``vicinity_size_mm``) where 0 means "use the size in pixels" (``size_mm=None``).
@@ -22,7 +24,8 @@ from typing import Any
 
 from ..errors import ParameterError
 from ..occlusion import OPERATORS, reads
-from ..params import HALO_MODES, Color, HaloParams, VicinityParams, parse_color
+from ..options import CHOICE, COLOR, FLAG, WHOLE, Option, viewer_options, with_options
+from ..params import Color, parse_color
 from ..scene import Scene
 from ..transfer import TransferFunction, preset, preset_names
 from ..volume import Volume
@@ -59,29 +62,13 @@ OPERATOR_TITLES = {
 #: The transfer-function item that stands for a scene's own (non-preset) transfer function.
 CUSTOM_TF = "custom"
 
+#: The options the viewer shows (:func:`vomkit.options.viewer_options`): one widget each.
+OPTIONS = viewer_options()
 #: Slider ranges: key -> (min, max, step). Within the parameters' valid ranges.
-SLIDERS = {
-    "shift": (-1500.0, 1500.0, 10.0),
-    "opacity_threshold": (0.05, 1.0, 0.01),
-    "vicinity_size": (1, 64, 1),
-    "vicinity_size_mm": (0.0, 100.0, 0.5),  # 0: use vicinity_size (pixels)
-    "vicinity_factor": (0.0, 20.0, 0.1),
-    "vicinity_power": (0.1, 4.0, 0.05),
-    "halo_size": (1, 64, 1),
-    "halo_weight": (0.0, 20.0, 0.1),
-}
-
+SLIDERS = {o.key: o.slider for o in OPTIONS if o.slider is not None}
 #: The unit shown beside each slider's number ("" for a plain factor); the shift's is
 #: :func:`shift_unit`.
-SLIDER_UNITS = {
-    "opacity_threshold": "",
-    "vicinity_size": "px",
-    "vicinity_size_mm": "mm",
-    "vicinity_factor": "",
-    "vicinity_power": "",
-    "halo_size": "px",
-    "halo_weight": "",
-}
+SLIDER_UNITS = {o.key: o.unit for o in OPTIONS if o.slider is not None and o.unit is not None}
 
 
 def shift_unit(hu: bool) -> str:
@@ -230,22 +217,7 @@ def ui_from_scene(
     ui: dict[str, Any] = {
         "preset": chosen,
         "opacity_points": [] if shown_tf is None else [list(p) for p in shown_tf.opacity_points],
-        "shift": scene.shift,
-        "opacity_threshold": scene.raycast_params.opacity_threshold,
-        "lighting": scene.lighting.enabled,
-        "background": hex_color(scene.background),
-        "vicinity_on": scene.vicinity.enabled,
-        "vicinity_size": scene.vicinity.size_px,
-        "vicinity_factor": scene.vicinity.factor,
-        "vicinity_power": scene.vicinity.power,
-        "vicinity_color": hex_color(scene.vicinity.color),
-        "vicinity_operator": scene.vicinity.operator,
-        "vicinity_size_mm": 0.0 if scene.vicinity.size_mm is None else scene.vicinity.size_mm,
-        "halo_on": scene.halo.enabled,
-        "halo_size": scene.halo.size_px,
-        "halo_weight": scene.halo.weight,
-        "halo_color": hex_color(scene.halo.color),
-        "halo_mode": scene.halo.mode,
+        **{o.key: _shown(o, o.get(scene)) for o in OPTIONS},
         "viewport": FIT if fit else _viewport(scene.size),
         "pixel_ratio_cap": DEFAULT_PIXEL_RATIO_CAP,
         "display": "final",
@@ -257,6 +229,37 @@ def ui_from_scene(
         c = scene.halo.structure_colors.get(s.id)
         ui[s.color_key] = hex_color(c) if c is not None else ""
     return ui
+
+
+def _shown(option: Option, value: Any) -> Any:
+    """A scene field's value as its widget holds it: a color as ``#rrggbb``, None as the
+    option's :attr:`~vomkit.options.Option.none_as`."""
+    if value is None and option.none_as is not None:
+        return option.none_as
+    return hex_color(value) if option.kind == COLOR else value
+
+
+def _read(option: Option, ui: dict[str, Any], ranges: dict, base: Scene) -> Any:
+    """The value of ``option``'s widget in ``ui`` (browser-sent), checked by type
+    (:mod:`~vomkit.viewer.values`) and within its slider's range; an optional key left
+    out is the field's default. A color the page shows unchanged is ``base``'s own."""
+    key = option.key
+    default = (option.default,) if option.optional else ()
+    if option.kind == FLAG:
+        return flag(ui, key, *default)
+    if option.kind == CHOICE:
+        return choice(ui, key, option.options(), *default)
+    if option.kind == COLOR:
+        return _kept_color(required(ui, key, *default), key.replace("_", " "), option.get(base))
+    if option.none_as is not None and ui.get(key) in (None, ""):
+        return None  # an emptied number field
+    value = (whole if option.kind == WHOLE else number)(ui, key, *default)
+    if option.slider is not None:
+        lo, hi, _ = ranges[key]
+        value = bounded(value, key, lo, hi)
+    if option.none_as is not None and value == option.none_as:
+        return None
+    return value
 
 
 def _viewport(size: tuple[int, int]) -> int | str:
@@ -314,21 +317,6 @@ def _selection(
     if not checked:
         return False, None
     return True, checked
-
-
-def _size_mm(ui: dict[str, Any], bounds: tuple[float, float, float]) -> float | None:
-    """The mm widget's value -> ``VicinityParams.size_mm``: 0 or empty is None (pixels);
-    anything else is checked by VicinityParams (a negative radius is an error)."""
-    value = ui.get("vicinity_size_mm")
-    if value is None or value == "":
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"vicinity size in mm must be a number, got {shown(value)}")
-    mm = number(ui, "vicinity_size_mm")
-    if mm < 0:
-        return mm  # VicinityParams names the problem
-    mm = bounded(mm, "vicinity_size_mm", bounds[0], bounds[1])
-    return None if mm == 0 else mm
 
 
 def _kept_color(value: Any, what: str, own: Color | None) -> Color:
@@ -404,12 +392,7 @@ def scene_from_ui(
         if curve != start.opacity_points:
             tf = edited(start, curve)
     ranges = slider_ranges(base)
-
-    def slider(key: str, read=number) -> float:
-        lo, hi, _ = ranges[key]
-        return bounded(read(ui, key), key, lo, hi)
-
-    threshold = slider("opacity_threshold")
+    scene = with_options(base, [(o, _read(o, ui, ranges, base)) for o in OPTIONS], _key)
     size = frame_size(ui, base, fitted)
     check_pixel_ratio_cap(required(ui, "pixel_ratio_cap", DEFAULT_PIXEL_RATIO_CAP))
     choice(ui, "display", tuple(DISPLAY_MODES), "final")
@@ -428,41 +411,21 @@ def scene_from_ui(
         if ui.get(s.color_key, "") != ""
     }
     colors.update({k: v for k, v in base.halo.structure_colors.items() if k not in known})
-    vicinity = VicinityParams(
-        enabled=flag(ui, "vicinity_on") and vic_on,
-        size_px=int(slider("vicinity_size", whole)),
-        factor=slider("vicinity_factor"),
-        power=slider("vicinity_power"),
-        color=_kept_color(required(ui, "vicinity_color"), "vicinity color", base.vicinity.color),
-        structures=vic_sel,
-        operator=choice(ui, "vicinity_operator", tuple(OPERATORS), "vom"),
-        size_mm=_size_mm(ui, ranges["vicinity_size_mm"]),
-    )
-    halo = HaloParams(
-        enabled=flag(ui, "halo_on") and halo_on,
-        size_px=int(slider("halo_size", whole)),
-        weight=slider("halo_weight"),
-        color=_kept_color(required(ui, "halo_color"), "halo color", base.halo.color),
-        mode=choice(ui, "halo_mode", HALO_MODES),
-        structures=halo_sel,
-        structure_colors=colors,
-    )
-    return base.replace(
+    vicinity, halo = scene.vicinity, scene.halo
+    return scene.replace(
         transfer_function=tf,
-        shift=slider("shift"),
         size=size,
         camera=base.camera if camera is None else camera,
-        raycast_params=replace(
-            base.raycast_params,
-            opacity_threshold=threshold,
-            termination=max(base.raycast_params.termination, threshold),
+        vicinity=replace(vicinity, enabled=vicinity.enabled and vic_on, structures=vic_sel),
+        halo=replace(
+            halo, enabled=halo.enabled and halo_on, structures=halo_sel, structure_colors=colors
         ),
-        lighting=replace(base.lighting, enabled=flag(ui, "lighting")),
-        vicinity=vicinity,
-        halo=halo,
-        background=_kept_color(required(ui, "background"), "background", base.background),
         crop=crop_from_ui(ui, crop),
     )
+
+
+def _key(option: Option) -> str:
+    return option.key
 
 
 def cast_normals(scene: Scene) -> bool:
