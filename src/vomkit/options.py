@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property, lru_cache
 from typing import Any
 
 from .camera import PROJECTIONS
@@ -103,12 +104,12 @@ class Option:
     none_as: float | None = None
     optional: bool = False
 
-    @property
+    @cached_property
     def group(self) -> str | None:
         """The scene's parameter group holding the field (None: a field of the scene)."""
         return self.path.split(".")[0] if "." in self.path else None
 
-    @property
+    @cached_property
     def name(self) -> str:
         """The field's name within its group (or the scene)."""
         return self.path.rsplit(".", 1)[-1]
@@ -133,7 +134,7 @@ class Option:
     @property
     def default(self) -> Any:
         """The field's default: the dataclass's, as ``Scene()`` holds it."""
-        return self.get(Scene())
+        return self.get(_default_scene())
 
     def default_text(self) -> str | None:
         """The default as the command line's help shows it (None: not shown)."""
@@ -155,24 +156,39 @@ def named(name: str, message: str) -> str:
 def with_options(
     scene: Scene, values: Iterable[tuple[Option, Any]], name: Callable[[Option], str]
 ) -> Scene:
-    """``scene`` with each ``(option, value)`` set, in order, through the parameter classes
+    """``scene`` with each ``(option, value)`` set through the parameter classes
     (``dataclasses.replace``: each value is validated and normalised by its class).
 
     Raises:
-        ParameterError: ``"<name(option)>: <the class's message>"`` for the first value the
-            class refuses.
+        ParameterError: ``"<name(option)>: <the class's message>"`` for the first value, in
+            order, that its class refuses.
     """
-    groups: dict[str, Any] = {}
-    for option, value in values:
+    values = list(values)
+    try:
+        return _with_values(scene, values)  # one replace per parameter group
+    except ParameterError:
+        pass
+    for option, value in values:  # one at a time, to name the option that was refused
         try:
-            if option.group is None:
-                scene = scene.replace(**{option.name: value})
-            else:
-                held = groups.get(option.group, getattr(scene, option.group))
-                groups[option.group] = replace(held, **{option.name: value})
+            scene = _with_values(scene, [(option, value)])
         except ParameterError as e:
             raise ParameterError(named(name(option), str(e))) from None
-    return scene.replace(**groups) if groups else scene
+    return scene
+
+
+def _with_values(scene: Scene, values: list[tuple[Option, Any]]) -> Scene:
+    top: dict[str, Any] = {}
+    groups: dict[str, dict[str, Any]] = {}
+    for option, value in values:
+        (top if option.group is None else groups.setdefault(option.group, {}))[option.name] = value
+    for group, changes in groups.items():
+        top[group] = replace(getattr(scene, group), **changes)
+    return scene.replace(**top) if top else scene
+
+
+@lru_cache(maxsize=1)
+def _default_scene() -> Scene:
+    return Scene()
 
 
 def _size(text: str, what: str) -> tuple[int, int]:
