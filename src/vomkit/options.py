@@ -21,6 +21,8 @@ Hand-written beside the table, and why:
 - ``--tf FILE`` and ``--tf-name``, and the viewer's ``preset`` item ``custom`` with its
   edited ``opacity_points``: a transfer function read from a file or edited on a curve is a
   value, not a name; ``--preset`` (a name) is a row.
+- ``--level`` (``raycast_params.level``): a reading option too (the OME-Zarr level that
+  ``info`` and ``convert`` read), declared with the other reading options.
 - ``--structures``, ``--vicinity-structures``, ``--halo-structures``, ``--structure-color`` and
   the viewer's per-structure checkboxes and colors: ids or names checked against the volume's
   labels, which the table does not see.
@@ -269,15 +271,15 @@ OPTIONS: tuple[Option, ...] = (
     Option("crop", TEXT, "--crop", "crop box in world (RAS) mm: outside it, space is empty; "
            "none: no crop (clears a --scene's)", section=RAYS, metavar="X0,X1,Y0,Y1,Z0,Z1",
            parse=_crop),
-    Option("lighting.enabled", FLAG, "--no-lighting", "no Phong lighting", section=RAYS,
-           key="lighting"),
-    Option("lighting.ambient", NUMBER, "--ambient", "Phong ambient coefficient, 0..2",
+    Option("lighting.enabled", FLAG, "--no-lighting",
+           "no Phong lighting of the samples (flat colors)", section=RAYS, key="lighting"),
+    Option("lighting.ambient", NUMBER, "--ambient", "lighting: ambient coefficient",
            section=RAYS),
-    Option("lighting.diffuse", NUMBER, "--diffuse", "Phong diffuse coefficient, 0..2",
+    Option("lighting.diffuse", NUMBER, "--diffuse", "lighting: diffuse coefficient",
            section=RAYS),
-    Option("lighting.specular", NUMBER, "--specular", "Phong specular coefficient, 0..2",
+    Option("lighting.specular", NUMBER, "--specular", "lighting: specular coefficient",
            section=RAYS),
-    Option("lighting.shininess", NUMBER, "--shininess", "Phong specular exponent, 1..256",
+    Option("lighting.shininess", NUMBER, "--shininess", "lighting: specular exponent",
            section=RAYS),
     Option("background", COLOR, "--background", "background color", section=RAYS,
            metavar="R,G,B", key="background"),
@@ -285,14 +287,17 @@ OPTIONS: tuple[Option, ...] = (
            section=VICINITY, key="vicinity_on"),
     Option("vicinity.size_px", WHOLE, "--vicinity-size", "window half-size in pixels",
            section=VICINITY, key="vicinity_size", slider=(1, 64, 1), unit="px"),
-    Option("vicinity.factor", NUMBER, "--vicinity-factor", "darkening factor",
+    Option("vicinity.factor", NUMBER, "--vicinity-factor",
+           "factor of the darkening, factor * term ** power",
            section=VICINITY, key="vicinity_factor", slider=(0.0, 20.0, 0.1), unit=""),
-    Option("vicinity.power", NUMBER, "--vicinity-power", "exponent on the depth difference",
+    Option("vicinity.power", NUMBER, "--vicinity-power",
+           "power of the darkening, factor * term ** power",
            section=VICINITY, key="vicinity_power", slider=(0.1, 4.0, 0.05), unit=""),
     Option("vicinity.color", COLOR, "--vicinity-color", "white darkens; a color tints",
            section=VICINITY, metavar="R,G,B", key="vicinity_color"),
     Option("vicinity.operator", CHOICE, "--occlusion",
-           "occlusion operator for the vicinity term: {choices}", section=VICINITY,
+           "the occlusion operator whose term vicinity shading darkens by: {choices} (vom is the "
+           "paper's)", section=VICINITY,
            metavar="NAME", choices=_operators, key="vicinity_operator", optional=True),
     Option("vicinity.size_mm", NUMBER, "--occlusion-size-mm",
            "the operator's radius in mm (default: --vicinity-size px)", section=VICINITY,
@@ -320,9 +325,14 @@ FILE_ONLY = (
     "lighting.light_azimuth",
     "lighting.light_elevation",
 )
-#: Scene fields set by hand-written options (see above): structures need the labels, a
-#: transfer function file or curve is a value.
-BY_HAND = ("vicinity.structures", "halo.structures", "halo.structure_colors")
+#: Scene fields set by hand-written options (see above): structures need the labels;
+#: ``--level`` is a reading option as well.
+BY_HAND = (
+    "raycast_params.level",
+    "vicinity.structures",
+    "halo.structures",
+    "halo.structure_colors",
+)
 
 
 def command_line_options() -> tuple[Option, ...]:

@@ -83,6 +83,20 @@ def triple(kind):
     return parse
 
 
+def level_choice(text: str) -> int | str:
+    """``--level``: ``auto`` or a level number >= 0."""
+    if text == "auto":
+        return text
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"expected auto or a level number >= 0, got {text!r}")
+    return int(text)
+
+
+def image_choice(text: str) -> int | str:
+    """``--image``: an index when it is a number, else a name."""
+    return int(text) if text.isdigit() else text
+
+
 def add_input_options(p: argparse.ArgumentParser) -> None:
     """Options that tell ``io.load`` how to read the scan (passed on as reader options)."""
     g = p.add_argument_group("reading the scan")
@@ -97,6 +111,17 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--offset", type=int, metavar="BYTES", help="raw file: header to skip")
     g.add_argument("--downsample", type=int, metavar="N",
                    help="keep every N-th voxel along each axis (large scans)")  # fmt: skip
+    g.add_argument("--level", type=level_choice, metavar="auto|N",
+                   help="the pyramid level: to render, auto (default: the coarsest whose "
+                   "voxel projects to about one pixel) or N (0 the finest); info and convert "
+                   "read level N of an OME-Zarr (default: the finest that fits the memory "
+                   "limit)")  # fmt: skip
+    g.add_argument("--label-image", metavar="NAME",
+                   help="OME-Zarr: the label image under labels/ (default the first)")  # fmt: skip
+    g.add_argument("--image", type=image_choice, metavar="NAME|N",
+                   help="OME-Zarr: the multiscale image (default the first)")  # fmt: skip
+    g.add_argument("--channel", type=int, metavar="N", help="OME-Zarr: the channel of a c axis")
+    g.add_argument("--time", type=int, metavar="N", help="OME-Zarr: the time point of a t axis")
 
 
 def add_sample_option(p: argparse.ArgumentParser) -> None:
@@ -144,7 +169,7 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
 
     The scene fields' options are the rows of :data:`vomkit.options.OPTIONS`; the ones by
     hand here are files (``--tf``), structures (checked against the labels) and the
-    backend (not a scene field)."""
+    backend (not a scene field); ``--level`` is among the reading options."""
     groups: dict[str, Any] = {"": p}
     for option in command_line_options():
         if option.section not in groups:
@@ -157,9 +182,10 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
                    help="auto (GPU on a hardware OpenGL device, else cpu), cpu (numba), "
                    "gl (OpenGL compute shaders) or reference (slow numpy oracle)")  # fmt: skip
     groups[VICINITY].add_argument("--vicinity-structures", metavar="ID[,ID...]",
-                                  help="restrict shading")  # fmt: skip
+                   help="restrict vicinity shading to these label ids or names")  # fmt: skip
     g = groups[HALOS]
-    g.add_argument("--halo-structures", metavar="ID[,ID...]", help="restrict halos")
+    g.add_argument("--halo-structures", metavar="ID[,ID...]",
+                   help="restrict halos to these label ids or names")  # fmt: skip
     g.add_argument("--structure-color", action="append", metavar="ID:R,G,B",
                    help="halo color of one structure (repeatable)")  # fmt: skip
     p.add_argument("--structures", metavar="ID[,ID...]",
@@ -176,11 +202,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_scene_options(r)
     r.add_argument("-o", "--output", default="vomkit.png", help="PNG to write")
     r.add_argument("--buffers", metavar="OUT.npz", help="also save color, depth, ids, image")
+    batch.add_cluster_options(r, "cast the scan's bricks on Dask workers (vomkit[batch])")
     r.set_defaults(func=commands.cmd_render)
     f = sub.add_parser("figure", help="the paper's Figure 1 triptych as one PNG")
     add_scene_options(f)
     f.add_argument("-o", "--output", default="vomkit-figure.png", help="PNG to write")
     f.add_argument("--caption", help="a line of text under the panels (e.g. attribution)")
+    batch.add_cluster_options(f, "cast the scan's bricks on Dask workers (vomkit[batch])")
     f.set_defaults(func=commands.cmd_figure)
     cmp = sub.add_parser("compare", help="score the occlusion operators against ground truth")
     add_scene_options(cmp)
@@ -205,6 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("output", help="OUT.nii, OUT.nii.gz, OUT.nrrd or OUT.ome.zarr (streamed)")
     c.add_argument("--labels", metavar="FILE", help="label map to pair with the scan")
     c.add_argument("--write-labels", metavar="OUT", help="also write the labels on its grid")
+    g = c.add_argument_group("OME-Zarr output (the pyramid, with the labels inside)")
+    g.add_argument("--chunks", type=int, metavar="N", help="chunks of N^3 voxels (64)")
+    g.add_argument("--ngff", choices=("0.4", "0.5"), help="NGFF version: 0.4 (Zarr v2, the "
+                   "default) or 0.5 (Zarr v3)")  # fmt: skip
+    g.add_argument("--levels", type=int, metavar="N",
+                   help="pyramid levels (default: to 64 voxels on the longest axis)")  # fmt: skip
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     add_input_options(c)
     c.set_defaults(func=commands.cmd_convert)

@@ -30,17 +30,19 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from . import remote, tiff
+from . import omezarr, remote, tiff
 from ._common import check_downsample
 from ._memory import limit_memory
 from .label_windows import is_default_affine as _is_default_affine
-from .lazy_open import open_lazy, open_source, write_converted
-from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW: re-exported)
+from .lazy_open import open_lazy, open_source, open_volume, write_converted
+from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW, OME_ZARR: re-exported)
     COMMON_OPTIONS,
+    OME_ZARR,
     RAW,
     READERS,
     Reader,
     _stem,
+    check_options,
     reader_for,
     supported_formats,
 )
@@ -52,6 +54,7 @@ __all__ = [
     "load_labels",
     "open_lazy",
     "open_source",
+    "open_volume",
     "reader_for",
     "supported_formats",
     "write_converted",
@@ -92,6 +95,14 @@ def load(
             to the file's format. NaN and infinite voxels are replaced with a
             :class:`~vomkit.errors.VomkitWarning` (the lowest/highest finite value).
     """
+    if remote.is_url(path) and omezarr.is_zarr_url(path):  # read in place, one level
+        options = {k: v for k, v in options.items() if v is not None}
+        check_options(OME_ZARR, path, options)
+        if "downsample" in options:
+            options["downsample"] = check_downsample(path, options["downsample"])
+        with limit_memory(memory_limit):
+            volume = omezarr.read_ome_zarr(path, **options)
+        return volume if labels is None else load_labels(labels, volume)
     if remote.is_url(path):
         local = remote.fetch(path)
         with remote.named_as(path, local):

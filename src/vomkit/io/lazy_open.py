@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from ..cache import cache_dir, source_digest
-from ..errors import LoadError, VomkitError
-from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume
+from ..errors import LoadError, VomkitError, VomkitWarning
+from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume, level_volume
 from ..memory import limit_memory, mebibytes, memory_budget
-from ..volume import Structure
+from ..volume import Structure, Volume
 from . import remote, tiff
 from ._common import check_downsample, make_volume
 from ._memory import rendered_bytes
@@ -42,7 +42,7 @@ from .label_windows import (
     check_ids,
     is_default_affine,
 )
-from .registry import READERS, _stem, reader_for, supported_formats
+from .registry import OME_ZARR, READERS, _stem, reader_for, supported_formats
 
 PathLike = str | os.PathLike[str]
 
@@ -83,6 +83,11 @@ def open_lazy(
             writer (``vomkit.io.omezarr``, the ``zarr`` extra).
     """
     budget = memory_budget(memory_limit)
+    if remote.is_url(path) and _zarr_url(path):  # read in place, by windows
+        options = {k: v for k, v in options.items() if v is not None}
+        lazy = _checked(path, _open(OME_ZARR, path, options))
+        lazy = dataclasses.replace(lazy, memory_limit=None if memory_limit is None else budget)
+        return lazy if labels is None else with_labels(lazy, labels)
     if remote.is_url(path):
         local = remote.fetch(path)
         with remote.named_as(path, local):
@@ -109,10 +114,36 @@ def open_lazy(
     lazy = dataclasses.replace(
         lazy,
         source=str(p),
-        key=key,
+        key=lazy.key or key,  # a format's own key (OME-Zarr: its metadata) where it has one
         memory_limit=None if memory_limit is None else budget,
     )
     return lazy if labels is None else with_labels(lazy, labels)
+
+
+def open_volume(
+    path: PathLike,
+    *,
+    labels: PathLike | None = None,
+    memory_limit: str | int | None = None,
+    **options: object,
+) -> Volume | LazyVolume:
+    """The scan for rendering: a :class:`~vomkit.volume.Volume` in memory when it has one
+    level that fits the memory budget (what :func:`vomkit.io.load` gives), else the
+    :class:`~vomkit.lazy.LazyVolume` of :func:`open_lazy`, which the renderer casts brick by
+    brick from the level the view needs. Nothing is refused for its size."""
+    lazy = open_lazy(path, labels=labels, memory_limit=memory_limit, **options)
+    if len(lazy.levels) > 1:
+        return lazy
+    level = lazy.levels[0]
+    labels_bytes = 0 if level.labels is None else level.nbytes_labels
+    budget = memory_budget(memory_limit)
+    if isinstance(level.data, ArrayStore) or (
+        budget is not None
+        and rendered_bytes(level.shape, np.dtype(level.data.dtype).itemsize) + labels_bytes
+        <= budget
+    ):
+        return level_volume(lazy, 0)
+    return lazy
 
 
 def open_source(path: PathLike, **options: object) -> SlabSource | LevelSource:
@@ -121,39 +152,65 @@ def open_source(path: PathLike, **options: object) -> SlabSource | LevelSource:
     :class:`~vomkit.io._stream.SlabSource`, both with ``shape``, ``dtype``, ``affine`` and
     ``slabs(thickness)`` (a level also ``read(box)``); never the whole volume in memory,
     except for the formats that only read whole (a ``.seg.nrrd``)."""
-    if remote.is_url(path):
+    return _source(path, options)[0]
+
+
+def _source(path: PathLike, options: dict) -> tuple[SlabSource | LevelSource, LazyVolume | None]:
+    """:func:`open_source`'s source, and the volume it is level 0 of (None for a stream)."""
+    if remote.is_url(path) and not _zarr_url(path):
         local = remote.fetch(path)
         with remote.named_as(path, local):
-            return open_source(local, **options)
-    p = Path(path)
+            return _source(local, options)
+    p = Path(path) if not remote.is_url(path) else path
     options = {k: v for k, v in options.items() if v is not None}
-    reader = reader_for(p, **options)
+    reader = OME_ZARR if remote.is_url(path) else reader_for(p, **options)
     if "downsample" in options:
         options["downsample"] = check_downsample(p, options["downsample"])
     opened = _open(reader, p, options)
     if isinstance(opened, SlabSource):
-        return opened
+        return opened, None
     if isinstance(opened, LazyVolume):
         lazy = _checked(p, opened)
     else:
         lazy = from_volume(reader.read(p, **options))
-    return LevelSource(lazy.levels[0], str(p), lazy.geometry_assumed)
+    return LevelSource(lazy.levels[0], str(p), lazy.geometry_assumed), lazy
+
+
+def _zarr_url(path) -> bool:
+    from .omezarr import is_zarr_url
+
+    return is_zarr_url(path)
 
 
 def write_converted(
-    scan: PathLike, output: PathLike, *, labels: PathLike | None = None, **options: object
-) -> tuple[int, int, int]:
-    """Write ``scan`` (and ``labels`` on its grid) to the OME-Zarr ``output``, streaming from
-    :func:`open_source` into ``vomkit.io.omezarr.write_ome_zarr``: a scan larger than memory
-    converts without being held whole. Returns the scan's shape ``(z, y, x)``."""
-    source = open_source(scan, **options)
+    scan: PathLike,
+    output: PathLike,
+    *,
+    labels: PathLike | None = None,
+    chunks: int | tuple[int, int, int] = 64,
+    levels: int | None = None,
+    version: str = "0.4",
+    progress: bool | None = None,
+    **options: object,
+) -> tuple[tuple[int, int, int], bool]:
+    """Write ``scan`` (and ``labels`` on its grid, else the scan's own) to the OME-Zarr
+    ``output`` with its pyramid, streaming from :func:`open_source` into
+    ``vomkit.io.omezarr.write_ome_zarr``: a scan larger than memory converts without being
+    held whole. An OME-Zarr scan keeps its world statement. Returns the scan's shape
+    ``(z, y, x)`` and whether labels were written."""
+    source, lazy = _source(scan, dict(options))
     need = rendered_bytes(source.shape, np.dtype(source.dtype).itemsize)
     write = _ome_zarr_writer(Path(str(scan)), need, converting=False)
-    label_store, structures = None, ()
+    label_store, structures, world = None, (), None
+    if lazy is not None:
+        world = lazy.world if lazy.world != "RAS+ mm" else None
+        if lazy.levels[0].labels is not None:
+            label_store, structures = lazy.levels[0].labels, lazy.structures
     if labels is not None:
         label_store, structures = labels_on_grid(labels, source.shape, source.affine, str(scan))
-    write(Path(output), source, labels=label_store, structures=structures)
-    return source.shape
+    write(Path(output), source, labels=label_store, structures=structures, chunks=chunks,
+          levels=levels, version=version, progress=progress, world=world)  # fmt: skip
+    return tuple(source.shape), label_store is not None
 
 
 def _open(reader, path: Path, options: dict) -> LazyVolume | SlabSource | None:
@@ -327,7 +384,9 @@ def _converted(path: Path, source: SlabSource, key: str, budget: int | None) -> 
         try:
             tracked = _Tracked(source)
             chunks = conversion_chunks(source.shape, source.dtype, budget)
-            write(part / _IMAGE, tracked, chunks=chunks, levels=1)
+            with warnings.catch_warnings():  # vomkit's own copy: it keeps the whole affine
+                warnings.filterwarnings("ignore", ".*its affine has rotation", VomkitWarning)
+                write(part / _IMAGE, tracked, chunks=chunks, levels=1)
             float_data = np.dtype(source.dtype).kind == "f"
             if float_data and tracked.lo > tracked.hi:
                 raise LoadError(

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import LoadError
 from ..volume import Volume
-from . import tiff
+from . import omezarr, tiff
 from .dicom import looks_like_dicom, open_dicom, read_dicom
 from .metaimage import open_metaimage, read_metaimage
 from .nifti import open_nifti, read_nifti
@@ -59,6 +59,17 @@ class Reader:
 _RAW_OPTIONS = ("shape", "dtype", "endian", "spacing", "offset")
 RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False, open=open_raw)
 
+
+def _open_ome_zarr(path, *, level=None, **options):
+    """Every level of an OME-Zarr (``level`` picks the one ``read`` loads: all are kept)."""
+    return omezarr.open_ome_zarr(path, **options)
+
+
+OME_ZARR = Reader(
+    "OME-Zarr", omezarr.SUFFIXES, omezarr.read_ome_zarr, matches=omezarr.is_ome_zarr,
+    options=omezarr.OPTIONS, open=_open_ome_zarr,
+)  # fmt: skip
+
 READERS: list[Reader] = [
     Reader("NIfTI", (".nii", ".nii.gz"), read_nifti, open=open_nifti),
     Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
@@ -72,6 +83,7 @@ READERS: list[Reader] = [
         geometry=False,
         open=tiff.open_tiff,
     ),
+    OME_ZARR,  # a folder: before the other folder formats
     Reader(
         "TIFF folder",
         (),
@@ -123,16 +135,21 @@ def reader_for(path: PathLike, **options: object) -> Reader:
         if not ({"shape", "dtype"} & set(given)) or p.is_dir() or not p.exists():
             raise
         reader = RAW
-    unknown = [k for k in given if k not in (*reader.options, *COMMON_OPTIONS)]
+    check_options(reader, p, dict.fromkeys(given))
+    return reader
+
+
+def check_options(reader: Reader, path: object, options: dict) -> None:
+    """A :class:`LoadError` for an option in ``options`` that ``reader`` does not take."""
+    unknown = [k for k in sorted(options) if k not in (*reader.options, *COMMON_OPTIONS)]
     if unknown:
         takes = [f"{r.name}: {', '.join(r.options)}" for r in READERS if r.options]
         takes.append(f"all: {', '.join(COMMON_OPTIONS)}")
         raise LoadError(
-            p,
+            path,
             f"option {', '.join(unknown)} does not apply to {reader.name} files "
             f"(options by format: {'; '.join(takes)})",
         )
-    return reader
 
 
 def _reader_for(path: Path) -> Reader:
