@@ -170,6 +170,13 @@ def test_no_flag_is_the_default_scene():
     assert cli_scene() == Scene()
 
 
+def test_level_a_reading_option_sets_the_scene_field_by_hand():
+    assert cli_scene("--level", "2").raycast_params.level == 2
+    assert cli_scene("--level", "auto", "--opacity-threshold", "0.5").raycast_params == replace(
+        Scene().raycast_params, opacity_threshold=0.5
+    )
+
+
 def test_help_shows_the_dataclass_default():
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
