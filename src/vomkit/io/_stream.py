@@ -14,6 +14,7 @@ header says the data hold, plus one byte to tell a stream that holds more (a ref
 from __future__ import annotations
 
 import bz2
+import lzma
 import zlib
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
@@ -33,9 +34,14 @@ CHUNK_BYTES = 256 << 10
 SLAB_BYTES = 32 << 20
 
 
+# zlib window bits of each zlib container: gzip header, zlib header, bare deflate.
+_WBITS = {"gzip": zlib.MAX_WBITS | 16, "zlib": zlib.MAX_WBITS, "deflate": -zlib.MAX_WBITS}
+
+
 class Inflater:
-    """A decompressed view of ``fh`` (``kind``: ``"gzip"``, ``"zlib"`` or ``"bzip2"``) that
-    hands out exactly the bytes asked for, inflating at most that many at a time.
+    """A decompressed view of ``fh`` (``kind``: ``"gzip"``, ``"zlib"``, ``"deflate"`` (bare,
+    as in deflated DICOM), ``"bzip2"`` or ``"lzma"``) that hands out exactly the bytes asked
+    for, inflating at most that many at a time.
 
     ``limit``: the bytes the header says the stream holds; :meth:`read` never inflates past
     ``limit + 1`` bytes, and :meth:`check_end` refuses a stream that holds more.
@@ -51,8 +57,10 @@ class Inflater:
     def _new(self) -> None:
         if self.kind == "bzip2":
             self._d = bz2.BZ2Decompressor()
+        elif self.kind == "lzma":
+            self._d = lzma.LZMADecompressor()
         else:
-            self._d = zlib.decompressobj(zlib.MAX_WBITS | (16 if self.kind == "gzip" else 0))
+            self._d = zlib.decompressobj(_WBITS[self.kind])
 
     def read(self, n: int) -> bytes:
         """The next ``n`` bytes of the stream (fewer only at its end)."""
@@ -65,7 +73,7 @@ class Inflater:
                     parts.append(out)
                     want -= len(out)
                     self.produced += len(out)
-        except (zlib.error, OSError, EOFError, ValueError) as exc:
+        except (zlib.error, lzma.LZMAError, OSError, EOFError, ValueError) as exc:
             raise LoadError(self.path, f"the {self.kind} stream is corrupt ({exc})") from None
         return b"".join(parts)
 
@@ -74,12 +82,12 @@ class Inflater:
         d = self._d
         if d.eof:
             self._input = d.unused_data + self._input
-            if self.kind != "zlib" and (self._input or self._fill()):
-                self._new()  # the next member of a multi-member gzip (or bzip2) file
+            if self.kind not in ("zlib", "deflate") and (self._input or self._fill()):
+                self._new()  # the next member of a multi-member gzip (bzip2, lzma) file
             else:
                 self._eof = True
             return b""
-        if self.kind == "bzip2":
+        if self.kind in ("bzip2", "lzma"):
             data = b""
             if d.needs_input:
                 if not self._input and not self._fill():

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import LoadError
 from ..volume import Volume
-from . import omezarr, tiff
+from . import omezarr, remote, tiff
 from .dicom import looks_like_dicom, open_dicom, read_dicom
 from .metaimage import open_metaimage, read_metaimage
 from .nifti import open_nifti, read_nifti
@@ -121,12 +121,20 @@ def reader_for(path: PathLike, **options: object) -> Reader:
     """The :class:`Reader` for ``path`` that takes ``options`` (None values ignored).
 
     Raw options (``shape``, ``dtype``) select the raw reader for a file whose suffix no
-    other format claims.
+    other format claims. A URL is fetched (:mod:`.remote`: a copy fetched before is reused)
+    and its copy's reader returned.
 
     Raises:
         LoadError: missing or unreadable path, unknown format, or an option the format
             does not take.
     """
+    if remote.is_url(path):
+        if omezarr.is_zarr_url(path):  # read in place, never fetched whole
+            check_options(OME_ZARR, path, {k: v for k, v in options.items() if v is not None})
+            return OME_ZARR
+        local = remote.fetch(path)
+        with remote.named_as(path, local):
+            return reader_for(local, **options)
     p = Path(path)
     given = sorted(k for k, v in options.items() if v is not None)
     try:
