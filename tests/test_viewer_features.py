@@ -45,7 +45,10 @@ def small():
 # -- vomkit view takes render's scene options ------------------------------------------------
 
 #: Options of ``render`` that are about its outputs, not the scene.
-RENDER_OUTPUTS = {"-o", "--output", "--buffers", "--save-scene", "-q", "--quiet", "-h", "--help"}
+# What render has that view does not: its outputs, and where its one frame is cast (Dask
+# workers for the bricks of one frame; the viewer casts in its own process).
+RENDER_OUTPUTS = {"-o", "--output", "--buffers", "--save-scene", "-q", "--quiet", "-h", "--help",
+                  "--workers", "--scheduler"}  # fmt: skip
 
 
 def _options(parser) -> set[str]:
@@ -118,7 +121,7 @@ def test_view_starts_from_the_scene_render_renders():
     )
     reader = ("--series", "--allow-gaps", "--spacing", "--shape", "--dtype", "--endian",
               "--offset", "--downsample", "--level", "--label-image", "--image", "--channel",
-              "--time", "--workers", "--scheduler")  # fmt: skip
+              "--time")  # fmt: skip
     assert {o for o in left if not o.startswith(reader)} == set()
     volume, path, labels = load_volume(render_args, base_scene(render_args))
     expected = scene_from_args(render_args, volume, path, labels)
