@@ -94,5 +94,20 @@ def dashboard_link(client) -> str | None:
         return None
 
 
+def restart_workers(client, workers: list[str]) -> str:
+    """Restart ``workers`` (their nannies start fresh processes); "" when done, else the note
+    for a stopped case's message saying that they could not be."""
+    from .tasks import one_line
+
+    try:
+        status = client.restart_workers(list(workers), raise_for_error=False)
+    except Exception as e:  # noqa: BLE001 - e.g. no nanny: the worker stays busy
+        return f"; its worker could not be restarted ({one_line(e)})"
+    failed = [status.get(w) for w in workers if status.get(w) not in ("OK", "removed")]
+    if failed:
+        return f"; its worker could not be restarted ({failed[0]})"
+    return ""
+
+
 def worker_count(client) -> int:
     return len(client.scheduler_info(n_workers=-1)["workers"]) if client is not None else 1

@@ -20,7 +20,7 @@ RESULTS = "results.csv"
 INDEX = "index.html"
 COLUMNS = (
     "case", "status", "message", "scan", "labels", "outputs", "scene_hash", "scan_hash",
-    "load_s", "raycast_s", "effects_s", "seconds", "worker",
+    "load_s", "raycast_s", "effects_s", "seconds", "worker", "cast",
 )  # fmt: skip
 
 

@@ -11,6 +11,11 @@ case past its time is cancelled and its worker restarted by its nanny, which sto
 thread no Python code can interrupt. In this process (``client=None``), the cases run one
 at a time in a child process, which is ended and replaced when a case runs past its time.
 Either way the case is an ``error`` row and the batch goes on.
+
+A case whose scan does not fit one worker (:mod:`.large`) is cast across all the workers,
+one view at a time, from a thread of the client; such cases run one at a time once no small
+case waits for a worker, and ``case_timeout`` bounds each from its start there. In this
+process such a case is cast brick by brick, out of core.
 """
 
 from __future__ import annotations
@@ -25,10 +30,14 @@ from pathlib import Path
 from ..errors import ParameterError
 from ..outputs import is_complete_png, remove_partial
 from ..scene import Scene, load_scene
+from .cluster import restart_workers, worker_count
+from .large import LargeCases, place
 from .manifest import Case, scan_fingerprint
 from .progress import Progress
 from .report import INDEX, RESULTS, read_results, scene_hash, write_contact_sheet, write_results
 from .tasks import (
+    MEMORY,
+    WORKERS,
     CaseJob,
     one_line,
     output_names,
@@ -49,7 +58,9 @@ LOOK_S = 1.0  # ... and how often the running cases' clocks are read, at most
 class BatchResult:
     """What a batch did: every case's row (earlier runs' included), counts and seconds.
 
-    ``warm_up_s`` maps each worker to its kernel warm-up (compile or cache load) seconds.
+    ``warm_up_s`` maps each worker to its kernel warm-up (compile or cache load) seconds;
+    ``casts`` counts the cases rendered by how their scan was cast (``memory``, ``bricks``,
+    ``workers``: the ``cast`` column of ``results.csv``).
     """
 
     rows: dict[str, dict]
@@ -58,6 +69,7 @@ class BatchResult:
     failed: int = 0
     seconds: float = 0.0
     warm_up_s: dict[str, float] = field(default_factory=dict)
+    casts: dict[str, int] = field(default_factory=dict)
     results: Path | None = None
     index: Path | None = None
 
@@ -145,6 +157,7 @@ def render_batch(
     backend: str = "cpu",
     progress: bool | None = False,
     case_timeout: float | None = None,
+    memory_limit: str | int | None = None,
 ) -> BatchResult:
     """Render every case's views into ``outdir``; write ``results.csv`` and ``index.html``.
 
@@ -160,6 +173,11 @@ def render_batch(
         scene_of: reads a case's own scene file (the CLI applies its options on top).
         case_timeout: the most seconds one case may take (see the module docstring); None:
             no limit.
+        memory_limit: the bytes (or a size, ``"8GB"``) a case may take to render on one
+            worker; default ``VOMKIT_MEMORY_LIMIT``, else half the smallest worker's memory
+            limit (in this process: the memory budget). A case over it is cast across all
+            the workers (in this process: brick by brick); its row's ``worker`` is ``all``
+            and its ``cast`` ``workers`` (``bricks``).
 
     A case that fails is a row with status ``error`` and a one-line message; the others
     complete. The bar (``progress``: True draws it, None only on a terminal or in a notebook)
@@ -198,9 +216,10 @@ def render_batch(
             result.skipped += 1
             continue
         todo.append((job, hashes))
+    todo = place(todo, client, memory_limit, case_timeout)  # from the headers, on this side
     order = [job.case for job, _ in jobs]
     if todo and not (client is None and case_timeout is not None):  # the child warms up
-        result.warm_up_s = _warm_up(client, [job for job, _ in todo[:WARM_UP_TRIES]], case_timeout)
+        result.warm_up_s = _warm_up(client, _warm_up_jobs(todo), case_timeout)
     last_save = time.perf_counter()
     with Progress(len(todo), "case", enabled=progress) as bar:
         try:
@@ -209,6 +228,9 @@ def render_batch(
                 ok = row["status"] == "ok"
                 result.rendered += 1
                 result.failed += not ok
+                if ok:
+                    cast = row.get("cast", MEMORY)
+                    result.casts[cast] = result.casts.get(cast, 0) + 1
                 bar.update(ok=ok)
                 if time.perf_counter() - last_save > SAVE_EVERY_S:
                     write_results(outdir, _ordered(rows, order))
@@ -236,9 +258,20 @@ def _warm_up(client, jobs: list[CaseJob], read_timeout: float | None) -> dict[st
     return client.run(warm_up_first, *args, on_error="ignore")  # a worker lost meanwhile: skipped
 
 
+def _warm_up_jobs(todo) -> list[CaseJob]:
+    """The first cases whose scans fit one worker (a large scan is never read whole for a
+    warm-up); none: the first case, whose warm-up renders the built-in scan."""
+    small = [job for job, _ in todo if job.cast == MEMORY][:WARM_UP_TRIES]
+    return small or [todo[0][0]]
+
+
 def _warm_up_args(jobs: list[CaseJob], read_timeout: float | None) -> tuple:
-    candidates = [(j.scan, j.labels) for j in jobs]
-    return (candidates, jobs[0].options, jobs[0].scene, jobs[0].backend, read_timeout)
+    if jobs[0].cast == MEMORY:
+        candidates = [(j.scan, j.labels) for j in jobs]
+    else:  # the brick kernels are the in-memory ones: compiled on a small built-in scan
+        candidates = [(None, None)]
+    return (candidates, jobs[0].options, jobs[0].scene, jobs[0].backend, read_timeout,
+            jobs[0].memory_limit if jobs[0].cast == MEMORY else None)  # fmt: skip
 
 
 def _run(client, todo, case_timeout: float | None = None, warm_up_s: dict | None = None):
@@ -253,8 +286,11 @@ def _run(client, todo, case_timeout: float | None = None, warm_up_s: dict | None
     from distributed import as_completed
 
     topic = f"vomkit-case-started-{uuid.uuid4().hex}"
+    large = LargeCases(client, [(j, h) for j, h in todo if j.cast == WORKERS], case_timeout)
     futures = {}
     for job, hashes in todo:
+        if job.cast == WORKERS:
+            continue
         key = f"vomkit-case-{job.case}-{hashes['scene_hash']}"
         if case_timeout is None:
             future = client.submit(run_case, job, key=key, pure=False)
@@ -262,41 +298,45 @@ def _run(client, todo, case_timeout: float | None = None, warm_up_s: dict | None
             future = client.submit(run_case_reporting, job, topic, key=key, pure=False)
         futures[future] = (job, hashes)
     try:
-        if case_timeout is None:
-            finished = ((future, None) for future in as_completed(futures))
+        if case_timeout is None and not large.todo:
+            for future in as_completed(futures):
+                job, hashes = futures[future]
+                yield job, hashes, _result_row(future, job)
         else:
-            finished = _watch(client, futures, topic, case_timeout)
-        for future, stopped in finished:
-            job, hashes = futures[future]
-            if stopped is not None:
-                yield job, hashes, stopped
-                continue
-            try:
-                row = future.result()
-            except Exception as e:  # e.g. KilledWorker: the case's workers kept dying
-                row = {"case": job.case, "status": "error", "message": one_line(e), "outputs": ""}
-            yield job, hashes, row
+            yield from _watch(client, futures, topic, case_timeout, large)
     finally:
         client.cancel(list(futures))
+        large.close()
 
 
-def _watch(client, futures: dict, topic: str, timeout: float):
-    """Yield ``(future, None)`` as each case finishes, ``(future, row)`` for a case stopped
-    after running ``timeout`` seconds: timed from when the client first saw its start event
-    (the clocks of the client, the scheduler and the workers are never compared)."""
+def _result_row(future, job: CaseJob) -> dict:
+    try:
+        return future.result()
+    except Exception as e:  # e.g. KilledWorker: the case's workers kept dying
+        return {"case": job.case, "status": "error", "message": one_line(e), "outputs": ""}
+
+
+def _watch(client, futures: dict, topic: str, timeout: float | None, large: LargeCases):
+    """Yield ``(job, hashes, row)`` as each case finishes, or is stopped after running
+    ``timeout`` seconds (None: none is): a case on one worker timed from when the client
+    first saw its start event (the clocks of the client, the scheduler and the workers are
+    never compared). The ``large`` cases start once fewer small cases are left than there
+    are workers: none of those waits for a worker then."""
     pending = set(futures)
     by_case = {job.case: future for future, (job, _) in futures.items()}
     started: dict[str, tuple[float, str]] = {}  # case -> (first seen, worker)
     seen: set = set()
-    look_every = min(LOOK_S, timeout / 4)
+    look_every = LOOK_S if timeout is None else min(LOOK_S, timeout / 4)
     next_look = 0.0
-    while pending:
+    workers = max(1, worker_count(client)) if large.todo else 1
+    while pending or large.active:
         done = [f for f in pending if f.done()]
         for future in done:
             pending.discard(future)
-            yield future, None
+            job, hashes = futures[future]
+            yield job, hashes, _result_row(future, job)
         now = time.monotonic()
-        if now >= next_look:
+        if timeout is not None and now >= next_look:
             next_look = now + look_every
             for event in client.get_events(topic):
                 stamp, message = event
@@ -313,22 +353,15 @@ def _watch(client, futures: dict, topic: str, timeout: float):
                 future = by_case[case]
                 pending.discard(future)
                 client.cancel([future])
-                note = _restart(client, worker)
-                yield future, timed_out_row(case, timeout, note)
-        if not done:
+                note = restart_workers(client, [worker])
+                job, hashes = futures[future]
+                yield job, hashes, timed_out_row(case, timeout, note)
+        if large.todo and not large.started and len(pending) < workers:
+            large.start()
+        found = large.collect() if large.started else []
+        yield from found
+        if not done and not found:
             time.sleep(POLL_S)
-
-
-def _restart(client, worker: str) -> str:
-    """Restart the worker running a stopped case (its nanny starts a fresh process); the
-    note for the case's message when that cannot be done."""
-    try:
-        status = client.restart_workers([worker], raise_for_error=False)
-    except Exception as e:  # noqa: BLE001 - e.g. no nanny: the worker stays busy
-        return f"; its worker could not be restarted ({one_line(e)})"
-    if status.get(worker) not in ("OK", "removed"):
-        return f"; its worker could not be restarted ({status.get(worker)})"
-    return ""
 
 
 def _ready() -> bool:
@@ -350,7 +383,7 @@ def _run_in_child(todo, timeout: float, warm_up_s: dict):
             if pool is None:
                 pool = ctx.Pool(1)
                 pool.apply(_ready)
-                args = _warm_up_args([j for j, _ in todo[:WARM_UP_TRIES]], timeout)
+                args = _warm_up_args(_warm_up_jobs(todo), timeout)
                 warm_up_s.setdefault("local", pool.apply(warm_up_first, args))
             pending = pool.apply_async(run_case, (job,))
             try:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,8 +56,11 @@ class VolumeRef:
     memory_limit: int | None = None
 
 
-_OPENED: dict = {}
+_OPENED: OrderedDict = OrderedDict()
 _LOCK = threading.Lock()
+#: The volumes a worker keeps open, each with its brick cache: the last few (a batch casts
+#: its large cases one after another).
+KEEP_OPENED = 2
 
 
 def open_ref(ref: VolumeRef):
@@ -69,6 +73,9 @@ def open_ref(ref: VolumeRef):
             volume = io.open_lazy(ref.path, labels=ref.labels, memory_limit=ref.memory_limit,
                                   **dict(ref.options))  # fmt: skip
             _OPENED[ref] = volume
+            while len(_OPENED) > KEEP_OPENED:
+                _OPENED.popitem(last=False)
+        _OPENED.move_to_end(ref)
     return volume
 
 

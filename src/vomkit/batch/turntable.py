@@ -3,6 +3,10 @@
 Frames go out in chunks; a worker reads the volume once (``tasks.load_volume`` keeps it per
 process) and renders all the frames of its chunks. The frames come back as PNG bytes and are
 encoded in order as they arrive (a folder of PNGs is written by the workers themselves).
+
+A scan that does not fit one worker (:mod:`.large`) is rendered a frame at a time, each
+frame cast across all the workers, which keep the bricks they read for the next frames; in
+this process it is cast brick by brick, out of core, its bricks kept likewise.
 """
 
 from __future__ import annotations
@@ -18,20 +22,24 @@ import numpy as np
 from ..errors import ParameterError
 from ..scene import Scene
 from .cluster import worker_count
+from .large import case_budget, frames_on_workers, given_limit, rendered_size
 from .movie import check_movie_size, movie_kind, write_animation, write_video
 from .progress import Progress
-from .tasks import FramesJob, render_frames, warm_up
+from .tasks import BRICKS, MEMORY, WORKERS, FramesJob, render_frames, warm_up
 
 
 @dataclass(kw_only=True)
 class TurntableResult:
-    """The written output, its frame count, the seconds and the workers' warm-up seconds."""
+    """The written output, its frame count, the seconds, the workers' warm-up seconds and
+    how the scan was cast (``memory``: on each worker; ``workers``: every frame across all
+    of them; ``bricks``: out of core in this process)."""
 
     out: Path
     frames: int
     seconds: float
     render_seconds: float
     warm_up_s: dict[str, float] = field(default_factory=dict)
+    cast: str = MEMORY
 
     @property
     def frames_per_second(self) -> float:
@@ -77,6 +85,7 @@ def render_turntable(
     fps: float = 30.0,
     backend: str = "cpu",
     progress: bool | None = False,
+    memory_limit: str | int | None = None,
 ) -> TurntableResult:
     """Render a turntable of ``scan`` (a path, ``vomkit:NAME`` for a built-in scan, or None:
     the default built-in scan) and write it to ``out``.
@@ -90,6 +99,9 @@ def render_turntable(
         client: a ``distributed.Client``; None renders in this process.
         progress: a bar of frames done: True draws it, None only on a terminal or in a
             notebook, False never.
+        memory_limit: the bytes (or a size, ``"8GB"``) the scan may take to render on one
+            worker (default as for :func:`~vomkit.batch.render_batch`); a scan over it has
+            every frame cast across all the workers (in this process: brick by brick).
     """
     t0 = time.perf_counter()
     if not 1 <= frames <= 100_000:
@@ -109,6 +121,11 @@ def render_turntable(
     options = tuple(sorted((reader_options or {}).items()))
     azimuths = turntable_azimuths(scene.camera.azimuth, frames)
     d = scene.to_dict()
+    given = given_limit(memory_limit)
+    budget = case_budget(client, given)
+    size = None if budget is None else rendered_size(scan, labels, options)
+    cast = MEMORY if size is None or size <= budget else WORKERS if client else BRICKS
+    limit = given if cast == MEMORY else budget
     jobs = [
         FramesJob(
             scan=scan,
@@ -121,10 +138,14 @@ def render_turntable(
             elevation=elevation,
             folder=folder,
             backend=backend,
+            cast=cast,
+            memory_limit=limit,
         )  # fmt: skip
         for chunk in frame_chunks(frames, worker_count(client))
     ]
-    args = (scan, labels, options, d, backend)
+    # a large scan is never read whole for a warm-up: the built-in one compiles the kernels
+    args = (scan, labels, options, d, backend, None, limit) if cast == MEMORY else (
+        None, None, (), d, backend)  # fmt: skip
     warm = (
         {"local": warm_up(*args)}
         if client is None
@@ -132,7 +153,13 @@ def render_turntable(
     )
     t1 = time.perf_counter()
     with Progress(frames, "frame", enabled=progress) as bar:
-        ordered = _in_order(client, jobs, bar)
+        if cast == WORKERS:
+            ordered = _counted(frames_on_workers(
+                scan, d, client, labels=labels, structures=structures, options=options,
+                limit=limit, azimuths=azimuths, elevation=elevation, folder=folder,
+            ), bar)  # fmt: skip
+        else:
+            ordered = _in_order(client, jobs, bar)
         if kind == "folder":
             written = sum(1 for _ in ordered)
         elif kind == "video":
@@ -141,8 +168,14 @@ def render_turntable(
             written = write_animation(out, (_decode(b) for b in ordered), fps)
     return TurntableResult(
         out=out, frames=written, seconds=time.perf_counter() - t0,
-        render_seconds=time.perf_counter() - t1, warm_up_s=warm,
+        render_seconds=time.perf_counter() - t1, warm_up_s=warm, cast=cast,
     )  # fmt: skip
+
+
+def _counted(frames, bar: Progress):
+    for data in frames:
+        bar.update()
+        yield data
 
 
 def _in_order(client, jobs: list[FramesJob], bar: Progress):

@@ -28,6 +28,22 @@ def add_cluster_options(p: argparse.ArgumentParser, title: str | None = None) ->
                    help="a running Dask scheduler (default: $DASK_SCHEDULER_ADDRESS)")  # fmt: skip
 
 
+def add_memory_limit(p: argparse.ArgumentParser) -> None:
+    """``--memory-limit``: the size a scan may take on one worker; larger ones are cast
+    across all of them."""
+    p.add_argument("--memory-limit", metavar="SIZE",
+                   help="the memory a scan may take to render on one worker (8GB, 500MB; "
+                   "default: $VOMKIT_MEMORY_LIMIT, else half the smallest worker's memory "
+                   "limit); a larger scan has each frame cast across all the workers (with "
+                   "--workers 0: brick by brick, out of core)")  # fmt: skip
+
+
+def _memory_limit(args) -> int | None:
+    from ..memory import parse_size
+
+    return None if args.memory_limit is None else parse_size(args.memory_limit, "--memory-limit")
+
+
 def add_parsers(sub, add_scene_options) -> None:
     """Register ``batch`` and ``turntable`` on the ``vomkit`` parser's subcommands."""
     b = sub.add_parser("batch", help="render many scans with one scene (Dask workers)")
@@ -47,6 +63,7 @@ def add_parsers(sub, add_scene_options) -> None:
                    help="stop a case (its read and all its views) after SECONDS; it becomes "
                    "an error row (default: no limit)")  # fmt: skip
     add_cluster_options(b)
+    add_memory_limit(b)
     b.set_defaults(func=cmd_batch)
     t = sub.add_parser("turntable", help="a movie of a scan turning (Dask workers)")
     add_scene_options(t)
@@ -55,6 +72,7 @@ def add_parsers(sub, add_scene_options) -> None:
     t.add_argument("--frames", type=int, default=360, help="frames in the full turn (360)")
     t.add_argument("--fps", type=float, default=30.0, help="frames per second of the movie (30)")
     add_cluster_options(t)
+    add_memory_limit(t)
     t.set_defaults(func=cmd_turntable)
 
 
@@ -101,6 +119,9 @@ def _announce(args, client) -> None:
         _say(args, f"{worker_count(client)} worker(s)" + (f"; dashboard: {link}" if link else ""))
 
 
+_HOW = {"workers": "across all workers", "bricks": "brick by brick, out of core"}
+
+
 def cmd_batch(args) -> int:
     from ..batch import open_client, read_cases, render_batch
     from ..batch.runner import check_case_timeout
@@ -118,6 +139,7 @@ def cmd_batch(args) -> int:
         cases = [c if c.structures else replace(c, structures=args.structures) for c in cases]
     views = parse_views(args.views)
     check_case_timeout(args.case_timeout)
+    limit = _memory_limit(args)
     scene = _scene(args, args.scene)
     backend = _backend(args.backend)
     if args.save_scene:
@@ -129,13 +151,16 @@ def cmd_batch(args) -> int:
             caption=args.caption, resume=args.resume, reader_options=load_options(args),
             scene_of=lambda path: _scene(args, path), backend=backend,
             progress=False if args.quiet else None, case_timeout=args.case_timeout,
+            memory_limit=limit,
         )  # fmt: skip
     if result.warm_up_s:
         _say(args, _warm_up_line(result.warm_up_s))
     ok = result.rendered - result.failed
+    how = [f"{n} {_HOW[cast]}" for cast, n in sorted(result.casts.items()) if cast in _HOW]
+    how_text = f" ({', '.join(how)})" if how else ""
     _say(
         args,
-        f"{ok} case(s) rendered, {result.failed} failed, {result.skipped} skipped "
+        f"{ok} case(s) rendered{how_text}, {result.failed} failed, {result.skipped} skipped "
         f"in {result.seconds:.1f} s; {result.results}, {result.index}",
     )
     for row in result.rows.values():
@@ -159,6 +184,7 @@ def cmd_turntable(args) -> int:
         if path and "://" not in path and not os.path.exists(path):
             raise ParameterError(f"{path}: no such file or folder ({what})")
     scene = base.replace(volume=scan, labels=labels)
+    limit = _memory_limit(args)
     if args.save_scene:
         save_scene(scene, args.save_scene)
     with open_client(args.workers, args.scheduler) as client:
@@ -167,13 +193,14 @@ def cmd_turntable(args) -> int:
             scan, scene, args.output, frames=args.frames, labels=labels,
             structures=args.structures, reader_options=load_options(args), client=client,
             fps=args.fps, backend=_backend(args.backend),
-            progress=False if args.quiet else None,
+            progress=False if args.quiet else None, memory_limit=limit,
         )  # fmt: skip
     _say(args, _warm_up_line(result.warm_up_s))
     w, h = scene.size
+    how = f", each {_HOW[result.cast]}" if result.cast in _HOW else ""
     _say(
         args,
-        f"wrote {result.out} ({result.frames} frames {w}x{h}, "
+        f"wrote {result.out} ({result.frames} frames {w}x{h}{how}, "
         f"{result.frames_per_second:.1f} frames/s)",
     )
     return 0
