@@ -385,6 +385,8 @@ def frames_on_workers(
 
     volume = open_lazy(scan, labels=labels, memory_limit=limit, **dict(options))  # headers
     base = case_scene(Scene.from_dict(scene, source="turntable"), volume, structures)
+    # One frame at a time: two in flight (a thread each) measured no faster on 2 cores, the
+    # workers being busy with one frame's runs already (12 frames, 128x128 and 320x320).
     tasks = CaseTasks(client)
     render_view = distributed_view(scan, labels, options, limit, tasks)
     for index, azimuth in enumerate(azimuths):
