@@ -11,7 +11,9 @@ of level 0's voxels, so that a coarser level is as opaque as the finer ones.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +52,22 @@ DEFAULT_BUDGET = 2 << 30
 #: The brick size of the value ranges asked first (the pyramid builder's): coarser sizes
 #: are derived from it without reading the level again.
 RANGE_BRICK = 16
+
+
+_PROGRESS: ContextVar[Callable[[int, int], None] | None] = ContextVar(
+    "vomkit_cast_progress", default=None
+)
+
+
+@contextmanager
+def reporting(progress: Callable[[int, int], None] | None) -> Iterator[None]:
+    """Within the block, :func:`cast_level` calls ``progress(done, total)`` after each brick
+    when it is given none of its own (the viewer shows a volume's loading this way)."""
+    token = _PROGRESS.set(progress)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
 
 
 def choose_level(volume: LazyVolume, camera: Camera, size: tuple[int, int], level) -> int:
@@ -277,6 +295,7 @@ def cast_level(
     """
     lf = level_frame(volume, tf, camera, size, raycast_params, lighting, crop, budget)
     order, rects, occupied = visible_bricks(lf, crop)
+    progress = progress if progress is not None else _PROGRESS.get()
     width, height = lf.size
     state = RayState.empty(height, width, normals)
     reads = cast_bricks(volume, lf, order, rects, state, progress)
@@ -296,6 +315,7 @@ __all__ = [
     "choose_level",
     "level_frame",
     "level_table",
+    "reporting",
     "value_range",
     "visible_bricks",
 ]

@@ -44,7 +44,9 @@ import numpy as np
 from ..crop import crop_bounds
 from ..errors import ParameterError, VomkitError
 from ..jit import compile_notices
+from ..lazy import LazyVolume
 from ..precompile import ahead_enabled
+from ..render import tf_data
 from ..scene import Scene
 from ..transfer import looks_like_hu
 from ..volume import Volume
@@ -84,6 +86,8 @@ from .worker import RenderResult, RenderWorker
 #: already (deflating each again cost the server's loop and the page 3 to 4 ms a 512x512
 #: still frame, benchmarks/LOG.md).
 TRAME_ARGS = ("--no-ws-compress",)
+#: A frame of a volume read by windows says it is loading once it has taken this long.
+PROGRESS_AFTER_S = 0.3
 
 
 def _backend_label(backend: str) -> str:
@@ -149,9 +153,10 @@ class ViewerApp(Exports):
             refine_delay_s=refine_delay_s,
         )  # fmt: skip
         self.adapter = make_adapter(self, AREA_NAME)
-        self.transfer_functions = resolved_transfer_functions(self.base, volume.data)
+        sample = tf_data(volume)  # a volume read by windows: its coarsest level, or slices of it
+        self.transfer_functions = resolved_transfer_functions(self.base, sample)
         self.ranges = slider_ranges(self.base)
-        self.shift_unit = shift_unit(looks_like_hu(volume.data))
+        self.shift_unit = shift_unit(looks_like_hu(sample))
         self.crop_sliders = crop_sliders(crop_bounds(volume), self.base.crop)
 
         ui = ui_from_scene(
@@ -206,8 +211,11 @@ class ViewerApp(Exports):
         self._notices = contextlib.ExitStack()
         self._notices.enter_context(compile_notices(self._on_compile))
         self._notices.enter_context(ahead_enabled())  # kernels compile beside the first frames
+        self.worker.on_progress = self._on_progress
         self.worker.start()
-        self.request()  # the first frame (and the JIT warm-up) while the page loads
+        # The first frame (and the JIT warm-up) while the page loads; of a volume read by
+        # windows, a reduced one first (a coarse level, few bricks), refined when it is shown.
+        self.request(interactive=isinstance(volume, LazyVolume))
 
     # -- scene -------------------------------------------------------------------------------
 
@@ -394,6 +402,23 @@ class ViewerApp(Exports):
         with contextlib.suppress(RuntimeError):
             loop.call_soon_threadsafe(self._show_message, line)
 
+    def _on_progress(self, done: int, total: int) -> None:
+        """A frame of a volume read by windows cast ``done`` of its ``total`` bricks (on the
+        worker's thread): said in the page while a frame takes long."""
+        now = time.perf_counter()
+        if done == 1:
+            self._cast_started = now
+        if now - getattr(self, "_cast_started", now) < PROGRESS_AFTER_S or done == total:
+            return
+        line = f"loading the scan: {done} of {total} bricks"
+        self._loading = line
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            self.state.message = line
+            return
+        with contextlib.suppress(RuntimeError):
+            loop.call_soon_threadsafe(self._show_message, line)
+
     def _show_message(self, line: str) -> None:
         with self.state:
             self.state.message = line
@@ -420,6 +445,9 @@ class ViewerApp(Exports):
             if self.state.message == self._compiling:
                 self.state.message = ""
             self._compiling = ""
+        loading = getattr(self, "_loading", "")
+        if loading and self.state.message == loading:  # the frame is in: loading is done
+            self.state.message = ""
         now = time.perf_counter()
         dt = now - self._last_push
         self._last_push = now

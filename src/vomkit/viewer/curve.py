@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..render import tf_data
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .values import shown
@@ -71,14 +72,23 @@ def edited(tf: TransferFunction, points: tuple[tuple[float, float], ...]) -> Tra
     return replace(tf, opacity_points=tuple(points), name=name)
 
 
+def sample_range(volume, data: np.ndarray) -> tuple[float, float]:
+    """A volume read by windows' value range: its coarsest level's (from its brick ranges,
+    cheap), widened to the sample's own."""
+    from ..raycaster.streamed import value_range
+
+    lo, hi, _ = value_range(volume, len(volume.levels) - 1)
+    return min(lo, float(data.min())), max(hi, float(data.max()))
+
+
 def histogram(volume: Volume, bins: int = HISTOGRAM_BINS) -> dict[str, Any]:
     """The histogram the curve is drawn on: ``{"lo", "hi", "counts"}``, ``bins`` counts of
     the volume's values over its range [lo, hi] (from a regular subsample of at most
     :data:`HISTOGRAM_VOXELS` voxels)."""
-    data = volume.data
+    data = tf_data(volume)  # a volume read by windows: a sample of its coarsest level
     step = max(1, round((data.size / HISTOGRAM_VOXELS) ** (1 / 3)))
     sample = data[::step, ::step, ::step]
-    lo, hi = volume.value_range
+    lo, hi = volume.value_range if isinstance(volume, Volume) else sample_range(volume, data)
     if hi <= lo:
         hi = lo + 1.0
     counts, _ = np.histogram(sample, bins=bins, range=(lo, hi))

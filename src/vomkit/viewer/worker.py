@@ -43,12 +43,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..camera import view_geometry
+from ..lazy import LazyVolume
 from ..occlusion import OPERATORS
 from ..occlusion.volume_field import VolumeSource
 from ..pool import Interrupted, check_interrupt
 from ..pool import interruptible as _interruptible
 from ..precompile import compile_ahead
 from ..raycaster import RayBuffers
+from ..raycaster.streamed import reporting
 from ..render import apply_effects, cast_scene
 from ..scene import Scene
 from ..volume import Volume
@@ -192,6 +194,9 @@ class RenderWorker:
     ):
         self.volume = volume
         self.on_result = on_result
+        #: ``on_progress(done, total)``: the bricks cast so far of a frame of a volume read by
+        #: windows (None: not reported).
+        self.on_progress: Callable[[int, int], None] | None = None
         self.encode = encode
         self.backend = backend
         self.refine_delay_s = refine_delay_s
@@ -210,7 +215,9 @@ class RenderWorker:
         self._seq = 0
         #: Seconds per ray at a step of one voxel (a ray's cost goes as 1 / step), updated
         #: from every ray casting.
-        self.seconds_per_ray = 1e-6
+        # A volume read by windows: its first frames read bricks (a pessimistic start, so the
+        # first frame is a reduced one, quick, from a coarse level).
+        self.seconds_per_ray = 1e-4 if isinstance(volume, LazyVolume) else 1e-6
         self.frames = 0
         self.casts = 0
         #: Renders stopped because a newer request superseded them; requests not rendered
@@ -340,9 +347,10 @@ class RenderWorker:
         ahead = OPERATORS[scene.vicinity.operator].ahead if scene.vicinity.enabled else None
         if self.backend == "cpu" and ahead is not None:
             compile_ahead(ahead)  # on first use, the operator's kernels compile beside the cast
-        buffers, source = cast_scene(
-            self.volume, scene, backend=self.backend, normals=cast_normals(scene)
-        )
+        with reporting(self.on_progress):  # bricks read for a volume read by windows
+            buffers, source = cast_scene(
+                self.volume, scene, backend=self.backend, normals=cast_normals(scene)
+            )
         dt = time.perf_counter() - t0
         self.casts += 1
         if not keep:
