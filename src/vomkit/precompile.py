@@ -111,11 +111,14 @@ def warmup(jobs: int = 2, dtypes: tuple[str, ...] = DTYPES) -> dict[str, float]:
 
 
 def _effects() -> None:
-    # the ray caster's two grid kernels first (the first process needs them after the ray
-    # set-up; else it compiles them itself), then the effects: the two compiles even out
+    # the ray caster's small kernels first (the first process needs them after the ray
+    # set-up; else it compiles them itself): its lines and finish, its two grid kernels;
+    # then the effects: the two compiles even out
     from .effects.numba_backend import compile_now
+    from .raycaster.numba_backend import compile_frame_kernels
     from .raycaster.skipping import compile_now as grids
 
+    compile_frame_kernels()
     grids()
     compile_now()
 

@@ -819,6 +819,23 @@ def finish(state: RayState, rays: RaySetup) -> RayBuffers:
     return RayBuffers(color=color, depth=state.depth, ids=state.ids, normal=normal)
 
 
+def compile_frame_kernels() -> None:
+    """Compile (or load from numba's cache) the two small per-frame kernels, the rays' lines
+    and the buffers' finish: one set of argument types whatever the scan, so a second process
+    compiles them while the first compiles the brick kernel (``vomkit.precompile``)."""
+    from ..camera import Camera
+    from ..volume import volume_from_array
+    from .setup import setup_rays
+
+    volume = volume_from_array(np.zeros((3, 3, 3), np.int16))
+    rays = setup_rays(
+        volume, Camera(), 2, 2, RaycastParams(), LightingParams(enabled=False), fast=False
+    )  # fmt: skip  (numpy: the first process compiles that one)
+    fixed_lines(rays, volume.shape)
+    for normals in (False, True):
+        finish(RayState.empty(2, 2, normals), rays)
+
+
 def raycast_numba(
     data: np.ndarray | KernelVoxels,
     labels: np.ndarray | KernelLabels | None,
