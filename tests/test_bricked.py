@@ -424,3 +424,27 @@ def test_peak_memory_stays_under_the_budget(tmp_path):
     grown, covered = (float(v) for v in done.stdout.split())
     assert covered > 0.3  # the cylinder is there
     assert grown < budget, f"peak grew by {grown / 1e6:.0f} MB over a {budget / 1e6:.0f} MB budget"
+
+
+def test_a_scan_larger_than_the_budget_opens_with_a_pyramid(tmp_path, monkeypatch):
+    """``io.open_volume``: one level over the budget is read by windows, and gets a pyramid
+    in the cache folder the first time; a scan that fits is read into memory."""
+    from vomkit import io
+
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", str(tmp_path / "cache"))
+    data = np.zeros((300, 40, 36), np.int16)
+    data[100:200, 10:30, 8:28] = 1500
+    np.save(tmp_path / "long.npy", data)
+    small = io.open_volume(tmp_path / "long.npy")
+    assert isinstance(small, Volume)  # fits: in memory, as io.load gives it
+    big = io.open_volume(tmp_path / "long.npy", memory_limit=200_000)
+    assert isinstance(big, lazy.LazyVolume) and len(big.levels) >= 3
+    assert [lvl.shape[0] for lvl in big.levels][:3] == [300, 150, 75]
+    assert list((tmp_path / "cache" / "pyramids").iterdir())  # built in the cache
+    again = io.open_volume(tmp_path / "long.npy", memory_limit=200_000)
+    assert len(again.levels) == len(big.levels)  # found there the second time
+    scene = vomkit.Scene(size=(40, 40), transfer_function="ct-bone",
+                         raycast_params=RaycastParams(level=0))  # fmt: skip
+    with vomkit.memory.limit_memory(200_000):
+        got = vomkit.render(big, scene)
+    assert np.array_equal(got.image, vomkit.render(small, scene).image)
