@@ -232,12 +232,12 @@ class CaseTasks:
         return getattr(self._client, name)
 
 
-def distributed_view(job_scan: str, labels, options, limit, client) -> Callable:
+def distributed_view(scan: str, labels, options, limit, client) -> Callable:
     """The function that renders a scene of the scan across ``client``'s workers."""
     from .sortlast import render_distributed
 
     def render_view(scene: Scene):
-        frame = render_distributed(job_scan, scene, client, labels=labels,
+        frame = render_distributed(scan, scene, client, labels=labels,
                                    options=dict(options), memory_limit=limit)  # fmt: skip
         release = getattr(client, "release", None)
         if release is not None:
