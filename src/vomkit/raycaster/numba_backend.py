@@ -562,23 +562,36 @@ def _brick_kernel(
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _first_at_or_past(p0, dp, bound, s0, s1):
+    """The first ``s`` in ``[s0, s1]`` with ``p0 + s dp >= bound`` (``dp > 0``; ``s1`` when
+    none): a float estimate, then exact integer steps to it (an integer division costs about
+    as much as all of this)."""
+    s = int(math.ceil((bound - p0) / float(dp)))
+    s = min(max(s, s0), s1)
+    while s > s0 and p0 + (s - 1) * dp >= bound:
+        s -= 1
+    while s < s1 and p0 + s * dp < bound:
+        s += 1
+    return s
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _owned_run(p0, dp, lo, hi, s0, s1):
     """``[s0, s1)`` narrowed to the samples ``s`` whose cell ``(p0 + s dp) >> FIXED_BITS`` lies
-    in ``[lo, hi)``: exact integer arithmetic (the positions are below 2**48, their products
-    with a sample count below 2**62)."""
+    in ``[lo, hi)``: exact (the positions are integers below 2**48, their products with a
+    sample count below 2**62)."""
+    if s0 >= s1:
+        return s0, s0
     low = lo << FIXED_BITS
     high = hi << FIXED_BITS
     if dp > 0:
-        a = -((p0 - low) // dp)  # ceil((low - p0) / dp): the first s with p >= low
-        b = -((p0 - high) // dp)  # the first s with p >= high
-    elif dp < 0:
-        a = (p0 - high) // (-dp) + 1  # the first s with p < high
-        b = (p0 - low) // (-dp) + 1  # the first s with p < low
-    else:
-        if low <= p0 < high:
-            return s0, s1
-        return s0, s0
-    return max(s0, a), min(s1, b)
+        return _first_at_or_past(p0, dp, low, s0, s1), _first_at_or_past(p0, dp, high, s0, s1)
+    if dp < 0:  # the same along the reversed axis: -p grows
+        return (_first_at_or_past(-p0, -dp, 1 - high, s0, s1),
+                _first_at_or_past(-p0, -dp, 1 - low, s0, s1))  # fmt: skip
+    if low <= p0 < high:
+        return s0, s1
+    return s0, s0
 
 
 @njit(cache=True, nogil=True)
