@@ -16,6 +16,13 @@ trame sees it (an aiohttp middleware, :func:`middleware`). A request is refused 
   viewer sets on the first page load that carried the token (so the page's scripts and its
   WebSocket, which do not repeat the query string, are let in too).
 
+Every response carries headers that keep other sites out of the page
+(:func:`security_headers`): a ``Content-Security-Policy`` that lets the page load and
+connect to the viewer's own origin only, ``frame-ancestors`` and ``X-Frame-Options`` so
+that no page of another origin (another local port included) can frame it and have the
+user click in it. ``vomkit.show`` is framed by the notebook: its policy names the loopback
+origins a notebook is served from instead (:data:`NOTEBOOK_FRAME_ANCESTORS`).
+
 The checks are pure functions of strings (:func:`allowed`, :func:`token_ok`); only
 :func:`middleware` imports aiohttp.
 """
@@ -41,6 +48,27 @@ WILDCARD_HOSTS = ("", "0.0.0.0", "::")
 TOKEN_PARAM = "token"
 COOKIE_PREFIX = "vomkit-view-"
 _DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
+#: The page's content security policy, less ``frame-ancestors``: scripts, styles, images,
+#: fonts and connections from the viewer's own origin only. trame compiles the page's
+#: templates in the browser (``unsafe-eval``) and its index page holds one inline script;
+#: frames arrive as ``blob:`` images.
+CONTENT_POLICY = (
+    "default-src 'self'; script-src 'self' 'unsafe-inline' 'unsafe-eval'; "
+    "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
+    "connect-src 'self'; worker-src 'self' blob:; object-src 'none'; base-uri 'self'; "
+    "form-action 'self'"
+)
+#: Who may frame ``vomkit.show``'s page: a notebook served from this machine (JupyterLab,
+#: Notebook, VS Code's webviews).
+NOTEBOOK_FRAME_ANCESTORS = (
+    "http://127.0.0.1:*",
+    "http://localhost:*",
+    "http://[::1]:*",
+    "https://127.0.0.1:*",
+    "https://localhost:*",
+    "https://[::1]:*",
+    "vscode-webview:",
+)
 _HOSTNAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,252}[A-Za-z0-9])?")
 
 
@@ -68,6 +96,8 @@ class AccessPolicy:
     addresses: frozenset[tuple[str, int]]
     port: int
     token: str | None = None
+    #: Origins besides the viewer's own that may frame the page (none for ``vomkit view``).
+    frame_ancestors: tuple[str, ...] = ()
 
     @property
     def cookie_name(self) -> str:
@@ -166,6 +196,21 @@ def check_request(
     return None
 
 
+def security_headers(policy: AccessPolicy) -> dict[str, str]:
+    """The headers every response carries: the content security policy (the page's own
+    origin only, framed by it or by ``policy.frame_ancestors``), ``X-Frame-Options`` when
+    only the page's own origin may frame it, no MIME sniffing, no referrer."""
+    ancestors = " ".join(("'self'", *policy.frame_ancestors))
+    headers = {
+        "Content-Security-Policy": f"{CONTENT_POLICY}; frame-ancestors {ancestors}",
+        "X-Content-Type-Options": "nosniff",
+        "Referrer-Policy": "no-referrer",
+    }
+    if not policy.frame_ancestors:  # X-Frame-Options cannot name other origins
+        headers["X-Frame-Options"] = "SAMEORIGIN"
+    return headers
+
+
 def machine_names() -> set[str]:
     """Names and addresses of this machine, for a wildcard bind (``--host 0.0.0.0``)."""
     names = {socket.gethostname().lower(), socket.getfqdn().lower()}
@@ -178,12 +223,18 @@ def machine_names() -> set[str]:
 
 
 def make_policy(
-    host: str, port: int, allow_origin: Iterable[str] = (), token: str | None = None
+    host: str,
+    port: int,
+    allow_origin: Iterable[str] = (),
+    token: str | None = None,
+    *,
+    frame_ancestors: tuple[str, ...] = (),
 ) -> AccessPolicy:
     """The policy for a viewer bound to ``host:port``. Beyond loopback a token is required:
     ``token``, or a random one (``secrets.token_urlsafe``) when None. ``allow_origin``:
     further ``HOST[:PORT]`` names it is reached under (port: ``port`` when left out).
-    Raises ParameterError on a malformed name or an empty token."""
+    ``frame_ancestors``: origins besides its own that may frame the page. Raises
+    ParameterError on a malformed name or an empty token."""
     if token is not None and not token.strip():
         raise ParameterError("--token must not be empty")
     names = set(LOOPBACK_NAMES)
@@ -199,7 +250,10 @@ def make_policy(
         addresses.add(where)
     if token is None and not is_loopback(host):
         token = secrets.token_urlsafe(32)
-    return AccessPolicy(addresses=frozenset(addresses), port=port, token=token)
+    return AccessPolicy(
+        addresses=frozenset(addresses), port=port, token=token,
+        frame_ancestors=tuple(frame_ancestors),
+    )  # fmt: skip
 
 
 def exposure_warning(host: str, output_dir: str) -> str:
@@ -213,18 +267,28 @@ def exposure_warning(host: str, output_dir: str) -> str:
 
 
 def middleware(policy: AccessPolicy):
-    """An aiohttp middleware refusing (403) what :func:`check_request` refuses, and setting
-    the token cookie on an authorised page load that carried ``?token=``."""
+    """An aiohttp middleware refusing (403) what :func:`check_request` refuses, setting
+    the token cookie on an authorised page load that carried ``?token=``, and adding
+    :func:`security_headers` to every response (an error's too)."""
     from aiohttp import web
+
+    headers = security_headers(policy)
 
     @web.middleware
     async def vomkit_access(request, handler):
         query_token = request.query.get(TOKEN_PARAM)
         why = check_request(policy, request.headers, query_token)
         if why is not None:
-            return web.Response(status=403, text=why + "\n")
-        response = await handler(request)
-        if policy.token is not None and query_token is not None and not response.prepared:
+            return web.Response(status=403, text=why + "\n", headers=headers)
+        try:
+            response = await handler(request)
+        except web.HTTPException as e:  # 404 and the like: the headers too
+            e.headers.update(headers)
+            raise
+        if response.prepared:  # the WebSocket, after it closed: nothing more to send
+            return response
+        response.headers.update(headers)
+        if policy.token is not None and query_token is not None:
             response.set_cookie(
                 policy.cookie_name,
                 policy.cookie_value,

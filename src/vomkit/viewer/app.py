@@ -22,10 +22,15 @@ remote-controlled area (:mod:`~vomkit.viewer.area`, where trame-rca's pitfalls a
 - The crop box: three range sliders (:mod:`~vomkit.viewer.cropping`) over the volume's
   extent, starting from the scene's crop; "reset crop" crops nothing.
 
-Access: every HTTP request and the WebSocket upgrade pass :mod:`~vomkit.viewer.access`
-(Host, Origin, token) first; "save" writes only plain file names into the output folder
-fixed at launch (:mod:`~vomkit.viewer.saving`, :mod:`~vomkit.viewer.exports`); every UI
-value is checked by :func:`~vomkit.viewer.state.scene_from_ui` (and
+Access: every connection passes :mod:`~vomkit.viewer.connections` (a header timeout, caps
+per address and in all), every HTTP request and the WebSocket upgrade
+:mod:`~vomkit.viewer.access` (Host, Origin, token; headers that keep other sites from
+framing the page); every message a client sends passes the page's
+:class:`~vomkit.viewer.gate.Gate` (its calls, its state keys and their types,
+:mod:`~vomkit.viewer.keys`), and each client has a bounded outbox of its own
+(:mod:`~vomkit.viewer.transport`). "save" writes only plain file names into the output
+folder fixed at launch (:mod:`~vomkit.viewer.saving`, :mod:`~vomkit.viewer.exports`);
+every UI value is checked by :func:`~vomkit.viewer.state.scene_from_ui` (and
 :mod:`~vomkit.viewer.values`) before a scene reaches the worker.
 """
 
@@ -52,9 +57,11 @@ from .area import encode_frame, encode_jpeg, make_adapter
 from .cropping import crop_sliders
 from .curve import histogram
 from .exports import DOWNLOAD_PNG, DOWNLOAD_SCENE, DOWNLOAD_SNAPSHOT, Exports
+from .gate import Gate
 from .interaction import CameraController, check_event
+from .keys import writable_kinds
 from .layout import AREA_NAME, build_layout
-from .messages import bound_messages
+from .logs import bound_logs, loop_errors
 from .orientation import AXIS_VIEWS, axis_view, edge_letters
 from .refine import REFINE_DELAY_S
 from .saving import OutputFolder
@@ -75,6 +82,7 @@ from .state import (
     ui_from_scene,
     viewport_items,
 )
+from .transport import guard, install
 from .values import flag
 from .worker import RenderResult, RenderWorker
 
@@ -200,6 +208,13 @@ class ViewerApp(Exports):
         self.state.change("dragging")(self._on_dragging)
         self.ctrl.on_server_ready.add(self._on_ready)
         build_layout(self)
+        #: What a client may send: the page's calls, state keys and their kinds.
+        self.gate = Gate(
+            kinds=writable_kinds(self.ui_keys, self.structures),
+            area=AREA_NAME,
+            has_trigger=lambda name: self.ctrl.trigger_fn(name) is not None,
+        )
+        guard(self.server, self.gate, self._on_refused)
         # numba compiling on first use says so in the page (one line per kernel group).
         self._compiling = ""
         self._notices = contextlib.ExitStack()
@@ -296,9 +311,16 @@ class ViewerApp(Exports):
             self._keep_error = True
             self.state.update(restore)
 
+    def _on_refused(self, lines: list[str]) -> None:
+        """A client's state changes were refused (and put back on its page): say so."""
+        more = f" (and {len(lines) - 1} more)" if len(lines) > 1 else ""
+        with self.state:
+            self.state.error = lines[0] + more
+
     def _on_ui_change(self, **_):
         preset = self.state.preset
-        if preset != self._preset and preset in self.transfer_functions:
+        known = isinstance(preset, str) and preset in self.transfer_functions
+        if known and preset != self._preset:
             # Another transfer function: the curve editor shows its own points.
             self._preset = preset
             tf = self.transfer_functions[preset]
@@ -477,6 +499,7 @@ class ViewerApp(Exports):
 
     def _on_ready(self, **_):
         self.loop = asyncio.get_event_loop()
+        self.loop.set_exception_handler(loop_errors(bound_logs()))
         if self.last is not None:
             self._push(self.last)
 
@@ -508,7 +531,8 @@ def run_viewer(
 
         port = free_port()
     policy = make_policy(host, port, allow_origin, token)
-    bound_messages()
+    install()
+    bound_logs()
     app = ViewerApp(
         volume, scene, backend=backend, output_dir=output_dir, fit=fit,
         refine_delay_s=refine_delay_s,
@@ -520,7 +544,12 @@ def run_viewer(
     if not is_loopback(host):
         print(exposure_warning(host, str(app.output.path)), file=sys.stderr, flush=True)
 
+    announced = []
+
     def announce(**_):
+        if announced:  # once: the server starts once
+            return
+        announced.append(url)
         print(f"vomkit view: serving {volume.source} at {url} (Ctrl+C to stop)", flush=True)
         if open_browser:
             webbrowser.open(url)

@@ -5,8 +5,9 @@ serves it from the kernel, on 127.0.0.1 at a free port, on a thread of its own w
 event loop (so the cell returns at once and the kernel stays free). The output cell holds an
 ``<iframe>`` of that page. Every request passes the same checks as ``vomkit view`` on
 loopback (:mod:`~vomkit.viewer.access`: the ``Host`` and ``Origin`` headers must name this
-viewer), so another web page open in the browser cannot drive it. The browser must run on
-the kernel's machine (or reach its port through an SSH tunnel).
+viewer), so another web page open in the browser cannot drive it; only a notebook served
+from this machine may frame the page. The browser must run on the kernel's machine (or
+reach its port through an SSH tunnel).
 
 :attr:`Viewer.scene` reads the :class:`~vomkit.scene.Scene` the page shows now and sets it
 (every control moves to it). Where the viewer cannot run (its packages are missing, or the
@@ -74,16 +75,18 @@ class Viewer:
     def start(self, *, backend: str = "auto", output_dir: str = ".") -> Viewer:
         """Serve the page on 127.0.0.1 (a free port); returns once it listens. Raises
         VomkitError when it does not start within :data:`START_TIMEOUT_S`."""
-        from .access import make_policy, mount
+        from .access import NOTEBOOK_FRAME_ANCESTORS, make_policy, mount
         from .app import TRAME_ARGS, ViewerApp
         from .headless import free_port
-        from .messages import bound_messages
+        from .logs import bound_logs
+        from .transport import install
 
         if self.live:
             return self
         port = free_port()
-        policy = make_policy("127.0.0.1", port)
-        bound_messages()
+        policy = make_policy("127.0.0.1", port, frame_ancestors=NOTEBOOK_FRAME_ANCESTORS)
+        install()
+        bound_logs()
         app = ViewerApp(self.volume, self._scene, backend=_backend(backend), output_dir=output_dir)
         ready, box = threading.Event(), {}
         app.ctrl.on_server_bind.add(lambda web_server, **_: mount(web_server, policy))
