@@ -111,6 +111,23 @@ def test_the_outbox_keeps_the_newest_frame_per_area_in_order_and_refuses_beyond_
     asyncio.run(run())
 
 
+def test_the_intake_lets_a_page_through_and_slows_a_flood_and_junk():
+    from vomkit.viewer.transport import Intake
+
+    now = [0.0]
+    intake = Intake((100.0, 200.0), (100_000.0, 400_000.0), clock=lambda: now[0])
+    for _ in range(300):  # a page: 100 small messages a second, for 3 seconds
+        assert intake.wait_s(200) == 0.0
+        now[0] += 0.01
+    flood = max(intake.wait_s(200) for _ in range(300))  # 300 at once: over the burst
+    assert flood == pytest.approx(1.0, abs=0.05)  # 100 over it, at 100 a second
+    now[0] += 10.0
+    assert intake.wait_s(800_000) == pytest.approx(4.0)  # bytes: 400 kB over the burst
+    now[0] += 10.0
+    junk = [intake.wait_s(10, refused=1) for _ in range(30)]  # each counts as 11
+    assert junk[0] == 0.0 and junk[-1] == pytest.approx((30 * 11 - 200) / 100)
+
+
 # -- the log ----------------------------------------------------------------------------------
 
 
@@ -386,24 +403,34 @@ def test_a_client_that_never_reads_is_dropped_while_another_keeps_getting_frames
 @pytest.mark.slow
 def test_junk_keys_areas_and_event_types_leave_the_memory_flat(served):
     """Recipe: new 200 KB state keys, new area names in trame.rca.drop, new event types in
-    trame.rca.event; none is kept (the server's RSS grows less than 30 MiB) and the page's
-    state holds none of them."""
+    trame.rca.event (576 of them, 115 MB, from 48 clients at once: the server reads one
+    client's junk slowly); none is kept (the server's RSS grows less than 30 MiB) and the
+    page's state holds none of them."""
     from vomkit.viewer.wsclient import CallError, ViewerClient
 
     blob = "x" * 200_000
 
-    async def junk():
+    async def one(n: int):
         async with await ViewerClient.open(served.url) as c:
-            calls = [("trame.state.update", [{"key": f"k{i}", "value": blob}]) for i in range(400)]
-            calls += [("trame.rca.drop", f"a{i}{blob}", 1) for i in range(200)]
-            calls += [("trame.rca.event", "vomkit_view", "x", {"type": f"t{i}{blob}Press"})
-                      for i in range(200)]  # fmt: skip
+            calls = []
+            for i in range(n * 4, n * 4 + 4):
+                calls += [
+                    ("trame.state.update", [{"key": f"k{i}", "value": blob}]),
+                    ("trame.rca.drop", f"a{i}{blob}", 1),
+                    ("trame.rca.event", "vomkit_view", "x", {"type": f"t{i}{blob}Press"}),
+                ]
             for method, *args in calls:
                 with contextlib.suppress(CallError):
-                    await c.call(method, *args)
-            state = (await c.call("trame.state.get"))["state"]
-            assert not [k for k in state if re.fullmatch(r"k\d+", k)]
+                    await c.call(method, *args, timeout=60)
+            await asyncio.sleep(0.6)  # the page's error line: at most every 0.5 s
             return c.state.get("error")
+
+    async def junk():
+        errors = await asyncio.gather(*(one(n) for n in range(48)))
+        async with await ViewerClient.open(served.url) as c:
+            state = (await c.call("trame.state.get"))["state"]
+        assert not [k for k in state if re.fullmatch(r"k\d+", k)]
+        return errors[-1]
 
     before = _rss_mib(served.proc.pid)
     error = _run(junk(), 300)
@@ -456,22 +483,31 @@ def _page_keys(state: dict) -> list[str]:
 @needs_server
 @pytest.mark.slow
 def test_every_key_with_every_json_type_over_the_websocket(served):
-    """Each page key gets a value of each JSON type; afterwards the page's values are all
-    good ones again, a change renders a frame, and the log holds no traceback."""
+    """Each page key gets a value of each JSON type (the keys shared among six clients);
+    afterwards each client's values are all good ones again, a change renders a frame, and
+    the log holds no traceback."""
     from vomkit.viewer.wsclient import ViewerClient
 
-    async def run():
+    async def one(part: int, parts: int):
         async with await ViewerClient.open(served.url) as c:
             keys = _page_keys(c.state)
-            start = {k: c.state[k] for k in keys}
             assert len(keys) > 30 and "preset" in keys and "s1_halo" in keys
+            keys = keys[part::parts]  # each client its share of the keys
+            start = {k: c.state[k] for k in keys}
             for key in keys:
                 for value in JSON_VALUES.values():
                     await c.update(**{key: value})
                 await c.update(**{key: start[key]})
-            assert await _frame_after(c, {"halo_size": 19}, 20) is not None
             await asyncio.sleep(0.5)
             return {k: c.state[k] for k in keys if c.state[k] != start[k]}
+
+    async def run():
+        changed = {}
+        for part in await asyncio.gather(*(one(i, 6) for i in range(6))):
+            changed.update(part)
+        async with await ViewerClient.open(served.url) as c:
+            assert await _frame_after(c, {"halo_size": 19}, 20) is not None
+        return changed
 
     changed = _run(run(), 300)
     assert set(changed) <= {"halo_size", "error", "message"}, changed

@@ -51,11 +51,11 @@ _DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
 #: The page's content security policy, less ``frame-ancestors``: scripts, styles, images,
 #: fonts and connections from the viewer's own origin only. trame compiles the page's
 #: templates in the browser (``unsafe-eval``) and its index page holds one inline script;
-#: frames arrive as ``blob:`` images.
+#: frames arrive as ``blob:`` images (which scripts may read back).
 CONTENT_POLICY = (
     "default-src 'self'; script-src 'self' 'unsafe-inline' 'unsafe-eval'; "
     "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
-    "connect-src 'self'; worker-src 'self' blob:; object-src 'none'; base-uri 'self'; "
+    "connect-src 'self' blob:; worker-src 'self' blob:; object-src 'none'; base-uri 'self'; "
     "form-action 'self'"
 )
 #: Who may frame ``vomkit.show``'s page: a notebook served from this machine (JupyterLab,

@@ -39,6 +39,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import sys
 import time
 import webbrowser
@@ -91,6 +92,8 @@ from .worker import RenderResult, RenderWorker
 #: already (deflating each again cost the server's loop and the page 3 to 4 ms a 512x512
 #: still frame, benchmarks/README.md).
 TRAME_ARGS = ("--no-ws-compress",)
+#: Seconds between two updates of the page's error line by refused client changes.
+REFUSAL_INTERVAL_S = 0.5
 
 
 def _backend_label(backend: str) -> str:
@@ -204,6 +207,7 @@ class ViewerApp(Exports):
         self._good_ui = dict(ui)  # the last UI state that made a valid scene
         self._good_view = {"display": self.state.display, "level_of_detail": True}
         self._keep_error = False
+        self._refusal, self._refusal_shown, self._refusal_timer = "", -math.inf, None
         self.state.change(*self.ui_keys)(self._on_ui_change)
         self.state.change("dragging")(self._on_dragging)
         self.ctrl.on_server_ready.add(self._on_ready)
@@ -312,10 +316,24 @@ class ViewerApp(Exports):
             self.state.update(restore)
 
     def _on_refused(self, lines: list[str]) -> None:
-        """A client's state changes were refused (and put back on its page): say so."""
+        """A client's state changes were refused (and put back on its page): say so, at
+        most every :data:`REFUSAL_INTERVAL_S` (the latest refusal), so that a client
+        sending junk cannot make every page redraw its message line without pause."""
         more = f" (and {len(lines) - 1} more)" if len(lines) > 1 else ""
+        self._refusal = lines[0] + more
+        if self._refusal_timer is not None:
+            return
+        wait = self._refusal_shown + REFUSAL_INTERVAL_S - time.monotonic()
+        if wait <= 0 or self.loop is None:
+            self._show_refusal()
+        else:
+            self._refusal_timer = self.loop.call_later(wait, self._show_refusal)
+
+    def _show_refusal(self) -> None:
+        self._refusal_timer = None
+        self._refusal_shown = time.monotonic()
         with self.state:
-            self.state.error = lines[0] + more
+            self.state.error = self._refusal
 
     def _on_ui_change(self, **_):
         preset = self.state.preset

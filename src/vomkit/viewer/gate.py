@@ -32,23 +32,28 @@ from .values import shown
 
 #: The lifecycle events the page reports (trame-client's page, on load and unload).
 PAGE_LIFECYCLE = ("client_connected", "client_exited")
-#: The interaction event types trame-rca's page sends (its remote interactor style).
+#: The interaction event types trame-rca's page sends: the events of vtk.js's interactor
+#: (which it forwards) and those of its remote interactor style.
 EVENT_TYPES = frozenset(
     {
+        *(f"{p}Animation" for p in ("Start", "", "End")),
+        "PointerEnter",
+        "PointerLeave",
+        "MouseEnter",
+        "MouseLeave",
+        *(f"{p}MouseMove" for p in ("Start", "", "End")),
         *(f"{b}Button{e}" for b in ("Left", "Middle", "Right") for e in ("Press", "Release")),
-        "MouseMove",
-        "StartMouseWheel",
-        "MouseWheel",
-        "EndMouseWheel",
-        "StartInteractionEvent",
-        "InteractionEvent",
-        "EndInteractionEvent",
-        "keyDown",
-        "keyPress",
-        "keyUp",
-        *(f"{p}{g}" for p in ("Start", "", "End") for g in ("Pan", "Pinch", "Rotate")),
+        *(f"{k}{e}" for k in ("Key", "key") for e in ("Press", "Down", "Up")),
+        *(f"{p}MouseWheel" for p in ("Start", "", "End")),
+        *(f"{p}{g}" for p in ("Start", "", "End") for g in ("Pinch", "Pan", "Rotate")),
         "Tap",
         "LongTap",
+        "Button3D",
+        "Move3D",
+        "StartPointerLock",
+        "EndPointerLock",
+        *(f"{p}Interaction{e}" for p in ("Start", "", "End") for e in ("", "Event")),
+        "AnimationFrameRateUpdate",
     }
 )
 #: The most state changes one message may carry, and trigger arguments.

@@ -23,7 +23,9 @@ afterwards uses them) by the subclasses here:
   data unsent). A message is checked by the viewer's :class:`~vomkit.viewer.gate.Gate`
   before trame sees it; refused state changes are put back on that client and shown in the
   page; errors go back as one line; log lines are bounded (:mod:`~vomkit.viewer.logs`); a
-  WebSocket frame over :data:`MAX_FRAME_BYTES` closes the connection.
+  WebSocket frame over :data:`MAX_FRAME_BYTES` closes the connection; a client sending
+  more than :class:`Intake` allows (a refused message counts as :data:`REFUSED_COST`) is
+  read more slowly.
 - :class:`GuardedServer`, the web server: aiohttp's keep-alive timeout is the header
   timeout, and every connection passes :mod:`~vomkit.viewer.connections` first.
 
@@ -36,6 +38,7 @@ import asyncio
 import inspect
 import logging
 import os
+import time
 import uuid
 import weakref
 from collections.abc import Callable
@@ -55,8 +58,36 @@ SEND_STALL_S = 10.0
 MAX_FRAME_BYTES = MAX_MESSAGE_BYTES + 12
 #: The topic of trame-rca's frames: one waiting per area and client (the newest).
 FRAME_TOPIC = "trame.rca.topic.stream"
+#: What one client's messages may cost the server: messages and bytes a second, and the
+#: burst above that. A page sends a few hundred bytes a message, at most some 150 a second
+#: while the mouse drags; a client sending more is read more slowly (it waits).
+INTAKE_MESSAGES_S = (400.0, 800.0)
+INTAKE_BYTES_S = (256.0 * 1024.0, 2.0 * 1024.0 * 1024.0)
+#: What a refused message costs beyond its own count: a page sends none; a client sending
+#: only junk gets some 36 through a second (after a burst of 72).
+REFUSED_COST = 10.0
 
 log = logging.getLogger("wslink.vomkit")
+
+
+class Intake:
+    """Two token buckets (messages, bytes) for one client's incoming messages:
+    :meth:`wait_s` is how long to wait before reading the next one."""
+
+    def __init__(self, messages=INTAKE_MESSAGES_S, size=INTAKE_BYTES_S, clock=time.monotonic):
+        (self.rate_m, self.burst_m), (self.rate_b, self.burst_b) = messages, size
+        self.clock = clock
+        self.m, self.b, self.at = self.burst_m, self.burst_b, clock()
+
+    def wait_s(self, nbytes: int, refused: int = 0) -> float:
+        """Count one message of ``nbytes`` (which had ``refused`` calls or changes refused);
+        seconds until both buckets are out of debt."""
+        now = self.clock()
+        dt, self.at = now - self.at, now
+        cost = 1.0 + REFUSED_COST * refused
+        self.m = min(self.burst_m, self.m + dt * self.rate_m) - cost
+        self.b = min(self.burst_b, self.b + dt * self.rate_b) - nbytes
+        return max(0.0, -self.m / self.rate_m, -self.b / self.rate_b)
 
 
 @dataclass(frozen=True)
@@ -123,6 +154,7 @@ def _build():
             super().__init__(*args, **kwargs)
             self.outboxes: dict[str, Outbox] = {}
             self.transports: dict[str, asyncio.Transport] = {}
+            self.refusals: dict[str, int] = {}  # per client, since its last message
             self.dropped = 0
 
         def _guard(self) -> Guard | None:
@@ -149,9 +181,13 @@ def _build():
                 sender = asyncio.ensure_future(self._send_all(client_id, ws, outbox))
                 await self.onConnect(request, client_id)
                 connected = True
+                intake = Intake()
                 async for msg in ws:
+                    self.refusals[client_id] = 0
                     await self.onMessage(backend.is_binary(msg), msg, client_id)
-                    await asyncio.sleep(0)  # one client's burst never starves the others
+                    size = len(msg.data) if isinstance(msg.data, (bytes, str)) else 0
+                    # one client's burst never starves the others; a flood, or junk, waits
+                    await asyncio.sleep(intake.wait_s(size, self.refusals.get(client_id, 0)))
             finally:
                 if sender is not None:
                     sender.cancel()
@@ -160,6 +196,7 @@ def _build():
                 self.connections.pop(client_id, None)
                 self.outboxes.pop(client_id, None)
                 self.transports.pop(client_id, None)
+                self.refusals.pop(client_id, None)
                 self.authentified_client_ids.discard(client_id)
                 if not self.connections:
                     self.web_app.shutdown_schedule()
@@ -248,6 +285,7 @@ def _build():
         async def onMessage(self, is_binary, msg, client_id):
             if msg.type == aiohttp.WSMsgType.TEXT:
                 log.warning("refused a text frame of %d characters", len(msg.data))
+                self._refused(client_id)
                 return
             if not is_binary:
                 return
@@ -271,6 +309,7 @@ def _build():
             method = rpc.get("method") if isinstance(rpc, dict) else None
             if not isinstance(rpcid, str) or len(rpcid) > 128 or not isinstance(method, str):
                 log.warning("refused a message without an id and a method")
+                self._refused(client_id)
                 return
             args = rpc.get("args", [])
             args = args if isinstance(args, list) else []
@@ -291,20 +330,26 @@ def _build():
                 guard.gate.check(method, args, kwargs)
                 if method == "trame.state.update":
                     accepted, refused = guard.gate.changes(args[0])
-                    if refused:
-                        await self._put_back(client_id, [key for key, _ in refused])
+                    if refused:  # a key the page writes goes back to its good value
+                        keys = [k for k, _ in refused if k in guard.gate.kinds]
+                        await self._put_back(client_id, keys)
                         lines = [why for _, why in refused]
                         log.warning("refused %s", "; ".join(lines))
                         guard.refused(lines)
+                        self._refused(client_id)
                     if not accepted:
                         await self.sendWrappedMessage(rpcid, None, method, client_id=client_id)
                         return
                     args = [accepted]
             except VomkitError as e:
                 log.warning("refused a call: %s", e)
+                self._refused(client_id)
                 await self.sendWrappedError(rpcid, METHOD_NOT_FOUND, str(e), client_id=client_id)
                 return
             await self._call(rpcid, method, args, client_id)
+
+        def _refused(self, client_id: str) -> None:
+            self.refusals[client_id] = self.refusals.get(client_id, 0) + 1
 
         async def _put_back(self, client_id: str, keys: list[str]) -> None:
             """Send ``client_id`` the server's values of ``keys`` (those it has)."""
