@@ -27,7 +27,7 @@ report (``--json``) gives each client's figures, the RSS, the junk sent, the ser
 seconds and the machine's load.
 
     python benchmarks/bench_viewer_soak.py [--clients 8] [--seconds 60] [--size 256]
-        [--unloaded 8] [--pause 0.5,1.5] [--no-junk] [--json out.json]
+        [--unloaded 12] [--pause 0.5,1.5] [--no-junk] [--json out.json]
 
 ``tests/test_viewer_soak.py`` runs a short version (:func:`soak` with fewer clients and
 seconds).
@@ -40,6 +40,7 @@ import asyncio
 import contextlib
 import itertools
 import json
+import math
 import os
 import random
 import socket
@@ -63,16 +64,22 @@ PAUSE_S = (0.5, 1.5)
 
 
 def rss_mib(pid: int) -> float:
-    """Resident set size of process ``pid`` in MiB (``VmRSS`` of ``/proc/PID/status``)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    raise RuntimeError(f"no VmRSS for {pid}")
+    """Resident set size of process ``pid`` in MiB (``VmRSS`` of ``/proc/PID/status``);
+    NaN once it has exited."""
+    with contextlib.suppress(OSError):
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return math.nan
 
 
 def cpu_s(pid: int) -> float:
-    """CPU seconds (user and system) process ``pid`` has used (``/proc/PID/stat``)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    """CPU seconds (user and system) process ``pid`` has used (``/proc/PID/stat``); NaN
+    once it has exited."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
@@ -97,7 +104,11 @@ class Changer:
         weight = (next(Changer.values) % 1999 + 1) / 100  # unique in (0, 20)
         n = len(self.asked)
         sent_wall, sent = time.time() * 1000.0, time.monotonic()
-        await self.client.update(halo_weight=weight)
+        try:
+            await self.client.update(halo_weight=weight)
+        except (OSError, CallError, asyncio.TimeoutError):  # refused, or the server is gone
+            await asyncio.sleep(0.1)
+            return None
 
         def done() -> bool:
             return any(asked >= sent_wall - 1.0 for asked, _ in self.asked[n:])
@@ -244,7 +255,9 @@ async def run_soak(
 
         async def watch():
             while time.monotonic() < end:
-                rss_max[0] = max(rss_max[0], rss_mib(pid))
+                rss = rss_mib(pid)
+                if rss > rss_max[0]:  # NaN (the server is gone) is never larger
+                    rss_max[0] = rss
                 await asyncio.sleep(0.5)
 
         async def user(ch: Changer, seed: int) -> list:
@@ -255,8 +268,10 @@ async def run_soak(
             return lat
 
         junker = None
-        if junk_on:  # a process of its own, as an attacker is: it never holds up this loop
-            cmd = [sys.executable, __file__, "--junk", url, "--seconds", str(seconds)]
+        if junk_on:  # a process of its own at the lowest priority, as an attacker on
+            # another machine: its own CPU time is not the server's (handling its junk is)
+            cmd = ["nice", "-n", "19", sys.executable, __file__, "--junk", url]
+            cmd += ["--seconds", str(seconds)]
             junker = await asyncio.create_subprocess_exec(
                 *cmd, *(a for k in keys for a in ("--key", k)), stdout=asyncio.subprocess.PIPE
             )
@@ -328,7 +343,7 @@ def soak(
     clients: int = 8,
     seconds: float = 60.0,
     size: int = 256,
-    unloaded: int = 8,
+    unloaded: int = 12,
     junk: bool = True,
     pause: tuple[float, float] = PAUSE_S,
 ) -> dict:
@@ -356,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clients", type=int, default=8, help="clients changing a setting (8)")
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the soak (60 s)")
     ap.add_argument("--size", type=int, default=256, help="frame edge in pixels (256)")
-    ap.add_argument("--unloaded", type=int, default=8, help="unloaded changes per client (8)")
+    ap.add_argument("--unloaded", type=int, default=12, help="unloaded changes per client (12)")
     ap.add_argument("--no-junk", action="store_true", help="leave the junk client out")
     ap.add_argument("--pause", default="0.5,1.5", help="seconds between changes: LO,HI")
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")

@@ -189,7 +189,12 @@ def test_output_folder_refuses_links_and_foreign_files(tmp_path):
 # -- every value the browser sends ------------------------------------------------------------
 
 ANY_JSON = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats()
+    | st.text(max_size=20)
+    | st.text(min_size=200, max_size=2000),
     lambda inner: (
         st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=3), inner, max_size=4)
     ),  # fmt: skip
@@ -214,6 +219,29 @@ def _valid_or_one_line_error(ui) -> None:
 @given(key=st.sampled_from(sorted(BASE_UI)), value=ANY_JSON)
 def test_any_value_for_any_key_is_a_scene_or_a_one_line_error(key, value):
     _valid_or_one_line_error({**BASE_UI, key: value})
+
+
+#: One value of every JSON type, and the extremes msgpack and Python can carry.
+EVERY_JSON_TYPE = {
+    "null": None,
+    "bool": False,
+    "int": 7,
+    "float": 0.5,
+    "huge int": 10**400,
+    "int64 max": 2**63 - 1,
+    "string": "auto",
+    "long string": "#" + "f" * 100_000,
+    "list": [1.0, 0.5],
+    "nested list": [[0, [1, [2, [3]]]], [[]]],
+    "object": {"r": 1, "g": 2, "b": 3},
+    "nested object": {"a": {"b": {"c": [1, {"d": None}]}}},
+}
+
+
+@pytest.mark.parametrize("kind", list(EVERY_JSON_TYPE))
+def test_every_key_with_every_json_type_is_a_scene_or_a_one_line_error(kind):
+    for key in sorted(BASE_UI):
+        _valid_or_one_line_error({**BASE_UI, key: EVERY_JSON_TYPE[kind]})
 
 
 @settings(max_examples=150, deadline=None)

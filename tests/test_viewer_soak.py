@@ -24,7 +24,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_viewer_soak.
 @pytest.mark.skipif(find_spec("trame") is None, reason="trame is not installed")
 def test_a_short_soak_keeps_memory_flat_and_every_client_served(tmp_path):
     out = tmp_path / "soak.json"
-    cmd = [sys.executable, str(BENCH), "--clients", "4", "--seconds", "10", "--unloaded", "4",
+    cmd = [sys.executable, str(BENCH), "--clients", "4", "--seconds", "10", "--unloaded", "8",
            "--json", str(out)]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
     assert out.is_file(), done.stderr[-3000:]

@@ -254,23 +254,38 @@ def _build():
                 if outbox is not None and not outbox.put(packed, frame):
                     self.drop(cid, "it fell behind (its outbox is full)")
 
+        def publish(self, topic, data, client_id=None, skip_last_active_client=False):
+            """Pack ``data`` once and queue it for every client it goes to, now (wslink
+            packs and sends it once per client, each on a task of its own)."""
+            try:
+                asyncio.get_running_loop()
+            except RuntimeError:  # not on the server's loop: wslink's own way
+                return super().publish(topic, data, client_id, skip_last_active_client)
+            targets = self._targets(client_id, skip_last_active_client)
+            if targets:
+                self._wrap(f"publish:{topic}:0", data, targets)
+
+        def _wrap(self, rpcid, content, targets) -> bool:
+            """Queue the result ``content`` for ``targets``; False if it cannot be packed."""
+            try:
+                packed = msgpack.packb({"wslink": "1.0", "id": rpcid, "result": content})
+            except Exception:  # noqa: BLE001 - as wslink: the result cannot be sent
+                return False
+            frame = None
+            if rpcid.startswith(f"publish:{FRAME_TOPIC}:") and isinstance(content, dict):
+                frame = str(content.get("name"))
+            self._post(targets, packed, frame)
+            self.network_monitor.network_call_completed()
+            return True
+
         async def sendWrappedMessage(
             self, rpcid, content, method="", client_id=None, skip_last_active_client=False
         ):
-            wrapper = {"wslink": "1.0", "id": rpcid, "result": content}
-            try:
-                packed = msgpack.packb(wrapper)
-            except Exception:  # noqa: BLE001 - as wslink: the result cannot be sent
+            if not self._wrap(rpcid, content, self._targets(client_id, skip_last_active_client)):
                 await self.sendWrappedError(
                     rpcid, RESULT_SERIALIZE_ERROR, "Method result cannot be serialized",
                     method, client_id=client_id,
                 )  # fmt: skip
-                return
-            frame = None
-            if rpcid.startswith(f"publish:{FRAME_TOPIC}:") and isinstance(content, dict):
-                frame = str(content.get("name"))
-            self._post(self._targets(client_id, skip_last_active_client), packed, frame)
-            self.network_monitor.network_call_completed()
 
         async def sendWrappedError(self, rpcid, code, message, data=None, client_id=None):
             error = {"code": code, "message": one_line(str(message))}
