@@ -3,8 +3,8 @@ Structure selection with per-structure halo colors
 ==================================================
 
 A label map names the structures; ``HaloParams.structures`` restricts the halos to some of
-them and ``structure_colors`` gives each its own color. Selecting structures re-shades the
-kept buffers: the rays are cast once.
+them and ``structure_colors`` gives each its own color. Selecting structures re-applies the
+effects to the kept buffers: the rays are cast once.
 
 The scan is the built-in CT angiography ``cta-aorta`` (TotalSegmentator test data,
 Apache-2.0) with its seven labelled structures.
@@ -31,4 +31,4 @@ halo = replace(
     size_px=14,
     structure_colors={ids["aorta"]: (0.85, 0.1, 0.1), ids["vertebrae_T12"]: (0.1, 0.3, 0.9)},
 )
-colored = replace(frame, image=vomkit.reshade(frame, halo=halo), halo=halo)
+colored = replace(frame, image=vomkit.reapply_effects(frame, halo=halo), halo=halo)

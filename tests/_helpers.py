@@ -1,15 +1,22 @@
-"""Small helpers shared by the test modules: images, the viewer's render results, and raw
-sockets to a running viewer."""
+"""Small helpers shared by the test modules: images, test volumes and series, the viewer's
+render results, and raw sockets to a running viewer."""
 
 from __future__ import annotations
 
 import base64
 import os
+import random
 import socket
 import threading
+from pathlib import Path
 from urllib.parse import urlsplit
 
 import numpy as np
+
+from vomkit.camera import Camera
+from vomkit.crop import crop_bounds
+from vomkit.transfer import TransferFunction
+from vomkit.volume import Volume
 
 
 class Collector:
@@ -34,7 +41,7 @@ class Collector:
 def as_read(volume):
     """``volume`` with the values the ray-cast kernels read (``raycast.voxels``: floats in
     16-bit levels), for the numpy reference: the kernel's oracle on its own input."""
-    from vomkit.raycast.voxels import kernel_voxels
+    from vomkit.raycaster.voxels import kernel_voxels
     from vomkit.volume import Volume
 
     vox = kernel_voxels(volume)[0]
@@ -156,3 +163,229 @@ def dropped(sock: socket.socket, within_s: float = 5.0) -> bool:
         except (ConnectionResetError, BrokenPipeError):
             return True
     return False
+
+
+# -- small test volumes -----------------------------------------------------------------
+
+STEP_TF = TransferFunction(
+    color_points=[(-1, 0.9, 0.8, 0.7), (1, 0.9, 0.8, 0.7)],
+    opacity_points=[(-1e-3, 0.0), (0.0, 1.0)],
+)
+
+
+def sphere_volume(radius_mm=10.0, spacing=(1.0, 1.0, 1.0), extent_mm=31.0):
+    sx, sy, sz = spacing
+    nx, ny, nz = (int(round(extent_mm / s)) + 1 for s in spacing)
+    k, j, i = np.mgrid[:nz, :ny, :nx].astype(np.float64)
+    x, y, z = i * sx, j * sy, k * sz
+    c = np.array([x.max(), y.max(), z.max()]) / 2
+    dist = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2)
+    data = (radius_mm - dist).astype(np.float32)  # signed distance, > 0 inside
+    labels = (dist <= radius_mm).astype(np.uint8) * 3
+    vol = Volume(data=data, affine=np.diag([sx, sy, sz, 1.0]), labels=labels)
+    return vol, c, radius_mm
+
+
+def blob_volume():
+    rng = np.random.default_rng(3)
+    shape = (14, 17, 19)
+    k, j, i = np.mgrid[: shape[0], : shape[1], : shape[2]].astype(np.float64)
+    data = np.zeros(shape)
+    for _ in range(5):
+        c = rng.uniform(3, 12, 3)
+        data += 100 * np.exp(-((i - c[0]) ** 2 + (j - c[1]) ** 2 + (k - c[2]) ** 2) / 9.0)
+    labels = (data > 40).astype(np.int32) + (data > 80)
+    theta = np.radians(20)
+    rot = np.array(
+        [[np.cos(theta), -np.sin(theta), 0], [np.sin(theta), np.cos(theta), 0], [0, 0, 1]]
+    )
+    affine = np.eye(4)
+    affine[:3, :3] = rot @ np.diag([1.0, 1.3, 2.0])
+    affine[:3, 3] = (-5, 7, 11)
+    return Volume(data=data.astype(np.float32), affine=affine, labels=labels)
+
+
+BLOB_TF = TransferFunction(
+    color_points=[(0, 0.2, 0.4, 0.9), (50, 0.9, 0.6, 0.3), (120, 1, 1, 1)],
+    opacity_points=[(0, 0.0), (20, 0.0), (60, 0.3), (120, 0.9)],
+)
+
+
+#: Cameras from four sides, one orthographic (the crop tests).
+CROP_CAMERAS = [
+    Camera(azimuth=0.0),
+    Camera(azimuth=90.0, elevation=10.0),
+    Camera(azimuth=270.0, elevation=-10.0),
+    Camera(azimuth=35.0, elevation=40.0, projection="orthographic"),
+]
+
+
+def half_crop(volume: Volume) -> tuple[tuple[float, ...], float]:
+    """A crop keeping the half x <= the volume's middle (the box reaches past the volume on
+    every other side), and that middle."""
+    b = crop_bounds(volume)
+    middle = 0.5 * (b[0] + b[1])
+    return (b[0] - 5, middle, b[2] - 5, b[3] + 5, b[4] - 5, b[5] + 5), middle
+
+
+def beyond_only(volume: Volume, middle: float) -> Volume:
+    """``volume`` with everything up to 1.5 voxels past x = ``middle`` made air: what is left
+    lies where the crop of :func:`half_crop` removes it, farther than any interpolation reads."""
+    x = volume.affine[0, 0] * np.arange(volume.shape[2]) + volume.affine[0, 3]
+    data = volume.data.copy()
+    data[:, :, x <= middle + 1.5 * volume.spacing[0]] = volume.data.min()
+    return Volume(data=data, affine=volume.affine, labels=volume.labels)
+
+
+def stand_in_write_ome_zarr(
+    path, source, *, labels=None, structures=(), chunks=(64, 64, 64), levels=None,
+    version="0.4", progress=None,
+):  # fmt: skip
+    """An OME-Zarr level 0 written from ``source.slabs`` with zarr: the layout (a group with
+    ``multiscales`` naming array ``"0"``) that vomkit's converted copies are read from, for
+    the tests of the code that streams into ``vomkit.io.omezarr.write_ome_zarr`` where that
+    writer is not installed. Records each call in ``stand_in_write_ome_zarr.calls``."""
+    import zarr
+
+    stand_in_write_ome_zarr.calls.append(str(path))
+    group = zarr.open_group(str(path), mode="w", zarr_format=2)
+    array = group.create_array("0", shape=source.shape, dtype=source.dtype, chunks=chunks)
+    for z0, slab in source.slabs(chunks[0]):
+        array[z0 : z0 + len(slab)] = slab
+    axes = [{"name": a, "type": "space", "unit": "millimeter"} for a in "zyx"]
+    scale = [{"type": "scale", "scale": [1.0, 1.0, 1.0]}]
+    datasets = [{"path": "0", "coordinateTransformations": scale}]
+    group.attrs["multiscales"] = [{"version": version, "axes": axes, "datasets": datasets}]
+
+
+stand_in_write_ome_zarr.calls = []
+
+
+def ome_zarr_writer(monkeypatch):
+    """``vomkit.io.omezarr.write_ome_zarr`` where it is installed, else the stand-in above
+    (put where vomkit looks for the writer)."""
+    import sys
+    import types
+
+    try:
+        from vomkit.io.omezarr import write_ome_zarr
+
+        return write_ome_zarr
+    except ImportError:
+        module = types.ModuleType("vomkit.io.omezarr")
+        module.write_ome_zarr = stand_in_write_ome_zarr
+        monkeypatch.setitem(sys.modules, "vomkit.io.omezarr", module)
+        stand_in_write_ome_zarr.calls.clear()
+        return stand_in_write_ome_zarr
+
+
+# DICOM series written with pydicom (Explicit VR Little Endian, CT Image Storage), with
+# shuffled file names and InstanceNumbers, so only the positions can order the slices.
+
+LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def oblique_axes(angle_deg: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column cosines of a plane rotated about x then z."""
+    a = np.radians(angle_deg)
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    rot = rz @ rx
+    return rot[:, 0], rot[:, 1]
+
+
+def expected_affine(r, c, origin, spacing) -> np.ndarray:
+    """RAS affine of voxel (i=column, j=row, k=slice), by the DICOM definition."""
+    dx, dy, dz = spacing
+    lps = np.eye(4)
+    lps[:3, 0], lps[:3, 1], lps[:3, 2] = r * dx, c * dy, np.cross(r, c) * dz
+    lps[:3, 3] = origin
+    return LPS_TO_RAS @ lps
+
+
+def new_dataset(sop_class: str, name: str):
+    """An empty Explicit VR Little Endian dataset of ``sop_class`` with a fresh instance UID."""
+    from pydicom.dataset import FileDataset, FileMetaDataset
+    from pydicom.uid import ExplicitVRLittleEndian, generate_uid
+
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = sop_class
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = FileDataset(name, {}, file_meta=meta, preamble=b"\0" * 128)
+    ds.SOPClassUID = sop_class
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    return ds
+
+
+def slice_dataset(
+    pixels: np.ndarray,
+    position,
+    *,
+    r=(1.0, 0.0, 0.0),
+    c=(0.0, 1.0, 0.0),
+    pixel_spacing=(0.8, 0.7),
+    intercept: float = -1024.0,
+    slope: float = 1.0,
+    series_uid: str = "1.2.826.0.1.3680043.8.498.1",
+    series_number: int = 3,
+    instance: int = 1,
+):
+    """One CT slice (12 bits stored in 16) at ``position`` (LPS mm)."""
+    from pydicom.uid import CTImageStorage
+
+    ds = new_dataset(CTImageStorage, "slice")
+    ds.StudyInstanceUID = "1.2.826.0.1.3680043.8.498.100"
+    ds.SeriesInstanceUID = series_uid
+    ds.SeriesNumber = series_number
+    ds.SeriesDescription = f"test series {series_number}"
+    ds.Modality = "CT"
+    ds.InstanceNumber = instance
+    ds.ImageOrientationPatient = [round(float(v), 8) for v in (*r, *c)]
+    ds.ImagePositionPatient = [round(float(v), 6) for v in position]
+    ds.PixelSpacing = list(pixel_spacing)
+    ds.RescaleIntercept = intercept
+    ds.RescaleSlope = slope
+    ds.Rows, ds.Columns = pixels.shape
+    ds.SamplesPerPixel = 1
+    ds.PhotometricInterpretation = "MONOCHROME2"
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit = 16, 12, 11  # 12-bit, like most CT
+    ds.PixelRepresentation = 0
+    ds.PixelData = pixels.astype("<u2").tobytes()
+    return ds
+
+
+def write_series(
+    folder: Path,
+    stored: np.ndarray,
+    *,
+    r=(1.0, 0.0, 0.0),
+    c=(0.0, 1.0, 0.0),
+    origin=(10.0, -20.0, 30.0),
+    positions=None,
+    seed: int = 0,
+    **kwargs,
+) -> list[Path]:
+    """Write ``stored`` (k, rows, cols) as one file per slice, names and numbers shuffled."""
+    folder.mkdir(parents=True, exist_ok=True)
+    r, c = np.asarray(r, float), np.asarray(c, float)
+    n = np.cross(r, c)
+    if positions is None:
+        positions = np.arange(len(stored)) * 1.5
+    rng = random.Random(seed)
+    labels = list(range(len(stored)))
+    rng.shuffle(labels)
+    paths = []
+    for k, (plane, along) in enumerate(zip(stored, positions, strict=True)):
+        ds = slice_dataset(
+            plane, np.asarray(origin) + along * n, r=r, c=c, instance=labels[k] + 1, **kwargs
+        )
+        path = folder / f"IM{labels[k]:04d}.dcm"
+        ds.save_as(path, enforce_file_format=True)
+        paths.append(path)
+    return paths
+
+
+def small_volume(shape=(5, 7, 6), seed: int = 1) -> np.ndarray:
+    """Stored values (uint16) of a (k, rows, cols) volume."""
+    return np.random.default_rng(seed).integers(0, 3000, size=shape).astype(np.uint16)

@@ -189,7 +189,7 @@ def test_every_key_with_every_json_type_is_accepted_or_refused_in_one_line(name)
         else:
             kind.check(key, value)  # what is let in has the key's kind
     # the kinds: a switch takes true or false only, a select a short text only, ...
-    expect = {"shading": ["bool"], "preset": ["string"], "halo_size": ["int", "float"],
+    expect = {"lighting": ["bool"], "preset": ["string"], "halo_size": ["int", "float"],
               "crop_x": ["list"], "s1_halo_color": ["string"], "png_path": ["string"]}  # fmt: skip
     for key, names in expect.items():
         accepted, _ = gate.changes([{"key": key, "value": value}])

@@ -13,7 +13,7 @@ from _helpers import Collector
 import vomkit
 from vomkit.camera import Camera, view_geometry
 from vomkit.errors import ParameterError, VomkitError
-from vomkit.occlusion import OPERATOR_NAMES as OCCLUSION_OPERATORS
+from vomkit.occlusion import operator_names
 from vomkit.params import HaloParams, VicinityParams
 from vomkit.render import apply_effects
 from vomkit.scene import Scene, load_scene, save_scene
@@ -45,6 +45,8 @@ from vomkit.viewer.worker import (
     superseded,
 )
 from vomkit.volume import volume_from_array
+
+OCCLUSION_OPERATORS = operator_names()
 
 ITEMS = [StructureItem(i, n, "#ffffff") for i, n in ((1, "a"), (2, "b"), (3, "c"))]
 
@@ -94,7 +96,7 @@ def test_widgets_map_onto_the_parameters():
         preset="ct-bone",
         shift=-200,
         opacity_threshold=0.5,
-        shading=False,
+        lighting=False,
         vicinity_on=False,
         halo_size=30,
         halo_weight=7.5,
@@ -146,15 +148,6 @@ def test_bad_operator_or_size_mm_raise_parameter_errors():
         ui[key] = value
         with pytest.raises(ParameterError, match="operator|size_mm|size in mm"):
             scene_from_ui(ui, Scene(), ITEMS)
-
-
-def test_opacity_threshold_above_termination_raises_termination():
-    ui = ui_for()
-    ui["opacity_threshold"] = 1.0
-    rc = scene_from_ui(ui, Scene(), ITEMS).raycast_params
-    assert rc.opacity_threshold == 1.0 and rc.termination == 1.0
-    ui["opacity_threshold"] = 0.9  # back down: termination returns to the scene's own
-    assert scene_from_ui(ui, Scene(), ITEMS).raycast_params.termination == 0.99
 
 
 def test_structure_checkboxes_select_structures():

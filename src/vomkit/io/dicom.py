@@ -15,9 +15,10 @@ Slice spacing policy (see :func:`read_dicom`): duplicates and missing slices are
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,9 +27,11 @@ import numpy as np
 
 from ..errors import LoadError, VomkitWarning
 from ..volume import Volume
+from . import _bounded, _memory
 from ._common import check_downsample, check_memory, downsample_affine, make_volume, one_line
 from ._dicom_assumed import assumed_stack, check_sizes, pixel_spacing, slice_step
 from ._dicom_geometry import plan_stack, resample_slices
+from ._stream import SlabSource
 from .progress import ProgressLine
 
 PathLike = str | os.PathLike[str]
@@ -163,14 +166,61 @@ def read_dicom(
             DICOM image, a missing decoder (naming the package to install), or a volume that
             would not fit in memory.
     """
+    series_plan = _plan_series(path, series=series, allow_gaps=allow_gaps, downsample=downsample)
+    source, plan, step = series_plan.source, series_plan.plan, series_plan.step
+    ordered = series_plan.ordered
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pydicom's warnings (see _plan_series)
+        rows, cols = ordered[0].size
+        itemsize = series_plan.itemsize
+        if plan.grid is None:
+            check_memory(source, (len(ordered), rows, cols), itemsize, downsample=step)
+            ordered = ordered[::step]  # skipped slices are never decoded
+        else:  # every slice is needed to interpolate; the output keeps every n-th
+            check_memory(source, (len(plan.grid), rows, cols), 4, downsample=step)
+            check_memory(source, (len(ordered) * step, rows, cols), 4, downsample=step)
+        data = _decode(series_plan.datasets, ordered, workers=workers, progress=progress, step=step)
+    if plan.grid is not None:
+        data = resample_slices(data, plan.positions, plan.grid[::step])
+    for note in series_plan.notes:
+        warnings.warn(note, VomkitWarning, stacklevel=2)
+    affine = downsample_affine(plan.affine, step)
+    return make_volume(source, data, affine, geometry_assumed=series_plan.assumed)
+
+
+@dataclass
+class _SeriesPlan:
+    """What the first pass decides: the series' slices in stacking order, and how to stack."""
+
+    source: Path
+    datasets: dict[Path, Any]  # each file's dataset, its pixel data not read yet
+    ordered: list[_Slice]  # sorted along the slice normal (every slice, before downsample)
+    plan: Any  # _dicom_geometry.StackPlan
+    step: int  # downsample
+    notes: list[str]
+    assumed: str | None
+    itemsize: int  # bytes a voxel after the rescale, for the memory guard
+
+
+def _plan_series(
+    path: PathLike | Sequence[PathLike],
+    *,
+    series: str | int | None,
+    allow_gaps: bool,
+    downsample: int,
+) -> _SeriesPlan:
+    """The first pass of :func:`read_dicom`: headers, series, sort, spacing, decoders."""
     pydicom = _import_pydicom(path)
     source, files, explicit = _gather_files(path)
     step = check_downsample(source, downsample)
     notes: list[str] = []
+    inflated = _InflateBudget(source)
     with warnings.catch_warnings():
         # pydicom warns about every oddity of real files; what matters is raised below.
         warnings.simplefilter("ignore")
-        headers = [h for f in files if (h := _read_header(pydicom, f, explicit)) is not None]
+        headers = [
+            h for f in files if (h := _read_header(pydicom, f, explicit, inflated)) is not None
+        ]
         chosen = _choose_series(source, headers, series, explicit)
         _refuse_broken_images(headers, chosen[0].series_uid)
         slices = [s for h in chosen for s in _slices_of(h)]
@@ -195,27 +245,14 @@ def read_dicom(
             )
         notes.extend(plan.notes)
         ordered = [slices[i] for i in plan.order]
-        rows, cols = first.size
         _check_decoders(pydicom, ordered)
         itemsize = max(first.pixel_type[0] // 8, 1)
         if any(s.slope != 1 or s.intercept != int(s.intercept) for s in ordered):
             itemsize = 4
         elif any(s.intercept != 0 for s in ordered):
             itemsize = max(itemsize, 2)
-        if plan.grid is None:
-            check_memory(source, (len(ordered), rows, cols), itemsize, downsample=step)
-            ordered = ordered[::step]  # skipped slices are never decoded
-        else:  # every slice is needed to interpolate; the output keeps every n-th
-            check_memory(source, (len(plan.grid), rows, cols), 4, downsample=step)
-            check_memory(source, (len(ordered) * step, rows, cols), 4, downsample=step)
-        datasets = {h.path: h.ds for h in chosen}
-        data = _decode(datasets, ordered, workers=workers, progress=progress, step=step)
-    if plan.grid is not None:
-        data = resample_slices(data, plan.positions, plan.grid[::step])
-    for note in notes:
-        warnings.warn(note, VomkitWarning, stacklevel=2)
-    affine = downsample_affine(plan.affine, step)
-    return make_volume(source, data, affine, geometry_assumed=assumed)
+    datasets = {h.path: h.ds for h in chosen}
+    return _SeriesPlan(source, datasets, ordered, plan, step, notes, assumed, itemsize)
 
 
 def _import_pydicom(path: object) -> Any:
@@ -256,11 +293,93 @@ def _gather_files(path: PathLike | Sequence[PathLike]) -> tuple[Path, list[Path]
     return source, files, True
 
 
-def _read_header(pydicom: Any, path: Path, explicit: bool) -> _Header | None:
+class _CorruptDeflate(Exception):
+    """A deflated data set that does not inflate (corrupt or truncated)."""
+
+
+class _InflateBudget:
+    """What the deflated files of one series may inflate to, together: the memory limit.
+
+    pydicom inflates a Deflated Explicit VR Little Endian file whole, in one call, before
+    parsing it; each such file is inflated here first, a chunk at a time and discarded,
+    and refused as soon as the series' deflated files pass the limit together.
+    """
+
+    def __init__(self, source: Path) -> None:
+        self.source = source
+        self.limit, self.origin = _memory.memory_limit()
+        self.used = 0
+
+    def check(self, path: Path, marked: bool) -> None:
+        if self.limit is None:
+            return
+        with open(path, "rb") as fh:
+            if not _skip_to_deflated_dataset(fh, marked):
+                return
+            left = self.limit - self.used
+            try:
+                size = _bounded.inflated_size(path, fh, "deflate", left)
+            except LoadError:  # the stream itself is corrupt or truncated
+                raise _CorruptDeflate from None
+        if size > left:
+            raise LoadError(
+                path,
+                "the deflated DICOM data inflate to more than the memory limit of "
+                f"{_memory.mebibytes(self.limit)} ({self.origin}) for the series together",
+            )
+        self.used += size
+
+
+_DEFLATED = "1.2.840.10008.1.2.1.99"  # Deflated Explicit VR Little Endian
+# Explicit VRs whose length takes 4 bytes after 2 reserved ones (PS3.5 7.1.2).
+_LONG_VRS = {b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"SV", b"UC", b"UN", b"UR",
+             b"UT", b"UV"}  # fmt: skip
+
+
+def _skip_to_deflated_dataset(fh, marked: bool) -> bool:
+    """Whether the file's meta information (group 0002, explicit VR little endian) names the
+    deflated transfer syntax; ``fh`` is then at the start of the deflated data set."""
+    import struct
+
+    fh.seek(132 if marked else 0)
+    syntax = b""
+    while True:
+        start = fh.tell()
+        head = fh.read(8)
+        if len(head) < 8:
+            return False
+        group, element = struct.unpack("<HH", head[:4])
+        if group != 0x0002:
+            fh.seek(start)
+            return syntax.rstrip(b"\x00 ").decode("ascii", "replace") == _DEFLATED
+        vr = head[4:6]
+        if vr in _LONG_VRS:
+            more = fh.read(4)
+            if len(more) < 4:
+                return False
+            length = struct.unpack("<I", more)[0]
+        else:
+            length = struct.unpack("<H", head[6:8])[0]
+        if element == 0x0010:  # TransferSyntaxUID
+            syntax = fh.read(length)
+        else:
+            fh.seek(length, 1)
+
+
+def _read_header(
+    pydicom: Any, path: Path, explicit: bool, inflated: _InflateBudget | None = None
+) -> _Header | None:
     """The header of a DICOM file; None for a file (in a folder) that is not DICOM."""
     marked = _has_dicom_marker(path)
     if not marked and not explicit and not path.name.lower().endswith(".dcm"):
         return None
+    if inflated is not None:
+        try:
+            inflated.check(path, marked)
+        except (OSError, _CorruptDeflate):
+            if not marked and not explicit:
+                return None
+            raise LoadError(path, "the deflated DICOM data set is corrupt or truncated") from None
     try:
         # A file without the marker may still be DICOM (no preamble): read it by force, and
         # trust the result only if it names an SOP class or an image size.
@@ -723,14 +842,16 @@ def _pixels(ds: Any, path: Path, slices: list[tuple[int, _Slice]]) -> np.ndarray
     return _check_pixels(_raw_pixels(ds, path), path, slices)
 
 
-def _raw_pixels(ds: Any, path: Path) -> np.ndarray:
-    """pydicom's pixel array of a dataset, decoding problems as LoadErrors."""
+def _raw_pixels(ds: Any, path: Path, index: int | None = None) -> np.ndarray:
+    """pydicom's pixel array of a dataset (or of the file ``ds``, only frame ``index`` of it
+    when given), decoding problems as LoadErrors."""
     from pydicom.pixels import pixel_array
 
     try:
-        pixels = pixel_array(ds)
-        for tag in _PIXEL_TAGS:  # the encoded bytes are not needed after decoding
-            ds.pop(tag, None)
+        pixels = pixel_array(ds, index=index)
+        if not isinstance(ds, str | os.PathLike):
+            for tag in _PIXEL_TAGS:  # the encoded bytes are not needed after decoding
+                ds.pop(tag, None)
     except MemoryError:
         raise LoadError(path, "not enough memory to decode the pixel data") from None
     except Exception as exc:
@@ -770,3 +891,85 @@ def _store(out: np.ndarray, k: int, pixels: np.ndarray, s: _Slice) -> None:
     else:
         np.multiply(pixels, s.slope, out=out[k], casting="unsafe")
         out[k] += out.dtype.type(s.intercept)
+
+
+def open_dicom(
+    path: PathLike | Sequence[PathLike],
+    *,
+    series: str | int | None = None,
+    allow_gaps: bool = False,
+    downsample: int = 1,
+) -> DicomSource:
+    """The series of :func:`read_dicom` (the same options, checks, order, rescale, geometry
+    and resampling) as a :class:`DicomSource`: headers are read here, and one slice decoded
+    to know the voxel type; the rest is decoded slab by slab."""
+    return DicomSource(
+        _plan_series(path, series=series, allow_gaps=allow_gaps, downsample=downsample)
+    )
+
+
+class DicomSource(SlabSource):
+    """A DICOM series decoded one slice (one file, or one frame) at a time, front to back.
+
+    Slabs hold the values :func:`read_dicom` returns: the rescaled slices in stacking
+    order, or, where the spacing is uneven (or gaps are allowed), the float32 slices
+    interpolated linearly from the two decoded slices around each; only those two are kept
+    between slabs. The reader's notes (resampling, repeated files) are warned once, here.
+    """
+
+    def __init__(self, series_plan: _SeriesPlan) -> None:
+        # Slices are decoded from their files: the first pass's datasets are not kept.
+        self._series = series_plan = dataclasses.replace(series_plan, datasets={})
+        plan, step = series_plan.plan, series_plan.step
+        ordered = series_plan.ordered
+        self.source = str(series_plan.source)
+        self.geometry_assumed = series_plan.assumed
+        self.affine = downsample_affine(plan.affine, step)
+        self._grid = None if plan.grid is None else plan.grid[::step]
+        # The slices the stack holds: every n-th, unless all are needed to interpolate.
+        self._stacked = ordered[::step] if plan.grid is None else ordered
+        first = self._raw(self._stacked[0])
+        self._stack_dtype = _output_dtype(first.dtype, self._stacked)
+        self.dtype = np.dtype(np.float32) if self._grid is not None else self._stack_dtype
+        rows, cols = (-(-n // step) for n in ordered[0].size)
+        nz = len(self._stacked) if self._grid is None else len(self._grid)
+        self.shape = (nz, rows, cols)
+        for note in series_plan.notes:
+            warnings.warn(note, VomkitWarning, stacklevel=3)
+
+    def _raw(self, s: _Slice) -> np.ndarray:
+        """The decoded pixels of one slice, ``(1, rows, cols)``, read from its file now."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pixels = _raw_pixels(s.path, s.path, index=s.frame)
+        return _check_pixels(pixels, s.path, [(0, dataclasses.replace(s, frame=None))])
+
+    def _slice(self, k: int) -> np.ndarray:
+        """Stacked slice ``k``, rescaled into the stack's type, rows and columns strided."""
+        s, step = self._stacked[k], self._series.step
+        out = np.empty((1, *self.shape[1:]), dtype=self._stack_dtype)
+        _store(out, 0, self._raw(s)[0, ::step, ::step], s)
+        return out[0]
+
+    def slabs(self, thickness: int | None = None) -> Iterator[tuple[int, np.ndarray]]:
+        k = int(thickness or self.default_thickness())
+        nz = self.shape[0]
+        kept: dict[int, np.ndarray] = {}  # decoded slices around the grid position
+        positions = self._series.plan.positions
+        for z0 in range(0, nz, k):
+            out = np.empty((min(k, nz - z0), *self.shape[1:]), dtype=self.dtype)
+            for m in range(len(out)):
+                if self._grid is None:
+                    out[m] = self._slice(z0 + m)
+                    continue
+                z = self._grid[z0 + m]
+                hi = int(
+                    np.clip(np.searchsorted(positions, z, side="right"), 1, len(positions) - 1)
+                )
+                lo = hi - 1
+                for i in [i for i in kept if i < lo]:
+                    del kept[i]
+                pair = [kept[i] if i in kept else self._slice(i) for i in (lo, hi)]
+                kept[lo], kept[hi] = pair
+                out[m] = resample_slices(np.stack(pair), positions[[lo, hi]], np.array([z]))[0]
+            yield z0, out

@@ -50,11 +50,12 @@ import numpy as np
 from ..crop import crop_bounds
 from ..errors import ParameterError, VomkitError
 from ..jit import compile_notices
+from ..precompile import ahead_enabled
 from ..scene import Scene
 from ..transfer import looks_like_hu
 from ..volume import Volume
 from .access import TOKEN_PARAM, exposure_warning, is_loopback, make_policy, mount
-from .area import encode_frame, encode_jpeg, make_adapter
+from .area import encode_frame, make_adapter
 from .cropping import crop_sliders
 from .curve import histogram
 from .exports import DOWNLOAD_PNG, DOWNLOAD_SCENE, DOWNLOAD_SNAPSHOT, Exports
@@ -90,7 +91,7 @@ from .worker import RenderResult, RenderWorker
 #: What trame's server is started with in place of the command line (it parses
 #: ``sys.argv``): no permessage-deflate on the websocket, whose frames are PNG and JPEG
 #: already (deflating each again cost the server's loop and the page 3 to 4 ms a 512x512
-#: still frame, benchmarks/README.md).
+#: still frame, benchmarks/LOG.md).
 TRAME_ARGS = ("--no-ws-compress",)
 #: Seconds between two updates of the page's error line by refused client changes.
 REFUSAL_INTERVAL_S = 0.5
@@ -123,7 +124,7 @@ class ViewerApp(Exports):
         scene: Scene | None = None,
         *,
         server=None,
-        backend: str = "numba",
+        backend: str = "cpu",
         output_dir: str = ".",
         png_name: str = "vomkit-view.png",
         scene_name: str = "vomkit-view.json",
@@ -223,6 +224,7 @@ class ViewerApp(Exports):
         self._compiling = ""
         self._notices = contextlib.ExitStack()
         self._notices.enter_context(compile_notices(self._on_compile))
+        self._notices.enter_context(ahead_enabled())  # kernels compile beside the first frames
         self.worker.start()
         self.request()  # the first frame (and the JIT warm-up) while the page loads
 
@@ -468,7 +470,7 @@ class ViewerApp(Exports):
         detail = " (reduced)" if result.reduced else ""
         with self.state:
             self.state.stats = (
-                f"ray casting {cast} · VOM {result.vom_s * 1000:.1f} ms · "
+                f"ray casting {cast} · effects {result.effects_s * 1000:.1f} ms · "
                 f"{self._fps:.1f} fps · {w}x{h}{detail}"
             )
             self.state.frames = self.pushed
@@ -493,7 +495,7 @@ class ViewerApp(Exports):
             "pushed": wall_ms(pushed),
             "wait_ms": round((result.started - req.submitted) * 1000.0, 2),
             "raycast_ms": round(result.raycast_s * 1000.0, 2),
-            "effects_ms": round(result.vom_s * 1000.0, 2),
+            "effects_ms": round(result.effects_s * 1000.0, 2),
             "encode_ms": round(result.encode_s * 1000.0, 2),
             "push_ms": round((pushed - result.finished) * 1000.0, 2),
             "bytes": len(result.payload or b""),
@@ -529,7 +531,7 @@ def run_viewer(
     host: str = "127.0.0.1",
     port: int = 8080,
     open_browser: bool = True,
-    backend: str = "numba",
+    backend: str = "cpu",
     token: str | None = None,
     allow_origin: tuple[str, ...] = (),
     output_dir: str = ".",
@@ -598,6 +600,5 @@ __all__ = [
     "DOWNLOAD_SNAPSHOT",
     "ViewerApp",
     "encode_frame",
-    "encode_jpeg",
     "run_viewer",
 ]

@@ -7,7 +7,11 @@ color picker a color, a range slider two numbers. A value of another type is ref
 it arrives (:mod:`~vomkit.viewer.gate`), before any code reads it; its range is checked
 afterwards, with the whole scene, by :func:`~vomkit.viewer.state.scene_from_ui`.
 
-Sizes are bounded too (texts, lists), so that no accepted value is large. No GUI import.
+The scene options' widgets take their kind from their row of
+:data:`vomkit.options.OPTIONS` (:func:`option_kind`); the hand-written widgets (the transfer
+function, its curve, the frame size, the crop box, the structures) and the page's own keys
+are listed here. Sizes are bounded too (texts, lists), so that no accepted value is large.
+No GUI import.
 """
 
 from __future__ import annotations
@@ -16,10 +20,11 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from .. import options
 from ..errors import ParameterError
 from .cropping import CROP_KEYS
 from .curve import MAX_POINTS
-from .state import StructureItem
+from .state import OPTIONS, StructureItem
 from .values import shown
 
 #: The longest text a select, a color or a setting may be (characters).
@@ -88,29 +93,28 @@ COLOR_OR_EMPTY = Kind("a color (#rrggbb) or empty", lambda v: v == "" or _is_col
 POINTS = Kind(f"a list of at most {MAX_POINTS} [value, opacity] points", _is_points)
 PAIR = Kind("two numbers [low, high]", _is_pair)
 SIZE = Kind("a frame size", lambda v: _is_number(v) or _is_text(MAX_TEXT)(v))
-NUMBER_OR_EMPTY = Kind("a number or empty", lambda v: v == "" or _is_number(v))
+NUMBER_OR_EMPTY = Kind("a number or empty", lambda v: v in (None, "") or _is_number(v))
 PANELS = Kind("a list of panel names", _is_panels)
 
-#: The kind of each scene key of the UI state (:func:`~vomkit.viewer.state.ui_from_scene`).
+
+def option_kind(option: options.Option) -> Kind:
+    """The kind of a scene option's widget: a switch, a color, a select (a short text), a
+    slider or number field (a number; empty too where the field may be None)."""
+    if option.kind == options.FLAG:
+        return FLAG
+    if option.kind == options.COLOR:
+        return COLOR
+    if option.kind in (options.NUMBER, options.WHOLE):
+        return NUMBER_OR_EMPTY if option.none_as is not None else NUMBER
+    return TEXT  # a choice, or a text its own parser reads
+
+
+#: The kind of each key of the UI state (:func:`~vomkit.viewer.state.ui_from_scene`) but the
+#: structures': the scene options' widgets, then the hand-written ones.
 UI_KINDS: dict[str, Kind] = {
+    **{o.key: option_kind(o) for o in OPTIONS},
     "preset": TEXT,
     "opacity_points": POINTS,
-    "shift": NUMBER,
-    "opacity_threshold": NUMBER,
-    "shading": FLAG,
-    "background": COLOR,
-    "vicinity_on": FLAG,
-    "vicinity_size": NUMBER,
-    "vicinity_factor": NUMBER,
-    "vicinity_power": NUMBER,
-    "vicinity_color": COLOR,
-    "vicinity_operator": TEXT,
-    "vicinity_size_mm": NUMBER_OR_EMPTY,
-    "halo_on": FLAG,
-    "halo_size": NUMBER,
-    "halo_weight": NUMBER,
-    "halo_color": COLOR,
-    "halo_mode": TEXT,
     "viewport": SIZE,
     "pixel_ratio_cap": NUMBER,
     "display": TEXT,

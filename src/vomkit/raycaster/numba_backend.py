@@ -1,0 +1,859 @@
+"""The numba CPU ray caster.
+
+One ray per pixel, 8x8-pixel tiles in parallel: the kernel is serial and ``nogil``, and each
+thread of ``vomkit.pool`` runs it over its chunk of tiles (with ``parallel=True`` and
+``prange`` instead, the kernel took three times longer to compile). The per-ray loop steps
+sample by sample from the box entry to its exit; sample positions are fixed-point integers
+(a sample's cell is a shift away) whose end points are fitted inside the volume, so no
+sample needs a clamp. Empty-space skipping advances past boxes, blocks, bricks and cells the
+transfer function makes transparent, without changing the compositing.
+
+Every compiled variant costs about 5 s on first use, so what reaches the kernel is
+normalised (``voxels``): one voxel type (int16, the scan's values or their 16-bit levels,
+converted once per volume where they are not int16 already), every array read-only and
+C-contiguous, labels in one of three fixed types and, like the skipping grids, chosen by a
+runtime flag. That leaves three variants in all: lit (with or without the normal buffer),
+flat, and flat with normals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..params import LightingParams, RaycastParams
+from ..pool import ROUNDS, Interrupted, interrupt_check, mark_busy, run_chunks, split
+from ..pool import threads as pool_threads
+from ..transfer import LookupTable
+from .buffers import RayBuffers
+from .setup import RaySetup
+from .skipping import BRICK_SHIFT, brick_occupancy
+from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def cell_value(data, i, j, k, fx, fy, fz):
+    """Trilinear value in cell (i, j, k) at fractions (fx, fy, fz), all in range."""
+    c00 = data[k, j, i] * (1.0 - fx) + data[k, j, i + 1] * fx
+    c01 = data[k, j + 1, i] * (1.0 - fx) + data[k, j + 1, i + 1] * fx
+    c10 = data[k + 1, j, i] * (1.0 - fx) + data[k + 1, j, i + 1] * fx
+    c11 = data[k + 1, j + 1, i] * (1.0 - fx) + data[k + 1, j + 1, i + 1] * fx
+    c0 = c00 * (1.0 - fy) + c01 * fy
+    c1 = c10 * (1.0 - fy) + c11 * fy
+    return c0 * (1.0 - fz) + c1 * fz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _octet(data, i0, i1, j0, j1, k0, k1):
+    """The 8 voxels at x index i0 or i1, y j0 or j1, z k0 or k1 as floats, in the order
+    (k, j, i bits) 000, 001, ..., 111."""
+    return (
+        float(data[k0, j0, i0]), float(data[k0, j0, i1]),
+        float(data[k0, j1, i0]), float(data[k0, j1, i1]),
+        float(data[k1, j0, i0]), float(data[k1, j0, i1]),
+        float(data[k1, j1, i0]), float(data[k1, j1, i1]),
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _cell_differences(data, i, j, k, a):
+    """The central differences (times 2) at the 8 corners of cell (i, j, k), given its corner
+    values ``a`` (``_octet``): 24 reads of the neighbours around the cell (edges clamped).
+
+    In the order of ``_cell_gradient``: the x differences of corners 000, 001, ..., 111
+    (bits k, j, i), then the y and the z differences. A corner's difference along an axis
+    is (the voxel after - the voxel before), one of which is the other corner on that edge,
+    the other a voxel of the octet beside the cell on that axis. A ray keeps them while it
+    stays in the cell (about half its visible samples).
+    """
+    nz, ny, nx = data.shape
+    im = max(i - 1, 0)
+    ip = max(min(i + 2, nx - 1), 0)  # max: not negative, no wraparound
+    jm = max(j - 1, 0)
+    jp = max(min(j + 2, ny - 1), 0)
+    km = max(k - 1, 0)
+    kp = max(min(k + 2, nz - 1), 0)
+    x = _octet(data, im, ip, j, j + 1, k, k + 1)
+    y = _octet(data, i, i + 1, jm, jp, k, k + 1)
+    z = _octet(data, i, i + 1, j, j + 1, km, kp)
+    return (
+        a[1] - x[0], x[1] - a[0], a[3] - x[2], x[3] - a[2],
+        a[5] - x[4], x[5] - a[4], a[7] - x[6], x[7] - a[6],
+        a[2] - y[0], a[3] - y[1], y[2] - a[0], y[3] - a[1],
+        a[6] - y[4], a[7] - y[5], y[6] - a[4], y[7] - a[5],
+        a[4] - z[0], a[5] - z[1], a[6] - z[2], a[7] - z[3],
+        z[4] - a[0], z[5] - a[1], z[6] - a[2], z[7] - a[3],
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _cell_gradient(d, fx, fy, fz):
+    """Gradient (per voxel index) at fractions (fx, fy, fz) of a cell whose corner
+    differences are ``d`` (``_cell_differences``): their trilinear interpolation.
+
+    That equals the central difference of trilinear samples one voxel apart, but reads only
+    the 24 neighbours around the cell (the corners are already in hand) instead of 6 extra
+    samples (48 loads).
+    """
+    ux = 1.0 - fx
+    uy = 1.0 - fy
+    uz = 1.0 - fz
+    w00 = uy * uz
+    w01 = fy * uz
+    w10 = uy * fz
+    w11 = fy * fz
+    w000 = ux * w00
+    w001 = fx * w00
+    w010 = ux * w01
+    w011 = fx * w01
+    w100 = ux * w10
+    w101 = fx * w10
+    w110 = ux * w11
+    w111 = fx * w11
+    dvx = d[0] * w000 + d[1] * w001 + d[2] * w010 + d[3] * w011
+    dvx += d[4] * w100 + d[5] * w101 + d[6] * w110 + d[7] * w111
+    dvy = d[8] * w000 + d[9] * w001 + d[10] * w010 + d[11] * w011
+    dvy += d[12] * w100 + d[13] * w101 + d[14] * w110 + d[15] * w111
+    dvz = d[16] * w000 + d[17] * w001 + d[18] * w010 + d[19] * w011
+    dvz += d[20] * w100 + d[21] * w101 + d[22] * w110 + d[23] * w111
+    return 0.5 * dvx, 0.5 * dvy, 0.5 * dvz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _box_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bi, bj, bk, size):
+    """Ray parameter t where the ray leaves the axis-aligned box (bi, bj, bk) of ``size``."""
+    t_out = np.inf
+    if dx > 0.0:
+        t_out = min(t_out, ((bi + 1) * size - ox) * idx)
+    elif dx < 0.0:
+        t_out = min(t_out, (bi * size - ox) * idx)
+    if dy > 0.0:
+        t_out = min(t_out, ((bj + 1) * size - oy) * idy)
+    elif dy < 0.0:
+        t_out = min(t_out, (bj * size - oy) * idy)
+    if dz > 0.0:
+        t_out = min(t_out, ((bk + 1) * size - oz) * idz)
+    elif dz < 0.0:
+        t_out = min(t_out, (bk * size - oz) * idz)
+    return t_out
+
+
+_NO_DIFFERENCES = (0.0,) * 24
+_NO_GRID = empty(np.uint8)  # the block grids and cells when skipping is off
+_NO_NORMALS = np.zeros((0, 0, 3), dtype=np.float32)  # written to only when asked for
+COARSE_SHIFT = 2  # a coarse box is 4 blocks a side
+FIXED_BITS = 32  # fractional bits of the fixed-point sample positions (2**-32 voxel)
+FIXED_MASK = (1 << FIXED_BITS) - 1
+FIXED_ONE = float(1 << FIXED_BITS)
+FIXED_STEP = 1.0 / FIXED_ONE
+BRICK_SAFE = 1.0 - 2.0**-40  # below 1 by far more than a quotient's rounding (2**-52)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _fixed_line(p0, dp, n_steps, lim):
+    """One axis of a ray's samples in fixed point: start and step, with all ``n_steps``
+    samples in [0, lim] (a sample past the end by rounding gets a step shorter by a few
+    2**-32 voxel; the float path would have clamped it to the face instead)."""
+    start = min(max(int(round(p0 * FIXED_ONE)), 0), lim)
+    step = int(round(dp * FIXED_ONE))
+    n1 = n_steps - 1
+    if n1 > 0:
+        if start + n1 * step > lim:
+            step = (lim - start) // n1
+        elif start + n1 * step < 0:
+            step = -(start // n1)
+    return start, step
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _axis_steps(p, dp, r):
+    """Samples from fixed-point position ``p`` (step ``dp``, ``r`` = 1 / dp) to the first one
+    outside its brick along this axis, or at most that many (never more: a sample the jump
+    passes over is inside the brick). A large number when ``dp`` is 0."""
+    if dp > 0:
+        end = ((p >> (FIXED_BITS + BRICK_SHIFT)) + 1) << (FIXED_BITS + BRICK_SHIFT)
+        q = (end - p) * r  # the first m with p + m dp >= end is ceil of it
+        return int(math.ceil(q * BRICK_SAFE))
+    if dp < 0:
+        start = (p >> (FIXED_BITS + BRICK_SHIFT)) << (FIXED_BITS + BRICK_SHIFT)
+        q = (start - p) * r  # >= 0; the first m with p + m dp < start is floor of it + 1
+        return int(math.floor(q * BRICK_SAFE)) + 1
+    return 1 << 40
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz):
+    """How many samples to advance from an empty brick: to the first whose fixed-point
+    position leaves it along some axis (at least 1). The positions are integers below 2**41,
+    exact as floats; ``BRICK_SAFE`` takes the rounding of the quotient down, so a jump
+    never passes a sample outside the brick."""
+    m = min(_axis_steps(px, dpx, rdx), _axis_steps(py, dpy, rdy), _axis_steps(pz, dpz, rdz))
+    return max(m, 1)
+
+
+def coarse_occupancy(occupancy: np.ndarray) -> np.ndarray:
+    """Max-pool the block grid by 2**COARSE_SHIFT per axis (1 where any block is occupied)."""
+    f = 1 << COARSE_SHIFT
+    if occupancy.size == 0:
+        return occupancy
+    shape = tuple(-(-n // f) * f for n in occupancy.shape)
+    padded = np.zeros(shape, dtype=np.uint8)
+    padded[tuple(slice(0, n) for n in occupancy.shape)] = occupancy
+    nz, ny, nx = (n // f for n in shape)
+    return padded.reshape(nz, f, ny, f, nx, f).max(axis=(1, 3, 5))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _int_power(base, n):
+    """base ** n for a whole n >= 0 by squaring: a float ``**`` costs a pow() call per sample,
+    which measured as much as the whole gradient."""
+    result = 1.0
+    while n > 0:
+        if n & 1:
+            result *= base
+        base *= base
+        n >>= 1
+    return result
+
+
+def whole_exponent(value: float) -> int:
+    """``value`` as an int when it is a whole number (fast specular path), else -1."""
+    return int(value) if float(value).is_integer() and 0 <= value <= 1024 else -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _nearest(labels, x, y, z, gnx, gny, gnz, wi, wj, wk):
+    """The label of the voxel nearest to global voxel point (x, y, z), clamped to the volume
+    (``gn*``), from a window that starts at global voxel (wi, wj, wk)."""
+    nz, ny, nx = labels.shape
+    i = min(max(int(math.floor(x + 0.5)), 0), gnx - 1) - wi
+    j = min(max(int(math.floor(y + 0.5)), 0), gny - 1) - wj
+    k = min(max(int(math.floor(z + 0.5)), 0), gnz - 1) - wk
+    return int(labels[min(max(k, 0), nz - 1), min(max(j, 0), ny - 1), min(max(i, 0), nx - 1)])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk):
+    """The label id nearest to voxel point (x, y, z), from the array ``label_kind`` names
+    (``voxels.KernelLabels``); called at the depth sample only."""
+    if label_kind == 1:
+        return _nearest(l8, x, y, z, gnx, gny, gnz, wi, wj, wk)
+    if label_kind == 2:
+        return _nearest(l16, x, y, z, gnx, gny, gnz, wi, wj, wk)
+    return _nearest(l32, x, y, z, gnx, gny, gnz, wi, wj, wk)
+
+
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _brick_kernel(
+    data, window, owned, gshape, l8, l16, l32, label_kind,
+    lut, lut_lo, lut_inv, origin, direction, view_dir, t_enter, z0, dz, lines, step,
+    threshold, termination, id_steps,
+    lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
+    k0, k1, acc, hit_state, depth, ids, normal_wanted, normal,
+):  # fmt: skip
+    """One brick's samples of the rays of tiles ``tile_order[k0:k1]`` (one thread's chunk,
+    see :func:`cast_brick`), carried on from and back into the rays' state.
+
+    A brick owns the cells ``owned`` = ``(i0, j0, k0, i1, j1, k1)`` (global cell indices,
+    ``[i0, i1)`` ...); ``data`` and the labels hold the voxels of the window that starts at
+    global voxel ``window`` = ``(wi, wj, wk)`` and covers those cells, their far corners and the
+    apron the gradient and the label search read (``bricks.BrickGrid``). ``gshape`` is the
+    whole volume's ``(nz, ny, nx)``. A ray's samples are the global fixed-point ``lines``
+    (``fixed_lines``); the brick takes the run of them whose cell it owns, so every sample of
+    a ray is taken by exactly one brick and, the bricks being cast front to back, in the
+    order of one pass through the whole volume. The state (``acc``: premultiplied RGB and
+    accumulated alpha in float64; ``hit_state``; ``depth`` and ``ids`` at the depth sample;
+    the ``normal`` sums) is what a single pass keeps in registers.
+
+    ``data`` holds the voxels as ``voxels.KernelVoxels`` does (``lut_lo``, ``lut_inv`` over its
+    values); the labels come from ``l8``, ``l16`` or ``l32`` as ``label_kind`` says (0: none),
+    and ``skip`` says which grids to test (0 none, 1 the block grids, 2 also ``cells``): runtime
+    flags, the arrays they leave unused 0-size. The grids are the brick's own, indexed from its
+    first owned cell. ``lighting`` (None: flat) and ``normal`` (None: no normal buffer) are
+    the two inputs numba specialises on, so that a flat frame has no gradient code in its
+    loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
+    false) and one kernel serves both.
+    """
+    height, width = t_enter.shape
+    gnz, gny, gnx = gshape
+    wi, wj, wk = window
+    lo_i, lo_j, lo_k, hi_i, hi_j, hi_k = owned
+    nlut = lut.shape[0]
+    if lighting is None:
+        lit = False
+        ka = kd = ks = shininess = 0.0
+        shininess_int = -1
+    else:
+        lit = True
+        ka, kd, ks, shininess, shininess_int = lighting
+    want_normal = normal is not None and normal_wanted
+    need_gradient = lit or want_normal
+    inv_step = 1.0 / step
+    # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
+    # zero-opacity entries: the sample is transparent before any table read.
+    u_clear_below = -1.0
+    u_clear_above = float(nlut)
+    for e in range(nlut):
+        if lut[e, 3] > 0.0:
+            u_clear_below = e - 1.0
+            break
+    for e in range(nlut - 1, -1, -1):
+        if lut[e, 3] > 0.0:
+            u_clear_above = e + 1.0
+            break
+    block_shift = 0
+    while (1 << block_shift) < block:
+        block_shift += 1
+    # The brick's grids start at its first owned cell (a whole number of coarse boxes).
+    blo_i = lo_i >> block_shift
+    blo_j = lo_j >> block_shift
+    blo_k = lo_k >> block_shift
+    qlo_i = blo_i >> COARSE_SHIFT
+    qlo_j = blo_j >> COARSE_SHIFT
+    qlo_k = blo_k >> COARSE_SHIFT
+    tiles_x = (width + tile - 1) // tile
+    # Tiles in ``tile_order``: each thread takes one contiguous chunk of it, which holds
+    # every T-th row of tiles, left to right (balanced work, and each ray finds most of the
+    # cache lines it needs left there by the rays of the tile before).
+    for k in range(k0, k1):
+        tid = tile_order[k]
+        row0 = (tid // tiles_x) * tile
+        col0 = (tid % tiles_x) * tile
+        for row in range(row0, min(row0 + tile, height)):
+            for col in range(col0, min(col0 + tile, width)):
+                acc_a = acc[row, col, 3]
+                if acc_a >= termination:
+                    continue  # the ray ended in a brick before
+                n_steps = lines[row, col, 6]
+                px0 = lines[row, col, 0]
+                py0 = lines[row, col, 1]
+                pz0 = lines[row, col, 2]
+                dpx = lines[row, col, 3]
+                dpy = lines[row, col, 4]
+                dpz = lines[row, col, 5]
+                # The run of samples whose cell this brick owns: [s, s_end).
+                s = 0
+                s_end = n_steps
+                s, s_end = _owned_run(px0, dpx, lo_i, hi_i, s, s_end)
+                s, s_end = _owned_run(py0, dpy, lo_j, hi_j, s, s_end)
+                s, s_end = _owned_run(pz0, dpz, lo_k, hi_k, s, s_end)
+                if s >= s_end:
+                    continue
+                acc_r = acc[row, col, 0]
+                acc_g = acc[row, col, 1]
+                acc_b = acc[row, col, 2]
+                hit = hit_state[row, col] != 0
+                t0 = t_enter[row, col]
+                ox = origin[row, col, 0]
+                oy = origin[row, col, 1]
+                oz = origin[row, col, 2]
+                dx = direction[row, col, 0]
+                dy = direction[row, col, 1]
+                dzv = direction[row, col, 2]
+                idx = 1.0 / dx if dx != 0.0 else 0.0
+                idy = 1.0 / dy if dy != 0.0 else 0.0
+                idz = 1.0 / dzv if dzv != 0.0 else 0.0
+                vdx = view_dir[row, col, 0]
+                vdy = view_dir[row, col, 1]
+                vdz = view_dir[row, col, 2]
+                hx = light[0] - vdx
+                hy = light[1] - vdy
+                hz = light[2] - vdz
+                hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+                if hn > 0.0:
+                    hx /= hn
+                    hy /= hn
+                    hz /= hn
+                # Samples per fixed-point unit along each axis, for the jump out of an
+                # empty brick (``_brick_steps``).
+                rdx = 1.0 / dpx if dpx != 0 else 0.0
+                rdy = 1.0 / dpy if dpy != 0 else 0.0
+                rdz = 1.0 / dpz if dpz != 0 else 0.0
+                oi_ = -(1 << 40)  # a cell of the occupied block an earlier sample was in
+                oj_ = -(1 << 40)
+                ok_ = -(1 << 40)
+                li_ = -1  # the cell whose corners a000..a111 hold
+                lj_ = -1
+                lk_ = -1
+                a000 = a001 = a010 = a011 = a100 = a101 = a110 = a111 = 0.0
+                gi_ = -1  # the cell whose corner differences ``diffs`` holds
+                gj_ = -1
+                gk_ = -1
+                diffs = _NO_DIFFERENCES
+                px = px0 + s * dpx  # sample s's position, stepped along with s
+                py = py0 + s * dpy
+                pz = pz0 + s * dpz
+                while s < s_end:
+                    # The cell the trilinear sample reads (computed once: the skip tests
+                    # and the sampling share it).
+                    ci = max(px >> FIXED_BITS, 0)
+                    cj = max(py >> FIXED_BITS, 0)
+                    ck = max(pz >> FIXED_BITS, 0)
+                    if skip != 0:
+                        # Shifts, not //: an integer division by a runtime block size cost
+                        # ~25 cycles each, three per sample (measured: a third of the frame).
+                        # Still in the occupied block of an earlier sample when no cell
+                        # index differs from that sample's above the block bits.
+                        if ((ci ^ oi_) | (cj ^ oj_) | (ck ^ ok_)) >> block_shift != 0:
+                            bi = ci >> block_shift
+                            bj = cj >> block_shift
+                            bk = ck >> block_shift
+                            in_block = False
+                            # Coarse level first (4^3 blocks), then the block itself.
+                            size = block << COARSE_SHIFT
+                            qi = bi >> COARSE_SHIFT
+                            qj = bj >> COARSE_SHIFT
+                            qk = bk >> COARSE_SHIFT
+                            if coarse[qk - qlo_k, qj - qlo_j, qi - qlo_i] == 0:
+                                bi, bj, bk = qi, qj, qk
+                            else:
+                                size = block
+                                if occupancy[bk - blo_k, bj - blo_j, bi - blo_i] != 0:
+                                    in_block = True
+                                    oi_ = ci
+                                    oj_ = cj
+                                    ok_ = ck
+                            if not in_block:
+                                # Jump to the first regular sample past this empty box.
+                                t_out = _box_exit(
+                                    ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
+                                )
+                                if t_out == np.inf:
+                                    break
+                                s_next = int(math.ceil((t_out - t0) * inv_step))
+                                s = s_next if s_next > s else s + 1
+                                px = px0 + s * dpx
+                                py = py0 + s * dpy
+                                pz = pz0 + s * dpz
+                                continue
+                        if skip == 2 and cells[ck - lo_k, cj - lo_j, ci - lo_i] == 0:  # empty
+                            bri = (ci - lo_i) >> BRICK_SHIFT
+                            brj = (cj - lo_j) >> BRICK_SHIFT
+                            brk = (ck - lo_k) >> BRICK_SHIFT
+                            if bricks[brk, brj, bri] == 0:
+                                # An empty brick (4^3 cells): on to the first sample outside
+                                # it in one step instead of one cell test a sample.
+                                s += _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz)
+                                px = px0 + s * dpx
+                                py = py0 + s * dpy
+                                pz = pz0 + s * dpz
+                                continue
+                            s += 1
+                            px += dpx
+                            py += dpy
+                            pz += dpz
+                            continue
+                    fx = (px & FIXED_MASK) * FIXED_STEP
+                    fy = (py & FIXED_MASK) * FIXED_STEP
+                    fz = (pz & FIXED_MASK) * FIXED_STEP
+                    if (ci ^ li_) | (cj ^ lj_) | (ck ^ lk_) != 0:
+                        # A new cell: read its corners. At 0.5 voxel a step, about half the
+                        # samples fall in the cell of the sample before and reuse them.
+                        li_ = ci
+                        lj_ = cj
+                        lk_ = ck
+                        di = ci - wi  # the cell in the window's own indices
+                        dj = cj - wj
+                        dk = ck - wk
+                        a000, a001, a010, a011, a100, a101, a110, a111 = _octet(
+                            data, di, di + 1, dj, dj + 1, dk, dk + 1
+                        )
+                    ux = 1.0 - fx
+                    uy = 1.0 - fy
+                    v = ((a000 * ux + a001 * fx) * uy + (a010 * ux + a011 * fx) * fy) * (
+                        1.0 - fz
+                    ) + ((a100 * ux + a101 * fx) * uy + (a110 * ux + a111 * fx) * fy) * fz
+                    u = (v - lut_lo) * lut_inv
+                    u = min(max(u, 0.0), nlut - 1.0)
+                    a = 0.0
+                    li = 0
+                    f = 0.0
+                    if u_clear_below < u < u_clear_above:
+                        li = max(min(int(u), nlut - 2), 0)
+                        f = u - li
+                        a = lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
+                    if a <= 0.0:
+                        s += 1
+                        px += dpx
+                        py += dpy
+                        pz += dpz
+                        continue
+                    cr = lut[li, 0] * (1.0 - f) + lut[li + 1, 0] * f
+                    cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
+                    cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
+                    w = (1.0 - acc_a) * a
+                    wx = wy = wz = 0.0
+                    if need_gradient and (lit or not hit):
+                        # The gradient only where the sample is visible.
+                        if (ci ^ gi_) | (cj ^ gj_) | (ck ^ gk_) != 0:
+                            gi_ = ci
+                            gj_ = cj
+                            gk_ = ck
+                            diffs = _cell_differences(
+                                data, ci - wi, cj - wj, ck - wk,
+                                (a000, a001, a010, a011, a100, a101, a110, a111),
+                            )  # fmt: skip
+                        gx, gy, gz = _cell_gradient(diffs, fx, fy, fz)
+                        wx = gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz
+                        wy = gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz
+                        wz = gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz
+                        if want_normal and not hit:
+                            # Each sample's gradient turned to face the viewer, weighted,
+                            # summed in the buffer itself (summed in registers, it cost every
+                            # lit frame 6-10%, normals or not; in the buffer 4-6%).
+                            ws = -w if wx * vdx + wy * vdy + wz * vdz > 0.0 else w
+                            normal[row, col, 0] += ws * wx
+                            normal[row, col, 1] += ws * wy
+                            normal[row, col, 2] += ws * wz
+                    if lit:
+                        gl = math.sqrt(wx * wx + wy * wy + wz * wz)
+                        if gl > 1e-12:
+                            inv_gl = 1.0 / gl
+                            ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) * inv_gl
+                            ndh = abs(wx * hx + wy * hy + wz * hz) * inv_gl
+                            diff = ka + kd * ndl
+                            if ks == 0.0:
+                                spec = 0.0
+                            elif shininess_int >= 0:
+                                spec = ks * _int_power(ndh, shininess_int)
+                            else:
+                                spec = ks * ndh**shininess
+                        else:
+                            diff = ka + kd
+                            spec = 0.0
+                        cr = cr * diff + spec
+                        cg = cg * diff + spec
+                        cb = cb * diff + spec
+                    acc_r += w * cr
+                    acc_g += w * cg
+                    acc_b += w * cb
+                    acc_a += w
+                    if not hit and acc_a >= threshold:
+                        hit = True
+                        t = t0 + s * step
+                        depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
+                        # The label at the depth sample, else at up to id_steps further
+                        # samples (one call site: each is a compile of the lookup).
+                        lx, ly, lz = ci + fx, cj + fy, ck + fz
+                        m = 0
+                        hit_id = 0
+                        while label_kind != 0 and hit_id == 0 and m <= id_steps:
+                            if m > 0:
+                                tm = t + m * step
+                                lx, ly, lz = ox + tm * dx, oy + tm * dy, oz + tm * dzv
+                            hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz, gnx, gny,
+                                               gnz, wi, wj, wk)  # fmt: skip
+                            m += 1
+                        ids[row, col] = hit_id
+                    if acc_a >= termination:
+                        break
+                    s += 1
+                    px += dpx
+                    py += dpy
+                    pz += dpz
+                acc[row, col, 0] = acc_r
+                acc[row, col, 1] = acc_g
+                acc[row, col, 2] = acc_b
+                acc[row, col, 3] = acc_a
+                hit_state[row, col] = 1 if hit else 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _owned_run(p0, dp, lo, hi, s0, s1):
+    """``[s0, s1)`` narrowed to the samples ``s`` whose cell ``(p0 + s dp) >> FIXED_BITS`` lies
+    in ``[lo, hi)``: exact integer arithmetic (the positions are below 2**48, their products
+    with a sample count below 2**62)."""
+    low = lo << FIXED_BITS
+    high = hi << FIXED_BITS
+    if dp > 0:
+        a = -((p0 - low) // dp)  # ceil((low - p0) / dp): the first s with p >= low
+        b = -((p0 - high) // dp)  # the first s with p >= high
+    elif dp < 0:
+        a = (p0 - high) // (-dp) + 1  # the first s with p < high
+        b = (p0 - low) // (-dp) + 1  # the first s with p < low
+    else:
+        if low <= p0 < high:
+            return s0, s1
+        return s0, s0
+    return max(s0, a), min(s1, b)
+
+
+@njit(cache=True, nogil=True)
+def _lines_kernel(origin, direction, t_enter, t_exit, step, lims, lines, r0, r1):
+    """Each ray's samples in fixed point (FIXED_BITS fractional bits) for rows r0..r1-1:
+    ``lines[row, col]`` = (px0, py0, pz0, dpx, dpy, dpz, n_steps); sample s is at p0 + s dp
+    exactly, its cell a shift away. The end points are made to lie inside [0, n - 1) per axis
+    (they do up to rounding), so no sample needs a clamp: 9 integer instructions from s to the
+    cell instead of ~22."""
+    height, width = t_enter.shape
+    for row in range(r0, r1):
+        for col in range(width):
+            t0 = t_enter[row, col]
+            t1 = t_exit[row, col]
+            n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
+            for a in range(3):
+                p0, dp = _fixed_line(origin[row, col, a] + t0 * direction[row, col, a],
+                                     step * direction[row, col, a], n_steps, lims[a])  # fmt: skip
+                lines[row, col, a] = p0
+                lines[row, col, 3 + a] = dp
+            lines[row, col, 6] = n_steps
+
+
+@njit(cache=True, nogil=True, fastmath=True)  # as the pass whose normals it finishes
+def _finish_kernel(acc, hit_state, view_dir, color, normal_wanted, normal, r0, r1):
+    """The buffers of rows r0..r1-1 from the rays' state: color clamped to [0, 1] as float32,
+    the normal sums made unit (``-view direction`` where they vanish, zeros on background)."""
+    height, width = hit_state.shape
+    for row in range(r0, r1):
+        for col in range(width):
+            color[row, col, 0] = min(acc[row, col, 0], 1.0)
+            color[row, col, 1] = min(acc[row, col, 1], 1.0)
+            color[row, col, 2] = min(acc[row, col, 2], 1.0)
+            color[row, col, 3] = min(acc[row, col, 3], 1.0)
+            if normal_wanted:
+                nsx = float(normal[row, col, 0])
+                nsy = float(normal[row, col, 1])
+                nsz = float(normal[row, col, 2])
+                nl = math.sqrt(nsx * nsx + nsy * nsy + nsz * nsz)
+                if hit_state[row, col] == 0:  # background: zeros
+                    normal[row, col, 0] = normal[row, col, 1] = normal[row, col, 2] = 0.0
+                elif nl > 1e-12:
+                    normal[row, col, 0] = nsx / nl
+                    normal[row, col, 1] = nsy / nl
+                    normal[row, col, 2] = nsz / nl
+                else:  # no gradient up to the depth sample: face the viewer
+                    normal[row, col, 0] = -view_dir[row, col, 0]
+                    normal[row, col, 1] = -view_dir[row, col, 1]
+                    normal[row, col, 2] = -view_dir[row, col, 2]
+
+
+TILE = 8
+
+
+def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = None):
+    """The order the kernel takes its tiles in: thread ``t`` of ``T`` (each takes one
+    contiguous chunk of it, ``raycast_numba``) gets tile rows ``t, t + T, t + 2T, ...``, each
+    left to right.
+
+    Interleaved rows balance the threads whatever the image holds. Within a chunk, each tile
+    is next to the one before, so its rays find the cache lines of the volume that the last
+    tile's rays loaded: 13-18% faster than shuffled tiles (benchmarks/LOG.md).
+    """
+    threads = pool_threads() if threads is None else int(threads)
+    rows, cols = -(-height // tile), -(-width // tile)
+    ids = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    return np.concatenate([ids[t::threads].ravel() for t in range(max(threads, 1))])
+
+
+def id_search_steps(raycast_params: RaycastParams) -> int:
+    """How many further samples may be looked at for a label (RaycastParams.id_search)."""
+    return int(math.ceil(raycast_params.id_search / raycast_params.sample_distance - 1e-9))
+
+
+@dataclass(eq=False)
+class RayState:
+    """What the rays of one frame carry from brick to brick (:func:`cast_brick`): the
+    premultiplied RGB and accumulated alpha (float64, as a single pass keeps them), whether
+    the opacity threshold was reached, the depth and structure id taken there, and the
+    normal sums (:class:`RayBuffers.normal` before :func:`finish`)."""
+
+    acc: np.ndarray  # (H, W, 4) float64
+    hit: np.ndarray  # (H, W) uint8
+    depth: np.ndarray  # (H, W) float32, 1.0 until the threshold is reached
+    ids: np.ndarray  # (H, W) int32
+    normal: np.ndarray | None  # (H, W, 3) float32 sums, or None
+
+    @classmethod
+    def empty(cls, height: int, width: int, normals: bool) -> RayState:
+        return cls(
+            acc=np.zeros((height, width, 4)), hit=np.zeros((height, width), np.uint8),
+            depth=np.ones((height, width), np.float32), ids=np.zeros((height, width), np.int32),
+            normal=np.zeros((height, width, 3), np.float32) if normals else None,
+        )  # fmt: skip
+
+
+def fixed_lines(rays: RaySetup, shape: tuple[int, int, int]) -> np.ndarray:
+    """(H, W, 7) int64: each ray's samples in fixed point for a volume of ``shape`` (z, y, x)
+    (``_lines_kernel``); the same for every brick of the frame."""
+    nz, ny, nx = shape
+    lims = np.array([((n - 1) << FIXED_BITS) - 1 for n in (nx, ny, nz)], dtype=np.int64)
+    height, width = rays.t_enter.shape
+    lines = np.empty((height, width, 7), dtype=np.int64)
+    f64 = np.float64
+    args = (fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.t_enter, f64),
+            fixed(rays.t_exit, f64), float(rays.step_mm), lims, lines)  # fmt: skip
+    split(height, lambda r0, r1: _lines_kernel(*args, r0, r1))
+    return lines
+
+
+def lighting_terms(lighting: LightingParams):
+    """The kernel's lighting argument: None (flat) or its Phong terms."""
+    if not lighting.enabled:
+        return None
+    return (
+        float(lighting.ambient), float(lighting.diffuse), float(lighting.specular),
+        float(lighting.shininess), int(whole_exponent(lighting.shininess)),
+    )  # fmt: skip
+
+
+def skip_grids(occupancy, cells=None, bricks=None) -> tuple[int, tuple]:
+    """The kernel's ``skip`` flag and its four grids (0-size stand-ins where absent):
+    ``occupancy`` (a block grid, ``skipping.classify_blocks``), ``cells`` with it, ``bricks``
+    (None: made from ``cells``)."""
+    skip = 0 if occupancy is None else (1 if cells is None else 2)
+    grids = (_NO_GRID, _NO_GRID, _NO_GRID, _NO_GRID)
+    if skip:
+        occupancy = fixed(occupancy, np.uint8)
+        if cells is not None:
+            bricks = fixed(brick_occupancy(cells) if bricks is None else bricks, np.uint8)
+            cells = fixed(cells, np.uint8)
+        grids = (occupancy, fixed(coarse_occupancy(occupancy), np.uint8),
+                 _NO_GRID if cells is None else cells,
+                 _NO_GRID if cells is None else bricks)  # fmt: skip
+    return skip, grids
+
+
+@dataclass(frozen=True, eq=False)
+class FrameRays:
+    """The frame-wide inputs of every brick's pass: the rays as the kernel reads them."""
+
+    rays: RaySetup
+    lines: np.ndarray
+    lut: np.ndarray
+    lut_lo: float
+    lut_inv: float
+    raycast_params: RaycastParams
+    lighting: tuple | None
+    order: np.ndarray  # every tile, in the threads' order (``tile_order``)
+
+    @classmethod
+    def make(cls, rays, lut, table, shape, raycast_params, lighting) -> FrameRays:
+        """``table``: ``(lut_lo, lut_inv)`` over the kernel values (``KernelVoxels.table``)."""
+        height, width = rays.t_enter.shape
+        f64 = np.float64
+        rays = RaySetup(
+            origin=fixed(rays.origin, f64), direction=fixed(rays.direction, f64),
+            view_dir=fixed(rays.view_dir, f64), t_enter=fixed(rays.t_enter, f64),
+            t_exit=fixed(rays.t_exit, f64), z0=fixed(rays.z0, f64), dz=fixed(rays.dz, f64),
+            step_mm=float(rays.step_mm), gradient_to_world=fixed(rays.gradient_to_world, f64),
+            light=fixed(rays.light, f64),
+        )  # fmt: skip
+        return cls(
+            rays, fixed_lines(rays, shape), fixed(lut.table, np.float32), float(table[0]),
+            float(table[1]), raycast_params, lighting_terms(lighting),
+            fixed(tile_order(height, width), np.int64),
+        )  # fmt: skip
+
+
+def cast_brick(
+    voxels: KernelVoxels,
+    labels: KernelLabels,
+    window: tuple[int, int, int],
+    owned: tuple[int, int, int, int, int, int],
+    shape: tuple[int, int, int],
+    frame: FrameRays,
+    state: RayState,
+    grids: tuple[int, tuple] | None = None,
+    tiles: np.ndarray | None = None,
+    block: int = 8,
+) -> None:
+    """Carry the rays of ``tiles`` (a subset of ``frame.order``, in its order; None: every
+    tile) through one brick: ``voxels`` and ``labels`` hold the window starting at global
+    voxel ``window`` = ``(i, j, k)`` of a volume of ``shape`` (z, y, x), the brick owns the
+    cells ``owned`` = ``(i0, j0, k0, i1, j1, k1)``; ``grids`` are its own skipping grids
+    (:func:`skip_grids`, indexed from its first owned cell; None: no skipping). The threads of
+    ``vomkit.pool`` share the tiles; under ``pool.interruptible`` they cast in rounds and ask
+    the check between them."""
+    order = frame.order if tiles is None else tiles
+    n = order.shape[0]
+    if n == 0:
+        return
+    skip, grid_arrays = grids if grids is not None else (0, (_NO_GRID,) * 4)
+    rays = frame.rays
+    rp = frame.raycast_params
+    normals = state.normal is not None
+    normal = state.normal
+    if frame.lighting is not None and normal is None:
+        normal = _NO_NORMALS  # lit: one kernel with or without the normal buffer
+    args = (
+        voxels.data, np.asarray(window, np.int64), np.asarray(owned, np.int64),
+        np.asarray(shape, np.int64), *labels.arrays,
+        frame.lut, frame.lut_lo, frame.lut_inv, rays.origin, rays.direction, rays.view_dir,
+        rays.t_enter, rays.z0, rays.dz, frame.lines, float(rays.step_mm),
+        float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
+        frame.lighting, rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
+        TILE, order,
+    )  # fmt: skip
+    nthreads = pool_threads()
+    parts = nthreads if n >= nthreads else 1
+    # Under pool.interruptible each thread casts its part in rounds, and asks the check
+    # between them (the same image: each tile is cast alone; no barrier between rounds).
+    check = interrupt_check()
+    rounds = ROUNDS if check is not None and n >= ROUNDS * parts else 1
+
+    def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
+        lo, hi = t * n // parts, (t + 1) * n // parts
+        for r in range(rounds):
+            if r and check():
+                raise Interrupted
+            k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
+            _brick_kernel(*args, k0, k1, state.acc, state.hit, state.depth, state.ids,
+                          normals, normal)  # fmt: skip
+
+    run_chunks(chunk, parts)
+
+
+def finish(state: RayState, rays: RaySetup) -> RayBuffers:
+    """The frame's :class:`RayBuffers` from the rays' state once every brick is cast."""
+    height, width = state.hit.shape
+    color = np.empty((height, width, 4), dtype=np.float32)
+    normal = state.normal
+    wanted = normal is not None
+    args = (state.acc, state.hit, fixed(rays.view_dir, np.float64), color, wanted,
+            normal if wanted else _NO_NORMALS)  # fmt: skip
+    split(height, lambda r0, r1: _finish_kernel(*args, r0, r1))
+    mark_busy()
+    return RayBuffers(color=color, depth=state.depth, ids=state.ids, normal=normal)
+
+
+def raycast_numba(
+    data: np.ndarray | KernelVoxels,
+    labels: np.ndarray | KernelLabels | None,
+    lut: LookupTable,
+    rays: RaySetup,
+    raycast_params: RaycastParams,
+    lighting: LightingParams,
+    occupancy: np.ndarray | None = None,
+    block: int = 8,
+    cells: np.ndarray | None = None,
+    normals: bool = False,
+    bricks: np.ndarray | None = None,
+) -> RayBuffers:
+    """A volume in memory as one brick: :func:`cast_brick` over the whole grid, then
+    :func:`finish`. ``data`` (z, y, x) of any real dtype, or already as the kernel reads it
+    (``voxels.kernel_voxels``, built once per volume; an array is converted per call),
+    ``labels`` likewise.
+
+    ``normals`` also writes ``RayBuffers.normal`` (the gradient is then computed for the
+    visible samples up to the depth sample even without lighting).
+
+    ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
+    skipping, ``cells`` (``skipping.cell_occupancy``, with it) its per-cell level, and
+    ``bricks`` (``skipping.brick_occupancy`` of ``cells``; None: made from them) the level
+    between them; None samples every step.
+    """
+    voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
+    if not isinstance(labels, KernelLabels):
+        labels = to_kernel_labels(labels)
+    height, width = rays.t_enter.shape
+    shape = voxels.data.shape
+    frame = FrameRays.make(rays, lut, voxels.table(lut), shape, raycast_params, lighting)
+    state = RayState.empty(height, width, normals)
+    nz, ny, nx = shape
+    owned = (0, 0, 0, nx - 1, ny - 1, nz - 1)
+    cast_brick(voxels, labels, (0, 0, 0), owned, shape, frame, state,
+               skip_grids(occupancy, cells, bricks), block=block)  # fmt: skip
+    return finish(state, rays)
