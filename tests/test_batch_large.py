@@ -96,6 +96,7 @@ def cases(scans: Path) -> list[Case]:
 
 
 VIEWS = "front,120:20"
+MANY_VIEWS = ",".join(str(azimuth) for azimuth in range(0, 360, 6))
 
 
 def check_batch(scans: Path, out: Path, rows: dict, large_cast: str, large_worker) -> None:
@@ -266,15 +267,16 @@ def test_cli_memory_limit_is_checked(scans, tmp_path, capsys):
 @pytest.mark.cluster
 def test_a_large_case_past_its_timeout_is_stopped_and_the_batch_goes_on(client, scans, tmp_path):
     """A large case past its time: its tasks cancelled, the small cases done as before."""
-    # its own scene: 256x256 at a tenth of a voxel a step, several seconds a frame
+    # its own scene (512x512 at a twentieth of a voxel a step) and 60 views: a minute or more
+    # here, past the 3 s limit on a machine many times faster; each task is a part of a frame
     (tmp_path / "fine.json").write_text(
-        '{"size": [256, 256], "raycast_params": {"sample_distance": 0.1}}'
+        '{"size": [512, 512], "raycast_params": {"sample_distance": 0.05}}'
     )
     slow = Case(name="slow", scan=str(scans / "big.npy"), scene=str(tmp_path / "fine.json"))
     done: dict = {}
     batch = threading.Thread(target=lambda: done.update(result=render_batch(
         [slow, *cases(scans)[1:]], SCENE, tmp_path / "out", client=client,
-        views=parse_views(VIEWS), memory_limit=LIMIT, case_timeout=3)))  # fmt: skip
+        views=parse_views(MANY_VIEWS), memory_limit=LIMIT, case_timeout=3)))  # fmt: skip
     t0 = time.monotonic()
     batch.start()
     batch.join(timeout=240)
