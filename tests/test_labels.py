@@ -119,6 +119,15 @@ def test_seg_nrrd_renders_as_a_volume_with_its_structures(tmp_path):
     assert_array_equal(volume.labels, labels)
 
 
+def test_seg_nrrd_with_a_negative_label_value_is_a_load_error(tmp_path):
+    labels = np.zeros(SHAPE_ZYX, np.int8)
+    labels[0:2], labels[3] = 1, -128  # a signed layer: found by the fuzz tests
+    path = write_seg(tmp_path / "s.seg.nrrd", labels.T, seg_header([("bone", (1, 1, 1), 1, 0)]))
+    with pytest.raises(LoadError, match="label ids must be >= 0, found -128") as info:
+        load(path)
+    assert str(info.value).startswith(f"{path}: ")
+
+
 # --- world coordinates -------------------------------------------------------------------
 
 

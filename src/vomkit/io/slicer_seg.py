@@ -58,6 +58,8 @@ def read_seg_nrrd(path: Path, *, downsample: int = 1) -> Volume:
     if len(layers_zyx) == 1 and len({s["value"] for s in segments}) == len(segments):
         labels = layers_zyx[0]
         structures = tuple(Structure(s["value"], s["name"], s["color"]) for s in segments)
+        if labels.size and labels.min() < 0:  # a signed layer type: ids are never negative
+            raise LoadError(path, f"label ids must be >= 0, found {labels.min()}")
     else:
         labels = np.zeros(layers_zyx[0].shape, dtype=np.uint16 if len(segments) > 255 else np.uint8)
         overlap = 0
