@@ -1,4 +1,19 @@
-"""Fixtures shared by the test modules."""
+# The edit-test loop, every tier but the heavy ones (under 3 minutes on 2 cores with a warm
+# numba cache):
+#
+#   .venv/bin/python -m pytest -m "not slow and not browser and not gl and not cluster and not docs and not napari"  # noqa: E501
+#
+# or its alias `.venv/bin/python -m pytest --fast` (an -m given beside it narrows it further).
+# A plain `.venv/bin/python -m pytest`, the README's command that CI runs, runs every tier.
+"""Fixtures shared by the test modules, and the test tiers.
+
+The tiers are markers (registered in pyproject.toml): ``slow`` (a cold numba compile in a
+subprocess, or more than about 5 s on 2 cores, where no other tier below applies),
+``browser`` (Chromium through Playwright), ``gl`` (moderngl on EGL), ``cluster`` (a Dask
+LocalCluster, scheduler or workers), ``docs`` (Sphinx, nbclient, JupyterLab), ``napari`` and
+``data`` (the scans of ../shared/data). A test that uses the ``browser`` fixture is marked
+``browser``, one that uses ``shared_data`` is marked ``data``: here, at collection.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +24,41 @@ from pathlib import Path
 
 import pytest
 
+#: The tiers the fast command leaves out.
+HEAVY_TIERS = ("slow", "browser", "gl", "cluster", "docs", "napari")
+#: The fast command's mark expression.
+FAST = " and ".join(f"not {tier}" for tier in HEAVY_TIERS)
+#: Shared fixtures that put a test in a tier.
+FIXTURE_TIERS = {"browser": "browser", "shared_data": "data"}
+
 # The tests keep vomkit's disk cache (the built phantom) out of the user's home folder: one
 # folder for the session, shared by the CLI's subprocesses through the environment.
 _TEST_CACHE = None
 if "VOMKIT_CACHE_DIR" not in os.environ:
     _TEST_CACHE = tempfile.mkdtemp(prefix="vomkit-test-cache-")
     os.environ["VOMKIT_CACHE_DIR"] = _TEST_CACHE
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--fast",
+        action="store_true",
+        help=f'the edit-test loop: the same as -m "{FAST}" (with -m: both apply)',
+    )
+
+
+def pytest_configure(config):
+    if config.getoption("fast"):
+        given = config.option.markexpr
+        config.option.markexpr = f"({given}) and ({FAST})" if given else FAST
+
+
+@pytest.hookimpl(tryfirst=True)  # before the mark plugin deselects by -m
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        for fixture, tier in FIXTURE_TIERS.items():
+            if fixture in item.fixturenames and item.get_closest_marker(tier) is None:
+                item.add_marker(tier)
 
 
 def pytest_unconfigure(config):

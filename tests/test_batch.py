@@ -74,6 +74,7 @@ def client():
         yield c
 
 
+@pytest.mark.cluster
 def test_local_workers_run_one_thread_each_with_glibcs_own_malloc(client):
     def environ():
         import os
@@ -100,6 +101,7 @@ def write_manifest(path: Path, rows: list[str]) -> Path:
     return path
 
 
+@pytest.mark.cluster
 def test_batch_on_two_workers_matches_render(client, scans, tmp_path):
     url = (scans / "c.nii.gz").as_uri()  # a URL reaches the workers as it is, read by fsspec
     manifest = write_manifest(
@@ -131,6 +133,7 @@ def test_batch_on_two_workers_matches_render(client, scans, tmp_path):
     assert not list(tmp_path.glob(".*part*"))
 
 
+@pytest.mark.cluster
 def test_bad_scans_are_error_rows_and_exit_1(client, scans, tmp_path, monkeypatch):
     manifest = write_manifest(
         tmp_path / "m.csv",
@@ -148,6 +151,7 @@ def test_bad_scans_are_error_rows_and_exit_1(client, scans, tmp_path, monkeypatc
     assert 'class="case error"' in (out / "index.html").read_text()
 
 
+@pytest.mark.cluster
 def test_a_worker_dying_in_its_first_task_loses_nothing(client, scans, tmp_path):
     marker = tmp_path / "died"
 
@@ -221,6 +225,7 @@ def test_resume_renders_only_what_is_missing(scans, tmp_path, monkeypatch):
     assert all(r["status"] == "ok" for r in rows)
 
 
+@pytest.mark.cluster
 def test_turntable_on_two_workers(client, scans, tmp_path):
     scan = tmp_path / "spin.npy"
     np.save(scan, np.load(scans / "a.npy"))
@@ -337,7 +342,6 @@ def test_vomkit_imports_without_dask_and_batch_stays_on_top():
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=60)
 
 
-@pytest.mark.data
 def test_real_scans_through_the_cli(shared_data, tmp_path):
     """ct-head from a glob and cta-aorta with its labels from a manifest, in this process."""
     head = shared_data / "ct-head" / "CThead.nhdr"

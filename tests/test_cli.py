@@ -37,17 +37,23 @@ BUFFERS = {
 
 @pytest.fixture(scope="module", autouse=True)
 def cached_phantom():
-    """``--sample`` builds the 160^3 phantom (~0.3 s) on every call: build it once here.
+    """One phantom Volume for the module's commands.
 
-    ``make_phantom`` is deterministic (same arguments, identical arrays), so this changes no
-    result; the subprocess test builds its own.
+    ``--sample phantom`` reads the 160^3 phantom from the disk cache on every call, and the ray
+    caster then classifies its cells anew (about 0.25 s a command): the kernels keep those
+    tables per Volume object. The phantom is deterministic and the tables are functions of it,
+    so one Volume changes no result; its arrays are read-only, so a command that wrote into
+    them would fail here. The subprocess test reads its own.
     """
+    read = functools.lru_cache(maxsize=2)(vomkit.phantom.cached_phantom)
+
+    def shared(*args, **kwargs):
+        volume = read(*args, **kwargs)
+        volume.data.flags.writeable = volume.labels.flags.writeable = False
+        return volume
+
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(
-            vomkit.phantom,
-            "make_phantom",
-            functools.lru_cache(maxsize=2)(vomkit.phantom.make_phantom),
-        )
+        mp.setattr(vomkit.phantom, "cached_phantom", shared)
         yield
 
 
@@ -675,7 +681,6 @@ def test_successful_render_replaces_an_existing_output(tmp_path):
 # --- real data (skipped without ../shared/data) ------------------------------------------------
 
 
-@pytest.mark.data
 def test_ct_head_renders_bone(shared_data, render):
     scan = shared_data / "ct-head" / "CThead.nhdr"
     if not scan.exists():
@@ -688,7 +693,6 @@ def test_ct_head_renders_bone(shared_data, render):
     assert np.all(out["ids"] == 0), "no labels given"
 
 
-@pytest.mark.data
 def test_cta_aorta_halos_only_around_the_aorta(shared_data, render):
     ct = shared_data / "cta-aorta" / "ct.nii.gz"
     labels = shared_data / "cta-aorta" / "labels" / "aorta.nii.gz"

@@ -376,7 +376,6 @@ def test_bad_header_values(tmp_path, keyword, value):
 # --- real data ---------------------------------------------------------------------------------
 
 
-@pytest.mark.data
 def test_real_mr_head_series(shared_data):
     volume = load(shared_data / "mr-head-dicom")
     assert volume.shape == (120, 512, 512) and volume.data.dtype == np.uint16
@@ -388,7 +387,6 @@ def test_real_mr_head_series(shared_data):
     np.testing.assert_allclose(volume.affine[:3, 3], (106.3268, 123.0744, -92.0007), atol=1e-3)
 
 
-@pytest.mark.data
 def test_real_ct_abdomen_jpeg2000_pairs_with_labels(shared_data):
     nib = pytest.importorskip("nibabel")
     folder = shared_data / "ct-abdomen-dicom"
@@ -622,7 +620,6 @@ def test_memory_limit_keyword_and_environment_variable(tmp_path, monkeypatch):
     assert load(tmp_path, memory_limit="1MB").shape == (8, 16, 16)  # the keyword wins
 
 
-@pytest.mark.data
 def test_real_mr_head_series_downsampled(shared_data):
     folder = shared_data / "mr-head-dicom"
     full = read_dicom(folder)

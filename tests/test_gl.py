@@ -41,6 +41,8 @@ except GlUnavailableError as e:  # pragma: no cover - depends on the machine
 
 from _helpers import BLOB_TF, STEP_TF, blob_volume, sphere_volume  # noqa: E402
 
+pytestmark = pytest.mark.gl
+
 DEPTH_TOL, COLOR_TOL, MAX_BAD = 1e-4, 2 / 255, 0.005
 NORMAL_TOL_DEG = 0.05
 

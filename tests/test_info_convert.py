@@ -12,7 +12,6 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from vomkit.cli import main
-from vomkit.errors import LoadError
 from vomkit.io import load
 from vomkit.io.summary import orientation_codes
 
@@ -121,37 +120,39 @@ def test_convert_refuses_other_output_types(tmp_path, scan, capsys):
     assert "must end in .nii, .nii.gz or .nrrd" in capsys.readouterr().err
 
 
-# Every dataset in ../shared/data: (path, (x, y, z) dimensions, spacing) from its README.
+# Every dataset in ../shared/data: (path, (x, y, z) dimensions, spacing) from its README. The
+# DICOM series are slow to decode: test_dicom.py reads them in the fast tier.
+SLOW = pytest.mark.slow
+
+
+def dataset(name, dims, spacing, *marks):
+    return pytest.param(name, dims, spacing, id=name, marks=marks)
+
+
 DATASETS = [
-    ("ct-head/CThead.nhdr", (256, 256, 113), (1, 1, 2)),
-    ("ct-head-quarter/headsq.nhdr", (64, 64, 93), (3.2, 3.2, 1.5)),
-    ("ct-foot/foot.nhdr", (256, 256, 256), (1, 1, 1)),
-    ("ct-aneurism/aneurism.nhdr", (256, 256, 256), (1, 1, 1)),
-    ("cta-aorta/ct.nii.gz", (120, 126, 164), (1.5, 1.5, 1.5)),
-    ("ct-abdomen-dicom/series", (512, 512, 20), (0.977, 0.977, 2.0)),
-    ("ct-abdomen-dicom/labels.nii.gz", (512, 512, 20), (0.977, 0.977, 2.0)),
-    ("ct-abdomen-small/ct.nii.gz", (122, 101, 30), (3, 3, 3)),
-    ("mr-head/mr.nii.gz", (160, 232, 160), (1, 0.898, 0.898)),
-    ("mr-head-dicom", (512, 512, 120), (0.41, 0.41, 1.5)),
-    ("cta-head-avm/avm.nii.gz", (337, 319, 154), (0.547, 0.547, 1.0)),
-    ("ct-engine/engine.nii.gz", (256, 256, 128), (1, 1, 1)),
-    ("ct-bonsai/bonsai.nii.gz", (256, 256, 256), (1, 1, 1)),
-    ("ct-tooth/tooth.nhdr", (103, 94, 161), (1, 1, 1)),
+    dataset("ct-head/CThead.nhdr", (256, 256, 113), (1, 1, 2)),
+    dataset("ct-head-quarter/headsq.nhdr", (64, 64, 93), (3.2, 3.2, 1.5)),
+    dataset("ct-foot/foot.nhdr", (256, 256, 256), (1, 1, 1)),
+    dataset("ct-aneurism/aneurism.nhdr", (256, 256, 256), (1, 1, 1)),
+    dataset("cta-aorta/ct.nii.gz", (120, 126, 164), (1.5, 1.5, 1.5)),
+    dataset("ct-abdomen-dicom/series", (512, 512, 20), (0.977, 0.977, 2.0), SLOW),
+    dataset("ct-abdomen-dicom/labels.nii.gz", (512, 512, 20), (0.977, 0.977, 2.0)),
+    dataset("ct-abdomen-small/ct.nii.gz", (122, 101, 30), (3, 3, 3)),
+    dataset("mr-head/mr.nii.gz", (160, 232, 160), (1, 0.898, 0.898)),
+    dataset("mr-head-dicom", (512, 512, 120), (0.41, 0.41, 1.5), SLOW),
+    dataset("cta-head-avm/avm.nii.gz", (337, 319, 154), (0.547, 0.547, 1.0)),
+    dataset("ct-engine/engine.nii.gz", (256, 256, 128), (1, 1, 1)),
+    dataset("ct-bonsai/bonsai.nii.gz", (256, 256, 256), (1, 1, 1)),
+    dataset("ct-tooth/tooth.nhdr", (103, 94, 161), (1, 1, 1)),
 ]
 
 
-@pytest.mark.data
-@pytest.mark.parametrize("name,dims,spacing", DATASETS, ids=[d[0] for d in DATASETS])
+@pytest.mark.parametrize("name,dims,spacing", DATASETS)
 def test_convert_every_shared_dataset(shared_data, tmp_path, name, dims, spacing):
     path = shared_data / name
     if not path.exists():
         pytest.skip(f"{path} is absent")
-    try:
-        volume = load(path)
-    except LoadError as exc:
-        if path.is_dir():  # a DICOM series needs the DICOM reader (read by the DICOM reader)
-            pytest.skip(f"cannot read yet: {exc}")
-        raise
+    volume = load(path)
     assert volume.shape[::-1] == dims
     assert volume.spacing == pytest.approx(spacing, abs=0.01)
     out = tmp_path / "out.nii"

@@ -478,7 +478,6 @@ def data_file(shared_data: Path, relative: str) -> Path:
     return path
 
 
-@pytest.mark.data
 def test_real_ct_head_detached_gzip_nrrd(shared_data):
     volume = load(data_file(shared_data, "ct-head/CThead.nhdr"))
     assert volume.shape == (113, 256, 256)
@@ -488,7 +487,6 @@ def test_real_ct_head_detached_gzip_nrrd(shared_data):
     assert volume.value_range == (0.0, 3272.0)
 
 
-@pytest.mark.data
 def test_real_ct_tooth_raw_big_endian(shared_data):
     path = data_file(shared_data, "ct-tooth/tooth.nhdr")
     volume = load(path)
@@ -500,7 +498,6 @@ def test_real_ct_tooth_raw_big_endian(shared_data):
     assert_array_equal(volume.data, raw)
 
 
-@pytest.mark.data
 def test_real_cta_aorta_with_label_mask(shared_data):
     ct = data_file(shared_data, "cta-aorta/ct.nii.gz")
     volume = load(ct, labels=data_file(shared_data, "cta-aorta/labels/aorta.nii.gz"))
@@ -514,7 +511,6 @@ def test_real_cta_aorta_with_label_mask(shared_data):
     assert volume.data[volume.labels == 1].mean() > 200
 
 
-@pytest.mark.data
 def test_real_mr_head_masks_pair_through_world_coordinates(shared_data):
     # README: the NIfTI's voxel order is flipped in x and y relative to the NRRD masks.
     mask_path = data_file(shared_data, "mr-head/brain-mask.nrrd")

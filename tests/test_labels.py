@@ -161,7 +161,6 @@ def test_labels_that_miss_the_image_are_a_clear_error(tmp_path):
     assert str(info.value).startswith(f"{path}: ")
 
 
-@pytest.mark.data
 def test_mr_head_masks_pair_through_world_coordinates(shared_data):
     folder = shared_data / "mr-head"
     volume = load(folder / "mr.nii.gz", labels=folder / "brain-mask.nrrd")

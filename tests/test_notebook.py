@@ -17,6 +17,8 @@ nbformat = pytest.importorskip("nbformat", reason="pip install -e '.[test]' (nbf
 nbclient = pytest.importorskip("nbclient", reason="pip install -e '.[test]' (nbclient)")
 pytest.importorskip("ipykernel", reason="pip install -e '.[test]' (ipykernel)")
 
+pytestmark = pytest.mark.docs
+
 
 def _pngs(cell) -> list[np.ndarray]:
     found = []

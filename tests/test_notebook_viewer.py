@@ -192,6 +192,7 @@ def _picture(viewer) -> np.ndarray:
     return screenshot_rgb(viewer.locator(".vk-area"))
 
 
+@pytest.mark.docs  # JupyterLab (and the browser tier, by the browser fixture)
 def test_show_in_jupyterlab_slider_updates_picture_and_scene(browser, lab):
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 

@@ -37,7 +37,13 @@ def test_readme_has_the_two_setup_commands_and_ci_runs_the_test_one():
     assert setup[1] in ci
 
 
-@pytest.mark.parametrize("command", vomkit_commands())
+def tiers(command: str) -> list:
+    """The tiers of a README command: scans from ../shared/data, the gl backend."""
+    marks = [pytest.mark.data] if "../shared/data/" in command else []
+    return marks + ([pytest.mark.gl] if "--backend gl" in command else [])
+
+
+@pytest.mark.parametrize("command", [pytest.param(c, marks=tiers(c)) for c in vomkit_commands()])
 def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional):
     args = shlex.split(command)[1:]
     for i, a in enumerate(args):
@@ -51,7 +57,10 @@ def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional
         return
     out = args.index("-o") + 1
     args[out] = str(tmp_path / Path(args[out]).name)
-    assert main(args + ["--size", "48x48", "-q"]) == 0
+    small = ["--size", "48x48", "-q"]
+    if args[0] == "compare":  # its ground truth and its timings at test sizes too
+        small += ["--rays", "16", *([] if "--timing-size" in args else ["--timing-size", "24x24"])]
+    assert main(args + small) == 0
     assert Path(args[out]).stat().st_size > 0
 
 

@@ -30,6 +30,8 @@ try:
 except GlUnavailableError as e:  # pragma: no cover - depends on the machine
     pytest.skip(f"no EGL device: {e}", allow_module_level=True)
 
+pytestmark = pytest.mark.gl
+
 TIMEOUT_S = 60.0
 
 

@@ -67,10 +67,13 @@ def _browser_missing() -> str | None:
 
 
 needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
-needs_browser = pytest.mark.skipif(
-    _viewer_stack() is not None or _browser_missing() is not None,
-    reason=str(_viewer_stack() or _browser_missing()),
-)
+
+
+def needs_browser(test):
+    """The browser tier: Chromium through Playwright, skipped with the reason where it, or
+    the viewer's stack, is missing."""
+    missing = _viewer_stack() or _browser_missing()
+    return pytest.mark.browser(pytest.mark.skipif(missing is not None, reason=str(missing))(test))
 
 
 # -- Host and Origin ------------------------------------------------------------------------
@@ -434,6 +437,7 @@ def test_evil_origin_and_bad_host_are_refused(local):
     assert _request(local.url, {"Host": f"localhost:{port}"}, websocket=True) == 101
 
 
+@pytest.mark.slow  # a server of its own (token_ok and check_request above: the fast tier's)
 @needs_server
 def test_token_beyond_loopback(tmp_path):
     from vomkit.viewer.headless import viewer_process
