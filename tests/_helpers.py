@@ -128,6 +128,77 @@ BLOB_TF = TransferFunction(
 )
 
 
+# -- scenes ------------------------------------------------------------------------------
+
+
+def full_scene():
+    """A Scene with every parameter away from its default, the transfer function's too."""
+    from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams
+    from vomkit.scene import Scene
+
+    tf = TransferFunction(
+        name="mine",
+        description="a test ramp",
+        color_points=[(0, 0.1, 0.2, 0.3), (300, 0.9, 0.8, 0.7)],
+        opacity_points=[(0, 0.0), (300, 0.6)],
+        shift=-20.0,
+    )
+    return Scene(
+        volume="scan.nii.gz",
+        labels="labels.nii.gz",
+        transfer_function=tf,
+        shift=150.0,
+        size=(96, 64),
+        camera=Camera(
+            azimuth=30,
+            elevation=-20,
+            roll=5,
+            zoom=1.5,
+            pan=(3.0, -4.0),
+            projection="orthographic",
+            view_angle=40,
+        ),
+        raycast_params=RaycastParams(
+            sample_distance=0.75,
+            opacity_threshold=0.8,
+            termination=0.9,
+            id_search=1.0,
+            jitter=False,
+            skip_empty=False,
+        ),
+        lighting=LightingParams(
+            enabled=False,
+            ambient=0.3,
+            diffuse=0.5,
+            specular=0.7,
+            shininess=20,
+            light_azimuth=10,
+            light_elevation=15,
+        ),
+        vicinity=VicinityParams(
+            enabled=False,
+            size_px=7,
+            factor=2.5,
+            power=1.5,
+            color=(0.5, 0.6, 0.7),
+            structures=(3, 2),
+            operator="vom-plane",
+            size_mm=12.0,
+        ),
+        halo=HaloParams(
+            enabled=False,
+            size_px=9,
+            weight=1.25,
+            color=(0.1, 0.2, 0.3),
+            mode="additive",
+            structures=(5,),
+            structure_colors={5: (1.0, 0.0, 0.0), 2: (0.0, 1.0, 0.0)},
+        ),
+        background=(0.25, 0.5, 0.75),
+        crop=(-12.5, 40.0, -80.0, 0.0, 3.0, 3.5),
+    )
+
+
 #: Cameras from four sides, one orthographic (the crop tests).
 CROP_CAMERAS = [
     Camera(azimuth=0.0),

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+from PIL import Image
 
 from vomkit.cli import main
 from vomkit.occlusion import operator_names
@@ -12,32 +14,25 @@ from vomkit.occlusion import operator_names
 OPERATORS = operator_names()
 
 
+def png(path) -> np.ndarray:
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB")).astype(int)
+
+
 def test_cli_render_and_figure_with_occlusion(tmp_path, capsys):
-    out = tmp_path / "r.png"
     scene = tmp_path / "s.json"
-    argv = [
-        "render",
-        "--sample",
-        "phantom",
-        "--size",
-        "32x32",
-        "--occlusion",
-        "hbao",
-        "--occlusion-size-mm",
-        "10",
-        "-o",
-        str(out),
-        "--save-scene",
-        str(scene),
-        "-q",
-    ]
-    assert main(argv) == 0
-    assert out.stat().st_size > 0
-    assert json.loads(scene.read_text())["vicinity"]["operator"] == "hbao"
-    fig = tmp_path / "f.png"
-    assert main(["figure", "--sample", "phantom", "--size", "32x32", "--occlusion", "vom-plane",
-                 "-o", str(fig), "-q"]) == 0  # fmt: skip
-    assert fig.exists()
+    render = ["render", "--sample", "phantom", "--size", "32x32", "--occlusion-size-mm", "10"]
+    for operator in ("hbao", "vom"):
+        out = ["-o", str(tmp_path / f"{operator}.png"), "--save-scene", str(scene), "-q"]
+        assert main([*render, "--occlusion", operator, *out]) == 0
+        assert json.loads(scene.read_text())["vicinity"]["operator"] == operator
+    hbao, vom = png(tmp_path / "hbao.png"), png(tmp_path / "vom.png")
+    assert hbao.shape == (32, 32, 3) and np.abs(hbao - vom).max() > 20  # the operator's term
+    figure = ["figure", "--sample", "phantom", "--size", "32x32", "-q", "-o"]
+    assert main([*figure, str(tmp_path / "plane.png"), "--occlusion", "vom-plane"]) == 0
+    assert main([*figure, str(tmp_path / "f.png")]) == 0
+    plane, default = png(tmp_path / "plane.png"), png(tmp_path / "f.png")
+    assert plane.shape == default.shape and np.abs(plane - default).max() > 20
 
 
 def test_cli_bad_operator_is_one_line(tmp_path, capsys):

@@ -218,12 +218,13 @@ def test_memory_refused_before_decoding(tmp_path, monkeypatch):
 
 
 def test_missing_decoder_names_the_package(tmp_path, monkeypatch):
-    paths = write_series(tmp_path, small_volume(), intercept=0)
+    stored = small_volume()
+    paths = write_series(tmp_path, stored, intercept=0)
     for p in paths:
         ds = pydicom.dcmread(p)
         ds.compress(RLELossless)
         ds.save_as(p, enforce_file_format=True)
-    np.testing.assert_array_equal(read_dicom(tmp_path).data.shape, (5, 7, 6))
+    np.testing.assert_array_equal(read_dicom(tmp_path).data, stored)  # decoded, lossless
 
     class Unavailable:
         is_available = False

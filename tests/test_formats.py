@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import tifffile
 from numpy.testing import assert_allclose, assert_array_equal
+from PIL import Image
 
+import vomkit
 from vomkit.errors import LoadError
 from vomkit.io import load, reader_for
 from vomkit.io.tiff import natural_key
@@ -190,7 +192,16 @@ def test_cli_render_reads_a_raw_file(tmp_path):
     args = ["render", str(path), "--shape", "8,8,8", "--dtype", "int16", "--spacing", "1,1,2",
             "--size", "16x16", "--backend", "reference", "-o", str(out), "-q"]  # fmt: skip
     assert main(args) == 0
-    assert out.is_file()
+    with Image.open(out) as im:
+        png = np.asarray(im.convert("RGB"))
+
+    def picture(spacing):
+        volume = load(path, shape=(8, 8, 8), dtype="int16", spacing=spacing)
+        image = vomkit.render(volume, size=(16, 16), backend="reference").image
+        return (np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+    assert_array_equal(png, picture((1.0, 1.0, 2.0)))  # the reader got every option
+    assert not np.array_equal(png, picture((1.0, 1.0, 1.0)))  # the spacing shows
 
 
 def test_cli_option_on_the_wrong_format_is_one_line(tmp_path, capsys):
@@ -268,7 +279,13 @@ def test_cli_render_with_slicer_preset(tmp_path):
 
     path = tmp_path / "presets.xml"
     path.write_text(PRESETS)
-    out = tmp_path / "out.png"
-    args = ["render", "--sample", "phantom", "--tf", str(path), "--tf-name", "CT-Bone",
-            "--size", "16x16", "--backend", "reference", "-o", str(out), "-q"]  # fmt: skip
-    assert main(args) == 0 and out.is_file()
+    pictures = {}
+    for name in ("CT-Bone", "MR-Default"):
+        out = tmp_path / f"{name}.png"
+        args = ["render", "--sample", "phantom", "--tf", str(path), "--tf-name", name,
+                "--size", "16x16", "-o", str(out), "-q"]  # fmt: skip
+        assert main(args) == 0
+        with Image.open(out) as im:
+            pictures[name] = np.asarray(im.convert("RGB")).astype(int)
+    assert pictures["CT-Bone"].shape == (16, 16, 3)
+    assert np.abs(pictures["CT-Bone"] - pictures["MR-Default"]).max() > 50  # the named preset

@@ -5,11 +5,13 @@ deep inside; every other file loads.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
 
 import pytest
+from _helpers import full_scene
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -165,20 +167,36 @@ def test_every_scene_field_out_of_range_is_named(tmp_path, path, value):
     assert_names(info.value, file, *path)
 
 
-@pytest.mark.parametrize("path", SCENE_LEAVES + [(k,) for k in GROUPS], ids=".".join)
+# The transfer function's points have no default (the next test); every other key has one.
+OPTIONAL = [
+    p
+    for p in [*SCENE_LEAVES, *((k,) for k in GROUPS), ("transfer_function",)]
+    if p[-1] not in ("color_points", "opacity_points")
+]
+
+
+def default_of(path: tuple[str, ...]):
+    """The value a scene takes for the field at ``path`` when its key is missing."""
+    if path[0] == "transfer_function" and len(path) == 2:
+        (field,) = (f for f in dataclasses.fields(TransferFunction) if f.name == path[1])
+        return field.default
+    value = getattr(Scene(), path[0])
+    return getattr(value, path[1]) if len(path) == 2 else value
+
+
+@pytest.mark.parametrize("path", OPTIONAL, ids=".".join)
 def test_a_missing_scene_key_takes_its_default(tmp_path, path):
-    d = valid_scene()
-    if path[0] == "transfer_function":
-        return  # required keys of the transfer function: see the next test
+    full = full_scene()  # every field away from its default: a kept value would show
+    d = json.loads(json.dumps(full.to_dict()))
     target = d if len(path) == 1 else d[path[0]]
     del target[path[-1]]
     scene = load_scene(write(tmp_path, d))
-    default = Scene()
-    group = getattr(scene, path[0])
-    if len(path) == 2:
-        assert getattr(group, path[1]) == getattr(getattr(default, path[0]), path[1])
-    elif path[0] != "volume":
-        assert group == getattr(default, path[0])
+
+    def field(s):
+        value = getattr(s, path[0])
+        return getattr(value, path[1]) if len(path) == 2 else value
+
+    assert field(scene) == default_of(path) != field(full)
 
 
 @pytest.mark.parametrize("key", ["color_points", "opacity_points"])

@@ -432,7 +432,9 @@ def test_renderer_runs_from_another_thread(phantom):
     t = threading.Thread(target=work)
     t.start()
     t.join()
-    assert out["frame"].image.shape == (24, 24, 3)
+    want = vomkit.render(phantom, size=(24, 24), backend="gl")  # from this thread
+    assert (want.depth < 1).mean() > 0.1
+    np.testing.assert_array_equal(out["frame"].image, want.image)
 
 
 def test_backend_names():

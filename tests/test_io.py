@@ -741,8 +741,12 @@ def test_label_ids_out_of_range_are_refused_on_load_and_render(tmp_path, ids, dt
 
 def test_largest_label_id_renders(tmp_path):
     import vomkit
+    from vomkit.transfer import TransferFunction
 
     image = make_image(tmp_path)
     labels = np.full(image.shape, 2**31 - 1, dtype=np.int64)
-    frame = vomkit.render(image.with_labels(labels), size=(16, 16))
-    assert set(np.unique(frame.ids)) <= {0, 2**31 - 1}
+    seen = TransferFunction(color_points=[(0, 1, 1, 1)], opacity_points=[(0, 0.0), (60, 1.0)])
+    frame = vomkit.render(image.with_labels(labels), size=(16, 16), transfer_function=seen)
+    fg = frame.depth < 1
+    assert fg.sum() > 10  # the labelled voxels are seen
+    assert (frame.ids[fg] == 2**31 - 1).all() and (frame.ids[~fg] == 0).all()

@@ -10,7 +10,8 @@ import pytest
 
 from vomkit import Camera, HaloParams, VicinityParams
 from vomkit.camera import default_geometry, view_geometry
-from vomkit.effects import build_vom, vicinity_darkening
+from vomkit.effects import build_vom, over_background, vicinity_darkening
+from vomkit.effects.reference import brute_halo, brute_vicinity
 from vomkit.errors import ParameterError
 from vomkit.occlusion import (
     lookups_per_pixel,
@@ -177,12 +178,16 @@ def test_operators_compose_with_halos():
         want = apply_effects(buffers, replace(zero, enabled=False), halo)
         got = apply_effects(buffers, zero, halo, (1.0, 1.0, 1.0))
         np.testing.assert_allclose(got, want, atol=2e-6)
-    # The default operator goes through the paper's own path.
+    # The default operator is the paper's own: eq. 5-7, then the halos of eq. 9-10, here by
+    # brute force over each pixel's window.
     vom = VicinityParams(size_px=3)
-    np.testing.assert_array_equal(
-        apply_effects(buffers, vom, halo),
-        apply_effects(buffers, replace(vom, operator="vom"), halo),
-    )
+    assert vom.operator == "vom"
+    depth, mask = buffers.depth.astype(np.float64), buffers.depth < 1.0
+    rc = over_background(buffers.color, (1.0, 1.0, 1.0))
+    shaded = brute_vicinity(rc, depth, mask, vom.size_px, vom.factor, vom.power, vom.color)
+    want = brute_halo(shaded, depth, mask, halo.size_px, halo.weight, halo.color, halo.mode)
+    assert np.abs(want - rc).max() > 0.05  # both effects reach the picture
+    np.testing.assert_allclose(apply_effects(buffers, vom, halo), want, atol=2e-6)
 
 
 def test_operator_cost_does_not_grow_with_radius():
@@ -197,7 +202,7 @@ def test_operator_cost_does_not_grow_with_radius():
     for name in SCREEN_OPERATORS:  # and the radius changes the result, not the work
         small = occlusion_term(name, depth, depth < 1, g, size_mm=2.0)
         large = occlusion_term(name, depth, depth < 1, g, size_mm=6.0)
-        assert small.shape == large.shape
+        assert np.abs(large - small).max() > 1e-3, name
 
 
 def test_metrics():

@@ -6,6 +6,7 @@ import re
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import vomkit
@@ -66,7 +67,16 @@ def test_readme_cli_example(command, tmp_path, monkeypatch, shared_data_optional
 
 def test_readme_python_example():
     (code,) = blocks("python")
-    exec(compile(code, "README.md", "exec"), {"vomkit": vomkit})
+    names = {"vomkit": vomkit}
+    exec(compile(code, "README.md", "exec"), names)
+    frames = [v for v in names.values() if isinstance(v, vomkit.Frame)]
+    shaded = [v for v in names.values() if isinstance(v, np.ndarray) and v.ndim == 3]
+    images = [f.image for f in frames] + shaded
+    assert frames and shaded
+    for image in images:
+        assert image.dtype == np.float32 and 0.0 <= image.min() and image.max() <= 1.0
+    for i, image in enumerate(images):  # each call of the example changes the picture
+        assert not any(np.array_equal(image, other) for other in images[i + 1 :]), i
 
 
 def test_readme_transfer_function_json_is_valid():

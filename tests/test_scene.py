@@ -2,20 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
+from _helpers import full_scene
 
 import vomkit
-from vomkit import (
-    Camera,
-    HaloParams,
-    LightingParams,
-    RaycastParams,
-    TransferFunction,
-    VicinityParams,
-    VomkitError,
-)
+from vomkit import TransferFunction, VomkitError
 from vomkit.scene import Scene, load_scene, save_scene
 from vomkit.transfer import preset
 
@@ -23,70 +17,6 @@ from vomkit.transfer import preset
 @pytest.fixture(scope="module")
 def phantom() -> vomkit.Volume:
     return vomkit.sample(64)
-
-
-def full_scene() -> Scene:
-    """A Scene with every parameter away from its default."""
-    tf = TransferFunction(
-        name="custom",
-        color_points=[(0, 0.1, 0.2, 0.3), (300, 0.9, 0.8, 0.7)],
-        opacity_points=[(0, 0.0), (300, 0.6)],
-        shift=-20.0,
-    )
-    return Scene(
-        volume="scan.nii.gz",
-        labels="labels.nii.gz",
-        transfer_function=tf,
-        shift=150.0,
-        size=(96, 64),
-        camera=Camera(
-            azimuth=30,
-            elevation=-20,
-            roll=5,
-            zoom=1.5,
-            pan=(3.0, -4.0),
-            projection="orthographic",
-            view_angle=40,
-        ),
-        raycast_params=RaycastParams(
-            sample_distance=0.75,
-            opacity_threshold=0.8,
-            termination=0.9,
-            id_search=1.0,
-            jitter=False,
-            skip_empty=False,
-        ),
-        lighting=LightingParams(
-            enabled=False,
-            ambient=0.3,
-            diffuse=0.5,
-            specular=0.7,
-            shininess=20,
-            light_azimuth=10,
-            light_elevation=15,
-        ),
-        vicinity=VicinityParams(
-            enabled=False,
-            size_px=7,
-            factor=2.5,
-            power=1.5,
-            color=(0.5, 0.6, 0.7),
-            structures=(3, 2),
-            operator="vom-plane",
-            size_mm=12.0,
-        ),
-        halo=HaloParams(
-            enabled=False,
-            size_px=9,
-            weight=1.25,
-            color=(0.1, 0.2, 0.3),
-            mode="additive",
-            structures=(5,),
-            structure_colors={5: (1.0, 0.0, 0.0), 2: (0.0, 1.0, 0.0)},
-        ),
-        background=(0.25, 0.5, 0.75),
-        crop=(-12.5, 40.0, -80.0, 0.0, 3.0, 3.5),
-    )
 
 
 @pytest.mark.parametrize(
@@ -113,6 +43,9 @@ def test_full_scene_sets_every_parameter():
         for sub in getattr(type(a), "__dataclass_fields__", {}):
             if name != "transfer_function":
                 assert getattr(a, sub) != getattr(b, sub), f"{name}.{sub}"
+    tf_defaults = {f.name: f.default for f in dataclasses.fields(TransferFunction)}
+    for sub in ("shift", "name", "description"):  # the fields with a default
+        assert getattr(full.transfer_function, sub) != tf_defaults[sub], sub
 
 
 def test_scene_file_round_trip(tmp_path):

@@ -276,8 +276,13 @@ def test_interaction_events_are_checked(event):
     except ParameterError:
         return
     ctl = CameraController(SMALL.bounds_world())
-    for kind in ("LeftButtonPress", "MouseMove", "MouseWheel"):
-        ctl.handle({**checked, "type": kind}, Camera())
+    camera, _ = ctl.handle({"type": "LeftButtonPress", "x": 0, "y": 0}, Camera())
+    moved = checked.get("x", 0) != 0 or checked.get("y", 0) != 0
+    for kind, changes in (("MouseMove", moved), ("MouseWheel", bool(checked.get("spinY")))):
+        camera, phase = ctl.handle({**checked, "type": kind}, camera)
+        assert phase == ("move" if changes else None), (kind, phase)
+        assert isinstance(camera, Camera)  # its own checks passed: a camera to render
+        assert all(math.isfinite(v) for v in (camera.azimuth, camera.zoom, *camera.pan))
 
 
 def test_the_worker_keeps_only_the_latest_request():

@@ -414,19 +414,27 @@ def test_composes_with_halos_like_the_other_operators():
 def test_cli_render_and_figure_with_vom_volume(tmp_path):
     import json
 
+    from PIL import Image
+
     from vomkit.cli import main
 
+    def png(path):
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB")).astype(int)
+
     scene = tmp_path / "s.json"
-    out = tmp_path / "r.png"
-    assert main(["render", "--sample", "phantom", "--size", "40x40", "--no-lighting", "--occlusion",
-                 "vom-volume", "--occlusion-size-mm", "12", "-o", str(out),
-                 "--save-scene", str(scene), "-q"]) == 0  # fmt: skip
+    render = ["render", "--sample", "phantom", "--size", "40x40", "--no-lighting", "-q"]
+    assert main([*render, "--occlusion", "vom-volume", "--occlusion-size-mm", "12",
+                 "-o", str(tmp_path / "r.png"), "--save-scene", str(scene)]) == 0  # fmt: skip
     saved = json.loads(scene.read_text())["vicinity"]
     assert saved["operator"] == "vom-volume" and saved["size_mm"] == 12.0
-    fig = tmp_path / "f.png"
-    assert main(["figure", "--sample", "phantom", "--size", "32x32", "--occlusion", "vom-volume",
-                 "-o", str(fig), "-q"]) == 0  # fmt: skip
-    assert out.stat().st_size > 0 and fig.stat().st_size > 0
+    assert main([*render, "-o", str(tmp_path / "vom.png")]) == 0
+    assert np.abs(png(tmp_path / "r.png") - png(tmp_path / "vom.png")).max() > 20
+    figure = ["figure", "--sample", "phantom", "--size", "32x32", "-q", "-o"]
+    assert main([*figure, str(tmp_path / "f.png"), "--occlusion", "vom-volume"]) == 0
+    assert main([*figure, str(tmp_path / "plain.png")]) == 0
+    fig, plain = png(tmp_path / "f.png"), png(tmp_path / "plain.png")
+    assert fig.shape == plain.shape and np.abs(fig - plain).max() > 20
 
 
 def test_the_ahead_compile_makes_the_term_kernel_of_every_frame():
