@@ -208,17 +208,9 @@ def _term(vol, tf, cam, size, radius):
     return term, b, g, src, mask
 
 
-@pytest.mark.parametrize(
-    ("perspective", "radius"),  # 40 mm: box blocks of 2, march blocks of 1
-    [
-        pytest.param(False, 5.0, id="ortho-5.0"),
-        pytest.param(True, 40.0, id="persp-40.0"),
-        # each projection and each radius is in the pairs above; the other pairs: slow
-        pytest.param(False, 40.0, id="ortho-40.0", marks=pytest.mark.slow),
-        pytest.param(True, 5.0, id="persp-5.0", marks=pytest.mark.slow),
-    ],
-)
-def test_operator_matches_its_numpy_reference(perspective, radius):
+@pytest.mark.parametrize("radius", [5.0, 40.0])  # 40: box blocks of 2, march blocks of 1
+@pytest.mark.parametrize("perspective", [False, True], ids=["ortho", "persp"])
+def test_operator_matches_its_numpy_reference(radius, perspective):
     i, j, k = _grid((24, 22, 20))
     vol = _scene(np.minimum(j - 8.5, np.hypot(i - 11, k - 9) - 3.0), spacing=(1.2, 1.0, 1.5))
     cam = Camera(azimuth=25.0, elevation=35.0,

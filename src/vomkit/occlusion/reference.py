@@ -258,7 +258,8 @@ def vom_volume_reference(depth, mask, normal, geometry: ViewGeometry, source, ra
         half = box * radius_mm / block_mm
         nz, ny, nx = means.shape
         wx, wy, wz = (box_weights(n, h) for n, h in zip((nx, ny, nz), half, strict=True))
-        grids.append(np.pad(np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means), 1))
+        # optimize: one axis at a time (a 4-operand einsum would loop over all six indices)
+        grids.append(np.pad(np.einsum("zk,yj,xi,kji->zyx", wz, wy, wx, means, optimize=True), 1))
     sigma_out = -np.log1p(-vf.OUT_OF_MATERIAL) / spacing.min()
     dist = _distance_reference(march < sigma_out, spacing * np.array(vf.field_block(volume, 0.0)))
     dist = np.minimum(np.rint(dist / vf.DIST_UNIT_MM), 255) * vf.DIST_UNIT_MM  # as stored
