@@ -88,6 +88,30 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="module")
+def one_phantom():
+    """One Volume for every built-in phantom the module's tests ask for (``--sample phantom``,
+    ``vomkit.sample``): read from the disk cache, each would be a new Volume, and the ray
+    caster and vom-volume would build their per-Volume tables again (cells, extinction
+    field: 0.25 s and more a command at 160^3). The phantom is deterministic and the tables
+    are functions of it, so this changes no result; its arrays are read-only, so a test that
+    wrote into them would fail."""
+    import functools
+
+    import vomkit.phantom
+
+    read = functools.lru_cache(maxsize=8)(vomkit.phantom.cached_phantom)
+
+    def shared(*args, **kwargs):
+        volume = read(*args, **kwargs)
+        volume.data.flags.writeable = volume.labels.flags.writeable = False
+        return volume
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(vomkit.phantom, "cached_phantom", shared)
+        yield
+
+
+@pytest.fixture(scope="module")
 def browser():
     """Debian's chromium driven by Playwright (the viewer's browser tests; they skip when it
     or playwright is missing)."""

@@ -270,7 +270,7 @@ def test_turntable_chunks_shrink_to_single_frames(frames, workers):
     assert len(chunks) <= 2 * workers * (np.log(frames) + 1) + 1
 
 
-def test_turntable_in_process_keeps_a_halo_and_writes_webm(tmp_path):
+def test_turntable_in_process_keeps_a_halo_and_writes_webm(tmp_path, one_phantom):
     out = tmp_path / "spin.webm"
     argv = ["turntable", "--sample", "phantom", "--structures", "vessels", "--frames", "4",
             "--size", "48x48", "--workers", "0", "-o", str(out), "-q"]  # fmt: skip

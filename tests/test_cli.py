@@ -6,7 +6,6 @@ fails the test); one test runs ``python -m vomkit`` in a subprocess to prove the
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import subprocess
@@ -19,7 +18,6 @@ import pytest
 from _helpers import changed, within
 from PIL import Image
 
-import vomkit.phantom
 from vomkit.cli import build_parser, main
 from vomkit.effects import over_background
 from vomkit.phantom import VESSELS
@@ -35,26 +33,9 @@ BUFFERS = {
 }
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cached_phantom():
-    """One phantom Volume for the module's commands.
-
-    ``--sample phantom`` reads the 160^3 phantom from the disk cache on every call, and the ray
-    caster then classifies its cells anew (about 0.25 s a command): the kernels keep those
-    tables per Volume object. The phantom is deterministic and the tables are functions of it,
-    so one Volume changes no result; its arrays are read-only, so a command that wrote into
-    them would fail here. The subprocess test reads its own.
-    """
-    read = functools.lru_cache(maxsize=2)(vomkit.phantom.cached_phantom)
-
-    def shared(*args, **kwargs):
-        volume = read(*args, **kwargs)
-        volume.data.flags.writeable = volume.labels.flags.writeable = False
-        return volume
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(vomkit.phantom, "cached_phantom", shared)
-        yield
+# Every command of the module reads the one phantom Volume (conftest.one_phantom); the
+# subprocess test reads its own.
+pytestmark = pytest.mark.usefixtures("one_phantom")
 
 
 def cli(*args) -> int:
@@ -109,7 +90,7 @@ def render(tmp_path) -> Renderer:
 
 
 @pytest.fixture(scope="module")
-def baseline(tmp_path_factory, cached_phantom) -> dict[str, np.ndarray]:
+def baseline(tmp_path_factory, one_phantom) -> dict[str, np.ndarray]:
     """The phantom at 48x48 with every default."""
     return Renderer(tmp_path_factory.mktemp("baseline"))()
 

@@ -11,6 +11,8 @@ from PIL import Image
 from vomkit.cli import main
 from vomkit.occlusion import operator_names
 
+pytestmark = pytest.mark.usefixtures("one_phantom")  # one phantom Volume: conftest.py
+
 OPERATORS = operator_names()
 
 

@@ -31,6 +31,8 @@ from vomkit.scene import Scene, load_scene, save_scene
 from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume, volume_from_array
 
+pytestmark = pytest.mark.usefixtures("one_phantom")  # one phantom Volume: conftest.py
+
 
 @pytest.fixture(scope="module")
 def phantom() -> Volume:

@@ -14,6 +14,8 @@ from vomkit.cli import main
 from vomkit.errors import ParameterError
 from vomkit.scene import load_scene
 
+pytestmark = pytest.mark.usefixtures("one_phantom")  # one phantom Volume: conftest.py
+
 
 def cli(*args) -> int:
     try:

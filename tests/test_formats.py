@@ -274,7 +274,7 @@ def test_slicer_vp_with_a_wrong_count_is_one_line(tmp_path):
         load_transfer_function(path)
 
 
-def test_cli_render_with_slicer_preset(tmp_path):
+def test_cli_render_with_slicer_preset(tmp_path, one_phantom):
     from vomkit.cli import main
 
     path = tmp_path / "presets.xml"

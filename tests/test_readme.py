@@ -13,6 +13,8 @@ import vomkit
 from vomkit.cli import main
 from vomkit.transfer import TransferFunction
 
+pytestmark = pytest.mark.usefixtures("one_phantom")  # one phantom Volume: conftest.py
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 

@@ -403,7 +403,7 @@ def test_composes_with_halos_like_the_other_operators():
     assert (dark[~bg] <= frame.image[~bg] + 1e-6).all() and (dark < frame.image - 1e-3).any()
 
 
-def test_cli_render_and_figure_with_vom_volume(tmp_path):
+def test_cli_render_and_figure_with_vom_volume(tmp_path, one_phantom):
     import json
 
     from PIL import Image
