@@ -165,6 +165,7 @@ def full_scene():
             id_search=1.0,
             jitter=False,
             skip_empty=False,
+            level=2,
         ),
         lighting=LightingParams(
             enabled=False,

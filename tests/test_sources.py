@@ -636,7 +636,9 @@ def test_convert_streams_into_ome_zarr(tmp_path, monkeypatch):
     path = attrs.get("ome", attrs)["multiscales"][0]["datasets"][0]["path"]
     np.testing.assert_array_equal(group[path][:], load(tmp_path / "s").data)
     assert seen and sum(seen) == 6  # read slab by slab, never as one volume
-    assert main(["convert", str(tmp_path / "s"), str(out), "-q"]) == 1  # never overwritten
+    seen.clear()
+    assert main(["convert", str(tmp_path / "s"), str(out), "-q"]) == 0  # replaced whole
+    assert sum(seen) == 6 and group[path].shape == (6, 7, 5)
 
 
 def test_open_labels_from_a_slicer_segmentation(tmp_path):

@@ -89,13 +89,13 @@ def _collected(*args: str) -> list[str]:
 
 @pytest.mark.slow  # five runs of pytest
 def test_fast_is_the_mark_expression_and_narrows_another():
-    files = ["tests/test_precompile.py", "tests/test_readme.py", "tests/test_info_convert.py"]
+    files = ["tests/test_precompile.py", "tests/test_batch.py", "tests/test_info_convert.py"]
     every = _collected(*files)
     fast = _collected("--fast", *files)
     assert fast == _collected("-m", FAST, *files)
     assert 0 < len(fast) < len(every)
     left_out = set(every) - set(fast)
     assert any("test_precompile" in n for n in left_out)  # its slow tests
-    assert any("test_readme_cli_example" in n for n in left_out)  # the README's gl commands
+    assert any("test_batch" in n for n in left_out)  # the tests on a LocalCluster
     data = set(_collected("-m", "data", *files))
     assert _collected("--fast", "-m", "data", *files) == [n for n in fast if n in data]

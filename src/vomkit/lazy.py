@@ -8,6 +8,10 @@ one-level case (:func:`from_volume`, an :class:`ArrayStore`).
 
 Conventions are those of :mod:`vomkit.volume`: arrays are indexed ``(z, y, x)``; the affine
 maps the column ``(i, j, k, 1)`` (x index first) to world millimetres ``(x, y, z, 1)``.
+
+A :class:`SlabSource` is what a writer of volumes takes: a grid with its affine, delivered
+front to back in runs of z slices, so that a sequential reader (a gzip stream) can feed it;
+:func:`slab_source` makes one from a store and an affine.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .bricks import level_value_range
 from .errors import LoadError, VomkitError, VomkitWarning
 from .volume import Structure, Volume
 
@@ -35,6 +40,10 @@ class Store(Protocol):
         dtype: the voxel type, native byte order.
         chunks: ``(cz, cy, cx)``, the natural unit of reading (a Zarr chunk; for a memory
             map or an in-memory array, a fixed block): windows aligned to it read cheapest.
+        random_access: optional, True when absent: whether any window reads at the cost of
+            its chunks. False for a store that decompresses a stream from its start to reach
+            a window (a gzip file): passes over it read whole planes front to back, and
+            :func:`vomkit.io.pyramid.ensure_pyramid` copies it into the pyramid cache.
     """
 
     shape: tuple[int, int, int]
@@ -102,6 +111,24 @@ class Level:
     def nbytes(self) -> int:
         return int(np.prod(self.shape)) * np.dtype(self.data.dtype).itemsize
 
+    @property
+    def nbytes_labels(self) -> int:
+        if self.labels is None:
+            return 0
+        return int(np.prod(self.shape)) * np.dtype(self.labels.dtype).itemsize
+
+    def bounds_world(self) -> np.ndarray:
+        """The 8 corners (8, 3) in world mm of the box spanned by the voxel centres."""
+        return _corners(self.shape, self.affine)
+
+
+def _corners(shape, affine) -> np.ndarray:
+    nz, ny, nx = shape
+    corners = np.array(
+        [[i, j, k, 1.0] for i in (0, nx - 1) for j in (0, ny - 1) for k in (0, nz - 1)]
+    )
+    return (affine @ corners.T).T[:, :3]
+
 
 @dataclass(frozen=True, eq=False)
 class LazyVolume:
@@ -155,6 +182,69 @@ class LazyVolume:
     @property
     def has_labels(self) -> bool:
         return self.levels[0].labels is not None
+
+    @property
+    def spacing(self) -> tuple[float, float, float]:
+        """Level 0's voxel size in mm along i, j, k."""
+        return self.levels[0].spacing
+
+    def bounds_world(self) -> np.ndarray:
+        """Level 0's box of voxel centres (8, 3), world mm: the box every level frames and
+        normalizes depth by, so that a picture does not move from one level to another."""
+        return self.levels[0].bounds_world()
+
+    def structure(self, sid: int) -> Structure | None:
+        for s in self.structures:
+            if s.id == sid:
+                return s
+        return None
+
+    def label_ids(self) -> list[int]:
+        """Label ids present (0 excluded), from the finest level whose labels fit 256 MiB
+        (read once): a structure smaller than a voxel of that level may be missed."""
+        found = self._memo.get("label-ids")
+        if found is None:
+            found = []
+            for lvl in self.levels:
+                if lvl.labels is not None and lvl.nbytes_labels <= 256 << 20:
+                    everything = tuple(slice(0, n) for n in lvl.shape)
+                    ids = np.unique(lvl.labels.read(everything))  # type: ignore[arg-type]
+                    found = [int(v) for v in ids if v != 0]
+                    break
+            self._memo["label-ids"] = found
+        return list(found)
+
+    @property
+    def value_range(self) -> tuple[float, float]:
+        """Level 0's finite (min, max), from the pass that computes its brick ranges
+        (:func:`vomkit.bricks.brick_ranges`): asked for first or after them, the data is
+        read once for both (and not at all when they are in the disk cache)."""
+        return level_value_range(self, 0)
+
+
+def level_volume(volume: LazyVolume, level: int) -> Volume:
+    """``volume``'s ``level`` read whole into memory, as a :class:`~vomkit.volume.Volume`."""
+    lvl = volume.levels[level]
+    everything = tuple(slice(0, n) for n in lvl.shape)
+    labels = None if lvl.labels is None else lvl.labels.read(everything)  # type: ignore[arg-type]
+    return Volume(
+        data=lvl.data.read(everything),  # type: ignore[arg-type]
+        affine=lvl.affine,
+        labels=labels,
+        structures=volume.structures,
+        source=volume.source if level == 0 else f"{volume.source} (level {level})",
+        geometry_assumed=volume.geometry_assumed,
+    )
+
+
+def finest_fitting(volume: LazyVolume, budget: int) -> int:
+    """The finest level whose voxels (and labels) fit ``budget`` bytes (the coarsest when
+    none does)."""
+    for n, lvl in enumerate(volume.levels):
+        labels = 0 if lvl.labels is None else np.dtype(lvl.labels.dtype).itemsize
+        if int(np.prod(lvl.shape)) * (np.dtype(lvl.data.dtype).itemsize + labels) <= budget:
+            return n
+    return len(volume.levels) - 1
 
 
 def from_volume(volume: Volume) -> LazyVolume:
@@ -352,6 +442,69 @@ def _chunk_shape(chunks: Any) -> tuple[int, int, int] | None:
     return tuple(int(c) for c in chunks)  # type: ignore[return-value]
 
 
+@runtime_checkable
+class SlabSource(Protocol):
+    """A grid delivered front to back: what :func:`vomkit.io.omezarr.write_ome_zarr` reads.
+
+    Attributes:
+        shape: ``(nz, ny, nx)``.
+        dtype: the voxel type, native byte order.
+        affine: the 4x4 voxel-to-world affine, as :attr:`Level.affine`.
+    """
+
+    shape: tuple[int, int, int]
+    dtype: np.dtype
+    affine: np.ndarray
+
+    def slabs(self, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
+        """``(z0, voxels)`` in runs of ``thickness`` z slices (the last may be thinner), in
+        order from ``z0 = 0``; each array ``(t, ny, nx)`` of ``dtype``."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class StoreSlabs:
+    """A :class:`SlabSource` over a :class:`Store` and its affine (see :func:`slab_source`)."""
+
+    store: Store
+    affine: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.store.shape)  # type: ignore[return-value]
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(self.store.dtype)
+
+    def slabs(self, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
+        return slabs(self.store, thickness)
+
+
+def slab_source(source: object) -> SlabSource:
+    """``source`` as a :class:`SlabSource`: one already, a :class:`LazyVolume` (level 0), a
+    :class:`Level`, a :class:`~vomkit.volume.Volume`, or anything with ``shape``, ``dtype``,
+    ``affine`` and a store's ``read(box)``.
+
+    Raises:
+        VomkitError: ``source`` is none of these.
+    """
+    if isinstance(source, LazyVolume):
+        source = source.levels[0]
+    if isinstance(source, Level):
+        return StoreSlabs(source.data, source.affine)
+    if isinstance(source, Volume):
+        return StoreSlabs(ArrayStore(source.data), source.affine)
+    if isinstance(source, SlabSource):
+        return source
+    if all(hasattr(source, a) for a in ("shape", "dtype", "affine", "read")):
+        return StoreSlabs(source, np.asarray(source.affine, dtype=np.float64))  # type: ignore[arg-type]
+    raise VomkitError(
+        f"{type(source).__name__} is not a volume source (expected shape, dtype, affine and "
+        "slabs(thickness) or read(box))"
+    )
+
+
 def slabs(store: Store, thickness: int) -> Iterator[tuple[int, np.ndarray]]:
     """``(z0, voxels)`` of ``store`` in runs of ``thickness`` z slices, front to back."""
     nz, ny, nx = store.shape
@@ -367,10 +520,15 @@ __all__ = [
     "FiniteStore",
     "LazyVolume",
     "Level",
+    "SlabSource",
     "Store",
+    "StoreSlabs",
     "StridedStore",
     "finite_range",
     "from_array",
+    "finest_fitting",
     "from_volume",
+    "level_volume",
+    "slab_source",
     "slabs",
 ]

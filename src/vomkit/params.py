@@ -144,6 +144,11 @@ class RaycastParams(_Serializable):
             surfaces for a fine, deterministic noise (the same image on every run).
         skip_empty: step over blocks of voxels the transfer function makes fully transparent
             (empty-space skipping); the image is the same either way, only faster.
+        level: the level of a pyramid to cast (a volume read by windows,
+            :class:`vomkit.lazy.LazyVolume`): ``"auto"`` (the default), the coarsest level
+            whose voxel projects to at most about one pixel at the focal plane, or a level
+            number (0 the finest; a number beyond the coarsest is an error at render time).
+            A volume in memory has one level.
     """
 
     sample_distance: float = 0.5
@@ -152,6 +157,7 @@ class RaycastParams(_Serializable):
     id_search: float = 2.0
     jitter: bool = True
     skip_empty: bool = True
+    level: str | int = "auto"
 
     def __post_init__(self) -> None:
         _number(self, "sample_distance", 0.0, 4.0, lo_open=True)
@@ -160,6 +166,14 @@ class RaycastParams(_Serializable):
         _number(self, "id_search", 0.0, 8.0)
         _flag(self, "jitter")
         _flag(self, "skip_empty")
+        level = self.level
+        if isinstance(level, float) and level.is_integer():
+            level = int(level)
+        if level != "auto" and (
+            isinstance(level, bool) or not isinstance(level, int | np.integer) or level < 0
+        ):
+            raise ParameterError(f"level must be auto or a level number >= 0, got {self.level!r}")
+        object.__setattr__(self, "level", level if level == "auto" else int(level))
         if self.termination < self.opacity_threshold:
             object.__setattr__(self, "termination", self.opacity_threshold)
 
@@ -206,7 +220,7 @@ class VicinityParams(_Serializable):
         size_px: window half-size s in pixels, [1, 256]: the window is (2s+1)^2 (paper 5..12).
         factor: vicinityFactor, [0, 100]; nearness differences are in units of the volume's
             depth extent, so useful values are a few units (default 4).
-        power: exponent on the depth difference, (0, 8] (1 = the paper's linear form).
+        power: exponent on the operator's term, (0, 8] (1 = the paper's linear form).
         color: vicinity color R,G,B in [0, 1]; white darkens, another color tints.
         structures: label ids the shading is restricted to (None: every foreground pixel).
         operator: the occlusion operator that gives the term (``vom``, the

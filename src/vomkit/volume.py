@@ -1,6 +1,6 @@
 """The Volume model: a scalar grid that carries its own geometry (and, optionally, labels).
 
-Conventions (see STYLE.md):
+Conventions (CONTRIBUTING.md, "How the code should read"):
 
 - ``data`` is indexed ``(z, y, x)``: ``data[k, j, i]`` is the voxel with index ``(i, j, k)``.
 - ``affine`` is the 4x4 voxel-to-world matrix in the NIfTI sense: it maps the column vector
@@ -185,7 +185,8 @@ def parse_structures(volume: Volume, text: str, what: str, *, missing: str) -> t
     labels; a :class:`ParameterError` names ``what`` (``missing``: how to give labels)."""
     from .errors import ParameterError
 
-    if volume.labels is None:
+    has_labels = getattr(volume, "has_labels", None)
+    if (volume.labels is None) if has_labels is None else not has_labels:
         raise ParameterError(f"{what} needs a label volume: {missing}")
     present = volume.label_ids()
     names = {s.name.lower(): s.id for s in volume.structures}

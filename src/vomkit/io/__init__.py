@@ -4,7 +4,9 @@
 (:mod:`.registry`): the first :class:`Reader` whose ``accepts(path)`` is true reads the file.
 A new format is one module with a ``read_...(path) -> Volume`` function and one ``Reader``
 entry in the registry; a format that is a folder (a DICOM series) gives its own ``matches``
-predicate instead of suffixes.
+predicate instead of suffixes. A reader checks the memory the volume needs from its header
+(:func:`check_memory`) and hands its array to :func:`make_volume`, which every reader shares
+(``docs/extending.md`` shows one, as tested code).
 Reader options (``spacing``, ``shape``, ``series``, ...) are keywords of ``load`` passed to the
 reader that declares them in ``Reader.options``; an option the format does not take is an error.
 Every reader takes ``downsample`` (:data:`COMMON_OPTIONS`) and checks, from the header, the
@@ -30,17 +32,20 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from . import remote, tiff
-from ._common import check_downsample
+from . import omezarr, remote, tiff
+from ._common import check_downsample, check_memory, make_volume
 from ._memory import limit_memory
+from ._memory import memory_limit as memory_limit_in_force
 from .label_windows import is_default_affine as _is_default_affine
-from .lazy_open import open_lazy, open_source, write_converted
-from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW: re-exported)
+from .lazy_open import open_lazy, open_source, open_volume, write_converted
+from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW, OME_ZARR: re-exported)
     COMMON_OPTIONS,
+    OME_ZARR,
     RAW,
     READERS,
     Reader,
     _stem,
+    check_options,
     reader_for,
     supported_formats,
 )
@@ -48,10 +53,13 @@ from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW: re-exported)
 __all__ = [
     "READERS",
     "Reader",
+    "check_memory",
+    "make_volume",
     "load",
     "load_labels",
     "open_lazy",
     "open_source",
+    "open_volume",
     "reader_for",
     "supported_formats",
     "write_converted",
@@ -92,9 +100,17 @@ def load(
             to the file's format. NaN and infinite voxels are replaced with a
             :class:`~vomkit.errors.VomkitWarning` (the lowest/highest finite value).
     """
+    if remote.is_url(path) and omezarr.is_zarr_url(path):  # read in place, one level
+        options = {k: v for k, v in options.items() if v is not None}
+        check_options(OME_ZARR, path, options)
+        if "downsample" in options:
+            options["downsample"] = check_downsample(path, options["downsample"])
+        with limit_memory(memory_limit):
+            volume = omezarr.read_ome_zarr(path, **options)
+        return volume if labels is None else load_labels(labels, volume)
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             volume = load(local, memory_limit=memory_limit, **options)
         volume = dataclasses.replace(volume, source=path)
         return volume if labels is None else load_labels(labels, volume)
@@ -104,6 +120,7 @@ def load(
     if "downsample" in options:
         options["downsample"] = check_downsample(p, options["downsample"])
     with limit_memory(memory_limit):
+        memory_limit_in_force()  # a malformed VOMKIT_MEMORY_LIMIT is refused as such, first
         volume = reader.read(p, **options)
         if labels is not None:
             volume = load_labels(labels, volume)
@@ -133,7 +150,7 @@ def load_labels(path: PathLike, image: Volume) -> Volume:
     """
     if remote.is_url(path):
         local = remote.fetch(path)
-        with remote.named_as(path, local):
+        with remote.reading(path, local):
             return load_labels(local, image)
     p = Path(path)
     if p.is_dir() and not any(r.accepts(p) for r in READERS):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import LoadError
 from ..volume import Volume
-from . import tiff
+from . import omezarr, remote, tiff
 from .dicom import looks_like_dicom, open_dicom, read_dicom
 from .metaimage import open_metaimage, read_metaimage
 from .nifti import open_nifti, read_nifti
@@ -59,6 +59,24 @@ class Reader:
 _RAW_OPTIONS = ("shape", "dtype", "endian", "spacing", "offset")
 RAW = Reader("raw", (".raw",), read_raw, options=_RAW_OPTIONS, geometry=False, open=open_raw)
 
+
+def _open_ome_zarr(path, *, level=None, **options):
+    """Every level of an OME-Zarr (``level`` picks the one ``read`` loads: all are kept); the
+    chunk cache of each level's store takes a 32nd of the memory budget at most (a frame reads
+    one level; its data and labels)."""
+    from ..memory import memory_budget
+
+    budget = memory_budget()
+    if budget is not None and "cache_bytes" not in options:
+        options["cache_bytes"] = int(min(omezarr.DEFAULT_CACHE_BYTES, budget // 32))
+    return omezarr.open_ome_zarr(path, **options)
+
+
+OME_ZARR = Reader(
+    "OME-Zarr", omezarr.SUFFIXES, omezarr.read_ome_zarr, matches=omezarr.is_ome_zarr,
+    options=omezarr.OPTIONS, open=_open_ome_zarr,
+)  # fmt: skip
+
 READERS: list[Reader] = [
     Reader("NIfTI", (".nii", ".nii.gz"), read_nifti, open=open_nifti),
     Reader("3D Slicer segmentation", (".seg.nrrd",), read_seg_nrrd),
@@ -72,6 +90,7 @@ READERS: list[Reader] = [
         geometry=False,
         open=tiff.open_tiff,
     ),
+    OME_ZARR,  # a folder: before the other folder formats
     Reader(
         "TIFF folder",
         (),
@@ -109,12 +128,20 @@ def reader_for(path: PathLike, **options: object) -> Reader:
     """The :class:`Reader` for ``path`` that takes ``options`` (None values ignored).
 
     Raw options (``shape``, ``dtype``) select the raw reader for a file whose suffix no
-    other format claims.
+    other format claims. A URL is fetched (:mod:`.remote`: a copy fetched before is reused)
+    and its copy's reader returned.
 
     Raises:
         LoadError: missing or unreadable path, unknown format, or an option the format
             does not take.
     """
+    if remote.is_url(path):
+        if omezarr.is_zarr_url(path):  # read in place, never fetched whole
+            check_options(OME_ZARR, path, {k: v for k, v in options.items() if v is not None})
+            return OME_ZARR
+        local = remote.fetch(path)
+        with remote.named_as(path, local):
+            return reader_for(local, **options)
     p = Path(path)
     given = sorted(k for k, v in options.items() if v is not None)
     try:
@@ -123,16 +150,21 @@ def reader_for(path: PathLike, **options: object) -> Reader:
         if not ({"shape", "dtype"} & set(given)) or p.is_dir() or not p.exists():
             raise
         reader = RAW
-    unknown = [k for k in given if k not in (*reader.options, *COMMON_OPTIONS)]
+    check_options(reader, p, dict.fromkeys(given))
+    return reader
+
+
+def check_options(reader: Reader, path: object, options: dict) -> None:
+    """A :class:`LoadError` for an option in ``options`` that ``reader`` does not take."""
+    unknown = [k for k in sorted(options) if k not in (*reader.options, *COMMON_OPTIONS)]
     if unknown:
         takes = [f"{r.name}: {', '.join(r.options)}" for r in READERS if r.options]
         takes.append(f"all: {', '.join(COMMON_OPTIONS)}")
         raise LoadError(
-            p,
+            path,
             f"option {', '.join(unknown)} does not apply to {reader.name} files "
             f"(options by format: {'; '.join(takes)})",
         )
-    return reader
 
 
 def _reader_for(path: Path) -> Reader:
