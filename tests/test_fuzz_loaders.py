@@ -265,25 +265,76 @@ def test_label_ids_of_any_size_load_or_fail_in_one_line(tmp_path_factory, ids, d
 # its data expand to BOMB bytes (bzip2, PackBits: less, to keep them quick to make).
 BOMB = 256 << 20
 BOMB_SHAPE = (64, 64, 93)  # x, y, z
-# What loading one may add to the peak memory of a fresh process that imported the readers.
+# What loading one may add to the peak memory of a process that imported the readers.
 BOMB_MEMORY_MIB = 64
 
+# One process imports the readers once (1.3 s, most of a measurement's time); each path it
+# reads on stdin is loaded in a child forked for it, whose peak memory starts at the process's
+# size at the fork. (A fresh process per load started at the import's own peak, higher than
+# the size it settles to: there every load measured 0 MiB; here 1 to 7 MiB.)
 _MEASURE = """
-import json, resource, sys, warnings
+import json, os, resource, sys, warnings
 import metaimageio, nibabel, nrrd, pydicom, pydicom.pixels, tifffile  # the readers' libraries
 import vomkit.io
 from vomkit.errors import VomkitError
 
 warnings.simplefilter("ignore")
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-try:
-    vomkit.io.load(sys.argv[1])
-    outcome = "loaded"
-except VomkitError as e:
-    outcome = str(e)
-grew = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
-print(json.dumps({"grew_mib": grew, "outcome": outcome}))
+for line in sys.stdin:
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(read)
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        try:
+            vomkit.io.load(line.rstrip("\\n"))
+            outcome = "loaded"
+        except VomkitError as e:
+            outcome = str(e)
+        grew = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+        os.write(write, json.dumps({"grew_mib": grew, "outcome": outcome}).encode())
+        os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as fh:
+        found = fh.read()
+    _, status = os.waitpid(pid, 0)
+    print(found if status == 0 else json.dumps({"status": status}), flush=True)
 """
+
+
+@pytest.fixture(scope="module")
+def measure():
+    """``measure(path)``: what loading ``path`` added to the peak memory of a process that
+    imported the readers (MiB), and the outcome; the process is stopped after the module."""
+    import selectors
+
+    env = {**os.environ, "VOMKIT_MEMORY_LIMIT": "64MB", "NUMBA_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _MEASURE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    answers = selectors.DefaultSelector()
+    answers.register(proc.stdout, selectors.EVENT_READ)
+
+    def load(path: Path) -> dict:
+        proc.stdin.write(f"{path}\n")
+        proc.stdin.flush()
+        assert answers.select(timeout=120), "no measurement within 120 s"
+        line = proc.stdout.readline()
+        assert line, proc.stderr.read()
+        return json.loads(line)
+
+    try:
+        yield load
+    finally:
+        proc.stdin.close()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        answers.close()
+        proc.stdout.close()
+        proc.stderr.close()
 
 
 def _repeated_stream(wbits: int, nbytes: int) -> bytes:
@@ -451,17 +502,11 @@ BOMBS = {
 
 
 @pytest.mark.parametrize("bomb", sorted(BOMBS))
-def test_a_ratio_bomb_is_stopped_at_the_declared_size(tmp_path, bomb):
+def test_a_ratio_bomb_is_stopped_at_the_declared_size(tmp_path, bomb, measure):
     make, problem = BOMBS[bomb]
     path = make(tmp_path)
     assert path.stat().st_size < BOMB // 100 or bomb == "nrrd-raw-oversized"
-    env = {**os.environ, "VOMKIT_MEMORY_LIMIT": "64MB", "NUMBA_NUM_THREADS": "1"}
-    run = subprocess.run(
-        [sys.executable, "-c", _MEASURE, str(path)],
-        capture_output=True, text=True, timeout=120, env=env,
-    )  # fmt: skip
-    assert run.returncode == 0, run.stderr
-    found = json.loads(run.stdout)
+    found = measure(path)
     assert found["grew_mib"] < BOMB_MEMORY_MIB, found
     if problem is not None:
         assert problem in found["outcome"] and found["outcome"].startswith(str(path)), found

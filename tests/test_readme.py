@@ -50,13 +50,16 @@ def page_commands() -> list[tuple[str, str]]:
 
 
 def tiers(command: str) -> list[pytest.MarkDecorator]:
-    """The markers of an example: the real scans, the gl backend (a compare runs its ground
-    truth and its timings at test sizes: fast)."""
+    """The markers of an example: the real scans, the gl backend, a real scan written
+    through gzip (6 s: test_info_convert converts every real scan, test_convert_round_trip
+    writes .nii.gz). A compare runs its ground truth and timings at test sizes: fast."""
     marks = []
     if "../shared/data/" in command:
         marks.append(pytest.mark.data)
     if "--backend gl" in command:
         marks.append(pytest.mark.gl)
+    if command.startswith("vomkit convert ../shared/data/") and ".nii.gz" in command:
+        marks.append(pytest.mark.slow)
     return marks
 
 

@@ -427,6 +427,9 @@ def local(tmp_path_factory):
         yield server
 
 
+# slow: a server of its own; allowed() above holds the rules, and the notebook viewer's
+# server refuses the same Host and Origin (test_notebook_viewer), both fast
+@pytest.mark.slow
 @needs_server
 def test_evil_origin_and_bad_host_are_refused(local):
     port = urlsplit(local.url).port
