@@ -1,5 +1,4 @@
-# The edit-test loop, every tier but the heavy ones (under 3 minutes on 2 cores with a warm
-# numba cache):
+# The edit-test loop (CONTRIBUTING.md), every tier but the heavy ones:
 #
 #   .venv/bin/python -m pytest -m "not slow and not browser and not gl and not cluster and not docs and not napari"  # noqa: E501
 #

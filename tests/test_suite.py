@@ -74,8 +74,9 @@ def test_the_fast_tier_leaves_out_every_registered_tier_but_data():
     registered = {line.split(":")[0].strip() for line in markers}
     assert registered - {"data"} == set(HEAVY_TIERS)  # a new marker: a heavy tier, or not?
     assert FAST == "not slow and not browser and not gl and not cluster and not docs and not napari"
-    # the command documented at the top of conftest.py is this expression
-    assert f'-m "{FAST}"' in (TESTS / "conftest.py").read_text()
+    # the command written in CONTRIBUTING.md and at the top of conftest.py is this expression
+    for doc in (ROOT / "CONTRIBUTING.md", TESTS / "conftest.py"):
+        assert f'pytest -m "{FAST}"' in doc.read_text(), doc.name
 
 
 def _collected(*args: str) -> list[str]:
