@@ -234,6 +234,7 @@ def test_missing_decoder_names_the_package(tmp_path, monkeypatch):
         read_dicom(tmp_path)
 
 
+@pytest.mark.slow  # three pools of spawned workers: 5-9 s on 2 cores
 def test_compressed_round_trip_in_worker_processes(tmp_path, monkeypatch):
     stored = small_volume()
     paths = write_series(tmp_path, stored)
