@@ -6,7 +6,6 @@ fails the test); one test runs ``python -m vomkit`` in a subprocess to prove the
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import subprocess
@@ -19,7 +18,6 @@ import pytest
 from _helpers import changed, within
 from PIL import Image
 
-import vomkit.phantom
 from vomkit.cli import build_parser, main
 from vomkit.effects import over_background
 from vomkit.phantom import VESSELS
@@ -35,20 +33,9 @@ BUFFERS = {
 }
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cached_phantom():
-    """``--sample`` builds the 160^3 phantom (~0.3 s) on every call: build it once here.
-
-    ``make_phantom`` is deterministic (same arguments, identical arrays), so this changes no
-    result; the subprocess test builds its own.
-    """
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(
-            vomkit.phantom,
-            "make_phantom",
-            functools.lru_cache(maxsize=2)(vomkit.phantom.make_phantom),
-        )
-        yield
+# Every command of the module reads the one phantom Volume (conftest.one_phantom); the
+# subprocess test reads its own.
+pytestmark = pytest.mark.usefixtures("one_phantom")
 
 
 def cli(*args) -> int:
@@ -103,7 +90,7 @@ def render(tmp_path) -> Renderer:
 
 
 @pytest.fixture(scope="module")
-def baseline(tmp_path_factory, cached_phantom) -> dict[str, np.ndarray]:
+def baseline(tmp_path_factory, one_phantom) -> dict[str, np.ndarray]:
     """The phantom at 48x48 with every default."""
     return Renderer(tmp_path_factory.mktemp("baseline"))()
 
@@ -692,7 +679,6 @@ def test_successful_render_replaces_an_existing_output(tmp_path):
 # --- real data (skipped without ../shared/data) ------------------------------------------------
 
 
-@pytest.mark.data
 def test_ct_head_renders_bone(shared_data, render):
     scan = shared_data / "ct-head" / "CThead.nhdr"
     if not scan.exists():
@@ -705,7 +691,6 @@ def test_ct_head_renders_bone(shared_data, render):
     assert np.all(out["ids"] == 0), "no labels given"
 
 
-@pytest.mark.data
 def test_cta_aorta_halos_only_around_the_aorta(shared_data, render):
     ct = shared_data / "cta-aorta" / "ct.nii.gz"
     labels = shared_data / "cta-aorta" / "labels" / "aorta.nii.gz"

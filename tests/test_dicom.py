@@ -218,12 +218,13 @@ def test_memory_refused_before_decoding(tmp_path, monkeypatch):
 
 
 def test_missing_decoder_names_the_package(tmp_path, monkeypatch):
-    paths = write_series(tmp_path, small_volume(), intercept=0)
+    stored = small_volume()
+    paths = write_series(tmp_path, stored, intercept=0)
     for p in paths:
         ds = pydicom.dcmread(p)
         ds.compress(RLELossless)
         ds.save_as(p, enforce_file_format=True)
-    np.testing.assert_array_equal(read_dicom(tmp_path).data.shape, (5, 7, 6))
+    np.testing.assert_array_equal(read_dicom(tmp_path).data, stored)  # decoded, lossless
 
     class Unavailable:
         is_available = False
@@ -233,6 +234,7 @@ def test_missing_decoder_names_the_package(tmp_path, monkeypatch):
         read_dicom(tmp_path)
 
 
+@pytest.mark.slow  # three pools of spawned workers: 5-9 s on 2 cores
 def test_compressed_round_trip_in_worker_processes(tmp_path, monkeypatch):
     stored = small_volume()
     paths = write_series(tmp_path, stored)
@@ -376,7 +378,6 @@ def test_bad_header_values(tmp_path, keyword, value):
 # --- real data ---------------------------------------------------------------------------------
 
 
-@pytest.mark.data
 def test_real_mr_head_series(shared_data):
     volume = load(shared_data / "mr-head-dicom")
     assert volume.shape == (120, 512, 512) and volume.data.dtype == np.uint16
@@ -388,7 +389,6 @@ def test_real_mr_head_series(shared_data):
     np.testing.assert_allclose(volume.affine[:3, 3], (106.3268, 123.0744, -92.0007), atol=1e-3)
 
 
-@pytest.mark.data
 def test_real_ct_abdomen_jpeg2000_pairs_with_labels(shared_data):
     nib = pytest.importorskip("nibabel")
     folder = shared_data / "ct-abdomen-dicom"
@@ -622,7 +622,6 @@ def test_memory_limit_keyword_and_environment_variable(tmp_path, monkeypatch):
     assert load(tmp_path, memory_limit="1MB").shape == (8, 16, 16)  # the keyword wins
 
 
-@pytest.mark.data
 def test_real_mr_head_series_downsampled(shared_data):
     folder = shared_data / "mr-head-dicom"
     full = read_dicom(folder)
