@@ -55,6 +55,7 @@ def test_cli_bad_operator_is_one_line(tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
+@pytest.mark.slow  # two renderers side by side, 15-20 s on 2 cores
 def test_cli_compare_end_to_end(tmp_path, capsys):
     out, table, js = tmp_path / "c.png", tmp_path / "c.md", tmp_path / "c.json"
     argv = [
