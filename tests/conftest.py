@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import os
+import re
+import select
 import shutil
+import subprocess
 import tempfile
+from importlib.util import find_spec
 from pathlib import Path
 
 import pytest
@@ -57,3 +61,64 @@ def browser():
             yield b
         finally:
             b.close()
+
+
+def _napari_tests_may_run(config) -> bool:
+    """Whether this run may collect the napari tier: ``-m`` does not deselect it and a path
+    given is a folder or ``test_napari.py``, the tests that drive napari."""
+    if re.search(r"\bnot\s+napari\b", config.option.markexpr or ""):
+        return False
+    paths = [Path(str(arg).split("::")[0]) for arg in config.args]
+    return any(p.is_dir() or p.stem == "test_napari" for p in paths)
+
+
+def pytest_configure(config):
+    """napari's pytest plugin (``make_napari_viewer``) is loaded only for runs that may hold
+    the napari tests (``-p no:napari`` in ``addopts`` stops its autoload): its autouse
+    fixtures import napari's Qt window for every test, seconds a run."""
+    if find_spec("napari") is None or not _napari_tests_may_run(config):
+        return
+    config.pluginmanager.import_plugin("napari.utils._testsupport")
+
+
+@pytest.fixture(scope="session")
+def xvfb_display():
+    """An X display for the napari tests: a private Xvfb (unix socket only, no TCP), on a
+    free display number it picks, stopped at the end of the session; a display already set
+    is used where Xvfb is absent. Skips when there is neither."""
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        if os.environ.get("DISPLAY"):
+            yield os.environ["DISPLAY"]
+            return
+        pytest.skip("no X display: install xvfb (apt-get install xvfb) for the napari tests")
+    read_end, write_end = os.pipe()
+    args = [xvfb, "-displayfd", str(write_end), "-screen", "0", "1600x1200x24",
+            "-nolisten", "tcp", "-noreset"]  # fmt: skip
+    proc = subprocess.Popen(args, pass_fds=(write_end,), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    os.close(write_end)
+    try:
+        ready, _, _ = select.select([read_end], [], [], 30.0)
+        number = os.read(read_end, 16).decode().strip() if ready else ""
+        if not number.isdigit():
+            pytest.skip("Xvfb did not start within 30 s")
+        saved = {k: os.environ.get(k) for k in ("DISPLAY", "QT_QPA_PLATFORM")}
+        os.environ["DISPLAY"] = f":{number}"
+        os.environ["QT_QPA_PLATFORM"] = "xcb"  # offscreen gives vispy no GL context
+        try:
+            yield os.environ["DISPLAY"]
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+    finally:
+        os.close(read_end)
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)

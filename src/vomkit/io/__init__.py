@@ -57,6 +57,7 @@ __all__ = [
     "make_volume",
     "load",
     "load_labels",
+    "labels_on_grid",
     "open_lazy",
     "open_source",
     "open_volume",
@@ -169,6 +170,21 @@ def load_labels(path: PathLike, image: Volume) -> Volume:
     else:
         structures = tuple(Structure(id=i, name=f"label {i}") for i in ids)
     return image.with_labels(labels, structures)
+
+
+def labels_on_grid(
+    labels: np.ndarray, affine: np.ndarray, image: Volume, *, source: object = "labels"
+) -> np.ndarray:
+    """A label array ``(z, y, x)`` whose voxel-to-world ``affine`` is given, on ``image``'s
+    grid, paired as :func:`load_labels` pairs a label file: a permuted or mirrored copy of
+    the grid is reindexed exactly, any other grid resampled nearest neighbour through world
+    space (0 outside the label box). ``labels`` is not changed; the result may share it.
+
+    Raises:
+        LoadError: naming ``source``, when the label box does not overlap the image's.
+    """
+    return _on_image_grid(source, np.asarray(labels), np.asarray(affine, float), image,
+                          by_index=False)  # fmt: skip
 
 
 def _mask_folder(folder: Path, image: Volume) -> Volume:

@@ -43,13 +43,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..camera import view_geometry
+from ..lazy import LazyVolume
 from ..occlusion import OPERATORS
 from ..occlusion.volume_field import VolumeSource
 from ..pool import Interrupted, check_interrupt
 from ..pool import interruptible as _interruptible
 from ..precompile import compile_ahead
 from ..raycaster import RayBuffers
-from ..render import apply_effects, cast_scene
+from ..render import Frame, apply_effects, cast_scene
 from ..scene import Scene
 from ..volume import Volume
 from .display import display_image, to_uint8
@@ -157,6 +158,9 @@ class RenderResult:
         raycast_s, effects_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
         payload, meta: the encoded image and its description, when an encoder was given.
         error: a message instead of a frame when rendering failed.
+        frame: the full-quality :class:`~vomkit.render.Frame` (buffers, final image, view
+            geometry, scene), as ``vomkit.render`` returns it, for a frame of the ``final``
+            display at full quality; None otherwise.
         started, finished: ``time.perf_counter()`` when its rendering began and ended
             (``request.submitted``: when it was asked for).
     """
@@ -172,16 +176,18 @@ class RenderResult:
     payload: bytes | None = None
     meta: dict | None = None
     error: str | None = None
+    frame: Frame | None = None
     started: float = 0.0
     finished: float = field(default_factory=time.perf_counter)
 
 
 class RenderWorker:
-    """Renders the newest submitted scene of one volume on a background thread."""
+    """Renders the newest submitted scene of one volume (in memory, or read by windows) on a
+    background thread."""
 
     def __init__(
         self,
-        volume: Volume,
+        volume: Volume | LazyVolume,
         on_result: Callable[[RenderResult], None],
         *,
         encode: Encoder | None = None,
@@ -401,17 +407,23 @@ class RenderWorker:
         buffers, source, raycast_s = self._buffers(scene, keep)
         check_interrupt()
         t1 = time.perf_counter()
-        final = None
+        final = frame = None
         if req.display == "final":
+            geometry = view_geometry(self.volume, scene.camera, scene.size)
             final = apply_effects(
                 buffers, scene.vicinity, scene.halo, scene.background,
-                backend=self.backend,
-                geometry=view_geometry(self.volume, scene.camera, scene.size),
-                source=source,
+                backend=self.backend, geometry=geometry, source=source,
             )  # fmt: skip
         shown = display_image(req.display, buffers, final, scene.halo, scene.background)
         image = to_uint8(shown)
         effects_s = time.perf_counter() - t1
+        if final is not None and scene is req.scene:
+            frame = Frame(
+                color=buffers.color, depth=buffers.depth, ids=buffers.ids, image=final,
+                vicinity=scene.vicinity, halo=scene.halo, background=scene.background,
+                timings={"raycast": raycast_s, "effects": effects_s}, backend=self.backend,
+                geometry=geometry, normal=buffers.normal, source=source, scene=scene,
+            )  # fmt: skip
         return RenderResult(
             request=req,
             image=image,
@@ -420,5 +432,6 @@ class RenderWorker:
             recast=raycast_s > 0,
             raycast_s=raycast_s,
             effects_s=effects_s,
+            frame=frame,
             started=started,
         )
