@@ -7,6 +7,7 @@ import re
 import select
 import shutil
 import subprocess
+import sys
 import tempfile
 from importlib.util import find_spec
 from pathlib import Path
@@ -81,17 +82,46 @@ def pytest_configure(config):
     config.pluginmanager.import_plugin("napari.utils._testsupport")
 
 
+def _restore(saved: dict) -> None:
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+def _qt_opens() -> str | None:
+    """None when Qt's xcb platform opens the display; else why not. Qt aborts the process
+    when the platform cannot load (a missing X library), so it is tried in one of its own."""
+    probe = "from qtpy.QtWidgets import QApplication; QApplication([])"
+    try:
+        run = subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        return "Qt did not start within 60 s"
+    if run.returncode == 0:
+        return None
+    lines = run.stderr.decode(errors="replace").strip().splitlines()
+    return lines[-1] if lines else f"exit status {run.returncode}"
+
+
 @pytest.fixture(scope="session")
 def xvfb_display():
     """An X display for the napari tests: a private Xvfb (unix socket only, no TCP), on a
     free display number it picks, stopped at the end of the session; a display already set
-    is used where Xvfb is absent. Skips when there is neither."""
+    is used where Xvfb is absent. Skips when there is neither, or Qt cannot open it."""
+    saved = {k: os.environ.get(k) for k in ("DISPLAY", "QT_QPA_PLATFORM")}
     xvfb = shutil.which("Xvfb")
     if xvfb is None:
-        if os.environ.get("DISPLAY"):
-            yield os.environ["DISPLAY"]
-            return
-        pytest.skip("no X display: install xvfb (apt-get install xvfb) for the napari tests")
+        if not os.environ.get("DISPLAY"):
+            pytest.skip("no X display: install xvfb (apt-get install xvfb) for the napari tests")
+        os.environ["QT_QPA_PLATFORM"] = "xcb"
+        why = _qt_opens()
+        if why:
+            _restore(saved)
+            pytest.skip(f"Qt cannot open the display: {why}")
+        yield os.environ["DISPLAY"]
+        _restore(saved)
+        return
     read_end, write_end = os.pipe()
     args = [xvfb, "-displayfd", str(write_end), "-screen", "0", "1600x1200x24",
             "-nolisten", "tcp", "-noreset"]  # fmt: skip
@@ -103,18 +133,14 @@ def xvfb_display():
         number = os.read(read_end, 16).decode().strip() if ready else ""
         if not number.isdigit():
             pytest.skip("Xvfb did not start within 30 s")
-        saved = {k: os.environ.get(k) for k in ("DISPLAY", "QT_QPA_PLATFORM")}
         os.environ["DISPLAY"] = f":{number}"
         os.environ["QT_QPA_PLATFORM"] = "xcb"  # offscreen gives vispy no GL context
-        try:
-            yield os.environ["DISPLAY"]
-        finally:
-            for key, value in saved.items():
-                if value is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = value
+        why = _qt_opens()
+        if why:
+            pytest.skip(f"Qt cannot open the Xvfb display: {why}")
+        yield os.environ["DISPLAY"]
     finally:
+        _restore(saved)
         os.close(read_end)
         proc.terminate()
         try:

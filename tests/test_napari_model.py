@@ -27,7 +27,7 @@ from vomkit.napari.camera import (
     unmirrored_orientation,
     vomkit_camera,
 )
-from vomkit.napari.geometry import layer_affine, napari_affine, vomkit_affine
+from vomkit.napari.geometry import layer_affine, layer_matrix, napari_affine, vomkit_affine
 from vomkit.napari.layers import layer_transfer_function, layers_volume
 from vomkit.napari.reader import SUFFIXES, StoreArray, get_reader
 from vomkit.volume import Volume
@@ -195,12 +195,13 @@ class FakeLabelColormap:
 
 
 def fake_layer(data, matrix=None, **kw):
+    """A stand-in of a napari layer: its data, name and transform (all in ``affine``)."""
     matrix = np.eye(4) if matrix is None else matrix
     defaults = {"name": "scan", "rgb": False, "multiscale": False}
     if "ndim" not in kw:
         defaults["ndim"] = np.ndim(data)
     return SimpleNamespace(
-        data=data, _data_to_world=SimpleNamespace(affine_matrix=matrix), **{**defaults, **kw}
+        data=data, affine=SimpleNamespace(affine_matrix=matrix), **{**defaults, **kw}
     )
 
 
@@ -282,9 +283,15 @@ def test_a_multiscale_list_becomes_a_lazy_volume_of_its_levels():
     np.testing.assert_allclose(volume.levels[1].affine[:3, 3], [0.5, 0.5, 0.5])
 
 
-def test_layer_affine_reads_the_composed_transform():
+def test_layer_affine_composes_napari_transforms():
     m = napari_affine(np.diag([2.0, 3.0, 4.0, 1.0]))
     assert np.array_equal(layer_affine(fake_layer(np.zeros((2, 2, 2)), m)), np.diag([2, 3, 4, 1.0]))
+    layer = fake_layer(np.zeros((2, 2, 2)), m, scale=(1.0, 2.0, 0.5), translate=(5.0, 0.0, -1.0),
+                       shear=(0.1, 0.0, 0.2), rotate=np.eye(3))  # fmt: skip
+    zyx = np.array([1.0, 1.0, 1.0])
+    inner = np.array([[1, 0.1, 0], [0, 1, 0.2], [0, 0, 1]]) @ (zyx * [1.0, 2.0, 0.5]) + [5, 0, -1]
+    expected = np.diag([4.0, 3.0, 2.0]) @ inner
+    np.testing.assert_allclose((layer_matrix(layer) @ [*zyx, 1.0])[:3], expected, atol=1e-12)
 
 
 def test_store_array_reads_only_the_window_asked_for():
@@ -323,7 +330,7 @@ def test_the_reader_claims_vomkit_formats_and_leaves_napari_its_own(tmp_path):
 
 
 def test_the_manifest_claims_what_the_reader_claims():
-    import yaml
+    yaml = pytest.importorskip("yaml")
 
     manifest = yaml.safe_load((ROOT / "src/vomkit/napari/napari.yaml").read_text())
     (reader,) = manifest["contributions"]["readers"]

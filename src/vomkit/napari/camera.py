@@ -207,9 +207,16 @@ def canvas_size(viewer) -> tuple[int, int]:
     return max(int(round(float(w))), 1), max(int(round(float(h))), 1)
 
 
+def camera_model(viewer):
+    """napari's camera model: ``viewer.scene.camera`` (napari 0.9 on), else
+    ``viewer.camera``."""
+    camera = getattr(getattr(viewer, "scene", None), "camera", None)
+    return camera if camera is not None else viewer.camera
+
+
 def napari_view(viewer) -> NapariView:
     """The :class:`NapariView` of a napari viewer's camera and canvas now."""
-    cam = viewer.camera
+    cam = camera_model(viewer)
     orientation = getattr(cam, "orientation", None)
     return NapariView(
         center=tuple(float(v) for v in cam.center[-3:]),

@@ -37,23 +37,33 @@ def vomkit_affine(matrix: np.ndarray) -> np.ndarray:
     return _reversed(matrix)
 
 
+def _upper_shear(shear) -> np.ndarray:
+    """napari's shear of a 3-D layer as a matrix: its upper-triangular coefficients
+    (row by row) above a unit diagonal, or the matrix itself."""
+    values = np.asarray(shear, dtype=np.float64)
+    if values.shape == (3, 3):
+        return values
+    matrix = np.eye(3)
+    matrix[np.triu_indices(3, 1)] = values
+    return matrix
+
+
 def layer_matrix(layer) -> np.ndarray:
-    """The 4x4 data-to-world matrix of a 3-D napari layer: its ``affine`` composed with its
-    ``scale``, ``translate``, ``rotate`` and ``shear`` (napari's ``affine * (rotate * shear *
-    scale + translate)``), in napari's axis order."""
-    transform = getattr(layer, "_data_to_world", None)
-    matrix = getattr(transform, "affine_matrix", None)
-    if matrix is not None and np.shape(matrix) == (4, 4):
-        return np.asarray(matrix, dtype=np.float64)
-    # Any napari without the composed transform: map the origin and the unit steps.
-    origin = np.asarray(layer.data_to_world((0.0, 0.0, 0.0)), dtype=np.float64)
-    out = np.eye(4)
-    for axis in range(3):
-        step = np.zeros(3)
-        step[axis] = 1.0
-        out[:3, axis] = np.asarray(layer.data_to_world(step), dtype=np.float64) - origin
-    out[:3, 3] = origin
-    return out
+    """The 4x4 data-to-world matrix of a 3-D napari layer, in napari's axis order: its
+    ``affine`` after its ``rotate``, ``shear``, ``scale`` and ``translate``, as napari
+    composes them (``affine * (rotate * shear * scale + translate)``), from the layer's public
+    attributes."""
+    inner = np.eye(4)
+    rotate = np.asarray(getattr(layer, "rotate", np.eye(3)), dtype=np.float64)
+    shear = _upper_shear(getattr(layer, "shear", np.zeros(3)))
+    scale = np.asarray(getattr(layer, "scale", np.ones(3)), dtype=np.float64)
+    inner[:3, :3] = rotate @ shear @ np.diag(scale)
+    inner[:3, 3] = np.asarray(getattr(layer, "translate", np.zeros(3)), dtype=np.float64)
+    outer = getattr(layer, "affine", None)
+    outer = np.eye(4) if outer is None else np.asarray(outer.affine_matrix, dtype=np.float64)
+    if outer.shape != (4, 4) or inner.shape != (4, 4):
+        raise VomkitError(f"layer {getattr(layer, 'name', '?')!r} is not 3-D")
+    return outer @ inner
 
 
 def layer_affine(layer) -> np.ndarray:

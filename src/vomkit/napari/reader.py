@@ -13,8 +13,9 @@ This reader claims those (the manifest's ``filename_patterns`` and ``accepts_dir
 Single TIFF files and ``.npy`` are napari's own: its reader opens them, without a reader
 choice for every such file.
 
-Each scan opens as an Image layer in napari's world millimetres (the affine of
-:mod:`~vomkit.napari.geometry`: scale, origin and orientation), and a label map as a Labels
+Each scan opens as an Image layer in napari's world millimetres (:func:`placement`: ``scale``
+and ``translate`` for a grid along the world axes, else the affine of
+:mod:`~vomkit.napari.geometry` with its rotation), and a label map as a Labels
 layer named after its structures (the ``name`` feature) in their colors. A file vomkit cannot
 read gives one line in napari's notification area and no layer.
 """
@@ -104,6 +105,19 @@ def _stem(path: Path) -> str:
     return stem(path) or path.name
 
 
+def placement(affine: np.ndarray) -> dict:
+    """napari's layer arguments that place voxels as vomkit's ``affine`` does: ``scale`` and
+    ``translate`` for a grid along the world axes (positive voxel sizes), else the whole
+    ``affine`` (rotation, flips); both in napari's ``(z, y, x)`` order."""
+    m = napari_affine(affine)
+    linear = m[:3, :3]
+    diagonal = np.diag(linear)
+    if np.array_equal(linear, np.diag(diagonal)) and (diagonal > 0).all():
+        return {"scale": tuple(float(v) for v in diagonal),
+                "translate": tuple(float(v) for v in m[:3, 3])}  # fmt: skip
+    return {"affine": m}
+
+
 def _metadata(path: Path, affine: np.ndarray, volume) -> dict:
     return {
         METADATA_KEY: {
@@ -140,7 +154,7 @@ def structure_colormap(structures: tuple[Structure, ...], ids) -> dict | None:
 def _labels_kwargs(name: str, structures, ids, affine, metadata) -> dict:
     kwargs = {
         "name": name,
-        "affine": affine,
+        **placement(affine),
         "features": structure_features(structures, ids),
         "metadata": metadata,
     }
@@ -153,18 +167,16 @@ def _labels_kwargs(name: str, structures, ids, affine, metadata) -> dict:
 def volume_layers(volume: Volume, path: Path, *, labels_only: bool = False) -> list[tuple]:
     """An Image layer of ``volume`` (unless ``labels_only``: a segmentation, whose data are
     its labels) and a Labels layer of its label map."""
-    affine = napari_affine(volume.affine)
     metadata = _metadata(path, volume.affine, volume)
     stem = _stem(path)
     layers = []
     if not labels_only:
-        layers.append(
-            (volume.data, {"name": stem, "affine": affine, "metadata": metadata}, "image")
-        )
+        kwargs = {"name": stem, **placement(volume.affine), "metadata": metadata}
+        layers.append((volume.data, kwargs, "image"))
     if volume.labels is not None:
         ids = volume.label_ids()
         name = stem if labels_only else f"{stem} labels"
-        kwargs = _labels_kwargs(name, volume.structures, ids, affine, metadata)
+        kwargs = _labels_kwargs(name, volume.structures, ids, volume.affine, metadata)
         layers.append((volume.labels, kwargs, "labels"))
     return layers
 
@@ -217,15 +229,14 @@ def multiscale_layers(lazy: LazyVolume, path: Path) -> list[tuple]:
     """A multiscale Image layer of every level of ``lazy`` (and a multiscale Labels layer of
     its labels), each level read a chunk at a time. napari places each level by the ratio of
     its shape to level 0's."""
-    affine = napari_affine(lazy.affine)
     metadata = _metadata(path, lazy.affine, lazy)
     stem = _stem(path)
     image = [StoreArray(level.data) for level in lazy.levels]
-    layers = [(image, {"name": stem, "affine": affine, "metadata": metadata, "multiscale": True},
-               "image")]  # fmt: skip
+    kwargs = {"name": stem, **placement(lazy.affine), "metadata": metadata, "multiscale": True}
+    layers = [(image, kwargs, "image")]
     if lazy.has_labels and all(level.labels is not None for level in lazy.levels):
         labels = [StoreArray(level.labels) for level in lazy.levels]
         ids = lazy.label_ids()
-        kwargs = _labels_kwargs(f"{stem} labels", lazy.structures, ids, affine, metadata)
+        kwargs = _labels_kwargs(f"{stem} labels", lazy.structures, ids, lazy.affine, metadata)
         layers.append((labels, {**kwargs, "multiscale": True}, "labels"))
     return layers

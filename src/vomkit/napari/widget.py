@@ -74,6 +74,7 @@ from ..viewer.state import (
 from ..viewer.worker import RenderResult, RenderWorker
 from .camera import (
     CameraMatch,
+    camera_model,
     is_mirrored,
     napari_camera,
     napari_view,
@@ -131,7 +132,8 @@ class DepthCuesWidget(QWidget):
         self.viewer = napari_viewer
         self.backend = resolve_backend(backend).name
         self._holder = _WorkerHolder()
-        self.destroyed.connect(lambda *_: self._holder.close())
+        holder = self._holder
+        self.destroyed.connect(lambda *_: holder.close())
         self._made: LayerVolume | None = None
         self._layer: Image | None = None
         self._items: list[StructureItem] = []
@@ -233,14 +235,16 @@ class DepthCuesWidget(QWidget):
         if self._made is None:
             return
         self._unmirror()
-        cam = self.viewer.camera
+        cam = camera_model(self.viewer)
         settings = napari_camera(camera, self._made.volume.bounds_world(), canvas_size(self.viewer))
-        with cam.events.blocker_all():
+        self._adjusting = True  # one frame for the move, not one per attribute
+        try:
             cam.perspective = settings["perspective"]
             cam.center = settings["center"]
             cam.zoom = settings["zoom"]
             cam.set_view_direction(settings["view_direction"], settings["up_direction"])
-        cam.events.angles()
+        finally:
+            self._adjusting = False
         self._camera_moved()
 
     def idle(self) -> bool:
@@ -274,6 +278,7 @@ class DepthCuesWidget(QWidget):
         body = QWidget()
         self._body = QVBoxLayout(body)
         scroll.setWidget(body)
+        self.settings_area = scroll
         outer.addWidget(scroll, 4)
         self._view_box()
         self._tf_box()
@@ -397,7 +402,9 @@ class DepthCuesWidget(QWidget):
             grid.addWidget(name, row, 0)
             grid.addWidget(self.controls.check(s.halo_key, ""), row, 1)
             grid.addWidget(self.controls.check(s.vicinity_key, ""), row, 2)
-            grid.addWidget(self.controls.color(s.color_key, f"halo color of {s.name}"), row, 3)
+            color = self.controls.color(s.color_key, f"halo color of {s.name}")
+            color.setMaximumWidth(90)
+            grid.addWidget(color, row, 3)
 
     # -- napari's events -------------------------------------------------------------------
 
@@ -406,7 +413,7 @@ class DepthCuesWidget(QWidget):
         self._connected.append((emitter, callback))
 
     def _connect_viewer(self) -> None:
-        cam = self.viewer.camera
+        cam = camera_model(self.viewer)
         for name in _CAMERA_EVENTS:
             if hasattr(cam.events, name):
                 self._connect(getattr(cam.events, name), self._on_camera)
@@ -514,7 +521,7 @@ class DepthCuesWidget(QWidget):
 
     def _unmirror(self) -> None:
         """Show napari's 3-D view, unmirrored (a camera's picture can be nothing else)."""
-        cam = self.viewer.camera
+        cam = camera_model(self.viewer)
         orientation = getattr(cam, "orientation", None)
         self._adjusting = True
         try:
@@ -567,8 +574,12 @@ class DepthCuesWidget(QWidget):
 
         def on_result(result: RenderResult) -> None:
             widget = ref()
-            if widget is not None:
+            if widget is None:
+                return
+            try:
                 widget.result_ready.emit((worker, result))
+            except RuntimeError:  # the widget's Qt object is gone (napari closed it)
+                worker.close(timeout=0.0)
 
         worker = RenderWorker(made.volume, on_result, backend=self.backend)
         self._holder.worker = worker.start()
@@ -742,10 +753,16 @@ class DepthCuesWidget(QWidget):
         count = int(frames or self.turntable_frames.value())
         with tempfile.TemporaryDirectory(prefix="vomkit-turntable-") as folder:
             files = scene_files(self._layer, self._made, Path(folder), "turntable")
-            render_turntable(
-                files.volume, scene, path, frames=count, labels=files.labels,
-                backend=self.backend, progress=False,
-            )  # fmt: skip
+            try:
+                render_turntable(
+                    files.volume, scene, path, frames=count, labels=files.labels,
+                    backend=self.backend, progress=False,
+                )  # fmt: skip
+            except ImportError as e:  # PyAV, for MP4 and WebM
+                raise VomkitError(
+                    f"{path}: this movie needs {e.name or 'PyAV'}: pip install 'vomkit[batch]' "
+                    "(a .gif or .webp needs nothing more)"
+                ) from None
         return Path(path)
 
     def _run_task(self, what: str, job) -> None:
