@@ -75,6 +75,7 @@ from ..viewer.worker import RenderResult, RenderWorker
 from .camera import (
     CameraMatch,
     camera_model,
+    canvas_size,
     is_mirrored,
     napari_camera,
     napari_view,
@@ -138,7 +139,6 @@ class DepthCuesWidget(QWidget):
         self._layer: Image | None = None
         self._items: list[StructureItem] = []
         self._frame: Frame | None = None
-        self._shown: RenderResult | None = None
         self._match: CameraMatch | None = None
         self._base = Scene()
         self._own_tf: TransferFunction | None = None
@@ -199,20 +199,29 @@ class DepthCuesWidget(QWidget):
 
     @scene.setter
     def scene(self, scene: Scene) -> None:
+        """Show ``scene``: every control takes its value, napari's camera moves to its camera
+        (:meth:`set_napari_camera`); the frame keeps the canvas's size."""
         if not isinstance(scene, Scene):
             raise VomkitError(f"scene must be a vomkit.Scene, got {type(scene).__name__}")
         if self._made is None:
             raise VomkitError("the Depth cues widget has no Image layer to render")
         tf = scene.transfer_function
-        if isinstance(tf, TransferFunction):
+        layers = self._layer is not None and tf == layer_transfer_function(self._layer)
+        if isinstance(tf, TransferFunction) and not layers:
             self._own_tf = tf
         self._base = self._scene_base(scene)
         ui = ui_from_scene(self._base, self._items, fit=True)
-        ui["preset"] = CUSTOM_TF if isinstance(tf, TransferFunction) else str(tf)
+        if isinstance(tf, TransferFunction):
+            ui["preset"] = LAYER_TF if layers else CUSTOM_TF
+        else:
+            ui["preset"] = str(tf)
         self.ui.clear()
         self.ui.update(ui)
+        napari_colors = {s.id: s.color for s in self._made.structures}
         self._overrides = {
-            s.id: self.ui[s.color_key] for s in self._items if s.id in scene.halo.structure_colors
+            sid: hex_color(color)
+            for sid, color in scene.halo.structure_colors.items()
+            if sid in napari_colors and napari_colors[sid] != color
         }
         self._refresh_tf_items()
         self.controls.show_all()
@@ -222,16 +231,12 @@ class DepthCuesWidget(QWidget):
 
     def frame_size(self) -> tuple[int, int]:
         """The frame size: napari's canvas times the chosen resolution."""
-        from .camera import canvas_size
-
         w, h = canvas_size(self.viewer)
         s = float(self.options["resolution"])
         return max(16, round(w * s)), max(16, round(h * s))
 
     def set_napari_camera(self, camera) -> None:
         """Move napari's camera to show what ``camera`` (a vomkit.Camera) shows."""
-        from .camera import canvas_size
-
         if self._made is None:
             return
         self._unmirror()
@@ -664,7 +669,6 @@ class DepthCuesWidget(QWidget):
         if result.error:
             self._error(result.error)
             return
-        self._shown = result
         self.frames_shown += 1
         if result.reduced:
             self.reduced_frames += 1
@@ -720,13 +724,13 @@ class DepthCuesWidget(QWidget):
 
     # -- output ----------------------------------------------------------------------------
 
-    def save_snapshot(self, path, edge: int | None = None) -> Path:
-        """Render the current view at full quality with its longest side ``edge`` pixels
-        (default the spin box's) and write it to ``path`` (PNG). Returns the path."""
+    def save_snapshot(self, path, edge: int | None = None, *, scene: Scene | None = None) -> Path:
+        """Render the current view (or ``scene``) at full quality with its longest side
+        ``edge`` pixels (default the spin box's) and write it to ``path`` (PNG)."""
         worker = self._holder.worker
         if worker is None:
             raise VomkitError("the Depth cues widget has no Image layer to render")
-        scene = snapshot_scene(self.current_scene(), edge or self.snapshot_edge.value())
+        scene = snapshot_scene(scene or self.current_scene(), edge or self.snapshot_edge.value())
         result = worker.render_now(scene, "final", keep=False)
         if result.error:
             raise VomkitError(result.error)
@@ -741,15 +745,18 @@ class DepthCuesWidget(QWidget):
             raise VomkitError("the Depth cues widget has no Image layer to render")
         return save_scene_with_files(self.current_scene(), self._layer, self._made, Path(path))
 
-    def save_turntable(self, path, frames: int | None = None) -> Path:
-        """A turntable of the current scene through :func:`vomkit.batch.render_turntable`
-        (in this process): ``frames`` views a full turn about the up axis, written to
-        ``path`` (``.gif``, ``.webp``, ``.mp4``, ``.webm`` or a folder)."""
+    def save_turntable(
+        self, path, frames: int | None = None, *, scene: Scene | None = None
+    ) -> Path:
+        """A turntable of the current scene (or ``scene``) through
+        :func:`vomkit.batch.render_turntable` (in this process): ``frames`` views a full turn
+        about the up axis, written to ``path`` (``.gif``, ``.webp``, ``.mp4``, ``.webm`` or
+        a folder)."""
         from ..batch import render_turntable
 
         if self._made is None:
             raise VomkitError("the Depth cues widget has no Image layer to render")
-        scene = self.current_scene()
+        scene = scene or self.current_scene()
         count = int(frames or self.turntable_frames.value())
         with tempfile.TemporaryDirectory(prefix="vomkit-turntable-") as folder:
             files = scene_files(self._layer, self._made, Path(folder), "turntable")
@@ -789,11 +796,19 @@ class DepthCuesWidget(QWidget):
         path, _ = QFileDialog.getSaveFileName(self, title, default, pattern)
         return path
 
+    def _scene_or_error(self) -> Scene | None:
+        try:
+            return self.current_scene()
+        except VomkitError as e:
+            self._error(str(e))
+            return None
+
     def _ask_snapshot(self) -> None:
         path = self._ask("Save a snapshot", "vomkit-snapshot.png", "PNG (*.png)")
-        if path:
+        scene = self._scene_or_error() if path else None
+        if scene is not None:  # the scene is read here, on napari's thread
             edge = self.snapshot_edge.value()
-            self._run_task("snapshot", lambda: self.save_snapshot(path, edge))
+            self._run_task("snapshot", lambda: self.save_snapshot(path, edge, scene=scene))
 
     def _ask_scene(self) -> None:
         path = self._ask("Save the scene", "vomkit-scene.json", "scene (*.json)")
@@ -808,9 +823,10 @@ class DepthCuesWidget(QWidget):
 
     def _ask_turntable(self) -> None:
         path = self._ask("Save a turntable", "vomkit-turntable.gif", "movie (*.gif *.webp *.mp4)")
-        if path:
+        scene = self._scene_or_error() if path else None
+        if scene is not None:
             frames = self.turntable_frames.value()
-            self._run_task("turntable", lambda: self.save_turntable(path, frames))
+            self._run_task("turntable", lambda: self.save_turntable(path, frames, scene=scene))
 
 
 def depth_cues_widget(napari_viewer) -> DepthCuesWidget:
