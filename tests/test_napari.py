@@ -30,6 +30,7 @@ from vomkit.napari.geometry import layer_affine, layer_matrix, napari_affine  # 
 from vomkit.params import HaloParams, VicinityParams  # noqa: E402
 from vomkit.scene import load_scene  # noqa: E402
 from vomkit.viewer.display import to_uint8  # noqa: E402
+from vomkit.viewer.state import OPTIONS  # noqa: E402
 from vomkit.volume import Structure  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -402,6 +403,8 @@ def test_setting_the_scene_moves_napari_and_every_control(qtbot, make_napari_vie
     forward = view_frame(wanted.camera, vol.bounds_world()).forward
     np.testing.assert_allclose(camera_model(viewer).view_direction, forward[::-1], atol=1e-9)
     assert frame.scene.halo.size_px == 7 and widget.controls.widgets["halo_size"].value() == 7
+    # every option of vomkit view has its control
+    assert {o.key for o in OPTIONS} <= set(widget.controls.widgets)
     assert frame.scene.vicinity.operator == "vom-plane"
     assert frame.scene.transfer_function == "ct-skin-bone"
 

@@ -53,8 +53,8 @@ from qtpy.QtWidgets import (
 
 from ..backends import resolve_backend
 from ..errors import VomkitError
+from ..options import CHOICE, COLOR, FLAG, WHOLE
 from ..outputs import write_png
-from ..params import HALO_MODES
 from ..render import Frame
 from ..scene import Scene
 from ..transfer import TransferFunction, preset_names
@@ -64,6 +64,7 @@ from ..viewer.state import (
     DISPLAY_MODES,
     FIT,
     OPERATOR_TITLES,
+    OPTIONS,
     SLIDERS,
     StructureItem,
     hex_color,
@@ -94,6 +95,26 @@ RESOLUTIONS = {1.0: "canvas", 0.5: "1/2 canvas", 0.25: "1/4 canvas"}
 SETTLE_MS = 250
 #: Milliseconds a burst of layer edits (painting) waits before the volume is made again.
 REBUILD_MS = 300
+#: Labels of ``vomkit view``'s options (its own words, ``vomkit.viewer.layout``); another
+#: option is labelled by its key.
+LABELS = {
+    "shift": "shift",
+    "opacity_threshold": "opacity threshold",
+    "lighting": "lighting",
+    "background": "background",
+    "vicinity_on": "vicinity shading",
+    "vicinity_operator": "occlusion operator",
+    "vicinity_size": "size (px)",
+    "vicinity_size_mm": "size (mm, 0: use px)",
+    "vicinity_factor": "factor",
+    "vicinity_power": "power",
+    "vicinity_color": "color",
+    "halo_on": "halos",
+    "halo_size": "size (px)",
+    "halo_weight": "weight",
+    "halo_color": "color",
+    "halo_mode": "mode",
+}
 _CAMERA_EVENTS = ("center", "zoom", "angles", "perspective", "orientation")
 _LAYER_EVENTS = ("data", "affine", "scale", "translate", "rotate", "shear")
 _DISPLAY_EVENTS = ("contrast_limits", "colormap", "gamma", "opacity")
@@ -287,8 +308,8 @@ class DepthCuesWidget(QWidget):
         outer.addWidget(scroll, 4)
         self._view_box()
         self._tf_box()
-        self._vicinity_box()
-        self._halo_box()
+        self._effect_box("Vicinity shading", "vicinity")
+        self._effect_box("Halos", "halo")
         self._structures_box = QGroupBox("Structures (napari's Labels layers)")
         self._structures_grid = QGridLayout(self._structures_box)
         self._body.addWidget(self._structures_box)
@@ -301,9 +322,21 @@ class DepthCuesWidget(QWidget):
         self._body.addWidget(box)
         return form
 
-    def _spin(self, key: str, *, whole: bool = False):
-        lo, hi, step = SLIDERS[key]
-        return self.controls.number(key, lo, hi, step, whole=whole)
+    def _option_row(self, form: QFormLayout, option) -> None:
+        """The control of one of ``vomkit view``'s options (:data:`vomkit.viewer.state.OPTIONS`:
+        its key, kind, slider range), in ``form``."""
+        key, label = option.key, LABELS.get(option.key, option.key.replace("_", " "))
+        c = self.controls
+        if option.kind == FLAG:
+            form.addRow(c.check(key, label))
+        elif option.kind == CHOICE:
+            titles = OPERATOR_TITLES if key == "vicinity_operator" else {}
+            form.addRow(label, c.choice(key, {v: titles.get(v, v) for v in option.options()}))
+        elif option.kind == COLOR:
+            form.addRow(label, c.color(key, label))
+        else:
+            lo, hi, step = SLIDERS[key]
+            form.addRow(label, c.number(key, lo, hi, step, whole=option.kind == WHOLE))
 
     def _view_box(self) -> None:
         form = self._form("View")
@@ -326,10 +359,9 @@ class DepthCuesWidget(QWidget):
         form = self._form("Transfer function and ray casting")
         self._tf_form = form
         form.addRow("transfer function", self.controls.choice("preset", self._tf_items()))
-        form.addRow("shift", self._spin("shift"))
-        form.addRow("opacity threshold", self._spin("opacity_threshold"))
-        form.addRow(self.controls.check("lighting", "lighting"))
-        form.addRow("background", self.controls.color("background", "background"))
+        for option in OPTIONS:
+            if option.group not in ("vicinity", "halo"):
+                self._option_row(form, option)
 
     def _refresh_tf_items(self) -> None:
         old = self.controls.widgets["preset"]
@@ -337,25 +369,12 @@ class DepthCuesWidget(QWidget):
         self._tf_form.replaceWidget(old, new)
         old.deleteLater()
 
-    def _vicinity_box(self) -> None:
-        form = self._form("Vicinity shading")
-        c = self.controls
-        form.addRow(c.check("vicinity_on", "vicinity shading"))
-        form.addRow("occlusion operator", c.choice("vicinity_operator", OPERATOR_TITLES))
-        form.addRow("size (px)", self._spin("vicinity_size", whole=True))
-        form.addRow("size (mm, 0: use px)", self._spin("vicinity_size_mm"))
-        form.addRow("factor", self._spin("vicinity_factor"))
-        form.addRow("power", self._spin("vicinity_power"))
-        form.addRow("color", c.color("vicinity_color", "vicinity color"))
-
-    def _halo_box(self) -> None:
-        form = self._form("Halos")
-        c = self.controls
-        form.addRow(c.check("halo_on", "halos"))
-        form.addRow("size (px)", self._spin("halo_size", whole=True))
-        form.addRow("weight", self._spin("halo_weight"))
-        form.addRow("color", c.color("halo_color", "halo color"))
-        form.addRow("mode", c.choice("halo_mode", {m: m for m in HALO_MODES}))
+    def _effect_box(self, title: str, group: str) -> None:
+        """Every option of ``vomkit view`` in the scene's ``group`` (vicinity or halo)."""
+        form = self._form(title)
+        for option in OPTIONS:
+            if option.group == group:
+                self._option_row(form, option)
 
     def _output_box(self) -> None:
         form = self._form("Output")

@@ -11,7 +11,9 @@ of level 0's voxels, so that a coarser level is as opaque as the finer ones.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +52,22 @@ DEFAULT_BUDGET = 2 << 30
 #: The brick size of the value ranges asked first (the pyramid builder's): coarser sizes
 #: are derived from it without reading the level again.
 RANGE_BRICK = 16
+
+
+_PROGRESS: ContextVar[Callable[[int, int], None] | None] = ContextVar(
+    "vomkit_cast_progress", default=None
+)
+
+
+@contextmanager
+def reporting(progress: Callable[[int, int], None] | None) -> Iterator[None]:
+    """Within the block, :func:`cast_level` calls ``progress(done, total)`` after each brick
+    when it is given none of its own (the viewer shows a volume's loading this way)."""
+    token = _PROGRESS.set(progress)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
 
 
 def choose_level(volume: LazyVolume, camera: Camera, size: tuple[int, int], level) -> int:
@@ -202,6 +220,19 @@ def visible_bricks(lf: LevelFrame, crop: Crop | None) -> tuple[np.ndarray, np.nd
     return order, rects[order], occupied
 
 
+#: Bytes a pixel of a frame takes while it is cast: the rays, their fixed-point lines, the
+#: state, the buffers (``numba_backend``).
+FRAME_BYTES_PER_PIXEL = 240
+
+
+def cache_budget(lf: LevelFrame) -> int:
+    """The brick cache's bytes for a frame: :data:`~.bricked.CACHE_SHARE` of the budget less
+    the frame's own buffers, an eighth of the budget at least."""
+    width, height = lf.size
+    frame = width * height * FRAME_BYTES_PER_PIXEL
+    return int(max(CACHE_SHARE * lf.budget - frame, lf.budget / 8))
+
+
 def cast_bricks(
     volume: LazyVolume,
     lf: LevelFrame,
@@ -214,7 +245,7 @@ def cast_bricks(
     rectangles), read from the level's stores or found in the volume's brick cache; the
     number of bricks read from the stores."""
     lvl = volume.levels[lf.level]
-    cache = brick_cache(volume, CACHE_SHARE * lf.budget)
+    cache = brick_cache(volume, cache_budget(lf))
     reads_before = cache.reads
     check = interrupt_check()
     width, height = lf.size
@@ -264,6 +295,7 @@ def cast_level(
     """
     lf = level_frame(volume, tf, camera, size, raycast_params, lighting, crop, budget)
     order, rects, occupied = visible_bricks(lf, crop)
+    progress = progress if progress is not None else _PROGRESS.get()
     width, height = lf.size
     state = RayState.empty(height, width, normals)
     reads = cast_bricks(volume, lf, order, rects, state, progress)
@@ -283,6 +315,7 @@ __all__ = [
     "choose_level",
     "level_frame",
     "level_table",
+    "reporting",
     "value_range",
     "visible_bricks",
 ]

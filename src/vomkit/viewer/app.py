@@ -22,10 +22,15 @@ remote-controlled area (:mod:`~vomkit.viewer.area`, where trame-rca's pitfalls a
 - The crop box: three range sliders (:mod:`~vomkit.viewer.cropping`) over the volume's
   extent, starting from the scene's crop; "reset crop" crops nothing.
 
-Access: every HTTP request and the WebSocket upgrade pass :mod:`~vomkit.viewer.access`
-(Host, Origin, token) first; "save" writes only plain file names into the output folder
-fixed at launch (:mod:`~vomkit.viewer.saving`, :mod:`~vomkit.viewer.exports`); every UI
-value is checked by :func:`~vomkit.viewer.state.scene_from_ui` (and
+Access: every connection passes :mod:`~vomkit.viewer.connections` (a header timeout, caps
+per address and in all), every HTTP request and the WebSocket upgrade
+:mod:`~vomkit.viewer.access` (Host, Origin, token; headers that keep other sites from
+framing the page); every message a client sends passes the page's
+:class:`~vomkit.viewer.gate.Gate` (its calls, its state keys and their types,
+:mod:`~vomkit.viewer.keys`), and each client has a bounded outbox of its own
+(:mod:`~vomkit.viewer.transport`). "save" writes only plain file names into the output
+folder fixed at launch (:mod:`~vomkit.viewer.saving`, :mod:`~vomkit.viewer.exports`);
+every UI value is checked by :func:`~vomkit.viewer.state.scene_from_ui` (and
 :mod:`~vomkit.viewer.values`) before a scene reaches the worker.
 """
 
@@ -34,6 +39,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import sys
 import time
 import webbrowser
@@ -44,7 +50,9 @@ import numpy as np
 from ..crop import crop_bounds
 from ..errors import ParameterError, VomkitError
 from ..jit import compile_notices
+from ..lazy import LazyVolume
 from ..precompile import ahead_enabled
+from ..render import tf_data
 from ..scene import Scene
 from ..transfer import looks_like_hu
 from ..volume import Volume
@@ -53,9 +61,11 @@ from .area import encode_frame, make_adapter
 from .cropping import crop_sliders
 from .curve import histogram
 from .exports import DOWNLOAD_PNG, DOWNLOAD_SCENE, DOWNLOAD_SNAPSHOT, Exports
+from .gate import Gate
 from .interaction import CameraController, check_event
+from .keys import writable_kinds
 from .layout import AREA_NAME, build_layout
-from .messages import bound_messages
+from .logs import bound_logs, loop_errors
 from .orientation import AXIS_VIEWS, axis_view, edge_letters
 from .refine import REFINE_DELAY_S
 from .saving import OutputFolder
@@ -76,6 +86,7 @@ from .state import (
     ui_from_scene,
     viewport_items,
 )
+from .transport import guard, install
 from .values import flag
 from .worker import RenderResult, RenderWorker
 
@@ -84,6 +95,10 @@ from .worker import RenderResult, RenderWorker
 #: already (deflating each again cost the server's loop and the page 3 to 4 ms a 512x512
 #: still frame, benchmarks/LOG.md).
 TRAME_ARGS = ("--no-ws-compress",)
+#: Seconds between two updates of the page's error line by refused client changes.
+REFUSAL_INTERVAL_S = 0.5
+#: A frame of a volume read by windows says it is loading once it has taken this long.
+PROGRESS_AFTER_S = 0.3
 
 
 def _backend_label(backend: str) -> str:
@@ -149,9 +164,10 @@ class ViewerApp(Exports):
             refine_delay_s=refine_delay_s,
         )  # fmt: skip
         self.adapter = make_adapter(self, AREA_NAME)
-        self.transfer_functions = resolved_transfer_functions(self.base, volume.data)
+        sample = tf_data(volume)  # a volume read by windows: its coarsest level, or slices of it
+        self.transfer_functions = resolved_transfer_functions(self.base, sample)
         self.ranges = slider_ranges(self.base)
-        self.shift_unit = shift_unit(looks_like_hu(volume.data))
+        self.shift_unit = shift_unit(looks_like_hu(sample))
         self.crop_sliders = crop_sliders(crop_bounds(volume), self.base.crop)
 
         ui = ui_from_scene(
@@ -197,17 +213,28 @@ class ViewerApp(Exports):
         self._good_ui = dict(ui)  # the last UI state that made a valid scene
         self._good_view = {"display": self.state.display, "level_of_detail": True}
         self._keep_error = False
+        self._refusal, self._refusal_shown, self._refusal_timer = "", -math.inf, None
         self.state.change(*self.ui_keys)(self._on_ui_change)
         self.state.change("dragging")(self._on_dragging)
         self.ctrl.on_server_ready.add(self._on_ready)
         build_layout(self)
+        #: What a client may send: the page's calls, state keys and their kinds.
+        self.gate = Gate(
+            kinds=writable_kinds(self.ui_keys, self.structures),
+            area=AREA_NAME,
+            has_trigger=lambda name: self.ctrl.trigger_fn(name) is not None,
+        )
+        guard(self.server, self.gate, self._on_refused)
         # numba compiling on first use says so in the page (one line per kernel group).
         self._compiling = ""
         self._notices = contextlib.ExitStack()
         self._notices.enter_context(compile_notices(self._on_compile))
         self._notices.enter_context(ahead_enabled())  # kernels compile beside the first frames
+        self.worker.on_progress = self._on_progress
         self.worker.start()
-        self.request()  # the first frame (and the JIT warm-up) while the page loads
+        # The first frame (and the JIT warm-up) while the page loads; of a volume read by
+        # windows, a reduced one first (a coarse level, few bricks), refined when it is shown.
+        self.request(interactive=isinstance(volume, LazyVolume))
 
     # -- scene -------------------------------------------------------------------------------
 
@@ -298,9 +325,30 @@ class ViewerApp(Exports):
             self._keep_error = True
             self.state.update(restore)
 
+    def _on_refused(self, lines: list[str]) -> None:
+        """A client's state changes were refused (and put back on its page): say so, at
+        most every :data:`REFUSAL_INTERVAL_S` (the latest refusal), so that a client
+        sending junk cannot make every page redraw its message line without pause."""
+        more = f" (and {len(lines) - 1} more)" if len(lines) > 1 else ""
+        self._refusal = lines[0] + more
+        if self._refusal_timer is not None:
+            return
+        wait = self._refusal_shown + REFUSAL_INTERVAL_S - time.monotonic()
+        if wait <= 0 or self.loop is None:
+            self._show_refusal()
+        else:
+            self._refusal_timer = self.loop.call_later(wait, self._show_refusal)
+
+    def _show_refusal(self) -> None:
+        self._refusal_timer = None
+        self._refusal_shown = time.monotonic()
+        with self.state:
+            self.state.error = self._refusal
+
     def _on_ui_change(self, **_):
         preset = self.state.preset
-        if preset != self._preset and preset in self.transfer_functions:
+        known = isinstance(preset, str) and preset in self.transfer_functions
+        if known and preset != self._preset:
             # Another transfer function: the curve editor shows its own points.
             self._preset = preset
             tf = self.transfer_functions[preset]
@@ -394,6 +442,23 @@ class ViewerApp(Exports):
         with contextlib.suppress(RuntimeError):
             loop.call_soon_threadsafe(self._show_message, line)
 
+    def _on_progress(self, done: int, total: int) -> None:
+        """A frame of a volume read by windows cast ``done`` of its ``total`` bricks (on the
+        worker's thread): said in the page while a frame takes long."""
+        now = time.perf_counter()
+        if done == 1:
+            self._cast_started = now
+        if now - getattr(self, "_cast_started", now) < PROGRESS_AFTER_S or done == total:
+            return
+        line = f"loading the scan: {done} of {total} bricks"
+        self._loading = line
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            self.state.message = line
+            return
+        with contextlib.suppress(RuntimeError):
+            loop.call_soon_threadsafe(self._show_message, line)
+
     def _show_message(self, line: str) -> None:
         with self.state:
             self.state.message = line
@@ -420,6 +485,9 @@ class ViewerApp(Exports):
             if self.state.message == self._compiling:
                 self.state.message = ""
             self._compiling = ""
+        loading = getattr(self, "_loading", "")
+        if loading and self.state.message == loading:  # the frame is in: loading is done
+            self.state.message = ""
         now = time.perf_counter()
         dt = now - self._last_push
         self._last_push = now
@@ -479,6 +547,7 @@ class ViewerApp(Exports):
 
     def _on_ready(self, **_):
         self.loop = asyncio.get_event_loop()
+        self.loop.set_exception_handler(loop_errors(bound_logs()))
         if self.last is not None:
             self._push(self.last)
 
@@ -510,7 +579,8 @@ def run_viewer(
 
         port = free_port()
     policy = make_policy(host, port, allow_origin, token)
-    bound_messages()
+    install()
+    bound_logs()
     app = ViewerApp(
         volume, scene, backend=backend, output_dir=output_dir, fit=fit,
         refine_delay_s=refine_delay_s,
@@ -522,7 +592,12 @@ def run_viewer(
     if not is_loopback(host):
         print(exposure_warning(host, str(app.output.path)), file=sys.stderr, flush=True)
 
+    announced = []
+
     def announce(**_):
+        if announced:  # once: the server starts once
+            return
+        announced.append(url)
         print(f"vomkit view: serving {volume.source} at {url} (Ctrl+C to stop)", flush=True)
         if open_browser:
             webbrowser.open(url)
