@@ -55,6 +55,7 @@ def pytest_configure(config):
     if config.getoption("fast"):
         given = config.option.markexpr
         config.option.markexpr = f"({given}) and ({FAST})" if given else FAST
+    _load_napari_plugin(config)  # after --fast, which leaves the napari tier out
 
 
 @pytest.hookimpl(tryfirst=True)  # before the mark plugin deselects by -m
@@ -140,7 +141,7 @@ def _napari_tests_may_run(config) -> bool:
     return any(p.is_dir() or p.stem == "test_napari" for p in paths)
 
 
-def pytest_configure(config):
+def _load_napari_plugin(config) -> None:
     """napari's pytest plugin (``make_napari_viewer``) is loaded only for runs that may hold
     the napari tests (``-p no:napari`` in ``addopts`` stops its autoload): its autouse
     fixtures import napari's Qt window for every test, seconds a run."""
