@@ -358,6 +358,25 @@ def worker(small):
     w.close()
 
 
+def test_a_worker_closed_from_its_own_result_callback_ends(small):
+    """A window gone while a frame renders closes the worker from that frame's callback."""
+    errors: list[BaseException] = []
+    got = threading.Event()
+
+    def on_result(result):
+        try:
+            w.close(timeout=0.0)
+        except BaseException as e:  # noqa: BLE001 - the test reports it
+            errors.append(e)
+        got.set()
+
+    w = RenderWorker(small, on_result, refine_delay_s=3600.0).start()
+    w.submit(Scene(size=(16, 16)))
+    assert got.wait(60)
+    w._thread.join(10)
+    assert errors == [] and not w._thread.is_alive()
+
+
 def test_vom_changes_reshade_kept_buffers_and_match_render(worker, small):
     scene = Scene(size=(40, 40))
     worker.submit(scene)

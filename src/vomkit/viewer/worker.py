@@ -277,7 +277,9 @@ class RenderWorker:
         with self._cond:
             self._closing = True
             self._cond.notify()
-        if self._thread.is_alive():
+        # closed from its own thread (a result callback whose window is gone): it ends on its
+        # own after this result, as _closing says
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
 
     def idle(self) -> bool:
