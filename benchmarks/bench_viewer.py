@@ -19,6 +19,11 @@ Two ways to measure, on the built-in phantom or a scan (``--scan``, e.g. ct-head
   counter), so that nothing polls while the server casts; ``--poll`` reads the counter from
   the driver every 5 ms instead (100 to 200 ms of CPU per still frame on the same cores).
 
+A ``--scan`` larger than the memory budget (``VOMKIT_MEMORY_LIMIT``) opens as the viewer opens
+it, read by windows (``vomkit.io.open_volume``); server mode then times the first frame
+(reduced, from a coarse level), the first full-quality frame, the level-of-detail drag and the
+still frame after each release, with the bricks loaded and the peak resident memory.
+
 ``--backend`` (``auto``, as ``vomkit view``; ``cpu``, ``gl``) is the backend the viewer casts
 and shades with; the summary and the JSON name it in words (``vomkit.backends.backend_name``).
 JIT compile / kernel-cache load time (and on ``gl`` the shaders' compilation) is reported
@@ -43,9 +48,12 @@ import time
 from pathlib import Path
 
 import vomkit
-from vomkit.backends import CHOICES, backend_name, resolve_backend
+import vomkit.memory
+from vomkit.backends import backend_name, choices, resolve_backend
 from vomkit.camera import Camera
 from vomkit.errors import VomkitError
+from vomkit.io import open_volume
+from vomkit.lazy import LazyVolume
 from vomkit.outputs import write_text_atomic
 from vomkit.scene import Scene
 from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
@@ -212,7 +220,11 @@ def bench_server(
     from vomkit.viewer.area import encode_frame  # PIL only
 
     chosen = check_backend(backend)
-    volume = vomkit.load(scan) if scan else vomkit.sample()
+    t_open = time.perf_counter()
+    volume = open_volume(scan) if scan else vomkit.sample()
+    if isinstance(volume, LazyVolume):  # read by windows: what the viewer does on big data
+        return bench_lazy(volume, size, drag_s, tf, shift, releases, chosen,
+                          time.perf_counter() - t_open)  # fmt: skip
     items = structure_items(volume)
     base = Scene(size=(size, size), transfer_function=tf, shift=shift)
     ui = ui_from_scene(base, items)
@@ -292,6 +304,69 @@ def bench_server(
     finally:
         worker.close()
     return res
+
+
+def bench_lazy(volume, size, drag_s, tf, shift, releases, backend, open_s) -> dict:
+    """The viewer on a scan read by windows (``vomkit.io.open_volume`` gave a
+    :class:`~vomkit.lazy.LazyVolume`): the first frame (reduced, from a coarse level) and
+    the first full-quality one after opening, the level-of-detail drag's frame rate, and the
+    still frame after each release, with the bricks each loaded. The sliders and the
+    every-frame-full-quality drag of :func:`bench_server` are left out: on a scan this size
+    they measure the cast of a level, which ``bench_bigvolume.py render`` times."""
+    from vomkit.viewer.area import encode_frame  # PIL only
+
+    items = structure_items(volume)
+    base = Scene(size=(size, size), transfer_function=tf, shift=shift)
+    ui = ui_from_scene(base, items)
+    out = _Results()
+    worker = RenderWorker(volume, out, encode=encode_frame, backend=backend)
+    progress: list[tuple[float, int, int]] = []
+    worker.on_progress = lambda done, total: progress.append((time.perf_counter(), done, total))
+    levels = [tuple(level.shape) for level in volume.levels]
+    res: dict = {"mode": "server, read by windows", "size": size, "volume": volume.source,
+                 "backend": backend_name(backend), "levels": levels,
+                 "memory budget (bytes)": vomkit.memory.memory_budget(),
+                 "open_ms": open_s * 1000}  # fmt: skip
+    res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
+    try:
+        t0 = time.perf_counter()
+        worker.start()
+        worker.submit(base, interactive=True)  # as the viewer's first frame: reduced, refined
+        first = out.wait(1, timeout=600)
+        res["first frame_ms (kernels compiled or loaded)"] = (first.finished - t0) * 1000
+        res["first frame scale"] = round(first.scale, 3)
+        full = next(r for r in (out.wait(n, timeout=600) for n in range(2, 100))
+                    if not r.reduced)  # fmt: skip
+        res["first full-quality frame_ms"] = (full.finished - t0) * 1000
+        res["bricks loaded by the first frames"] = progress[-1][1:] if progress else None
+        res["drag (level of detail)"] = _drag(
+            worker, out, ui, base, items, volume, size, drag_s, True
+        )
+        released = []
+        for i in range(releases):
+            n = len(progress)
+            run = _drag(worker, out, ui, base, items, volume, size, drag_s, True, release=True)
+            run["brick progress reports"] = len(progress) - n
+            res[f"drag (level of detail), then released {i + 1}"] = run
+            released.append(run)
+        if released:
+            res["release to full frame, median of the releases_ms"] = statistics.median(
+                r.get("release_to_full_frame_ms", float("nan")) for r in released
+            )
+            res["drag fps (level of detail), median of the released drags"] = statistics.median(
+                r["fps"] for r in released
+            )
+        res["peak resident memory (bytes)"] = _peak_rss()
+        res["load average (1, 5, 15 min) at end"] = [round(x, 2) for x in os.getloadavg()]
+    finally:
+        worker.close()
+    return res
+
+
+def _peak_rss() -> int:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
 #: Installed before the page's scripts: the arrival (wall-clock ms) and size of every
@@ -574,7 +649,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="auto", help="transfer function (auto)")
     ap.add_argument("--shift", type=float, default=0.0, help="transfer-function shift (0)")
     ap.add_argument(
-        "--backend", choices=CHOICES, default="auto",
+        "--backend", choices=choices(), default="auto",
         help="the viewer's backend (auto, as vomkit view: gl on a hardware GPU, else cpu)",
     )  # fmt: skip
     ap.add_argument(
