@@ -91,6 +91,19 @@ def test_rays_that_cross_runs_partly_opaque_are_cast_again(files, client):
     _same(_one_process(files, scene), got)
 
 
+def test_each_run_stays_on_its_worker_and_its_bricks_in_its_cache(files, client):
+    """The same frame again: every run on the worker that cast it, whose cache (a budget of
+    12 MB: bricks of 32, the frame's in a worker's cache) holds its bricks, so that no brick
+    is read a second time."""
+    limit = 12_000_000
+    scene, first, again = SCENES[0], Report(), Report()
+    for report in (first, again):
+        got = render_distributed(files[0], scene, client, labels=files[1], memory_limit=limit,
+                                 runs=6, report=report)  # fmt: skip
+    assert first.runs >= 4 and first.read >= first.runs and again.read == 0
+    _same(_one_process(files, scene), got)
+
+
 def test_the_client_reads_no_voxel(files, client, monkeypatch):
     """The value ranges and the bricks are read on the workers: here both would raise."""
     import vomkit.bricks

@@ -296,7 +296,8 @@ def cast_distributed(
     plan = level_frame(volume, tf, scene.camera, scene.size, rp, scene.lighting, scene.crop,
                        budget, level=level, side=side, value_range=known)  # fmt: skip
     order, rects, _ = visible_bricks(plan, scene.crop)
-    workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
+    addresses = sorted(client.scheduler_info(n_workers=-1)["workers"])
+    workers = max(1, len(addresses))
     normals = needs_normals(scene.vicinity)
     jobs = [
         RunJob(ref, tf, scene.camera, scene.size, rp, scene.lighting, normals, scene.crop,
@@ -304,17 +305,23 @@ def cast_distributed(
         for g in _runs(order, rects, runs or 2 * workers)
     ]  # fmt: skip
     width, height = scene.size
-    first = [client.submit(cast_run, job, None) for job in jobs]
+    # run g on worker g (mod their number), frame after frame and for its recast: its bricks
+    # stay in that worker's cache; another worker takes it where that one is gone
+    placed = [
+        {"workers": [addresses[g % workers]], "allow_other_workers": True} if addresses else {}
+        for g in range(len(jobs))
+    ]
+    first = [client.submit(cast_run, job, None, **at) for job, at in zip(jobs, placed, strict=True)]
     alphas = client.gather([client.submit(_alpha, f) for f in first])
     arriving = np.zeros((height, width))
     parts, recast = [], 0
-    for job, f, (rect, alpha) in zip(jobs, first, alphas, strict=True):
+    for job, at, f, (rect, alpha) in zip(jobs, placed, first, alphas, strict=True):
         r0, r1, c0, c1 = rect
         a = arriving[r0:r1, c0:c1]
         again = None
         if ((a > 0.0) & (a < rp.termination)).any():
             # empty rays were cast in ``first``: skipped here (an alpha of 1 ends a ray)
-            again = client.submit(cast_run, job, np.where(arriving == 0.0, 1.0, arriving))
+            again = client.submit(cast_run, job, np.where(arriving == 0.0, 1.0, arriving), **at)
             recast += 1
         parts.append(client.submit(settled, f, again, arriving.copy(), rp.termination))
         a[...] = a + (1.0 - a) * alpha  # the alpha the next run's rays arrive with
