@@ -128,6 +128,23 @@ def test_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
     assert want.foreground.mean() > 0.05  # there is something to compare
 
 
+@pytest.mark.parametrize("camera", CAMERAS, ids=range(len(CAMERAS)))
+@pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
+def test_preintegrated_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
+    """Segments across brick faces: the sample before carried in the rays' state, or taken
+    again from the window's apron where it was skipped; a segment ending in a transparent
+    brick beside an occupied one is cast (the bricks' grid dilated)."""
+    tf = vomkit.preset("ct-bone")
+    rp = RaycastParams(sample_distance=2.0, preintegrate=True)
+    kw = dict(raycast_params=rp, lighting=LightingParams(enabled=lit), normals=True)
+    want = cast_cpu(phantom, tf, camera, (72, 60), **kw)
+    report = CastReport()
+    got = cast_level(windowed(phantom), tf, camera, (72, 60), budget=TINY, report=report, **kw)
+    assert report.brick == 32 and report.bricks == 27
+    assert_same(want, got)
+    assert want.foreground.mean() > 0.05
+
+
 @pytest.mark.parametrize("camera", CAMERAS[:4], ids=range(4))
 def test_float_voxels_an_oblique_grid_and_wide_labels(camera):
     vol = oblique_blobs()
@@ -155,13 +172,18 @@ def _face_volume(surface: float, label_from: int) -> Volume:
 @pytest.mark.parametrize(
     ("surface", "label_from"), [(32.0, 32), (31.5, 32), (31.2, 33), (32.25, 32)]
 )
-def test_thresholds_and_labels_across_a_brick_face(surface, label_from):
+@pytest.mark.parametrize("segments", [None, 0.5, 2.0], ids=["point", "pre-0.5", "pre-2"])
+def test_thresholds_and_labels_across_a_brick_face(surface, label_from, segments):
     """The opacity threshold crossed exactly at the face x = 32, half a step before it, before
     it with the label found past the face (the id search reads the next brick's voxels
-    through the window's apron), and just past it."""
+    through the window's apron), and just past it; sampled point by point, and in
+    pre-integrated segments (the crossing inside a segment that spans the face)."""
     vol = _face_volume(surface, label_from)
     camera = Camera(azimuth=-90, projection="orthographic", zoom=2.5)  # looking along +x
     rp = RaycastParams(jitter=False, id_search=2.0)
+    if segments is not None:
+        rp = RaycastParams(jitter=False, id_search=2.0, preintegrate=True,
+                           sample_distance=segments)  # fmt: skip
     kw = dict(raycast_params=rp, lighting=LightingParams(), normals=True)
     want = cast_cpu(vol, STEP_TF, camera, (40, 40), **kw)
     report = CastReport()

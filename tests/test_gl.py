@@ -29,7 +29,13 @@ from vomkit.gl import (  # noqa: E402
     raycast_gl,
 )
 from vomkit.params import HaloParams, LightingParams, RaycastParams, VicinityParams  # noqa: E402
-from vomkit.raycaster import RayBuffers, _block_ranges, setup_rays  # noqa: E402
+from vomkit.raycaster import (  # noqa: E402
+    RayBuffers,
+    _block_ranges,
+    block_occupancy,
+    lookup_table,
+    setup_rays,
+)
 from vomkit.raycaster.skipping import BLOCK, classify_blocks  # noqa: E402
 from vomkit.render import apply_effects  # noqa: E402
 from vomkit.transfer import resolve_transfer_function  # noqa: E402
@@ -75,8 +81,8 @@ def _cast_both(vol, tf, cam, size, params=None, shading=None):
     params = params or RaycastParams()
     shading = shading or LightingParams()
     rays = setup_rays(vol, cam, *size, params, shading)
-    lut = tf.lookup_table(*vol.value_range, params.sample_distance)
-    occ = classify_blocks(*_block_ranges(vol), lut) if params.skip_empty else None
+    lut = lookup_table(vol, tf, params)
+    occ = block_occupancy(vol, lut, params) if params.skip_empty else None
     cam_size = dict(raycast_params=params, lighting=shading, backend="cpu")
     want = raycast(vol, tf, cam, size, **cam_size)
     got = raycast_gl(vol.data, vol.labels, lut, rays, params, shading, occ, BLOCK)
@@ -112,6 +118,39 @@ def test_sphere_depth_matches_numba_unshaded_without_jitter():
     assert_buffers_close(got, want)
     fg = want.foreground
     np.testing.assert_allclose(got.depth[fg], want.depth[fg], atol=DEPTH_TOL)
+
+
+@pytest.mark.parametrize("step", [0.5, 1.7])
+@pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
+def test_preintegrated_segments_match_numba(phantom, step, lit):
+    """Pre-integration on the GPU (the integrals as float32 value and remainder): the
+    phantom with the rays uploaded and with skipping, the blob with the rays made in the
+    shader, every buffer within the tolerances above."""
+    params = RaycastParams(sample_distance=step, preintegrate=True)
+    shading = LightingParams(enabled=lit)
+    tf = resolve_transfer_function("auto", phantom.data)
+    got, want = _cast_both(phantom, tf, Camera(azimuth=30, elevation=10), (64, 64), params,
+                           shading)  # fmt: skip
+    assert want.foreground.mean() > 0.1
+    assert_buffers_close(got, want)
+    vol = blob_volume()
+    cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
+    params = RaycastParams(sample_distance=step, preintegrate=True, opacity_threshold=0.6)
+    kw = dict(raycast_params=params, lighting=shading, normals=True)
+    got = raycast(vol, BLOB_TF, cam, (48, 40), backend="gl", **kw)
+    want = raycast(vol, BLOB_TF, cam, (48, 40), backend="cpu", **kw)
+    assert want.foreground.mean() > 0.05
+    assert_buffers_close(got, want)
+    point = raycast(
+        vol,
+        BLOB_TF,
+        cam,
+        (48, 40),
+        backend="gl",
+        lighting=shading,
+        raycast_params=RaycastParams(sample_distance=step, opacity_threshold=0.6),
+    )
+    assert np.abs(point.color - got.color).max() > 3 * COLOR_TOL  # a different picture
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32, np.float64])

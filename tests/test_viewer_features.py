@@ -82,7 +82,8 @@ SCENE_ARGS = [
     "--sample", "phantom", "--size", "96x64", "--preset", "ct-bone", "--shift", "40",
     "--azimuth", "150", "--elevation", "20", "--roll", "5", "--zoom", "1.3", "--pan", "2,-3",
     "--projection", "orthographic", "--view-angle", "25", "--sample-distance", "0.7",
-    "--opacity-threshold", "0.9", "--no-jitter", "--ambient", "0.2", "--diffuse", "0.8",
+    "--opacity-threshold", "0.9", "--no-jitter", "--preintegrate", "--ambient", "0.2",
+    "--diffuse", "0.8",
     "--specular", "0.3", "--shininess", "20", "--background", "0.1,0.2,0.3",
     "--vicinity-size", "6", "--vicinity-factor", "3", "--vicinity-power", "1.5",
     "--vicinity-color", "1,0.9,0.9", "--occlusion", "hbao", "--occlusion-size-mm", "12",
@@ -114,6 +115,7 @@ def test_view_starts_from_the_scene_render_renders():
             "--no-vicinity",
             "--no-halo",
             "--no-lighting",
+            "--no-preintegrate",
         }
     )
     reader = ("--series", "--allow-gaps", "--spacing", "--shape", "--dtype", "--endian",

@@ -144,6 +144,11 @@ class RaycastParams(_Serializable):
             surfaces for a fine, deterministic noise (the same image on every run).
         skip_empty: step over blocks of voxels the transfer function makes fully transparent
             (empty-space skipping); the image is the same either way, only faster.
+        preintegrate: composite each segment between two samples, its opacity and color
+            integrated over the values it passes (pre-integrated transfer functions), instead
+            of each sample's own: a surface crossed between two samples is neither missed
+            nor moved to a sample, so a larger step gives the picture of a smaller one; the
+            depth is where the opacity crosses the threshold inside the segment.
         level: the level of a pyramid to cast (a volume read by windows,
             :class:`vomkit.lazy.LazyVolume`): ``"auto"`` (the default), the coarsest level
             whose voxel projects to at most about one pixel at the focal plane, or a level
@@ -157,6 +162,7 @@ class RaycastParams(_Serializable):
     id_search: float = 2.0
     jitter: bool = True
     skip_empty: bool = True
+    preintegrate: bool = False
     level: str | int = "auto"
 
     def __post_init__(self) -> None:
@@ -166,6 +172,7 @@ class RaycastParams(_Serializable):
         _number(self, "id_search", 0.0, 8.0)
         _flag(self, "jitter")
         _flag(self, "skip_empty")
+        _flag(self, "preintegrate")
         level = self.level
         if isinstance(level, float) and level.is_integer():
             level = int(level)

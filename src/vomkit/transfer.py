@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from importlib import resources
 
 import numpy as np
@@ -91,35 +92,29 @@ class TransferFunction:
         size: int | None = None,
         *,
         integers: bool = False,
+        segments: bool = False,
     ) -> LookupTable:
         """Tabulate over data range [lo, hi] with opacity corrected for ``sample_distance``.
 
         ``sample_distance`` is in voxels (of the finest axis), the unit of the opacities.
         With ``integers`` (integer voxel types) a range below 65536 gets one entry per
         integer value (exact); float data get about 4096 entries, on integers when the range
-        is a whole number.
+        is a whole number. ``segments`` also tabulates the integrals of pre-integrated
+        sampling over the same entries (:func:`segment_integrals`).
         """
         if not sample_distance > 0:
             raise ParameterError("sample_distance must be positive")
         lo, hi = float(lo), float(hi)
         if hi <= lo:
             hi = lo + 1.0
-        if size is None:
-            span = hi - lo
-            if span == int(span) and 0 < span < 65536:
-                # Entries on every integer value (integer data: exactly one per value; float
-                # data: a whole number of entries per unit, about 4096 in all), so that
-                # transfer-function points on integers fall on entries.
-                per_unit = 1 if integers else max(1, 4095 // int(span))
-                size = int(span) * per_unit + 1
-            else:
-                size = 4096
-        size = max(int(size), 2)
+        size = table_size(lo, hi, size, integers)
         values = np.linspace(lo, hi, size)
         rgba = self.evaluate(values)
+        integrals = segment_integrals(self, lo, hi, size) if segments else None
         rgba[:, 3] = 1.0 - (1.0 - np.clip(rgba[:, 3], 0.0, 1.0)) ** sample_distance
         step = (hi - lo) / (size - 1)
-        return LookupTable(table=rgba.astype(np.float32), lo=lo, inv_step=1.0 / step)
+        return LookupTable(table=rgba.astype(np.float32), lo=lo, inv_step=1.0 / step,
+                           segments=integrals, segment_length=float(sample_distance))  # fmt: skip
 
     def with_shift(self, shift: float) -> TransferFunction:
         return replace(self, shift=shift)
@@ -146,13 +141,82 @@ class TransferFunction:
             raise VomkitError(f"{source}: {e}") from None
 
 
+def table_size(lo: float, hi: float, size: int | None, integers: bool) -> int:
+    """Entries of a table over [lo, hi] (``TransferFunction.lookup_table``)."""
+    if size is None:
+        span = hi - lo
+        if span == int(span) and 0 < span < 65536:
+            # Entries on every integer value (integer data: exactly one per value; float
+            # data: a whole number of entries per unit, about 4096 in all), so that
+            # transfer-function points on integers fall on entries.
+            per_unit = 1 if integers else max(1, 4095 // int(span))
+            size = int(span) * per_unit + 1
+        else:
+            size = 4096
+    return max(int(size), 2)
+
+
+#: The extinction of an opacity of 1 per voxel: -ln(1e-12), so that the logarithm is finite.
+MAX_EXTINCTION = 27.631021115928547
+# Gauss-Legendre nodes and weights on [0, 1] (4 points: exact for polynomials of degree 7).
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
+_GL_X, _GL_W = 0.5 * (_GL_X + 1.0), 0.5 * _GL_W
+
+
+@lru_cache(maxsize=16)
+def _segment_integrals(tf: TransferFunction, lo: float, hi: float, size: int) -> np.ndarray:
+    values = np.linspace(lo, hi, size)
+    rgba = tf.evaluate(values)
+    alpha = np.clip(rgba[:, 3], 0.0, 1.0)
+    color = np.clip(rgba[:, :3], 0.0, 1.0)
+    # Between entries the table's own model: opacity and color linear in the value (as the
+    # point-sampled table interpolates them), so that an interval holds extinction exactly
+    # when one of its two entries has opacity (what the skipping grids test).
+    f = _GL_X[None, :]
+    a = alpha[:-1, None] * (1.0 - f) + alpha[1:, None] * f  # (size - 1, 4)
+    tau = np.minimum(-np.log1p(-np.minimum(a, 1.0 - 1e-12)), MAX_EXTINCTION)
+    tau[a <= 0.0] = 0.0
+    out = np.zeros((size, 4))
+    out[1:, 0] = np.cumsum(tau @ _GL_W)
+    for ch in range(3):
+        c = color[:-1, ch, None] * (1.0 - f) + color[1:, ch, None] * f
+        out[1:, ch + 1] = np.cumsum((c * tau) @ _GL_W)
+    out.flags.writeable = False
+    return out
+
+
+def segment_integrals(tf: TransferFunction, lo: float, hi: float, size: int) -> np.ndarray:
+    """(size, 4) float64: the integrals of pre-integrated sampling over a table's entries
+    (entry ``e`` at value ``lo + e (hi - lo) / (size - 1)``), in units of one entry:
+    ``[:, 0]`` the extinction ``T(e) = integral from 0 to e of tau(u) du`` with
+    ``tau = -ln(1 - alpha)`` (alpha per voxel of travel, uncorrected), ``[:, 1:]`` the
+    extinction-weighted color ``K(e) = integral of c(u) tau(u) du``.
+
+    A segment along which the value goes linearly from table position ``u1`` to ``u2`` over
+    ``length`` voxels then has the opacity ``1 - exp(-length (T(u2) - T(u1)) / (u2 - u1))``,
+    exactly (Engel, Kraus and Ertl 2001), and the color ``(K(u2) - K(u1)) / (T(u2) - T(u1))``
+    times it: the extinction-weighted mean color over the segment's values, which leaves
+    out only the order in which the colors are met inside the segment (a cheaper variant of
+    their two-dimensional table, kept at one entry per value). Between entries both
+    integrals are linear (the kernels interpolate them), opacity and color linear in the
+    value as in the point-sampled table. Cached per transfer function and range.
+    """
+    return _segment_integrals(tf, float(lo), float(hi), int(size))
+
+
 @dataclass(frozen=True, eq=False)
 class LookupTable:
-    """RGBA table over data values: entry ``i`` holds value ``lo + i / inv_step``."""
+    """RGBA table over data values: entry ``i`` holds value ``lo + i / inv_step``.
+
+    ``segments``: None, or the integrals of pre-integrated sampling over the same entries
+    (:func:`segment_integrals`), for segments of ``segment_length`` voxels (the step, in the
+    unit of the opacities)."""
 
     table: np.ndarray = field(repr=False)
     lo: float
     inv_step: float
+    segments: np.ndarray | None = field(default=None, repr=False)
+    segment_length: float = 1.0
 
 
 def preset_names() -> list[str]:

@@ -130,7 +130,7 @@ def cast_run(job: RunJob, arriving: np.ndarray | None = None) -> Part:
                      job.crop, job.budget, level=job.level, side=job.side,
                      value_range=job.value_range)  # fmt: skip
     width, height = job.size
-    state = RayState.empty(height, width, job.normals)
+    state = RayState.empty(height, width, job.normals, lf.lut.segments is not None)
     if arriving is not None:
         state.acc[..., 3] = arriving
         state.hit[...] = arriving >= job.raycast_params.opacity_threshold

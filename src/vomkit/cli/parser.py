@@ -151,6 +151,10 @@ def add_scene_parameters(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sample-distance", type=float, help="step in voxels (default 0.5)")
     g.add_argument("--opacity-threshold", type=float, help="opacity of the depth sample (0.95)")
     g.add_argument("--no-jitter", action="store_true", help="no per-pixel ray-start jitter")
+    g.add_argument("--preintegrate", action=argparse.BooleanOptionalAction, default=None,
+                   help="composite the segments between samples, integrated over the values "
+                   "they pass (pre-integrated transfer functions), or each sample alone "
+                   "(--no-preintegrate)")  # fmt: skip
     g.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1",
                    help="crop box in world (RAS) mm: outside it, space is empty; none: no "
                    "crop (clears a --scene's)")  # fmt: skip

@@ -152,6 +152,8 @@ def scene_from_args(args, volume, volume_path, labels_path):
         rc["termination"] = max(scene.raycast_params.termination, args.opacity_threshold)
     if args.no_jitter:
         rc["jitter"] = False
+    if getattr(args, "preintegrate", None) is not None:
+        rc["preintegrate"] = args.preintegrate
     if getattr(args, "level", None) is not None:
         rc["level"] = args.level
     if rc:

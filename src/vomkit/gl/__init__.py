@@ -119,7 +119,7 @@ def cast_gl(
     lighting = lighting or LightingParams()
     width, height = check_size(size)
     lut = lookup_table(volume, tf, raycast_params)
-    occupancy = block_occupancy(volume, lut) if raycast_params.skip_empty else None
+    occupancy = block_occupancy(volume, lut, raycast_params) if raycast_params.skip_empty else None
     renderer = default_renderer()
     renderer.raycast_camera(volume, camera, (width, height), lut, raycast_params, lighting,
                             occupancy, BLOCK, normals=normals, crop=crop)  # fmt: skip

@@ -118,6 +118,18 @@ def frame_uniforms(
     }
 
 
+def segment_buffer(segments: np.ndarray) -> np.ndarray:
+    """(3 n, 4) float32: the integrals of ``LookupTable.segments`` (n, 4) as the shader reads
+    them (``raycast.comp.glsl``, ``Seg``): per entry its float32 value, the remainder, and the
+    difference to the next entry."""
+    seg = np.asarray(segments, dtype=np.float64)
+    hi = seg.astype(np.float32)
+    lo = (seg - hi.astype(np.float64)).astype(np.float32)
+    step = np.zeros_like(seg)
+    step[:-1] = seg[1:] - seg[:-1]
+    return np.ascontiguousarray(np.stack([hi, lo, step.astype(np.float32)], axis=1)).reshape(-1, 4)
+
+
 def pack_rays(rays: RaySetup) -> np.ndarray:
     """(H * W * 4, 4) float32: (origin, t_enter), (direction, t_exit), (view_dir, z0), (dz)."""
     h, w = rays.t_enter.shape
@@ -178,10 +190,13 @@ class RaycastPass:
         self, volume, labels, lut: LookupTable, lut_buffer, raycast_params: RaycastParams,
         lighting: LightingParams, occupancy: np.ndarray | None, block: int, outputs,
         rays: RaySetup | None = None, frame: dict | None = None, normal=None,
+        seg_buffer=None,
     ) -> None:  # fmt: skip
         """Cast into ``outputs`` = (color, depth, ids) textures, and the normal buffer into
         the RGBA32F texture ``normal`` (xyz) when one is given; ``volume`` and ``labels``
-        are ``(texture, sampler_type)`` pairs (labels None: no label volume)."""
+        are ``(texture, sampler_type)`` pairs (labels None: no label volume);
+        ``seg_buffer``: the pre-integration integrals (:func:`segment_buffer`), when the
+        table has them."""
         (dummy_tex, dummy_sampler), dummy_blocks = self._dummies()
         vol_tex, vol_sampler = volume
         lab_tex, lab_sampler = labels if labels is not None else (dummy_tex, dummy_sampler)
@@ -199,6 +214,11 @@ class RaycastPass:
         set_uniform(prog, "u_labels", 1)
         set_uniform(prog, "u_occupancy", 2)
         lut_buffer.bind_to_storage_buffer(0)
+        preint = lut.segments is not None
+        if preint:
+            seg_buffer.bind_to_storage_buffer(2)
+        else:
+            lut_buffer.bind_to_storage_buffer(2)  # unread: a buffer must be bound
         color.bind_to_image(0, read=False, write=True)
         depth.bind_to_image(1, read=False, write=True)
         ids.bind_to_image(2, read=False, write=True)
@@ -223,6 +243,8 @@ class RaycastPass:
             "u_shininess_int": whole_exponent(lighting.shininess),
             "u_skip": occupancy is not None,
             "u_block": int(block),
+            "u_preint": preint,
+            "u_seg_len": float(lut.segment_length),
         }
         if rays is not None:
             packed = pack_rays(rays)

@@ -22,7 +22,7 @@ from ..transfer import LookupTable
 from ..volume import Volume
 from .context import gl_context, gl_info, gl_thread
 from .effects import EffectsPass
-from .raycast import RaycastPass, frame_uniforms, volume_texture
+from .raycast import RaycastPass, frame_uniforms, segment_buffer, volume_texture
 from .volume_term import VolumeTermPass
 
 
@@ -67,6 +67,7 @@ class GlRenderer:
         self._volume = _Cached()
         self._labels = _Cached()
         self._lut = _Cached()
+        self._seg = _Cached()
         self._targets: dict = {}
         self._size: tuple[int, int] | None = None
         self._has_normal = False  # the last cast wrote the "normal" target
@@ -104,6 +105,13 @@ class GlRenderer:
         table = np.ascontiguousarray(lut.table, dtype=np.float32)
         return self._lut.get(lut, lambda _: self.ctx.buffer(table.tobytes()))
 
+    def _seg_buffer(self, lut: LookupTable):
+        """The pre-integration integrals' buffer (None: the table has none)."""
+        if lut.segments is None:
+            return None
+        return self._seg.get(lut.segments,
+                             lambda a: self.ctx.buffer(segment_buffer(a).tobytes()))  # fmt: skip
+
     # -- ray casting -------------------------------------------------------------------
     @gl_thread
     def raycast(
@@ -121,7 +129,8 @@ class GlRenderer:
         if labels is not None:
             lab = self._labels.get(labels, lambda a: volume_texture(self.ctx, a))
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,
-                          occupancy, block, targets, rays=rays, normal=normal)  # fmt: skip
+                          occupancy, block, targets, rays=rays, normal=normal,
+                          seg_buffer=self._seg_buffer(lut))  # fmt: skip
 
     @gl_thread
     def raycast_camera(
@@ -141,7 +150,8 @@ class GlRenderer:
         if volume.labels is not None:
             lab = self._labels.get(volume.labels, lambda a: volume_texture(self.ctx, a))
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,
-                          occupancy, block, targets, frame=frame, normal=normal)  # fmt: skip
+                          occupancy, block, targets, frame=frame, normal=normal,
+                          seg_buffer=self._seg_buffer(lut))  # fmt: skip
 
     @gl_thread
     def read_buffers(self) -> RayBuffers:

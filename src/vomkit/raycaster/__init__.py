@@ -57,6 +57,22 @@ def _cells(volume: Volume, lut):
     return cached[1], cached[2]
 
 
+# Pre-integration's grids per volume, for the last transfer function and reach.
+_SEGMENT_CELLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _segment_cells(volume: Volume, lut, reach: int, cells):
+    """``skipping.segment_grids`` of ``volume``'s cells under ``lut``, made once per set of
+    transparent entries and reach."""
+    from .skipping import segment_grids
+
+    key = (lut.lo, lut.inv_step, (lut.table[:, 3] > 0).tobytes(), reach)
+    cached = _SEGMENT_CELLS.get(volume)
+    if cached is None or cached[0] != key:
+        cached = _SEGMENT_CELLS[volume] = (key, *segment_grids(cells, reach))
+    return cached[1:]
+
+
 def in_memory_level(volume, camera: Camera, size, raycast_params: RaycastParams):
     """For the backends that cast a volume in memory (``reference``, ``gl``): a volume read by
     windows as its level for this view (``streamed.choose_level``) read whole, a volume of its
@@ -82,15 +98,22 @@ def check_size(size) -> tuple[int, int]:
 def lookup_table(volume: Volume, tf: TransferFunction, raycast_params: RaycastParams):
     """The transfer function tabulated over ``volume``'s value range for this step size."""
     lo, hi = volume.value_range
-    return tf.lookup_table(lo, hi, raycast_params.sample_distance, integers=_is_integer(volume))
+    return tf.lookup_table(lo, hi, raycast_params.sample_distance, integers=_is_integer(volume),
+                           segments=raycast_params.preintegrate)  # fmt: skip
 
 
-def block_occupancy(volume: Volume, lut):
+def block_occupancy(volume: Volume, lut, raycast_params: RaycastParams | None = None):
     """Which blocks of ``BLOCK``^3 voxels hold a visible value under ``lut`` (the block value
-    ranges are computed once per volume): the empty-space skipping grid every backend reads."""
-    from .skipping import classify_blocks
+    ranges are computed once per volume): the empty-space skipping grid every backend reads.
+    With pre-integration (``raycast_params.preintegrate``), the blocks a segment ending in
+    them may see (the grid dilated by the blocks within a segment's reach)."""
+    from .skipping import BLOCK, classify_blocks, dilate, segment_reach
 
-    return classify_blocks(*_block_ranges(volume), lut)
+    blocks = classify_blocks(*_block_ranges(volume), lut)
+    if raycast_params is not None and raycast_params.preintegrate:
+        reach = segment_reach(volume.affine, volume.spacing, raycast_params.sample_distance)
+        blocks = dilate(blocks, -(-reach // BLOCK))
+    return blocks
 
 
 def _rays_and_table(volume, tf, camera, size, raycast_params, lighting, crop):
@@ -158,10 +181,14 @@ def cast_cpu(
     voxels, labels = kernel_voxels(volume)  # one array type per input, built once
     if not raycast_params.skip_empty:
         return raycast_numba(voxels, labels, lut, rays, raycast_params, lighting, normals=normals)
-    from .skipping import BLOCK
+    from .skipping import BLOCK, segment_reach
 
-    occupancy = block_occupancy(volume, lut)
     cells, bricks = _cells(volume, lut)
+    if raycast_params.preintegrate:
+        reach = segment_reach(volume.affine, volume.spacing, raycast_params.sample_distance)
+        occupancy, cells, bricks = _segment_cells(volume, lut, reach, cells)
+    else:
+        occupancy = block_occupancy(volume, lut)
     return raycast_numba(
         voxels, labels, lut, rays, raycast_params, lighting, occupancy, BLOCK, cells,
         normals=normals, bricks=bricks,

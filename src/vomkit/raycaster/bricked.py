@@ -35,7 +35,7 @@ import numpy as np
 from ..camera import ViewFrame
 from ..lazy import Level
 from .numba_backend import skip_grids
-from .skipping import BLOCK, block_ranges, cell_levels, classify_blocks
+from .skipping import BLOCK, BRICK_SHIFT, block_ranges, cell_levels, classify_blocks, dilate, pool
 from .voxels import VOXEL_DTYPE, Conversion, KernelLabels, KernelVoxels, fixed, to_kernel_labels
 
 #: Brick sides are whole numbers of this many cells, so that a brick's blocks (8 voxels),
@@ -102,10 +102,12 @@ class BrickGrid:
         return lo, hi
 
 
-def apron_for(id_search: float, sample_distance: float) -> int:
-    """Voxels the window needs past a brick's cells: 2 for the gradient's differences, and
-    as far along the ray as the label search goes (``id_search`` voxels plus a step)."""
-    return max(2, int(math.ceil(id_search + sample_distance)) + 1)
+def apron_for(id_search: float, sample_distance: float, reach: int = 0) -> int:
+    """Voxels the window needs past a brick's cells: 2 for the gradient's differences, as far
+    along the ray as the label search goes (``id_search`` voxels plus a step), and the cells
+    within ``reach`` of its own (pre-integration: a segment's front sample, and the skipping
+    grids of segments) with their far corners."""
+    return max(2, int(math.ceil(id_search + sample_distance)) + 1, reach + 1)
 
 
 def brick_size(shape: tuple[int, int, int], bytes_per_voxel: float, budget: int | None) -> int:
@@ -245,13 +247,21 @@ class Brick:
         n = self.voxels.data.nbytes + sum(a.nbytes for a in self.labels.arrays[:3])
         return n + sum(a.nbytes for _, arrays in self.grids.values() for a in arrays)
 
-    def kernel_grids(self, lut, key) -> tuple:
+    def kernel_grids(self, lut, key, reach: int = 0) -> tuple:
         """The kernel's skipping grids of this brick's owned cells under ``lut``
         (``numba_backend.skip_grids``: indexed from its first owned cell), made once per
-        ``key`` (the transfer function's transparent entries)."""
+        ``key`` (the transfer function's transparent entries); with a ``reach``, those of
+        pre-integrated segments (``skipping.segment_grids``), from the cells of the whole
+        window (the apron holds the cells within ``reach`` of the owned ones)."""
         found = self.grids.get(key)
         if found is None:
             i0, j0, k0 = (self.owned[a] - self.origin[a] for a in range(3))
+            if reach:
+                cells = cell_levels(self.voxels, lut)[0]
+                wide = dilate(cells, reach)[k0:, j0:, i0:]
+                found = skip_grids(pool(wide, BLOCK), wide, pool(wide, 1 << BRICK_SHIFT))
+                self.grids[key] = found
+                return found
             own = fixed(self.voxels.data[k0:, j0:, i0:], VOXEL_DTYPE)  # from the first cell
             part = KernelVoxels(own, self.voxels.base, self.voxels.step, self.voxels.exact)
             occupancy = classify_blocks(*block_ranges(part), lut)

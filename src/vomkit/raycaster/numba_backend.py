@@ -19,7 +19,7 @@ flat, and flat with normals.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -150,6 +150,12 @@ FIXED_MASK = (1 << FIXED_BITS) - 1
 FIXED_ONE = float(1 << FIXED_BITS)
 FIXED_STEP = 1.0 / FIXED_ONE
 BRICK_SAFE = 1.0 - 2.0**-40  # below 1 by far more than a quotient's rounding (2**-52)
+#: Pre-integration: a change of value below this (in table entries) along a segment takes the
+#: entry's own slopes (reference.py does the same).
+SEGMENT_FLAT = 1e-3
+_NO_SEGMENTS = empty(np.float64, 2)  # the integrals when sampling point by point
+_NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
+_NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -249,10 +255,10 @@ def _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk):
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _brick_kernel(
     data, window, owned, gshape, l8, l16, l32, label_kind,
-    lut, lut_lo, lut_inv, origin, direction, view_dir, t_enter, z0, dz, lines, step,
-    threshold, termination, id_steps,
+    lut, lut_lo, lut_inv, seg, seg_len, origin, direction, view_dir, t_enter, z0, dz, lines,
+    step, threshold, termination, id_steps,
     lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
-    k0, k1, acc, hit_state, depth, ids, normal_wanted, normal,
+    k0, k1, acc, hit_state, depth, ids, prev, prev_index, normal_wanted, normal,
 ):  # fmt: skip
     """One brick's samples of the rays of tiles ``tile_order[k0:k1]`` (one thread's chunk,
     see :func:`cast_brick`), carried on from and back into the rays' state.
@@ -276,6 +282,16 @@ def _brick_kernel(
     the two inputs numba specialises on, so that a flat frame has no gradient code in its
     loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
     false) and one kernel serves both.
+
+    Pre-integrated sampling (``seg`` non-empty: the table's ``segment_integrals``, segments of
+    ``seg_len`` voxels of opacity unit) composites each segment between two samples instead
+    of each sample: its opacity and color from the two values at its ends, the depth where
+    the accumulated opacity crosses the threshold inside it. The value at a segment's front
+    is the sample before, kept while the ray goes on (``prev``: its table position and
+    integrals, ``prev_index``: its sample number, carried from brick to brick); where that
+    sample was skipped (its grids empty), the ray steps back to take it, through the same
+    code as every sample. The grids are then those of the segments (``skipping.segment_grids``):
+    a sample in an empty cell ends a transparent segment.
     """
     height, width = t_enter.shape
     gnz, gny, gnx = gshape
@@ -292,6 +308,7 @@ def _brick_kernel(
     want_normal = normal is not None and normal_wanted
     need_gradient = lit or want_normal
     inv_step = 1.0 / step
+    preint = seg.shape[0] > 0
     # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
     # zero-opacity entries: the sample is transparent before any table read.
     u_clear_below = -1.0
@@ -383,6 +400,19 @@ def _brick_kernel(
                 gj_ = -1
                 gk_ = -1
                 diffs = _NO_DIFFERENCES
+                # Pre-integration: the sample before (its table position, integrals and
+                # number), carried from the bricks before.
+                pu = pt = pkr = pkg = pkb = 0.0
+                pidx = -2
+                if preint:
+                    pu = prev[row, col, 0]
+                    pt = prev[row, col, 1]
+                    pkr = prev[row, col, 2]
+                    pkg = prev[row, col, 3]
+                    pkb = prev[row, col, 4]
+                    pidx = prev_index[row, col]
+                back = False  # stepping back to take the value of a skipped sample
+                sigma = 0.0
                 px = px0 + s * dpx  # sample s's position, stepped along with s
                 py = py0 + s * dpy
                 pz = pz0 + s * dpz
@@ -392,59 +422,71 @@ def _brick_kernel(
                     ci = max(px >> FIXED_BITS, 0)
                     cj = max(py >> FIXED_BITS, 0)
                     ck = max(pz >> FIXED_BITS, 0)
-                    if skip != 0:
-                        # Shifts, not //: an integer division by a runtime block size cost
-                        # ~25 cycles each, three per sample (measured: a third of the frame).
-                        # Still in the occupied block of an earlier sample when no cell
-                        # index differs from that sample's above the block bits.
-                        if ((ci ^ oi_) | (cj ^ oj_) | (ck ^ ok_)) >> block_shift != 0:
-                            bi = ci >> block_shift
-                            bj = cj >> block_shift
-                            bk = ck >> block_shift
-                            in_block = False
-                            # Coarse level first (4^3 blocks), then the block itself.
-                            size = block << COARSE_SHIFT
-                            qi = bi >> COARSE_SHIFT
-                            qj = bj >> COARSE_SHIFT
-                            qk = bk >> COARSE_SHIFT
-                            if coarse[qk - qlo_k, qj - qlo_j, qi - qlo_i] == 0:
-                                bi, bj, bk = qi, qj, qk
-                            else:
-                                size = block
-                                if occupancy[bk - blo_k, bj - blo_j, bi - blo_i] != 0:
-                                    in_block = True
-                                    oi_ = ci
-                                    oj_ = cj
-                                    ok_ = ck
-                            if not in_block:
-                                # Jump to the first regular sample past this empty box.
-                                t_out = _box_exit(
-                                    ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
-                                )
-                                if t_out == np.inf:
-                                    break
-                                s_next = int(math.ceil((t_out - t0) * inv_step))
-                                s = s_next if s_next > s else s + 1
-                                px = px0 + s * dpx
-                                py = py0 + s * dpy
-                                pz = pz0 + s * dpz
+                    if back:
+                        back = False  # the front of a segment: no test, no step back
+                    else:
+                        if skip != 0:
+                            # Shifts, not //: an integer division by a runtime block size cost
+                            # ~25 cycles each, three per sample (measured: a third of the frame).
+                            # Still in the occupied block of an earlier sample when no cell
+                            # index differs from that sample's above the block bits.
+                            if ((ci ^ oi_) | (cj ^ oj_) | (ck ^ ok_)) >> block_shift != 0:
+                                bi = ci >> block_shift
+                                bj = cj >> block_shift
+                                bk = ck >> block_shift
+                                in_block = False
+                                # Coarse level first (4^3 blocks), then the block itself.
+                                size = block << COARSE_SHIFT
+                                qi = bi >> COARSE_SHIFT
+                                qj = bj >> COARSE_SHIFT
+                                qk = bk >> COARSE_SHIFT
+                                if coarse[qk - qlo_k, qj - qlo_j, qi - qlo_i] == 0:
+                                    bi, bj, bk = qi, qj, qk
+                                else:
+                                    size = block
+                                    if occupancy[bk - blo_k, bj - blo_j, bi - blo_i] != 0:
+                                        in_block = True
+                                        oi_ = ci
+                                        oj_ = cj
+                                        ok_ = ck
+                                if not in_block:
+                                    # Jump to the first regular sample past this empty box.
+                                    t_out = _box_exit(
+                                        ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
+                                    )
+                                    if t_out == np.inf:
+                                        break
+                                    s_next = int(math.ceil((t_out - t0) * inv_step))
+                                    s = s_next if s_next > s else s + 1
+                                    px = px0 + s * dpx
+                                    py = py0 + s * dpy
+                                    pz = pz0 + s * dpz
+                                    continue
+                            if skip == 2 and cells[ck - lo_k, cj - lo_j, ci - lo_i] == 0:  # empty
+                                bri = (ci - lo_i) >> BRICK_SHIFT
+                                brj = (cj - lo_j) >> BRICK_SHIFT
+                                brk = (ck - lo_k) >> BRICK_SHIFT
+                                if bricks[brk, brj, bri] == 0:
+                                    # An empty brick (4^3 cells): on to the first sample outside
+                                    # it in one step instead of one cell test a sample.
+                                    s += _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz)
+                                    px = px0 + s * dpx
+                                    py = py0 + s * dpy
+                                    pz = pz0 + s * dpz
+                                    continue
+                                s += 1
+                                px += dpx
+                                py += dpy
+                                pz += dpz
                                 continue
-                        if skip == 2 and cells[ck - lo_k, cj - lo_j, ci - lo_i] == 0:  # empty
-                            bri = (ci - lo_i) >> BRICK_SHIFT
-                            brj = (cj - lo_j) >> BRICK_SHIFT
-                            brk = (ck - lo_k) >> BRICK_SHIFT
-                            if bricks[brk, brj, bri] == 0:
-                                # An empty brick (4^3 cells): on to the first sample outside
-                                # it in one step instead of one cell test a sample.
-                                s += _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz)
-                                px = px0 + s * dpx
-                                py = py0 + s * dpy
-                                pz = pz0 + s * dpz
-                                continue
-                            s += 1
-                            px += dpx
-                            py += dpy
-                            pz += dpz
+                        if preint and s > 0 and pidx != s - 1:
+                            # The front of this sample's segment was skipped: take it first
+                            # (through the same code as every sample).
+                            back = True
+                            s -= 1
+                            px -= dpx
+                            py -= dpy
+                            pz -= dpz
                             continue
                     fx = (px & FIXED_MASK) * FIXED_STEP
                     fy = (py & FIXED_MASK) * FIXED_STEP
@@ -471,19 +513,66 @@ def _brick_kernel(
                     a = 0.0
                     li = 0
                     f = 0.0
-                    if u_clear_below < u < u_clear_above:
+                    if preint:
+                        # The segment from the sample before to this one (Engel, Kraus and
+                        # Ertl 2001): the integrals at both ends of the value's path.
                         li = max(min(int(u), nlut - 2), 0)
                         f = u - li
-                        a = lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
-                    if a <= 0.0:
-                        s += 1
-                        px += dpx
-                        py += dpy
-                        pz += dpz
-                        continue
-                    cr = lut[li, 0] * (1.0 - f) + lut[li + 1, 0] * f
-                    cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
-                    cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
+                        tu = seg[li, 0] + f * (seg[li + 1, 0] - seg[li, 0])
+                        kr = seg[li, 1] + f * (seg[li + 1, 1] - seg[li, 1])
+                        kg = seg[li, 2] + f * (seg[li + 1, 2] - seg[li, 2])
+                        kb = seg[li, 3] + f * (seg[li + 1, 3] - seg[li, 3])
+                        du = u - pu
+                        dt = tu - pt
+                        dkr = kr - pkr
+                        dkg = kg - pkg
+                        dkb = kb - pkb
+                        front = pidx == s - 1
+                        pu = u
+                        pt = tu
+                        pkr = kr
+                        pkg = kg
+                        pkb = kb
+                        pidx = s
+                        slope = 0.0
+                        if front:
+                            if abs(du) < SEGMENT_FLAT:
+                                # No change of value to speak of: the entry's own slopes (the
+                                # quotient of two near-equal differences would lose digits).
+                                dt = seg[li + 1, 0] - seg[li, 0]
+                                dkr = seg[li + 1, 1] - seg[li, 1]
+                                dkg = seg[li + 1, 2] - seg[li, 2]
+                                dkb = seg[li + 1, 3] - seg[li, 3]
+                                slope = dt
+                            else:
+                                slope = dt / du
+                        if not slope > 0.0:  # no front yet, or a transparent segment
+                            s += 1
+                            px += dpx
+                            py += dpy
+                            pz += dpz
+                            continue
+                        sigma = seg_len * slope
+                        a = -math.expm1(-sigma)
+                        inv_dt = 1.0 / dt
+                        cr = dkr * inv_dt
+                        cg = dkg * inv_dt
+                        cb = dkb * inv_dt
+                    else:
+                        if u_clear_below < u < u_clear_above:
+                            li = max(min(int(u), nlut - 2), 0)
+                            f = u - li
+                            a = lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
+                        if a <= 0.0:
+                            s += 1
+                            px += dpx
+                            py += dpy
+                            pz += dpz
+                            continue
+                        cr = lut[li, 0] * (1.0 - f) + lut[li + 1, 0] * f
+                        cg = lut[li, 1] * (1.0 - f) + lut[li + 1, 1] * f
+                        cb = lut[li, 2] * (1.0 - f) + lut[li + 1, 2] * f
+                    acc_a0 = acc_a
                     w = (1.0 - acc_a) * a
                     wx = wy = wz = 0.0
                     if need_gradient and (lit or not hit):
@@ -533,11 +622,24 @@ def _brick_kernel(
                     acc_a += w
                     if not hit and acc_a >= threshold:
                         hit = True
-                        t = t0 + s * step
+                        lx, ly, lz = ci + fx, cj + fy, ck + fz
+                        if preint:
+                            # Where inside the segment the opacity crossed the threshold,
+                            # its extinction taken as even along it.
+                            rest = 1.0 - threshold
+                            back_x = 0.0
+                            if rest > 0.0:
+                                x = math.log((1.0 - acc_a0) / rest) / sigma
+                                back_x = 1.0 - min(x, 1.0)
+                            t = t0 + (s - back_x) * step
+                            lx -= back_x * dpx * FIXED_STEP
+                            ly -= back_x * dpy * FIXED_STEP
+                            lz -= back_x * dpz * FIXED_STEP
+                        else:
+                            t = t0 + s * step
                         depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
                         # The label at the depth sample, else at up to id_steps further
                         # samples (one call site: each is a compile of the lookup).
-                        lx, ly, lz = ci + fx, cj + fy, ck + fz
                         m = 0
                         hit_id = 0
                         while label_kind != 0 and hit_id == 0 and m <= id_steps:
@@ -559,6 +661,13 @@ def _brick_kernel(
                 acc[row, col, 2] = acc_b
                 acc[row, col, 3] = acc_a
                 hit_state[row, col] = 1 if hit else 0
+                if preint:
+                    prev[row, col, 0] = pu
+                    prev[row, col, 1] = pt
+                    prev[row, col, 2] = pkr
+                    prev[row, col, 3] = pkg
+                    prev[row, col, 4] = pkb
+                    prev_index[row, col] = pidx
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -665,13 +774,22 @@ class RayState:
     depth: np.ndarray  # (H, W) float32, 1.0 until the threshold is reached
     ids: np.ndarray  # (H, W) int32
     normal: np.ndarray | None  # (H, W, 3) float32 sums, or None
+    # Pre-integration: the last sample taken (its table position and integrals, its number;
+    # -2: none yet); 0-size when sampling point by point.
+    prev: np.ndarray = field(default_factory=lambda: _NO_PREV)
+    prev_index: np.ndarray = field(default_factory=lambda: _NO_PREV_INDEX)
 
     @classmethod
-    def empty(cls, height: int, width: int, normals: bool) -> RayState:
+    def empty(cls, height: int, width: int, normals: bool, segments: bool = False) -> RayState:
+        prev, prev_index = _NO_PREV, _NO_PREV_INDEX
+        if segments:
+            prev = np.zeros((height, width, 5))
+            prev_index = np.full((height, width), -2, np.int64)
         return cls(
             acc=np.zeros((height, width, 4)), hit=np.zeros((height, width), np.uint8),
             depth=np.ones((height, width), np.float32), ids=np.zeros((height, width), np.int32),
             normal=np.zeros((height, width, 3), np.float32) if normals else None,
+            prev=prev, prev_index=prev_index,
         )  # fmt: skip
 
 
@@ -728,6 +846,9 @@ class FrameRays:
     raycast_params: RaycastParams
     lighting: tuple | None
     order: np.ndarray  # every tile, in the threads' order (``tile_order``)
+    # Pre-integration's integrals (LookupTable.segments); 0-size when sampling point by point.
+    segments: np.ndarray = field(default_factory=lambda: _NO_SEGMENTS)
+    segment_length: float = 1.0
 
     @classmethod
     def make(cls, rays, lut, table, shape, raycast_params, lighting) -> FrameRays:
@@ -741,10 +862,11 @@ class FrameRays:
             step_mm=float(rays.step_mm), gradient_to_world=fixed(rays.gradient_to_world, f64),
             light=fixed(rays.light, f64),
         )  # fmt: skip
+        segments = _NO_SEGMENTS if lut.segments is None else fixed(lut.segments, np.float64)
         return cls(
             rays, fixed_lines(rays, shape), fixed(lut.table, np.float32), float(table[0]),
             float(table[1]), raycast_params, lighting_terms(lighting),
-            fixed(tile_order(height, width), np.int64),
+            fixed(tile_order(height, width), np.int64), segments, float(lut.segment_length),
         )  # fmt: skip
 
 
@@ -781,8 +903,9 @@ def cast_brick(
     args = (
         voxels.data, np.asarray(window, np.int64), np.asarray(owned, np.int64),
         np.asarray(shape, np.int64), *labels.arrays,
-        frame.lut, frame.lut_lo, frame.lut_inv, rays.origin, rays.direction, rays.view_dir,
-        rays.t_enter, rays.z0, rays.dz, frame.lines, float(rays.step_mm),
+        frame.lut, frame.lut_lo, frame.lut_inv, frame.segments, frame.segment_length,
+        rays.origin, rays.direction, rays.view_dir, rays.t_enter, rays.z0, rays.dz, frame.lines,
+        float(rays.step_mm),
         float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
         frame.lighting, rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
         TILE, order,
@@ -801,7 +924,7 @@ def cast_brick(
                 raise Interrupted
             k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
             _brick_kernel(*args, k0, k1, state.acc, state.hit, state.depth, state.ids,
-                          normals, normal)  # fmt: skip
+                          state.prev, state.prev_index, normals, normal)  # fmt: skip
 
     run_chunks(chunk, parts)
 
@@ -851,7 +974,7 @@ def raycast_numba(
     height, width = rays.t_enter.shape
     shape = voxels.data.shape
     frame = FrameRays.make(rays, lut, voxels.table(lut), shape, raycast_params, lighting)
-    state = RayState.empty(height, width, normals)
+    state = RayState.empty(height, width, normals, lut.segments is not None)
     nz, ny, nx = shape
     owned = (0, 0, 0, nx - 1, ny - 1, nz - 1)
     cast_brick(voxels, labels, (0, 0, 0), owned, shape, frame, state,

@@ -12,7 +12,7 @@ import numpy as np
 from ..params import LightingParams, RaycastParams
 from ..transfer import LookupTable
 from .buffers import RayBuffers
-from .numba_backend import id_search_steps
+from .numba_backend import SEGMENT_FLAT, id_search_steps
 from .setup import RaySetup
 
 
@@ -57,6 +57,34 @@ def nearest(labels: np.ndarray, p: np.ndarray) -> np.ndarray:
     return labels[k, j, i]
 
 
+def _segments(seg, length, prev, act, u, li, f, s, acc_a, threshold):
+    """Pre-integrated segments ending at sample ``s`` of rays ``act`` (table positions ``u``):
+    their RGBA (color as the segment's extinction-weighted mean) and how far before the
+    sample, in steps, the accumulated opacity ``acc_a`` crosses ``threshold`` in them; the
+    rays' sample before (``prev``) moves on to this one."""
+    f = f[:, 0]
+    integ = seg[li] + f[:, None] * (seg[li + 1] - seg[li])  # (T, K_r, K_g, K_b)
+    du = u - prev[act, 0]
+    diff = integ - prev[act, 1:]
+    flat = np.abs(du) < SEGMENT_FLAT
+    diff[flat] = (seg[li + 1] - seg[li])[flat]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(flat, diff[:, 0], diff[:, 0] / np.where(flat, 1.0, du))
+        if s == 0:
+            slope[:] = 0.0  # no segment before the first sample
+        slope = np.where(slope > 0, slope, 0.0)
+        sigma = length * slope
+        a = -np.expm1(-sigma)
+        per = np.where(slope > 0, diff[:, 0], 1.0)[:, None]
+        color = np.where(slope[:, None] > 0, diff[:, 1:] / per, 0.0)
+        rest = 1.0 - threshold
+        x = np.log((1.0 - acc_a) / rest) / np.where(sigma > 0, sigma, 1.0) if rest > 0 else 1.0
+        back = 1.0 - np.minimum(x, 1.0)
+    prev[act, 0] = u
+    prev[act, 1:] = integ
+    return np.concatenate([color, a[:, None]], axis=1), a, np.where(a > 0, back, 0.0)
+
+
 def raycast_reference(
     data: np.ndarray,
     labels: np.ndarray | None,
@@ -92,6 +120,8 @@ def raycast_reference(
     nlut = table.shape[0]
     grad = central_differences(data) if lighting.enabled or normals else None
     nsum = np.zeros((n, 3))
+    seg = lut.segments
+    prev = np.zeros((n, 5))  # pre-integration: the sample before (u, T, K)
     for s in range(int(n_steps.max(initial=0))):
         act = np.flatnonzero(alive & (s < n_steps))
         if act.size == 0:
@@ -102,10 +132,15 @@ def raycast_reference(
         u = np.clip((val - lut.lo) * lut.inv_step, 0.0, nlut - 1.0)
         li = np.minimum(u.astype(np.int64), nlut - 2)
         f = (u - li)[:, None]
-        rgba = table[li] * (1 - f) + table[li + 1] * f
-        a = rgba[:, 3]
+        if seg is None:
+            rgba = table[li] * (1 - f) + table[li + 1] * f
+            a = rgba[:, 3]
+            back = np.zeros_like(a)
+        else:
+            rgba, a, back = _segments(seg, lut.segment_length, prev, act, u, li, f, s,
+                                      acc[act, 3], raycast_params.opacity_threshold)  # fmt: skip
         keep = a > 0
-        act, t, p, rgba, a = act[keep], t[keep], p[keep], rgba[keep], a[keep]
+        act, t, p, rgba, a, back = act[keep], t[keep], p[keep], rgba[keep], a[keep], back[keep]
         c = rgba[:, :3]
         w = (1.0 - acc[act, 3]) * a
         if grad is not None and act.size:
@@ -133,14 +168,16 @@ def raycast_reference(
         new_hit = ~hit[act] & (acc[act, 3] >= raycast_params.opacity_threshold)
         idx = act[new_hit]
         hit[idx] = True
-        hit_z[idx] = np.clip(z0[idx] + t[new_hit] * dz[idx], 0.0, 1.0)
+        # Pre-integration: the crossing inside the segment, ``back`` of a step before.
+        th = t[new_hit] - back[new_hit] * rays.step_mm
+        hit_z[idx] = np.clip(z0[idx] + th * dz[idx], 0.0, 1.0)
         if labels is not None:
-            found = nearest(labels, p[new_hit])
+            found = nearest(labels, o[idx] + th[:, None] * d[idx])
             for m in range(1, id_search_steps(raycast_params) + 1):
                 miss = found == 0
                 if not miss.any():
                     break
-                tm = t[new_hit][miss] + m * rays.step_mm
+                tm = th[miss] + m * rays.step_mm
                 found[miss] = nearest(labels, o[idx[miss]] + tm[:, None] * d[idx[miss]])
             hit_id[idx] = found
         alive[act[acc[act, 3] >= raycast_params.termination]] = False

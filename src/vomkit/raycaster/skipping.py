@@ -14,6 +14,8 @@ opacity, so the image is bit-identical.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -161,6 +163,57 @@ def brick_occupancy(cells: np.ndarray) -> np.ndarray:
     padded[tuple(slice(0, n) for n in cells.shape)] = cells
     nz, ny, nx = (n // f for n in shape)
     return padded.reshape(nz, f, ny, f, nx, f).max(axis=5).max(axis=3).max(axis=1)
+
+
+def segment_reach(affine: np.ndarray, spacing, sample_distance: float) -> int:
+    """Cells a pre-integrated segment may span along any axis: the most a step of
+    ``sample_distance`` voxels of the finest axis moves a voxel index, rounded up (at least
+    1). Two samples a step apart lie in cells at most that far apart per axis."""
+    inv = np.linalg.inv(np.asarray(affine, dtype=np.float64))[:3, :3]
+    step_mm = float(sample_distance) * float(min(spacing))
+    most = float(np.max(np.linalg.norm(inv, axis=1))) * step_mm
+    return max(1, int(math.ceil(most - 1e-9)))
+
+
+def dilate(grid: np.ndarray, reach: int) -> np.ndarray:
+    """uint8 ``grid`` dilated by ``reach`` cells per axis (a cell is 1 where one within
+    ``reach`` along every axis is): a separable max filter."""
+    out = np.ascontiguousarray(grid, dtype=np.uint8)
+    for axis in range(out.ndim):
+        n = out.shape[axis]
+        acc = out.copy()
+        for d in range(1, min(reach, n - 1) + 1):
+            lo = [slice(None)] * out.ndim
+            hi = [slice(None)] * out.ndim
+            lo[axis], hi[axis] = slice(0, n - d), slice(d, n)
+            np.maximum(acc[tuple(lo)], out[tuple(hi)], out=acc[tuple(lo)])
+            np.maximum(acc[tuple(hi)], out[tuple(lo)], out=acc[tuple(hi)])
+        out = acc
+    return out
+
+
+def pool(grid: np.ndarray, factor: int) -> np.ndarray:
+    """Max-pool ``grid`` by ``factor`` per axis (1 where any cell of the box is 1)."""
+    shape = tuple(max(1, -(-n // factor)) * factor for n in grid.shape)
+    padded = np.zeros(shape, dtype=np.uint8)
+    padded[tuple(slice(0, n) for n in grid.shape)] = grid
+    nz, ny, nx = (n // factor for n in shape)
+    return padded.reshape(nz, factor, ny, factor, nx, factor).max(axis=(1, 3, 5))
+
+
+def segment_grids(cells: np.ndarray, reach: int, block: int = BLOCK) -> tuple:
+    """The skipping grids of pre-integrated sampling, from the cells of one transfer function
+    (``cell_levels``): ``(blocks, cells, bricks)`` where a cell is occupied when one within
+    ``reach`` cells (``segment_reach``) is.
+
+    A pre-integrated segment takes its opacity from the values at its two ends; the cells
+    within ``reach`` of a sample's cell hold the sample before, and their value ranges make
+    one interval (neighbouring cells share corners), so a sample in a cell that is empty here
+    ends a transparent segment, whatever the cells between its ends. The blocks and bricks
+    are the cells' max-pools, as the kernel reads them.
+    """
+    wide = dilate(cells, reach)
+    return pool(wide, block), wide, pool(wide, 1 << BRICK_SHIFT)
 
 
 def compile_now() -> None:

@@ -40,7 +40,7 @@ from .bricked import (
 from .buffers import RayBuffers
 from .numba_backend import TILE, FrameRays, RayState, cast_brick, finish
 from .setup import setup_rays
-from .skipping import classify_blocks
+from .skipping import classify_blocks, dilate, segment_reach
 from .voxels import Conversion, conversion_for
 
 #: "About one pixel": a level is fine enough while its voxel is at most this many pixels.
@@ -94,7 +94,8 @@ def level_table(
     lo, hi, whole = value_range(volume, level) if known is None else known
     dtype = np.dtype(lvl.data.dtype)
     step0 = raycast_params.sample_distance * min(lvl.spacing) / min(volume.levels[0].spacing)
-    lut = tf.lookup_table(lo, hi, step0, integers=dtype.kind in "iu")
+    lut = tf.lookup_table(lo, hi, step0, integers=dtype.kind in "iu",
+                          segments=raycast_params.preintegrate)  # fmt: skip
     return lut, conversion_for(dtype, lo, hi, whole)
 
 
@@ -135,9 +136,19 @@ class LevelFrame:
     budget: int
 
     @property
+    def reach(self) -> int:
+        """Pre-integration: the cells a segment may span (``skipping.segment_reach``); 0 when
+        sampling point by point."""
+        if not self.raycast_params.preintegrate:
+            return 0
+        lvl = self.volume.levels[self.level]
+        return segment_reach(lvl.affine, lvl.spacing, self.raycast_params.sample_distance)
+
+    @property
     def tf_key(self) -> tuple:
-        """The transfer function as the skipping grids depend on it."""
-        return (self.lut.lo, self.lut.inv_step, (self.lut.table[:, 3] > 0).tobytes())
+        """The transfer function as the skipping grids depend on it (and the reach)."""
+        return (self.lut.lo, self.lut.inv_step, (self.lut.table[:, 3] > 0).tobytes(),
+                self.reach)  # fmt: skip
 
     def footprints(self, bricks: np.ndarray) -> np.ndarray:
         """(N, 4) the image rectangles ``bricks`` may cover (``bricked.footprints``)."""
@@ -172,8 +183,11 @@ def level_frame(
     lut, conversion = level_table(volume, level, tf, raycast_params, value_range)
     if side is None:
         side = brick_size(lvl.shape, bytes_per_voxel(volume, level), budget)
-    grid = BrickGrid(lvl.shape, side, apron_for(raycast_params.id_search,
-                                                raycast_params.sample_distance))  # fmt: skip
+    reach = 0
+    if raycast_params.preintegrate:
+        reach = segment_reach(lvl.affine, lvl.spacing, raycast_params.sample_distance)
+    apron = apron_for(raycast_params.id_search, raycast_params.sample_distance, reach)
+    grid = BrickGrid(lvl.shape, side, apron)
     rays = setup_rays(lvl, camera, width, height, raycast_params, lighting, crop=crop,
                       frame_corners=volume.bounds_world())  # fmt: skip
     frame = FrameRays.make(rays, lut, conversion.table(lut), lvl.shape, raycast_params, lighting)
@@ -192,7 +206,10 @@ def visible_bricks(lf: LevelFrame, crop: Crop | None) -> tuple[np.ndarray, np.nd
     candidates = np.ones(len(grid), dtype=bool)
     if lf.raycast_params.skip_empty and len(grid) > 1:
         r = brick_ranges(lf.volume, lf.level, grid.size)
-        candidates = classify_blocks(r.lo, r.hi, lf.lut).ravel() != 0
+        occupied = classify_blocks(r.lo, r.hi, lf.lut)
+        if lf.reach:  # a segment may end in a transparent brick beside an occupied one
+            occupied = dilate(occupied, 1)
+        candidates = occupied.ravel() != 0
     occupied = int(candidates.sum())
     candidates &= crop_hits(lo, hi, lvl.affine, crop)
     rects = footprints(lo, hi, lvl.affine, lf.view, lf.size)
@@ -229,7 +246,7 @@ def cast_bricks(
         grids = None
         if lf.raycast_params.skip_empty:
             before = brick.nbytes
-            grids = brick.kernel_grids(lf.lut, lf.tf_key)
+            grids = brick.kernel_grids(lf.lut, lf.tf_key, lf.reach)
             if brick.nbytes != before:
                 cache.grew(brick, before)
         cast_brick(brick.voxels, brick.labels, brick.origin, brick.owned, lvl.shape, lf.rays,
@@ -265,7 +282,7 @@ def cast_level(
     lf = level_frame(volume, tf, camera, size, raycast_params, lighting, crop, budget)
     order, rects, occupied = visible_bricks(lf, crop)
     width, height = lf.size
-    state = RayState.empty(height, width, normals)
+    state = RayState.empty(height, width, normals, lf.lut.segments is not None)
     reads = cast_bricks(volume, lf, order, rects, state, progress)
     if report is not None:
         report.level, report.brick, report.bricks = lf.level, lf.grid.size, len(lf.grid)

@@ -15,6 +15,12 @@ uniform LABEL_SAMPLER u_labels;
 uniform usampler3D u_occupancy;
 layout(std430, binding = 0) readonly buffer Lut { vec4 lut[]; };
 layout(std430, binding = 1) readonly buffer Rays { vec4 rays[]; };  // 4 vec4 per pixel
+// Pre-integration (u_preint): the integrals of transfer.segment_integrals, (T, K_r, K_g, K_b)
+// per entry e as three vec4: seg[3e] their float32 value, seg[3e + 1] what float32 leaves
+// of it (the two sum to the float64 integral), seg[3e + 2] the entry's own difference
+// (entry e + 1 minus entry e). A difference between two table positions is then exact to
+// float32's precision of the difference itself, not of the integrals (up to about 2e6).
+layout(std430, binding = 2) readonly buffer Seg { vec4 seg[]; };
 layout(rgba32f, binding = 0) writeonly uniform image2D u_color;
 layout(r32f, binding = 1) writeonly uniform image2D u_depth;
 layout(r32i, binding = 2) writeonly uniform iimage2D u_ids;
@@ -42,6 +48,8 @@ uniform mat3 u_gmat;
 uniform vec3 u_light;
 uniform bool u_skip;
 uniform int u_block;
+uniform bool u_preint;
+uniform float u_seg_len;  // a segment's length in voxels of opacity unit
 
 #ifdef RAYS_FROM_FRAME
 uniform vec3 u_center;
@@ -128,6 +136,12 @@ float int_power(float base, int n) {
     return result;
 }
 
+// The integrals' difference from table position (j, fj) to (i, fi) (entries and fractions).
+vec4 seg_difference(int i, float fi, int j, float fj) {
+    return (seg[3 * i] - seg[3 * j]) + (seg[3 * i + 1] - seg[3 * j + 1])
+        + fi * seg[3 * i + 2] - fj * seg[3 * j + 2];
+}
+
 int nearest_label(vec3 p) {
     ivec3 idx = clamp(ivec3(floor(p + 0.5)), ivec3(0), u_dims - 1);
     return int(texelFetch(u_labels, idx, 0).r);
@@ -209,6 +223,9 @@ void main() {
     if (hn > 0.0) h /= hn;
     int n_steps = t1 >= t0 ? int(floor((t1 - t0) / u_step)) + 1 : 0;
     int s = 0;
+    // Pre-integration: the sample before (table position, its entry and fraction, number).
+    float pu = 0.0, pf = 0.0;
+    int pi = 0, pidx = -2;
     while (s < n_steps) {
         float t = t0 + float(s) * u_step;
         vec3 p = o + t * d;
@@ -242,12 +259,52 @@ void main() {
         float u = clamp((v - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
         int li = min(int(u), u_nlut - 2);
         float f = u - float(li);
-        vec4 rgba = lut[li] * (1.0 - f) + lut[li + 1] * f;
-        float a = rgba.a;
-        if (a <= 0.0) {
-            s += 1;
-            continue;
+        vec4 rgba;
+        float a;
+        float sigma = 0.0;
+        if (u_preint) {
+            // The segment from the sample before (the numba kernel's): where that sample was
+            // skipped, its value now.
+            bool front = pidx == s - 1;
+            if (!front && s > 0) {
+                float vp = trilinear(o + (t - u_step) * d);
+                pu = clamp((vp - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
+                pi = min(int(pu), u_nlut - 2);
+                pf = pu - float(pi);
+                front = true;
+            }
+            vec4 diff = vec4(0.0);
+            float slope = 0.0;
+            if (front) {
+                float du = u - pu;
+                if (abs(du) < 1e-3) {  // numba_backend.SEGMENT_FLAT: the entry's own slopes
+                    diff = seg[3 * li + 2];
+                    slope = diff.x;
+                } else {
+                    diff = seg_difference(li, f, pi, pf);
+                    slope = diff.x / du;
+                }
+            }
+            pu = u;
+            pi = li;
+            pf = f;
+            pidx = s;
+            if (!(slope > 0.0)) {
+                s += 1;
+                continue;
+            }
+            sigma = u_seg_len * slope;
+            a = 1.0 - exp(-sigma);
+            rgba = vec4(diff.yzw / diff.x, a);
+        } else {
+            rgba = lut[li] * (1.0 - f) + lut[li + 1] * f;
+            a = rgba.a;
+            if (a <= 0.0) {
+                s += 1;
+                continue;
+            }
         }
+        float a0 = acc.a;
         vec3 c = rgba.rgb;
         float wgt = (1.0 - acc.a) * a;
         vec3 w = vec3(0.0);
@@ -286,11 +343,17 @@ void main() {
         acc.a += wgt;
         if (!hit && acc.a >= u_threshold) {
             hit = true;
-            hit_z = clamp(z0 + t * dz, 0.0, 1.0);
+            float th = t;
+            if (u_preint && u_threshold < 1.0) {
+                // The crossing inside the segment, its extinction taken as even along it.
+                float x = log((1.0 - a0) / (1.0 - u_threshold)) / sigma;
+                th = t - (1.0 - min(x, 1.0)) * u_step;
+            }
+            hit_z = clamp(z0 + th * dz, 0.0, 1.0);
             if (u_has_labels) {
-                hit_id = nearest_label(p);
+                hit_id = nearest_label(o + th * d);
                 for (int m = 1; hit_id == 0 && m <= u_id_steps; m++) {
-                    hit_id = nearest_label(o + (t + float(m) * u_step) * d);
+                    hit_id = nearest_label(o + (th + float(m) * u_step) * d);
                 }
             }
         }
