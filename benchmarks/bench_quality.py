@@ -47,7 +47,8 @@ from bench_occlusion import DATA, SCANS  # noqa: E402  (the scans, their TFs and
 
 #: vomkit's sampling modes: RaycastParams overrides.
 MODES: dict[str, dict] = {
-    "point": {},
+    "point": {"preintegrate": False},
+    "preintegrated": {"preintegrate": True},
 }
 CONVERGED_MODE = "point"
 STEPS = (2.0, 1.5, 1.0, 0.75, 0.5, 1 / 3, 0.25)
