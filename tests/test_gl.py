@@ -47,6 +47,8 @@ except GlUnavailableError as e:  # pragma: no cover - depends on the machine
 
 from _helpers import BLOB_TF, STEP_TF, blob_volume, sphere_volume  # noqa: E402
 
+pytestmark = pytest.mark.gl
+
 DEPTH_TOL, COLOR_TOL, MAX_BAD = 1e-4, 2 / 255, 0.005
 NORMAL_TOL_DEG = 0.05
 
@@ -469,7 +471,9 @@ def test_renderer_runs_from_another_thread(phantom):
     t = threading.Thread(target=work)
     t.start()
     t.join()
-    assert out["frame"].image.shape == (24, 24, 3)
+    want = vomkit.render(phantom, size=(24, 24), backend="gl")  # from this thread
+    assert (want.depth < 1).mean() > 0.1
+    np.testing.assert_array_equal(out["frame"].image, want.image)
 
 
 def test_backend_names():

@@ -10,11 +10,14 @@ import re
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import vomkit
 from vomkit.cli import main
 from vomkit.transfer import TransferFunction
+
+pytestmark = pytest.mark.usefixtures("one_phantom")  # one phantom Volume: conftest.py
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -47,13 +50,15 @@ def page_commands() -> list[tuple[str, str]]:
 
 
 def tiers(command: str) -> list[pytest.MarkDecorator]:
-    """The markers of an example: the real scans, the gl backend, the slow ground truth."""
+    """The markers of an example: the real scans, the gl backend, a real scan written
+    through gzip (6 s: test_info_convert converts every real scan, test_convert_round_trip
+    writes .nii.gz). A compare runs its ground truth and timings at test sizes: fast."""
     marks = []
     if "../shared/data/" in command:
         marks.append(pytest.mark.data)
     if "--backend gl" in command:
         marks.append(pytest.mark.gl)
-    if command.startswith("vomkit compare"):
+    if command.startswith("vomkit convert ../shared/data/") and ".nii.gz" in command:
         marks.append(pytest.mark.slow)
     return marks
 
@@ -79,7 +84,10 @@ def run_example(command: str, tmp_path: Path, monkeypatch, shared_data_optional)
         return
     out = args.index("-o") + 1
     args[out] = str(tmp_path / Path(args[out]).name)
-    assert main(args + ["--size", "48x48", "-q"]) == 0
+    small = ["--size", "48x48", "-q"]
+    if args[0] == "compare":  # its ground truth and its timings at test sizes too
+        small += ["--rays", "16", *([] if "--timing-size" in args else ["--timing-size", "24x24"])]
+    assert main(args + small) == 0
     assert Path(args[out]).stat().st_size > 0
 
 
@@ -97,7 +105,16 @@ def test_docs_cli_example(page, command, tmp_path, monkeypatch, shared_data_opti
 
 def test_readme_python_example():
     (code,) = blocks("python")
-    exec(compile(code, "README.md", "exec"), {"vomkit": vomkit})
+    names = {"vomkit": vomkit}
+    exec(compile(code, "README.md", "exec"), names)
+    frames = [v for v in names.values() if isinstance(v, vomkit.Frame)]
+    shaded = [v for v in names.values() if isinstance(v, np.ndarray) and v.ndim == 3]
+    images = [f.image for f in frames] + shaded
+    assert frames and shaded
+    for image in images:
+        assert image.dtype == np.float32 and 0.0 <= image.min() and image.max() <= 1.0
+    for i, image in enumerate(images):  # each call of the example changes the picture
+        assert not any(np.array_equal(image, other) for other in images[i + 1 :]), i
 
 
 def test_docs_transfer_function_json_is_valid():

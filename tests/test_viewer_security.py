@@ -67,10 +67,13 @@ def _browser_missing() -> str | None:
 
 
 needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
-needs_browser = pytest.mark.skipif(
-    _viewer_stack() is not None or _browser_missing() is not None,
-    reason=str(_viewer_stack() or _browser_missing()),
-)
+
+
+def needs_browser(test):
+    """The browser tier: Chromium through Playwright, skipped with the reason where it, or
+    the viewer's stack, is missing."""
+    missing = _viewer_stack() or _browser_missing()
+    return pytest.mark.browser(pytest.mark.skipif(missing is not None, reason=str(missing))(test))
 
 
 # -- Host and Origin ------------------------------------------------------------------------
@@ -189,7 +192,12 @@ def test_output_folder_refuses_links_and_foreign_files(tmp_path):
 # -- every value the browser sends ------------------------------------------------------------
 
 ANY_JSON = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats()
+    | st.text(max_size=20)
+    | st.text(min_size=200, max_size=2000),
     lambda inner: (
         st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=3), inner, max_size=4)
     ),  # fmt: skip
@@ -214,6 +222,29 @@ def _valid_or_one_line_error(ui) -> None:
 @given(key=st.sampled_from(sorted(BASE_UI)), value=ANY_JSON)
 def test_any_value_for_any_key_is_a_scene_or_a_one_line_error(key, value):
     _valid_or_one_line_error({**BASE_UI, key: value})
+
+
+#: One value of every JSON type, and the extremes msgpack and Python can carry.
+EVERY_JSON_TYPE = {
+    "null": None,
+    "bool": False,
+    "int": 7,
+    "float": 0.5,
+    "huge int": 10**400,
+    "int64 max": 2**63 - 1,
+    "string": "auto",
+    "long string": "#" + "f" * 100_000,
+    "list": [1.0, 0.5],
+    "nested list": [[0, [1, [2, [3]]]], [[]]],
+    "object": {"r": 1, "g": 2, "b": 3},
+    "nested object": {"a": {"b": {"c": [1, {"d": None}]}}},
+}
+
+
+@pytest.mark.parametrize("kind", list(EVERY_JSON_TYPE))
+def test_every_key_with_every_json_type_is_a_scene_or_a_one_line_error(kind):
+    for key in sorted(BASE_UI):
+        _valid_or_one_line_error({**BASE_UI, key: EVERY_JSON_TYPE[kind]})
 
 
 @settings(max_examples=150, deadline=None)
@@ -273,8 +304,13 @@ def test_interaction_events_are_checked(event):
     except ParameterError:
         return
     ctl = CameraController(SMALL.bounds_world())
-    for kind in ("LeftButtonPress", "MouseMove", "MouseWheel"):
-        ctl.handle({**checked, "type": kind}, Camera())
+    camera, _ = ctl.handle({"type": "LeftButtonPress", "x": 0, "y": 0}, Camera())
+    moved = checked.get("x", 0) != 0 or checked.get("y", 0) != 0
+    for kind, changes in (("MouseMove", moved), ("MouseWheel", bool(checked.get("spinY")))):
+        camera, phase = ctl.handle({**checked, "type": kind}, camera)
+        assert phase == ("move" if changes else None), (kind, phase)
+        assert isinstance(camera, Camera)  # its own checks passed: a camera to render
+        assert all(math.isfinite(v) for v in (camera.azimuth, camera.zoom, *camera.pan))
 
 
 def test_the_worker_keeps_only_the_latest_request():
@@ -419,6 +455,9 @@ def local(tmp_path_factory):
         yield server
 
 
+# slow: a server of its own; allowed() above holds the rules, and the notebook viewer's
+# server refuses the same Host and Origin (test_notebook_viewer), both fast
+@pytest.mark.slow
 @needs_server
 def test_evil_origin_and_bad_host_are_refused(local):
     port = urlsplit(local.url).port
@@ -434,6 +473,7 @@ def test_evil_origin_and_bad_host_are_refused(local):
     assert _request(local.url, {"Host": f"localhost:{port}"}, websocket=True) == 101
 
 
+@pytest.mark.slow  # a server of its own (token_ok and check_request above: the fast tier's)
 @needs_server
 def test_token_beyond_loopback(tmp_path):
     from vomkit.viewer.headless import viewer_process

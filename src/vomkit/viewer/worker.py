@@ -43,13 +43,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..camera import view_geometry
+from ..lazy import LazyVolume
 from ..occlusion import OPERATORS
 from ..occlusion.volume_field import VolumeSource
 from ..pool import Interrupted, check_interrupt
 from ..pool import interruptible as _interruptible
 from ..precompile import compile_ahead
 from ..raycaster import RayBuffers
-from ..render import apply_effects, cast_scene
+from ..raycaster.streamed import reporting
+from ..render import Frame, apply_effects, cast_scene
 from ..scene import Scene
 from ..volume import Volume
 from .display import display_image, to_uint8
@@ -157,6 +159,9 @@ class RenderResult:
         raycast_s, effects_s, encode_s: seconds spent in each step (raycast_s 0 when kept).
         payload, meta: the encoded image and its description, when an encoder was given.
         error: a message instead of a frame when rendering failed.
+        frame: the full-quality :class:`~vomkit.render.Frame` (buffers, final image, view
+            geometry, scene), as ``vomkit.render`` returns it, for a frame of the ``final``
+            display at full quality; None otherwise.
         started, finished: ``time.perf_counter()`` when its rendering began and ended
             (``request.submitted``: when it was asked for).
     """
@@ -172,16 +177,18 @@ class RenderResult:
     payload: bytes | None = None
     meta: dict | None = None
     error: str | None = None
+    frame: Frame | None = None
     started: float = 0.0
     finished: float = field(default_factory=time.perf_counter)
 
 
 class RenderWorker:
-    """Renders the newest submitted scene of one volume on a background thread."""
+    """Renders the newest submitted scene of one volume (in memory, or read by windows) on a
+    background thread."""
 
     def __init__(
         self,
-        volume: Volume,
+        volume: Volume | LazyVolume,
         on_result: Callable[[RenderResult], None],
         *,
         encode: Encoder | None = None,
@@ -192,6 +199,9 @@ class RenderWorker:
     ):
         self.volume = volume
         self.on_result = on_result
+        #: ``on_progress(done, total)``: the bricks cast so far of a frame of a volume read by
+        #: windows (None: not reported).
+        self.on_progress: Callable[[int, int], None] | None = None
         self.encode = encode
         self.backend = backend
         self.refine_delay_s = refine_delay_s
@@ -210,7 +220,9 @@ class RenderWorker:
         self._seq = 0
         #: Seconds per ray at a step of one voxel (a ray's cost goes as 1 / step), updated
         #: from every ray casting.
-        self.seconds_per_ray = 1e-6
+        # A volume read by windows: its first frames read bricks (a pessimistic start, so the
+        # first frame is a reduced one, quick, from a coarse level).
+        self.seconds_per_ray = 1e-4 if isinstance(volume, LazyVolume) else 1e-6
         self.frames = 0
         self.casts = 0
         #: Renders stopped because a newer request superseded them; requests not rendered
@@ -340,9 +352,10 @@ class RenderWorker:
         ahead = OPERATORS[scene.vicinity.operator].ahead if scene.vicinity.enabled else None
         if self.backend == "cpu" and ahead is not None:
             compile_ahead(ahead)  # on first use, the operator's kernels compile beside the cast
-        buffers, source = cast_scene(
-            self.volume, scene, backend=self.backend, normals=cast_normals(scene)
-        )
+        with reporting(self.on_progress):  # bricks read for a volume read by windows
+            buffers, source = cast_scene(
+                self.volume, scene, backend=self.backend, normals=cast_normals(scene)
+            )
         dt = time.perf_counter() - t0
         self.casts += 1
         if not keep:
@@ -401,17 +414,23 @@ class RenderWorker:
         buffers, source, raycast_s = self._buffers(scene, keep)
         check_interrupt()
         t1 = time.perf_counter()
-        final = None
+        final = frame = None
         if req.display == "final":
+            geometry = view_geometry(self.volume, scene.camera, scene.size)
             final = apply_effects(
                 buffers, scene.vicinity, scene.halo, scene.background,
-                backend=self.backend,
-                geometry=view_geometry(self.volume, scene.camera, scene.size),
-                source=source,
+                backend=self.backend, geometry=geometry, source=source,
             )  # fmt: skip
         shown = display_image(req.display, buffers, final, scene.halo, scene.background)
         image = to_uint8(shown)
         effects_s = time.perf_counter() - t1
+        if final is not None and scene is req.scene:
+            frame = Frame(
+                color=buffers.color, depth=buffers.depth, ids=buffers.ids, image=final,
+                vicinity=scene.vicinity, halo=scene.halo, background=scene.background,
+                timings={"raycast": raycast_s, "effects": effects_s}, backend=self.backend,
+                geometry=geometry, normal=buffers.normal, source=source, scene=scene,
+            )  # fmt: skip
         return RenderResult(
             request=req,
             image=image,
@@ -420,5 +439,6 @@ class RenderWorker:
             recast=raycast_s > 0,
             raycast_s=raycast_s,
             effects_s=effects_s,
+            frame=frame,
             started=started,
         )
