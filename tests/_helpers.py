@@ -248,6 +248,7 @@ def full_scene():
             id_search=1.0,
             jitter=False,
             skip_empty=False,
+            preintegrate=True,
             level=2,
         ),
         lighting=LightingParams(

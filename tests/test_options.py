@@ -49,6 +49,7 @@ SAMPLES = {
     "raycast_params.sample_distance": ("0.7", 0.7),
     "raycast_params.opacity_threshold": ("0.5", 0.5),
     "raycast_params.jitter": (None, False),
+    "raycast_params.preintegrate": (None, True),
     "crop": ("-10,10,-20,20,-30,30", (-10.0, 10.0, -20.0, 20.0, -30.0, 30.0)),
     "lighting.enabled": (None, False),
     "lighting.ambient": ("0.3", 0.3),
@@ -111,7 +112,8 @@ def test_every_row_is_well_formed():
         assert o.kind in KINDS, o.path
         assert (o.kind == TEXT) == (o.parse is not None), o.path
         assert o.kind != CHOICE or o.options(), o.path
-        assert o.kind != FLAG or o.flag is None or o.flag.startswith("--no-"), o.path
+        # a switch on by default has a --no-... flag; one off by default, its plain name
+        assert o.kind != FLAG or o.flag is None or o.flag.startswith("--no-") == o.default, o.path
         assert o.slider is None or o.key is not None, o.path
         if o.slider is not None:
             lo, hi, step = o.slider

@@ -54,7 +54,8 @@ from .transfer import preset, preset_names
 NUMBER = "number"
 #: A whole number (``int``).
 WHOLE = "whole"
-#: A switch; its command-line flag (``--no-...``) turns it off.
+#: A switch; its command-line flag sets the opposite of its default: ``--no-...`` turns a
+#: switch that is on by default off, a switch that is off by default is turned on by its name.
 FLAG = "flag"
 #: An R,G,B color (:func:`vomkit.params.parse_color`).
 COLOR = "color"
@@ -73,7 +74,8 @@ class Option:
         path: the field in the scene: ``"shift"``, or ``"group.field"`` for a field of one of
             its parameter groups (``"vicinity.factor"``).
         kind: one of :data:`KINDS`.
-        flag: the command-line option (None: none); a :data:`FLAG`'s turns the switch off.
+        flag: the command-line option (None: none); a :data:`FLAG`'s sets the switch to the
+            opposite of its default (``--no-jitter``, ``--preintegrate``).
         help: the command line's help, without the default (added from the dataclass);
             ``{choices}`` is replaced by the choices.
         section: the command line's help group it is listed in ("": none).
@@ -268,6 +270,9 @@ OPTIONS: tuple[Option, ...] = (
            key="opacity_threshold", slider=(0.05, 1.0, 0.01), unit=""),
     Option("raycast_params.jitter", FLAG, "--no-jitter", "no per-pixel ray-start jitter",
            section=RAYS),
+    Option("raycast_params.preintegrate", FLAG, "--preintegrate",
+           "composite the segments between samples, integrated over the values they pass "
+           "(pre-integrated transfer functions), instead of each sample alone", section=RAYS),
     Option("crop", TEXT, "--crop", "crop box in world (RAS) mm: outside it, space is empty; "
            "none: no crop (clears a --scene's)", section=RAYS, metavar="X0,X1,Y0,Y1,Z0,Z1",
            parse=_crop),

@@ -85,11 +85,11 @@ def load_volume(args, scene):
 
 def option_value(option: Option, raw):
     """The value ``option``'s flag gave (argparse's ``raw``), as its scene field takes it:
-    a switch's ``--no-...`` is False, a color and a text are parsed here (their errors,
-    :class:`~vomkit.errors.VomkitError`, name the flag)."""
+    a switch's flag is the opposite of its default, a color and a text are parsed here (their
+    errors, :class:`~vomkit.errors.VomkitError`, name the flag)."""
     try:
         if option.kind == FLAG:
-            return False
+            return not option.default
         if option.kind == COLOR:
             return parse_color(raw, option.flag)
         if option.kind == TEXT:
