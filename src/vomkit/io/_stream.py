@@ -25,8 +25,9 @@ from typing import BinaryIO
 import numpy as np
 
 from ..errors import LoadError
-from ..lazy import Box, Level, Store, StridedStore
+from ..lazy import Box, LazyVolume, Level, Store, StridedStore
 from ..lazy import slabs as store_slabs
+from ._common import downsample_affine
 
 # Compressed bytes read from the file at a time.
 CHUNK_BYTES = 256 << 10
@@ -307,3 +308,35 @@ class LevelSource:
 def strided(store: Store, step: int) -> Store:
     """``store`` keeping every ``step``-th voxel (the store itself when ``step`` is 1)."""
     return store if step <= 1 else StridedStore(store, step)
+
+
+def window_volume(path: Path, store: Store, affine: np.ndarray, downsample: int) -> LazyVolume:
+    """The one-level volume of a file read by windows: ``store`` on the grid of ``affine``,
+    keeping every ``downsample``-th voxel."""
+    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
+    return LazyVolume((level,), source=str(path))
+
+
+def stream_source(
+    path: Path,
+    shape: tuple[int, int, int],
+    file_dtype: np.dtype,
+    affine: np.ndarray,
+    open_stream: Callable[[], AbstractContextManager[Inflater]],
+    downsample: int,
+    *,
+    convert: Callable[[np.ndarray], np.ndarray] = native,
+    dtype: np.dtype | None = None,
+) -> SlabSource:
+    """The :class:`StreamSource` of a file's voxels (``dtype``: default ``file_dtype`` in
+    native byte order), keeping every ``downsample``-th voxel (:class:`StridedSlabs`)."""
+    source = StreamSource(
+        path=path,
+        shape=shape,
+        file_dtype=file_dtype,
+        affine=affine,
+        open_stream=open_stream,
+        convert=convert,
+        dtype=file_dtype.newbyteorder("=") if dtype is None else dtype,
+    )
+    return StridedSlabs(source, downsample) if downsample > 1 else source

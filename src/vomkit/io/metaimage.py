@@ -26,20 +26,19 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
-from ..lazy import LazyVolume, Level
+from ..lazy import LazyVolume
 from ..volume import Volume
 from . import _bounded
 from ._common import (
     check_memory,
     check_read_whole,
-    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
 )
 from ._datafiles import MAX_DATA_FILES, data_file
 from ._mapped import MappedStore
-from ._stream import Inflater, SlabSource, StreamSource, StridedSlabs, native, strided
+from ._stream import Inflater, SlabSource, stream_source, window_volume
 
 # ITK MetaIO element types (the memory guard reads their sizes first).
 _DTYPES = {
@@ -283,8 +282,7 @@ def open_metaimage(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSourc
     if not header.compressed:
         store = MappedStore(data_path, dtype, start, (nx, ny, nz), format_name="MetaImage")
         store.check_size()
-        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-        return LazyVolume((level,), source=str(path))
+        return window_volume(path, store, affine, downsample)
 
     @contextmanager
     def open_stream():
@@ -294,13 +292,4 @@ def open_metaimage(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSourc
             fh.seek(start)
             yield Inflater(fh, "zlib", path=path, limit=nbytes)
 
-    source = StreamSource(
-        path=path,
-        shape=(nz, ny, nx),
-        file_dtype=dtype,
-        affine=affine,
-        open_stream=open_stream,
-        convert=native,
-        dtype=dtype.newbyteorder("="),
-    )
-    return StridedSlabs(source, downsample) if downsample > 1 else source
+    return stream_source(path, (nz, ny, nx), dtype, affine, open_stream, downsample)

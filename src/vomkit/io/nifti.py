@@ -23,19 +23,18 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError, VomkitWarning
-from ..lazy import LazyVolume, Level
+from ..lazy import LazyVolume
 from ..volume import Volume
 from ._common import (
     check_memory,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     reader_errors,
     take_axes,
     volume_axes,
 )
 from ._mapped import MappedStore
-from ._stream import Inflater, SlabSource, StreamSource, StridedSlabs, native, strided
+from ._stream import Inflater, SlabSource, native, stream_source, window_volume
 
 _reports: ContextVar[list[str] | None] = ContextVar("vomkit_nibabel_reports", default=None)
 
@@ -154,8 +153,7 @@ def open_nifti(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource:
             format_name="NIfTI",
         )  # fmt: skip
         store.check_size()
-        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-        return LazyVolume((level,), source=str(path))
+        return window_volume(path, store, affine, downsample)
 
     @contextmanager
     def open_stream():
@@ -173,16 +171,10 @@ def open_nifti(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource:
                 skip -= len(part)
             yield stream
 
-    source = StreamSource(
-        path=path,
-        shape=(nz, ny, nx),
-        file_dtype=file_dtype,
-        affine=affine,
-        open_stream=open_stream,
-        convert=lambda raw: native(scaling.apply(raw)),
-        dtype=dtype,
-    )
-    return StridedSlabs(source, downsample) if downsample > 1 else source
+    return stream_source(
+        path, (nz, ny, nx), file_dtype, affine, open_stream, downsample,
+        convert=lambda raw: native(scaling.apply(raw)), dtype=dtype,
+    )  # fmt: skip
 
 
 class _Scaling:

@@ -24,14 +24,13 @@ from typing import BinaryIO
 import numpy as np
 
 from ..errors import LoadError, VomkitWarning
-from ..lazy import LazyVolume, Level
+from ..lazy import LazyVolume
 from ..volume import Volume
 from . import _bounded
 from ._common import (
     check_memory,
     check_read_whole,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
@@ -40,15 +39,7 @@ from ._common import (
 )
 from ._datafiles import count_in_range, data_file
 from ._mapped import MappedStore
-from ._stream import (
-    CHUNK_BYTES,
-    Inflater,
-    SlabSource,
-    StreamSource,
-    StridedSlabs,
-    native,
-    strided,
-)
+from ._stream import CHUNK_BYTES, Inflater, SlabSource, stream_source, window_volume
 
 # numpy type of each NRRD type name (NRRD spec, "type:" field).
 DTYPES = {
@@ -458,8 +449,7 @@ def open_nrrd(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource | N
             start += byte_skip
         store = MappedStore(data_path, dtype, max(start, 0), shape, axes=axes, format_name="NRRD")
         store.check_size(exact=True)  # every byte a voxel, as read_nrrd reads them
-        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-        return LazyVolume((level,), source=str(path))
+        return window_volume(path, store, affine, downsample)
     if encoding not in _CODECS or byte_skip == -1:
         return None
     _bounded.check_compressed_skip(path, byte_skip, nbytes)
@@ -476,13 +466,4 @@ def open_nrrd(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource | N
                 raise LoadError(path, "the compressed stream ends before the NRRD byte skip")
             yield stream
 
-    source = StreamSource(
-        path=path,
-        shape=(nz, ny, nx),
-        file_dtype=dtype,
-        affine=affine,
-        open_stream=open_stream,
-        convert=native,
-        dtype=dtype.newbyteorder("="),
-    )
-    return StridedSlabs(source, downsample) if downsample > 1 else source
+    return stream_source(path, (nz, ny, nx), dtype, affine, open_stream, downsample)

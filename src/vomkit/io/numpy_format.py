@@ -9,18 +9,17 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
-from ..lazy import LazyVolume, Level
+from ..lazy import LazyVolume
 from ..volume import Volume
 from ._common import (
     check_memory,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
 )
 from ._mapped import MappedStore
-from ._stream import strided
+from ._stream import window_volume
 
 
 def read_npy(
@@ -84,5 +83,4 @@ def open_npy(
     sizes, axes = (shape, (2, 1, 0)) if fortran else (shape[::-1], (0, 1, 2))
     store = MappedStore(path, dtype, offset, sizes, axes=axes, format_name=".npy")
     store.check_size()
-    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-    return LazyVolume((level,), source=str(path))
+    return window_volume(path, store, affine, downsample)

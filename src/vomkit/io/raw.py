@@ -12,17 +12,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
-from ..lazy import LazyVolume, Level
+from ..lazy import LazyVolume
 from ..volume import Volume
 from ._common import (
     check_memory,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     reader_errors,
 )
 from ._mapped import MappedStore
-from ._stream import strided
+from ._stream import window_volume
 
 SUFFIXES = (".raw",)
 
@@ -125,5 +124,4 @@ def open_raw(
     over a memory map of the file: nothing is read here."""
     sizes, voxel, affine = _layout(path, shape, dtype, endian, spacing, offset)
     store = MappedStore(path, voxel, int(offset), sizes, format_name="raw")
-    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-    return LazyVolume((level,), source=str(path))
+    return window_volume(path, store, affine, downsample)

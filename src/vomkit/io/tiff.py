@@ -32,20 +32,19 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
-from ..lazy import Box, LazyVolume, Level
+from ..lazy import Box, LazyVolume
 from ..volume import Volume
 from . import _bounded, _memory
 from ._common import (
     check_memory,
     check_read_whole,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
 )
 from ._mapped import MappedStore
-from ._stream import native, native_dtype, strided
+from ._stream import native, native_dtype, window_volume
 
 SUFFIXES = (".tif", ".tiff")
 
@@ -302,8 +301,7 @@ def open_tiff(
             store.check_size()
         else:
             store = TiffZarrStore(path, squeezed, dtype)
-    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-    return LazyVolume((level,), source=str(path))
+    return window_volume(path, store, affine, downsample)
 
 
 class TiffZarrStore:
