@@ -8,8 +8,10 @@ written to a temporary file and renamed, so a reader never sees half of one.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 OFF = "none"
+_SCRATCH: dict[str, str] = {}  # cache_subdir's folders of this process when the cache is off
 
 
 def cache_dir() -> Path | None:
@@ -26,6 +29,22 @@ def cache_dir() -> Path | None:
         return None if env.strip().lower() in (OFF, "") else Path(env).expanduser()
     xdg = os.environ.get("XDG_CACHE_HOME")
     return (Path(xdg) if xdg else Path.home() / ".cache") / "vomkit"
+
+
+def cache_subdir(name: str) -> Path:
+    """The cache's folder ``name``, created; where the cache is off or cannot be written, a
+    folder ``vomkit-<name>-*`` of this process (one per name), removed at exit."""
+    root = cache_dir()
+    if root is not None:
+        try:
+            (root / name).mkdir(parents=True, exist_ok=True)
+            return root / name
+        except OSError:
+            pass
+    if name not in _SCRATCH:
+        _SCRATCH[name] = tempfile.mkdtemp(prefix=f"vomkit-{name}-")
+        atexit.register(shutil.rmtree, _SCRATCH[name], True)
+    return Path(_SCRATCH[name])
 
 
 def source_digest(*parts: bytes | str) -> str:

@@ -15,7 +15,6 @@ its cache of bricks by it (``LazyVolume.memory_limit``).
 
 from __future__ import annotations
 
-import atexit
 import dataclasses
 import json
 import os
@@ -26,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import cache_dir, source_digest
+from ..cache import cache_subdir, source_digest
 from ..errors import LoadError, VomkitError, VomkitWarning
 from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume, level_volume
 from ..memory import limit_memory, mebibytes, memory_budget
@@ -50,7 +49,6 @@ PathLike = str | os.PathLike[str]
 _CONVERTED_VERSION = "1"
 _IMAGE = "image.ome.zarr"
 _META = "vomkit.json"
-_SCRATCH: list[str] = []  # conversions of this process when the cache is off
 
 
 def open_lazy(
@@ -325,20 +323,6 @@ def _ome_zarr_writer(path: Path, need: int, *, converting: bool = True):
     return write_ome_zarr
 
 
-def _converted_root() -> Path:
-    root = cache_dir()
-    if root is not None:
-        try:
-            (root / "converted").mkdir(parents=True, exist_ok=True)
-            return root / "converted"
-        except OSError:
-            pass
-    if not _SCRATCH:
-        _SCRATCH.append(tempfile.mkdtemp(prefix="vomkit-converted-"))
-        atexit.register(shutil.rmtree, _SCRATCH[0], True)
-    return Path(_SCRATCH[0])
-
-
 class _Tracked:
     """A source passed to the writer that also finds the finite range of float data."""
 
@@ -374,7 +358,7 @@ def conversion_chunks(shape, dtype, budget: int | None) -> tuple[int, int, int]:
 
 def _converted(path: Path, source: SlabSource, key: str, budget: int | None) -> LazyVolume:
     """``source`` converted into (or found in) the cache folder, as a store-backed volume."""
-    root = _converted_root()
+    root = cache_subdir("converted")
     entry = root / f"{key}-v{_CONVERTED_VERSION}"
     meta = _read_meta(entry)
     if meta is None:

@@ -14,7 +14,6 @@ those drivers read from the environment.
 
 from __future__ import annotations
 
-import atexit
 import os
 import posixpath
 import re
@@ -24,7 +23,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..cache import cache_dir, source_digest
+from ..cache import cache_subdir, source_digest
 from ..errors import LoadError
 from ._datafiles import confined, refuse_unless_beside
 
@@ -32,7 +31,6 @@ INSTALL_HINT = 'pip install "vomkit[remote]"'
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 # Keys of ``fs.info`` that change when the remote file changes, in the drivers' spellings.
 _VERSION_KEYS = ("ETag", "etag", "md5Hash", "generation", "version_id", "mtime", "LastModified")
-_SCRATCH: list[str] = []  # download folders of this process when the cache is off
 
 
 def is_url(path: object) -> bool:
@@ -98,20 +96,6 @@ def stamp(url: str) -> str:
     return _version(info)
 
 
-def _downloads() -> Path:
-    root = cache_dir()
-    if root is not None:
-        try:
-            (root / "remote").mkdir(parents=True, exist_ok=True)
-            return root / "remote"
-        except OSError:
-            pass
-    if not _SCRATCH:
-        _SCRATCH.append(tempfile.mkdtemp(prefix="vomkit-remote-"))
-        atexit.register(shutil.rmtree, _SCRATCH[0], True)
-    return Path(_SCRATCH[0])
-
-
 def data_file_names(header: Path) -> list[str]:
     """The data files a fetched header names, parsed as its reader parses it (NRRD and
     MetaImage; other formats name none)."""
@@ -160,7 +144,7 @@ def fetch(url: str) -> Path:
         return Path(path)
     name = posixpath.basename(path.rstrip("/")) or "scan"
     key = source_digest(url, _version(info) if info.get("type") != "directory" else stamp(url))
-    root = _downloads()
+    root = cache_subdir("remote")
     final = root / key
     if (final / name).exists():
         return final / name
