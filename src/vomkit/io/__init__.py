@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import LoadError
 from ..volume import Structure, Volume
-from . import omezarr, remote, tiff
+from . import omezarr, remote
 from ._common import check_downsample, check_memory, make_volume
 from ._memory import limit_memory
 from ._memory import memory_limit as memory_limit_in_force
@@ -46,6 +46,7 @@ from .registry import (  # noqa: F401  (COMMON_OPTIONS, RAW, OME_ZARR: re-export
     Reader,
     _stem,
     check_options,
+    mask_files,
     reader_for,
     supported_formats,
 )
@@ -189,18 +190,7 @@ def labels_on_grid(
 
 def _mask_folder(folder: Path, image: Volume) -> Volume:
     """One label map from a folder of binary masks (see :func:`load_labels`)."""
-    try:
-        entries = [p for p in folder.iterdir() if not p.name.startswith(".")]
-    except OSError as exc:
-        raise LoadError(folder, f"cannot list the folder ({exc.strerror or exc})") from None
-    files = sorted(
-        (p for p in entries if any(r.accepts(p) for r in READERS) and not p.is_dir()),
-        key=tiff.natural_key,
-    )
-    if not files:
-        raise LoadError(
-            folder, f"the folder holds no mask files; supported formats: {supported_formats()}"
-        )
+    files = mask_files(folder)
     labels = np.zeros(image.shape, dtype=np.uint8 if len(files) < 256 else np.uint16)
     for sid, file in enumerate(files, start=1):
         reader = reader_for(file)

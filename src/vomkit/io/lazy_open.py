@@ -30,7 +30,7 @@ from ..errors import LoadError, VomkitError, VomkitWarning
 from ..lazy import ArrayStore, FiniteStore, LazyVolume, Level, Store, from_volume, level_volume
 from ..memory import limit_memory, mebibytes, memory_budget
 from ..volume import Structure, Volume
-from . import remote, tiff
+from . import remote
 from ._common import check_downsample, make_volume
 from ._memory import rendered_bytes
 from ._stream import LevelSource, SlabSource
@@ -41,7 +41,7 @@ from .label_windows import (
     check_ids,
     is_default_affine,
 )
-from .registry import OME_ZARR, READERS, _stem, reader_for, supported_formats
+from .registry import OME_ZARR, READERS, _stem, mask_files, reader_for
 
 PathLike = str | os.PathLike[str]
 
@@ -452,18 +452,7 @@ def labels_on_grid(
     p = Path(path)
     grid = _Grid(tuple(int(n) for n in shape), np.asarray(affine, dtype=np.float64), image)
     if p.is_dir() and not any(r.accepts(p) for r in READERS):
-        try:
-            entries = [f for f in p.iterdir() if not f.name.startswith(".")]
-        except OSError as exc:
-            raise LoadError(p, f"cannot list the folder ({exc.strerror or exc})") from None
-        files = sorted(
-            (f for f in entries if any(r.accepts(f) for r in READERS) and not f.is_dir()),
-            key=tiff.natural_key,
-        )
-        if not files:
-            raise LoadError(
-                p, f"the folder holds no mask files; supported formats: {supported_formats()}"
-            )
+        files = mask_files(p)
         masks = [_on_grid(f, grid, _label_level(f), reader_for(f).geometry) for f in files]
         structures = tuple(Structure(id=i, name=_stem(f)) for i, f in enumerate(files, start=1))
         return MaskStack(masks), structures

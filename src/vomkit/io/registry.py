@@ -188,6 +188,24 @@ def _reader_for(path: Path) -> Reader:
     raise LoadError(path, f"{what}; supported formats: {supported_formats()}")
 
 
+def mask_files(folder: Path) -> list[Path]:
+    """The files of a folder of binary masks that a reader accepts, in natural order (hidden
+    files and folders left out); a LoadError naming the folder when there are none."""
+    try:
+        entries = [p for p in folder.iterdir() if not p.name.startswith(".")]
+    except OSError as exc:
+        raise LoadError(folder, f"cannot list the folder ({exc.strerror or exc})") from None
+    files = sorted(
+        (p for p in entries if any(r.accepts(p) for r in READERS) and not p.is_dir()),
+        key=tiff.natural_key,
+    )
+    if not files:
+        raise LoadError(
+            folder, f"the folder holds no mask files; supported formats: {supported_formats()}"
+        )
+    return files
+
+
 def _stem(path: Path) -> str:
     """The file name without its format suffix: ``aorta.nii.gz`` -> ``aorta``."""
     name = path.name
