@@ -161,19 +161,24 @@ def read_tiff(path: Path, *, spacing: Sequence[float] | None = None, downsample:
         return _read_folder(path, given, downsample)
     with _tiff_errors(path), tifffile.TiffFile(path) as tif:
         series = tif.series[0]
-        shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
-        shape = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
-        if len(shape) != 3:
-            axes = getattr(series, "axes", "?")
-            raise LoadError(
-                path, f"expected a 3-D stack of 2-D pages, got shape {shape} (axes {axes})"
-            )
-        check_voxel_type(path, dtype)
+        shape, dtype = _stack_shape(path, series)
         check_memory(path, shape, dtype.itemsize, downsample=downsample)
         check_read_whole(path, shape, dtype.itemsize, downsample)
         found = _file_spacing(tif)
         data = series.asarray().reshape(shape)
     return make_volume(path, data, _affine(given or found), downsample=downsample)
+
+
+def _stack_shape(path: Path, series) -> tuple[tuple[int, ...], np.dtype]:
+    """A TIFF series' shape ``(z, y, x)`` (singleton axes dropped beyond three) and voxel
+    type, or a LoadError when it is not a 3-D stack of 2-D pages of a Volume's types."""
+    shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
+    shape = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
+    if len(shape) != 3:
+        axes = getattr(series, "axes", "?")
+        raise LoadError(path, f"expected a 3-D stack of 2-D pages, got shape {shape} (axes {axes})")
+    check_voxel_type(path, dtype)
+    return shape, dtype
 
 
 def _read_folder(folder: Path, given: tuple[float, float, float] | None, downsample: int) -> Volume:
@@ -280,14 +285,7 @@ def open_tiff(
     else:
         with _tiff_errors(path), tifffile.TiffFile(path) as tif:
             series = tif.series[0]
-            shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
-            squeezed = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
-            if len(squeezed) != 3:
-                axes = getattr(series, "axes", "?")
-                raise LoadError(
-                    path, f"expected a 3-D stack of 2-D pages, got shape {squeezed} (axes {axes})"
-                )
-            check_voxel_type(path, dtype)
+            squeezed, dtype = _stack_shape(path, series)
             found = _file_spacing(tif)
             offset = series.dataoffset
             # tifffile gives the byte order of the file's data: a map reads it as it lies.
