@@ -26,7 +26,7 @@ import numpy as np
 
 from .bricks import level_value_range
 from .errors import LoadError, VomkitError, VomkitWarning
-from .volume import Structure, Volume
+from .volume import Structure, Volume, grid_corners, grid_spacing
 
 Box = tuple[slice, slice, slice]
 
@@ -105,7 +105,7 @@ class Level:
     @property
     def spacing(self) -> tuple[float, float, float]:
         """Voxel size in mm along i, j, k."""
-        return tuple(float(v) for v in np.linalg.norm(self.affine[:3, :3], axis=0))  # type: ignore[return-value]
+        return grid_spacing(self.affine)
 
     @property
     def nbytes(self) -> int:
@@ -119,15 +119,7 @@ class Level:
 
     def bounds_world(self) -> np.ndarray:
         """The 8 corners (8, 3) in world mm of the box spanned by the voxel centres."""
-        return _corners(self.shape, self.affine)
-
-
-def _corners(shape, affine) -> np.ndarray:
-    nz, ny, nx = shape
-    corners = np.array(
-        [[i, j, k, 1.0] for i in (0, nx - 1) for j in (0, ny - 1) for k in (0, nz - 1)]
-    )
-    return (affine @ corners.T).T[:, :3]
+        return grid_corners(self.shape, self.affine)
 
 
 @dataclass(frozen=True, eq=False)

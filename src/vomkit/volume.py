@@ -125,7 +125,7 @@ class Volume:
     @property
     def spacing(self) -> tuple[float, float, float]:
         """Voxel size in mm along the i, j, k (x, y, z index) axes."""
-        return tuple(float(v) for v in np.linalg.norm(self.affine[:3, :3], axis=0))  # type: ignore[return-value]
+        return grid_spacing(self.affine)
 
     @functools.cached_property
     def value_range(self) -> tuple[float, float]:
@@ -159,11 +159,22 @@ class Volume:
 
     def bounds_world(self) -> np.ndarray:
         """The 8 corners (8, 3) in world mm of the box spanned by the voxel centres."""
-        nz, ny, nx = self.shape
-        corners = np.array(
-            [[i, j, k, 1.0] for i in (0, nx - 1) for j in (0, ny - 1) for k in (0, nz - 1)]
-        )
-        return (self.affine @ corners.T).T[:, :3]
+        return grid_corners(self.shape, self.affine)
+
+
+def grid_spacing(affine: np.ndarray) -> tuple[float, float, float]:
+    """Voxel size in mm along the i, j, k (x, y, z index) axes of a voxel-to-world affine."""
+    return tuple(float(v) for v in np.linalg.norm(affine[:3, :3], axis=0))  # type: ignore[return-value]
+
+
+def grid_corners(shape: tuple[int, int, int], affine: np.ndarray) -> np.ndarray:
+    """The 8 corners (8, 3) in world mm of the box spanned by the centres of the voxels of
+    ``shape`` ``(nz, ny, nx)``."""
+    nz, ny, nx = shape
+    corners = np.array(
+        [[i, j, k, 1.0] for i in (0, nx - 1) for j in (0, ny - 1) for k in (0, nz - 1)]
+    )
+    return (affine @ corners.T).T[:, :3]
 
 
 def volume_from_array(
