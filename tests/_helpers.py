@@ -19,6 +19,29 @@ from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume
 
 
+def viewer_stack_missing() -> str | None:
+    """Why the viewer's server cannot run here (a package not installed), or None."""
+    from importlib.util import find_spec
+
+    from vomkit.viewer import VIEWER_PACKAGES
+
+    for mod, pip in VIEWER_PACKAGES.items():
+        if find_spec(mod) is None:
+            return f"{pip} is not installed"
+    return None
+
+
+def browser_missing() -> str | None:
+    """Why the browser tier cannot run here (no Playwright, no Chromium), or None."""
+    from importlib.util import find_spec
+
+    from vomkit.viewer.headless import CHROMIUM
+
+    if find_spec("playwright") is None:
+        return "playwright is not installed"
+    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
+
+
 class Collector:
     """A render worker's ``on_result``: keeps the results in order; ``wait(n)`` blocks until
     there are ``n`` of them (failing after ``timeout`` seconds) and returns them all."""

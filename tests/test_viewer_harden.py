@@ -24,7 +24,7 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
-from _helpers import dropped, raw_websocket, ws_frame
+from _helpers import browser_missing, dropped, raw_websocket, viewer_stack_missing, ws_frame
 
 import vomkit
 from vomkit.errors import ParameterError
@@ -42,32 +42,12 @@ from vomkit.viewer.logs import BoundedLog, Budget
 from vomkit.viewer.outbox import Outbox
 from vomkit.viewer.state import StructureItem, ui_from_scene
 
-
-def _viewer_stack() -> str | None:
-    from importlib.util import find_spec
-
-    from vomkit.viewer import VIEWER_PACKAGES
-
-    for mod, pip in VIEWER_PACKAGES.items():
-        if find_spec(mod) is None:
-            return f"{pip} is not installed"
-    return None
-
-
-def _browser_missing() -> str | None:
-    from importlib.util import find_spec
-
-    from vomkit.viewer.headless import CHROMIUM
-
-    if find_spec("playwright") is None:
-        return "playwright is not installed"
-    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
-
-
-needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
+needs_server = pytest.mark.skipif(
+    viewer_stack_missing() is not None, reason=str(viewer_stack_missing())
+)
 needs_browser = pytest.mark.skipif(
-    _viewer_stack() is not None or _browser_missing() is not None,
-    reason=str(_viewer_stack() or _browser_missing()),
+    viewer_stack_missing() is not None or browser_missing() is not None,
+    reason=str(viewer_stack_missing() or browser_missing()),
 )
 
 ITEMS = [StructureItem(i, n, "#ffffff") for i, n in ((1, "a"), (2, "b"))]

@@ -20,6 +20,7 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
+from _helpers import browser_missing, viewer_stack_missing
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -45,34 +46,15 @@ SMALL = vomkit.sample(16)
 LOCAL = make_policy("127.0.0.1", PORT)
 
 
-def _viewer_stack() -> str | None:
-    from importlib.util import find_spec
-
-    from vomkit.viewer import VIEWER_PACKAGES
-
-    for mod, pip in VIEWER_PACKAGES.items():
-        if find_spec(mod) is None:
-            return f"{pip} is not installed"
-    return None
-
-
-def _browser_missing() -> str | None:
-    from importlib.util import find_spec
-
-    from vomkit.viewer.headless import CHROMIUM
-
-    if find_spec("playwright") is None:
-        return "playwright is not installed"
-    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
-
-
-needs_server = pytest.mark.skipif(_viewer_stack() is not None, reason=str(_viewer_stack()))
+needs_server = pytest.mark.skipif(
+    viewer_stack_missing() is not None, reason=str(viewer_stack_missing())
+)
 
 
 def needs_browser(test):
     """The browser tier: Chromium through Playwright, skipped with the reason where it, or
     the viewer's stack, is missing."""
-    missing = _viewer_stack() or _browser_missing()
+    missing = viewer_stack_missing() or browser_missing()
     return pytest.mark.browser(pytest.mark.skipif(missing is not None, reason=str(missing))(test))
 
 
