@@ -7,7 +7,7 @@ import threading
 
 import numpy as np
 import pytest
-from _helpers import STEP_TF
+from _helpers import BLOB_TF, STEP_TF
 
 import vomkit
 import vomkit.camera
@@ -27,7 +27,6 @@ from vomkit.raycaster.bricked import (
     visibility_order,
 )
 from vomkit.raycaster.streamed import CastReport, cast_level, choose_level
-from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume
 
 #: A budget small enough that a 72^3 volume splits into 27 bricks of 32 cells.
@@ -91,11 +90,6 @@ def oblique_blobs() -> Volume:
     affine[:3, 3] = (-30, 12, 5)
     return Volume(data=data.astype(np.float32), affine=affine, labels=labels)
 
-
-BLOB_TF = TransferFunction(
-    color_points=[(0, 0.2, 0.4, 0.9), (50, 0.9, 0.6, 0.3), (120, 1, 1, 1)],
-    opacity_points=[(0, 0.0), (20, 0.0), (60, 0.3), (120, 0.9)],
-)
 
 CAMERAS = [
     Camera(azimuth=30, elevation=15),
