@@ -413,6 +413,26 @@ def new_dataset(sop_class: str, name: str):
     return ds
 
 
+def deflated_ct_dataset(rows: int, columns: int, pixel_data: bytes):
+    """A CT data set (16 bits stored, MONOCHROME2, fresh UIDs) in the Deflated Explicit VR
+    Little Endian transfer syntax, holding ``pixel_data``."""
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, DeflatedExplicitVRLittleEndian, generate_uid
+
+    meta = FileMetaDataset()
+    meta.TransferSyntaxUID = DeflatedExplicitVRLittleEndian
+    meta.MediaStorageSOPClassUID = CTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+    ds.Rows, ds.Columns = rows, columns
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+    ds.PixelData = pixel_data
+    return ds
+
+
 def slice_dataset(
     pixels: np.ndarray,
     position,

@@ -20,6 +20,7 @@ import nrrd
 import numpy as np
 import pytest
 import tifffile
+from _helpers import deflated_ct_dataset
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -443,20 +444,7 @@ def _bomb_dicom_deflate(folder: Path) -> Path:
     import struct
     import zlib
 
-    from pydicom.dataset import Dataset, FileMetaDataset
-    from pydicom.uid import CTImageStorage, DeflatedExplicitVRLittleEndian, generate_uid
-
-    meta = FileMetaDataset()
-    meta.TransferSyntaxUID = DeflatedExplicitVRLittleEndian
-    meta.MediaStorageSOPClassUID = CTImageStorage
-    meta.MediaStorageSOPInstanceUID = generate_uid()
-    ds = Dataset()
-    ds.file_meta = meta
-    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
-    ds.Rows = ds.Columns = 16
-    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
-    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
-    ds.PixelData = bytes(16 * 16 * 2)
+    ds = deflated_ct_dataset(16, 16, bytes(16 * 16 * 2))
     ds.save_as(folder / "small.dcm", enforce_file_format=True)
     small = (folder / "small.dcm").read_bytes()
     (folder / "small.dcm").unlink()

@@ -9,6 +9,7 @@ import nibabel as nib
 import nrrd
 import numpy as np
 import pytest
+from _helpers import deflated_ct_dataset
 from numpy.testing import assert_allclose, assert_array_equal
 
 import vomkit.io as vio
@@ -930,24 +931,12 @@ def test_a_bad_memory_limit_is_said_as_such(tmp_path, monkeypatch, value):
 
 def test_a_deflated_dicom_series_loads_within_the_memory_limit(tmp_path, monkeypatch):
     pydicom = pytest.importorskip("pydicom")
-    from pydicom.dataset import Dataset, FileMetaDataset
-    from pydicom.uid import CTImageStorage, DeflatedExplicitVRLittleEndian, generate_uid
 
     for k in range(3):
-        meta = FileMetaDataset()
-        meta.TransferSyntaxUID = DeflatedExplicitVRLittleEndian
-        meta.MediaStorageSOPClassUID = CTImageStorage
-        meta.MediaStorageSOPInstanceUID = generate_uid()
-        ds = Dataset()
-        ds.file_meta = meta
-        ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+        ds = deflated_ct_dataset(6, 5, (np.arange(30, dtype="<u2") + 100 * k).tobytes())
         ds.SeriesInstanceUID = "1.2.826.0.1.3680043.8.498.1"
-        ds.Rows, ds.Columns = 6, 5
-        ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
-        ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
         ds.ImagePositionPatient, ds.ImageOrientationPatient = [0, 0, k], [1, 0, 0, 0, 1, 0]
         ds.PixelSpacing = [1, 1]
-        ds.PixelData = (np.arange(30, dtype="<u2") + 100 * k).tobytes()
         ds.save_as(tmp_path / f"{k}.dcm", enforce_file_format=True)
     volume = load(tmp_path)
     assert volume.shape == (3, 6, 5)
