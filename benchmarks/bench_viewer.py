@@ -140,6 +140,20 @@ def _drag(
     }
 
 
+def _released_medians(released: list[dict]) -> dict:
+    """The medians over the drags that ended in a release (none without such drags)."""
+    if not released:
+        return {}
+    return {
+        "release to full frame, median of the releases_ms": statistics.median(
+            r.get("release_to_full_frame_ms", float("nan")) for r in released
+        ),
+        "drag fps (level of detail), median of the released drags": statistics.median(
+            r["fps"] for r in released
+        ),
+    }
+
+
 def _encoders() -> dict:
     """The still frame's encodings compared: the viewer's PNG and the others."""
     import io
@@ -279,13 +293,7 @@ def bench_server(
             run = _drag(worker, out, ui, base, items, volume, size, drag_s, True, release=True)
             res[f"drag (level of detail), then released {i + 1}"] = run
             released.append(run)
-        if released:
-            res["release to full frame, median of the releases_ms"] = statistics.median(
-                r.get("release_to_full_frame_ms", float("nan")) for r in released
-            )
-            res["drag fps (level of detail), median of the released drags"] = statistics.median(
-                r["fps"] for r in released
-            )
+        res.update(_released_medians(released))
         last = out.items[-1].request.scene
         res["still frame pieces (the view the last drag ended on)"] = still_pieces(
             volume, last, backend=chosen
@@ -349,13 +357,7 @@ def bench_lazy(volume, size, drag_s, tf, shift, releases, backend, open_s) -> di
             run["brick progress reports"] = len(progress) - n
             res[f"drag (level of detail), then released {i + 1}"] = run
             released.append(run)
-        if released:
-            res["release to full frame, median of the releases_ms"] = statistics.median(
-                r.get("release_to_full_frame_ms", float("nan")) for r in released
-            )
-            res["drag fps (level of detail), median of the released drags"] = statistics.median(
-                r["fps"] for r in released
-            )
+        res.update(_released_medians(released))
         res["peak resident memory (bytes)"] = _peak_rss()
         res["load average (1, 5, 15 min) at end"] = [round(x, 2) for x in os.getloadavg()]
     finally:
