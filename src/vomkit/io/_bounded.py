@@ -23,6 +23,10 @@ import numpy as np
 from ..errors import LoadError
 from ._stream import CHUNK_BYTES, Inflater, read_exactly
 
+# A text header's line, and the whole header (a LIST of one file per slice included), at most.
+MAX_HEADER_LINE = 1 << 16
+MAX_HEADER = 16 << 20
+
 
 def check_compressed_skip(path: Path | str, skip: int, nbytes: int) -> None:
     """Refuse a byte skip into compressed data larger than the data themselves."""
@@ -103,6 +107,18 @@ def read_declared(path: Path | str, fh: BinaryIO, nbytes: int) -> np.ndarray:
     if fh.read(1):
         raise LoadError(path, f"the data hold more than the {nbytes:,} bytes the header declares")
     return out
+
+
+def header_line(path: Path | str, fh: BinaryIO, read: int, header: str) -> bytes:
+    """The next line of a text header (``b""`` at the end of the file), ``read`` bytes of the
+    header before it: a LoadError naming ``header`` (``"an NRRD header"``) where the line is
+    longer than :data:`MAX_HEADER_LINE` or the header than :data:`MAX_HEADER`."""
+    line = fh.readline(MAX_HEADER_LINE)
+    if len(line) == MAX_HEADER_LINE and not line.endswith(b"\n"):
+        raise LoadError(path, f"{header} line longer than {MAX_HEADER_LINE:,} bytes")
+    if read + len(line) > MAX_HEADER:
+        raise LoadError(path, f"{header} longer than {MAX_HEADER:,} bytes")
+    return line
 
 
 def skip_lines(fh: BinaryIO, count: int) -> None:

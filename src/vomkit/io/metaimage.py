@@ -54,9 +54,6 @@ _DTYPES = {
     "MET_DOUBLE": np.dtype(np.float64),
 }
 _LPS_TO_RAS = np.array([-1.0, -1.0, 1.0])
-# A header line, and the whole header (a LIST of one file per slice included), at most.
-_MAX_LINE = 1 << 16
-_MAX_HEADER = 16 << 20
 
 
 @dataclass(frozen=True)
@@ -88,12 +85,8 @@ def read_header(path: Path) -> MetaHeader:
     size = 0
     with reader_errors(path, "MetaImage"), open(path, "rb") as fh:
         while True:
-            raw = fh.readline(_MAX_LINE)
+            raw = _bounded.header_line(path, fh, size, "a MetaImage header")
             size += len(raw)
-            if len(raw) == _MAX_LINE and not raw.endswith(b"\n"):
-                raise LoadError(path, f"a MetaImage header line longer than {_MAX_LINE:,} bytes")
-            if size > _MAX_HEADER:
-                raise LoadError(path, f"a MetaImage header longer than {_MAX_HEADER:,} bytes")
             if not raw:
                 break
             line = raw.decode()  # UTF-8, as metaimageio decodes it

@@ -78,9 +78,6 @@ _SKIP_FIELDS = {"line skip": ("line skip", "lineskip"), "byte skip": ("byte skip
 # The file names after ``data file: LIST`` (a key no header line can produce: pynrrd
 # splits field names at the first colon).
 LISTED = "vomkit: listed data files"
-# A header line, and the whole header (a LIST of one file per slice included), at most.
-_MAX_LINE = 1 << 16
-_MAX_HEADER = 16 << 20
 _FIELD = re.compile(r":=?")
 # The compressed encodings (both spellings) and their codec.
 _CODECS = {"gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "bzip2"}
@@ -116,12 +113,8 @@ def _header_lines(path: Path, fh: BinaryIO) -> tuple[list[bytes], list[str] | No
     listed: list[str] | None = None
     total = 0
     while True:
-        line = fh.readline(_MAX_LINE)
+        line = _bounded.header_line(path, fh, total, "an NRRD header")
         total += len(line)
-        if len(line) == _MAX_LINE and not line.endswith(b"\n"):
-            raise LoadError(path, f"an NRRD header line longer than {_MAX_LINE:,} bytes")
-        if total > _MAX_HEADER:
-            raise LoadError(path, f"an NRRD header longer than {_MAX_HEADER:,} bytes")
         if not line:
             break
         text = line.decode("ascii", "ignore").rstrip()
@@ -298,8 +291,10 @@ def _read_text(path: Path, fh: BinaryIO, dtype: np.dtype, count: int) -> np.ndar
         words = text.split()
         if chunk and words and not text[-1:].isspace():
             rest = words.pop()  # may continue in the next chunk
-            if len(rest) > _MAX_LINE:
-                raise LoadError(path, f"a text value longer than {_MAX_LINE:,} characters")
+            if len(rest) > _bounded.MAX_HEADER_LINE:
+                raise LoadError(
+                    path, f"a text value longer than {_bounded.MAX_HEADER_LINE:,} characters"
+                )
         else:
             rest = b""
         if got + len(words) > count:
