@@ -184,17 +184,8 @@ def _stack_shape(path: Path, series) -> tuple[tuple[int, ...], np.dtype]:
 def _read_folder(folder: Path, given: tuple[float, float, float] | None, downsample: int) -> Volume:
     import tifffile
 
-    files = tiff_files(folder)
-    if len(files) < 2:
-        raise LoadError(folder, "a TIFF folder needs at least two single-page TIFF files")
+    files, page_shape, dtype, found = _first_page(folder)
     kept = files[::downsample]
-    with _tiff_errors(files[0]), tifffile.TiffFile(files[0]) as tif:
-        page_shape = tuple(int(n) for n in tif.series[0].shape)
-        dtype = np.dtype(tif.series[0].dtype)
-        found = _file_spacing(tif)
-    if len(page_shape) != 2:
-        raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
-    check_voxel_type(files[0], dtype)
     check_memory(folder, (len(files), *page_shape), dtype.itemsize, downsample=downsample)
     step = slice(None, None, downsample)
     data = np.empty((len(kept), *(len(range(n)[step]) for n in page_shape)), dtype=dtype)
@@ -336,7 +327,11 @@ class TiffZarrStore:
         return np.ascontiguousarray(native(window.reshape([b.stop - b.start for b in box])))
 
 
-def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, float]]:
+def _first_page(
+    folder: Path,
+) -> tuple[list[Path], tuple[int, ...], np.dtype, tuple[float, float, float]]:
+    """A folder of single-page TIFFs: its files in order, and the shape, voxel type and
+    spacing of the first page (checked: at least two files, a 2-D page of a Volume's types)."""
     import tifffile
 
     files = tiff_files(folder)
@@ -349,6 +344,11 @@ def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, fl
     if len(page_shape) != 2:
         raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
     check_voxel_type(files[0], dtype)
+    return files, page_shape, dtype, found
+
+
+def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, float]]:
+    files, page_shape, dtype, found = _first_page(folder)
     return TiffFolderStore(files, page_shape, dtype), found  # type: ignore[arg-type]
 
 
