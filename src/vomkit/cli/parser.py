@@ -145,7 +145,7 @@ def add_scene_options(p: argparse.ArgumentParser) -> None:
 
 def add_option(p, option: Option) -> None:
     """One row of :data:`vomkit.options.OPTIONS` as an argparse option: numbers typed, a
-    switch's ``--no-...`` stored as true, a choice's names offered; the help ends with the
+    switch's flag stored as true, a choice's names offered; the help ends with the
     dataclass's default."""
     kw: dict = {"help": option.help.format(choices=", ".join(option.options())) or None}
     default = option.default_text()
