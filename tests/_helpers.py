@@ -19,6 +19,29 @@ from vomkit.transfer import TransferFunction
 from vomkit.volume import Volume
 
 
+def viewer_stack_missing() -> str | None:
+    """Why the viewer's server cannot run here (a package not installed), or None."""
+    from importlib.util import find_spec
+
+    from vomkit.viewer import VIEWER_PACKAGES
+
+    for mod, pip in VIEWER_PACKAGES.items():
+        if find_spec(mod) is None:
+            return f"{pip} is not installed"
+    return None
+
+
+def browser_missing() -> str | None:
+    """Why the browser tier cannot run here (no Playwright, no Chromium), or None."""
+    from importlib.util import find_spec
+
+    from vomkit.viewer.headless import CHROMIUM
+
+    if find_spec("playwright") is None:
+        return "playwright is not installed"
+    return None if Path(CHROMIUM).is_file() else f"chromium not found at {CHROMIUM}"
+
+
 class Collector:
     """A render worker's ``on_result``: keeps the results in order; ``wait(n)`` blocks until
     there are ``n`` of them (failing after ``timeout`` seconds) and returns them all."""
@@ -388,6 +411,26 @@ def new_dataset(sop_class: str, name: str):
     ds = FileDataset(name, {}, file_meta=meta, preamble=b"\0" * 128)
     ds.SOPClassUID = sop_class
     ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    return ds
+
+
+def deflated_ct_dataset(rows: int, columns: int, pixel_data: bytes):
+    """A CT data set (16 bits stored, MONOCHROME2, fresh UIDs) in the Deflated Explicit VR
+    Little Endian transfer syntax, holding ``pixel_data``."""
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, DeflatedExplicitVRLittleEndian, generate_uid
+
+    meta = FileMetaDataset()
+    meta.TransferSyntaxUID = DeflatedExplicitVRLittleEndian
+    meta.MediaStorageSOPClassUID = CTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+    ds.Rows, ds.Columns = rows, columns
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+    ds.PixelData = pixel_data
     return ds
 
 

@@ -24,14 +24,13 @@ from typing import BinaryIO
 import numpy as np
 
 from ..errors import LoadError, VomkitWarning
-from ..lazy import LazyVolume, Level
+from ..lazy import LazyVolume
 from ..volume import Volume
 from . import _bounded
 from ._common import (
     check_memory,
     check_read_whole,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
@@ -40,15 +39,7 @@ from ._common import (
 )
 from ._datafiles import count_in_range, data_file
 from ._mapped import MappedStore
-from ._stream import (
-    CHUNK_BYTES,
-    Inflater,
-    SlabSource,
-    StreamSource,
-    StridedSlabs,
-    native,
-    strided,
-)
+from ._stream import CHUNK_BYTES, Inflater, SlabSource, stream_source, window_volume
 
 # numpy type of each NRRD type name (NRRD spec, "type:" field).
 DTYPES = {
@@ -87,9 +78,6 @@ _SKIP_FIELDS = {"line skip": ("line skip", "lineskip"), "byte skip": ("byte skip
 # The file names after ``data file: LIST`` (a key no header line can produce: pynrrd
 # splits field names at the first colon).
 LISTED = "vomkit: listed data files"
-# A header line, and the whole header (a LIST of one file per slice included), at most.
-_MAX_LINE = 1 << 16
-_MAX_HEADER = 16 << 20
 _FIELD = re.compile(r":=?")
 # The compressed encodings (both spellings) and their codec.
 _CODECS = {"gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "bzip2"}
@@ -125,12 +113,8 @@ def _header_lines(path: Path, fh: BinaryIO) -> tuple[list[bytes], list[str] | No
     listed: list[str] | None = None
     total = 0
     while True:
-        line = fh.readline(_MAX_LINE)
+        line = _bounded.header_line(path, fh, total, "an NRRD header")
         total += len(line)
-        if len(line) == _MAX_LINE and not line.endswith(b"\n"):
-            raise LoadError(path, f"an NRRD header line longer than {_MAX_LINE:,} bytes")
-        if total > _MAX_HEADER:
-            raise LoadError(path, f"an NRRD header longer than {_MAX_HEADER:,} bytes")
         if not line:
             break
         text = line.decode("ascii", "ignore").rstrip()
@@ -307,8 +291,10 @@ def _read_text(path: Path, fh: BinaryIO, dtype: np.dtype, count: int) -> np.ndar
         words = text.split()
         if chunk and words and not text[-1:].isspace():
             rest = words.pop()  # may continue in the next chunk
-            if len(rest) > _MAX_LINE:
-                raise LoadError(path, f"a text value longer than {_MAX_LINE:,} characters")
+            if len(rest) > _bounded.MAX_HEADER_LINE:
+                raise LoadError(
+                    path, f"a text value longer than {_bounded.MAX_HEADER_LINE:,} characters"
+                )
         else:
             rest = b""
         if got + len(words) > count:
@@ -458,8 +444,7 @@ def open_nrrd(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource | N
             start += byte_skip
         store = MappedStore(data_path, dtype, max(start, 0), shape, axes=axes, format_name="NRRD")
         store.check_size(exact=True)  # every byte a voxel, as read_nrrd reads them
-        level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-        return LazyVolume((level,), source=str(path))
+        return window_volume(path, store, affine, downsample)
     if encoding not in _CODECS or byte_skip == -1:
         return None
     _bounded.check_compressed_skip(path, byte_skip, nbytes)
@@ -476,13 +461,4 @@ def open_nrrd(path: Path, *, downsample: int = 1) -> LazyVolume | SlabSource | N
                 raise LoadError(path, "the compressed stream ends before the NRRD byte skip")
             yield stream
 
-    source = StreamSource(
-        path=path,
-        shape=(nz, ny, nx),
-        file_dtype=dtype,
-        affine=affine,
-        open_stream=open_stream,
-        convert=native,
-        dtype=dtype.newbyteorder("="),
-    )
-    return StridedSlabs(source, downsample) if downsample > 1 else source
+    return stream_source(path, (nz, ny, nx), dtype, affine, open_stream, downsample)

@@ -32,20 +32,19 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LoadError
-from ..lazy import Box, LazyVolume, Level
+from ..lazy import Box, LazyVolume
 from ..volume import Volume
 from . import _bounded, _memory
 from ._common import (
     check_memory,
     check_read_whole,
     check_voxel_type,
-    downsample_affine,
     make_volume,
     one_line,
     reader_errors,
 )
 from ._mapped import MappedStore
-from ._stream import native, native_dtype, strided
+from ._stream import native, native_dtype, window_volume
 
 SUFFIXES = (".tif", ".tiff")
 
@@ -162,14 +161,7 @@ def read_tiff(path: Path, *, spacing: Sequence[float] | None = None, downsample:
         return _read_folder(path, given, downsample)
     with _tiff_errors(path), tifffile.TiffFile(path) as tif:
         series = tif.series[0]
-        shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
-        shape = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
-        if len(shape) != 3:
-            axes = getattr(series, "axes", "?")
-            raise LoadError(
-                path, f"expected a 3-D stack of 2-D pages, got shape {shape} (axes {axes})"
-            )
-        check_voxel_type(path, dtype)
+        shape, dtype = _stack_shape(path, series)
         check_memory(path, shape, dtype.itemsize, downsample=downsample)
         check_read_whole(path, shape, dtype.itemsize, downsample)
         found = _file_spacing(tif)
@@ -177,20 +169,23 @@ def read_tiff(path: Path, *, spacing: Sequence[float] | None = None, downsample:
     return make_volume(path, data, _affine(given or found), downsample=downsample)
 
 
+def _stack_shape(path: Path, series) -> tuple[tuple[int, ...], np.dtype]:
+    """A TIFF series' shape ``(z, y, x)`` (singleton axes dropped beyond three) and voxel
+    type, or a LoadError when it is not a 3-D stack of 2-D pages of a Volume's types."""
+    shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
+    shape = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
+    if len(shape) != 3:
+        axes = getattr(series, "axes", "?")
+        raise LoadError(path, f"expected a 3-D stack of 2-D pages, got shape {shape} (axes {axes})")
+    check_voxel_type(path, dtype)
+    return shape, dtype
+
+
 def _read_folder(folder: Path, given: tuple[float, float, float] | None, downsample: int) -> Volume:
     import tifffile
 
-    files = tiff_files(folder)
-    if len(files) < 2:
-        raise LoadError(folder, "a TIFF folder needs at least two single-page TIFF files")
+    files, page_shape, dtype, found = _first_page(folder)
     kept = files[::downsample]
-    with _tiff_errors(files[0]), tifffile.TiffFile(files[0]) as tif:
-        page_shape = tuple(int(n) for n in tif.series[0].shape)
-        dtype = np.dtype(tif.series[0].dtype)
-        found = _file_spacing(tif)
-    if len(page_shape) != 2:
-        raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
-    check_voxel_type(files[0], dtype)
     check_memory(folder, (len(files), *page_shape), dtype.itemsize, downsample=downsample)
     step = slice(None, None, downsample)
     data = np.empty((len(kept), *(len(range(n)[step]) for n in page_shape)), dtype=dtype)
@@ -281,14 +276,7 @@ def open_tiff(
     else:
         with _tiff_errors(path), tifffile.TiffFile(path) as tif:
             series = tif.series[0]
-            shape, dtype = tuple(int(n) for n in series.shape), np.dtype(series.dtype)
-            squeezed = tuple(n for n in shape if n != 1) if len(shape) > 3 else shape
-            if len(squeezed) != 3:
-                axes = getattr(series, "axes", "?")
-                raise LoadError(
-                    path, f"expected a 3-D stack of 2-D pages, got shape {squeezed} (axes {axes})"
-                )
-            check_voxel_type(path, dtype)
+            squeezed, dtype = _stack_shape(path, series)
             found = _file_spacing(tif)
             offset = series.dataoffset
             # tifffile gives the byte order of the file's data: a map reads it as it lies.
@@ -302,8 +290,7 @@ def open_tiff(
             store.check_size()
         else:
             store = TiffZarrStore(path, squeezed, dtype)
-    level = Level(strided(store, downsample), downsample_affine(affine, downsample))
-    return LazyVolume((level,), source=str(path))
+    return window_volume(path, store, affine, downsample)
 
 
 class TiffZarrStore:
@@ -340,7 +327,11 @@ class TiffZarrStore:
         return np.ascontiguousarray(native(window.reshape([b.stop - b.start for b in box])))
 
 
-def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, float]]:
+def _first_page(
+    folder: Path,
+) -> tuple[list[Path], tuple[int, ...], np.dtype, tuple[float, float, float]]:
+    """A folder of single-page TIFFs: its files in order, and the shape, voxel type and
+    spacing of the first page (checked: at least two files, a 2-D page of a Volume's types)."""
     import tifffile
 
     files = tiff_files(folder)
@@ -353,6 +344,11 @@ def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, fl
     if len(page_shape) != 2:
         raise LoadError(files[0], f"expected a single 2-D page, got shape {page_shape}")
     check_voxel_type(files[0], dtype)
+    return files, page_shape, dtype, found
+
+
+def _folder_store(folder: Path) -> tuple[TiffFolderStore, tuple[float, float, float]]:
+    files, page_shape, dtype, found = _first_page(folder)
     return TiffFolderStore(files, page_shape, dtype), found  # type: ignore[arg-type]
 
 
