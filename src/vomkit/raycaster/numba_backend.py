@@ -354,9 +354,7 @@ def _brick_kernel(
                 # The run of samples whose cell this brick owns: [s, s_end).
                 s = 0
                 s_end = n_steps
-                s, s_end = _owned_run(px0, dpx, lo_i, hi_i, s, s_end)
-                s, s_end = _owned_run(py0, dpy, lo_j, hi_j, s, s_end)
-                s, s_end = _owned_run(pz0, dpz, lo_k, hi_k, s, s_end)
+                s, s_end = _owned_span(lines, row, col, owned, s, s_end)
                 if s >= s_end:
                     continue
                 acc_r = acc[row, col, 0]
@@ -701,6 +699,16 @@ def _owned_run(p0, dp, lo, hi, s0, s1):
     if low <= p0 < high:
         return s0, s1
     return s0, s0
+
+
+@njit(cache=True, nogil=True)
+def _owned_span(lines, row, col, owned, s0, s1):
+    """:func:`_owned_run` along each axis in turn, for the ray at ``row, col``: a call of its
+    own, once a ray and brick, that keeps the brick kernel's code (and its compile) small."""
+    for a in range(3):
+        s0, s1 = _owned_run(lines[row, col, a], lines[row, col, 3 + a], owned[a], owned[3 + a],
+                            s0, s1)  # fmt: skip
+    return s0, s1
 
 
 @njit(cache=True, nogil=True)
