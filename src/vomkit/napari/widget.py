@@ -684,7 +684,7 @@ class DepthCuesWidget(QWidget):
     def _on_result(self, item) -> None:
         worker, result = item
         if worker is not self._holder.worker:
-            return  # a frame of a volume no longer shown
+            return  # a frame of a volume the widget has let go
         if result.error:
             self._error(result.error)
             return

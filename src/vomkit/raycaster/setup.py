@@ -25,7 +25,7 @@ from .rays import RaySetup, light_direction
 
 # Samples along the longest ray through a volume, at most. The step is a fraction of a voxel
 # (RaycastParams.sample_distance): 1e-9 asks for 1e11 samples a ray and a frame that never
-# ends, while steps below a tenth of a voxel no longer change the picture. 65,536 samples
+# ends, while steps below a tenth of a voxel leave the picture as it is. 65,536 samples
 # allow a step of 0.014 voxels through a 512^3 volume's diagonal, 0.0068 through 256^3.
 MAX_SAMPLES_PER_RAY = 1 << 16
 
