@@ -26,7 +26,7 @@ import numpy as np
 
 from .bricks import level_value_range
 from .errors import LoadError, VomkitError, VomkitWarning
-from .volume import Structure, Volume, grid_corners, grid_spacing
+from .volume import Structure, Volume, find_structure, grid_corners, grid_spacing
 
 Box = tuple[slice, slice, slice]
 
@@ -186,10 +186,7 @@ class LazyVolume:
         return self.levels[0].bounds_world()
 
     def structure(self, sid: int) -> Structure | None:
-        for s in self.structures:
-            if s.id == sid:
-                return s
-        return None
+        return find_structure(self.structures, sid)
 
     def label_ids(self) -> list[int]:
         """Label ids present (0 excluded), from the finest level whose labels fit 256 MiB

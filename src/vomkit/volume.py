@@ -33,6 +33,11 @@ class Structure:
     color: tuple[float, float, float] | None = None
 
 
+def find_structure(structures, sid: int) -> Structure | None:
+    """The structure of label ``sid`` among ``structures``, or None."""
+    return next((s for s in structures if s.id == sid), None)
+
+
 @dataclass(frozen=True, eq=False)
 class Volume:
     """A scalar volume with its geometry, and an optional label volume on the same grid.
@@ -146,10 +151,7 @@ class Volume:
         )
 
     def structure(self, sid: int) -> Structure | None:
-        for s in self.structures:
-            if s.id == sid:
-                return s
-        return None
+        return find_structure(self.structures, sid)
 
     def label_ids(self) -> list[int]:
         """Label ids present in the label volume (0 excluded)."""

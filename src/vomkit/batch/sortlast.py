@@ -274,17 +274,19 @@ def cast_distributed(
     runs: int | None = None,
     budget: int | None = None,
     report: Report | None = None,
+    volume=None,
 ) -> tuple[RayBuffers, TransferFunction]:
     """Step 1 of ``scene`` for the volume ``ref`` on ``client``'s workers: its visible bricks
     in ``runs`` runs (default: two a worker), composited sort-last (the module's steps 1-4).
     The buffers are one pass's in one process; the transfer function comes resolved. The
     client reads headers only: the voxels, their value ranges included, are read on the
-    workers."""
+    workers. ``volume``: ``ref`` already opened here (``open_lazy``), else it is opened."""
     from ..io import open_lazy
     from ..render import needs_normals
 
-    volume = open_lazy(ref.path, labels=ref.labels, memory_limit=ref.memory_limit,
-                       **dict(ref.options))  # fmt: skip
+    if volume is None:
+        volume = open_lazy(ref.path, labels=ref.labels, memory_limit=ref.memory_limit,
+                           **dict(ref.options))  # fmt: skip
     rp = scene.raycast_params
     tf = client.submit(resolved_tf, ref, scene, pure=False).result()
     level = choose_level(volume, scene.camera, scene.size, rp.level)
@@ -391,9 +393,9 @@ def render_distributed(
 
     ref = VolumeRef(str(scan), labels, tuple(sorted((options or {}).items())), memory_limit)
     t0 = time.perf_counter()
-    buffers, tf = cast_distributed(ref, scene, client, runs=runs, report=report)
-    t1 = time.perf_counter()
     volume = open_lazy(ref.path, labels=labels, memory_limit=memory_limit, **dict(ref.options))
+    buffers, tf = cast_distributed(ref, scene, client, runs=runs, report=report, volume=volume)
+    t1 = time.perf_counter()
     geometry = view_geometry(volume, scene.camera, scene.size)
     source = volume_source(volume, tf, scene.crop)
     image = apply_effects(buffers, scene.vicinity, scene.halo, scene.background,
