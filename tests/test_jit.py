@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
+import vomkit
 from vomkit import jit
 
 
@@ -85,3 +87,29 @@ def test_without_a_starter_nothing_compiles_ahead_and_waiting_returns(monkeypatc
     jit.wait_ahead("g")
     jit.wait_ahead("g")  # a waiter runs once
     assert waited == [1]
+
+
+def test_a_pre_integrated_cast_marks_its_own_variant_not_the_point_sampled_one(
+    tmp_path, monkeypatch
+):
+    """The pre-integrated kernels are compiled apart from the point-sampled ones: a cast with
+    ``preintegrate`` must not mark the point variants compiled (a later frame would then
+    count on a kernel that is not in numba's cache)."""
+    from vomkit import backends
+    from vomkit.camera import Camera
+    from vomkit.params import LightingParams, RaycastParams
+    from vomkit.volume import volume_from_array
+
+    monkeypatch.setattr(jit, "_MARKED", set())
+    monkeypatch.setenv("VOMKIT_CACHE_DIR", str(tmp_path))
+    ball = np.zeros((6, 6, 6), np.int16)
+    ball[2:4, 2:4, 2:4] = 100
+    tf = vomkit.TransferFunction(color_points=[(0, 1, 1, 1)],
+                                 opacity_points=[(0, 0.0), (100, 0.8)])  # fmt: skip
+    rp = RaycastParams(preintegrate=True, sample_distance=1.0)
+    for lit in (True, False):
+        backends._cast_cpu(volume_from_array(ball), tf, Camera(), (4, 4), raycast_params=rp,
+                           lighting=LightingParams(enabled=lit))  # fmt: skip
+    assert jit.compiled(jit.LIT + "-preintegrated") and jit.compiled(jit.FLAT + "-preintegrated")
+    assert not jit.compiled(jit.LIT) and not jit.compiled(jit.FLAT)
+    assert backends.ray_variant(LightingParams(), True, False) == jit.LIT

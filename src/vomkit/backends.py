@@ -54,11 +54,11 @@ NEUTRAL_LIGHT = LightingParams(enabled=True, ambient=1.0, diffuse=0.0, specular=
 LIT, FLAT, FLAT_NORMALS = jit.LIT, jit.FLAT, jit.FLAT_NORMALS  # the ray caster's variants
 
 
-def ray_variant(lighting: LightingParams, normals: bool) -> str:
-    """The jit marker of the ray-cast variant ``lighting`` and ``normals`` compile."""
-    if lighting.enabled:
-        return LIT
-    return FLAT_NORMALS if normals else FLAT
+def ray_variant(lighting: LightingParams, normals: bool, preintegrate: bool = False) -> str:
+    """The jit marker of the ray-cast variant ``lighting``, ``normals`` and ``preintegrate``
+    compile (pre-integrated sampling is a kernel of its own: ``-preintegrated``)."""
+    variant = LIT if lighting.enabled else (FLAT_NORMALS if normals else FLAT)
+    return variant + "-preintegrated" if preintegrate else variant
 
 
 def _cast_cpu(volume, tf, camera, size=(512, 512), *, raycast_params=None, lighting=None,
@@ -68,10 +68,11 @@ def _cast_cpu(volume, tf, camera, size=(512, 512), *, raycast_params=None, light
     yet, where the lit one is, is cast by the lit kernel under ``NEUTRAL_LIGHT`` (the same
     picture, no compile) while a second process compiles the flat variant for later frames."""
     lighting = lighting or LightingParams()
-    variant = ray_variant(lighting, normals)
+    variant = ray_variant(lighting, normals, raycast_params is not None and
+                          raycast_params.preintegrate)  # fmt: skip
     kw = dict(raycast_params=raycast_params, normals=normals, crop=crop)
     if (
-        variant != LIT
+        variant in (FLAT, FLAT_NORMALS)
         and not jit.compiled(variant)
         and jit.compiled(LIT)
         and jit.request_ahead(variant)

@@ -13,7 +13,8 @@ normalised (``voxels``): one voxel type (int16, the scan's values or their 16-bi
 converted once per volume where they are not int16 already), every array read-only and
 C-contiguous, labels in one of three fixed types and, like the skipping grids, chosen by a
 runtime flag. That leaves three variants in all: lit (with or without the normal buffer),
-flat, and flat with normals.
+flat, and flat with normals; pre-integrated sampling (``seg`` an array, not None) has three of
+its own, compiled only when used, so that point sampling carries none of its code.
 """
 
 from __future__ import annotations
@@ -153,7 +154,6 @@ BRICK_SAFE = 1.0 - 2.0**-40  # below 1 by far more than a quotient's rounding (2
 #: Pre-integration: a change of value below this (in table entries) along a segment takes the
 #: entry's own slopes (reference.py does the same).
 SEGMENT_FLAT = 1e-3
-_NO_SEGMENTS = empty(np.float64, 2)  # the integrals when sampling point by point
 _NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 
@@ -283,7 +283,7 @@ def _brick_kernel(
     loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
     false) and one kernel serves both.
 
-    Pre-integrated sampling (``seg`` non-empty: the table's ``segment_integrals``, segments of
+    Pre-integrated sampling (``seg`` not None: the table's ``segment_integrals``, segments of
     ``seg_len`` voxels of opacity unit) composites each segment between two samples instead
     of each sample: its opacity and color from the two values at its ends, the depth where
     the accumulated opacity crosses the threshold inside it. The value at a segment's front
@@ -308,7 +308,10 @@ def _brick_kernel(
     want_normal = normal is not None and normal_wanted
     need_gradient = lit or want_normal
     inv_step = 1.0 / step
-    preint = seg.shape[0] > 0
+    if seg is None:  # numba specialises on it: no pre-integration code in point sampling
+        preint = False
+    else:
+        preint = True
     # Table positions u at or below u_clear_below (above: u_clear_above) interpolate two
     # zero-opacity entries: the sample is transparent before any table read.
     u_clear_below = -1.0
@@ -325,12 +328,12 @@ def _brick_kernel(
     while (1 << block_shift) < block:
         block_shift += 1
     # The brick's grids start at its first owned cell (a whole number of coarse boxes).
-    blo_i = lo_i >> block_shift
-    blo_j = lo_j >> block_shift
-    blo_k = lo_k >> block_shift
-    qlo_i = blo_i >> COARSE_SHIFT
-    qlo_j = blo_j >> COARSE_SHIFT
-    qlo_k = blo_k >> COARSE_SHIFT
+    # The loop runs in the brick's own cells (global cell - lo), so the grid tests need no
+    # offset (with offsets, point sampling took 10% longer); the window's voxels are ``a*``
+    # further on. A box's exit and the labels are found in global cells, off the hot path.
+    ai = lo_i - wi
+    aj = lo_j - wj
+    ak = lo_k - wk
     tiles_x = (width + tile - 1) // tile
     # Tiles in ``tile_order``: each thread takes one contiguous chunk of it, which holds
     # every T-th row of tiles, left to right (balanced work, and each ray finds most of the
@@ -354,9 +357,12 @@ def _brick_kernel(
                 # The run of samples whose cell this brick owns: [s, s_end).
                 s = 0
                 s_end = n_steps
-                s, s_end = _owned_span(lines, row, col, owned, s, s_end)
+                s, s_end = _owned_span(lines, row, col, owned, gshape, s, s_end)
                 if s >= s_end:
                     continue
+                px0 -= lo_i << FIXED_BITS  # in the brick's own cells (whole ones: exact)
+                py0 -= lo_j << FIXED_BITS
+                pz0 -= lo_k << FIXED_BITS
                 acc_r = acc[row, col, 0]
                 acc_g = acc[row, col, 1]
                 acc_b = acc[row, col, 2]
@@ -390,13 +396,13 @@ def _brick_kernel(
                 oi_ = -(1 << 40)  # a cell of the occupied block an earlier sample was in
                 oj_ = -(1 << 40)
                 ok_ = -(1 << 40)
-                li_ = -1  # the cell whose corners a000..a111 hold
-                lj_ = -1
-                lk_ = -1
+                li_ = -(1 << 40)  # the cell whose corners a000..a111 hold
+                lj_ = -(1 << 40)
+                lk_ = -(1 << 40)
                 a000 = a001 = a010 = a011 = a100 = a101 = a110 = a111 = 0.0
-                gi_ = -1  # the cell whose corner differences ``diffs`` holds
-                gj_ = -1
-                gk_ = -1
+                gi_ = -(1 << 40)  # the cell whose corner differences ``diffs`` holds
+                gj_ = -(1 << 40)
+                gk_ = -(1 << 40)
                 diffs = _NO_DIFFERENCES
                 # Pre-integration: the sample before (its table position, integrals and
                 # number), carried from the bricks before.
@@ -410,18 +416,23 @@ def _brick_kernel(
                     pkb = prev[row, col, 4]
                     pidx = prev_index[row, col]
                 back = False  # stepping back to take the value of a skipped sample
+                front_read = False
                 sigma = 0.0
                 px = px0 + s * dpx  # sample s's position, stepped along with s
                 py = py0 + s * dpy
                 pz = pz0 + s * dpz
                 while s < s_end:
                     # The cell the trilinear sample reads (computed once: the skip tests
-                    # and the sampling share it).
+                    # and the sampling share it), in the brick's cells. Not negative (so
+                    # numba's indexing leaves out its wraparound), except for the front of a
+                    # segment taken from the brick before (``back``), which reads its own.
                     ci = max(px >> FIXED_BITS, 0)
                     cj = max(py >> FIXED_BITS, 0)
                     ck = max(pz >> FIXED_BITS, 0)
                     if back:
                         back = False  # the front of a segment: no test, no step back
+                        front_read = True
+                        li_ = -(1 << 40)
                     else:
                         if skip != 0:
                             # Shifts, not //: an integer division by a runtime block size cost
@@ -438,20 +449,23 @@ def _brick_kernel(
                                 qi = bi >> COARSE_SHIFT
                                 qj = bj >> COARSE_SHIFT
                                 qk = bk >> COARSE_SHIFT
-                                if coarse[qk - qlo_k, qj - qlo_j, qi - qlo_i] == 0:
-                                    bi, bj, bk = qi, qj, qk
-                                else:
+                                box_shift = block_shift + COARSE_SHIFT
+                                if coarse[qk, qj, qi] != 0:
                                     size = block
-                                    if occupancy[bk - blo_k, bj - blo_j, bi - blo_i] != 0:
+                                    box_shift = block_shift
+                                    if occupancy[bk, bj, bi] != 0:
                                         in_block = True
                                         oi_ = ci
                                         oj_ = cj
                                         ok_ = ck
                                 if not in_block:
-                                    # Jump to the first regular sample past this empty box.
+                                    # Jump to the first regular sample past this empty box
+                                    # (its global index: the same arithmetic in every brick).
                                     t_out = _box_exit(
-                                        ox, oy, oz, dx, dy, dzv, idx, idy, idz, bi, bj, bk, size
-                                    )
+                                        ox, oy, oz, dx, dy, dzv, idx, idy, idz,
+                                        (ci + lo_i) >> box_shift, (cj + lo_j) >> box_shift,
+                                        (ck + lo_k) >> box_shift, size,
+                                    )  # fmt: skip
                                     if t_out == np.inf:
                                         break
                                     s_next = int(math.ceil((t_out - t0) * inv_step))
@@ -460,10 +474,10 @@ def _brick_kernel(
                                     py = py0 + s * dpy
                                     pz = pz0 + s * dpz
                                     continue
-                            if skip == 2 and cells[ck - lo_k, cj - lo_j, ci - lo_i] == 0:  # empty
-                                bri = (ci - lo_i) >> BRICK_SHIFT
-                                brj = (cj - lo_j) >> BRICK_SHIFT
-                                brk = (ck - lo_k) >> BRICK_SHIFT
+                            if skip == 2 and cells[ck, cj, ci] == 0:  # an empty cell
+                                bri = ci >> BRICK_SHIFT
+                                brj = cj >> BRICK_SHIFT
+                                brk = ck >> BRICK_SHIFT
                                 if bricks[brk, brj, bri] == 0:
                                     # An empty brick (4^3 cells): on to the first sample outside
                                     # it in one step instead of one cell test a sample.
@@ -495,9 +509,15 @@ def _brick_kernel(
                         li_ = ci
                         lj_ = cj
                         lk_ = ck
-                        di = ci - wi  # the cell in the window's own indices
-                        dj = cj - wj
-                        dk = ck - wk
+                        di = ci + ai  # the cell in the window's own indices
+                        dj = cj + aj
+                        dk = ck + ak
+                        if front_read:  # its own cell, and none the next sample may reuse
+                            front_read = False
+                            li_ = -(1 << 40)
+                            di = (px >> FIXED_BITS) + ai
+                            dj = (py >> FIXED_BITS) + aj
+                            dk = (pz >> FIXED_BITS) + ak
                         a000, a001, a010, a011, a100, a101, a110, a111 = _octet(
                             data, di, di + 1, dj, dj + 1, dk, dk + 1
                         )
@@ -580,7 +600,7 @@ def _brick_kernel(
                             gj_ = cj
                             gk_ = ck
                             diffs = _cell_differences(
-                                data, ci - wi, cj - wj, ck - wk,
+                                data, ci + ai, cj + aj, ck + ak,
                                 (a000, a001, a010, a011, a100, a101, a110, a111),
                             )  # fmt: skip
                         gx, gy, gz = _cell_gradient(diffs, fx, fy, fz)
@@ -620,7 +640,7 @@ def _brick_kernel(
                     acc_a += w
                     if not hit and acc_a >= threshold:
                         hit = True
-                        lx, ly, lz = ci + fx, cj + fy, ck + fz
+                        lx, ly, lz = (ci + lo_i) + fx, (cj + lo_j) + fy, (ck + lo_k) + fz
                         if preint:
                             # Where inside the segment the opacity crossed the threshold,
                             # its extinction taken as even along it.
@@ -702,9 +722,15 @@ def _owned_run(p0, dp, lo, hi, s0, s1):
 
 
 @njit(cache=True, nogil=True)
-def _owned_span(lines, row, col, owned, s0, s1):
+def _owned_span(lines, row, col, owned, gshape, s0, s1):
     """:func:`_owned_run` along each axis in turn, for the ray at ``row, col``: a call of its
-    own, once a ray and brick, that keeps the brick kernel's code (and its compile) small."""
+    own, once a ray and brick, that keeps the brick kernel's code (and its compile) small.
+    A brick that owns every cell of the volume ``gshape`` (one in memory) owns every sample:
+    tested here, not in the kernel (a branch there changed the lit loop's code, 10-35% slower)."""
+    gnz, gny, gnx = gshape
+    if owned[0] == 0 and owned[1] == 0 and owned[2] == 0:
+        if owned[3] == gnx - 1 and owned[4] == gny - 1 and owned[5] == gnz - 1:
+            return s0, s1
     for a in range(3):
         s0, s1 = _owned_run(lines[row, col, a], lines[row, col, 3 + a], owned[a], owned[3 + a],
                             s0, s1)  # fmt: skip
@@ -867,8 +893,8 @@ class FrameRays:
     raycast_params: RaycastParams
     lighting: tuple | None
     order: np.ndarray  # every tile, in the threads' order (``tile_order``)
-    # Pre-integration's integrals (LookupTable.segments); 0-size when sampling point by point.
-    segments: np.ndarray = field(default_factory=lambda: _NO_SEGMENTS)
+    # Pre-integration's integrals (LookupTable.segments); None when sampling point by point.
+    segments: np.ndarray | None = None
     segment_length: float = 1.0
 
     @classmethod
@@ -883,7 +909,7 @@ class FrameRays:
             step_mm=float(rays.step_mm), gradient_to_world=fixed(rays.gradient_to_world, f64),
             light=fixed(rays.light, f64),
         )  # fmt: skip
-        segments = _NO_SEGMENTS if lut.segments is None else fixed(lut.segments, np.float64)
+        segments = None if lut.segments is None else fixed(lut.segments, np.float64)
         return cls(
             rays, fixed_lines(rays, shape), fixed(lut.table, np.float32), float(table[0]),
             float(table[1]), raycast_params, lighting_terms(lighting),
