@@ -123,6 +123,24 @@ def test_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
 
 
 @pytest.mark.parametrize("camera", CAMERAS, ids=range(len(CAMERAS)))
+@pytest.mark.parametrize("step", [0.5, 1.5])
+def test_a_refined_depth_across_the_bricks_is_that_of_one_pass(phantom, camera, step):
+    """The depth refinement's fine samples reach a step before and after the sample, into
+    the bricks beside it through the window's apron: the same fine samples as one pass."""
+    tf = vomkit.preset("ct-bone")
+    rp = RaycastParams(sample_distance=step, refine_depth=True)
+    kw = dict(raycast_params=rp, lighting=LightingParams(enabled=False), normals=True)
+    want = cast_cpu(phantom, tf, camera, (72, 60), **kw)
+    report = CastReport()
+    got = cast_level(windowed(phantom), tf, camera, (72, 60), budget=TINY, report=report, **kw)
+    assert report.bricks == 27
+    assert_same(want, got)
+    plain = cast_cpu(phantom, tf, camera, (72, 60),
+                     **{**kw, "raycast_params": RaycastParams(sample_distance=step)})  # fmt: skip
+    assert (plain.depth != want.depth).mean() > 0.02  # the refinement moved the depth
+
+
+@pytest.mark.parametrize("camera", CAMERAS, ids=range(len(CAMERAS)))
 @pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
 def test_preintegrated_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
     """Segments across brick faces: the sample before carried in the rays' state, or taken

@@ -155,6 +155,25 @@ def test_preintegrated_segments_match_numba(phantom, step, lit):
     assert np.abs(point.color - got.color).max() > 3 * COLOR_TOL  # a different picture
 
 
+@pytest.mark.parametrize("step", [0.5, 1.5])
+def test_refined_depth_matches_numba(phantom, step):
+    """The depth refinement's fine samples on the GPU: the depth and ids within the
+    tolerances above, with the rays uploaded and made in the shader."""
+    params = RaycastParams(sample_distance=step, refine_depth=True)
+    tf = resolve_transfer_function("auto", phantom.data)
+    cam = Camera(azimuth=30, elevation=10)
+    got, want = _cast_both(phantom, tf, cam, (64, 64), params, LightingParams(enabled=False))
+    assert want.foreground.mean() > 0.1
+    assert_buffers_close(got, want)
+    kw = dict(raycast_params=params, lighting=LightingParams(enabled=False))
+    shader = raycast(phantom, tf, cam, (64, 64), backend="gl", **kw)
+    assert_buffers_close(shader, want)
+    plain = raycast(phantom, tf, cam, (64, 64), backend="gl", lighting=LightingParams(
+        enabled=False), raycast_params=RaycastParams(sample_distance=step))  # fmt: skip
+    moved = np.abs(plain.depth - shader.depth) > DEPTH_TOL
+    assert moved.mean() > 5 * MAX_BAD  # a different depth buffer
+
+
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32, np.float64])
 def test_voxel_types(dtype):
     """Each voxel type uploads as a texture that reads back the same values: the same

@@ -50,6 +50,7 @@ SAMPLES = {
     "raycast_params.opacity_threshold": ("0.5", 0.5),
     "raycast_params.jitter": (None, False),
     "raycast_params.preintegrate": (None, True),
+    "raycast_params.refine_depth": (None, True),
     "crop": ("-10,10,-20,20,-30,30", (-10.0, 10.0, -20.0, 20.0, -30.0, 30.0)),
     "lighting.enabled": (None, False),
     "lighting.ambient": ("0.3", 0.3),

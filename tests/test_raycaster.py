@@ -401,10 +401,14 @@ def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
             raycast(v, tf, cam, (9, 7), normals=True)
         raycast(vol, tf, cam, (9, 7), raycast_params=RaycastParams(skip_empty=False))
     kernel = numba_backend._brick_kernel
-    data, lighting = (_signature_index(kernel, n) for n in ("data", "lighting"))
+    data, lighting, seg = (_signature_index(kernel, n) for n in ("data", "lighting", "seg"))
     assert {str(s[data].dtype) for s in kernel.signatures} == {"int16"}
-    assert sum(str(s[lighting]) != "none" for s in kernel.signatures) == 1
-    assert len(kernel.signatures) <= 3, kernel.signatures
+    # pre-integrated casts (``seg`` an array) have variants of their own, which other tests
+    # of this process may have compiled: the three above are those of point sampling
+    point = [s for s in kernel.signatures if str(s[seg]) == "none"]
+    assert sum(str(s[lighting]) != "none" for s in point) == 1
+    assert len(point) <= 3, point
+    assert len(kernel.signatures) - len(point) <= 3
     for kernel in (skipping._block_ranges_kernel, skipping._cell_occupancy_kernel):
         assert [str(s[0].dtype) for s in kernel.signatures] == ["int16"]
 

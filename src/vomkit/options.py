@@ -273,6 +273,9 @@ OPTIONS: tuple[Option, ...] = (
     Option("raycast_params.preintegrate", FLAG, "--preintegrate",
            "composite the segments between samples, integrated over the values they pass "
            "(pre-integrated transfer functions), instead of each sample alone", section=RAYS),
+    Option("raycast_params.refine_depth", FLAG, "--refine-depth",
+           "find the depth sample and the structure id again in samples 1/32 voxel apart "
+           "around the sample that crossed the opacity threshold", section=RAYS),
     Option("crop", TEXT, "--crop", "crop box in world (RAS) mm: outside it, space is empty; "
            "none: no crop (clears a --scene's)", section=RAYS, metavar="X0,X1,Y0,Y1,Z0,Z1",
            parse=_crop),

@@ -149,6 +149,14 @@ class RaycastParams(_Serializable):
             of each sample's own: a surface crossed between two samples is neither missed
             nor moved to a sample, so a larger step gives the picture of a smaller one; the
             depth is where the opacity crosses the threshold inside the segment.
+        refine_depth: find the depth sample again in finer samples around the one that
+            crossed the opacity threshold (through its step and the steps before and after
+            it, 2, then 8, then 32 samples a voxel, each with the table's opacity corrected
+            to its length): the depth and the structure id of a cast at 1/32 voxel from a
+            cast at any step, for about 10-20 samples a ray, once. The picture is the
+            cast's own.
+            Point sampling only (pre-integrated segments find their crossing from the
+            integrals).
         level: the level of a pyramid to cast (a volume read by windows,
             :class:`vomkit.lazy.LazyVolume`): ``"auto"`` (the default), the coarsest level
             whose voxel projects to at most about one pixel at the focal plane, or a level
@@ -163,6 +171,7 @@ class RaycastParams(_Serializable):
     jitter: bool = True
     skip_empty: bool = True
     preintegrate: bool = False
+    refine_depth: bool = False
     level: str | int = "auto"
 
     def __post_init__(self) -> None:
@@ -173,6 +182,7 @@ class RaycastParams(_Serializable):
         _flag(self, "jitter")
         _flag(self, "skip_empty")
         _flag(self, "preintegrate")
+        _flag(self, "refine_depth")
         level = self.level
         if isinstance(level, float) and level.is_integer():
             level = int(level)

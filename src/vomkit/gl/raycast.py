@@ -19,7 +19,14 @@ import numpy as np
 from ..camera import Camera, view_frame
 from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
-from ..raycaster.numba_backend import id_search_steps, whole_exponent
+from ..raycaster.numba_backend import (
+    REFINE_COARSE,
+    REFINE_MAX,
+    REFINE_SPLIT,
+    id_search_steps,
+    refine_samples,
+    whole_exponent,
+)
 from ..raycaster.rays import RaySetup, light_direction
 from ..raycaster.setup import check_samples_per_ray, pixel_jitter
 from ..transfer import LookupTable
@@ -245,6 +252,10 @@ class RaycastPass:
             "u_block": int(block),
             "u_preint": preint,
             "u_seg_len": float(lut.segment_length),
+            "u_refine": refine_samples(raycast_params) if not preint else 0,
+            "u_refine_coarse": REFINE_COARSE,
+            "u_refine_max": REFINE_MAX,
+            "u_refine_split": REFINE_SPLIT,
         }
         if rays is not None:
             packed = pack_rays(rays)

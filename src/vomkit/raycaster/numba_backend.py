@@ -154,6 +154,11 @@ BRICK_SAFE = 1.0 - 2.0**-40  # below 1 by far more than a quotient's rounding (2
 #: Pre-integration: a change of value below this (in table entries) along a segment takes the
 #: entry's own slopes (reference.py does the same).
 SEGMENT_FLAT = 1e-3
+#: Depth refinement (``RaycastParams.refine_depth``): its finest samples a voxel.
+REFINE_PER_VOXEL = 32
+REFINE_COARSE = 2  # the first round's samples a voxel (``_refined_crossing``)
+REFINE_SPLIT = 4  # each later round's samples in the length of one of the round before
+REFINE_MAX = 256  # the first round's samples a step, at most
 _NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 
@@ -256,7 +261,7 @@ def _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk):
 def _brick_kernel(
     data, window, owned, gshape, l8, l16, l32, label_kind,
     lut, lut_lo, lut_inv, seg, seg_len, origin, direction, view_dir, t_enter, z0, dz, lines,
-    step, threshold, termination, id_steps,
+    step, threshold, termination, id_steps, refine,
     lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
     k0, k1, acc, hit_state, depth, ids, prev, prev_index, normal_wanted, normal,
 ):  # fmt: skip
@@ -641,20 +646,25 @@ def _brick_kernel(
                     if not hit and acc_a >= threshold:
                         hit = True
                         lx, ly, lz = (ci + lo_i) + fx, (cj + lo_j) + fy, (ck + lo_k) + fz
+                        back_x = 0.0  # how far before the sample, in steps, it crossed (< 0: after)
                         if preint:
                             # Where inside the segment the opacity crossed the threshold,
                             # its extinction taken as even along it.
                             rest = 1.0 - threshold
-                            back_x = 0.0
                             if rest > 0.0:
                                 x = math.log((1.0 - acc_a0) / rest) / sigma
                                 back_x = 1.0 - min(x, 1.0)
-                            t = t0 + (s - back_x) * step
-                            lx -= back_x * dpx * FIXED_STEP
-                            ly -= back_x * dpy * FIXED_STEP
-                            lz -= back_x * dpz * FIXED_STEP
-                        else:
-                            t = t0 + s * step
+                        elif refine > 0:
+                            # Point sampling: finer samples through this sample's step.
+                            back_x = -_refined_crossing(
+                                data, lut, lut_lo, lut_inv, lx - wi, ly - wj, lz - wk,
+                                dpx * FIXED_STEP, dpy * FIXED_STEP, dpz * FIXED_STEP,
+                                acc_a0, threshold, refine, 1 if s > 0 else 0,
+                            )  # fmt: skip
+                        t = t0 + (s - back_x) * step
+                        lx -= back_x * dpx * FIXED_STEP
+                        ly -= back_x * dpy * FIXED_STEP
+                        lz -= back_x * dpz * FIXED_STEP
                         depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
                         # The label at the depth sample, else at up to id_steps further
                         # samples (one call site: each is a compile of the lookup).
@@ -686,6 +696,126 @@ def _brick_kernel(
                     prev[row, col, 3] = pkg
                     prev[row, col, 4] = pkb
                     prev_index[row, col] = pidx
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _opacity_at(data, lut, lut_lo, lut_inv, x, y, z):
+    """The table opacity (a step's) of the trilinear value at window point (x, y, z), clamped
+    inside the window (``int`` for the floor: the clamps and the fractions agree)."""
+    nz, ny, nx = data.shape
+    nlut = lut.shape[0]
+    i = min(max(int(x), 0), nx - 2)
+    j = min(max(int(y), 0), ny - 2)
+    k = min(max(int(z), 0), nz - 2)
+    v = cell_value(data, i, j, k, min(max(x - i, 0.0), 1.0), min(max(y - j, 0.0), 1.0),
+                   min(max(z - k, 0.0), 1.0))  # fmt: skip
+    u = min(max((v - lut_lo) * lut_inv, 0.0), nlut - 1.0)
+    li = max(min(int(u), nlut - 2), 0)
+    f = u - li
+    return lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _fine_round(data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need, ext, base, per, count):
+    """One round of :func:`_fine_crossing`: ``count`` samples, ``per`` a step, from ``base``
+    steps past the point on, with ``ext`` summed before them. The number of the first whose
+    length reaches ``need`` (-1: none), where its length starts and the extinction summed
+    there, its middle (``ahead``), and the start and sum of the length before it.
+
+    The samples' transparencies are multiplied, not their logarithms summed: reaching
+    ``need`` is the product falling to ``exp(-(need - ext) per)``, so a round takes one
+    exponential and two logarithms, not one a sample."""
+    target = math.exp(-(need - ext) * per)
+    product = 1.0  # of the transparencies 1 - a before sample m
+    last = 1.0  # the product before the sample before
+    ahead = base
+    last_start = base
+    for m in range(count):
+        start = base + m / per  # this sample's length starts here, in steps
+        ahead = start + 0.5 / per
+        a = _opacity_at(data, lut, lut_lo, lut_inv, x + ahead * vx, y + ahead * vy,
+                        z + ahead * vz)  # fmt: skip
+        clear = 1.0 - min(max(a, 0.0), 1.0)
+        if product * clear <= target:
+            return (m, start, ext - math.log(product) / per, ahead, last_start,
+                    ext - math.log(last) / per)  # fmt: skip
+        last, last_start = product, start
+        product *= clear
+    return -1, base, ext, ahead, last_start, ext
+
+
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _fine_crossing(data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need, first, steps, n,
+                   finest):  # fmt: skip
+    """The first fine sample from ``first`` steps past window point ``(x, y, z)`` (step
+    ``(vx, vy, vz)``) on, over ``steps`` steps, at which the extinction summed from there
+    reaches ``need``: how far past the point, in steps, and whether one does.
+
+    The samples are taken ``n`` a step, and the length of the one that reaches it again in
+    :data:`REFINE_SPLIT` samples, and so on down to ``finest`` a step. A fine sample of
+    ``1/N`` of a step and table opacity ``a`` has extinction ``-log(1 - a) / N`` (its opacity
+    ``1 - (1 - a) ** (1 / N)``, the table's opacity correction); one of opacity 1 reaches it
+    at once. A sample sees its value at its middle only, so a surface in the back half of a
+    length is seen in the next one: where the first of the finer samples already reaches it,
+    the round is taken again from the length before."""
+    m, start, ext, ahead, last_start, last_ext = _fine_round(
+        data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need, 0.0, first, n, n * steps
+    )
+    if m < 0:
+        return 0.0, False
+    per = n
+    while per < finest:
+        before = m > 0  # a length before the one found, at this round
+        per *= REFINE_SPLIT
+        m, start2, ext2, ahead2, ls2, le2 = _fine_round(
+            data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need, ext, start, per, REFINE_SPLIT
+        )
+        if m == 0 and before:  # reached at once: it may lie in the length before
+            m, start2, ext2, ahead2, ls2, le2 = _fine_round(
+                data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need, last_ext, last_start,
+                per, 2 * REFINE_SPLIT,
+            )  # fmt: skip
+        if m < 0:
+            return ahead2, True  # short of it by rounding: the last sample
+        start, ext, ahead, last_start, last_ext = start2, ext2, ahead2, ls2, le2
+    return ahead, True
+
+
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _refined_crossing(data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, acc0, threshold,
+                      per_voxel, back):  # fmt: skip
+    """Where the accumulated opacity crosses ``threshold`` near the sample at window point
+    ``(x, y, z)``, whose step is ``(vx, vy, vz)`` voxels and before which ``acc0`` had
+    accumulated, taken again in samples ``per_voxel`` a voxel apart: how far past the sample,
+    in steps, the first fine sample that reaches it lies, in (-3/2, 3/2) (0 where none does).
+
+    A sample's opacity (its table opacity, corrected to a step) stands for the step around
+    it, the midpoint rule of the volume rendering integral, so the opacity crossed the
+    threshold inside this sample's step as the coarse samples see it. The fine samples go
+    through that step, the one after (for a crossing the coarse samples placed a step early)
+    and the one before (``back``: 1 where there is a sample before; one placed a step late),
+    with the sample before taken out again (its step's extinction added back to what is
+    needed, 0 where it was skipped: the coarse samples' error there is the largest). Each
+    fine sample stands for its own length, the midpoint rule at the fine step: the crossing
+    a cast at the fine step finds there (:func:`_fine_crossing`). They are taken in rounds:
+    :data:`REFINE_COARSE` a voxel, then :data:`REFINE_SPLIT` times finer through the length of
+    the one that reaches the threshold, down to ``per_voxel`` a voxel: about 10-20 samples
+    in all. A call of its own, once per ray at most, off the kernel's loop."""
+    rest = 1.0 - threshold
+    if rest <= 0.0 or acc0 >= threshold:
+        return 0.0
+    length = math.sqrt(vx * vx + vy * vy + vz * vz)
+    n = min(max(int(math.ceil(length * REFINE_COARSE - 1e-3)), 1), REFINE_MAX)  # a step's, round 1
+    finest = n * max(per_voxel // REFINE_COARSE, 1)
+    # The extinction (in steps) from the start of the first step taken again to the crossing.
+    need = math.log((1.0 - acc0) / rest)
+    if back > 0:
+        a = _opacity_at(data, lut, lut_lo, lut_inv, x - vx, y - vy, z - vz)
+        if 0.0 < a < 1.0:
+            need -= math.log1p(-a)
+    ahead, found = _fine_crossing(data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need,
+                                  -0.5 - back, 2 + back, n, finest)  # fmt: skip
+    return ahead if found else 0.0
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -802,6 +932,13 @@ def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = 
     rows, cols = -(-height // tile), -(-width // tile)
     ids = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
     return np.concatenate([ids[t::threads].ravel() for t in range(max(threads, 1))])
+
+
+def refine_samples(raycast_params: RaycastParams) -> int:
+    """The kernel's ``refine``: fine samples a voxel for the depth sample (0: none; point
+    sampling only, ``RaycastParams.refine_depth``)."""
+    on = raycast_params.refine_depth and not raycast_params.preintegrate
+    return REFINE_PER_VOXEL if on else 0
 
 
 def id_search_steps(raycast_params: RaycastParams) -> int:
@@ -954,7 +1091,8 @@ def cast_brick(
         rays.origin, rays.direction, rays.view_dir, rays.t_enter, rays.z0, rays.dz, frame.lines,
         float(rays.step_mm),
         float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
-        frame.lighting, rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
+        refine_samples(rp), frame.lighting,
+        rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
         TILE, order,
     )  # fmt: skip
     nthreads = pool_threads()

@@ -12,7 +12,14 @@ import numpy as np
 from ..params import LightingParams, RaycastParams
 from ..transfer import LookupTable
 from .buffers import RayBuffers
-from .numba_backend import SEGMENT_FLAT, id_search_steps
+from .numba_backend import (
+    REFINE_COARSE,
+    REFINE_MAX,
+    REFINE_PER_VOXEL,
+    REFINE_SPLIT,
+    SEGMENT_FLAT,
+    id_search_steps,
+)
 from .setup import RaySetup
 
 
@@ -85,6 +92,61 @@ def _segments(seg, length, prev, act, u, li, f, s, acc_a, threshold):
     return np.concatenate([color, a[:, None]], axis=1), a, np.where(a > 0, back, 0.0)
 
 
+def refined_crossing(data, lut: LookupTable, p, v, acc0, threshold, back) -> float:
+    """The depth refinement of one ray (``numba_backend._refined_crossing`` and its rounds,
+    written out): how far past its sample at voxel point ``p`` (step ``v`` voxels, ``acc0``
+    accumulated before it) the fine samples find the crossing of ``threshold``, in steps."""
+    rest = 1.0 - threshold
+    if rest <= 0.0 or acc0 >= threshold:
+        return 0.0
+    table = lut.table.astype(np.float64)
+    nlut = table.shape[0]
+
+    def opacity(point):
+        value = trilinear(data, np.asarray(point, np.float64)[None])[0]
+        u = min(max((value - lut.lo) * lut.inv_step, 0.0), nlut - 1.0)
+        li = min(int(u), nlut - 2)
+        return table[li, 3] * (1.0 - (u - li)) + table[li + 1, 3] * (u - li)
+
+    n = min(max(int(np.ceil(np.linalg.norm(v) * REFINE_COARSE - 1e-3)), 1), REFINE_MAX)
+    finest = n * max(REFINE_PER_VOXEL // REFINE_COARSE, 1)
+    need = np.log((1.0 - acc0) / rest)
+    if back:
+        a = opacity(p - v)
+        if 0.0 < a < 1.0:
+            need -= np.log1p(-a)
+
+    def one_round(ext, base, per, count):
+        target = np.exp(-(need - ext) * per)
+        product = last = 1.0
+        ahead = last_start = base
+        for m in range(count):
+            start = base + m / per
+            ahead = start + 0.5 / per
+            clear = 1.0 - min(max(opacity(p + ahead * v), 0.0), 1.0)
+            if product * clear <= target:
+                return (m, start, ext - np.log(product) / per, ahead, last_start,
+                        ext - np.log(last) / per)  # fmt: skip
+            last, last_start = product, start
+            product *= clear
+        return -1, base, ext, ahead, last_start, ext
+
+    m, start, ext, ahead, last_start, last_ext = one_round(0.0, -0.5 - back, n, n * (2 + back))
+    if m < 0:
+        return 0.0
+    per = n
+    while per < finest:
+        before = m > 0
+        per *= REFINE_SPLIT
+        found = one_round(ext, start, per, REFINE_SPLIT)
+        if found[0] == 0 and before:
+            found = one_round(last_ext, last_start, per, 2 * REFINE_SPLIT)
+        if found[0] < 0:
+            return found[3]
+        m, start, ext, ahead, last_start, last_ext = found
+    return ahead
+
+
 def raycast_reference(
     data: np.ndarray,
     labels: np.ndarray | None,
@@ -121,6 +183,7 @@ def raycast_reference(
     grad = central_differences(data) if lighting.enabled or normals else None
     nsum = np.zeros((n, 3))
     seg = lut.segments
+    refine = raycast_params.refine_depth and seg is None
     prev = np.zeros((n, 5))  # pre-integration: the sample before (u, T, K)
     for s in range(int(n_steps.max(initial=0))):
         act = np.flatnonzero(alive & (s < n_steps))
@@ -168,6 +231,13 @@ def raycast_reference(
         new_hit = ~hit[act] & (acc[act, 3] >= raycast_params.opacity_threshold)
         idx = act[new_hit]
         hit[idx] = True
+        if refine:  # finer samples through the crossing sample's step (back < 0: after it)
+            acc0 = acc[idx, 3] - w[new_hit]
+            back[new_hit] = [
+                -refined_crossing(data, lut, p[new_hit][r], d[i] * rays.step_mm, acc0[r],
+                                  raycast_params.opacity_threshold, 1 if s > 0 else 0)
+                for r, i in enumerate(idx)
+            ]  # fmt: skip
         # Pre-integration: the crossing inside the segment, ``back`` of a step before.
         th = t[new_hit] - back[new_hit] * rays.step_mm
         hit_z[idx] = np.clip(z0[idx] + th * dz[idx], 0.0, 1.0)

@@ -50,6 +50,13 @@ uniform bool u_skip;
 uniform int u_block;
 uniform bool u_preint;
 uniform float u_seg_len;  // a segment's length in voxels of opacity unit
+// Depth refinement (RaycastParams.refine_depth): fine samples a voxel (0: off), those of its
+// first round, at most so many a step in it, and the samples each later round takes in the
+// length of one of the round before (numba_backend._refined_crossing).
+uniform int u_refine;
+uniform int u_refine_coarse;
+uniform int u_refine_max;
+uniform int u_refine_split;
 
 #ifdef RAYS_FROM_FRAME
 uniform vec3 u_center;
@@ -140,6 +147,83 @@ float int_power(float base, int n) {
 vec4 seg_difference(int i, float fi, int j, float fj) {
     return (seg[3 * i] - seg[3 * j]) + (seg[3 * i + 1] - seg[3 * j + 1])
         + fi * seg[3 * i + 2] - fj * seg[3 * j + 2];
+}
+
+// The table opacity (a step's) of the trilinear value at voxel point p.
+float opacity_at(vec3 p) {
+    float u = clamp((trilinear(p) - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
+    int li = min(int(u), u_nlut - 2);
+    float f = u - float(li);
+    return lut[li].a * (1.0 - f) + lut[li + 1].a * f;
+}
+
+// One round of numba_backend._fine_crossing (_fine_round): count samples, per a step, from
+// base steps past p on, ext summed before them. Returns the number of the first whose length
+// reaches need (-1: none); start, ext, ahead, last_start, last_ext as there.
+int fine_round(vec3 p, vec3 v, float need, float ext_in, float base, int per, int count,
+               out float start_out, out float ext_out, out float ahead,
+               out float last_start, out float last_ext) {
+    float target = exp(-(need - ext_in) * float(per));
+    float product = 1.0, last = 1.0;
+    ahead = base;
+    last_start = base;
+    for (int m = 0; m < count; m++) {
+        float start = base + float(m) / float(per);
+        ahead = start + 0.5 / float(per);
+        float clear = 1.0 - clamp(opacity_at(p + ahead * v), 0.0, 1.0);
+        if (product * clear <= target) {
+            start_out = start;
+            ext_out = ext_in - log(product) / float(per);
+            last_ext = ext_in - log(last) / float(per);
+            return m;
+        }
+        last = product;
+        last_start = start;
+        product *= clear;
+    }
+    start_out = base;
+    ext_out = ext_in;
+    last_ext = ext_in;
+    return -1;
+}
+
+// numba_backend._refined_crossing and _fine_crossing: how far past the sample at p (step v,
+// acc0 accumulated before it), in steps, the fine samples find the crossing of the
+// threshold (0: none does).
+float refined_crossing(vec3 p, vec3 v, float acc0, int back) {
+    float rest = 1.0 - u_threshold;
+    if (rest <= 0.0 || acc0 >= u_threshold) return 0.0;
+    // (less a little: a whole number of samples a step whatever the rounding of v)
+    int n = clamp(int(ceil(length(v) * float(u_refine_coarse) - 1e-3)), 1, u_refine_max);
+    int finest = n * max(u_refine / u_refine_coarse, 1);
+    float need = log((1.0 - acc0) / rest);
+    if (back > 0) {
+        float a = opacity_at(p - v);
+        if (a > 0.0 && a < 1.0) need -= log(1.0 - a);
+    }
+    float start, ext, ahead, ls, le;
+    int m = fine_round(p, v, need, 0.0, -0.5 - float(back), n, n * (2 + back), start, ext,
+                       ahead, ls, le);
+    if (m < 0) return 0.0;
+    int per = n;
+    while (per < finest) {
+        bool before = m > 0;
+        per *= u_refine_split;
+        float start2, ext2, ahead2, ls2, le2;
+        m = fine_round(p, v, need, ext, start, per, u_refine_split, start2, ext2, ahead2, ls2,
+                       le2);
+        if (m == 0 && before) {  // reached at once: it may lie in the length before
+            m = fine_round(p, v, need, le, ls, per, 2 * u_refine_split, start2, ext2, ahead2,
+                           ls2, le2);
+        }
+        if (m < 0) return ahead2;
+        start = start2;
+        ext = ext2;
+        ahead = ahead2;
+        ls = ls2;
+        le = le2;
+    }
+    return ahead;
 }
 
 int nearest_label(vec3 p) {
@@ -348,6 +432,9 @@ void main() {
                 // The crossing inside the segment, its extinction taken as even along it.
                 float x = log((1.0 - a0) / (1.0 - u_threshold)) / sigma;
                 th = t - (1.0 - min(x, 1.0)) * u_step;
+            } else if (!u_preint && u_refine > 0) {
+                // Point sampling: finer samples through this sample's step.
+                th = t + refined_crossing(p, d * u_step, a0, s > 0 ? 1 : 0) * u_step;
             }
             hit_z = clamp(z0 + th * dz, 0.0, 1.0);
             if (u_has_labels) {
