@@ -272,6 +272,7 @@ def full_scene():
             jitter=False,
             skip_empty=False,
             preintegrate=True,
+            refine_depth=True,
             level=2,
         ),
         lighting=LightingParams(

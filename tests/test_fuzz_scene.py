@@ -122,6 +122,7 @@ OUT_OF_RANGE = {
     ("raycast_params", "jitter"): 2,
     ("raycast_params", "skip_empty"): -1,
     ("raycast_params", "preintegrate"): "yes",
+    ("raycast_params", "refine_depth"): "no",
     ("raycast_params", "level"): -1,
     ("lighting", "enabled"): 3,
     ("lighting", "ambient"): 2.5,
