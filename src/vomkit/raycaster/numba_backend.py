@@ -161,6 +161,7 @@ REFINE_SPLIT = 4  # each later round's samples in the length of one of the round
 REFINE_MAX = 256  # the first round's samples a step, at most
 _NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
+_NO_CROSSING = np.zeros((0, 0, 2))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -261,7 +262,7 @@ def _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk):
 def _brick_kernel(
     data, window, owned, gshape, l8, l16, l32, label_kind,
     lut, lut_lo, lut_inv, seg, seg_len, origin, direction, view_dir, t_enter, z0, dz, lines,
-    step, threshold, termination, id_steps, refine,
+    step, threshold, termination, id_steps, crossing,
     lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
     k0, k1, acc, hit_state, depth, ids, prev, prev_index, normal_wanted, normal,
 ):  # fmt: skip
@@ -288,6 +289,11 @@ def _brick_kernel(
     loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
     false) and one kernel serves both.
 
+    ``crossing`` (0-size: off) asks for depth refinement: at the depth sample, the ray's
+    sample number and the opacity accumulated before it go there for
+    :func:`_refine_kernel`, which finds the depth and id again after the brick's pass (a
+    kernel of its own: compiled only when used).
+
     Pre-integrated sampling (``seg`` not None: the table's ``segment_integrals``, segments of
     ``seg_len`` voxels of opacity unit) composites each segment between two samples instead
     of each sample: its opacity and color from the two values at its ends, the depth where
@@ -313,6 +319,7 @@ def _brick_kernel(
     want_normal = normal is not None and normal_wanted
     need_gradient = lit or want_normal
     inv_step = 1.0 / step
+    refine = crossing.shape[0] > 0
     if seg is None:  # numba specialises on it: no pre-integration code in point sampling
         preint = False
     else:
@@ -654,13 +661,11 @@ def _brick_kernel(
                             if rest > 0.0:
                                 x = math.log((1.0 - acc_a0) / rest) / sigma
                                 back_x = 1.0 - min(x, 1.0)
-                        elif refine > 0:
-                            # Point sampling: finer samples through this sample's step.
-                            back_x = -_refined_crossing(
-                                data, lut, lut_lo, lut_inv, lx - wi, ly - wj, lz - wk,
-                                dpx * FIXED_STEP, dpy * FIXED_STEP, dpz * FIXED_STEP,
-                                acc_a0, threshold, refine, 1 if s > 0 else 0,
-                            )  # fmt: skip
+                        elif refine:
+                            # Point sampling, refined: the sample and the opacity before it,
+                            # for the pass after this brick (``_refine_kernel``).
+                            crossing[row, col, 0] = s
+                            crossing[row, col, 1] = acc_a0
                         t = t0 + (s - back_x) * step
                         lx -= back_x * dpx * FIXED_STEP
                         ly -= back_x * dpy * FIXED_STEP
@@ -698,6 +703,64 @@ def _brick_kernel(
                     prev_index[row, col] = pidx
 
 
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def _refine_kernel(
+    data, window, gshape, l8, l16, l32, label_kind, lut, lut_lo, lut_inv, origin, direction,
+    t_enter, z0, dz, lines, step, threshold, id_steps, per_voxel, tile, tile_order, k0, k1,
+    crossing, depth, ids,
+):  # fmt: skip
+    """Depth refinement of the rays of tiles ``tile_order[k0:k1]`` that took their depth
+    sample in the brick just cast (``crossing[row, col, 0]``: its number, -1 for none; ``1``:
+    the opacity before it): the depth and the id from :func:`_refined_crossing`, the id
+    looked up there and at up to ``id_steps`` further samples as the brick kernel does; the
+    ray's entry is then -1. ``data`` and the labels are the brick's window (``window``: its
+    first global voxel), which holds the fine samples' voxels (the apron)."""
+    height, width = t_enter.shape
+    gnz, gny, gnx = gshape
+    wi, wj, wk = window
+    tiles_x = (width + tile - 1) // tile
+    for k in range(k0, k1):
+        tid = tile_order[k]
+        row0 = (tid // tiles_x) * tile
+        col0 = (tid % tiles_x) * tile
+        for row in range(row0, min(row0 + tile, height)):
+            for col in range(col0, min(col0 + tile, width)):
+                if crossing[row, col, 0] < 0.0:
+                    continue
+                s = int(crossing[row, col, 0])
+                acc0 = crossing[row, col, 1]
+                crossing[row, col, 0] = -1.0
+                dpx = lines[row, col, 3] * FIXED_STEP
+                dpy = lines[row, col, 4] * FIXED_STEP
+                dpz = lines[row, col, 5] * FIXED_STEP
+                # The sample's global voxel point, as the brick kernel had it (exact).
+                lx = (lines[row, col, 0] + s * lines[row, col, 3]) * FIXED_STEP
+                ly = (lines[row, col, 1] + s * lines[row, col, 4]) * FIXED_STEP
+                lz = (lines[row, col, 2] + s * lines[row, col, 5]) * FIXED_STEP
+                ahead = _refined_crossing(data, lut, lut_lo, lut_inv, lx - wi, ly - wj, lz - wk,
+                                          dpx, dpy, dpz, acc0, threshold, per_voxel,
+                                          1 if s > 0 else 0)  # fmt: skip
+                t = t_enter[row, col] + (s + ahead) * step
+                lx += ahead * dpx
+                ly += ahead * dpy
+                lz += ahead * dpz
+                depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
+                if label_kind == 0:
+                    continue
+                m = 0
+                hit_id = 0
+                while hit_id == 0 and m <= id_steps:
+                    if m > 0:
+                        tm = t + m * step
+                        lx = origin[row, col, 0] + tm * direction[row, col, 0]
+                        ly = origin[row, col, 1] + tm * direction[row, col, 1]
+                        lz = origin[row, col, 2] + tm * direction[row, col, 2]
+                    hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz, gnx, gny, gnz, wi,
+                                       wj, wk)  # fmt: skip
+                    m += 1
+                ids[row, col] = hit_id
+
+
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _opacity_at(data, lut, lut_lo, lut_inv, x, y, z):
     """The table opacity (a step's) of the trilinear value at window point (x, y, z), clamped
@@ -715,7 +778,7 @@ def _opacity_at(data, lut, lut_lo, lut_inv, x, y, z):
     return lut[li, 3] * (1.0 - f) + lut[li + 1, 3] * f
 
 
-@njit(cache=True, nogil=True, inline="always", fastmath=True)
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _fine_round(data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, need, ext, base, per, count):
     """One round of :func:`_fine_crossing`: ``count`` samples, ``per`` a step, from ``base``
     steps past the point on, with ``ext`` summed before them. The number of the first whose
@@ -962,6 +1025,9 @@ class RayState:
     # -2: none yet); 0-size when sampling point by point.
     prev: np.ndarray = field(default_factory=lambda: _NO_PREV)
     prev_index: np.ndarray = field(default_factory=lambda: _NO_PREV_INDEX)
+    # Depth refinement: the depth sample's number and the opacity before it, for the pass
+    # after each brick (-1: none to refine); 0-size until a frame refines (``cast_brick``).
+    crossing: np.ndarray = field(default_factory=lambda: _NO_CROSSING)
 
     @classmethod
     def empty(cls, height: int, width: int, normals: bool, segments: bool = False) -> RayState:
@@ -1084,6 +1150,17 @@ def cast_brick(
     normal = state.normal
     if frame.lighting is not None and normal is None:
         normal = _NO_NORMALS  # lit: one kernel with or without the normal buffer
+    per_voxel = refine_samples(rp)
+    if per_voxel and state.crossing.shape[0] == 0:
+        state.crossing = np.full(state.hit.shape + (2,), -1.0)
+    refine = None
+    if per_voxel:
+        refine = (
+            voxels.data, np.asarray(window, np.int64), np.asarray(shape, np.int64),
+            *labels.arrays, frame.lut, frame.lut_lo, frame.lut_inv, rays.origin,
+            rays.direction, rays.t_enter, rays.z0, rays.dz, frame.lines, float(rays.step_mm),
+            float(rp.opacity_threshold), int(id_search_steps(rp)), per_voxel, TILE, order,
+        )  # fmt: skip
     args = (
         voxels.data, np.asarray(window, np.int64), np.asarray(owned, np.int64),
         np.asarray(shape, np.int64), *labels.arrays,
@@ -1091,7 +1168,7 @@ def cast_brick(
         rays.origin, rays.direction, rays.view_dir, rays.t_enter, rays.z0, rays.dz, frame.lines,
         float(rays.step_mm),
         float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
-        refine_samples(rp), frame.lighting,
+        state.crossing, frame.lighting,
         rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
         TILE, order,
     )  # fmt: skip
@@ -1110,6 +1187,8 @@ def cast_brick(
             k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
             _brick_kernel(*args, k0, k1, state.acc, state.hit, state.depth, state.ids,
                           state.prev, state.prev_index, normals, normal)  # fmt: skip
+            if refine is not None:  # the depth samples taken in this brick, found again
+                _refine_kernel(*refine, k0, k1, state.crossing, state.depth, state.ids)
 
     run_chunks(chunk, parts)
 
