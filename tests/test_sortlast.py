@@ -91,6 +91,23 @@ def test_rays_that_cross_runs_partly_opaque_are_cast_again(files, client):
     _same(_one_process(files, scene), got)
 
 
+def test_a_refined_depth_across_runs_is_the_one_process_depth(files, client):
+    """Depth refinement on the workers: its fine samples after each brick, from the opacity
+    the rays arrive with where a run is cast again."""
+    scene = SCENES[1].replace(
+        vicinity=VicinityParams(),
+        raycast_params=RaycastParams(sample_distance=1.5, refine_depth=True),
+    )
+    report = Report()
+    got = render_distributed(files[0], scene, client, labels=files[1], memory_limit=TINY,
+                             runs=8, report=report)  # fmt: skip
+    assert report.runs >= 4 and report.recast >= 2
+    want = _one_process(files, scene)
+    _same(want, got)
+    plain = _one_process(files, scene.replace(raycast_params=RaycastParams(sample_distance=1.5)))
+    assert (plain.depth != want.depth).mean() > 0.02
+
+
 def test_each_run_stays_on_its_worker_and_its_bricks_in_its_cache(files, client):
     """The same frame again: every run on the worker that cast it, whose cache (a budget of
     12 MB: bricks of 32, the frame's in a worker's cache) holds its bricks, so that no brick

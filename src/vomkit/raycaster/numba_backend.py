@@ -14,7 +14,9 @@ converted once per volume where they are not int16 already), every array read-on
 C-contiguous, labels in one of three fixed types and, like the skipping grids, chosen by a
 runtime flag. That leaves three variants in all: lit (with or without the normal buffer),
 flat, and flat with normals; pre-integrated sampling (``seg`` an array, not None) has three of
-its own, compiled only when used, so that point sampling carries none of its code.
+its own, compiled only when used, so that point sampling carries none of its code. Depth
+refinement (``RaycastParams.refine_depth``) is a kernel of its own run after each brick
+(``_refine_kernel``), likewise compiled only when used.
 """
 
 from __future__ import annotations
@@ -863,7 +865,7 @@ def _refined_crossing(data, lut, lut_lo, lut_inv, x, y, z, vx, vy, vz, acc0, thr
     a cast at the fine step finds there (:func:`_fine_crossing`). They are taken in rounds:
     :data:`REFINE_COARSE` a voxel, then :data:`REFINE_SPLIT` times finer through the length of
     the one that reaches the threshold, down to ``per_voxel`` a voxel: about 10-20 samples
-    in all. A call of its own, once per ray at most, off the kernel's loop."""
+    in all. Once per ray at most, from :func:`_refine_kernel`."""
     rest = 1.0 - threshold
     if rest <= 0.0 or acc0 >= threshold:
         return 0.0
