@@ -123,20 +123,21 @@ def test_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
 
 
 @pytest.mark.parametrize("camera", CAMERAS, ids=range(len(CAMERAS)))
-@pytest.mark.parametrize("step", [0.5, 1.5])
-def test_a_refined_depth_across_the_bricks_is_that_of_one_pass(phantom, camera, step):
-    """The depth refinement's fine samples reach a step before and after the sample, into
-    the bricks beside it through the window's apron: the same fine samples as one pass."""
+@pytest.mark.parametrize(("step", "id_search"), [(0.5, 2.0), (1.5, 2.0), (4.0, 0.0)])
+def test_a_refined_depth_across_the_bricks_is_that_of_one_pass(phantom, camera, step, id_search):
+    """The depth refinement's fine samples reach a step and a half before and after the
+    sample, into the bricks beside it through the window's apron (wider than the id search
+    needs at a step of 4 voxels): the same fine samples as one pass."""
     tf = vomkit.preset("ct-bone")
-    rp = RaycastParams(sample_distance=step, refine_depth=True)
+    rp = RaycastParams(sample_distance=step, refine_depth=True, id_search=id_search)
     kw = dict(raycast_params=rp, lighting=LightingParams(enabled=False), normals=True)
     want = cast_cpu(phantom, tf, camera, (72, 60), **kw)
     report = CastReport()
     got = cast_level(windowed(phantom), tf, camera, (72, 60), budget=TINY, report=report, **kw)
     assert report.bricks == 27
     assert_same(want, got)
-    plain = cast_cpu(phantom, tf, camera, (72, 60),
-                     **{**kw, "raycast_params": RaycastParams(sample_distance=step)})  # fmt: skip
+    plain = cast_cpu(phantom, tf, camera, (72, 60), **{**kw, "raycast_params": RaycastParams(
+        sample_distance=step, id_search=id_search)})  # fmt: skip
     assert (plain.depth != want.depth).mean() > 0.02  # the refinement moved the depth
 
 

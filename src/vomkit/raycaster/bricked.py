@@ -106,7 +106,7 @@ def apron_for(id_search: float, sample_distance: float, reach: int = 0) -> int:
     """Voxels the window needs past a brick's cells: 2 for the gradient's differences, as far
     along the ray as the label search goes (``id_search`` voxels plus a step), and the cells
     within ``reach`` of its own (pre-integration: a segment's front sample, and the skipping
-    grids of segments) with their far corners."""
+    grids of segments; depth refinement: its fine samples) with their far corners."""
     return max(2, int(math.ceil(id_search + sample_distance)) + 1, reach + 1)
 
 

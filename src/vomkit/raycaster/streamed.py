@@ -204,6 +204,8 @@ def level_frame(
     reach = 0
     if raycast_params.preintegrate:
         reach = segment_reach(lvl.affine, lvl.spacing, raycast_params.sample_distance)
+    elif raycast_params.refine_depth:  # its fine samples: up to 1.5 steps from a sample
+        reach = segment_reach(lvl.affine, lvl.spacing, 1.5 * raycast_params.sample_distance)
     apron = apron_for(raycast_params.id_search, raycast_params.sample_distance, reach)
     grid = BrickGrid(lvl.shape, side, apron)
     rays = setup_rays(lvl, camera, width, height, raycast_params, lighting, crop=crop,
