@@ -260,6 +260,26 @@ def _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk):
     return _nearest(l32, x, y, z, gnx, gny, gnz, wi, wj, wk)
 
 
+@njit(cache=True, nogil=True, fastmath=True)
+def _depth_sample_id(l8, l16, l32, label_kind, x, y, z, t, step, id_steps, ox, oy, oz, dx, dy,
+                     dz, gshape, window):  # fmt: skip
+    """The id at the depth sample, voxel point (x, y, z) at ray parameter ``t``, else at up to
+    ``id_steps`` further samples along the ray ``o + t d`` (0: none found, or no labels). A
+    call of its own, once a ray, shared by :func:`_brick_kernel` and :func:`_refine_kernel`
+    (one compile of the lookups)."""
+    gnz, gny, gnx = gshape
+    wi, wj, wk = window
+    m = 0
+    hit_id = 0
+    while label_kind != 0 and hit_id == 0 and m <= id_steps:
+        if m > 0:
+            tm = t + m * step
+            x, y, z = ox + tm * dx, oy + tm * dy, oz + tm * dz
+        hit_id = _label_at(l8, l16, l32, label_kind, x, y, z, gnx, gny, gnz, wi, wj, wk)
+        m += 1
+    return hit_id
+
+
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _brick_kernel(
     data, window, owned, gshape, l8, l16, l32, label_kind,
@@ -307,7 +327,6 @@ def _brick_kernel(
     a sample in an empty cell ends a transparent segment.
     """
     height, width = t_enter.shape
-    gnz, gny, gnx = gshape
     wi, wj, wk = window
     lo_i, lo_j, lo_k, hi_i, hi_j, hi_k = owned
     nlut = lut.shape[0]
@@ -665,26 +684,20 @@ def _brick_kernel(
                                 back_x = 1.0 - min(x, 1.0)
                         elif refine:
                             # Point sampling, refined: the sample and the opacity before it,
-                            # for the pass after this brick (``_refine_kernel``).
+                            # for the pass after this brick (``_refine_kernel``), which takes
+                            # the depth and the id.
                             crossing[row, col, 0] = s
                             crossing[row, col, 1] = acc_a0
-                        t = t0 + (s - back_x) * step
-                        lx -= back_x * dpx * FIXED_STEP
-                        ly -= back_x * dpy * FIXED_STEP
-                        lz -= back_x * dpz * FIXED_STEP
-                        depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
-                        # The label at the depth sample, else at up to id_steps further
-                        # samples (one call site: each is a compile of the lookup).
-                        m = 0
-                        hit_id = 0
-                        while label_kind != 0 and hit_id == 0 and m <= id_steps:
-                            if m > 0:
-                                tm = t + m * step
-                                lx, ly, lz = ox + tm * dx, oy + tm * dy, oz + tm * dzv
-                            hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz, gnx, gny,
-                                               gnz, wi, wj, wk)  # fmt: skip
-                            m += 1
-                        ids[row, col] = hit_id
+                        if preint or not refine:
+                            t = t0 + (s - back_x) * step
+                            lx -= back_x * dpx * FIXED_STEP
+                            ly -= back_x * dpy * FIXED_STEP
+                            lz -= back_x * dpz * FIXED_STEP
+                            depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
+                            ids[row, col] = _depth_sample_id(
+                                l8, l16, l32, label_kind, lx, ly, lz, t, step, id_steps, ox, oy,
+                                oz, dx, dy, dzv, gshape, window,
+                            )  # fmt: skip
                     if acc_a >= termination:
                         break
                     s += 1
@@ -718,7 +731,6 @@ def _refine_kernel(
     ray's entry is then -1. ``data`` and the labels are the brick's window (``window``: its
     first global voxel), which holds the fine samples' voxels (the apron)."""
     height, width = t_enter.shape
-    gnz, gny, gnx = gshape
     wi, wj, wk = window
     tiles_x = (width + tile - 1) // tile
     for k in range(k0, k1):
@@ -747,20 +759,12 @@ def _refine_kernel(
                 ly += ahead * dpy
                 lz += ahead * dpz
                 depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
-                if label_kind == 0:
-                    continue
-                m = 0
-                hit_id = 0
-                while hit_id == 0 and m <= id_steps:
-                    if m > 0:
-                        tm = t + m * step
-                        lx = origin[row, col, 0] + tm * direction[row, col, 0]
-                        ly = origin[row, col, 1] + tm * direction[row, col, 1]
-                        lz = origin[row, col, 2] + tm * direction[row, col, 2]
-                    hit_id = _label_at(l8, l16, l32, label_kind, lx, ly, lz, gnx, gny, gnz, wi,
-                                       wj, wk)  # fmt: skip
-                    m += 1
-                ids[row, col] = hit_id
+                ids[row, col] = _depth_sample_id(
+                    l8, l16, l32, label_kind, lx, ly, lz, t, step, id_steps,
+                    origin[row, col, 0], origin[row, col, 1], origin[row, col, 2],
+                    direction[row, col, 0], direction[row, col, 1], direction[row, col, 2],
+                    gshape, window,
+                )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
