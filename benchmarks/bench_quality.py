@@ -14,9 +14,10 @@ step (voxels of the finest axis):
   (vomkit's ray casting, ``vomkit.raycast``, against VTK's ``vtkFixedPointVolumeRayCastMapper``
   rendering the same scene, ``vtk_reference.py``), so that a busy machine slows both alike.
 
-vomkit's sampling modes are named ``RaycastParams`` settings (``MODES``); vomkit's converged
-picture is that of ``CONVERGED_MODE`` at the converged step for every mode, so that the
-modes' curves share one reference.
+vomkit's modes are named ``RaycastParams`` settings, and ``LightingParams`` ones (``MODES``:
+Phong's terms at the voxels, the default, or at the samples); vomkit's converged picture is
+that of ``CONVERGED_MODE`` at the converged step with the mode's lighting, so that the
+sampling modes' curves share one reference and each lighting has its own.
 
 The summary gives, per scene and lighting, VTK's error at step 1/2, the largest step at which
 each vomkit mode is at least as close to its converged picture (the error interpolated
@@ -45,10 +46,12 @@ sys.path.insert(0, str(HERE))
 
 from bench_occlusion import DATA, SCANS  # noqa: E402  (the scans, their TFs and cameras)
 
-#: vomkit's sampling modes: RaycastParams overrides.
+#: vomkit's modes: RaycastParams overrides, and LightingParams ones under "lighting" (a mode
+#: that differs in its lighting alone is run lit only).
 MODES: dict[str, dict] = {
     "point": {"preintegrate": False},
     "preintegrated": {"preintegrate": True},
+    "point-phong-at-samples": {"preintegrate": False, "lighting": {"shade_at": "samples"}},
 }
 CONVERGED_MODE = "point"
 STEPS = (2.0, 1.5, 1.0, 0.75, 0.5, 1 / 3, 0.25)
@@ -82,7 +85,8 @@ class Vomkit:
         import vomkit
 
         self.args = (vol, tf, cam, size)
-        self.lighting = vomkit.LightingParams(enabled=lit)
+        overrides = dict(overrides)
+        self.lighting = vomkit.LightingParams(enabled=lit, **overrides.pop("lighting", {}))
         self.overrides = overrides
 
     def params(self, step: float):
@@ -176,8 +180,15 @@ def run_scene(name: str, args, modes: dict) -> list[dict]:
     size = (args.size, args.size)
     rows = []
     for lit in (False, True):
-        ours = {m: Vomkit(vol, tf, cam, size, lit, o) for m, o in modes.items()}
-        ref_ours = Vomkit(vol, tf, cam, size, lit, MODES[CONVERGED_MODE]).render(args.converged)
+        # a mode with lighting of its own is the same picture as another when flat
+        ours = {m: Vomkit(vol, tf, cam, size, lit, o) for m, o in modes.items()
+                if lit or "lighting" not in o}  # fmt: skip
+        refs: dict[str, np.ndarray] = {}  # the converged picture of each lighting
+        for o in (modes[m] for m in ours):
+            key = json.dumps(o.get("lighting", {}), sort_keys=True)
+            if key not in refs:
+                conv = {**MODES[CONVERGED_MODE], "lighting": o.get("lighting", {})}
+                refs[key] = Vomkit(vol, tf, cam, size, lit, conv).render(args.converged)
         vtk = None if args.no_vtk else Vtk(vol, tf, cam, size, lit)
         ref_vtk = None
         if vtk is not None:
@@ -196,8 +207,9 @@ def run_scene(name: str, args, modes: dict) -> list[dict]:
                 if vtk is not None:
                     vtk_times.append(vtk.time_frame(step))
             for m in ours:
+                ref = refs[json.dumps(modes[m].get("lighting", {}), sort_keys=True)]
                 rows.append(dict(scan=name, lighting=lit, renderer="vomkit", mode=m, step=step,
-                                 error=error(images[m], ref_ours), **_ms(times[m]),
+                                 error=error(images[m], ref), **_ms(times[m]),
                                  load=load))  # fmt: skip
             if vtk is not None:
                 rows.append(dict(scan=name, lighting=lit, renderer="vtk", mode="fixed-point",

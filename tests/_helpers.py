@@ -283,6 +283,7 @@ def full_scene():
             shininess=20,
             light_azimuth=10,
             light_elevation=15,
+            shade_at="samples",
         ),
         vicinity=VicinityParams(
             enabled=False,

@@ -109,11 +109,18 @@ def assert_same(want, got):
             assert np.array_equal(a, b), f"{name}: max diff {np.abs(a - b).max()}"
 
 
+LIGHTINGS = {
+    "voxels": LightingParams(),  # Phong at the voxels: each brick's normal codes
+    "samples": LightingParams(shade_at="samples"),
+    "flat": LightingParams(enabled=False),
+}
+
+
 @pytest.mark.parametrize("camera", CAMERAS, ids=range(len(CAMERAS)))
-@pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
+@pytest.mark.parametrize("lit", list(LIGHTINGS))
 def test_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
     tf = vomkit.preset("ct-bone")
-    kw = dict(raycast_params=RaycastParams(), lighting=LightingParams(enabled=lit), normals=True)
+    kw = dict(raycast_params=RaycastParams(), lighting=LIGHTINGS[lit], normals=True)
     want = cast_cpu(phantom, tf, camera, (72, 60), **kw)
     report = CastReport()
     got = cast_level(windowed(phantom), tf, camera, (72, 60), budget=TINY, report=report, **kw)

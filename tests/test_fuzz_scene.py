@@ -26,7 +26,16 @@ FUZZ = settings(
 GROUPS = ("camera", "raycast_params", "lighting", "vicinity", "halo")
 TOP = ("volume", "labels", "transfer_function", "shift", "size", "background", "crop")
 # Fields holding text: a number is their wrong type; every other field refuses a string.
-TEXT_FIELDS = {"volume", "labels", "projection", "operator", "mode", "name", "description"}
+TEXT_FIELDS = {
+    "volume",
+    "labels",
+    "projection",
+    "operator",
+    "mode",
+    "name",
+    "description",
+    "shade_at",
+}
 
 
 def valid_scene() -> dict:
@@ -131,6 +140,7 @@ OUT_OF_RANGE = {
     ("lighting", "shininess"): 0.5,
     ("lighting", "light_azimuth"): 400,
     ("lighting", "light_elevation"): -91,
+    ("lighting", "shade_at"): "everywhere",
     ("vicinity", "enabled"): 2,
     ("vicinity", "size_px"): 0,
     ("vicinity", "factor"): 101,

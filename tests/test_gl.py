@@ -101,12 +101,15 @@ def test_phantom_raycast_matches_numba(phantom, skip_empty):
 
 
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
-def test_blob_raycast_matches_numba(projection):
-    """Anisotropic, rotated grid, float32 data, int32 labels, id search, both projections."""
+@pytest.mark.parametrize("shade_at", ["voxels", "samples"])
+def test_blob_raycast_matches_numba(projection, shade_at):
+    """Anisotropic, rotated grid, float32 data, int32 labels, id search, both projections,
+    Phong at the voxels and at the samples."""
     vol = blob_volume()
     cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3, projection=projection)
     params = RaycastParams(sample_distance=0.4, opacity_threshold=0.6)
-    got, want = _cast_both(vol, BLOB_TF, cam, (48, 40), params)
+    got, want = _cast_both(vol, BLOB_TF, cam, (48, 40), params,
+                           LightingParams(light_azimuth=15, shade_at=shade_at))  # fmt: skip
     assert want.foreground.mean() > 0.05
     assert_buffers_close(got, want)
 

@@ -57,6 +57,7 @@ SAMPLES = {
     "lighting.diffuse": ("0.5", 0.5),
     "lighting.specular": ("1.5", 1.5),
     "lighting.shininess": ("40", 40.0),
+    "lighting.shade_at": ("samples", "samples"),
     "background": ("0,0,0", (0.0, 0.0, 0.0)),
     "vicinity.enabled": (None, False),
     "vicinity.size_px": ("7", 7),

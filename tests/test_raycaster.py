@@ -323,10 +323,12 @@ def test_every_voxel_type_matches_the_reference(dtype, shaded):
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64", "int32"])
-@pytest.mark.parametrize("shaded", [True, False], ids=["shaded", "flat"])
+@pytest.mark.parametrize("shaded", ["voxels", "samples", False], ids=["voxels", "samples", "flat"])
 def test_float_levels_stay_within_a_fraction_of_an_output_level(dtype, shaded):
     # The 16-bit levels of float voxels: every value within half a level, and the picture
-    # within 1/8 of an 8-bit output level (1/255) of the reference on the raw values.
+    # within 1/8 of an 8-bit output level (1/255) of the reference on the raw values; with
+    # Phong at the voxels within 1/4: where a level moves a voxel's gradient across the
+    # boundary between two normal codes, its code is the neighbouring one (0.9 degrees on).
     from vomkit.raycaster.voxels import kernel_voxels
 
     vol, tf = _typed_scan(dtype)
@@ -338,10 +340,11 @@ def test_float_levels_stay_within_a_fraction_of_an_output_level(dtype, shaded):
     assert err.max() <= 0.5001 * vox.step
     cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3)
     kw = dict(raycast_params=RaycastParams(sample_distance=0.4, opacity_threshold=0.6),
-              lighting=LightingParams(enabled=shaded), normals=True)  # fmt: skip
+              lighting=LightingParams(enabled=bool(shaded), shade_at=shaded or "voxels"),
+              normals=True)  # fmt: skip
     got = raycast(vol, tf, cam, (40, 32), **kw)
     raw = raycast(vol, tf, cam, (40, 32), backend="reference", **kw)
-    assert np.abs(got.color - raw.color).max() < 1 / 255 / 8
+    assert np.abs(got.color - raw.color).max() < 1 / 255 / (4 if shaded == "voxels" else 8)
     assert np.abs(got.depth - raw.depth).max() < 1e-3
 
 

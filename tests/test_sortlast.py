@@ -110,14 +110,14 @@ def test_a_refined_depth_across_runs_is_the_one_process_depth(files, client):
 
 def test_each_run_stays_on_its_worker_and_its_bricks_in_its_cache(files, client):
     """The same frame again: every run on the worker that cast it, whose cache (a budget of
-    12 MB: bricks of 32, the frame's in a worker's cache) holds its bricks, so that no brick
-    is read a second time."""
-    limit = 12_000_000
+    16 MB: bricks of 32, the frame's in a worker's cache, with their voxels' normal codes)
+    holds its bricks, so that no brick is read a second time."""
+    limit = 16_000_000
     scene, first, again = SCENES[0], Report(), Report()
     for report in (first, again):
         got = render_distributed(files[0], scene, client, labels=files[1], memory_limit=limit,
                                  runs=6, report=report)  # fmt: skip
-    assert first.runs >= 4 and first.read >= first.runs and again.read == 0
+    assert first.brick == 32 and first.runs >= 4 and first.read >= first.runs and again.read == 0
     _same(_one_process(files, scene), got)
 
 

@@ -46,7 +46,7 @@ from .camera import PROJECTIONS
 from .crop import parse_crop
 from .errors import ParameterError, VomkitError
 from .occlusion import OPERATORS
-from .params import HALO_MODES
+from .params import HALO_MODES, SHADE_AT
 from .scene import Scene, parse_size
 from .transfer import preset, preset_names
 
@@ -289,6 +289,10 @@ OPTIONS: tuple[Option, ...] = (
            section=RAYS),
     Option("lighting.shininess", NUMBER, "--shininess", "lighting: specular exponent",
            section=RAYS),
+    Option("lighting.shade_at", CHOICE, "--shade-at",
+           "lighting: where Phong's terms are evaluated: voxels (at the 8 voxels around a "
+           "sample, then interpolated) or samples (at each sample, from its interpolated "
+           "gradient)", section=RAYS, choices=SHADE_AT),
     Option("background", COLOR, "--background", "background color", section=RAYS,
            metavar="R,G,B", key="background"),
     Option("vicinity.enabled", FLAG, "--no-vicinity", "turn vicinity shading off",

@@ -15,6 +15,8 @@ from .occlusion.operators import OPERATORS
 
 Color = tuple[float, float, float]
 HALO_MODES = ("additive", "blend")
+#: Where lighting evaluates Phong's terms (``LightingParams.shade_at``).
+SHADE_AT = ("samples", "voxels")
 
 
 def parse_color(value: Any, what: str = "color") -> Color:
@@ -207,6 +209,14 @@ class LightingParams(_Serializable):
         shininess: specular exponent in [1, 256] (default 10).
         light_azimuth, light_elevation: light direction relative to the camera, degrees
             (0, 0: a headlight).
+        shade_at: where Phong's terms are evaluated. ``"voxels"`` (the default): at the
+            8 voxels around the sample, from each voxel's own gradient (its direction
+            encoded in 16 bits: 0.3 degrees off on average, at most 0.65), the terms then
+            interpolated, the
+            specular term with the half vector of the frame's view direction; the picture
+            converges with the step as the flat one does (``raycaster.normals``).
+            ``"samples"``: at each sample, from the trilinearly interpolated gradient and
+            each ray's own half vector.
     """
 
     enabled: bool = True
@@ -216,9 +226,14 @@ class LightingParams(_Serializable):
     shininess: float = 10.0
     light_azimuth: float = 0.0
     light_elevation: float = 0.0
+    shade_at: str = "voxels"
 
     def __post_init__(self) -> None:
         _flag(self, "enabled")
+        if self.shade_at not in SHADE_AT:
+            raise ParameterError(
+                f"shade_at must be one of {', '.join(SHADE_AT)}, got {self.shade_at!r}"
+            )
         for name in ("ambient", "diffuse", "specular"):
             _number(self, name, 0.0, 2.0)
         _number(self, "shininess", 1.0, 256.0)

@@ -291,7 +291,9 @@ def cast_distributed(
     tf = client.submit(resolved_tf, ref, scene, pure=False).result()
     level = choose_level(volume, scene.camera, scene.size, rp.level)
     budget = budget or ref.memory_limit or worker_budget(client)
-    side = brick_size(volume.levels[level].shape, bytes_per_voxel(volume, level), budget)
+    side = brick_size(
+        volume.levels[level].shape, bytes_per_voxel(volume, level, scene.lighting), budget
+    )
     ranges = client.submit(level_ranges, ref, level, side).result()
     remember_ranges(volume, level, ranges)  # the client's plan reads no voxel
     known = (*(float(v) for v in ranges.value_range), bool(ranges.whole_numbers))

@@ -197,13 +197,14 @@ class RaycastPass:
         self, volume, labels, lut: LookupTable, lut_buffer, raycast_params: RaycastParams,
         lighting: LightingParams, occupancy: np.ndarray | None, block: int, outputs,
         rays: RaySetup | None = None, frame: dict | None = None, normal=None,
-        seg_buffer=None,
+        seg_buffer=None, voxel_terms=None,
     ) -> None:  # fmt: skip
         """Cast into ``outputs`` = (color, depth, ids) textures, and the normal buffer into
         the RGBA32F texture ``normal`` (xyz) when one is given; ``volume`` and ``labels``
         are ``(texture, sampler_type)`` pairs (labels None: no label volume);
         ``seg_buffer``: the pre-integration integrals (:func:`segment_buffer`), when the
-        table has them."""
+        table has them; ``voxel_terms``: Phong at the voxels, the ``(codes texture, terms
+        buffer)`` pair (``raycaster.normals``), None when lighting at the samples."""
         (dummy_tex, dummy_sampler), dummy_blocks = self._dummies()
         vol_tex, vol_sampler = volume
         lab_tex, lab_sampler = labels if labels is not None else (dummy_tex, dummy_sampler)
@@ -220,6 +221,13 @@ class RaycastPass:
         set_uniform(prog, "u_volume", 0)
         set_uniform(prog, "u_labels", 1)
         set_uniform(prog, "u_occupancy", 2)
+        if voxel_terms is not None:
+            voxel_terms[0].use(location=4)
+            voxel_terms[1].bind_to_storage_buffer(3)
+        else:
+            dummy_blocks.use(location=4)  # unread: a sampler and a buffer must be bound
+            lut_buffer.bind_to_storage_buffer(3)
+        set_uniform(prog, "u_codes", 4)
         lut_buffer.bind_to_storage_buffer(0)
         preint = lut.segments is not None
         if preint:
@@ -242,6 +250,7 @@ class RaycastPass:
             "u_id_steps": id_search_steps(raycast_params),
             "u_has_labels": labels is not None,
             "u_shade": bool(lighting.enabled),
+            "u_at_voxels": voxel_terms is not None,
             "u_normals": normal is not None,
             "u_ka": float(lighting.ambient),
             "u_kd": float(lighting.diffuse),

@@ -14,10 +14,13 @@ import weakref
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera import Camera, view_frame
 from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from ..raycaster.buffers import RayBuffers
+from ..raycaster.normals import encode_normals, frame_half, phong_table
+from ..raycaster.rays import light_direction
 from ..raycaster.setup import RaySetup
+from ..raycaster.voxels import to_kernel_voxels
 from ..transfer import LookupTable
 from ..volume import Volume
 from .context import gl_context, gl_info, gl_thread
@@ -68,6 +71,9 @@ class GlRenderer:
         self._labels = _Cached()
         self._lut = _Cached()
         self._seg = _Cached()
+        self._codes = _Cached()  # Phong at the voxels: the normal codes' texture
+        self._codes_key: bytes | None = None
+        self._terms: tuple | None = None  # (key, buffer): this frame's Phong terms
         self._targets: dict = {}
         self._size: tuple[int, int] | None = None
         self._has_normal = False  # the last cast wrote the "normal" target
@@ -128,9 +134,11 @@ class GlRenderer:
         lab = None
         if labels is not None:
             lab = self._labels.get(labels, lambda a: volume_texture(self.ctx, a))
+        terms = self._voxel_terms(data, rays.gradient_to_world, rays.light, rays.view_dir,
+                                  lighting)  # fmt: skip
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,
                           occupancy, block, targets, rays=rays, normal=normal,
-                          seg_buffer=self._seg_buffer(lut))  # fmt: skip
+                          seg_buffer=self._seg_buffer(lut), voxel_terms=terms)  # fmt: skip
 
     @gl_thread
     def raycast_camera(
@@ -149,9 +157,40 @@ class GlRenderer:
         lab = None
         if volume.labels is not None:
             lab = self._labels.get(volume.labels, lambda a: volume_texture(self.ctx, a))
+        terms = None
+        if lighting.enabled and lighting.shade_at == "voxels":
+            view = view_frame(camera, volume.bounds_world())
+            gmat = np.linalg.inv(volume.affine)[:3, :3].T
+            light = light_direction(view, lighting)
+            terms = self._voxel_terms(volume.data, gmat, light, view.forward, lighting)
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,
                           occupancy, block, targets, frame=frame, normal=normal,
-                          seg_buffer=self._seg_buffer(lut))  # fmt: skip
+                          seg_buffer=self._seg_buffer(lut), voxel_terms=terms)  # fmt: skip
+
+    def _voxel_terms(self, data, gmat, light, view_dir, lighting: LightingParams):
+        """Phong at the voxels: the ``(codes texture, terms buffer)`` of ``data`` and this
+        frame (the CPU's codes: ``normals.encode_normals`` of the kernel voxels), None when
+        lighting at the samples or flat."""
+        if not (lighting.enabled and lighting.shade_at == "voxels"):
+            return None
+        key = np.asarray(gmat, np.float64).tobytes()
+        if self._codes_key != key:
+            self._codes.release()
+            self._codes_key = key
+
+        def make(a):
+            return volume_texture(self.ctx, encode_normals(to_kernel_voxels(a).data, gmat))
+
+        codes = self._codes.get(data, make)[0]
+        half = frame_half(light, view_dir)
+        table = phong_table(light, half, lighting.ambient, lighting.diffuse, lighting.specular,
+                            lighting.shininess).astype(np.float32)  # fmt: skip
+        tkey = table.tobytes()
+        if self._terms is None or self._terms[0] != tkey:
+            if self._terms is not None:
+                self._terms[1].release()
+            self._terms = (tkey, self.ctx.buffer(tkey))
+        return codes, self._terms[1]
 
     @gl_thread
     def read_buffers(self) -> RayBuffers:

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..camera import ViewFrame
 from ..lazy import Level
+from .normals import encode_normals
 from .numba_backend import skip_grids
 from .skipping import BLOCK, BRICK_SHIFT, block_ranges, cell_levels, classify_blocks, dilate, pool
 from .voxels import VOXEL_DTYPE, Conversion, KernelLabels, KernelVoxels, fixed, to_kernel_labels
@@ -241,11 +242,23 @@ class Brick:
     origin: tuple[int, int, int]  # global voxel (i, j, k) of the window's first voxel
     owned: tuple[int, int, int, int, int, int]
     grids: dict = field(default_factory=dict)
+    codes: dict = field(default_factory=dict)  # gradient matrix -> the window's normal codes
 
     @property
     def nbytes(self) -> int:
         n = self.voxels.data.nbytes + sum(a.nbytes for a in self.labels.arrays[:3])
+        n += sum(a.nbytes for a in self.codes.values())
         return n + sum(a.nbytes for _, arrays in self.grids.values() for a in arrays)
+
+    def normal_codes(self, gradient_to_world: np.ndarray) -> np.ndarray:
+        """The window's normal codes (``normals.encode_normals``), made once per gradient
+        matrix. The apron holds the voxels each owned cell's corners take their differences
+        from, so the codes a brick reads are those of the whole volume."""
+        key = np.asarray(gradient_to_world, dtype=np.float64).tobytes()
+        found = self.codes.get(key)
+        if found is None:
+            found = self.codes[key] = encode_normals(self.voxels.data, gradient_to_world)
+        return found
 
     def kernel_grids(self, lut, key, reach: int = 0) -> tuple:
         """The kernel's skipping grids of this brick's owned cells under ``lut``

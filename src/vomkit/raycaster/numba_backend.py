@@ -32,6 +32,7 @@ from ..pool import ROUNDS, Interrupted, interrupt_check, mark_busy, run_chunks, 
 from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
+from .normals import frame_half, phong_table, voxel_codes
 from .setup import RaySetup
 from .skipping import BRICK_SHIFT, brick_occupancy
 from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
@@ -126,6 +127,41 @@ def _cell_gradient(d, fx, fy, fz):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _corner_terms(codes, terms, i, j, k):
+    """The Phong terms (``normals.phong_table``) of the 8 corners of window cell (i, j, k),
+    from their normal codes: the diffuse factors of corners 000 .. 111 (bits k, j, i), then
+    the specular terms."""
+    c0 = codes[k, j, i]
+    c1 = codes[k, j, i + 1]
+    c2 = codes[k, j + 1, i]
+    c3 = codes[k, j + 1, i + 1]
+    c4 = codes[k + 1, j, i]
+    c5 = codes[k + 1, j, i + 1]
+    c6 = codes[k + 1, j + 1, i]
+    c7 = codes[k + 1, j + 1, i + 1]
+    return (
+        terms[c0, 0], terms[c1, 0], terms[c2, 0], terms[c3, 0],
+        terms[c4, 0], terms[c5, 0], terms[c6, 0], terms[c7, 0],
+        terms[c0, 1], terms[c1, 1], terms[c2, 1], terms[c3, 1],
+        terms[c4, 1], terms[c5, 1], terms[c6, 1], terms[c7, 1],
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _trilinear8(t, o, fx, fy, fz):
+    """The trilinear interpolation at (fx, fy, fz) of the 8 corner values ``t[o:o + 8]``
+    (corners 000 .. 111, bits k, j, i)."""
+    ux = 1.0 - fx
+    uy = 1.0 - fy
+    return ((t[o] * ux + t[o + 1] * fx) * uy + (t[o + 2] * ux + t[o + 3] * fx) * fy) * (
+        1.0 - fz
+    ) + ((t[o + 4] * ux + t[o + 5] * fx) * uy + (t[o + 6] * ux + t[o + 7] * fx) * fy) * fz
+
+
+_NO_TERMS = (0.0,) * 16
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _box_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bi, bj, bk, size):
     """Ray parameter t where the ray leaves the axis-aligned box (bi, bj, bk) of ``size``."""
     t_out = np.inf
@@ -164,6 +200,8 @@ REFINE_MAX = 256  # the first round's samples a step, at most
 _NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 _NO_CROSSING = np.zeros((0, 0, 2))
+_NO_CODES = empty(np.uint16)  # the normal codes when lighting at the samples
+_NO_TERMS_TABLE = fixed(np.zeros((0, 2)), np.float64)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -285,7 +323,8 @@ def _brick_kernel(
     data, window, owned, gshape, l8, l16, l32, label_kind,
     lut, lut_lo, lut_inv, seg, seg_len, origin, direction, view_dir, t_enter, z0, dz, lines,
     step, threshold, termination, id_steps, crossing,
-    lighting, gmat, light, skip, occupancy, coarse, cells, bricks, block, tile, tile_order,
+    lighting, gmat, light, codes, terms, skip, occupancy, coarse, cells, bricks, block, tile,
+    tile_order,
     k0, k1, acc, hit_state, depth, ids, prev, prev_index, normal_wanted, normal,
 ):  # fmt: skip
     """One brick's samples of the rays of tiles ``tile_order[k0:k1]`` (one thread's chunk,
@@ -338,7 +377,8 @@ def _brick_kernel(
         lit = True
         ka, kd, ks, shininess, shininess_int = lighting
     want_normal = normal is not None and normal_wanted
-    need_gradient = lit or want_normal
+    at_voxels = lit and codes.shape[0] > 0  # Phong at the voxels (``normals``)
+    need_gradient = (lit and not at_voxels) or want_normal
     inv_step = 1.0 / step
     refine = crossing.shape[0] > 0
     if seg is None:  # numba specialises on it: no pre-integration code in point sampling
@@ -437,6 +477,10 @@ def _brick_kernel(
                 gj_ = -(1 << 40)
                 gk_ = -(1 << 40)
                 diffs = _NO_DIFFERENCES
+                ti_ = -(1 << 40)  # the cell whose corners' Phong terms ``corner`` holds
+                tj_ = -(1 << 40)
+                tk_ = -(1 << 40)
+                corner = _NO_TERMS
                 # Pre-integration: the sample before (its table position, integrals and
                 # number), carried from the bricks before.
                 pu = pt = pkr = pkg = pkb = 0.0
@@ -626,7 +670,7 @@ def _brick_kernel(
                     acc_a0 = acc_a
                     w = (1.0 - acc_a) * a
                     wx = wy = wz = 0.0
-                    if need_gradient and (lit or not hit):
+                    if need_gradient and ((lit and not at_voxels) or not hit):
                         # The gradient only where the sample is visible.
                         if (ci ^ gi_) | (cj ^ gj_) | (ck ^ gk_) != 0:
                             gi_ = ci
@@ -648,7 +692,18 @@ def _brick_kernel(
                             normal[row, col, 0] += ws * wx
                             normal[row, col, 1] += ws * wy
                             normal[row, col, 2] += ws * wz
-                    if lit:
+                    if at_voxels:
+                        if (ci ^ ti_) | (cj ^ tj_) | (ck ^ tk_) != 0:
+                            ti_ = ci
+                            tj_ = cj
+                            tk_ = ck
+                            corner = _corner_terms(codes, terms, ci + ai, cj + aj, ck + ak)
+                        diff = _trilinear8(corner, 0, fx, fy, fz)
+                        spec = _trilinear8(corner, 8, fx, fy, fz)
+                        cr = cr * diff + spec
+                        cg = cg * diff + spec
+                        cb = cb * diff + spec
+                    elif lit:
                         gl = math.sqrt(wx * wx + wy * wy + wz * wz)
                         if gl > 1e-12:
                             inv_gl = 1.0 / gl
@@ -1105,6 +1160,9 @@ class FrameRays:
     # Pre-integration's integrals (LookupTable.segments); None when sampling point by point.
     segments: np.ndarray | None = None
     segment_length: float = 1.0
+    # Phong at the voxels: every normal code's terms this frame (``normals.phong_table``);
+    # 0-size when lighting at the samples (or flat).
+    terms: np.ndarray = field(default_factory=lambda: _NO_TERMS_TABLE)
 
     @classmethod
     def make(cls, rays, lut, table, shape, raycast_params, lighting) -> FrameRays:
@@ -1119,11 +1177,28 @@ class FrameRays:
             light=fixed(rays.light, f64),
         )  # fmt: skip
         segments = None if lut.segments is None else fixed(lut.segments, np.float64)
+        terms = _NO_TERMS_TABLE
+        if lighting.enabled and lighting.shade_at == "voxels":
+            half = frame_half(rays.light, rays.view_dir)
+            phong = phong_table(rays.light, half, lighting.ambient, lighting.diffuse,
+                                lighting.specular, lighting.shininess)  # fmt: skip
+            terms = fixed(phong, np.float64)
         return cls(
             rays, fixed_lines(rays, shape), fixed(lut.table, np.float32), float(table[0]),
             float(table[1]), raycast_params, lighting_terms(lighting),
             fixed(tile_order(height, width), np.int64), segments, float(lut.segment_length),
+            terms,
         )  # fmt: skip
+
+
+def _codes_for(frame: FrameRays, voxels: KernelVoxels, codes: np.ndarray | None) -> np.ndarray:
+    """The kernel's normal codes: ``codes`` (the window's, ``normals.encode_normals``), made
+    from ``voxels`` when None, where the frame lights at the voxels; else a 0-size stand-in."""
+    if frame.terms.shape[0] == 0:
+        return _NO_CODES
+    if codes is None:
+        codes = voxel_codes(voxels, frame.rays.gradient_to_world)
+    return fixed(codes, np.uint16)
 
 
 def cast_brick(
@@ -1137,6 +1212,7 @@ def cast_brick(
     grids: tuple[int, tuple] | None = None,
     tiles: np.ndarray | None = None,
     block: int = 8,
+    codes: np.ndarray | None = None,
 ) -> None:
     """Carry the rays of ``tiles`` (a subset of ``frame.order``, in its order; None: every
     tile) through one brick: ``voxels`` and ``labels`` hold the window starting at global
@@ -1175,7 +1251,8 @@ def cast_brick(
         float(rays.step_mm),
         float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
         state.crossing, frame.lighting,
-        rays.gradient_to_world, rays.light, skip, *grid_arrays, int(block),
+        rays.gradient_to_world, rays.light, _codes_for(frame, voxels, codes), frame.terms, skip,
+        *grid_arrays, int(block),
         TILE, order,
     )  # fmt: skip
     nthreads = pool_threads()

@@ -55,6 +55,61 @@ def central_differences(data: np.ndarray) -> list[np.ndarray]:
     return out
 
 
+def normal_codes(data: np.ndarray, gradient_to_world: np.ndarray) -> np.ndarray:
+    """Each voxel's octahedral normal code (``normals.encode_normals``), written out."""
+    from .normals import GRID, NONE
+
+    d = data.astype(np.float64)
+    g = []
+    for axis in (2, 1, 0):  # x, y, z: the voxel after minus the voxel before, edges clamped
+        n = d.shape[axis]
+        after = np.take(d, np.minimum(np.arange(n) + 1, n - 1), axis=axis)
+        before = np.take(d, np.maximum(np.arange(n) - 1, 0), axis=axis)
+        g.append(after - before)
+    w = np.stack(g, axis=-1) @ np.asarray(gradient_to_world, dtype=np.float64).T
+    l1 = np.abs(w).sum(axis=-1)
+    ok = l1 > 0.0
+    safe = np.where(ok, l1, 1.0)
+    x, y = w[..., 0] / safe, w[..., 1] / safe
+    lower = w[..., 2] < 0.0
+    fx = np.where(lower, (1.0 - np.abs(y)) * np.where(x >= 0.0, 1.0, -1.0), x)
+    fy = np.where(lower, (1.0 - np.abs(x)) * np.where(y >= 0.0, 1.0, -1.0), y)
+    top = GRID - 1
+    u0 = np.minimum(np.floor((fx * 0.5 + 0.5) * top).astype(np.int64), top - 1)
+    v0 = np.minimum(np.floor((fy * 0.5 + 0.5) * top).astype(np.int64), top - 1)
+    best = np.full(l1.shape, -2.0)
+    code = np.zeros(l1.shape, dtype=np.int64)
+    for du in range(2):  # of the 4 grid points around the folded point, the nearest
+        for dv in range(2):
+            qu, qv = u0 + du, v0 + dv
+            cx, cy = qu / top * 2.0 - 1.0, qv / top * 2.0 - 1.0
+            cz = 1.0 - np.abs(cx) - np.abs(cy)
+            low = cz < 0.0
+            cx, cy = (
+                np.where(low, (1.0 - np.abs(cy)) * np.where(cx >= 0.0, 1.0, -1.0), cx),
+                np.where(low, (1.0 - np.abs(cx)) * np.where(cy >= 0.0, 1.0, -1.0), cy),
+            )
+            n = np.sqrt(cx * cx + cy * cy + cz * cz)
+            dot = (cx / n) * w[..., 0] + (cy / n) * w[..., 1] + (cz / n) * w[..., 2]
+            better = dot > best
+            best = np.where(better, dot, best)
+            code = np.where(better, qu * GRID + qv, code)
+    return np.where(ok, code, NONE).astype(np.uint16)
+
+
+def voxel_terms(data, gradient_to_world, light, half, lighting: LightingParams):
+    """(diffuse factor, specular term) at every voxel, from its normal code: Phong at the
+    voxels, as ``normals.phong_table`` tabulates it."""
+    from .normals import decode_normals
+
+    n = decode_normals(normal_codes(data, gradient_to_world))
+    has = np.any(n != 0.0, axis=-1)
+    diff = np.where(has, lighting.ambient + lighting.diffuse * np.abs(n @ light),
+                    lighting.ambient + lighting.diffuse)  # fmt: skip
+    spec = np.where(has, lighting.specular * np.abs(n @ half) ** lighting.shininess, 0.0)
+    return diff, spec
+
+
 def nearest(labels: np.ndarray, p: np.ndarray) -> np.ndarray:
     nz, ny, nx = labels.shape
     idx = np.floor(p + 0.5).astype(np.int64)
@@ -180,7 +235,13 @@ def raycast_reference(
     n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
     table = lut.table.astype(np.float64)
     nlut = table.shape[0]
-    grad = central_differences(data) if lighting.enabled or normals else None
+    at_voxels = lighting.enabled and lighting.shade_at == "voxels"
+    grad = central_differences(data) if (lighting.enabled and not at_voxels) or normals else None
+    if at_voxels:
+        from .normals import frame_half
+
+        terms = voxel_terms(data, rays.gradient_to_world, light,
+                            frame_half(light, rays.view_dir), lighting)  # fmt: skip
     nsum = np.zeros((n, 3))
     seg = lut.segments
     refine = raycast_params.refine_depth and seg is None
@@ -215,7 +276,11 @@ def raycast_reference(
             facing = np.where((np.einsum("ij,ij->i", gw, v[act]) < 0)[:, None], -gw, gw)
             before = ~hit[act]
             nsum[act[before]] += w[before, None] * facing[before]
-        if lighting.enabled and act.size:
+        if at_voxels and act.size:
+            # Phong at the 8 voxels around the sample, interpolated.
+            diff, spec = trilinear(terms[0], p), trilinear(terms[1], p)
+            c = c * diff[:, None] + spec[:, None]
+        elif lighting.enabled and act.size:
             gl = np.linalg.norm(gw, axis=1)
             ok = gl > 1e-12
             safe = np.where(ok, gl, 1.0)

@@ -117,12 +117,16 @@ def level_table(
     return lut, conversion_for(dtype, lo, hi, whole)
 
 
-def bytes_per_voxel(volume: LazyVolume, level: int) -> float:
-    """Bytes a voxel of ``level`` takes while its bricks are cast and cached."""
+def bytes_per_voxel(
+    volume: LazyVolume, level: int, lighting: LightingParams | None = None
+) -> float:
+    """Bytes a voxel of ``level`` takes while its bricks are cast and cached (under
+    ``lighting``: Phong at the voxels adds the normal codes)."""
     lvl = volume.levels[level]
     labels = 0 if lvl.labels is None else np.dtype(lvl.labels.dtype).itemsize
+    codes = 2 if lighting is not None and lighting.enabled and lighting.shade_at == "voxels" else 0
     # int16 voxels, labels, the cell grid (1 byte) and the raw window while it converts
-    return 2 + labels + 1 + np.dtype(lvl.data.dtype).itemsize
+    return 2 + labels + 1 + codes + np.dtype(lvl.data.dtype).itemsize
 
 
 @dataclass
@@ -200,7 +204,7 @@ def level_frame(
         budget = memory_budget(volume.memory_limit) or DEFAULT_BUDGET
     lut, conversion = level_table(volume, level, tf, raycast_params, value_range)
     if side is None:
-        side = brick_size(lvl.shape, bytes_per_voxel(volume, level), budget)
+        side = brick_size(lvl.shape, bytes_per_voxel(volume, level, lighting), budget)
     reach = 0
     if raycast_params.preintegrate:
         reach = segment_reach(lvl.affine, lvl.spacing, raycast_params.sample_distance)
@@ -282,8 +286,14 @@ def cast_bricks(
             grids = brick.kernel_grids(lf.lut, lf.tf_key, lf.reach)
             if brick.nbytes != before:
                 cache.grew(brick, before)
+        codes = None
+        if lf.rays.terms.shape[0]:  # Phong at the voxels: the window's normal codes
+            before = brick.nbytes
+            codes = brick.normal_codes(lf.rays.rays.gradient_to_world)
+            if brick.nbytes != before:
+                cache.grew(brick, before)
         cast_brick(brick.voxels, brick.labels, brick.origin, brick.owned, lvl.shape, lf.rays,
-                   state, grids, tiles)  # fmt: skip
+                   state, grids, tiles, codes=codes)  # fmt: skip
         if progress is not None:
             progress(n + 1, len(bricks))
     return cache.reads - reads_before

@@ -13,6 +13,10 @@ layout(local_size_x = 8, local_size_y = 8) in;
 uniform VOLUME_SAMPLER u_volume;
 uniform LABEL_SAMPLER u_labels;
 uniform usampler3D u_occupancy;
+// Phong at the voxels (u_at_voxels): each voxel's normal code (raycaster/normals.py) and
+// every code's (diffuse factor, specular term) this frame.
+uniform usampler3D u_codes;
+layout(std430, binding = 3) readonly buffer Terms { vec2 terms[]; };
 layout(std430, binding = 0) readonly buffer Lut { vec4 lut[]; };
 layout(std430, binding = 1) readonly buffer Rays { vec4 rays[]; };  // 4 vec4 per pixel
 // Pre-integration (u_preint): the integrals of transfer.segment_integrals, (T, K_r, K_g, K_b)
@@ -38,6 +42,7 @@ uniform float u_termination;
 uniform int u_id_steps;
 uniform bool u_has_labels;
 uniform bool u_shade;
+uniform bool u_at_voxels;  // Phong's terms at the voxels, interpolated (u_codes, terms)
 uniform bool u_normals;  // also write u_normal
 uniform float u_ka;
 uniform float u_kd;
@@ -130,6 +135,25 @@ float trilinear_gradient(vec3 p, out vec3 grad) {
     float z11 = (a111 - voxel(i + 1, j + 1, km)) * u.z + (voxel(i + 1, j + 1, kp) - a011) * g.z;
     grad.z = 0.5 * ((z00 * u.x + z01 * g.x) * u.y + (z10 * u.x + z11 * g.x) * g.y);
     return v;
+}
+
+// Phong at the voxels: the terms of the 8 voxels around p, interpolated (the numba
+// kernel's _corner_terms and _trilinear8).
+vec2 voxel_terms(vec3 p) {
+    vec3 q = clamp(p, vec3(0.0), vec3(u_dims - 1));
+    ivec3 b = min(ivec3(q), u_dims - 2);
+    vec3 g = q - vec3(b);
+    vec3 u = 1.0 - g;
+    vec2 t000 = terms[texelFetch(u_codes, b, 0).r];
+    vec2 t001 = terms[texelFetch(u_codes, b + ivec3(1, 0, 0), 0).r];
+    vec2 t010 = terms[texelFetch(u_codes, b + ivec3(0, 1, 0), 0).r];
+    vec2 t011 = terms[texelFetch(u_codes, b + ivec3(1, 1, 0), 0).r];
+    vec2 t100 = terms[texelFetch(u_codes, b + ivec3(0, 0, 1), 0).r];
+    vec2 t101 = terms[texelFetch(u_codes, b + ivec3(1, 0, 1), 0).r];
+    vec2 t110 = terms[texelFetch(u_codes, b + ivec3(0, 1, 1), 0).r];
+    vec2 t111 = terms[texelFetch(u_codes, b + ivec3(1, 1, 1), 0).r];
+    return ((t000 * u.x + t001 * g.x) * u.y + (t010 * u.x + t011 * g.x) * g.y) * u.z
+        + ((t100 * u.x + t101 * g.x) * u.y + (t110 * u.x + t111 * g.x) * g.y) * g.z;
 }
 
 // base ** n for a whole n >= 0 by squaring (the numba kernel's _int_power).
@@ -338,7 +362,7 @@ void main() {
         }
         vec3 g = vec3(0.0);
         // The gradient where shading or the normal (up to the depth sample) needs it.
-        bool want_grad = u_shade || (u_normals && !hit);
+        bool want_grad = (u_shade && !u_at_voxels) || (u_normals && !hit);
         float v = want_grad ? trilinear_gradient(p, g) : trilinear(p);
         float u = clamp((v - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
         int li = min(int(u), u_nlut - 2);
@@ -403,7 +427,10 @@ void main() {
                 }
             }
         }
-        if (u_shade) {
+        if (u_shade && u_at_voxels) {
+            vec2 dt = voxel_terms(p);
+            c = c * dt.x + dt.y;
+        } else if (u_shade) {
             float gl = length(w);
             float diff, spec;
             if (gl > 1e-12) {
