@@ -126,21 +126,23 @@ def test_occlusion_operator_and_size_mm_reshade_without_recasting(page):
     assert "v-input--disabled" in (page.locator(".vk-vicinity-size").get_attribute("class") or "")
 
 
-def test_vom_volume_is_one_click_and_keeps_the_ray_casting(page):
-    # Shading is on, so the normal buffer came with the first cast: choosing the
-    # object-space operator re-shades the kept buffers.
+def test_vom_volume_is_one_click_and_back_keeps_the_ray_casting(page):
+    # Choosing the object-space operator casts the rays once more, for the normal buffer
+    # (with Phong at the voxels it does not come with the lighting); back to hbao, those
+    # buffers serve it and only the effects are applied again.
     before_img, n = picture(page), frames(page)[0]
     page.locator(".vk-vicinity-operator").click()
     page.get_by_role("option", name=OPERATOR_TITLES["vom-volume"], exact=True).click()
     settle(page, n)
     shaded = picture(page)
     assert np.abs(shaded - before_img).mean() > 0.5
-    assert "ray casting kept" in page.locator(".vk-stats").inner_text()
     assert "error" not in page.locator(".vk-message").inner_text().lower()
     n = frames(page)[0]  # back to hbao, which the tests after this one keep
     page.locator(".vk-vicinity-operator").click()
     page.get_by_role("option", name=OPERATOR_TITLES["hbao"], exact=True).click()
     settle(page, n)
+    assert "ray casting kept" in page.locator(".vk-stats").inner_text()
+    assert np.abs(picture(page) - before_img).mean() < 0.5
 
 
 def test_saved_scene_rerenders_identically_from_the_cli(page, server, tmp_path):

@@ -137,14 +137,14 @@ def test_vom_volume_in_the_viewer_on_gl_is_renders_frame_with_the_gpus_term(
     w, out = worker
     w.submit(SCENE)
     assert out.wait(1)[0].error is None
-    # choosing vom-volume re-shades (the normal buffer was cast with the lighting), and its
-    # term comes from the GPU: the CPU's term kernel never runs
+    # choosing vom-volume casts once more (for the normal buffer), and its term comes from
+    # the GPU: the CPU's term kernel never runs
     calls = []
     monkeypatch.setattr(volume_field, "_term_kernel", lambda *a: calls.append(a))
     volume = SCENE.replace(vicinity=VicinityParams(operator="vom-volume", size_mm=6.0))
-    w.submit(volume, interactive=True)
+    w.submit(volume)  # a full frame: interactive, the new cast would be a reduced one
     got = out.wait(2)[1]
-    assert got.error is None and not got.recast and w.casts == 1
+    assert got.error is None and got.recast and w.casts == 2
     assert calls == []
     monkeypatch.undo()
     want = rendered(small, volume)

@@ -14,7 +14,7 @@ import vomkit
 from vomkit.camera import Camera, view_geometry
 from vomkit.errors import ParameterError, VomkitError
 from vomkit.occlusion import operator_names
-from vomkit.params import HaloParams, VicinityParams
+from vomkit.params import HaloParams, LightingParams, VicinityParams
 from vomkit.render import apply_effects
 from vomkit.scene import Scene, load_scene, save_scene
 from vomkit.transfer import TransferFunction, preset
@@ -408,8 +408,9 @@ def test_operator_changes_reshade_kept_buffers_like_shade_buffers(worker, small)
 
 
 def test_vom_volume_reshades_kept_buffers_and_matches_render(worker, small):
-    # Shading on: the normal buffer comes free with every cast, so the switch re-shades.
-    scene = Scene(size=(40, 40))
+    # Phong at the samples: the normal buffer comes free with every cast, so the switch
+    # re-shades.
+    scene = Scene(size=(40, 40), lighting=LightingParams(shade_at="samples"))
     worker.submit(scene)
     worker.out.wait(1)
     vv = scene.replace(vicinity=VicinityParams(operator="vom-volume", size_mm=10.0))
@@ -417,17 +418,24 @@ def test_vom_volume_reshades_kept_buffers_and_matches_render(worker, small):
     shaded = worker.out.wait(2)[1]
     assert shaded.error is None and not shaded.recast and worker.casts == 1
     expected = vomkit.render(small, transfer_function=vv.resolve_tf(small.data), size=(40, 40),
-                             vicinity=vv.vicinity, halo=vv.halo)  # fmt: skip
+                             vicinity=vv.vicinity, halo=vv.halo, lighting=scene.lighting)  # fmt: skip
     assert np.array_equal(shaded.image, display.to_uint8(expected.image))
-    # Shading off: the switch casts once (for the normals), a new radius only re-shades.
-    flat = scene.replace(lighting=replace(scene.lighting, enabled=False))
-    flat_vv = flat.replace(vicinity=vv.vicinity)
-    wider = flat.replace(vicinity=replace(vv.vicinity, size_mm=20.0))
-    for i, s in enumerate((flat, flat_vv, wider)):
-        worker.submit(s)
-        worker.out.wait(3 + i)
-    results = worker.out.results[2:5]
-    assert [r.recast for r in results] == [True, True, False] and worker.casts == 3
+    # Phong at the voxels (the default) and shading off: the switch casts once (for the
+    # normals), a new radius only re-shades, and back to the operator before the buffers
+    # with normals serve it.
+    n = 2
+    for lighting in (LightingParams(), LightingParams(enabled=False)):
+        plain = scene.replace(lighting=lighting)
+        plain_vv = plain.replace(vicinity=vv.vicinity)
+        wider = plain.replace(vicinity=replace(vv.vicinity, size_mm=20.0))
+        casts = worker.casts
+        for s in (plain, plain_vv, wider, plain):
+            worker.submit(s)
+            n += 1
+            worker.out.wait(n)
+        results = worker.out.results[n - 4 : n]
+        assert [r.recast for r in results] == [True, True, False, False]
+        assert worker.casts == casts + 2 and all(r.error is None for r in results)
     assert all(r.error is None for r in results)
     assert np.abs(results[2].image.astype(int) - results[1].image).max() > 0
 

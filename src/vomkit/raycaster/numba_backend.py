@@ -350,6 +350,11 @@ def _brick_kernel(
     loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
     false) and one kernel serves both.
 
+    ``codes`` and ``terms`` (0-size: Phong at the samples, from the interpolated gradient)
+    light at the voxels: ``codes`` are the window's normal codes (``normals.encode_normals``),
+    ``terms`` each code's diffuse factor and specular term this frame; a sample's terms are
+    the trilinear interpolation of its cell's corners' (read once a cell, as the octet).
+
     ``crossing`` (0-size: off) asks for depth refinement: at the depth sample, the ray's
     sample number and the opacity accumulated before it go there for
     :func:`_refine_kernel`, which finds the depth and id again after the brick's pass (a

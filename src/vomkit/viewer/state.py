@@ -429,18 +429,23 @@ def _key(option: Option) -> str:
 
 
 def cast_normals(scene: Scene) -> bool:
-    """Whether the viewer casts the normal buffer: with lighting on it costs nothing (the
-    gradient is computed anyway), so switching to ``vom-volume`` never re-casts; without
-    lighting only while an operator reads it."""
+    """Whether the viewer casts the normal buffer: while an operator reads it, and whenever
+    lighting takes Phong's terms at the samples, where it costs nothing (the gradient is
+    computed anyway), so that switching to ``vom-volume`` does not re-cast. With Phong at
+    the voxels (the default) the buffer adds 15-30% to a frame, so it is cast only when
+    read."""
     vicinity = scene.vicinity
-    return scene.lighting.enabled or (vicinity.enabled and "normal" in reads(vicinity.operator))
+    lighting = scene.lighting
+    free = lighting.enabled and lighting.shade_at == "samples"
+    return free or (vicinity.enabled and "normal" in reads(vicinity.operator))
 
 
 def cast_key(scene: Scene) -> tuple:
     """What the ray-cast buffers depend on. Two scenes with the same key share their buffers:
     everything else (vicinity, its operator and mm size, halos, background) is re-shaded on
-    them without re-casting (an unshaded scene switching to ``vom-volume`` casts once, for
-    the normal buffer: ``cast_normals``)."""
+    them without re-casting (a scene switching to ``vom-volume`` casts once, for the normal
+    buffer, unless it came free: ``cast_normals``; buffers with one serve the same scene
+    without it, ``RenderWorker._kept_key``)."""
     return (
         cast_normals(scene),
         scene.volume,

@@ -263,7 +263,7 @@ class RenderWorker:
         flight or waiting, the last one shown), if there is one. Called holding the lock."""
         cur = self._current
         if self._busy and cur is not None:
-            full = not cur.interactive or cast_key(cur.scene) in self._cache
+            full = not cur.interactive or self._kept_key(cur.scene) is not None
             if full and cur.same_picture(scene, display):
                 return cur.seq
             return None
@@ -344,12 +344,23 @@ class RenderWorker:
 
                 traceback.print_exc()
 
-    def _buffers(self, scene: Scene, keep: bool = True) -> tuple[RayBuffers, VolumeSource, float]:
+    def _kept_key(self, scene: Scene) -> tuple | None:
+        """The key of kept buffers that serve ``scene``: its own, or where it needs no normal
+        buffer, those of the same cast with one. Called holding the lock or on the render
+        thread."""
         key = cast_key(scene)
-        kept = self._cache.get(key)
-        if kept is not None:
-            self._cache.move_to_end(key)
+        if key in self._cache:
+            return key
+        with_normals = (True, *key[1:])
+        return with_normals if not key[0] and with_normals in self._cache else None
+
+    def _buffers(self, scene: Scene, keep: bool = True) -> tuple[RayBuffers, VolumeSource, float]:
+        found = self._kept_key(scene)
+        if found is not None:
+            kept = self._cache[found]
+            self._cache.move_to_end(found)
             return kept[0], kept[1], 0.0
+        key = cast_key(scene)
         t0 = time.perf_counter()
         ahead = OPERATORS[scene.vicinity.operator].ahead if scene.vicinity.enabled else None
         if self.backend == "cpu" and ahead is not None:
@@ -373,7 +384,7 @@ class RenderWorker:
     def _detail(self, req: RenderRequest) -> tuple[Scene, float]:
         """The scene to render for ``req`` and its scale: the request's own, or for an
         interactive request whose rays are not kept, the reduced level of detail."""
-        if not req.interactive or cast_key(req.scene) in self._cache:
+        if not req.interactive or self._kept_key(req.scene) is not None:
             return req.scene, 1.0
         coarse = coarse_scene(req.scene)
         per_ray = self.seconds_per_ray / coarse.raycast_params.sample_distance
