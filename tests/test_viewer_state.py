@@ -418,7 +418,8 @@ def test_vom_volume_reshades_kept_buffers_and_matches_render(worker, small):
     shaded = worker.out.wait(2)[1]
     assert shaded.error is None and not shaded.recast and worker.casts == 1
     expected = vomkit.render(small, transfer_function=vv.resolve_tf(small.data), size=(40, 40),
-                             vicinity=vv.vicinity, halo=vv.halo, lighting=scene.lighting)  # fmt: skip
+                             vicinity=vv.vicinity, halo=vv.halo,
+                             lighting=scene.lighting)  # fmt: skip
     assert np.array_equal(shaded.image, display.to_uint8(expected.image))
     # Phong at the voxels (the default) and shading off: the switch casts once (for the
     # normals), a new radius only re-shades, and back to the operator before the buffers
