@@ -383,8 +383,9 @@ def _signature_index(kernel, name):
 def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
     # The ray caster compiles at most three variants in all (shaded, with or without
     # normals; flat; flat with normals), whatever the voxel type, the labels' type or
-    # presence, the arrays' layout and writeable flag, and skipping on or off. A further
-    # argument type would cost about 5 s on first use.
+    # presence, the arrays' layout and writeable flag, and skipping on or off (Phong at the
+    # samples, ``shade_at="samples"``, is a fourth, which other tests of this process may
+    # have compiled). A further argument type would cost about 5 s on first use.
     from vomkit.raycaster import numba_backend, skipping
 
     cam = Camera(azimuth=20)
@@ -404,14 +405,16 @@ def test_labels_normals_layout_and_skipping_share_one_compiled_kernel():
             raycast(v, tf, cam, (9, 7), normals=True)
         raycast(vol, tf, cam, (9, 7), raycast_params=RaycastParams(skip_empty=False))
     kernel = numba_backend._brick_kernel
-    data, lighting, seg = (_signature_index(kernel, n) for n in ("data", "lighting", "seg"))
+    data, lighting, seg, codes = (_signature_index(kernel, n)
+                                  for n in ("data", "lighting", "seg", "codes"))  # fmt: skip
     assert {str(s[data].dtype) for s in kernel.signatures} == {"int16"}
     # pre-integrated casts (``seg`` an array) have variants of their own, which other tests
     # of this process may have compiled: the three above are those of point sampling
     point = [s for s in kernel.signatures if str(s[seg]) == "none"]
-    assert sum(str(s[lighting]) != "none" for s in point) == 1
-    assert len(point) <= 3, point
-    assert len(kernel.signatures) - len(point) <= 3
+    lit = [s for s in point if str(s[lighting]) != "none"]
+    assert sum(str(s[codes]) != "none" for s in lit) == 1  # Phong at the voxels
+    assert len(lit) <= 2 and len(point) - len(lit) <= 2, point
+    assert len(kernel.signatures) - len(point) <= 4
     for kernel in (skipping._block_ranges_kernel, skipping._cell_occupancy_kernel):
         assert [str(s[0].dtype) for s in kernel.signatures] == ["int16"]
 

@@ -142,3 +142,21 @@ def test_a_bad_choice_is_refused_by_name():
     with pytest.raises(ParameterError, match="shade_at must be one of samples, voxels"):
         LightingParams(shade_at="pixels")
     assert LightingParams().shade_at == "voxels"
+
+
+def test_phong_at_the_samples_is_a_kernel_variant_of_its_own():
+    from vomkit import backends, jit
+    from vomkit.raycaster import numba_backend
+
+    assert backends.ray_variant(LightingParams(), False) == jit.LIT
+    assert backends.ray_variant(LightingParams(shade_at="samples"), True) == jit.LIT + "-samples"
+    vol = blob_volume()
+    for shade_at in ("voxels", "samples"):
+        raycast(vol, BLOB_TF, Camera(), (8, 8), lighting=LightingParams(shade_at=shade_at))
+    kernel = numba_backend._brick_kernel
+    import inspect
+
+    names = list(inspect.signature(kernel.py_func).parameters)
+    lit = [s for s in kernel.signatures if str(s[names.index("lighting")]) != "none"]
+    codes = {str(s[names.index("codes")]) == "none" for s in lit}
+    assert codes == {True, False}  # one compiled with the codes, one without

@@ -56,8 +56,11 @@ LIT, FLAT, FLAT_NORMALS = jit.LIT, jit.FLAT, jit.FLAT_NORMALS  # the ray caster'
 
 def ray_variant(lighting: LightingParams, normals: bool, preintegrate: bool = False) -> str:
     """The jit marker of the ray-cast variant ``lighting``, ``normals`` and ``preintegrate``
-    compile (pre-integrated sampling is a kernel of its own: ``-preintegrated``)."""
+    compile (pre-integrated sampling is a kernel of its own: ``-preintegrated``; so is Phong
+    at the samples, ``-samples``)."""
     variant = LIT if lighting.enabled else (FLAT_NORMALS if normals else FLAT)
+    if lighting.enabled and lighting.shade_at == "samples":
+        variant += "-samples"
     return variant + "-preintegrated" if preintegrate else variant
 
 

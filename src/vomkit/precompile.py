@@ -112,16 +112,16 @@ def warmup(jobs: int = 2, dtypes: tuple[str, ...] = DTYPES) -> dict[str, float]:
 
 def _effects() -> None:
     # the ray caster's small kernels first (the first process needs them after the ray
-    # set-up; else it compiles them itself): its lines and finish, its two grid kernels,
-    # the normal codes; then the effects: the two compiles even out
+    # set-up; else it compiles them itself): the normal codes and their table, its lines and
+    # finish, its two grid kernels; then the effects: the two compiles even out
     from .effects.numba_backend import compile_now
     from .raycaster.normals import compile_now as codes
     from .raycaster.numba_backend import compile_frame_kernels
     from .raycaster.skipping import compile_now as grids
 
+    codes()
     compile_frame_kernels()
     grids()
-    codes()
     compile_now()
 
 

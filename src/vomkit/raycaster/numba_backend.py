@@ -200,8 +200,6 @@ REFINE_MAX = 256  # the first round's samples a step, at most
 _NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 _NO_CROSSING = np.zeros((0, 0, 2))
-_NO_CODES = empty(np.uint16)  # the normal codes when lighting at the samples
-_NO_TERMS_TABLE = fixed(np.zeros((0, 2)), np.float64)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -350,10 +348,11 @@ def _brick_kernel(
     loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
     false) and one kernel serves both.
 
-    ``codes`` and ``terms`` (0-size: Phong at the samples, from the interpolated gradient)
-    light at the voxels: ``codes`` are the window's normal codes (``normals.encode_normals``),
-    ``terms`` each code's diffuse factor and specular term this frame; a sample's terms are
-    the trilinear interpolation of its cell's corners' (read once a cell, as the octet).
+    ``codes`` and ``terms`` (None: flat, or Phong at the samples from the interpolated
+    gradient, a variant of its own) light at the voxels: ``codes`` are the window's normal
+    codes (``normals.encode_normals``), ``terms`` each code's diffuse factor and specular
+    term this frame; a sample's terms are the trilinear interpolation of its cell's
+    corners' (read once a cell, as the octet).
 
     ``crossing`` (0-size: off) asks for depth refinement: at the depth sample, the ray's
     sample number and the opacity accumulated before it go there for
@@ -382,7 +381,12 @@ def _brick_kernel(
         lit = True
         ka, kd, ks, shininess, shininess_int = lighting
     want_normal = normal is not None and normal_wanted
-    at_voxels = lit and codes.shape[0] > 0  # Phong at the voxels (``normals``)
+    # numba specialises on it: each variant holds the code of one lighting only (a literal
+    # here, so that numba prunes the other's branches; codes come only with lighting)
+    if codes is None:
+        at_voxels = False
+    else:
+        at_voxels = True  # Phong at the voxels (``normals``)
     need_gradient = (lit and not at_voxels) or want_normal
     inv_step = 1.0 / step
     refine = crossing.shape[0] > 0
@@ -1166,8 +1170,8 @@ class FrameRays:
     segments: np.ndarray | None = None
     segment_length: float = 1.0
     # Phong at the voxels: every normal code's terms this frame (``normals.phong_table``);
-    # 0-size when lighting at the samples (or flat).
-    terms: np.ndarray = field(default_factory=lambda: _NO_TERMS_TABLE)
+    # None when lighting at the samples (or flat).
+    terms: np.ndarray | None = None
 
     @classmethod
     def make(cls, rays, lut, table, shape, raycast_params, lighting) -> FrameRays:
@@ -1182,7 +1186,7 @@ class FrameRays:
             light=fixed(rays.light, f64),
         )  # fmt: skip
         segments = None if lut.segments is None else fixed(lut.segments, np.float64)
-        terms = _NO_TERMS_TABLE
+        terms = None
         if lighting.enabled and lighting.shade_at == "voxels":
             half = frame_half(rays.light, rays.view_dir)
             phong = phong_table(rays.light, half, lighting.ambient, lighting.diffuse,
@@ -1196,11 +1200,11 @@ class FrameRays:
         )  # fmt: skip
 
 
-def _codes_for(frame: FrameRays, voxels: KernelVoxels, codes: np.ndarray | None) -> np.ndarray:
+def _codes_for(frame: FrameRays, voxels: KernelVoxels, codes: np.ndarray | None):
     """The kernel's normal codes: ``codes`` (the window's, ``normals.encode_normals``), made
-    from ``voxels`` when None, where the frame lights at the voxels; else a 0-size stand-in."""
-    if frame.terms.shape[0] == 0:
-        return _NO_CODES
+    from ``voxels`` when None, where the frame lights at the voxels; else None."""
+    if frame.terms is None:
+        return None
     if codes is None:
         codes = voxel_codes(voxels, frame.rays.gradient_to_world)
     return fixed(codes, np.uint16)

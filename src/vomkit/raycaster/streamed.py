@@ -287,7 +287,7 @@ def cast_bricks(
             if brick.nbytes != before:
                 cache.grew(brick, before)
         codes = None
-        if lf.rays.terms.shape[0]:  # Phong at the voxels: the window's normal codes
+        if lf.rays.terms is not None:  # Phong at the voxels: the window's normal codes
             before = brick.nbytes
             codes = brick.normal_codes(lf.rays.rays.gradient_to_world)
             if brick.nbytes != before:
