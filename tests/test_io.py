@@ -613,14 +613,14 @@ def test_cli_downsample_reaches_the_reader(tmp_path, capsys):
 def test_memory_estimate_counts_the_voxels_and_what_the_renderer_keeps(tmp_path, monkeypatch):
     from vomkit.io._memory import check_memory, parse_size, rendered_bytes
 
-    assert rendered_bytes((10, 10, 10), 2) == 3000  # int16 + the uint8 cell grid
+    assert rendered_bytes((10, 10, 10), 2) == 5000  # int16 + the uint8 cells + uint16 codes
     assert parse_size("8GB") == 8 * 10**9 and parse_size("500MB") == 500 * 10**6
     assert parse_size("2GiB") == 2 * 2**30 and parse_size("1.5k") == 1500
     assert parse_size(4096) == 4096
     for bad in ("lots", "-1GB", "0"):
         with pytest.raises(ParameterError, match="memory limit"):
             parse_size(bad)
-    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", "3000")
+    monkeypatch.setenv("VOMKIT_MEMORY_LIMIT", "5000")
     check_memory("v", (10, 10, 10), 2)  # exactly at the limit: accepted
     with pytest.raises(LoadError, match=r"v: the volume \(10 x 10 x 11 voxels\) needs about"):
         check_memory("v", (10, 10, 11), 2)
@@ -631,7 +631,7 @@ def test_memory_estimate_counts_the_voxels_and_what_the_renderer_keeps(tmp_path,
 
 
 def test_memory_limit_applies_to_every_format(tmp_path):
-    array = np.arange(7 * 8 * 9, dtype=np.int16).reshape(7, 8, 9)  # 504 voxels x 3 bytes
+    array = np.arange(7 * 8 * 9, dtype=np.int16).reshape(7, 8, 9)  # 504 voxels x 5 bytes
     for fmt, (path, options) in _write_every_format(tmp_path, array).items():
         with pytest.raises(LoadError, match="over the memory limit") as info:
             load(path, memory_limit=1000, **options)

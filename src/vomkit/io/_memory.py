@@ -1,9 +1,10 @@
 """The memory guard: refuse, from the header alone, a volume too large to hold whole here.
 
 The estimate is of the volume *as rendered*: the voxel array in the type it is loaded as,
-plus what the numba ray caster derives and keeps beside it, which is one byte a voxel (the
-``uint8`` cell-occupancy grid of empty-space skipping, ``raycaster/skipping.py``); the block
-grids on top of it are under 1% and are not counted. A label map loaded later adds its own
+plus what the numba ray caster derives and keeps beside it, which is three bytes a voxel (the
+``uint8`` cell-occupancy grid of empty-space skipping, ``raycaster/skipping.py``, and the
+``uint16`` normal codes of Phong at the voxels, ``raycaster/normals.py``); the block grids
+on top of it are under 1% and are not counted. A label map loaded later adds its own
 bytes and is checked by its own reader. The limit is the memory budget of
 :mod:`vomkit.memory` (``memory_limit=``, ``VOMKIT_MEMORY_LIMIT``, else half the available
 memory). :func:`vomkit.open` does not refuse: it reads by windows what does not fit.
@@ -26,8 +27,9 @@ from ..memory import (  # noqa: F401  (re-exported: the readers take them from h
     parse_size,
 )
 
-# Bytes a voxel that the ray caster keeps beside the data (the cell-occupancy grid).
-RENDER_BYTES_PER_VOXEL = 1
+# Bytes a voxel that the ray caster keeps beside the data (the cell-occupancy grid, the
+# normal codes).
+RENDER_BYTES_PER_VOXEL = 3
 
 
 def downsampled_shape(shape: Sequence[int], factor: int) -> tuple[int, ...]:

@@ -1227,7 +1227,9 @@ def cast_brick(
     tile) through one brick: ``voxels`` and ``labels`` hold the window starting at global
     voxel ``window`` = ``(i, j, k)`` of a volume of ``shape`` (z, y, x), the brick owns the
     cells ``owned`` = ``(i0, j0, k0, i1, j1, k1)``; ``grids`` are its own skipping grids
-    (:func:`skip_grids`, indexed from its first owned cell; None: no skipping). The threads of
+    (:func:`skip_grids`, indexed from its first owned cell; None: no skipping); ``codes`` the
+    window's normal codes where the frame lights at the voxels (None: made from ``voxels``
+    and kept with them, ``normals.voxel_codes``). The threads of
     ``vomkit.pool`` share the tiles; under ``pool.interruptible`` they cast in rounds and ask
     the check between them."""
     order = frame.order if tiles is None else tiles
