@@ -59,7 +59,7 @@ def ray_variant(lighting: LightingParams, normals: bool, preintegrate: bool = Fa
     compile (pre-integrated sampling is a kernel of its own: ``-preintegrated``; so is Phong
     at the samples, ``-samples``)."""
     variant = LIT if lighting.enabled else (FLAT_NORMALS if normals else FLAT)
-    if lighting.enabled and lighting.shade_at == "samples":
+    if lighting.enabled and not lighting.at_voxels:
         variant += "-samples"
     return variant + "-preintegrated" if preintegrate else variant
 

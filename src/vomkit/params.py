@@ -240,6 +240,12 @@ class LightingParams(_Serializable):
         _number(self, "light_azimuth", -360.0, 360.0)
         _number(self, "light_elevation", -90.0, 90.0)
 
+    @property
+    def at_voxels(self) -> bool:
+        """Whether frames are lit with Phong's terms at the voxels (lighting on and
+        ``shade_at == "voxels"``); lit frames that are not, light at the samples."""
+        return self.enabled and self.shade_at == "voxels"
+
 
 @dataclass(frozen=True, kw_only=True)
 class VicinityParams(_Serializable):

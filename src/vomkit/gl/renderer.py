@@ -158,7 +158,7 @@ class GlRenderer:
         if volume.labels is not None:
             lab = self._labels.get(volume.labels, lambda a: volume_texture(self.ctx, a))
         terms = None
-        if lighting.enabled and lighting.shade_at == "voxels":
+        if lighting.at_voxels:
             view = view_frame(camera, volume.bounds_world())
             gmat = np.linalg.inv(volume.affine)[:3, :3].T
             light = light_direction(view, lighting)
@@ -171,7 +171,7 @@ class GlRenderer:
         """Phong at the voxels: the ``(codes texture, terms buffer)`` of ``data`` and this
         frame (the CPU's codes: ``normals.encode_normals`` of the kernel voxels), None when
         lighting at the samples or flat."""
-        if not (lighting.enabled and lighting.shade_at == "voxels"):
+        if not lighting.at_voxels:
             return None
         key = np.asarray(gmat, np.float64).tobytes()
         if self._codes_key != key:

@@ -1187,7 +1187,7 @@ class FrameRays:
         )  # fmt: skip
         segments = None if lut.segments is None else fixed(lut.segments, np.float64)
         terms = None
-        if lighting.enabled and lighting.shade_at == "voxels":
+        if lighting.at_voxels:
             half = frame_half(rays.light, rays.view_dir)
             phong = phong_table(rays.light, half, lighting.ambient, lighting.diffuse,
                                 lighting.specular, lighting.shininess)  # fmt: skip

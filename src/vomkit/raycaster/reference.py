@@ -235,7 +235,7 @@ def raycast_reference(
     n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
     table = lut.table.astype(np.float64)
     nlut = table.shape[0]
-    at_voxels = lighting.enabled and lighting.shade_at == "voxels"
+    at_voxels = lighting.at_voxels
     grad = central_differences(data) if (lighting.enabled and not at_voxels) or normals else None
     if at_voxels:
         from .normals import frame_half

@@ -124,7 +124,7 @@ def bytes_per_voxel(
     ``lighting``: Phong at the voxels adds the normal codes)."""
     lvl = volume.levels[level]
     labels = 0 if lvl.labels is None else np.dtype(lvl.labels.dtype).itemsize
-    codes = 2 if lighting is not None and lighting.enabled and lighting.shade_at == "voxels" else 0
+    codes = 2 if lighting is not None and lighting.at_voxels else 0
     # int16 voxels, labels, the cell grid (1 byte) and the raw window while it converts
     return 2 + labels + 1 + codes + np.dtype(lvl.data.dtype).itemsize
 

@@ -436,7 +436,7 @@ def cast_normals(scene: Scene) -> bool:
     read."""
     vicinity = scene.vicinity
     lighting = scene.lighting
-    free = lighting.enabled and lighting.shade_at == "samples"
+    free = lighting.enabled and not lighting.at_voxels
     return free or (vicinity.enabled and "normal" in reads(vicinity.operator))
 
 
