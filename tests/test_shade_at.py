@@ -11,7 +11,7 @@ from vomkit.camera import Camera, view_frame
 from vomkit.errors import ParameterError
 from vomkit.params import LightingParams, RaycastParams
 from vomkit.raycaster import normals
-from vomkit.raycaster.reference import normal_codes
+from vomkit.raycaster.reference import central_differences, normal_codes
 from vomkit.raycaster.voxels import to_kernel_voxels
 
 OBLIQUE = np.array([[0.9, 0.2, 0.0], [-0.1, 1.3, 0.3], [0.05, 0.0, 0.6]])
@@ -19,14 +19,7 @@ OBLIQUE = np.array([[0.9, 0.2, 0.0], [-0.1, 1.3, 0.3], [0.05, 0.0, 0.6]])
 
 def exact_directions(data, gmat):
     """Each voxel's central differences (edges clamped) carried by ``gmat``, normalized."""
-    d = data.astype(np.float64)
-    g = []
-    for axis in (2, 1, 0):
-        n = d.shape[axis]
-        after = np.take(d, np.minimum(np.arange(n) + 1, n - 1), axis=axis)
-        before = np.take(d, np.maximum(np.arange(n) - 1, 0), axis=axis)
-        g.append(after - before)
-    w = np.stack(g, axis=-1) @ gmat.T
+    w = np.stack(central_differences(data), axis=-1) @ gmat.T
     return w / np.linalg.norm(w, axis=-1, keepdims=True)
 
 

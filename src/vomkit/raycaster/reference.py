@@ -59,13 +59,9 @@ def normal_codes(data: np.ndarray, gradient_to_world: np.ndarray) -> np.ndarray:
     """Each voxel's octahedral normal code (``normals.encode_normals``), written out."""
     from .normals import GRID, NONE
 
-    d = data.astype(np.float64)
-    g = []
-    for axis in (2, 1, 0):  # x, y, z: the voxel after minus the voxel before, edges clamped
-        n = d.shape[axis]
-        after = np.take(d, np.minimum(np.arange(n) + 1, n - 1), axis=axis)
-        before = np.take(d, np.maximum(np.arange(n) - 1, 0), axis=axis)
-        g.append(after - before)
+    # the kernel's differences are twice these: halving is exact, and leaves every direction
+    # and every comparison of the encoding as it is
+    g = central_differences(data)
     w = np.stack(g, axis=-1) @ np.asarray(gradient_to_world, dtype=np.float64).T
     l1 = np.abs(w).sum(axis=-1)
     ok = l1 > 0.0
