@@ -73,7 +73,7 @@ class GlRenderer:
         self._seg = _Cached()
         self._codes = _Cached()  # Phong at the voxels: the normal codes' texture
         self._codes_key: bytes | None = None
-        self._terms: tuple | None = None  # (key, buffer): this frame's Phong terms
+        self._terms: tuple | None = None  # (table, its buffer): the last frame's Phong terms
         self._targets: dict = {}
         self._size: tuple[int, int] | None = None
         self._has_normal = False  # the last cast wrote the "normal" target
@@ -182,14 +182,13 @@ class GlRenderer:
             return volume_texture(self.ctx, encode_normals(to_kernel_voxels(a).data, gmat))
 
         codes = self._codes.get(data, make)[0]
-        half = frame_half(light, view_dir)
-        table = phong_table(light, half, lighting.ambient, lighting.diffuse, lighting.specular,
-                            lighting.shininess).astype(np.float32)  # fmt: skip
-        tkey = table.tobytes()
-        if self._terms is None or self._terms[0] != tkey:
+        # phong_table gives the table it gave last while nothing it depends on changed
+        table = phong_table(light, frame_half(light, view_dir), lighting.ambient,
+                            lighting.diffuse, lighting.specular, lighting.shininess)  # fmt: skip
+        if self._terms is None or self._terms[0] is not table:
             if self._terms is not None:
                 self._terms[1].release()
-            self._terms = (tkey, self.ctx.buffer(tkey))
+            self._terms = (table, self.ctx.buffer(table.astype(np.float32).tobytes()))
         return codes, self._terms[1]
 
     @gl_thread
