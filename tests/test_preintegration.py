@@ -247,3 +247,24 @@ def test_error_falls_as_the_step_shrinks_on_the_phantom():
         errors = [np.abs(image(s, lit) - converged).mean() for s in (2.0, 1.0, 0.5, 0.25)]
         assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
         assert errors[-1] < 0.25 * errors[0]
+
+
+def test_lit_segments_converge_at_second_order_on_the_phantom():
+    """Lit at the voxels, a segment takes the mean of its two ends' Phong terms (the
+    trapezoid rule): its error falls about four times at each halving of the step, as the
+    flat picture's does. The back end's terms alone shift the shading half a step along
+    the ray, an error that only halves."""
+    vol = vomkit.sample(64)
+    tf = vomkit.Scene().resolve_tf(vol.data)
+    cam = Camera(azimuth=30, elevation=20, projection="orthographic")
+    lit = LightingParams(enabled=True)
+
+    def image(step, preintegrate=True):
+        rp = RaycastParams(sample_distance=step, preintegrate=preintegrate, jitter=False)
+        buf = raycast(vol, tf, cam, (96, 96), raycast_params=rp, lighting=lit)
+        return buf.color[..., :3].astype(np.float64)
+
+    converged = image(1 / 16, preintegrate=False)
+    errors = [np.abs(image(s) - converged).mean() for s in (1.0, 0.5, 0.25)]
+    ratios = [a / b for a, b in zip(errors, errors[1:], strict=False)]
+    assert min(ratios) > 2.8, (errors, ratios)

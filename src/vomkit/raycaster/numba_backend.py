@@ -197,9 +197,24 @@ REFINE_PER_VOXEL = 32
 REFINE_COARSE = 2  # the first round's samples a voxel (``_refined_crossing``)
 REFINE_SPLIT = 4  # each later round's samples in the length of one of the round before
 REFINE_MAX = 256  # the first round's samples a step, at most
-_NO_PREV = np.zeros((0, 0, 5))  # the carried sample, likewise
+#: The carried sample before, in pre-integration: its table position u, integrals (T, K_r,
+#: K_g, K_b) and Phong terms at the voxels (diffuse factor, < 0 where not taken; specular).
+PREV_FIELDS = 7
+_NO_PREV = np.zeros((0, 0, PREV_FIELDS))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 _NO_CROSSING = np.zeros((0, 0, 2))
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _terms_at(codes, terms, px, py, pz, ai, aj, ak):
+    """The diffuse factor and specular term at the fixed-point sample (px, py, pz) (in the
+    brick's cells; ``ai, aj, ak``: the window's offset), as a sample in its cell takes them."""
+    fx = (px & FIXED_MASK) * FIXED_STEP
+    fy = (py & FIXED_MASK) * FIXED_STEP
+    fz = (pz & FIXED_MASK) * FIXED_STEP
+    corner = _corner_terms(codes, terms, (px >> FIXED_BITS) + ai, (py >> FIXED_BITS) + aj,
+                           (pz >> FIXED_BITS) + ak)  # fmt: skip
+    return _trilinear8(corner, 0, fx, fy, fz), _trilinear8(corner, 8, fx, fy, fz)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -363,10 +378,12 @@ def _brick_kernel(
     ``seg_len`` voxels of opacity unit) composites each segment between two samples instead
     of each sample: its opacity and color from the two values at its ends, the depth where
     the accumulated opacity crosses the threshold inside it. The value at a segment's front
-    is the sample before, kept while the ray goes on (``prev``: its table position and
-    integrals, ``prev_index``: its sample number, carried from brick to brick); where that
+    is the sample before, kept while the ray goes on (``prev``: its table position,
+    integrals and Phong terms at the voxels, ``PREV_FIELDS``; ``prev_index``: its sample
+    number, carried from brick to brick); where that
     sample was skipped (its grids empty), the ray steps back to take it, through the same
-    code as every sample. The grids are then those of the segments (``skipping.segment_grids``):
+    code as every sample. Lit at the voxels, a segment takes the mean of its two ends' terms.
+    The grids are then those of the segments (``skipping.segment_grids``):
     a sample in an empty cell ends a transparent segment.
     """
     height, width = t_enter.shape
@@ -493,6 +510,8 @@ def _brick_kernel(
                 # Pre-integration: the sample before (its table position, integrals and
                 # number), carried from the bricks before.
                 pu = pt = pkr = pkg = pkb = 0.0
+                pdf = -1.0  # the sample before's Phong terms at the voxels (< 0: not taken)
+                psp = 0.0
                 pidx = -2
                 if preint:
                     pu = prev[row, col, 0]
@@ -500,6 +519,8 @@ def _brick_kernel(
                     pkr = prev[row, col, 2]
                     pkg = prev[row, col, 3]
                     pkb = prev[row, col, 4]
+                    pdf = prev[row, col, 5]
+                    psp = prev[row, col, 6]
                     pidx = prev_index[row, col]
                 back = False  # stepping back to take the value of a skipped sample
                 front_read = False
@@ -651,6 +672,7 @@ def _brick_kernel(
                             else:
                                 slope = dt / du
                         if not slope > 0.0:  # no front yet, or a transparent segment
+                            pdf = -1.0
                             s += 1
                             px += dpx
                             py += dpy
@@ -709,6 +731,20 @@ def _brick_kernel(
                             corner = _corner_terms(codes, terms, ci + ai, cj + aj, ck + ak)
                         diff = _trilinear8(corner, 0, fx, fy, fz)
                         spec = _trilinear8(corner, 8, fx, fy, fz)
+                        if preint:
+                            # The segment's terms: the mean of its two ends' (the trapezoid
+                            # rule; the back end's alone shifts the shading half a step).
+                            # The front's are the sample before's, taken here where that
+                            # sample was transparent or skipped.
+                            if pdf < 0.0:
+                                pdf, psp = _terms_at(codes, terms, px - dpx, py - dpy, pz - dpz,
+                                                     ai, aj, ak)  # fmt: skip
+                            back_diff = diff
+                            back_spec = spec
+                            diff = 0.5 * (pdf + diff)
+                            spec = 0.5 * (psp + spec)
+                            pdf = back_diff
+                            psp = back_spec
                         cr = cr * diff + spec
                         cg = cg * diff + spec
                         cb = cb * diff + spec
@@ -779,6 +815,8 @@ def _brick_kernel(
                     prev[row, col, 2] = pkr
                     prev[row, col, 3] = pkg
                     prev[row, col, 4] = pkb
+                    prev[row, col, 5] = pdf
+                    prev[row, col, 6] = psp
                     prev_index[row, col] = pidx
 
 
@@ -1103,7 +1141,8 @@ class RayState:
     def empty(cls, height: int, width: int, normals: bool, segments: bool = False) -> RayState:
         prev, prev_index = _NO_PREV, _NO_PREV_INDEX
         if segments:
-            prev = np.zeros((height, width, 5))
+            prev = np.zeros((height, width, PREV_FIELDS))
+            prev[..., 5] = -1.0  # no Phong terms taken
             prev_index = np.full((height, width), -2, np.int64)
         return cls(
             acc=np.zeros((height, width, 4)), hit=np.zeros((height, width), np.uint8),

@@ -275,6 +275,10 @@ def raycast_reference(
         if at_voxels and act.size:
             # Phong at the 8 voxels around the sample, interpolated.
             diff, spec = trilinear(terms[0], p), trilinear(terms[1], p)
+            if seg is not None:  # a segment: the mean of its two ends' terms
+                front = p - rays.step_mm * d[act]
+                diff = 0.5 * (diff + trilinear(terms[0], front))
+                spec = 0.5 * (spec + trilinear(terms[1], front))
             c = c * diff[:, None] + spec[:, None]
         elif lighting.enabled and act.size:
             gl = np.linalg.norm(gw, axis=1)

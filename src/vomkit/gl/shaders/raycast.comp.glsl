@@ -429,6 +429,8 @@ void main() {
         }
         if (u_shade && u_at_voxels) {
             vec2 dt = voxel_terms(p);
+            // A segment: the mean of its two ends' terms (the numba kernel's trapezoid rule).
+            if (u_preint) dt = 0.5 * (dt + voxel_terms(o + (t - u_step) * d));
             c = c * dt.x + dt.y;
         } else if (u_shade) {
             float gl = length(w);
