@@ -1,7 +1,7 @@
 """Ray casting at git revisions against each other, frame by frame in turn (the bisect tool).
 
     python benchmarks/bench_raycast_ab.py REV [REV ...] [--scans cta-aorta,ct-head]
-        [--steps 0.5,0.333] [--lighting flat,lit] [--frames 9] [--size 512]
+        [--steps 0.5,0.333] [--lighting flat,lit] [--frames 9] [--size 512] [--preintegrate]
 
 Each revision (``WORKTREE``: this working tree's ``src``) is extracted with ``git archive`` and
 run in a process of its own (its own numba cache), which loads every scene once (the scans of
@@ -57,7 +57,9 @@ for line in sys.stdin:
         tf = tf.with_shift(tf.shift + shift) if shift else tf
         scenes[name] = (vol, tf, vomkit.Camera(projection="orthographic", **cam))
     vol, tf, cam = scenes[name]
-    kw = {key: Lighting(enabled=lit), rkey: vomkit.RaycastParams(sample_distance=step)}
+    extra = {"preintegrate": True} if cmd["preintegrate"] else {}
+    kw = {key: Lighting(enabled=lit),
+          rkey: vomkit.RaycastParams(sample_distance=step, **extra)}
     t, c = time.perf_counter(), time.process_time()
     buf = raycast(vol, tf, cam, (size, size), **kw)
     wall, cpu = time.perf_counter() - t, time.process_time() - c
@@ -87,8 +89,9 @@ class Worker:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
 
-    def frame(self, scan: str, step: float, lit: bool) -> dict:
-        self.proc.stdin.write(json.dumps(dict(scan=scan, step=step, lit=lit)) + "\n")
+    def frame(self, scan: str, step: float, lit: bool, preintegrate: bool = False) -> dict:
+        cmd = dict(scan=scan, step=step, lit=lit, preintegrate=preintegrate)
+        self.proc.stdin.write(json.dumps(cmd) + "\n")
         self.proc.stdin.flush()
         line = self.proc.stdout.readline()
         if not line:
@@ -108,6 +111,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lighting", default="flat,lit")
     ap.add_argument("--frames", type=int, default=9)
     ap.add_argument("--size", type=int, default=512)
+    ap.add_argument(
+        "--preintegrate",
+        action="store_true",
+        help="pre-integrated sampling (revisions that have it)",
+    )
     ap.add_argument("--json", help="write the medians here")
     args = ap.parse_args(argv)
     steps = [float(s) for s in args.steps.split(",")]
@@ -121,12 +129,12 @@ def main(argv: list[str] | None = None) -> int:
                 for step in steps:
                     for lit in lights:
                         for w in workers:  # the compile or the cache's load, not counted
-                            w.frame(scan, step, lit)
+                            w.frame(scan, step, lit, args.preintegrate)
                         times = {w.rev: [] for w in workers}
                         alpha = {}
                         for _ in range(args.frames):
                             for w in workers:
-                                r = w.frame(scan, step, lit)
+                                r = w.frame(scan, step, lit, args.preintegrate)
                                 times[w.rev].append((r["wall"], r["cpu"]))
                                 alpha[w.rev] = r["alpha"]
                         med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in times.items()}
@@ -140,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"{scan:14s} step {step:.3f} {'lit ' if lit else 'flat'}  {cells}"
                               f"  (load {load:.1f})", flush=True)  # fmt: skip
                         results.append(dict(scan=scan, step=step, lighting=lit, load=load,
+                                            preintegrate=args.preintegrate,
                                             ms={k: list(m) for k, m in med.items()},
                                             mean_alpha=alpha))  # fmt: skip
         finally:
