@@ -76,15 +76,43 @@ def test_interruptible_casts_in_rounds_the_same_image_and_stops_when_asked():
     from vomkit.scene import Scene
 
     volume = vomkit.sample(64)
-    scene = Scene(size=(96, 96))  # 144 tiles: rounds on every thread
+    scene = Scene(size=(256, 256))  # 1024 tiles: ROUNDS pieces a thread
     plain, _ = cast_scene(volume, scene)
     asked: list[int] = []
     with pool.interruptible(lambda: asked.append(1) is not None):  # never stops, counts
         rounds, _ = cast_scene(volume, scene, normals=True)
-    assert len(asked) == pool.threads() * (pool.ROUNDS - 1)  # between the rounds
+    # before every piece but each thread's first (a thread may take none of them)
+    pieces = pool.threads() * pool.ROUNDS
+    assert pieces - pool.threads() <= len(asked) <= pieces - 1
     for name in ("color", "depth", "ids"):
         assert np.array_equal(getattr(rounds, name), getattr(plain, name)), name
     with pytest.raises(pool.Interrupted), pool.interruptible(lambda: True):
         cast_scene(volume, scene)
     assert pool.interrupt_check() is None  # the block is over: no check
     pool.check_interrupt()  # and nothing to raise
+
+
+def test_run_pieces_runs_each_piece_once_and_the_free_thread_takes_the_rest():
+    seen: list[tuple[int, int]] = []
+    lock = threading.Lock()
+
+    def piece(i: int) -> None:
+        with lock:
+            seen.append((i, threading.get_ident()))
+        if i == 0:
+            time.sleep(0.2)  # the thread that takes piece 0 is held up, as by another process
+
+    pool.run_pieces(piece, 12, 2)
+    assert sorted(i for i, _ in seen) == list(range(12))
+    holder = next(t for i, t in seen if i == 0)
+    assert len({t for _, t in seen}) == 2
+    assert sum(t == holder for _, t in seen) <= 2  # a static split would give it 6
+
+
+def test_run_pieces_checks_between_a_thread_s_pieces():
+    done: list[int] = []
+    with pytest.raises(pool.Interrupted):
+        pool.run_pieces(done.append, 8, 1, check=lambda: len(done) >= 3)
+    assert done == [0, 1, 2]
+    pool.run_pieces(done.append, 0, 2)  # no pieces: nothing runs
+    assert done == [0, 1, 2]

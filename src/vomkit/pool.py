@@ -19,13 +19,14 @@ second call wakes the workers and the later ones find them awake.
 
 A render that a newer request may supersede (the viewer's level-of-detail frames and
 refinements, ``vomkit.viewer.worker``) runs under :func:`interruptible`: a kernel that can
-stop between parts of its work (the ray caster, in :data:`ROUNDS` rounds of tiles) asks
-:func:`check_interrupt` between them, which raises :class:`Interrupted` once the check says
-so. Outside :func:`interruptible` nothing changes: one round, no check.
+stop between parts of its work (the ray caster, in up to :data:`ROUNDS` pieces of tiles a
+thread, :func:`run_pieces`) asks the check between them, and raises :class:`Interrupted` once
+it says so. Outside :func:`interruptible` nothing changes but that no check is asked.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
@@ -50,8 +51,9 @@ def recently_busy(idle_s: float | None = None) -> bool:
     return time.perf_counter() - _last_busy < (IDLE_S if idle_s is None else idle_s)
 
 
-#: The parts an interruptible kernel splits its work into (the ray caster: 512x512 frames
-#: in rounds of about 20 ms on two cores; a round costs about 0.1 ms of hand-over).
+#: The pieces a thread's share of a kernel's work is cut into (the ray caster: 512x512
+#: frames in pieces of about 10-20 ms on two cores, each about 10 us of hand-over), which
+#: the threads take as each is done with one and an interruptible kernel checks between.
 ROUNDS = 8
 
 
@@ -129,6 +131,29 @@ def run_chunks(chunk: Callable[[int], None], n: int) -> None:
         wait(futures)  # no chunk outlives the call, even when chunk 0 failed
     for f in futures:
         f.result()
+
+
+def run_pieces(
+    piece: Callable[[int], None], pieces: int, parts: int,
+    check: Callable[[], bool] | None = None,
+) -> None:  # fmt: skip
+    """``piece(i)`` for ``i`` in ``range(pieces)`` on ``parts`` threads (as
+    :func:`run_chunks`), each taking the next piece not yet taken once it is done with one: a
+    dynamic schedule, so that a thread whose core another process takes casts fewer pieces
+    instead of holding the others up at the end. With ``check`` (an :func:`interruptible`
+    check), each thread asks it before each of its pieces but its first and raises
+    :class:`Interrupted` once it says so."""
+    taken = itertools.count()  # its next() is one C call: atomic under the GIL
+
+    def run(_t: int) -> None:
+        first = True
+        while (i := next(taken)) < pieces:
+            if not first and check is not None and check():
+                raise Interrupted
+            first = False
+            piece(i)
+
+    run_chunks(run, max(1, min(parts, pieces)))
 
 
 def split(n: int, kernel: Callable[[int, int], None]) -> None:

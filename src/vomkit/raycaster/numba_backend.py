@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from ..params import LightingParams, RaycastParams
-from ..pool import ROUNDS, Interrupted, interrupt_check, mark_busy, run_chunks, split
+from ..pool import ROUNDS, interrupt_check, mark_busy, run_pieces, split
 from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
@@ -1088,6 +1088,7 @@ def _finish_kernel(acc, hit_state, view_dir, color, normal_wanted, normal, r0, r
 
 
 TILE = 8
+PIECE_TILES = 32  # the fewest tiles a piece of a brick's cast (``cast_brick``) holds
 
 
 def tile_order(height: int, width: int, tile: int = TILE, threads: int | None = None):
@@ -1269,8 +1270,8 @@ def cast_brick(
     (:func:`skip_grids`, indexed from its first owned cell; None: no skipping); ``codes`` the
     window's normal codes where the frame lights at the voxels (None: made from ``voxels``
     and kept with them, ``normals.voxel_codes``). The threads of
-    ``vomkit.pool`` share the tiles; under ``pool.interruptible`` they cast in rounds and ask
-    the check between them."""
+    ``vomkit.pool`` share the tiles, in pieces each takes as it is done with one
+    (``pool.run_pieces``); under ``pool.interruptible`` they ask the check between them."""
     order = frame.order if tiles is None else tiles
     n = order.shape[0]
     if n == 0:
@@ -1307,23 +1308,20 @@ def cast_brick(
     )  # fmt: skip
     nthreads = pool_threads()
     parts = nthreads if n >= nthreads else 1
-    # Under pool.interruptible each thread casts its part in rounds, and asks the check
-    # between them (the same image: each tile is cast alone; no barrier between rounds).
-    check = interrupt_check()
-    rounds = ROUNDS if check is not None and n >= ROUNDS * parts else 1
+    # The tile order in up to ROUNDS pieces a thread (of PIECE_TILES tiles at least: a call
+    # costs about 10 us), taken by the threads as each is done with one (pool.run_pieces);
+    # under pool.interruptible each asks the check between its pieces (the same image: each
+    # tile is cast alone, whichever thread casts it).
+    pieces = max(parts, min(ROUNDS * parts, n // PIECE_TILES))
 
-    def chunk(t: int) -> None:  # thread t's contiguous part of the tile order
-        lo, hi = t * n // parts, (t + 1) * n // parts
-        for r in range(rounds):
-            if r and check():
-                raise Interrupted
-            k0, k1 = lo + r * (hi - lo) // rounds, lo + (r + 1) * (hi - lo) // rounds
-            _brick_kernel(*args, k0, k1, state.acc, state.hit, state.depth, state.ids,
-                          state.prev, state.prev_index, normals, normal)  # fmt: skip
-            if refine is not None:  # the depth samples taken in this brick, found again
-                _refine_kernel(*refine, k0, k1, state.crossing, state.depth, state.ids)
+    def piece(i: int) -> None:  # piece i of the tile order
+        k0, k1 = i * n // pieces, (i + 1) * n // pieces
+        _brick_kernel(*args, k0, k1, state.acc, state.hit, state.depth, state.ids,
+                      state.prev, state.prev_index, normals, normal)  # fmt: skip
+        if refine is not None:  # the depth samples taken in this brick, found again
+            _refine_kernel(*refine, k0, k1, state.crossing, state.depth, state.ids)
 
-    run_chunks(chunk, parts)
+    run_pieces(piece, pieces, parts, interrupt_check())
 
 
 def finish(state: RayState, rays: RaySetup) -> RayBuffers:

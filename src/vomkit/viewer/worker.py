@@ -24,7 +24,7 @@ being rendered replaces any request still waiting.
   (:data:`REFINE_DELAY_S`) after a reduced frame (a *refinement*). Either is the frame
   ``vomkit render`` makes of the same scene.
 - A render a newer request supersedes stops (:func:`vomkit.pool.interruptible`: the ray
-  caster asks between rounds of tiles): a reduced frame when the full-quality frame of the
+  caster asks between pieces of tiles): a reduced frame when the full-quality frame of the
   interaction's end is waiting, a refinement when any newer request is. Its frame is neither
   finished nor sent. A full-quality request for the frame in flight, or for the last frame
   when nothing else is waiting, is not rendered again.
