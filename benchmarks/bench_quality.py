@@ -3,6 +3,7 @@
     python benchmarks/bench_quality.py [--scans ct-head,ct-foot] [--size 512]
         [--steps 2,1.5,1,0.75,0.5,0.375,0.25] [--converged 0.125] [--repeats 3]
         [--modes point,...] [--no-vtk] [--json out.json] [--plots DIR]
+    python benchmarks/bench_quality.py --normal-quantization
 
 For every shared scan that shows a surface (``bench_occlusion.SCANS``: each with its own
 transfer function and camera, the camera orthographic here), flat and lit, at each sample
@@ -25,6 +26,8 @@ linearly in log-log between the measured steps), vomkit's time there (interpolat
 way) and the speed-up: VTK's time at 1/2 over that time. It also gives the speed-up at equal
 step (1/2 and 1/3). ``--plots`` writes one PNG per scene (matplotlib): error against time,
 flat and lit, both renderers. The load average is recorded with every scene.
+``--normal-quantization`` prints how far each renderer's 16-bit normal codes put the same
+directions, and nothing else.
 """
 
 from __future__ import annotations
@@ -340,6 +343,33 @@ def plot(rows: list[dict], folder: Path, size: int = 512) -> list[Path]:
     return written
 
 
+def normal_quantization(side: int = 64, seed: int = 3) -> dict:
+    """How far each renderer's 16-bit normal codes put a direction: the same directions (the
+    central differences of ``side``^3 voxels of noise, normalized) through vomkit's
+    octahedral codes (``vomkit.raycaster.normals``) and through VTK's
+    ``vtkSphericalDirectionEncoder`` (the fixed-point mapper's: 256 azimuths, 255
+    elevations), in degrees."""
+    from vtkmodules.vtkRenderingVolume import vtkSphericalDirectionEncoder
+
+    from vomkit.raycaster import normals
+    from vomkit.raycaster.reference import central_differences
+
+    data = np.random.default_rng(seed).normal(size=(side, side, side))
+    grad = np.stack(central_differences(data), axis=-1).reshape(-1, 3)
+    exact = grad / np.linalg.norm(grad, axis=1, keepdims=True)
+    ours = normals.decode_normals(normals.encode_normals(data, np.eye(3))).reshape(-1, 3)
+    enc = vtkSphericalDirectionEncoder()
+    theirs = np.array([enc.GetDecodedGradient(enc.GetEncodedDirection(v)) for v in
+                       exact.astype(np.float32).tolist()], np.float64)  # fmt: skip
+    theirs /= np.linalg.norm(theirs, axis=1, keepdims=True)
+    out = {}
+    for name, got in (("vomkit, octahedral", ours), ("VTK, spherical", theirs)):
+        angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", got, exact), -1.0, 1.0)))
+        out[name] = {"mean": float(angle.mean()), "p99": float(np.percentile(angle, 99)),
+                     "max": float(angle.max())}  # fmt: skip
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scans", help="comma-separated subset (default: every scan present)")
@@ -352,7 +382,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write the rows and the summary here")
     ap.add_argument("--plots", help="write one PNG per scene into this folder")
     ap.add_argument("--from-json", help="summarize and plot a run written before")
+    ap.add_argument("--normal-quantization", action="store_true",
+                    help="only each renderer's normal codes' error in degrees")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.normal_quantization:
+        try:
+            errors = normal_quantization()
+        except ImportError:
+            print("vtk is not installed (pip install 'vomkit[bench]')")
+            return 1
+        for name, e in errors.items():
+            print(
+                f"{name:20s} mean {e['mean']:.3f}  p99 {e['p99']:.3f}  max {e['max']:.3f} degrees"
+            )
+        return 0
     if args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
         rows, args.size = saved["rows"], saved["meta"]["size"]
