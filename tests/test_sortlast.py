@@ -108,6 +108,25 @@ def test_a_refined_depth_across_runs_is_the_one_process_depth(files, client):
     assert (plain.depth != want.depth).mean() > 0.02
 
 
+@pytest.mark.parametrize("step", [0.75, 2.0])
+def test_pre_integrated_segments_across_runs_are_the_one_process_segments(files, client, step):
+    """Pre-integrated and lit at the voxels on the workers: a run's rays start without the
+    sample before, which they take again at the front of their first segment, its Phong terms
+    with it; the rays cast again arrive with their alpha."""
+    scene = SCENES[1].replace(
+        vicinity=VicinityParams(),
+        raycast_params=RaycastParams(sample_distance=step, preintegrate=True),
+    )
+    report = Report()
+    got = render_distributed(files[0], scene, client, labels=files[1], memory_limit=TINY,
+                             runs=8, report=report)  # fmt: skip
+    assert report.runs >= 4 and report.recast >= 2
+    want = _one_process(files, scene)
+    _same(want, got)
+    point = _one_process(files, scene.replace(raycast_params=RaycastParams(sample_distance=step)))
+    assert np.abs(point.color - want.color).max() > 0.01  # segments, not samples
+
+
 def test_each_run_stays_on_its_worker_and_its_bricks_in_its_cache(files, client):
     """The same frame again: every run on the worker that cast it, whose cache (a budget of
     16 MB: bricks of 32, the frame's in a worker's cache, with their voxels' normal codes)
