@@ -380,11 +380,10 @@ def _brick_kernel(
     the accumulated opacity crosses the threshold inside it. The value at a segment's front
     is the sample before, kept while the ray goes on (``prev``: its table position,
     integrals and Phong terms at the voxels, ``PREV_FIELDS``; ``prev_index``: its sample
-    number, carried from brick to brick); where that
-    sample was skipped (its grids empty), the ray steps back to take it, through the same
-    code as every sample. Lit at the voxels, a segment takes the mean of its two ends' terms.
-    The grids are then those of the segments (``skipping.segment_grids``):
-    a sample in an empty cell ends a transparent segment.
+    number, carried from brick to brick); where that sample was skipped (its grids empty),
+    the ray steps back to take it, through the same code as every sample. The grids are then
+    those of the segments (``skipping.segment_grids``): a sample in an empty cell ends a
+    transparent segment. Lit at the voxels, a segment takes the mean of its two ends' terms.
     """
     height, width = t_enter.shape
     wi, wj, wk = window
