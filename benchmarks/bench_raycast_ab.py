@@ -2,6 +2,7 @@
 
     python benchmarks/bench_raycast_ab.py REV [REV ...] [--scans cta-aorta,ct-head]
         [--steps 0.5,0.333] [--lighting flat,lit] [--frames 9] [--size 512] [--preintegrate]
+        [--shade-at voxels|samples]
 
 Each revision (``WORKTREE``: this working tree's ``src``) is extracted with ``git archive`` and
 run in a process of its own (its own numba cache), which loads every scene once (the scans of
@@ -58,7 +59,8 @@ for line in sys.stdin:
         scenes[name] = (vol, tf, vomkit.Camera(projection="orthographic", **cam))
     vol, tf, cam = scenes[name]
     extra = {"preintegrate": True} if cmd["preintegrate"] else {}
-    kw = {key: Lighting(enabled=lit),
+    light = {"shade_at": cmd["shade_at"]} if cmd["shade_at"] else {}
+    kw = {key: Lighting(enabled=lit, **light),
           rkey: vomkit.RaycastParams(sample_distance=step, **extra)}
     t, c = time.perf_counter(), time.process_time()
     buf = raycast(vol, tf, cam, (size, size), **kw)
@@ -89,8 +91,9 @@ class Worker:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
 
-    def frame(self, scan: str, step: float, lit: bool, preintegrate: bool = False) -> dict:
-        cmd = dict(scan=scan, step=step, lit=lit, preintegrate=preintegrate)
+    def frame(self, scan: str, step: float, lit: bool, preintegrate: bool = False,
+              shade_at: str | None = None) -> dict:  # fmt: skip
+        cmd = dict(scan=scan, step=step, lit=lit, preintegrate=preintegrate, shade_at=shade_at)
         self.proc.stdin.write(json.dumps(cmd) + "\n")
         self.proc.stdin.flush()
         line = self.proc.stdout.readline()
@@ -116,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="pre-integrated sampling (revisions that have it)",
     )
+    ap.add_argument("--shade-at", choices=["voxels", "samples"],
+                    help="LightingParams.shade_at (revisions that have it)")  # fmt: skip
     ap.add_argument("--json", help="write the medians here")
     args = ap.parse_args(argv)
     steps = [float(s) for s in args.steps.split(",")]
@@ -129,12 +134,12 @@ def main(argv: list[str] | None = None) -> int:
                 for step in steps:
                     for lit in lights:
                         for w in workers:  # the compile or the cache's load, not counted
-                            w.frame(scan, step, lit, args.preintegrate)
+                            w.frame(scan, step, lit, args.preintegrate, args.shade_at)
                         times = {w.rev: [] for w in workers}
                         alpha = {}
                         for _ in range(args.frames):
                             for w in workers:
-                                r = w.frame(scan, step, lit, args.preintegrate)
+                                r = w.frame(scan, step, lit, args.preintegrate, args.shade_at)
                                 times[w.rev].append((r["wall"], r["cpu"]))
                                 alpha[w.rev] = r["alpha"]
                         med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in times.items()}

@@ -149,14 +149,15 @@ def test_a_refined_depth_across_the_bricks_is_that_of_one_pass(phantom, camera, 
 
 
 @pytest.mark.parametrize("camera", CAMERAS, ids=range(len(CAMERAS)))
-@pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
-def test_preintegrated_bricks_give_the_buffers_of_one_pass(phantom, camera, lit):
-    """Segments across brick faces: the sample before carried in the rays' state, or taken
-    again from the window's apron where it was skipped; a segment ending in a transparent
-    brick beside an occupied one is cast (the bricks' grid dilated)."""
+@pytest.mark.parametrize("lighting", list(LIGHTINGS))
+def test_preintegrated_bricks_give_the_buffers_of_one_pass(phantom, camera, lighting):
+    """Segments across brick faces: the sample before carried in the rays' state (with its
+    Phong terms), or taken again from the window's apron where it was skipped; a segment
+    ending in a transparent brick beside an occupied one is cast (the bricks' grid
+    dilated)."""
     tf = vomkit.preset("ct-bone")
     rp = RaycastParams(sample_distance=2.0, preintegrate=True)
-    kw = dict(raycast_params=rp, lighting=LightingParams(enabled=lit), normals=True)
+    kw = dict(raycast_params=rp, lighting=LIGHTINGS[lighting], normals=True)
     want = cast_cpu(phantom, tf, camera, (72, 60), **kw)
     report = CastReport()
     got = cast_level(windowed(phantom), tf, camera, (72, 60), budget=TINY, report=report, **kw)

@@ -126,13 +126,15 @@ def test_sphere_depth_matches_numba_unshaded_without_jitter():
 
 
 @pytest.mark.parametrize("step", [0.5, 1.7])
-@pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
-def test_preintegrated_segments_match_numba(phantom, step, lit):
+@pytest.mark.parametrize("lighting", ["voxels", "samples", "flat"])
+def test_preintegrated_segments_match_numba(phantom, step, lighting):
     """Pre-integration on the GPU (the integrals as float32 value and remainder): the
     phantom with the rays uploaded and with skipping, the blob with the rays made in the
-    shader, every buffer within the tolerances above."""
+    shader, every buffer within the tolerances above; lit, each segment with the mean of its
+    ends' Phong terms, at the voxels and at the samples."""
     params = RaycastParams(sample_distance=step, preintegrate=True)
-    shading = LightingParams(enabled=lit)
+    shading = (LightingParams(enabled=False) if lighting == "flat"
+               else LightingParams(shade_at=lighting))  # fmt: skip
     tf = resolve_transfer_function("auto", phantom.data)
     got, want = _cast_both(phantom, tf, Camera(azimuth=30, elevation=10), (64, 64), params,
                            shading)  # fmt: skip

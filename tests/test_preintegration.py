@@ -165,14 +165,16 @@ def test_preintegrated_render_converges_to_the_fine_point_sampled_one(step, colo
 
 
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
-@pytest.mark.parametrize("lit", [True, False], ids=["lit", "flat"])
+@pytest.mark.parametrize("lighting", ["voxels", "samples", "flat"])
 @pytest.mark.parametrize("step", [0.4, 1.7])
-def test_numba_matches_the_reference(projection, lit, step):
+def test_numba_matches_the_reference(projection, lighting, step):
     vol = blob_volume()
     cam = Camera(azimuth=35, elevation=20, roll=10, zoom=1.3, projection=projection)
+    shading = (LightingParams(enabled=False) if lighting == "flat"
+               else LightingParams(light_azimuth=15, shade_at=lighting))  # fmt: skip
     kw = dict(raycast_params=RaycastParams(sample_distance=step, opacity_threshold=0.6,
                                            preintegrate=True),
-              lighting=LightingParams(enabled=lit, light_azimuth=15), normals=True)  # fmt: skip
+              lighting=shading, normals=True)  # fmt: skip
     got = raycast(vol, BLOB_TF, cam, (40, 32), **kw)
     want = raycast(as_read(vol), BLOB_TF, cam, (40, 32), backend="reference", **kw)
     np.testing.assert_allclose(got.color, want.color, atol=2e-5)
@@ -249,15 +251,18 @@ def test_error_falls_as_the_step_shrinks_on_the_phantom():
         assert errors[-1] < 0.25 * errors[0]
 
 
-def test_lit_segments_converge_at_second_order_on_the_phantom():
-    """Lit at the voxels, a segment takes the mean of its two ends' Phong terms (the
-    trapezoid rule): its error falls about four times at each halving of the step, as the
-    flat picture's does. The back end's terms alone shift the shading half a step along
-    the ray, an error that only halves."""
+@pytest.mark.parametrize(("shade_at", "least"), [("voxels", 2.8), ("samples", 2.3)])
+def test_lit_segments_converge_at_second_order_on_the_phantom(shade_at, least):
+    """Lit, a segment takes the mean of its two ends' Phong terms (the trapezoid rule): at
+    the voxels its error falls about four times at each halving of the step, as the flat
+    picture's does (3.3 and 3.8 here). The back end's terms alone shift the shading half a
+    step along the ray, an error that only halves (1.9 and 2.0; at the samples 2.1 and 2.2,
+    where the trapezoid gives 2.4 and 2.7: the normalized gradient's own changes from
+    sample to sample keep it under the second order)."""
     vol = vomkit.sample(64)
     tf = vomkit.Scene().resolve_tf(vol.data)
     cam = Camera(azimuth=30, elevation=20, projection="orthographic")
-    lit = LightingParams(enabled=True)
+    lit = LightingParams(shade_at=shade_at)
 
     def image(step, preintegrate=True):
         rp = RaycastParams(sample_distance=step, preintegrate=preintegrate, jitter=False)
@@ -267,4 +272,4 @@ def test_lit_segments_converge_at_second_order_on_the_phantom():
     converged = image(1 / 16, preintegrate=False)
     errors = [np.abs(image(s) - converged).mean() for s in (1.0, 0.5, 0.25)]
     ratios = [a / b for a, b in zip(errors, errors[1:], strict=False)]
-    assert min(ratios) > 2.8, (errors, ratios)
+    assert min(ratios) > least, (errors, ratios)

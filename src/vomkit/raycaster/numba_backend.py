@@ -198,7 +198,7 @@ REFINE_COARSE = 2  # the first round's samples a voxel (``_refined_crossing``)
 REFINE_SPLIT = 4  # each later round's samples in the length of one of the round before
 REFINE_MAX = 256  # the first round's samples a step, at most
 #: The carried sample before, in pre-integration: its table position u, integrals (T, K_r,
-#: K_g, K_b) and Phong terms at the voxels (diffuse factor, < 0 where not taken; specular).
+#: K_g, K_b) and Phong terms (diffuse factor, < 0 where not taken; specular).
 PREV_FIELDS = 7
 _NO_PREV = np.zeros((0, 0, PREV_FIELDS))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
@@ -215,6 +215,45 @@ def _terms_at(codes, terms, px, py, pz, ai, aj, ak):
     corner = _corner_terms(codes, terms, (px >> FIXED_BITS) + ai, (py >> FIXED_BITS) + aj,
                            (pz >> FIXED_BITS) + ak)  # fmt: skip
     return _trilinear8(corner, 0, fx, fy, fz), _trilinear8(corner, 8, fx, fy, fz)
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _phong(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess, shininess_int):
+    """Phong at the samples: the diffuse factor and specular term of the gradient (wx, wy,
+    wz), two-sided (``ka + kd`` and 0 where it vanishes)."""
+    gl = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if gl > 1e-12:
+        inv_gl = 1.0 / gl
+        ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) * inv_gl
+        ndh = abs(wx * hx + wy * hy + wz * hz) * inv_gl
+        diff = ka + kd * ndl
+        if ks == 0.0:
+            spec = 0.0
+        elif shininess_int >= 0:
+            spec = ks * _int_power(ndh, shininess_int)
+        else:
+            spec = ks * ndh**shininess
+    else:
+        diff = ka + kd
+        spec = 0.0
+    return diff, spec
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def _gradient_at(data, gmat, px, py, pz, ai, aj, ak):
+    """The world gradient at the fixed-point sample (px, py, pz) (in the brick's cells;
+    ``ai, aj, ak``: the window's offset), as a sample in its cell takes it."""
+    fx = (px & FIXED_MASK) * FIXED_STEP
+    fy = (py & FIXED_MASK) * FIXED_STEP
+    fz = (pz & FIXED_MASK) * FIXED_STEP
+    i = (px >> FIXED_BITS) + ai
+    j = (py >> FIXED_BITS) + aj
+    k = (pz >> FIXED_BITS) + ak
+    diffs = _cell_differences(data, i, j, k, _octet(data, i, i + 1, j, j + 1, k, k + 1))
+    gx, gy, gz = _cell_gradient(diffs, fx, fy, fz)
+    return (gmat[0, 0] * gx + gmat[0, 1] * gy + gmat[0, 2] * gz,
+            gmat[1, 0] * gx + gmat[1, 1] * gy + gmat[1, 2] * gz,
+            gmat[2, 0] * gx + gmat[2, 1] * gy + gmat[2, 2] * gz)  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -379,11 +418,11 @@ def _brick_kernel(
     of each sample: its opacity and color from the two values at its ends, the depth where
     the accumulated opacity crosses the threshold inside it. The value at a segment's front
     is the sample before, kept while the ray goes on (``prev``: its table position,
-    integrals and Phong terms at the voxels, ``PREV_FIELDS``; ``prev_index``: its sample
+    integrals and Phong terms, ``PREV_FIELDS``; ``prev_index``: its sample
     number, carried from brick to brick); where that sample was skipped (its grids empty),
     the ray steps back to take it, through the same code as every sample. The grids are then
     those of the segments (``skipping.segment_grids``): a sample in an empty cell ends a
-    transparent segment. Lit at the voxels, a segment takes the mean of its two ends' terms.
+    transparent segment. Lit, a segment takes the mean of its two ends' Phong terms.
     """
     height, width = t_enter.shape
     wi, wj, wk = window
@@ -509,7 +548,7 @@ def _brick_kernel(
                 # Pre-integration: the sample before (its table position, integrals and
                 # number), carried from the bricks before.
                 pu = pt = pkr = pkg = pkb = 0.0
-                pdf = -1.0  # the sample before's Phong terms at the voxels (< 0: not taken)
+                pdf = -1.0  # the sample before's Phong terms (< 0: not taken)
                 psp = 0.0
                 pidx = -2
                 if preint:
@@ -748,21 +787,22 @@ def _brick_kernel(
                         cg = cg * diff + spec
                         cb = cb * diff + spec
                     elif lit:
-                        gl = math.sqrt(wx * wx + wy * wy + wz * wz)
-                        if gl > 1e-12:
-                            inv_gl = 1.0 / gl
-                            ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) * inv_gl
-                            ndh = abs(wx * hx + wy * hy + wz * hz) * inv_gl
-                            diff = ka + kd * ndl
-                            if ks == 0.0:
-                                spec = 0.0
-                            elif shininess_int >= 0:
-                                spec = ks * _int_power(ndh, shininess_int)
-                            else:
-                                spec = ks * ndh**shininess
-                        else:
-                            diff = ka + kd
-                            spec = 0.0
+                        diff, spec = _phong(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess,
+                                            shininess_int)  # fmt: skip
+                        if preint:
+                            # The segment's terms: the mean of its two ends', as at the
+                            # voxels; the front's from its own gradient where not carried.
+                            if pdf < 0.0:
+                                fwx, fwy, fwz = _gradient_at(data, gmat, px - dpx, py - dpy,
+                                                             pz - dpz, ai, aj, ak)  # fmt: skip
+                                pdf, psp = _phong(fwx, fwy, fwz, light, hx, hy, hz, ka, kd, ks,
+                                                  shininess, shininess_int)  # fmt: skip
+                            back_diff = diff
+                            back_spec = spec
+                            diff = 0.5 * (pdf + diff)
+                            spec = 0.5 * (psp + spec)
+                            pdf = back_diff
+                            psp = back_spec
                         cr = cr * diff + spec
                         cg = cg * diff + spec
                         cb = cb * diff + spec

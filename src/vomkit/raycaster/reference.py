@@ -106,6 +106,20 @@ def voxel_terms(data, gradient_to_world, light, half, lighting: LightingParams):
     return diff, spec
 
 
+def _phong(gw, light, half, lighting: LightingParams):
+    """Phong at the samples: (diffuse factor, specular term) of the world gradients ``gw``,
+    two-sided (``ambient + diffuse`` and 0 where a gradient vanishes)."""
+    gl = np.linalg.norm(gw, axis=1)
+    ok = gl > 1e-12
+    safe = np.where(ok, gl, 1.0)
+    ndl = np.abs(gw @ light) / safe
+    ndh = np.abs(np.einsum("ij,ij->i", gw, half)) / safe
+    diff = np.where(ok, lighting.ambient + lighting.diffuse * ndl,
+                    lighting.ambient + lighting.diffuse)  # fmt: skip
+    spec = np.where(ok, lighting.specular * ndh**lighting.shininess, 0.0)
+    return diff, spec
+
+
 def nearest(labels: np.ndarray, p: np.ndarray) -> np.ndarray:
     nz, ny, nx = labels.shape
     idx = np.floor(p + 0.5).astype(np.int64)
@@ -281,15 +295,12 @@ def raycast_reference(
                 spec = 0.5 * (spec + trilinear(terms[1], front))
             c = c * diff[:, None] + spec[:, None]
         elif lighting.enabled and act.size:
-            gl = np.linalg.norm(gw, axis=1)
-            ok = gl > 1e-12
-            safe = np.where(ok, gl, 1.0)
-            ndl = np.abs(gw @ light) / safe
-            ndh = np.abs(np.einsum("ij,ij->i", gw, half[act])) / safe
-            diff = np.where(
-                ok, lighting.ambient + lighting.diffuse * ndl, lighting.ambient + lighting.diffuse
-            )
-            spec = np.where(ok, lighting.specular * ndh**lighting.shininess, 0.0)
+            diff, spec = _phong(gw, light, half[act], lighting)
+            if seg is not None:  # a segment: the mean of its two ends' terms
+                front = p - rays.step_mm * d[act]
+                gf = np.stack([trilinear(axis, front) for axis in grad], axis=1)
+                fdiff, fspec = _phong(gf @ rays.gradient_to_world.T, light, half[act], lighting)
+                diff, spec = 0.5 * (diff + fdiff), 0.5 * (spec + fspec)
             c = c * diff[:, None] + spec[:, None]
         acc[act, :3] += w[:, None] * c
         acc[act, 3] += w

@@ -167,6 +167,24 @@ float int_power(float base, int n) {
     return result;
 }
 
+// Phong at the samples: (diffuse factor, specular term) of the world gradient w, two-sided
+// (the numba kernel's _phong).
+vec2 sample_terms(vec3 w, vec3 h) {
+    float gl = length(w);
+    if (!(gl > 1e-12)) return vec2(u_ka + u_kd, 0.0);
+    float ndl = abs(dot(w, u_light)) / gl;
+    float ndh = abs(dot(w, h)) / gl;
+    float spec;
+    if (u_ks == 0.0) {
+        spec = 0.0;
+    } else if (u_shininess_int >= 0) {
+        spec = u_ks * int_power(ndh, u_shininess_int);
+    } else {
+        spec = ndh > 0.0 ? u_ks * pow(ndh, u_shininess) : 0.0;
+    }
+    return vec2(u_ka + u_kd * ndl, spec);
+}
+
 // The integrals' difference from table position (j, fj) to (i, fi) (entries and fractions).
 vec4 seg_difference(int i, float fi, int j, float fj) {
     return (seg[3 * i] - seg[3 * j]) + (seg[3 * i + 1] - seg[3 * j + 1])
@@ -433,24 +451,13 @@ void main() {
             if (u_preint) dt = 0.5 * (dt + voxel_terms(o + (t - u_step) * d));
             c = c * dt.x + dt.y;
         } else if (u_shade) {
-            float gl = length(w);
-            float diff, spec;
-            if (gl > 1e-12) {
-                float ndl = abs(dot(w, u_light)) / gl;
-                float ndh = abs(dot(w, h)) / gl;
-                diff = u_ka + u_kd * ndl;
-                if (u_ks == 0.0) {
-                    spec = 0.0;
-                } else if (u_shininess_int >= 0) {
-                    spec = u_ks * int_power(ndh, u_shininess_int);
-                } else {
-                    spec = ndh > 0.0 ? u_ks * pow(ndh, u_shininess) : 0.0;
-                }
-            } else {
-                diff = u_ka + u_kd;
-                spec = 0.0;
+            vec2 dt = sample_terms(w, h);
+            if (u_preint) {  // a segment: the mean of its two ends' terms, as at the voxels
+                vec3 gf;
+                trilinear_gradient(o + (t - u_step) * d, gf);
+                dt = 0.5 * (dt + sample_terms(u_gmat * gf, h));
             }
-            c = c * diff + spec;
+            c = c * dt.x + dt.y;
         }
         acc.rgb += wgt * c;
         acc.a += wgt;
