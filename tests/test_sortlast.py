@@ -91,20 +91,29 @@ def test_rays_that_cross_runs_partly_opaque_are_cast_again(files, client):
     _same(_one_process(files, scene), got)
 
 
-def test_a_refined_depth_across_runs_is_the_one_process_depth(files, client):
-    """Depth refinement on the workers: its fine samples after each brick, from the opacity
-    the rays arrive with where a run is cast again."""
-    scene = SCENES[1].replace(
-        vicinity=VicinityParams(),
-        raycast_params=RaycastParams(sample_distance=1.5, refine_depth=True),
-    )
+def _across_runs(files, client, raycast_params):
+    """The skin-and-bone scene with ``raycast_params`` in 8 runs on the workers, rays cast
+    again among them: checked against one process, whose buffers it returns."""
+    scene = SCENES[1].replace(vicinity=VicinityParams(), raycast_params=raycast_params)
     report = Report()
     got = render_distributed(files[0], scene, client, labels=files[1], memory_limit=TINY,
                              runs=8, report=report)  # fmt: skip
     assert report.runs >= 4 and report.recast >= 2
     want = _one_process(files, scene)
     _same(want, got)
-    plain = _one_process(files, scene.replace(raycast_params=RaycastParams(sample_distance=1.5)))
+    return want
+
+
+def test_a_refined_depth_across_runs_is_the_one_process_depth(files, client):
+    """Depth refinement on the workers: its fine samples after each brick, from the opacity
+    the rays arrive with where a run is cast again."""
+    want = _across_runs(files, client, RaycastParams(sample_distance=1.5, refine_depth=True))
+    plain = _one_process(
+        files,
+        SCENES[1].replace(
+            vicinity=VicinityParams(), raycast_params=RaycastParams(sample_distance=1.5)
+        ),
+    )
     assert (plain.depth != want.depth).mean() > 0.02
 
 
@@ -113,17 +122,13 @@ def test_pre_integrated_segments_across_runs_are_the_one_process_segments(files,
     """Pre-integrated and lit at the voxels on the workers: a run's rays start without the
     sample before, which they take again at the front of their first segment, its Phong terms
     with it; the rays cast again arrive with their alpha."""
-    scene = SCENES[1].replace(
-        vicinity=VicinityParams(),
-        raycast_params=RaycastParams(sample_distance=step, preintegrate=True),
+    want = _across_runs(files, client, RaycastParams(sample_distance=step, preintegrate=True))
+    point = _one_process(
+        files,
+        SCENES[1].replace(
+            vicinity=VicinityParams(), raycast_params=RaycastParams(sample_distance=step)
+        ),
     )
-    report = Report()
-    got = render_distributed(files[0], scene, client, labels=files[1], memory_limit=TINY,
-                             runs=8, report=report)  # fmt: skip
-    assert report.runs >= 4 and report.recast >= 2
-    want = _one_process(files, scene)
-    _same(want, got)
-    point = _one_process(files, scene.replace(raycast_params=RaycastParams(sample_distance=step)))
     assert np.abs(point.color - want.color).max() > 0.01  # segments, not samples
 
 

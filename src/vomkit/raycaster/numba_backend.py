@@ -239,6 +239,13 @@ def _phong(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess, shininess_int):
     return diff, spec
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _ends_mean(diff, spec, front_diff, front_spec):
+    """A segment's Phong terms, the mean of its two ends' (``diff, spec`` its back's), and the
+    back's, which the next segment's front takes."""
+    return 0.5 * (front_diff + diff), 0.5 * (front_spec + spec), diff, spec
+
+
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
 def _gradient_at(data, gmat, px, py, pz, ai, aj, ak):
     """The world gradient at the fixed-point sample (px, py, pz) (in the brick's cells;
@@ -777,32 +784,20 @@ def _brick_kernel(
                             if pdf < 0.0:
                                 pdf, psp = _terms_at(codes, terms, px - dpx, py - dpy, pz - dpz,
                                                      ai, aj, ak)  # fmt: skip
-                            back_diff = diff
-                            back_spec = spec
-                            diff = 0.5 * (pdf + diff)
-                            spec = 0.5 * (psp + spec)
-                            pdf = back_diff
-                            psp = back_spec
+                            diff, spec, pdf, psp = _ends_mean(diff, spec, pdf, psp)
                         cr = cr * diff + spec
                         cg = cg * diff + spec
                         cb = cb * diff + spec
                     elif lit:
                         diff, spec = _phong(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess,
                                             shininess_int)  # fmt: skip
-                        if preint:
-                            # The segment's terms: the mean of its two ends', as at the
-                            # voxels; the front's from its own gradient where not carried.
+                        if preint:  # the same, the front's terms from its own gradient
                             if pdf < 0.0:
                                 fwx, fwy, fwz = _gradient_at(data, gmat, px - dpx, py - dpy,
                                                              pz - dpz, ai, aj, ak)  # fmt: skip
                                 pdf, psp = _phong(fwx, fwy, fwz, light, hx, hy, hz, ka, kd, ks,
                                                   shininess, shininess_int)  # fmt: skip
-                            back_diff = diff
-                            back_spec = spec
-                            diff = 0.5 * (pdf + diff)
-                            spec = 0.5 * (psp + spec)
-                            pdf = back_diff
-                            psp = back_spec
+                            diff, spec, pdf, psp = _ends_mean(diff, spec, pdf, psp)
                         cr = cr * diff + spec
                         cg = cg * diff + spec
                         cb = cb * diff + spec
