@@ -19,13 +19,13 @@ import numpy as np
 from ..camera import Camera, view_frame
 from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
+from ..raycaster.normals import whole_exponent
 from ..raycaster.numba_backend import (
     REFINE_COARSE,
     REFINE_MAX,
     REFINE_SPLIT,
     id_search_steps,
     refine_samples,
-    whole_exponent,
 )
 from ..raycaster.rays import RaySetup, light_direction
 from ..raycaster.setup import check_samples_per_ray, pixel_jitter

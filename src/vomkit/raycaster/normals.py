@@ -131,22 +131,52 @@ def frame_half(light: np.ndarray, view_dir: np.ndarray) -> np.ndarray:
     return h / n if n > 0.0 else h
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _int_power(base, n):
+    """base ** n for a whole n >= 0 by squaring: a float ``**`` costs a pow() call per sample,
+    which measured as much as the whole gradient."""
+    result = 1.0
+    while n > 0:
+        if n & 1:
+            result *= base
+        base *= base
+        n >>= 1
+    return result
+
+
+def whole_exponent(value: float) -> int:
+    """``value`` as an int when it is a whole number (fast specular path), else -1."""
+    return int(value) if float(value).is_integer() and 0 <= value <= 1024 else -1
+
+
+@njit(cache=True, nogil=True, inline="always", fastmath=True)
+def phong_terms(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess, shininess_int):
+    """Phong's diffuse factor and specular term of the direction (wx, wy, wz) (a sample's
+    gradient, or a code's unit vector), two-sided: ``ka + kd`` and 0 where it vanishes."""
+    gl = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if gl > 1e-12:
+        inv_gl = 1.0 / gl
+        ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) * inv_gl
+        ndh = abs(wx * hx + wy * hy + wz * hz) * inv_gl
+        diff = ka + kd * ndl
+        if ks == 0.0:
+            spec = 0.0
+        elif shininess_int >= 0:
+            spec = ks * _int_power(ndh, shininess_int)
+        else:
+            spec = ks * ndh**shininess
+    else:
+        diff = ka + kd
+        spec = 0.0
+    return diff, spec
+
+
 @njit(cache=True, nogil=True)
 def _table_kernel(units, light, half, ka, kd, ks, shininess, shininess_int, out, c0, c1):
-    for c in range(c0, c1):
-        x, y, z = units[c, 0], units[c, 1], units[c, 2]
-        if x == 0.0 and y == 0.0 and z == 0.0:  # no normal: lit as facing the light
-            out[c, 0] = ka + kd
-            out[c, 1] = 0.0
-            continue
-        out[c, 0] = ka + kd * abs(x * light[0] + y * light[1] + z * light[2])
-        ndh = abs(x * half[0] + y * half[1] + z * half[2])
-        if ks == 0.0:
-            out[c, 1] = 0.0
-        elif shininess_int >= 0:
-            out[c, 1] = ks * ndh**shininess_int
-        else:
-            out[c, 1] = ks * ndh**shininess
+    for c in range(c0, c1):  # a code without a normal (zeros) is lit as facing the light
+        out[c, 0], out[c, 1] = phong_terms(units[c, 0], units[c, 1], units[c, 2], light,
+                                           half[0], half[1], half[2], ka, kd, ks, shininess,
+                                           shininess_int)  # fmt: skip
 
 
 _LAST_TABLE: list = [None, None]  # the last table made, and its key
@@ -164,7 +194,7 @@ def phong_table(light: np.ndarray, half: np.ndarray, ambient: float, diffuse: fl
            float(shininess))  # fmt: skip
     if _LAST_TABLE[1] == key:
         return _LAST_TABLE[0]
-    whole = int(shininess) if float(shininess).is_integer() else -1
+    whole = whole_exponent(shininess)
     table = np.empty((CODES, 2))
     terms = (light, half, float(ambient), float(diffuse), float(specular), float(shininess),
              whole, table)  # fmt: skip

@@ -32,7 +32,7 @@ from ..pool import ROUNDS, interrupt_check, mark_busy, run_pieces, split
 from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
-from .normals import frame_half, phong_table, voxel_codes
+from .normals import frame_half, phong_table, phong_terms, voxel_codes, whole_exponent
 from .setup import RaySetup
 from .skipping import BRICK_SHIFT, brick_occupancy
 from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
@@ -217,28 +217,6 @@ def _terms_at(codes, terms, px, py, pz, ai, aj, ak):
     return _trilinear8(corner, 0, fx, fy, fz), _trilinear8(corner, 8, fx, fy, fz)
 
 
-@njit(cache=True, nogil=True, inline="always", fastmath=True)
-def _phong(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess, shininess_int):
-    """Phong at the samples: the diffuse factor and specular term of the gradient (wx, wy,
-    wz), two-sided (``ka + kd`` and 0 where it vanishes)."""
-    gl = math.sqrt(wx * wx + wy * wy + wz * wz)
-    if gl > 1e-12:
-        inv_gl = 1.0 / gl
-        ndl = abs(wx * light[0] + wy * light[1] + wz * light[2]) * inv_gl
-        ndh = abs(wx * hx + wy * hy + wz * hz) * inv_gl
-        diff = ka + kd * ndl
-        if ks == 0.0:
-            spec = 0.0
-        elif shininess_int >= 0:
-            spec = ks * _int_power(ndh, shininess_int)
-        else:
-            spec = ks * ndh**shininess
-    else:
-        diff = ka + kd
-        spec = 0.0
-    return diff, spec
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _ends_mean(diff, spec, front_diff, front_spec):
     """A segment's Phong terms, the mean of its two ends' (``diff, spec`` its back's), and the
@@ -315,24 +293,6 @@ def coarse_occupancy(occupancy: np.ndarray) -> np.ndarray:
     padded[tuple(slice(0, n) for n in occupancy.shape)] = occupancy
     nz, ny, nx = (n // f for n in shape)
     return padded.reshape(nz, f, ny, f, nx, f).max(axis=(1, 3, 5))
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _int_power(base, n):
-    """base ** n for a whole n >= 0 by squaring: a float ``**`` costs a pow() call per sample,
-    which measured as much as the whole gradient."""
-    result = 1.0
-    while n > 0:
-        if n & 1:
-            result *= base
-        base *= base
-        n >>= 1
-    return result
-
-
-def whole_exponent(value: float) -> int:
-    """``value`` as an int when it is a whole number (fast specular path), else -1."""
-    return int(value) if float(value).is_integer() and 0 <= value <= 1024 else -1
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -789,14 +749,14 @@ def _brick_kernel(
                         cg = cg * diff + spec
                         cb = cb * diff + spec
                     elif lit:
-                        diff, spec = _phong(wx, wy, wz, light, hx, hy, hz, ka, kd, ks, shininess,
-                                            shininess_int)  # fmt: skip
+                        diff, spec = phong_terms(wx, wy, wz, light, hx, hy, hz, ka, kd, ks,
+                                                 shininess, shininess_int)  # fmt: skip
                         if preint:  # the same, the front's terms from its own gradient
                             if pdf < 0.0:
                                 fwx, fwy, fwz = _gradient_at(data, gmat, px - dpx, py - dpy,
                                                              pz - dpz, ai, aj, ak)  # fmt: skip
-                                pdf, psp = _phong(fwx, fwy, fwz, light, hx, hy, hz, ka, kd, ks,
-                                                  shininess, shininess_int)  # fmt: skip
+                                pdf, psp = phong_terms(fwx, fwy, fwz, light, hx, hy, hz, ka, kd,
+                                                       ks, shininess, shininess_int)  # fmt: skip
                             diff, spec, pdf, psp = _ends_mean(diff, spec, pdf, psp)
                         cr = cr * diff + spec
                         cg = cg * diff + spec

@@ -98,22 +98,20 @@ def voxel_terms(data, gradient_to_world, light, half, lighting: LightingParams):
     voxels, as ``normals.phong_table`` tabulates it."""
     from .normals import decode_normals
 
-    n = decode_normals(normal_codes(data, gradient_to_world))
-    has = np.any(n != 0.0, axis=-1)
-    diff = np.where(has, lighting.ambient + lighting.diffuse * np.abs(n @ light),
-                    lighting.ambient + lighting.diffuse)  # fmt: skip
-    spec = np.where(has, lighting.specular * np.abs(n @ half) ** lighting.shininess, 0.0)
-    return diff, spec
+    n = decode_normals(normal_codes(data, gradient_to_world))  # zeros: no normal
+    diff, spec = _phong(n.reshape(-1, 3), light, half, lighting)
+    return diff.reshape(n.shape[:-1]), spec.reshape(n.shape[:-1])
 
 
 def _phong(gw, light, half, lighting: LightingParams):
-    """Phong at the samples: (diffuse factor, specular term) of the world gradients ``gw``,
-    two-sided (``ambient + diffuse`` and 0 where a gradient vanishes)."""
+    """(diffuse factor, specular term) of the directions ``gw`` (N, 3) (world gradients, or
+    the codes' unit vectors) with the half vectors ``half`` (one, or one each), two-sided
+    (``ambient + diffuse`` and 0 where a direction vanishes)."""
     gl = np.linalg.norm(gw, axis=1)
     ok = gl > 1e-12
     safe = np.where(ok, gl, 1.0)
     ndl = np.abs(gw @ light) / safe
-    ndh = np.abs(np.einsum("ij,ij->i", gw, half)) / safe
+    ndh = np.abs((gw * half).sum(axis=1)) / safe
     diff = np.where(ok, lighting.ambient + lighting.diffuse * ndl,
                     lighting.ambient + lighting.diffuse)  # fmt: skip
     spec = np.where(ok, lighting.specular * ndh**lighting.shininess, 0.0)
