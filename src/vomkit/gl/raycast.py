@@ -27,7 +27,7 @@ from ..raycaster.numba_backend import (
     id_search_steps,
     refine_samples,
 )
-from ..raycaster.rays import RaySetup, light_direction
+from ..raycaster.rays import RaySetup, gradient_to_world, light_direction
 from ..raycaster.setup import check_samples_per_ray, pixel_jitter
 from ..transfer import LookupTable
 from ..volume import Volume
@@ -120,7 +120,7 @@ def frame_uniforms(
         "u_extent": max(zmax - zmin, 1e-9),
         "u_jitter_on": bool(raycast_params.jitter),
         "u_step": float(raycast_params.sample_distance * min(volume.spacing)),
-        "u_gmat": _mat3(inv[:3, :3].T),
+        "u_gmat": _mat3(gradient_to_world(volume.affine)),
         "u_light": vec3(light_direction(frame, lighting)),
     }
 

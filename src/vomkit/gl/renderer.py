@@ -18,7 +18,7 @@ from ..camera import Camera, view_frame
 from ..params import Color, HaloParams, LightingParams, RaycastParams, VicinityParams
 from ..raycaster.buffers import RayBuffers
 from ..raycaster.normals import encode_normals, frame_half, phong_table
-from ..raycaster.rays import light_direction
+from ..raycaster.rays import gradient_to_world, light_direction
 from ..raycaster.setup import RaySetup
 from ..raycaster.voxels import to_kernel_voxels
 from ..transfer import LookupTable
@@ -160,7 +160,7 @@ class GlRenderer:
         terms = None
         if lighting.at_voxels:
             view = view_frame(camera, volume.bounds_world())
-            gmat = np.linalg.inv(volume.affine)[:3, :3].T
+            gmat = gradient_to_world(volume.affine)
             light = light_direction(view, lighting)
             terms = self._voxel_terms(volume.data, gmat, light, view.forward, lighting)
         self._raycast.run(vol, lab, lut, self._lut_buffer(lut), raycast_params, lighting,

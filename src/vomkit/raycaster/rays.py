@@ -27,6 +27,13 @@ class RaySetup:
     light: np.ndarray  # (3,) unit world vector towards the light
 
 
+def gradient_to_world(affine: np.ndarray) -> np.ndarray:
+    """(3, 3) C-contiguous: the matrix ``G`` that carries a gradient in voxel-index units to
+    world axes (``RaySetup.gradient_to_world``), the transposed linear part of the inverse
+    of the voxel-to-world ``affine``."""
+    return np.ascontiguousarray(np.linalg.inv(affine)[:3, :3].T)
+
+
 def light_direction(frame, lighting: LightingParams) -> np.ndarray:
     to_cam = -frame.forward
     az, el = np.radians(lighting.light_azimuth), np.radians(lighting.light_elevation)

@@ -13,7 +13,7 @@ from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..pool import split
 from ..volume import Volume
-from .rays import RaySetup, light_direction
+from .rays import RaySetup, gradient_to_world, light_direction
 
 
 @njit(cache=True, nogil=True)
@@ -137,6 +137,6 @@ def setup_rays_numba(
         z0=z0,
         dz=dz,
         step_mm=float(step_mm),
-        gradient_to_world=np.ascontiguousarray(inv[:3, :3].T),
+        gradient_to_world=gradient_to_world(volume.affine),
         light=light_direction(frame, lighting),
     )
