@@ -125,7 +125,8 @@ def bytes_per_voxel(
     lvl = volume.levels[level]
     labels = 0 if lvl.labels is None else np.dtype(lvl.labels.dtype).itemsize
     codes = 2 if lighting is not None and lighting.at_voxels else 0
-    # int16 voxels, labels, the cell grid (1 byte) and the raw window while it converts
+    # int16 voxels, labels, the cell grid (1 byte), the normal codes and the raw window while
+    # it converts
     return 2 + labels + 1 + codes + np.dtype(lvl.data.dtype).itemsize
 
 
@@ -256,6 +257,16 @@ def cache_budget(lf: LevelFrame) -> int:
     return int(max(CACHE_SHARE * lf.budget - frame, lf.budget / 8))
 
 
+def _kept(cache, brick, make, *args):
+    """``make(*args)``: what ``brick`` derives and keeps (its grids, its normal codes), the
+    cache told of the bytes it grew by."""
+    before = brick.nbytes
+    found = make(*args)
+    if brick.nbytes != before:
+        cache.grew(brick, before)
+    return found
+
+
 def cast_bricks(
     volume: LazyVolume,
     lf: LevelFrame,
@@ -280,18 +291,11 @@ def cast_bricks(
             continue
         brick = cache.get((lf.level, lf.grid.size, int(flat)), lambda f=int(flat): read_brick(
             lvl, lf.grid, f, lf.conversion))  # fmt: skip
-        grids = None
+        grids = codes = None
         if lf.raycast_params.skip_empty:
-            before = brick.nbytes
-            grids = brick.kernel_grids(lf.lut, lf.tf_key, lf.reach)
-            if brick.nbytes != before:
-                cache.grew(brick, before)
-        codes = None
+            grids = _kept(cache, brick, brick.kernel_grids, lf.lut, lf.tf_key, lf.reach)
         if lf.rays.terms is not None:  # Phong at the voxels: the window's normal codes
-            before = brick.nbytes
-            codes = brick.normal_codes(lf.rays.rays.gradient_to_world)
-            if brick.nbytes != before:
-                cache.grew(brick, before)
+            codes = _kept(cache, brick, brick.normal_codes, lf.rays.rays.gradient_to_world)
         cast_brick(brick.voxels, brick.labels, brick.origin, brick.owned, lvl.shape, lf.rays,
                    state, grids, tiles, codes=codes)  # fmt: skip
         if progress is not None:
