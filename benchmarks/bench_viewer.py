@@ -30,7 +30,7 @@ JIT compile / kernel-cache load time (and on ``gl`` the shaders' compilation) is
 apart from the steady-state numbers.
 
     python benchmarks/bench_viewer.py [--browser [--poll]] [--backend NAME] [--scan FILE]
-        [--preset NAME] [--shift HU]
+        [--preset NAME] [--shift HU] [--sample-distance VOXELS]
         [--size 512] [--refine-delays 0.15,0.08] [--json out.json]
 """
 
@@ -55,6 +55,7 @@ from vomkit.errors import VomkitError
 from vomkit.io import open_volume
 from vomkit.lazy import LazyVolume
 from vomkit.outputs import write_text_atomic
+from vomkit.params import RaycastParams
 from vomkit.scene import Scene
 from vomkit.viewer.headless import CHROMIUM, CHROMIUM_ARGS, serving
 from vomkit.viewer.interaction import CameraController
@@ -230,6 +231,7 @@ def bench_server(
     refine_delays: tuple[float, ...] = (),
     releases: int = 3,
     backend: str = "auto",
+    sample_distance: float | None = None,
 ) -> dict:
     from vomkit.viewer.area import encode_frame  # PIL only
 
@@ -238,14 +240,15 @@ def bench_server(
     volume = open_volume(scan) if scan else vomkit.sample()
     if isinstance(volume, LazyVolume):  # read by windows: what the viewer does on big data
         return bench_lazy(volume, size, drag_s, tf, shift, releases, chosen,
-                          time.perf_counter() - t_open)  # fmt: skip
+                          time.perf_counter() - t_open, sample_distance)  # fmt: skip
     items = structure_items(volume)
-    base = Scene(size=(size, size), transfer_function=tf, shift=shift)
+    base = _scene(size, tf, shift, sample_distance)
     ui = ui_from_scene(base, items)
     out = _Results()
     worker = RenderWorker(volume, out, encode=encode_frame, backend=chosen).start()
     res: dict = {"mode": "server", "size": size, "volume": volume.source,
-                 "backend": backend_name(chosen)}  # fmt: skip
+                 "backend": backend_name(chosen),
+                 "sample_distance": base.raycast_params.sample_distance}  # fmt: skip
     res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
         t0 = time.perf_counter()
@@ -314,7 +317,15 @@ def bench_server(
     return res
 
 
-def bench_lazy(volume, size, drag_s, tf, shift, releases, backend, open_s) -> dict:
+def _scene(size: int, tf: str, shift: float, sample_distance: float | None) -> Scene:
+    """The viewer's starting scene; ``sample_distance`` None: the default step."""
+    rays = RaycastParams() if sample_distance is None else RaycastParams(
+        sample_distance=sample_distance)  # fmt: skip
+    return Scene(size=(size, size), transfer_function=tf, shift=shift, raycast_params=rays)
+
+
+def bench_lazy(volume, size, drag_s, tf, shift, releases, backend, open_s,
+               sample_distance=None) -> dict:  # fmt: skip
     """The viewer on a scan read by windows (``vomkit.io.open_volume`` gave a
     :class:`~vomkit.lazy.LazyVolume`): the first frame (reduced, from a coarse level) and
     the first full-quality one after opening, the level-of-detail drag's frame rate, and the
@@ -324,7 +335,7 @@ def bench_lazy(volume, size, drag_s, tf, shift, releases, backend, open_s) -> di
     from vomkit.viewer.area import encode_frame  # PIL only
 
     items = structure_items(volume)
-    base = Scene(size=(size, size), transfer_function=tf, shift=shift)
+    base = _scene(size, tf, shift, sample_distance)
     ui = ui_from_scene(base, items)
     out = _Results()
     worker = RenderWorker(volume, out, encode=encode_frame, backend=backend)
@@ -333,6 +344,7 @@ def bench_lazy(volume, size, drag_s, tf, shift, releases, backend, open_s) -> di
     levels = [tuple(level.shape) for level in volume.levels]
     res: dict = {"mode": "server, read by windows", "size": size, "volume": volume.source,
                  "backend": backend_name(backend), "levels": levels,
+                 "sample_distance": base.raycast_params.sample_distance,
                  "memory budget (bytes)": vomkit.memory.memory_budget(),
                  "open_ms": open_s * 1000}  # fmt: skip
     res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
@@ -537,6 +549,7 @@ def bench_browser(
     releases: int = 3,
     poll: bool = False,
     backend: str = "auto",
+    sample_distance: float | None = None,
 ) -> dict:
     from playwright.sync_api import sync_playwright
 
@@ -544,7 +557,11 @@ def bench_browser(
     volume = str(Path(scan).resolve()) if scan else "vomkit:phantom"
     args = ["--preset", tf, "--shift", str(shift)] if tf != "auto" or shift else []
     args += ["--backend", backend]
+    if sample_distance is not None:
+        args += ["--sample-distance", repr(sample_distance)]
     res: dict = {"mode": "browser", "size": size, "volume": volume, "backend": backend,
+                 "sample_distance": RaycastParams().sample_distance
+                 if sample_distance is None else sample_distance,
                  "waiting": "driver polls every 5 ms" if poll else "in the page"}  # fmt: skip
     res["load average (1, 5, 15 min) at start"] = [round(x, 2) for x in os.getloadavg()]
     try:
@@ -659,6 +676,10 @@ def main(argv: list[str] | None = None) -> int:
         help="server mode: repeat the level-of-detail drag with each refinement delay (s)",
     )  # fmt: skip
     ap.add_argument("--releases", type=int, default=3, help="drags ended by a release (3)")
+    ap.add_argument(
+        "--sample-distance", type=float, metavar="VOXELS",
+        help="the scene's ray step (default: vomkit's default step)",
+    )  # fmt: skip
     ap.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     ap.add_argument(
         "--poll", action="store_true",
@@ -667,7 +688,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     args = ap.parse_args(argv)
     scene = {"scan": args.scan, "tf": args.preset, "shift": args.shift,
-             "releases": args.releases, "backend": args.backend}  # fmt: skip
+             "releases": args.releases, "backend": args.backend,
+             "sample_distance": args.sample_distance}  # fmt: skip
     try:
         if args.browser:
             res = bench_browser(args.size, args.repeats, args.drag_seconds, **scene,

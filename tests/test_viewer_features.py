@@ -238,8 +238,8 @@ def test_interactive_frames_are_coarser_and_the_still_frame_is_renders(small):
 
 
 def test_coarse_scene_doubles_the_ray_step_within_range():
-    s = coarse_scene(Scene())
-    assert s.raycast_params.sample_distance == 0.5 * INTERACTIVE_SAMPLING
+    step = RaycastParams().sample_distance
+    assert coarse_scene(Scene()).raycast_params.sample_distance == step * INTERACTIVE_SAMPLING
     wide = Scene(raycast_params=RaycastParams(sample_distance=3.0))
     assert coarse_scene(wide).raycast_params.sample_distance == 4.0
 

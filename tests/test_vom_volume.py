@@ -90,7 +90,16 @@ def test_normals_of_a_sphere_point_outwards():
         radial = p - vol.affine[:3, :3] @ np.full(3, c) - vol.affine[:3, 3]
         radial /= np.linalg.norm(radial, axis=-1, keepdims=True)
         cos = (b.normal[fg] * radial).sum(-1)
-        assert fg.sum() > 200 and np.median(cos) > 0.99 and cos.min() > 0.9  # a voxel sphere
+        assert fg.sum() > 200 and np.median(cos) > 0.99
+        # Every pixel off the silhouette within 18 degrees (a voxel sphere). On the silhouette
+        # the gradient is at right angles to the view, where turning it to face the viewer
+        # takes its sign from a product near 0, at any step.
+        inner = fg.copy()
+        inner[1:] &= fg[:-1]
+        inner[:-1] &= fg[1:]
+        inner[:, 1:] &= fg[:, :-1]
+        inner[:, :-1] &= fg[:, 1:]
+        assert inner.sum() > 150 and cos[inner[fg]].min() > 0.95
 
 
 # -- the extinction field and its box filter ------------------------------------------------

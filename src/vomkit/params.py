@@ -131,7 +131,9 @@ class RaycastParams(_Serializable):
 
     Attributes:
         sample_distance: step along the ray, in voxels of the finest axis, (0, 4];
-            default 0.5, the paper's 1/3 for quality.
+            default 1/3, the paper's three samples a voxel: no other step or sampling
+            reaches its picture's closeness to the converged one at less cost
+            (benchmarks/README.md, the default step).
         opacity_threshold: accumulated opacity at which the depth and id are taken, (0, 1];
             default 0.95 (the paper's "opacity gets to one").
         termination: accumulated opacity at which a ray stops (early ray termination),
@@ -166,7 +168,7 @@ class RaycastParams(_Serializable):
             A volume in memory has one level.
     """
 
-    sample_distance: float = 0.5
+    sample_distance: float = 1 / 3
     opacity_threshold: float = 0.95
     termination: float = 0.99
     id_search: float = 2.0
