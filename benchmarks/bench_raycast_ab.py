@@ -7,9 +7,10 @@
 Each revision (``WORKTREE``: this working tree's ``src``) is extracted with ``git archive`` and
 run in a process of its own (its own numba cache), which loads every scene once (the scans of
 ``bench_occlusion.SCANS``, each with its transfer function and camera, orthographic) and then
-casts one frame each time the driver asks. The driver asks the revisions in turn, frame after
-frame, so that a busy machine slows every revision alike; it prints, per scene, each
-revision's median wall and process CPU time and its ratio to the first revision's. The first
+casts one frame each time the driver asks. The driver asks every step and revision in turn,
+frame after frame, so that a busy machine slows them alike; it prints, per scene, each
+revision's median wall and process CPU time and its ratio to the first revision's, and with
+several steps each step's time over the first step's. The first
 frame of each (the compile, or the numba cache's load) is not counted.
 
 Revisions from before the package's renames are driven through the names they had then
@@ -131,31 +132,45 @@ def main(argv: list[str] | None = None) -> int:
         workers = [Worker(r, extract(r, tmp), args.size, tmp) for r in args.revs]
         try:
             for scan in args.scans.split(","):
-                for step in steps:
-                    for lit in lights:
+                for lit in lights:
+                    for step in steps:
                         for w in workers:  # the compile or the cache's load, not counted
                             w.frame(scan, step, lit, args.preintegrate, args.shade_at)
-                        times = {w.rev: [] for w in workers}
-                        alpha = {}
-                        for _ in range(args.frames):
+                    # every step and revision in turn, frame after frame
+                    times = {(step, w.rev): [] for step in steps for w in workers}
+                    alpha = {}
+                    for _ in range(args.frames):
+                        for step in steps:
                             for w in workers:
                                 r = w.frame(scan, step, lit, args.preintegrate, args.shade_at)
-                                times[w.rev].append((r["wall"], r["cpu"]))
-                                alpha[w.rev] = r["alpha"]
-                        med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in times.items()}
-                        base = med[args.revs[0]]
-                        load = os.getloadavg()[0]
+                                times[step, w.rev].append((r["wall"], r["cpu"]))
+                                alpha[step, w.rev] = r["alpha"]
+                    med = {k: np.median(np.array(v), axis=0) * 1e3 for k, v in times.items()}
+                    load = os.getloadavg()[0]
+                    for step in steps:
+                        base = med[step, args.revs[0]]
                         cells = "  ".join(
-                            f"{k} {m[0]:6.1f} ms ({m[0] / base[0]:.3f}) CPU {m[1]:6.1f} "
+                            f"{rev} {m[0]:6.1f} ms ({m[0] / base[0]:.3f}) CPU {m[1]:6.1f} "
                             f"({m[1] / base[1]:.3f})"
-                            for k, m in med.items()
+                            for (st, rev), m in med.items()
+                            if st == step
                         )
                         print(f"{scan:14s} step {step:.3f} {'lit ' if lit else 'flat'}  {cells}"
                               f"  (load {load:.1f})", flush=True)  # fmt: skip
                         results.append(dict(scan=scan, step=step, lighting=lit, load=load,
                                             preintegrate=args.preintegrate,
-                                            ms={k: list(m) for k, m in med.items()},
-                                            mean_alpha=alpha))  # fmt: skip
+                                            ms={rev: list(m) for (st, rev), m in med.items()
+                                                if st == step},
+                                            mean_alpha={rev: a for (st, rev), a in alpha.items()
+                                                        if st == step}))  # fmt: skip
+                    for step in steps[1:]:  # each step's time over the first step's
+                        ratios = "  ".join(
+                            f"{w.rev} {med[step, w.rev][0] / med[steps[0], w.rev][0]:.3f} "
+                            f"(CPU {med[step, w.rev][1] / med[steps[0], w.rev][1]:.3f})"
+                            for w in workers
+                        )
+                        print(f"{scan:14s} step {step:.3f} {'lit ' if lit else 'flat'}  over "
+                              f"step {steps[0]:.3f}: {ratios}", flush=True)  # fmt: skip
         finally:
             for w in workers:
                 w.close()
