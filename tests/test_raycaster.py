@@ -535,6 +535,28 @@ def test_a_sample_distance_far_below_a_voxel_is_refused_with_the_smallest_allowe
                 raycast_params=RaycastParams(sample_distance=smallest * 0.99))  # fmt: skip
 
 
+def test_a_volume_longer_than_the_sample_bound_still_takes_a_quarter_voxel_step():
+    """A ray through 40,000 voxels (a level 0 of a scan larger than memory) takes the default
+    step, finer than 65,536 samples allow, down to a quarter of a voxel."""
+    from vomkit.errors import ParameterError
+    from vomkit.raycaster.setup import FINE_STEP, MAX_SAMPLES_PER_RAY, check_samples_per_ray
+
+    data = np.full((3, 3, 3), -1.0, np.float32)
+    data[0] = 1.0  # transparent but for the inferior slice (STEP_TF)
+    vol = volume_from_array(data, spacing=(1.0, 1.0, 20000.0))  # z: 40,000 mm
+    diagonal_voxels = np.linalg.norm([2.0, 2.0, 40000.0])
+    assert diagonal_voxels * 3 > MAX_SAMPLES_PER_RAY
+    check_samples_per_ray(vol, RaycastParams())  # 1/3: about 120,000 samples
+    check_samples_per_ray(vol, RaycastParams(sample_distance=FINE_STEP))
+    with pytest.raises(ParameterError, match=f"at least {FINE_STEP:.2g}"):
+        check_samples_per_ray(vol, RaycastParams(sample_distance=FINE_STEP * 0.99))
+    # looking down the 40,000 mm: the rays cross 30,000 of it to the surface above slice 0
+    down = Camera(elevation=90.0, projection="orthographic", zoom=30000.0)
+    out = raycast(vol, STEP_TF, down, (4, 4))
+    hit = out.depth < 1.0
+    assert hit.all() and np.abs(out.depth - 0.75).max() < 1e-3  # value 0 halfway to slice 1
+
+
 def test_the_gl_rays_take_the_same_bound():
     from vomkit.errors import ParameterError
     from vomkit.gl.raycast import frame_uniforms  # pure numpy: no GL context needed

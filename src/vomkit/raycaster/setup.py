@@ -26,24 +26,35 @@ from .rays import RaySetup, gradient_to_world, light_direction
 # Samples along the longest ray through a volume, at most. The step is a fraction of a voxel
 # (RaycastParams.sample_distance): 1e-9 asks for 1e11 samples a ray and a frame that never
 # ends, while steps below a tenth of a voxel leave the picture as it is. 65,536 samples
-# allow a step of 0.014 voxels through a 512^3 volume's diagonal, 0.0068 through 256^3.
+# allow a step of 0.014 voxels through a 512^3 volume's diagonal, 0.0068 through 256^3; a
+# volume whose diagonal is longer than 16,384 voxels (a level 0 of a scan larger than memory)
+# allows FINE_STEP voxels, finer than the default step, whatever its size.
 MAX_SAMPLES_PER_RAY = 1 << 16
+FINE_STEP = 0.25
+
+
+def samples_allowed(diagonal_voxels: float) -> float:
+    """The most samples a ray through a volume whose box diagonal is ``diagonal_voxels`` long
+    (in voxels of its finest axis) may take: :data:`MAX_SAMPLES_PER_RAY`, or a step of
+    :data:`FINE_STEP` along that diagonal where that is more."""
+    return max(float(MAX_SAMPLES_PER_RAY), diagonal_voxels / FINE_STEP)
 
 
 def check_samples_per_ray(volume: Volume, raycast_params: RaycastParams) -> None:
-    """Refuse a sample distance that puts more than :data:`MAX_SAMPLES_PER_RAY` samples on
-    the longest ray through ``volume`` (its box diagonal), with the smallest one allowed."""
+    """Refuse a sample distance that puts more than :func:`samples_allowed` samples on the
+    longest ray through ``volume`` (its box diagonal), with the smallest one allowed."""
     corners = volume.bounds_world()
     diagonal_mm = float(np.max(np.linalg.norm(corners[:, None] - corners[None], axis=-1)))
     finest = min(volume.spacing)
     samples = diagonal_mm / (raycast_params.sample_distance * finest)
-    if samples > MAX_SAMPLES_PER_RAY:
+    allowed = samples_allowed(diagonal_mm / finest)
+    if samples > allowed:
         nz, ny, nx = volume.shape
-        smallest = diagonal_mm / finest / MAX_SAMPLES_PER_RAY
+        smallest = diagonal_mm / finest / allowed
         raise ParameterError(
             f"sample distance {raycast_params.sample_distance:g} voxels puts {samples:,.0f} "
             f"samples on the longest ray through this {nx}x{ny}x{nz} volume, over the "
-            f"{MAX_SAMPLES_PER_RAY:,} allowed: use a sample distance of at least "
+            f"{allowed:,.0f} allowed: use a sample distance of at least "
             f"{smallest:.2g}"
         )
 
@@ -77,8 +88,8 @@ def setup_rays(
     by (default: ``volume``'s own; a level of a pyramid: level 0's).
 
     Raises:
-        ParameterError: the sample distance puts more than :data:`MAX_SAMPLES_PER_RAY`
-            samples on a ray through the volume.
+        ParameterError: the sample distance puts more than :func:`samples_allowed` samples
+            on a ray through the volume.
     """
     check_samples_per_ray(volume, raycast_params)
     if fast:
