@@ -128,6 +128,30 @@ def test_a_slab_has_its_analytic_opacity_at_every_step(step):
     np.testing.assert_allclose(ref.color[6:18, 6:18, 3], want, atol=2e-5)
 
 
+@pytest.mark.parametrize("step", [0.25, 0.5, 1.0, 1.5])
+@pytest.mark.parametrize("backend", ["cpu", "reference"])
+def test_a_medium_filling_the_box_has_its_analytic_opacity_from_the_entry_on(step, backend):
+    """Pre-integrated rays start where they enter the volume's box, jitter on or off: an
+    offset first sample would leave up to a step of a medium that fills the box out (here
+    1 - 0.98 ** 39 = 0.545 over the 39 voxels down the ramp; 1.4% less with a step of 1.5
+    left out)."""
+    vol = ramp_volume()
+    alpha = 0.02
+    tf = TransferFunction(color_points=[(0, 0.8, 0.5, 0.2)],
+                          opacity_points=[(-1000, alpha), (1000, alpha)])  # fmt: skip
+    cam = Camera(projection="orthographic", zoom=2.0)  # down -y: 39 voxels through the box
+    want = 1.0 - (1.0 - alpha) ** 39
+    for jitter in (True, False):
+        rp = RaycastParams(sample_distance=step, preintegrate=True, jitter=jitter)
+        assert not rp.jittered
+        buf = raycast(vol, tf, cam, (24, 24), raycast_params=rp, lighting=FLAT, backend=backend)
+        centre = buf.color[6:18, 6:18]
+        np.testing.assert_allclose(centre[..., 3], want, atol=2e-5)
+        np.testing.assert_allclose(centre[..., 0], want * 0.8, atol=2e-5)
+    # point sampling keeps its jitter
+    assert RaycastParams(sample_distance=step).jittered
+
+
 def test_point_sampling_misses_the_slab_s_opacity_at_large_steps():
     """What the analytic test guards against: the same slab sampled point by point."""
     vol = ramp_volume()

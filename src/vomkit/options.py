@@ -268,7 +268,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("raycast_params.opacity_threshold", NUMBER, "--opacity-threshold",
            "accumulated opacity of the depth sample", section=RAYS,
            key="opacity_threshold", slider=(0.05, 1.0, 0.01), unit=""),
-    Option("raycast_params.jitter", FLAG, "--no-jitter", "no per-pixel ray-start jitter",
+    Option("raycast_params.jitter", FLAG, "--no-jitter",
+           "no per-pixel ray-start jitter (point sampling: pre-integrated rays never jitter)",
            section=RAYS),
     Option("raycast_params.preintegrate", FLAG, "--preintegrate",
            "composite the segments between samples, integrated over the values they pass "

@@ -146,6 +146,9 @@ class RaycastParams(_Serializable):
         jitter: offset each ray's first sample by a fixed per-pixel fraction of a step,
             which trades the concentric "wood-grain" rings of fixed-step sampling on smooth
             surfaces for a fine, deterministic noise (the same image on every run).
+            Point sampling only (:attr:`jittered`): a pre-integrated segment finds a crossing
+            wherever it lies, so it has no rings to trade, and its rays start at the volume's
+            box, where an offset would leave the path before the first sample out.
         skip_empty: step over blocks of voxels the transfer function makes fully transparent
             (empty-space skipping); the image is the same either way, only faster.
         preintegrate: composite each segment between two samples, its opacity and color
@@ -197,6 +200,11 @@ class RaycastParams(_Serializable):
         object.__setattr__(self, "level", level if level == "auto" else int(level))
         if self.termination < self.opacity_threshold:
             object.__setattr__(self, "termination", self.opacity_threshold)
+
+    @property
+    def jittered(self) -> bool:
+        """Whether the rays' first samples are offset (``jitter``, point sampling only)."""
+        return self.jitter and not self.preintegrate
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -118,7 +118,7 @@ def frame_uniforms(
         "u_crop_hi": vec3(crop_hi),
         "u_zmin": zmin,
         "u_extent": max(zmax - zmin, 1e-9),
-        "u_jitter_on": bool(raycast_params.jitter),
+        "u_jitter_on": bool(raycast_params.jittered),
         "u_step": float(raycast_params.sample_distance * min(volume.spacing)),
         "u_gmat": _mat3(gradient_to_world(volume.affine)),
         "u_light": vec3(light_direction(frame, lighting)),

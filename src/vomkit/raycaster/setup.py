@@ -135,7 +135,7 @@ def setup_rays(
     dz = (dirs @ frame.forward) / extent
 
     step_mm = raycast_params.sample_distance * min(volume.spacing)
-    if raycast_params.jitter:
+    if raycast_params.jittered:
         t_enter = t_enter + pixel_jitter(height, width) * step_mm
     return RaySetup(
         origin=np.ascontiguousarray(o_vox),

@@ -124,7 +124,7 @@ def setup_rays_numba(
     args = (
         frame.center, frame.forward, frame.right, frame.up, frame.distance, frame.half_height,
         frame.perspective, np.ascontiguousarray(inv[:3, :3]), np.ascontiguousarray(inv[:3, 3]),
-        hi, crop is not None, crop_lo, crop_hi, zmin, extent, raycast_params.jitter, step_mm,
+        hi, crop is not None, crop_lo, crop_hi, zmin, extent, raycast_params.jittered, step_mm,
         origin, direction, view_dir, t_enter, t_exit, z0, dz,
     )  # fmt: skip
     split(height, lambda r0, r1: _setup_kernel(*args, r0, r1))
