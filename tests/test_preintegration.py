@@ -128,13 +128,14 @@ def test_a_slab_has_its_analytic_opacity_at_every_step(step):
     np.testing.assert_allclose(ref.color[6:18, 6:18, 3], want, atol=2e-5)
 
 
-@pytest.mark.parametrize("step", [0.25, 0.5, 1.0, 1.5])
+@pytest.mark.parametrize("step", [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.5])
 @pytest.mark.parametrize("backend", ["cpu", "reference"])
-def test_a_medium_filling_the_box_has_its_analytic_opacity_from_the_entry_on(step, backend):
-    """Pre-integrated rays start where they enter the volume's box, jitter on or off: an
-    offset first sample would leave up to a step of a medium that fills the box out (here
-    1 - 0.98 ** 39 = 0.545 over the 39 voxels down the ramp; 1.4% less with a step of 1.5
-    left out)."""
+def test_a_medium_filling_the_box_has_its_analytic_opacity_from_entry_to_exit(step, backend):
+    """Pre-integrated rays cross the volume's box in whole segments, jitter on or off: the
+    first sample at the entry, the last at the exit. A medium that fills the box then has
+    its analytic opacity at any step, here 1 - 0.98 ** 39 = 0.545 over the 39 voxels down
+    the ramp; a first sample offset into the box, or a last one a step short of the exit,
+    would leave up to a step of it out (1.3% less opacity at a step of 1.5)."""
     vol = ramp_volume()
     alpha = 0.02
     tf = TransferFunction(color_points=[(0, 0.8, 0.5, 0.2)],
@@ -150,6 +151,22 @@ def test_a_medium_filling_the_box_has_its_analytic_opacity_from_the_entry_on(ste
         np.testing.assert_allclose(centre[..., 0], want * 0.8, atol=2e-5)
     # point sampling keeps its jitter
     assert RaycastParams(sample_distance=step).jittered
+
+
+def test_whole_segments_cross_the_box_in_the_fewest_segments_of_at_most_the_step():
+    from vomkit.raycaster.rays import whole_segments
+
+    t_enter = np.array([[0.0, 2.0, 5.0, 1.0]])
+    t_exit = np.array([[39.0, 2.0, 4.0, 1.0 + 1e-12]])
+    step = whole_segments(t_enter, t_exit, 1.5)
+    np.testing.assert_allclose(step[0, 0], 39.0 / 26)  # 26 segments of exactly 1.5
+    assert step[0, 1] == 1.5 and step[0, 2] == 1.5  # one point; a miss
+    assert 0.0 < step[0, 3] < 2e-12  # a graze: one tiny segment
+    ragged = whole_segments(np.zeros((1, 1000)), np.linspace(0.7, 100.0, 1000)[None], 0.7)
+    assert (ragged <= 0.7 * (1 + 1e-9)).all() and (ragged > 0.35).all()
+    # a path of 125 steps up to its rounding (187.50000000000003 mm) keeps the step
+    np.testing.assert_allclose(whole_segments(np.array([199.65]), np.array([387.15]), 1.5),
+                               1.5, rtol=1e-12)  # fmt: skip
 
 
 def test_point_sampling_misses_the_slab_s_opacity_at_large_steps():
@@ -226,17 +243,20 @@ def test_skipping_leaves_every_buffer_bit_identical(lit, step):
 
 
 def edge_volume() -> Volume:
-    """A step from 0 to 1000 between two voxels across y, and a transfer function seeing only
-    400..600: every cell but those of the step is transparent, on both sides of it."""
+    """A step from 0 to 1000 between two voxels across y (20 and 21), and a transfer function
+    seeing only 400..600: every cell but those of the step is transparent, on both sides of
+    it."""
     data = np.zeros((24, 40, 24), np.int16)
-    data[:, 20:] = 1000
+    data[:, 21:] = 1000
     return Volume(data=data, affine=np.eye(4))
 
 
 def test_the_segment_grids_keep_a_surface_between_two_empty_cells():
     """At a step of 2 voxels two samples can straddle the one occupied layer of cells: the
     segment between them crosses 400..600, although neither sample's cell is occupied. The
-    grids of segments keep it; the grids of samples would skip both ends of it."""
+    grids of segments keep it; the grids of samples would skip both ends of it. (The 39
+    voxels down y take 20 whole segments of 1.95: samples at y = 21.45 and 19.5 straddle
+    the cell from 20 to 21.)"""
     vol = edge_volume()
     tf = TransferFunction(color_points=[(0, 1, 1, 1)],
                           opacity_points=[(399, 0), (400, 0.9), (600, 0.9), (601, 0)])  # fmt: skip
@@ -275,14 +295,17 @@ def test_error_falls_as_the_step_shrinks_on_the_phantom():
         assert errors[-1] < 0.25 * errors[0]
 
 
-@pytest.mark.parametrize(("shade_at", "least"), [("voxels", 2.8), ("samples", 2.3)])
-def test_lit_segments_converge_at_second_order_on_the_phantom(shade_at, least):
+@pytest.mark.parametrize(("shade_at", "least", "steps"),
+                         [("voxels", 2.8, (1.0, 0.5, 0.25)),
+                          ("samples", 2.35, (0.5, 0.25, 0.125))])  # fmt: skip
+def test_lit_segments_converge_at_second_order_on_the_phantom(shade_at, least, steps):
     """Lit, a segment takes the mean of its two ends' Phong terms (the trapezoid rule): at
     the voxels its error falls about four times at each halving of the step, as the flat
-    picture's does (3.3 and 3.8 here). The back end's terms alone shift the shading half a
-    step along the ray, an error that only halves (1.9 and 2.0; at the samples 2.1 and 2.2,
-    where the trapezoid gives 2.4 and 2.7: the normalized gradient's own changes from
-    sample to sample keep it under the second order)."""
+    picture's does (3.2 and 3.7 here). The back end's terms alone shift the shading half a
+    step along the ray, an error that only halves (1.9 and 2.0 at the voxels, 2.1 and 2.2
+    at the samples, measured with rays a step into the box). At the samples the trapezoid
+    gives 2.6 and 2.6 from step 1/2 (2.3 from step 1): the normalized gradient's own changes
+    from sample to sample keep it under the second order."""
     vol = vomkit.sample(64)
     tf = vomkit.Scene().resolve_tf(vol.data)
     cam = Camera(azimuth=30, elevation=20, projection="orthographic")
@@ -294,6 +317,6 @@ def test_lit_segments_converge_at_second_order_on_the_phantom(shade_at, least):
         return buf.color[..., :3].astype(np.float64)
 
     converged = image(1 / 16, preintegrate=False)
-    errors = [np.abs(image(s) - converged).mean() for s in (1.0, 0.5, 0.25)]
+    errors = [np.abs(image(s) - converged).mean() for s in steps]
     ratios = [a / b for a, b in zip(errors, errors[1:], strict=False)]
     assert min(ratios) > least, (errors, ratios)

@@ -138,9 +138,13 @@ def segment_buffer(segments: np.ndarray) -> np.ndarray:
 
 
 def pack_rays(rays: RaySetup) -> np.ndarray:
-    """(H * W * 4, 4) float32: (origin, t_enter), (direction, t_exit), (view_dir, z0), (dz)."""
+    """(H * W * 4, 4) float32: (origin, t_enter), (direction, t_exit), (view_dir, z0),
+    (dz, the ray's step, its number of samples): each ray's step and samples as the CPU's
+    (``RaySetup.steps``, ``RaySetup.sample_counts``; whole segments where pre-integrated)."""
     h, w = rays.t_enter.shape
     out = np.zeros((h, w, 4, 4), dtype=np.float32)
+    out[:, :, 3, 1] = rays.steps()
+    out[:, :, 3, 2] = rays.sample_counts()
     out[:, :, 0, :3] = rays.origin
     out[:, :, 0, 3] = rays.t_enter
     out[:, :, 1, :3] = rays.direction

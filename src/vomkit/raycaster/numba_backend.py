@@ -202,6 +202,7 @@ REFINE_MAX = 256  # the first round's samples a step, at most
 PREV_FIELDS = 7
 _NO_PREV = np.zeros((0, 0, PREV_FIELDS))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
+_NO_STEPS = np.zeros((0, 0))  # each ray's own step, where point sampling has none
 _NO_CROSSING = np.zeros((0, 0, 2))
 
 
@@ -341,7 +342,7 @@ def _depth_sample_id(l8, l16, l32, label_kind, x, y, z, t, step, id_steps, ox, o
 def _brick_kernel(
     data, window, owned, gshape, l8, l16, l32, label_kind,
     lut, lut_lo, lut_inv, seg, seg_len, origin, direction, view_dir, t_enter, z0, dz, lines,
-    step, threshold, termination, id_steps, crossing,
+    step, ray_step, threshold, termination, id_steps, crossing,
     lighting, gmat, light, codes, terms, skip, occupancy, coarse, cells, bricks, block, tile,
     tile_order,
     k0, k1, acc, hit_state, depth, ids, prev, prev_index, normal_wanted, normal,
@@ -389,7 +390,10 @@ def _brick_kernel(
     number, carried from brick to brick); where that sample was skipped (its grids empty),
     the ray steps back to take it, through the same code as every sample. The grids are then
     those of the segments (``skipping.segment_grids``): a sample in an empty cell ends a
-    transparent segment. Lit, a segment takes the mean of its two ends' Phong terms.
+    transparent segment. Lit, a segment takes the mean of its two ends' Phong terms. Each
+    pre-integrated ray has its own step (``ray_step``: its path through the box in whole
+    segments, ``rays.whole_segments``), ``seg_len`` being the frame's step's; point sampling
+    passes a 0-size ``ray_step`` and steps ``step``.
     """
     height, width = t_enter.shape
     wi, wj, wk = window
@@ -478,6 +482,13 @@ def _brick_kernel(
                 dx = direction[row, col, 0]
                 dy = direction[row, col, 1]
                 dzv = direction[row, col, 2]
+                # The ray's step: pre-integrated rays have their own (whole segments from
+                # the entry to the exit, ``ray_step``), point sampling the frame's.
+                rstep = step
+                if preint:
+                    rstep = ray_step[row, col]
+                inv_rstep = 1.0 / rstep
+                seg_len_r = seg_len * (rstep * inv_step)
                 idx = 1.0 / dx if dx != 0.0 else 0.0
                 idy = 1.0 / dy if dy != 0.0 else 0.0
                 idz = 1.0 / dzv if dzv != 0.0 else 0.0
@@ -580,7 +591,7 @@ def _brick_kernel(
                                     )  # fmt: skip
                                     if t_out == np.inf:
                                         break
-                                    s_next = int(math.ceil((t_out - t0) * inv_step))
+                                    s_next = int(math.ceil((t_out - t0) * inv_rstep))
                                     s = s_next if s_next > s else s + 1
                                     px = px0 + s * dpx
                                     py = py0 + s * dpy
@@ -683,7 +694,7 @@ def _brick_kernel(
                             py += dpy
                             pz += dpz
                             continue
-                        sigma = seg_len * slope
+                        sigma = seg_len_r * slope
                         a = -math.expm1(-sigma)
                         inv_dt = 1.0 / dt
                         cr = dkr * inv_dt
@@ -783,14 +794,14 @@ def _brick_kernel(
                             crossing[row, col, 0] = s
                             crossing[row, col, 1] = acc_a0
                         if preint or not refine:
-                            t = t0 + (s - back_x) * step
+                            t = t0 + (s - back_x) * rstep
                             lx -= back_x * dpx * FIXED_STEP
                             ly -= back_x * dpy * FIXED_STEP
                             lz -= back_x * dpz * FIXED_STEP
                             depth[row, col] = min(max(z0[row, col] + t * dz[row, col], 0.0), 1.0)
                             ids[row, col] = _depth_sample_id(
-                                l8, l16, l32, label_kind, lx, ly, lz, t, step, id_steps, ox, oy,
-                                oz, dx, dy, dzv, gshape, window,
+                                l8, l16, l32, label_kind, lx, ly, lz, t, rstep, id_steps, ox,
+                                oy, oz, dx, dy, dzv, gshape, window,
                             )  # fmt: skip
                     if acc_a >= termination:
                         break
@@ -1033,18 +1044,25 @@ def _owned_span(lines, row, col, owned, gshape, s0, s1):
 
 
 @njit(cache=True, nogil=True)
-def _lines_kernel(origin, direction, t_enter, t_exit, step, lims, lines, r0, r1):
+def _lines_kernel(origin, direction, t_enter, t_exit, step, ray_step, lims, lines, r0, r1):
     """Each ray's samples in fixed point (FIXED_BITS fractional bits) for rows r0..r1-1:
     ``lines[row, col]`` = (px0, py0, pz0, dpx, dpy, dpz, n_steps); sample s is at p0 + s dp
     exactly, its cell a shift away. The end points are made to lie inside [0, n - 1) per axis
     (they do up to rounding), so no sample needs a clamp: 9 integer instructions from s to the
-    cell instead of ~22."""
+    cell instead of ~22. ``ray_step`` (0-size: ``step`` for every ray) holds each ray's step
+    where its path is whole segments (``rays.whole_segments``): its last sample at the exit
+    (``RaySetup.sample_counts``)."""
     height, width = t_enter.shape
+    whole = ray_step.shape[0] > 0
     for row in range(r0, r1):
         for col in range(width):
             t0 = t_enter[row, col]
             t1 = t_exit[row, col]
-            n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
+            if whole:
+                step = ray_step[row, col]
+                n_steps = int(np.rint((t1 - t0) / step)) + 1 if t1 >= t0 else 0
+            else:
+                n_steps = int(math.floor((t1 - t0) / step)) + 1 if t1 >= t0 else 0
             for a in range(3):
                 p0, dp = _fixed_line(origin[row, col, a] + t0 * direction[row, col, a],
                                      step * direction[row, col, a], n_steps, lims[a])  # fmt: skip
@@ -1147,6 +1165,11 @@ class RayState:
         )  # fmt: skip
 
 
+def _ray_steps(rays: RaySetup) -> np.ndarray:
+    """The kernels' ``ray_step``: each ray's step (whole segments), or 0-size."""
+    return _NO_STEPS if rays.ray_step is None else fixed(rays.ray_step, np.float64)
+
+
 def fixed_lines(rays: RaySetup, shape: tuple[int, int, int]) -> np.ndarray:
     """(H, W, 7) int64: each ray's samples in fixed point for a volume of ``shape`` (z, y, x)
     (``_lines_kernel``); the same for every brick of the frame."""
@@ -1156,7 +1179,8 @@ def fixed_lines(rays: RaySetup, shape: tuple[int, int, int]) -> np.ndarray:
     lines = np.empty((height, width, 7), dtype=np.int64)
     f64 = np.float64
     args = (fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.t_enter, f64),
-            fixed(rays.t_exit, f64), float(rays.step_mm), lims, lines)  # fmt: skip
+            fixed(rays.t_exit, f64), float(rays.step_mm), _ray_steps(rays), lims,
+            lines)  # fmt: skip
     split(height, lambda r0, r1: _lines_kernel(*args, r0, r1))
     return lines
 
@@ -1218,6 +1242,7 @@ class FrameRays:
             t_exit=fixed(rays.t_exit, f64), z0=fixed(rays.z0, f64), dz=fixed(rays.dz, f64),
             step_mm=float(rays.step_mm), gradient_to_world=fixed(rays.gradient_to_world, f64),
             light=fixed(rays.light, f64),
+            ray_step=None if rays.ray_step is None else fixed(rays.ray_step, f64),
         )  # fmt: skip
         segments = None if lut.segments is None else fixed(lut.segments, np.float64)
         terms = None
@@ -1293,7 +1318,7 @@ def cast_brick(
         np.asarray(shape, np.int64), *labels.arrays,
         frame.lut, frame.lut_lo, frame.lut_inv, frame.segments, frame.segment_length,
         rays.origin, rays.direction, rays.view_dir, rays.t_enter, rays.z0, rays.dz, frame.lines,
-        float(rays.step_mm),
+        float(rays.step_mm), _ray_steps(rays),
         float(rp.opacity_threshold), float(rp.termination), int(id_search_steps(rp)),
         state.crossing, frame.lighting,
         rays.gradient_to_world, rays.light, _codes_for(frame, voxels, codes), frame.terms, skip,

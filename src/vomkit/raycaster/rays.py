@@ -25,6 +25,44 @@ class RaySetup:
     step_mm: float
     gradient_to_world: np.ndarray  # (3, 3): world gradient = G @ voxel-index gradient
     light: np.ndarray  # (3,) unit world vector towards the light
+    # (H, W) float64 mm: each ray's own step, where pre-integration divides the ray's path
+    # through the box into whole segments (``whole_segments``); None: ``step_mm`` for all.
+    ray_step: np.ndarray | None = None
+
+    def steps(self) -> np.ndarray:
+        """(H, W) float64: each ray's step in mm."""
+        if self.ray_step is not None:
+            return self.ray_step
+        return np.full(self.t_enter.shape, float(self.step_mm))
+
+    def sample_counts(self) -> np.ndarray:
+        """(H, W) int64: each ray's number of samples (0 where it misses the box): one a
+        step from the entry, the last at or before the exit; with whole segments, the last
+        at the exit."""
+        span = self.t_exit - self.t_enter
+        if self.ray_step is None:
+            n = np.floor(np.maximum(span, 0.0) / self.step_mm).astype(np.int64) + 1
+        else:
+            n = np.rint(np.maximum(span, 0.0) / self.ray_step).astype(np.int64) + 1
+        return np.where(span >= 0.0, n, 0)
+
+
+def whole_segments(t_enter: np.ndarray, t_exit: np.ndarray, step_mm: float) -> np.ndarray:
+    """(H, W) float64 mm: each ray's step for pre-integrated segments, its path through the
+    box ``[t_enter, t_exit]`` in the fewest whole segments of at most ``step_mm``: the first
+    sample at the entry, the last at the exit, none of the path left out (``step_mm`` where
+    the ray misses the box or touches it at one point). A ray ``L`` mm long takes
+    ``m = ceil(L / step_mm)`` segments of ``L / m``, the quotient taken
+    :data:`WHOLE_SLACK` low: a path a whole number of steps long up to its rounding keeps
+    the step (an axis-aligned ray's samples stay on the voxel planes where they fall)."""
+    span = np.asarray(t_exit, np.float64) - np.asarray(t_enter, np.float64)
+    m = np.maximum(np.ceil(span / step_mm * (1.0 - WHOLE_SLACK)), 1.0)
+    return np.where(span > 0.0, span / m, float(step_mm))
+
+
+#: The relative slack of :func:`whole_segments`' quotient (float64 rounding is 1e-16; the
+#: GPU's float32 shader takes 1e-5).
+WHOLE_SLACK = 1e-9
 
 
 def gradient_to_world(affine: np.ndarray) -> np.ndarray:

@@ -239,8 +239,8 @@ def raycast_reference(
     hit_z = np.ones(n)
     hit_id = np.zeros(n, dtype=np.int64)
     alive = t1 >= t0
-    span = np.where(alive, t1 - t0, 0.0)
-    n_steps = np.where(alive, np.floor(span / rays.step_mm).astype(np.int64) + 1, 0)
+    n_steps = rays.sample_counts().ravel()
+    step = rays.steps().ravel()  # each ray's (pre-integration: whole segments)
     table = lut.table.astype(np.float64)
     nlut = table.shape[0]
     at_voxels = lighting.at_voxels
@@ -258,7 +258,7 @@ def raycast_reference(
         act = np.flatnonzero(alive & (s < n_steps))
         if act.size == 0:
             break
-        t = t0[act] + s * rays.step_mm
+        t = t0[act] + s * step[act]
         p = o[act] + t[:, None] * d[act]
         val = trilinear(data, p)
         u = np.clip((val - lut.lo) * lut.inv_step, 0.0, nlut - 1.0)
@@ -269,10 +269,12 @@ def raycast_reference(
             a = rgba[:, 3]
             back = np.zeros_like(a)
         else:
-            rgba, a, back = _segments(seg, lut.segment_length, prev, act, u, li, f, s,
-                                      acc[act, 3], raycast_params.opacity_threshold)  # fmt: skip
+            length = lut.segment_length * (step[act] / rays.step_mm)
+            rgba, a, back = _segments(seg, length, prev, act, u, li, f, s, acc[act, 3],
+                                      raycast_params.opacity_threshold)  # fmt: skip
         keep = a > 0
         act, t, p, rgba, a, back = act[keep], t[keep], p[keep], rgba[keep], a[keep], back[keep]
+        h = step[act]
         c = rgba[:, :3]
         w = (1.0 - acc[act, 3]) * a
         if grad is not None and act.size:
@@ -288,14 +290,14 @@ def raycast_reference(
             # Phong at the 8 voxels around the sample, interpolated.
             diff, spec = trilinear(terms[0], p), trilinear(terms[1], p)
             if seg is not None:  # a segment: the mean of its two ends' terms
-                front = p - rays.step_mm * d[act]
+                front = p - h[:, None] * d[act]
                 diff = 0.5 * (diff + trilinear(terms[0], front))
                 spec = 0.5 * (spec + trilinear(terms[1], front))
             c = c * diff[:, None] + spec[:, None]
         elif lighting.enabled and act.size:
             diff, spec = _phong(gw, light, half[act], lighting)
             if seg is not None:  # a segment: the mean of its two ends' terms
-                front = p - rays.step_mm * d[act]
+                front = p - h[:, None] * d[act]
                 gf = np.stack([trilinear(axis, front) for axis in grad], axis=1)
                 fdiff, fspec = _phong(gf @ rays.gradient_to_world.T, light, half[act], lighting)
                 diff, spec = 0.5 * (diff + fdiff), 0.5 * (spec + fspec)
@@ -313,7 +315,7 @@ def raycast_reference(
                 for r, i in enumerate(idx)
             ]  # fmt: skip
         # Pre-integration: the crossing inside the segment, ``back`` of a step before.
-        th = t[new_hit] - back[new_hit] * rays.step_mm
+        th = t[new_hit] - back[new_hit] * h[new_hit]
         hit_z[idx] = np.clip(z0[idx] + th * dz[idx], 0.0, 1.0)
         if labels is not None:
             found = nearest(labels, o[idx] + th[:, None] * d[idx])
@@ -321,7 +323,7 @@ def raycast_reference(
                 miss = found == 0
                 if not miss.any():
                     break
-                tm = th[miss] + m * rays.step_mm
+                tm = th[miss] + m * h[new_hit][miss]
                 found[miss] = nearest(labels, o[idx[miss]] + tm[:, None] * d[idx[miss]])
             hit_id[idx] = found
         alive[act[acc[act, 3] >= raycast_params.termination]] = False

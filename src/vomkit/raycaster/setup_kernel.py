@@ -13,7 +13,7 @@ from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..pool import split
 from ..volume import Volume
-from .rays import RaySetup, gradient_to_world, light_direction
+from .rays import RaySetup, gradient_to_world, light_direction, whole_segments
 
 
 @njit(cache=True, nogil=True)
@@ -139,4 +139,5 @@ def setup_rays_numba(
         step_mm=float(step_mm),
         gradient_to_world=gradient_to_world(volume.affine),
         light=light_direction(frame, lighting),
+        ray_step=whole_segments(t_enter, t_exit, step_mm) if raycast_params.preintegrate else None,
     )

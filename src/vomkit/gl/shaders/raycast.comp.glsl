@@ -328,6 +328,17 @@ void main() {
     z0 = (dot(origin_w, u_forward) - u_zmin) / u_extent;
     dz = dot(view_dir, u_forward) / u_extent;
     if (u_jitter_on) t0 += texelFetch(u_jitter, pix, 0).r * u_step;
+    // The ray's step and samples (RaySetup.steps, sample_counts): pre-integrated, its path
+    // in the fewest whole segments of at most u_step (rays.whole_segments), the last sample
+    // at the exit; else u_step from the entry to the last sample at or before the exit.
+    float ray_step = u_step;
+    int n_steps = t1 >= t0 ? int(floor((t1 - t0) / u_step)) + 1 : 0;
+    if (u_preint && t1 > t0) {
+        float span = t1 - t0;
+        float m = max(ceil(span / u_step * (1.0 - 1e-5)), 1.0);  // WHOLE_SLACK in float32
+        ray_step = span / m;
+        n_steps = int(m) + 1;
+    }
 #else
     int base = 4 * (row * u_size.x + col);
     vec4 r0 = rays[base], r1 = rays[base + 1], r2 = rays[base + 2], r3 = rays[base + 3];
@@ -338,6 +349,8 @@ void main() {
     view_dir = r2.xyz;
     z0 = r2.w;
     dz = r3.x;
+    float ray_step = r3.y;
+    int n_steps = int(r3.z);
 #endif
     vec4 acc = vec4(0.0);
     float hit_z = 1.0;
@@ -347,13 +360,12 @@ void main() {
     vec3 h = u_light - view_dir;
     float hn = length(h);
     if (hn > 0.0) h /= hn;
-    int n_steps = t1 >= t0 ? int(floor((t1 - t0) / u_step)) + 1 : 0;
     int s = 0;
     // Pre-integration: the sample before (table position, its entry and fraction, number).
     float pu = 0.0, pf = 0.0;
     int pi = 0, pidx = -2;
     while (s < n_steps) {
-        float t = t0 + float(s) * u_step;
+        float t = t0 + float(s) * ray_step;
         vec3 p = o + t * d;
         if (u_skip) {
             // The cell the trilinear sample reads, hence its block.
@@ -373,7 +385,7 @@ void main() {
                     }
                 }
                 if (!bounded) break;
-                int s_next = int(ceil((t_out - t0) / u_step));
+                int s_next = int(ceil((t_out - t0) / ray_step));
                 s = s_next > s ? s_next : s + 1;
                 continue;
             }
@@ -393,7 +405,7 @@ void main() {
             // skipped, its value now.
             bool front = pidx == s - 1;
             if (!front && s > 0) {
-                float vp = trilinear(o + (t - u_step) * d);
+                float vp = trilinear(o + (t - ray_step) * d);
                 pu = clamp((vp - u_lut_lo) * u_lut_inv, 0.0, float(u_nlut) - 1.0);
                 pi = min(int(pu), u_nlut - 2);
                 pf = pu - float(pi);
@@ -419,7 +431,7 @@ void main() {
                 s += 1;
                 continue;
             }
-            sigma = u_seg_len * slope;
+            sigma = u_seg_len * (ray_step / u_step) * slope;
             a = 1.0 - exp(-sigma);
             rgba = vec4(diff.yzw / diff.x, a);
         } else {
@@ -448,13 +460,13 @@ void main() {
         if (u_shade && u_at_voxels) {
             vec2 dt = voxel_terms(p);
             // A segment: the mean of its two ends' terms (the numba kernel's trapezoid rule).
-            if (u_preint) dt = 0.5 * (dt + voxel_terms(o + (t - u_step) * d));
+            if (u_preint) dt = 0.5 * (dt + voxel_terms(o + (t - ray_step) * d));
             c = c * dt.x + dt.y;
         } else if (u_shade) {
             vec2 dt = sample_terms(w, h);
             if (u_preint) {  // a segment: the mean of its two ends' terms, as at the voxels
                 vec3 gf;
-                trilinear_gradient(o + (t - u_step) * d, gf);
+                trilinear_gradient(o + (t - ray_step) * d, gf);
                 dt = 0.5 * (dt + sample_terms(u_gmat * gf, h));
             }
             c = c * dt.x + dt.y;
@@ -467,7 +479,7 @@ void main() {
             if (u_preint && u_threshold < 1.0) {
                 // The crossing inside the segment, its extinction taken as even along it.
                 float x = log((1.0 - a0) / (1.0 - u_threshold)) / sigma;
-                th = t - (1.0 - min(x, 1.0)) * u_step;
+                th = t - (1.0 - min(x, 1.0)) * ray_step;
             } else if (!u_preint && u_refine > 0) {
                 // Point sampling: finer samples through this sample's step.
                 th = t + refined_crossing(p, d * u_step, a0, s > 0 ? 1 : 0) * u_step;
@@ -476,7 +488,7 @@ void main() {
             if (u_has_labels) {
                 hit_id = nearest_label(o + th * d);
                 for (int m = 1; hit_id == 0 && m <= u_id_steps; m++) {
-                    hit_id = nearest_label(o + (th + float(m) * u_step) * d);
+                    hit_id = nearest_label(o + (th + float(m) * ray_step) * d);
                 }
             }
         }
