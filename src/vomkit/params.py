@@ -155,7 +155,9 @@ class RaycastParams(_Serializable):
             integrated over the values it passes (pre-integrated transfer functions), instead
             of each sample's own: a surface crossed between two samples is neither missed
             nor moved to a sample, so a larger step gives the picture of a smaller one; the
-            depth is where the opacity crosses the threshold inside the segment.
+            depth is where the opacity crosses the threshold inside the segment. Each ray
+            crosses the volume's box in whole segments of at most ``sample_distance``, from
+            its entry to its exit, unjittered.
         refine_depth: find the depth sample again in finer samples around the one that
             crossed the opacity threshold (through its step and the steps before and after
             it, 2, then 8, then 32 samples a voxel, each with the table's opacity corrected
