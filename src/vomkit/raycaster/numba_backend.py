@@ -219,6 +219,13 @@ def _terms_at(codes, terms, px, py, pz, ai, aj, ak):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _same_entry(seg, a, b):
+    """Whether entries ``a`` and ``b`` of the segment integrals are equal in every channel."""
+    return (seg[a, 0] == seg[b, 0] and seg[a, 1] == seg[b, 1] and seg[a, 2] == seg[b, 2]
+            and seg[a, 3] == seg[b, 3])  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _ends_mean(diff, spec, front_diff, front_spec):
     """A segment's Phong terms, the mean of its two ends' (``diff, spec`` its back's), and the
     back's, which the next segment's front takes."""
@@ -432,6 +439,22 @@ def _brick_kernel(
         if lut[e, 3] > 0.0:
             u_clear_above = e + 1.0
             break
+    # Pre-integration: table positions u at or below seg_flat_below (at or above
+    # seg_flat_above) interpolate entries whose integrals are all those of the table's first
+    # (last) entry: a segment with both ends there is transparent, and its back end's
+    # integrals are its front's, before any table read.
+    seg_flat_below = -1.0
+    seg_flat_above = np.inf
+    if preint:
+        e = 0
+        while e + 1 < nlut and _same_entry(seg, e + 1, 0):
+            e += 1
+        seg_flat_below = float(e)
+        e = nlut - 1
+        while e - 1 >= 0 and _same_entry(seg, e - 1, nlut - 1):
+            e -= 1
+        if e <= nlut - 2:
+            seg_flat_above = float(e)
     block_shift = 0
     while (1 << block_shift) < block:
         block_shift += 1
@@ -655,6 +678,20 @@ def _brick_kernel(
                     li = 0
                     f = 0.0
                     if preint:
+                        if pidx == s - 1 and (
+                            (u <= seg_flat_below and pu <= seg_flat_below)
+                            or (u >= seg_flat_above and pu >= seg_flat_above)
+                        ):
+                            # Both ends where the integrals do not change: a transparent
+                            # segment, the front's integrals the back's (no table read).
+                            pu = u
+                            pidx = s
+                            pdf = -1.0
+                            s += 1
+                            px += dpx
+                            py += dpy
+                            pz += dpz
+                            continue
                         # The segment from the sample before to this one (Engel, Kraus and
                         # Ertl 2001): the integrals at both ends of the value's path.
                         li = max(min(int(u), nlut - 2), 0)
