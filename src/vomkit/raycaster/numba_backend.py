@@ -678,6 +678,7 @@ def _brick_kernel(
                     li = 0
                     f = 0.0
                     if preint:
+                        slope = dt = dkr = dkg = dkb = 0.0
                         if pidx == s - 1 and (
                             (u <= seg_flat_below and pu <= seg_flat_below)
                             or (u >= seg_flat_above and pu >= seg_flat_above)
@@ -686,44 +687,39 @@ def _brick_kernel(
                             # segment, the front's integrals the back's (no table read).
                             pu = u
                             pidx = s
-                            pdf = -1.0
-                            s += 1
-                            px += dpx
-                            py += dpy
-                            pz += dpz
-                            continue
-                        # The segment from the sample before to this one (Engel, Kraus and
-                        # Ertl 2001): the integrals at both ends of the value's path.
-                        li = max(min(int(u), nlut - 2), 0)
-                        f = u - li
-                        tu = seg[li, 0] + f * (seg[li + 1, 0] - seg[li, 0])
-                        kr = seg[li, 1] + f * (seg[li + 1, 1] - seg[li, 1])
-                        kg = seg[li, 2] + f * (seg[li + 1, 2] - seg[li, 2])
-                        kb = seg[li, 3] + f * (seg[li + 1, 3] - seg[li, 3])
-                        du = u - pu
-                        dt = tu - pt
-                        dkr = kr - pkr
-                        dkg = kg - pkg
-                        dkb = kb - pkb
-                        front = pidx == s - 1
-                        pu = u
-                        pt = tu
-                        pkr = kr
-                        pkg = kg
-                        pkb = kb
-                        pidx = s
-                        slope = 0.0
-                        if front:
-                            if abs(du) < SEGMENT_FLAT:
-                                # No change of value to speak of: the entry's own slopes (the
-                                # quotient of two near-equal differences would lose digits).
-                                dt = seg[li + 1, 0] - seg[li, 0]
-                                dkr = seg[li + 1, 1] - seg[li, 1]
-                                dkg = seg[li + 1, 2] - seg[li, 2]
-                                dkb = seg[li + 1, 3] - seg[li, 3]
-                                slope = dt
-                            else:
-                                slope = dt / du
+                        else:
+                            # The segment from the sample before to this one (Engel, Kraus
+                            # and Ertl 2001): the integrals at both ends of the value's path.
+                            li = max(min(int(u), nlut - 2), 0)
+                            f = u - li
+                            tu = seg[li, 0] + f * (seg[li + 1, 0] - seg[li, 0])
+                            kr = seg[li, 1] + f * (seg[li + 1, 1] - seg[li, 1])
+                            kg = seg[li, 2] + f * (seg[li + 1, 2] - seg[li, 2])
+                            kb = seg[li, 3] + f * (seg[li + 1, 3] - seg[li, 3])
+                            du = u - pu
+                            dt = tu - pt
+                            dkr = kr - pkr
+                            dkg = kg - pkg
+                            dkb = kb - pkb
+                            front = pidx == s - 1
+                            pu = u
+                            pt = tu
+                            pkr = kr
+                            pkg = kg
+                            pkb = kb
+                            pidx = s
+                            if front:
+                                if abs(du) < SEGMENT_FLAT:
+                                    # No change of value to speak of: the entry's own slopes
+                                    # (the quotient of two near-equal differences would lose
+                                    # digits).
+                                    dt = seg[li + 1, 0] - seg[li, 0]
+                                    dkr = seg[li + 1, 1] - seg[li, 1]
+                                    dkg = seg[li + 1, 2] - seg[li, 2]
+                                    dkb = seg[li + 1, 3] - seg[li, 3]
+                                    slope = dt
+                                else:
+                                    slope = dt / du
                         if not slope > 0.0:  # no front yet, or a transparent segment
                             pdf = -1.0
                             s += 1
