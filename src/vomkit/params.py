@@ -147,8 +147,8 @@ class RaycastParams(_Serializable):
             which trades the concentric "wood-grain" rings of fixed-step sampling on smooth
             surfaces for a fine, deterministic noise (the same image on every run).
             Point sampling only (:attr:`jittered`): a pre-integrated segment finds a crossing
-            wherever it lies, so it has no rings to trade, and its rays start at the volume's
-            box, where an offset would leave the path before the first sample out.
+            wherever it lies, so it has no rings to trade, and its rays cross the box in
+            whole segments from the entry to the exit (``preintegrate``).
         skip_empty: step over blocks of voxels the transfer function makes fully transparent
             (empty-space skipping); the image is the same either way, only faster.
         preintegrate: composite each segment between two samples, its opacity and color
