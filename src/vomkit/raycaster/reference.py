@@ -315,7 +315,8 @@ def raycast_reference(
                 for r, i in enumerate(idx)
             ]  # fmt: skip
         # Pre-integration: the crossing inside the segment, ``back`` of a step before.
-        th = t[new_hit] - back[new_hit] * h[new_hit]
+        h_hit = h[new_hit]
+        th = t[new_hit] - back[new_hit] * h_hit
         hit_z[idx] = np.clip(z0[idx] + th * dz[idx], 0.0, 1.0)
         if labels is not None:
             found = nearest(labels, o[idx] + th[:, None] * d[idx])
@@ -323,7 +324,7 @@ def raycast_reference(
                 miss = found == 0
                 if not miss.any():
                     break
-                tm = th[miss] + m * h[new_hit][miss]
+                tm = th[miss] + m * h_hit[miss]
                 found[miss] = nearest(labels, o[idx[miss]] + tm[:, None] * d[idx[miss]])
             hit_id[idx] = found
         alive[act[acc[act, 3] >= raycast_params.termination]] = False
