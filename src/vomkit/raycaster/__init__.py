@@ -181,17 +181,20 @@ def cast_cpu(
     voxels, labels = kernel_voxels(volume)  # one array type per input, built once
     if not raycast_params.skip_empty:
         return raycast_numba(voxels, labels, lut, rays, raycast_params, lighting, normals=normals)
+    from .hull import first_distances
     from .skipping import BLOCK, segment_reach
 
+    width, height = check_size(size)
     cells, bricks = _cells(volume, lut)
     if raycast_params.preintegrate:
         reach = segment_reach(volume.affine, volume.spacing, raycast_params.sample_distance)
         occupancy, cells, bricks = _segment_cells(volume, lut, reach, cells)
     else:
         occupancy = block_occupancy(volume, lut)
+    t_first = first_distances(occupancy, BLOCK, volume.shape, rays.screen, (width, height))
     return raycast_numba(
         voxels, labels, lut, rays, raycast_params, lighting, occupancy, BLOCK, cells,
-        normals=normals, bricks=bricks,
+        normals=normals, bricks=bricks, t_first=t_first,
     )  # fmt: skip
 
 

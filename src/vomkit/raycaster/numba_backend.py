@@ -32,6 +32,7 @@ from ..pool import ROUNDS, interrupt_check, mark_busy, run_pieces, split
 from ..pool import threads as pool_threads
 from ..transfer import LookupTable
 from .buffers import RayBuffers
+from .hull import HULL_SHIFT
 from .normals import frame_half, phong_table, phong_terms, voxel_codes, whole_exponent
 from .setup import RaySetup
 from .skipping import BRICK_SHIFT, brick_occupancy
@@ -204,6 +205,10 @@ _NO_PREV = np.zeros((0, 0, PREV_FIELDS))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
 _NO_STEPS = np.zeros((0, 0))  # each ray's own step, where point sampling has none
 _NO_CROSSING = np.zeros((0, 0, 2))
+_NO_FIRST = empty(np.float64, 2)  # no distances: each ray from its entry
+#: Samples taken before the one at a tile's distance (``_lines_kernel``), against the
+#: rounding of the distance and of the fixed-point positions (2**-32 voxel a step).
+HULL_MARGIN = 1
 
 
 @njit(cache=True, nogil=True, inline="always", fastmath=True)
@@ -478,17 +483,15 @@ def _brick_kernel(
                 acc_a = acc[row, col, 3]
                 if acc_a >= termination:
                     continue  # the ray ended in a brick before
-                n_steps = lines[row, col, 6]
                 px0 = lines[row, col, 0]
                 py0 = lines[row, col, 1]
                 pz0 = lines[row, col, 2]
                 dpx = lines[row, col, 3]
                 dpy = lines[row, col, 4]
                 dpz = lines[row, col, 5]
-                # The run of samples whose cell this brick owns: [s, s_end).
-                s = 0
-                s_end = n_steps
-                s, s_end = _owned_span(lines, row, col, owned, gshape, s, s_end)
+                # The run of samples whose cell this brick owns, from the first that may be
+                # occupied (``fixed_lines``): [s, s_end).
+                s, s_end = _owned_span(lines, row, col, owned, gshape)
                 if s >= s_end:
                     continue
                 px0 -= lo_i << FIXED_BITS  # in the brick's own cells (whole ones: exact)
@@ -1061,11 +1064,15 @@ def _owned_run(p0, dp, lo, hi, s0, s1):
 
 
 @njit(cache=True, nogil=True)
-def _owned_span(lines, row, col, owned, gshape, s0, s1):
-    """:func:`_owned_run` along each axis in turn, for the ray at ``row, col``: a call of its
-    own, once a ray and brick, that keeps the brick kernel's code (and its compile) small.
-    A brick that owns every cell of the volume ``gshape`` (one in memory) owns every sample:
-    tested here, not in the kernel (a branch there changed the lit loop's code, 10-35% slower)."""
+def _owned_span(lines, row, col, owned, gshape):
+    """The ray at ``row, col``'s samples ``[s0, s1)`` this brick takes: from the first that
+    may lie in an occupied block (``fixed_lines``), the run whose cells the brick owns
+    (:func:`_owned_run` along each axis in turn). A call of its own, once a ray and brick,
+    that keeps the brick kernel's code (and its compile) small. A brick that owns every cell
+    of the volume ``gshape`` (one in memory) owns every sample: tested here, not in the kernel
+    (a branch there changed the lit loop's code, 10-35% slower)."""
+    s0 = lines[row, col, 7]
+    s1 = lines[row, col, 6]
     gnz, gny, gnx = gshape
     if owned[0] == 0 and owned[1] == 0 and owned[2] == 0:
         if owned[3] == gnx - 1 and owned[4] == gny - 1 and owned[5] == gnz - 1:
@@ -1077,14 +1084,18 @@ def _owned_span(lines, row, col, owned, gshape, s0, s1):
 
 
 @njit(cache=True, nogil=True)
-def _lines_kernel(origin, direction, t_enter, t_exit, step, ray_step, lims, lines, r0, r1):
+def _lines_kernel(origin, direction, t_enter, t_exit, step, ray_step, lims, t_first, shift,
+                  lines, r0, r1):  # fmt: skip
     """Each ray's samples in fixed point (FIXED_BITS fractional bits) for rows r0..r1-1:
-    ``lines[row, col]`` = (px0, py0, pz0, dpx, dpy, dpz, n_steps); sample s is at p0 + s dp
-    exactly, its cell a shift away. The end points are made to lie inside [0, n - 1) per axis
-    (they do up to rounding), so no sample needs a clamp: 9 integer instructions from s to the
-    cell instead of ~22. ``ray_step`` (0-size: ``step`` for every ray) holds each ray's step
-    where its path is whole segments (``rays.whole_segments``): its last sample at the exit
-    (``RaySetup.sample_counts``)."""
+    ``lines[row, col]`` = (px0, py0, pz0, dpx, dpy, dpz, n_steps, s_first); sample s is at
+    p0 + s dp exactly, its cell a shift away. ``s_first`` is the first sample that may lie in
+    an occupied block: ``HULL_MARGIN`` before the one at the ray's tile's distance in
+    ``t_first`` (``hull.first_distances``, tiles of ``2**shift`` pixels; 0-size: 0), or
+    ``n_steps`` (none) where the tile's rays meet no occupied block. The end points are made
+    to lie inside [0, n - 1) per axis (they do up to rounding), so no sample needs a clamp: 9
+    integer instructions from s to the cell instead of ~22. ``ray_step`` (0-size: ``step``
+    for every ray) holds each ray's step where its path is whole segments
+    (``rays.whole_segments``): its last sample at the exit (``RaySetup.sample_counts``)."""
     height, width = t_enter.shape
     whole = ray_step.shape[0] > 0
     for row in range(r0, r1):
@@ -1102,6 +1113,15 @@ def _lines_kernel(origin, direction, t_enter, t_exit, step, ray_step, lims, line
                 lines[row, col, a] = p0
                 lines[row, col, 3 + a] = dp
             lines[row, col, 6] = n_steps
+            first = 0
+            if t_first.shape[0] > 0:
+                t_lo = t_first[row >> shift, col >> shift]
+                if t_lo == np.inf:
+                    first = n_steps
+                else:
+                    s = math.floor((t_lo - t0) / step) - HULL_MARGIN
+                    first = int(min(max(s, 0.0), float(n_steps)))
+            lines[row, col, 7] = first
 
 
 @njit(cache=True, nogil=True, fastmath=True)  # as the pass whose normals it finishes
@@ -1203,17 +1223,22 @@ def _ray_steps(rays: RaySetup) -> np.ndarray:
     return _NO_STEPS if rays.ray_step is None else fixed(rays.ray_step, np.float64)
 
 
-def fixed_lines(rays: RaySetup, shape: tuple[int, int, int]) -> np.ndarray:
-    """(H, W, 7) int64: each ray's samples in fixed point for a volume of ``shape`` (z, y, x)
-    (``_lines_kernel``); the same for every brick of the frame."""
+def fixed_lines(
+    rays: RaySetup, shape: tuple[int, int, int], t_first: np.ndarray | None = None
+) -> np.ndarray:
+    """(H, W, 8) int64: each ray's samples in fixed point for a volume of ``shape`` (z, y, x)
+    and the first that may be occupied (``_lines_kernel``; ``t_first``:
+    ``hull.first_distances``, None: every ray from its first sample); the same for every
+    brick of the frame."""
     nz, ny, nx = shape
     lims = np.array([((n - 1) << FIXED_BITS) - 1 for n in (nx, ny, nz)], dtype=np.int64)
     height, width = rays.t_enter.shape
-    lines = np.empty((height, width, 7), dtype=np.int64)
+    lines = np.empty((height, width, 8), dtype=np.int64)
     f64 = np.float64
+    first = _NO_FIRST if t_first is None else fixed(t_first, f64)
     args = (fixed(rays.origin, f64), fixed(rays.direction, f64), fixed(rays.t_enter, f64),
-            fixed(rays.t_exit, f64), float(rays.step_mm), _ray_steps(rays), lims,
-            lines)  # fmt: skip
+            fixed(rays.t_exit, f64), float(rays.step_mm), _ray_steps(rays), lims, first,
+            HULL_SHIFT, lines)  # fmt: skip
     split(height, lambda r0, r1: _lines_kernel(*args, r0, r1))
     return lines
 
@@ -1265,8 +1290,9 @@ class FrameRays:
     terms: np.ndarray | None = None
 
     @classmethod
-    def make(cls, rays, lut, table, shape, raycast_params, lighting) -> FrameRays:
-        """``table``: ``(lut_lo, lut_inv)`` over the kernel values (``KernelVoxels.table``)."""
+    def make(cls, rays, lut, table, shape, raycast_params, lighting, t_first=None) -> FrameRays:
+        """``table``: ``(lut_lo, lut_inv)`` over the kernel values (``KernelVoxels.table``);
+        ``t_first``: ``hull.first_distances`` of the frame's block grid, or None."""
         height, width = rays.t_enter.shape
         f64 = np.float64
         rays = RaySetup(
@@ -1285,7 +1311,7 @@ class FrameRays:
                                 lighting.specular, lighting.shininess)  # fmt: skip
             terms = fixed(phong, np.float64)
         return cls(
-            rays, fixed_lines(rays, shape), fixed(lut.table, np.float32), float(table[0]),
+            rays, fixed_lines(rays, shape, t_first), fixed(lut.table, np.float32), float(table[0]),
             float(table[1]), raycast_params, lighting_terms(lighting),
             fixed(tile_order(height, width), np.int64), segments, float(lut.segment_length),
             terms,
@@ -1418,6 +1444,7 @@ def raycast_numba(
     cells: np.ndarray | None = None,
     normals: bool = False,
     bricks: np.ndarray | None = None,
+    t_first: np.ndarray | None = None,
 ) -> RayBuffers:
     """A volume in memory as one brick: :func:`cast_brick` over the whole grid, then
     :func:`finish`. ``data`` (z, y, x) of any real dtype, or already as the kernel reads it
@@ -1430,14 +1457,17 @@ def raycast_numba(
     ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
     skipping, ``cells`` (``skipping.cell_occupancy``, with it) its per-cell level, and
     ``bricks`` (``skipping.brick_occupancy`` of ``cells``; None: made from them) the level
-    between them; None samples every step.
+    between them; None samples every step. ``t_first`` (``hull.first_distances`` of
+    ``occupancy``, with it; None: none) starts each ray at the first of its samples that may
+    be occupied.
     """
     voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
     if not isinstance(labels, KernelLabels):
         labels = to_kernel_labels(labels)
     height, width = rays.t_enter.shape
     shape = voxels.data.shape
-    frame = FrameRays.make(rays, lut, voxels.table(lut), shape, raycast_params, lighting)
+    frame = FrameRays.make(rays, lut, voxels.table(lut), shape, raycast_params, lighting,
+                           t_first if occupancy is not None else None)  # fmt: skip
     state = RayState.empty(height, width, normals, lut.segments is not None)
     nz, ny, nx = shape
     owned = (0, 0, 0, nx - 1, ny - 1, nz - 1)

@@ -28,6 +28,9 @@ class RaySetup:
     # (H, W) float64 mm: each ray's own step, where pre-integration divides the ray's path
     # through the box into whole segments (``whole_segments``); None: ``step_mm`` for all.
     ray_step: np.ndarray | None = None
+    # (4, 4) float64: the frame's ``screen_map`` (the occupied blocks' projection, ``hull``);
+    # None: no such bound (rays not made by a camera).
+    screen: np.ndarray | None = None
 
     def steps(self) -> np.ndarray:
         """(H, W) float64: each ray's step in mm."""
@@ -70,6 +73,31 @@ def gradient_to_world(affine: np.ndarray) -> np.ndarray:
     world axes (``RaySetup.gradient_to_world``), the transposed linear part of the inverse
     of the voxel-to-world ``affine``."""
     return np.ascontiguousarray(np.linalg.inv(affine)[:3, :3].T)
+
+
+def screen_map(frame, affine: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(4, 4) float64 ``S``: for a voxel index position ``v = (x, y, z, 1)``, ``S @ v`` is
+    ``(col * w, row * w, t, w)``, where ``(col, row)`` is where it projects on the image (the
+    pixel whose centre it projects to is ``(col - 0.5, row - 0.5)``, as ``camera``'s rays are
+    made) and ``t`` is at most its distance in mm along that pixel's ray (exact for an
+    orthographic camera; for a perspective one, its depth in front of the eye). ``w`` is 1
+    (orthographic) or that depth (perspective): a position at ``w <= 0`` projects nowhere."""
+    linear = np.asarray(affine, np.float64)[:3, :3]
+    eye = frame.center - frame.distance * frame.forward
+    offset = np.asarray(affine, np.float64)[:3, 3] - eye
+
+    def along(axis) -> np.ndarray:  # dot(world(v) - eye, axis) as a row over v
+        return np.append(linear.T @ axis, offset @ axis)
+
+    one = np.array([0.0, 0.0, 0.0, 1.0])
+    depth = along(frame.forward)
+    scale = height / (2.0 * frame.half_height)  # pixels per mm at the focal plane
+    if frame.perspective:
+        w, scale = depth, scale * frame.distance
+    else:
+        w = one
+    return np.stack([width / 2.0 * w + scale * along(frame.right),
+                     height / 2.0 * w - scale * along(frame.up), depth, w])  # fmt: skip
 
 
 def light_direction(frame, lighting: LightingParams) -> np.ndarray:

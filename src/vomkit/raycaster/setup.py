@@ -21,7 +21,7 @@ from ..crop import clip_interval
 from ..errors import ParameterError
 from ..params import LightingParams, RaycastParams
 from ..volume import Volume
-from .rays import RaySetup, gradient_to_world, light_direction, whole_segments
+from .rays import RaySetup, gradient_to_world, light_direction, screen_map, whole_segments
 
 # Samples along the longest ray through a volume, at most. The step is a fraction of a voxel
 # (RaycastParams.sample_distance): 1e-9 asks for 1e11 samples a ray and a frame that never
@@ -149,4 +149,5 @@ def setup_rays(
         gradient_to_world=gradient_to_world(volume.affine),
         light=light_direction(frame, lighting),
         ray_step=whole_segments(t_enter, t_exit, step_mm) if raycast_params.preintegrate else None,
+        screen=screen_map(frame, volume.affine, width, height),
     )

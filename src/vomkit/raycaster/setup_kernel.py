@@ -13,7 +13,7 @@ from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..pool import split
 from ..volume import Volume
-from .rays import RaySetup, gradient_to_world, light_direction, whole_segments
+from .rays import RaySetup, gradient_to_world, light_direction, screen_map, whole_segments
 
 
 @njit(cache=True, nogil=True)
@@ -140,4 +140,5 @@ def setup_rays_numba(
         gradient_to_world=gradient_to_world(volume.affine),
         light=light_direction(frame, lighting),
         ray_step=whole_segments(t_enter, t_exit, step_mm) if raycast_params.preintegrate else None,
+        screen=screen_map(frame, volume.affine, width, height),
     )
