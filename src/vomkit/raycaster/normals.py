@@ -124,7 +124,10 @@ _UNITS = decode_normals(np.arange(CODES))  # every code's unit vector (zeros: no
 def frame_half(light: np.ndarray, view_dir: np.ndarray) -> np.ndarray:
     """The half vector between the light and the frame's view (the mean of its rays'
     directions: a perspective frame's centre), as every code's specular term uses it."""
-    v = np.asarray(view_dir, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    rays = np.asarray(view_dir, dtype=np.float64).reshape(-1, 3)
+    # per component (a strided sum each): ``mean(axis=0)`` over the rows took 4.8 ms at
+    # 512x512, a lit frame's largest cost outside its kernels; this 0.5 ms
+    v = np.array([rays[:, a].sum() for a in range(3)]) / max(rays.shape[0], 1)
     v /= max(float(np.linalg.norm(v)), 1e-300)
     h = np.asarray(light, dtype=np.float64) - v
     n = float(np.linalg.norm(h))
