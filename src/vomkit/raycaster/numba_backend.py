@@ -731,7 +731,9 @@ def _brick_kernel(
                             pz += dpz
                             continue
                         sigma = seg_len_r * slope
-                        a = -math.expm1(-sigma)
+                        # 1 - exp, not -expm1: 0.95-0.96x the frame (step 1, flat), and
+                        # in float64 the two differ far below the float32 picture
+                        a = 1.0 - math.exp(-sigma)
                         inv_dt = 1.0 / dt
                         cr = dkr * inv_dt
                         cg = dkg * inv_dt
