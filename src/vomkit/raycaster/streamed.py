@@ -244,9 +244,9 @@ def visible_bricks(lf: LevelFrame, crop: Crop | None) -> tuple[np.ndarray, np.nd
     return order, rects[order], occupied
 
 
-#: Bytes a pixel of a frame takes while it is cast: the rays, their fixed-point lines, the
-#: state, the buffers (``numba_backend``).
-FRAME_BYTES_PER_PIXEL = 240
+#: Bytes a pixel of a frame takes while it is cast: the rays (104), their fixed-point lines
+#: (64, ``fixed_lines``), the state and the buffers (``numba_backend``).
+FRAME_BYTES_PER_PIXEL = 248
 
 
 def cache_budget(lf: LevelFrame) -> int:
