@@ -320,3 +320,14 @@ def test_lit_segments_converge_at_second_order_on_the_phantom(shade_at, least, s
     errors = [np.abs(image(s) - converged).mean() for s in steps]
     ratios = [a / b for a, b in zip(errors, errors[1:], strict=False)]
     assert min(ratios) > least, (errors, ratios)
+
+
+def test_point_and_pre_integrated_rays_share_one_lines_kernel():
+    """The rays' lines compile once for both samplings: point sampling's stand-in for the
+    rays' own steps has the type of the steps pre-integration passes."""
+    from vomkit.raycaster import numba_backend
+
+    volume, tf = vomkit.sample(32), vomkit.preset("ct-bone")
+    for pre in (False, True):
+        raycast(volume, tf, Camera(), (8, 8), raycast_params=RaycastParams(preintegrate=pre))
+    assert len(numba_backend._lines_kernel.signatures) == 1, numba_backend._lines_kernel.signatures

@@ -203,7 +203,9 @@ REFINE_MAX = 256  # the first round's samples a step, at most
 PREV_FIELDS = 7
 _NO_PREV = np.zeros((0, 0, PREV_FIELDS))  # the carried sample, likewise
 _NO_PREV_INDEX = np.zeros((0, 0), np.int64)
-_NO_STEPS = np.zeros((0, 0))  # each ray's own step, where point sampling has none
+# each ray's own step, where point sampling has none: read-only as the steps it stands for,
+# so that the lines kernel compiles once for both
+_NO_STEPS = empty(np.float64, 2)
 _NO_CROSSING = np.zeros((0, 0, 2))
 _NO_FIRST = empty(np.float64, 2)  # no distances: each ray from its entry
 #: Samples taken before the one at a tile's distance (``_lines_kernel``), against the
