@@ -100,6 +100,22 @@ def screen_map(frame, affine: np.ndarray, width: int, height: int) -> np.ndarray
                      height / 2.0 * w - scale * along(frame.up), depth, w])  # fmt: skip
 
 
+def frame_fields(frame, volume, size, raycast_params, lighting: LightingParams, t_enter,
+                 t_exit, step_mm: float) -> dict:  # fmt: skip
+    """The :class:`RaySetup` fields both ray set-ups (numpy and numba) make the same way from
+    the frame (``size``: ``(width, height)``): the gradient's and the light's directions,
+    each ray's own step (whole segments where ``raycast_params.preintegrate``) and the screen
+    map."""
+    width, height = size
+    whole = raycast_params.preintegrate
+    return dict(
+        gradient_to_world=gradient_to_world(volume.affine),
+        light=light_direction(frame, lighting),
+        ray_step=whole_segments(t_enter, t_exit, step_mm) if whole else None,
+        screen=screen_map(frame, volume.affine, width, height),
+    )
+
+
 def light_direction(frame, lighting: LightingParams) -> np.ndarray:
     to_cam = -frame.forward
     az, el = np.radians(lighting.light_azimuth), np.radians(lighting.light_elevation)

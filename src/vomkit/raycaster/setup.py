@@ -21,7 +21,7 @@ from ..crop import clip_interval
 from ..errors import ParameterError
 from ..params import LightingParams, RaycastParams
 from ..volume import Volume
-from .rays import RaySetup, gradient_to_world, light_direction, screen_map, whole_segments
+from .rays import RaySetup, frame_fields
 
 # Samples along the longest ray through a volume, at most. The step is a fraction of a voxel
 # (RaycastParams.sample_distance): 1e-9 asks for 1e11 samples a ray and a frame that never
@@ -137,6 +137,8 @@ def setup_rays(
     step_mm = raycast_params.sample_distance * min(volume.spacing)
     if raycast_params.jittered:
         t_enter = t_enter + pixel_jitter(height, width) * step_mm
+    fields = frame_fields(frame, volume, (width, height), raycast_params, lighting, t_enter,
+                          t_exit, step_mm)  # fmt: skip
     return RaySetup(
         origin=np.ascontiguousarray(o_vox),
         direction=np.ascontiguousarray(d_vox),
@@ -146,8 +148,5 @@ def setup_rays(
         z0=np.ascontiguousarray(z0),
         dz=np.ascontiguousarray(dz),
         step_mm=float(step_mm),
-        gradient_to_world=gradient_to_world(volume.affine),
-        light=light_direction(frame, lighting),
-        ray_step=whole_segments(t_enter, t_exit, step_mm) if raycast_params.preintegrate else None,
-        screen=screen_map(frame, volume.affine, width, height),
+        **fields,
     )

@@ -13,7 +13,7 @@ from ..crop import crop_arrays
 from ..params import LightingParams, RaycastParams
 from ..pool import split
 from ..volume import Volume
-from .rays import RaySetup, gradient_to_world, light_direction, screen_map, whole_segments
+from .rays import RaySetup, frame_fields
 
 
 @njit(cache=True, nogil=True)
@@ -128,6 +128,8 @@ def setup_rays_numba(
         origin, direction, view_dir, t_enter, t_exit, z0, dz,
     )  # fmt: skip
     split(height, lambda r0, r1: _setup_kernel(*args, r0, r1))
+    fields = frame_fields(frame, volume, (width, height), raycast_params, lighting, t_enter,
+                          t_exit, step_mm)  # fmt: skip
     return RaySetup(
         origin=origin,
         direction=direction,
@@ -137,8 +139,5 @@ def setup_rays_numba(
         z0=z0,
         dz=dz,
         step_mm=float(step_mm),
-        gradient_to_world=gradient_to_world(volume.affine),
-        light=light_direction(frame, lighting),
-        ray_step=whole_segments(t_enter, t_exit, step_mm) if raycast_params.preintegrate else None,
-        screen=screen_map(frame, volume.affine, width, height),
+        **fields,
     )
