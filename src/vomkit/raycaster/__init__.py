@@ -184,7 +184,7 @@ def cast_cpu(
     from .hull import first_distances
     from .skipping import BLOCK, segment_reach
 
-    width, height = check_size(size)
+    height, width = rays.t_enter.shape
     cells, bricks = _cells(volume, lut)
     if raycast_params.preintegrate:
         reach = segment_reach(volume.affine, volume.spacing, raycast_params.sample_distance)
