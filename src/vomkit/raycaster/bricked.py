@@ -36,6 +36,7 @@ from ..camera import ViewFrame
 from ..lazy import Level
 from .normals import encode_normals
 from .numba_backend import skip_grids
+from .rays import box_footprints, project_boxes, screen_map
 from .skipping import BLOCK, BRICK_SHIFT, block_ranges, cell_levels, classify_blocks, dilate, pool
 from .voxels import VOXEL_DTYPE, Conversion, KernelLabels, KernelVoxels, fixed, to_kernel_labels
 
@@ -164,42 +165,13 @@ def footprints(
     size: tuple[int, int],
 ) -> np.ndarray:
     """(N, 4) int: each box's image footprint ``(row0, row1, col0, col1)`` (ends exclusive),
-    the pixels whose rays may meet it: the bounding rectangle of its 8 projected corners, one
-    pixel wider; the whole image for a box reaching behind the eye. ``lo``, ``hi``: (N, 3)
-    voxel coordinates (x, y, z)."""
+    the pixels whose rays may meet it (``rays.box_footprints``): the bounding rectangle of
+    its 8 projected corners, one pixel wider; the whole image for a box reaching behind the
+    eye. ``lo``, ``hi``: (N, 3) voxel coordinates (x, y, z)."""
     width, height = size
-    n = lo.shape[0]
-    corners = np.stack(
-        [np.stack([(hi if c & 1 else lo)[:, 0], (hi if c & 2 else lo)[:, 1],
-                   (hi if c & 4 else lo)[:, 2]], axis=1) for c in range(8)],
-        axis=1,
-    )  # (N, 8, 3) voxels  # fmt: skip
-    world = corners @ affine[:3, :3].T + affine[:3, 3]
-    aspect = width / height
-    hh = frame.half_height
-    if frame.perspective:
-        eye = frame.center - frame.distance * frame.forward
-        v = world - eye
-        z = v @ frame.forward
-        behind = (z <= 1e-6 * frame.distance).any(axis=1)
-        z = np.where(z > 1e-6 * frame.distance, z, 1.0)
-        xp = (v @ frame.right) * frame.distance / z
-        yp = (v @ frame.up) * frame.distance / z
-    else:
-        v = world - frame.center
-        behind = np.zeros(n, dtype=bool)
-        xp, yp = v @ frame.right, v @ frame.up
-    cols = (xp / (aspect * hh) + 1.0) * 0.5 * width - 0.5
-    rows = (1.0 - yp / hh) * 0.5 * height - 0.5
-    out = np.empty((n, 4), dtype=np.int64)
-    out[:, 0] = np.floor(rows.min(axis=1)) - 1
-    out[:, 1] = np.ceil(rows.max(axis=1)) + 2
-    out[:, 2] = np.floor(cols.min(axis=1)) - 1
-    out[:, 3] = np.ceil(cols.max(axis=1)) + 2
-    out[behind] = (0, height, 0, width)
-    out[:, 0:2] = np.clip(out[:, 0:2], 0, height)
-    out[:, 2:4] = np.clip(out[:, 2:4], 0, width)
-    return out
+    projected = project_boxes(lo, hi, screen_map(frame, affine, width, height))
+    near = 1e-6 * frame.distance if frame.perspective else 0.0
+    return box_footprints(projected, size, near)
 
 
 def tiles_in(order: np.ndarray, rect: np.ndarray, size: tuple[int, int], tile: int) -> np.ndarray:

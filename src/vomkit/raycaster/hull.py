@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .rays import box_footprints, project_boxes
 from .skipping import pool
 
 #: Tiles of 2**HULL_SHIFT pixels a side share one distance: 8, the ray caster's tiles
@@ -51,33 +52,19 @@ def candidates(blocks: np.ndarray) -> np.ndarray:
 
 
 def _tile_updates(blocks, block, hi, screen, size):
-    """For each candidate block, the tiles its projection may cover and its least distance:
-    the flat indices of the tiles and the distances of every update, and their number."""
+    """For each candidate block, the tiles its footprint (``rays.box_footprints``) covers and
+    its least distance: the flat indices of the tiles and the distances of every update, and
+    their number."""
     width, height = size
     k, j, i = np.nonzero(blocks)
     lo = np.stack([i, j, k], axis=1).astype(np.float64) * block  # (N, 3) x, y, z
-    up = np.minimum(lo + block, hi)
-    # The 8 corners' projections (8, N, 4): each coordinate's term from the box's low or
-    # high face.
-    terms = [(lo[:, a : a + 1] * screen[:, a], up[:, a : a + 1] * screen[:, a]) for a in range(3)]
-    proj = np.stack([screen[:, 3] + terms[0][n & 1] + terms[1][(n >> 1) & 1]
-                     + terms[2][n >> 2] for n in range(8)])  # fmt: skip
-    col = proj[..., 0] / proj[..., 3]
-    row = proj[..., 1] / proj[..., 3]
-    t = proj[..., 2].min(axis=0)
-    c_lo, c_hi, r_lo, r_hi = col.min(0), col.max(0), row.min(0), row.max(0)
-    seen = (c_hi >= -1.0) & (r_hi >= -1.0) & (c_lo <= width + 1.0) & (r_lo <= height + 1.0)
-
-    # Pixel p's ray passes through the image at p + 0.5; a pixel's margin either side takes
-    # the rounding of the projection.
-    def tiles(a, b, n):
-        first = np.clip(np.floor(a[seen] - 0.5) - 1, 0, n - 1).astype(np.int64) >> HULL_SHIFT
-        last = np.clip(np.ceil(b[seen] - 0.5) + 1, 0, n - 1).astype(np.int64) >> HULL_SHIFT
-        return first, last - first + 1
-
-    col0, ncol = tiles(c_lo, c_hi, width)
-    row0, nrow = tiles(r_lo, r_hi, height)
-    t = t[seen]
+    projected = project_boxes(lo, np.minimum(lo + block, hi), screen)
+    rects = box_footprints(projected, size)
+    seen = (rects[:, 1] > rects[:, 0]) & (rects[:, 3] > rects[:, 2])
+    t = projected[..., 2].min(axis=0)[seen]
+    row0, col0 = rects[seen, 0] >> HULL_SHIFT, rects[seen, 2] >> HULL_SHIFT
+    nrow = ((rects[seen, 1] - 1) >> HULL_SHIFT) - row0 + 1
+    ncol = ((rects[seen, 3] - 1) >> HULL_SHIFT) - col0 + 1
     across = -(-width // (1 << HULL_SHIFT))
     index, dist = [], []
     for dr in range(int(nrow.max(initial=0))):  # the rectangles row by row of tiles

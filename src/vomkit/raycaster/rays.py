@@ -100,6 +100,40 @@ def screen_map(frame, affine: np.ndarray, width: int, height: int) -> np.ndarray
                      height / 2.0 * w - scale * along(frame.up), depth, w])  # fmt: skip
 
 
+def project_boxes(lo: np.ndarray, hi: np.ndarray, screen: np.ndarray) -> np.ndarray:
+    """(8, N, 4): the screen map ``screen`` (:func:`screen_map`) of the 8 corners of each of
+    N boxes ``[lo, hi]`` ((N, 3) voxel coordinates, x y z), corner ``n`` taking the high face
+    along axis ``a`` where bit ``a`` of ``n`` is set. Each coordinate's term is formed once
+    a face and summed per corner."""
+    screen = np.asarray(screen, np.float64)
+    terms = [(lo[:, a : a + 1] * screen[:, a], hi[:, a : a + 1] * screen[:, a]) for a in range(3)]
+    return np.stack([screen[:, 3] + terms[0][n & 1] + terms[1][(n >> 1) & 1]
+                     + terms[2][n >> 2] for n in range(8)])  # fmt: skip
+
+
+def box_footprints(projected: np.ndarray, size: tuple[int, int], near: float = 0.0) -> np.ndarray:
+    """(N, 4) int64: each box's image footprint ``(row0, row1, col0, col1)`` (ends exclusive,
+    clipped to the image), the pixels whose rays may meet it, from its corners' screen map
+    (:func:`project_boxes`): the bounding rectangle of its 8 projected corners, one pixel
+    wider (the rounding of the projection); the whole image for a box with a corner at a
+    depth ``w`` of ``near`` or less (reaching behind the eye). ``size``: ``(width, height)``."""
+    width, height = size
+    w = projected[..., 3]
+    behind = (w <= near).any(axis=0)
+    w = np.where(w > near, w, 1.0)
+    cols = projected[..., 0] / w - 0.5  # pixel index of the centre the corner projects to
+    rows = projected[..., 1] / w - 0.5
+    out = np.empty((projected.shape[1], 4), dtype=np.int64)
+    out[:, 0] = np.floor(rows.min(axis=0)) - 1
+    out[:, 1] = np.ceil(rows.max(axis=0)) + 2
+    out[:, 2] = np.floor(cols.min(axis=0)) - 1
+    out[:, 3] = np.ceil(cols.max(axis=0)) + 2
+    out[behind] = (0, height, 0, width)
+    out[:, 0:2] = np.clip(out[:, 0:2], 0, height)
+    out[:, 2:4] = np.clip(out[:, 2:4], 0, width)
+    return out
+
+
 def frame_fields(frame, volume, size, raycast_params, lighting: LightingParams, t_enter,
                  t_exit, step_mm: float) -> dict:  # fmt: skip
     """The :class:`RaySetup` fields both ray set-ups (numpy and numba) make the same way from
