@@ -2,12 +2,14 @@
 
     python benchmarks/bench_quality.py [--scans ct-head,ct-foot] [--size 512]
         [--steps 2,1.5,1,0.75,0.5,0.375,0.25] [--converged 0.125] [--repeats 3]
-        [--modes point,...] [--no-vtk] [--json out.json] [--plots DIR]
+        [--modes point,...] [--turn AZ,EL] [--no-vtk] [--json out.json] [--plots DIR]
     python benchmarks/bench_quality.py --normal-quantization
 
 For every shared scan that shows a surface (``bench_occlusion.SCANS``: each with its own
-transfer function and camera, the camera orthographic here), flat and lit, at each sample
-step (voxels of the finest axis):
+transfer function and camera, the camera orthographic here, turned by ``--turn`` degrees of
+azimuth and elevation: 7 of the scenes look along a grid axis, where samples at a step that
+divides the voxel fall on the voxel planes), flat and lit, at each sample step (voxels of the
+finest axis):
 
 - the **error** of a picture: the mean absolute difference over the whole picture (RGB over a
   white background, in [0, 1]) against the same renderer's picture at ``--converged`` (1/8);
@@ -67,12 +69,17 @@ def scenes() -> list[str]:
     return [n for n, s in SCANS.items() if s[0] is not None and (DATA / s[0]).exists()]
 
 
-def load_scene(name: str):
+def load_scene(name: str, turn: tuple[float, float] = (0.0, 0.0)):
+    """The scan, its transfer function and its orthographic camera, turned by ``turn``
+    (degrees of azimuth and elevation added to the scene's own)."""
     import vomkit
 
     rel, preset, shift, cam = SCANS[name]
     vol = vomkit.load(DATA / rel)
     tf = vomkit.Scene(transfer_function=preset, shift=shift).resolve_tf(vol.data)
+    cam = dict(cam)
+    cam["azimuth"] = cam.get("azimuth", 0.0) + turn[0]
+    cam["elevation"] = cam.get("elevation", 0.0) + turn[1]
     return vol, tf, vomkit.Camera(projection="orthographic", **cam)
 
 
@@ -179,7 +186,7 @@ def time_at_step(steps, times, step: float) -> float:
 
 
 def run_scene(name: str, args, modes: dict) -> list[dict]:
-    vol, tf, cam = load_scene(name)
+    vol, tf, cam = load_scene(name, args.turn)
     size = (args.size, args.size)
     rows = []
     for lit in (False, True):
@@ -379,12 +386,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--modes", default=",".join(MODES), help="vomkit modes (MODES)")
     ap.add_argument("--no-vtk", action="store_true", help="vomkit only")
+    ap.add_argument("--turn", default="0,0",
+                    help="AZ,EL: degrees added to every scene's camera (--turn 17,13: no ray "
+                         "along a grid axis)")  # fmt: skip
     ap.add_argument("--json", help="write the rows and the summary here")
     ap.add_argument("--plots", help="write one PNG per scene into this folder")
     ap.add_argument("--from-json", help="summarize and plot a run written before")
     ap.add_argument("--normal-quantization", action="store_true",
                     help="only each renderer's normal codes' error in degrees")  # fmt: skip
     args = ap.parse_args(argv)
+    args.turn = tuple(float(v) for v in args.turn.split(","))
+    if len(args.turn) != 2:
+        ap.error("--turn takes two numbers, AZ,EL")
     if args.normal_quantization:
         try:
             errors = normal_quantization()
@@ -421,7 +434,8 @@ def main(argv: list[str] | None = None) -> int:
 
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), cpus=os.cpu_count(),
-                    numba_threads=numba.get_num_threads(), size=args.size)  # fmt: skip
+                    numba_threads=numba.get_num_threads(), size=args.size,
+                    turn=list(args.turn))  # fmt: skip
         Path(args.json).write_text(
             json.dumps(dict(meta=meta, rows=rows, summary=summary), indent=1) + "\n"
         )
