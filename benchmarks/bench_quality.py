@@ -307,8 +307,9 @@ def print_summary(summary: list[dict]) -> None:
                           f"worst {min(eqs):.2f}x")  # fmt: skip
 
 
-def plot(rows: list[dict], folder: Path, size: int = 512) -> list[Path]:
-    """One PNG per scene: error against time (log-log), flat and lit side by side."""
+def plot(rows: list[dict], folder: Path, size: int = 512, turn=(0.0, 0.0)) -> list[Path]:
+    """One PNG per scene: error against time (log-log), flat and lit side by side (a turned
+    run's named for its turn, ``quality-SCAN-turned-AZ-EL.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -339,11 +340,13 @@ def plot(rows: list[dict], folder: Path, size: int = 512) -> list[Path]:
             ax.set_yscale("log")
             ax.set_xlabel(f"ms a frame ({size}x{size})")
             ax.set_ylabel("mean |difference| to its own step-1/8 picture")
-            ax.set_title(f"{scan}, {'lit' if lit else 'flat'}", fontsize=9)
+            turned = "" if not any(turn) else ", turned {:g}, {:g} degrees".format(*turn)
+            ax.set_title(f"{scan}, {'lit' if lit else 'flat'}{turned}", fontsize=9)
             ax.grid(True, which="both", lw=0.3)
             ax.legend(fontsize=6)
         fig.tight_layout()
-        path = folder / f"quality-{scan}.png"
+        suffix = "" if not any(turn) else "-turned-{:g}-{:g}".format(*turn)
+        path = folder / f"quality-{scan}{suffix}.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)
         written.append(path)
@@ -412,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
         rows, args.size = saved["rows"], saved["meta"]["size"]
+        args.turn = tuple(saved["meta"].get("turn", args.turn))
     else:
         args.steps = [float(Fraction(s)) for s in args.steps.split(",")]
         modes = {m: MODES[m] for m in args.modes.split(",")}
@@ -440,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
             json.dumps(dict(meta=meta, rows=rows, summary=summary), indent=1) + "\n"
         )
     if args.plots:
-        for p in plot(rows, Path(args.plots), args.size):
+        for p in plot(rows, Path(args.plots), args.size, args.turn):
             print(f"wrote {p}")
     return 0
 
