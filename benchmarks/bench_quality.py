@@ -398,9 +398,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--normal-quantization", action="store_true",
                     help="only each renderer's normal codes' error in degrees")  # fmt: skip
     args = ap.parse_args(argv)
-    args.turn = tuple(float(v) for v in args.turn.split(","))
-    if len(args.turn) != 2:
-        ap.error("--turn takes two numbers, AZ,EL")
+    try:
+        args.turn = tuple(float(v) for v in args.turn.split(","))
+    except ValueError:
+        args.turn = ()
+    if len(args.turn) != 2 or not all(math.isfinite(v) for v in args.turn):
+        ap.error("--turn takes two numbers of degrees, AZ,EL")
     if args.normal_quantization:
         try:
             errors = normal_quantization()
