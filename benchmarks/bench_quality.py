@@ -423,6 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         args.steps = [float(Fraction(s)) for s in args.steps.split(",")]
         modes = {m: MODES[m] for m in args.modes.split(",")}
         names = scenes() if not args.scans else args.scans.split(",")
+        unknown = [n for n in names if n not in scenes()]
+        if unknown:
+            ap.error(f"no such scene with its scan present: {', '.join(unknown)} (present: "
+                     f"{', '.join(scenes()) or 'none'}; the scans: {DATA})")  # fmt: skip
         if not args.no_vtk:
             try:
                 import vtk  # noqa: F401
