@@ -163,6 +163,43 @@ def test_block_classification_follows_the_transfer_function():
     assert classify_blocks(lo, hi, everything.lookup_table(0, 500, 0.5)).all()
 
 
+@pytest.mark.parametrize("shape", [(17, 9, 20), (8, 8, 8), (1, 30, 5), (24, 16, 9)])
+def test_full_blocks_are_the_blocks_with_no_empty_cell(shape):
+    from vomkit.raycaster.numba_backend import skip_grids
+    from vomkit.raycaster.skipping import BLOCK, full_blocks
+
+    rng = np.random.default_rng(sum(shape))
+    cells = (rng.random(shape) < 0.995).astype(np.uint8)  # an 8^3 block is full 8% of the time
+    cells[:BLOCK, :BLOCK, :BLOCK] = 1  # and the first always
+    got = full_blocks(cells)
+    want = np.zeros(tuple(-(-n // BLOCK) for n in shape), np.uint8)
+    for b in np.ndindex(want.shape):  # cells past the grid's last ones count as occupied
+        want[b] = cells[tuple(slice(i * BLOCK, (i + 1) * BLOCK) for i in b)].all()
+    assert got.dtype == np.uint8 and np.array_equal(got, want)
+    assert want[0, 0, 0] == 1 and (want.size < 10 or want.min() == 0)  # both kinds
+    # the kernel's block grid: 2 where an occupied block is full, 1 where it is not
+    occupancy = (rng.random(want.shape) < 0.7).astype(np.uint8)
+    occupancy[0, 0, 0] = 1
+    skip, (blocks, _, _, _) = skip_grids(occupancy, cells)
+    assert skip == 2 and set(np.unique(blocks)) <= {0, 1, 2} and blocks[0, 0, 0] == 2
+    assert np.array_equal(blocks == 2, (occupancy == 1) & (want == 1))
+    assert np.array_equal(blocks == 0, occupancy == 0)
+
+
+def test_skipping_meets_both_full_and_partly_empty_blocks():
+    """The scene of the skipping test above holds occupied blocks of both kinds, so both of
+    the kernel's paths through an occupied block (with and without the cell test) are
+    compared with the cast that samples every step."""
+    import vomkit
+    from vomkit.raycaster import _cells, block_occupancy, lookup_table
+
+    vol = vomkit.sample(64)
+    lut = lookup_table(vol, vomkit.preset("ct-bone"), RaycastParams())
+    occupied = block_occupancy(vol, lut) != 0
+    full = _cells(vol, lut)[2] != 0
+    assert (occupied & full).any() and (occupied & ~full).any()
+
+
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
 def test_numba_ray_setup_matches_numpy(projection):
     from vomkit.raycaster.setup import setup_rays

@@ -44,17 +44,19 @@ _CELLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _cells(volume: Volume, lut):
-    """The per-cell occupancy of ``volume`` under ``lut`` and its bricks
-    (``skipping.cell_levels``), rebuilt only when the set of transparent lookup entries
-    changes (not on a camera move or an opacity scaling)."""
-    from .skipping import cell_levels
+    """The per-cell occupancy of ``volume`` under ``lut``, its bricks
+    (``skipping.cell_levels``) and its full blocks (``skipping.full_blocks``), rebuilt only
+    when the set of transparent lookup entries changes (not on a camera move or an opacity
+    scaling)."""
+    from .skipping import cell_levels, full_blocks
     from .voxels import kernel_voxels
 
     key = (lut.lo, lut.inv_step, (lut.table[:, 3] > 0).tobytes())
     cached = _CELLS.get(volume)
     if cached is None or cached[0] != key:
-        cached = _CELLS[volume] = (key, *cell_levels(kernel_voxels(volume)[0], lut))
-    return cached[1], cached[2]
+        cells, bricks = cell_levels(kernel_voxels(volume)[0], lut)
+        cached = _CELLS[volume] = (key, cells, bricks, full_blocks(cells))
+    return cached[1:]
 
 
 # Pre-integration's grids per volume, for the last transfer function and reach.
@@ -185,16 +187,16 @@ def cast_cpu(
     from .skipping import BLOCK, segment_reach
 
     height, width = rays.t_enter.shape
-    cells, bricks = _cells(volume, lut)
+    cells, bricks, full = _cells(volume, lut)
     if raycast_params.preintegrate:
         reach = segment_reach(volume.affine, volume.spacing, raycast_params.sample_distance)
-        occupancy, cells, bricks = _segment_cells(volume, lut, reach, cells)
+        occupancy, cells, bricks, full = _segment_cells(volume, lut, reach, cells)
     else:
         occupancy = block_occupancy(volume, lut)
     t_first = first_distances(occupancy, BLOCK, volume.shape, rays.screen, (width, height))
     return raycast_numba(
         voxels, labels, lut, rays, raycast_params, lighting, occupancy, BLOCK, cells,
-        normals=normals, bricks=bricks, t_first=t_first,
+        normals=normals, bricks=bricks, t_first=t_first, full=full,
     )  # fmt: skip
 
 

@@ -35,7 +35,7 @@ from .buffers import RayBuffers
 from .hull import HULL_SHIFT
 from .normals import frame_half, phong_table, phong_terms, voxel_codes, whole_exponent
 from .setup import RaySetup
-from .skipping import BRICK_SHIFT, brick_occupancy
+from .skipping import BLOCK, BRICK_SHIFT, brick_occupancy, full_blocks
 from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
 
 
@@ -379,10 +379,11 @@ def _brick_kernel(
     values); the labels come from ``l8``, ``l16`` or ``l32`` as ``label_kind`` says (0: none),
     and ``skip`` says which grids to test (0 none, 1 the block grids, 2 also ``cells``): runtime
     flags, the arrays they leave unused 0-size. The grids are the brick's own, indexed from its
-    first owned cell. ``lighting`` (None: flat) and ``normal`` (None: no normal buffer) are
-    the two inputs numba specialises on, so that a flat frame has no gradient code in its
-    loop; with lighting, ``normal`` is always an array (0-size where ``normal_wanted`` is
-    false) and one kernel serves both.
+    first owned cell; with the cells, ``occupancy`` holds 2 for a block with no empty cell,
+    whose samples skip the cell test (``skip_grids``). ``lighting`` (None: flat) and
+    ``normal`` (None: no normal buffer) are the two inputs numba specialises on, so that a
+    flat frame has no gradient code in its loop; with lighting, ``normal`` is always an array
+    (0-size where ``normal_wanted`` is false) and one kernel serves both.
 
     ``codes`` and ``terms`` (None: flat, or Phong at the samples from the interpolated
     gradient, a variant of its own) light at the voxels: ``codes`` are the window's normal
@@ -537,6 +538,7 @@ def _brick_kernel(
                 rdy = 1.0 / dpy if dpy != 0 else 0.0
                 rdz = 1.0 / dpz if dpz != 0 else 0.0
                 oi_ = -(1 << 40)  # a cell of the occupied block an earlier sample was in
+                full = False  # whether every cell of that block is occupied
                 oj_ = -(1 << 40)
                 ok_ = -(1 << 40)
                 li_ = -(1 << 40)  # the cell whose corners a000..a111 hold
@@ -604,11 +606,13 @@ def _brick_kernel(
                                 if coarse[qk, qj, qi] != 0:
                                     size = block
                                     box_shift = block_shift
-                                    if occupancy[bk, bj, bi] != 0:
+                                    occupied = occupancy[bk, bj, bi]
+                                    if occupied != 0:
                                         in_block = True
                                         oi_ = ci
                                         oj_ = cj
                                         ok_ = ck
+                                        full = occupied == 2  # no empty cell in it
                                 if not in_block:
                                     # Jump to the first regular sample past this empty box
                                     # (its global index: the same arithmetic in every brick).
@@ -625,7 +629,7 @@ def _brick_kernel(
                                     py = py0 + s * dpy
                                     pz = pz0 + s * dpz
                                     continue
-                            if skip == 2 and cells[ck, cj, ci] == 0:  # an empty cell
+                            if skip == 2 and not full and cells[ck, cj, ci] == 0:  # an empty cell
                                 bri = ci >> BRICK_SHIFT
                                 brj = cj >> BRICK_SHIFT
                                 brk = ck >> BRICK_SHIFT
@@ -1257,17 +1261,22 @@ def lighting_terms(lighting: LightingParams):
     )  # fmt: skip
 
 
-def skip_grids(occupancy, cells=None, bricks=None) -> tuple[int, tuple]:
+def skip_grids(occupancy, cells=None, bricks=None, full=None, block=BLOCK) -> tuple[int, tuple]:
     """The kernel's ``skip`` flag and its four grids (0-size stand-ins where absent):
     ``occupancy`` (a block grid, ``skipping.classify_blocks``), ``cells`` with it, ``bricks``
-    (None: made from ``cells``)."""
+    and ``full`` (None: made from ``cells``: ``skipping.brick_occupancy``,
+    ``skipping.full_blocks`` by ``block``). With cells, the kernel's block grid holds 2 for
+    an occupied block whose every cell is occupied: its samples take no cell test."""
     skip = 0 if occupancy is None else (1 if cells is None else 2)
     grids = (_NO_GRID, _NO_GRID, _NO_GRID, _NO_GRID)
     if skip:
-        occupancy = fixed(occupancy, np.uint8)
+        occupancy = (np.asarray(occupancy) != 0).astype(np.uint8)
         if cells is not None:
+            full = full_blocks(cells, block) if full is None else full
+            occupancy += occupancy & (np.asarray(full) != 0)
             bricks = fixed(brick_occupancy(cells) if bricks is None else bricks, np.uint8)
             cells = fixed(cells, np.uint8)
+        occupancy = fixed(occupancy, np.uint8)
         grids = (occupancy, fixed(coarse_occupancy(occupancy), np.uint8),
                  _NO_GRID if cells is None else cells,
                  _NO_GRID if cells is None else bricks)  # fmt: skip
@@ -1449,6 +1458,7 @@ def raycast_numba(
     normals: bool = False,
     bricks: np.ndarray | None = None,
     t_first: np.ndarray | None = None,
+    full: np.ndarray | None = None,
 ) -> RayBuffers:
     """A volume in memory as one brick: :func:`cast_brick` over the whole grid, then
     :func:`finish`. ``data`` (z, y, x) of any real dtype, or already as the kernel reads it
@@ -1461,9 +1471,10 @@ def raycast_numba(
     ``occupancy`` (a block grid from ``skipping.classify_blocks``) turns on empty-space
     skipping, ``cells`` (``skipping.cell_occupancy``, with it) its per-cell level, and
     ``bricks`` (``skipping.brick_occupancy`` of ``cells``; None: made from them) the level
-    between them; None samples every step. ``t_first`` (``hull.first_distances`` of
-    ``occupancy``, with it; None: none) starts each ray at the first of its samples that may
-    be occupied.
+    between them, ``full`` (``skipping.full_blocks`` of ``cells``; None: made from them) the
+    blocks whose samples need no cell test; None samples every step. ``t_first``
+    (``hull.first_distances`` of ``occupancy``, with it; None: none) starts each ray at the
+    first of its samples that may be occupied.
     """
     voxels = data if isinstance(data, KernelVoxels) else to_kernel_voxels(data)
     if not isinstance(labels, KernelLabels):
@@ -1476,5 +1487,5 @@ def raycast_numba(
     nz, ny, nx = shape
     owned = (0, 0, 0, nx - 1, ny - 1, nz - 1)
     cast_brick(voxels, labels, (0, 0, 0), owned, shape, frame, state,
-               skip_grids(occupancy, cells, bricks), block=block)  # fmt: skip
+               skip_grids(occupancy, cells, bricks, full, block), block=block)  # fmt: skip
     return finish(state, rays)

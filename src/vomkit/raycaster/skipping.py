@@ -165,6 +165,19 @@ def brick_occupancy(cells: np.ndarray) -> np.ndarray:
     return padded.reshape(nz, f, ny, f, nx, f).max(axis=5).max(axis=3).max(axis=1)
 
 
+def full_blocks(cells: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    """uint8 over the block grid (``block_grid_shape`` of the volume ``cells`` come from): 1
+    where every cell of the block may be visible (``cell_levels``), so that a sample there
+    needs no cell test. Cells past the grid's last ones count as occupied (no sample lies
+    there). A min-pool of the cells by ``block`` per axis."""
+    cells = np.asarray(cells)
+    shape = tuple(max(1, -(-n // block)) for n in cells.shape)
+    padded = np.ones(tuple(n * block for n in shape), dtype=np.uint8)
+    padded[tuple(slice(0, n) for n in cells.shape)] = cells != 0
+    nz, ny, nx = shape
+    return padded.reshape(nz, block, ny, block, nx, block).min(axis=5).min(axis=3).min(axis=1)
+
+
 def segment_reach(affine: np.ndarray, spacing, sample_distance: float) -> int:
     """Cells a pre-integrated segment may span along any axis: the most a step of
     ``sample_distance`` voxels of the finest axis moves a voxel index, rounded up (at least
@@ -203,17 +216,18 @@ def pool(grid: np.ndarray, factor: int) -> np.ndarray:
 
 def segment_grids(cells: np.ndarray, reach: int, block: int = BLOCK) -> tuple:
     """The skipping grids of pre-integrated sampling, from the cells of one transfer function
-    (``cell_levels``): ``(blocks, cells, bricks)`` where a cell is occupied when one within
-    ``reach`` cells (``segment_reach``) is.
+    (``cell_levels``): ``(blocks, cells, bricks, full)`` where a cell is occupied when one
+    within ``reach`` cells (``segment_reach``) is.
 
     A pre-integrated segment takes its opacity from the values at its two ends; the cells
     within ``reach`` of a sample's cell hold the sample before, and their value ranges make
     one interval (neighbouring cells share corners), so a sample in a cell that is empty here
     ends a transparent segment, whatever the cells between its ends. The blocks and bricks
-    are the cells' max-pools, as the kernel reads them.
+    are the cells' max-pools, as the kernel reads them, and ``full`` their min-pool
+    (``full_blocks``).
     """
     wide = dilate(cells, reach)
-    return pool(wide, block), wide, pool(wide, 1 << BRICK_SHIFT)
+    return pool(wide, block), wide, pool(wide, 1 << BRICK_SHIFT), full_blocks(wide, block)
 
 
 def compile_now() -> None:
