@@ -184,6 +184,8 @@ def test_full_blocks_are_the_blocks_with_no_empty_cell(shape):
     assert skip == 2 and set(np.unique(blocks)) <= {0, 1, 2} and blocks[0, 0, 0] == 2
     assert np.array_equal(blocks == 2, (occupancy == 1) & (want == 1))
     assert np.array_equal(blocks == 0, occupancy == 0)
+    # a volume one voxel thick has no cells along that axis, and one block (block_grid_shape)
+    assert full_blocks(np.zeros((0, 9, 17), np.uint8)).shape == (1, 2, 3)
 
 
 def test_skipping_meets_both_full_and_partly_empty_blocks():

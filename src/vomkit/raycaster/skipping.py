@@ -169,13 +169,16 @@ def full_blocks(cells: np.ndarray, block: int = BLOCK) -> np.ndarray:
     """uint8 over the block grid (``block_grid_shape`` of the volume ``cells`` come from): 1
     where every cell of the block may be visible (``cell_levels``), so that a sample there
     needs no cell test. Cells past the grid's last ones count as occupied (no sample lies
-    there). A min-pool of the cells by ``block`` per axis."""
-    cells = np.asarray(cells)
-    shape = tuple(max(1, -(-n // block)) for n in cells.shape)
-    padded = np.ones(tuple(n * block for n in shape), dtype=np.uint8)
-    padded[tuple(slice(0, n) for n in cells.shape)] = cells != 0
-    nz, ny, nx = shape
-    return padded.reshape(nz, block, ny, block, nx, block).min(axis=5).min(axis=3).min(axis=1)
+    there; a grid with no cells along an axis, from a volume one voxel thick, gives one
+    block as ``block_grid_shape`` does). A min-pool of the cells by ``block`` per axis, x
+    first: the first pass already holds an eighth of the cells, and no copy of their size is
+    made."""
+    out = np.asarray(cells)
+    if out.size == 0:
+        return np.ones(tuple(max(1, -(-n // block)) for n in out.shape), dtype=np.uint8)
+    for axis in (2, 1, 0):
+        out = np.minimum.reduceat(out, np.arange(0, out.shape[axis], block), axis=axis)
+    return (out != 0).astype(np.uint8)
 
 
 def segment_reach(affine: np.ndarray, spacing, sample_distance: float) -> int:
