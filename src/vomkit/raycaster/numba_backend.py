@@ -35,7 +35,7 @@ from .buffers import RayBuffers
 from .hull import HULL_SHIFT
 from .normals import frame_half, phong_table, phong_terms, voxel_codes, whole_exponent
 from .setup import RaySetup
-from .skipping import BLOCK, BRICK_SHIFT, brick_occupancy, full_blocks
+from .skipping import BLOCK, BRICK_SHIFT, brick_occupancy, full_blocks, pool
 from .voxels import KernelLabels, KernelVoxels, empty, fixed, to_kernel_labels, to_kernel_voxels
 
 
@@ -300,14 +300,7 @@ def _brick_steps(px, py, pz, dpx, dpy, dpz, rdx, rdy, rdz):
 
 def coarse_occupancy(occupancy: np.ndarray) -> np.ndarray:
     """Max-pool the block grid by 2**COARSE_SHIFT per axis (1 where any block is occupied)."""
-    f = 1 << COARSE_SHIFT
-    if occupancy.size == 0:
-        return occupancy
-    shape = tuple(-(-n // f) * f for n in occupancy.shape)
-    padded = np.zeros(shape, dtype=np.uint8)
-    padded[tuple(slice(0, n) for n in occupancy.shape)] = occupancy
-    nz, ny, nx = (n // f for n in shape)
-    return padded.reshape(nz, f, ny, f, nx, f).max(axis=(1, 3, 5))
+    return occupancy if occupancy.size == 0 else pool(occupancy, 1 << COARSE_SHIFT)
 
 
 @njit(cache=True, nogil=True, inline="always")

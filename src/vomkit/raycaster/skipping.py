@@ -156,29 +156,16 @@ def cell_occupancy(data: np.ndarray | KernelVoxels, lut: LookupTable) -> np.ndar
 def brick_occupancy(cells: np.ndarray) -> np.ndarray:
     """The bricks of :func:`cell_levels` from ``cells`` alone (a max-pool by 2**BRICK_SHIFT
     per axis): 1 where a cell of the brick is occupied."""
-    f = 1 << BRICK_SHIFT
-    cells = np.asarray(cells, dtype=np.uint8)
-    shape = tuple(n * f for n in _brick_shape(cells.shape))
-    padded = np.zeros(shape, dtype=np.uint8)
-    padded[tuple(slice(0, n) for n in cells.shape)] = cells
-    nz, ny, nx = (n // f for n in shape)
-    return padded.reshape(nz, f, ny, f, nx, f).max(axis=5).max(axis=3).max(axis=1)
+    return pool(cells, 1 << BRICK_SHIFT)
 
 
 def full_blocks(cells: np.ndarray, block: int = BLOCK) -> np.ndarray:
     """uint8 over the block grid (``block_grid_shape`` of the volume ``cells`` come from): 1
     where every cell of the block may be visible (``cell_levels``), so that a sample there
-    needs no cell test. Cells past the grid's last ones count as occupied (no sample lies
-    there; a grid with no cells along an axis, from a volume one voxel thick, gives one
-    block as ``block_grid_shape`` does). A min-pool of the cells by ``block`` per axis, x
-    first: the first pass already holds an eighth of the cells, and no copy of their size is
-    made."""
-    out = np.asarray(cells)
-    if out.size == 0:
-        return np.ones(tuple(max(1, -(-n // block)) for n in out.shape), dtype=np.uint8)
-    for axis in (2, 1, 0):
-        out = np.minimum.reduceat(out, np.arange(0, out.shape[axis], block), axis=axis)
-    return (out != 0).astype(np.uint8)
+    needs no cell test: the cells' min-pool by ``block``. Cells past the grid's last ones
+    count as occupied (no sample lies there; a grid with no cells along an axis, from a
+    volume one voxel thick, gives one full block)."""
+    return (pool(cells, block, np.minimum, empty=1) != 0).astype(np.uint8)
 
 
 def segment_reach(affine: np.ndarray, spacing, sample_distance: float) -> int:
@@ -208,13 +195,19 @@ def dilate(grid: np.ndarray, reach: int) -> np.ndarray:
     return out
 
 
-def pool(grid: np.ndarray, factor: int) -> np.ndarray:
-    """Max-pool ``grid`` by ``factor`` per axis (1 where any cell of the box is 1)."""
-    shape = tuple(max(1, -(-n // factor)) * factor for n in grid.shape)
-    padded = np.zeros(shape, dtype=np.uint8)
-    padded[tuple(slice(0, n) for n in grid.shape)] = grid
-    nz, ny, nx = (n // factor for n in shape)
-    return padded.reshape(nz, factor, ny, factor, nx, factor).max(axis=(1, 3, 5))
+def pool(grid: np.ndarray, factor: int, reduce=np.maximum, empty: int = 0) -> np.ndarray:
+    """uint8: ``grid`` pooled by ``factor`` per axis with ``reduce`` (a max-pool by default:
+    1 where any cell of the box is 1). A box past the grid's end holds its cells only; an
+    axis with no cells gives one box of ``empty``. Axis by axis, the last first, so that no
+    copy of the grid's size is made."""
+    out = np.asarray(grid)
+    if out.dtype == np.bool_:
+        out = out.view(np.uint8)
+    if out.size == 0:
+        return np.full(tuple(max(1, -(-n // factor)) for n in out.shape), empty, np.uint8)
+    for axis in range(out.ndim - 1, -1, -1):
+        out = reduce.reduceat(out, np.arange(0, out.shape[axis], factor), axis=axis)
+    return out.astype(np.uint8, copy=False)
 
 
 def segment_grids(cells: np.ndarray, reach: int, block: int = BLOCK) -> tuple:
