@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from .rays import box_footprints, project_boxes
-from .skipping import pool
+from .skipping import dilate, pool
 
 #: Tiles of 2**HULL_SHIFT pixels a side share one distance: 8, the ray caster's tiles
 #: (tiles of 4 pixels took 2.3 ms a frame, these 1.5 ms: ct-head at 512^2).
@@ -41,14 +41,9 @@ def candidates(blocks: np.ndarray) -> np.ndarray:
     a ray from outside the volume, those with an unoccupied neighbour among their 26 or on
     the grid's edge."""
     occupied = np.asarray(blocks) != 0
-    padded = np.pad(occupied, 1)
-    interior = occupied.copy()
-    bz, by, bx = occupied.shape
-    for dz in range(3):
-        for dy in range(3):
-            for dx in range(3):
-                interior &= padded[dz : dz + bz, dy : dy + by, dx : dx + bx]
-    return occupied & ~interior
+    outside = np.pad(~occupied, 1, constant_values=True)  # beyond the grid's edge: empty
+    near_empty = dilate(outside, 1)[1:-1, 1:-1, 1:-1] != 0  # an empty block among the 26
+    return occupied & near_empty
 
 
 def _tile_updates(blocks, block, hi, screen, size):
