@@ -95,8 +95,7 @@ def first_distances(
     width, height = (int(v) for v in size)
     nz, ny, nx = shape
     hi = np.array([nx - 1, ny - 1, nz - 1], np.float64)
-    box = np.array([[x, y, z, 1.0] for z in (0, hi[2]) for y in (0, hi[1]) for x in (0, hi[0])])
-    projected = box @ screen.T
+    projected = project_boxes(np.zeros((1, 3)), hi[None], screen)[:, 0]  # the box's corners
     if np.any(projected[:, 3] <= 0.0) or np.any(projected[:, 2] <= 0.0):
         return None
     tiles = (-(-height // (1 << HULL_SHIFT)), -(-width // (1 << HULL_SHIFT)))
