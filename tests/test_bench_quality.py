@@ -36,36 +36,15 @@ def test_a_scene_that_is_absent_is_named(tmp_path):
 
 
 def _rows() -> list[dict]:
+    """A saved run of one scene, flat and lit, both renderers, three steps."""
     rows = []
     for lit in (False, True):
-        for step, err, vtk_err in ((1.0, 0.004, 0.006), (0.5, 0.001, 0.002), (0.25, 0.0003, 0.001)):
-            rows.append(
-                dict(
-                    scan="ct-x",
-                    lighting=lit,
-                    renderer="vomkit",
-                    mode="point",
-                    step=step,
-                    error=err,
-                    ms=100 * (1 / step) ** 0.5,
-                    cpu_ms=180.0,
-                    load=1.0,
-                )
-            )
-            rows.append(
-                dict(
-                    scan="ct-x",
-                    lighting=lit,
-                    renderer="vtk",
-                    mode="fixed-point",
-                    step=step,
-                    error=vtk_err,
-                    ms=150 / step,
-                    cpu_ms=280.0,
-                    load=1.0,
-                )
-            )
-    return rows  # fmt: skip
+        for step, ours, vtk in ((1.0, 0.004, 0.006), (0.5, 0.001, 0.002), (0.25, 0.0003, 0.001)):
+            for renderer, mode, err, ms in (("vomkit", "point", ours, 100 / step**0.5),
+                                            ("vtk", "fixed-point", vtk, 150 / step)):  # fmt: skip
+                row = dict(scan="ct-x", lighting=lit, renderer=renderer, mode=mode, step=step)
+                rows.append(dict(row, error=err, ms=ms, cpu_ms=1.8 * ms, load=1.0))
+    return rows
 
 
 @pytest.mark.skipif(find_spec("matplotlib") is None, reason="matplotlib is not installed")
